@@ -1,0 +1,149 @@
+"""Opening python-can buses, frame conversion, and CAN frame bit counts.
+
+``open_bus("socketcan", "can0", 1_000_000)`` on a robot;
+``open_bus("virtual", "test-xyz")`` in tests (no SocketCAN on CI machines).
+Failures raise :class:`BusOpenError` with a one-line message naming the
+interface, channel and bitrate.
+"""
+
+from __future__ import annotations
+
+import threading
+import weakref
+from typing import Any
+
+import can
+
+from firmware_io.odrive.codec import RemoteRequest, _Frame
+
+# Interfaces whose bitrate is set outside python-can (ip link / virtual).
+_NO_BITRATE = frozenset({"socketcan", "virtual", "udp_multicast"})
+
+
+class BusOpenError(RuntimeError):
+    """A CAN bus could not be opened. The message is one line."""
+
+
+def open_bus(
+    interface: str,
+    channel: str | int,
+    bitrate: int | None = None,
+    **kwargs: Any,
+) -> can.BusABC:
+    """Open a python-can bus.
+
+    ``bitrate`` is passed to interfaces that configure it themselves (pcan,
+    slcan, kvaser, ...). For ``socketcan`` the bitrate is a property of the
+    kernel device (``ip link set can0 type can bitrate 1000000``) and is only
+    checked for sanity here; ``virtual`` and ``udp_multicast`` ignore it.
+    """
+    where = f"{interface}:{channel}" + (f" at {bitrate} bit/s" if bitrate else "")
+    if not isinstance(interface, str) or interface not in can.VALID_INTERFACES:
+        known = ", ".join(sorted(can.VALID_INTERFACES))
+        raise BusOpenError(f"cannot open CAN bus {where}: unknown interface (known: {known})")
+    if bitrate is not None and (
+        isinstance(bitrate, bool) or not isinstance(bitrate, int) or not 0 < bitrate <= 1_000_000
+    ):
+        raise BusOpenError(
+            f"cannot open CAN bus {where}: bitrate must be 1..1000000 bit/s, got {bitrate!r}"
+        )
+    options = dict(kwargs)
+    if bitrate is not None and interface not in _NO_BITRATE:
+        options["bitrate"] = bitrate
+    try:
+        return can.Bus(interface=interface, channel=channel, **options)
+    except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise BusOpenError(f"cannot open CAN bus {where}: {reason}") from exc
+
+
+def to_can_message(frame: _Frame | RemoteRequest) -> can.Message:
+    """Convert a codec frame to a python-can message (RTR for RemoteRequest)."""
+    arb_id, data = frame.encode()
+    if isinstance(frame, RemoteRequest):
+        return can.Message(
+            arbitration_id=arb_id,
+            is_extended_id=False,
+            is_remote_frame=True,
+            dlc=frame.dlc,
+        )
+    return can.Message(arbitration_id=arb_id, is_extended_id=False, data=data)
+
+
+def can_frame_bits(data_bytes: int, *, extended: bool = False, stuffing: bool = True) -> int:
+    """Bits on the wire for one classic CAN data frame, including 3-bit intermission.
+
+    Worst-case bit stuffing (Davis, Burns, Bril, Lukkien 2007):
+    ``8n + g + 13 + floor((g + 8n - 1) / 4)`` with ``g = 34`` (11-bit id) or
+    ``54`` (29-bit id). Without stuffing: ``8n + g + 13``.
+    For n = 8, standard id: 135 bits (111 unstuffed).
+    """
+    if not 0 <= data_bytes <= 8:
+        raise ValueError(f"classic CAN payload is 0..8 bytes, got {data_bytes}")
+    g = 54 if extended else 34
+    bits = 8 * data_bytes + g + 13
+    if stuffing:
+        bits += (g + 8 * data_bytes - 1) // 4
+    return bits
+
+
+# Notifiers created by attach_listener (stopped when their last listener detaches).
+_auto_notifiers: weakref.WeakSet[can.Notifier] = weakref.WeakSet()
+_auto_lock = threading.Lock()
+
+
+class ListenerAttachment:
+    """A listener attached to a bus through a (possibly shared) Notifier.
+
+    python-can allows only one active Notifier per bus object, so every
+    consumer of a bus (several ODrive axes, a virtual drive) adds its listener
+    to the same Notifier: the one passed in, or the active one already
+    attached to the bus, or a new one created here. A Notifier created here is
+    stopped when its last listener detaches; one passed in is never stopped.
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        listener: can.Listener,
+        notifier: can.Notifier | None = None,
+        *,
+        timeout_s: float = 0.05,
+    ) -> None:
+        self.bus = bus
+        self.listener = listener
+        self._detached = False
+        if notifier is not None:
+            notifier.add_listener(listener)
+            self.notifier = notifier
+            return
+        with _auto_lock:
+            find = getattr(can.Notifier, "find_instances", None)
+            existing = [n for n in (find(bus) if find else ()) if not n.stopped]
+            if existing:
+                existing[0].add_listener(listener)
+                self.notifier = existing[0]
+            else:
+                self.notifier = can.Notifier(bus, [listener], timeout=timeout_s)
+                _auto_notifiers.add(self.notifier)
+
+    def detach(self) -> None:
+        if self._detached:
+            return
+        self._detached = True
+        with _auto_lock:
+            try:
+                self.notifier.remove_listener(self.listener)
+            except ValueError:
+                pass
+            if self.notifier in _auto_notifiers and not self.notifier.listeners:
+                self.notifier.stop(timeout=1.0)
+
+
+__all__ = [
+    "BusOpenError",
+    "ListenerAttachment",
+    "can_frame_bits",
+    "open_bus",
+    "to_can_message",
+]

@@ -1,0 +1,465 @@
+"""Host-side client for one ODrive axis over CAN Simple (firmware 0.6).
+
+``ODriveAxis`` sends commands as single frames (never waits for a reply) and
+receives in the background through a python-can :class:`can.Notifier`.
+Every received frame for its node is decoded with the strict codec; frames
+that fail decoding are counted, never raised in the receive thread.
+
+Units and sides
+---------------
+* ``gear_ratio`` = motor revolutions per wheel revolution (>= 1 for a
+  reduction). The ODrive reports motor-side position [rev] and velocity
+  [rev/s] and takes motor-side torque [N m].
+* ``set_motor_torque(t)`` sends ``t`` unchanged (motor side).
+* ``set_wheel_torque(t)`` sends ``direction * t / gear_ratio`` (ideal,
+  lossless gearbox: wheel torque = motor torque * gear ratio).
+* Wheel angle [rad] = ``direction * 2 pi * pos_rev / gear_ratio``; wheel speed
+  likewise from ``vel_rev_s``; rim speed [m/s] = wheel speed * wheel radius.
+* ``direction`` (+1/-1) flips a mirrored motor (the left wheel of a
+  differential drive usually) so that positive means forward for both.
+
+Watchdog
+--------
+The ODrive watchdog is enabled and timed in the drive's configuration
+(``axis0.config.enable_watchdog``, ``watchdog_timeout``), not over CAN Simple.
+The drive feeds it on every received ``Set_Input_*`` frame. This client keeps
+the time it last sent one (``since_last_input()``) and ``feed_watchdog()``
+re-sends the last input command. It deliberately has no keep-alive thread: if
+the control loop stops, the drive's watchdog must fire.
+
+Several axes on one bus share one Notifier: pass ``notifier=`` explicitly, or
+let the client find the Notifier already attached to ``bus`` (python-can
+refuses two Notifiers on one bus).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+import weakref
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+
+import can
+
+from firmware_io.bus import ListenerAttachment, to_can_message
+from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
+from firmware_io.errors import FrameError, UnknownCommandError
+from firmware_io.odrive.codec import (
+    AxisState,
+    BusVoltageCurrent,
+    ClearErrors,
+    ControlMode,
+    EncoderEstimates,
+    Estop,
+    GetError,
+    Heartbeat,
+    InputMode,
+    ODriveError,
+    RemoteRequest,
+    SetAxisState,
+    SetControllerMode,
+    SetInputTorque,
+    SetInputVel,
+    SetLimits,
+    Torques,
+    _check_node,
+    _Frame,
+    decode,
+    error_names,
+)
+
+log = logging.getLogger("firmware_io.odrive")
+
+KINDS: tuple[str, ...] = ("heartbeat", "encoder", "error", "bus", "torques")
+_KIND_OF: dict[type, str] = {
+    Heartbeat: "heartbeat",
+    EncoderEstimates: "encoder",
+    GetError: "error",
+    BusVoltageCurrent: "bus",
+    Torques: "torques",
+}
+_TYPE_OF: dict[str, type[_Frame]] = {v: k for k, v in _KIND_OF.items()}
+_TWO_PI = 2.0 * math.pi
+
+
+class DriveSendError(RuntimeError):
+    """A frame could not be handed to the CAN interface (one-line message)."""
+
+
+@dataclass(frozen=True)
+class ODriveSnapshot:
+    """Latest ODrive messages with their monotonic receive times (None = never)."""
+
+    node_id: int
+    stamp: float
+    heartbeat: Heartbeat | None
+    encoder: EncoderEstimates | None
+    error: GetError | None
+    bus: BusVoltageCurrent | None
+    torques: Torques | None
+    received_at: Mapping[str, float | None]
+    last_input_at: float | None
+    last_motor_torque_nm: float
+    frames_received: int
+    malformed_frames: int
+    unknown_frames: int
+    error_frames: int
+    send_errors: int
+    last_malformed: str
+
+    def age(self, kind: str) -> float:
+        at = self.received_at[_check_kind(kind)]
+        return math.inf if at is None else max(0.0, self.stamp - at)
+
+
+def _check_kind(kind: str) -> str:
+    if kind not in KINDS:
+        raise ValueError(f"unknown feedback kind {kind!r} (one of {', '.join(KINDS)})")
+    return kind
+
+
+class _AxisListener(can.Listener):
+    def __init__(self, axis: ODriveAxis) -> None:
+        self._axis = weakref.ref(axis)
+
+    def on_message_received(self, msg: can.Message) -> None:
+        axis = self._axis()
+        if axis is not None:
+            axis._on_message(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        axis = self._axis()
+        if axis is not None:
+            axis._on_bus_error(exc)
+
+    def stop(self) -> None:
+        pass
+
+
+class ODriveAxis(WheelDriver):
+    """One ODrive axis (CAN node) as a :class:`WheelDriver`."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        node_id: int,
+        gear_ratio: float = 1.0,
+        wheel_radius_m: float = 0.0625,
+        *,
+        direction: int = 1,
+        notifier: can.Notifier | None = None,
+        send_timeout_s: float = 0.002,
+    ) -> None:
+        _check_node(node_id)
+        if not (math.isfinite(gear_ratio) and gear_ratio > 0):
+            raise ValueError(f"gear_ratio must be finite and > 0, got {gear_ratio!r}")
+        if not (math.isfinite(wheel_radius_m) and wheel_radius_m > 0):
+            raise ValueError(f"wheel_radius_m must be finite and > 0, got {wheel_radius_m!r}")
+        if direction not in (1, -1):
+            raise ValueError(f"direction must be +1 or -1, got {direction!r}")
+        self.bus = bus
+        self.node_id = node_id
+        self.gear_ratio = float(gear_ratio)
+        self.wheel_radius_m = float(wheel_radius_m)
+        self.direction = direction
+        self._send_timeout_s = send_timeout_s
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._latest: dict[str, _Frame | None] = {k: None for k in KINDS}
+        self._received_at: dict[str, float | None] = {k: None for k in KINDS}
+        self._last_input: _Frame | None = None
+        self._last_input_at: float | None = None
+        self._last_motor_torque = 0.0
+        self._arm_requested_at: float | None = None
+        self._frames = 0
+        self._malformed = 0
+        self._unknown = 0
+        self._error_frames = 0
+        self._send_errors = 0
+        self._last_malformed = ""
+        self._listener = _AxisListener(self)
+        self._attachment = ListenerAttachment(bus, self._listener, notifier)
+
+    def close(self) -> None:
+        """Detach from the bus. The drive keeps its state (call disarm() first)."""
+        self._attachment.detach()
+
+    # -- receive -----------------------------------------------------------
+    def _on_message(self, msg: can.Message) -> None:
+        # Runs in the Notifier thread: must never raise.
+        try:
+            if msg.is_error_frame:
+                with self._lock:
+                    self._error_frames += 1
+                return
+            if msg.is_extended_id or (msg.arbitration_id >> 5) != self.node_id:
+                return
+            now = time.monotonic()
+            try:
+                frame = decode(
+                    msg.arbitration_id, msg.data, msg.is_remote_frame, is_extended_id=False
+                )
+            except UnknownCommandError:
+                with self._lock:
+                    self._unknown += 1
+                return
+            except FrameError as exc:
+                with self._lock:
+                    self._malformed += 1
+                    self._last_malformed = str(exc)
+                log.debug("node %d: malformed frame: %s", self.node_id, exc)
+                return
+            kind = _KIND_OF.get(type(frame))
+            if kind is None:
+                return  # a command or RTR from another host: not feedback
+            with self._cond:
+                self._frames += 1
+                self._latest[kind] = frame
+                self._received_at[kind] = now
+                self._cond.notify_all()
+        except Exception:  # pragma: no cover - defensive: keep the Notifier alive
+            log.exception("node %d: unexpected error handling a frame", self.node_id)
+
+    def _on_bus_error(self, exc: Exception) -> None:
+        with self._lock:
+            self._error_frames += 1
+        log.warning("node %d: CAN receive error: %s", self.node_id, exc)
+
+    # -- send --------------------------------------------------------------
+    def _send(self, frame: _Frame | RemoteRequest) -> None:
+        msg = to_can_message(frame)
+        try:
+            self.bus.send(msg, timeout=self._send_timeout_s)
+        except can.CanError as exc:
+            with self._lock:
+                self._send_errors += 1
+            reason = " ".join(str(exc).split())
+            name = getattr(frame, "NAME", "remote request")
+            raise DriveSendError(f"node {self.node_id}: cannot send {name}: {reason}") from exc
+
+    def request_state(self, state: AxisState | int) -> None:
+        """Send Set_Axis_State (IDLE or CLOSED_LOOP_CONTROL, or any AxisState)."""
+        frame = SetAxisState(self.node_id, state)  # type: ignore[arg-type]
+        with self._lock:
+            if frame.requested_state == AxisState.CLOSED_LOOP_CONTROL:
+                self._arm_requested_at = time.monotonic()
+            else:
+                self._arm_requested_at = None
+        self._send(frame)
+
+    def set_controller_mode(
+        self, control_mode: ControlMode | int, input_mode: InputMode | int = InputMode.PASSTHROUGH
+    ) -> None:
+        self._send(SetControllerMode(self.node_id, control_mode, input_mode))  # type: ignore[arg-type]
+
+    def set_torque_mode(self) -> None:
+        """Torque control, passthrough input."""
+        self.set_controller_mode(ControlMode.TORQUE, InputMode.PASSTHROUGH)
+
+    def set_motor_torque(self, torque_nm: float) -> None:
+        """Set_Input_Torque with a motor-side torque [N m]; feeds the watchdog."""
+        frame = SetInputTorque(self.node_id, torque_nm)
+        self._send(frame)
+        with self._lock:
+            self._last_input = frame
+            self._last_input_at = time.monotonic()
+            self._last_motor_torque = frame.torque_nm
+
+    set_torque = set_motor_torque
+
+    def wheel_to_motor_torque(self, wheel_torque_nm: float) -> float:
+        return self.direction * wheel_torque_nm / self.gear_ratio
+
+    def set_wheel_torque(self, torque_nm: float) -> None:
+        """Wheel-side torque [N m] -> motor side (divide by gear ratio, apply direction)."""
+        self.set_motor_torque(self.wheel_to_motor_torque(torque_nm))
+
+    def set_input_vel(self, vel_rev_s: float, torque_ff_nm: float = 0.0) -> None:
+        """Set_Input_Vel (motor side); feeds the watchdog."""
+        frame = SetInputVel(self.node_id, vel_rev_s, torque_ff_nm)
+        self._send(frame)
+        with self._lock:
+            self._last_input = frame
+            self._last_input_at = time.monotonic()
+
+    def feed_watchdog(self) -> None:
+        """Re-send the last Set_Input_* frame (zero torque if none was sent)."""
+        with self._lock:
+            frame = self._last_input
+        if frame is None:
+            self.set_motor_torque(0.0)
+            return
+        self._send(frame)
+        with self._lock:
+            self._last_input_at = time.monotonic()
+
+    def since_last_input(self) -> float:
+        """Seconds since a Set_Input_* frame was last sent (inf if never)."""
+        with self._lock:
+            at = self._last_input_at
+        return math.inf if at is None else time.monotonic() - at
+
+    def set_limits(self, velocity_limit_rev_s: float, current_limit_a: float) -> None:
+        """Set_Limits, motor side: velocity [rev/s] and current [A]."""
+        self._send(SetLimits(self.node_id, velocity_limit_rev_s, current_limit_a))
+
+    def estop(self) -> None:
+        with self._lock:
+            self._arm_requested_at = None
+        self._send(Estop(self.node_id))
+
+    def clear_errors(self, identify: bool = False) -> None:
+        self._send(ClearErrors(self.node_id, int(bool(identify))))
+
+    # WheelDriver -----------------------------------------------------------
+    def arm(self) -> None:
+        """Torque mode + zero torque + CLOSED_LOOP_CONTROL request."""
+        self.set_torque_mode()
+        self.set_motor_torque(0.0)
+        self.request_state(AxisState.CLOSED_LOOP_CONTROL)
+
+    def disarm(self) -> None:
+        try:
+            self.set_motor_torque(0.0)
+        finally:
+            self.request_state(AxisState.IDLE)
+
+    def clear_faults(self) -> None:
+        self.clear_errors()
+
+    # -- remote requests -------------------------------------------------
+    def request(self, kind: str) -> None:
+        """Send an RTR for ``kind`` in {"encoder", "error", "bus", "torques"}."""
+        cls = _TYPE_OF[_check_kind(kind)]
+        if not cls.RTR_REQUESTABLE:
+            raise ValueError(f"{kind!r} ({cls.NAME}) cannot be requested by RTR")
+        self._send(RemoteRequest.for_message(self.node_id, cls))
+
+    def request_encoder_estimates(self) -> None:
+        self.request("encoder")
+
+    def request_errors(self) -> None:
+        self.request("error")
+
+    def request_bus_voltage_current(self) -> None:
+        self.request("bus")
+
+    def request_torques(self) -> None:
+        self.request("torques")
+
+    # -- state -------------------------------------------------------------
+    def age(self, kind: str) -> float:
+        """Seconds since the last ``kind`` frame arrived (inf if never)."""
+        _check_kind(kind)
+        with self._lock:
+            at = self._received_at[kind]
+        return math.inf if at is None else time.monotonic() - at
+
+    def is_stale(self, kind: str, timeout_s: float) -> bool:
+        return self.age(kind) > timeout_s
+
+    def wait_for(self, kind: str, timeout_s: float, *, newer_than: float | None = None) -> bool:
+        """Block until a ``kind`` frame received after ``newer_than`` (monotonic).
+
+        For start-up and tests only; the control path uses ``snapshot()``.
+        """
+        _check_kind(kind)
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                at = self._received_at[kind]
+                if at is not None and (newer_than is None or at > newer_than):
+                    return True
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._cond.wait(remaining)
+
+    def raw_snapshot(self) -> ODriveSnapshot:
+        with self._lock:
+            return ODriveSnapshot(
+                node_id=self.node_id,
+                stamp=time.monotonic(),
+                heartbeat=self._latest["heartbeat"],  # type: ignore[arg-type]
+                encoder=self._latest["encoder"],  # type: ignore[arg-type]
+                error=self._latest["error"],  # type: ignore[arg-type]
+                bus=self._latest["bus"],  # type: ignore[arg-type]
+                torques=self._latest["torques"],  # type: ignore[arg-type]
+                received_at=MappingProxyType(dict(self._received_at)),
+                last_input_at=self._last_input_at,
+                last_motor_torque_nm=self._last_motor_torque,
+                frames_received=self._frames,
+                malformed_frames=self._malformed,
+                unknown_frames=self._unknown,
+                error_frames=self._error_frames,
+                send_errors=self._send_errors,
+                last_malformed=self._last_malformed,
+            )
+
+    def snapshot(self) -> DriverState:
+        with self._lock:
+            arm_at = self._arm_requested_at
+        raw = self.raw_snapshot()
+        hb, enc, tq, bus = raw.heartbeat, raw.encoder, raw.torques, raw.bus
+        scale = self.direction * _TWO_PI / self.gear_ratio
+        if enc is not None:
+            angle = enc.pos_rev * scale
+            speed = enc.vel_rev_s * scale
+        else:
+            angle = speed = math.nan
+        errors = int(hb.axis_error) if hb is not None else 0
+        if raw.error is not None and raw.age("error") < raw.age("heartbeat"):
+            errors = int(raw.error.active_errors)
+        if hb is None:
+            status = DriveStatus.UNKNOWN
+        elif hb.axis_state == AxisState.CLOSED_LOOP_CONTROL:
+            status = DriveStatus.ARMED
+        elif arm_at is not None and (raw.received_at["heartbeat"] or 0.0) <= arm_at:
+            status = DriveStatus.ARMING
+        elif errors:
+            status = DriveStatus.FAULT
+        else:
+            status = DriveStatus.DISARMED
+        ages = MappingProxyType({k: raw.age(k) for k in KINDS})
+        last_cmd_age = math.inf if raw.last_input_at is None else raw.stamp - raw.last_input_at
+        return DriverState(
+            stamp=raw.stamp,
+            status=status,
+            wheel_angle_rad=angle,
+            wheel_speed_rad_s=speed,
+            rim_speed_m_s=speed * self.wheel_radius_m,
+            axis_state=int(hb.axis_state) if hb is not None else int(AxisState.UNDEFINED),
+            errors=errors,
+            error_names=error_names(errors),
+            motor_pos_rev=enc.pos_rev if enc is not None else math.nan,
+            motor_vel_rev_s=enc.vel_rev_s if enc is not None else math.nan,
+            torque_command_nm=self.direction * raw.last_motor_torque_nm * self.gear_ratio,
+            torque_estimate_nm=(
+                self.direction * tq.torque_estimate_nm * self.gear_ratio
+                if tq is not None
+                else math.nan
+            ),
+            bus_voltage_v=bus.bus_voltage_v if bus is not None else math.nan,
+            bus_current_a=bus.bus_current_a if bus is not None else math.nan,
+            ages=ages,
+            last_command_age_s=last_cmd_age,
+            malformed_frames=raw.malformed_frames,
+        )
+
+    @property
+    def errors(self) -> ODriveError:
+        hb = self.raw_snapshot().heartbeat
+        return hb.axis_error if hb is not None else ODriveError.NONE
+
+    def __repr__(self) -> str:
+        return (
+            f"ODriveAxis(node_id={self.node_id}, gear_ratio={self.gear_ratio}, "
+            f"wheel_radius_m={self.wheel_radius_m}, direction={self.direction})"
+        )
+
+
+__all__ = ["DriveSendError", "KINDS", "ODriveAxis", "ODriveSnapshot"]

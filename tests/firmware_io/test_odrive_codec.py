@@ -1,0 +1,257 @@
+"""ODrive CAN Simple codec: round trips, golden vectors, strict refusals."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+
+from firmware_io import errors
+from firmware_io.odrive import codec
+from firmware_io.odrive.codec import (
+    AxisState,
+    BusVoltageCurrent,
+    ClearErrors,
+    ControlMode,
+    EncoderEstimates,
+    Estop,
+    GetError,
+    Heartbeat,
+    InputMode,
+    ODriveError,
+    ProcedureResult,
+    RemoteRequest,
+    SetAxisState,
+    SetControllerMode,
+    SetInputTorque,
+    SetInputVel,
+    SetLimits,
+    Torques,
+    decode,
+)
+
+SAMPLES = [
+    Heartbeat(
+        3,
+        ODriveError.DRV_FAULT | ODriveError.WATCHDOG_TIMER_EXPIRED,
+        AxisState.CLOSED_LOOP_CONTROL,
+        ProcedureResult.BUSY,
+        True,
+    ),
+    Estop(63),
+    GetError(0, ODriveError.ESTOP_REQUESTED, ODriveError.CALIBRATION_ERROR),
+    SetAxisState(1, AxisState.CLOSED_LOOP_CONTROL),
+    EncoderEstimates(2, 12.5, -3.25),
+    SetControllerMode(5, ControlMode.TORQUE, InputMode.PASSTHROUGH),
+    SetInputVel(1, -2.5, 0.25),
+    SetInputTorque(7, 0.125),
+    SetLimits(9, 20.0, 15.5),
+    BusVoltageCurrent(4, 24.5, -1.5),
+    ClearErrors(6, 1),
+    Torques(8, 0.5, 0.375),
+]
+
+EXPECTED_LENGTHS = {
+    0x01: 8, 0x02: 0, 0x03: 8, 0x07: 4, 0x09: 8, 0x0B: 8,
+    0x0D: 8, 0x0E: 4, 0x0F: 8, 0x17: 8, 0x18: 1, 0x1C: 8,
+}  # fmt: skip
+
+
+def test_every_message_type_has_a_sample():
+    assert {type(m) for m in SAMPLES} == set(codec.MESSAGE_TYPES)
+    assert set(codec.BY_CMD_ID) == set(EXPECTED_LENGTHS)
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: m.NAME)
+def test_round_trip(msg):
+    arb_id, data = msg.encode()
+    assert arb_id == msg.node_id << 5 | msg.CMD_ID
+    assert len(data) == EXPECTED_LENGTHS[msg.CMD_ID] == type(msg).payload_length()
+    back = decode(arb_id, data)
+    assert back == msg
+    assert type(back) is type(msg)
+    assert back.encode() == (arb_id, data)
+
+
+def test_golden_set_input_vel():
+    arb_id, data = SetInputVel(1, -2.5, 0.25).encode()
+    assert arb_id == 0x02D
+    assert data == bytes.fromhex("00 00 20 c0 00 00 80 3e")
+    assert decode(0x02D, bytes.fromhex("000020c00000803e")) == SetInputVel(1, -2.5, 0.25)
+
+
+def test_golden_layouts():
+    # Set_Axis_State node 0 -> CLOSED_LOOP: id 0x007, u32 8
+    assert SetAxisState(0, AxisState.CLOSED_LOOP_CONTROL).encode() == (0x007, b"\x08\0\0\0")
+    # Heartbeat: u32 error, u8 state, u8 result, u8 traj flag, pad
+    hb = Heartbeat(1, ODriveError.ESTOP_REQUESTED, AxisState.IDLE, ProcedureResult.DISARMED)
+    assert hb.encode() == (0x021, bytes.fromhex("00 00 00 02 01 03 00 00"))
+    assert Estop(2).encode() == (0x042, b"")
+    assert SetInputTorque(1, 1.0).encode() == (0x02E, struct.pack("<f", 1.0))
+    assert ClearErrors(0).encode() == (0x018, b"\x00")
+
+
+def test_enum_values_match_odrive_0_6():
+    assert AxisState.IDLE == 1 and AxisState.CLOSED_LOOP_CONTROL == 8
+    assert AxisState.ENCODER_INDEX_SEARCH == 6 and AxisState.ENCODER_OFFSET_CALIBRATION == 7
+    assert (ControlMode.VOLTAGE, ControlMode.TORQUE, ControlMode.VELOCITY) == (0, 1, 2)
+    assert ControlMode.POSITION == 3 and InputMode.PASSTHROUGH == 1
+    assert ODriveError.WATCHDOG_TIMER_EXPIRED == 0x1000000
+    assert ODriveError.ESTOP_REQUESTED == 0x2000000
+    assert ODriveError.DRV_FAULT == 0x20
+    assert ODriveError.CALIBRATION_ERROR == 0x40000000
+
+
+def test_coercion_of_plain_ints():
+    m = SetAxisState(1, 8)
+    assert m.requested_state is AxisState.CLOSED_LOOP_CONTROL
+    assert decode(*m.encode()).requested_state is AxisState.CLOSED_LOOP_CONTROL
+    g = decode(0x023, struct.pack("<II", 0x20, 0x80000000))
+    assert g.active_errors == ODriveError.DRV_FAULT
+    assert int(g.disarm_reason) == 0x80000000  # unknown bit kept, not dropped
+    assert codec.error_names(0x80000020) == ("DRV_FAULT", "0x80000000")
+
+
+def test_heartbeat_reserved_bits_ignored():
+    data = bytes.fromhex("00 00 00 00 08 01 fe ff")  # traj bit 0 clear, reserved bits set
+    hb = decode(0x001, data)
+    assert hb.trajectory_done is False and hb.axis_state is AxisState.CLOSED_LOOP_CONTROL
+    assert decode(0x001, bytes.fromhex("00000000080101 00".replace(" ", ""))).trajectory_done
+
+
+def test_clear_errors_empty_payload_accepted():
+    assert decode(0x038, b"") == ClearErrors(1, 0)
+    with pytest.raises(errors.FrameLengthError):
+        decode(0x038, b"\x00\x00")
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: m.NAME)
+def test_wrong_lengths_refused(msg):
+    arb_id, data = msg.encode()
+    for n in range(9):
+        if n == len(data) or (msg.CMD_ID == 0x18 and n == 0):
+            continue
+        with pytest.raises(errors.FrameLengthError) as info:
+            decode(arb_id, (data + bytes(9))[:n])
+        assert info.value.code == 10
+        assert "\n" not in str(info.value)
+
+
+def test_long_payload_refused():
+    with pytest.raises(errors.FrameLengthError):
+        decode(0x029, bytes(9))
+
+
+@pytest.mark.parametrize("cmd", sorted(set(range(32)) - set(EXPECTED_LENGTHS)))
+def test_unknown_command_refused(cmd):
+    with pytest.raises(errors.UnknownCommandError) as info:
+        decode(cmd | 1 << 5, bytes(8))
+    assert info.value.code == 11
+
+
+@pytest.mark.parametrize("arb_id", [-1, 0x800, 0x1FFFFFFF, 1 << 40])
+def test_bad_arbitration_id(arb_id):
+    with pytest.raises(errors.ArbitrationIdError) as info:
+        decode(arb_id, bytes(8))
+    assert info.value.code == 12
+
+
+def test_extended_id_refused():
+    with pytest.raises(errors.ArbitrationIdError):
+        decode(0x029, bytes(8), is_extended_id=True)
+
+
+@pytest.mark.parametrize("node", [-1, 64, 1000])
+def test_node_id_out_of_range(node):
+    with pytest.raises(errors.NodeIdError) as info:
+        SetInputTorque(node, 0.0)
+    assert info.value.code == 13
+    with pytest.raises(errors.NodeIdError):
+        codec.arbitration_id(node, 1)
+    with pytest.raises(errors.NodeIdError):
+        RemoteRequest(node, 0x09)
+
+
+def test_node_id_type():
+    with pytest.raises(errors.NodeIdError):
+        SetInputTorque(True, 0.0)  # type: ignore[arg-type]
+    with pytest.raises(errors.NodeIdError):
+        SetInputTorque(1.0, 0.0)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("cmd", [0x09, 0x0D, 0x0E, 0x0F, 0x17, 0x1C])
+def test_non_finite_refused_both_ways(cmd, bad):
+    cls = codec.BY_CMD_ID[cmd]
+    n = len(cls.LAYOUT)
+    for i in range(n):
+        values = [1.0] * n
+        values[i] = bad
+        with pytest.raises(errors.NonFiniteError) as info:
+            cls(1, *values)
+        assert info.value.code == 14
+        data = struct.pack("<" + "f" * n, *values)
+        with pytest.raises(errors.NonFiniteError):
+            decode(1 << 5 | cmd, data)
+
+
+def test_float32_overflow_and_types_refused():
+    with pytest.raises(errors.ValueRangeError):
+        SetInputTorque(0, 1e39)
+    with pytest.raises(errors.ValueRangeError):
+        SetInputTorque(0, "1.0")  # type: ignore[arg-type]
+    with pytest.raises(errors.ValueRangeError):
+        SetInputTorque(0, True)  # type: ignore[arg-type]
+
+
+def test_enum_values_refused():
+    with pytest.raises(errors.ValueRangeError):
+        decode(0x027, struct.pack("<I", 5))  # 5 = SENSORLESS_CONTROL, not 0.6
+    with pytest.raises(errors.ValueRangeError):
+        decode(0x02B, struct.pack("<II", 4, 1))
+    with pytest.raises(errors.ValueRangeError):
+        decode(0x02B, struct.pack("<II", 1, 99))
+    with pytest.raises(errors.ValueRangeError):
+        decode(0x021, struct.pack("<IBBBx", 0, 8, 16, 0))
+    with pytest.raises(errors.ValueRangeError):
+        SetAxisState(0, 1 << 32)
+    with pytest.raises(errors.ValueRangeError):
+        ClearErrors(0, 256)
+    with pytest.raises(errors.ValueRangeError):
+        Heartbeat(0, trajectory_done=2)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("cmd", sorted(codec.REQUESTABLE_CMD_IDS))
+def test_remote_requests(cmd):
+    req = decode(cmd | 2 << 5, b"", is_remote=True)
+    assert req == RemoteRequest(2, cmd)
+    assert req.response_type.CMD_ID == cmd
+    assert req.dlc == 8
+    assert req.encode() == (cmd | 2 << 5, b"")
+    with pytest.raises(errors.RemoteFrameError) as info:
+        decode(cmd | 2 << 5, bytes(8), is_remote=True)
+    assert info.value.code == 16
+
+
+@pytest.mark.parametrize("cmd", sorted(set(EXPECTED_LENGTHS) - codec.REQUESTABLE_CMD_IDS))
+def test_remote_frame_for_command_refused(cmd):
+    with pytest.raises(errors.RemoteFrameError):
+        decode(cmd | 1 << 5, b"", is_remote=True)
+    with pytest.raises(errors.RemoteFrameError):
+        RemoteRequest(1, cmd)
+
+
+def test_payload_type_checked():
+    with pytest.raises(errors.FrameLengthError):
+        decode(0x029, 8)  # type: ignore[arg-type]
+    assert decode(0x029, bytearray(8)) == EncoderEstimates(1, 0.0, 0.0)
+    assert decode(0x029, memoryview(bytes(8))) == EncoderEstimates(1, 0.0, 0.0)
+
+
+def test_frame_errors_are_value_errors_and_pickle():
+    import pickle
+
+    e = errors.FrameLengthError("a\nb")
+    assert isinstance(e, ValueError) and str(e) == "a b"
+    assert str(pickle.loads(pickle.dumps(e))) == "a b"
