@@ -1,0 +1,509 @@
+// The one bindings file: converts between NumPy and the core's fixed-size
+// types, turns error codes into Python exceptions, releases the GIL around
+// the work. No control logic lives here.
+#include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <sstream>
+#include <string>
+
+#include "slipd/controller.hpp"
+#include "slipd/friction.hpp"
+#include "slipd/plant.hpp"
+#include "slipd/sensors.hpp"
+#include "slipd/sim.hpp"
+#include "slipd/timer.hpp"
+
+namespace py = pybind11;
+using namespace slipd;
+
+namespace {
+
+using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+[[noreturn]] void raise_check(const char* what, const Check& c) {
+  std::ostringstream os;
+  os << "invalid " << what << " " << c.name << "=" << c.value << ": " << c.reason;
+  throw py::value_error(os.str());
+}
+
+Array as_array(const py::handle& obj, const char* name) {
+  Array a = Array::ensure(obj);
+  if (!a) throw py::value_error(std::string(name) + " must be an array of numbers");
+  return a;
+}
+
+// A 1-D array of exactly n numbers, copied into out.
+void read_vector(const py::handle& obj, const char* name, int n, double* out) {
+  Array a = as_array(obj, name);
+  if (a.ndim() != 1 || a.shape(0) != n) {
+    std::ostringstream os;
+    os << name << " must have shape (" << n << ",), got (";
+    for (py::ssize_t i = 0; i < a.ndim(); ++i) os << (i ? ", " : "") << a.shape(i);
+    os << ")";
+    throw py::value_error(os.str());
+  }
+  for (int i = 0; i < n; ++i) out[i] = a.data()[i];
+}
+
+Vec2 vec2(const py::handle& o, const char* name) {
+  Vec2 v;
+  read_vector(o, name, 2, v.data());
+  return v;
+}
+
+void raise_status(StepStatus s) {
+  switch (s) {
+    case StepStatus::kOk:
+      return;
+    case StepStatus::kNonFiniteMeasurement:
+      throw py::value_error("measurement contains NaN or infinite values; step not taken");
+    case StepStatus::kNonFiniteReference:
+      throw py::value_error("reference contains NaN or infinite values; step not taken");
+    case StepStatus::kNonPositiveDt:
+      throw py::value_error("dt must be finite and > 0 s; step not taken");
+  }
+}
+
+ControllerKind parse_kind(const std::string& s) {
+  if (s == "nn") return ControllerKind::kNN;
+  if (s == "pd") return ControllerKind::kPD;
+  if (s == "nn-norobust") return ControllerKind::kNNNoRobust;
+  if (s == "ct") return ControllerKind::kCT;
+  throw py::value_error("unknown controller '" + s + "': choose nn, pd, nn-norobust or ct");
+}
+
+const char* kind_name(ControllerKind k) {
+  switch (k) {
+    case ControllerKind::kNN: return "nn";
+    case ControllerKind::kPD: return "pd";
+    case ControllerKind::kNNNoRobust: return "nn-norobust";
+    case ControllerKind::kCT: return "ct";
+  }
+  return "?";
+}
+
+RbfLayout make_layout(const py::handle& centres_obj, const py::handle& widths_obj,
+                      const py::handle& scale_obj) {
+  RbfLayout layout;
+  Array c = as_array(centres_obj, "centres");
+  if (c.ndim() != 2 || c.shape(1) != kInputDim)
+    throw py::value_error("centres must have shape (N, 8)");
+  if (c.shape(0) > kMaxNodes)
+    throw py::value_error("centres: at most " + std::to_string(kMaxNodes) + " nodes are supported");
+  layout.n_nodes = static_cast<int>(c.shape(0));
+  for (int j = 0; j < layout.n_nodes; ++j)
+    for (int i = 0; i < kInputDim; ++i) layout.centres(j, i) = c.at(j, i);
+  if (layout.n_nodes > 0) read_vector(widths_obj, "widths", layout.n_nodes, layout.widths.data());
+  read_vector(scale_obj, "input_scale", kInputDim, layout.input_scale.data());
+  return layout;
+}
+
+py::array_t<double> vec_out(const Vec2& v) {
+  py::array_t<double> a(2);
+  a.mutable_at(0) = v(0);
+  a.mutable_at(1) = v(1);
+  return a;
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "slipd control core (C++17/Eigen): controller, plants, sensors, simulator, timer";
+  m.attr("__version__") = SLIPD_VERSION;
+  m.attr("MAX_NODES") = kMaxNodes;
+  m.attr("INPUT_DIM") = kInputDim;
+  m.attr("MAX_DELAY_STEPS") = kMaxDelaySteps;
+  m.attr("MAX_PATCHES") = kMaxPatches;
+
+  py::class_<RobotParams>(m, "RobotParams", "Robot geometry and mass (SI units)")
+      .def(py::init<>())
+      .def_readwrite("mass_kg", &RobotParams::mass_kg)
+      .def_readwrite("yaw_inertia_kg_m2", &RobotParams::yaw_inertia_kg_m2)
+      .def_readwrite("wheel_radius_m", &RobotParams::wheel_radius_m)
+      .def_readwrite("track_m", &RobotParams::track_m)
+      .def_readwrite("wheel_inertia_kg_m2", &RobotParams::wheel_inertia_kg_m2);
+
+  py::class_<Gains>(m, "Gains", "Controller gains; see slipd.gains for names and units")
+      .def(py::init<>())
+      .def_readwrite("k1", &Gains::k1)
+      .def_readwrite("k2", &Gains::k2)
+      .def_readwrite("k3", &Gains::k3)
+      .def_readwrite("lambda_", &Gains::lambda)
+      .def_readwrite("kv", &Gains::kv)
+      .def_readwrite("ks", &Gains::ks)
+      .def_readwrite("phi", &Gains::phi)
+      .def_readwrite("adapt_gain", &Gains::adapt_gain)
+      .def_readwrite("kappa", &Gains::kappa)
+      .def_readwrite("w_max", &Gains::w_max)
+      .def_readwrite("r0", &Gains::r0)
+      .def_readwrite("tau_max", &Gains::tau_max)
+      .def_readwrite("e_max", &Gains::e_max)
+      .def_readwrite("coulomb_nominal_n", &Gains::coulomb_nominal_n);
+
+  m.def("validate_gains", [](const Gains& g) {
+    if (Check c = validate_gains(g); !c.ok) raise_check("gain", c);
+  }, "Raise ValueError naming the first invalid gain.");
+
+  py::class_<StepDiagnostics>(m, "StepResult", "Torques and diagnostics of one step")
+      .def_property_readonly("tau", [](const StepDiagnostics& d) { return vec_out(d.tau); })
+      .def_property_readonly("tau_unsat", [](const StepDiagnostics& d) { return vec_out(d.tau_unsat); })
+      .def_property_readonly("r", [](const StepDiagnostics& d) { return vec_out(d.r); })
+      .def_property_readonly("e", [](const StepDiagnostics& d) { return vec_out(d.e); })
+      .def_property_readonly("de", [](const StepDiagnostics& d) { return vec_out(d.de); })
+      .def_property_readonly("g_hat", [](const StepDiagnostics& d) { return vec_out(d.g_hat); })
+      .def_property_readonly("robust", [](const StepDiagnostics& d) { return vec_out(d.robust); })
+      .def_property_readonly("nu_c", [](const StepDiagnostics& d) { return vec_out(d.nu_c); })
+      .def_property_readonly("dnu_c", [](const StepDiagnostics& d) { return vec_out(d.dnu_c); })
+      .def_property_readonly("pose_error", [](const StepDiagnostics& d) { return Vec3(d.pose_error); })
+      .def_readonly("weight_norm", &StepDiagnostics::weight_norm)
+      .def_property_readonly("saturated", [](const StepDiagnostics& d) {
+        return py::make_tuple(d.saturated[0], d.saturated[1]);
+      })
+      .def_readonly("adapted", &StepDiagnostics::adapted)
+      .def_property_readonly("tau_l", [](const StepDiagnostics& d) { return d.tau(0); })
+      .def_property_readonly("tau_r", [](const StepDiagnostics& d) { return d.tau(1); });
+
+  py::class_<Controller>(m, "Controller",
+                         "Paper Eq. 8-20 controller (nn) and baselines (pd, nn-norobust, ct)")
+      .def(py::init([](const std::string& kind, const RobotParams& robot, const Gains& gains,
+                       const py::object& centres, const py::object& widths,
+                       const py::object& input_scale) {
+             const ControllerKind k = parse_kind(kind);
+             if (Check c = validate_robot(robot); !c.ok) raise_check("robot parameter", c);
+             if (Check c = validate_gains(gains); !c.ok) raise_check("gain", c);
+             const RbfLayout layout = make_layout(centres, widths, input_scale);
+             if (Check c = validate_layout(layout, k); !c.ok) raise_check("RBF layout", c);
+             return new Controller(k, robot, gains, layout);
+           }),
+           py::arg("kind"), py::arg("robot"), py::arg("gains"), py::arg("centres"),
+           py::arg("widths"), py::arg("input_scale"))
+      .def("step",
+           [](Controller& c, const py::object& pose, const py::object& nu, const py::object& ref,
+              double dt) {
+             double p[3], q[7];
+             read_vector(pose, "pose", 3, p);
+             read_vector(ref, "ref", 7, q);
+             const Vec2 n = vec2(nu, "nu");
+             StepDiagnostics d;
+             {
+               py::gil_scoped_release release;
+               c.step(Reference{q[0], q[1], q[2], q[3], q[4], q[5], q[6]},
+                      PoseMeasurement{p[0], p[1], p[2]}, n, dt, d);
+             }
+             raise_status(d.status);
+             return d;
+           },
+           py::arg("pose"), py::arg("nu"), py::arg("ref"), py::arg("dt"),
+           "Full step. pose (x [m], y [m], theta [rad]); nu rim speeds (v_l, v_r) [m/s];\n"
+           "ref (x, y, theta, v, w, dv, dw). Returns StepResult; bad input raises ValueError\n"
+           "and leaves the controller unchanged.")
+      .def("step_wheel",
+           [](Controller& c, const py::object& nu, const py::object& nu_c,
+              const py::object& dnu_c, double dt) {
+             const Vec2 n = vec2(nu, "nu"), nc = vec2(nu_c, "nu_c"), dnc = vec2(dnu_c, "dnu_c");
+             StepDiagnostics d;
+             {
+               py::gil_scoped_release release;
+               c.step_wheel(n, nc, dnc, dt, d);
+             }
+             raise_status(d.status);
+             return d;
+           },
+           py::arg("nu"), py::arg("nu_c"), py::arg("dnu_c"), py::arg("dt"),
+           "Inner loop only (paper section 4): wheel speed reference nu_c [m/s], dnu_c [m/s^2].")
+      .def("set_gains",
+           [](Controller& c, const Gains& g) {
+             if (Check chk = c.set_gains(g); !chk.ok) raise_check("gain", chk);
+           },
+           "Swap in new gains at the next step boundary; invalid gains raise ValueError and\n"
+           "leave the old ones in force.")
+      .def_property_readonly("gains", &Controller::gains)
+      .def_property_readonly("kind", [](const Controller& c) { return kind_name(c.kind()); })
+      .def_property_readonly("n_nodes", [](const Controller& c) { return c.layout().n_nodes; })
+      .def_property_readonly("centres", [](const Controller& c) {
+        return Eigen::MatrixXd(c.layout().centres.topRows(c.layout().n_nodes));
+      })
+      .def_property_readonly("widths", [](const Controller& c) {
+        return Eigen::VectorXd(c.layout().widths.head(c.layout().n_nodes));
+      })
+      .def_property_readonly("input_scale", [](const Controller& c) {
+        return Eigen::VectorXd(c.layout().input_scale);
+      })
+      .def_property_readonly("robot", &Controller::robot)
+      .def_property_readonly("integral_error", [](const Controller& c) {
+        return vec_out(c.integral_error());
+      })
+      .def("get_weights", [](const Controller& c) {
+        return Eigen::MatrixXd(c.weights().topRows(c.layout().n_nodes));
+      }, "Network weights, shape (n_nodes, 2).")
+      .def("set_weights", [](Controller& c, const py::object& w_obj) {
+        Array a = as_array(w_obj, "weights");
+        const int n = c.layout().n_nodes;
+        if (a.ndim() != 2 || a.shape(0) != n || a.shape(1) != 2)
+          throw py::value_error("weights must have shape (" + std::to_string(n) + ", 2)");
+        WeightMat w = WeightMat::Zero();
+        for (int j = 0; j < n; ++j)
+          for (int i = 0; i < 2; ++i) {
+            const double v = a.at(j, i);
+            if (!std::isfinite(v)) throw py::value_error("weights contain NaN or infinite values");
+            w(j, i) = v;
+          }
+        c.set_weights(w);
+      })
+      .def("activations", [](const Controller& c, const py::object& x_obj) {
+        InputVec x;
+        read_vector(x_obj, "x", kInputDim, x.data());
+        NodeVec phi = NodeVec::Zero();
+        rbf_activations(c.layout(), x, phi);
+        return Eigen::VectorXd(phi.head(c.layout().n_nodes));
+      }, "phi_j(x) for a normalised input x (paper Eq. 17).")
+      .def("reset", &Controller::reset, "Zero the integral error and the weights.");
+
+  m.def("kinematic_step",
+        [](const py::object& ref, const py::object& pose, const py::object& nu, double k1,
+           double k2, double k3, double track_m) {
+          double q[7], p[3];
+          read_vector(ref, "ref", 7, q);
+          read_vector(pose, "pose", 3, p);
+          const KinematicOutput k =
+              kinematic_step(Reference{q[0], q[1], q[2], q[3], q[4], q[5], q[6]},
+                             PoseMeasurement{p[0], p[1], p[2]}, vec2(nu, "nu"), k1, k2, k3, track_m);
+          py::dict d;
+          d["pose_error"] = Vec3(k.pose_error);
+          d["v_c"] = k.v_c;
+          d["w_c"] = k.w_c;
+          d["dv_c"] = k.dv_c;
+          d["dw_c"] = k.dw_c;
+          d["nu_c"] = vec_out(k.nu_c);
+          d["dnu_c"] = vec_out(k.dnu_c);
+          return d;
+        },
+        "Outer loop alone (paper Eq. 8-12).");
+  m.def("wrap_angle", &wrap_angle, "Wrap to (-pi, pi] [rad].");
+
+  py::class_<Surface>(m, "Surface", "Burckhardt curve mu(s) = c1 (1 - exp(-c2 s)) - c3 s, odd")
+      .def(py::init([](double c1, double c2, double c3) {
+             if (!(std::isfinite(c1) && std::isfinite(c2) && std::isfinite(c3)) || c1 < 0 ||
+                 c2 <= 0 || c3 < 0)
+               throw py::value_error("Surface needs finite c1 >= 0, c2 > 0, c3 >= 0");
+             return Surface{c1, c2, c3};
+           }),
+           py::arg("c1"), py::arg("c2"), py::arg("c3"))
+      .def_readonly("c1", &Surface::c1)
+      .def_readonly("c2", &Surface::c2)
+      .def_readonly("c3", &Surface::c3)
+      .def("mu", py::vectorize(&Surface::mu))
+      .def_property_readonly("peak_mu", &Surface::peak_mu)
+      .def_property_readonly("peak_slip", &Surface::peak_slip);
+  py::dict surfaces;
+  surfaces["dry"] = kDryAsphalt;
+  surfaces["dry-concrete"] = kDryConcrete;
+  surfaces["wet"] = kWetAsphalt;
+  surfaces["snow"] = kSnow;
+  surfaces["ice"] = kIce;
+  m.attr("SURFACES") = surfaces;
+
+  py::class_<Floor>(m, "Floor", "A base surface with up to MAX_PATCHES rectangular patches")
+      .def(py::init([](const Surface& base) {
+             Floor f;
+             f.base = base;
+             return f;
+           }),
+           py::arg("base"))
+      .def("add_patch",
+           [](Floor& f, double x0, double x1, double y0, double y1, const Surface& s) {
+             if (f.n_patches >= kMaxPatches)
+               throw py::value_error("a floor holds at most " + std::to_string(kMaxPatches) +
+                                     " patches");
+             if (!(x0 <= x1 && y0 <= y1))
+               throw py::value_error("patch needs x0 <= x1 and y0 <= y1 [m]");
+             f.patches[static_cast<std::size_t>(f.n_patches++)] = Patch{x0, x1, y0, y1, s};
+           },
+           py::arg("x0"), py::arg("x1"), py::arg("y0"), py::arg("y1"), py::arg("surface"))
+      .def("at", [](const Floor& f, double x, double y) { return f.at(x, y); })
+      .def_readonly("base", &Floor::base)
+      .def_readonly("n_patches", &Floor::n_patches);
+
+  py::class_<PlantState>(m, "PlantState")
+      .def_readonly("t_s", &PlantState::t_s)
+      .def_readonly("pose", &PlantState::pose)
+      .def_readonly("body", &PlantState::body)
+      .def_readonly("wheel_omega", &PlantState::wheel_omega)
+      .def_readonly("wheel_angle", &PlantState::wheel_angle)
+      .def_readonly("slip", &PlantState::slip)
+      .def_readonly("transient_slip", &PlantState::transient_slip)
+      .def_readonly("contact_force", &PlantState::contact_force)
+      .def_readonly("mu_available", &PlantState::mu_available);
+
+  py::class_<Plant>(m, "Plant")
+      .def("step", [](Plant& p, const py::object& tau, double dt) {
+             const Vec2 t = vec2(tau, "tau");
+             if (!t.allFinite()) throw py::value_error("tau contains NaN or infinite values");
+             if (!(dt > 0 && std::isfinite(dt))) throw py::value_error("dt must be > 0 s");
+             py::gil_scoped_release release;
+             p.step(t, dt);
+           },
+           py::arg("tau"), py::arg("dt"), "Advance dt [s] under wheel torques tau [N m].")
+      .def_property_readonly("state", &Plant::state)
+      .def("reset", [](Plant& p, const py::object& pose, double v) {
+             Vec3 q;
+             read_vector(pose, "pose", 3, q.data());
+             p.reset(q, v);
+           },
+           py::arg("pose"), py::arg("v_mps") = 0.0)
+      .def("required_torque", [](const Plant& p, const py::object& a) {
+        return vec_out(p.required_torque(vec2(a, "rim_accel")));
+      });
+
+  py::class_<PaperPlantParams>(m, "PaperPlantParams")
+      .def(py::init<>())
+      .def_readwrite("robot", &PaperPlantParams::robot)
+      .def_readwrite("slip_amplitude", &PaperPlantParams::slip_amplitude)
+      .def_readwrite("coulomb_n", &PaperPlantParams::coulomb_n)
+      .def_readwrite("disturbance_amplitude", &PaperPlantParams::disturbance_amplitude)
+      .def_readwrite("disturbance_freq_radps", &PaperPlantParams::disturbance_freq_radps)
+      .def_readwrite("substep_s", &PaperPlantParams::substep_s);
+  py::class_<PaperPlant, Plant>(m, "PaperPlant", "Paper Eq. 1-7 with the prescribed slip profile")
+      .def(py::init([](const PaperPlantParams& p) {
+        if (Check c = validate_robot(p.robot); !c.ok) raise_check("robot parameter", c);
+        if (!(p.substep_s > 0)) throw py::value_error("substep_s must be > 0 s");
+        return new PaperPlant(p);
+      }))
+      .def("slip_of", [](const PaperPlant& p, const py::object& nu) {
+        return vec_out(p.slip_of(vec2(nu, "nu")));
+      });
+
+  py::class_<TractionPlantParams>(m, "TractionPlantParams")
+      .def(py::init<>())
+      .def_readwrite("robot", &TractionPlantParams::robot)
+      .def_readwrite("driven_load_share", &TractionPlantParams::driven_load_share)
+      .def_readwrite("gravity_mps2", &TractionPlantParams::gravity_mps2)
+      .def_readwrite("wheel_viscous_nms", &TractionPlantParams::wheel_viscous_nms)
+      .def_readwrite("wheel_coulomb_nm", &TractionPlantParams::wheel_coulomb_nm)
+      .def_readwrite("coulomb_smoothing_radps", &TractionPlantParams::coulomb_smoothing_radps)
+      .def_readwrite("body_drag_ns_per_m", &TractionPlantParams::body_drag_ns_per_m)
+      .def_readwrite("yaw_drag_nms", &TractionPlantParams::yaw_drag_nms)
+      .def_readwrite("disturbance_amplitude_nm", &TractionPlantParams::disturbance_amplitude_nm)
+      .def_readwrite("disturbance_freq_radps", &TractionPlantParams::disturbance_freq_radps)
+      .def_readwrite("slip_speed_floor_mps", &TractionPlantParams::slip_speed_floor_mps)
+      .def_readwrite("relaxation_length_m", &TractionPlantParams::relaxation_length_m)
+      .def_readwrite("substep_s", &TractionPlantParams::substep_s)
+      .def_readwrite("floor", &TractionPlantParams::floor);
+  py::class_<TractionPlant, Plant>(m, "TractionPlant",
+                                   "Wheel inertia + Burckhardt contact + rigid body (BRIEF s.3)")
+      .def(py::init([](const TractionPlantParams& p) {
+        if (Check c = validate_robot(p.robot); !c.ok) raise_check("robot parameter", c);
+        if (!(p.robot.wheel_inertia_kg_m2 > 0))
+          throw py::value_error("traction plant needs robot.wheel_inertia_kg_m2 > 0");
+        if (!(p.substep_s > 0)) throw py::value_error("substep_s must be > 0 s");
+        if (!(p.driven_load_share > 0 && p.driven_load_share <= 1))
+          throw py::value_error("driven_load_share must be in (0, 1]");
+        if (!(p.relaxation_length_m > 0 && std::isfinite(p.relaxation_length_m)))
+          throw py::value_error("relaxation_length_m must be finite and > 0 m");
+        return new TractionPlant(p);
+      }))
+      .def_property_readonly("normal_force_n", &TractionPlant::normal_force_n);
+
+  py::class_<SensorParams>(m, "SensorParams")
+      .def(py::init<>())
+      .def_readwrite("encoder_counts_per_rev", &SensorParams::encoder_counts_per_rev)
+      .def_readwrite("speed_filter_tau_s", &SensorParams::speed_filter_tau_s)
+      .def_readwrite("imu_yaw_noise_rad", &SensorParams::imu_yaw_noise_rad)
+      .def_readwrite("imu_yaw_bias_rad", &SensorParams::imu_yaw_bias_rad)
+      .def_readwrite("imu_rate_noise_radps", &SensorParams::imu_rate_noise_radps)
+      .def_readwrite("imu_rate_bias_radps", &SensorParams::imu_rate_bias_radps)
+      .def_readwrite("position_noise_m", &SensorParams::position_noise_m)
+      .def_readwrite("position_period_steps", &SensorParams::position_period_steps)
+      .def_readwrite("delay_steps", &SensorParams::delay_steps)
+      .def_readwrite("seed", &SensorParams::seed);
+
+  py::class_<Measurement>(m, "Measurement")
+      .def_readonly("wheel_angle_rad", &Measurement::wheel_angle_rad)
+      .def_readonly("wheel_speed_radps", &Measurement::wheel_speed_radps)
+      .def_readonly("yaw_rad", &Measurement::yaw_rad)
+      .def_readonly("yaw_rate_radps", &Measurement::yaw_rate_radps)
+      .def_readonly("position_m", &Measurement::position_m);
+
+  py::class_<SensorModel>(m, "SensorModel", "Seeded encoder / IMU / position sensor models")
+      .def(py::init([](const SensorParams& p) {
+        if (p.delay_steps < 0 || p.delay_steps > kMaxDelaySteps)
+          throw py::value_error("delay_steps must be in [0, " + std::to_string(kMaxDelaySteps) + "]");
+        if (p.position_period_steps < 1) throw py::value_error("position_period_steps must be >= 1");
+        for (double v : {p.encoder_counts_per_rev, p.speed_filter_tau_s, p.imu_yaw_noise_rad,
+                         p.imu_rate_noise_radps, p.position_noise_m})
+          if (!(std::isfinite(v) && v >= 0))
+            throw py::value_error("sensor noise, filter and resolution values must be finite and >= 0");
+        return new SensorModel(p);
+      }))
+      .def("reset", &SensorModel::reset)
+      .def("measure", &SensorModel::measure, py::arg("truth"), py::arg("dt"));
+
+  py::list cols;
+  for (const HistoryColumn& c : kHistoryColumns) cols.append(py::make_tuple(c.name, c.offset, c.width));
+  m.attr("HISTORY_COLUMNS") = cols;
+  m.attr("HISTORY_WIDTH") = kHistoryWidth;
+
+  m.def("simulate",
+        [](Controller& c, Plant& p, SensorModel& s, const std::string& mode, const py::object& ref_obj,
+           double dt) {
+          Array ref = as_array(ref_obj, "ref");
+          ReferenceMode rm;
+          int cols_needed;
+          if (mode == "pose") {
+            rm = ReferenceMode::kPose;
+            cols_needed = 7;
+          } else if (mode == "wheel") {
+            rm = ReferenceMode::kWheel;
+            cols_needed = 4;
+          } else {
+            throw py::value_error("mode must be 'pose' or 'wheel'");
+          }
+          if (ref.ndim() != 2 || ref.shape(1) != cols_needed)
+            throw py::value_error("ref must have shape (N, " + std::to_string(cols_needed) + ")");
+          if (!(dt > 0 && std::isfinite(dt))) throw py::value_error("dt must be > 0 s");
+          const long n = static_cast<long>(ref.shape(0));
+          for (long i = 0; i < n * cols_needed; ++i)
+            if (!std::isfinite(ref.data()[i])) throw py::value_error("ref contains NaN or infinite values");
+          py::array_t<double> hist({static_cast<py::ssize_t>(n), static_cast<py::ssize_t>(kHistoryWidth)});
+          double* out = hist.mutable_data();
+          const double* in = ref.data();
+          {
+            py::gil_scoped_release release;
+            simulate(c, p, s, rm, in, n, dt, out);
+          }
+          return hist;
+        },
+        py::arg("controller"), py::arg("plant"), py::arg("sensors"), py::arg("mode"), py::arg("ref"),
+        py::arg("dt"),
+        "Closed loop for N control steps of dt [s]; returns the (N, HISTORY_WIDTH) history.");
+
+  py::class_<TimerStats>(m, "TimerStats")
+      .def_readonly("cycles", &TimerStats::cycles)
+      .def_readonly("overruns", &TimerStats::overruns)
+      .def_readonly("consecutive_overruns", &TimerStats::consecutive_overruns)
+      .def_readonly("skipped_periods", &TimerStats::skipped_periods)
+      .def_readonly("period_jitter_p50_us", &TimerStats::period_jitter_p50_us)
+      .def_readonly("period_jitter_p99_us", &TimerStats::period_jitter_p99_us)
+      .def_readonly("period_jitter_max_us", &TimerStats::period_jitter_max_us)
+      .def_readonly("latency_p50_us", &TimerStats::latency_p50_us)
+      .def_readonly("latency_p99_us", &TimerStats::latency_p99_us)
+      .def_readonly("latency_max_us", &TimerStats::latency_max_us);
+
+  py::class_<RateTimer>(m, "RateTimer", "Absolute-deadline periodic timer on CLOCK_MONOTONIC")
+      .def(py::init([](double period_s) {
+             if (!(std::isfinite(period_s) && period_s >= 1e-5 && period_s <= 10.0))
+               throw py::value_error("period_s must be in [1e-5, 10] s");
+             return new RateTimer(static_cast<std::int64_t>(period_s * 1e9 + 0.5));
+           }),
+           py::arg("period_s"))
+      .def_property_readonly("period_s", [](const RateTimer& t) { return t.period_ns() * 1e-9; })
+      .def("start", &RateTimer::start)
+      .def("wait", &RateTimer::wait, py::call_guard<py::gil_scoped_release>(),
+           "Sleep to the next deadline with the GIL released; False on an overrun.")
+      .def("stats", &RateTimer::stats)
+      .def("reset_stats", &RateTimer::reset_stats)
+      .def_static("now_ns", &RateTimer::now_ns);
+}
