@@ -414,12 +414,13 @@ class ODriveAxis(WheelDriver):
         errors = int(hb.axis_error) if hb is not None else 0
         if raw.error is not None and raw.age("error") < raw.age("heartbeat"):
             errors = int(raw.error.active_errors)
-        if hb is None:
+        hb_at = raw.received_at["heartbeat"]
+        if arm_at is not None and (hb_at is None or hb_at <= arm_at):
+            status = DriveStatus.ARMING  # no heartbeat since the request yet
+        elif hb is None:
             status = DriveStatus.UNKNOWN
         elif hb.axis_state == AxisState.CLOSED_LOOP_CONTROL:
             status = DriveStatus.ARMED
-        elif arm_at is not None and (raw.received_at["heartbeat"] or 0.0) <= arm_at:
-            status = DriveStatus.ARMING
         elif errors:
             status = DriveStatus.FAULT
         else:

@@ -1,0 +1,90 @@
+"""Fixtures for firmware_io tests: unique python-can virtual channels, rigs."""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections.abc import Callable, Iterator
+
+import can
+import pytest
+
+from firmware_io.odrive.client import ODriveAxis
+from firmware_io.virtual.odrive import VirtualODrive
+
+
+def wait_until(predicate: Callable[[], object], timeout: float = 2.0, period: float = 0.002):
+    """Poll ``predicate`` until truthy; return its value or fail the test."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            pytest.fail(f"condition not met within {timeout} s")
+        time.sleep(period)
+
+
+@pytest.fixture(name="wait_until")
+def wait_until_fixture():
+    return wait_until
+
+
+@pytest.fixture
+def channel() -> str:
+    return f"fwio-{uuid.uuid4().hex}"
+
+
+@pytest.fixture
+def make_bus(channel) -> Iterator[Callable[[], can.BusABC]]:
+    buses: list[can.BusABC] = []
+
+    def make(ch: str | None = None) -> can.BusABC:
+        bus = can.Bus(interface="virtual", channel=ch or channel)
+        buses.append(bus)
+        return bus
+
+    yield make
+    for bus in buses:
+        bus.shutdown()
+
+
+class Rig:
+    def __init__(self, drive: VirtualODrive, axis: ODriveAxis, host_bus: can.BusABC) -> None:
+        self.drive = drive
+        self.axis = axis
+        self.host_bus = host_bus
+
+    def heartbeat_after(self, t: float, timeout: float = 1.0):
+        assert self.axis.wait_for("heartbeat", timeout, newer_than=t)
+        return self.axis.raw_snapshot().heartbeat
+
+    def settle(self):
+        """Return the first heartbeat sent after now (reflects all prior commands)."""
+        return self.heartbeat_after(time.monotonic())
+
+
+@pytest.fixture
+def make_rig(make_bus) -> Iterator[Callable[..., Rig]]:
+    made: list[Rig] = []
+
+    def make(
+        node_id: int = 1,
+        gear_ratio: float = 10.0,
+        wheel_radius_m: float = 0.0625,
+        direction: int = 1,
+        **drive_kwargs,
+    ) -> Rig:
+        drive_kwargs.setdefault("heartbeat_period_s", 0.02)
+        drive_kwargs.setdefault("encoder_period_s", 0.005)
+        drive = VirtualODrive(make_bus(), node_id, **drive_kwargs).start()
+        host_bus = make_bus()
+        axis = ODriveAxis(host_bus, node_id, gear_ratio, wheel_radius_m, direction=direction)
+        rig = Rig(drive, axis, host_bus)
+        made.append(rig)
+        return rig
+
+    yield make
+    for rig in made:
+        rig.axis.close()
+        rig.drive.stop()
