@@ -1,0 +1,289 @@
+"""WIT serial IMU client: pyserial reader thread, snapshot, reconnect loop.
+
+``WitImuClient(port_path, baudrate).open()`` opens the port (a missing port
+raises :class:`ImuOpenError` at once) and starts a daemon reader thread that
+feeds a :class:`~firmware_io.imu.wit.WitParser` and keeps the latest yaw,
+yaw rate, attitude, acceleration and quaternion with ``time.monotonic()``
+receive times.
+
+Disconnects: when a read fails (``SerialException``/``OSError``, including
+the "ready to read but no data" EOF of a hung-up pty or unplugged USB
+adapter), the client closes the port, counts a disconnect, logs a warning
+and calls ``on_disconnect(reason)``; it then retries ``port_path`` every
+``reconnect_interval_s`` and calls ``on_connect(device_path)`` once it is
+back. Open a stable path (``/dev/serial/by-id/...`` or the symlink a
+:class:`~firmware_io.virtual.imu.VirtualWitImu` publishes): it is resolved
+again on every reopen, so a device that comes back under a new ``/dev/tty*``
+or ``/dev/pts/N`` is followed.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import threading
+import time
+from collections.abc import Callable
+from types import MappingProxyType
+
+import serial
+
+from firmware_io.imu.base import IMU_KINDS, Imu, ImuOpenError, ImuState
+from firmware_io.imu.wit import WitAccel, WitAngle, WitGyro, WitParser, WitQuaternion
+
+log = logging.getLogger("firmware_io.imu")
+
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+class WitImuClient(Imu):
+    """WIT standard-protocol IMU on a serial port."""
+
+    def __init__(
+        self,
+        port_path: str,
+        baudrate: int = 9600,
+        *,
+        reconnect: bool = True,
+        reconnect_interval_s: float = 0.25,
+        read_timeout_s: float = 0.02,
+        on_disconnect: Callable[[str], None] | None = None,
+        on_connect: Callable[[str], None] | None = None,
+        exclusive: bool = True,
+    ) -> None:
+        if not isinstance(baudrate, int) or baudrate <= 0:
+            raise ValueError(f"baudrate must be a positive int, got {baudrate!r}")
+        self.port_path = os.fspath(port_path)
+        self.baudrate = baudrate
+        self.reconnect = reconnect
+        self.reconnect_interval_s = float(reconnect_interval_s)
+        self.read_timeout_s = float(read_timeout_s)
+        self.on_disconnect = on_disconnect
+        self.on_connect = on_connect
+        self.exclusive = exclusive
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._serial: serial.Serial | None = None
+        self._parser = WitParser()
+        self._connected = False
+        self._device_path: str | None = None
+        self._disconnects = 0
+        self._reconnects = 0
+        self._last_error = ""
+        self._angle: WitAngle | None = None
+        self._gyro: WitGyro | None = None
+        self._accel: WitAccel | None = None
+        self._quat: WitQuaternion | None = None
+        self._received_at: dict[str, float | None] = {k: None for k in IMU_KINDS}
+
+    # -- open / close ------------------------------------------------------
+    def _open_port(self) -> serial.Serial:
+        path = self.port_path
+        if not os.path.exists(path):  # also catches a dangling by-id symlink
+            raise ImuOpenError(f"IMU serial port {path} does not exist")
+        try:
+            port = serial.Serial(
+                path,
+                self.baudrate,
+                timeout=self.read_timeout_s,
+                exclusive=self.exclusive,
+            )
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise ImuOpenError(
+                f"cannot open IMU serial port {path} at {self.baudrate} baud: {_one_line(exc)}"
+            ) from exc
+        with self._lock:
+            self._device_path = os.path.realpath(path)
+        return port
+
+    def open(self, *, require_present: bool = True) -> WitImuClient:
+        """Open the port and start the reader thread.
+
+        With ``require_present=False`` a missing device is not an error: the
+        reader starts disconnected and connects when the device appears.
+        """
+        if self._thread is not None:
+            return self
+        port: serial.Serial | None
+        try:
+            port = self._open_port()
+        except ImuOpenError as exc:
+            if require_present:
+                raise
+            port = None
+            with self._lock:
+                self._last_error = str(exc)
+        with self._lock:
+            self._serial = port
+            self._connected = port is not None
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="wit-imu-reader", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        with self._lock:
+            port, self._serial = self._serial, None
+            self._connected = False
+        if port is not None:
+            try:
+                port.close()
+            except (serial.SerialException, OSError):
+                pass
+
+    @property
+    def connected(self) -> bool:
+        with self._lock:
+            return self._connected
+
+    # -- reader thread -----------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            with self._lock:
+                port = self._serial
+            if port is None:
+                if not self._try_reconnect():
+                    if not self.reconnect:
+                        return
+                    self._stop.wait(self.reconnect_interval_s)
+                continue
+            try:
+                data = port.read(1)
+                if data:
+                    waiting = port.in_waiting
+                    if waiting:
+                        data += port.read(waiting)
+            except (serial.SerialException, OSError, TypeError, ValueError) as exc:
+                # TypeError/ValueError: pyserial internals after the fd went away.
+                self._disconnected(_one_line(exc))
+                if not self.reconnect:
+                    return
+                continue
+            if data:
+                self._ingest(data, time.monotonic())
+
+    def _ingest(self, data: bytes, now: float) -> None:
+        packets = self._parser.feed(data)
+        if not packets:
+            return
+        with self._cond:
+            for p in packets:
+                if isinstance(p, WitAngle):
+                    self._angle = p
+                    self._received_at["angle"] = now
+                elif isinstance(p, WitGyro):
+                    self._gyro = p
+                    self._received_at["gyro"] = now
+                elif isinstance(p, WitAccel):
+                    self._accel = p
+                    self._received_at["accel"] = now
+                elif isinstance(p, WitQuaternion):
+                    self._quat = p
+                    self._received_at["quaternion"] = now
+            self._cond.notify_all()
+
+    def _disconnected(self, reason: str) -> None:
+        with self._lock:
+            port, self._serial = self._serial, None
+            self._connected = False
+            self._disconnects += 1
+            self._last_error = reason
+        self._parser.reset()
+        if port is not None:
+            try:
+                port.close()
+            except (serial.SerialException, OSError):
+                pass
+        log.warning("IMU %s disconnected: %s", self.port_path, reason)
+        self._callback(self.on_disconnect, reason)
+
+    def _try_reconnect(self) -> bool:
+        try:
+            port = self._open_port()
+        except ImuOpenError as exc:
+            with self._lock:
+                self._last_error = str(exc)
+            return False
+        with self._lock:
+            first = self._disconnects == 0 and self._reconnects == 0 and not self._connected
+            self._serial = port
+            self._connected = True
+            if not first:
+                self._reconnects += 1
+            device = self._device_path or self.port_path
+        log.info("IMU %s connected (%s)", self.port_path, device)
+        self._callback(self.on_connect, device)
+        return True
+
+    def _callback(self, fn: Callable[[str], None] | None, arg: str) -> None:
+        if fn is None:
+            return
+        try:
+            fn(arg)
+        except Exception:
+            log.exception("IMU callback %r failed", fn)
+
+    # -- state -------------------------------------------------------------
+    def wait_for(self, kind: str, timeout_s: float, *, newer_than: float | None = None) -> bool:
+        """Block until a ``kind`` packet newer than ``newer_than`` (start-up/tests)."""
+        if kind not in IMU_KINDS:
+            raise ValueError(f"unknown IMU kind {kind!r}")
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                at = self._received_at[kind]
+                if at is not None and (newer_than is None or at > newer_than):
+                    return True
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._cond.wait(remaining)
+
+    def snapshot(self) -> ImuState:
+        with self._lock:
+            angle, gyro, accel, quat = self._angle, self._gyro, self._accel, self._quat
+            stats = self._parser.stats()
+            temperature = (
+                gyro.temperature_c
+                if gyro is not None
+                else (accel.temperature_c if accel is not None else math.nan)
+            )
+            return ImuState(
+                stamp=time.monotonic(),
+                connected=self._connected,
+                yaw_rad=angle.yaw_rad if angle is not None else math.nan,
+                yaw_rate_rad_s=gyro.rate_rad_s[2] if gyro is not None else math.nan,
+                roll_rad=angle.roll_rad if angle is not None else math.nan,
+                pitch_rad=angle.pitch_rad if angle is not None else math.nan,
+                rate_rad_s=gyro.rate_rad_s if gyro is not None else _NAN3,
+                accel_m_s2=accel.accel_m_s2 if accel is not None else _NAN3,
+                temperature_c=temperature,
+                quaternion=quat.q if quat is not None else None,
+                received_at=MappingProxyType(dict(self._received_at)),
+                port_path=self.port_path,
+                device_path=self._device_path,
+                disconnects=self._disconnects,
+                reconnects=self._reconnects,
+                packets=stats.packets,
+                bad_checksums=stats.bad_checksums,
+                dropped_bytes=stats.dropped_bytes,
+                unknown_types=stats.unknown_types,
+                last_error=self._last_error,
+            )
+
+    def __repr__(self) -> str:
+        return f"WitImuClient({self.port_path!r}, baudrate={self.baudrate})"
+
+
+__all__ = ["WitImuClient"]
