@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import threading
 import weakref
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
-from firmware_io.odrive.codec import RemoteRequest, _Frame
+if TYPE_CHECKING:  # no runtime import: the codec's package imports this module
+    from firmware_io.odrive.codec import RemoteRequest, _Frame
 
 # Interfaces whose bitrate is set outside python-can (ip link / virtual).
 _NO_BITRATE = frozenset({"socketcan", "virtual", "udp_multicast"})
@@ -60,7 +61,7 @@ def open_bus(
 def to_can_message(frame: _Frame | RemoteRequest) -> can.Message:
     """Convert a codec frame to a python-can message (RTR for RemoteRequest)."""
     arb_id, data = frame.encode()
-    if isinstance(frame, RemoteRequest):
+    if frame.IS_REMOTE:
         return can.Message(
             arbitration_id=arb_id,
             is_extended_id=False,

@@ -202,6 +202,7 @@ class _Frame:
     """Common base: node id, validation, encode."""
 
     CMD_ID: ClassVar[int] = -1
+    IS_REMOTE: ClassVar[bool] = False
     NAME: ClassVar[str] = ""
     FROM_DRIVE: ClassVar[bool] = False
     RTR_REQUESTABLE: ClassVar[bool] = False
@@ -484,6 +485,7 @@ del _cls
 class RemoteRequest:
     """An RTR frame asking ``node_id`` for a ``Get_*`` message."""
 
+    IS_REMOTE: ClassVar[bool] = True
     node_id: int
     cmd_id: int
 

@@ -1,0 +1,45 @@
+"""Every firmware_io module imports on its own, and none pulls in slipd."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+MODULES = [
+    "firmware_io",
+    "firmware_io.errors",
+    "firmware_io.bus",
+    "firmware_io.drivers",
+    "firmware_io.odrive",
+    "firmware_io.odrive.codec",
+    "firmware_io.odrive.client",
+    "firmware_io.imu",
+    "firmware_io.imu.base",
+    "firmware_io.imu.wit",
+    "firmware_io.imu.client",
+    "firmware_io.virtual",
+    "firmware_io.virtual.odrive",
+    "firmware_io.virtual.imu",
+    "firmware_io.dbc",
+    "firmware_io.dbc.generate",
+]
+
+
+@pytest.mark.parametrize("module", MODULES)
+def test_module_imports_alone_without_slipd(module):
+    code = (
+        f"import sys, {module}\n"
+        "bad = [m for m in sys.modules if m == 'slipd' or m.startswith('slipd.')]\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
+        check=True,
+        timeout=60,
+    )
