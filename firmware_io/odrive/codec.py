@@ -43,8 +43,9 @@ from __future__ import annotations
 import enum
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from firmware_io.errors import (
     ArbitrationIdError,
@@ -248,13 +249,15 @@ class _Frame:
                 f"{cls.NAME} (cmd 0x{cls.CMD_ID:02X}) from node {node_id} needs "
                 f"{st.size} data bytes, got {len(data)}"
             )
-        raw = st.unpack(data)
-        kwargs = {}
-        for (name, _code, kind), value in zip(cls.LAYOUT, raw, strict=True):
-            if kind == "bool":
-                value = bool(value & 1)
-            kwargs[name] = value
-        return cls(node_id, **kwargs)
+        # Fast path: struct already guarantees the integer ranges and float32
+        # representability, so only finiteness and enum membership are checked
+        # here (same rules and errors as __post_init__, without re-validating).
+        frame = object.__new__(cls)
+        values = frame.__dict__
+        values["node_id"] = node_id
+        for (name, convert), value in zip(_DECODERS[cls], st.unpack(data), strict=True):
+            values[name] = convert(cls, name, value)
+        return frame
 
     @classmethod
     def _decode_alt(cls, node_id: int, data: bytes) -> _Frame:  # pragma: no cover - override
@@ -472,6 +475,59 @@ BY_CMD_ID: dict[int, type[_Frame]] = {cls.CMD_ID: cls for cls in MESSAGE_TYPES}
 _STRUCTS: dict[type, struct.Struct] = {
     cls: struct.Struct("<" + "".join(code for _n, code, _k in cls.LAYOUT) + cls.PAD)
     for cls in MESSAGE_TYPES
+}
+
+_Converter = Callable[[type[_Frame], str, Any], Any]
+
+
+def _dec_f32(cls: type[_Frame], name: str, value: float) -> float:
+    if value - value != 0.0:  # NaN or +-inf
+        raise NonFiniteError(f"{cls.NAME}.{name} is not finite ({value!r})")
+    return value
+
+
+def _dec_int(cls: type[_Frame], name: str, value: int) -> int:
+    return value
+
+
+def _dec_bool(cls: type[_Frame], name: str, value: int) -> bool:
+    return bool(value & 1)
+
+
+def _dec_enum(kind: type[enum.IntEnum]) -> _Converter:
+    members = {m.value: m for m in kind}
+
+    def convert(cls: type[_Frame], name: str, value: int) -> enum.IntEnum:
+        try:
+            return members[value]
+        except KeyError:
+            raise ValueRangeError(
+                f"{cls.NAME}.{name} = {value} is not a known {kind.__name__}"
+            ) from None
+
+    return convert
+
+
+def _dec_flag(kind: type[enum.IntFlag]) -> _Converter:
+    def convert(cls: type[_Frame], name: str, value: int) -> enum.IntFlag:
+        return kind(value)
+
+    return convert
+
+
+def _decoder(kind: object) -> _Converter:
+    if kind == "f32":
+        return _dec_f32
+    if kind == "bool":
+        return _dec_bool
+    if kind in ("u8", "u32"):
+        return _dec_int
+    assert isinstance(kind, type)
+    return _dec_flag(kind) if issubclass(kind, enum.IntFlag) else _dec_enum(kind)
+
+
+_DECODERS: dict[type, tuple[tuple[str, _Converter], ...]] = {
+    cls: tuple((name, _decoder(kind)) for name, _code, kind in cls.LAYOUT) for cls in MESSAGE_TYPES
 }
 REQUESTABLE_CMD_IDS = frozenset(cls.CMD_ID for cls in MESSAGE_TYPES if cls.RTR_REQUESTABLE)
 
