@@ -1,4 +1,13 @@
 cmake_minimum_required(VERSION 3.18)
+# One version source: pyproject.toml. scikit-build-core passes it in; a plain
+# CMake build (the C++ allocation check) reads it from the file.
+if(NOT DEFINED SKBUILD_PROJECT_NAME)
+  set(SKBUILD_PROJECT_NAME slipd)
+  file(STRINGS "${CMAKE_CURRENT_SOURCE_DIR}/pyproject.toml" _slipd_version_line
+       REGEX "^version = \"[0-9.]+\"")
+  string(REGEX REPLACE "^version = \"([0-9.]+)\"" "\\1" SKBUILD_PROJECT_VERSION
+         "${_slipd_version_line}")
+endif()
 project(${SKBUILD_PROJECT_NAME} VERSION ${SKBUILD_PROJECT_VERSION} LANGUAGES CXX)
 
 set(CMAKE_CXX_STANDARD 17)
@@ -39,7 +48,8 @@ add_library(slipd_core STATIC
   csrc/src/timer.cpp)
 target_include_directories(slipd_core PUBLIC csrc/include)
 target_link_libraries(slipd_core PUBLIC Eigen3::Eigen)
-target_compile_options(slipd_core PRIVATE -Wall -Wextra -Wpedantic)
+# -fno-math-errno lets sqrt inline; it changes no result.
+target_compile_options(slipd_core PRIVATE -Wall -Wextra -Wpedantic -fno-math-errno)
 target_compile_definitions(slipd_core PUBLIC EIGEN_MPL2_ONLY)
 
 if(SKBUILD)
@@ -60,4 +70,6 @@ if(SLIPD_BUILD_TESTS)
   target_include_directories(slipd_alloc_check PRIVATE csrc/include)
   target_link_libraries(slipd_alloc_check PRIVATE Eigen3::Eigen)
   target_compile_definitions(slipd_alloc_check PRIVATE EIGEN_RUNTIME_NO_MALLOC)
+  # Keep eigen_assert live in this build so the no-malloc guard can fire.
+  target_compile_options(slipd_alloc_check PRIVATE -UNDEBUG -O2)
 endif()

@@ -3,7 +3,13 @@
 The compiled core (`slipd._core`) is private; use the names re-exported here.
 """
 
-from slipd._core import (
+import os as _os
+
+# The control loop must not share two cores with OpenBLAS worker threads that
+# spin after every NumPy call; a caller may still override this.
+_os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from slipd._core import (  # noqa: E402
     HISTORY_COLUMNS,
     MAX_NODES,
     SURFACES,

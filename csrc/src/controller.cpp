@@ -79,8 +79,55 @@ Check validate_layout(const RbfLayout& layout, ControllerKind kind) {
   return {};
 }
 
+void RbfLayout::prepare() {
+  separable = false;
+  if (n_nodes < 1) return;
+  for (int j = 1; j < n_nodes; ++j)
+    if (widths(j) != widths(0)) return;
+  int total_levels = 0;
+  for (int d = 0; d < kInputDim; ++d) {
+    int count = 0;
+    for (int j = 0; j < n_nodes; ++j) {
+      const double c = centres(j, d);
+      int k = 0;
+      while (k < count && levels[d][k] != c) ++k;
+      if (k == count) levels[d][count++] = c;
+      level_of[d][j] = static_cast<std::uint8_t>(k);
+    }
+    n_levels[d] = count;
+    total_levels += count;
+  }
+  n_active_dims = 0;
+  for (int d = 0; d < kInputDim; ++d)
+    if (n_levels[d] > 1) active_dims[n_active_dims++] = d;
+  // Worth it only when it saves exponentials.
+  separable = total_levels < n_nodes;
+}
+
 void rbf_activations(const RbfLayout& layout, const InputVec& x, NodeVec& phi) {
   const int n = layout.n_nodes;
+  if (layout.separable) {
+    const double inv_b2 = 1.0 / (layout.widths(0) * layout.widths(0));
+    // Single-level dimensions: one shared factor, folded into one exponential.
+    double shared = 0.0;
+    for (int d = 0; d < kInputDim; ++d)
+      if (layout.n_levels[d] == 1) {
+        const double diff = x(d) - layout.levels[d][0];
+        shared += diff * diff;
+      }
+    phi.head(n).setConstant(std::exp(-shared * inv_b2));
+    std::array<double, kMaxNodes> factor;
+    for (int a = 0; a < layout.n_active_dims; ++a) {
+      const int d = layout.active_dims[a];
+      for (int k = 0; k < layout.n_levels[d]; ++k) {
+        const double diff = x(d) - layout.levels[d][k];
+        factor[k] = std::exp(-diff * diff * inv_b2);
+      }
+      const std::uint8_t* idx = layout.level_of[d].data();
+      for (int j = 0; j < n; ++j) phi(j) *= factor[idx[j]];
+    }
+    return;
+  }
   for (int j = 0; j < n; ++j) {
     const double d2 = (layout.centres.row(j).transpose() - x).squaredNorm();
     const double b = layout.widths(j);
@@ -91,6 +138,7 @@ void rbf_activations(const RbfLayout& layout, const InputVec& x, NodeVec& phi) {
 Controller::Controller(ControllerKind kind, const RobotParams& robot, const Gains& gains,
                        const RbfLayout& layout)
     : kind_(kind), robot_(robot), layout_(layout), gains_(gains) {
+  layout_.prepare();
   const double m4 = robot.mass_kg / 4.0;
   const double id2 = robot.yaw_inertia_kg_m2 / (robot.track_m * robot.track_m);
   const double iw = robot.wheel_inertia_kg_m2 / (robot.wheel_radius_m * robot.wheel_radius_m);
@@ -179,11 +227,10 @@ StepStatus Controller::inner_step(const Vec2& nu, const Vec2& nu_c, const Vec2& 
     x << e_, de, nu_c, dnu_c;
     x = x.cwiseQuotient(layout_.input_scale);
     rbf_activations(layout_, x, phi_);
-    // Explicit loops over the active rows: block products of run-time size
-    // could make Eigen allocate a temporary.
-    Vec2 gh = Vec2::Zero();
-    for (int j = 0; j < n; ++j) gh += phi_(j) * w_.row(j).transpose();
-    out.g_hat = gh;
+    // Column-wise dot products over the active rows: coefficient-wise Eigen
+    // expressions on segments never allocate (a block product might).
+    out.g_hat(0) = w_.col(0).head(n).dot(phi_.head(n));
+    out.g_hat(1) = w_.col(1).head(n).dot(phi_.head(n));
     tau += out.g_hat;
   }
   if (kind_ == ControllerKind::kNN) {
@@ -215,22 +262,21 @@ StepStatus Controller::inner_step(const Vec2& nu, const Vec2& nu_c, const Vec2& 
     if (network && rn >= g.r0 && g.adapt_gain > 0.0) {
       // Eq. 20 with e-modification: W += dt F (phi r^T - kappa ||r|| W).
       const double step = dt * g.adapt_gain;
-      const double leak = g.kappa * rn;
-      double wn2 = 0.0;
-      for (int j = 0; j < n; ++j) {
-        for (int i = 0; i < 2; ++i) {
-          w_(j, i) += step * (phi_(j) * r(i) - leak * w_(j, i));
-          wn2 += w_(j, i) * w_(j, i);
-        }
-      }
-      if (g.w_max > 0.0 && wn2 > g.w_max * g.w_max) {
-        w_.topRows(n) *= g.w_max / std::sqrt(wn2);  // Frobenius-norm projection
+      const double keep = 1.0 - step * g.kappa * rn;
+      for (int i = 0; i < 2; ++i)
+        w_.col(i).head(n) = keep * w_.col(i).head(n) + (step * r(i)) * phi_.head(n);
+      const double norm2 = w_.col(0).head(n).squaredNorm() + w_.col(1).head(n).squaredNorm();
+      if (g.w_max > 0.0 && norm2 > g.w_max * g.w_max) {
+        const double shrink = g.w_max / std::sqrt(norm2);  // Frobenius-norm projection
+        w_.col(0).head(n) *= shrink;
+        w_.col(1).head(n) *= shrink;
       }
       out.adapted = true;
     }
   }
   out.e = e_;
-  out.weight_norm = w_.norm();  // rows past n_nodes are kept at zero
+  out.weight_norm =
+      std::sqrt(w_.col(0).head(n).squaredNorm() + w_.col(1).head(n).squaredNorm());
   return out.status = StepStatus::kOk;
 }
 

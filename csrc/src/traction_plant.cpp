@@ -10,8 +10,18 @@ double smooth_sign(double x) { return x / std::sqrt(1.0 + x * x); }
 }  // namespace
 
 TractionPlant::TractionPlant(const TractionPlantParams& p)
-    : p_(p), normal_n_(0.5 * p.driven_load_share * p.robot.mass_kg * p.gravity_mps2) {
+    : p_(p),
+      normal_n_(0.5 * p.driven_load_share * p.robot.mass_kg * p.gravity_mps2),
+      base_peak_(p.floor.base.peak_mu()) {
+  for (int i = 0; i < p.floor.n_patches; ++i)
+    patch_peak_[static_cast<std::size_t>(i)] =
+        p.floor.patches[static_cast<std::size_t>(i)].surface.peak_mu();
   reset(Vec3::Zero(), 0.0);
+}
+
+double TractionPlant::peak_at(double x, double y) const {
+  const int i = p_.floor.index_at(x, y);
+  return i < 0 ? base_peak_ : patch_peak_[static_cast<std::size_t>(i)];
 }
 
 TractionPlant::Contact TractionPlant::contact(const X& x, double c, double s) const {
@@ -35,7 +45,9 @@ TractionPlant::Contact TractionPlant::contact(const X& x, double c, double s) co
 }
 
 Vec2 TractionPlant::wheel_losses(const Vec2& omega, double t) const {
-  const double dist = p_.disturbance_amplitude_nm * std::sin(p_.disturbance_freq_radps * t);
+  const double dist = p_.disturbance_amplitude_nm == 0.0
+                          ? 0.0
+                          : p_.disturbance_amplitude_nm * std::sin(p_.disturbance_freq_radps * t);
   Vec2 loss;
   for (int i = 0; i < 2; ++i)
     loss(i) = p_.wheel_viscous_nms * omega(i) +
@@ -109,8 +121,8 @@ void TractionPlant::publish() {
   state_.transient_slip = x_.kappa;
   state_.contact_force = k.force;
   const double half = 0.5 * p_.robot.track_m;
-  state_.mu_available(0) = p_.floor.at(x_.pose(0) - half * s, x_.pose(1) + half * c).peak_mu();
-  state_.mu_available(1) = p_.floor.at(x_.pose(0) + half * s, x_.pose(1) - half * c).peak_mu();
+  state_.mu_available(0) = peak_at(x_.pose(0) - half * s, x_.pose(1) + half * c);
+  state_.mu_available(1) = peak_at(x_.pose(0) + half * s, x_.pose(1) - half * c);
 }
 
 Vec2 TractionPlant::required_torque(const Vec2& a) const {

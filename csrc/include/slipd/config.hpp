@@ -4,6 +4,7 @@
 #pragma once
 
 #include <Eigen/Dense>
+#include <array>
 #include <cstdint>
 
 namespace slipd {
@@ -19,7 +20,8 @@ using Vec2 = Eigen::Vector2d;
 using Vec3 = Eigen::Vector3d;
 using Mat2 = Eigen::Matrix2d;
 using InputVec = Eigen::Matrix<double, kInputDim, 1>;
-using CentreMat = Eigen::Matrix<double, kMaxNodes, kInputDim>;
+// Row-major: each centre is contiguous, so the distance loop vectorises.
+using CentreMat = Eigen::Matrix<double, kMaxNodes, kInputDim, Eigen::RowMajor>;
 using NodeVec = Eigen::Matrix<double, kMaxNodes, 1>;
 using WeightMat = Eigen::Matrix<double, kMaxNodes, 2>;
 
@@ -68,6 +70,21 @@ struct RbfLayout {
   CentreMat centres = CentreMat::Zero();
   NodeVec widths = NodeVec::Ones();
   InputVec input_scale = InputVec::Ones();
+
+  // Filled by prepare(): when every node has the same width and the centres
+  // take few distinct values per dimension (a grid), a Gaussian factorises,
+  // exp(-sum_d (x_d - c_d)^2 / b^2) = prod_d exp(-(x_d - c_d)^2 / b^2), so a
+  // 3^4 grid needs 16 exponentials per step instead of 81.
+  // Dimensions whose centres all share one value scale every node by the
+  // same factor, so only the others (active_dims) are visited per node.
+  bool separable = false;
+  std::array<int, kInputDim> n_levels{};
+  std::array<std::array<double, kMaxNodes>, kInputDim> levels{};
+  std::array<std::array<std::uint8_t, kMaxNodes>, kInputDim> level_of{};  // [dim][node]
+  int n_active_dims = 0;
+  std::array<int, kInputDim> active_dims{};
+
+  void prepare();
 };
 
 // Error codes of the real-time path. The Python edge turns them into

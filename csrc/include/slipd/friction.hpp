@@ -44,13 +44,18 @@ struct Floor {
   int n_patches = 0;
   std::array<Patch, kMaxPatches> patches{};
 
-  const Surface& at(double x, double y) const {
-    const Surface* s = &base;
+  // -1 for the base surface, else the index of the patch under (x, y).
+  int index_at(double x, double y) const {
+    int idx = -1;
     for (int i = 0; i < n_patches; ++i) {
-      const Patch& p = patches[i];
-      if (x >= p.x0 && x <= p.x1 && y >= p.y0 && y <= p.y1) s = &p.surface;
+      const Patch& p = patches[static_cast<std::size_t>(i)];
+      if (x >= p.x0 && x <= p.x1 && y >= p.y0 && y <= p.y1) idx = i;
     }
-    return *s;
+    return idx;
+  }
+  const Surface& at(double x, double y) const {
+    const int i = index_at(x, y);
+    return i < 0 ? base : patches[static_cast<std::size_t>(i)].surface;
   }
 };
 

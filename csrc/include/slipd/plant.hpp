@@ -6,6 +6,8 @@
 #include "slipd/config.hpp"
 #include "slipd/friction.hpp"
 
+#include <array>
+
 namespace slipd {
 
 struct PlantState {
@@ -39,7 +41,7 @@ struct PaperPlantParams {
   double coulomb_n = 0.02;            // F(nu) = F_c sgn(nu)
   double disturbance_amplitude = 0.2; // tau_d = A sin(omega t)
   double disturbance_freq_radps = 1.0;
-  double substep_s = 1e-4;
+  double substep_s = 5e-4;
 };
 
 // Paper Eq. 1-7 in wheel space: M_bar dnu + F(nu) + tau_d = B_bar tau with
@@ -86,10 +88,10 @@ struct TractionPlantParams {
   // First-order tyre relaxation: the contact force follows a transient slip
   // kappa with d kappa/dt = (r Omega - u - D kappa) / sigma, D = max(|r Omega|,
   // |u|, eps), whose steady state is the slip s. It removes the stiffness of
-  // the instantaneous slip law near zero speed, so sub-steps of 0.5 ms are
-  // accurate (tyre mode near 30 Hz on dry floors).
+  // the instantaneous slip law near zero speed: the tyre mode sits near 30 Hz
+  // on dry floors, so RK4 at 1 ms is accurate (tests compare against 0.1 ms).
   double relaxation_length_m = 0.02;
-  double substep_s = 5e-4;
+  double substep_s = 1e-3;
   Floor floor{};
 };
 
@@ -121,8 +123,13 @@ class TractionPlant final : public Plant {
   Vec2 wheel_losses(const Vec2& omega, double t) const;
   void publish();
 
+  double peak_at(double x, double y) const;
+
   TractionPlantParams p_;
   double normal_n_;  // normal load per driven wheel [N]
+  // Peak mu of the base surface and of each patch, computed once (it takes a log).
+  double base_peak_;
+  std::array<double, kMaxPatches> patch_peak_{};
   X x_{};
   PlantState state_{};
 };

@@ -1,0 +1,191 @@
+// Proves the real-time paths never touch the heap. Two independent guards:
+//  1. Eigen's EIGEN_RUNTIME_NO_MALLOC: with set_is_malloc_allowed(false) any
+//     Eigen allocation fails an eigen_assert (assertions are on in this build).
+//  2. malloc itself is interposed and counted, which also catches operator new,
+//     std containers and anything else in libstdc++.
+// Exit status 0 and "allocations in hot paths: 0" means clean.
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+
+extern "C" {
+void* __libc_malloc(std::size_t);
+void* __libc_calloc(std::size_t, std::size_t);
+void* __libc_realloc(void*, std::size_t);
+void* __libc_memalign(std::size_t, std::size_t);
+}
+
+static bool g_counting = false;
+static long g_allocations = 0;
+
+extern "C" void* malloc(std::size_t n) noexcept {
+  if (g_counting) ++g_allocations;
+  return __libc_malloc(n);
+}
+extern "C" void* calloc(std::size_t a, std::size_t b) noexcept {
+  if (g_counting) ++g_allocations;
+  return __libc_calloc(a, b);
+}
+extern "C" void* realloc(void* p, std::size_t n) noexcept {
+  if (g_counting) ++g_allocations;
+  return __libc_realloc(p, n);
+}
+extern "C" int posix_memalign(void** out, std::size_t align, std::size_t n) noexcept {
+  if (g_counting) ++g_allocations;
+  *out = __libc_memalign(align, n);
+  return *out ? 0 : 12;
+}
+extern "C" void* aligned_alloc(std::size_t align, std::size_t n) noexcept {
+  if (g_counting) ++g_allocations;
+  return __libc_memalign(align, n);
+}
+
+#include <Eigen/Core>
+
+#include "slipd/controller.hpp"
+#include "slipd/plant.hpp"
+#include "slipd/sensors.hpp"
+#include "slipd/sim.hpp"
+#include "slipd/timer.hpp"
+
+using namespace slipd;
+
+namespace {
+
+struct Guard {
+  const char* what;
+  long before;
+  explicit Guard(const char* w) : what(w), before(g_allocations) {
+    Eigen::internal::set_is_malloc_allowed(false);
+    g_counting = true;
+  }
+  ~Guard() {
+    g_counting = false;
+    Eigen::internal::set_is_malloc_allowed(true);
+    std::printf("%-44s allocations: %ld\n", what, g_allocations - before);
+  }
+};
+
+RbfLayout grid_layout(int levels) {
+  RbfLayout l;
+  int n = 0;
+  for (int a = 0; a < levels; ++a)
+    for (int b = 0; b < levels; ++b)
+      for (int c = 0; c < levels; ++c)
+        for (int d = 0; d < levels; ++d) {
+          const double s = 2.0 / (levels - 1);
+          l.centres.row(n) << 0, 0, 0, 0, -1 + a * s, -1 + b * s, -1 + c * s, -1 + d * s;
+          l.widths(n) = s;
+          ++n;
+        }
+  l.n_nodes = n;
+  return l;
+}
+
+RbfLayout scattered_layout(int n) {
+  RbfLayout l;
+  l.n_nodes = n;
+  for (int j = 0; j < n; ++j) {
+    for (int i = 0; i < kInputDim; ++i) l.centres(j, i) = std::sin(1.3 * j + 0.7 * i);
+    l.widths(j) = 0.8 + 0.01 * j;
+  }
+  return l;
+}
+
+}  // namespace
+
+int main() {
+  // Calibrate: the counter must see an allocation made through operator new.
+  {
+    g_counting = true;
+    int* probe = new int(7);
+    g_counting = false;
+    const bool seen = g_allocations == 1;
+    delete probe;
+    g_allocations = 0;
+    if (!seen) {
+      std::printf("allocation counter is not interposed; check is void\n");
+      return 2;
+    }
+  }
+  RobotParams robot;
+  robot.wheel_inertia_kg_m2 = 0.05;
+  Gains gains;
+  gains.w_max = 0.5;  // small, so the projection branch runs too
+  const Reference ref{0.5, 0.1, 0.05, 1.0, 0.2, 0.5, 0.1};
+  const PoseMeasurement pose{0.45, 0.12, 0.0};
+  const Vec2 nu(0.9, 1.0);
+
+  const ControllerKind kinds[] = {ControllerKind::kNN, ControllerKind::kPD,
+                                  ControllerKind::kNNNoRobust, ControllerKind::kCT};
+  const char* names[] = {"nn", "pd", "nn-norobust", "ct"};
+  for (int k = 0; k < 4; ++k) {
+    for (int variant = 0; variant < 2; ++variant) {
+      const RbfLayout layout = variant == 0 ? grid_layout(3) : scattered_layout(40);
+      Controller c(kinds[k], robot, gains, layout);
+      StepDiagnostics d;
+      char label[64];
+      std::snprintf(label, sizeof label, "Controller::step %s (%s)", names[k],
+                    variant == 0 ? "grid" : "scattered");
+      {
+        Guard g(label);
+        for (int i = 0; i < 2000; ++i) {
+          c.step(ref, pose, nu, 1e-3, d);
+          c.step_wheel(nu, Vec2(1.0, 1.1), Vec2(0.2, 0.3), 1e-3, d);
+        }
+        Gains g2 = gains;
+        g2.kv = Vec2(60.0, 60.0);
+        c.set_gains(g2);
+      }
+    }
+  }
+
+  TractionPlantParams tp;
+  tp.floor.n_patches = 1;
+  tp.floor.patches[0] = Patch{2.0, 3.0, -10.0, 10.0, kIce};
+  tp.disturbance_amplitude_nm = 0.2;
+  TractionPlant traction(tp);
+  {
+    Guard g("TractionPlant::step");
+    for (int i = 0; i < 2000; ++i) traction.step(Vec2(2.0, 2.1), 1e-3);
+  }
+  PaperPlant paper(PaperPlantParams{});
+  {
+    Guard g("PaperPlant::step");
+    for (int i = 0; i < 2000; ++i) paper.step(Vec2(0.1, 0.1), 1e-3);
+  }
+  SensorParams sp;
+  sp.imu_yaw_noise_rad = 0.001;
+  sp.position_noise_m = 0.001;
+  sp.delay_steps = 5;
+  SensorModel sensors(sp);
+  {
+    Guard g("SensorModel::measure");
+    for (int i = 0; i < 2000; ++i) sensors.measure(traction.state(), 1e-3);
+  }
+
+  const long n = 3000;
+  double* refs = static_cast<double*>(std::calloc(7 * n, sizeof(double)));
+  double* hist = static_cast<double*>(std::calloc(kHistoryWidth * n, sizeof(double)));
+  for (long i = 0; i < n; ++i) {
+    refs[7 * i + 0] = 1e-3 * i;
+    refs[7 * i + 3] = 1.0;
+  }
+  Controller sim_ctrl(ControllerKind::kNN, robot, gains, grid_layout(2));
+  TractionPlant sim_plant(tp);
+  {
+    Guard g("simulate (3000 steps, traction)");
+    simulate(sim_ctrl, sim_plant, sensors, ReferenceMode::kPose, refs, n, 1e-3, hist);
+  }
+
+  RateTimer timer(200000);  // 200 us
+  {
+    Guard g("RateTimer::wait + stats");
+    for (int i = 0; i < 200; ++i) timer.wait();
+    timer.stats();
+  }
+  std::free(refs);
+  std::free(hist);
+  std::printf("allocations in hot paths: %ld\n", g_allocations);
+  return g_allocations == 0 ? 0 : 1;
+}

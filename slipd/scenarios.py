@@ -1,0 +1,185 @@
+"""Named simulation scenarios: plant, floor, sensors, reference and the
+controller set-up each one runs with.
+
+`paper` reproduces section 4 of Wang et al. (2019); `floor-a/b/c` are the
+paper's experiment groups A (normal), B (damp) and C (icy) on the traction
+plant, a 1 m/s straight line with acceleration limits the floor can deliver;
+`ice-patch` crosses an icy strip at x in [2, 3] m on an otherwise dry floor.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slipd import trajectory
+from slipd._core import (
+    SURFACES,
+    Floor,
+    Gains,
+    PaperPlant,
+    PaperPlantParams,
+    Plant,
+    RobotParams,
+    SensorParams,
+    TractionPlant,
+    TractionPlantParams,
+)
+from slipd.gains import gains_from_dict
+from slipd.rbf import InputScale, RbfLayout, grid_layout
+
+CONTROL_DT_S = 1e-3
+# 2 levels over (nu_c, dnu_c) = 16 nodes: within 12 % of the 3-level (81-node)
+# grid's RMS position error on every floor at a fifth of the cost.
+DEFAULT_RBF_LEVELS = 2
+CONTROLLERS = ("nn", "pd", "nn-norobust", "ct")
+
+# Reflected rotor + gear + wheel inertia of the traction plant (not in the
+# paper): 1e-4 kg m^2 rotor behind 20:1 is 0.04, plus 0.01 for the wheel.
+WHEEL_INERTIA_KG_M2 = 0.05
+
+
+@dataclass
+class Scenario:
+    name: str
+    description: str
+    make_plant: Callable[[], Plant]
+    mode: str                      # "pose" (N, 7) or "wheel" (N, 4) reference
+    reference: np.ndarray
+    robot: RobotParams             # what the controller is told about the robot
+    gains: Gains
+    layout: RbfLayout
+    sensors: SensorParams
+    dt_s: float = CONTROL_DT_S
+    goal_xy_m: tuple[float, float] | None = None
+    path_heading_rad: float = 0.0
+    extra: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def duration_s(self) -> float:
+        return self.reference.shape[0] * self.dt_s
+
+
+def paper_robot(wheel_inertia_kg_m2: float = 0.0) -> RobotParams:
+    r = RobotParams()  # paper Table 1
+    r.wheel_inertia_kg_m2 = wheel_inertia_kg_m2
+    return r
+
+
+def _paper() -> Scenario:
+    t = np.arange(int(round(50.0 / CONTROL_DT_S))) * CONTROL_DT_S
+    nu_c, dnu_c = trajectory.paper_wheel_reference(t)
+    ref = np.hstack([nu_c, dnu_c])
+
+    def make_plant() -> Plant:
+        p = PaperPlantParams()
+        p.robot = paper_robot()
+        return PaperPlant(p)
+
+    # Kv = diag(50, 50) is the paper's; it gives no other gains. Torques here
+    # are tenths of N m, so the robust gain is sized to the 0.014 N m bound on
+    # friction + disturbance (r * (0.02 + 0.2) / (1 - s)).
+    gains = gains_from_dict(
+        {"kv": 50, "lambda": 5, "ks": 0.02, "phi": 0.002, "adapt_gain": 400,
+         "kappa": 0.001, "w_max": 50, "tau_max": 20}
+    )
+    scale = InputScale(path_error_m=0.01, speed_error_mps=0.01, speed_mps=0.1, accel_mps2=0.1)
+    sensors = SensorParams()
+    sensors.encoder_counts_per_rev = 0.0  # the paper simulates ideal measurements
+    return Scenario(
+        name="paper",
+        description="paper section 4: nu_c = (0.1 sin t, 0.1 sin t), slip 0.2 sin(v), 50 s",
+        make_plant=make_plant,
+        mode="wheel",
+        reference=ref,
+        robot=paper_robot(),
+        gains=gains,
+        layout=grid_layout(scale, levels=DEFAULT_RBF_LEVELS),
+        sensors=sensors,
+    )
+
+
+def _traction_sensors(seed: int) -> SensorParams:
+    s = SensorParams()
+    s.encoder_counts_per_rev = 8192 * 20  # 8192 CPR encoder behind a 20:1 gear
+    s.speed_filter_tau_s = 0.002
+    s.imu_yaw_noise_rad = 0.001
+    s.imu_rate_noise_radps = 0.005
+    s.position_noise_m = 0.001
+    s.seed = seed
+    return s
+
+
+def _traction(
+    name: str,
+    description: str,
+    floor: Floor,
+    length_m: float,
+    limits: trajectory.MotionLimits,
+    seed: int,
+) -> Scenario:
+    traj = trajectory.line(length_m, limits)
+    ref = traj.sample_grid(CONTROL_DT_S, traj.duration_s + 2.0)
+
+    def make_plant() -> Plant:
+        p = TractionPlantParams()
+        p.robot = paper_robot(WHEEL_INERTIA_KG_M2)
+        p.floor = floor
+        p.disturbance_amplitude_nm = 0.2
+        p.disturbance_freq_radps = 2.0
+        return TractionPlant(p)
+
+    gains = gains_from_dict(
+        {"kv": 50, "lambda": 5, "ks": 0.3, "phi": 0.02, "adapt_gain": 200,
+         "kappa": 0.01, "w_max": 100, "tau_max": 20}
+    )
+    scale = InputScale(path_error_m=0.02, speed_error_mps=0.1, speed_mps=limits.v_max,
+                       accel_mps2=max(limits.a_max, limits.d_max))
+    return Scenario(
+        name=name,
+        description=description,
+        make_plant=make_plant,
+        mode="pose",
+        reference=ref,
+        robot=paper_robot(WHEEL_INERTIA_KG_M2),
+        gains=gains,
+        layout=grid_layout(scale, levels=DEFAULT_RBF_LEVELS),
+        sensors=_traction_sensors(seed),
+        goal_xy_m=(length_m, 0.0),
+    )
+
+
+def _floor(surface: str) -> Floor:
+    return Floor(SURFACES[surface])
+
+
+def ice_patch_floor() -> Floor:
+    f = Floor(SURFACES["dry"])
+    f.add_patch(2.0, 3.0, -1e3, 1e3, SURFACES["ice"])
+    return f
+
+
+def build(name: str) -> Scenario:
+    """A fresh Scenario by name (see SCENARIOS)."""
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
+    return SCENARIOS[name]()
+
+
+SCENARIOS: dict[str, Callable[[], Scenario]] = {
+    "paper": _paper,
+    "floor-a": lambda: _traction(
+        "floor-a", "dry floor (group A), 6 m line at 1 m/s, 1 m/s^2",
+        _floor("dry"), 6.0, trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0), seed=1),
+    "floor-b": lambda: _traction(
+        "floor-b", "wet floor (group B), 6 m line at 1 m/s, 1 m/s^2",
+        _floor("wet"), 6.0, trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0), seed=2),
+    "floor-c": lambda: _traction(
+        "floor-c", "icy floor (group C), 6 m line at 1 m/s, 0.3 m/s^2 (ice allows ~0.39)",
+        _floor("ice"), 6.0, trajectory.MotionLimits(1.0, 0.3, 0.3, 1.0), seed=3),
+    "ice-patch": lambda: _traction(
+        "ice-patch", "dry floor with an icy strip at x in [2, 3] m, 5 m line at 1 m/s",
+        ice_patch_floor(), 5.0, trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0), seed=4),
+}
