@@ -124,12 +124,7 @@ def _traction(
     ref = traj.sample_grid(CONTROL_DT_S, traj.duration_s + 2.0)
 
     def make_plant() -> Plant:
-        p = TractionPlantParams()
-        p.robot = paper_robot(WHEEL_INERTIA_KG_M2)
-        p.floor = floor
-        p.disturbance_amplitude_nm = 0.2
-        p.disturbance_freq_radps = 2.0
-        return TractionPlant(p)
+        return TractionPlant(traction_plant_params(floor))
 
     gains = gains_from_dict(
         {"kv": 50, "lambda": 5, "ks": 0.3, "phi": 0.02, "adapt_gain": 200,
@@ -159,6 +154,33 @@ def ice_patch_floor() -> Floor:
     f = Floor(SURFACES["dry"])
     f.add_patch(2.0, 3.0, -1e3, 1e3, SURFACES["ice"])
     return f
+
+
+FLOORS = ("floor-a", "floor-b", "floor-c", "ice-patch")
+
+
+def floor_by_name(name: str) -> Floor:
+    """The floor of a named scenario: floor-a dry, floor-b wet, floor-c ice,
+    ice-patch dry with an icy strip at x in [2, 3] m."""
+    makers = {
+        "floor-a": lambda: _floor("dry"),
+        "floor-b": lambda: _floor("wet"),
+        "floor-c": lambda: _floor("ice"),
+        "ice-patch": ice_patch_floor,
+    }
+    if name not in makers:
+        raise ValueError(f"unknown floor {name!r}; choose one of {', '.join(makers)}")
+    return makers[name]()
+
+
+def traction_plant_params(floor: Floor) -> TractionPlantParams:
+    """The traction plant every traction scenario and the virtual robot run."""
+    p = TractionPlantParams()
+    p.robot = paper_robot(WHEEL_INERTIA_KG_M2)
+    p.floor = floor
+    p.disturbance_amplitude_nm = 0.2
+    p.disturbance_freq_radps = 2.0
+    return p
 
 
 def build(name: str) -> Scenario:

@@ -97,7 +97,8 @@ def load_weights(path: str | os.PathLike[str], controller: Controller) -> None:
     shape = doc.get("shape")
     w = np.asarray(doc.get("weights"), float)
     if shape != [sig["n_nodes"], 2] or w.size != 2 * int(sig["n_nodes"]):
-        raise WeightsFileError(f"{path} has weights of shape {shape}, expected [{sig['n_nodes']}, 2]")
+        raise WeightsFileError(
+            f"{path} has weights of shape {shape}, expected [{sig['n_nodes']}, 2]")
     try:
         controller.set_weights(w.reshape(shape))
     except ValueError as exc:

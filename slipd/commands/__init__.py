@@ -1,0 +1,1 @@
+"""One module per `slipd` subcommand; each exposes register(subparsers)."""
