@@ -12,6 +12,7 @@ _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from slipd._core import (  # noqa: E402
     HISTORY_COLUMNS,
     MAX_NODES,
+    MAX_PATCHES,
     SURFACES,
     Controller,
     Floor,
@@ -37,6 +38,7 @@ from slipd._core import (  # noqa: E402
 __all__ = [
     "HISTORY_COLUMNS",
     "MAX_NODES",
+    "MAX_PATCHES",
     "SURFACES",
     "Controller",
     "Floor",

@@ -1,0 +1,67 @@
+"""The absolute-deadline timer: no drift, overrun counting, statistics, and
+the GIL released while it sleeps. Bounds are loose: this is behaviour, not a
+benchmark (bench/ measures jitter)."""
+
+import threading
+import time
+
+import pytest
+
+import slipd
+
+
+def test_period_holds_without_drift():
+    t = slipd.RateTimer(2e-3)
+    t.start()
+    t0 = time.monotonic()
+    n = 150
+    for _ in range(n):
+        t.wait()
+    elapsed = time.monotonic() - t0
+    # Absolute deadlines: total time is n periods, whatever each sleep's error.
+    assert elapsed == pytest.approx(n * 2e-3, rel=0.25)
+    s = t.stats()
+    assert s.cycles == n
+    assert s.period_jitter_p50_us <= s.period_jitter_p99_us <= s.period_jitter_max_us + 1
+    assert s.latency_max_us >= 0
+
+
+def test_overruns_are_counted_and_missed_periods_skipped():
+    t = slipd.RateTimer(1e-3)
+    t.start()
+    t.wait()
+    time.sleep(0.0105)        # the work took ten periods
+    assert t.wait() is False  # deadline already past
+    s = t.stats()
+    assert s.overruns == 1 and s.consecutive_overruns == 1
+    assert s.skipped_periods >= 9
+    assert t.wait() is True   # re-anchored: the next deadline is in the future
+    assert t.stats().consecutive_overruns == 0
+    t.reset_stats()
+    assert t.stats().cycles == 0 and t.stats().overruns == 0
+
+
+def test_wait_releases_the_gil():
+    counter = [0]
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            counter[0] += 1
+
+    th = threading.Thread(target=spin)
+    th.start()
+    t = slipd.RateTimer(5e-3)
+    t.start()
+    before = counter[0]
+    for _ in range(20):
+        t.wait()
+    stop.set()
+    th.join()
+    assert counter[0] - before > 1000
+
+
+@pytest.mark.parametrize("period", [0.0, -1.0, float("nan"), 100.0])
+def test_bad_period_is_refused(period):
+    with pytest.raises(ValueError, match="period_s"):
+        slipd.RateTimer(period)
