@@ -4,6 +4,62 @@
 
 namespace slipd {
 
+namespace {
+constexpr double kZigR = 3.442619855899;  // start of the tail
+constexpr double kZigM1 = 2147483648.0;   // 2^31
+
+double uniform01(std::mt19937_64& rng) {
+  return static_cast<double>((rng() >> 11) + 1) * (1.0 / 9007199254740993.0);  // (0, 1]
+}
+}  // namespace
+
+ZigguratNormal::ZigguratNormal() {
+  const double vn = 9.91256303526217e-3;
+  double dn = kZigR, tn = dn;
+  const double q = vn / std::exp(-0.5 * dn * dn);
+  kn_[0] = static_cast<std::uint32_t>((dn / q) * kZigM1);
+  kn_[1] = 0;
+  wn_[0] = q / kZigM1;
+  wn_[127] = dn / kZigM1;
+  fn_[0] = 1.0;
+  fn_[127] = std::exp(-0.5 * dn * dn);
+  for (int i = 126; i >= 1; --i) {
+    dn = std::sqrt(-2.0 * std::log(vn / dn + std::exp(-0.5 * dn * dn)));
+    kn_[static_cast<std::size_t>(i + 1)] = static_cast<std::uint32_t>((dn / tn) * kZigM1);
+    tn = dn;
+    fn_[static_cast<std::size_t>(i)] = std::exp(-0.5 * dn * dn);
+    wn_[static_cast<std::size_t>(i)] = dn / kZigM1;
+  }
+}
+
+double ZigguratNormal::operator()(std::mt19937_64& rng) const {
+  const std::int64_t hz = static_cast<std::int32_t>(static_cast<std::uint32_t>(rng()));
+  const int iz = static_cast<int>(hz & 127);
+  const std::uint64_t mag = static_cast<std::uint64_t>(hz < 0 ? -hz : hz);
+  if (mag < kn_[static_cast<std::size_t>(iz)]) return static_cast<double>(hz) * wn_[iz];
+  return tail(rng, hz, iz);
+}
+
+double ZigguratNormal::tail(std::mt19937_64& rng, std::int64_t hz, int iz) const {
+  for (;;) {
+    const double x = static_cast<double>(hz) * wn_[static_cast<std::size_t>(iz)];
+    if (iz == 0) {  // the base strip: sample the tail beyond kZigR
+      double xt, y;
+      do {
+        xt = -std::log(uniform01(rng)) / kZigR;
+        y = -std::log(uniform01(rng));
+      } while (y + y < xt * xt);
+      return hz > 0 ? kZigR + xt : -kZigR - xt;
+    }
+    const std::size_t i = static_cast<std::size_t>(iz);
+    if (fn_[i] + uniform01(rng) * (fn_[i - 1] - fn_[i]) < std::exp(-0.5 * x * x)) return x;
+    hz = static_cast<std::int32_t>(static_cast<std::uint32_t>(rng()));
+    iz = static_cast<int>(hz & 127);
+    const std::uint64_t mag = static_cast<std::uint64_t>(hz < 0 ? -hz : hz);
+    if (mag < kn_[static_cast<std::size_t>(iz)]) return static_cast<double>(hz) * wn_[iz];
+  }
+}
+
 SensorModel::SensorModel(const SensorParams& p) : p_(p), rng_(p.seed) {}
 
 double SensorModel::quantise(double angle) const {
@@ -16,7 +72,6 @@ double SensorModel::gauss(double sigma) { return sigma > 0.0 ? sigma * normal_(r
 
 void SensorModel::reset(const PlantState& truth) {
   rng_.seed(p_.seed);
-  normal_.reset();
   const Sample s{truth.wheel_angle, truth.wheel_omega, truth.pose, truth.body(1)};
   ring_.fill(s);
   head_ = 0;

@@ -36,7 +36,7 @@ TractionPlant::Contact TractionPlant::contact(const X& x, double c, double s) co
     const double rim = r * x.omega(i);
     out.rim(i) = rim;
     out.contact_speed(i) = u[i];
-    out.denom(i) = std::max({std::abs(rim), std::abs(u[i]), p_.slip_speed_floor_mps});
+    out.denom(i) = std::max(std::max(std::abs(rim), std::abs(u[i])), p_.slip_speed_floor_mps);
     // Past |kappa| = 1 the tread slides: the curve is not extrapolated.
     const double kappa = std::clamp(x.kappa(i), -1.0, 1.0);
     out.force(i) = p_.floor.at(px[i], py[i]).mu(kappa) * normal_n_;
@@ -44,10 +44,13 @@ TractionPlant::Contact TractionPlant::contact(const X& x, double c, double s) co
   return out;
 }
 
-Vec2 TractionPlant::wheel_losses(const Vec2& omega, double t) const {
-  const double dist = p_.disturbance_amplitude_nm == 0.0
-                          ? 0.0
-                          : p_.disturbance_amplitude_nm * std::sin(p_.disturbance_freq_radps * t);
+double TractionPlant::disturbance(double t) const {
+  return p_.disturbance_amplitude_nm == 0.0
+             ? 0.0
+             : p_.disturbance_amplitude_nm * std::sin(p_.disturbance_freq_radps * t);
+}
+
+Vec2 TractionPlant::wheel_losses(const Vec2& omega, double dist) const {
   Vec2 loss;
   for (int i = 0; i < 2; ++i)
     loss(i) = p_.wheel_viscous_nms * omega(i) +
@@ -55,11 +58,12 @@ Vec2 TractionPlant::wheel_losses(const Vec2& omega, double t) const {
   return loss;
 }
 
-TractionPlant::X TractionPlant::deriv(const X& x, const Vec2& tau, double t) const {
+TractionPlant::X TractionPlant::deriv(const X& x, const Vec2& tau, double dist,
+                                      const Heading& h) const {
   const RobotParams& rp = p_.robot;
-  const double c = std::cos(x.pose(2)), s = std::sin(x.pose(2));
+  const double c = h.c, s = h.s;
   const Contact k = contact(x, c, s);
-  const Vec2 loss = wheel_losses(x.omega, t);
+  const Vec2 loss = wheel_losses(x.omega, dist);
   X dx;
   // Wheel: I_w dOmega = tau - r F - losses.
   dx.omega = (tau - rp.wheel_radius_m * k.force - loss) / rp.wheel_inertia_kg_m2;
@@ -82,10 +86,12 @@ void TractionPlant::step(const Vec2& tau, double dt) {
              a.angle + s * d.angle, a.kappa + s * d.kappa};
   };
   for (int i = 0; i < n; ++i) {
-    const X k1 = deriv(x_, tau, t);
-    const X k2 = deriv(axpy(x_, 0.5 * h, k1), tau, t + 0.5 * h);
-    const X k3 = deriv(axpy(x_, 0.5 * h, k2), tau, t + 0.5 * h);
-    const X k4 = deriv(axpy(x_, h, k3), tau, t + h);
+    const double d_mid = disturbance(t + 0.5 * h), d_end = disturbance(t + h);
+    const X k1 = deriv(x_, tau, dist_now_, heading_);
+    const X k2 = deriv(axpy(x_, 0.5 * h, k1), tau, d_mid, heading_.rotated(0.5 * h * k1.pose(2)));
+    const X k3 = deriv(axpy(x_, 0.5 * h, k2), tau, d_mid, heading_.rotated(0.5 * h * k2.pose(2)));
+    const X k4 = deriv(axpy(x_, h, k3), tau, d_end, heading_.rotated(h * k3.pose(2)));
+    dist_now_ = d_end;
     const double w = h / 6.0;
     x_.pose += w * (k1.pose + 2.0 * k2.pose + 2.0 * k3.pose + k4.pose);
     x_.body += w * (k1.body + 2.0 * k2.body + 2.0 * k3.body + k4.body);
@@ -94,6 +100,7 @@ void TractionPlant::step(const Vec2& tau, double dt) {
     x_.kappa += w * (k1.kappa + 2.0 * k2.kappa + 2.0 * k3.kappa + k4.kappa);
     // A sliding tread carries no more deflection than full slip.
     x_.kappa = x_.kappa.cwiseMax(-1.0).cwiseMin(1.0);
+    heading_ = Heading::of(x_.pose(2));
     t += h;
   }
   state_.t_s = t;
@@ -107,11 +114,30 @@ void TractionPlant::reset(const Vec3& pose, double v_mps) {
   x_.angle.setZero();
   x_.kappa.setZero();
   state_ = PlantState{};
+  dist_now_ = disturbance(0.0);
+  heading_ = Heading::of(x_.pose(2));
   publish();
 }
 
+TractionPlant::Heading TractionPlant::Heading::of(double theta) {
+  return Heading{std::cos(theta), std::sin(theta)};
+}
+
+TractionPlant::Heading TractionPlant::Heading::rotated(double delta) const {
+  // Within one sub-step the heading turns by milliradians: a short Taylor
+  // series is exact to double precision there and saves a sincos per stage.
+  if (std::abs(delta) > 1e-2) {
+    const double cd = std::cos(delta), sd = std::sin(delta);
+    return Heading{c * cd - s * sd, s * cd + c * sd};
+  }
+  const double d2 = delta * delta;
+  const double cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)));
+  const double sd = delta * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))));
+  return Heading{c * cd - s * sd, s * cd + c * sd};
+}
+
 void TractionPlant::publish() {
-  const double c = std::cos(x_.pose(2)), s = std::sin(x_.pose(2));
+  const double c = heading_.c, s = heading_.s;
   const Contact k = contact(x_, c, s);
   state_.pose = x_.pose;
   state_.body = x_.body;
@@ -120,6 +146,7 @@ void TractionPlant::publish() {
   state_.slip = (k.rim - k.contact_speed).cwiseQuotient(k.denom);
   state_.transient_slip = x_.kappa;
   state_.contact_force = k.force;
+  losses_ = wheel_losses(x_.omega, dist_now_);
   const double half = 0.5 * p_.robot.track_m;
   state_.mu_available(0) = peak_at(x_.pose(0) - half * s, x_.pose(1) + half * c);
   state_.mu_available(1) = peak_at(x_.pose(0) + half * s, x_.pose(1) - half * c);
@@ -130,7 +157,7 @@ Vec2 TractionPlant::required_torque(const Vec2& a) const {
   // contact forces held at their present values.
   const RobotParams& rp = p_.robot;
   return rp.wheel_inertia_kg_m2 * a / rp.wheel_radius_m +
-         rp.wheel_radius_m * state_.contact_force + wheel_losses(x_.omega, state_.t_s);
+         rp.wheel_radius_m * state_.contact_force + losses_;
 }
 
 }  // namespace slipd

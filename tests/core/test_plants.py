@@ -208,3 +208,20 @@ def test_sensor_delay_shifts_the_measurement():
         truth.append(plant.state.pose[0])
         meas.append(s.measure(plant.state, 1e-3).position_m[0])
     np.testing.assert_allclose(meas[5:], truth[:-5], atol=1e-15)
+
+
+def test_sensor_noise_is_gaussian_with_the_configured_sigma():
+    """The ziggurat generator behind the sensor noise: moments and tails."""
+    plant = slipd.TractionPlant(scenarios.traction_plant_params(slipd.Floor(
+        slipd.SURFACES["dry"])))
+    p = slipd.SensorParams()
+    p.imu_yaw_noise_rad = 1.0
+    p.seed = 7
+    s = slipd.SensorModel(p)
+    s.reset(plant.state)
+    x = np.array([s.measure(plant.state, 1e-3).yaw_rad for _ in range(200000)])
+    assert abs(x.mean()) < 0.01
+    assert x.std() == pytest.approx(1.0, abs=0.01)
+    assert np.mean(x**4) / np.mean(x**2) ** 2 == pytest.approx(3.0, abs=0.1)
+    assert np.mean(np.abs(x) > 3.0) == pytest.approx(0.0027, abs=0.0006)
+    assert np.mean(np.abs(x) > 3.5) > 0  # the tail beyond the base strip is reached

@@ -119,8 +119,16 @@ class TractionPlant final : public Plant {
     Vec2 rim, contact_speed, denom, force;
   };
   Contact contact(const X& x, double c, double s) const;
-  X deriv(const X& x, const Vec2& tau, double t) const;
-  Vec2 wheel_losses(const Vec2& omega, double t) const;
+  struct Heading {  // cos and sin of the heading
+    double c = 1.0, s = 0.0;
+    static Heading of(double theta);
+    Heading rotated(double delta) const;
+  };
+  // dist: the disturbance torque at the stage's time, computed once per
+  // distinct RK4 stage time rather than once per evaluation.
+  X deriv(const X& x, const Vec2& tau, double dist, const Heading& h) const;
+  Vec2 wheel_losses(const Vec2& omega, double dist) const;
+  double disturbance(double t) const;
   void publish();
 
   double peak_at(double x, double y) const;
@@ -132,6 +140,9 @@ class TractionPlant final : public Plant {
   std::array<double, kMaxPatches> patch_peak_{};
   X x_{};
   PlantState state_{};
+  double dist_now_ = 0.0;       // disturbance torque at state_.t_s [N m]
+  Heading heading_{};           // of x_.pose(2)
+  Vec2 losses_ = Vec2::Zero();  // wheel losses at state_.t_s [N m]
 };
 
 }  // namespace slipd

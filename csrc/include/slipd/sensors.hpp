@@ -13,6 +13,20 @@ namespace slipd {
 
 inline constexpr int kMaxDelaySteps = 64;
 
+// Standard normal deviates by the ziggurat method (Marsaglia & Tsang 2000,
+// 128 layers): one 64-bit draw and a table look-up almost every time, where
+// std::normal_distribution pays a log and a sqrt per pair.
+class ZigguratNormal {
+ public:
+  ZigguratNormal();
+  double operator()(std::mt19937_64& rng) const;
+
+ private:
+  double tail(std::mt19937_64& rng, std::int64_t hz, int iz) const;
+  std::array<std::uint32_t, 128> kn_{};
+  std::array<double, 128> wn_{}, fn_{};
+};
+
 struct SensorParams {
   double encoder_counts_per_rev = 163840.0;  // per wheel revolution; 0 = ideal
   double speed_filter_tau_s = 0.0;           // low-pass on the speed estimate; 0 = none
@@ -53,7 +67,7 @@ class SensorModel {
 
   SensorParams p_;
   std::mt19937_64 rng_;
-  std::normal_distribution<double> normal_{0.0, 1.0};
+  ZigguratNormal normal_;
   std::array<Sample, kMaxDelaySteps + 1> ring_{};
   int head_ = 0;
   long count_ = 0;

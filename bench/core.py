@@ -1,0 +1,130 @@
+"""Benchmark of the control core.
+
+1. The C++ controller step called from Python against the plain NumPy
+   reference (tests/reference) on the same inputs: median time per step and
+   the speed-up (target >= 30).
+2. The C++ closed-loop simulator on the traction plant at 1 kHz control:
+   simulated seconds per wall second (target >= 1000), beside the same loop
+   stepped from Python through the bindings.
+
+Both baselines are measured in the same run, because these machines are
+shared and noisy. Usage: python bench/core.py [--json FILE] [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import slipd  # noqa: E402
+from reference.controller_ref import RefGains, ReferenceController  # noqa: E402
+from slipd import scenarios  # noqa: E402
+
+
+def ref_controller(sc: scenarios.Scenario) -> ReferenceController:
+    g = sc.gains
+    robot = {"mass_kg": sc.robot.mass_kg, "yaw_inertia_kg_m2": sc.robot.yaw_inertia_kg_m2,
+             "wheel_radius_m": sc.robot.wheel_radius_m, "track_m": sc.robot.track_m,
+             "wheel_inertia_kg_m2": sc.robot.wheel_inertia_kg_m2}
+    rg = RefGains(k1=g.k1, k2=g.k2, k3=g.k3, lambda_=np.array(g.lambda_), kv=np.array(g.kv),
+                  ks=g.ks, phi=g.phi, adapt_gain=g.adapt_gain, kappa=g.kappa, w_max=g.w_max,
+                  r0=g.r0, tau_max=g.tau_max, e_max=g.e_max)
+    lay = sc.layout
+    return ReferenceController("nn", robot, rg, lay.centres, lay.widths, lay.input_scale)
+
+
+def time_steps(step, inputs, repeats: int) -> float:
+    """Median seconds per step over `repeats` batches."""
+    per = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for pose, nu, ref in inputs:
+            step(pose, nu, ref, 1e-3)
+        per.append((time.perf_counter() - t0) / len(inputs))
+    return statistics.median(per)
+
+
+def bench_step(repeats: int) -> dict[str, float]:
+    sc = scenarios.build("floor-a")
+    rng = np.random.default_rng(0)
+    n = 2000
+    inputs = [(rng.normal(size=3) * 0.01, 0.5 + rng.normal(size=2) * 0.1,
+               np.array([0.0, 0.0, 0.0, 0.5, 0.05, 0.5, 0.1]) + rng.normal(size=7) * 0.01)
+              for _ in range(n)]
+    lay = sc.layout
+    cpp = slipd.Controller("nn", sc.robot, sc.gains, lay.centres, lay.widths, lay.input_scale)
+    ref = ref_controller(sc)
+    t_cpp = time_steps(cpp.step, inputs, repeats)
+    t_ref = time_steps(ref.step, inputs[: n // 10], max(3, repeats // 2))
+    return {"cpp_step_us": t_cpp * 1e6, "numpy_step_us": t_ref * 1e6,
+            "step_speedup_vs_numpy": t_ref / t_cpp, "n_nodes": lay.n_nodes}
+
+
+def bench_sim(repeats: int) -> dict[str, float]:
+    sc = scenarios.build("floor-a")
+    ref = sc.reference
+    sim_s = ref.shape[0] * sc.dt_s
+    walls = []
+    for _ in range(repeats):
+        c = slipd.Controller("nn", sc.robot, sc.gains, sc.layout.centres, sc.layout.widths,
+                             sc.layout.input_scale)
+        plant, sensors = sc.make_plant(), slipd.SensorModel(sc.sensors)
+        t0 = time.perf_counter()
+        slipd.simulate(c, plant, sensors, "pose", ref, sc.dt_s)
+        walls.append(time.perf_counter() - t0)
+    wall = statistics.median(walls)
+
+    # Baseline: the same closed loop stepped from Python through the bindings.
+    c = slipd.Controller("nn", sc.robot, sc.gains, sc.layout.centres, sc.layout.widths,
+                         sc.layout.input_scale)
+    plant, sensors = sc.make_plant(), slipd.SensorModel(sc.sensors)
+    sensors.reset(plant.state)
+    r = sc.wheel_radius = sc.robot.wheel_radius_m
+    n = 2000
+    t0 = time.perf_counter()
+    for k in range(n):
+        m = sensors.measure(plant.state, sc.dt_s)
+        out = c.step([m.position_m[0], m.position_m[1], m.yaw_rad], r * m.wheel_speed_radps,
+                     ref[k], sc.dt_s)
+        plant.step(out.tau, sc.dt_s)
+    py_wall = (time.perf_counter() - t0) / n * ref.shape[0]
+    return {"sim_realtime_factor": sim_s / wall, "sim_us_per_control_step": wall / ref.shape[0]
+            * 1e6, "python_stepped_realtime_factor": sim_s / py_wall,
+            "sim_speedup_vs_python_stepped": py_wall / wall}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--repeats", type=int, default=9)
+    args = ap.parse_args()
+    step = bench_step(args.repeats)
+    sim = bench_sim(args.repeats)
+    print(f"controller step ({step['n_nodes']} RBF nodes), median per step:")
+    print(f"  C++ via pybind11   {step['cpp_step_us']:9.2f} us")
+    print(f"  NumPy reference    {step['numpy_step_us']:9.2f} us")
+    print(f"  speed-up           {step['step_speedup_vs_numpy']:9.1f} x   (target >= 30)")
+    print("closed-loop simulator, traction plant, 1 kHz control (floor-a, nn):")
+    print(f"  C++ simulate()     {sim['sim_realtime_factor']:9.0f} x real time "
+          f"({sim['sim_us_per_control_step']:.2f} us per control step; target >= 1000)")
+    print(f"  stepped from Python{sim['python_stepped_realtime_factor']:9.0f} x real time "
+          f"(C++ loop is {sim['sim_speedup_vs_python_stepped']:.0f} x faster)")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"step_speedup_vs_numpy": step["step_speedup_vs_numpy"],
+                       "sim_realtime_factor": sim["sim_realtime_factor"], "details":
+                       {**step, **sim}}, f, indent=2)
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
