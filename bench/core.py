@@ -24,8 +24,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+from reference.controller_ref import ReferenceController, RefGains  # noqa: E402
+
 import slipd  # noqa: E402
-from reference.controller_ref import RefGains, ReferenceController  # noqa: E402
 from slipd import scenarios  # noqa: E402
 
 
@@ -87,7 +88,7 @@ def bench_sim(repeats: int) -> dict[str, float]:
                          sc.layout.input_scale)
     plant, sensors = sc.make_plant(), slipd.SensorModel(sc.sensors)
     sensors.reset(plant.state)
-    r = sc.wheel_radius = sc.robot.wheel_radius_m
+    r = sc.robot.wheel_radius_m
     n = 2000
     t0 = time.perf_counter()
     for k in range(n):

@@ -9,6 +9,15 @@ import os as _os
 # spin after every NumPy call; a caller may still override this.
 _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+try:
+    from slipd import _core as _core_check  # noqa: F401
+except ImportError as _exc:  # the source tree has no compiled core
+    raise ImportError(
+        f"slipd's compiled core is missing next to {__file__}: install the package"
+        " (pip install .) and run it from the environment, e.g. .venv/bin/pytest rather"
+        " than python -m pytest inside the source tree"
+    ) from _exc
+
 from slipd._core import (  # noqa: E402
     HISTORY_COLUMNS,
     MAX_NODES,
