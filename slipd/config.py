@@ -1,0 +1,471 @@
+"""The daemon's configuration: one TOML file, every key validated at load.
+
+Layout (see etc/slipd.toml for a documented example)::
+
+    [robot]        geometry, mass, gear ratio
+    [can]          python-can interface, channel, bitrate (+ [can.options])
+    [drives]       driver node ids, directions, timeouts, limits sent at arming
+    [imu]          serial port, baud, protocol, staleness policy
+    [loop]         rate, real-time scheduling, overrun policy
+    [controller]   controller kind and [controller.gains] (slipd.gains names)
+    [rbf]          network layout and input scales (slipd.rbf)
+    [limits]       motion, torque-rate and safety limits
+    [estimation]   filter constants
+    [state]        state directory and weight checkpoints
+    [log]          log level
+
+An error names the key, the value and what is allowed, e.g.
+``loop.rate_hz = 5000: must be a number in [100, 2000] Hz``. Unknown keys are
+errors too (a typo must not silently fall back to a default).
+
+python-can's own configuration is honoured: a key left out of ``[can]``
+(``interface``, ``channel``, ``bitrate``) is taken from python-can's sources
+(``CAN_INTERFACE`` / ``CAN_CHANNEL`` / ``CAN_BITRATE`` environment variables,
+``~/.canrc``, ``~/can.conf``, ``./can.ini``) via ``can.util.load_config``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib  # type: ignore[no-redef]
+
+DEFAULT_CONFIG_PATH = "/etc/slipd/slipd.toml"
+
+
+class ConfigError(ValueError):
+    """An invalid configuration. ``key`` is the dotted key at fault ('' = file)."""
+
+    def __init__(self, key: str, message: str) -> None:
+        self.key = key
+        super().__init__(f"{key}: {message}" if key else message)
+
+
+def _spec(
+    lo: float | None = None,
+    hi: float | None = None,
+    unit: str = "",
+    doc: str = "",
+    *,
+    lo_open: bool = False,
+    choices: tuple[Any, ...] | None = None,
+) -> dict[str, Any]:
+    return {"lo": lo, "hi": hi, "unit": unit, "doc": doc, "lo_open": lo_open,
+            "choices": choices}
+
+
+def _num(default: float, lo: float | None = None, hi: float | None = None, unit: str = "",
+         doc: str = "", *, lo_open: bool = False) -> Any:
+    return field(default=default, metadata=_spec(lo, hi, unit, doc, lo_open=lo_open))
+
+
+def _choice(default: Any, choices: tuple[Any, ...], doc: str = "") -> Any:
+    return field(default=default, metadata=_spec(doc=doc, choices=choices))
+
+
+def _plain(default: Any, doc: str = "") -> Any:
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: type(default)(default), metadata=_spec(doc=doc))
+    return field(default=default, metadata=_spec(doc=doc))
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    mass_kg: float = _num(69.263, 0.0, 1e4, "kg", lo_open=True)
+    yaw_inertia_kg_m2: float = _num(4.729, 0.0, 1e4, "kg m^2", lo_open=True)
+    wheel_radius_m: float = _num(0.0625, 0.0, 2.0, "m", lo_open=True)
+    track_m: float = _num(0.412, 0.0, 10.0, "m", "wheel separation d", lo_open=True)
+    wheel_inertia_kg_m2: float = _num(0.05, 0.0, 100.0, "kg m^2",
+                                      "per wheel, rotor and gear reflected")
+    gear_ratio: float = _num(20.0, 0.0, 1000.0, "", "motor revolutions per wheel revolution",
+                             lo_open=True)
+
+
+@dataclass(frozen=True)
+class CanConfig:
+    # None = take it from python-can's own configuration.
+    interface: str | None = _plain(None, "python-can interface (socketcan, pcan, virtual, ...)")
+    channel: str | None = _plain(None, "channel (can0, PCAN_USBBUS1, ...)")
+    bitrate: int | None = _num(None, 10_000, 1_000_000, "bit/s")  # type: ignore[arg-type]
+    options: dict[str, Any] = _plain({}, "extra keyword arguments for can.Bus")
+
+
+@dataclass(frozen=True)
+class DrivesConfig:
+    protocol: str = _choice("odrive-can-simple", ("odrive-can-simple",))
+    left_node_id: int = _num(0, 0, 63)
+    right_node_id: int = _num(1, 0, 63)
+    left_direction: int = _choice(1, (1, -1), "+1, or -1 for a mirrored motor")
+    right_direction: int = _choice(1, (1, -1))
+    heartbeat_timeout_s: float = _num(0.35, 0.0, 10.0, "s", lo_open=True)
+    encoder_timeout_s: float = _num(0.05, 0.0, 10.0, "s", lo_open=True)
+    watchdog_timeout_s: float = _num(0.1, 0.0, 10.0, "s",
+                                     "the drives' configured watchdog; fed every cycle",
+                                     lo_open=True)
+    arm_timeout_s: float = _num(1.0, 0.0, 30.0, "s", lo_open=True)
+    velocity_limit_motor_rev_s: float = _num(0.0, 0.0, 1000.0, "rev/s",
+                                             "sent with Set_Limits at arming; 0 = leave as is")
+    current_limit_a: float = _num(0.0, 0.0, 1000.0, "A",
+                                  "sent with Set_Limits at arming; 0 = leave as is")
+    send_error_streak_limit: int = _num(20, 1, 100_000, "cycles")
+
+
+@dataclass(frozen=True)
+class ImuConfig:
+    port: str = _plain("/dev/ttyUSB0", "serial device (prefer /dev/serial/by-id/...)")
+    baudrate: int = _choice(921600, (4800, 9600, 19200, 38400, 57600, 115200, 230400,
+                                     460800, 921600))
+    protocol: str = _choice("wit", ("wit",))
+    stale_timeout_s: float = _num(0.1, 0.0, 10.0, "s", lo_open=True)
+    on_stale: str = _choice("fault", ("fault", "degrade"),
+                            "fault, or degrade to odometry heading with a warning")
+    required_at_start: bool = _plain(True, "refuse to start without the IMU present")
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    rate_hz: float = _num(1000.0, 100.0, 2000.0, "Hz")
+    realtime_priority: int = _num(50, 0, 99, "", "SCHED_FIFO priority; 0 = do not ask")
+    cpu_affinity: list[int] = _plain([], "CPUs for the loop thread; [] = leave as is")
+    lock_memory: bool = _plain(True, "mlockall(MCL_CURRENT | MCL_FUTURE)")
+    overrun_streak_limit: int = _num(20, 1, 100_000, "cycles")
+    gc_collect_period_s: float = _num(0.1, 0.001, 10.0, "s",
+                                      "young-generation collection in cycle slack")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    kind: str = _choice("nn", ("nn", "pd", "nn-norobust", "ct"))
+    gains: dict[str, Any] = _plain({}, "slipd.gains names; missing ones take defaults")
+
+
+@dataclass(frozen=True)
+class RbfConfig:
+    levels: int = _num(2, 2, 5)
+    dims: list[int] = _plain([4, 5, 6, 7], "network input dimensions the grid spans")
+    width_factor: float = _num(1.0, 0.0, 100.0, "", lo_open=True)
+    path_error_m: float = _num(0.02, 0.0, 10.0, "m", lo_open=True)
+    speed_error_mps: float = _num(0.1, 0.0, 10.0, "m/s", lo_open=True)
+    speed_mps: float = _num(1.0, 0.0, 10.0, "m/s", lo_open=True)
+    accel_mps2: float = _num(1.0, 0.0, 100.0, "m/s^2", lo_open=True)
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    v_max_mps: float = _num(1.0, 0.0, 10.0, "m/s", lo_open=True)
+    a_max_mps2: float = _num(1.0, 0.0, 50.0, "m/s^2", lo_open=True)
+    d_max_mps2: float = _num(1.0, 0.0, 50.0, "m/s^2", "deceleration, also used to stop",
+                             lo_open=True)
+    j_max_mps3: float = _num(4.0, 0.0, 1000.0, "m/s^3", "0 = trapezoidal profiles")
+    a_lat_max_mps2: float = _num(1.0, 0.0, 50.0, "m/s^2", lo_open=True)
+    w_max_radps: float = _num(2.0, 0.0, 50.0, "rad/s", "velocity mode", lo_open=True)
+    dw_max_radps2: float = _num(4.0, 0.0, 500.0, "rad/s^2", "velocity mode", lo_open=True)
+    torque_rate_max_nm_per_s: float = _num(400.0, 0.0, 1e6, "N m/s", lo_open=True)
+    tracking_error_max_m: float = _num(0.5, 0.0, 100.0, "m", lo_open=True)
+    heading_error_max_rad: float = _num(1.0, 0.0, math.pi, "rad", lo_open=True)
+    weight_norm_max: float = _num(1000.0, 0.0, 1e9, "", "||W||_F beyond this faults",
+                                  lo_open=True)
+    command_timeout_s: float = _num(0.5, 0.0, 60.0, "s", "velocity mode; 0 = none")
+    stop_settle_s: float = _num(0.3, 0.0, 10.0, "s", "hold at rest before disarming")
+
+
+@dataclass(frozen=True)
+class EstimationConfig:
+    heading_gain_per_s: float = _num(5.0, 0.0, 1000.0, "1/s",
+                                     "complementary filter: weight of the IMU yaw")
+    imu_yaw_offset_rad: float = _num(0.0, -math.pi, math.pi, "rad",
+                                     "world heading = IMU yaw + offset")
+    position_fix_noise_m: float = _num(0.005, 0.0, 10.0, "m", lo_open=True)
+    odometry_noise_m_per_sqrt_m: float = _num(0.01, 0.0, 10.0, "m/sqrt(m)", lo_open=True)
+    slip_process_noise_per_sqrt_s: float = _num(0.5, 0.0, 100.0, "1/sqrt(s)", lo_open=True)
+    slip_filter_tau_s: float = _num(0.05, 0.0, 10.0, "s", lo_open=True)
+    fix_max_age_s: float = _num(0.5, 0.0, 10.0, "s", "older position fixes are dropped",
+                                lo_open=True)
+
+
+@dataclass(frozen=True)
+class StateConfig:
+    directory: str = _plain("/var/lib/slipd", "weights and run state")
+    checkpoint_period_s: float = _num(30.0, 0.0, 86400.0, "s", "0 = only on stop")
+    restore_weights: bool = _plain(True)
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    level: str = _choice("info", ("debug", "info", "warning", "error"))
+
+
+@dataclass(frozen=True)
+class Config:
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    can: CanConfig = field(default_factory=CanConfig)
+    drives: DrivesConfig = field(default_factory=DrivesConfig)
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    rbf: RbfConfig = field(default_factory=RbfConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
+    estimation: EstimationConfig = field(default_factory=EstimationConfig)
+    state: StateConfig = field(default_factory=StateConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+    source: str = "<defaults>"
+
+    # -- derived objects -----------------------------------------------------
+    @property
+    def weights_path(self) -> Path:
+        return Path(self.state.directory) / "weights.msgpack"
+
+    def robot_params(self) -> Any:
+        from slipd._core import RobotParams
+
+        p = RobotParams()
+        r = self.robot
+        p.mass_kg, p.yaw_inertia_kg_m2 = r.mass_kg, r.yaw_inertia_kg_m2
+        p.wheel_radius_m, p.track_m = r.wheel_radius_m, r.track_m
+        p.wheel_inertia_kg_m2 = r.wheel_inertia_kg_m2
+        return p
+
+    def gains(self) -> Any:
+        from slipd.gains import gains_from_dict
+
+        return gains_from_dict(self.controller.gains, base=_default_gains())
+
+    def rbf_layout(self) -> Any:
+        from slipd.rbf import InputScale, grid_layout
+
+        r = self.rbf
+        scale = InputScale(r.path_error_m, r.speed_error_mps, r.speed_mps, r.accel_mps2)
+        return grid_layout(scale, r.levels, tuple(r.dims), r.width_factor)
+
+    def motion_limits(self) -> Any:
+        from slipd.trajectory import MotionLimits
+
+        lim = self.limits
+        return MotionLimits(lim.v_max_mps, lim.a_max_mps2, lim.d_max_mps2,
+                            lim.j_max_mps3 if lim.j_max_mps3 > 0 else math.inf,
+                            lim.a_lat_max_mps2)
+
+    def can_bus_config(self) -> dict[str, Any]:
+        """interface/channel/bitrate merged with python-can's own configuration."""
+        return resolve_can(self.can)
+
+    def as_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d.pop("source")
+        return d
+
+
+def _default_gains() -> Any:
+    """The traction scenarios' tuned gains (slipd.scenarios._traction): the
+    defaults a config without [controller.gains] runs with."""
+    from slipd.gains import gains_from_dict
+
+    return gains_from_dict(DEFAULT_GAINS)
+
+
+DEFAULT_GAINS: dict[str, Any] = {
+    "kv": 50, "lambda": 5, "ks": 0.3, "phi": 0.02, "adapt_gain": 200,
+    "kappa": 0.01, "w_max": 100, "tau_max": 20,
+}
+
+
+def resolve_can(can_cfg: CanConfig) -> dict[str, Any]:
+    """{interface, channel, bitrate, options}: explicit keys win, the rest comes
+    from python-can's configuration (environment, ~/.canrc, can.ini)."""
+    import can.util
+
+    given: dict[str, Any] = {}
+    if can_cfg.interface is not None:
+        given["interface"] = can_cfg.interface
+    if can_cfg.channel is not None:
+        given["channel"] = can_cfg.channel
+    if can_cfg.bitrate is not None:
+        given["bitrate"] = can_cfg.bitrate
+    try:
+        merged = can.util.load_config(config=given)
+    except Exception as exc:  # python-can raises its own and ValueError
+        raise ConfigError(
+            "can.interface",
+            f"no CAN interface given and python-can's configuration has none ({exc})",
+        ) from None
+    if merged.get("channel") is None:
+        raise ConfigError("can.channel", "no channel given and python-can's configuration has none")
+    bitrate = merged.get("bitrate")
+    return {
+        "interface": str(merged["interface"]),
+        "channel": merged["channel"],
+        "bitrate": int(bitrate) if bitrate is not None else None,
+        "options": dict(can_cfg.options),
+    }
+
+
+# -- loading -------------------------------------------------------------------
+
+def _section_types() -> dict[str, type]:
+    return {
+        "robot": RobotConfig, "can": CanConfig, "drives": DrivesConfig, "imu": ImuConfig,
+        "loop": LoopConfig, "controller": ControllerConfig, "rbf": RbfConfig,
+        "limits": LimitsConfig, "estimation": EstimationConfig, "state": StateConfig,
+        "log": LogConfig,
+    }
+
+
+def _describe(meta: Mapping[str, Any]) -> str:
+    unit = f" {meta['unit']}" if meta.get("unit") else ""
+    lo, hi = meta.get("lo"), meta.get("hi")
+    left = "(" if meta.get("lo_open") else "["
+    return f"{left}{lo:g}, {hi:g}]{unit}"
+
+
+def _check_value(key: str, f: dataclasses.Field, value: Any) -> Any:
+    meta = f.metadata
+    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+    tname = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    shown = repr(value)
+    if meta.get("choices") is not None:
+        choices = meta["choices"]
+        if isinstance(value, bool) or value not in choices:
+            allowed = ", ".join(repr(c) for c in choices)
+            raise ConfigError(key, f"{shown} is not allowed; one of {allowed}")
+        return value
+    if meta.get("lo") is not None:
+        is_int = tname.startswith("int")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+            is_int and not isinstance(value, int)
+        ):
+            kind = "an integer" if is_int else "a number"
+            raise ConfigError(key, f"{shown} must be {kind} in {_describe(meta)}")
+        v = float(value)
+        lo, hi = meta["lo"], meta["hi"]
+        bad_lo = v <= lo if meta["lo_open"] else v < lo
+        if not math.isfinite(v) or bad_lo or v > hi:
+            kind = "an integer" if is_int else "a number"
+            raise ConfigError(key, f"{shown} must be {kind} in {_describe(meta)}")
+        return int(value) if is_int else v
+    # plain keys: type follows the default
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(key, f"{shown} must be true or false")
+    elif isinstance(default, list):
+        if not isinstance(value, list) or not all(
+            isinstance(x, int) and not isinstance(x, bool) for x in value
+        ):
+            raise ConfigError(key, f"{shown} must be a list of integers")
+    elif isinstance(default, dict):
+        if not isinstance(value, dict):
+            raise ConfigError(key, f"{shown} must be a table")
+    elif isinstance(default, str) or default is None:
+        if not isinstance(value, str) or not value:
+            raise ConfigError(key, f"{shown} must be a non-empty string")
+    return value
+
+
+def _build_section(name: str, cls: type, table: Any) -> Any:
+    if not isinstance(table, dict):
+        raise ConfigError(name, f"{table!r} must be a table ([{name}])")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values: dict[str, Any] = {}
+    for key, value in table.items():
+        dotted = f"{name}.{key}"
+        if key not in fields:
+            raise ConfigError(dotted, f"unknown key; known keys of [{name}]: {', '.join(fields)}")
+        values[key] = _check_value(dotted, fields[key], value)
+    return cls(**values)
+
+
+def _cross_checks(cfg: Config) -> None:
+    d = cfg.drives
+    if d.left_node_id == d.right_node_id:
+        raise ConfigError("drives.right_node_id",
+                          f"{d.right_node_id} must differ from drives.left_node_id")
+    # Whether the CPUs exist is checked when applied (one warning, runs anyway).
+    for c in cfg.loop.cpu_affinity:
+        if not 0 <= c < 1024:
+            raise ConfigError("loop.cpu_affinity", f"CPU {c} must be in [0, 1023]")
+    dims = cfg.rbf.dims
+    if not dims or len(set(dims)) != len(dims) or any(not 0 <= x < 8 for x in dims):
+        raise ConfigError("rbf.dims", f"{dims!r} must be distinct indices in [0, 7]")
+    if cfg.rbf.levels ** len(dims) > 128:
+        raise ConfigError("rbf.levels", f"{cfg.rbf.levels}^{len(dims)} nodes exceed the 128 "
+                          "the core holds; fewer levels or dims")
+    try:
+        g = cfg.gains()
+    except ValueError as exc:
+        raise ConfigError("controller.gains", str(exc)) from None
+    if cfg.controller.kind in ("nn", "nn-norobust") and 0 < g.w_max and \
+            cfg.limits.weight_norm_max <= g.w_max:
+        raise ConfigError(
+            "limits.weight_norm_max",
+            f"{cfg.limits.weight_norm_max:g} must exceed controller.gains.w_max = {g.w_max:g} "
+            "(the projection bound), or the fault fires in normal operation")
+    if cfg.drives.watchdog_timeout_s * cfg.loop.rate_hz < 5:
+        raise ConfigError(
+            "drives.watchdog_timeout_s",
+            f"{cfg.drives.watchdog_timeout_s:g} s is under 5 loop periods at "
+            f"{cfg.loop.rate_hz:g} Hz; a normal jitter would trip it")
+    try:
+        cfg.motion_limits()
+    except ValueError as exc:
+        raise ConfigError("limits", str(exc)) from None
+    try:
+        cfg.rbf_layout()
+    except ValueError as exc:
+        raise ConfigError("rbf", str(exc)) from None
+
+
+def from_dict(doc: Mapping[str, Any], source: str = "<dict>") -> Config:
+    """Validate a parsed TOML document; raises ConfigError."""
+    types = _section_types()
+    sections: dict[str, Any] = {}
+    for name, table in doc.items():
+        if name not in types:
+            raise ConfigError(name, f"unknown section; known sections: {', '.join(types)}")
+        sections[name] = _build_section(name, types[name], table)
+    cfg = Config(**sections, source=source)
+    _cross_checks(cfg)
+    return cfg
+
+
+def load(path: str | os.PathLike[str] = DEFAULT_CONFIG_PATH) -> Config:
+    """Read and validate a TOML file; raises ConfigError (message names key and value)."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ConfigError("", f"cannot read config file {p}: {exc.strerror}") from None
+    try:
+        doc = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError("", f"{p} is not valid TOML: {exc}") from None
+    return from_dict(doc, source=str(p))
+
+
+def replace(cfg: Config, **sections: Mapping[str, Any]) -> Config:
+    """A copy of `cfg` with some keys of some sections changed, validated again
+    (tests and tools: ``replace(cfg, loop={"rate_hz": 500})``)."""
+    doc = cfg.as_dict()
+    for name, values in sections.items():
+        doc.setdefault(name, {}).update(values)
+    doc = {k: {kk: vv for kk, vv in v.items() if vv is not None} for k, v in doc.items()}
+    return from_dict(doc, source=cfg.source)
+
+
+__all__ = [
+    "DEFAULT_CONFIG_PATH",
+    "DEFAULT_GAINS",
+    "Config",
+    "ConfigError",
+    "from_dict",
+    "load",
+    "replace",
+    "resolve_can",
+]

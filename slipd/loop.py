@@ -1,0 +1,783 @@
+"""The fixed-rate control loop: read, estimate, check, control, send.
+
+One thread, timed by the core's absolute-deadline :class:`slipd.RateTimer`
+(clock_nanosleep on CLOCK_MONOTONIC, GIL released while it sleeps). Each
+cycle:
+
+1. read the latest drive feedback and IMU state (snapshots kept up to date
+   by the drivers' receive threads; reading never blocks on a device);
+2. check freshness, drive errors and finiteness (faults, see slipd.safety);
+3. estimate pose, velocity and slip (slipd.estimation);
+4. take the reference (a precomputed grid row, or the velocity-command
+   generator), run ``Controller.step`` (paper Eq. 8-20), limit torque and
+   torque rate, send both wheel torques (which also feeds the drives'
+   watchdogs);
+5. check tracking error and weight norm; publish telemetry.
+
+What the cycle does not do: logging, file or socket I/O, planning, NumPy
+array construction. Everything that may take long happens in the thread
+that asked for it (the supervisor plans a trajectory or a stop profile and
+hands the arrays over through a one-slot mailbox) or in the supervisor's
+housekeeping thread (logging of faults and warnings, weight checkpoints).
+
+Garbage collection: the collector is frozen and disabled while the loop runs
+(``gc.freeze()`` moves everything alive at start into the permanent
+generation, so later collections only walk the few objects created since).
+The loop itself runs the young-generation collection in the slack of a cycle
+*after* the torques are sent, every ``loop.gc_collect_period_s``, and a
+full collection once a minute; the worst durations are in the telemetry.
+
+Real-time scheduling: SCHED_FIFO at ``loop.realtime_priority``, CPU affinity
+``loop.cpu_affinity`` (both per thread) and ``mlockall`` where permitted;
+what is not granted is reported once as one warning, and the loop runs anyway.
+
+Telemetry is a set of plain attributes on :class:`Telemetry`, written by the
+loop thread every cycle and read by other threads without a lock: a reader may
+see fields from two adjacent cycles, never a torn float.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import math
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
+from firmware_io.odrive.client import ODriveAxis
+from firmware_io.odrive.codec import AxisState, error_names
+from slipd._core import Controller, RateTimer
+from slipd.config import Config
+from slipd.estimation import Estimator
+from slipd.safety import (
+    DRIVING,
+    Fault,
+    FaultCode,
+    State,
+    TorqueLimiter,
+    can_transition,
+    make_fault,
+)
+
+_TWO_PI = 2.0 * math.pi
+_CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
+_AT_REST_MPS = 0.02
+_MAX_SETTLE_S = 3.0
+_FULL_GC_PERIOD_S = 60.0
+
+
+# -- plans handed to the loop ---------------------------------------------------
+
+@dataclass
+class TrajectoryPlan:
+    """A reference precomputed on the loop's time grid (rows: x, y, theta, v, w,
+    dv, dw; see slipd.trajectory.REF_COLUMNS) plus the path arc length per row,
+    which the stop planner needs."""
+
+    grid: np.ndarray          # (N, 7)
+    s_m: np.ndarray           # (N,)
+    path: Any                 # slipd.trajectory.Path (for stop planning)
+    decel_mps2: float
+    spec: dict[str, Any]
+    duration_s: float
+
+
+@dataclass
+class StopPlan:
+    """Deceleration along the path from grid row ``start_index`` to rest
+    (``grid`` None in velocity mode: the generator ramps down itself)."""
+
+    grid: np.ndarray | None
+    start_index: int
+
+
+@dataclass
+class VelocityCommand:
+    v_mps: float
+    w_radps: float
+    timeout_s: float          # 0 = none
+    t_s: float                # monotonic time it was given
+
+
+# -- drive reading -----------------------------------------------------------
+
+class DriveReader:
+    """Latest feedback of one wheel drive, in the loop's terms.
+
+    ODrive axes are read through ``raw_snapshot()`` (about a sixth of the cost
+    of the full ``snapshot()``, which also decodes error names and builds a
+    mapping of ages every call); other :class:`WheelDriver` implementations
+    through ``snapshot()``.
+    """
+
+    __slots__ = ("driver", "name", "node", "_fast", "_scale", "rim_mps", "hb_age_s",
+                 "enc_age_s", "axis_state", "errors", "hb_at", "enc_at", "procedure_result")
+
+    def __init__(self, driver: WheelDriver, name: str) -> None:
+        self.driver = driver
+        self.name = name
+        self.node = getattr(driver, "node_id", -1)
+        self._fast = isinstance(driver, ODriveAxis)
+        if self._fast:
+            d: ODriveAxis = driver  # type: ignore[assignment]
+            self._scale = d.direction * _TWO_PI / d.gear_ratio * d.wheel_radius_m
+        else:
+            self._scale = 1.0
+        self.rim_mps = math.nan
+        self.hb_age_s = math.inf
+        self.enc_age_s = math.inf
+        self.axis_state = 0
+        self.errors = 0
+        self.hb_at: float | None = None
+        self.enc_at: float | None = None
+        self.procedure_result = 0
+
+    def read(self) -> None:
+        if self._fast:
+            raw = self.driver.raw_snapshot()  # type: ignore[attr-defined]
+            stamp = raw.stamp
+            at = raw.received_at
+            hb_at = at["heartbeat"]
+            enc_at = at["encoder"]
+            self.hb_at, self.enc_at = hb_at, enc_at
+            self.hb_age_s = math.inf if hb_at is None else stamp - hb_at
+            self.enc_age_s = math.inf if enc_at is None else stamp - enc_at
+            enc = raw.encoder
+            self.rim_mps = math.nan if enc is None else enc.vel_rev_s * self._scale
+            hb = raw.heartbeat
+            if hb is not None:
+                self.axis_state = int(hb.axis_state)
+                self.errors = int(hb.axis_error)
+                self.procedure_result = int(hb.procedure_result)
+            err = raw.error
+            if err is not None and at["error"] is not None and (
+                hb_at is None or at["error"] > hb_at
+            ):
+                self.errors = int(err.active_errors)
+            return
+        s: DriverState = self.driver.snapshot()
+        self.rim_mps = s.rim_speed_m_s
+        self.hb_age_s = s.ages.get("heartbeat", math.inf)
+        self.enc_age_s = s.ages.get("encoder", math.inf)
+        self.hb_at = None if math.isinf(self.hb_age_s) else s.stamp - self.hb_age_s
+        self.enc_at = None if math.isinf(self.enc_age_s) else s.stamp - self.enc_age_s
+        self.axis_state = _CLOSED_LOOP if s.status is DriveStatus.ARMED else s.axis_state
+        self.errors = s.errors
+
+    def describe(self) -> str:
+        return f"{self.name} drive (node {self.node})"
+
+
+# -- telemetry ------------------------------------------------------------------
+
+class Telemetry:
+    """What the loop publishes each cycle (read lock-free; see module docstring)."""
+
+    __slots__ = (
+        "t_s", "cycles", "index", "mode", "x_m", "y_m", "theta_rad", "v_mps", "w_radps",
+        "nu_l_mps", "nu_r_mps", "ref_x_m", "ref_y_m", "ref_theta_rad", "ref_v_mps",
+        "ref_w_radps", "x_e_m", "y_e_m", "th_e_rad", "tau_l_nm", "tau_r_nm",
+        "tau_law_l_nm", "tau_law_r_nm", "g_hat_l_nm", "g_hat_r_nm", "weight_norm",
+        "saturated", "torque_limited", "slip_l", "slip_r", "slip_mean", "heading_source",
+        "imu_age_s", "imu_degraded", "hb_age_l_s", "hb_age_r_s", "enc_age_l_s", "enc_age_r_s",
+        "overrun_streak", "overruns", "send_errors", "gc_young_max_us", "gc_full_max_us",
+        "gc_collections", "busy_max_us", "busy_sum_s", "command_timed_out", "max_pose_error_m",
+    )
+
+    def __init__(self) -> None:
+        for name in self.__slots__:
+            setattr(self, name, 0.0)
+        self.mode = "none"
+        self.heading_source = "imu"
+        self.saturated = False
+        self.torque_limited = False
+        self.imu_degraded = False
+        self.command_timed_out = False
+        self.cycles = 0
+        self.index = 0
+        self.overruns = 0
+        self.send_errors = 0
+        self.gc_collections = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self.__slots__}
+
+
+# -- real-time setup -------------------------------------------------------------
+
+def apply_realtime(priority: int, cpus: list[int], lock_memory: bool) -> list[str]:
+    """Ask for SCHED_FIFO (calling thread), CPU affinity (calling thread) and
+    mlockall; returns what was not granted (empty: all granted)."""
+    denied: list[str] = []
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as exc:
+            denied.append(f"SCHED_FIFO priority {priority} ({_reason(exc)})")
+    if cpus:
+        try:
+            os.sched_setaffinity(0, set(cpus))
+        except (OSError, ValueError, AttributeError) as exc:
+            denied.append(f"CPU affinity {sorted(cpus)} ({_reason(exc)})")
+    if lock_memory:
+        libc_name = ctypes.util.find_library("c")
+        try:
+            libc = ctypes.CDLL(libc_name or "libc.so.6", use_errno=True)
+            mcl_current, mcl_future = 1, 2
+            if libc.mlockall(mcl_current | mcl_future) != 0:
+                err = ctypes.get_errno()
+                denied.append(f"mlockall ({os.strerror(err)})")
+        except OSError as exc:
+            denied.append(f"mlockall ({_reason(exc)})")
+    return denied
+
+
+def _reason(exc: BaseException) -> str:
+    return getattr(exc, "strerror", None) or " ".join(str(exc).split()) or type(exc).__name__
+
+
+# -- the loop -------------------------------------------------------------------
+
+class ControlLoop:
+    """Owns the drives while running. All state transitions go through
+    :meth:`transition` (thread-safe); commands arrive through :meth:`post`.
+
+    ``on_event(kind, payload)`` is called from the loop thread, rarely, with
+    ``kind`` in {"fault", "state", "warning"}: it must only queue (the
+    supervisor's housekeeping thread does the logging).
+    """
+
+    def __init__(
+        self,
+        cfg: Config,
+        controller: Controller,
+        left: WheelDriver,
+        right: WheelDriver,
+        imu: Any | None,
+        estimator: Estimator,
+        on_event: Callable[[str, Any], None] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.controller = controller
+        self.left = DriveReader(left, "left")
+        self.right = DriveReader(right, "right")
+        self.drivers = (left, right)
+        self.imu = imu
+        self.estimator = estimator
+        self.on_event = on_event or (lambda kind, payload: None)
+        self.rate_hz = cfg.loop.rate_hz
+        self.dt_s = 1.0 / self.rate_hz
+        self.telemetry = Telemetry()
+        self.limiter = TorqueLimiter(
+            self.controller.gains.tau_max, cfg.limits.torque_rate_max_nm_per_s, self.dt_s
+        )
+        self._lock = threading.Lock()
+        self._state = State.IDLE
+        self._fault: Fault | None = None
+        self._mailbox: list[Any] = []
+        self._stop_evt = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.realtime_denied: list[str] = []
+        self.died: str = ""
+        # run state (loop thread only)
+        self._plan: TrajectoryPlan | None = None
+        self._stop_plan: StopPlan | None = None
+        self._vel: VelocityCommand | None = None
+        self._t0 = 0.0
+        self._t_arm = 0.0
+        self._rest_since: float | None = None
+        self._final_since: float | None = None
+        self._ref = [0.0] * 7
+        self._vref = [0.0, 0.0]     # velocity-mode generator (v, w)
+        self._send_streak = 0
+        self._overrun_streak = 0
+        self._timer: RateTimer | None = None
+
+    # -- thread control ----------------------------------------------------
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self) -> None:
+        if self.alive:
+            return
+        self._stop_evt.clear()
+        self.died = ""
+        self._thread = threading.Thread(target=self._run, name="slipd-loop", daemon=True)
+        self._thread.start()
+
+    def join(self, timeout_s: float = 2.0) -> None:
+        self._stop_evt.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+
+    def timer_stats(self) -> Any:
+        return self._timer.stats() if self._timer is not None else None
+
+    # -- state -------------------------------------------------------------
+    @property
+    def state(self) -> State:
+        return self._state
+
+    @property
+    def fault(self) -> Fault | None:
+        return self._fault
+
+    @property
+    def plan(self) -> TrajectoryPlan | None:
+        return self._plan
+
+    def transition(self, dst: State, fault: Fault | None = None) -> bool:
+        """Change state if allowed; FAULT latches the first fault. Returns
+        whether the state changed. Entry actions for FAULT are done here,
+        in the calling thread, so that torque goes to zero at once."""
+        with self._lock:
+            src = self._state
+            if src is dst or not can_transition(src, dst):
+                return False
+            self._state = dst
+            if dst is State.FAULT:
+                self._fault = fault
+            elif dst is State.IDLE:
+                self._fault = None
+        if dst is State.FAULT:
+            self._zero_and_idle()
+            self.on_event("fault", fault)
+        self.on_event("state", (src, dst))
+        return True
+
+    def raise_fault(self, code: FaultCode, reason: str) -> None:
+        self.transition(State.FAULT, make_fault(code, reason))
+
+    def force_idle(self) -> None:
+        """Shutdown only (loop thread stopped): torque zero, drives idle, IDLE
+        regardless of the state machine."""
+        self._zero_and_idle()
+        with self._lock:
+            self._state = State.IDLE
+            self._plan = self._stop_plan = self._vel = None
+
+    def post(self, item: Any) -> None:
+        """Hand a plan or command to the loop (taken at the next cycle)."""
+        with self._lock:
+            self._mailbox.append(item)
+
+    def _zero_and_idle(self) -> None:
+        self.limiter.reset()
+        for d in self.drivers:
+            try:
+                d.set_wheel_torque(0.0)
+            except Exception:  # noqa: BLE001 - a dead bus must not stop the others
+                pass
+            try:
+                d.disarm()
+            except Exception:  # noqa: BLE001
+                pass
+
+    # -- loop thread ---------------------------------------------------------
+    def _run(self) -> None:
+        cfg = self.cfg.loop
+        self.realtime_denied = apply_realtime(cfg.realtime_priority, list(cfg.cpu_affinity),
+                                              cfg.lock_memory)
+        if self.realtime_denied:
+            self.on_event("warning", "real-time settings not granted, running without: "
+                          + "; ".join(self.realtime_denied))
+        timer = RateTimer(self.dt_s)
+        self._timer = timer
+        gc.collect()
+        gc.freeze()
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
+        tel = self.telemetry
+        gc_every = max(1, int(round(cfg.gc_collect_period_s * self.rate_hz)))
+        full_every = max(gc_every, int(round(_FULL_GC_PERIOD_S * self.rate_hz)))
+        n = 0
+        last = time.monotonic()
+        timer.start()
+        try:
+            while not self._stop_evt.is_set():
+                on_time = timer.wait()
+                now = time.monotonic()
+                dt = now - last
+                last = now
+                if on_time:
+                    self._overrun_streak = 0
+                else:
+                    self._overrun_streak += 1
+                    tel.overruns += 1
+                # The controller integrates over the real interval, bounded so
+                # that a long stall does not become one huge step.
+                dt = min(max(dt, 0.5 * self.dt_s), 10.0 * self.dt_s)
+                self._cycle(now, dt)
+                busy = time.monotonic() - now
+                tel.busy_sum_s += busy
+                if busy * 1e6 > tel.busy_max_us:
+                    tel.busy_max_us = busy * 1e6
+                n += 1
+                if n % gc_every == 0:
+                    # In the slack after the torques went out.
+                    g0 = time.perf_counter()
+                    full = n % full_every == 0
+                    gc.collect(2 if full else 0)
+                    us = (time.perf_counter() - g0) * 1e6
+                    tel.gc_collections += 1
+                    if full:
+                        tel.gc_full_max_us = max(tel.gc_full_max_us, us)
+                    else:
+                        tel.gc_young_max_us = max(tel.gc_young_max_us, us)
+        except BaseException as exc:  # noqa: BLE001 - the loop must not die silently
+            self.died = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+            self.raise_fault(FaultCode.LOOP_DIED, f"control loop stopped: {self.died}")
+        finally:
+            gc.unfreeze()
+            if gc_was_enabled:
+                gc.enable()
+
+    def _take_mail(self) -> None:
+        with self._lock:
+            items, self._mailbox = self._mailbox, []
+        for item in items:
+            if isinstance(item, TrajectoryPlan):
+                self._plan, self._stop_plan, self._vel = item, None, None
+                self.telemetry.mode = "trajectory"
+                self.telemetry.max_pose_error_m = 0.0
+                self._t0 = -1.0  # set on the first RUNNING cycle
+                self._rest_since = self._final_since = None
+            elif isinstance(item, VelocityCommand):
+                if self._vel is None and self._plan is None:
+                    self._vref[0] = self._vref[1] = 0.0
+                    self._t0 = -1.0
+                self._vel = item
+                self._plan = None
+                self.telemetry.mode = "velocity"
+            elif isinstance(item, StopPlan):
+                if item.grid is not None:
+                    self._stop_plan = item
+                self._rest_since = self._final_since = None
+
+    # -- one cycle -----------------------------------------------------------
+    def _cycle(self, now: float, dt: float) -> None:
+        if self._mailbox:
+            self._take_mail()
+        tel = self.telemetry
+        tel.t_s = now
+        tel.cycles += 1
+        L, R = self.left, self.right
+        L.read()
+        R.read()
+        tel.hb_age_l_s, tel.hb_age_r_s = L.hb_age_s, R.hb_age_s
+        tel.enc_age_l_s, tel.enc_age_r_s = L.enc_age_s, R.enc_age_s
+        yaw, rate, imu_age = self._read_imu()
+        tel.imu_age_s = imu_age
+        state = self._state
+        driving = state in DRIVING
+        cfg = self.cfg
+        if driving and not self._check_inputs(state, now, imu_age, yaw, rate):
+            return
+        imu_fresh = imu_age <= cfg.imu.stale_timeout_s
+        if imu_fresh and not (math.isfinite(yaw) and math.isfinite(rate)):
+            imu_fresh = False  # outside DRIVING a bad IMU value is only ignored
+        degraded = not imu_fresh
+        if degraded != tel.imu_degraded:
+            tel.imu_degraded = degraded
+            if driving and cfg.imu.on_stale == "degrade":
+                self.on_event("warning", "IMU stale: heading from odometry" if degraded
+                              else "IMU back: heading from IMU")
+        nu_l = L.rim_mps if L.rim_mps == L.rim_mps else 0.0
+        nu_r = R.rim_mps if R.rim_mps == R.rim_mps else 0.0
+        est = self.estimator
+        if imu_fresh:
+            est.update(now, dt, nu_l, nu_r, yaw, rate)
+        else:
+            est.update(now, dt, nu_l, nu_r, math.nan, math.nan)
+        tel.x_m, tel.y_m, tel.theta_rad = est.x_m, est.y_m, est.theta_rad
+        tel.v_mps, tel.w_radps = est.v_mps, est.w_radps
+        tel.nu_l_mps, tel.nu_r_mps = nu_l, nu_r
+        tel.slip_l, tel.slip_r, tel.slip_mean = est.slip_l, est.slip_r, est.slip_mean
+        tel.heading_source = est.heading_source
+        if state is State.ARMING:
+            self._arming(now)
+        elif state is State.RUNNING or state is State.STOPPING:
+            self._drive(state, now, dt, nu_l, nu_r)
+
+    def _read_imu(self) -> tuple[float, float, float]:
+        imu = self.imu
+        if imu is None:
+            return math.nan, math.nan, math.inf
+        s = imu.snapshot()
+        at_a = s.received_at.get("angle")
+        at_g = s.received_at.get("gyro")
+        if at_a is None or at_g is None or not s.connected:
+            return math.nan, math.nan, math.inf
+        age = s.stamp - min(at_a, at_g)
+        return s.yaw_rad, s.yaw_rate_rad_s, age
+
+    def _check_inputs(self, state: State, now: float, imu_age: float, yaw: float,
+                      rate: float) -> bool:
+        """Freshness, errors and finiteness while the drives are powered.
+        Returns False if a fault was raised."""
+        d = self.cfg.drives
+        for r in (self.left, self.right):
+            if r.errors:
+                names = "|".join(error_names(r.errors)) or hex(r.errors)
+                self.raise_fault(FaultCode.DRIVE_ERROR,
+                                 f"{r.describe()} reports error {names} (0x{r.errors:08X})")
+                return False
+            if r.hb_age_s > d.heartbeat_timeout_s and now - self._t_arm > d.heartbeat_timeout_s:
+                self.raise_fault(FaultCode.DRIVE_HEARTBEAT_STALE,
+                                 f"{r.describe()}: no heartbeat for {_age(r.hb_age_s)} "
+                                 f"(timeout {d.heartbeat_timeout_s:g} s)")
+                return False
+            if r.enc_age_s > d.encoder_timeout_s:
+                self.raise_fault(FaultCode.DRIVE_ENCODER_STALE,
+                                 f"{r.describe()}: no encoder estimate for {_age(r.enc_age_s)} "
+                                 f"(timeout {d.encoder_timeout_s:g} s)")
+                return False
+            if not math.isfinite(r.rim_mps):
+                self.raise_fault(FaultCode.NONFINITE_MEASUREMENT,
+                                 f"{r.describe()}: wheel speed is {r.rim_mps!r}")
+                return False
+            if state is not State.ARMING and r.axis_state != _CLOSED_LOOP and \
+                    r.hb_at is not None and r.hb_at > self._t_arm:
+                self.raise_fault(FaultCode.DRIVE_LEFT_CLOSED_LOOP,
+                                 f"{r.describe()} left closed loop "
+                                 f"({_axis_state_name(r.axis_state)}) without an error")
+                return False
+        i = self.cfg.imu
+        if imu_age <= i.stale_timeout_s:
+            if not (math.isfinite(yaw) and math.isfinite(rate)):
+                self.raise_fault(FaultCode.NONFINITE_MEASUREMENT,
+                                 f"IMU yaw {yaw!r} rad, yaw rate {rate!r} rad/s")
+                return False
+        elif i.on_stale == "fault":
+            what = "no IMU data" if math.isinf(imu_age) else f"no IMU data for {_age(imu_age)}"
+            self.raise_fault(FaultCode.IMU_STALE,
+                             f"{what} (timeout {i.stale_timeout_s:g} s, on_stale = fault)")
+            return False
+        if self._overrun_streak >= self.cfg.loop.overrun_streak_limit:
+            self.raise_fault(FaultCode.OVERRUN_STREAK,
+                             f"{self._overrun_streak} consecutive loop deadlines missed at "
+                             f"{self.rate_hz:g} Hz")
+            return False
+        return True
+
+    # -- arming ----------------------------------------------------------------
+    def begin_arming(self) -> None:
+        """Called by the supervisor after moving IDLE -> ARMING: clear errors,
+        limits, torque mode, zero torque, closed loop."""
+        d = self.cfg.drives
+        self._t_arm = time.monotonic()
+        self.limiter.reset()
+        for drv in self.drivers:
+            drv.clear_faults()
+            if isinstance(drv, ODriveAxis) and (d.velocity_limit_motor_rev_s > 0 or
+                                                d.current_limit_a > 0):
+                snap_vel = d.velocity_limit_motor_rev_s or 1e3
+                snap_cur = d.current_limit_a or 1e3
+                drv.set_limits(snap_vel, snap_cur)
+            drv.arm()
+
+    def _arming(self, now: float) -> None:
+        self._send(0.0, 0.0)
+        d = self.cfg.drives
+        ready = True
+        for r in (self.left, self.right):
+            fresh = r.hb_at is not None and r.hb_at > self._t_arm
+            if not (fresh and r.axis_state == _CLOSED_LOOP):
+                ready = False
+        if ready:
+            if self.transition(State.RUNNING):
+                return
+        if now - self._t_arm > d.arm_timeout_s:
+            for r in (self.left, self.right):
+                fresh = r.hb_at is not None and r.hb_at > self._t_arm
+                if not (fresh and r.axis_state == _CLOSED_LOOP):
+                    seen = (_axis_state_name(r.axis_state) if fresh
+                            else "no heartbeat since the request")
+                    self.raise_fault(
+                        FaultCode.DRIVE_REFUSED_CLOSED_LOOP,
+                        f"{r.describe()} did not enter closed loop within "
+                        f"{d.arm_timeout_s:g} s ({seen}, procedure result "
+                        f"{r.procedure_result})")
+                    return
+
+    # -- driving -----------------------------------------------------------------
+    def _reference(self, state: State, now: float, dt: float) -> bool:
+        """Fill self._ref; returns True when the reference is at rest and final."""
+        ref = self._ref
+        plan = self._plan
+        if plan is not None:
+            if self._t0 < 0:
+                self._t0 = now
+            k = int((now - self._t0) * self.rate_hz + 0.5)
+            self.telemetry.index = k
+            sp = self._stop_plan
+            if sp is not None and k >= sp.start_index:
+                g = sp.grid
+                j = k - sp.start_index
+                last = g.shape[0] - 1
+                row = g[j if j < last else last]
+                final = j >= last
+            else:
+                g = plan.grid
+                last = g.shape[0] - 1
+                row = g[k if k < last else last]
+                final = k >= last
+            ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6] = row.tolist()
+            return final
+        vc = self._vel
+        if vc is None:
+            ref[3] = ref[4] = ref[5] = ref[6] = 0.0
+            return True
+        if self._t0 < 0:
+            # Start the generated reference where the robot is.
+            self._t0 = now
+            est = self.estimator
+            ref[0], ref[1], ref[2] = est.x_m, est.y_m, est.theta_rad
+        lim = self.cfg.limits
+        v_target, w_target = vc.v_mps, vc.w_radps
+        timed_out = vc.timeout_s > 0 and now - vc.t_s > vc.timeout_s
+        self.telemetry.command_timed_out = timed_out
+        if timed_out or state is State.STOPPING:
+            v_target = w_target = 0.0
+        v0, w0 = self._vref
+        # accelerate in magnitude at a_max, decelerate at d_max
+        a = lim.a_max_mps2 if abs(v_target) > abs(v0) and v_target * v0 >= 0 else lim.d_max_mps2
+        v1 = v0 + min(max(v_target - v0, -a * dt), a * dt)
+        aw = lim.dw_max_radps2 * dt
+        w1 = w0 + min(max(w_target - w0, -aw), aw)
+        self._vref[0], self._vref[1] = v1, w1
+        th = ref[2]
+        thm = th + 0.5 * w1 * dt
+        ref[0] += v1 * math.cos(thm) * dt
+        ref[1] += v1 * math.sin(thm) * dt
+        ref[2] = th + w1 * dt
+        ref[3], ref[4] = v1, w1
+        ref[5], ref[6] = (v1 - v0) / dt, (w1 - w0) / dt
+        return v1 == 0.0 and w1 == 0.0 and v_target == 0.0 and w_target == 0.0
+
+    def _drive(self, state: State, now: float, dt: float, nu_l: float, nu_r: float) -> None:
+        final = self._reference(state, now, dt)
+        ref = self._ref
+        est = self.estimator
+        tel = self.telemetry
+        try:
+            res = self.controller.step((est.x_m, est.y_m, est.theta_rad), (nu_l, nu_r), ref, dt)
+        except ValueError as exc:
+            self._send(0.0, 0.0)
+            self.raise_fault(FaultCode.CONTROLLER_REJECTED_INPUT, f"controller step: {exc}")
+            return
+        tl, tr = self.limiter.apply(res.tau_l, res.tau_r)
+        if self._state is not state:  # an estop/fault from another thread meanwhile
+            return
+        self._send(tl, tr)
+        # after the torques went out: checks and telemetry
+        tel.ref_x_m, tel.ref_y_m, tel.ref_theta_rad = ref[0], ref[1], ref[2]
+        tel.ref_v_mps, tel.ref_w_radps = ref[3], ref[4]
+        xe, ye, the = res.pose_error.tolist()
+        tel.x_e_m, tel.y_e_m, tel.th_e_rad = xe, ye, the
+        tel.tau_l_nm, tel.tau_r_nm = tl, tr
+        tel.tau_law_l_nm, tel.tau_law_r_nm = res.tau_l, res.tau_r
+        g = res.g_hat
+        tel.g_hat_l_nm, tel.g_hat_r_nm = float(g[0]), float(g[1])
+        wn = res.weight_norm
+        tel.weight_norm = wn
+        sat = res.saturated
+        tel.saturated = sat[0] or sat[1]
+        tel.torque_limited = self.limiter.limited
+        err = math.hypot(xe, ye)
+        if err > tel.max_pose_error_m:
+            tel.max_pose_error_m = err
+        lim = self.cfg.limits
+        if err > lim.tracking_error_max_m:
+            self.raise_fault(FaultCode.TRACKING_ERROR,
+                             f"pose error {err:.3f} m exceeds {lim.tracking_error_max_m:g} m")
+            return
+        if abs(the) > lim.heading_error_max_rad:
+            self.raise_fault(FaultCode.HEADING_ERROR,
+                             f"heading error {the:.3f} rad exceeds "
+                             f"{lim.heading_error_max_rad:g} rad")
+            return
+        if not wn <= lim.weight_norm_max:
+            self.raise_fault(FaultCode.WEIGHT_NORM,
+                             f"weight norm {wn:.4g} exceeds {lim.weight_norm_max:g}")
+            return
+        if state is State.RUNNING:
+            if final and self._plan is not None:
+                # end of the path: STOPPING holds the final pose until at rest
+                self._rest_since = self._final_since = None
+                self.transition(State.STOPPING)
+            return
+        # STOPPING: disarm once the reference is final and the wheels are at rest
+        if final:
+            at_rest = abs(nu_l) < _AT_REST_MPS and abs(nu_r) < _AT_REST_MPS
+            if at_rest:
+                if self._rest_since is None:
+                    self._rest_since = now
+            else:
+                self._rest_since = None
+            if self._final_since is None:
+                self._final_since = now
+            settled = self._rest_since is not None and \
+                now - self._rest_since >= lim.stop_settle_s
+            if settled or now - self._final_since > lim.stop_settle_s + _MAX_SETTLE_S:
+                self._finish_stop()
+
+    def _finish_stop(self) -> None:
+        with self._lock:
+            if self._state is not State.STOPPING:
+                return
+        self._send(0.0, 0.0)
+        for d in self.drivers:
+            try:
+                d.disarm()
+            except Exception:  # noqa: BLE001
+                pass
+        self._plan = self._stop_plan = self._vel = None
+        self._rest_since = self._final_since = None
+        self.telemetry.mode = "none"
+        self.transition(State.IDLE)
+
+    def _send(self, tl: float, tr: float) -> None:
+        try:
+            self.drivers[0].set_wheel_torque(tl)
+            self.drivers[1].set_wheel_torque(tr)
+            self._send_streak = 0
+        except Exception as exc:  # noqa: BLE001 - DriveSendError, CanError, OSError
+            self._send_streak += 1
+            self.telemetry.send_errors += 1
+            if self._send_streak >= self.cfg.drives.send_error_streak_limit:
+                self.raise_fault(FaultCode.DRIVE_SEND_FAILED,
+                                 f"{self._send_streak} consecutive sends failed: "
+                                 f"{' '.join(str(exc).split())}")
+
+
+def _age(age_s: float) -> str:
+    return "ever (never received)" if math.isinf(age_s) else f"{age_s * 1e3:.0f} ms"
+
+
+def _axis_state_name(v: int) -> str:
+    try:
+        return AxisState(v).name
+    except ValueError:
+        return f"axis state {v}"
+
+
+__all__ = [
+    "ControlLoop",
+    "DriveReader",
+    "StopPlan",
+    "Telemetry",
+    "TrajectoryPlan",
+    "VelocityCommand",
+    "apply_realtime",
+]

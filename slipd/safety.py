@@ -1,0 +1,167 @@
+"""Daemon states, numbered fault codes and the torque limiter.
+
+States::
+
+    IDLE --start--> ARMING --both drives closed loop--> RUNNING
+    RUNNING --stop / end of path--> STOPPING --at rest--> IDLE
+    any --fault--> FAULT (latched: torque 0, drives idle)
+    any --estop--> ESTOP (latched: drive Estop sent)
+    FAULT / ESTOP --reset--> IDLE
+
+Fault codes are grouped by decade the way mjbots moteus groups its fault
+numbers (a code says at a glance which subsystem failed):
+
+==== ============================ =============================================
+code name                         meaning
+==== ============================ =============================================
+ 20  DRIVE_HEARTBEAT_STALE        no drive heartbeat within its timeout
+ 21  DRIVE_ENCODER_STALE          no encoder estimate within its timeout
+ 22  DRIVE_ERROR                  a drive reports an active error
+ 23  DRIVE_REFUSED_CLOSED_LOOP    a drive did not enter closed loop when armed
+ 24  DRIVE_LEFT_CLOSED_LOOP       a drive dropped out of closed loop while driving
+ 25  DRIVE_SEND_FAILED            a streak of frames the CAN interface refused
+ 30  IMU_STALE                    no IMU packet within its timeout (policy: fault)
+ 31  NONFINITE_MEASUREMENT        NaN or infinite encoder / IMU / pose value
+ 40  TRACKING_ERROR               pose error beyond limits.tracking_error_max_m
+ 41  HEADING_ERROR                heading error beyond limits.heading_error_max_rad
+ 42  WEIGHT_NORM                  ||W||_F beyond limits.weight_norm_max
+ 43  CONTROLLER_REJECTED_INPUT    the controller step refused its input
+ 50  OVERRUN_STREAK               consecutive loop deadline misses
+ 51  LOOP_DIED                    the loop thread ended with an exception
+==== ============================ =============================================
+
+ESTOP is a state, not a fault: it has no code. Warnings (not latched) have
+codes in the 100s: 130 IMU_DEGRADED (stale IMU with on_stale = "degrade").
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass
+
+
+class State(enum.Enum):
+    IDLE = "idle"
+    ARMING = "arming"
+    RUNNING = "running"
+    STOPPING = "stopping"
+    FAULT = "fault"
+    ESTOP = "estop"
+
+
+# Transitions the supervisor and loop may make (FAULT and ESTOP reachable from all).
+TRANSITIONS: dict[State, frozenset[State]] = {
+    State.IDLE: frozenset({State.ARMING}),
+    State.ARMING: frozenset({State.RUNNING, State.IDLE}),
+    State.RUNNING: frozenset({State.STOPPING}),
+    State.STOPPING: frozenset({State.IDLE, State.RUNNING}),
+    State.FAULT: frozenset({State.IDLE}),
+    State.ESTOP: frozenset({State.IDLE}),
+}
+# States in which the drives are powered and the loop sends torque.
+DRIVING = frozenset({State.ARMING, State.RUNNING, State.STOPPING})
+
+
+def can_transition(src: State, dst: State) -> bool:
+    if dst in (State.FAULT, State.ESTOP):
+        return src is not State.ESTOP or dst is State.ESTOP
+    return dst in TRANSITIONS[src]
+
+
+class FaultCode(enum.IntEnum):
+    DRIVE_HEARTBEAT_STALE = 20
+    DRIVE_ENCODER_STALE = 21
+    DRIVE_ERROR = 22
+    DRIVE_REFUSED_CLOSED_LOOP = 23
+    DRIVE_LEFT_CLOSED_LOOP = 24
+    DRIVE_SEND_FAILED = 25
+    IMU_STALE = 30
+    NONFINITE_MEASUREMENT = 31
+    TRACKING_ERROR = 40
+    HEADING_ERROR = 41
+    WEIGHT_NORM = 42
+    CONTROLLER_REJECTED_INPUT = 43
+    OVERRUN_STREAK = 50
+    LOOP_DIED = 51
+
+
+class WarningCode(enum.IntEnum):
+    IMU_DEGRADED = 130
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A latched fault: code, one-line reason, monotonic time it was raised."""
+
+    code: FaultCode
+    reason: str
+    t_s: float
+
+    def as_dict(self) -> dict[str, object]:
+        return {"code": int(self.code), "name": self.code.name, "reason": self.reason,
+                "t_s": self.t_s}
+
+    def __str__(self) -> str:
+        return f"fault {int(self.code)} {self.code.name}: {self.reason}"
+
+
+def make_fault(code: FaultCode, reason: str) -> Fault:
+    return Fault(code, " ".join(reason.split()), time.monotonic())
+
+
+WHEELS = ("left", "right")
+
+
+class TorqueLimiter:
+    """Clamp each wheel torque to +-tau_max and its change to rate_max * dt per
+    cycle, so that a controller output step (a gain change, a restored weight
+    set, a reference jump) reaches the gearbox as a ramp.
+
+    Works on two floats in place; allocates nothing per call.
+    """
+
+    __slots__ = ("tau_max_nm", "step_nm", "left_nm", "right_nm", "limited")
+
+    def __init__(self, tau_max_nm: float, rate_max_nm_per_s: float, dt_s: float) -> None:
+        if not (math.isfinite(tau_max_nm) and tau_max_nm > 0):
+            raise ValueError(f"tau_max_nm must be finite and > 0, got {tau_max_nm!r}")
+        if not (math.isfinite(rate_max_nm_per_s) and rate_max_nm_per_s > 0):
+            raise ValueError(f"rate_max_nm_per_s must be finite and > 0, got {rate_max_nm_per_s!r}")
+        self.tau_max_nm = float(tau_max_nm)
+        self.step_nm = float(rate_max_nm_per_s) * float(dt_s)
+        self.left_nm = 0.0
+        self.right_nm = 0.0
+        self.limited = False
+
+    def reset(self) -> None:
+        self.left_nm = 0.0
+        self.right_nm = 0.0
+        self.limited = False
+
+    def apply(self, left_nm: float, right_nm: float) -> tuple[float, float]:
+        m, s = self.tau_max_nm, self.step_nm
+        lo = self.left_nm
+        tl = min(max(left_nm, -m), m)
+        tl = min(max(tl, lo - s), lo + s)
+        ro = self.right_nm
+        tr = min(max(right_nm, -m), m)
+        tr = min(max(tr, ro - s), ro + s)
+        self.limited = tl != left_nm or tr != right_nm
+        self.left_nm, self.right_nm = tl, tr
+        return tl, tr
+
+
+__all__ = [
+    "DRIVING",
+    "TRANSITIONS",
+    "WHEELS",
+    "Fault",
+    "FaultCode",
+    "State",
+    "TorqueLimiter",
+    "WarningCode",
+    "can_transition",
+    "make_fault",
+]
