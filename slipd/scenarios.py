@@ -56,6 +56,10 @@ class Scenario:
     goal_xy_m: tuple[float, float] | None = None
     path_heading_rad: float = 0.0
     extra: dict[str, float] = field(default_factory=dict)
+    # The planned trajectory behind a pose reference (the governor re-times it).
+    trajectory: trajectory.Trajectory | None = None
+    # `slipd sim --governor auto` turns the reference governor on for this one.
+    governor_default: bool = False
 
     @property
     def duration_s(self) -> float:
@@ -119,9 +123,11 @@ def _traction(
     length_m: float,
     limits: trajectory.MotionLimits,
     seed: int,
+    tail_s: float = 2.0,
+    governor_default: bool = False,
 ) -> Scenario:
     traj = trajectory.line(length_m, limits)
-    ref = traj.sample_grid(CONTROL_DT_S, traj.duration_s + 2.0)
+    ref = traj.sample_grid(CONTROL_DT_S, traj.duration_s + tail_s)
 
     def make_plant() -> Plant:
         return TractionPlant(traction_plant_params(floor))
@@ -143,6 +149,8 @@ def _traction(
         layout=grid_layout(scale, levels=DEFAULT_RBF_LEVELS),
         sensors=_traction_sensors(seed),
         goal_xy_m=(length_m, 0.0),
+        trajectory=traj,
+        governor_default=governor_default,
     )
 
 
@@ -157,6 +165,10 @@ def ice_patch_floor() -> Floor:
 
 
 FLOORS = ("floor-a", "floor-b", "floor-c", "ice-patch")
+# The "rush" scenarios ask for more than the floor gives (issue 6); their
+# references run longer so a governed (slower) run still reaches the goal.
+RUSH_LIMITS = trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0)
+RUSH_TAIL_S = 8.0
 
 
 def floor_by_name(name: str) -> Floor:
@@ -204,4 +216,10 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "ice-patch": lambda: _traction(
         "ice-patch", "dry floor with an icy strip at x in [2, 3] m, 5 m line at 1 m/s",
         ice_patch_floor(), 5.0, trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0), seed=4),
+    "floor-c-rush": lambda: _traction(
+        "floor-c-rush", "icy floor, 5 m line at 1 m/s, 1 m/s^2 (ice allows ~0.39): infeasible",
+        _floor("ice"), 5.0, RUSH_LIMITS, seed=5, tail_s=RUSH_TAIL_S, governor_default=True),
+    "ice-patch-rush": lambda: _traction(
+        "ice-patch-rush", "dry floor, icy strip at x in [2, 3] m, 5 m line at 1 m/s, 1 m/s^2",
+        ice_patch_floor(), 5.0, RUSH_LIMITS, seed=6, tail_s=RUSH_TAIL_S, governor_default=True),
 }

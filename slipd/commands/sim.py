@@ -4,11 +4,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from slipd.scenarios import Scenario
+    from slipd.simulation import SimResult
 
 
 def run(args: argparse.Namespace) -> int:
-    from slipd import scenarios, simulation
+    from slipd import scenarios
     from slipd.metrics import METRIC_NAMES
     from slipd.plotting import PlotUnavailable, plot_runs
     from slipd.report import format_table
@@ -19,20 +25,30 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"slipd sim: {exc}", file=sys.stderr)
         return 2
-    print(f"scenario {scenario.name}: {scenario.description}")
+    mode = getattr(args, "governor", "auto")
+    governed_on = scenario.governor_default if mode == "auto" else mode == "on"
+    if governed_on and scenario.trajectory is None:
+        print(f"slipd sim: --governor on needs a pose trajectory; {scenario.name} has none",
+              file=sys.stderr)
+        return 2
+    print(f"scenario {scenario.name}: {scenario.description}"
+          + (" [governor on]" if governed_on else ""))
     results = {}
     for kind in kinds:
-        results[kind] = simulation.run(scenario, kind)
-    print(format_table({k: r.metrics for k, r in results.items()}))
+        results[kind] = _run_one(scenario, kind, governed_on)
+    print(format_table({k: r.metrics for k, r in results.items()},
+                       metrics=METRIC_NAMES + EXTRA_JSON_METRICS))
     if args.json:
         doc = {
             "scenario": scenario.name,
+            "governor": governed_on,
             "results": {
-                k: {m: float(r.metrics[m]) for m in METRIC_NAMES} for k, r in results.items()
+                k: {m: _json_number(r.metrics.get(m)) for m in METRIC_NAMES + EXTRA_JSON_METRICS}
+                for k, r in results.items()
             },
         }
         with open(args.json, "w") as f:
-            json.dump(doc, f, indent=2)
+            json.dump(doc, f, indent=2, allow_nan=False)
         print(f"wrote {args.json}")
     if args.plot:
         try:
@@ -45,6 +61,34 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+# Issue 6: goal figures and the traction estimate (null where undefined).
+EXTRA_JSON_METRICS = ("overshoot", "max_path_error", "time_to_goal", "mu_hat_final")
+
+
+def _json_number(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _run_one(scenario: Scenario, kind: str, governed_on: bool) -> SimResult:
+    """Governed runs step the loop from Python; plain ones use the C++ loop and
+    get the goal metrics from the history and mu_hat from a causal replay of
+    the estimator over the recorded measurements."""
+    from slipd import governed, simulation
+    from slipd.metrics import path_metrics
+
+    if governed_on:
+        return governed.run(scenario, kind, governor=True)
+    res = simulation.run(scenario, kind)
+    path = governed.path_polyline(scenario)
+    h = res.history
+    if path is not None:
+        res.metrics.update(path_metrics(h["t"], h["pose"][:, :2], h["body"][:, 0], path))
+    if scenario.mode == "pose":
+        mu = governed.replay_estimator(h, scenario.dt_s, governed.estimator_params_for(scenario))
+        res.metrics["mu_hat_final"] = float(mu[-1].min())
+    return res
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     from slipd import scenarios
 
@@ -54,4 +98,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--compare", action="store_true", help="run all four controllers")
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="draw a figure like the paper's Fig. 3")
+    p.add_argument("--governor", choices=("auto", "on", "off"), default="auto",
+                   help="traction-aware reference governor (auto: on for the *-rush scenarios)")
     p.set_defaults(func=run)

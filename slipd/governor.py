@@ -1,0 +1,293 @@
+"""Traction-aware reference governor.
+
+:class:`ReferenceGovernor` replays a planned :class:`~slipd.trajectory.Trajectory`
+through a *virtual time* ``tau`` that advances at ``dtau/dt = lambda`` in
+``[0, 1]`` (time scaling: the path is never changed, only how fast it is
+traversed). Each control period it picks the largest ``lambda`` such that the
+reference speed ``v = lambda * ds/dtau``
+
+* stays on the braking curve ``v <= sqrt(2 d (L - s))`` with
+  ``d = margin * mu_hat * g * load_share`` (friction-ellipse reduced by the
+  lateral acceleration ``kappa v^2``), so the robot can still stop at the goal;
+* grows by at most ``a dt`` per period, ``a = margin * mu_hat * g * load_share
+  * (1 + probe_gain * (1 - confidence)) - drag * v`` (the probe share lets a
+  not-yet-confident estimate find out whether more grip is available; braking
+  never probes);
+* keeps the reference close to the robot (the *virtual vehicle* waits):
+  ``v <= v_robot + lead_gain * (lead_target - lead)`` with ``lead = s_ref -
+  s_robot`` the arc-length lead over the robot's projection on the path, and
+  ``v = 0`` once ``lead >= lead_max``.
+
+When no limit binds, ``lambda = 1`` and the output is the planned reference
+sample for sample (to rounding), so feasible references are left untouched.
+``tau`` never decreases and ``lambda >= 0``, so the reference never moves
+backwards; bad inputs (NaN, negative or zero mu, NaN pose) fall back to safe
+values and every output is finite.
+
+The class is a plain per-step object (scalar float arithmetic, tables built at
+construction, no I/O), meant for a 1 kHz loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slipd.trajectory import Trajectory
+
+__all__ = ["GovernorOutput", "GovernorParams", "ReferenceGovernor"]
+
+
+@dataclass(frozen=True)
+class GovernorParams:
+    """Tuning of :class:`ReferenceGovernor` (SI units)."""
+
+    margin: float = 0.85              # share of the estimated friction accelerating may use
+    brake_margin: float = 0.8         # share braking may use (braking never probes)
+    driven_load_share: float = 0.8    # share of the weight on the driven wheels
+    gravity_mps2: float = 9.80665
+    drag_per_mass_1ps: float = 2.0 / 69.263  # body drag / mass [1/s] (accel budget only)
+    probe_gain: float = 0.5           # extra acceleration budget at zero confidence
+    lead_target_m: float = 0.05       # lead the reference may keep over the robot
+    lead_gain_1ps: float = 5.0        # speed per metre of lead error
+    lead_max_m: float = 0.15          # the reference holds at this lead
+    wait_decel_mps2: float = 2.0      # how hard the reference may slow to wait for the robot
+    mu_floor: float = 0.005           # mu_hat is clamped to [mu_floor, mu_cap]
+    mu_cap: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("margin", "brake_margin", "driven_load_share", "gravity_mps2", "lead_target_m",
+                     "lead_gain_1ps", "lead_max_m", "wait_decel_mps2", "mu_floor", "mu_cap"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"GovernorParams.{name} must be finite and > 0, got {v!r}")
+        for name in ("drag_per_mass_1ps", "probe_gain"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"GovernorParams.{name} must be finite and >= 0, got {v!r}")
+        if self.lead_max_m <= self.lead_target_m:
+            raise ValueError("GovernorParams.lead_max_m must exceed lead_target_m")
+        if self.mu_floor >= self.mu_cap:
+            raise ValueError("GovernorParams.mu_floor must be < mu_cap")
+
+
+@dataclass
+class GovernorOutput:
+    """One period's reference; the same object is updated in place."""
+
+    ref: list[float] = field(default_factory=lambda: [0.0] * 7)  # x, y, theta, v, w, dv, dw
+    s_ref_m: float = 0.0           # reference arc length
+    s_robot_m: float = 0.0         # robot's projection on the path (may pass L)
+    lead_m: float = 0.0            # s_ref - s_robot
+    time_scale: float = 1.0        # lambda = dtau/dt
+    virtual_time_s: float = 0.0    # tau
+    accel_limit_mps2: float = math.inf
+    decel_limit_mps2: float = math.inf
+    done: bool = False             # the reference has reached the goal
+    rejected: int = 0              # updates refused (bad dt)
+
+
+class ReferenceGovernor:
+    """Time-scales ``trajectory`` online from feedback; see the module docstring.
+
+    ``dt_s`` is the control period the tables are built on (with ``lambda = 1``
+    the virtual time stays on this grid and the reference is exact).
+    """
+
+    def __init__(self, trajectory: Trajectory, dt_s: float,
+                 params: GovernorParams | None = None) -> None:
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise ValueError(f"ReferenceGovernor.dt_s must be finite and > 0, got {dt_s!r}")
+        self.params = params if params is not None else GovernorParams()
+        self.trajectory = trajectory
+        self.dt_s = float(dt_s)
+        self.length_m = float(trajectory.path.length_m)
+        self.duration_s = float(trajectory.duration_s)
+        n = int(math.ceil(self.duration_s / dt_s - 1e-9)) + 1
+        t = np.arange(n + 1) * dt_s
+        s, v, a = trajectory.profile.evaluate(t)
+        x, y, th, k, dk = trajectory.path.evaluate(s)
+        # Per-tau tables as Python lists (fast scalar indexing).
+        self._s, self._v, self._a = s.tolist(), v.tolist(), a.tolist()
+        self._x, self._y, self._th = x.tolist(), y.tolist(), th.tolist()
+        self._k, self._dk = k.tolist(), dk.tolist()
+        self._n = n
+        # Uniform arc-length table for projecting the robot on the path.
+        m = max(2, int(math.ceil(self.length_m / 0.01)) + 1)
+        sg = np.linspace(0.0, self.length_m, m)
+        gx, gy, gh, _, _ = trajectory.path.evaluate(sg)
+        self._gs = self.length_m / (m - 1)
+        self._gx, self._gy = gx.tolist(), gy.tolist()
+        self._gc, self._gsn = np.cos(gh).tolist(), np.sin(gh).tolist()
+        self.output = GovernorOutput()
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the start of the trajectory (at rest, lambda = 1)."""
+        self._tau = 0.0
+        self._lam = 1.0
+        self._vref = 0.0
+        self._s_robot = 0.0
+        self._mu = self.params.mu_cap
+        o = self.output
+        self._fill(0.0, 0.0, 0.0, exact=True)
+        o.s_robot_m = 0.0
+        o.lead_m = 0.0
+        o.time_scale = 1.0
+        o.virtual_time_s = 0.0
+        o.done = False
+        o.rejected = 0
+
+    # ------------------------------------------------------------ tables
+    def _row(self, tau: float) -> tuple[int, float]:
+        """Table index and fraction for virtual time tau (snapped to the grid)."""
+        q = tau / self.dt_s
+        i = int(q)
+        f = q - i
+        if f > 1.0 - 1e-7:
+            i, f = i + 1, 0.0
+        elif f < 1e-7:
+            f = 0.0
+        if i >= self._n:
+            return self._n, 0.0
+        return i, f
+
+    def _lerp(self, col: list[float], i: int, f: float) -> float:
+        return col[i] if f == 0.0 else col[i] + f * (col[i + 1] - col[i])
+
+    def _fill(self, tau: float, v: float, dv: float, exact: bool) -> None:
+        i, f = self._row(tau)
+        lp = self._lerp
+        o = self.output
+        k = lp(self._k, i, f)
+        if exact:  # lambda = 1 throughout: the planned sample itself
+            v, dv = lp(self._v, i, f), lp(self._a, i, f)
+        ref = o.ref
+        ref[0] = lp(self._x, i, f)
+        ref[1] = lp(self._y, i, f)
+        ref[2] = lp(self._th, i, f)
+        ref[3] = v
+        ref[4] = k * v
+        ref[5] = dv
+        ref[6] = lp(self._dk, i, f) * v * v + k * dv
+        o.s_ref_m = lp(self._s, i, f)
+
+    def _project(self, x: float, y: float) -> float:
+        """Arc length of the point of the path nearest (x, y), searched locally
+        from the last projection (extrapolated past the end)."""
+        s = self._s_robot
+        gs, last = self._gs, len(self._gx) - 1
+        for _ in range(3):
+            j = min(max(int(s / gs), 0), last)
+            ds = (x - self._gx[j]) * self._gc[j] + (y - self._gy[j]) * self._gsn[j]
+            s_new = j * gs + ds
+            if j == last and ds > 0.0:  # past the goal: keep the extrapolation
+                return s_new
+            s_new = max(s_new, 0.0)
+            if abs(s_new - s) < 1e-9:
+                return s_new
+            s = s_new
+        return s
+
+    # ------------------------------------------------------------ step
+    def update(self, dt_s: float, x_m: float, y_m: float, robot_speed_mps: float,
+               mu_hat: float, confidence: float) -> GovernorOutput:
+        """Advance one control period.
+
+        Args:
+            dt_s: period [s] (> 0; otherwise the last reference is returned).
+            x_m, y_m: measured robot position [m].
+            robot_speed_mps: estimated robot speed along its heading [m/s].
+            mu_hat: estimated available (peak) friction coefficient; the
+                smaller wheel's is the safe choice.
+            confidence: its confidence in [0, 1].
+
+        Returns the (reused) :class:`GovernorOutput`; ``output.ref`` is the
+        reference (x, y, theta, v, w, dv, dw) for this period.
+        """
+        o = self.output
+        p = self.params
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            o.rejected += 1
+            return o
+        dt = dt_s
+        if math.isfinite(mu_hat):
+            self._mu = min(max(mu_hat, p.mu_floor), p.mu_cap)
+        mu = self._mu
+        conf = min(max(confidence, 0.0), 1.0) if math.isfinite(confidence) else 0.0
+        if math.isfinite(x_m) and math.isfinite(y_m):
+            self._s_robot = self._project(x_m, y_m)
+        v_prev = self._vref
+        v_rob = robot_speed_mps if math.isfinite(robot_speed_mps) else v_prev
+        s_ref = o.s_ref_m
+        lead = s_ref - self._s_robot
+        o.s_robot_m = self._s_robot
+        o.lead_m = lead
+
+        if self._tau >= self.duration_s:
+            self._tau = self.duration_s
+            self._lam = 0.0
+            self._vref = 0.0
+            self._fill(self._tau, 0.0, 0.0, exact=True)
+            o.time_scale = 0.0
+            o.virtual_time_s = self._tau
+            o.done = True
+            return o
+
+        # Friction budgets along the path (friction ellipse with the lateral part).
+        i, f = self._row(self._tau)
+        kappa = self._lerp(self._k, i, f)
+        a_mu = mu * p.gravity_mps2 * p.driven_load_share
+        a_lat = abs(kappa) * v_prev * v_prev
+        a_tan = math.sqrt(max(a_mu * a_mu - a_lat * a_lat, 0.0))
+        a_dec = max(p.brake_margin * a_tan, 1e-3)
+        a_acc = max(p.margin * a_tan * (1.0 + p.probe_gain * (1.0 - conf))
+                    - p.drag_per_mass_1ps * v_prev, 0.0)
+        o.accel_limit_mps2 = a_acc
+        o.decel_limit_mps2 = a_dec
+
+        # Speed caps for the next period.
+        remaining = self.length_m - s_ref - v_prev * dt
+        v_brake = math.sqrt(2.0 * a_dec * max(remaining, 0.0))
+        if lead >= p.lead_max_m:
+            v_lead = 0.0
+        else:
+            v_lead = max(v_rob + p.lead_gain_1ps * (p.lead_target_m - lead), 0.0)
+        v_hi = v_prev + a_acc * dt
+        v_lo = max(v_prev - max(a_dec, p.wait_decel_mps2) * dt, 0.0)
+        v_target = max(min(v_brake, v_lead, v_hi), v_lo)
+
+        # Largest lambda in [0, 1] whose speed lambda * ds/dtau(tau + lambda dt)
+        # stays below v_target.
+        j, g = self._row(min(self._tau + dt, self.duration_s))
+        v_orig_next = self._lerp(self._v, j, g)
+        if v_target >= v_orig_next:
+            lam = 1.0
+        else:
+            sd = self._lerp(self._v, i, f)
+            sdd = self._lerp(self._a, i, f) * dt
+            if sdd > 1e-12:
+                lam = (-sd + math.sqrt(sd * sd + 4.0 * sdd * v_target)) / (2.0 * sdd)
+            elif sd > 1e-12:
+                lam = v_target / sd
+            else:
+                lam = 1.0
+            lam = min(max(lam, 0.0), 1.0)
+        exact = lam == 1.0 and self._lam == 1.0
+        self._tau = min(self._tau + lam * dt, self.duration_s)
+        i, f = self._row(self._tau)
+        sd = self._lerp(self._v, i, f)
+        v_new = lam * sd
+        if exact:
+            self._fill(self._tau, 0.0, 0.0, exact=True)
+            v_new = o.ref[3]
+        else:
+            self._fill(self._tau, v_new, (v_new - v_prev) / dt, exact=False)
+        self._lam = lam
+        self._vref = v_new
+        o.time_scale = lam
+        o.virtual_time_s = self._tau
+        o.done = self._tau >= self.duration_s
+        return o
