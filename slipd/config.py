@@ -140,6 +140,8 @@ class LoopConfig:
     overrun_streak_limit: int = _num(20, 1, 100_000, "cycles")
     gc_collect_period_s: float = _num(0.1, 0.001, 10.0, "s",
                                       "young-generation collection in cycle slack")
+    switch_interval_s: float = _num(0.0005, 0.00005, 0.005, "s",
+                                    "Python GIL switch interval (sys.setswitchinterval)")
 
 
 @dataclass(frozen=True)

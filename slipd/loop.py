@@ -43,6 +43,7 @@ import ctypes.util
 import gc
 import math
 import os
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -142,27 +143,48 @@ class DriveReader:
 
     def read(self) -> None:
         if self._fast:
-            raw = self.driver.raw_snapshot()  # type: ignore[attr-defined]
-            stamp = raw.stamp
-            at = raw.received_at
-            hb_at = at["heartbeat"]
-            enc_at = at["encoder"]
-            self.hb_at, self.enc_at = hb_at, enc_at
-            self.hb_age_s = math.inf if hb_at is None else stamp - hb_at
-            self.enc_age_s = math.inf if enc_at is None else stamp - enc_at
-            enc = raw.encoder
-            self.rim_mps = math.nan if enc is None else enc.vel_rev_s * self._scale
-            hb = raw.heartbeat
-            if hb is not None:
-                self.axis_state = int(hb.axis_state)
-                self.errors = int(hb.axis_error)
-                self.procedure_result = int(hb.procedure_result)
-            err = raw.error
-            if err is not None and at["error"] is not None and (
-                hb_at is None or at["error"] > hb_at
-            ):
-                self.errors = int(err.active_errors)
+            try:
+                self._read_odrive_latest()
+                return
+            except (AttributeError, KeyError, TypeError):
+                self._fast = False  # the client changed: take the public path from now on
+        if isinstance(self.driver, ODriveAxis):
+            self._read_odrive_raw()
             return
+        self._read_generic()
+
+    def _read_odrive_latest(self) -> None:
+        # The latest frames straight from the client's receive table, under
+        # its lock: the same data as raw_snapshot() without building a
+        # snapshot object and a mapping of ages every cycle (~2 us vs ~15 us).
+        d = self.driver
+        with d._lock:  # type: ignore[attr-defined]
+            latest = d._latest  # type: ignore[attr-defined]
+            at = d._received_at  # type: ignore[attr-defined]
+            hb, enc, err = latest["heartbeat"], latest["encoder"], latest["error"]
+            hb_at, enc_at, err_at = at["heartbeat"], at["encoder"], at["error"]
+        self._store(time.monotonic(), hb, enc, err, hb_at, enc_at, err_at)
+
+    def _read_odrive_raw(self) -> None:
+        raw = self.driver.raw_snapshot()  # type: ignore[attr-defined]
+        at = raw.received_at
+        self._store(raw.stamp, raw.heartbeat, raw.encoder, raw.error, at["heartbeat"],
+                    at["encoder"], at["error"])
+
+    def _store(self, stamp: float, hb: Any, enc: Any, err: Any, hb_at: float | None,
+               enc_at: float | None, err_at: float | None) -> None:
+        self.hb_at, self.enc_at = hb_at, enc_at
+        self.hb_age_s = math.inf if hb_at is None else stamp - hb_at
+        self.enc_age_s = math.inf if enc_at is None else stamp - enc_at
+        self.rim_mps = math.nan if enc is None else enc.vel_rev_s * self._scale
+        if hb is not None:
+            self.axis_state = int(hb.axis_state)
+            self.errors = int(hb.axis_error)
+            self.procedure_result = int(hb.procedure_result)
+        if err is not None and err_at is not None and (hb_at is None or err_at > hb_at):
+            self.errors = int(err.active_errors)
+
+    def _read_generic(self) -> None:
         s: DriverState = self.driver.snapshot()
         self.rim_mps = s.rim_speed_m_s
         self.hb_age_s = s.ages.get("heartbeat", math.inf)
@@ -271,6 +293,7 @@ class ControlLoop:
         self.right = DriveReader(right, "right")
         self.drivers = (left, right)
         self.imu = imu
+        self._imu_fast = type(imu).__name__ == "WitImuClient"
         self.estimator = estimator
         self.on_event = on_event or (lambda kind, payload: None)
         self.rate_hz = cfg.loop.rate_hz
@@ -391,6 +414,10 @@ class ControlLoop:
         if self.realtime_denied:
             self.on_event("warning", "real-time settings not granted, running without: "
                           + "; ".join(self.realtime_denied))
+        # The loop wakes with the GIL released; another thread holding it keeps
+        # the loop waiting up to the interpreter's switch interval (5 ms by
+        # default, five periods). A short interval bounds that wait.
+        sys.setswitchinterval(cfg.switch_interval_s)
         timer = RateTimer(self.dt_s)
         self._timer = timer
         gc.collect()
@@ -513,6 +540,20 @@ class ControlLoop:
         imu = self.imu
         if imu is None:
             return math.nan, math.nan, math.inf
+        if self._imu_fast:
+            try:
+                # WitImuClient's latest packets under its lock, without the
+                # full ImuState snapshot (which also copies parser statistics).
+                with imu._lock:
+                    angle, gyro, connected = imu._angle, imu._gyro, imu._connected
+                    at_a = imu._received_at["angle"]
+                    at_g = imu._received_at["gyro"]
+                if angle is None or gyro is None or at_a is None or at_g is None or \
+                        not connected:
+                    return math.nan, math.nan, math.inf
+                return angle.yaw_rad, gyro.rate_rad_s[2], time.monotonic() - min(at_a, at_g)
+            except (AttributeError, KeyError, TypeError, IndexError):
+                self._imu_fast = False
         s = imu.snapshot()
         at_a = s.received_at.get("angle")
         at_g = s.received_at.get("gyro")

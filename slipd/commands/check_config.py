@@ -1,17 +1,45 @@
-"""`slipd check-config`: validate a configuration file (placeholder)."""
+"""`slipd check-config [PATH]`: validate a configuration without touching
+hardware. Prints ``ok: PATH`` and a summary (exit 0), or the first error
+naming the key, the value and what is allowed (exit 2)."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 
 def run(args: argparse.Namespace) -> int:
-    print("slipd check-config: not implemented yet", file=sys.stderr)
-    return 1
+    from slipd import config as config_mod
+
+    try:
+        cfg = config_mod.load(args.path)
+        can = cfg.can_bus_config()
+    except config_mod.ConfigError as exc:
+        print(f"slipd check-config: {exc}", file=sys.stderr)
+        return 2
+    if args.dump:
+        print(json.dumps(cfg.as_dict(), indent=2))
+        return 0
+    layout = cfg.rbf_layout()
+    print(f"ok: {args.path}")
+    print(f"  can: {can['interface']} {can['channel']}"
+          + (f" at {can['bitrate']} bit/s" if can["bitrate"] else ""))
+    print(f"  drives: {cfg.drives.protocol}, nodes {cfg.drives.left_node_id} (left) and "
+          f"{cfg.drives.right_node_id} (right), gear {cfg.robot.gear_ratio:g}:1")
+    print(f"  imu: {cfg.imu.protocol} on {cfg.imu.port} at {cfg.imu.baudrate} baud, "
+          f"stale after {cfg.imu.stale_timeout_s:g} s -> {cfg.imu.on_stale}")
+    print(f"  loop: {cfg.loop.rate_hz:g} Hz, SCHED_FIFO {cfg.loop.realtime_priority or 'off'}, "
+          f"CPUs {cfg.loop.cpu_affinity or 'any'}")
+    print(f"  controller: {cfg.controller.kind}, {layout.n_nodes} RBF nodes")
+    print(f"  state: {cfg.state.directory}")
+    return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("check-config", help="validate a configuration file")
-    p.add_argument("path", nargs="?", default="/etc/slipd/slipd.toml")
+    from slipd.config import DEFAULT_CONFIG_PATH
+
+    p = sub.add_parser("check-config", help="validate a configuration file (no hardware)")
+    p.add_argument("path", nargs="?", default=DEFAULT_CONFIG_PATH, metavar="PATH")
+    p.add_argument("--dump", action="store_true", help="print the full configuration as JSON")
     p.set_defaults(func=run)

@@ -1,17 +1,191 @@
-"""`slipd run`: the control daemon (placeholder until the supervisor lands)."""
+"""`slipd run`: the control daemon.
+
+Loads the configuration (``--config PATH``, default /etc/slipd/slipd.toml),
+opens the drives and the IMU, runs the control loop until SIGTERM / SIGINT.
+On a signal it stops any motion (decelerating along the path), waits for the
+drives to be idle, checkpoints the learned weights and exits 0.
+
+Until the control socket exists, motion can be commanded from the command
+line: ``--start '{"type": "line", "length_m": 2}'`` (a trajectory spec, see
+slipd.supervisor) or ``--velocity V,W``; with ``--exit-when-idle`` the daemon
+exits when that motion has ended (0 if it ended in IDLE, 3 in FAULT).
+``--status-json FILE`` rewrites the status (atomically) every
+``--status-period`` seconds and at exit. ``--position-fix-udp HOST:PORT``
+takes absolute position fixes as msgpack datagrams ``{"t_monotonic_s",
+"x_m", "y_m"}`` on a loopback address (what ``slipd virtual-robot
+--position-fix-udp`` sends).
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import logging
+import math
+import signal
+import socket
 import sys
+import threading
+import time
+from typing import Any
+
+EXIT_CONFIG = 2
+EXIT_FAULT = 3
+_READY_TIMEOUT_S = 10.0
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
+def write_status(path: str, status: dict[str, Any]) -> None:
+    from slipd.weights import atomic_write
+
+    atomic_write(path, json.dumps(_jsonable(status), indent=1).encode())
+
+
+class _FixListener:
+    """Position fixes from UDP (msgpack maps) on a loopback address."""
+
+    def __init__(self, addr: str, port: int, sink: Any) -> None:
+        import msgpack
+
+        self._unpack = msgpack.unpackb
+        family = socket.AF_INET6 if ":" in addr else socket.AF_INET
+        self.sock = socket.socket(family, socket.SOCK_DGRAM)
+        self.sock.bind((addr, port))
+        self.sock.settimeout(0.2)
+        self.sink = sink
+        self.received = 0
+        self.rejected = 0
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="slipd-fix-udp", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(512)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            try:
+                doc = self._unpack(data, raw=False)
+                self.sink(float(doc["x_m"]), float(doc["y_m"]), float(doc["t_monotonic_s"]))
+                self.received += 1
+            except Exception:  # noqa: BLE001 - a bad datagram is dropped and counted
+                self.rejected += 1
+
+    def close(self) -> None:
+        self._stop.set()
+        self.sock.close()
+        self.thread.join(1.0)
 
 
 def run(args: argparse.Namespace) -> int:
-    print("slipd run: not implemented yet", file=sys.stderr)
-    return 1
+    from slipd import config as config_mod
+    from slipd.safety import DRIVING, State
+    from slipd.supervisor import CommandError, Supervisor
+
+    try:
+        cfg = config_mod.load(args.config)
+    except config_mod.ConfigError as exc:
+        print(f"slipd run: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    logging.basicConfig(
+        level=(args.log_level or cfg.log.level).upper(),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    log = logging.getLogger("slipd.run")
+    motion: tuple[str, Any] | None = None
+    try:
+        if args.start:
+            motion = ("start", json.loads(args.start))
+        elif args.velocity:
+            v, w = (float(p) for p in args.velocity.split(","))
+            motion = ("velocity", (v, w))
+    except ValueError as exc:
+        print(f"slipd run: bad --start/--velocity: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    stop_evt = threading.Event()
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop_evt.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    try:
+        sup = Supervisor(cfg).open()
+    except Exception as exc:  # noqa: BLE001 - device open errors are one-line messages
+        print(f"slipd run: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
+    fixes = None
+    code = 0
+    try:
+        if args.position_fix_udp:
+            from slipd.commands.virtual_robot import parse_loopback_udp
+
+            host, port = parse_loopback_udp(args.position_fix_udp)
+            fixes = _FixListener(host, port, sup.position_fix)
+        if motion is not None:
+            deadline = time.monotonic() + _READY_TIMEOUT_S
+            while True:
+                try:
+                    if motion[0] == "start":
+                        log.info("start: %s", sup.start(motion[1]))
+                    else:
+                        log.info("velocity: %s", sup.set_velocity(*motion[1]))
+                    break
+                except CommandError as exc:
+                    if time.monotonic() > deadline or stop_evt.is_set():
+                        print(f"slipd run: {exc}", file=sys.stderr)
+                        code = 1
+                        stop_evt.set()
+                        break
+                    time.sleep(0.1)
+        next_status = 0.0
+        while not stop_evt.wait(0.05):
+            now = time.monotonic()
+            if args.status_json and now >= next_status:
+                next_status = now + args.status_period
+                write_status(args.status_json, sup.status())
+            if args.exit_when_idle and motion is not None and \
+                    sup.state in (State.IDLE, State.FAULT, State.ESTOP):
+                code = 0 if sup.state is State.IDLE else EXIT_FAULT
+                break
+        if sup.state in DRIVING:
+            log.info("stopping motion before exit")
+            sup.stop()
+            sup.wait_for_state({State.IDLE, State.FAULT, State.ESTOP}, 10.0)
+    finally:
+        if fixes is not None:
+            fixes.close()
+        final = sup.status()
+        sup.close()
+        if args.status_json:
+            write_status(args.status_json, final)
+    return code
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from slipd.config import DEFAULT_CONFIG_PATH
+
     p = sub.add_parser("run", help="run the control daemon")
-    p.add_argument("--config", default="/etc/slipd/slipd.toml", metavar="PATH")
+    p.add_argument("--config", default=DEFAULT_CONFIG_PATH, metavar="PATH")
+    p.add_argument("--start", metavar="JSON", help="drive this trajectory spec at start-up")
+    p.add_argument("--velocity", metavar="V,W", help="velocity command at start-up [m/s, rad/s]")
+    p.add_argument("--exit-when-idle", action="store_true",
+                   help="exit once the start-up motion has ended")
+    p.add_argument("--status-json", metavar="FILE", help="keep the status in this JSON file")
+    p.add_argument("--status-period", type=float, default=0.5, metavar="S")
+    p.add_argument("--position-fix-udp", metavar="HOST:PORT",
+                   help="take position fixes (msgpack datagrams) on this loopback address")
+    p.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
     p.set_defaults(func=run)
