@@ -133,6 +133,9 @@ class ReferenceGovernor:
         self._mu = self.params.mu_cap
         o = self.output
         self._fill(0.0, 0.0, 0.0, exact=True)
+        # The first update advances to tau = 0: update k returns the planned
+        # sample k, as a precomputed reference would.
+        self._tau = -self.dt_s
         o.s_robot_m = 0.0
         o.lead_m = 0.0
         o.time_scale = 1.0
@@ -143,7 +146,7 @@ class ReferenceGovernor:
     # ------------------------------------------------------------ tables
     def _row(self, tau: float) -> tuple[int, float]:
         """Table index and fraction for virtual time tau (snapped to the grid)."""
-        q = tau / self.dt_s
+        q = max(tau, 0.0) / self.dt_s
         i = int(q)
         f = q - i
         if f > 1.0 - 1e-7:
@@ -249,7 +252,7 @@ class ReferenceGovernor:
         o.decel_limit_mps2 = a_dec
 
         # Speed caps for the next period.
-        remaining = self.length_m - s_ref - v_prev * dt
+        remaining = self.length_m - s_ref
         v_brake = math.sqrt(2.0 * a_dec * max(remaining, 0.0))
         if lead >= p.lead_max_m:
             v_lead = 0.0
@@ -263,7 +266,7 @@ class ReferenceGovernor:
         # stays below v_target.
         j, g = self._row(min(self._tau + dt, self.duration_s))
         v_orig_next = self._lerp(self._v, j, g)
-        if v_target >= v_orig_next:
+        if v_target >= v_orig_next - 1e-9:
             lam = 1.0
         else:
             sd = self._lerp(self._v, i, f)
@@ -288,6 +291,6 @@ class ReferenceGovernor:
         self._lam = lam
         self._vref = v_new
         o.time_scale = lam
-        o.virtual_time_s = self._tau
+        o.virtual_time_s = max(self._tau, 0.0)
         o.done = self._tau >= self.duration_s
         return o
