@@ -1,0 +1,69 @@
+"""Tracking against the virtual robot (in process, python-can `virtual` bus):
+a line and a circle on each floor, driven in real time, the true pose
+(VirtualRobot.truth) compared with the loop's reference every 10 ms.
+
+Bounds (true position error against the reference):
+
+============  ==========================  ============  ==============
+floor         motion                      max error     final error
+============  ==========================  ============  ==============
+floor-a/b     2 m line, 1 m/s, 1 m/s^2    < 0.05 m      < 0.03 m
+floor-c (ice) 1 m line, 0.5 m/s, 0.3 m/s^2 < 0.08 m     < 0.05 m
+ice-patch     3 m line across the strip   < 0.25 m      < 0.05 m
+floor-a/b,    half circle r = 0.8 m,      < 0.08 m      < 0.05 m
+ice-patch     0.5 m/s
+floor-c (ice) the same half circle        < 0.20 m      < 0.05 m
+============  ==========================  ============  ==============
+
+Measured (one run, loaded 2-core machine): line max / final error floor-a
+8 / 2 mm, floor-b 7 / 2 mm, floor-c 4 / 0.4 mm, ice-patch 101 / 2 mm (the
+wheels spin up on the strip at 1 m/s); circle floor-a 4 / 2 mm, floor-b
+4 / 3 mm, floor-c 70 / 9 mm (lateral slip on ice), ice-patch 4 / 2 mm. The
+bounds leave room for a loaded CI box (the daemon and the robot share one
+GIL here).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from firmware_io.odrive.codec import AxisState
+
+LINES = {
+    "floor-a": ({"type": "line", "length_m": 2.0}, 0.05, 0.03),
+    "floor-b": ({"type": "line", "length_m": 2.0}, 0.05, 0.03),
+    "floor-c": ({"type": "line", "length_m": 1.0, "v_max_mps": 0.5, "a_max_mps2": 0.3,
+                 "d_max_mps2": 0.3}, 0.08, 0.05),
+    "ice-patch": ({"type": "line", "length_m": 3.0}, 0.25, 0.05),
+}
+CIRCLE = {"type": "circle", "radius_m": 0.8, "turns": 0.5, "v_max_mps": 0.5,
+          "a_max_mps2": 0.3, "d_max_mps2": 0.3, "a_lat_max_mps2": 0.3}
+
+
+@pytest.mark.parametrize("floor", list(LINES))
+def test_line(make_rig, wait_until, floor, record_property):
+    spec, max_bound, final_bound = LINES[floor]
+    rig = make_rig(floor)
+    m = rig.drive_and_measure(spec)
+    record_property("tracking", m)
+    print(f"{floor} line: {m}")
+    assert rig.sup.fault is None, rig.sup.fault
+    assert m["max_error_m"] < max_bound, m
+    assert m["final_error_m"] < final_bound, m
+    assert rig.sup.status()["state"] == "idle"
+    # the drives themselves are idle with zero torque
+    assert all(d.state().axis_state == AxisState.IDLE for d in rig.robot.drives)
+    assert all(d.torque_command() == 0.0 for d in rig.robot.drives)
+    wait_until(lambda: all(d["status"] == "disarmed" for d in rig.sup.status()["drives"]), 2.0,
+               what="host sees the drives disarmed")
+
+
+@pytest.mark.parametrize("floor", list(LINES))
+def test_circle(make_rig, floor, record_property):
+    rig = make_rig(floor)
+    m = rig.drive_and_measure(CIRCLE)
+    record_property("tracking", m)
+    print(f"{floor} circle: {m}")
+    assert rig.sup.fault is None, rig.sup.fault
+    assert m["max_error_m"] < (0.20 if floor == "floor-c" else 0.08), m
+    assert m["final_error_m"] < 0.05, m
