@@ -60,7 +60,10 @@ class Rig:
         return self.axis.raw_snapshot().heartbeat
 
     def settle(self):
-        """Return the first heartbeat sent after now (reflects all prior commands)."""
+        """Return the second heartbeat received after now. The first may have
+        been composed by the drive before it processed the commands still in
+        flight on the bus (seen on a loaded machine); the second reflects them."""
+        self.heartbeat_after(time.monotonic())
         return self.heartbeat_after(time.monotonic())
 
 
