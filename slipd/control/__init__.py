@@ -1,0 +1,1 @@
+"""The control and status socket: protocol, server and client."""

@@ -1,0 +1,72 @@
+"""Map control-socket requests onto the supervisor's command API."""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+from slipd.control.protocol import Request
+from slipd.control.server import HandlerRejection
+
+
+class SupervisorAPI(Protocol):
+    def status(self) -> dict[str, Any]: ...
+    def start(self, spec: dict[str, Any]) -> dict[str, Any]: ...
+    def set_velocity(self, v_mps: float, w_radps: float,
+                     timeout_s: float | None = None) -> dict[str, Any]: ...
+    def stop(self) -> dict[str, Any]: ...
+    def estop(self) -> dict[str, Any]: ...
+    def reset(self) -> dict[str, Any]: ...
+    def set_gains(self, values: dict[str, Any]) -> dict[str, Any]: ...
+    def get_gains(self) -> dict[str, Any]: ...
+    def save_weights(self, path: str | None = None) -> dict[str, Any]: ...
+    def load_weights(self, path: str | None = None) -> dict[str, Any]: ...
+    def position_fix(self, x_m: float, y_m: float, t_s: float | None = None,
+                     sigma_m: float | None = None) -> Any: ...
+    def record(self, seconds: float | None, path: str | None) -> dict[str, Any]: ...
+    def record_stop(self) -> dict[str, Any]: ...
+
+
+class CommandHandler:
+    """Callable for ControlServer: a request in, a result (or a rejection) out.
+    `rejections` are the supervisor's own exception types for refused commands."""
+
+    def __init__(self, supervisor: SupervisorAPI, rejections: tuple[type[Exception], ...]) -> None:
+        self.sup = supervisor
+        self.rejections = rejections + (ValueError,)
+
+    def __call__(self, req: Request) -> Any:
+        a = req.args
+        s = self.sup
+        try:
+            if req.cmd == "ping":
+                return {"pong": True}
+            if req.cmd == "status":
+                return s.status()
+            if req.cmd == "start":
+                return s.start(a["trajectory"])
+            if req.cmd == "velocity":
+                return s.set_velocity(a["v_mps"], a["w_radps"], a.get("timeout_s"))
+            if req.cmd == "stop":
+                return s.stop()
+            if req.cmd == "estop":
+                return s.estop()
+            if req.cmd == "reset":
+                return s.reset()
+            if req.cmd == "gains_get":
+                return s.get_gains()
+            if req.cmd == "gains_set":
+                return s.set_gains(a["values"])
+            if req.cmd == "weights_save":
+                return s.save_weights(a.get("path"))
+            if req.cmd == "weights_load":
+                return s.load_weights(a.get("path"))
+            if req.cmd == "record_start":
+                return s.record(a.get("seconds"), a.get("path"))
+            if req.cmd == "record_stop":
+                return s.record_stop()
+            if req.cmd == "position_fix":
+                s.position_fix(a["x_m"], a["y_m"], a.get("t_s"), a.get("sigma_m"))
+                return {"accepted": True}
+        except self.rejections as exc:
+            raise HandlerRejection(str(exc)) from None
+        raise HandlerRejection(f"{req.cmd} is not implemented by this daemon")

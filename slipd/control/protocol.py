@@ -1,0 +1,164 @@
+"""Wire protocol of the control socket (version 1).
+
+A frame is a 4-byte big-endian length followed by that many bytes of msgpack.
+A request is a map ``{"v": 1, "id": <int>, "cmd": <str>, "args": <map>}``; the
+reply echoes the id: ``{"v": 1, "id": ..., "ok": true, "result": ...}`` or
+``{"v": 1, "id": ..., "ok": false, "error": {"code": <str>, "message": <str>}}``.
+Frames larger than MAX_FRAME_BYTES are refused (and, since a stream cannot be
+resynchronised past a bad length, the connection is closed after the reply).
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import msgpack
+
+PROTOCOL_VERSION = 1
+MAX_FRAME_BYTES = 64 * 1024
+_HEADER = struct.Struct(">I")
+
+# Error codes a reply can carry; scripts may rely on them.
+BAD_FRAME = "bad_frame"            # not msgpack, not a map, missing fields
+TOO_LARGE = "too_large"            # frame over MAX_FRAME_BYTES
+BAD_VERSION = "bad_version"        # "v" is not PROTOCOL_VERSION
+UNKNOWN_COMMAND = "unknown_command"
+BAD_ARGS = "bad_args"              # wrong, missing or extra arguments
+FORBIDDEN = "forbidden"            # peer not allowed to send mutating commands
+REJECTED = "rejected"              # the daemon refused (wrong state, invalid gain, ...)
+INTERNAL = "internal"              # a bug: the daemon logged it
+
+# name -> (mutating, {arg: (types, required)})
+_NUM = (int, float)
+COMMANDS: dict[str, tuple[bool, dict[str, tuple[tuple[type, ...], bool]]]] = {
+    "status": (False, {}),
+    "ping": (False, {}),
+    "start": (True, {"trajectory": ((dict,), True)}),
+    "velocity": (True, {"v_mps": (_NUM, True), "w_radps": (_NUM, True),
+                        "timeout_s": (_NUM, False)}),
+    "stop": (True, {}),
+    "estop": (True, {}),
+    "reset": (True, {}),
+    "gains_get": (False, {}),
+    "gains_set": (True, {"values": ((dict,), True)}),
+    "weights_save": (True, {"path": ((str,), False)}),
+    "weights_load": (True, {"path": ((str,), False)}),
+    "record_start": (True, {"path": ((str,), False), "seconds": (_NUM, False)}),
+    "record_stop": (True, {}),
+    "position_fix": (True, {"x_m": (_NUM, True), "y_m": (_NUM, True),
+                            "t_s": (_NUM, False), "sigma_m": (_NUM, False)}),
+}
+
+
+class ProtocolError(ValueError):
+    """A request that cannot be served; ``code`` is one of the codes above."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass(frozen=True)
+class Request:
+    id: int | None
+    cmd: str
+    args: dict[str, Any]
+
+    @property
+    def mutating(self) -> bool:
+        return COMMANDS[self.cmd][0]
+
+
+def _builtin(obj: Any) -> Any:
+    """msgpack fallback for NumPy scalars and arrays, enums and paths."""
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    if hasattr(obj, "value"):
+        return obj.value
+    if hasattr(obj, "__fspath__"):
+        return str(obj)
+    raise TypeError(f"cannot send a {type(obj).__name__} over the control socket")
+
+
+def pack(obj: Mapping[str, Any]) -> bytes:
+    body = msgpack.packb(obj, use_bin_type=True, default=_builtin)
+    if len(body) > MAX_FRAME_BYTES:
+        raise ProtocolError(TOO_LARGE, f"message of {len(body)} bytes exceeds "
+                                       f"{MAX_FRAME_BYTES}")
+    return _HEADER.pack(len(body)) + body
+
+
+def request_frame(cmd: str, args: Mapping[str, Any] | None = None, id: int = 0) -> bytes:
+    return pack({"v": PROTOCOL_VERSION, "id": id, "cmd": cmd, "args": dict(args or {})})
+
+
+def ok_reply(id: int | None, result: Any) -> dict[str, Any]:
+    return {"v": PROTOCOL_VERSION, "id": id, "ok": True, "result": result}
+
+
+def error_reply(id: int | None, code: str, message: str) -> dict[str, Any]:
+    return {"v": PROTOCOL_VERSION, "id": id, "ok": False,
+            "error": {"code": code, "message": message}}
+
+
+class FrameReader:
+    """Incremental splitter of a byte stream into frames, bounded in size."""
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+
+    def feed(self, data: bytes) -> list[bytes]:
+        self._buf += data
+        frames = []
+        while len(self._buf) >= _HEADER.size:
+            (n,) = _HEADER.unpack_from(self._buf)
+            if n > MAX_FRAME_BYTES:
+                raise ProtocolError(TOO_LARGE, f"frame of {n} bytes exceeds {MAX_FRAME_BYTES}")
+            if len(self._buf) < _HEADER.size + n:
+                break
+            frames.append(bytes(self._buf[_HEADER.size:_HEADER.size + n]))
+            del self._buf[:_HEADER.size + n]
+        return frames
+
+
+def parse_request(body: bytes) -> Request:
+    """Decode and validate one request body; raises ProtocolError."""
+    try:
+        msg = msgpack.unpackb(body, raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise ProtocolError(BAD_FRAME, f"not a msgpack message ({type(exc).__name__})") \
+            from None
+    if not isinstance(msg, dict):
+        raise ProtocolError(BAD_FRAME, "a request must be a map")
+    rid = msg.get("id")
+    if rid is not None and (not isinstance(rid, int) or isinstance(rid, bool)):
+        raise ProtocolError(BAD_FRAME, "id must be an integer")
+    if msg.get("v") != PROTOCOL_VERSION:
+        raise ProtocolError(BAD_VERSION, f"protocol version {msg.get('v')!r} is not supported;"
+                                         f" this daemon speaks {PROTOCOL_VERSION}")
+    cmd = msg.get("cmd")
+    if not isinstance(cmd, str):
+        raise ProtocolError(BAD_FRAME, "cmd must be a string")
+    if cmd not in COMMANDS:
+        raise ProtocolError(UNKNOWN_COMMAND, f"unknown command {cmd!r}; known: "
+                                             f"{', '.join(COMMANDS)}")
+    args = msg.get("args", {})
+    if not isinstance(args, dict):
+        raise ProtocolError(BAD_ARGS, "args must be a map")
+    schema = COMMANDS[cmd][1]
+    extra = set(args) - set(schema)
+    if extra:
+        raise ProtocolError(BAD_ARGS, f"{cmd}: unknown argument(s) {', '.join(sorted(extra))}")
+    for name, (types, required) in schema.items():
+        if name not in args:
+            if required:
+                raise ProtocolError(BAD_ARGS, f"{cmd}: missing argument {name}")
+            continue
+        v = args[name]
+        if isinstance(v, bool) or not isinstance(v, types):
+            raise ProtocolError(BAD_ARGS, f"{cmd}: {name} has the wrong type "
+                                          f"({type(v).__name__})")
+    return Request(rid, cmd, args)

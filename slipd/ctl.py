@@ -1,0 +1,327 @@
+"""slipctl: start and stop motion, set gains and watch a running slipd.
+
+Exit codes, for scripts:
+  0  done
+  1  the daemon refused the command (wrong state, invalid gain, bad arguments)
+  2  usage error (bad command line)
+  3  no daemon answers on the socket
+  4  not allowed (this user may only read status)
+  5  internal error in the daemon (it logged the details)
+The socket is --socket PATH, else $SLIPD_SOCKET, else /run/slipd/slipd.sock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from slipd.control import protocol as P
+from slipd.control.client import ControlClient, ControlError, DaemonUnreachable, default_socket_path
+
+EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_UNREACHABLE, EXIT_FORBIDDEN, EXIT_INTERNAL = range(6)
+
+
+def _fmt(v: Any, unit: str = "", prec: int = 3) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{prec}f}{(' ' + unit) if unit else ''}"
+    if isinstance(v, list):
+        return " / ".join(_fmt(x, "", prec) for x in v) + (f" {unit}" if unit else "")
+    return f"{v}{(' ' + unit) if unit else ''}"
+
+
+def status_lines(s: dict[str, Any]) -> list[str]:
+    """A readable table of a status reply (used by `status` and `watch`)."""
+    pose, vel, wheels = s.get("pose", {}), s.get("velocity", {}), s.get("wheels", {})
+    ref, trk, tq = s.get("reference", {}), s.get("tracking", {}), s.get("torque", {})
+    net, loop, imu = s.get("network", {}), s.get("loop", {}), s.get("imu", {})
+    fault = s.get("fault")
+    rows = [
+        ("state", f"{s.get('state', '?').upper()}  mode {s.get('mode', '-')}"),
+        ("fault", "-" if not fault else f"{fault.get('code')} {fault.get('name', '')}: "
+                                        f"{fault.get('reason', '')}"),
+        ("pose", f"x {_fmt(pose.get('x_m'))} m  y {_fmt(pose.get('y_m'))} m  "
+                 f"theta {_fmt(pose.get('theta_rad'))} rad"),
+        ("reference", f"x {_fmt(ref.get('x_m'))} m  y {_fmt(ref.get('y_m'))} m  "
+                      f"v {_fmt(ref.get('v_mps'))} m/s  w {_fmt(ref.get('w_radps'))} rad/s"),
+        ("speed", f"v {_fmt(vel.get('v_mps'))} m/s  w {_fmt(vel.get('w_radps'))} rad/s  "
+                  f"wheels {_fmt(wheels.get('nu_mps'), 'm/s')}"),
+        ("slip (l / r)", _fmt(wheels.get("slip"))),
+        ("tracking error", f"x_e {_fmt(trk.get('x_e_m'))} m  y_e {_fmt(trk.get('y_e_m'))} m  "
+                           f"th_e {_fmt(trk.get('th_e_rad'))} rad"),
+        ("torque (l / r)", f"{_fmt(tq.get('tau_nm'), 'N m')}"
+                           f"{'  SATURATED' if tq.get('saturated') else ''}"),
+        ("network", f"{net.get('kind', '-')}  ||W|| {_fmt(net.get('weight_norm'))}  "
+                    f"g_hat {_fmt(net.get('g_hat_nm'), 'N m')}"),
+        ("loop", f"{_fmt(loop.get('rate_hz'), 'Hz', 0)}  jitter p50/p99/max "
+                 f"{_fmt(loop.get('period_jitter_p50_us'), '', 0)}/"
+                 f"{_fmt(loop.get('period_jitter_p99_us'), '', 0)}/"
+                 f"{_fmt(loop.get('period_jitter_max_us'), 'us', 0)}  overruns "
+                 f"{loop.get('overruns', '-')}"),
+    ]
+    for d in s.get("drives", []):
+        rows.append((f"drive {d.get('name', '?')}",
+                     f"{d.get('status', '?')}  axis {d.get('axis_state', '?')}  errors "
+                     f"{','.join(d.get('error_names') or []) or 'none'}  heartbeat age "
+                     f"{_fmt(d.get('heartbeat_age_s'), 's')}"))
+    if imu.get("present"):
+        rows.append(("imu", f"{'connected' if imu.get('connected') else 'DISCONNECTED'}  "
+                            f"age {_fmt(imu.get('age_s'), 's')}  bad checksums "
+                            f"{imu.get('bad_checksums', 0)}  disconnects "
+                            f"{imu.get('disconnects', 0)}"))
+    w = max(len(r[0]) for r in rows)
+    return [f"{k:<{w}}  {v}" for k, v in rows]
+
+
+def _client(args: argparse.Namespace) -> ControlClient:
+    return ControlClient(args.socket, timeout_s=args.timeout)
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    with _client(args) as c:
+        s = c.call("status")
+    if args.json:
+        print(json.dumps(s, indent=2, default=str))
+    else:
+        print("\n".join(status_lines(s)))
+    return EXIT_OK
+
+
+def cmd_watch(args: argparse.Namespace) -> int:
+    tty = sys.stdout.isatty()
+    n = 0
+    with _client(args) as c:
+        try:
+            while args.count is None or n < args.count:
+                lines = status_lines(c.call("status"))
+                if tty:  # redraw in place
+                    sys.stdout.write("\x1b[H\x1b[2J")
+                sys.stdout.write(f"slipd @ {c.path}   {time.strftime('%H:%M:%S')}\n")
+                sys.stdout.write("\n".join(lines) + "\n")
+                sys.stdout.flush()
+                n += 1
+                if args.count is None or n < args.count:
+                    time.sleep(args.interval)
+        except KeyboardInterrupt:
+            pass
+    return EXIT_OK
+
+
+def _limits(args: argparse.Namespace) -> dict[str, float]:
+    out = {}
+    for flag, key in (("speed", "v_max_mps"), ("accel", "a_max_mps2"), ("decel", "d_max_mps2"),
+                      ("jerk", "j_max_mps3")):
+        v = getattr(args, flag, None)
+        if v is not None:
+            out[key] = v
+    return out
+
+
+def _points(text: str) -> list[list[float]]:
+    pts = []
+    for item in text.split():
+        x, _, y = item.partition(",")
+        pts.append([float(x), float(y)])
+    return pts
+
+
+def cmd_start(args: argparse.Namespace) -> int:
+    spec: dict[str, Any] = {"type": args.shape.replace("-", "_"), **_limits(args)}
+    if args.heading is not None:
+        spec["heading_rad"] = args.heading
+    if args.shape == "line":
+        spec["length_m"] = args.length
+    elif args.shape == "circle":
+        spec.update(radius_m=args.radius, turns=args.turns, direction=args.direction)
+    elif args.shape == "figure-eight":
+        spec.update(size_m=args.size, direction=args.direction)
+    else:
+        try:
+            spec["points"] = _points(args.points)
+        except ValueError:
+            print(f"slipctl: --points must be 'x,y x,y ...', got {args.points!r}",
+                  file=sys.stderr)
+            return EXIT_USAGE
+    with _client(args) as c:
+        r = c.call("start", trajectory=spec)
+    print(f"started {args.shape}: {_fmt(r.get('duration_s'), 's', 2)}, state {r.get('state')}")
+    return EXIT_OK
+
+
+def cmd_velocity(args: argparse.Namespace) -> int:
+    call_args: dict[str, Any] = {"v_mps": args.v, "w_radps": args.w}
+    if args.timeout_cmd is not None:
+        call_args["timeout_s"] = args.timeout_cmd
+    with _client(args) as c:
+        r = c.call("velocity", **call_args)
+    print(f"velocity v {r.get('v_mps')} m/s w {r.get('w_radps')} rad/s "
+          f"(timeout {r.get('timeout_s')} s), state {r.get('state')}")
+    return EXIT_OK
+
+
+def _simple(name: str) -> Any:
+    def run(args: argparse.Namespace) -> int:
+        with _client(args) as c:
+            r = c.call(name)
+        print(f"{name}: state {r.get('state', '?')}")
+        return EXIT_OK
+    return run
+
+
+def cmd_gains(args: argparse.Namespace) -> int:
+    from slipd.gains import parse_assignments
+
+    with _client(args) as c:
+        old = c.call("gains_get")
+        if args.action == "get":
+            if args.json:
+                print(json.dumps(old, indent=2))
+            else:
+                for k, v in old.items():
+                    print(f"{k:<18} {_fmt(v, '', 6)}")
+            return EXIT_OK
+        try:
+            values = parse_assignments(args.assignments)
+        except ValueError as exc:
+            print(f"slipctl: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        new = c.call("gains_set", values=values)
+    for k in new:
+        mark = "  (changed)" if new[k] != old.get(k) else ""
+        if mark or k in values:
+            print(f"{k:<18} {_fmt(old.get(k), '', 6)} -> {_fmt(new[k], '', 6)}{mark}")
+    return EXIT_OK
+
+
+def cmd_weights(args: argparse.Namespace) -> int:
+    call_args = {"path": args.path} if args.path else {}
+    with _client(args) as c:
+        r = c.call(f"weights_{args.action}", **call_args)
+    print(f"weights {args.action}d: {r.get('path')} (||W|| {_fmt(r.get('weight_norm'))})")
+    return EXIT_OK
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    dest = Path(args.file)
+    with _client(args) as c:
+        r = c.call("record_start", seconds=args.seconds)
+        src = Path(r["path"])
+        deadline = time.monotonic() + args.seconds + max(5.0, args.timeout)
+        while not src.exists():
+            if time.monotonic() > deadline:
+                print(f"slipctl: the recording {src} did not appear", file=sys.stderr)
+                return EXIT_INTERNAL
+            time.sleep(0.1)
+    try:
+        shutil.copyfile(src, dest)
+    except OSError as exc:
+        print(f"slipctl: recorded to {src} but cannot copy it to {dest}: {exc.strerror}",
+              file=sys.stderr)
+        return EXIT_REFUSED
+    print(f"recorded {args.seconds:g} s to {dest}")
+    return EXIT_OK
+
+
+def cmd_fix(args: argparse.Namespace) -> int:
+    with _client(args) as c:
+        c.call("position_fix", x_m=args.x, y_m=args.y)
+    print(f"position fix ({args.x}, {args.y}) m sent")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="slipctl", description="control a running slipd",
+                                epilog=__doc__.split("\n\n", 1)[1],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--socket", default=None,
+                   help=f"control socket (default ${{SLIPD_SOCKET}} or {default_socket_path()})")
+    p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a reply")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("status", help="state, pose, errors, torques, loop timing")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_status)
+    w = sub.add_parser("watch", help="live view, refreshing in place")
+    w.add_argument("--interval", type=float, default=0.2, help="refresh period [s]")
+    w.add_argument("--count", type=int, default=None, help="stop after N refreshes")
+    w.set_defaults(func=cmd_watch)
+
+    st = sub.add_parser("start", help="drive a trajectory from the current pose")
+    shapes = st.add_subparsers(dest="shape", required=True)
+    for name, extra in (("line", [("--length", "length_m", True)]),
+                        ("circle", [("--radius", "radius_m", True)]),
+                        ("figure-eight", [("--size", "lobe size [m]", True)]),
+                        ("waypoints", [])):
+        sp = shapes.add_parser(name)
+        for flag, helptext, req in extra:
+            sp.add_argument(flag, type=float, required=req, help=helptext)
+        if name == "waypoints":
+            sp.add_argument("--points", required=True, help="'x,y x,y ...' [m], robot frame")
+        if name in ("circle",):
+            sp.add_argument("--turns", type=float, default=1.0)
+        if name in ("circle", "figure-eight"):
+            sp.add_argument("--direction", type=int, choices=(1, -1), default=1)
+        sp.add_argument("--speed", type=float, help="top speed [m/s]")
+        sp.add_argument("--accel", type=float, help="acceleration limit [m/s^2]")
+        sp.add_argument("--decel", type=float, help="deceleration limit [m/s^2]")
+        sp.add_argument("--jerk", type=float, help="jerk limit [m/s^3]")
+        sp.add_argument("--heading", type=float, help="path heading relative to the robot [rad]")
+        sp.set_defaults(func=cmd_start)
+
+    v = sub.add_parser("velocity", help="velocity-command mode")
+    v.add_argument("v", type=float, help="[m/s]")
+    v.add_argument("w", type=float, help="[rad/s]")
+    v.add_argument("--command-timeout", dest="timeout_cmd", type=float, default=None,
+                   help="ramp to rest without a new command within this [s]; 0 = never")
+    v.set_defaults(func=cmd_velocity)
+    for name, helptext in (("stop", "decelerate along the path to rest"),
+                           ("estop", "emergency stop: drives Estop, latched"),
+                           ("reset", "leave FAULT or ESTOP")):
+        sub.add_parser(name, help=helptext).set_defaults(func=_simple(name))
+
+    g = sub.add_parser("gains", help="get or set controller gains")
+    g.add_argument("action", choices=("get", "set"))
+    g.add_argument("assignments", nargs="*", help="name=value, e.g. kv=60 lambda=5")
+    g.add_argument("--json", action="store_true")
+    g.set_defaults(func=cmd_gains)
+    wt = sub.add_parser("weights", help="save or load the learned weights")
+    wt.add_argument("action", choices=("save", "load"))
+    wt.add_argument("path", nargs="?", help="default: the daemon's state directory")
+    wt.set_defaults(func=cmd_weights)
+    r = sub.add_parser("record", help="record the next N seconds of every cycle")
+    r.add_argument("file")
+    r.add_argument("--seconds", type=float, default=10.0)
+    r.set_defaults(func=cmd_record)
+    f = sub.add_parser("fix", help="send an absolute position fix")
+    f.add_argument("x", type=float, help="[m]")
+    f.add_argument("y", type=float, help="[m]")
+    f.set_defaults(func=cmd_fix)
+    return p
+
+
+_CODE_EXIT = {P.FORBIDDEN: EXIT_FORBIDDEN, P.INTERNAL: EXIT_INTERNAL}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except DaemonUnreachable as exc:
+        print(f"slipctl: {exc}", file=sys.stderr)
+        return EXIT_UNREACHABLE
+    except ControlError as exc:
+        print(f"slipctl: {exc.code}: {exc}", file=sys.stderr)
+        return _CODE_EXIT.get(exc.code, EXIT_REFUSED)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

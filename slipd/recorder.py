@@ -1,0 +1,113 @@
+"""Flight recorder: the last N seconds of per-cycle records in a ring buffer,
+dumped to a msgpack file on every fault and on demand.
+
+Recording a cycle is one attribute gather and one row store into memory
+allocated at start, cheap enough for the 1 kHz loop. Files are written by the
+supervisor's housekeeping thread, never by the loop.
+"""
+
+from __future__ import annotations
+
+import operator
+import os
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from slipd.weights import atomic_write
+
+FORMAT = "slipd-recording"
+VERSION = 1
+
+
+class RecordingError(ValueError):
+    """A recording file that cannot be read."""
+
+
+class FlightRecorder:
+    def __init__(self, fields: Sequence[str], rate_hz: float, seconds: float) -> None:
+        if not fields:
+            raise ValueError("a recorder needs at least one field")
+        if not (rate_hz > 0 and seconds > 0):
+            raise ValueError("rate_hz and seconds must be > 0")
+        self.fields = tuple(fields)
+        self.rate_hz = float(rate_hz)
+        self.capacity = max(1, int(round(rate_hz * seconds)))
+        self._get = operator.attrgetter(*self.fields)
+        self._buf = np.zeros((self.capacity, len(self.fields)), dtype=np.float64)
+        self._n = 0  # records written since start (monotonic)
+
+    def record(self, source: object) -> None:
+        """Store one cycle: every field read as an attribute of `source`."""
+        row = self._get(source)
+        self._buf[self._n % self.capacity] = row if len(self.fields) > 1 else (row,)
+        self._n += 1
+
+    def __len__(self) -> int:
+        return min(self._n, self.capacity)
+
+    def snapshot(self, seconds: float | None = None) -> dict[str, np.ndarray]:
+        """The last `seconds` (default: all held) in time order, as columns.
+        Taken while the loop records, the newest row may be half written: the
+        loop is never made to wait for a reader."""
+        n_end = self._n
+        count = min(n_end, self.capacity)
+        if seconds is not None:
+            count = min(count, int(round(seconds * self.rate_hz)))
+        idx = np.arange(n_end - count, n_end) % self.capacity
+        data = self._buf[idx].copy()
+        return {f: data[:, i] for i, f in enumerate(self.fields)}
+
+    def dump(self, path: str | os.PathLike[str], reason: str,
+             seconds: float | None = None, meta: Mapping[str, Any] | None = None) -> Path:
+        cols = self.snapshot(seconds)
+        write_recording(path, cols, self.rate_hz, reason, meta)
+        return Path(path)
+
+
+def write_recording(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray],
+                    rate_hz: float, reason: str, meta: Mapping[str, Any] | None = None) -> None:
+    doc = {
+        "format": FORMAT,
+        "version": VERSION,
+        "rate_hz": float(rate_hz),
+        "reason": reason,
+        "written_unix_s": time.time(),
+        "meta": dict(meta or {}),
+        "fields": list(columns),
+        "n": int(len(next(iter(columns.values())))) if columns else 0,
+        # Columns as little-endian float64 bytes: compact and exact.
+        "data": {k: np.asarray(v, dtype="<f8").tobytes() for k, v in columns.items()},
+    }
+    atomic_write(path, msgpack.packb(doc, use_bin_type=True))
+
+
+def read_recording(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """{'rate_hz', 'reason', 'meta', 'columns': {field: ndarray}}; RecordingError
+    on anything that is not a slipd recording of this version."""
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise RecordingError(f"cannot read recording {path}: {exc.strerror}") from None
+    try:
+        doc = msgpack.unpackb(raw, raw=False)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise RecordingError(f"{path} is not a slipd recording ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise RecordingError(f"{path} is not a slipd recording")
+    if doc.get("version") != VERSION:
+        raise RecordingError(f"{path} is recording format version {doc.get('version')}; "
+                             f"this slipd reads {VERSION}")
+    n = doc.get("n")
+    cols = {}
+    for k, b in (doc.get("data") or {}).items():
+        a = np.frombuffer(b, dtype="<f8")
+        if a.shape[0] != n:
+            raise RecordingError(f"{path}: column {k} has {a.shape[0]} rows, expected {n}")
+        cols[k] = a
+    return {"rate_hz": doc["rate_hz"], "reason": doc.get("reason", ""),
+            "meta": doc.get("meta", {}), "columns": cols}
