@@ -238,8 +238,8 @@ class ControlServer:
             frames = conn.reader.feed(data)
         except P.ProtocolError as exc:
             self.counters["errors"] += 1
+            conn.closing = True  # a bad length cannot be skipped: reply, then close
             self._queue(conn, P.error_reply(None, exc.code, str(exc)))
-            conn.closing = True
             return
         for body in frames:
             self._throttle()
