@@ -1,0 +1,114 @@
+"""Configuration: defaults, the shipped example, errors naming key / value /
+range, python-can's own configuration, and `slipd check-config`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from slipd import config
+from slipd.cli import main
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "etc" / "slipd.toml"
+
+
+def test_defaults_are_valid():
+    cfg = config.from_dict({"can": {"interface": "virtual", "channel": "x"}})
+    assert cfg.loop.rate_hz == 1000.0
+    assert cfg.rbf_layout().n_nodes == 16
+    assert cfg.gains().kv.tolist() == [50.0, 50.0]
+
+
+def test_example_config_is_valid():
+    cfg = config.load(EXAMPLE)
+    assert cfg.can.interface == "socketcan" and cfg.can.channel == "can0"
+    assert cfg.drives.left_node_id == 0 and cfg.drives.right_node_id == 1
+    assert cfg.imu.protocol == "wit"
+
+
+@pytest.mark.parametrize("doc, key, words", [
+    ({"loop": {"rate_hz": 5000}}, "loop.rate_hz", ["5000", "[100, 2000]", "Hz"]),
+    ({"loop": {"rate_hz": 50}}, "loop.rate_hz", ["50", "[100, 2000]"]),
+    ({"loop": {"rate_hz": "fast"}}, "loop.rate_hz", ["'fast'", "number"]),
+    ({"robot": {"wheel_radius_m": 0}}, "robot.wheel_radius_m", ["0", "(0, 2]", "m"]),
+    ({"drives": {"left_node_id": 64}}, "drives.left_node_id", ["64", "[0, 63]"]),
+    ({"drives": {"left_node_id": 1.5}}, "drives.left_node_id", ["1.5", "integer"]),
+    ({"drives": {"right_node_id": 0}}, "drives.right_node_id", ["differ"]),
+    ({"drives": {"left_direction": 2}}, "drives.left_direction", ["2", "1, -1"]),
+    ({"imu": {"on_stale": "ignore"}}, "imu.on_stale", ["'ignore'", "'fault'", "'degrade'"]),
+    ({"imu": {"baudrate": 12345}}, "imu.baudrate", ["12345", "921600"]),
+    ({"imu": {"required_at_start": "yes"}}, "imu.required_at_start", ["true or false"]),
+    ({"loop": {"bogus": 1}}, "loop.bogus", ["unknown key", "rate_hz"]),
+    ({"nonsense": {}}, "nonsense", ["unknown section"]),
+    ({"controller": {"gains": {"kv": -1}}}, "controller.gains", ["kv", "-1"]),
+    ({"controller": {"kind": "magic"}}, "controller.kind", ["'magic'", "'nn'"]),
+    ({"limits": {"weight_norm_max": 50}}, "limits.weight_norm_max", ["50", "w_max"]),
+    ({"rbf": {"levels": 5}}, "rbf.levels", ["128"]),
+    ({"drives": {"watchdog_timeout_s": 0.002}}, "drives.watchdog_timeout_s", ["5 loop periods"]),
+    ({"can": {"bitrate": 5}}, "can.bitrate", ["5", "bit/s"]),
+])
+def test_errors_name_key_value_and_range(doc, key, words):
+    doc = {"can": {"interface": "virtual", "channel": "x"}, **doc}
+    with pytest.raises(config.ConfigError) as exc:
+        config.from_dict(doc)
+    assert exc.value.key == key
+    msg = str(exc.value)
+    assert msg.startswith(key) and "\n" not in msg
+    for w in words:
+        assert w in msg, msg
+
+
+def test_bad_toml_and_missing_file(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[loop\nrate_hz = 1")
+    with pytest.raises(config.ConfigError, match="not valid TOML"):
+        config.load(p)
+    with pytest.raises(config.ConfigError, match="cannot read"):
+        config.load(tmp_path / "missing.toml")
+
+
+def test_python_can_configuration_honoured(monkeypatch):
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    monkeypatch.setenv("CAN_CHANNEL", "from-env")
+    cfg = config.from_dict({})
+    can = cfg.can_bus_config()
+    assert can["interface"] == "virtual" and can["channel"] == "from-env"
+    # explicit keys win over python-can's sources
+    cfg = config.from_dict({"can": {"channel": "explicit"}})
+    assert cfg.can_bus_config()["channel"] == "explicit"
+
+
+def test_no_can_interface_anywhere(monkeypatch, tmp_path):
+    for var in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(config.ConfigError) as exc:
+        config.from_dict({}).can_bus_config()
+    assert exc.value.key == "can.interface"
+
+
+def test_replace_revalidates():
+    cfg = config.from_dict({"can": {"interface": "virtual", "channel": "x"}})
+    assert config.replace(cfg, loop={"rate_hz": 500}).loop.rate_hz == 500
+    with pytest.raises(config.ConfigError):
+        config.replace(cfg, loop={"rate_hz": 1e6})
+
+
+def test_check_config_cli(tmp_path, capsys):
+    assert main(["check-config", str(EXAMPLE)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"ok: {EXAMPLE}") and "socketcan can0" in out
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[loop]\nrate_hz = 5000\n")
+    assert main(["check-config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "loop.rate_hz" in err and "5000" in err and "[100, 2000]" in err
+
+
+def test_run_cli_config_error(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[imu]\non_stale = 'maybe'\n")
+    assert main(["run", "--config", str(bad)]) == 2
+    assert "imu.on_stale" in capsys.readouterr().err
