@@ -1,0 +1,53 @@
+"""`slipd run` and `slipd virtual-robot` as separate processes over python-can
+`udp_multicast`, only inside a private network namespace whose only interface
+is loopback (firmware_io.netns.isolated_command); skipped, with the reason,
+where `unshare -n` is not permitted."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from firmware_io.netns import isolated_command, unshare_available
+
+SCRIPT = Path(__file__).with_name("netns_hil.py")
+
+
+@pytest.fixture(scope="module")
+def netns():
+    ok, reason = unshare_available()
+    if not ok:
+        pytest.skip(f"needs a private network namespace: {reason}")
+
+
+def _run(case: str, work: Path) -> dict:
+    proc = subprocess.run(isolated_command([sys.executable, str(SCRIPT), case, str(work)]),
+                          capture_output=True, text=True, timeout=120,
+                          cwd=work)  # not the source tree: its slipd/ has no compiled core
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_run_drives_virtual_robot_end_to_end(netns, tmp_path):
+    out = _run("track", tmp_path)
+    print(out)
+    assert out["rc"] == 0, out["stderr"]
+    assert out["state"] == "idle" and out["fault"] is None
+    t = out["truth"]
+    assert abs(t["x_m"] - 2.0) < 0.05 and abs(t["y_m"]) < 0.05, t
+    assert abs(t["v_mps"]) < 0.05
+    assert out["fixes_used"] > 20  # position fixes arrived over UDP and were fused
+
+
+def test_sigkilled_daemon_watchdog_idles_axes(netns, tmp_path):
+    out = _run("kill", tmp_path)
+    print(out)
+    assert "error" not in out, out
+    assert out["rc"] == -9
+    assert out["v_before"] > 0.3  # it was driving
+    # the drives' watchdog is 0.1 s; allow for the robot's own scheduling
+    assert out["idle_after_s"] is not None and out["idle_after_s"] < 0.4, out
