@@ -1,0 +1,259 @@
+"""Control-loop benchmark: the slipd daemon at 1 kHz against the virtual robot.
+
+Usage::
+
+    .venv/bin/python bench/loop.py [--seconds 60] [--rate 1000] [--json FILE]
+                                   [--realtime-priority 0] [--cpu N]
+
+What runs, in one run:
+
+* the daemon (``slipd.supervisor.Supervisor``: control loop, CAN receive,
+  IMU reader, housekeeping) driving the virtual robot around a circle at
+  0.5 m/s for ``--seconds`` (60 s by default; shorter for a quick check);
+* the virtual robot in a *separate process* (``slipd virtual-robot`` on
+  python-can ``udp_multicast``) when a private loopback-only network
+  namespace can be made (``unshare -n``; the whole benchmark then re-runs
+  itself inside one), otherwise in this process on the ``virtual`` bus (the
+  robot's physics then competes with the daemon for the GIL, and the report
+  says so);
+* beside it, for the same duration and at the same rate, a plain Python
+  loop in its own process: ``time.sleep(next_deadline - now)``, the way a
+  daemon without an absolute-deadline timer would be written.
+
+Reported: period jitter p50 / p99 / max [us] (|actual period - nominal|),
+deadline-miss rate (cycles that started after their deadline, from the
+core RateTimer's overrun count; for the sleep loop, periods longer than 1.5
+nominal periods... measured the same way: a wake-up after the next deadline),
+and the daemon's CPU share of one core (its threads' utime + stime over wall
+time, from /proc). ``--json FILE`` writes ``{"p99_jitter_us", "miss_rate",
+"cpu_share", "p99_jitter_us_sleep_loop"}`` plus the details.
+
+Targets on a 2-core machine: miss rate < 0.1 %, p99 jitter at least 3x better
+than the sleep loop, CPU share < 25 % of one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+GROUP = "239.74.163.2"
+FIX_PORT = 47811
+_SLEEP_LOOP = r"""
+import json, sys, time
+period = 1.0 / float(sys.argv[1]); seconds = float(sys.argv[2])
+n = int(seconds / period)
+wakes = []
+t0 = time.monotonic(); deadline = t0 + period
+for _ in range(n):
+    delay = deadline - time.monotonic()
+    if delay > 0:
+        time.sleep(delay)
+    wakes.append(time.monotonic())
+    deadline += period
+    x = 0.0
+    for i in range(200):  # a token of work, like reading and sending
+        x += i
+jit = sorted(abs((b - a) - period) * 1e6 for a, b in zip(wakes, wakes[1:]))
+late = sum(1 for i, w in enumerate(wakes) if w > t0 + (i + 2) * period)
+print(json.dumps({"p50": jit[len(jit) // 2], "p99": jit[int(0.99 * len(jit))], "max": jit[-1],
+                  "miss_rate": late / len(wakes), "cycles": len(wakes)}))
+"""
+
+
+def _thread_cpu_s(tids: list[int]) -> float:
+    """utime + stime of these threads of this process [s]."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0
+    for tid in tids:
+        try:
+            fields = Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += int(fields[11]) + int(fields[12])  # utime, stime (fields 14, 15)
+    return total / tick
+
+
+def _process_cpu_s() -> float:
+    t = os.times()
+    return t.user + t.system
+
+
+def _config(channel: str, interface: str, imu: str, state: str, args: argparse.Namespace) -> Any:
+    from slipd import config
+
+    return config.from_dict({
+        "can": {"interface": interface, "channel": channel},
+        "imu": {"port": imu},
+        "loop": {"rate_hz": args.rate, "realtime_priority": args.realtime_priority,
+                 "cpu_affinity": [args.cpu] if args.cpu >= 0 else [], "lock_memory": True,
+                 "overrun_streak_limit": 100000},
+        "drives": {"heartbeat_timeout_s": 0.5, "encoder_timeout_s": 0.1},
+        "state": {"directory": state, "checkpoint_period_s": 30.0},
+    })
+
+
+class _RobotProcess:
+    def __init__(self) -> None:
+        self.p = subprocess.Popen(
+            [str(Path(sys.executable).with_name("slipd")), "virtual-robot", "--floor", "floor-a",
+             "--can-interface", "udp_multicast", "--can-channel", GROUP,
+             "--position-fix-udp", f"127.0.0.1:{FIX_PORT}"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+        self.imu_path = ""
+        while True:
+            line = self.p.stdout.readline()
+            if not line:
+                raise RuntimeError("virtual-robot exited during start-up")
+            if line.startswith("imu:"):
+                self.imu_path = line.split(":", 1)[1].strip()
+            if line.strip() == "ready":
+                break
+
+    def close(self) -> None:
+        self.p.terminate()
+        try:
+            self.p.wait(10)
+        except subprocess.TimeoutExpired:
+            self.p.kill()
+
+
+def bench(args: argparse.Namespace) -> dict[str, Any]:
+    from firmware_io.netns import loopback_only
+    from slipd.safety import State
+    from slipd.supervisor import Supervisor
+
+    separate = loopback_only() and not args.in_process
+    state_dir = tempfile.mkdtemp(prefix="slipd-bench-")
+    robot: Any
+    fixes = None
+    if separate:
+        robot = _RobotProcess()
+        cfg = _config(GROUP, "udp_multicast", robot.imu_path, state_dir, args)
+    else:
+        from firmware_io.virtual.robot import VirtualRobot
+
+        robot = VirtualRobot(floor="floor-a", can_channel="bench-loop", seed=3).start()
+        cfg = _config("bench-loop", "virtual", robot.imu_path, state_dir, args)
+    sup = Supervisor(cfg).open()
+    try:
+        if separate:
+            from slipd.commands.run import _FixListener
+
+            fixes = _FixListener("127.0.0.1", FIX_PORT, sup.position_fix)
+        else:
+            robot.on_position_fix = lambda t, x, y: sup.position_fix(x, y, t)
+        deadline = time.monotonic() + 10
+        while True:
+            try:
+                turns = (args.seconds + 5) * 0.5 / (2 * math.pi * 1.0)
+                sup.start({"type": "circle", "radius_m": 1.0, "turns": turns, "v_max_mps": 0.5})
+                break
+            except Exception:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
+        if sup.wait_for_state(State.RUNNING, 5.0) is not State.RUNNING:
+            raise RuntimeError(f"daemon did not start driving: {sup.fault}")
+        time.sleep(1.0)  # settle: arming and acceleration are not the steady state
+        sup.loop._timer.reset_stats()
+        tids = sup.thread_ids()
+        sleeper = subprocess.Popen([sys.executable, "-c", _SLEEP_LOOP, str(args.rate),
+                                    str(args.seconds)], stdout=subprocess.PIPE, text=True)
+        cpu0, pcpu0, w0 = _thread_cpu_s(tids), _process_cpu_s(), time.monotonic()
+        cyc0 = sup.loop.telemetry.cycles
+        time.sleep(args.seconds)
+        cpu1, pcpu1, w1 = _thread_cpu_s(tids), _process_cpu_s(), time.monotonic()
+        stats = sup.loop._timer.stats()
+        cycles = sup.loop.telemetry.cycles - cyc0
+        status = sup.status()
+        sleep_out = json.loads(sleeper.communicate(timeout=args.seconds + 30)[0])
+        sup.stop()
+        sup.wait_for_state({State.IDLE, State.FAULT}, 10.0)
+    finally:
+        if fixes is not None:
+            fixes.close()
+        sup.close()
+        if separate:
+            robot.close()
+        else:
+            robot.stop()
+    wall = w1 - w0
+    cpu_share = (cpu1 - cpu0) / wall
+    return {
+        "p99_jitter_us": stats.period_jitter_p99_us,
+        "miss_rate": stats.overruns / max(1, stats.cycles),
+        "cpu_share": cpu_share,
+        "p99_jitter_us_sleep_loop": sleep_out["p99"],
+        "details": {
+            "seconds": wall, "rate_hz": args.rate, "cycles": cycles,
+            "robot": "separate process, udp_multicast in a private netns" if separate
+            else "same process, python-can virtual bus (shares the GIL)",
+            "p50_jitter_us": stats.period_jitter_p50_us,
+            "max_jitter_us": stats.period_jitter_max_us,
+            "latency_p99_us": stats.latency_p99_us, "latency_max_us": stats.latency_max_us,
+            "overruns": int(stats.overruns), "skipped_periods": int(stats.skipped_periods),
+            "daemon_threads": len(tids),
+            "process_cpu_share": (pcpu1 - pcpu0) / wall,
+            "busy_mean_us": status["loop"]["busy_mean_us"],
+            "busy_max_us": status["loop"]["busy_max_us"],
+            "gc": status["loop"]["gc"], "realtime_denied": status["loop"]["realtime_denied"],
+            "state_at_end": status["state"], "fault": status["fault"],
+            "sleep_loop": sleep_out,
+        },
+    }
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--seconds", type=float, default=60.0)
+    p.add_argument("--rate", type=float, default=1000.0)
+    p.add_argument("--json", metavar="FILE")
+    p.add_argument("--realtime-priority", type=int, default=50,
+                   help="SCHED_FIFO priority of the loop thread (0 = off)")
+    p.add_argument("--cpu", type=int, default=-1, help="pin the loop thread to this CPU")
+    p.add_argument("--in-process", action="store_true",
+                   help="robot in this process on the virtual bus (no netns)")
+    p.add_argument("--no-netns", action="store_true", help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if not args.in_process and not args.no_netns and os.environ.get("SLIPD_BENCH_NETNS") != "1":
+        from firmware_io.netns import isolated_command, unshare_available
+
+        ok, reason = unshare_available()
+        if ok:
+            env = dict(os.environ, SLIPD_BENCH_NETNS="1")
+            return subprocess.call(isolated_command([sys.executable, *sys.argv]), env=env)
+        print(f"bench/loop.py: no private network namespace ({reason}); robot in process",
+              file=sys.stderr)
+        args.in_process = True
+    res = bench(args)
+    d = res["details"]
+    print(f"slipd loop at {args.rate:g} Hz for {d['seconds']:.1f} s ({d['cycles']} cycles); "
+          f"robot: {d['robot']}")
+    print(f"  daemon     : jitter p50 {d['p50_jitter_us']:.0f} us, p99 {res['p99_jitter_us']:.0f} "
+          f"us, max {d['max_jitter_us']:.0f} us; misses {res['miss_rate'] * 100:.3f} %; "
+          f"CPU {res['cpu_share'] * 100:.1f} % of one core")
+    s = d["sleep_loop"]
+    print(f"  sleep loop : jitter p50 {s['p50']:.0f} us, p99 {s['p99']:.0f} us, max "
+          f"{s['max']:.0f} us; misses {s['miss_rate'] * 100:.3f} %")
+    ratio = s["p99"] / max(res["p99_jitter_us"], 1e-9)
+    print(f"  p99 jitter ratio (sleep / daemon): {ratio:.1f}x; loop busy mean "
+          f"{d['busy_mean_us']:.0f} us, max {d['busy_max_us']:.0f} us")
+    if d["realtime_denied"]:
+        print(f"  not granted: {'; '.join(d['realtime_denied'])}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
