@@ -73,6 +73,8 @@ _CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
 _AT_REST_MPS = 0.02
 _MAX_SETTLE_S = 3.0
 _FULL_GC_PERIOD_S = 60.0
+# State as a number for the flight recorder (its columns are float64).
+_STATE_CODES = {st: float(i) for i, st in enumerate(State)}
 
 
 # -- plans handed to the loop ---------------------------------------------------
@@ -212,6 +214,7 @@ class Telemetry:
         "imu_age_s", "imu_degraded", "hb_age_l_s", "hb_age_r_s", "enc_age_l_s", "enc_age_r_s",
         "overrun_streak", "overruns", "send_errors", "gc_young_max_us", "gc_full_max_us",
         "gc_collections", "busy_max_us", "busy_sum_s", "command_timed_out", "max_pose_error_m",
+        "nu_c_l_mps", "nu_c_r_mps", "state_code",
     )
 
     def __init__(self) -> None:
@@ -323,6 +326,9 @@ class ControlLoop:
         self._send_streak = 0
         self._overrun_streak = 0
         self._timer: RateTimer | None = None
+        # Flight recorder (slipd.recorder.FlightRecorder): fed one row per
+        # cycle from this thread, after the torques went out.
+        self.recorder: Any | None = None
 
     # -- thread control ----------------------------------------------------
     @property
@@ -445,6 +451,10 @@ class ControlLoop:
                 # that a long stall does not become one huge step.
                 dt = min(max(dt, 0.5 * self.dt_s), 10.0 * self.dt_s)
                 self._cycle(now, dt)
+                rec = self.recorder
+                if rec is not None:
+                    tel.state_code = _STATE_CODES[self._state]
+                    rec.record(tel)
                 busy = time.monotonic() - now
                 tel.busy_sum_s += busy
                 if busy * 1e6 > tel.busy_max_us:
@@ -728,6 +738,8 @@ class ControlLoop:
         tel.x_e_m, tel.y_e_m, tel.th_e_rad = xe, ye, the
         tel.tau_l_nm, tel.tau_r_nm = tl, tr
         tel.tau_law_l_nm, tel.tau_law_r_nm = res.tau_l, res.tau_r
+        nu_c = res.nu_c
+        tel.nu_c_l_mps, tel.nu_c_r_mps = float(nu_c[0]), float(nu_c[1])
         g = res.g_hat
         tel.g_hat_l_nm, tel.g_hat_r_nm = float(g[0]), float(g[1])
         wn = res.weight_norm
