@@ -1,0 +1,646 @@
+"""A virtual differential-drive robot: two ODrives on CAN, a WIT IMU on a pty,
+an absolute position sensor, and the traction plant from slipd's core.
+
+``VirtualRobot`` is the hardware a slipd supervisor talks to in
+hardware-in-the-loop runs. It couples
+
+* two :class:`~firmware_io.virtual.odrive.VirtualODrive` axes (left node 0,
+  right node 1), each on its own python-can bus object opened from
+  ``(can_interface, can_channel)`` as each real drive has its own
+  transceiver; both mounted with direction +1 (positive motor torque drives
+  the wheel forward);
+* a :class:`~firmware_io.virtual.imu.VirtualWitImu` on a pty published at a
+  stable symlink (:attr:`VirtualRobot.imu_path`);
+* slipd's ``TractionPlant`` (``slipd.scenarios.traction_plant_params``) and
+  ``SensorModel``, stepped in real time by one physics thread.
+
+Physics step (default 1 kHz, absolute deadlines from ``slipd.RateTimer``):
+
+1. wheel torque [N m] = drive ``torque_command()`` (motor side, 0 unless the
+   axis is in closed loop) x ``gear_ratio``;
+2. ``plant.step(tau, dt)`` (releases the GIL);
+3. ``SensorModel.measure``: quantised wheel angles (``encoder_counts_per_rev``
+   per wheel revolution), speed from angle differences, IMU yaw / yaw rate
+   with the configured noise and bias, position fix with
+   ``position_noise_m`` every ``rate_hz / position_rate_hz`` steps;
+4. motor-side feedback ``set_feedback(angle / 2 pi * gear_ratio, speed / 2 pi
+   * gear_ratio)`` to each drive (sent on CAN at ``encoder_period_s``);
+   the IMU sends the latest yaw / yaw rate at ``imu_rate_hz``;
+5. each new position fix goes to ``on_position_fix(t_monotonic_s, x_m,
+   y_m)`` from a separate delivery thread (a slow callback never stalls the
+   physics). ``t_monotonic_s`` is the ``time.monotonic()`` instant the fix
+   samples (the step's nominal deadline; CLOCK_MONOTONIC, valid across
+   processes on one machine).
+
+Real time: when the thread wakes late (GIL contention, a loaded machine) it
+catches up by stepping the plant once per missed period, at most
+``max_catchup_steps`` at a time, so plant time follows the wall clock;
+periods beyond that are dropped and counted as ``lost_steps``.
+
+Drive watchdogs are enabled (``watchdog_timeout_s``; 0 disables): a host that
+stops sending ``Set_Input_Torque`` sees both axes fall to IDLE with
+WATCHDOG_TIMER_EXPIRED, and the plant gets zero torque.
+
+Drive defaults differ from a bare ``VirtualODrive`` where the robot needs it:
+the torque-mode velocity limiter stays on but with ``velocity_limit_rev_s =
+100`` motor rev/s (2 m/s rim speed at 20:1, r = 0.0625 m), and
+``current_limit_a = 40`` A with 0.04 N m/A (1.6 N m motor, 32 N m wheel, above
+the ~20 N m a dry floor can transmit). A host can change both with Set_Limits.
+
+This module imports slipd's compiled core only when a robot is constructed,
+so ``firmware_io.virtual`` stays importable without it.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
+
+import can
+import numpy as np
+
+from firmware_io.bus import open_bus
+from firmware_io.netns import check_multicast_isolation
+from firmware_io.odrive.codec import ODriveError
+from firmware_io.virtual.imu import VirtualWitImu
+from firmware_io.virtual.odrive import VirtualODrive
+
+if TYPE_CHECKING:  # the compiled core is imported lazily (see the module docstring)
+    from slipd import Floor, SensorParams, TractionPlantParams
+
+log = logging.getLogger("firmware_io.virtual.robot")
+
+PositionFixCallback = Callable[[float, float, float], None]
+
+NODE_IDS: tuple[int, int] = (0, 1)
+DEFAULT_GEAR_RATIO = 20.0  # motor revolutions per wheel revolution
+DEFAULT_WHEEL_RADIUS_M = 0.0625
+_TWO_PI = 2.0 * math.pi
+_STANDARD_GRAVITY = 9.80665
+_ACCEL_CLAMP_M_S2 = 15.0 * _STANDARD_GRAVITY  # inside the WIT +-16 g range
+_RATE_CLAMP_RAD_S = math.radians(1990.0)  # inside the WIT +-2000 deg/s range
+
+
+def default_sensor_params() -> SensorParams:
+    """Sensor models of the virtual robot (same as slipd's traction scenarios):
+    8192 CPR encoder behind 20:1 (163840 counts per wheel rev), 2 ms speed
+    filter, IMU yaw noise 0.001 rad, yaw-rate noise 0.005 rad/s, no bias."""
+    from slipd import SensorParams
+
+    s = SensorParams()
+    s.encoder_counts_per_rev = 8192 * 20
+    s.speed_filter_tau_s = 0.002
+    s.imu_yaw_noise_rad = 0.001
+    s.imu_yaw_bias_rad = 0.0
+    s.imu_rate_noise_radps = 0.005
+    s.imu_rate_bias_radps = 0.0
+    s.delay_steps = 0
+    return s
+
+
+def _copy_sensor_params(src: SensorParams) -> SensorParams:
+    from slipd import SensorParams
+
+    dst = SensorParams()
+    for name in (
+        "encoder_counts_per_rev",
+        "speed_filter_tau_s",
+        "imu_yaw_noise_rad",
+        "imu_yaw_bias_rad",
+        "imu_rate_noise_radps",
+        "imu_rate_bias_radps",
+        "position_noise_m",
+        "position_period_steps",
+        "delay_steps",
+        "seed",
+    ):
+        setattr(dst, name, getattr(src, name))
+    return dst
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return value
+
+
+class VirtualRobot:
+    """Virtual two-wheel robot on CAN + pty. See the module docstring.
+
+    Parameters (SI units):
+        floor: a floor name (``floor-a`` dry, ``floor-b`` wet, ``floor-c`` ice,
+            ``ice-patch`` dry with ice at x in [2, 3] m) or a ``slipd.Floor``.
+        can_interface, can_channel: python-can interface and channel; each
+            drive opens its own bus object. ``udp_multicast`` is refused
+            outside a loopback-only network namespace.
+        rate_hz: physics step rate [Hz].
+        imu_rate_hz: WIT packet burst rate [Hz].
+        position_rate_hz: absolute position fix rate [Hz] (<= rate_hz; the fix
+            period is rounded to whole physics steps).
+        position_noise_m: position fix noise per axis, standard deviation [m].
+        on_position_fix: ``callback(t_monotonic_s, x_m, y_m)`` or None.
+        seed: seeds the sensor noise and the drives' frame-drop RNG.
+        watchdog_timeout_s: drive watchdog timeout [s]; 0 disables it.
+        heartbeat_period_s, encoder_period_s: drive cyclic message periods [s].
+
+    Keyword-only extras: ``gear_ratio`` (motor rev per wheel rev),
+    ``wheel_radius_m`` (sets the plant's radius), ``sensor_params`` (a
+    ``slipd.SensorParams`` template; its position noise/period and seed are
+    replaced by the arguments above), ``plant_params`` (a
+    ``slipd.TractionPlantParams``; ``floor`` then replaces its floor),
+    drive limits, ``imu_link_path``, ``bus_kwargs`` (extra python-can
+    options), ``max_catchup_steps``.
+    """
+
+    def __init__(
+        self,
+        floor: str | Floor = "ice-patch",
+        can_interface: str = "virtual",
+        can_channel: str = "vr0",
+        rate_hz: float = 1000.0,
+        imu_rate_hz: float = 200.0,
+        position_rate_hz: float = 20.0,
+        position_noise_m: float = 0.005,
+        on_position_fix: PositionFixCallback | None = None,
+        seed: int = 0,
+        watchdog_timeout_s: float = 0.1,
+        heartbeat_period_s: float = 0.1,
+        encoder_period_s: float = 0.001,
+        *,
+        gear_ratio: float = DEFAULT_GEAR_RATIO,
+        wheel_radius_m: float | None = None,
+        sensor_params: SensorParams | None = None,
+        plant_params: TractionPlantParams | None = None,
+        velocity_limit_rev_s: float = 100.0,
+        current_limit_a: float = 40.0,
+        torque_constant_nm_a: float = 0.04,
+        imu_link_path: str | None = None,
+        bus_kwargs: Mapping[str, Any] | None = None,
+        max_catchup_steps: int = 50,
+    ) -> None:
+        from slipd import RateTimer, SensorModel, TractionPlant
+        from slipd.scenarios import floor_by_name, traction_plant_params
+
+        self.rate_hz = _positive("rate_hz", rate_hz)
+        self.dt_s = 1.0 / self.rate_hz
+        self.imu_rate_hz = _positive("imu_rate_hz", imu_rate_hz)
+        self.position_rate_hz = _positive("position_rate_hz", position_rate_hz)
+        if self.position_rate_hz > self.rate_hz:
+            raise ValueError(
+                f"position_rate_hz ({position_rate_hz}) must not exceed rate_hz ({rate_hz})"
+            )
+        if not (math.isfinite(position_noise_m) and position_noise_m >= 0):
+            raise ValueError(f"position_noise_m must be >= 0, got {position_noise_m!r}")
+        if not (math.isfinite(watchdog_timeout_s) and watchdog_timeout_s >= 0):
+            raise ValueError(f"watchdog_timeout_s must be >= 0, got {watchdog_timeout_s!r}")
+        if int(max_catchup_steps) < 1:
+            raise ValueError(f"max_catchup_steps must be >= 1, got {max_catchup_steps!r}")
+        self.gear_ratio = _positive("gear_ratio", gear_ratio)
+        self.node_ids: tuple[int, int] = NODE_IDS
+        self.directions: tuple[int, int] = (1, 1)
+        self.can_interface = can_interface
+        self.can_channel = can_channel
+        self.position_noise_m = float(position_noise_m)
+        self.seed = int(seed)
+        self.watchdog_timeout_s = float(watchdog_timeout_s)
+        self.max_catchup_steps = int(max_catchup_steps)
+        self.on_position_fix = on_position_fix
+
+        # -- plant and sensors ----------------------------------------------
+        self.floor_name = floor if isinstance(floor, str) else "custom"
+        floor_obj = floor_by_name(floor) if isinstance(floor, str) else floor
+        if plant_params is None:
+            params = traction_plant_params(floor_obj)
+        else:
+            params = plant_params
+            params.floor = floor_obj
+        if wheel_radius_m is not None:
+            robot = params.robot
+            robot.wheel_radius_m = _positive("wheel_radius_m", wheel_radius_m)
+            params.robot = robot
+        self.wheel_radius_m = float(params.robot.wheel_radius_m)
+        self.track_m = float(params.robot.track_m)
+        self.plant_params = params
+        self._plant = TractionPlant(params)
+        sp = _copy_sensor_params(sensor_params or default_sensor_params())
+        self.position_period_steps = max(1, round(self.rate_hz / self.position_rate_hz))
+        sp.position_noise_m = self.position_noise_m
+        sp.position_period_steps = self.position_period_steps
+        sp.seed = self.seed
+        self.sensor_params = sp
+        self._sensors = SensorModel(sp)
+        self._sensors.reset(self._plant.state)
+        self._timer = RateTimer(self.dt_s)
+
+        # -- shared state (guarded by _lock) --------------------------------
+        self._lock = threading.Lock()
+        self._meas_count = 0
+        self._tau = np.zeros(2)
+        self._imu_yaw = 0.0
+        self._imu_rate = 0.0
+        self._imu_prev: tuple[float, float] | None = None  # (t_s, v_mps) at last IMU sample
+        self._steps = 0
+        self._catchup = 0
+        self._lost = 0
+        self._fixes = 0
+        self._last_fix: tuple[float, float, float] | None = None
+        self._error: str = ""
+
+        # -- devices ----------------------------------------------------------
+        check_multicast_isolation(can_interface)
+        kwargs = dict(bus_kwargs or {})
+        self._buses: list[can.BusABC] = []
+        drives: list[VirtualODrive] = []
+        try:
+            for i, node in enumerate(self.node_ids):
+                bus = open_bus(can_interface, can_channel, **kwargs)
+                self._buses.append(bus)
+                drives.append(
+                    VirtualODrive(
+                        bus,
+                        node,
+                        heartbeat_period_s=heartbeat_period_s,
+                        encoder_period_s=encoder_period_s,
+                        watchdog_enabled=self.watchdog_timeout_s > 0,
+                        watchdog_timeout_s=self.watchdog_timeout_s,
+                        torque_constant_nm_a=torque_constant_nm_a,
+                        current_limit_a=current_limit_a,
+                        velocity_limit_rev_s=velocity_limit_rev_s,
+                        seed=self.seed * 2 + i,
+                    )
+                )
+            self._drives: tuple[VirtualODrive, VirtualODrive] = (drives[0], drives[1])
+            self._imu = VirtualWitImu(
+                self.imu_rate_hz, link_path=imu_link_path, source=self._imu_sample, seed=self.seed
+            )
+        except BaseException:
+            self._close_buses()
+            raise
+
+        # -- threads -----------------------------------------------------------
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._fix_cond = threading.Condition(threading.Lock())
+        self._fix_queue: collections.deque[tuple[float, float, float]] = collections.deque(
+            maxlen=1024
+        )
+        self._fix_thread: threading.Thread | None = None
+        self._started = False
+        self._stopped = False
+        self._publish_feedback_locked()
+
+    # -- properties --------------------------------------------------------
+    @property
+    def drives(self) -> tuple[VirtualODrive, VirtualODrive]:
+        """(left node 0, right node 1)."""
+        return self._drives
+
+    @property
+    def imu(self) -> VirtualWitImu:
+        return self._imu
+
+    @property
+    def imu_path(self) -> str:
+        """Stable symlink to the IMU's pty (open it with pyserial; it survives replug)."""
+        return self._imu.link_path
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    # -- lifecycle ---------------------------------------------------------
+    def start(self) -> VirtualRobot:
+        """Start the drives, the IMU, the position-fix delivery and the physics thread."""
+        if self._started:
+            if self._stopped:
+                raise RuntimeError("a stopped VirtualRobot cannot be restarted; make a new one")
+            return self
+        self._started = True
+        for drive in self._drives:
+            drive.start()
+        self._imu.start()
+        self._stop.clear()
+        self._fix_thread = threading.Thread(
+            target=self._deliver_fixes, name="virtual-robot-fixes", daemon=True
+        )
+        self._fix_thread.start()
+        self._thread = threading.Thread(
+            target=self._run, name="virtual-robot-physics", daemon=True
+        )
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop all threads, close the buses, remove the IMU pty and link. Idempotent."""
+        if self._stopped:
+            return
+        self._stopped = True
+        self._stop.set()
+        with self._fix_cond:
+            self._fix_cond.notify_all()
+        for t in (self._thread, self._fix_thread):
+            if t is not None:
+                t.join(timeout=2.0)
+        self._thread = self._fix_thread = None
+        for drive in self._drives:
+            drive.stop()
+        self._imu.stop()
+        self._close_buses()
+
+    def close(self) -> None:
+        """Alias of :meth:`stop`."""
+        self.stop()
+
+    def _close_buses(self) -> None:
+        for bus in self._buses:
+            try:
+                bus.shutdown()
+            except Exception:  # pragma: no cover - best effort on teardown
+                log.debug("bus shutdown failed", exc_info=True)
+        self._buses.clear()
+
+    def __enter__(self) -> VirtualRobot:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # -- truth and control -------------------------------------------------
+    def truth(self) -> dict[str, Any]:
+        """Ground truth now: t_s (plant time), t_monotonic_s, x_m, y_m,
+        theta_rad, v_mps, w_radps and per wheel (left, right) arrays
+        wheel_omega_radps, wheel_angle_rad, slip, mu_available,
+        contact_force_n, tau_nm (wheel torque applied in the last step)."""
+        with self._lock:
+            st = self._plant.state
+            pose = np.array(st.pose, dtype=float)
+            body = np.array(st.body, dtype=float)
+            return {
+                "t_s": float(st.t_s),
+                "t_monotonic_s": time.monotonic(),
+                "x_m": float(pose[0]),
+                "y_m": float(pose[1]),
+                "theta_rad": float(pose[2]),
+                "v_mps": float(body[0]),
+                "w_radps": float(body[1]),
+                "wheel_omega_radps": np.array(st.wheel_omega, dtype=float),
+                "wheel_angle_rad": np.array(st.wheel_angle, dtype=float),
+                "slip": np.array(st.slip, dtype=float),
+                "mu_available": np.array(st.mu_available, dtype=float),
+                "contact_force_n": np.array(st.contact_force, dtype=float),
+                "tau_nm": self._tau.copy(),
+            }
+
+    def reset(self, x_m: float = 0.0, y_m: float = 0.0, theta_rad: float = 0.0) -> None:
+        """Put the robot at rest at (x_m, y_m, theta_rad); sensors restart."""
+        pose = [float(x_m), float(y_m), float(theta_rad)]
+        if not all(math.isfinite(p) for p in pose):
+            raise ValueError(f"reset pose must be finite, got {pose!r}")
+        with self._lock:
+            self._plant.reset(pose, 0.0)
+            self._sensors.reset(self._plant.state)
+            self._meas_count = 0
+            self._imu_prev = None
+            self._imu_yaw = pose[2]
+            self._imu_rate = 0.0
+            self._publish_feedback_locked()
+
+    def last_position_fix(self) -> tuple[float, float, float] | None:
+        """The latest (t_monotonic_s, x_m, y_m), or None before the first."""
+        with self._lock:
+            return self._last_fix
+
+    def stats(self) -> dict[str, Any]:
+        """Counters: steps, overruns, skipped_periods (RateTimer), catchup_steps,
+        lost_steps, latency_p99_us / latency_max_us (wake-up lateness),
+        frames_sent (both drives), frames_sent_per_drive, frames_dropped,
+        imu_packets_sent, position_fixes, running, error."""
+        ts = self._timer.stats()
+        states = [d.state() for d in self._drives]
+        with self._lock:
+            steps, catchup, lost, fixes, error = (
+                self._steps, self._catchup, self._lost, self._fixes, self._error
+            )
+        return {
+            "steps": steps,
+            "overruns": int(ts.overruns),
+            "skipped_periods": int(ts.skipped_periods),
+            "catchup_steps": catchup,
+            "lost_steps": lost,
+            "latency_p99_us": float(ts.latency_p99_us),
+            "latency_max_us": float(ts.latency_max_us),
+            "frames_sent": sum(s.tx_frames for s in states),
+            "frames_sent_per_drive": tuple(s.tx_frames for s in states),
+            "frames_dropped": sum(s.tx_dropped for s in states),
+            "imu_packets_sent": self._imu.counters().packets_sent,
+            "position_fixes": fixes,
+            "running": self.running,
+            "error": error,
+        }
+
+    # -- fault injection -----------------------------------------------------
+    def _drive(self, i: int) -> VirtualODrive:
+        if isinstance(i, bool) or i not in (0, 1):
+            raise IndexError(f"drive index must be 0 (left) or 1 (right), got {i!r}")
+        return self._drives[i]
+
+    def silence_drive(self, i: int, on: bool = True) -> None:
+        """Stop (on=True) or resume all transmission of drive ``i``; it still obeys."""
+        self._drive(i).set_silent(on)
+
+    def drop_frames(self, i: int, fraction: float) -> None:
+        """Drive ``i`` drops this fraction (0..1) of its transmitted frames."""
+        self._drive(i).set_drop_fraction(fraction)
+
+    def delay_frames(self, i: int, s: float) -> None:
+        """Drive ``i`` delays every transmitted frame by ``s`` seconds (0 = off)."""
+        self._drive(i).set_tx_delay(s)
+
+    def inject_bad_frame(self, i: int, kind: str = "short") -> can.Message:
+        """Drive ``i`` sends one malformed frame (see ``BAD_FRAME_KINDS``)."""
+        return self._drive(i).inject_bad_frame(kind)
+
+    def force_drive_error(
+        self, i: int, error: ODriveError | int | str, *, persistent: bool = False
+    ) -> ODriveError:
+        """Raise an ODrive error on drive ``i`` (disarms it); ``error`` may be a
+        name such as ``"DRV_FAULT"``. Returns the error raised."""
+        err = parse_odrive_error(error)
+        self._drive(i).force_error(err, persistent=persistent)
+        return err
+
+    def release_drive_error(self, i: int, error: ODriveError | int | str) -> None:
+        """End a persistent forced error (it stays latched until Clear_Errors)."""
+        self._drive(i).release_error(parse_odrive_error(error))
+
+    def unplug_imu(self) -> None:
+        """Close the IMU pty and remove its link (the reader sees a disconnect)."""
+        self._imu.unplug()
+
+    def replug_imu(self) -> str:
+        """New IMU pty behind the same link; returns the new /dev/pts path."""
+        return self._imu.replug()
+
+    def inject_imu_garbage(self, n: int = 16) -> bytes:
+        """Write ``n`` random non-sync bytes into the IMU stream now."""
+        if int(n) < 0:
+            raise ValueError(f"garbage byte count must be >= 0, got {n!r}")
+        return self._imu.inject_garbage(int(n))
+
+    # -- physics thread ------------------------------------------------------
+    def _publish_feedback_locked(self) -> None:
+        # Feedback before the first step (and after reset): the sensor model's
+        # view of the current state, without advancing it.
+        st = self._plant.state
+        angle = np.array(st.wheel_angle, dtype=float)
+        omega = np.array(st.wheel_omega, dtype=float)
+        k = self.gear_ratio / _TWO_PI
+        for i, drive in enumerate(self._drives):
+            d = self.directions[i]
+            drive.set_feedback(d * angle[i] * k, d * omega[i] * k)
+
+    def _step_locked(self, t_monotonic_s: float) -> tuple[float, float, float] | None:
+        g = self.gear_ratio
+        tau = self._tau
+        for i, drive in enumerate(self._drives):
+            tau[i] = self.directions[i] * drive.torque_command() * g
+        self._plant.step(tau, self.dt_s)
+        st = self._plant.state
+        m = self._sensors.measure(st, self.dt_s)
+        angle = m.wheel_angle_rad
+        speed = m.wheel_speed_radps
+        k = g / _TWO_PI
+        for i, drive in enumerate(self._drives):
+            d = self.directions[i]
+            drive.set_feedback(d * float(angle[i]) * k, d * float(speed[i]) * k)
+        self._imu_yaw = float(m.yaw_rad)
+        self._imu_rate = float(m.yaw_rate_radps)
+        fix = None
+        if self._meas_count % self.position_period_steps == 0:
+            pos = m.position_m
+            fix = (t_monotonic_s, float(pos[0]), float(pos[1]))
+            self._last_fix = fix
+            self._fixes += 1
+        self._meas_count += 1
+        self._steps += 1
+        return fix
+
+    def _run(self) -> None:
+        timer = self._timer
+        now_ns = type(timer).now_ns
+        period_ns = int(timer.period_s * 1e9 + 0.5)
+        t0_ns = now_ns()
+        timer.start()
+        done = 0  # periods accounted for (stepped or lost) since t0
+        try:
+            while not self._stop.is_set():
+                timer.wait()
+                due = (now_ns() - t0_ns) // period_ns
+                n = max(1, due - done)
+                lost = 0
+                if n > self.max_catchup_steps:
+                    lost = n - self.max_catchup_steps
+                    done += lost
+                    n = self.max_catchup_steps
+                fixes = []
+                with self._lock:
+                    self._lost += lost
+                    self._catchup += n - 1
+                    for _ in range(n):
+                        done += 1
+                        fix = self._step_locked((t0_ns + done * period_ns) * 1e-9)
+                        if fix is not None:
+                            fixes.append(fix)
+                if fixes:
+                    with self._fix_cond:
+                        self._fix_queue.extend(fixes)
+                        self._fix_cond.notify()
+        except Exception as exc:
+            msg = " ".join(str(exc).split()) or type(exc).__name__
+            with self._lock:
+                self._error = msg
+            log.exception("virtual robot physics stopped: %s", msg)
+
+    def _deliver_fixes(self) -> None:
+        warned = False
+        while True:
+            with self._fix_cond:
+                while not self._fix_queue and not self._stop.is_set():
+                    self._fix_cond.wait(0.1)
+                if self._stop.is_set():
+                    return
+                batch = list(self._fix_queue)
+                self._fix_queue.clear()
+            cb = self.on_position_fix
+            if cb is None:
+                continue
+            for t, x, y in batch:
+                try:
+                    cb(t, x, y)
+                except Exception:
+                    if not warned:
+                        log.exception("on_position_fix callback failed (logged once)")
+                        warned = True
+
+    # -- IMU source (IMU writer thread) --------------------------------------
+    def _imu_sample(self) -> tuple[float, float]:
+        with self._lock:
+            yaw, rate = self._imu_yaw, self._imu_rate
+            st = self._plant.state
+            t = float(st.t_s)
+            body = st.body
+            v, w = float(body[0]), float(body[1])
+            prev = self._imu_prev
+            self._imu_prev = (t, v)
+        ax = 0.0
+        if prev is not None and t > prev[0]:
+            ax = (v - prev[1]) / (t - prev[0])
+        ay = v * w
+        clamp = _ACCEL_CLAMP_M_S2
+        self._imu.set_state(
+            accel_m_s2=(min(max(ax, -clamp), clamp), min(max(ay, -clamp), clamp),
+                        _STANDARD_GRAVITY)
+        )
+        return yaw, min(max(rate, -_RATE_CLAMP_RAD_S), _RATE_CLAMP_RAD_S)
+
+
+def parse_odrive_error(error: ODriveError | int | str) -> ODriveError:
+    """An ODrive error from a member, an int, or a name / ``A|B`` / hex string."""
+    if isinstance(error, ODriveError):
+        return error
+    if isinstance(error, bool):
+        raise ValueError(f"not an ODrive error: {error!r}")
+    if isinstance(error, int):
+        return ODriveError(error)
+    text = str(error).strip()
+    value = ODriveError.NONE
+    for part in filter(None, (p.strip() for p in text.split("|"))):
+        name = part.upper()
+        if name in ODriveError.__members__:
+            value |= ODriveError[name]
+            continue
+        try:
+            value |= ODriveError(int(part, 0))
+        except ValueError:
+            known = ", ".join(n for n in ODriveError.__members__ if n != "NONE")
+            raise ValueError(f"unknown ODrive error {part!r} (one of {known})") from None
+    if not value:
+        raise ValueError(f"no ODrive error given in {text!r}")
+    return value
+
+
+__all__ = [
+    "DEFAULT_GEAR_RATIO",
+    "DEFAULT_WHEEL_RADIUS_M",
+    "NODE_IDS",
+    "PositionFixCallback",
+    "VirtualRobot",
+    "default_sensor_params",
+    "parse_odrive_error",
+]
