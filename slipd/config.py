@@ -202,6 +202,26 @@ class StateConfig:
 
 
 @dataclass(frozen=True)
+class SocketConfig:
+    enabled: bool = _plain(True, "serve the control and status socket")
+    path: str = _plain("/run/slipd/slipd.sock", "Unix socket path")
+    mode: int = _num(0o660, 0, 0o777, "", "file mode; TOML takes octal, e.g. 0o660")
+    group: str | None = _plain(None, "group owning the socket (default: the daemon's)")
+    control_uids: list[int] = _plain([], "uids that may send mutating commands "
+                                     "(root and the daemon's own user always may)")
+    control_gids: list[int] = _plain([], "gids likewise; the peer's supplementary groups count")
+    max_requests_per_s: float = _num(2000.0, 10.0, 100000.0, "1/s",
+                                     "requests beyond this are delayed, not served at once")
+
+
+@dataclass(frozen=True)
+class TelemetryConfig:
+    recorder_s: float = _num(30.0, 1.0, 600.0, "s", "flight recorder length (per-cycle rows)")
+    dump_on_fault: bool = _plain(True, "write the recorder to a file on every fault")
+    directory: str | None = _plain(None, "recordings (default: <state.directory>/recordings)")
+
+
+@dataclass(frozen=True)
 class LogConfig:
     level: str = _choice("info", ("debug", "info", "warning", "error"))
 
@@ -219,12 +239,19 @@ class Config:
     estimation: EstimationConfig = field(default_factory=EstimationConfig)
     state: StateConfig = field(default_factory=StateConfig)
     log: LogConfig = field(default_factory=LogConfig)
+    socket: SocketConfig = field(default_factory=SocketConfig)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     source: str = "<defaults>"
 
     # -- derived objects -----------------------------------------------------
     @property
     def weights_path(self) -> Path:
         return Path(self.state.directory) / "weights.msgpack"
+
+    @property
+    def recordings_dir(self) -> Path:
+        d = self.telemetry.directory
+        return Path(d) if d else Path(self.state.directory) / "recordings"
 
     def robot_params(self) -> Any:
         from slipd._core import RobotParams
@@ -317,7 +344,7 @@ def _section_types() -> dict[str, type]:
         "robot": RobotConfig, "can": CanConfig, "drives": DrivesConfig, "imu": ImuConfig,
         "loop": LoopConfig, "controller": ControllerConfig, "rbf": RbfConfig,
         "limits": LimitsConfig, "estimation": EstimationConfig, "state": StateConfig,
-        "log": LogConfig,
+        "log": LogConfig, "socket": SocketConfig, "telemetry": TelemetryConfig,
     }
 
 

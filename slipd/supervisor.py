@@ -52,7 +52,8 @@ from slipd._core import Controller
 from slipd.config import Config
 from slipd.estimation import Estimator
 from slipd.gains import gains_from_dict, gains_to_dict
-from slipd.loop import ControlLoop, StopPlan, TrajectoryPlan, VelocityCommand
+from slipd.loop import ControlLoop, StopPlan, Telemetry, TrajectoryPlan, VelocityCommand
+from slipd.recorder import FlightRecorder
 from slipd.safety import DRIVING, Fault, State, WarningCode
 from slipd.weights import WeightsFileError, load_weights, save_weights
 
@@ -60,6 +61,9 @@ log = logging.getLogger("slipd.supervisor")
 
 MAX_TRAJECTORY_S = 600.0
 _HOUSEKEEPING_PERIOD_S = 0.05
+# Every numeric telemetry field goes into the flight recorder, once per cycle.
+RECORDED_FIELDS = tuple(f for f in Telemetry.__slots__ if f not in ("mode", "heading_source"))
+
 _LIMIT_KEYS = {
     "v_max_mps": "v_max", "a_max_mps2": "a_max", "d_max_mps2": "d_max",
     "j_max_mps3": "j_max", "a_lat_max_mps2": "a_lat_max",
@@ -125,6 +129,11 @@ class Supervisor:
         self._cpu_prev: tuple[float, float] | None = None
         self._cpu_share = 0.0
         self._opened_at = time.monotonic()
+        self.recorder: FlightRecorder | None = None
+        self._record_lock = threading.Lock()
+        self._pending_record: tuple[float, float, Path] | None = None  # (due, seconds, path)
+        self._recordings: dict[str, Any] = {"fault_dumps": 0, "last_fault_dump": None,
+                                            "last_record": None, "error": ""}
 
     # -- lifecycle -------------------------------------------------------------
     def open(self) -> Supervisor:
@@ -144,6 +153,8 @@ class Supervisor:
             raise
         self.loop = ControlLoop(cfg, self.controller, self.drivers[0], self.drivers[1], self.imu,
                                 self.estimator, on_event=self._on_loop_event)
+        self.recorder = FlightRecorder(RECORDED_FIELDS, cfg.loop.rate_hz, cfg.telemetry.recorder_s)
+        self.loop.recorder = self.recorder
         self.loop.start()
         self._hk_stop.clear()
         self._hk_thread = threading.Thread(target=self._housekeeping, name="slipd-housekeeping",
@@ -283,6 +294,8 @@ class Supervisor:
                 f: Fault = payload
                 self._faults.append(f.as_dict())
                 log.error("%s", f)
+                if self.cfg.telemetry.dump_on_fault:
+                    self._dump_fault_recording(f)
             elif kind == "state":
                 src, dst = payload
                 log.info("state %s -> %s", src.value, dst.value)
@@ -302,6 +315,7 @@ class Supervisor:
                 self._drain_events()
                 now = time.monotonic()
                 loop = self.loop
+                self._finish_pending_record(now)
                 if now >= next_cp:
                     next_cp = now + period
                     if loop is not None and loop.state in (State.RUNNING, State.STOPPING):
@@ -600,6 +614,76 @@ class Supervisor:
                                    f"limits.weight_norm_max {self.cfg.limits.weight_norm_max:g}")
             return {"path": str(target), "weight_norm": wn}
 
+    # -- flight recorder ------------------------------------------------------------
+    def _recording_path(self, prefix: str, name: str | None = None) -> Path:
+        d = self.cfg.recordings_dir
+        if name is None:
+            stamp = time.strftime("%Y%m%d-%H%M%S") + f"-{int(time.time() * 1000) % 1000:03d}"
+            return d / f"{prefix}-{stamp}.msgpack"
+        # Only a file name: the daemon writes nowhere but its recordings directory.
+        if not name or Path(name).name != name or name.startswith("."):
+            raise CommandError(f"recording name {name!r} must be a plain file name; it is "
+                               f"written to {d}")
+        return d / name
+
+    def _dump_fault_recording(self, fault: Fault) -> None:
+        if self.recorder is None:
+            return
+        path = self._recording_path(f"fault-{int(fault.code)}")
+        try:
+            self.recorder.dump(path, f"fault {int(fault.code)}: {fault.reason}",
+                               meta={"fault": fault.as_dict(), "config": self.cfg.source})
+        except OSError as exc:
+            self._recordings["error"] = f"cannot write {path}: {exc.strerror or exc}"
+            self._warn(self._recordings["error"])
+            return
+        self._recordings["fault_dumps"] += 1
+        self._recordings["last_fault_dump"] = str(path)
+        log.error("flight recorder dumped to %s", path)
+
+    def record(self, seconds: float | None = None, name: str | None = None) -> dict[str, Any]:
+        """Record the next ``seconds`` of every cycle (at most the recorder's
+        length) to a file in the recordings directory; returns its path at
+        once, the file appears (atomically) when the time is up."""
+        self._require_open()
+        cap = self.cfg.telemetry.recorder_s
+        sec = cap if seconds is None else float(seconds)
+        if not (math.isfinite(sec) and 0 < sec <= cap):
+            raise CommandError(f"seconds={seconds!r} must be in (0, {cap:g}] "
+                               "(telemetry.recorder_s)")
+        path = self._recording_path("record", name)
+        with self._record_lock:
+            if self._pending_record is not None:
+                raise CommandError(f"a recording to {self._pending_record[2]} is under way")
+            self._pending_record = (time.monotonic() + sec, sec, path)
+        return {"path": str(path), "seconds": sec}
+
+    def record_stop(self) -> dict[str, Any]:
+        """Write the on-demand recording now, with what it has so far."""
+        with self._record_lock:
+            pending = self._pending_record
+            if pending is None:
+                raise CommandError("no recording is under way")
+            due, sec, path = pending
+            self._pending_record = (time.monotonic(), sec - max(0.0, due - time.monotonic()),
+                                    path)
+        self._finish_pending_record(time.monotonic())
+        return {"path": str(path)}
+
+    def _finish_pending_record(self, now: float) -> None:
+        with self._record_lock:
+            pending = self._pending_record
+            if pending is None or now < pending[0] or self.recorder is None:
+                return
+            self._pending_record = None
+        _, sec, path = pending
+        try:
+            self.recorder.dump(path, "on demand", seconds=sec, meta={"config": self.cfg.source})
+            self._recordings["last_record"] = str(path)
+        except OSError as exc:
+            self._recordings["error"] = f"cannot write {path}: {exc.strerror or exc}"
+            self._warn(self._recordings["error"])
+
     def position_fix(self, x_m: float, y_m: float, t_s: float | None = None,
                      sigma_m: float | None = None) -> None:
         """An absolute position fix [m] taken at monotonic time ``t_s`` (default
@@ -700,6 +784,10 @@ class Supervisor:
                         else time.monotonic() - self._last_checkpoint_s,
                         "error": self._checkpoint_error},
             "config": self.cfg.source,
+            "recording": {**self._recordings,
+                          "pending": None if self._pending_record is None
+                          else str(self._pending_record[2]),
+                          "directory": str(self.cfg.recordings_dir)},
         }
         return out
 

@@ -5,10 +5,11 @@ opens the drives and the IMU, runs the control loop until SIGTERM / SIGINT.
 On a signal it stops any motion (decelerating along the path), waits for the
 drives to be idle, checkpoints the learned weights and exits 0.
 
-Until the control socket exists, motion can be commanded from the command
-line: ``--start '{"type": "line", "length_m": 2}'`` (a trajectory spec, see
-slipd.supervisor) or ``--velocity V,W``; with ``--exit-when-idle`` the daemon
-exits when that motion has ended (0 if it ended in IDLE, 3 in FAULT).
+Motion is commanded through the control socket (``slipctl``; ``--socket
+PATH`` overrides ``socket.path``) or from the command line: ``--start
+'{"type": "line", "length_m": 2}'`` (a trajectory spec, see slipd.supervisor)
+or ``--velocity V,W``; with ``--exit-when-idle`` the daemon exits when that
+motion has ended (0 if it ended in IDLE, 3 in FAULT).
 ``--status-json FILE`` rewrites the status (atomically) every
 ``--status-period`` seconds and at exit. ``--position-fix-udp HOST:PORT``
 takes absolute position fixes as msgpack datagrams ``{"t_monotonic_s",
@@ -89,6 +90,65 @@ class _FixListener:
         self.thread.join(1.0)
 
 
+def _start_socket(cfg: Any, sup: Any, args: argparse.Namespace) -> Any:
+    """The control socket (slipctl), unless disabled; None when off."""
+    from slipd.control.handler import CommandHandler
+    from slipd.control.server import ControlServer, policy_from
+    from slipd.supervisor import CommandError
+
+    sc = cfg.socket
+    if args.no_socket or not (sc.enabled or args.socket):
+        return None
+    path = args.socket or sc.path
+    server = ControlServer(path, CommandHandler(sup, (CommandError,)), mode=sc.mode,
+                           group=sc.group, policy=policy_from(sc.control_uids, sc.control_gids),
+                           max_requests_per_s=sc.max_requests_per_s)
+    server.start()
+    logging.getLogger("slipd.run").info("control socket on %s", path)
+    return server
+
+
+class _Health:
+    """systemd notifications: READY once both drives answer, WATCHDOG only
+    while the control loop is alive and cycling, STATUS on every change."""
+
+    def __init__(self, sup: Any) -> None:
+        from slipd.sdnotify import Notifier
+
+        self.sup = sup
+        self.notifier = Notifier()
+        self.ready = False
+        self._last_cycles = -1
+        self._next_ping = 0.0
+        self._status = ""
+
+    def _drives_answer(self) -> bool:
+        loop = self.sup.loop
+        timeout = self.sup.cfg.drives.heartbeat_timeout_s
+        return loop is not None and all(r.hb_age_s <= timeout for r in (loop.left, loop.right))
+
+    def tick(self, now: float) -> None:
+        loop = self.sup.loop
+        if loop is None:
+            return
+        if not self.ready and self._drives_answer():
+            self.ready = True
+            self.notifier.ready("drives answered; idle")
+        period = self.notifier.watchdog_period_s
+        if period > 0 and now >= self._next_ping:
+            self._next_ping = now + period / 3.0
+            cycles = loop.telemetry.cycles
+            if loop.alive and cycles != self._last_cycles:
+                self.notifier.watchdog()
+            self._last_cycles = cycles
+        fault = loop.fault
+        status = loop.state.value.upper() + (f" fault {int(fault.code)}: {fault.reason}"
+                                             if fault is not None else "")
+        if status != self._status:
+            self._status = status
+            self.notifier.status(status)
+
+
 def run(args: argparse.Namespace) -> int:
     from slipd import config as config_mod
     from slipd.safety import DRIVING, State
@@ -127,7 +187,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"slipd run: {' '.join(str(exc).split())}", file=sys.stderr)
         return 1
     fixes = None
+    server = None
     code = 0
+    try:
+        server = _start_socket(cfg, sup, args)
+    except (OSError, ValueError) as exc:
+        print(f"slipd run: control socket: {' '.join(str(exc).split())}", file=sys.stderr)
+        sup.close()
+        return 1
+    health = _Health(sup)
     try:
         if args.position_fix_udp:
             from slipd.commands.virtual_robot import parse_loopback_udp
@@ -153,6 +221,7 @@ def run(args: argparse.Namespace) -> int:
         next_status = 0.0
         while not stop_evt.wait(0.05):
             now = time.monotonic()
+            health.tick(now)
             if args.status_json and now >= next_status:
                 next_status = now + args.status_period
                 write_status(args.status_json, sup.status())
@@ -165,6 +234,9 @@ def run(args: argparse.Namespace) -> int:
             sup.stop()
             sup.wait_for_state({State.IDLE, State.FAULT, State.ESTOP}, 10.0)
     finally:
+        health.notifier.stopping()
+        if server is not None:
+            server.stop()
         if fixes is not None:
             fixes.close()
         final = sup.status()
@@ -187,5 +259,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--status-period", type=float, default=0.5, metavar="S")
     p.add_argument("--position-fix-udp", metavar="HOST:PORT",
                    help="take position fixes (msgpack datagrams) on this loopback address")
+    p.add_argument("--socket", metavar="PATH",
+                   help="control socket path (overrides socket.path; enables it)")
+    p.add_argument("--no-socket", action="store_true", help="do not serve the control socket")
     p.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
     p.set_defaults(func=run)

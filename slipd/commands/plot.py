@@ -1,0 +1,59 @@
+"""`slipd plot FILE`: the paper's Fig. 3 panels from a flight recording."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+
+def recording_history(columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Recorder columns -> the history layout slipd.plotting draws."""
+    def pair(a: str, b: str) -> np.ndarray:
+        return np.stack([columns[a], columns[b]], axis=1)
+
+    t = columns["t_s"] - columns["t_s"][0]
+    return {
+        "t": t,
+        "nu_c": pair("nu_c_l_mps", "nu_c_r_mps"),
+        "nu": pair("nu_l_mps", "nu_r_mps"),
+        "tau": pair("tau_l_nm", "tau_r_nm"),
+        "g_hat": pair("g_hat_l_nm", "g_hat_r_nm"),
+        # A robot does not know its true unknown function; the law's own
+        # torque (before limits) stands in as the reference curve.
+        "g_true": pair("tau_law_l_nm", "tau_law_r_nm"),
+        "pose": np.stack([columns["x_m"], columns["y_m"], columns["theta_rad"]], axis=1),
+        "ref_pose": np.stack([columns["ref_x_m"], columns["ref_y_m"], columns["ref_theta_rad"]],
+                             axis=1),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    from slipd.plotting import PlotUnavailable, plot_runs
+    from slipd.recorder import RecordingError, read_recording
+
+    try:
+        doc = read_recording(args.file)
+        hist = recording_history(doc["columns"])
+    except RecordingError as exc:
+        print(f"slipd plot: {exc}", file=sys.stderr)
+        return 2
+    except KeyError as exc:
+        print(f"slipd plot: {args.file} lacks the column {exc}", file=sys.stderr)
+        return 2
+    out = args.output or (str(args.file).rsplit(".", 1)[0] + ".png")
+    try:
+        plot_runs({"robot": hist}, out, title=f"{args.file}: {doc['reason']}")
+    except PlotUnavailable as exc:
+        print(f"slipd plot: {exc}", file=sys.stderr)
+        return 3
+    print(f"wrote {out} ({len(hist['t'])} cycles, {hist['t'][-1]:.2f} s)")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plot", help="draw Fig. 3 panels from a flight recording")
+    p.add_argument("file", help="a recording (slipctl record, or a fault dump)")
+    p.add_argument("-o", "--output", metavar="FILE.png")
+    p.set_defaults(func=run)
