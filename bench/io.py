@@ -27,7 +27,9 @@ import time
 from pathlib import Path
 
 if __package__ in (None, ""):  # run as a script from a source checkout
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    # Appended, not prepended: an installed slipd/firmware_io must win, or the
+    # source tree (which has no compiled core) shadows it for everything after.
+    sys.path.append(str(Path(__file__).resolve().parents[1]))
 
 from firmware_io.bus import can_frame_bits  # noqa: E402
 from firmware_io.imu import wit  # noqa: E402

@@ -1,0 +1,143 @@
+"""Every slipctl command end to end: slipctl as a user runs it (a separate
+process) against the daemon's control socket on the virtual robot."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from supervisor.conftest import wait_until
+
+from slipd.recorder import read_recording
+from slipd.safety import State
+
+SLIPCTL = str(Path(sys.executable).parent / "slipctl")
+SLIPD = str(Path(sys.executable).parent / "slipd")
+
+
+def ctl(daemon, *args, env=None, timeout=30):
+    return subprocess.run([SLIPCTL, "--socket", str(daemon.socket), *args], capture_output=True,
+                          text=True, timeout=timeout, env=env)
+
+
+def test_status_table_and_json(daemon):
+    p = ctl(daemon, "status")
+    assert p.returncode == 0, p.stderr
+    assert "IDLE" in p.stdout and "drive left" in p.stdout and "imu" in p.stdout
+    p = ctl(daemon, "status", "--json")
+    s = json.loads(p.stdout)
+    assert s["state"] == "idle" and len(s["drives"]) == 2 and s["imu"]["connected"]
+
+
+def test_gains_get_set_and_invalid(daemon):
+    p = ctl(daemon, "gains", "set", "kv=60", "lambda=4")
+    assert p.returncode == 0, p.stderr
+    assert "kv" in p.stdout and "-> 60.000000 / 60.000000" in p.stdout
+    assert daemon.sup.get_gains()["kv"] == [60.0, 60.0]
+    p = ctl(daemon, "gains", "set", "kv=-1")
+    assert p.returncode == 1
+    assert "kv" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert daemon.sup.get_gains()["kv"] == [60.0, 60.0]  # unchanged
+    p = ctl(daemon, "gains", "set", "nonsense")
+    assert p.returncode == 2 and "name=value" in p.stderr
+    p = ctl(daemon, "gains", "get", "--json")
+    assert json.loads(p.stdout)["lambda"] == [4.0, 4.0]
+
+
+def test_start_line_watch_and_finish(daemon):
+    p = ctl(daemon, "start", "line", "--length", "1.0", "--speed", "0.5", "--accel", "0.5")
+    assert p.returncode == 0, p.stderr
+    assert "started line" in p.stdout
+    w = ctl(daemon, "watch", "--count", "2", "--interval", "0.1")
+    assert w.returncode == 0 and w.stdout.count("tracking error") == 2
+    assert "RUNNING" in w.stdout or "ARMING" in w.stdout
+    daemon.sup.wait_for_state(State.IDLE, 15.0)
+    truth = daemon.robot.truth()
+    assert abs(truth["x_m"] - 1.0) < 0.05 and abs(truth["y_m"]) < 0.05
+
+
+def test_velocity_then_stop(daemon):
+    p = ctl(daemon, "velocity", "0.2", "0.0", "--command-timeout", "0")
+    assert p.returncode == 0, p.stderr
+    wait_until(lambda: daemon.robot.truth()["v_mps"] > 0.1, 5.0, what="moving")
+    p = ctl(daemon, "stop")
+    assert p.returncode == 0
+    daemon.sup.wait_for_state(State.IDLE, 10.0)
+    assert abs(daemon.robot.truth()["v_mps"]) < 0.05
+
+
+def test_estop_refuses_start_until_reset(daemon):
+    p = ctl(daemon, "estop")
+    assert p.returncode == 0 and "estop" in p.stdout
+    assert daemon.sup.state is State.ESTOP
+    p = ctl(daemon, "start", "line", "--length", "1")
+    assert p.returncode == 1 and "reset" in p.stderr
+    p = ctl(daemon, "reset")
+    assert p.returncode == 0
+    wait_until(lambda: daemon.sup.state is State.IDLE, 5.0, what="idle after reset")
+
+
+def test_weights_save_and_load(daemon, tmp_path):
+    p = ctl(daemon, "weights", "save")
+    assert p.returncode == 0, p.stderr
+    assert Path(daemon.sup.cfg.weights_path).exists()
+    p = ctl(daemon, "weights", "load")
+    assert p.returncode == 0, p.stderr
+    p = ctl(daemon, "weights", "load", str(tmp_path / "missing.msgpack"))
+    assert p.returncode == 1 and "cannot read" in p.stderr
+
+
+def test_record_writes_a_recording(daemon, tmp_path):
+    out = tmp_path / "rec.msgpack"
+    p = ctl(daemon, "record", str(out), "--seconds", "1")
+    assert p.returncode == 0, p.stderr
+    doc = read_recording(out)
+    n = len(doc["columns"]["t_s"])
+    assert 900 <= n <= 1000
+    assert np.all(np.diff(doc["columns"]["t_s"]) > 0)  # time-ordered rows
+    assert doc["reason"] == "on demand"
+    plot = subprocess.run([SLIPD, "plot", str(out), "-o", str(tmp_path / "rec.png")],
+                          capture_output=True, text=True, timeout=60)
+    assert plot.returncode in (0, 3), plot.stderr  # 3: matplotlib not installed
+    if plot.returncode == 0:
+        assert (tmp_path / "rec.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_position_fix(daemon):
+    fixes = daemon.sup.estimator.fixes_used
+    p = ctl(daemon, "fix", "0.0", "0.0")
+    assert p.returncode == 0, p.stderr
+    wait_until(lambda: daemon.sup.estimator.fixes_used > fixes, 2.0, what="fix used")
+
+
+def test_environment_variable_and_unreachable_socket(daemon, tmp_path):
+    env = dict(os.environ, SLIPD_SOCKET=str(daemon.socket))
+    p = subprocess.run([SLIPCTL, "status", "--json"], capture_output=True, text=True, env=env,
+                       timeout=30)
+    assert p.returncode == 0 and json.loads(p.stdout)["state"] == "idle"
+    p = subprocess.run([SLIPCTL, "--socket", str(tmp_path / "nope.sock"), "status"],
+                       capture_output=True, text=True, timeout=30)
+    assert p.returncode == 3 and "no slipd socket" in p.stderr
+
+
+def test_flight_recorder_dumps_on_an_injected_fault(daemon):
+    daemon.sup.set_velocity(0.2, 0.0, 0.0)
+    wait_until(lambda: daemon.sup.state is State.RUNNING, 5.0, what="running")
+    time.sleep(0.5)
+    daemon.robot.silence_drive(1, True)
+    wait_until(lambda: daemon.sup.state is State.FAULT, 5.0, what="fault")
+    status = wait_until(lambda: (s := daemon.sup.status())["recording"]["last_fault_dump"]
+                        and s, 5.0, what="fault dump")
+    path = status["recording"]["last_fault_dump"]
+    doc = read_recording(path)
+    cols = doc["columns"]
+    assert doc["meta"]["fault"]["code"] == status["fault"]["code"]
+    assert cols["t_s"].shape[0] > 500  # every cycle since the loop started
+    assert np.max(np.abs(cols["nu_l_mps"])) > 0.1  # it was moving before the fault
+    assert cols["state_code"][-1] != cols["state_code"][0]  # the fault is in the recording
+    assert all(abs(t) < 1e-9 for t in daemon.sup.status()["torque"]["tau_nm"])
+    daemon.robot.silence_drive(1, False)
