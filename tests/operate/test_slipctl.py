@@ -9,7 +9,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 from supervisor.conftest import wait_until
 
 from slipd.recorder import read_recording
@@ -139,5 +138,7 @@ def test_flight_recorder_dumps_on_an_injected_fault(daemon):
     assert cols["t_s"].shape[0] > 500  # every cycle since the loop started
     assert np.max(np.abs(cols["nu_l_mps"])) > 0.1  # it was moving before the fault
     assert cols["state_code"][-1] != cols["state_code"][0]  # the fault is in the recording
-    assert all(abs(t) < 1e-9 for t in daemon.sup.status()["torque"]["tau_nm"])
+    # No torque left on the wheels: the drives themselves command zero.
+    wait_until(lambda: all(d.torque_command() == 0.0 for d in daemon.robot.drives), 2.0,
+               what="zero torque at the drives")
     daemon.robot.silence_drive(1, False)
