@@ -25,10 +25,13 @@ def _pyplot():  # noqa: ANN202 - matplotlib is optional, so no type for it here
     return plt
 
 
-def plot_runs(runs: Mapping[str, Mapping[str, np.ndarray]], path: str, title: str = "") -> None:
+def plot_runs(runs: Mapping[str, Mapping[str, np.ndarray]], path: str, title: str = "",
+              g_true_label: str = "true g", position_label: str = "position error") -> None:
     """Four panels per the paper's Fig. 3: wheel-speed tracking, torques, the
     network's output against the true unknown function, pose errors.
-    `runs` maps a label (controller name) to a history dict."""
+    `runs` maps a label (controller name) to a history dict. A recording from
+    a robot has no true unknown function or true pose: the labels say what
+    stands in for them."""
     plt = _pyplot()
     fig, axes = plt.subplots(4, 1, figsize=(10, 12), sharex=True)
     for i, (label, h) in enumerate(runs.items()):
@@ -44,10 +47,10 @@ def plot_runs(runs: Mapping[str, Mapping[str, np.ndarray]], path: str, title: st
         if np.any(h["g_hat"]):
             axes[2].plot(t, h["g_hat"][:, 0], style, lw=1, label=f"{label} g_hat left")
         if i == 0:
-            axes[2].plot(t, h["g_true"][:, 0], "k", lw=0.6, alpha=0.6, label="true g left")
+            axes[2].plot(t, h["g_true"][:, 0], "k", lw=0.6, alpha=0.6, label=f"{g_true_label} left")
         pos_err = np.hypot(h["pose"][:, 0] - h["ref_pose"][:, 0],
                            h["pose"][:, 1] - h["ref_pose"][:, 1])
-        axes[3].plot(t, pos_err, style, lw=1, label=f"{label} |position error|")
+        axes[3].plot(t, pos_err, style, lw=1, label=f"{label} |{position_label}|")
     axes[0].set_ylabel("wheel rim speed [m/s]")
     axes[1].set_ylabel("torque [N m]")
     axes[2].set_ylabel("unknown function [N m]")

@@ -7,6 +7,9 @@ import sys
 
 import numpy as np
 
+RECORDED_G_LABEL = "law torque before limits"
+RECORDED_POSITION_LABEL = "estimated position error"
+
 
 def recording_history(columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Recorder columns -> the history layout slipd.plotting draws."""
@@ -44,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     out = args.output or (str(args.file).rsplit(".", 1)[0] + ".png")
     try:
-        plot_runs({"robot": hist}, out, title=f"{args.file}: {doc['reason']}")
+        plot_runs({"robot": hist}, out, title=f"{args.file}: {doc['reason']}",
+                  g_true_label=RECORDED_G_LABEL, position_label=RECORDED_POSITION_LABEL)
     except PlotUnavailable as exc:
         print(f"slipd plot: {exc}", file=sys.stderr)
         return 3
