@@ -210,8 +210,10 @@ class SocketConfig:
     control_uids: list[int] = _plain([], "uids that may send mutating commands "
                                      "(root and the daemon's own user always may)")
     control_gids: list[int] = _plain([], "gids likewise; the peer's supplementary groups count")
-    max_requests_per_s: float = _num(2000.0, 10.0, 100000.0, "1/s",
+    max_requests_per_s: float = _num(500.0, 10.0, 100000.0, "1/s",
                                      "requests beyond this are delayed, not served at once")
+    max_busy_share: float = _num(0.1, 0.01, 1.0, "", "at most this share of one core goes to "
+                                 "serving requests; the control loop shares the interpreter")
 
 
 @dataclass(frozen=True)

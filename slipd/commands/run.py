@@ -102,7 +102,8 @@ def _start_socket(cfg: Any, sup: Any, args: argparse.Namespace) -> Any:
     path = args.socket or sc.path
     server = ControlServer(path, CommandHandler(sup, (CommandError,)), mode=sc.mode,
                            group=sc.group, policy=policy_from(sc.control_uids, sc.control_gids),
-                           max_requests_per_s=sc.max_requests_per_s)
+                           max_requests_per_s=sc.max_requests_per_s,
+                           max_busy_share=sc.max_busy_share)
     server.start()
     logging.getLogger("slipd.run").info("control socket on %s", path)
     return server

@@ -4,8 +4,9 @@ It runs beside the control loop, never in it. Mutating commands are served
 only to peers the configuration allows (SO_PEERCRED uid/gid, including the
 peer's supplementary groups); status is served to anyone who can connect,
 which the socket's mode (0660) and group limit to the service group. A flood
-of requests is throttled (a token bucket) so that the server thread cannot
-hold the interpreter long enough to disturb the loop's deadlines.
+of requests is throttled twice: a token bucket on the request rate, and a
+duty-cycle bound on the time the server spends handling requests (it shares
+the interpreter with the control loop), so the loop keeps its deadlines.
 """
 
 from __future__ import annotations
@@ -107,6 +108,7 @@ class ControlServer:
         group: str | int | None = None,
         policy: AccessPolicy | None = None,
         max_requests_per_s: float = 2000.0,
+        max_busy_share: float = 0.1,
     ) -> None:
         self.path = Path(path)
         self.handler = handler
@@ -116,6 +118,10 @@ class ControlServer:
         self.rate = max_requests_per_s
         self._tokens = max_requests_per_s / 10.0
         self._last_refill = time.monotonic()
+        # Busy-time bucket [s]: refills at max_busy_share seconds per second.
+        self.busy_share = max_busy_share
+        self._busy_budget = 0.02
+        self._busy_refill = time.monotonic()
         self._sel = selectors.DefaultSelector()
         self._listener: socket.socket | None = None
         self._thread: threading.Thread | None = None
@@ -243,7 +249,9 @@ class ControlServer:
             return
         for body in frames:
             self._throttle()
+            t0 = time.monotonic()
             self._queue(conn, self._dispatch(conn.peer, body))
+            self._charge(time.monotonic() - t0)
 
     def _throttle(self) -> None:
         """Token bucket: beyond `rate` requests/s the server sleeps (with the
@@ -258,6 +266,20 @@ class ControlServer:
             self._tokens = 1.0
             self._last_refill = time.monotonic()
         self._tokens -= 1.0
+
+    def _charge(self, busy_s: float) -> None:
+        """Duty-cycle bound: past max_busy_share of wall time, sleep (GIL
+        released) until the budget has refilled."""
+        now = time.monotonic()
+        self._busy_budget = min(0.02, self._busy_budget
+                                + (now - self._busy_refill) * self.busy_share) - busy_s
+        self._busy_refill = now
+        if self._busy_budget < 0.0:
+            wait = -self._busy_budget / self.busy_share
+            self.counters["throttled_s"] += wait
+            time.sleep(wait)
+            self._busy_budget = 0.0
+            self._busy_refill = time.monotonic()
 
     def _dispatch(self, peer: PeerCredentials, body: bytes) -> dict[str, Any]:
         self.counters["requests"] += 1
