@@ -42,8 +42,12 @@ def _config(kind: str, channel: str, imu_path: str, state_dir: str, seconds: flo
 
     return config.from_dict({
         "can": {"interface": "virtual", "channel": channel},
-        "imu": {"port": imu_path, "baudrate": 921600},
         "controller": {"kind": kind},
+        # The virtual robot runs in this process and shares its interpreter:
+        # on a busy machine its frames can be late by more than a real
+        # drive's would, so the staleness limits are wider than the defaults.
+        "drives": {"heartbeat_timeout_s": 0.5, "encoder_timeout_s": 0.15},
+        "imu": {"port": imu_path, "baudrate": 921600, "stale_timeout_s": 0.25},
         # A demo runs anywhere: no real-time privileges asked for.
         "loop": {"realtime_priority": 0, "lock_memory": False, "cpu_affinity": []},
         "state": {"directory": state_dir, "restore_weights": False,

@@ -18,9 +18,9 @@ def test_demo_completes_and_both_controllers_reach_the_goal(tmp_path):
     doc = json.loads(out.read_text())
     assert set(doc) == {"nn", "pd"}
     for kind, m in doc.items():
-        assert m["faulted"] == 0.0, kind
-        assert m["final_position_error"] < 0.03, kind
-        assert m["max_position_error"] < 0.1, kind
+        assert m["faulted"] == 0.0, p.stdout
+        assert m["final_position_error"] < 0.03, p.stdout
+        assert m["max_position_error"] < 0.1, p.stdout
     assert doc["nn"]["final_weight_norm"] > 0 and doc["pd"]["final_weight_norm"] == 0
     png = tmp_path / "slipd-demo.png"
     assert png.exists() or "no plot" in p.stdout
