@@ -17,7 +17,7 @@ def test_demo_completes_and_both_controllers_reach_the_goal(tmp_path):
     assert "\r" not in p.stdout  # not a terminal: progress lines, not a redrawn bar
     doc = json.loads(out.read_text())
     assert set(doc) == {"nn", "pd"}
-    for kind, m in doc.items():
+    for m in doc.values():
         assert m["faulted"] == 0.0, p.stdout
         assert m["final_position_error"] < 0.03, p.stdout
         assert m["max_position_error"] < 0.1, p.stdout
