@@ -82,6 +82,25 @@ def _thread_cpu_s(tids: list[int]) -> float:
     return total / tick
 
 
+def _thread_cpu_each(tids: list[int]) -> dict[int, tuple[float, float]]:
+    """Per thread: (on-CPU time, run-queue wait time) [s] from schedstat (ns)."""
+    out: dict[int, tuple[float, float]] = {}
+    for tid in tids:
+        try:
+            run_ns, wait_ns, _ = Path(f"/proc/self/task/{tid}/schedstat").read_text().split()
+        except (OSError, ValueError):
+            continue
+        out[tid] = (int(run_ns) * 1e-9, int(wait_ns) * 1e-9)
+    return out
+
+
+def _thread_names(tids: list[int]) -> dict[int, str]:
+    import threading
+
+    names = {t.native_id: t.name for t in threading.enumerate() if t.native_id is not None}
+    return {tid: names.get(tid, str(tid)) for tid in tids}
+
+
 def _process_cpu_s() -> float:
     t = os.times()
     return t.user + t.system
@@ -168,10 +187,13 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         tids = sup.thread_ids()
         sleeper = subprocess.Popen([sys.executable, "-c", _SLEEP_LOOP, str(args.rate),
                                     str(args.seconds)], stdout=subprocess.PIPE, text=True)
+        each0 = _thread_cpu_each(tids)
         cpu0, pcpu0, w0 = _thread_cpu_s(tids), _process_cpu_s(), time.monotonic()
         cyc0 = sup.loop.telemetry.cycles
         time.sleep(args.seconds)
         cpu1, pcpu1, w1 = _thread_cpu_s(tids), _process_cpu_s(), time.monotonic()
+        each1 = _thread_cpu_each(tids)
+        names = _thread_names(tids)
         stats = sup.loop._timer.stats()
         cycles = sup.loop.telemetry.cycles - cyc0
         status = sup.status()
@@ -188,6 +210,11 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             robot.stop()
     wall = w1 - w0
     cpu_share = (cpu1 - cpu0) / wall
+    threads = {
+        names[tid]: {"cpu_share": (each1[tid][0] - each0[tid][0]) / wall,
+                     "runqueue_wait_share": (each1[tid][1] - each0[tid][1]) / wall}
+        for tid in tids if tid in each0 and tid in each1
+    }
     return {
         "p99_jitter_us": stats.period_jitter_p99_us,
         "miss_rate": stats.overruns / max(1, stats.cycles),
@@ -202,6 +229,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             "latency_p99_us": stats.latency_p99_us, "latency_max_us": stats.latency_max_us,
             "overruns": int(stats.overruns), "skipped_periods": int(stats.skipped_periods),
             "daemon_threads": len(tids),
+            "threads": threads,
             "process_cpu_share": (pcpu1 - pcpu0) / wall,
             "busy_mean_us": status["loop"]["busy_mean_us"],
             "busy_max_us": status["loop"]["busy_max_us"],
@@ -247,6 +275,8 @@ def main() -> int:
     ratio = s["p99"] / max(res["p99_jitter_us"], 1e-9)
     print(f"  p99 jitter ratio (sleep / daemon): {ratio:.1f}x; loop busy mean "
           f"{d['busy_mean_us']:.0f} us, max {d['busy_max_us']:.0f} us")
+    print("  daemon threads (CPU share of one core): " + ", ".join(
+        f"{name} {t['cpu_share'] * 100:.1f} %" for name, t in d["threads"].items()))
     if d["realtime_denied"]:
         print(f"  not granted: {'; '.join(d['realtime_denied'])}")
     if args.json:

@@ -8,6 +8,9 @@ interface, channel and bitrate.
 
 from __future__ import annotations
 
+import functools
+import socket
+import struct
 import threading
 import weakref
 from typing import TYPE_CHECKING, Any
@@ -52,10 +55,107 @@ def open_bus(
     if bitrate is not None and interface not in _NO_BITRATE:
         options["bitrate"] = bitrate
     try:
+        if interface == "udp_multicast" and not options.get("receive_own_messages"):
+            options.pop("receive_own_messages", None)
+            return _udp_multicast_without_echo(channel, options)
         return can.Bus(interface=interface, channel=channel, **options)
     except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
         reason = " ".join(str(exc).split()) or type(exc).__name__
         raise BusOpenError(f"cannot open CAN bus {where}: {reason}") from exc
+
+
+# -- udp_multicast without its own echo ------------------------------------------
+# python-can's udp_multicast bus sends from the socket it receives on, and the
+# kernel loops every multicast datagram back to all local members of the
+# group, the sender included: each bus object receives (and unpacks, in
+# Python, in its Notifier thread) every frame it sent itself, although
+# python-can's default is receive_own_messages=False and SocketCAN does not
+# deliver a socket's own frames. For a daemon that sends two frames per 1 kHz
+# cycle that is 2000 useless frames per second, each also a GIL hand-off at
+# the moment of the send. open_bus() therefore sends from a second socket
+# (an ephemeral port, same group, hop limit and loopback) and attaches a
+# classic BPF filter to the receive socket that drops datagrams from that
+# port, in the kernel. Other processes and other bus objects (other ports)
+# still receive everything.
+
+_SO_ATTACH_FILTER = 26  # Linux <asm-generic/socket.h>
+
+
+def _attach_drop_source_port(sock: socket.socket, port: int) -> None:
+    """Classic BPF on a UDP socket (the program sees the datagram from its UDP
+    header): drop when the source port is ``port``, accept otherwise."""
+    import ctypes
+
+    ld_h_abs, jeq_k, ret_k = 0x28, 0x15, 0x06
+    prog = ((ld_h_abs, 0, 0, 0),          # A = source port (UDP header offset 0)
+            (jeq_k, 1, 0, port),          # A == port ? drop : accept
+            (ret_k, 0, 0, 0xFFFFFFFF),    # accept the whole datagram
+            (ret_k, 0, 0, 0))             # drop
+    code = ctypes.create_string_buffer(b"".join(struct.pack("HBBI", *i) for i in prog))
+    fprog = struct.pack("HL", len(prog), ctypes.addressof(code))
+    sock.setsockopt(socket.SOL_SOCKET, _SO_ATTACH_FILTER, fprog)  # the kernel copies it
+
+
+@functools.cache
+def _no_echo_bus_class() -> type:
+    from can.interfaces.udp_multicast import UdpMulticastBus
+    from can.interfaces.udp_multicast.utils import pack_message
+
+    class NoEchoUdpMulticastBus(UdpMulticastBus):  # type: ignore[misc, valid-type]
+        """UdpMulticastBus that does not receive the frames it sent (see above)."""
+
+        _tx: socket.socket | None = None
+        _tx_timeout: float | None = None
+
+        def send(self, msg: can.Message, timeout: float | None = None) -> None:
+            tx = self._tx
+            if tx is None:
+                super().send(msg, timeout)
+                return
+            if msg.is_fd and self._can_protocol is not can.CanProtocol.CAN_FD:
+                raise can.CanOperationError("cannot send FD message over bus with CAN FD "
+                                            "disabled")
+            data = pack_message(msg)
+            if timeout != self._tx_timeout:
+                self._tx_timeout = timeout
+                tx.settimeout(timeout)
+            try:
+                if tx.sendto(data, self._multicast._send_destination) < len(data):
+                    raise can.CanTimeoutError()
+            except TimeoutError:
+                raise can.CanTimeoutError() from None
+            except OSError as exc:
+                raise can.CanOperationError("failed to send via socket") from exc
+
+        def shutdown(self) -> None:
+            tx, self._tx = self._tx, None
+            if tx is not None:
+                tx.close()
+            super().shutdown()
+
+    return NoEchoUdpMulticastBus
+
+
+def _udp_multicast_without_echo(channel: str | int, options: dict[str, Any]) -> can.BusABC:
+    bus = _no_echo_bus_class()(channel=channel, **options)
+    mc = bus._multicast
+    rx: socket.socket = mc._socket
+    tx = socket.socket(rx.family, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
+    try:
+        hops = struct.pack("@I", mc.hop_limit)
+        if rx.family == socket.AF_INET:
+            tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, hops)
+            tx.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+        else:
+            tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, hops)
+            tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_LOOP, 1)
+        tx.bind(("", 0))
+        _attach_drop_source_port(rx, tx.getsockname()[1])
+    except (OSError, ValueError, AttributeError):
+        tx.close()  # no filter here (not Linux?): the plain bus, echo and all
+        return bus
+    bus._tx = tx
+    return bus
 
 
 def to_can_message(frame: _Frame | RemoteRequest) -> can.Message:

@@ -115,10 +115,9 @@ class VelocityCommand:
 class DriveReader:
     """Latest feedback of one wheel drive, in the loop's terms.
 
-    ODrive axes are read through ``raw_snapshot()`` (about a sixth of the cost
-    of the full ``snapshot()``, which also decodes error names and builds a
-    mapping of ages every call); other :class:`WheelDriver` implementations
-    through ``snapshot()``.
+    ODrive axes are read through ``latest_feedback()`` (one lock, one tuple:
+    the three frames the loop needs and their receive times, ~1 us); other
+    :class:`WheelDriver` implementations through ``snapshot()``.
     """
 
     __slots__ = ("driver", "name", "node", "_fast", "_scale", "rim_mps", "hb_age_s",
@@ -145,33 +144,9 @@ class DriveReader:
 
     def read(self) -> None:
         if self._fast:
-            try:
-                self._read_odrive_latest()
-                return
-            except (AttributeError, KeyError, TypeError):
-                self._fast = False  # the client changed: take the public path from now on
-        if isinstance(self.driver, ODriveAxis):
-            self._read_odrive_raw()
-            return
-        self._read_generic()
-
-    def _read_odrive_latest(self) -> None:
-        # The latest frames straight from the client's receive table, under
-        # its lock: the same data as raw_snapshot() without building a
-        # snapshot object and a mapping of ages every cycle (~2 us vs ~15 us).
-        d = self.driver
-        with d._lock:  # type: ignore[attr-defined]
-            latest = d._latest  # type: ignore[attr-defined]
-            at = d._received_at  # type: ignore[attr-defined]
-            hb, enc, err = latest["heartbeat"], latest["encoder"], latest["error"]
-            hb_at, enc_at, err_at = at["heartbeat"], at["encoder"], at["error"]
-        self._store(time.monotonic(), hb, enc, err, hb_at, enc_at, err_at)
-
-    def _read_odrive_raw(self) -> None:
-        raw = self.driver.raw_snapshot()  # type: ignore[attr-defined]
-        at = raw.received_at
-        self._store(raw.stamp, raw.heartbeat, raw.encoder, raw.error, at["heartbeat"],
-                    at["encoder"], at["error"])
+            self._store(*self.driver.latest_feedback())  # type: ignore[attr-defined]
+        else:
+            self._read_generic()
 
     def _store(self, stamp: float, hb: Any, enc: Any, err: Any, hb_at: float | None,
                enc_at: float | None, err_at: float | None) -> None:
@@ -296,8 +271,10 @@ class ControlLoop:
         self.right = DriveReader(right, "right")
         self.drivers = (left, right)
         self.imu = imu
-        self._imu_fast = type(imu).__name__ == "WitImuClient"
+        self._imu_fast = callable(getattr(imu, "latest_yaw", None))
         self.estimator = estimator
+        # Controller.step_scalars: scalars in, a tuple of scalars out, GIL held.
+        self._step = controller.step_scalars
         self.on_event = on_event or (lambda kind, payload: None)
         self.rate_hz = cfg.loop.rate_hz
         self.dt_s = 1.0 / self.rate_hz
@@ -551,19 +528,7 @@ class ControlLoop:
         if imu is None:
             return math.nan, math.nan, math.inf
         if self._imu_fast:
-            try:
-                # WitImuClient's latest packets under its lock, without the
-                # full ImuState snapshot (which also copies parser statistics).
-                with imu._lock:
-                    angle, gyro, connected = imu._angle, imu._gyro, imu._connected
-                    at_a = imu._received_at["angle"]
-                    at_g = imu._received_at["gyro"]
-                if angle is None or gyro is None or at_a is None or at_g is None or \
-                        not connected:
-                    return math.nan, math.nan, math.inf
-                return angle.yaw_rad, gyro.rate_rad_s[2], time.monotonic() - min(at_a, at_g)
-            except (AttributeError, KeyError, TypeError, IndexError):
-                self._imu_fast = False
+            return imu.latest_yaw()  # type: ignore[no-any-return]
         s = imu.snapshot()
         at_a = s.received_at.get("angle")
         at_g = s.received_at.get("gyro")
@@ -722,30 +687,26 @@ class ControlLoop:
         est = self.estimator
         tel = self.telemetry
         try:
-            res = self.controller.step((est.x_m, est.y_m, est.theta_rad), (nu_l, nu_r), ref, dt)
+            (law_l, law_r, xe, ye, the, ncl, ncr, gl, gr, wn,
+             sat) = self._step(est.x_m, est.y_m, est.theta_rad, nu_l, nu_r, ref, dt)
         except ValueError as exc:
             self._send(0.0, 0.0)
             self.raise_fault(FaultCode.CONTROLLER_REJECTED_INPUT, f"controller step: {exc}")
             return
-        tl, tr = self.limiter.apply(res.tau_l, res.tau_r)
+        tl, tr = self.limiter.apply(law_l, law_r)
         if self._state is not state:  # an estop/fault from another thread meanwhile
             return
         self._send(tl, tr)
         # after the torques went out: checks and telemetry
         tel.ref_x_m, tel.ref_y_m, tel.ref_theta_rad = ref[0], ref[1], ref[2]
         tel.ref_v_mps, tel.ref_w_radps = ref[3], ref[4]
-        xe, ye, the = res.pose_error.tolist()
         tel.x_e_m, tel.y_e_m, tel.th_e_rad = xe, ye, the
         tel.tau_l_nm, tel.tau_r_nm = tl, tr
-        tel.tau_law_l_nm, tel.tau_law_r_nm = res.tau_l, res.tau_r
-        nu_c = res.nu_c
-        tel.nu_c_l_mps, tel.nu_c_r_mps = float(nu_c[0]), float(nu_c[1])
-        g = res.g_hat
-        tel.g_hat_l_nm, tel.g_hat_r_nm = float(g[0]), float(g[1])
-        wn = res.weight_norm
+        tel.tau_law_l_nm, tel.tau_law_r_nm = law_l, law_r
+        tel.nu_c_l_mps, tel.nu_c_r_mps = ncl, ncr
+        tel.g_hat_l_nm, tel.g_hat_r_nm = gl, gr
         tel.weight_norm = wn
-        sat = res.saturated
-        tel.saturated = sat[0] or sat[1]
+        tel.saturated = sat
         tel.torque_limited = self.limiter.limited
         err = math.hypot(xe, ye)
         if err > tel.max_pose_error_m:

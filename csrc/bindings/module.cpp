@@ -54,6 +54,24 @@ Vec2 vec2(const py::handle& o, const char* name) {
   return v;
 }
 
+// Seven numbers from a list or tuple (fast path, no array), else any array-like.
+void read_seq7(const py::handle& obj, double* out) {
+  PyObject* o = obj.ptr();
+  if ((PyList_Check(o) || PyTuple_Check(o)) && PySequence_Fast_GET_SIZE(o) == 7) {
+    PyObject** items = PySequence_Fast_ITEMS(o);
+    for (int i = 0; i < 7; ++i) {
+      const double v = PyFloat_AsDouble(items[i]);
+      if (v == -1.0 && PyErr_Occurred()) {
+        PyErr_Clear();
+        throw py::value_error("ref must be 7 numbers");
+      }
+      out[i] = v;
+    }
+    return;
+  }
+  read_vector(obj, "ref", 7, out);
+}
+
 void raise_status(StepStatus s) {
   switch (s) {
     case StepStatus::kOk:
@@ -200,6 +218,30 @@ PYBIND11_MODULE(_core, m) {
            "Full step. pose (x [m], y [m], theta [rad]); nu rim speeds (v_l, v_r) [m/s];\n"
            "ref (x, y, theta, v, w, dv, dw). Returns StepResult; bad input raises ValueError\n"
            "and leaves the controller unchanged.")
+      .def("step_scalars",
+           [](Controller& c, double x, double y, double theta, double nu_l, double nu_r,
+              const py::handle& ref, double dt) {
+             double q[7];
+             read_seq7(ref, q);
+             StepDiagnostics d;
+             // GIL held: the step takes a few microseconds, and releasing the
+             // GIL here would hand it to any waiting thread for up to the
+             // interpreter's switch interval.
+             c.step(Reference{q[0], q[1], q[2], q[3], q[4], q[5], q[6]},
+                    PoseMeasurement{x, y, theta}, Vec2(nu_l, nu_r), dt, d);
+             raise_status(d.status);
+             return py::make_tuple(d.tau(0), d.tau(1), d.pose_error(0), d.pose_error(1),
+                                   d.pose_error(2), d.nu_c(0), d.nu_c(1), d.g_hat(0),
+                                   d.g_hat(1), d.weight_norm,
+                                   d.saturated[0] || d.saturated[1]);
+           },
+           py::arg("x"), py::arg("y"), py::arg("theta"), py::arg("nu_l"), py::arg("nu_r"),
+           py::arg("ref"), py::arg("dt"),
+           "The full step for a real-time loop: scalars in, one tuple of scalars out, no\n"
+           "arrays, GIL held. ref is a list/tuple (or array) of 7 numbers. Returns (tau_l,\n"
+           "tau_r, x_e, y_e, th_e, nu_c_l, nu_c_r, g_hat_l, g_hat_r, weight_norm,\n"
+           "saturated) with saturated = either wheel at tau_max. Same step, same errors\n"
+           "as step().")
       .def("step_wheel",
            [](Controller& c, const py::object& nu, const py::object& nu_c,
               const py::object& dnu_c, double dt) {

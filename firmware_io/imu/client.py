@@ -250,6 +250,21 @@ class WitImuClient(Imu):
                     return False
                 self._cond.wait(remaining)
 
+    def latest_yaw(self) -> tuple[float, float, float]:
+        """``(yaw_rad, yaw_rate_rad_s, age_s)`` for a control loop that reads
+        every cycle: the latest yaw and z rate, and the age of the older of the
+        two packets [s]; ``(nan, nan, inf)`` while disconnected or before both
+        have arrived. One lock, no snapshot object (``snapshot()`` also copies
+        the parser statistics)."""
+        with self._lock:
+            angle, gyro = self._angle, self._gyro
+            at_a = self._received_at["angle"]
+            at_g = self._received_at["gyro"]
+            connected = self._connected
+        if angle is None or gyro is None or at_a is None or at_g is None or not connected:
+            return math.nan, math.nan, math.inf
+        return angle.yaw_rad, gyro.rate_rad_s[2], time.monotonic() - min(at_a, at_g)
+
     def snapshot(self) -> ImuState:
         with self._lock:
             angle, gyro, accel, quat = self._angle, self._gyro, self._accel, self._quat

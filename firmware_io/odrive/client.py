@@ -49,6 +49,7 @@ from firmware_io.bus import ListenerAttachment, to_can_message
 from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
 from firmware_io.errors import FrameError, UnknownCommandError
 from firmware_io.odrive.codec import (
+    _F32_MAX,
     AxisState,
     BusVoltageCurrent,
     ClearErrors,
@@ -84,6 +85,10 @@ _KIND_OF: dict[type, str] = {
 }
 _TYPE_OF: dict[str, type[_Frame]] = {v: k for k, v in _KIND_OF.items()}
 _TWO_PI = 2.0 * math.pi
+_TORQUE_STRUCT = SetInputTorque.struct()
+# _last_input value meaning "Set_Input_Torque with _last_motor_torque" (the
+# frame object is built only when feed_watchdog() needs it).
+_TORQUE_INPUT = object()
 
 
 class DriveSendError(RuntimeError):
@@ -171,7 +176,7 @@ class ODriveAxis(WheelDriver):
         self._cond = threading.Condition(self._lock)
         self._latest: dict[str, _Frame | None] = {k: None for k in KINDS}
         self._received_at: dict[str, float | None] = {k: None for k in KINDS}
-        self._last_input: _Frame | None = None
+        self._last_input: _Frame | object | None = None
         self._last_input_at: float | None = None
         self._last_motor_torque = 0.0
         self._arm_requested_at: float | None = None
@@ -181,6 +186,8 @@ class ODriveAxis(WheelDriver):
         self._error_frames = 0
         self._send_errors = 0
         self._last_malformed = ""
+        self._waiters = 0  # threads in wait_for(): notify only when someone waits
+        self._torque_arb_id = (node_id << 5) | SetInputTorque.CMD_ID
         self._listener = _AxisListener(self)
         self._attachment = ListenerAttachment(bus, self._listener, notifier)
 
@@ -220,7 +227,8 @@ class ODriveAxis(WheelDriver):
                 self._frames += 1
                 self._latest[kind] = frame
                 self._received_at[kind] = now
-                self._cond.notify_all()
+                if self._waiters:
+                    self._cond.notify_all()
         except Exception:  # pragma: no cover - defensive: keep the Notifier alive
             log.exception("node %d: unexpected error handling a frame", self.node_id)
 
@@ -231,14 +239,15 @@ class ODriveAxis(WheelDriver):
 
     # -- send --------------------------------------------------------------
     def _send(self, frame: _Frame | RemoteRequest) -> None:
-        msg = to_can_message(frame)
+        self._send_message(to_can_message(frame), getattr(frame, "NAME", "remote request"))
+
+    def _send_message(self, msg: can.Message, name: str) -> None:
         try:
             self.bus.send(msg, timeout=self._send_timeout_s)
         except can.CanError as exc:
             with self._lock:
                 self._send_errors += 1
             reason = " ".join(str(exc).split())
-            name = getattr(frame, "NAME", "remote request")
             raise DriveSendError(f"node {self.node_id}: cannot send {name}: {reason}") from exc
 
     def request_state(self, state: AxisState | int) -> None:
@@ -261,13 +270,23 @@ class ODriveAxis(WheelDriver):
         self.set_controller_mode(ControlMode.TORQUE, InputMode.PASSTHROUGH)
 
     def set_motor_torque(self, torque_nm: float) -> None:
-        """Set_Input_Torque with a motor-side torque [N m]; feeds the watchdog."""
-        frame = SetInputTorque(self.node_id, torque_nm)
-        self._send(frame)
+        """Set_Input_Torque with a motor-side torque [N m]; feeds the watchdog.
+
+        Called every control cycle: a finite float in float32 range is packed
+        straight into the frame; anything else goes through the codec's
+        validation (which raises its usual error for NaN, inf, out of range
+        or a non-number)."""
+        t = torque_nm
+        if type(t) is not float or not -_F32_MAX <= t <= _F32_MAX:  # NaN fails too
+            t = SetInputTorque(self.node_id, torque_nm).torque_nm
+        self._send_message(
+            can.Message(arbitration_id=self._torque_arb_id, is_extended_id=False,
+                        data=_TORQUE_STRUCT.pack(t)),
+            SetInputTorque.NAME)
         with self._lock:
-            self._last_input = frame
+            self._last_input = _TORQUE_INPUT
             self._last_input_at = time.monotonic()
-            self._last_motor_torque = frame.torque_nm
+            self._last_motor_torque = t
 
     set_torque = set_motor_torque
 
@@ -290,9 +309,12 @@ class ODriveAxis(WheelDriver):
         """Re-send the last Set_Input_* frame (zero torque if none was sent)."""
         with self._lock:
             frame = self._last_input
+            torque = self._last_motor_torque
         if frame is None:
             self.set_motor_torque(0.0)
             return
+        if frame is _TORQUE_INPUT:
+            frame = SetInputTorque(self.node_id, torque)
         self._send(frame)
         with self._lock:
             self._last_input_at = time.monotonic()
@@ -377,7 +399,27 @@ class ODriveAxis(WheelDriver):
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     return False
-                self._cond.wait(remaining)
+                self._waiters += 1
+                try:
+                    self._cond.wait(remaining)
+                finally:
+                    self._waiters -= 1
+
+    def latest_feedback(self) -> tuple[float, Heartbeat | None, EncoderEstimates | None,
+                                       GetError | None, float | None, float | None,
+                                       float | None]:
+        """``(stamp, heartbeat, encoder, error, heartbeat_at, encoder_at,
+        error_at)``: the latest of the three frames a control loop polls, with
+        their monotonic receive times (None = never) and the monotonic time of
+        the read. One lock, one tuple: for a loop that reads every cycle
+        (``raw_snapshot()`` copies everything, ``snapshot()`` also decodes).
+        """
+        with self._lock:
+            latest = self._latest
+            at = self._received_at
+            return (time.monotonic(), latest["heartbeat"], latest["encoder"],  # type: ignore[return-value]
+                    latest["error"], at["heartbeat"], at["encoder"],
+                    at["error"])
 
     def raw_snapshot(self) -> ODriveSnapshot:
         with self._lock:

@@ -1,0 +1,52 @@
+"""open_bus("udp_multicast", ...) does not deliver a bus object's own frames
+back to it (python-can's receive_own_messages=False, SocketCAN's default),
+while other bus objects still receive them. Runs inside a private network
+namespace with only loopback (skipped with the reason where not permitted)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from firmware_io.netns import isolated_command, unshare_available
+
+_INNER = r"""
+import json, can
+from firmware_io.bus import open_bus
+group = "239.74.163.9"
+a = open_bus("udp_multicast", group)
+b = open_bus("udp_multicast", group)
+plain = can.Bus(interface="udp_multicast", channel=group)  # python-can as it is: echoes
+out = {"filtered": a._tx is not None}
+a.send(can.Message(arbitration_id=0x0E, is_extended_id=False, data=b"\x01\x02\x03\x04"))
+out["a_own"] = a.recv(0.2) is not None
+m = b.recv(0.5)
+out["b_from_a"] = m is not None and m.arbitration_id == 0x0E and m.data == b"\x01\x02\x03\x04"
+out["plain_from_a"] = plain.recv(0.5) is not None
+b.send(can.Message(arbitration_id=0x29, is_extended_id=False, data=b"\x05"))
+m = a.recv(0.5)
+out["a_from_b"] = m is not None and m.arbitration_id == 0x29
+out["b_own"] = b.recv(0.2) is not None
+plain.recv(0.5)
+plain.send(can.Message(arbitration_id=0x2A, is_extended_id=False, data=b""))
+out["plain_own"] = plain.recv(0.5) is not None
+out["a_from_plain"] = a.recv(0.5) is not None
+for bus in (a, b, plain):
+    bus.shutdown()
+print(json.dumps(out))
+"""
+
+
+def test_udp_multicast_bus_does_not_receive_its_own_frames():
+    ok, reason = unshare_available()
+    if not ok:
+        pytest.skip(f"needs a private network namespace: {reason}")
+    proc = subprocess.run(isolated_command([sys.executable, "-c", _INNER]), capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out == {"filtered": True, "a_own": False, "b_from_a": True, "plain_from_a": True,
+                   "a_from_b": True, "b_own": False, "plain_own": True, "a_from_plain": True}, out
