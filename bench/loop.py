@@ -20,6 +20,16 @@ What runs, in one run:
   loop in its own process: ``time.sleep(next_deadline - now)``, the way a
   daemon without an absolute-deadline timer would be written.
 
+The virtual drives send encoder estimates every 2 ms (``--encoder-period-s``;
+an ODrive's ``encoder_msg_rate_ms``, 10 ms by default): 1000 frames/s for the
+two drives instead of 2000. Tracking against the in-process virtual robot is
+the same either way (max / RMS error against the reference, 1 ms vs 2 ms:
+floor-a 2 m line 4.5 / 2.4 vs 5.5 / 2.7 mm, floor-c 1 m line 3.8 / 1.5 vs
+3.9 / 1.7 mm, ice-patch 3 m line 99 / 26 vs 99 / 22 mm, floor-b half circle
+3.9 / 2.0 vs 3.6 / 2.0 mm), while each received frame costs the daemon's CAN
+receive thread ~50-90 us of Python (python-can's udp_multicast unpacking,
+the Notifier, the ODrive decoder).
+
 Reported: period jitter p50 / p99 / max [us] (|actual period - nominal|),
 deadline-miss rate (cycles that started after their deadline, from the
 core RateTimer's overrun count; for the sleep loop, periods longer than 1.5
@@ -121,11 +131,12 @@ def _config(channel: str, interface: str, imu: str, state: str, args: argparse.N
 
 
 class _RobotProcess:
-    def __init__(self) -> None:
+    def __init__(self, encoder_period_s: float) -> None:
         self.p = subprocess.Popen(
             [str(Path(sys.executable).with_name("slipd")), "virtual-robot", "--floor", "floor-a",
              "--can-interface", "udp_multicast", "--can-channel", GROUP,
-             "--position-fix-udp", f"127.0.0.1:{FIX_PORT}"],
+             "--position-fix-udp", f"127.0.0.1:{FIX_PORT}",
+             "--encoder-period-s", repr(encoder_period_s)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         self.imu_path = ""
         while True:
@@ -155,12 +166,13 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     robot: Any
     fixes = None
     if separate:
-        robot = _RobotProcess()
+        robot = _RobotProcess(args.encoder_period_s)
         cfg = _config(GROUP, "udp_multicast", robot.imu_path, state_dir, args)
     else:
         from firmware_io.virtual.robot import VirtualRobot
 
-        robot = VirtualRobot(floor="floor-a", can_channel="bench-loop", seed=3).start()
+        robot = VirtualRobot(floor="floor-a", can_channel="bench-loop", seed=3,
+                             encoder_period_s=args.encoder_period_s).start()
         cfg = _config("bench-loop", "virtual", robot.imu_path, state_dir, args)
     sup = Supervisor(cfg).open()
     try:
@@ -222,6 +234,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "p99_jitter_us_sleep_loop": sleep_out["p99"],
         "details": {
             "seconds": wall, "rate_hz": args.rate, "cycles": cycles,
+            "encoder_period_s": args.encoder_period_s,
             "robot": "separate process, udp_multicast in a private netns" if separate
             else "same process, python-can virtual bus (shares the GIL)",
             "p50_jitter_us": stats.period_jitter_p50_us,
@@ -247,6 +260,9 @@ def main() -> int:
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--realtime-priority", type=int, default=50,
                    help="SCHED_FIFO priority of the loop thread (0 = off)")
+    p.add_argument("--encoder-period-s", type=float, default=0.002,
+                   help="the virtual drives' encoder-estimate period [s] (default 2 ms: 500 Hz "
+                   "per drive; see the module docstring)")
     p.add_argument("--cpu", type=int, default=-1, help="pin the loop thread to this CPU")
     p.add_argument("--in-process", action="store_true",
                    help="robot in this process on the virtual bus (no netns)")

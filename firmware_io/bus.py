@@ -9,6 +9,7 @@ interface, channel and bitrate.
 from __future__ import annotations
 
 import functools
+import select
 import socket
 import struct
 import threading
@@ -104,8 +105,7 @@ def _no_echo_bus_class() -> type:
     class NoEchoUdpMulticastBus(UdpMulticastBus):  # type: ignore[misc, valid-type]
         """UdpMulticastBus that does not receive the frames it sent (see above)."""
 
-        _tx: socket.socket | None = None
-        _tx_timeout: float | None = None
+        _tx: socket.socket | None = None  # non-blocking
 
         def send(self, msg: can.Message, timeout: float | None = None) -> None:
             tx = self._tx
@@ -116,16 +116,25 @@ def _no_echo_bus_class() -> type:
                 raise can.CanOperationError("cannot send FD message over bus with CAN FD "
                                             "disabled")
             data = pack_message(msg)
-            if timeout != self._tx_timeout:
-                self._tx_timeout = timeout
-                tx.settimeout(timeout)
+            dest = self._multicast._send_destination
+            # Non-blocking first: a socket with a timeout would poll() before
+            # every datagram; wait (up to timeout) only if the buffer is full.
             try:
-                if tx.sendto(data, self._multicast._send_destination) < len(data):
-                    raise can.CanTimeoutError()
-            except TimeoutError:
-                raise can.CanTimeoutError() from None
+                try:
+                    sent = tx.sendto(data, dest)
+                except BlockingIOError:
+                    if timeout is not None and timeout <= 0:
+                        sent = -1
+                    elif not select.select([], [tx], [], timeout)[1]:
+                        sent = -1
+                    else:
+                        sent = tx.sendto(data, dest)
+            except BlockingIOError:
+                sent = -1
             except OSError as exc:
                 raise can.CanOperationError("failed to send via socket") from exc
+            if sent < len(data):
+                raise can.CanTimeoutError()
 
         def shutdown(self) -> None:
             tx, self._tx = self._tx, None
@@ -150,6 +159,7 @@ def _udp_multicast_without_echo(channel: str | int, options: dict[str, Any]) -> 
             tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, hops)
             tx.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_LOOP, 1)
         tx.bind(("", 0))
+        tx.setblocking(False)
         _attach_drop_source_port(rx, tx.getsockname()[1])
     except (OSError, ValueError, AttributeError):
         tx.close()  # no filter here (not Linux?): the plain bus, echo and all

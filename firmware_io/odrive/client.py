@@ -295,7 +295,7 @@ class ODriveAxis(WheelDriver):
 
     def set_wheel_torque(self, torque_nm: float) -> None:
         """Wheel-side torque [N m] -> motor side (divide by gear ratio, apply direction)."""
-        self.set_motor_torque(self.wheel_to_motor_torque(torque_nm))
+        self.set_motor_torque(self.direction * torque_nm / self.gear_ratio)
 
     def set_input_vel(self, vel_rev_s: float, torque_ff_nm: float = 0.0) -> None:
         """Set_Input_Vel (motor side); feeds the watchdog."""
