@@ -15,10 +15,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import msgpack
 import numpy as np
 
-from slipd.weights import atomic_write
+from slipd.docfile import read_doc, write_doc
 
 FORMAT = "slipd-recording"
 VERSION = 1
@@ -71,9 +70,7 @@ class FlightRecorder:
 
 def write_recording(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray],
                     rate_hz: float, reason: str, meta: Mapping[str, Any] | None = None) -> None:
-    doc = {
-        "format": FORMAT,
-        "version": VERSION,
+    write_doc(path, FORMAT, VERSION, {
         "rate_hz": float(rate_hz),
         "reason": reason,
         "written_unix_s": time.time(),
@@ -82,26 +79,13 @@ def write_recording(path: str | os.PathLike[str], columns: Mapping[str, np.ndarr
         "n": int(len(next(iter(columns.values())))) if columns else 0,
         # Columns as little-endian float64 bytes: compact and exact.
         "data": {k: np.asarray(v, dtype="<f8").tobytes() for k, v in columns.items()},
-    }
-    atomic_write(path, msgpack.packb(doc, use_bin_type=True))
+    })
 
 
 def read_recording(path: str | os.PathLike[str]) -> dict[str, Any]:
     """{'rate_hz', 'reason', 'meta', 'columns': {field: ndarray}}; RecordingError
     on anything that is not a slipd recording of this version."""
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise RecordingError(f"cannot read recording {path}: {exc.strerror}") from None
-    try:
-        doc = msgpack.unpackb(raw, raw=False)
-    except Exception as exc:  # msgpack raises several unrelated types
-        raise RecordingError(f"{path} is not a slipd recording ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise RecordingError(f"{path} is not a slipd recording")
-    if doc.get("version") != VERSION:
-        raise RecordingError(f"{path} is recording format version {doc.get('version')}; "
-                             f"this slipd reads {VERSION}")
+    doc = read_doc(path, FORMAT, VERSION, RecordingError, "recording")
     n = doc.get("n")
     cols = {}
     for k, b in (doc.get("data") or {}).items():

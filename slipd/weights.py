@@ -4,14 +4,12 @@
 from __future__ import annotations
 
 import os
-import tempfile
 import time
-from pathlib import Path
 
-import msgpack
 import numpy as np
 
 from slipd._core import Controller
+from slipd.docfile import read_doc, write_doc
 
 FORMAT = "slipd-weights"
 VERSION = 1
@@ -31,60 +29,21 @@ def _network_signature(c: Controller) -> dict[str, object]:
     }
 
 
-def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
-    """Replace `path` with `data` so that a crash leaves the old file or the new
-    one, never a torn one."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_weights(path: str | os.PathLike[str], controller: Controller) -> None:
     w = np.asarray(controller.get_weights(), float)
-    doc = {
-        "format": FORMAT,
-        "version": VERSION,
+    write_doc(path, FORMAT, VERSION, {
         "kind": controller.kind,
         "saved_unix_s": time.time(),
         "weights": w.ravel().tolist(),
         "shape": list(w.shape),
         **_network_signature(controller),
-    }
-    atomic_write(path, msgpack.packb(doc, use_bin_type=True))
+    })
 
 
 def load_weights(path: str | os.PathLike[str], controller: Controller) -> None:
     """Load weights into `controller`; any mismatch raises WeightsFileError and
     leaves the controller's weights as they were."""
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise WeightsFileError(f"cannot read weights file {path}: {exc.strerror}") from None
-    try:
-        doc = msgpack.unpackb(raw, raw=False)
-    except Exception as exc:  # msgpack raises several unrelated types
-        raise WeightsFileError(f"{path} is not a slipd weights file ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise WeightsFileError(f"{path} is not a slipd weights file")
-    if doc.get("version") != VERSION:
-        raise WeightsFileError(
-            f"{path} has weights format version {doc.get('version')}; this slipd reads {VERSION}"
-        )
+    doc = read_doc(path, FORMAT, VERSION, WeightsFileError, "weights file")
     sig = _network_signature(controller)
     if doc.get("n_nodes") != sig["n_nodes"] or doc.get("input_dim") != sig["input_dim"]:
         raise WeightsFileError(

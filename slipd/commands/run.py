@@ -46,7 +46,7 @@ def _jsonable(x: Any) -> Any:
 
 
 def write_status(path: str, status: dict[str, Any]) -> None:
-    from slipd.weights import atomic_write
+    from slipd.docfile import atomic_write
 
     atomic_write(path, json.dumps(_jsonable(status), indent=1).encode())
 
