@@ -131,6 +131,10 @@ class ReferenceGovernor:
         self._vref = 0.0
         self._s_robot = 0.0
         self._mu = self.params.mu_cap
+        self._goal_s = self.length_m    # where the reference comes to rest
+        self._stop_decel = math.inf     # stop(): deceleration cap [m/s^2]
+        self.stopping = False
+        self._stopped = False
         o = self.output
         self._fill(0.0, 0.0, 0.0, exact=True)
         # The first update advances to tau = 0: update k returns the planned
@@ -194,6 +198,23 @@ class ReferenceGovernor:
             s = s_new
         return s
 
+    # ------------------------------------------------------------ stop
+    def stop(self, decel_mps2: float) -> None:
+        """Bring the reference to rest along the path as soon as allowed: from
+        the current reference speed at ``decel_mps2`` or less (the friction
+        budget ``brake_margin * mu_hat ...`` if smaller), never past the goal.
+        The reference keeps waiting for the robot (virtual vehicle) while it
+        brakes; once at rest it holds there and ``output.done`` is True. A bad
+        ``decel_mps2`` (NaN, <= 0) takes ``wait_decel_mps2``."""
+        p = self.params
+        d = decel_mps2 if math.isfinite(decel_mps2) and decel_mps2 > 0.0 else p.wait_decel_mps2
+        o = self.output
+        d_eff = min(d, o.decel_limit_mps2) if o.decel_limit_mps2 > 0.0 else d
+        v = self._vref
+        self._stop_decel = d
+        self._goal_s = min(self.length_m, o.s_ref_m + v * v / (2.0 * d_eff))
+        self.stopping = True
+
     # ------------------------------------------------------------ step
     def update(self, dt_s: float, x_m: float, y_m: float, robot_speed_mps: float,
                mu_hat: float, confidence: float) -> GovernorOutput:
@@ -229,6 +250,11 @@ class ReferenceGovernor:
         o.s_robot_m = self._s_robot
         o.lead_m = lead
 
+        if self._stopped:  # stop() brought the reference to rest: hold it
+            o.time_scale = 0.0
+            o.done = True
+            return o
+
         if self._tau >= self.duration_s:
             self._tau = self.duration_s
             self._lam = 0.0
@@ -245,14 +271,14 @@ class ReferenceGovernor:
         a_mu = mu * p.gravity_mps2 * p.driven_load_share
         a_lat = abs(kappa) * v_prev * v_prev
         a_tan = math.sqrt(max(a_mu * a_mu - a_lat * a_lat, 0.0))
-        a_dec = max(p.brake_margin * a_tan, 1e-3)
+        a_dec = max(min(p.brake_margin * a_tan, self._stop_decel), 1e-3)
         a_acc = max(p.margin * a_tan * (1.0 + p.probe_gain * (1.0 - conf))
                     - p.drag_per_mass_1ps * v_prev, 0.0)
         o.accel_limit_mps2 = a_acc
         o.decel_limit_mps2 = a_dec
 
         # Speed caps for the next period.
-        remaining = self.length_m - s_ref
+        remaining = self._goal_s - s_ref
         v_brake = math.sqrt(2.0 * a_dec * max(remaining, 0.0))
         if lead >= p.lead_max_m:
             v_lead = 0.0
@@ -293,4 +319,9 @@ class ReferenceGovernor:
         o.time_scale = lam
         o.virtual_time_s = max(self._tau, 0.0)
         o.done = self._tau >= self.duration_s
+        if self.stopping and v_new <= 1e-9:
+            self._stopped = True
+            o.ref[3] = o.ref[4] = o.ref[5] = o.ref[6] = 0.0
+            o.time_scale = 0.0
+            o.done = True
         return o

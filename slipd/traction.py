@@ -56,6 +56,11 @@ __all__ = [
 ]
 
 
+# Largest bandwidth * fix interval of the along-track correction (its gains
+# are 3 w h, 3 w^2 h, w^3 h: at w h = 0.25 the first is 0.75, still < 1).
+_FIX_GAP_BANDWIDTH = 0.25
+
+
 def _finite(*xs: float) -> bool:
     for x in xs:
         if not math.isfinite(x):
@@ -201,6 +206,7 @@ class TractionEstimator:
         self._x_last = x_m if x_m is not None else 0.0
         self._y_last = y_m if y_m is not None else 0.0
         self._track = self._sig = self._v = self._bias_sum = 0.0
+        self._fix_gap = 0.0  # time since the last fresh fix [s]
         # Yaw-rate observer: rate and force-difference bias.
         self._w = self._bias_diff = 0.0
         # Wheel load observers: speed and load torque.
@@ -234,6 +240,7 @@ class TractionEstimator:
         y_m: float,
         yaw_rad: float,
         yaw_rate_radps: float,
+        fix_fresh: bool = True,
     ) -> TractionEstimate:
         """Advance one control period.
 
@@ -243,6 +250,13 @@ class TractionEstimator:
             omega_l_radps, omega_r_radps: measured wheel angular speeds [rad/s].
             x_m, y_m: position fix [m]; yaw_rad: IMU heading [rad];
             yaw_rate_radps: IMU yaw rate [rad/s].
+            fix_fresh: whether (x_m, y_m) is a new fix since the last update.
+                A held fix repeated between updates of a slower position
+                sensor would look like a stopped robot: pass False and the
+                along-track observer only predicts (from the wheel forces);
+                the next fresh fix corrects it over the whole gap, with the
+                bandwidth reduced to what that fix rate supports
+                (``min(position_bandwidth_radps, 0.25 / gap)``).
 
         Returns the (reused) :class:`TractionEstimate`.
         """
@@ -285,21 +299,28 @@ class TractionEstimator:
 
         # --- along-track observer from the position fixes, driven by the wheel
         # forces; its bias state absorbs what the wheel side gets wrong.
-        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        self._track += (x_m - self._x_last) * c + (y_m - self._y_last) * s
-        self._x_last, self._y_last = x_m, y_m
         wb = p.body_force_weight
-        wp = p.position_bandwidth_radps
         m = p.mass_kg
         a_in = (f_wheel[0] + f_wheel[1] + self._bias_sum
                 - p.body_drag_ns_per_m * self._v) / m
         sig = self._sig + self._v * dt + 0.5 * a_in * dt * dt
         v = self._v + a_in * dt
-        r_s = self._track - sig
-        self._sig = sig + 3.0 * wp * dt * r_s
-        self._v = v + 3.0 * wp * wp * dt * r_s
-        self._bias_sum += wb * m * wp * wp * wp * dt * r_s
-        v = self._v
+        gap = self._fix_gap + dt
+        if fix_fresh:
+            c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+            self._track += (x_m - self._x_last) * c + (y_m - self._y_last) * s
+            self._x_last, self._y_last = x_m, y_m
+            # Correct over the time since the last fix (one period when every
+            # update brings a fix: then exactly the per-step observer).
+            wp = min(p.position_bandwidth_radps, _FIX_GAP_BANDWIDTH / gap)
+            r_s = self._track - sig
+            sig += 3.0 * wp * gap * r_s
+            v += 3.0 * wp * wp * gap * r_s
+            self._bias_sum += wb * m * wp * wp * wp * gap * r_s
+            gap = 0.0
+        self._fix_gap = gap
+        self._sig = sig
+        self._v = v
 
         # --- yaw-rate observer, driven by the wheel force difference ----------
         half = 0.5 * p.track_m
