@@ -12,6 +12,7 @@ Layout (see etc/slipd.toml for a documented example)::
     [limits]       motion, torque-rate and safety limits
     [estimation]   filter constants
     [state]        state directory and weight checkpoints
+    [governor]     traction-aware references: mu_hat estimate, reference governor
     [log]          log level
 
 An error names the key, the value and what is allowed, e.g.
@@ -224,6 +225,31 @@ class TelemetryConfig:
 
 
 @dataclass(frozen=True)
+class GovernorConfig:
+    """Traction-aware references (issue 6; slipd.traction, slipd.governor)."""
+
+    enabled: bool = _plain(True, "govern trajectories by the estimated grip (mu_hat is "
+                           "estimated and reported either way)")
+    margin: float = _num(0.85, 0.0, 1.0, "", "share of the estimated friction accelerating "
+                         "may use", lo_open=True)
+    brake_margin: float = _num(0.8, 0.0, 1.0, "", "share braking may use", lo_open=True)
+    probe_gain: float = _num(0.5, 0.0, 10.0, "", "extra acceleration budget at zero "
+                             "confidence (finds out whether more grip is there)")
+    lead_target_m: float = _num(0.05, 0.0, 10.0, "m", "lead the reference may keep over the "
+                                "robot along the path", lo_open=True)
+    lead_gain_1ps: float = _num(5.0, 0.0, 1000.0, "1/s", "reference speed per metre of lead "
+                                "error", lo_open=True)
+    lead_max_m: float = _num(0.15, 0.0, 10.0, "m", "the reference waits at this lead",
+                             lo_open=True)
+    wait_decel_mps2: float = _num(2.0, 0.0, 50.0, "m/s^2", "how hard the reference may slow "
+                                  "to wait for the robot", lo_open=True)
+    driven_load_share: float = _num(0.8, 0.0, 1.0, "", "share of the weight on the driven "
+                                    "wheels", lo_open=True)
+    mu_prior: float = _num(1.2, 0.01, 5.0, "", "prior and upper bound of the peak friction "
+                           "coefficient")
+
+
+@dataclass(frozen=True)
 class LogConfig:
     level: str = _choice("info", ("debug", "info", "warning", "error"))
 
@@ -243,6 +269,7 @@ class Config:
     log: LogConfig = field(default_factory=LogConfig)
     socket: SocketConfig = field(default_factory=SocketConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    governor: GovernorConfig = field(default_factory=GovernorConfig)
     source: str = "<defaults>"
 
     # -- derived objects -----------------------------------------------------
@@ -284,6 +311,28 @@ class Config:
         return MotionLimits(lim.v_max_mps, lim.a_max_mps2, lim.d_max_mps2,
                             lim.j_max_mps3 if lim.j_max_mps3 > 0 else math.inf,
                             lim.a_lat_max_mps2)
+
+    def traction_params(self) -> Any:
+        """slipd.traction.TractionEstimatorParams for this robot."""
+        from slipd.traction import TractionEstimatorParams
+
+        r, g = self.robot, self.governor
+        return TractionEstimatorParams(
+            wheel_radius_m=r.wheel_radius_m, track_m=r.track_m, mass_kg=r.mass_kg,
+            yaw_inertia_kg_m2=r.yaw_inertia_kg_m2, wheel_inertia_kg_m2=r.wheel_inertia_kg_m2,
+            driven_load_share=g.driven_load_share, mu_prior=g.mu_prior)
+
+    def governor_params(self) -> Any:
+        """slipd.governor.GovernorParams from [governor]."""
+        from slipd.governor import GovernorParams
+
+        g = self.governor
+        return GovernorParams(
+            margin=g.margin, brake_margin=g.brake_margin, probe_gain=g.probe_gain,
+            lead_target_m=g.lead_target_m, lead_gain_1ps=g.lead_gain_1ps,
+            lead_max_m=g.lead_max_m, wait_decel_mps2=g.wait_decel_mps2,
+            driven_load_share=g.driven_load_share,
+            drag_per_mass_1ps=2.0 / self.robot.mass_kg)
 
     def can_bus_config(self) -> dict[str, Any]:
         """interface/channel/bitrate merged with python-can's own configuration."""
@@ -347,6 +396,7 @@ def _section_types() -> dict[str, type]:
         "loop": LoopConfig, "controller": ControllerConfig, "rbf": RbfConfig,
         "limits": LimitsConfig, "estimation": EstimationConfig, "state": StateConfig,
         "log": LogConfig, "socket": SocketConfig, "telemetry": TelemetryConfig,
+        "governor": GovernorConfig,
     }
 
 
@@ -414,6 +464,16 @@ def _build_section(name: str, cls: type, table: Any) -> Any:
 
 
 def _cross_checks(cfg: Config) -> None:
+    gv = cfg.governor
+    if gv.lead_max_m <= gv.lead_target_m:
+        raise ConfigError("governor.lead_max_m",
+                          f"{gv.lead_max_m:g} m must exceed governor.lead_target_m = "
+                          f"{gv.lead_target_m:g} m")
+    try:
+        cfg.traction_params()
+        cfg.governor_params()
+    except ValueError as exc:
+        raise ConfigError("governor", str(exc)) from None
     d = cfg.drives
     if d.left_node_id == d.right_node_id:
         raise ConfigError("drives.right_node_id",
