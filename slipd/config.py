@@ -247,6 +247,13 @@ class GovernorConfig:
                                     "wheels", lo_open=True)
     mu_prior: float = _num(1.2, 0.01, 5.0, "", "prior and upper bound of the peak friction "
                            "coefficient")
+    # A wheel counts as sliding (working at its friction peak) beyond both;
+    # they must clear the noise of the ground speed the position fixes give
+    # (20 Hz, 5 mm fixes: ~0.03 m/s RMS).
+    slip_threshold: float = _num(0.1, 0.0, 1.0, "", "slip ratio of a sliding wheel",
+                                 lo_open=True)
+    slip_speed_threshold_mps: float = _num(0.12, 0.0, 10.0, "m/s", "slip speed of a sliding "
+                                           "wheel", lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -320,7 +327,8 @@ class Config:
         return TractionEstimatorParams(
             wheel_radius_m=r.wheel_radius_m, track_m=r.track_m, mass_kg=r.mass_kg,
             yaw_inertia_kg_m2=r.yaw_inertia_kg_m2, wheel_inertia_kg_m2=r.wheel_inertia_kg_m2,
-            driven_load_share=g.driven_load_share, mu_prior=g.mu_prior)
+            driven_load_share=g.driven_load_share, mu_prior=g.mu_prior,
+            slip_threshold=g.slip_threshold, slip_speed_threshold_mps=g.slip_speed_threshold_mps)
 
     def governor_params(self) -> Any:
         """slipd.governor.GovernorParams from [governor]."""

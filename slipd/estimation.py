@@ -76,6 +76,8 @@ class Estimator:
         self._hist_y = [0.0] * _HISTORY
         self.fixes_used = 0
         self.fixes_dropped = 0
+        self.fix_now_x_m = 0.0
+        self.fix_now_y_m = 0.0
         self.reset()
 
     def reset(self, x_m: float = 0.0, y_m: float = 0.0, theta_rad: float | None = None) -> None:
@@ -138,6 +140,10 @@ class Estimator:
             self.fixes_dropped += 1
             return
         ix, iy = fix.x_m - past[0], fix.y_m - past[1]
+        # The fix carried to now by the dead reckoning since its time stamp
+        # (for consumers that want the measured position without the filter).
+        self.fix_now_x_m = self.x_m + ix
+        self.fix_now_y_m = self.y_m + iy
         p00, p01, p02, p11, p12, p22 = self._p
         r = fix.sigma_m * fix.sigma_m
         s00, s01, s11 = p00 + r, p01, p11 + r

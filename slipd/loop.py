@@ -67,6 +67,7 @@ from slipd.safety import (
     can_transition,
     make_fault,
 )
+from slipd.traction import TractionEstimator
 
 _TWO_PI = 2.0 * math.pi
 _CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
@@ -91,6 +92,11 @@ class TrajectoryPlan:
     decel_mps2: float
     spec: dict[str, Any]
     duration_s: float
+    # slipd.governor.ReferenceGovernor built for this plan (None: the grid
+    # is replayed as planned). Governed, the reference comes from it every
+    # cycle, and a stop brakes the governed reference (the grid and any
+    # StopPlan grid are not used).
+    governor: Any = None
 
 
 @dataclass
@@ -190,6 +196,7 @@ class Telemetry:
         "overrun_streak", "overruns", "send_errors", "gc_young_max_us", "gc_full_max_us",
         "gc_collections", "busy_max_us", "busy_sum_s", "command_timed_out", "max_pose_error_m",
         "nu_c_l_mps", "nu_c_r_mps", "state_code",
+        "mu_hat_l", "mu_hat_r", "mu_conf_l", "mu_conf_r", "time_scale", "lead_m",
     )
 
     def __init__(self) -> None:
@@ -206,6 +213,7 @@ class Telemetry:
         self.overruns = 0
         self.send_errors = 0
         self.gc_collections = 0
+        self.time_scale = 1.0
 
     def as_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.__slots__}
@@ -275,6 +283,13 @@ class ControlLoop:
         self.estimator = estimator
         # Controller.step_scalars: scalars in, a tuple of scalars out, GIL held.
         self._step = controller.step_scalars
+        # Floor grip under each wheel (slipd.traction), estimated while the
+        # drives are powered, in every mode; fed the torque sent the cycle
+        # before (the one applied over the period that just ended).
+        self.traction = TractionEstimator(cfg.traction_params())
+        self._inv_radius = 1.0 / cfg.robot.wheel_radius_m
+        self._tau_sent_l = self._tau_sent_r = 0.0
+        self._fixes_seen = 0
         self.on_event = on_event or (lambda kind, payload: None)
         self.rate_hz = cfg.loop.rate_hz
         self.dt_s = 1.0 / self.rate_hz
@@ -379,6 +394,7 @@ class ControlLoop:
 
     def _zero_and_idle(self) -> None:
         self.limiter.reset()
+        self._tau_sent_l = self._tau_sent_r = 0.0
         for d in self.drivers:
             try:
                 d.set_wheel_torque(0.0)
@@ -464,6 +480,7 @@ class ControlLoop:
                 self._plan, self._stop_plan, self._vel = item, None, None
                 self.telemetry.mode = "trajectory"
                 self.telemetry.max_pose_error_m = 0.0
+                self.telemetry.time_scale, self.telemetry.lead_m = 1.0, 0.0
                 self._t0 = -1.0  # set on the first RUNNING cycle
                 self._rest_since = self._final_since = None
             elif isinstance(item, VelocityCommand):
@@ -473,8 +490,11 @@ class ControlLoop:
                 self._vel = item
                 self._plan = None
                 self.telemetry.mode = "velocity"
+                self.telemetry.time_scale, self.telemetry.lead_m = 1.0, 0.0
             elif isinstance(item, StopPlan):
-                if item.grid is not None:
+                # A governed plan stops through its governor (see _governed).
+                if item.grid is not None and (self._plan is None or
+                                              self._plan.governor is None):
                     self._stop_plan = item
                 self._rest_since = self._final_since = None
 
@@ -518,10 +538,26 @@ class ControlLoop:
         tel.nu_l_mps, tel.nu_r_mps = nu_l, nu_r
         tel.slip_l, tel.slip_r, tel.slip_mean = est.slip_l, est.slip_r, est.slip_mean
         tel.heading_source = est.heading_source
+        if driving:
+            self._traction(dt, nu_l, nu_r)
         if state is State.ARMING:
             self._arming(now)
         elif state is State.RUNNING or state is State.STOPPING:
             self._drive(state, now, dt, nu_l, nu_r)
+
+    def _traction(self, dt: float, nu_l: float, nu_r: float) -> None:
+        est = self.estimator
+        n = est.fixes_used
+        fresh = n != self._fixes_seen
+        self._fixes_seen = n
+        k = self._inv_radius
+        e = self.traction.update(dt, self._tau_sent_l, self._tau_sent_r, nu_l * k, nu_r * k,
+                                 est.fix_now_x_m, est.fix_now_y_m, est.theta_rad,
+                                 est.w_radps, fresh)
+        tel = self.telemetry
+        mu, conf = e.mu_hat, e.confidence
+        tel.mu_hat_l, tel.mu_hat_r = mu[0], mu[1]
+        tel.mu_conf_l, tel.mu_conf_r = conf[0], conf[1]
 
     def _read_imu(self) -> tuple[float, float, float]:
         imu = self.imu
@@ -593,6 +629,11 @@ class ControlLoop:
         d = self.cfg.drives
         self._t_arm = time.monotonic()
         self.limiter.reset()
+        # (The loop thread may be mid-cycle: a traction update racing this
+        # reset only shifts the observers' start by one period.)
+        self.traction.reset()
+        self._tau_sent_l = self._tau_sent_r = 0.0
+        self._fixes_seen = self.estimator.fixes_used
         for drv in self.drivers:
             drv.clear_faults()
             if isinstance(drv, ODriveAxis) and (d.velocity_limit_motor_rev_s > 0 or
@@ -631,6 +672,8 @@ class ControlLoop:
         """Fill self._ref; returns True when the reference is at rest and final."""
         ref = self._ref
         plan = self._plan
+        if plan is not None and plan.governor is not None:
+            return self._governed(plan.governor, state, dt)
         if plan is not None:
             if self._t0 < 0:
                 self._t0 = now
@@ -680,6 +723,27 @@ class ControlLoop:
         ref[3], ref[4] = v1, w1
         ref[5], ref[6] = (v1 - v0) / dt, (w1 - w0) / dt
         return v1 == 0.0 and w1 == 0.0 and v_target == 0.0 and w_target == 0.0
+
+    def _governed(self, gov: Any, state: State, dt: float) -> bool:
+        """The reference from the plan's governor (slipd.governor): time-scaled
+        to the estimated grip, waiting for the robot. STOPPING (a stop command)
+        brakes the governed reference from where it is. Returns whether it is
+        at rest and final."""
+        if state is State.STOPPING and not gov.stopping:
+            gov.stop(self.cfg.limits.d_max_mps2)
+        est = self.estimator
+        e = self.traction.estimate
+        mu_l, mu_r = e.mu_hat
+        c_l, c_r = e.confidence
+        o = gov.update(dt, est.x_m, est.y_m, e.body_speed_mps, mu_l if mu_l < mu_r else mu_r,
+                       c_l if c_l < c_r else c_r)
+        ref, g = self._ref, o.ref
+        ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6] = g
+        tel = self.telemetry
+        tel.index = int(o.virtual_time_s * self.rate_hz + 0.5)
+        tel.time_scale = o.time_scale
+        tel.lead_m = o.lead_m
+        return o.done  # type: ignore[no-any-return]
 
     def _drive(self, state: State, now: float, dt: float, nu_l: float, nu_r: float) -> None:
         final = self._reference(state, now, dt)
@@ -765,6 +829,7 @@ class ControlLoop:
         try:
             self.drivers[0].set_wheel_torque(tl)
             self.drivers[1].set_wheel_torque(tr)
+            self._tau_sent_l, self._tau_sent_r = tl, tr
             self._send_streak = 0
         except Exception as exc:  # noqa: BLE001 - DriveSendError, CanError, OSError
             self._send_streak += 1

@@ -429,8 +429,14 @@ class Supervisor:
         times = traj.grid_times_s(dt, traj.duration_s)
         grid = np.ascontiguousarray(traj.sample_array(times))
         s_m = np.asarray(traj.profile.evaluate(times).s_m, dtype=float)
+        governor = None
+        if self.cfg.governor.enabled:  # issue 6: time-scaled to the grip, online
+            from slipd.governor import ReferenceGovernor
+
+            governor = ReferenceGovernor(traj, dt, self.cfg.governor_params())
         return TrajectoryPlan(grid=grid, s_m=s_m, path=traj.path, decel_mps2=limits.d_max,
-                              spec=dict(spec), duration_s=float(traj.duration_s))
+                              spec=dict(spec), duration_s=float(traj.duration_s),
+                              governor=governor)
 
     def stop_plan(self, plan: TrajectoryPlan, start_index: int) -> StopPlan:
         """Decelerate along ``plan.path`` at the plan's deceleration limit from
@@ -772,6 +778,7 @@ class Supervisor:
                        "saturated": bool(tel.saturated), "rate_limited": bool(tel.torque_limited)},
             "network": {"kind": self.cfg.controller.kind, "weight_norm": self._weight_norm(),
                         "g_hat_nm": [tel.g_hat_l_nm, tel.g_hat_r_nm]},
+            "traction": self._traction_status(loop),
             "estimation": {"heading_source": est.heading_source, "fixes_used": est.fixes_used,
                            "fixes_dropped": est.fixes_dropped},
             "drives": [self._drive_status(d, r) for d, r in
@@ -789,6 +796,33 @@ class Supervisor:
                           else str(self._pending_record[2]),
                           "directory": str(self.cfg.recordings_dir)},
         }
+        return out
+
+    def _traction_status(self, loop: ControlLoop) -> dict[str, Any]:
+        """mu_hat per wheel with its confidence (slipd.traction), and the
+        reference governor's time scaling and lead (slipd.governor)."""
+        e = loop.traction.estimate
+        plan = loop.plan
+        gov = plan.governor if plan is not None and loop.telemetry.mode == "trajectory" \
+            else None
+        out: dict[str, Any] = {
+            "mu_hat": [float(e.mu_hat[0]), float(e.mu_hat[1])],
+            "confidence": [float(e.confidence[0]), float(e.confidence[1])],
+            "sliding": [bool(e.sliding[0]), bool(e.sliding[1])],
+            "mu_observed": [float(e.mu_obs[0]), float(e.mu_obs[1])],
+            "governor": {"enabled": self.cfg.governor.enabled, "active": gov is not None},
+        }
+        if gov is not None:
+            o = gov.output
+            out["governor"].update({
+                "time_scale": float(o.time_scale), "lead_m": float(o.lead_m),
+                "s_ref_m": float(o.s_ref_m), "s_robot_m": float(o.s_robot_m),
+                "path_length_m": float(gov.length_m),
+                "virtual_time_s": float(o.virtual_time_s),
+                "accel_limit_mps2": _finite_or_none(o.accel_limit_mps2),
+                "decel_limit_mps2": _finite_or_none(o.decel_limit_mps2),
+                "stopping": bool(gov.stopping), "done": bool(o.done),
+            })
         return out
 
     def _drive_status(self, d: WheelDriver, r: Any) -> dict[str, Any]:
