@@ -673,7 +673,7 @@ class ControlLoop:
         ref = self._ref
         plan = self._plan
         if plan is not None and plan.governor is not None:
-            return self._governed(plan.governor, state, dt)
+            return self._governed(plan, state, dt)
         if plan is not None:
             if self._t0 < 0:
                 self._t0 = now
@@ -724,13 +724,15 @@ class ControlLoop:
         ref[5], ref[6] = (v1 - v0) / dt, (w1 - w0) / dt
         return v1 == 0.0 and w1 == 0.0 and v_target == 0.0 and w_target == 0.0
 
-    def _governed(self, gov: Any, state: State, dt: float) -> bool:
+    def _governed(self, plan: TrajectoryPlan, state: State, dt: float) -> bool:
         """The reference from the plan's governor (slipd.governor): time-scaled
         to the estimated grip, waiting for the robot. STOPPING (a stop command)
-        brakes the governed reference from where it is. Returns whether it is
-        at rest and final."""
+        brakes the governed reference from where it is, at the plan's
+        deceleration limit or the grip's, whichever is smaller. Returns whether
+        it is at rest and final."""
+        gov = plan.governor
         if state is State.STOPPING and not gov.stopping:
-            gov.stop(self.cfg.limits.d_max_mps2)
+            gov.stop(plan.decel_mps2)
         est = self.estimator
         e = self.traction.estimate
         mu_l, mu_r = e.mu_hat
