@@ -150,7 +150,7 @@ class ReferenceGovernor:
     # ------------------------------------------------------------ tables
     def _row(self, tau: float) -> tuple[int, float]:
         """Table index and fraction for virtual time tau (snapped to the grid)."""
-        q = max(tau, 0.0) / self.dt_s
+        q = (tau if tau > 0.0 else 0.0) / self.dt_s
         i = int(q)
         f = q - i
         if f > 1.0 - 1e-7:
@@ -166,34 +166,52 @@ class ReferenceGovernor:
 
     def _fill(self, tau: float, v: float, dv: float, exact: bool) -> None:
         i, f = self._row(tau)
-        lp = self._lerp
+        self._fill_at(i, f, v, dv, exact)
+
+    def _fill_at(self, i: int, f: float, v: float, dv: float, exact: bool) -> None:
         o = self.output
-        k = lp(self._k, i, f)
-        if exact:  # lambda = 1 throughout: the planned sample itself
-            v, dv = lp(self._v, i, f), lp(self._a, i, f)
         ref = o.ref
-        ref[0] = lp(self._x, i, f)
-        ref[1] = lp(self._y, i, f)
-        ref[2] = lp(self._th, i, f)
+        if f == 0.0:  # on the grid (lambda = 1 keeps it there): plain samples
+            k = self._k[i]
+            if exact:  # lambda = 1 throughout: the planned sample itself
+                v, dv = self._v[i], self._a[i]
+            ref[0] = self._x[i]
+            ref[1] = self._y[i]
+            ref[2] = self._th[i]
+            dk = self._dk[i]
+            o.s_ref_m = self._s[i]
+        else:
+            lp = self._lerp
+            k = lp(self._k, i, f)
+            if exact:
+                v, dv = lp(self._v, i, f), lp(self._a, i, f)
+            ref[0] = lp(self._x, i, f)
+            ref[1] = lp(self._y, i, f)
+            ref[2] = lp(self._th, i, f)
+            dk = lp(self._dk, i, f)
+            o.s_ref_m = lp(self._s, i, f)
         ref[3] = v
         ref[4] = k * v
         ref[5] = dv
-        ref[6] = lp(self._dk, i, f) * v * v + k * dv
-        o.s_ref_m = lp(self._s, i, f)
+        ref[6] = dk * v * v + k * dv
 
     def _project(self, x: float, y: float) -> float:
         """Arc length of the point of the path nearest (x, y), searched locally
         from the last projection (extrapolated past the end)."""
         s = self._s_robot
         gs, last = self._gs, len(self._gx) - 1
+        gx, gy, gc, gsn = self._gx, self._gy, self._gc, self._gsn
         for _ in range(3):
-            j = min(max(int(s / gs), 0), last)
-            ds = (x - self._gx[j]) * self._gc[j] + (y - self._gy[j]) * self._gsn[j]
+            j = int(s / gs)
+            j = 0 if j < 0 else (last if j > last else j)
+            ds = (x - gx[j]) * gc[j] + (y - gy[j]) * gsn[j]
             s_new = j * gs + ds
             if j == last and ds > 0.0:  # past the goal: keep the extrapolation
                 return s_new
-            s_new = max(s_new, 0.0)
-            if abs(s_new - s) < 1e-9:
+            if s_new < 0.0:
+                s_new = 0.0
+            d = s_new - s
+            if -1e-9 < d < 1e-9:
                 return s_new
             s = s_new
         return s
@@ -238,9 +256,13 @@ class ReferenceGovernor:
             return o
         dt = dt_s
         if math.isfinite(mu_hat):
-            self._mu = min(max(mu_hat, p.mu_floor), p.mu_cap)
+            self._mu = p.mu_floor if mu_hat < p.mu_floor else (
+                p.mu_cap if mu_hat > p.mu_cap else mu_hat)
         mu = self._mu
-        conf = min(max(confidence, 0.0), 1.0) if math.isfinite(confidence) else 0.0
+        if math.isfinite(confidence):
+            conf = 0.0 if confidence < 0.0 else (1.0 if confidence > 1.0 else confidence)
+        else:
+            conf = 0.0
         if math.isfinite(x_m) and math.isfinite(y_m):
             self._s_robot = self._project(x_m, y_m)
         v_prev = self._vref
@@ -266,59 +288,80 @@ class ReferenceGovernor:
             return o
 
         # Friction budgets along the path (friction ellipse with the lateral part).
-        i, f = self._row(self._tau)
-        kappa = self._lerp(self._k, i, f)
+        row, lerp = self._row, self._lerp
+        tab_v = self._v
+        i, f = row(self._tau)
+        kappa = self._k[i] if f == 0.0 else lerp(self._k, i, f)
         a_mu = mu * p.gravity_mps2 * p.driven_load_share
         a_lat = abs(kappa) * v_prev * v_prev
-        a_tan = math.sqrt(max(a_mu * a_mu - a_lat * a_lat, 0.0))
-        a_dec = max(min(p.brake_margin * a_tan, self._stop_decel), 1e-3)
-        a_acc = max(p.margin * a_tan * (1.0 + p.probe_gain * (1.0 - conf))
-                    - p.drag_per_mass_1ps * v_prev, 0.0)
+        x = a_mu * a_mu - a_lat * a_lat
+        a_tan = math.sqrt(x) if x > 0.0 else 0.0
+        a_dec = p.brake_margin * a_tan
+        if a_dec > self._stop_decel:
+            a_dec = self._stop_decel
+        if a_dec < 1e-3:
+            a_dec = 1e-3
+        a_acc = (p.margin * a_tan * (1.0 + p.probe_gain * (1.0 - conf))
+                 - p.drag_per_mass_1ps * v_prev)
+        if a_acc < 0.0:
+            a_acc = 0.0
         o.accel_limit_mps2 = a_acc
         o.decel_limit_mps2 = a_dec
 
         # Speed caps for the next period.
         remaining = self._goal_s - s_ref
-        v_brake = math.sqrt(2.0 * a_dec * max(remaining, 0.0))
+        v_brake = math.sqrt(2.0 * a_dec * remaining) if remaining > 0.0 else 0.0
         if lead >= p.lead_max_m:
             v_lead = 0.0
         else:
-            v_lead = max(v_rob + p.lead_gain_1ps * (p.lead_target_m - lead), 0.0)
+            v_lead = v_rob + p.lead_gain_1ps * (p.lead_target_m - lead)
+            if v_lead < 0.0:
+                v_lead = 0.0
         v_hi = v_prev + a_acc * dt
-        v_lo = max(v_prev - max(a_dec, p.wait_decel_mps2) * dt, 0.0)
-        v_target = max(min(v_brake, v_lead, v_hi), v_lo)
+        wd = p.wait_decel_mps2
+        v_lo = v_prev - (a_dec if a_dec > wd else wd) * dt
+        if v_lo < 0.0:
+            v_lo = 0.0
+        v_target = v_brake if v_brake < v_lead else v_lead
+        if v_hi < v_target:
+            v_target = v_hi
+        if v_target < v_lo:
+            v_target = v_lo
 
         # Largest lambda in [0, 1] whose speed lambda * ds/dtau(tau + lambda dt)
         # stays below v_target.
-        j, g = self._row(min(self._tau + dt, self.duration_s))
-        v_orig_next = self._lerp(self._v, j, g)
+        t_next = self._tau + dt
+        j, g = row(t_next if t_next < self.duration_s else self.duration_s)
+        v_orig_next = tab_v[j] if g == 0.0 else lerp(tab_v, j, g)
         if v_target >= v_orig_next - 1e-9:
             lam = 1.0
         else:
-            sd = self._lerp(self._v, i, f)
-            sdd = self._lerp(self._a, i, f) * dt
+            sd = lerp(tab_v, i, f)
+            sdd = lerp(self._a, i, f) * dt
             if sdd > 1e-12:
                 lam = (-sd + math.sqrt(sd * sd + 4.0 * sdd * v_target)) / (2.0 * sdd)
             elif sd > 1e-12:
                 lam = v_target / sd
             else:
                 lam = 1.0
-            lam = min(max(lam, 0.0), 1.0)
+            lam = 0.0 if lam < 0.0 else (1.0 if lam > 1.0 else lam)
         exact = lam == 1.0 and self._lam == 1.0
-        self._tau = min(self._tau + lam * dt, self.duration_s)
-        i, f = self._row(self._tau)
-        sd = self._lerp(self._v, i, f)
-        v_new = lam * sd
+        tau = self._tau + lam * dt
+        if tau > self.duration_s:
+            tau = self.duration_s
+        self._tau = tau
+        i, f = row(tau)
         if exact:
-            self._fill(self._tau, 0.0, 0.0, exact=True)
+            self._fill_at(i, f, 0.0, 0.0, True)
             v_new = o.ref[3]
         else:
-            self._fill(self._tau, v_new, (v_new - v_prev) / dt, exact=False)
+            v_new = lam * (tab_v[i] if f == 0.0 else lerp(tab_v, i, f))
+            self._fill_at(i, f, v_new, (v_new - v_prev) / dt, False)
         self._lam = lam
         self._vref = v_new
         o.time_scale = lam
-        o.virtual_time_s = max(self._tau, 0.0)
-        o.done = self._tau >= self.duration_s
+        o.virtual_time_s = tau if tau > 0.0 else 0.0
+        o.done = tau >= self.duration_s
         if self.stopping and v_new <= 1e-9:
             self._stopped = True
             o.ref[3] = o.ref[4] = o.ref[5] = o.ref[6] = 0.0

@@ -290,6 +290,12 @@ class ControlLoop:
         self._inv_radius = 1.0 / cfg.robot.wheel_radius_m
         self._tau_sent_l = self._tau_sent_r = 0.0
         self._fixes_seen = 0
+        # It runs at about 500 Hz (every second cycle at 1 kHz; encoder
+        # estimates come at that rate, and it is a third of the loop's Python),
+        # on the time-weighted mean torque of the cycles since its last update.
+        self._traction_every = max(1, int(round(cfg.loop.rate_hz / 500.0)))
+        self._tr_n = 0
+        self._tr_dt = self._tr_tl = self._tr_tr = 0.0
         self.on_event = on_event or (lambda kind, payload: None)
         self.rate_hz = cfg.loop.rate_hz
         self.dt_s = 1.0 / self.rate_hz
@@ -546,14 +552,24 @@ class ControlLoop:
             self._drive(state, now, dt, nu_l, nu_r)
 
     def _traction(self, dt: float, nu_l: float, nu_r: float) -> None:
+        # torque sent last cycle = applied over the period that just ended
+        self._tr_dt += dt
+        self._tr_tl += self._tau_sent_l * dt
+        self._tr_tr += self._tau_sent_r * dt
+        self._tr_n += 1
+        if self._tr_n < self._traction_every:
+            return
+        span = self._tr_dt
+        tl, tr = self._tr_tl / span, self._tr_tr / span
+        self._tr_n = 0
+        self._tr_dt = self._tr_tl = self._tr_tr = 0.0
         est = self.estimator
         n = est.fixes_used
         fresh = n != self._fixes_seen
         self._fixes_seen = n
         k = self._inv_radius
-        e = self.traction.update(dt, self._tau_sent_l, self._tau_sent_r, nu_l * k, nu_r * k,
-                                 est.fix_now_x_m, est.fix_now_y_m, est.theta_rad,
-                                 est.w_radps, fresh)
+        e = self.traction.update(span, tl, tr, nu_l * k, nu_r * k, est.fix_now_x_m,
+                                 est.fix_now_y_m, est.theta_rad, est.w_radps, fresh)
         tel = self.telemetry
         mu, conf = e.mu_hat, e.confidence
         tel.mu_hat_l, tel.mu_hat_r = mu[0], mu[1]
@@ -634,6 +650,8 @@ class ControlLoop:
         self.traction.reset()
         self._tau_sent_l = self._tau_sent_r = 0.0
         self._fixes_seen = self.estimator.fixes_used
+        self._tr_n = 0
+        self._tr_dt = self._tr_tl = self._tr_tr = 0.0
         for drv in self.drivers:
             drv.clear_faults()
             if isinstance(drv, ODriveAxis) and (d.velocity_limit_motor_rev_s > 0 or

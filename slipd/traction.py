@@ -61,13 +61,6 @@ __all__ = [
 _FIX_GAP_BANDWIDTH = 0.25
 
 
-def _finite(*xs: float) -> bool:
-    for x in xs:
-        if not math.isfinite(x):
-            return False
-    return True
-
-
 @dataclass(frozen=True)
 class TractionEstimatorParams:
     """Model and tuning of :class:`TractionEstimator` (SI units).
@@ -207,6 +200,8 @@ class TractionEstimator:
         self._y_last = y_m if y_m is not None else 0.0
         self._track = self._sig = self._v = self._bias_sum = 0.0
         self._fix_gap = 0.0  # time since the last fresh fix [s]
+        self._k_dt = -1.0    # period the cached filter coefficients are for
+        self._k: tuple[float, ...] = ()
         # Yaw-rate observer: rate and force-difference bias.
         self._w = self._bias_diff = 0.0
         # Wheel load observers: speed and load torque.
@@ -261,8 +256,10 @@ class TractionEstimator:
         Returns the (reused) :class:`TractionEstimate`.
         """
         e = self.estimate
-        if not (_finite(dt_s, tau_l_nm, tau_r_nm, omega_l_radps, omega_r_radps, x_m, y_m,
-                        yaw_rad, yaw_rate_radps) and dt_s > 0.0):
+        # One finiteness test for all: a NaN or infinity anywhere makes the sum
+        # non-finite (finite values cannot overflow it at these magnitudes).
+        if not (math.isfinite(dt_s + tau_l_nm + tau_r_nm + omega_l_radps + omega_r_radps
+                              + x_m + y_m + yaw_rad + yaw_rate_radps) and dt_s > 0.0):
             e.rejected += 1
             return e
         p = self.params
@@ -312,7 +309,9 @@ class TractionEstimator:
             self._x_last, self._y_last = x_m, y_m
             # Correct over the time since the last fix (one period when every
             # update brings a fix: then exactly the per-step observer).
-            wp = min(p.position_bandwidth_radps, _FIX_GAP_BANDWIDTH / gap)
+            wp = _FIX_GAP_BANDWIDTH / gap
+            if p.position_bandwidth_radps < wp:
+                wp = p.position_bandwidth_radps
             r_s = self._track - sig
             sig += 3.0 * wp * gap * r_s
             v += 3.0 * wp * wp * gap * r_s
@@ -336,44 +335,56 @@ class TractionEstimator:
 
         bias = (0.5 * (self._bias_sum - self._bias_diff), 0.5 * (self._bias_sum + self._bias_diff))
         u = (v - w * half, v + w * half)
-        k_f = dt / (p.force_filter_tau_s + dt)
-        k_sl = dt / (p.sliding_tau_s + dt)
-        k_pk = dt / (p.peak_hold_tau_s + dt)
-        k_up = dt / (p.raise_tau_s + dt)
-        k_rec = dt / (p.recover_tau_s + dt)
-        k_cd = dt / p.confidence_tau_s
-        k_cr = dt / (p.confidence_rise_tau_s + dt)
+        if dt != self._k_dt:  # filter coefficients for this period (usually constant)
+            self._k_dt = dt
+            self._k = (dt / (p.force_filter_tau_s + dt), dt / (p.sliding_tau_s + dt),
+                       dt / (p.peak_hold_tau_s + dt), dt / (p.raise_tau_s + dt),
+                       dt / (p.recover_tau_s + dt), dt / p.confidence_tau_s,
+                       dt / (p.confidence_rise_tau_s + dt))
+        k_f, k_sl, k_pk, k_up, k_rec, k_cd, k_cr = self._k
         n_force = self._normal_n
+        floor_mps = p.slip_speed_floor_mps
+        slip_th, speed_th = p.slip_threshold, p.slip_speed_threshold_mps
+        raise_ratio, recover_ratio = p.raise_ratio, p.recover_ratio
+        mu_floor, mu_prior = p.mu_floor, p.mu_prior
+        mu_obs_s, peak_s, mu_s, conf_s = self._mu_obs, self._peak, self._mu, self._conf
         for i in (0, 1):
             f = f_wheel[i] + bias[i]
             mu_raw = abs(f) / n_force
-            mu_obs = self._mu_obs[i] + k_f * (mu_raw - self._mu_obs[i])
-            self._mu_obs[i] = mu_obs
+            mu_obs = mu_obs_s[i] + k_f * (mu_raw - mu_obs_s[i])
+            mu_obs_s[i] = mu_obs
             # Held peak: a wheel that slides has just passed the top of its curve.
-            peak = self._peak[i]
+            peak = peak_s[i]
             peak = mu_obs if mu_obs > peak else peak - k_pk * (peak - mu_obs)
-            self._peak[i] = peak
+            peak_s[i] = peak
             rim = r * self._om[i]
-            slip_speed = rim - u[i]
-            denom = max(abs(rim), abs(u[i]), p.slip_speed_floor_mps)
+            ui = u[i]
+            slip_speed = rim - ui
+            denom = abs(rim)
+            au = abs(ui)
+            if au > denom:
+                denom = au
+            if floor_mps > denom:
+                denom = floor_mps
             slip = slip_speed / denom
-            sliding = abs(slip) > p.slip_threshold and abs(slip_speed) > p.slip_speed_threshold_mps
-            mu = self._mu[i]
-            conf = self._conf[i]
+            sliding = abs(slip) > slip_th and abs(slip_speed) > speed_th
+            mu = mu_s[i]
+            conf = conf_s[i]
             if sliding:
                 mu += k_sl * (peak - mu)
                 conf += k_cr * (1.0 - conf)
             else:
-                if mu_obs > p.raise_ratio * mu:
-                    mu += k_up * (mu_obs / p.raise_ratio - mu)
-                elif mu_obs >= p.recover_ratio * mu and abs(slip) < p.recover_slip:
-                    mu += k_rec * (p.mu_prior - mu)
+                if mu_obs > raise_ratio * mu:
+                    mu += k_up * (mu_obs / raise_ratio - mu)
+                elif mu_obs >= recover_ratio * mu and abs(slip) < p.recover_slip:
+                    mu += k_rec * (mu_prior - mu)
                 conf -= k_cd * conf
-            mu = min(max(mu, p.mu_floor), p.mu_prior)
-            self._mu[i] = mu
-            self._conf[i] = min(max(conf, 0.0), 1.0)
+            mu = mu_floor if mu < mu_floor else (mu_prior if mu > mu_prior else mu)
+            conf = 0.0 if conf < 0.0 else (1.0 if conf > 1.0 else conf)
+            mu_s[i] = mu
+            conf_s[i] = conf
             e.mu_hat[i] = mu
-            e.confidence[i] = self._conf[i]
+            e.confidence[i] = conf
             e.mu_obs[i] = mu_obs
             e.slip[i] = slip
             e.sliding[i] = sliding
