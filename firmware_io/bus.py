@@ -80,6 +80,8 @@ def open_bus(
 # still receive everything.
 
 _SO_ATTACH_FILTER = 26  # Linux <asm-generic/socket.h>
+_SO_TIMESTAMPNS = 35    # ditto (SO_TIMESTAMPNS_OLD), what python-can asks for
+_TIMESPEC = struct.Struct("@ll")
 
 
 def _attach_drop_source_port(sock: socket.socket, port: int) -> None:
@@ -99,6 +101,7 @@ def _attach_drop_source_port(sock: socket.socket, port: int) -> None:
 
 @functools.cache
 def _no_echo_bus_class() -> type:
+    import msgpack
     from can.interfaces.udp_multicast import UdpMulticastBus
     from can.interfaces.udp_multicast.utils import pack_message
 
@@ -106,16 +109,36 @@ def _no_echo_bus_class() -> type:
         """UdpMulticastBus that does not receive the frames it sent (see above)."""
 
         _tx: socket.socket | None = None  # non-blocking
+        _templates: dict[tuple[int, int], tuple[bytes, bytes] | None]
 
         def send(self, msg: can.Message, timeout: float | None = None) -> None:
-            tx = self._tx
-            if tx is None:
+            if self._tx is None:
                 super().send(msg, timeout)
                 return
             if msg.is_fd and self._can_protocol is not can.CanProtocol.CAN_FD:
                 raise can.CanOperationError("cannot send FD message over bus with CAN FD "
                                             "disabled")
-            data = pack_message(msg)
+            self._sendto(pack_message(msg), timeout)
+
+        def send_data_frame(self, arbitration_id: int, data: bytes,
+                            timeout: float | None = None) -> None:
+            """A classic data frame with an 11-bit id, without building a
+            can.Message: the datagram send() would make (a packed template
+            with the payload spliced in), for a sender of the same frames
+            every cycle."""
+            key = (arbitration_id, len(data))
+            t = self._templates.get(key)
+            if t is None:
+                t = self._templates[key] = _frame_template(arbitration_id, len(data))
+            if t is None or self._tx is None:
+                self.send(can.Message(arbitration_id=arbitration_id, is_extended_id=False,
+                                      data=data), timeout)
+                return
+            self._sendto(t[0] + data + t[1], timeout)
+
+        def _sendto(self, data: bytes, timeout: float | None) -> None:
+            tx = self._tx
+            assert tx is not None
             dest = self._multicast._send_destination
             # Non-blocking first: a socket with a timeout would poll() before
             # every datagram; wait (up to timeout) only if the buffer is full.
@@ -136,6 +159,40 @@ def _no_echo_bus_class() -> type:
             if sent < len(data):
                 raise can.CanTimeoutError()
 
+        def recv(self, timeout: float | None = None) -> can.Message | None:
+            # BusABC.recv adds software filtering and a log call per frame;
+            # without filters a frame is returned as it comes.
+            if self._filters:
+                return super().recv(timeout)  # type: ignore[no-any-return]
+            return self._recv_internal(timeout)[0]  # type: ignore[no-any-return]
+
+        def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+            mc = self._multicast
+            if not mc.timestamp_nanosecond:
+                return super()._recv_internal(timeout)  # type: ignore[no-any-return]
+            sock = mc._socket
+            try:
+                if not select.select((sock,), (), (), timeout)[0]:
+                    return None, False
+                data, anc, _flags, _addr = sock.recvmsg(mc.max_buffer,
+                                                        mc.received_ancillary_buffer_size)
+            except OSError as exc:
+                raise can.CanOperationError(f"Failed to receive from IP/UDP socket: {exc}") \
+                    from exc
+            if len(anc) != 1 or anc[0][0] != socket.SOL_SOCKET or anc[0][1] != _SO_TIMESTAMPNS:
+                raise can.CanOperationError("received control message type that was not "
+                                            "requested")
+            sec, nsec = _TIMESPEC.unpack(anc[0][2])
+            try:
+                fields = msgpack.unpackb(data, raw=False)
+                fields["timestamp"] = sec + nsec * 1.0e-9
+                msg = can.Message(check=True, **fields)
+            except Exception as exc:  # noqa: BLE001 - as python-can: any bad datagram
+                raise can.CanOperationError("could not unpack received message") from exc
+            if msg.is_fd and self._can_protocol is not can.CanProtocol.CAN_FD:
+                return None, False
+            return msg, False
+
         def shutdown(self) -> None:
             tx, self._tx = self._tx, None
             if tx is not None:
@@ -145,8 +202,25 @@ def _no_echo_bus_class() -> type:
     return NoEchoUdpMulticastBus
 
 
+def _frame_template(arbitration_id: int, dlc: int) -> tuple[bytes, bytes] | None:
+    """(prefix, suffix) of the udp_multicast datagram of a data frame with
+    this id and payload length, around the payload; None if the packing does
+    not show the payload exactly once (then the caller packs each frame)."""
+    from can.interfaces.udp_multicast.utils import pack_message
+
+    marker = bytes(range(0xA5, 0xA5 + dlc))
+    packed = pack_message(can.Message(arbitration_id=arbitration_id, is_extended_id=False,
+                                      data=marker))
+    needle = bytes((0xC4, dlc)) + marker  # msgpack bin 8
+    i = packed.find(needle)
+    if dlc == 0 or i < 0 or packed.find(needle, i + 1) >= 0:
+        return None
+    return packed[:i + 2], packed[i + 2 + dlc:]
+
+
 def _udp_multicast_without_echo(channel: str | int, options: dict[str, Any]) -> can.BusABC:
     bus = _no_echo_bus_class()(channel=channel, **options)
+    bus._templates = {}
     mc = bus._multicast
     rx: socket.socket = mc._socket
     tx = socket.socket(rx.family, socket.SOCK_DGRAM, socket.IPPROTO_UDP)

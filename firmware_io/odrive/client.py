@@ -188,6 +188,9 @@ class ODriveAxis(WheelDriver):
         self._last_malformed = ""
         self._waiters = 0  # threads in wait_for(): notify only when someone waits
         self._torque_arb_id = (node_id << 5) | SetInputTorque.CMD_ID
+        # A bus that sends a data frame without a can.Message (firmware_io.bus
+        # udp_multicast): the torque frame goes out every control cycle.
+        self._send_data_frame = getattr(bus, "send_data_frame", None)
         self._listener = _AxisListener(self)
         self._attachment = ListenerAttachment(bus, self._listener, notifier)
 
@@ -279,10 +282,22 @@ class ODriveAxis(WheelDriver):
         t = torque_nm
         if type(t) is not float or not -_F32_MAX <= t <= _F32_MAX:  # NaN fails too
             t = SetInputTorque(self.node_id, torque_nm).torque_nm
-        self._send_message(
-            can.Message(arbitration_id=self._torque_arb_id, is_extended_id=False,
-                        data=_TORQUE_STRUCT.pack(t)),
-            SetInputTorque.NAME)
+        data = _TORQUE_STRUCT.pack(t)
+        fast = self._send_data_frame
+        if fast is not None:
+            try:
+                fast(self._torque_arb_id, data, self._send_timeout_s)
+            except can.CanError as exc:
+                with self._lock:
+                    self._send_errors += 1
+                reason = " ".join(str(exc).split())
+                raise DriveSendError(f"node {self.node_id}: cannot send "
+                                     f"{SetInputTorque.NAME}: {reason}") from exc
+        else:
+            self._send_message(
+                can.Message(arbitration_id=self._torque_arb_id, is_extended_id=False,
+                            data=data),
+                SetInputTorque.NAME)
         with self._lock:
             self._last_input = _TORQUE_INPUT
             self._last_input_at = time.monotonic()

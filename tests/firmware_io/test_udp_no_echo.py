@@ -34,6 +34,19 @@ plain.recv(0.5)
 plain.send(can.Message(arbitration_id=0x2A, is_extended_id=False, data=b""))
 out["plain_own"] = plain.recv(0.5) is not None
 out["a_from_plain"] = a.recv(0.5) is not None
+# send_data_frame: the same datagram as send() without a can.Message
+while b.recv(0.1) is not None:  # (plain's frame)
+    pass
+a.send_data_frame(0x2E, b"\x00\x00\x80\x3f", 0.002)
+m = b.recv(0.5)
+out["fast_frame"] = m is not None and m.arbitration_id == 0x2E and m.data == b"\x00\x00\x80\x3f" \
+    and not m.is_extended_id and m.dlc == 4
+out["fast_own"] = a.recv(0.2) is not None
+from can.interfaces.udp_multicast.utils import pack_message
+from firmware_io.bus import _frame_template
+pre, post = _frame_template(0x2E, 4)
+out["same_datagram"] = pre + b"\x01\x02\x03\x04" + post == pack_message(
+    can.Message(arbitration_id=0x2E, is_extended_id=False, data=b"\x01\x02\x03\x04"))
 for bus in (a, b, plain):
     bus.shutdown()
 print(json.dumps(out))
@@ -49,4 +62,5 @@ def test_udp_multicast_bus_does_not_receive_its_own_frames():
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out == {"filtered": True, "a_own": False, "b_from_a": True, "plain_from_a": True,
-                   "a_from_b": True, "b_own": False, "plain_own": True, "a_from_plain": True}, out
+                   "a_from_b": True, "b_own": False, "plain_own": True, "a_from_plain": True,
+                   "fast_frame": True, "fast_own": False, "same_datagram": True}, out
