@@ -9,7 +9,10 @@ What runs, in one run:
 
 * the daemon (``slipd.supervisor.Supervisor``: control loop, CAN receive,
   IMU reader, housekeeping) driving the virtual robot around a circle at
-  0.5 m/s for ``--seconds`` (60 s by default; shorter for a quick check);
+  0.5 m/s for ``--seconds`` (60 s by default; shorter for a quick check),
+  with the traction estimator and the reference governor in the loop as
+  configured by default (``--no-governor``: governor off, mu_hat still
+  estimated);
 * the virtual robot in a *separate process* (``slipd virtual-robot`` on
   python-can ``udp_multicast``) when a private loopback-only network
   namespace can be made (``unshare -n``; the whole benchmark then re-runs
@@ -127,6 +130,7 @@ def _config(channel: str, interface: str, imu: str, state: str, args: argparse.N
                  "overrun_streak_limit": 100000},
         "drives": {"heartbeat_timeout_s": 0.5, "encoder_timeout_s": 0.1},
         "state": {"directory": state, "checkpoint_period_s": 30.0},
+        "governor": {"enabled": not args.no_governor},
     })
 
 
@@ -235,6 +239,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "details": {
             "seconds": wall, "rate_hz": args.rate, "cycles": cycles,
             "encoder_period_s": args.encoder_period_s,
+            "governor": not args.no_governor,
             "robot": "separate process, udp_multicast in a private netns" if separate
             else "same process, python-can virtual bus (shares the GIL)",
             "p50_jitter_us": stats.period_jitter_p50_us,
@@ -263,6 +268,8 @@ def main() -> int:
     p.add_argument("--encoder-period-s", type=float, default=0.002,
                    help="the virtual drives' encoder-estimate period [s] (default 2 ms: 500 Hz "
                    "per drive; see the module docstring)")
+    p.add_argument("--no-governor", action="store_true",
+                   help="[governor] enabled = false (mu_hat is still estimated)")
     p.add_argument("--cpu", type=int, default=-1, help="pin the loop thread to this CPU")
     p.add_argument("--in-process", action="store_true",
                    help="robot in this process on the virtual bus (no netns)")

@@ -4,15 +4,22 @@ One thread, timed by the core's absolute-deadline :class:`slipd.RateTimer`
 (clock_nanosleep on CLOCK_MONOTONIC, GIL released while it sleeps). Each
 cycle:
 
-1. read the latest drive feedback and IMU state (snapshots kept up to date
-   by the drivers' receive threads; reading never blocks on a device);
+1. read the latest drive feedback and IMU state (``ODriveAxis.latest_feedback``
+   and ``WitImuClient.latest_yaw``: the latest frames kept by the drivers'
+   receive threads, one lock and one tuple each; never blocks on a device);
 2. check freshness, drive errors and finiteness (faults, see slipd.safety);
-3. estimate pose, velocity and slip (slipd.estimation);
-4. take the reference (a precomputed grid row, or the velocity-command
-   generator), run ``Controller.step`` (paper Eq. 8-20), limit torque and
-   torque rate, send both wheel torques (which also feeds the drives'
-   watchdogs);
-5. check tracking error and weight norm; publish telemetry.
+3. estimate pose, velocity and slip (slipd.estimation) and, while the drives
+   are powered, the floor's grip under each wheel (slipd.traction, at about
+   500 Hz, on the torque applied over the period that just ended);
+4. take the reference: the trajectory's reference governor (slipd.governor:
+   time-scaled to the estimated grip, waiting for the robot) when
+   ``[governor] enabled``, else the precomputed grid row, or the
+   velocity-command generator (never governed); run
+   ``Controller.step_scalars`` (paper Eq. 8-20; scalars in and out, GIL
+   held), limit torque and torque rate, send both wheel torques (which also
+   feeds the drives' watchdogs);
+5. check tracking error and weight norm; publish telemetry; one flight
+   recorder row.
 
 What the cycle does not do: logging, file or socket I/O, planning, NumPy
 array construction. Everything that may take long happens in the thread
