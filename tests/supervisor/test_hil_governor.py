@@ -13,10 +13,12 @@ robot (in process, python-can `virtual` bus, position fixes at 20 Hz with
   estimated grip, and the robot comes to rest at it.
 * velocity mode is never governed, but mu_hat is estimated and reported.
 
-Measured (one run, loaded 2-core machine): floor-c governed overshoot
--0.0 m (rest 0.5 mm short of the goal), ungoverned +1.70 m; mu_hat 0.051 /
-0.055 at the end (true peak 0.05); floor-a time to goal 3.000 s governed vs
-3.000 s planned.
+Measured (one run each, 2-core machine): floor-c governed overshoot
++0.008 m (rest at 2.999 m), time to goal 5.53 s against the floor's
+bang-bang minimum 5.55 s (to 5 mm of the goal), mu_hat 0.059 / 0.063 (true
+peak 0.05); ungoverned overshoot +1.70 m; floor-a time to goal 3.253 s
+governed, 3.248 s with the governor off, 3.250 s planned (the loop's cycle
+count from RUNNING to the end of the reference).
 """
 
 from __future__ import annotations
