@@ -43,6 +43,20 @@ time, from /proc). ``--json FILE`` writes ``{"p99_jitter_us", "miss_rate",
 
 Targets on a 2-core machine: miss rate < 0.1 %, p99 jitter at least 3x better
 than the sleep loop, CPU share < 25 % of one core.
+
+Last full runs (60 s each, one after the other, same machine): governor on
+(default): jitter p50 / p99 / max 5 / 20 / 8995 us, misses 0.015 %, CPU
+28.8 % (loop thread 17.8 %, CAN receive 8.6 %, IMU reader 2.4 %), sleep loop
+p99 145 us; governor off: 4 / 18 / 910 us, 0.010 %, 26.4 %, sleep loop p99
+144 us; before this round's work (commit 7437e37, encoder estimates at
+1 kHz): 4 / 59 / 4217 us, 0.645 %, 57.6 %, sleep loop p99 696 us. Where the
+CPU goes now (``details.threads`` and perf): the loop's two multicast sends
+(~60 us per cycle, about half of it the kernel waking the robot process's
+two receive threads inside sendto), then ~100 us of Python per cycle that
+runs with cold caches at about three times its micro-benchmark cost
+(estimator, traction estimator, governor, checks, telemetry, flight
+recorder row); the CAN receive thread pays ~85 us of python-can and decoder
+Python per received frame.
 """
 
 from __future__ import annotations
