@@ -49,7 +49,11 @@ def _config(kind: str, channel: str, imu_path: str, state_dir: str, seconds: flo
         "drives": {"heartbeat_timeout_s": 0.5, "encoder_timeout_s": 0.15},
         "imu": {"port": imu_path, "baudrate": 921600, "stale_timeout_s": 0.25},
         # A demo runs anywhere: no real-time privileges asked for.
-        "loop": {"realtime_priority": 0, "lock_memory": False, "cpu_affinity": []},
+        # Without SCHED_FIFO on a shared machine the loop can stall for tens of
+        # milliseconds; a robot would fault (20 missed deadlines), the demo
+        # rides it out and reports the overruns in its status instead.
+        "loop": {"realtime_priority": 0, "lock_memory": False, "cpu_affinity": [],
+                 "overrun_streak_limit": 1000},
         "state": {"directory": state_dir, "restore_weights": False,
                   "checkpoint_period_s": 0.0},
         "telemetry": {"recorder_s": seconds},
