@@ -8,21 +8,10 @@ from collections.abc import Callable, Iterator
 
 import can
 import pytest
+from polling import wait_until
 
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.virtual.odrive import VirtualODrive
-
-
-def wait_until(predicate: Callable[[], object], timeout: float = 2.0, period: float = 0.002):
-    """Poll ``predicate`` until truthy; return its value or fail the test."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            pytest.fail(f"condition not met within {timeout} s")
-        time.sleep(period)
 
 
 @pytest.fixture(name="wait_until")

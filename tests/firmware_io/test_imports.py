@@ -26,6 +26,8 @@ MODULES = [
     "firmware_io.virtual.imu",
     "firmware_io.dbc",
     "firmware_io.dbc.generate",
+    "firmware_io.netns",
+    "firmware_io.virtual.robot",  # imports slipd only when a robot is built
 ]
 
 

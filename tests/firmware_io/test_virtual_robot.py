@@ -25,6 +25,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from polling import wait_until
 
 # Bind the installed slipd at collection time: test_bench_io loads bench/io.py,
 # which puts the source checkout first on sys.path, and a later first import
@@ -42,14 +43,7 @@ RADIUS_M = 0.0625
 
 
 def wait_for(predicate: Callable[[], object], timeout: float = 3.0, period: float = 0.002):
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            pytest.fail(f"condition not met within {timeout} s")
-        time.sleep(period)
+    return wait_until(predicate, timeout, period)
 
 
 def wrap(a: float) -> float:
@@ -703,17 +697,3 @@ def test_cli_command_parser_and_refusals(rig, capsys):
     assert handle_command(robot, "quit", stop) == "ok quit" and stop.is_set()
 
 
-@pytest.mark.parametrize("module", ["firmware_io.netns", "firmware_io.virtual.robot"])
-def test_module_imports_without_slipd(module):
-    code = (
-        f"import sys, {module}\n"
-        "bad = [m for m in sys.modules if m == 'slipd' or m.startswith('slipd.')]\n"
-        "assert not bad, bad\n"
-    )
-    subprocess.run(
-        [sys.executable, "-c", code],
-        cwd=ROOT,
-        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
-        check=True,
-        timeout=60,
-    )

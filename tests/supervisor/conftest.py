@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
+from polling import wait_until as poll_until
 
 from firmware_io.virtual.robot import VirtualRobot
 from slipd import config
@@ -24,14 +25,7 @@ from slipd.supervisor import Supervisor
 
 def wait_until(predicate: Callable[[], Any], timeout: float = 5.0, period: float = 0.01,
                what: str = "condition") -> Any:
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            pytest.fail(f"{what} not met within {timeout} s")
-        time.sleep(period)
+    return poll_until(predicate, timeout, period, what)
 
 
 def base_doc(channel: str, imu_path: str, state_dir: str) -> dict[str, Any]:
