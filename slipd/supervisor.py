@@ -524,7 +524,10 @@ class Supervisor:
                     loop._zero_and_idle()
             elif st is State.RUNNING:
                 plan = loop.plan
-                if plan is not None and loop.telemetry.mode == "trajectory":
+                # A governed plan brakes through its own governor in the loop,
+                # so only an ungoverned one needs a deceleration grid.
+                if plan is not None and plan.governor is None and \
+                        loop.telemetry.mode == "trajectory":
                     lead = max(2, int(0.01 * self.cfg.loop.rate_hz))
                     loop.post(self.stop_plan(plan, int(loop.telemetry.index) + lead))
                 else:
