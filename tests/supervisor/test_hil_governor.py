@@ -56,23 +56,24 @@ def _ready(sup) -> bool:
 
 
 def _drive(rig, wait_until, spec, timeout=30.0, stop_after_s=None):
-    """Run `spec` to rest. Returns samples (every ~5 ms) and the cycle counts
-    at the RUNNING and STOPPING entries."""
+    """Run `spec` to rest. Returns samples (every ~5 ms) and the loop's clock
+    [s] at the RUNNING and STOPPING entries (its clock, not a cycle count: a
+    cycle skipped on a busy machine still advances the reference)."""
     sup = rig.sup
     wait_until(lambda: _ready(sup), 5.0, what="drives and IMU heard from")
     x0 = rig.robot.truth()["x_m"]
     sup.start(spec)
     tel = sup.loop.telemetry
     samples = []
-    marks: dict[str, int] = {}
+    marks: dict[str, float] = {}
     t0 = time.monotonic()
     stopped = False
     while True:
         st = sup.state
         if st is State.RUNNING and "running" not in marks:
-            marks["running"] = tel.cycles
+            marks["running"] = tel.t_s
         if st is State.STOPPING and "stopping" not in marks:
-            marks["stopping"] = tel.cycles
+            marks["stopping"] = tel.t_s
         if st not in (State.ARMING, State.RUNNING, State.STOPPING):
             break
         if time.monotonic() - t0 > timeout:
@@ -144,8 +145,8 @@ def test_floor_a_feasible_reference_untouched(make_rig, wait_until, enabled, rec
     samples, marks, final = _drive(rig, wait_until, FEASIBLE)
     assert sup.fault is None, sup.fault
     duration = sup.plan(FEASIBLE, (0.0, 0.0, 0.0)).duration_s
-    # cycles from RUNNING to the end of the reference, at the loop rate
-    t_goal = (marks["stopping"] - marks["running"]) / sup.cfg.loop.rate_hz
+    # loop time from RUNNING to the end of the reference
+    t_goal = marks["stopping"] - marks["running"]
     record_property("time_to_goal", {"governor": enabled, "t_s": t_goal, "planned_s": duration})
     print(f"floor-a feasible, governor {'on' if enabled else 'off'}: time to goal "
           f"{t_goal:.3f} s, planned {duration:.3f} s")
