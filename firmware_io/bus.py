@@ -179,6 +179,28 @@ def _no_echo_bus_class() -> type:
             except OSError as exc:
                 raise can.CanOperationError(f"Failed to receive from IP/UDP socket: {exc}") \
                     from exc
+            return self._unpack(data, anc), False
+
+        def recv_nowait(self) -> can.Message | None:
+            """The next buffered frame, or None at once if there is none: one
+            recvmsg(MSG_DONTWAIT), no select() (for firmware_io.poller)."""
+            mc = self._multicast
+            if self._filters or not mc.timestamp_nanosecond:
+                return self.recv(0.0)
+            while True:
+                try:
+                    data, anc, _flags, _addr = mc._socket.recvmsg(
+                        mc.max_buffer, mc.received_ancillary_buffer_size, socket.MSG_DONTWAIT)
+                except BlockingIOError:
+                    return None
+                except OSError as exc:
+                    raise can.CanOperationError(
+                        f"Failed to receive from IP/UDP socket: {exc}") from exc
+                msg = self._unpack(data, anc)
+                if msg is not None:
+                    return msg
+
+        def _unpack(self, data: bytes, anc: list[tuple[int, int, bytes]]) -> can.Message | None:
             if len(anc) != 1 or anc[0][0] != socket.SOL_SOCKET or anc[0][1] != _SO_TIMESTAMPNS:
                 raise can.CanOperationError("received control message type that was not "
                                             "requested")
@@ -190,8 +212,8 @@ def _no_echo_bus_class() -> type:
             except Exception as exc:  # noqa: BLE001 - as python-can: any bad datagram
                 raise can.CanOperationError("could not unpack received message") from exc
             if msg.is_fd and self._can_protocol is not can.CanProtocol.CAN_FD:
-                return None, False
-            return msg, False
+                return None
+            return msg
 
         def shutdown(self) -> None:
             tx, self._tx = self._tx, None
@@ -291,7 +313,7 @@ class ListenerAttachment:
         self,
         bus: can.BusABC,
         listener: can.Listener,
-        notifier: can.Notifier | None = None,
+        notifier: Any = None,
         *,
         timeout_s: float = 0.05,
     ) -> None:

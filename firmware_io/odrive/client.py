@@ -29,7 +29,9 @@ the control loop stops, the drive's watchdog must fire.
 
 Several axes on one bus share one Notifier: pass ``notifier=`` explicitly, or
 let the client find the Notifier already attached to ``bus`` (python-can
-refuses two Notifiers on one bus).
+refuses two Notifiers on one bus). A :class:`firmware_io.poller.BusPoller`
+passed as ``notifier`` receives instead, in the thread that polls it (the
+daemon's control loop).
 """
 
 from __future__ import annotations
@@ -72,6 +74,7 @@ from firmware_io.odrive.codec import (
     decode,
     error_names,
 )
+from firmware_io.poller import BusPoller
 
 log = logging.getLogger("firmware_io.odrive")
 
@@ -156,7 +159,7 @@ class ODriveAxis(WheelDriver):
         wheel_radius_m: float = 0.0625,
         *,
         direction: int = 1,
-        notifier: can.Notifier | None = None,
+        notifier: can.Notifier | BusPoller | None = None,
         send_timeout_s: float = 0.002,
     ) -> None:
         _check_node(node_id)

@@ -47,6 +47,27 @@ from firmware_io.bus import _frame_template
 pre, post = _frame_template(0x2E, 4)
 out["same_datagram"] = pre + b"\x01\x02\x03\x04" + post == pack_message(
     can.Message(arbitration_id=0x2E, is_extended_id=False, data=b"\x01\x02\x03\x04"))
+# recv_nowait (firmware_io.poller): no wait, and a bad datagram costs one error
+import socket, time
+while a.recv(0.1) is not None:
+    pass
+out["nowait_empty"] = a.recv_nowait() is None
+b.send(can.Message(arbitration_id=0x2B, is_extended_id=False, data=b"\x07"))
+time.sleep(0.1)
+m = a.recv_nowait()
+out["nowait_frame"] = m is not None and m.arbitration_id == 0x2B and m.data == b"\x07"
+raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+raw.sendto(b"\xc1 not msgpack", a._multicast._send_destination)
+raw.close()
+b.send(can.Message(arbitration_id=0x2C, is_extended_id=False, data=b""))
+time.sleep(0.1)
+try:
+    a.recv_nowait()
+    out["garbage"] = "accepted"
+except can.CanOperationError:
+    out["garbage"] = "rejected"
+m = a.recv_nowait()
+out["after_garbage"] = m is not None and m.arbitration_id == 0x2C
 for bus in (a, b, plain):
     bus.shutdown()
 print(json.dumps(out))
@@ -63,4 +84,6 @@ def test_udp_multicast_bus_does_not_receive_its_own_frames():
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out == {"filtered": True, "a_own": False, "b_from_a": True, "plain_from_a": True,
                    "a_from_b": True, "b_own": False, "plain_own": True, "a_from_plain": True,
-                   "fast_frame": True, "fast_own": False, "same_datagram": True}, out
+                   "fast_frame": True, "fast_own": False, "same_datagram": True,
+                   "nowait_empty": True, "nowait_frame": True, "garbage": "rejected",
+                   "after_garbage": True}, out
