@@ -98,6 +98,9 @@ class CanConfig:
     channel: str | None = _plain(None, "channel (can0, PCAN_USBBUS1, ...)")
     bitrate: int | None = _num(None, 10_000, 1_000_000, "bit/s")  # type: ignore[arg-type]
     options: dict[str, Any] = _plain({}, "extra keyword arguments for can.Bus")
+    receive: str = _choice("loop", ("loop", "thread"),
+                           "loop: the control loop drains the bus at the start of each cycle; "
+                           "thread: a python-can Notifier thread receives")
 
 
 @dataclass(frozen=True)

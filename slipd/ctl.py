@@ -78,6 +78,11 @@ def status_lines(s: dict[str, Any]) -> list[str]:
                             f"age {_fmt(imu.get('age_s'), 's')}  bad checksums "
                             f"{imu.get('bad_checksums', 0)}  disconnects "
                             f"{imu.get('disconnects', 0)}"))
+    can_rx = s.get("can", {})
+    if can_rx.get("receive") == "loop":
+        rows.append(("can", f"polled by the loop  frames {can_rx.get('frames', 0)}  receive "
+                            f"errors {can_rx.get('errors', 0)}  backlogged polls "
+                            f"{can_rx.get('backlog_polls', 0)}"))
     w = max(len(r[0]) for r in rows)
     return [f"{k:<{w}}  {v}" for k, v in rows]
 

@@ -4,9 +4,12 @@ One thread, timed by the core's absolute-deadline :class:`slipd.RateTimer`
 (clock_nanosleep on CLOCK_MONOTONIC, GIL released while it sleeps). Each
 cycle:
 
-1. read the latest drive feedback and IMU state (``ODriveAxis.latest_feedback``
-   and ``WitImuClient.latest_yaw``: the latest frames kept by the drivers'
-   receive threads, one lock and one tuple each; never blocks on a device);
+1. drain the CAN bus (``[can] receive = "loop"``: the frames buffered since
+   the last cycle, non-blocking, through firmware_io.poller.BusPoller; with
+   ``"thread"`` a Notifier thread has done it), then read the latest drive
+   feedback and IMU state (``ODriveAxis.latest_feedback`` and
+   ``WitImuClient.latest_yaw``: one lock and one tuple each; never blocks on
+   a device);
 2. check freshness, drive errors and finiteness (faults, see slipd.safety);
 3. estimate pose, velocity and slip (slipd.estimation) and, while the drives
    are powered, the floor's grip under each wheel (slipd.traction, at about
@@ -279,8 +282,13 @@ class ControlLoop:
         imu: Any | None,
         estimator: Estimator,
         on_event: Callable[[str, Any], None] | None = None,
+        poll: Callable[[], int] | None = None,
     ) -> None:
         self.cfg = cfg
+        # Drains the CAN bus into the drives' latest feedback at the start of
+        # each cycle (firmware_io.poller.BusPoller.poll); None: a Notifier
+        # thread receives.
+        self._poll = poll
         self.controller = controller
         self.left = DriveReader(left, "left")
         self.right = DriveReader(right, "right")
@@ -440,6 +448,12 @@ class ControlLoop:
         gc_every = max(1, int(round(cfg.gc_collect_period_s * self.rate_hz)))
         full_every = max(gc_every, int(round(_FULL_GC_PERIOD_S * self.rate_hz)))
         n = 0
+        if self._poll is not None:
+            # What queued up before the loop (re)started is old: take it all
+            # now (bounded), so the first cycle reads the newest frames.
+            for _ in range(1000):
+                if self._poll() == 0:
+                    break
         last = time.monotonic()
         timer.start()
         try:
@@ -513,6 +527,8 @@ class ControlLoop:
 
     # -- one cycle -----------------------------------------------------------
     def _cycle(self, now: float, dt: float) -> None:
+        if self._poll is not None:
+            self._poll()
         if self._mailbox:
             self._take_mail()
         tel = self.telemetry

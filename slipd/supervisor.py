@@ -61,6 +61,7 @@ log = logging.getLogger("slipd.supervisor")
 
 MAX_TRAJECTORY_S = 600.0
 _HOUSEKEEPING_PERIOD_S = 0.05
+_CAN_ERROR_LOG_PERIOD_S = 1.0
 # Every numeric telemetry field goes into the flight recorder, once per cycle.
 RECORDED_FIELDS = tuple(f for f in Telemetry.__slots__ if f not in ("mode", "heading_source"))
 
@@ -109,6 +110,9 @@ class Supervisor:
         self._given_imu = imu
         self._bus = bus
         self._own_bus = False
+        self._poller: Any | None = None  # firmware_io.poller.BusPoller (can.receive = loop)
+        self._can_errors_logged_at = -math.inf
+        self._can_errors_unlogged = 0
         self._cmd_lock = threading.RLock()
         self._events: collections.deque[tuple[str, Any]] = collections.deque(maxlen=1024)
         self._faults: collections.deque[dict[str, Any]] = collections.deque(maxlen=20)
@@ -152,7 +156,8 @@ class Supervisor:
             self._close_devices()
             raise
         self.loop = ControlLoop(cfg, self.controller, self.drivers[0], self.drivers[1], self.imu,
-                                self.estimator, on_event=self._on_loop_event)
+                                self.estimator, on_event=self._on_loop_event,
+                                poll=self._poller.poll if self._poller is not None else None)
         self.recorder = FlightRecorder(RECORDED_FIELDS, cfg.loop.rate_hz, cfg.telemetry.recorder_s)
         self.loop.recorder = self.recorder
         self.loop.start()
@@ -179,11 +184,29 @@ class Supervisor:
                                  **can_cfg["options"])
             self._own_bus = True
         d, r = cfg.drives, cfg.robot
+        notifier = None
+        # Polled by the loop unless a Notifier already receives on this bus
+        # (two receivers would split its frames between them).
+        if cfg.can.receive == "loop" and not _has_active_notifier(self._bus):
+            from firmware_io.poller import BusPoller
+
+            notifier = self._poller = BusPoller(self._bus, on_error=self._on_can_error)
         left = ODriveAxis(self._bus, d.left_node_id, r.gear_ratio, r.wheel_radius_m,
-                          direction=d.left_direction)
+                          direction=d.left_direction, notifier=notifier)
         right = ODriveAxis(self._bus, d.right_node_id, r.gear_ratio, r.wheel_radius_m,
-                           direction=d.right_direction)
+                           direction=d.right_direction, notifier=notifier)
         return left, right
+
+    def _can_status(self) -> dict[str, Any]:
+        p = self._poller
+        if p is None:
+            return {"receive": "thread"}
+        return {"receive": "loop", "frames": p.frames, "errors": p.errors,
+                "last_error": p.last_error, "backlog_polls": p.backlog_polls}
+
+    def _on_can_error(self, exc: Exception) -> None:
+        # Called in the loop thread: queue only (housekeeping logs it).
+        self._events.append(("can", f"CAN receive error: {' '.join(str(exc).split())}"))
 
     def _open_imu(self) -> Any:
         from firmware_io.imu.client import WitImuClient
@@ -222,6 +245,9 @@ class Supervisor:
         if self._given_drivers is None and self.drivers is not None:
             for d in self.drivers:
                 d.close()
+        if self._poller is not None:
+            self._poller.stop()
+            self._poller = None
         if self._own_bus and self._bus is not None:
             self._bus.shutdown()
             self._bus = None
@@ -306,6 +332,17 @@ class Supervisor:
                 self._warn(str(payload), int(code))
             elif kind == "imu":
                 log.info("%s", payload)
+            elif kind == "can":
+                # A stream of bad datagrams must not become a stream of log lines.
+                now = time.monotonic()
+                if now - self._can_errors_logged_at >= _CAN_ERROR_LOG_PERIOD_S:
+                    more = (f" ({self._can_errors_unlogged} more since the last)"
+                            if self._can_errors_unlogged else "")
+                    log.warning("%s%s", payload, more)
+                    self._can_errors_logged_at = now
+                    self._can_errors_unlogged = 0
+                else:
+                    self._can_errors_unlogged += 1
 
     def _housekeeping(self) -> None:
         period = self.cfg.state.checkpoint_period_s
@@ -787,6 +824,7 @@ class Supervisor:
             "drives": [self._drive_status(d, r) for d, r in
                        zip(self.drivers or (), (loop.left, loop.right), strict=False)],
             "imu": self._imu_status(tel),
+            "can": self._can_status(),
             "loop": self._loop_status(loop, stats),
             "weights": {"path": str(self.cfg.weights_path), "restored": self.weights_restored,
                         "note": self.weights_note, "checkpoints": self._checkpoints,
@@ -880,6 +918,13 @@ class Supervisor:
                 "latency_max_us": stats.latency_max_us,
             })
         return out
+
+
+def _has_active_notifier(bus: Any) -> bool:
+    import can
+
+    find = getattr(can.Notifier, "find_instances", None)
+    return bool(find) and any(not n.stopped for n in find(bus))
 
 
 def _has_network(c: Controller) -> bool:

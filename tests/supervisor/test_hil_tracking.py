@@ -25,6 +25,7 @@ GIL here).
 
 from __future__ import annotations
 
+import can
 import pytest
 
 from firmware_io.odrive.codec import AxisState
@@ -67,3 +68,25 @@ def test_circle(make_rig, floor, record_property):
     assert rig.sup.fault is None, rig.sup.fault
     assert m["max_error_m"] < (0.20 if floor == "floor-c" else 0.08), m
     assert m["final_error_m"] < 0.05, m
+
+
+def test_line_with_a_receive_thread(make_rig, wait_until):
+    """[can] receive = "thread": a python-can Notifier receives instead of the
+    loop's poll (the default, which every other test here runs with)."""
+    spec, max_bound, final_bound = LINES["floor-a"]
+    rig = make_rig("floor-a", sections={"can": {"receive": "thread"}})
+    assert rig.sup.status()["can"] == {"receive": "thread"}
+    assert [n for n in can.Notifier.find_instances(rig.sup._bus) if not n.stopped] != []
+    m = rig.drive_and_measure(spec)
+    assert rig.sup.fault is None, rig.sup.fault
+    assert m["max_error_m"] < max_bound, m
+    assert m["final_error_m"] < final_bound, m
+
+
+def test_default_receive_is_the_loops_poll(make_rig, wait_until):
+    rig = make_rig("floor-a")
+    wait_until(lambda: rig.sup.status()["can"]["frames"] > 100, 3.0, what="frames polled")
+    can_status = rig.sup.status()["can"]
+    assert can_status["receive"] == "loop" and can_status["errors"] == 0, can_status
+    # no Notifier (thread) receives on the daemon's bus
+    assert [n for n in can.Notifier.find_instances(rig.sup._bus) if not n.stopped] == []
