@@ -258,9 +258,14 @@ class VirtualRobot:
         self._buses: list[can.BusABC] = []
         drives: list[VirtualODrive] = []
         try:
+            # One bus object (one socket, one Notifier thread) for both drives:
+            # with a bus object each, every frame the daemon sends is copied
+            # to, and wakes, two receive threads here, a cost of the emulation
+            # (on udp_multicast it lands in the daemon's sendto) that a real
+            # CAN bus does not have.
+            bus = open_bus(can_interface, can_channel, **kwargs)
+            self._buses.append(bus)
             for i, node in enumerate(self.node_ids):
-                bus = open_bus(can_interface, can_channel, **kwargs)
-                self._buses.append(bus)
                 drives.append(
                     VirtualODrive(
                         bus,

@@ -158,7 +158,7 @@ def test_api_and_defaults(rig):
     left, right = robot.drives
     assert isinstance(left, VirtualODrive) and isinstance(right, VirtualODrive)
     assert (left.node_id, right.node_id) == (0, 1)
-    assert left.bus is not right.bus  # one bus object per drive
+    assert left.bus is right.bus  # one bus object (one receive thread) for both drives
     assert isinstance(robot.imu, VirtualWitImu)
     assert os.path.islink(robot.imu_path)
     assert os.path.realpath(robot.imu_path).startswith("/dev/pts/")
