@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import select
 import threading
 import time
 from collections.abc import Callable
@@ -35,6 +36,7 @@ from firmware_io.imu.wit import WitAccel, WitAngle, WitGyro, WitParser, WitQuate
 log = logging.getLogger("firmware_io.imu")
 
 _NAN3 = (math.nan, math.nan, math.nan)
+_READ_CHUNK = 4096  # bytes per read: a 200 Hz burst of four packets is 44
 
 
 def _one_line(exc: BaseException) -> str:
@@ -159,11 +161,7 @@ class WitImuClient(Imu):
                     self._stop.wait(self.reconnect_interval_s)
                 continue
             try:
-                data = port.read(1)
-                if data:
-                    waiting = port.in_waiting
-                    if waiting:
-                        data += port.read(waiting)
+                data = self._read_burst(port)
             except (serial.SerialException, OSError, TypeError, ValueError) as exc:
                 # TypeError/ValueError: pyserial internals after the fd went away.
                 self._disconnected(_one_line(exc))
@@ -172,6 +170,28 @@ class WitImuClient(Imu):
                 continue
             if data:
                 self._ingest(data, time.monotonic())
+
+    def _read_burst(self, port: serial.Serial) -> bytes:
+        """What the device has sent, after waiting up to read_timeout_s for the
+        first byte (b'' if nothing came).
+
+        One select() and one read() on the descriptor per burst: pyserial's
+        read(1) + in_waiting + read(n) costs three times the system calls and
+        Python for the same bytes, ~100 us per burst at 200 bursts/s.
+        """
+        fd = getattr(port, "fd", None)
+        if not isinstance(fd, int):  # not a POSIX port: pyserial's way
+            data = port.read(1)
+            waiting = port.in_waiting if data else 0
+            return data + port.read(waiting) if waiting else data
+        if not select.select((fd,), (), (), self.read_timeout_s)[0]:
+            return b""
+        data = os.read(fd, _READ_CHUNK)
+        if not data:  # readable but empty: the device went away (as pyserial says)
+            raise serial.SerialException("device reports readiness to read but returned no "
+                                         "data (device disconnected or multiple access on "
+                                         "port?)")
+        return data
 
     def _ingest(self, data: bytes, now: float) -> None:
         packets = self._parser.feed(data)
