@@ -45,7 +45,8 @@ add_library(slipd_core STATIC
   csrc/src/traction_plant.cpp
   csrc/src/sensors.cpp
   csrc/src/sim.cpp
-  csrc/src/timer.cpp)
+  csrc/src/timer.cpp
+  csrc/src/estimator.cpp)
 target_include_directories(slipd_core PUBLIC csrc/include)
 target_link_libraries(slipd_core PUBLIC Eigen3::Eigen)
 # -fno-math-errno lets sqrt inline; it changes no result.
@@ -66,7 +67,7 @@ if(SLIPD_BUILD_TESTS)
   add_executable(slipd_alloc_check csrc/tests/alloc_check.cpp
     csrc/src/kinematics.cpp csrc/src/controller.cpp csrc/src/friction.cpp
     csrc/src/paper_plant.cpp csrc/src/traction_plant.cpp csrc/src/sensors.cpp
-    csrc/src/sim.cpp csrc/src/timer.cpp)
+    csrc/src/sim.cpp csrc/src/timer.cpp csrc/src/estimator.cpp)
   target_include_directories(slipd_alloc_check PRIVATE csrc/include)
   target_link_libraries(slipd_alloc_check PRIVATE Eigen3::Eigen)
   target_compile_definitions(slipd_alloc_check PRIVATE EIGEN_RUNTIME_NO_MALLOC)

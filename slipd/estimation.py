@@ -28,7 +28,9 @@ undefined (0/0) and reported as 0.
 
 The per-cycle update is plain float arithmetic on attributes: no arrays, no
 allocation beyond Python floats, no locks (fixes come in through a deque,
-whose append/popleft are atomic).
+whose append/popleft are atomic). :class:`Estimator` is the readable
+reference; the daemon runs :class:`CoreEstimator`, the same equations in the
+C++ core (csrc/src/estimator.cpp), at a tenth of the cost per cycle.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ import collections
 import math
 from dataclasses import dataclass
 
+from slipd import _core
 from slipd.config import EstimationConfig
 
 TWO_PI = 2.0 * math.pi
@@ -251,6 +254,16 @@ class Estimator:
         self.slip_l += alpha * (_slip(nu_l_mps, v_g - half) - self.slip_l)
         self.slip_r += alpha * (_slip(nu_r_mps, v_g + half) - self.slip_r)
 
+    def update_scalars(self, t_s: float, dt_s: float, nu_l_mps: float, nu_r_mps: float,
+                       imu_yaw_rad: float, imu_rate_radps: float
+                       ) -> tuple[float, float, float, float, float, float, float, float]:
+        """:meth:`update`, then ``(x_m, y_m, theta_rad, v_mps, w_radps, slip_l,
+        slip_r, slip_mean)``: the call the control loop makes (as on
+        :class:`CoreEstimator`)."""
+        self.update(t_s, dt_s, nu_l_mps, nu_r_mps, imu_yaw_rad, imu_rate_radps)
+        return (self.x_m, self.y_m, self.theta_rad, self.v_mps, self.w_radps, self.slip_l,
+                self.slip_r, self.slip_mean)
+
     @property
     def position_sigma_m(self) -> float:
         return math.sqrt(max(0.0, 0.5 * (self._p[0] + self._p[3])))
@@ -260,6 +273,31 @@ class Estimator:
         return math.sqrt(max(0.0, self._p[5]))
 
 
+class CoreEstimator(_core.Estimator):  # type: ignore[misc]
+    """The same estimator in the C++ core (``slipd._core.Estimator``), for the
+    control loop: :class:`Estimator` above is its reference, and the two agree
+    to rounding (tests/supervisor/test_estimator_core.py). Same constructor,
+    attributes and methods, plus ``update_scalars(t_s, dt_s, nu_l_mps,
+    nu_r_mps, imu_yaw_rad, imu_rate_radps) -> (x_m, y_m, theta_rad, v_mps,
+    w_radps, slip_l, slip_r, slip_mean)``, the one call per cycle the loop
+    makes. ``add_fix`` may be called from any thread (the GIL serialises it
+    with ``update``)."""
+
+    def __init__(self, cfg: EstimationConfig, wheel_radius_m: float, track_m: float) -> None:
+        super().__init__(
+            heading_gain_per_s=cfg.heading_gain_per_s,
+            imu_yaw_offset_rad=cfg.imu_yaw_offset_rad,
+            position_fix_noise_m=cfg.position_fix_noise_m,
+            odometry_noise_m_per_sqrt_m=cfg.odometry_noise_m_per_sqrt_m,
+            slip_process_noise_per_sqrt_s=cfg.slip_process_noise_per_sqrt_s,
+            slip_filter_tau_s=cfg.slip_filter_tau_s,
+            fix_max_age_s=cfg.fix_max_age_s,
+            wheel_radius_m=float(wheel_radius_m),
+            track_m=float(track_m),
+        )
+        self.cfg = cfg
+
+
 def _slip(nu: float, u: float) -> float:
     m = max(abs(nu), abs(u))
     if m < SLIP_SPEED_FLOOR_MPS:
@@ -267,4 +305,4 @@ def _slip(nu: float, u: float) -> float:
     return (nu - u) / m
 
 
-__all__ = ["SLIP_SPEED_FLOOR_MPS", "Estimator", "PositionFix", "wrap_pi"]
+__all__ = ["SLIP_SPEED_FLOOR_MPS", "CoreEstimator", "Estimator", "PositionFix", "wrap_pi"]

@@ -10,6 +10,7 @@
 #include <string>
 
 #include "slipd/controller.hpp"
+#include "slipd/estimator.hpp"
 #include "slipd/friction.hpp"
 #include "slipd/plant.hpp"
 #include "slipd/sensors.hpp"
@@ -548,4 +549,116 @@ PYBIND11_MODULE(_core, m) {
       .def("stats", &RateTimer::stats)
       .def("reset_stats", &RateTimer::reset_stats)
       .def_static("now_ns", &RateTimer::now_ns);
+
+  // Every method holds the GIL: add_fix() comes from other threads while the
+  // loop thread calls update(), and the GIL is what serialises them (each
+  // call is ~1 us; releasing it would hand it away for the switch interval).
+  py::class_<Estimator>(m, "Estimator",
+                        "Pose / velocity / slip estimator (slipd.estimation is the reference)")
+      .def(py::init([](double heading_gain_per_s, double imu_yaw_offset_rad,
+                       double position_fix_noise_m, double odometry_noise_m_per_sqrt_m,
+                       double slip_process_noise_per_sqrt_s, double slip_filter_tau_s,
+                       double fix_max_age_s, double wheel_radius_m, double track_m) {
+             EstimatorConfig c;
+             c.heading_gain_per_s = heading_gain_per_s;
+             c.imu_yaw_offset_rad = imu_yaw_offset_rad;
+             c.position_fix_noise_m = position_fix_noise_m;
+             c.odometry_noise_m_per_sqrt_m = odometry_noise_m_per_sqrt_m;
+             c.slip_process_noise_per_sqrt_s = slip_process_noise_per_sqrt_s;
+             c.slip_filter_tau_s = slip_filter_tau_s;
+             c.fix_max_age_s = fix_max_age_s;
+             c.wheel_radius_m = wheel_radius_m;
+             c.track_m = track_m;
+             const EstimatorCheck k = validate_estimator_config(c);
+             if (k.status != EstimatorStatus::kOk) {
+               std::ostringstream os;
+               os << "invalid estimator config " << k.name << "=" << k.value << ": " << k.reason;
+               throw py::value_error(os.str());
+             }
+             return new Estimator(c);
+           }),
+           py::kw_only(), py::arg("heading_gain_per_s"), py::arg("imu_yaw_offset_rad"),
+           py::arg("position_fix_noise_m"), py::arg("odometry_noise_m_per_sqrt_m"),
+           py::arg("slip_process_noise_per_sqrt_s"), py::arg("slip_filter_tau_s"),
+           py::arg("fix_max_age_s"), py::arg("wheel_radius_m"), py::arg("track_m"))
+      .def("reset",
+           [](Estimator& e, double x, double y, const py::object& theta) {
+             const bool known = !theta.is_none();
+             e.reset(x, y, known ? theta.cast<double>() : 0.0, known);
+           },
+           py::arg("x_m") = 0.0, py::arg("y_m") = 0.0, py::arg("theta_rad") = py::none(),
+           "Restart at a pose; theta_rad=None takes the next IMU yaw.")
+      .def("add_fix",
+           [](Estimator& e, double x, double y, double t, const py::object& sigma_obj) {
+             const double sigma = sigma_obj.is_none() ? e.config().position_fix_noise_m
+                                                      : sigma_obj.cast<double>();
+             if (e.add_fix(x, y, t, sigma) == EstimatorStatus::kOk) return;
+             const char* names[] = {"x_m", "y_m", "t_s", "sigma_m"};
+             const double values[] = {x, y, t, sigma};
+             for (int i = 0; i < 4; ++i) {
+               if (!std::isfinite(values[i])) {
+                 throw py::value_error(std::string("position fix ") + names[i] + "=" +
+                                       py::repr(py::float_(values[i])).cast<std::string>() +
+                                       " must be finite");
+               }
+             }
+             throw py::value_error("position fix sigma_m=" +
+                                   py::repr(py::float_(sigma)).cast<std::string>() +
+                                   " must be > 0");
+           },
+           py::arg("x_m"), py::arg("y_m"), py::arg("t_s"), py::arg("sigma_m") = py::none(),
+           "Queue an absolute position fix true at monotonic time t_s [s] (any thread).\n"
+           "Non-finite values or sigma_m <= 0 raise ValueError and queue nothing.")
+      .def("update",
+           [](Estimator& e, double t, double dt, double nu_l, double nu_r, double yaw,
+              double rate) {
+             EstimatorOutput o;
+             e.update(t, dt, nu_l, nu_r, yaw, rate, o);
+           },
+           py::arg("t_s"), py::arg("dt_s"), py::arg("nu_l_mps"), py::arg("nu_r_mps"),
+           py::arg("imu_yaw_rad"), py::arg("imu_rate_radps"),
+           "One cycle; imu_* NaN = IMU stale or absent (heading from odometry).")
+      .def("update_scalars",
+           [](Estimator& e, double t, double dt, double nu_l, double nu_r, double yaw,
+              double rate) {
+             EstimatorOutput o;
+             e.update(t, dt, nu_l, nu_r, yaw, rate, o);
+             return py::make_tuple(o.x_m, o.y_m, o.theta_rad, o.v_mps, o.w_radps, o.slip_l,
+                                   o.slip_r, o.slip_mean);
+           },
+           py::arg("t_s"), py::arg("dt_s"), py::arg("nu_l_mps"), py::arg("nu_r_mps"),
+           py::arg("imu_yaw_rad"), py::arg("imu_rate_radps"),
+           "update() for a real-time loop: returns (x_m, y_m, theta_rad, v_mps, w_radps,\n"
+           "slip_l, slip_r, slip_mean).")
+      .def_property_readonly("x_m", &Estimator::x_m)
+      .def_property_readonly("y_m", &Estimator::y_m)
+      .def_property_readonly("theta_rad", &Estimator::theta_rad)
+      .def_property_readonly("v_mps", &Estimator::v_mps)
+      .def_property_readonly("w_radps", &Estimator::w_radps)
+      .def_property_readonly("v_odo_mps", &Estimator::v_odo_mps)
+      .def_property_readonly("nu_l_mps", &Estimator::nu_l_mps)
+      .def_property_readonly("nu_r_mps", &Estimator::nu_r_mps)
+      .def_property_readonly("slip_l", &Estimator::slip_l)
+      .def_property_readonly("slip_r", &Estimator::slip_r)
+      .def_property_readonly("slip_mean", &Estimator::slip_mean)
+      .def_property_readonly("heading_initialised", &Estimator::heading_initialised)
+      .def_property_readonly("heading_source",
+                             [](const Estimator& e) {
+                               return e.heading_from_imu() ? "imu" : "odometry";
+                             })
+      .def_property_readonly("fixes_used", &Estimator::fixes_used)
+      .def_property_readonly("fixes_dropped", &Estimator::fixes_dropped)
+      .def_property_readonly("fix_now_x_m", &Estimator::fix_now_x_m)
+      .def_property_readonly("fix_now_y_m", &Estimator::fix_now_y_m)
+      .def_property_readonly("position_sigma_m", &Estimator::position_sigma_m)
+      .def_property_readonly("slip_sigma", &Estimator::slip_sigma)
+      .def_property_readonly("covariance",
+                             [](const Estimator& e) {
+                               const auto& p = e.covariance();
+                               return py::make_tuple(p[0], p[1], p[2], p[3], p[4], p[5]);
+                             },
+                             "(p00, p01, p02, p11, p12, p22) of the EKF on (x, y, s_bar)")
+      .def_property_readonly("wheel_radius_m",
+                             [](const Estimator& e) { return e.config().wheel_radius_m; })
+      .def_property_readonly("track_m", [](const Estimator& e) { return e.config().track_m; });
 }

@@ -4,6 +4,7 @@
 //  2. malloc itself is interposed and counted, which also catches operator new,
 //     std containers and anything else in libstdc++.
 // Exit status 0 and "allocations in hot paths: 0" means clean.
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -43,6 +44,7 @@ extern "C" void* aligned_alloc(std::size_t align, std::size_t n) noexcept {
 #include <Eigen/Core>
 
 #include "slipd/controller.hpp"
+#include "slipd/estimator.hpp"
 #include "slipd/plant.hpp"
 #include "slipd/sensors.hpp"
 #include "slipd/sim.hpp"
@@ -176,6 +178,21 @@ int main() {
   {
     Guard g("simulate (3000 steps, traction)");
     simulate(sim_ctrl, sim_plant, sensors, ReferenceMode::kPose, refs, n, 1e-3, hist);
+  }
+
+  Estimator est(EstimatorConfig{});
+  {
+    Guard g("Estimator::update + add_fix (fixes, IMU gaps)");
+    EstimatorOutput out;
+    for (int i = 0; i < 6000; ++i) {
+      const double t = 1e-3 * i;
+      const double yaw = (i / 500) % 2 == 0 ? 0.1 * t : std::nan("");
+      est.update(t, 1e-3, 1.0, 1.1, yaw, 0.1, out);
+      if (i % 20 == 10) est.add_fix(out.x_m + 0.001, out.y_m, t - 0.03, 0.005);
+    }
+    for (int i = 0; i < 100; ++i) est.add_fix(0.0, 0.0, 0.0, 0.005);  // overflows the queue
+    est.update(6.0, 1e-3, 1.0, 1.0, 0.0, 0.0, out);
+    est.reset(0.0, 0.0, 0.0, false);
   }
 
   RateTimer timer(200000);  // 200 us

@@ -7,11 +7,14 @@ import math
 import pytest
 
 from slipd import config
-from slipd.estimation import Estimator
+from slipd.estimation import CoreEstimator, Estimator
 from slipd.loop import apply_realtime
 from slipd.safety import FaultCode, State, TorqueLimiter, can_transition
 
 EST = config.EstimationConfig()
+# The Python reference and the C++ core the daemon runs: the same behaviour.
+ESTIMATORS = pytest.mark.parametrize("Est", [Estimator, CoreEstimator],
+                                     ids=["python", "core"])
 
 
 def test_transitions():
@@ -65,15 +68,17 @@ def _drive(est, seconds, nu, ground_v, w=0.0, fixes=True, dt=0.001, imu=True, t0
     return x, y, th
 
 
-def test_estimator_no_slip_tracks_odometry():
-    est = Estimator(EST, 0.0625, 0.412)
+@ESTIMATORS
+def test_estimator_no_slip_tracks_odometry(Est):
+    est = Est(EST, 0.0625, 0.412)
     x, y, th = _drive(est, 2.0, 0.5, 0.5, fixes=False)
     assert abs(est.x_m - x) < 1e-3 and abs(est.y_m - y) < 1e-3
     assert abs(est.slip_l) < 1e-6 and abs(est.slip_r) < 1e-6
 
 
-def test_estimator_learns_slip_from_fixes():
-    est = Estimator(EST, 0.0625, 0.412)
+@ESTIMATORS
+def test_estimator_learns_slip_from_fixes(Est):
+    est = Est(EST, 0.0625, 0.412)
     x, y, _ = _drive(est, 4.0, 1.0, 0.8)  # 20 % traction slip
     assert est.slip_mean == pytest.approx(0.2, abs=0.03)
     assert est.slip_l == pytest.approx(0.2, abs=0.03)
@@ -83,20 +88,22 @@ def test_estimator_learns_slip_from_fixes():
     assert est.v_mps == pytest.approx(0.8, abs=0.03)
 
 
-def test_estimator_heading_from_gyro_and_imu_and_degraded():
-    est = Estimator(EST, 0.0625, 0.412)
+@ESTIMATORS
+def test_estimator_heading_from_gyro_and_imu_and_degraded(Est):
+    est = Est(EST, 0.0625, 0.412)
     _, _, th = _drive(est, 2.0, 0.5, 0.5, w=0.5, fixes=False)
     assert est.theta_rad == pytest.approx(th, abs=1e-3)
     assert est.heading_source == "imu"
-    est2 = Estimator(EST, 0.0625, 0.412)
+    est2 = Est(EST, 0.0625, 0.412)
     est2.reset(0.0, 0.0, 0.0)
     _drive(est2, 1.0, 0.5, 0.5, w=0.5, fixes=False, imu=False)
     assert est2.heading_source == "odometry"
     assert est2.theta_rad == pytest.approx(0.5, abs=1e-3)  # odometry yaw rate integrated
 
 
-def test_estimator_lagged_fix_and_bad_fix():
-    est = Estimator(EST, 0.0625, 0.412)
+@ESTIMATORS
+def test_estimator_lagged_fix_and_bad_fix(Est):
+    est = Est(EST, 0.0625, 0.412)
     _drive(est, 1.0, 1.0, 1.0, fixes=False)
     # a fix 100 ms old that says the robot was 5 cm further than estimated then
     est.add_fix(0.9 + 0.05, 0.0, 0.9)

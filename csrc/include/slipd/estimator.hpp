@@ -1,0 +1,123 @@
+// State estimation for the control loop: pose, body velocity and wheel slip.
+// The same equations as slipd/estimation.py (the reference the differential
+// tests compare against; its module docstring has the derivation):
+//  * heading: complementary filter of the gyro rate and the IMU yaw,
+//    theta += w dt + min(1, k dt) wrap(yaw + offset - (theta + w dt));
+//  * position: dead reckoning with the slip-corrected ground speed
+//    (1 - s_bar) v_odo (brief section 3, u_i = (1 - s_i) nu_i) and an EKF on
+//    X = (x, y, s_bar) corrected by late position fixes, each compared with
+//    the estimate at its own time stamp from a ring buffer;
+//  * per-wheel slip s_i = (nu_i - u_i) / max(|nu_i|, |u_i|), low-passed.
+// Fixed-size storage chosen at compile time: update() and add_fix() never
+// allocate.
+#pragma once
+
+#include <array>
+#include <cstdint>
+
+namespace slipd {
+
+struct EstimatorConfig {
+  double heading_gain_per_s = 5.0;            // weight of the IMU yaw [1/s]
+  double imu_yaw_offset_rad = 0.0;            // world heading = IMU yaw + offset [rad]
+  double position_fix_noise_m = 0.005;        // default 1-sigma of a fix [m]
+  double odometry_noise_m_per_sqrt_m = 0.01;  // [m/sqrt(m)]
+  double slip_process_noise_per_sqrt_s = 0.5; // random walk of s_bar [1/sqrt(s)]
+  double slip_filter_tau_s = 0.05;            // per-wheel slip low-pass [s]
+  double fix_max_age_s = 0.5;                 // older fixes are dropped [s]
+  double wheel_radius_m = 0.0625;
+  double track_m = 0.412;                     // wheel separation d [m]
+};
+
+enum class EstimatorStatus : std::uint8_t {
+  kOk = 0,
+  kBadConfig = 1,  // a config value out of range (see validate_estimator_config)
+  kBadFix = 2,     // a non-finite fix, or sigma <= 0: not queued
+};
+
+struct EstimatorCheck {
+  EstimatorStatus status = EstimatorStatus::kOk;
+  const char* name = "";
+  double value = 0.0;
+  const char* reason = "";
+};
+
+EstimatorCheck validate_estimator_config(const EstimatorConfig& c);
+
+// What one update gives the loop.
+struct EstimatorOutput {
+  double x_m = 0.0, y_m = 0.0, theta_rad = 0.0;
+  double v_mps = 0.0, w_radps = 0.0;
+  double slip_l = 0.0, slip_r = 0.0, slip_mean = 0.0;
+};
+
+class Estimator {
+ public:
+  static constexpr int kHistory = 4096;   // lag-compensation slots (4 s at 1 kHz)
+  static constexpr int kFixQueue = 64;    // queued fixes; the oldest goes when full
+  static constexpr double kSlipSpeedFloorMps = 0.05;
+
+  // cfg must have passed validate_estimator_config.
+  explicit Estimator(const EstimatorConfig& cfg);
+
+  // Restart at a pose; without theta the next IMU yaw sets the heading.
+  void reset(double x_m, double y_m, double theta_rad, bool theta_known);
+
+  // Queue an absolute position fix true at monotonic time t_s with 1-sigma
+  // noise sigma_m. Returns kBadFix (and queues nothing) for a non-finite
+  // value or sigma_m <= 0.
+  EstimatorStatus add_fix(double x_m, double y_m, double t_s, double sigma_m);
+
+  // One cycle. imu_* NaN: the IMU is stale or absent (heading from
+  // odometry). The other inputs must be finite (the loop checks first).
+  void update(double t_s, double dt_s, double nu_l_mps, double nu_r_mps, double imu_yaw_rad,
+              double imu_rate_radps, EstimatorOutput& out);
+
+  const EstimatorConfig& config() const { return cfg_; }
+  double x_m() const { return x_; }
+  double y_m() const { return y_; }
+  double theta_rad() const { return theta_; }
+  double v_mps() const { return v_; }
+  double w_radps() const { return w_; }
+  double v_odo_mps() const { return v_odo_; }
+  double nu_l_mps() const { return nu_l_; }
+  double nu_r_mps() const { return nu_r_; }
+  double slip_l() const { return slip_l_; }
+  double slip_r() const { return slip_r_; }
+  double slip_mean() const { return slip_mean_; }
+  bool heading_initialised() const { return heading_initialised_; }
+  bool heading_from_imu() const { return heading_from_imu_; }
+  long fixes_used() const { return fixes_used_; }
+  long fixes_dropped() const { return fixes_dropped_; }
+  double fix_now_x_m() const { return fix_now_x_; }
+  double fix_now_y_m() const { return fix_now_y_; }
+  double position_sigma_m() const;
+  double slip_sigma() const;
+  const std::array<double, 6>& covariance() const { return p_; }  // p00 p01 p02 p11 p12 p22
+
+ private:
+  struct Fix {
+    double x_m, y_m, t_s, sigma_m;
+  };
+  bool history_at(double t_s, double& x, double& y) const;
+  void apply_fix(const Fix& f);
+
+  EstimatorConfig cfg_;
+  double x_ = 0.0, y_ = 0.0, theta_ = 0.0;
+  bool heading_initialised_ = false;
+  bool heading_from_imu_ = true;
+  double slip_mean_ = 0.0;
+  std::array<double, 6> p_{};
+  double v_ = 0.0, w_ = 0.0, v_odo_ = 0.0, nu_l_ = 0.0, nu_r_ = 0.0;
+  double slip_l_ = 0.0, slip_r_ = 0.0;
+  double cx_ = 0.0, cy_ = 0.0;  // corrections applied so far (history coordinates)
+  int hi_ = 0, hn_ = 0;
+  double t_;  // time of the last update [s]; -inf before the first
+  std::array<double, kHistory> hist_t_{}, hist_x_{}, hist_y_{};
+  std::array<Fix, kFixQueue> fixes_{};
+  int fix_head_ = 0, fix_count_ = 0;
+  long fixes_used_ = 0, fixes_dropped_ = 0;
+  double fix_now_x_ = 0.0, fix_now_y_ = 0.0;
+};
+
+}  // namespace slipd

@@ -1,0 +1,231 @@
+// Pose / velocity / slip estimator; see estimator.hpp and slipd/estimation.py
+// (the reference: the operations below are in its order so that the two agree
+// to rounding).
+#include "slipd/estimator.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace slipd {
+
+namespace {
+
+constexpr double kTwoPi = 6.283185307179586;
+constexpr double kPSlipMax = 1.0;
+
+double slip_ratio(double nu, double u) {
+  const double m = std::max(std::fabs(nu), std::fabs(u));
+  if (m < Estimator::kSlipSpeedFloorMps) return 0.0;
+  return (nu - u) / m;
+}
+
+EstimatorCheck bad(const char* name, double value, const char* reason) {
+  return EstimatorCheck{EstimatorStatus::kBadConfig, name, value, reason};
+}
+
+}  // namespace
+
+EstimatorCheck validate_estimator_config(const EstimatorConfig& c) {
+  struct Positive {
+    const char* name;
+    double value;
+  };
+  const Positive positive[] = {
+      {"position_fix_noise_m", c.position_fix_noise_m},
+      {"odometry_noise_m_per_sqrt_m", c.odometry_noise_m_per_sqrt_m},
+      {"slip_process_noise_per_sqrt_s", c.slip_process_noise_per_sqrt_s},
+      {"slip_filter_tau_s", c.slip_filter_tau_s},
+      {"fix_max_age_s", c.fix_max_age_s},
+      {"wheel_radius_m", c.wheel_radius_m},
+      {"track_m", c.track_m},
+  };
+  for (const auto& p : positive) {
+    if (!(std::isfinite(p.value) && p.value > 0.0)) return bad(p.name, p.value, "must be finite and > 0");
+  }
+  if (!(std::isfinite(c.heading_gain_per_s) && c.heading_gain_per_s >= 0.0)) {
+    return bad("heading_gain_per_s", c.heading_gain_per_s, "must be finite and >= 0");
+  }
+  if (!std::isfinite(c.imu_yaw_offset_rad)) {
+    return bad("imu_yaw_offset_rad", c.imu_yaw_offset_rad, "must be finite");
+  }
+  return EstimatorCheck{};
+}
+
+Estimator::Estimator(const EstimatorConfig& cfg) : cfg_(cfg) {
+  reset(0.0, 0.0, 0.0, false);
+}
+
+void Estimator::reset(double x_m, double y_m, double theta_rad, bool theta_known) {
+  x_ = x_m;
+  y_ = y_m;
+  theta_ = theta_known ? theta_rad : 0.0;
+  heading_initialised_ = theta_known;
+  slip_mean_ = 0.0;
+  // Without any fix the start pose is as good as the caller's word: start
+  // with the variance of one fix.
+  const double s = cfg_.position_fix_noise_m;
+  p_ = {s * s, 0.0, 0.0, s * s, 0.0, 0.01};
+  v_ = w_ = v_odo_ = nu_l_ = nu_r_ = 0.0;
+  slip_l_ = slip_r_ = 0.0;
+  heading_from_imu_ = true;
+  cx_ = cy_ = 0.0;
+  hi_ = hn_ = 0;
+  t_ = -std::numeric_limits<double>::infinity();
+}
+
+EstimatorStatus Estimator::add_fix(double x_m, double y_m, double t_s, double sigma_m) {
+  if (!(std::isfinite(x_m) && std::isfinite(y_m) && std::isfinite(t_s) &&
+        std::isfinite(sigma_m) && sigma_m > 0.0)) {
+    return EstimatorStatus::kBadFix;
+  }
+  const double sigma = sigma_m;
+  if (fix_count_ == kFixQueue) {  // full: the oldest goes (a bounded deque)
+    fix_head_ = (fix_head_ + 1) % kFixQueue;
+    --fix_count_;
+  }
+  fixes_[(fix_head_ + fix_count_) % kFixQueue] = Fix{x_m, y_m, t_s, sigma};
+  ++fix_count_;
+  return EstimatorStatus::kOk;
+}
+
+bool Estimator::history_at(double t_s, double& x, double& y) const {
+  if (hn_ == 0) return false;
+  int i = (hi_ - 1 + kHistory) % kHistory;
+  if (t_s >= hist_t_[i]) {
+    x = hist_x_[i] + cx_;
+    y = hist_y_[i] + cy_;
+    return true;
+  }
+  // Walk back: fixes are a few tens of ms old, so this is a short walk.
+  for (int k = 0; k < hn_ - 1; ++k) {
+    const int j = (i - 1 + kHistory) % kHistory;
+    if (hist_t_[j] <= t_s) {
+      x = hist_x_[j] + cx_;
+      y = hist_y_[j] + cy_;
+      return true;
+    }
+    i = j;
+  }
+  return false;
+}
+
+void Estimator::apply_fix(const Fix& f) {
+  double px = 0.0, py = 0.0;
+  if (!history_at(f.t_s, px, py) || t_ - f.t_s > cfg_.fix_max_age_s) {
+    ++fixes_dropped_;
+    return;
+  }
+  const double ix = f.x_m - px, iy = f.y_m - py;
+  // The fix carried to now by the dead reckoning since its time stamp.
+  fix_now_x_ = x_ + ix;
+  fix_now_y_ = y_ + iy;
+  const double p00 = p_[0], p01 = p_[1], p02 = p_[2], p11 = p_[3], p12 = p_[4], p22 = p_[5];
+  const double r = f.sigma_m * f.sigma_m;
+  const double s00 = p00 + r, s01 = p01, s11 = p11 + r;
+  const double det = s00 * s11 - s01 * s01;
+  const double i00 = s11 / det, i01 = -s01 / det, i11 = s00 / det;
+  // K = P[:, :2] S^-1 (3 x 2)
+  const double k00 = p00 * i00 + p01 * i01;
+  const double k01 = p00 * i01 + p01 * i11;
+  const double k10 = p01 * i00 + p11 * i01;
+  const double k11 = p01 * i01 + p11 * i11;
+  const double k20 = p02 * i00 + p12 * i01;
+  const double k21 = p02 * i01 + p12 * i11;
+  const double dx = k00 * ix + k01 * iy;
+  const double dy = k10 * ix + k11 * iy;
+  x_ += dx;
+  y_ += dy;
+  cx_ += dx;
+  cy_ += dy;
+  const double s = slip_mean_ + k20 * ix + k21 * iy;
+  slip_mean_ = std::min(std::max(s, -1.0), 1.0);
+  // P -= K P[:2, :]
+  p_ = {p00 - (k00 * p00 + k01 * p01), p01 - (k00 * p01 + k01 * p11),
+        p02 - (k00 * p02 + k01 * p12), p11 - (k10 * p01 + k11 * p11),
+        p12 - (k10 * p02 + k11 * p12), p22 - (k20 * p02 + k21 * p12)};
+  ++fixes_used_;
+}
+
+void Estimator::update(double t_s, double dt_s, double nu_l_mps, double nu_r_mps,
+                       double imu_yaw_rad, double imu_rate_radps, EstimatorOutput& out) {
+  const double d = cfg_.track_m;
+  nu_l_ = nu_l_mps;
+  nu_r_ = nu_r_mps;
+  const double v_odo = 0.5 * (nu_l_mps + nu_r_mps);
+  v_odo_ = v_odo;
+  const bool imu_ok = !std::isnan(imu_rate_radps);
+  const double w = imu_ok ? imu_rate_radps : (nu_r_mps - nu_l_mps) / d;
+  w_ = w;
+  // heading: integrate the rate, pull towards the IMU's absolute yaw
+  double th0 = theta_;
+  double th1;
+  if (imu_ok && !std::isnan(imu_yaw_rad)) {
+    const double yaw = imu_yaw_rad + cfg_.imu_yaw_offset_rad;
+    if (!heading_initialised_) {
+      th0 = yaw;
+      heading_initialised_ = true;
+    }
+    const double err = std::remainder(yaw - (th0 + w * dt_s), kTwoPi);
+    th1 = th0 + w * dt_s + std::min(1.0, cfg_.heading_gain_per_s * dt_s) * err;
+    heading_from_imu_ = true;
+  } else {
+    th1 = th0 + w * dt_s;
+    heading_from_imu_ = false;
+  }
+  theta_ = th1;
+  // position: dead reckoning with the slip-corrected ground speed
+  const double thm = 0.5 * (th0 + th1);
+  const double c = std::cos(thm), sn = std::sin(thm);
+  double v_g = (1.0 - slip_mean_) * v_odo;
+  v_ = v_g;
+  x_ += v_g * c * dt_s;
+  y_ += v_g * sn * dt_s;
+  // covariance prediction, F = [[1,0,a],[0,1,b],[0,0,1]]
+  const double a = -v_odo * c * dt_s;
+  const double b = -v_odo * sn * dt_s;
+  const double p00 = p_[0], p01 = p_[1], p02 = p_[2], p11 = p_[3], p12 = p_[4], p22 = p_[5];
+  const double q_xy =
+      std::pow(cfg_.odometry_noise_m_per_sqrt_m, 2.0) * std::fabs(v_odo) * dt_s + 1e-12;
+  const double q_s = std::pow(cfg_.slip_process_noise_per_sqrt_s, 2.0) * dt_s;
+  const double n02 = p02 + a * p22;
+  const double n12 = p12 + b * p22;
+  p_ = {p00 + 2.0 * a * p02 + a * a * p22 + q_xy, p01 + a * p12 + b * n02, n02,
+        p11 + 2.0 * b * p12 + b * b * p22 + q_xy, n12, std::min(p22 + q_s, kPSlipMax)};
+  // lag-compensation history, in uncorrected coordinates
+  hist_t_[hi_] = t_s;
+  hist_x_[hi_] = x_ - cx_;
+  hist_y_[hi_] = y_ - cy_;
+  hi_ = (hi_ + 1) % kHistory;
+  if (hn_ < kHistory) ++hn_;
+  t_ = t_s;
+  while (fix_count_ > 0) {
+    const Fix f = fixes_[fix_head_];
+    fix_head_ = (fix_head_ + 1) % kFixQueue;
+    --fix_count_;
+    apply_fix(f);
+  }
+  // per-wheel slip ratio from contact speeds
+  const double half = 0.5 * w * d;
+  v_g = (1.0 - slip_mean_) * v_odo;
+  const double alpha = std::min(1.0, dt_s / cfg_.slip_filter_tau_s);
+  slip_l_ += alpha * (slip_ratio(nu_l_mps, v_g - half) - slip_l_);
+  slip_r_ += alpha * (slip_ratio(nu_r_mps, v_g + half) - slip_r_);
+
+  out.x_m = x_;
+  out.y_m = y_;
+  out.theta_rad = theta_;
+  out.v_mps = v_;
+  out.w_radps = w_;
+  out.slip_l = slip_l_;
+  out.slip_r = slip_r_;
+  out.slip_mean = slip_mean_;
+}
+
+double Estimator::position_sigma_m() const {
+  return std::sqrt(std::max(0.0, 0.5 * (p_[0] + p_[3])));
+}
+
+double Estimator::slip_sigma() const { return std::sqrt(std::max(0.0, p_[5])); }
+
+}  // namespace slipd
