@@ -11,7 +11,8 @@ cycle:
    ``WitImuClient.latest_yaw``: one lock and one tuple each; never blocks on
    a device);
 2. check freshness, drive errors and finiteness (faults, see slipd.safety);
-3. estimate pose, velocity and slip (slipd.estimation) and, while the drives
+3. estimate pose, velocity and slip (slipd.estimation.CoreEstimator: one
+   call into the C++ core) and, while the drives
    are powered, the floor's grip under each wheel (slipd.traction, at about
    500 Hz, on the torque applied over the period that just ended);
 4. take the reference: the trajectory's reference governor (slipd.governor:
@@ -67,7 +68,7 @@ from firmware_io.odrive.client import ODriveAxis
 from firmware_io.odrive.codec import AxisState, error_names
 from slipd._core import Controller, RateTimer
 from slipd.config import Config
-from slipd.estimation import Estimator
+from slipd.estimation import CoreEstimator, Estimator
 from slipd.safety import (
     DRIVING,
     Fault,
@@ -280,7 +281,7 @@ class ControlLoop:
         left: WheelDriver,
         right: WheelDriver,
         imu: Any | None,
-        estimator: Estimator,
+        estimator: Estimator | CoreEstimator,
         on_event: Callable[[str, Any], None] | None = None,
         poll: Callable[[], int] | None = None,
     ) -> None:
@@ -558,14 +559,11 @@ class ControlLoop:
         nu_l = L.rim_mps if L.rim_mps == L.rim_mps else 0.0
         nu_r = R.rim_mps if R.rim_mps == R.rim_mps else 0.0
         est = self.estimator
-        if imu_fresh:
-            est.update(now, dt, nu_l, nu_r, yaw, rate)
-        else:
-            est.update(now, dt, nu_l, nu_r, math.nan, math.nan)
-        tel.x_m, tel.y_m, tel.theta_rad = est.x_m, est.y_m, est.theta_rad
-        tel.v_mps, tel.w_radps = est.v_mps, est.w_radps
+        if not imu_fresh:
+            yaw = rate = math.nan
+        (tel.x_m, tel.y_m, tel.theta_rad, tel.v_mps, tel.w_radps, tel.slip_l, tel.slip_r,
+         tel.slip_mean) = est.update_scalars(now, dt, nu_l, nu_r, yaw, rate)
         tel.nu_l_mps, tel.nu_r_mps = nu_l, nu_r
-        tel.slip_l, tel.slip_r, tel.slip_mean = est.slip_l, est.slip_r, est.slip_mean
         tel.heading_source = est.heading_source
         if driving:
             self._traction(dt, nu_l, nu_r)

@@ -50,7 +50,7 @@ from firmware_io.drivers import WheelDriver
 from slipd import trajectory
 from slipd._core import Controller
 from slipd.config import Config
-from slipd.estimation import Estimator
+from slipd.estimation import CoreEstimator
 from slipd.gains import gains_from_dict, gains_to_dict
 from slipd.loop import ControlLoop, StopPlan, Telemetry, TrajectoryPlan, VelocityCommand
 from slipd.recorder import FlightRecorder
@@ -122,7 +122,7 @@ class Supervisor:
         self._opened = False
         self.controller: Controller | None = None
         self.loop: ControlLoop | None = None
-        self.estimator: Estimator | None = None
+        self.estimator: CoreEstimator | None = None
         self.imu: Any | None = None
         self.drivers: tuple[WheelDriver, WheelDriver] | None = None
         self.weights_restored = False
@@ -148,7 +148,8 @@ class Supervisor:
         self.controller = Controller(cfg.controller.kind, cfg.robot_params(), cfg.gains(),
                                      layout.centres, layout.widths, layout.input_scale)
         self._restore_weights()
-        self.estimator = Estimator(cfg.estimation, cfg.robot.wheel_radius_m, cfg.robot.track_m)
+        self.estimator = CoreEstimator(cfg.estimation, cfg.robot.wheel_radius_m,
+                                       cfg.robot.track_m)
         try:
             self.drivers = self._given_drivers or self._open_drivers()
             self.imu = self._given_imu if self._given_imu is not None else self._open_imu()

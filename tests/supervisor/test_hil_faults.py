@@ -241,17 +241,17 @@ def test_overrun_streak(make_rig, wait_until):
     rig = make_rig(sections={"loop": {"overrun_streak_limit": 5}})
     _running(rig, wait_until)
     est = rig.sup.estimator
-    real = est.update
+    real = est.update_scalars
 
     def slow(*a):
         time.sleep(0.003)  # three periods per cycle
-        real(*a)
+        return real(*a)
 
-    est.update = slow
+    est.update_scalars = slow
     try:
         _assert_safe(rig, wait_until, FaultCode.OVERRUN_STREAK)
     finally:
-        est.update = real
+        est.update_scalars = real
 
 
 def test_estop_and_reset(make_rig, wait_until):
