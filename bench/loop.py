@@ -319,6 +319,12 @@ def main() -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))
         print(f"wrote {args.json}")
+    if d["fault"] is not None:
+        # A faulted daemon idles through the rest of the run: its figures
+        # measure an idle loop, not the controller.
+        print(f"  INVALID RUN: the daemon faulted during the measurement: "
+              f"{d['fault']['name']}: {d['fault']['reason']}", file=sys.stderr)
+        return 1
     return 0
 
 
