@@ -35,8 +35,9 @@ endif()
 find_package(Eigen3 3.4 CONFIG REQUIRED)
 message(STATUS "slipd: Eigen ${Eigen3_VERSION} from ${Eigen3_DIR}")
 
-# Core library: the controller, plants, sensors, simulator and timer. No
-# Python in here, so it can be linked into a C++ daemon or test directly.
+# Core library: the controller, plants, sensors, simulator, timer and
+# reference governor. No Python in here, so it can be linked into a C++
+# daemon or test directly.
 add_library(slipd_core STATIC
   csrc/src/kinematics.cpp
   csrc/src/controller.cpp
@@ -45,12 +46,17 @@ add_library(slipd_core STATIC
   csrc/src/traction_plant.cpp
   csrc/src/sensors.cpp
   csrc/src/sim.cpp
-  csrc/src/timer.cpp)
+  csrc/src/timer.cpp
+  csrc/src/governor.cpp)
 target_include_directories(slipd_core PUBLIC csrc/include)
 target_link_libraries(slipd_core PUBLIC Eigen3::Eigen)
 # -fno-math-errno lets sqrt inline; it changes no result.
 target_compile_options(slipd_core PRIVATE -Wall -Wextra -Wpedantic -fno-math-errno)
 target_compile_definitions(slipd_core PUBLIC EIGEN_MPL2_ONLY)
+# The governor is a port of slipd/governor.py that must agree with it to
+# rounding: no fused multiply-adds, which CPython's arithmetic never uses
+# (matters once someone builds with -march supporting FMA).
+set_source_files_properties(csrc/src/governor.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 if(SKBUILD)
   find_package(pybind11 CONFIG REQUIRED)
@@ -66,7 +72,7 @@ if(SLIPD_BUILD_TESTS)
   add_executable(slipd_alloc_check csrc/tests/alloc_check.cpp
     csrc/src/kinematics.cpp csrc/src/controller.cpp csrc/src/friction.cpp
     csrc/src/paper_plant.cpp csrc/src/traction_plant.cpp csrc/src/sensors.cpp
-    csrc/src/sim.cpp csrc/src/timer.cpp)
+    csrc/src/sim.cpp csrc/src/timer.cpp csrc/src/governor.cpp)
   target_include_directories(slipd_alloc_check PRIVATE csrc/include)
   target_link_libraries(slipd_alloc_check PRIVATE Eigen3::Eigen)
   target_compile_definitions(slipd_alloc_check PRIVATE EIGEN_RUNTIME_NO_MALLOC)

@@ -42,7 +42,11 @@ extern "C" void* aligned_alloc(std::size_t align, std::size_t n) noexcept {
 
 #include <Eigen/Core>
 
+#include <cmath>
+#include <vector>
+
 #include "slipd/controller.hpp"
+#include "slipd/governor.hpp"
 #include "slipd/plant.hpp"
 #include "slipd/sensors.hpp"
 #include "slipd/sim.hpp"
@@ -91,6 +95,40 @@ RbfLayout scattered_layout(int n) {
   }
   return l;
 }
+
+// Governor tables for an arc of radius 2 m and length 2 m traversed in 3 s
+// with a smoothstep profile (what slipd.governor builds from a Trajectory).
+struct ArcTables {
+  std::vector<double> s, v, a, x, y, th, k, dk, gx, gy, gc, gsn;
+  GovernorTables view;
+  ArcTables() {
+    const double radius = 2.0, length = 2.0, duration = 3.0, dt = 1e-3;
+    const int n = 3001;
+    for (int i = 0; i <= n; ++i) {
+      const double u = std::fmin(i * dt / duration, 1.0);
+      const double si = length * u * u * (3.0 - 2.0 * u);
+      s.push_back(si);
+      v.push_back(length * 6.0 * u * (1.0 - u) / duration);
+      a.push_back(u < 1.0 ? length * (6.0 - 12.0 * u) / (duration * duration) : 0.0);
+      x.push_back(radius * std::sin(si / radius));
+      y.push_back(radius * (1.0 - std::cos(si / radius)));
+      th.push_back(si / radius);
+      k.push_back(1.0 / radius);
+      dk.push_back(0.0);
+    }
+    const int m = 201;
+    for (int j = 0; j < m; ++j) {
+      const double sj = length * j / (m - 1);
+      gx.push_back(radius * std::sin(sj / radius));
+      gy.push_back(radius * (1.0 - std::cos(sj / radius)));
+      gc.push_back(std::cos(sj / radius));
+      gsn.push_back(std::sin(sj / radius));
+    }
+    view = GovernorTables{s.data(), v.data(), a.data(), x.data(), y.data(), th.data(),
+                          k.data(), dk.data(), s.size(), gx.data(), gy.data(), gc.data(),
+                          gsn.data(), gx.size(), length / (m - 1), length, duration, dt};
+  }
+};
 
 }  // namespace
 
@@ -176,6 +214,27 @@ int main() {
   {
     Guard g("simulate (3000 steps, traction)");
     simulate(sim_ctrl, sim_plant, sensors, ReferenceMode::kPose, refs, n, 1e-3, hist);
+  }
+
+  const ArcTables arc;
+  Governor gov(GovernorParams{}, arc.view);
+  {
+    Guard g("Governor::update/stop/reset");
+    for (int run = 0; run < 3; ++run) {
+      for (int i = 0; i < 5000; ++i) {
+        const GovernorOutput& o = gov.output();
+        // Grip dropping to ice and back, the robot stuck for a while (lead
+        // reaches lead_max), bad inputs and a bad period now and then.
+        const double mu = (i / 500) % 2 ? 0.05 : 1.0;
+        const bool stuck = i > 1000 && i < 1500;
+        const double x = stuck ? 0.0 : o.ref[0], y = stuck ? 0.0 : o.ref[1];
+        const double dt = i % 997 == 0 ? 0.0 : 1e-3;
+        const double conf = i % 101 == 0 ? NAN : 0.5;
+        if (run == 1 && i == 2500) gov.stop(1.0);
+        gov.update(dt, i % 89 == 0 ? NAN : x, y, o.ref[3], i % 53 == 0 ? INFINITY : mu, conf);
+      }
+      gov.reset();
+    }
   }
 
   RateTimer timer(200000);  // 200 us

@@ -30,4 +30,4 @@ def test_hot_paths_do_not_allocate(tmp_path):
     assert run.returncode == 0, run.stdout + run.stderr
     assert "allocations in hot paths: 0" in run.stdout
     lines = [ln for ln in run.stdout.splitlines() if "allocations:" in ln]
-    assert len(lines) >= 13 and all(ln.rstrip().endswith(": 0") for ln in lines)
+    assert len(lines) >= 14 and all(ln.rstrip().endswith(": 0") for ln in lines)

@@ -87,6 +87,16 @@ struct RbfLayout {
   void prepare();
 };
 
+// Result of validating a configuration value (gains, robot, layout, governor
+// parameters). `name` points at a string literal naming the offending field;
+// `reason` says what is allowed.
+struct Check {
+  bool ok = true;
+  const char* name = "";
+  const char* reason = "";
+  double value = 0.0;
+};
+
 // Error codes of the real-time path. The Python edge turns them into
 // exceptions; the step itself never throws.
 enum class StepStatus : std::uint8_t {

@@ -11,15 +11,6 @@
 
 namespace slipd {
 
-// Result of validating a configuration value. `name` points at a string
-// literal naming the offending field; `reason` says what is allowed.
-struct Check {
-  bool ok = true;
-  const char* name = "";
-  const char* reason = "";
-  double value = 0.0;
-};
-
 Check validate_gains(const Gains& g);
 Check validate_robot(const RobotParams& p);
 Check validate_layout(const RbfLayout& layout, ControllerKind kind);

@@ -1,0 +1,152 @@
+// Traction-aware reference governor: replays a planned trajectory through a
+// virtual time tau advancing at dtau/dt = lambda in [0, 1], lambda chosen each
+// period from the estimated grip, the braking distance left and the robot's
+// lag (the path never changes, only how fast it is traversed).
+//
+// A port of slipd/governor.py ReferenceGovernor, which stays the reference
+// implementation and documents the law: the same branches in the same order
+// and the same floating-point operations in the same order, so the two agree
+// to rounding (tests/governor/test_governor_core.py). Real-time path: the
+// tables are copied at construction; update(), stop() and reset() never
+// allocate or throw. Not thread-safe: one caller at a time (the bindings hold
+// the GIL for every call, which serialises the loop and the status reader).
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <vector>
+
+#include "slipd/config.hpp"
+
+namespace slipd {
+
+// Tuning of the governor (SI units); defaults and meaning as
+// slipd.governor.GovernorParams. Validated by validate_governor_params().
+struct GovernorParams {
+  double margin = 0.85;               // share of the estimated friction accelerating may use
+  double brake_margin = 0.8;          // share braking may use (braking never probes)
+  double driven_load_share = 0.8;     // share of the weight on the driven wheels
+  double gravity_mps2 = 9.80665;
+  double drag_per_mass_1ps = 2.0 / 69.263;  // body drag / mass [1/s] (accel budget only)
+  double probe_gain = 0.5;            // extra acceleration budget at zero confidence
+  double lead_target_m = 0.05;        // lead the reference may keep over the robot
+  double lead_gain_1ps = 5.0;         // speed per metre of lead error
+  double lead_max_m = 0.15;           // the reference holds at this lead
+  double wait_decel_mps2 = 2.0;       // how hard the reference may slow to wait for the robot
+  double mu_floor = 0.005;            // mu_hat is clamped to [mu_floor, mu_cap]
+  double mu_cap = 2.0;
+};
+
+// The checks of GovernorParams.__post_init__, in its order; `name` is the
+// field, without the "GovernorParams." prefix.
+Check validate_governor_params(const GovernorParams& p);
+
+// Borrowed views of the tables slipd.governor builds from a Trajectory (see
+// its _governor_tables); the Governor copies them.
+struct GovernorTables {
+  // Per virtual time on the grid tau_k = k dt_s, k = 0..n, n_rows = n + 1:
+  // arc length [m], speed [m/s], acceleration [m/s^2], pose [m, m, rad],
+  // curvature [1/m] and its arc-length derivative [1/m^2].
+  const double* s_m = nullptr;
+  const double* v_mps = nullptr;
+  const double* a_mps2 = nullptr;
+  const double* x_m = nullptr;
+  const double* y_m = nullptr;
+  const double* theta_rad = nullptr;
+  const double* kappa_1pm = nullptr;
+  const double* dkappa_1pm2 = nullptr;
+  std::size_t n_rows = 0;
+  // Uniform arc-length grid s_j = j grid_spacing_m for projecting the robot
+  // on the path: position [m] and the cosine/sine of the path heading.
+  const double* grid_x_m = nullptr;
+  const double* grid_y_m = nullptr;
+  const double* grid_cos = nullptr;
+  const double* grid_sin = nullptr;
+  std::size_t n_grid = 0;
+  double grid_spacing_m = 0.0;
+  double length_m = 0.0;    // path length L
+  double duration_s = 0.0;  // planned duration (tau stops there)
+  double dt_s = 0.0;        // step of the per-tau grid
+};
+
+// Sizes (n_rows, n_grid >= 2), finite entries, dt_s and grid_spacing_m > 0,
+// length_m and duration_s >= 0.
+Check validate_governor_tables(const GovernorTables& t);
+
+// One period's reference (fields as slipd.governor.GovernorOutput).
+struct GovernorOutput {
+  std::array<double, 7> ref{};        // x, y, theta, v, w, dv, dw
+  double s_ref_m = 0.0;               // reference arc length
+  double s_robot_m = 0.0;             // robot's projection on the path (may pass L)
+  double lead_m = 0.0;                // s_ref - s_robot
+  double time_scale = 1.0;            // lambda = dtau/dt
+  double virtual_time_s = 0.0;        // tau
+  double accel_limit_mps2 = std::numeric_limits<double>::infinity();
+  double decel_limit_mps2 = std::numeric_limits<double>::infinity();
+  bool done = false;                  // the reference has reached the goal
+  std::int64_t rejected = 0;          // updates refused (bad dt)
+};
+
+class Governor {
+ public:
+  // Arguments must have passed validate_governor_params/_tables.
+  Governor(const GovernorParams& params, const GovernorTables& tables);
+
+  // Back to the start of the trajectory (at rest, lambda = 1).
+  void reset();
+  // Bring the reference to rest along the path at decel_mps2 or less (the
+  // friction budget if smaller), never past the goal; NaN or <= 0 takes
+  // wait_decel_mps2.
+  void stop(double decel_mps2);
+  bool stopping() const { return stopping_; }
+
+  // Advance one control period of dt_s [s] from the measured position
+  // (x_m, y_m) [m], the robot speed [m/s], mu_hat and its confidence in
+  // [0, 1]. Non-finite inputs fall back as in Python. A dt_s that is not
+  // finite and > 0 changes nothing but output().rejected and returns
+  // kNonPositiveDt; otherwise kOk.
+  StepStatus update(double dt_s, double x_m, double y_m, double robot_speed_mps, double mu_hat,
+                    double confidence);
+  const GovernorOutput& output() const { return out_; }
+
+  const GovernorParams& params() const { return p_; }
+  double length_m() const { return length_m_; }
+  double duration_s() const { return duration_s_; }
+  double dt_s() const { return dt_s_; }
+
+ private:
+  struct Row {
+    std::size_t i;
+    double f;  // fraction towards row i + 1; 0 on the grid
+  };
+  Row row(double tau) const;
+  static double lerp(const std::vector<double>& col, Row r);
+  void fill_at(Row r, double v, double dv, bool exact);
+  double project(double x_m, double y_m) const;
+
+  GovernorParams p_;
+  // Per-tau tables, n_ + 1 rows each.
+  std::vector<double> s_, v_, a_, x_, y_, th_, k_, dk_;
+  std::size_t n_ = 0;
+  // Projection grid.
+  std::vector<double> gx_, gy_, gc_, gsn_;
+  double gs_ = 0.0;
+  double length_m_ = 0.0, duration_s_ = 0.0, dt_s_ = 0.0;
+
+  // State (Python: _tau, _lam, _vref, _s_robot, _mu, _goal_s, _stop_decel,
+  // stopping, _stopped).
+  double tau_ = 0.0;
+  double lam_ = 1.0;
+  double vref_ = 0.0;
+  double s_robot_ = 0.0;
+  double mu_ = 0.0;
+  double goal_s_ = 0.0;
+  double stop_decel_ = 0.0;
+  bool stopping_ = false;
+  bool stopped_ = false;
+  GovernorOutput out_;
+};
+
+}  // namespace slipd

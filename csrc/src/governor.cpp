@@ -1,0 +1,336 @@
+// Port of slipd/governor.py ReferenceGovernor (see governor.hpp). Each block
+// below follows the Python statement by statement; where the Python relies
+// on a built-in (int(), min(), a chained comparison) the C++ spells out the
+// same result. The file is built with -ffp-contract=off (CMakeLists.txt): a
+// fused multiply-add would round differently from CPython's arithmetic.
+#include "slipd/governor.hpp"
+
+#include <cmath>
+
+namespace slipd {
+namespace {
+
+Check fail(const char* name, const char* reason, double value) {
+  return Check{false, name, reason, value};
+}
+
+bool finite(double v) { return std::isfinite(v); }
+
+bool all_finite(const double* p, std::size_t n) {
+  for (std::size_t i = 0; i < n; ++i)
+    if (!finite(p[i])) return false;
+  return true;
+}
+
+}  // namespace
+
+Check validate_governor_params(const GovernorParams& p) {
+  for (auto [name, v] : {std::pair{"margin", p.margin}, {"brake_margin", p.brake_margin},
+                         {"driven_load_share", p.driven_load_share},
+                         {"gravity_mps2", p.gravity_mps2}, {"lead_target_m", p.lead_target_m},
+                         {"lead_gain_1ps", p.lead_gain_1ps}, {"lead_max_m", p.lead_max_m},
+                         {"wait_decel_mps2", p.wait_decel_mps2}, {"mu_floor", p.mu_floor},
+                         {"mu_cap", p.mu_cap}}) {
+    if (!(finite(v) && v > 0.0)) return fail(name, "must be finite and > 0", v);
+  }
+  for (auto [name, v] :
+       {std::pair{"drag_per_mass_1ps", p.drag_per_mass_1ps}, {"probe_gain", p.probe_gain}}) {
+    if (!(finite(v) && v >= 0.0)) return fail(name, "must be finite and >= 0", v);
+  }
+  if (p.lead_max_m <= p.lead_target_m)
+    return fail("lead_max_m", "must exceed lead_target_m", p.lead_max_m);
+  if (p.mu_floor >= p.mu_cap) return fail("mu_floor", "must be < mu_cap", p.mu_floor);
+  return {};
+}
+
+Check validate_governor_tables(const GovernorTables& t) {
+  if (t.n_rows < 2) return fail("n_rows", "must be >= 2", static_cast<double>(t.n_rows));
+  if (t.n_grid < 2) return fail("n_grid", "must be >= 2", static_cast<double>(t.n_grid));
+  for (auto [name, col] : {std::pair{"s_m", t.s_m}, {"v_mps", t.v_mps}, {"a_mps2", t.a_mps2},
+                           {"x_m", t.x_m}, {"y_m", t.y_m}, {"theta_rad", t.theta_rad},
+                           {"kappa_1pm", t.kappa_1pm}, {"dkappa_1pm2", t.dkappa_1pm2}}) {
+    if (col == nullptr || !all_finite(col, t.n_rows))
+      return fail(name, "must be n_rows finite numbers", static_cast<double>(t.n_rows));
+  }
+  for (auto [name, col] : {std::pair{"grid_x_m", t.grid_x_m}, {"grid_y_m", t.grid_y_m},
+                           {"grid_cos", t.grid_cos}, {"grid_sin", t.grid_sin}}) {
+    if (col == nullptr || !all_finite(col, t.n_grid))
+      return fail(name, "must be n_grid finite numbers", static_cast<double>(t.n_grid));
+  }
+  if (!(finite(t.grid_spacing_m) && t.grid_spacing_m > 0.0))
+    return fail("grid_spacing_m", "must be finite and > 0", t.grid_spacing_m);
+  if (!(finite(t.dt_s) && t.dt_s > 0.0)) return fail("dt_s", "must be finite and > 0", t.dt_s);
+  if (!(finite(t.length_m) && t.length_m >= 0.0))
+    return fail("length_m", "must be finite and >= 0", t.length_m);
+  if (!(finite(t.duration_s) && t.duration_s >= 0.0))
+    return fail("duration_s", "must be finite and >= 0", t.duration_s);
+  return {};
+}
+
+Governor::Governor(const GovernorParams& params, const GovernorTables& t)
+    : p_(params),
+      s_(t.s_m, t.s_m + t.n_rows),
+      v_(t.v_mps, t.v_mps + t.n_rows),
+      a_(t.a_mps2, t.a_mps2 + t.n_rows),
+      x_(t.x_m, t.x_m + t.n_rows),
+      y_(t.y_m, t.y_m + t.n_rows),
+      th_(t.theta_rad, t.theta_rad + t.n_rows),
+      k_(t.kappa_1pm, t.kappa_1pm + t.n_rows),
+      dk_(t.dkappa_1pm2, t.dkappa_1pm2 + t.n_rows),
+      n_(t.n_rows - 1),
+      gx_(t.grid_x_m, t.grid_x_m + t.n_grid),
+      gy_(t.grid_y_m, t.grid_y_m + t.n_grid),
+      gc_(t.grid_cos, t.grid_cos + t.n_grid),
+      gsn_(t.grid_sin, t.grid_sin + t.n_grid),
+      gs_(t.grid_spacing_m),
+      length_m_(t.length_m),
+      duration_s_(t.duration_s),
+      dt_s_(t.dt_s) {
+  reset();
+}
+
+void Governor::reset() {
+  tau_ = 0.0;
+  lam_ = 1.0;
+  vref_ = 0.0;
+  s_robot_ = 0.0;
+  mu_ = p_.mu_cap;
+  goal_s_ = length_m_;  // where the reference comes to rest
+  stop_decel_ = std::numeric_limits<double>::infinity();
+  stopping_ = false;
+  stopped_ = false;
+  fill_at(row(0.0), 0.0, 0.0, true);
+  // The first update advances to tau = 0: update k returns the planned
+  // sample k, as a precomputed reference would. (accel/decel limits keep
+  // their last values, as in Python.)
+  tau_ = -dt_s_;
+  out_.s_robot_m = 0.0;
+  out_.lead_m = 0.0;
+  out_.time_scale = 1.0;
+  out_.virtual_time_s = 0.0;
+  out_.done = false;
+  out_.rejected = 0;
+}
+
+// ------------------------------------------------------------------ tables
+
+Governor::Row Governor::row(double tau) const {
+  const double q = (tau > 0.0 ? tau : 0.0) / dt_s_;
+  // int(q) >= n ends at row n whatever the fraction; deciding it on q first
+  // keeps the cast below in range.
+  if (!(q < static_cast<double>(n_))) return {n_, 0.0};
+  std::size_t i = static_cast<std::size_t>(q);
+  double f = q - static_cast<double>(i);
+  if (f > 1.0 - 1e-7) {  // snap to the grid (lambda = 1 keeps tau on it)
+    ++i;
+    f = 0.0;
+  } else if (f < 1e-7) {
+    f = 0.0;
+  }
+  if (i >= n_) return {n_, 0.0};
+  return {i, f};
+}
+
+double Governor::lerp(const std::vector<double>& col, Row r) {
+  return r.f == 0.0 ? col[r.i] : col[r.i] + r.f * (col[r.i + 1] - col[r.i]);
+}
+
+void Governor::fill_at(Row r, double v, double dv, bool exact) {
+  std::array<double, 7>& ref = out_.ref;
+  double k, dk;
+  if (r.f == 0.0) {  // on the grid: plain samples
+    k = k_[r.i];
+    if (exact) {  // lambda = 1 throughout: the planned sample itself
+      v = v_[r.i];
+      dv = a_[r.i];
+    }
+    ref[0] = x_[r.i];
+    ref[1] = y_[r.i];
+    ref[2] = th_[r.i];
+    dk = dk_[r.i];
+    out_.s_ref_m = s_[r.i];
+  } else {
+    k = lerp(k_, r);
+    if (exact) {
+      v = lerp(v_, r);
+      dv = lerp(a_, r);
+    }
+    ref[0] = lerp(x_, r);
+    ref[1] = lerp(y_, r);
+    ref[2] = lerp(th_, r);
+    dk = lerp(dk_, r);
+    out_.s_ref_m = lerp(s_, r);
+  }
+  ref[3] = v;
+  ref[4] = k * v;
+  ref[5] = dv;
+  ref[6] = dk * v * v + k * dv;
+}
+
+double Governor::project(double x, double y) const {
+  // Arc length of the path point nearest (x, y), searched locally from the
+  // last projection (extrapolated past the end).
+  double s = s_robot_;
+  const std::size_t last = gx_.size() - 1;
+  for (int it = 0; it < 3; ++it) {
+    // Python: j = int(s / gs) clamped to [0, last]; compared as a double
+    // first so that the cast is always defined (s is never NaN for finite x,
+    // y, but a huge s would overflow it).
+    const double q = s / gs_;
+    std::size_t j;
+    if (q >= static_cast<double>(last))
+      j = last;
+    else if (q > 0.0)
+      j = static_cast<std::size_t>(q);
+    else
+      j = 0;
+    const double ds = (x - gx_[j]) * gc_[j] + (y - gy_[j]) * gsn_[j];
+    double s_new = static_cast<double>(j) * gs_ + ds;
+    if (j == last && ds > 0.0) return s_new;  // past the goal: keep the extrapolation
+    if (s_new < 0.0) s_new = 0.0;
+    const double d = s_new - s;
+    if (-1e-9 < d && d < 1e-9) return s_new;
+    s = s_new;
+  }
+  return s;
+}
+
+// ------------------------------------------------------------------ stop
+
+void Governor::stop(double decel_mps2) {
+  const double d = finite(decel_mps2) && decel_mps2 > 0.0 ? decel_mps2 : p_.wait_decel_mps2;
+  const double lim = out_.decel_limit_mps2;
+  // Python min(a, b) returns b only if b < a.
+  const double d_eff = lim > 0.0 ? (lim < d ? lim : d) : d;
+  const double v = vref_;
+  stop_decel_ = d;
+  const double goal = out_.s_ref_m + v * v / (2.0 * d_eff);
+  goal_s_ = goal < length_m_ ? goal : length_m_;
+  stopping_ = true;
+}
+
+// ------------------------------------------------------------------ step
+
+StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_speed_mps,
+                            double mu_hat, double confidence) {
+  GovernorOutput& o = out_;
+  const GovernorParams& p = p_;
+  if (!(finite(dt_s) && dt_s > 0.0)) {
+    ++o.rejected;
+    return StepStatus::kNonPositiveDt;
+  }
+  const double dt = dt_s;
+  if (finite(mu_hat))
+    mu_ = mu_hat < p.mu_floor ? p.mu_floor : (mu_hat > p.mu_cap ? p.mu_cap : mu_hat);
+  const double mu = mu_;
+  double conf;
+  if (finite(confidence))
+    conf = confidence < 0.0 ? 0.0 : (confidence > 1.0 ? 1.0 : confidence);
+  else
+    conf = 0.0;
+  if (finite(x_m) && finite(y_m)) s_robot_ = project(x_m, y_m);
+  const double v_prev = vref_;
+  const double v_rob = finite(robot_speed_mps) ? robot_speed_mps : v_prev;
+  const double s_ref = o.s_ref_m;
+  const double lead = s_ref - s_robot_;
+  o.s_robot_m = s_robot_;
+  o.lead_m = lead;
+
+  if (stopped_) {  // stop() brought the reference to rest: hold it
+    o.time_scale = 0.0;
+    o.done = true;
+    return StepStatus::kOk;
+  }
+
+  if (tau_ >= duration_s_) {
+    tau_ = duration_s_;
+    lam_ = 0.0;
+    vref_ = 0.0;
+    fill_at(row(tau_), 0.0, 0.0, true);
+    o.time_scale = 0.0;
+    o.virtual_time_s = tau_;
+    o.done = true;
+    return StepStatus::kOk;
+  }
+
+  // Friction budgets along the path (friction ellipse with the lateral part).
+  Row r = row(tau_);
+  const double kappa = r.f == 0.0 ? k_[r.i] : lerp(k_, r);
+  const double a_mu = mu * p.gravity_mps2 * p.driven_load_share;
+  const double a_lat = std::fabs(kappa) * v_prev * v_prev;
+  const double xx = a_mu * a_mu - a_lat * a_lat;
+  const double a_tan = xx > 0.0 ? std::sqrt(xx) : 0.0;
+  double a_dec = p.brake_margin * a_tan;
+  if (a_dec > stop_decel_) a_dec = stop_decel_;
+  if (a_dec < 1e-3) a_dec = 1e-3;
+  double a_acc =
+      p.margin * a_tan * (1.0 + p.probe_gain * (1.0 - conf)) - p.drag_per_mass_1ps * v_prev;
+  if (a_acc < 0.0) a_acc = 0.0;
+  o.accel_limit_mps2 = a_acc;
+  o.decel_limit_mps2 = a_dec;
+
+  // Speed caps for the next period.
+  const double remaining = goal_s_ - s_ref;
+  const double v_brake = remaining > 0.0 ? std::sqrt(2.0 * a_dec * remaining) : 0.0;
+  double v_lead;
+  if (lead >= p.lead_max_m) {
+    v_lead = 0.0;
+  } else {
+    v_lead = v_rob + p.lead_gain_1ps * (p.lead_target_m - lead);
+    if (v_lead < 0.0) v_lead = 0.0;
+  }
+  const double v_hi = v_prev + a_acc * dt;
+  const double wd = p.wait_decel_mps2;
+  double v_lo = v_prev - (a_dec > wd ? a_dec : wd) * dt;
+  if (v_lo < 0.0) v_lo = 0.0;
+  double v_target = v_brake < v_lead ? v_brake : v_lead;
+  if (v_hi < v_target) v_target = v_hi;
+  if (v_target < v_lo) v_target = v_lo;
+
+  // Largest lambda in [0, 1] whose speed lambda * ds/dtau(tau + lambda dt)
+  // stays below v_target.
+  const double t_next = tau_ + dt;
+  const Row rn = row(t_next < duration_s_ ? t_next : duration_s_);
+  const double v_orig_next = rn.f == 0.0 ? v_[rn.i] : lerp(v_, rn);
+  double lam;
+  if (v_target >= v_orig_next - 1e-9) {
+    lam = 1.0;
+  } else {
+    const double sd = lerp(v_, r);
+    const double sdd = lerp(a_, r) * dt;
+    if (sdd > 1e-12)
+      lam = (-sd + std::sqrt(sd * sd + 4.0 * sdd * v_target)) / (2.0 * sdd);
+    else if (sd > 1e-12)
+      lam = v_target / sd;
+    else
+      lam = 1.0;
+    lam = lam < 0.0 ? 0.0 : (lam > 1.0 ? 1.0 : lam);
+  }
+  const bool exact = lam == 1.0 && lam_ == 1.0;
+  double tau = tau_ + lam * dt;
+  if (tau > duration_s_) tau = duration_s_;
+  tau_ = tau;
+  r = row(tau);
+  double v_new;
+  if (exact) {
+    fill_at(r, 0.0, 0.0, true);
+    v_new = o.ref[3];
+  } else {
+    v_new = lam * (r.f == 0.0 ? v_[r.i] : lerp(v_, r));
+    fill_at(r, v_new, (v_new - v_prev) / dt, false);
+  }
+  lam_ = lam;
+  vref_ = v_new;
+  o.time_scale = lam;
+  o.virtual_time_s = tau > 0.0 ? tau : 0.0;
+  o.done = tau >= duration_s_;
+  if (stopping_ && v_new <= 1e-9) {
+    stopped_ = true;
+    o.ref[3] = o.ref[4] = o.ref[5] = o.ref[6] = 0.0;
+    o.time_scale = 0.0;
+    o.done = true;
+  }
+  return StepStatus::kOk;
+}
+
+}  // namespace slipd
