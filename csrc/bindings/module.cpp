@@ -11,6 +11,7 @@
 
 #include "slipd/controller.hpp"
 #include "slipd/friction.hpp"
+#include "slipd/governor.hpp"
 #include "slipd/plant.hpp"
 #include "slipd/sensors.hpp"
 #include "slipd/sim.hpp"
@@ -126,10 +127,37 @@ py::array_t<double> vec_out(const Vec2& v) {
   return a;
 }
 
+// The wording of slipd.governor.GovernorParams.__post_init__, the value as
+// Python's repr: "GovernorParams.margin must be finite and > 0, got -0.1".
+[[noreturn]] void raise_governor_params(const Check& c) {
+  throw py::value_error(std::string("GovernorParams.") + c.name + " " + c.reason + ", got " +
+                        py::repr(py::float_(c.value)).cast<std::string>());
+}
+
+// A 1-D array of numbers; n is its length, which every column of a table
+// must share (n < 0: take this one's).
+Array column(const py::handle& obj, const char* name, py::ssize_t& n) {
+  Array a = as_array(obj, name);
+  if (a.ndim() != 1) throw py::value_error(std::string(name) + " must be 1-D");
+  if (n < 0) n = a.shape(0);
+  if (a.shape(0) != n) {
+    std::ostringstream os;
+    os << name << " has " << a.shape(0) << " entries; the other columns of its table have " << n;
+    throw py::value_error(os.str());
+  }
+  return a;
+}
+
+py::tuple governor_scalars(const GovernorOutput& o) {
+  return py::make_tuple(o.ref[0], o.ref[1], o.ref[2], o.ref[3], o.ref[4], o.ref[5], o.ref[6],
+                        o.time_scale, o.lead_m, o.virtual_time_s, o.done);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
-  m.doc() = "slipd control core (C++17/Eigen): controller, plants, sensors, simulator, timer";
+  m.doc() =
+      "slipd control core (C++17/Eigen): controller, plants, sensors, simulator, timer, governor";
   m.attr("__version__") = SLIPD_VERSION;
   m.attr("MAX_NODES") = kMaxNodes;
   m.attr("INPUT_DIM") = kInputDim;
@@ -521,6 +549,101 @@ PYBIND11_MODULE(_core, m) {
         py::arg("controller"), py::arg("plant"), py::arg("sensors"), py::arg("mode"), py::arg("ref"),
         py::arg("dt"),
         "Closed loop for N control steps of dt [s]; returns the (N, HISTORY_WIDTH) history.");
+
+  py::class_<GovernorParams>(m, "GovernorParams",
+                             "Reference governor tuning (SI units); see slipd.governor")
+      .def(py::init<>())
+      .def_readwrite("margin", &GovernorParams::margin)
+      .def_readwrite("brake_margin", &GovernorParams::brake_margin)
+      .def_readwrite("driven_load_share", &GovernorParams::driven_load_share)
+      .def_readwrite("gravity_mps2", &GovernorParams::gravity_mps2)
+      .def_readwrite("drag_per_mass_1ps", &GovernorParams::drag_per_mass_1ps)
+      .def_readwrite("probe_gain", &GovernorParams::probe_gain)
+      .def_readwrite("lead_target_m", &GovernorParams::lead_target_m)
+      .def_readwrite("lead_gain_1ps", &GovernorParams::lead_gain_1ps)
+      .def_readwrite("lead_max_m", &GovernorParams::lead_max_m)
+      .def_readwrite("wait_decel_mps2", &GovernorParams::wait_decel_mps2)
+      .def_readwrite("mu_floor", &GovernorParams::mu_floor)
+      .def_readwrite("mu_cap", &GovernorParams::mu_cap);
+
+  m.def("validate_governor_params", [](const GovernorParams& p) {
+    if (Check c = validate_governor_params(p); !c.ok) raise_governor_params(c);
+  }, "Raise ValueError naming the first invalid governor parameter.");
+
+  py::class_<GovernorOutput>(m, "GovernorOutput", "One period's governed reference (a copy)")
+      .def_readonly("ref", &GovernorOutput::ref)
+      .def_readonly("s_ref_m", &GovernorOutput::s_ref_m)
+      .def_readonly("s_robot_m", &GovernorOutput::s_robot_m)
+      .def_readonly("lead_m", &GovernorOutput::lead_m)
+      .def_readonly("time_scale", &GovernorOutput::time_scale)
+      .def_readonly("virtual_time_s", &GovernorOutput::virtual_time_s)
+      .def_readonly("accel_limit_mps2", &GovernorOutput::accel_limit_mps2)
+      .def_readonly("decel_limit_mps2", &GovernorOutput::decel_limit_mps2)
+      .def_readonly("done", &GovernorOutput::done)
+      .def_readonly("rejected", &GovernorOutput::rejected);
+
+  py::class_<Governor>(m, "Governor",
+                       "Traction-aware reference governor (port of slipd.governor.ReferenceGovernor)")
+      .def(py::init([](const py::handle& s, const py::handle& v, const py::handle& a,
+                       const py::handle& x, const py::handle& y, const py::handle& th,
+                       const py::handle& k, const py::handle& dk, const py::handle& gx,
+                       const py::handle& gy, const py::handle& gc, const py::handle& gsn,
+                       double grid_spacing_m, double length_m, double duration_s, double dt_s,
+                       const GovernorParams& params) {
+             if (Check c = validate_governor_params(params); !c.ok) raise_governor_params(c);
+             py::ssize_t n = -1, m = -1;
+             const Array cs = column(s, "s_m", n), cv = column(v, "v_mps", n),
+                         ca = column(a, "a_mps2", n), cx = column(x, "x_m", n),
+                         cy = column(y, "y_m", n), cth = column(th, "theta_rad", n),
+                         ck = column(k, "kappa_1pm", n), cdk = column(dk, "dkappa_1pm2", n);
+             const Array cgx = column(gx, "grid_x_m", m), cgy = column(gy, "grid_y_m", m),
+                         cgc = column(gc, "grid_cos", m), cgs = column(gsn, "grid_sin", m);
+             const GovernorTables t{cs.data(), cv.data(), ca.data(), cx.data(), cy.data(),
+                                    cth.data(), ck.data(), cdk.data(),
+                                    static_cast<std::size_t>(n), cgx.data(), cgy.data(),
+                                    cgc.data(), cgs.data(), static_cast<std::size_t>(m),
+                                    grid_spacing_m, length_m, duration_s, dt_s};
+             if (Check c = validate_governor_tables(t); !c.ok) raise_check("governor table", c);
+             return new Governor(params, t);
+           }),
+           py::arg("s_m"), py::arg("v_mps"), py::arg("a_mps2"), py::arg("x_m"), py::arg("y_m"),
+           py::arg("theta_rad"), py::arg("kappa_1pm"), py::arg("dkappa_1pm2"),
+           py::arg("grid_x_m"), py::arg("grid_y_m"), py::arg("grid_cos"), py::arg("grid_sin"),
+           py::arg("grid_spacing_m"), py::arg("length_m"), py::arg("duration_s"),
+           py::arg("dt_s"), py::arg("params"),
+           "Per-tau tables on tau_k = k dt_s (k = 0..n) and the projection grid s_j = j\n"
+           "grid_spacing_m, as slipd.governor builds them; copied.")
+      .def("reset", &Governor::reset, "Back to the start of the trajectory.")
+      .def("stop", &Governor::stop, py::arg("decel_mps2"),
+           "Brake the reference to rest at decel_mps2 [m/s^2] or the grip's limit.")
+      .def_property_readonly("stopping", &Governor::stopping)
+      .def("update",
+           [](Governor& g, double dt, double x, double y, double v, double mu, double conf) {
+             g.update(dt, x, y, v, mu, conf);  // a bad dt counts in output.rejected
+             return g.output();
+           },
+           py::arg("dt_s"), py::arg("x_m"), py::arg("y_m"), py::arg("robot_speed_mps"),
+           py::arg("mu_hat"), py::arg("confidence"),
+           "One period; returns a copy of the output (GovernorOutput).")
+      .def("update_scalars",
+           [](Governor& g, double dt, double x, double y, double v, double mu, double conf) {
+             // GIL held: the update takes about a microsecond, and releasing
+             // the GIL would hand it to any waiting thread for up to the
+             // interpreter's switch interval.
+             g.update(dt, x, y, v, mu, conf);
+             return governor_scalars(g.output());
+           },
+           py::arg("dt_s"), py::arg("x_m"), py::arg("y_m"), py::arg("robot_speed_mps"),
+           py::arg("mu_hat"), py::arg("confidence"),
+           "The update for a real-time loop: scalars in, one tuple out, GIL held. Returns\n"
+           "(x, y, theta, v, w, dv, dw, time_scale, lead_m, virtual_time_s, done).")
+      .def_property_readonly("output", [](const Governor& g) { return g.output(); },
+                             "A copy of the last output.")
+      .def_property_readonly("params", [](const Governor& g) { return g.params(); },
+                             "A copy: the governor's own parameters cannot be changed.")
+      .def_property_readonly("length_m", &Governor::length_m)
+      .def_property_readonly("duration_s", &Governor::duration_s)
+      .def_property_readonly("dt_s", &Governor::dt_s);
 
   py::class_<TimerStats>(m, "TimerStats")
       .def_readonly("cycles", &TimerStats::cycles)
