@@ -25,19 +25,23 @@ backwards; bad inputs (NaN, negative or zero mu, NaN pose) fall back to safe
 values and every output is finite.
 
 The class is a plain per-step object (scalar float arithmetic, tables built at
-construction, no I/O), meant for a 1 kHz loop.
+construction, no I/O), and the reference implementation of the law.
+:class:`CoreGovernor` runs the same law in the C++ core
+(``csrc/src/governor.cpp``) for the daemon's 1 kHz loop, where the Python
+update costs too much of the period.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from slipd import _core
 from slipd.trajectory import Trajectory
 
-__all__ = ["GovernorOutput", "GovernorParams", "ReferenceGovernor"]
+__all__ = ["CoreGovernor", "GovernorOutput", "GovernorParams", "ReferenceGovernor"]
 
 
 @dataclass(frozen=True)
@@ -89,6 +93,53 @@ class GovernorOutput:
     rejected: int = 0              # updates refused (bad dt)
 
 
+@dataclass(frozen=True)
+class _GovernorTables:
+    """The tables both governors run on, built once from a trajectory."""
+
+    # Per virtual time on the grid tau_k = k dt_s, k = 0..n ((n + 1,) each).
+    s_m: np.ndarray            # arc length [m]
+    v_mps: np.ndarray          # planned speed ds/dt [m/s]
+    a_mps2: np.ndarray         # planned acceleration [m/s^2]
+    x_m: np.ndarray
+    y_m: np.ndarray
+    theta_rad: np.ndarray
+    kappa_1pm: np.ndarray      # curvature [1/m]
+    dkappa_1pm2: np.ndarray    # its arc-length derivative [1/m^2]
+    n: int
+    # Uniform arc-length grid s_j = j grid_spacing_m for projecting the robot
+    # on the path: position [m] and cosine/sine of the path heading.
+    grid_x_m: np.ndarray
+    grid_y_m: np.ndarray
+    grid_cos: np.ndarray
+    grid_sin: np.ndarray
+    grid_spacing_m: float
+    length_m: float            # path length L [m]
+    duration_s: float          # planned duration [s]
+
+
+def _governor_tables(trajectory: Trajectory, dt_s: float) -> _GovernorTables:
+    """Sample ``trajectory`` on the virtual-time grid of step ``dt_s`` [s]
+    (one row past the end) and its path on a 1 cm arc-length grid."""
+    length_m = float(trajectory.path.length_m)
+    duration_s = float(trajectory.duration_s)
+    n = int(math.ceil(duration_s / dt_s - 1e-9)) + 1
+    t = np.arange(n + 1) * dt_s
+    s, v, a = trajectory.profile.evaluate(t)
+    x, y, th, k, dk = trajectory.path.evaluate(s)
+    m = max(2, int(math.ceil(length_m / 0.01)) + 1)
+    sg = np.linspace(0.0, length_m, m)
+    gx, gy, gh, _, _ = trajectory.path.evaluate(sg)
+    f64 = np.ascontiguousarray
+    return _GovernorTables(
+        s_m=f64(s, dtype=float), v_mps=f64(v, dtype=float), a_mps2=f64(a, dtype=float),
+        x_m=f64(x, dtype=float), y_m=f64(y, dtype=float), theta_rad=f64(th, dtype=float),
+        kappa_1pm=f64(k, dtype=float), dkappa_1pm2=f64(dk, dtype=float), n=n,
+        grid_x_m=f64(gx, dtype=float), grid_y_m=f64(gy, dtype=float),
+        grid_cos=f64(np.cos(gh), dtype=float), grid_sin=f64(np.sin(gh), dtype=float),
+        grid_spacing_m=length_m / (m - 1), length_m=length_m, duration_s=duration_s)
+
+
 class ReferenceGovernor:
     """Time-scales ``trajectory`` online from feedback; see the module docstring.
 
@@ -103,24 +154,18 @@ class ReferenceGovernor:
         self.params = params if params is not None else GovernorParams()
         self.trajectory = trajectory
         self.dt_s = float(dt_s)
-        self.length_m = float(trajectory.path.length_m)
-        self.duration_s = float(trajectory.duration_s)
-        n = int(math.ceil(self.duration_s / dt_s - 1e-9)) + 1
-        t = np.arange(n + 1) * dt_s
-        s, v, a = trajectory.profile.evaluate(t)
-        x, y, th, k, dk = trajectory.path.evaluate(s)
+        tb = _governor_tables(trajectory, dt_s)
+        self.length_m = tb.length_m
+        self.duration_s = tb.duration_s
         # Per-tau tables as Python lists (fast scalar indexing).
-        self._s, self._v, self._a = s.tolist(), v.tolist(), a.tolist()
-        self._x, self._y, self._th = x.tolist(), y.tolist(), th.tolist()
-        self._k, self._dk = k.tolist(), dk.tolist()
-        self._n = n
+        self._s, self._v, self._a = tb.s_m.tolist(), tb.v_mps.tolist(), tb.a_mps2.tolist()
+        self._x, self._y, self._th = tb.x_m.tolist(), tb.y_m.tolist(), tb.theta_rad.tolist()
+        self._k, self._dk = tb.kappa_1pm.tolist(), tb.dkappa_1pm2.tolist()
+        self._n = tb.n
         # Uniform arc-length table for projecting the robot on the path.
-        m = max(2, int(math.ceil(self.length_m / 0.01)) + 1)
-        sg = np.linspace(0.0, self.length_m, m)
-        gx, gy, gh, _, _ = trajectory.path.evaluate(sg)
-        self._gs = self.length_m / (m - 1)
-        self._gx, self._gy = gx.tolist(), gy.tolist()
-        self._gc, self._gsn = np.cos(gh).tolist(), np.sin(gh).tolist()
+        self._gs = tb.grid_spacing_m
+        self._gx, self._gy = tb.grid_x_m.tolist(), tb.grid_y_m.tolist()
+        self._gc, self._gsn = tb.grid_cos.tolist(), tb.grid_sin.tolist()
         self.output = GovernorOutput()
         self.reset()
 
@@ -368,3 +413,98 @@ class ReferenceGovernor:
             o.time_scale = 0.0
             o.done = True
         return o
+
+
+def _core_params(p: GovernorParams) -> _core.GovernorParams:
+    """The same parameters as the core's plain struct (every field; a field
+    the core lacks raises AttributeError rather than being dropped)."""
+    cp = _core.GovernorParams()
+    for f in fields(p):
+        setattr(cp, f.name, float(getattr(p, f.name)))
+    return cp
+
+
+class CoreGovernor:
+    """:class:`ReferenceGovernor`'s law run by the C++ core (``slipd._core.Governor``,
+    ``csrc/src/governor.cpp``): the same tables, branches and floating-point
+    operations, so the two agree to rounding, at a fraction of the cost per
+    period. ``ReferenceGovernor`` stays the reference implementation.
+
+    Same constructor and public API. Differences: ``params`` is read-only (the
+    core keeps its own validated copy), and ``output`` is a property that
+    copies the core's last output into one reused :class:`GovernorOutput`
+    (so it is current after :meth:`update_scalars` too).
+    """
+
+    def __init__(self, trajectory: Trajectory, dt_s: float,
+                 params: GovernorParams | None = None) -> None:
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise ValueError(f"CoreGovernor.dt_s must be finite and > 0, got {dt_s!r}")
+        self._params = params if params is not None else GovernorParams()
+        self.trajectory = trajectory
+        self.dt_s = float(dt_s)
+        tb = _governor_tables(trajectory, dt_s)
+        self.length_m = tb.length_m
+        self.duration_s = tb.duration_s
+        self._core = _core.Governor(
+            tb.s_m, tb.v_mps, tb.a_mps2, tb.x_m, tb.y_m, tb.theta_rad, tb.kappa_1pm,
+            tb.dkappa_1pm2, tb.grid_x_m, tb.grid_y_m, tb.grid_cos, tb.grid_sin,
+            tb.grid_spacing_m, tb.length_m, tb.duration_s, self.dt_s, _core_params(self._params))
+        self._output = GovernorOutput()
+        self._sync(self._core.output)
+
+    @property
+    def params(self) -> GovernorParams:
+        """The tuning the core runs with (read-only)."""
+        return self._params
+
+    @property
+    def output(self) -> GovernorOutput:
+        """The last period's reference, copied from the core (the same object
+        every time, updated in place)."""
+        return self._sync(self._core.output)
+
+    @property
+    def stopping(self) -> bool:
+        """:meth:`stop` was called since the last :meth:`reset`."""
+        return bool(self._core.stopping)
+
+    def _sync(self, c: _core.GovernorOutput) -> GovernorOutput:
+        o = self._output
+        o.ref[:] = c.ref
+        o.s_ref_m = c.s_ref_m
+        o.s_robot_m = c.s_robot_m
+        o.lead_m = c.lead_m
+        o.time_scale = c.time_scale
+        o.virtual_time_s = c.virtual_time_s
+        o.accel_limit_mps2 = c.accel_limit_mps2
+        o.decel_limit_mps2 = c.decel_limit_mps2
+        o.done = c.done
+        o.rejected = c.rejected
+        return o
+
+    def reset(self) -> None:
+        """Back to the start of the trajectory (at rest, lambda = 1)."""
+        self._core.reset()
+
+    def stop(self, decel_mps2: float) -> None:
+        """Brake the reference to rest along the path at ``decel_mps2`` [m/s^2]
+        or less (the friction budget if smaller), never past the goal; see
+        :meth:`ReferenceGovernor.stop`."""
+        self._core.stop(decel_mps2)
+
+    def update(self, dt_s: float, x_m: float, y_m: float, robot_speed_mps: float,
+               mu_hat: float, confidence: float) -> GovernorOutput:
+        """Advance one control period; arguments and result as
+        :meth:`ReferenceGovernor.update` (dt_s [s], x_m, y_m [m],
+        robot_speed_mps [m/s], mu_hat [-], confidence in [0, 1])."""
+        return self._sync(self._core.update(dt_s, x_m, y_m, robot_speed_mps, mu_hat, confidence))
+
+    def update_scalars(self, dt_s: float, x_m: float, y_m: float, robot_speed_mps: float,
+                       mu_hat: float, confidence: float) -> tuple[float, ...]:
+        """:meth:`update` for the 1 kHz loop: one call into the core (GIL held)
+        and no copy into ``output``. Returns ``(x [m], y [m], theta [rad],
+        v [m/s], w [rad/s], dv [m/s^2], dw [rad/s^2], time_scale [-], lead_m [m],
+        virtual_time_s [s], done)``."""
+        return self._core.update_scalars(  # type: ignore[no-any-return]
+            dt_s, x_m, y_m, robot_speed_mps, mu_hat, confidence)
