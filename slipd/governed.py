@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from slipd._core import SensorModel
-from slipd.governor import GovernorParams, ReferenceGovernor
+from slipd.governor import CoreGovernor, GovernorParams
 from slipd.metrics import tracking_metrics
 from slipd.scenarios import Scenario
 from slipd.simulation import SimResult, make_controller
@@ -82,7 +82,9 @@ def run(
     sensors = SensorModel(scenario.sensors)
     sensors.reset(plant.state)
     est = TractionEstimator(estimator_params or estimator_params_for(scenario))
-    gov = ReferenceGovernor(scenario.trajectory, dt, governor_params) if governor else None
+    # The daemon's governor (ReferenceGovernor's law in C++; the two agree to
+    # rounding, tests/governor/test_governor_core.py).
+    gov = CoreGovernor(scenario.trajectory, dt, governor_params) if governor else None
     radius = scenario.robot.wheel_radius_m
     planned = scenario.reference
     last_row = planned.shape[0] - 1

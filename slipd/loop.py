@@ -11,11 +11,11 @@ cycle:
 3. estimate pose, velocity and slip (slipd.estimation) and, while the drives
    are powered, the floor's grip under each wheel (slipd.traction, at about
    500 Hz, on the torque applied over the period that just ended);
-4. take the reference: the trajectory's reference governor (slipd.governor:
-   time-scaled to the estimated grip, waiting for the robot) when
-   ``[governor] enabled``, else the precomputed grid row, or the
-   velocity-command generator (never governed); run
-   ``Controller.step_scalars`` (paper Eq. 8-20; scalars in and out, GIL
+4. take the reference: the trajectory's reference governor (slipd.governor
+   CoreGovernor.update_scalars, the law in C++: time-scaled to the estimated
+   grip, waiting for the robot) when ``[governor] enabled``, else the
+   precomputed grid row, or the velocity-command generator (never governed);
+   run ``Controller.step_scalars`` (paper Eq. 8-20; scalars in and out, GIL
    held), limit torque and torque rate, send both wheel torques (which also
    feeds the drives' watchdogs);
 5. check tracking error and weight norm; publish telemetry; one flight
@@ -99,8 +99,8 @@ class TrajectoryPlan:
     decel_mps2: float
     spec: dict[str, Any]
     duration_s: float
-    # slipd.governor.ReferenceGovernor built for this plan (None: the grid
-    # is replayed as planned). Governed, the reference comes from it every
+    # slipd.governor.CoreGovernor built for this plan (None: the grid is
+    # replayed as planned). Governed, the reference comes from it every
     # cycle, and a stop brakes the governed reference (the grid and any
     # StopPlan grid are not used).
     governor: Any = None
@@ -762,15 +762,16 @@ class ControlLoop:
         e = self.traction.estimate
         mu_l, mu_r = e.mu_hat
         c_l, c_r = e.confidence
-        o = gov.update(dt, est.x_m, est.y_m, e.body_speed_mps, mu_l if mu_l < mu_r else mu_r,
-                       c_l if c_l < c_r else c_r)
-        ref, g = self._ref, o.ref
-        ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6] = g
+        ref = self._ref
+        # One call into the core, one tuple back (no output object per cycle).
+        (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6], lam, lead, tau,
+         done) = gov.update_scalars(dt, est.x_m, est.y_m, e.body_speed_mps,
+                                    mu_l if mu_l < mu_r else mu_r, c_l if c_l < c_r else c_r)
         tel = self.telemetry
-        tel.index = int(o.virtual_time_s * self.rate_hz + 0.5)
-        tel.time_scale = o.time_scale
-        tel.lead_m = o.lead_m
-        return o.done  # type: ignore[no-any-return]
+        tel.index = int(tau * self.rate_hz + 0.5)
+        tel.time_scale = lam
+        tel.lead_m = lead
+        return done  # type: ignore[no-any-return]
 
     def _drive(self, state: State, now: float, dt: float, nu_l: float, nu_r: float) -> None:
         final = self._reference(state, now, dt)

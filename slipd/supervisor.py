@@ -431,9 +431,10 @@ class Supervisor:
         s_m = np.asarray(traj.profile.evaluate(times).s_m, dtype=float)
         governor = None
         if self.cfg.governor.enabled:  # issue 6: time-scaled to the grip, online
-            from slipd.governor import ReferenceGovernor
+            # The law of slipd.governor.ReferenceGovernor, run in the C++ core.
+            from slipd.governor import CoreGovernor
 
-            governor = ReferenceGovernor(traj, dt, self.cfg.governor_params())
+            governor = CoreGovernor(traj, dt, self.cfg.governor_params())
         return TrajectoryPlan(grid=grid, s_m=s_m, path=traj.path, decel_mps2=limits.d_max,
                               spec=dict(spec), duration_s=float(traj.duration_s),
                               governor=governor)
