@@ -7,7 +7,11 @@
    simulated seconds per wall second (target >= 1000), beside the same loop
    stepped from Python through the bindings.
 
-Both baselines are measured in the same run, because these machines are
+3. The reference governor's update per control period: the Python
+   ReferenceGovernor.update against CoreGovernor.update_scalars (the same
+   law in C++, what the daemon's loop calls) on the same inputs.
+
+All baselines are measured in the same run, because these machines are
 shared and noisy. Usage: python bench/core.py [--json FILE] [--repeats N]
 """
 
@@ -27,7 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from reference.controller_ref import ReferenceController, RefGains  # noqa: E402
 
 import slipd  # noqa: E402
-from slipd import scenarios  # noqa: E402
+from slipd import scenarios, trajectory  # noqa: E402
+from slipd.governor import CoreGovernor, ReferenceGovernor  # noqa: E402
 
 
 def ref_controller(sc: scenarios.Scenario) -> ReferenceController:
@@ -102,6 +107,37 @@ def bench_sim(repeats: int) -> dict[str, float]:
             "sim_speedup_vs_python_stepped": py_wall / wall}
 
 
+def bench_governor(repeats: int) -> dict[str, float]:
+    """Per-update cost of both governors on a 5 m line, the robot 2 cm behind
+    the planned reference and the grip stepping between dry and ice (so the
+    limits bind and lambda < 1 part of the time)."""
+    traj = trajectory.line(5.0, trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0))
+    dt = 1e-3
+    planned = traj.sample_grid(dt, traj.duration_s)
+    n = min(3000, planned.shape[0])
+    inputs = [(dt, float(planned[k, 0]) - 0.02, float(planned[k, 1]), float(planned[k, 3]),
+               0.05 if (k // 500) % 2 else 1.0, 0.8) for k in range(n)]
+
+    def per_update(gov, update) -> float:
+        per = []
+        for _ in range(repeats):
+            gov.reset()
+            t0 = time.perf_counter()
+            for args in inputs:
+                update(*args)
+            per.append((time.perf_counter() - t0) / n)
+        return statistics.median(per)
+
+    py = ReferenceGovernor(traj, dt)
+    core = CoreGovernor(traj, dt)
+    t_py = per_update(py, py.update)
+    t_core = per_update(core, core.update_scalars)
+    t_core_obj = per_update(core, core.update)
+    return {"py_governor_us": t_py * 1e6, "core_governor_scalars_us": t_core * 1e6,
+            "core_governor_update_us": t_core_obj * 1e6,
+            "governor_speedup_vs_python": t_py / t_core}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", metavar="FILE")
@@ -109,6 +145,7 @@ def main() -> int:
     args = ap.parse_args()
     step = bench_step(args.repeats)
     sim = bench_sim(args.repeats)
+    gov = bench_governor(args.repeats)
     print(f"controller step ({step['n_nodes']} RBF nodes), median per step:")
     print(f"  C++ via pybind11   {step['cpp_step_us']:9.2f} us")
     print(f"  NumPy reference    {step['numpy_step_us']:9.2f} us")
@@ -118,11 +155,17 @@ def main() -> int:
           f"({sim['sim_us_per_control_step']:.2f} us per control step; target >= 1000)")
     print(f"  stepped from Python{sim['python_stepped_realtime_factor']:9.0f} x real time "
           f"(C++ loop is {sim['sim_speedup_vs_python_stepped']:.0f} x faster)")
+    print("reference governor update (5 m line, grip stepping dry/ice), median per update:")
+    print(f"  Python ReferenceGovernor.update      {gov['py_governor_us']:7.2f} us")
+    print(f"  C++ CoreGovernor.update_scalars      {gov['core_governor_scalars_us']:7.2f} us")
+    print(f"  C++ CoreGovernor.update (+ output)   {gov['core_governor_update_us']:7.2f} us")
+    print(f"  speed-up (update_scalars vs Python)  {gov['governor_speedup_vs_python']:7.1f} x")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"step_speedup_vs_numpy": step["step_speedup_vs_numpy"],
-                       "sim_realtime_factor": sim["sim_realtime_factor"], "details":
-                       {**step, **sim}}, f, indent=2)
+                       "sim_realtime_factor": sim["sim_realtime_factor"],
+                       "governor_speedup_vs_python": gov["governor_speedup_vs_python"],
+                       "details": {**step, **sim, **gov}}, f, indent=2)
         print(f"wrote {args.json}")
     return 0
 
