@@ -43,6 +43,7 @@ add_library(slipd_core STATIC
   csrc/src/friction.cpp
   csrc/src/paper_plant.cpp
   csrc/src/traction_plant.cpp
+  csrc/src/traction.cpp
   csrc/src/sensors.cpp
   csrc/src/sim.cpp
   csrc/src/timer.cpp)
@@ -51,6 +52,10 @@ target_link_libraries(slipd_core PUBLIC Eigen3::Eigen)
 # -fno-math-errno lets sqrt inline; it changes no result.
 target_compile_options(slipd_core PRIVATE -Wall -Wextra -Wpedantic -fno-math-errno)
 target_compile_definitions(slipd_core PUBLIC EIGEN_MPL2_ONLY)
+# The traction estimator is tested against its Python reference to 1e-9 and
+# better: no fused multiply-adds there, so each operation rounds as in CPython
+# (also if someone adds -march=native). Applies to every target using the file.
+set_source_files_properties(csrc/src/traction.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 if(SKBUILD)
   find_package(pybind11 CONFIG REQUIRED)
@@ -66,7 +71,8 @@ if(SLIPD_BUILD_TESTS)
   add_executable(slipd_alloc_check csrc/tests/alloc_check.cpp
     csrc/src/kinematics.cpp csrc/src/controller.cpp csrc/src/friction.cpp
     csrc/src/paper_plant.cpp csrc/src/traction_plant.cpp csrc/src/sensors.cpp
-    csrc/src/sim.cpp csrc/src/timer.cpp)
+    csrc/src/sim.cpp csrc/src/timer.cpp
+    csrc/src/traction.cpp)
   target_include_directories(slipd_alloc_check PRIVATE csrc/include)
   target_link_libraries(slipd_alloc_check PRIVATE Eigen3::Eigen)
   target_compile_definitions(slipd_alloc_check PRIVATE EIGEN_RUNTIME_NO_MALLOC)

@@ -6,6 +6,7 @@
 // Exit status 0 and "allocations in hot paths: 0" means clean.
 #include <cstdio>
 #include <cstdlib>
+#include <cmath>
 #include <cstring>
 
 extern "C" {
@@ -47,6 +48,7 @@ extern "C" void* aligned_alloc(std::size_t align, std::size_t n) noexcept {
 #include "slipd/sensors.hpp"
 #include "slipd/sim.hpp"
 #include "slipd/timer.hpp"
+#include "slipd/traction.hpp"
 
 using namespace slipd;
 
@@ -176,6 +178,29 @@ int main() {
   {
     Guard g("simulate (3000 steps, traction)");
     simulate(sim_ctrl, sim_plant, sensors, ReferenceMode::kPose, refs, n, 1e-3, hist);
+  }
+
+  // Traction estimator on the plant's measurements: rolling, sliding onto the
+  // ice patch, held fixes, a period change (coefficients recomputed), bad input
+  // and both resets.
+  TractionPlant tr_plant(tp);
+  SensorModel tr_sensors(sp);
+  TractionEstimator tr_est(TractionEstimatorParams{});
+  {
+    Guard g("TractionEstimator::update + reset");
+    for (int i = 0; i < 4000; ++i) {
+      const Measurement& m = tr_sensors.measure(tr_plant.state(), 1e-3);
+      const double tau = i < 2000 ? 3.0 : 12.0;
+      const double dt = i % 500 == 499 ? 2e-3 : 1e-3;
+      tr_est.update(dt, tau, tau, m.wheel_speed_radps(0), m.wheel_speed_radps(1),
+                    m.position_m(0), m.position_m(1), m.yaw_rad, m.yaw_rate_radps, i % 5 == 0);
+      tr_plant.step(Vec2(tau, tau), 1e-3);
+    }
+    tr_est.update(1e-3, std::nan(""), 0, 0, 0, 0, 0, 0, 0, true);
+    tr_est.update(0.0, 0, 0, 0, 0, 0, 0, 0, 0, true);
+    tr_est.reset(0.1, 0.2, 0.3);
+    tr_est.update(1e-3, 1, 1, 2, 2, 0.1, 0.2, 0.3, 0.0, true);
+    tr_est.reset();
   }
 
   RateTimer timer(200000);  // 200 us

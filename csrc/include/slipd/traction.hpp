@@ -1,0 +1,132 @@
+// Online estimate of the peak friction the floor delivers under each driven
+// wheel: the C++ port of slipd/traction.py (TractionEstimator), which stays the
+// reference implementation. The arithmetic follows the Python line by line, in
+// the same order, so the two agree to rounding (tests/governor/
+// test_traction_core.py); change both together.
+//
+// Not the plant: traction_plant.cpp simulates the contact, this estimates it
+// from what the controller measures. Real-time path: update() and reset()
+// neither allocate nor throw; bad input is counted in TractionEstimate::rejected.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <optional>
+
+#include "slipd/controller.hpp"  // Check
+
+namespace slipd {
+
+// Model and tuning (SI units); defaults are those of the Python dataclass
+// TractionEstimatorParams: the traction plant's model (paper Table 1 plus a
+// 0.05 kg m^2 reflected wheel inertia, 80 % of the weight on the driven wheels).
+struct TractionEstimatorParams {
+  double wheel_radius_m = 0.0625;
+  double track_m = 0.412;
+  double mass_kg = 69.263;
+  double yaw_inertia_kg_m2 = 4.729;
+  double wheel_inertia_kg_m2 = 0.05;
+  double driven_load_share = 0.8;
+  double gravity_mps2 = 9.80665;
+  // Nominal resistances (the body side subtracts them).
+  double body_drag_ns_per_m = 2.0;
+  double yaw_drag_nms = 0.5;
+  double wheel_viscous_nms = 0.01;
+  double wheel_coulomb_nm = 0.05;
+  double coulomb_smoothing_radps = 0.05;
+  // Prior / upper bound of the peak and a floor.
+  double mu_prior = 1.2;
+  double mu_floor = 0.005;
+  // Force observation.
+  double body_force_weight = 1.0;          // 0: wheel side only, 1: complementary blend
+  double position_bandwidth_radps = 20.0;  // triple pole of the position observer
+  double yaw_rate_bandwidth_radps = 20.0;  // double pole of the yaw-rate observer
+  double wheel_bandwidth_radps = 40.0;     // double pole of the wheel-speed observer
+  double bias_tau_s = 0.25;                // complementary crossover
+  double force_filter_tau_s = 0.05;        // low-pass on mu_obs
+  // Sliding detection.
+  double slip_threshold = 0.05;
+  double slip_speed_threshold_mps = 0.03;
+  double slip_speed_floor_mps = 0.05;      // eps in the slip denominator
+  // Peak tracking.
+  double sliding_tau_s = 0.03;             // mu_hat -> held peak while sliding
+  double peak_hold_tau_s = 0.3;            // decay of the held peak of mu_obs
+  double raise_tau_s = 0.3;                // mu_hat -> larger mu_obs while rolling
+  double raise_ratio = 1.1;                // ... once mu_obs exceeds this share of mu_hat
+  double recover_ratio = 0.95;             // rolling at >= this share of mu_hat = grip back
+  double recover_slip = 0.01;              // ... with |slip| below this
+  double recover_tau_s = 3.0;              // mu_hat -> mu_prior while grip is back
+  double confidence_tau_s = 3.0;           // confidence decay while rolling
+  double confidence_rise_tau_s = 0.05;
+
+  // Normal load on each driven wheel [N].
+  double normal_force_n() const { return 0.5 * driven_load_share * mass_kg * gravity_mps2; }
+};
+
+// The same rules, in the same order, as TractionEstimatorParams.__post_init__
+// (so the first offending field is the one Python names).
+Check validate_traction_params(const TractionEstimatorParams& p);
+
+// Output of one update; the estimator's copy is overwritten in place.
+struct TractionEstimate {
+  std::array<double, 2> mu_hat{{0.0, 0.0}};      // per wheel (l, r)
+  std::array<double, 2> confidence{{0.0, 0.0}};  // [0, 1]
+  std::array<double, 2> mu_obs{{0.0, 0.0}};      // filtered |F| / N
+  std::array<double, 2> slip{{0.0, 0.0}};        // estimated slip
+  std::array<bool, 2> sliding{{false, false}};
+  std::array<double, 2> force_n{{0.0, 0.0}};     // fused F_i [N]
+  double body_speed_mps = 0.0;
+  double body_accel_mps2 = 0.0;
+  std::int64_t rejected = 0;                     // updates refused for bad input
+};
+
+class TractionEstimator {
+ public:
+  // p must have passed validate_traction_params().
+  explicit TractionEstimator(const TractionEstimatorParams& p);
+
+  // Back to the prior (confidence 0). The observers start at rest at the given
+  // pose when all of x, y and yaw are given, else at the first measurement.
+  void reset(std::optional<double> x_m = std::nullopt, std::optional<double> y_m = std::nullopt,
+             std::optional<double> yaw_rad = std::nullopt);
+
+  // One control period: torques applied over it [N m], wheel speeds at its end
+  // [rad/s], position fix [m], IMU yaw [rad] and yaw rate [rad/s]; fix_fresh
+  // false for a held fix (the along-track observer then only predicts).
+  // Returns false, counts the call in rejected and changes nothing else when
+  // any input is NaN/inf or dt_s <= 0.
+  bool update(double dt_s, double tau_l_nm, double tau_r_nm, double omega_l_radps,
+              double omega_r_radps, double x_m, double y_m, double yaw_rad,
+              double yaw_rate_radps, bool fix_fresh = true);
+
+  const TractionEstimate& estimate() const { return est_; }
+  const TractionEstimatorParams& params() const { return p_; }
+
+ private:
+  TractionEstimatorParams p_;
+  double normal_n_;
+  TractionEstimate est_{};
+
+  bool init_ = false;        // pose of the along-track integration known
+  double x_last_ = 0.0, y_last_ = 0.0;
+  // Along-track observer: distance from the fixes, its estimate, speed, and
+  // the force bias (sum of both wheels).
+  double track_ = 0.0, sig_ = 0.0, v_ = 0.0, bias_sum_ = 0.0;
+  double fix_gap_ = 0.0;     // time since the last fresh fix [s]
+  // Filter coefficients cached for the period k_dt_ (usually constant).
+  double k_dt_ = -1.0;
+  double k_f_ = 0.0, k_sl_ = 0.0, k_pk_ = 0.0, k_up_ = 0.0, k_rec_ = 0.0, k_cd_ = 0.0,
+         k_cr_ = 0.0;
+  // Yaw-rate observer: rate and force-difference bias.
+  double w_ = 0.0, bias_diff_ = 0.0;
+  // Wheel load observers: speed and load torque.
+  std::array<double, 2> om_{{0.0, 0.0}};
+  std::array<double, 2> load_{{0.0, 0.0}};
+  bool wheel_init_ = false;
+  std::array<double, 2> mu_obs_{{0.0, 0.0}};
+  std::array<double, 2> peak_{{0.0, 0.0}};
+  std::array<double, 2> mu_{{0.0, 0.0}};
+  std::array<double, 2> conf_{{0.0, 0.0}};
+};
+
+}  // namespace slipd

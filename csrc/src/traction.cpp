@@ -1,0 +1,256 @@
+// TractionEstimator: port of slipd/traction.py (the reference implementation;
+// its module docstring derives the observers and the peak logic). Every
+// expression keeps the Python's operand order, and this file is compiled with
+// -ffp-contract=off (CMakeLists.txt), so each operation rounds as in CPython
+// and the differential test can ask for agreement to 1e-9 and better.
+#include "slipd/traction.hpp"
+
+#include <cmath>
+#include <utility>
+
+namespace slipd {
+namespace {
+
+// Largest bandwidth * fix interval of the along-track correction (its gains
+// are 3 w h, 3 w^2 h, w^3 h: at w h = 0.25 the first is 0.75, still < 1).
+constexpr double kFixGapBandwidth = 0.25;
+
+double smooth_sign(double x) { return x / std::sqrt(1.0 + x * x); }
+
+Check fail(const char* name, const char* reason, double value) {
+  return Check{false, name, reason, value};
+}
+
+}  // namespace
+
+Check validate_traction_params(const TractionEstimatorParams& p) {
+  for (auto [name, v] : {std::pair{"wheel_radius_m", p.wheel_radius_m},
+                         {"track_m", p.track_m},
+                         {"mass_kg", p.mass_kg},
+                         {"yaw_inertia_kg_m2", p.yaw_inertia_kg_m2},
+                         {"driven_load_share", p.driven_load_share},
+                         {"gravity_mps2", p.gravity_mps2},
+                         {"mu_prior", p.mu_prior},
+                         {"mu_floor", p.mu_floor},
+                         {"position_bandwidth_radps", p.position_bandwidth_radps},
+                         {"yaw_rate_bandwidth_radps", p.yaw_rate_bandwidth_radps},
+                         {"wheel_bandwidth_radps", p.wheel_bandwidth_radps},
+                         {"bias_tau_s", p.bias_tau_s},
+                         {"force_filter_tau_s", p.force_filter_tau_s},
+                         {"slip_threshold", p.slip_threshold},
+                         {"slip_speed_threshold_mps", p.slip_speed_threshold_mps},
+                         {"slip_speed_floor_mps", p.slip_speed_floor_mps},
+                         {"sliding_tau_s", p.sliding_tau_s},
+                         {"raise_tau_s", p.raise_tau_s},
+                         {"recover_tau_s", p.recover_tau_s},
+                         {"confidence_tau_s", p.confidence_tau_s},
+                         {"confidence_rise_tau_s", p.confidence_rise_tau_s},
+                         {"coulomb_smoothing_radps", p.coulomb_smoothing_radps},
+                         {"recover_slip", p.recover_slip},
+                         {"peak_hold_tau_s", p.peak_hold_tau_s}}) {
+    if (!(std::isfinite(v) && v > 0.0)) return fail(name, "must be finite and > 0", v);
+  }
+  for (auto [name, v] : {std::pair{"wheel_inertia_kg_m2", p.wheel_inertia_kg_m2},
+                         {"body_drag_ns_per_m", p.body_drag_ns_per_m},
+                         {"yaw_drag_nms", p.yaw_drag_nms},
+                         {"wheel_viscous_nms", p.wheel_viscous_nms},
+                         {"wheel_coulomb_nm", p.wheel_coulomb_nm}}) {
+    if (!(std::isfinite(v) && v >= 0.0)) return fail(name, "must be finite and >= 0", v);
+  }
+  // Written as in Python so that NaN fails each of these.
+  if (!(0.0 <= p.body_force_weight && p.body_force_weight <= 1.0))
+    return fail("body_force_weight", "must be in [0, 1]", p.body_force_weight);
+  if (!(p.driven_load_share <= 1.0))
+    return fail("driven_load_share", "must be <= 1", p.driven_load_share);
+  if (!(p.mu_floor < p.mu_prior)) return fail("mu_floor", "must be < mu_prior", p.mu_floor);
+  if (!(p.raise_ratio >= 1.0)) return fail("raise_ratio", "must be >= 1", p.raise_ratio);
+  if (!(0.0 < p.recover_ratio && p.recover_ratio <= 1.0))
+    return fail("recover_ratio", "must be in (0, 1]", p.recover_ratio);
+  return {};
+}
+
+TractionEstimator::TractionEstimator(const TractionEstimatorParams& p)
+    : p_(p), normal_n_(p.normal_force_n()) {
+  reset();
+}
+
+void TractionEstimator::reset(std::optional<double> x_m, std::optional<double> y_m,
+                              std::optional<double> yaw_rad) {
+  init_ = x_m.has_value() && y_m.has_value() && yaw_rad.has_value();
+  x_last_ = x_m.value_or(0.0);
+  y_last_ = y_m.value_or(0.0);
+  track_ = sig_ = v_ = bias_sum_ = 0.0;
+  fix_gap_ = 0.0;
+  k_dt_ = -1.0;
+  k_f_ = k_sl_ = k_pk_ = k_up_ = k_rec_ = k_cd_ = k_cr_ = 0.0;
+  w_ = bias_diff_ = 0.0;
+  om_ = {{0.0, 0.0}};
+  load_ = {{0.0, 0.0}};
+  wheel_init_ = false;
+  mu_obs_ = {{0.0, 0.0}};
+  peak_ = {{0.0, 0.0}};
+  mu_ = {{p_.mu_prior, p_.mu_prior}};
+  conf_ = {{0.0, 0.0}};
+  TractionEstimate& e = est_;
+  e.mu_hat = mu_;
+  e.confidence = conf_;
+  e.mu_obs = {{0.0, 0.0}};
+  e.slip = {{0.0, 0.0}};
+  e.sliding = {{false, false}};
+  e.force_n = {{0.0, 0.0}};
+  e.body_speed_mps = 0.0;
+  e.body_accel_mps2 = 0.0;
+  e.rejected = 0;
+}
+
+bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
+                               double omega_l_radps, double omega_r_radps, double x_m,
+                               double y_m, double yaw_rad, double yaw_rate_radps,
+                               bool fix_fresh) {
+  TractionEstimate& e = est_;
+  const TractionEstimatorParams& p = p_;
+  // One finiteness test for all, summed in the Python's order: a NaN or
+  // infinity anywhere makes the sum non-finite.
+  if (!(std::isfinite(dt_s + tau_l_nm + tau_r_nm + omega_l_radps + omega_r_radps + x_m + y_m +
+                      yaw_rad + yaw_rate_radps) &&
+        dt_s > 0.0)) {
+    ++e.rejected;
+    return false;
+  }
+  const double dt = dt_s;
+  if (!init_) {
+    x_last_ = x_m;
+    y_last_ = y_m;
+    init_ = true;
+  }
+  if (!wheel_init_) {
+    om_[0] = omega_l_radps;
+    om_[1] = omega_r_radps;
+    w_ = yaw_rate_radps;
+    wheel_init_ = true;
+  }
+
+  // --- wheel load observers: I_w dOmega = tau - losses - d, d = r F + unmodelled
+  const double r = p.wheel_radius_m;
+  const double ww = p.wheel_bandwidth_radps;
+  const double k1w = 2.0 * ww * dt;
+  const double k2w = ww * ww * dt * p.wheel_inertia_kg_m2;
+  const double inertia = p.wheel_inertia_kg_m2;
+  const double taus[2] = {tau_l_nm, tau_r_nm};
+  const double meas[2] = {omega_l_radps, omega_r_radps};
+  double f_wheel[2] = {0.0, 0.0};
+  for (int i = 0; i < 2; ++i) {
+    double om = om_[i];
+    const double loss = p.wheel_viscous_nms * om +
+                        p.wheel_coulomb_nm * smooth_sign(om / p.coulomb_smoothing_radps);
+    if (inertia > 0.0) {
+      om += (taus[i] - loss - load_[i]) / inertia * dt;
+      const double r_om = meas[i] - om;
+      om_[i] = om + k1w * r_om;
+      load_[i] -= k2w * r_om;
+    } else {  // massless wheel: the torque balance is static
+      om_[i] = meas[i];
+      load_[i] = taus[i] - loss;
+    }
+    f_wheel[i] = load_[i] / r;
+  }
+
+  // --- along-track observer from the position fixes, driven by the wheel
+  // forces; its bias state absorbs what the wheel side gets wrong.
+  const double wb = p.body_force_weight;
+  const double m = p.mass_kg;
+  const double a_in = (f_wheel[0] + f_wheel[1] + bias_sum_ - p.body_drag_ns_per_m * v_) / m;
+  double sig = sig_ + v_ * dt + 0.5 * a_in * dt * dt;
+  double v = v_ + a_in * dt;
+  double gap = fix_gap_ + dt;
+  if (fix_fresh) {
+    const double c = std::cos(yaw_rad), s = std::sin(yaw_rad);
+    track_ += (x_m - x_last_) * c + (y_m - y_last_) * s;
+    x_last_ = x_m;
+    y_last_ = y_m;
+    // Correct over the time since the last fix (one period when every update
+    // brings a fix: then exactly the per-step observer).
+    double wp = kFixGapBandwidth / gap;
+    if (p.position_bandwidth_radps < wp) wp = p.position_bandwidth_radps;
+    const double r_s = track_ - sig;
+    sig += 3.0 * wp * gap * r_s;
+    v += 3.0 * wp * wp * gap * r_s;
+    bias_sum_ += wb * m * wp * wp * wp * gap * r_s;
+    gap = 0.0;
+  }
+  fix_gap_ = gap;
+  sig_ = sig;
+  v_ = v;
+
+  // --- yaw-rate observer, driven by the wheel force difference
+  const double half = 0.5 * p.track_m;
+  const double wy = p.yaw_rate_bandwidth_radps;
+  const double ic = p.yaw_inertia_kg_m2;
+  const double dw_in = (half * (f_wheel[1] - f_wheel[0] + bias_diff_) - p.yaw_drag_nms * w_) / ic;
+  const double w_pred = w_ + dw_in * dt;
+  const double r_w = yaw_rate_radps - w_pred;
+  w_ = w_pred + 2.0 * wy * dt * r_w;
+  bias_diff_ += wb * (ic / half) * wy * wy * dt * r_w;
+  const double w = w_;
+
+  const double bias[2] = {0.5 * (bias_sum_ - bias_diff_), 0.5 * (bias_sum_ + bias_diff_)};
+  const double u[2] = {v - w * half, v + w * half};
+  if (dt != k_dt_) {  // filter coefficients for this period (usually constant)
+    k_dt_ = dt;
+    k_f_ = dt / (p.force_filter_tau_s + dt);
+    k_sl_ = dt / (p.sliding_tau_s + dt);
+    k_pk_ = dt / (p.peak_hold_tau_s + dt);
+    k_up_ = dt / (p.raise_tau_s + dt);
+    k_rec_ = dt / (p.recover_tau_s + dt);
+    k_cd_ = dt / p.confidence_tau_s;
+    k_cr_ = dt / (p.confidence_rise_tau_s + dt);
+  }
+  for (int i = 0; i < 2; ++i) {
+    const double f = f_wheel[i] + bias[i];
+    const double mu_raw = std::abs(f) / normal_n_;
+    const double mu_obs = mu_obs_[i] + k_f_ * (mu_raw - mu_obs_[i]);
+    mu_obs_[i] = mu_obs;
+    // Held peak: a wheel that slides has just passed the top of its curve.
+    double peak = peak_[i];
+    peak = mu_obs > peak ? mu_obs : peak - k_pk_ * (peak - mu_obs);
+    peak_[i] = peak;
+    const double rim = r * om_[i];
+    const double ui = u[i];
+    const double slip_speed = rim - ui;
+    double denom = std::abs(rim);
+    const double au = std::abs(ui);
+    if (au > denom) denom = au;
+    if (p.slip_speed_floor_mps > denom) denom = p.slip_speed_floor_mps;
+    const double slip = slip_speed / denom;
+    const bool sliding =
+        std::abs(slip) > p.slip_threshold && std::abs(slip_speed) > p.slip_speed_threshold_mps;
+    double mu = mu_[i];
+    double conf = conf_[i];
+    if (sliding) {
+      mu += k_sl_ * (peak - mu);
+      conf += k_cr_ * (1.0 - conf);
+    } else {
+      if (mu_obs > p.raise_ratio * mu) {
+        mu += k_up_ * (mu_obs / p.raise_ratio - mu);
+      } else if (mu_obs >= p.recover_ratio * mu && std::abs(slip) < p.recover_slip) {
+        mu += k_rec_ * (p.mu_prior - mu);
+      }
+      conf -= k_cd_ * conf;
+    }
+    mu = mu < p.mu_floor ? p.mu_floor : (mu > p.mu_prior ? p.mu_prior : mu);
+    conf = conf < 0.0 ? 0.0 : (conf > 1.0 ? 1.0 : conf);
+    mu_[i] = mu;
+    conf_[i] = conf;
+    e.mu_hat[i] = mu;
+    e.confidence[i] = conf;
+    e.mu_obs[i] = mu_obs;
+    e.slip[i] = slip;
+    e.sliding[i] = sliding;
+    e.force_n[i] = f;
+  }
+  e.body_accel_mps2 = a_in;
+  e.body_speed_mps = v;
+  return true;
+}
+
+}  // namespace slipd
