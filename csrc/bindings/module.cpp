@@ -15,6 +15,7 @@
 #include "slipd/sensors.hpp"
 #include "slipd/sim.hpp"
 #include "slipd/timer.hpp"
+#include "slipd/traction.hpp"
 
 namespace py = pybind11;
 using namespace slipd;
@@ -118,6 +119,8 @@ RbfLayout make_layout(const py::handle& centres_obj, const py::handle& widths_ob
   read_vector(scale_obj, "input_scale", kInputDim, layout.input_scale.data());
   return layout;
 }
+
+py::tuple pair_out(const std::array<double, 2>& a) { return py::make_tuple(a[0], a[1]); }
 
 py::array_t<double> vec_out(const Vec2& v) {
   py::array_t<double> a(2);
@@ -521,6 +524,115 @@ PYBIND11_MODULE(_core, m) {
         py::arg("controller"), py::arg("plant"), py::arg("sensors"), py::arg("mode"), py::arg("ref"),
         py::arg("dt"),
         "Closed loop for N control steps of dt [s]; returns the (N, HISTORY_WIDTH) history.");
+
+  py::class_<TractionEstimatorParams>(
+      m, "TractionEstimatorParams",
+      "Model and tuning of TractionEstimator (SI units); defaults and meanings as\n"
+      "slipd.traction.TractionEstimatorParams. Validated when an estimator is built.")
+      .def(py::init<>())
+      .def_readwrite("wheel_radius_m", &TractionEstimatorParams::wheel_radius_m)
+      .def_readwrite("track_m", &TractionEstimatorParams::track_m)
+      .def_readwrite("mass_kg", &TractionEstimatorParams::mass_kg)
+      .def_readwrite("yaw_inertia_kg_m2", &TractionEstimatorParams::yaw_inertia_kg_m2)
+      .def_readwrite("wheel_inertia_kg_m2", &TractionEstimatorParams::wheel_inertia_kg_m2)
+      .def_readwrite("driven_load_share", &TractionEstimatorParams::driven_load_share)
+      .def_readwrite("gravity_mps2", &TractionEstimatorParams::gravity_mps2)
+      .def_readwrite("body_drag_ns_per_m", &TractionEstimatorParams::body_drag_ns_per_m)
+      .def_readwrite("yaw_drag_nms", &TractionEstimatorParams::yaw_drag_nms)
+      .def_readwrite("wheel_viscous_nms", &TractionEstimatorParams::wheel_viscous_nms)
+      .def_readwrite("wheel_coulomb_nm", &TractionEstimatorParams::wheel_coulomb_nm)
+      .def_readwrite("coulomb_smoothing_radps", &TractionEstimatorParams::coulomb_smoothing_radps)
+      .def_readwrite("mu_prior", &TractionEstimatorParams::mu_prior)
+      .def_readwrite("mu_floor", &TractionEstimatorParams::mu_floor)
+      .def_readwrite("body_force_weight", &TractionEstimatorParams::body_force_weight)
+      .def_readwrite("position_bandwidth_radps", &TractionEstimatorParams::position_bandwidth_radps)
+      .def_readwrite("yaw_rate_bandwidth_radps", &TractionEstimatorParams::yaw_rate_bandwidth_radps)
+      .def_readwrite("wheel_bandwidth_radps", &TractionEstimatorParams::wheel_bandwidth_radps)
+      .def_readwrite("bias_tau_s", &TractionEstimatorParams::bias_tau_s)
+      .def_readwrite("force_filter_tau_s", &TractionEstimatorParams::force_filter_tau_s)
+      .def_readwrite("slip_threshold", &TractionEstimatorParams::slip_threshold)
+      .def_readwrite("slip_speed_threshold_mps", &TractionEstimatorParams::slip_speed_threshold_mps)
+      .def_readwrite("slip_speed_floor_mps", &TractionEstimatorParams::slip_speed_floor_mps)
+      .def_readwrite("sliding_tau_s", &TractionEstimatorParams::sliding_tau_s)
+      .def_readwrite("peak_hold_tau_s", &TractionEstimatorParams::peak_hold_tau_s)
+      .def_readwrite("raise_tau_s", &TractionEstimatorParams::raise_tau_s)
+      .def_readwrite("raise_ratio", &TractionEstimatorParams::raise_ratio)
+      .def_readwrite("recover_ratio", &TractionEstimatorParams::recover_ratio)
+      .def_readwrite("recover_slip", &TractionEstimatorParams::recover_slip)
+      .def_readwrite("recover_tau_s", &TractionEstimatorParams::recover_tau_s)
+      .def_readwrite("confidence_tau_s", &TractionEstimatorParams::confidence_tau_s)
+      .def_readwrite("confidence_rise_tau_s", &TractionEstimatorParams::confidence_rise_tau_s)
+      .def_property_readonly("normal_force_n", &TractionEstimatorParams::normal_force_n);
+
+  m.def("validate_traction_params", [](const TractionEstimatorParams& p) {
+    if (Check c = validate_traction_params(p); !c.ok) raise_check("traction estimator parameter", c);
+  }, "Raise ValueError naming the first invalid traction estimator parameter.");
+
+  py::class_<TractionEstimate>(m, "TractionEstimate",
+                               "A copy of the estimate after an update; pairs are (left, right)")
+      .def_property_readonly("mu_hat", [](const TractionEstimate& e) { return pair_out(e.mu_hat); })
+      .def_property_readonly("confidence",
+                             [](const TractionEstimate& e) { return pair_out(e.confidence); })
+      .def_property_readonly("mu_obs", [](const TractionEstimate& e) { return pair_out(e.mu_obs); })
+      .def_property_readonly("slip", [](const TractionEstimate& e) { return pair_out(e.slip); })
+      .def_property_readonly("sliding", [](const TractionEstimate& e) {
+        return py::make_tuple(e.sliding[0], e.sliding[1]);
+      })
+      .def_property_readonly("force_n", [](const TractionEstimate& e) { return pair_out(e.force_n); })
+      .def_readonly("body_speed_mps", &TractionEstimate::body_speed_mps)
+      .def_readonly("body_accel_mps2", &TractionEstimate::body_accel_mps2)
+      .def_readonly("rejected", &TractionEstimate::rejected);
+
+  // GIL held in update and update_scalars: an update takes well under a
+  // microsecond, and releasing the GIL would hand it to any waiting thread for
+  // up to the interpreter's switch interval.
+  py::class_<TractionEstimator>(m, "TractionEstimator",
+                                "Per-wheel peak-friction estimator (C++ port of\n"
+                                "slipd.traction.TractionEstimator, same arithmetic)")
+      .def(py::init([](const TractionEstimatorParams& p) {
+             if (Check c = validate_traction_params(p); !c.ok)
+               raise_check("traction estimator parameter", c);
+             return new TractionEstimator(p);
+           }),
+           py::arg("params"))
+      .def("reset", &TractionEstimator::reset, py::arg("x_m") = py::none(),
+           py::arg("y_m") = py::none(), py::arg("yaw_rad") = py::none(),
+           "Back to the prior (confidence 0); the observers start at rest at the pose\n"
+           "(x [m], y [m], yaw [rad]) when all three are given, else at the first update.")
+      .def("update",
+           [](TractionEstimator& t, double dt, double tau_l, double tau_r, double omega_l,
+              double omega_r, double x, double y, double yaw, double yaw_rate, bool fix_fresh) {
+             t.update(dt, tau_l, tau_r, omega_l, omega_r, x, y, yaw, yaw_rate, fix_fresh);
+             return t.estimate();
+           },
+           py::arg("dt_s"), py::arg("tau_l_nm"), py::arg("tau_r_nm"), py::arg("omega_l_radps"),
+           py::arg("omega_r_radps"), py::arg("x_m"), py::arg("y_m"), py::arg("yaw_rad"),
+           py::arg("yaw_rate_radps"), py::arg("fix_fresh") = true,
+           "One control period: period [s], torques applied over it [N m], wheel speeds\n"
+           "[rad/s], position fix [m], IMU yaw [rad] and yaw rate [rad/s]; fix_fresh False\n"
+           "for a held fix. Returns a copy of the TractionEstimate. Bad input (NaN/inf,\n"
+           "dt <= 0) changes nothing but estimate.rejected; it does not raise.")
+      .def("update_scalars",
+           [](TractionEstimator& t, double dt, double tau_l, double tau_r, double omega_l,
+              double omega_r, double x, double y, double yaw, double yaw_rate, bool fix_fresh) {
+             t.update(dt, tau_l, tau_r, omega_l, omega_r, x, y, yaw, yaw_rate, fix_fresh);
+             const TractionEstimate& e = t.estimate();
+             return py::make_tuple(e.mu_hat[0], e.mu_hat[1], e.confidence[0], e.confidence[1],
+                                   e.body_speed_mps);
+           },
+           py::arg("dt_s"), py::arg("tau_l_nm"), py::arg("tau_r_nm"), py::arg("omega_l_radps"),
+           py::arg("omega_r_radps"), py::arg("x_m"), py::arg("y_m"), py::arg("yaw_rad"),
+           py::arg("yaw_rate_radps"), py::arg("fix_fresh") = true,
+           "The same update for a real-time loop: scalars in, one tuple out, GIL held.\n"
+           "Returns (mu_hat_l, mu_hat_r, confidence_l, confidence_r, body_speed_mps).")
+      // Copies: a reference into the estimator would change under its holder
+      // and let params be edited past validation.
+      .def_property_readonly(
+          "estimate", [](const TractionEstimator& t) { return TractionEstimate(t.estimate()); },
+          "A copy of the current TractionEstimate.")
+      .def_property_readonly("params", [](const TractionEstimator& t) {
+        return TractionEstimatorParams(t.params());
+      });
 
   py::class_<TimerStats>(m, "TimerStats")
       .def_readonly("cycles", &TimerStats::cycles)
