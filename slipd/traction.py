@@ -42,17 +42,29 @@ Before the first slide ``mu_hat`` is the prior (confidence 0).
 Bad inputs (NaN/inf, dt <= 0) leave the state unchanged and are counted in
 ``TractionEstimate.rejected``; the outputs are always finite and within
 ``[mu_floor, mu_prior]``.
+
+:class:`CoreTractionEstimator` is the same estimator computed by the C++ core
+(``csrc/src/traction.cpp``, the same arithmetic in the same order; it agrees
+with :class:`TractionEstimator` to rounding, see
+``tests/governor/test_traction_core.py``), for the daemon's loop. This module's
+:class:`TractionEstimator` stays the reference implementation: change both
+together.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
+from slipd import _core
+
 __all__ = [
+    "CoreTractionEstimator",
     "TractionEstimate",
     "TractionEstimator",
     "TractionEstimatorParams",
+    "core_params",
 ]
 
 
@@ -396,3 +408,115 @@ class TractionEstimator:
 
 def _smooth_sign(x: float) -> float:
     return x / math.sqrt(1.0 + x * x)
+
+
+def core_params(params: TractionEstimatorParams) -> _core.TractionEstimatorParams:
+    """The core's parameter struct with every field of ``params`` (a field the
+    core does not have raises AttributeError: the two definitions drifted)."""
+    cp = _core.TractionEstimatorParams()
+    for f in dataclasses.fields(params):
+        setattr(cp, f.name, float(getattr(params, f.name)))
+    return cp
+
+
+class CoreTractionEstimator:
+    """:class:`TractionEstimator` computed by the C++ core, with the same API.
+
+    :meth:`update` and :meth:`reset` refresh the one :class:`TractionEstimate`
+    object (as :class:`TractionEstimator` does); :meth:`update_scalars` is the
+    real-time call, which returns the five numbers a loop needs and leaves that
+    object alone. Reading :attr:`estimate` refreshes it from the core, so it is
+    current after either kind of update.
+    """
+
+    def __init__(self, params: TractionEstimatorParams | None = None) -> None:
+        self._params = params if params is not None else TractionEstimatorParams()
+        self._core = _core.TractionEstimator(core_params(self._params))
+        self._estimate = TractionEstimate()
+        self._fill(self._core.estimate)
+
+    @property
+    def params(self) -> TractionEstimatorParams:
+        """The parameters (fixed: the core holds its own validated copy)."""
+        return self._params
+
+    @property
+    def core(self) -> _core.TractionEstimator:
+        """The core estimator itself. Its ``update_scalars`` is
+        :meth:`update_scalars` without this class's Python frame (which costs
+        about as much as the update): bind it once in a loop."""
+        return self._core
+
+    @property
+    def estimate(self) -> TractionEstimate:
+        """The current estimate, refreshed from the core on each read (the
+        same object every time)."""
+        return self._fill(self._core.estimate)
+
+    def reset(self, x_m: float | None = None, y_m: float | None = None,
+              yaw_rad: float | None = None) -> None:
+        """Back to the prior (confidence 0). The observers start at rest at the
+        given pose (x_m, y_m [m], yaw_rad [rad]; all three, else it is taken
+        from the first update), as :meth:`TractionEstimator.reset`."""
+        self._core.reset(x_m, y_m, yaw_rad)
+        self._fill(self._core.estimate)
+
+    def update(
+        self,
+        dt_s: float,
+        tau_l_nm: float,
+        tau_r_nm: float,
+        omega_l_radps: float,
+        omega_r_radps: float,
+        x_m: float,
+        y_m: float,
+        yaw_rad: float,
+        yaw_rate_radps: float,
+        fix_fresh: bool = True,
+    ) -> TractionEstimate:
+        """Advance one control period; arguments and result as
+        :meth:`TractionEstimator.update` (period [s], torques applied over it
+        [N m], wheel speeds [rad/s], position fix [m], IMU yaw [rad] and yaw
+        rate [rad/s], whether the fix is new). Returns the (reused)
+        :class:`TractionEstimate`; bad input is counted in its ``rejected``."""
+        return self._fill(self._core.update(dt_s, tau_l_nm, tau_r_nm, omega_l_radps,
+                                            omega_r_radps, x_m, y_m, yaw_rad, yaw_rate_radps,
+                                            fix_fresh))
+
+    def update_scalars(
+        self,
+        dt_s: float,
+        tau_l_nm: float,
+        tau_r_nm: float,
+        omega_l_radps: float,
+        omega_r_radps: float,
+        x_m: float,
+        y_m: float,
+        yaw_rad: float,
+        yaw_rate_radps: float,
+        fix_fresh: bool = True,
+    ) -> tuple[float, float, float, float, float]:
+        """The same update as :meth:`update` for a real-time loop: one core
+        call with the GIL held (about a microsecond), no estimate object.
+
+        Returns ``(mu_hat_l, mu_hat_r, confidence_l, confidence_r,
+        body_speed_mps)``: peak-friction estimates [-], their confidences in
+        [0, 1] and the along-track body speed [m/s], after the update (the
+        previous values when the input was rejected).
+        """
+        return self._core.update_scalars(  # type: ignore[no-any-return]
+            dt_s, tau_l_nm, tau_r_nm, omega_l_radps, omega_r_radps, x_m, y_m, yaw_rad,
+            yaw_rate_radps, fix_fresh)
+
+    def _fill(self, c: _core.TractionEstimate) -> TractionEstimate:
+        e = self._estimate
+        e.mu_hat[:] = c.mu_hat
+        e.confidence[:] = c.confidence
+        e.mu_obs[:] = c.mu_obs
+        e.slip[:] = c.slip
+        e.sliding[:] = c.sliding
+        e.force_n[:] = c.force_n
+        e.body_speed_mps = c.body_speed_mps
+        e.body_accel_mps2 = c.body_accel_mps2
+        e.rejected = c.rejected
+        return e
