@@ -74,7 +74,7 @@ from slipd.safety import (
     can_transition,
     make_fault,
 )
-from slipd.traction import TractionEstimator
+from slipd.traction import CoreTractionEstimator
 
 _TWO_PI = 2.0 * math.pi
 _CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
@@ -292,14 +292,20 @@ class ControlLoop:
         self._step = controller.step_scalars
         # Floor grip under each wheel (slipd.traction), estimated while the
         # drives are powered, in every mode; fed the torque sent the cycle
-        # before (the one applied over the period that just ended).
-        self.traction = TractionEstimator(cfg.traction_params())
+        # before (the one applied over the period that just ended). Computed
+        # by the core: update_scalars, scalars in and out, GIL held, bound
+        # once (no Python frame of the wrapper). _tr_out keeps what it
+        # returned last, (mu_hat_l, mu_hat_r, conf_l, conf_r, body speed [m/s]),
+        # for the governor.
+        self.traction = CoreTractionEstimator(cfg.traction_params())
+        self._tr_update = self.traction.core.update_scalars
+        self._tr_out = self._traction_reset_out()
         self._inv_radius = 1.0 / cfg.robot.wheel_radius_m
         self._tau_sent_l = self._tau_sent_r = 0.0
         self._fixes_seen = 0
         # It runs at about 500 Hz (every second cycle at 1 kHz; encoder
-        # estimates come at that rate, and it is a third of the loop's Python),
-        # on the time-weighted mean torque of the cycles since its last update.
+        # estimates come at that rate), on the time-weighted mean torque of
+        # the cycles since its last update.
         self._traction_every = max(1, int(round(cfg.loop.rate_hz / 500.0)))
         self._tr_n = 0
         self._tr_dt = self._tr_tl = self._tr_tr = 0.0
@@ -575,12 +581,16 @@ class ControlLoop:
         fresh = n != self._fixes_seen
         self._fixes_seen = n
         k = self._inv_radius
-        e = self.traction.update(span, tl, tr, nu_l * k, nu_r * k, est.fix_now_x_m,
-                                 est.fix_now_y_m, est.theta_rad, est.w_radps, fresh)
+        self._tr_out = out = self._tr_update(span, tl, tr, nu_l * k, nu_r * k, est.fix_now_x_m,
+                                             est.fix_now_y_m, est.theta_rad, est.w_radps, fresh)
         tel = self.telemetry
-        mu, conf = e.mu_hat, e.confidence
-        tel.mu_hat_l, tel.mu_hat_r = mu[0], mu[1]
-        tel.mu_conf_l, tel.mu_conf_r = conf[0], conf[1]
+        tel.mu_hat_l, tel.mu_hat_r, tel.mu_conf_l, tel.mu_conf_r, _ = out
+
+    def _traction_reset_out(self) -> tuple[float, float, float, float, float]:
+        """What update_scalars would return for the estimator as it is (the
+        prior after a reset): (mu_hat_l, mu_hat_r, conf_l, conf_r, body speed)."""
+        e = self.traction.estimate
+        return (e.mu_hat[0], e.mu_hat[1], e.confidence[0], e.confidence[1], e.body_speed_mps)
 
     def _read_imu(self) -> tuple[float, float, float]:
         imu = self.imu
@@ -655,6 +665,7 @@ class ControlLoop:
         # (The loop thread may be mid-cycle: a traction update racing this
         # reset only shifts the observers' start by one period.)
         self.traction.reset()
+        self._tr_out = self._traction_reset_out()
         self._tau_sent_l = self._tau_sent_r = 0.0
         self._fixes_seen = self.estimator.fixes_used
         self._tr_n = 0
@@ -759,10 +770,8 @@ class ControlLoop:
         if state is State.STOPPING and not gov.stopping:
             gov.stop(plan.decel_mps2)
         est = self.estimator
-        e = self.traction.estimate
-        mu_l, mu_r = e.mu_hat
-        c_l, c_r = e.confidence
-        o = gov.update(dt, est.x_m, est.y_m, e.body_speed_mps, mu_l if mu_l < mu_r else mu_r,
+        mu_l, mu_r, c_l, c_r, v_body = self._tr_out  # the last traction update's
+        o = gov.update(dt, est.x_m, est.y_m, v_body, mu_l if mu_l < mu_r else mu_r,
                        c_l if c_l < c_r else c_r)
         ref, g = self._ref, o.ref
         ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6] = g
