@@ -6,6 +6,9 @@
 2. The C++ closed-loop simulator on the traction plant at 1 kHz control:
    simulated seconds per wall second (target >= 1000), beside the same loop
    stepped from Python through the bindings.
+3. The traction estimator update as the daemon's loop calls it: the core's
+   update_scalars (bound once) against the Python reference
+   slipd.traction.TractionEstimator.update on the same recorded inputs.
 
 Both baselines are measured in the same run, because these machines are
 shared and noisy. Usage: python bench/core.py [--json FILE] [--repeats N]
@@ -28,6 +31,7 @@ from reference.controller_ref import ReferenceController, RefGains  # noqa: E402
 
 import slipd  # noqa: E402
 from slipd import scenarios  # noqa: E402
+from slipd.traction import CoreTractionEstimator, TractionEstimator  # noqa: E402
 
 
 def ref_controller(sc: scenarios.Scenario) -> ReferenceController:
@@ -102,6 +106,44 @@ def bench_sim(repeats: int) -> dict[str, float]:
             "sim_speedup_vs_python_stepped": py_wall / wall}
 
 
+def time_updates(update, inputs, repeats: int) -> float:
+    """Median seconds per update over `repeats` batches."""
+    per = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for args in inputs:
+            update(*args)
+        per.append((time.perf_counter() - t0) / len(inputs))
+    return statistics.median(per)
+
+
+def bench_traction(repeats: int) -> dict[str, float]:
+    # Inputs recorded from the traction plant on a wet floor under a torque
+    # ramp (rolling, then sliding), fixes every 5th period as from a slower
+    # position sensor.
+    plant = slipd.TractionPlant(scenarios.traction_plant_params(slipd.Floor(
+        slipd.SURFACES["wet"])))
+    sensors = slipd.SensorModel(scenarios._traction_sensors(1))
+    sensors.reset(plant.state)
+    dt, n = 1e-3, 4000
+    inputs = []
+    tau = 0.0
+    for k in range(n):
+        m = sensors.measure(plant.state, dt)
+        om, pos = m.wheel_speed_radps, m.position_m
+        inputs.append((dt, tau, tau, float(om[0]), float(om[1]), float(pos[0]), float(pos[1]),
+                       m.yaw_rad, m.yaw_rate_radps, k % 5 == 0))
+        tau = min(8.0 * k * dt, 20.0)
+        plant.step((tau, tau), dt)
+    py, core = TractionEstimator(), CoreTractionEstimator()
+    t_py = time_updates(py.update, inputs, max(3, repeats // 2))
+    t_wrap = time_updates(core.update_scalars, inputs, repeats)
+    t_core = time_updates(core.core.update_scalars, inputs, repeats)
+    return {"traction_python_update_us": t_py * 1e6, "traction_core_scalars_us": t_core * 1e6,
+            "traction_wrapper_scalars_us": t_wrap * 1e6,
+            "traction_speedup_vs_python": t_py / t_core}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", metavar="FILE")
@@ -109,6 +151,7 @@ def main() -> int:
     args = ap.parse_args()
     step = bench_step(args.repeats)
     sim = bench_sim(args.repeats)
+    tr = bench_traction(args.repeats)
     print(f"controller step ({step['n_nodes']} RBF nodes), median per step:")
     print(f"  C++ via pybind11   {step['cpp_step_us']:9.2f} us")
     print(f"  NumPy reference    {step['numpy_step_us']:9.2f} us")
@@ -118,11 +161,18 @@ def main() -> int:
           f"({sim['sim_us_per_control_step']:.2f} us per control step; target >= 1000)")
     print(f"  stepped from Python{sim['python_stepped_realtime_factor']:9.0f} x real time "
           f"(C++ loop is {sim['sim_speedup_vs_python_stepped']:.0f} x faster)")
+    print("traction estimator update, median per update:")
+    print(f"  C++ update_scalars {tr['traction_core_scalars_us']:9.2f} us   (bound, as the loop "
+          f"calls it; {tr['traction_wrapper_scalars_us']:.2f} us via "
+          "CoreTractionEstimator.update_scalars)")
+    print(f"  Python reference   {tr['traction_python_update_us']:9.2f} us")
+    print(f"  speed-up           {tr['traction_speedup_vs_python']:9.1f} x")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"step_speedup_vs_numpy": step["step_speedup_vs_numpy"],
-                       "sim_realtime_factor": sim["sim_realtime_factor"], "details":
-                       {**step, **sim}}, f, indent=2)
+                       "sim_realtime_factor": sim["sim_realtime_factor"],
+                       "traction_speedup_vs_python": tr["traction_speedup_vs_python"],
+                       "details": {**step, **sim, **tr}}, f, indent=2)
         print(f"wrote {args.json}")
     return 0
 
