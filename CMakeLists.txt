@@ -35,8 +35,8 @@ endif()
 find_package(Eigen3 3.4 CONFIG REQUIRED)
 message(STATUS "slipd: Eigen ${Eigen3_VERSION} from ${Eigen3_DIR}")
 
-# Core library: the controller, plants, sensors, simulator, timer and
-# reference governor. No Python in here, so it can be linked into a C++
+# Core library: the controller, plants, sensors, simulator, timer, state and
+# traction estimators and reference governor. No Python in here, so it can be linked into a C++
 # daemon or test directly.
 add_library(slipd_core STATIC
   csrc/src/kinematics.cpp
@@ -44,6 +44,7 @@ add_library(slipd_core STATIC
   csrc/src/friction.cpp
   csrc/src/paper_plant.cpp
   csrc/src/traction_plant.cpp
+  csrc/src/traction.cpp
   csrc/src/sensors.cpp
   csrc/src/sim.cpp
   csrc/src/timer.cpp
@@ -54,11 +55,11 @@ target_link_libraries(slipd_core PUBLIC Eigen3::Eigen)
 # -fno-math-errno lets sqrt inline; it changes no result.
 target_compile_options(slipd_core PRIVATE -Wall -Wextra -Wpedantic -fno-math-errno)
 target_compile_definitions(slipd_core PUBLIC EIGEN_MPL2_ONLY)
-# The governor and the estimator are ports of slipd/governor.py and
-# slipd/estimation.py that must agree with them to
-# rounding: no fused multiply-adds, which CPython's arithmetic never uses
+# The governor and the estimators are ports of slipd/governor.py,
+# slipd/estimation.py and slipd/traction.py that must agree with them to
+# rounding: no fused multiply-adds, so each operation rounds as in CPython
 # (matters once someone builds with -march supporting FMA).
-set_source_files_properties(csrc/src/governor.cpp csrc/src/estimator.cpp
+set_source_files_properties(csrc/src/governor.cpp csrc/src/estimator.cpp csrc/src/traction.cpp
   PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 if(SKBUILD)
@@ -75,7 +76,8 @@ if(SLIPD_BUILD_TESTS)
   add_executable(slipd_alloc_check csrc/tests/alloc_check.cpp
     csrc/src/kinematics.cpp csrc/src/controller.cpp csrc/src/friction.cpp
     csrc/src/paper_plant.cpp csrc/src/traction_plant.cpp csrc/src/sensors.cpp
-    csrc/src/sim.cpp csrc/src/timer.cpp csrc/src/estimator.cpp csrc/src/governor.cpp)
+    csrc/src/sim.cpp csrc/src/timer.cpp csrc/src/estimator.cpp csrc/src/governor.cpp
+    csrc/src/traction.cpp)
   target_include_directories(slipd_alloc_check PRIVATE csrc/include)
   target_link_libraries(slipd_alloc_check PRIVATE Eigen3::Eigen)
   target_compile_definitions(slipd_alloc_check PRIVATE EIGEN_RUNTIME_NO_MALLOC)
