@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import operator
 import os
+import struct
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -38,12 +39,20 @@ class FlightRecorder:
         self.capacity = max(1, int(round(rate_hz * seconds)))
         self._get = operator.attrgetter(*self.fields)
         self._buf = np.zeros((self.capacity, len(self.fields)), dtype=np.float64)
+        # One row packed straight into the buffer: a NumPy row assignment from
+        # a tuple first discovers the tuple's dtype and shape, which costs
+        # more than the copy itself.
+        self._row = struct.Struct(f"={len(self.fields)}d")
         self._n = 0  # records written since start (monotonic)
 
     def record(self, source: object) -> None:
         """Store one cycle: every field read as an attribute of `source`."""
         row = self._get(source)
-        self._buf[self._n % self.capacity] = row if len(self.fields) > 1 else (row,)
+        at = (self._n % self.capacity) * self._row.size
+        if len(self.fields) > 1:
+            self._row.pack_into(self._buf, at, *row)
+        else:
+            self._row.pack_into(self._buf, at, row)
         self._n += 1
 
     def __len__(self) -> int:

@@ -40,3 +40,12 @@ def test_bad_recordings_are_refused(tmp_path):
         read_recording(p)
     with pytest.raises(RecordingError, match="cannot read"):
         read_recording(tmp_path / "missing")
+
+
+def test_one_field_recorder():
+    r = FlightRecorder(("t_s",), rate_hz=10, seconds=1.0)
+    t = Tel()
+    for k in range(12):
+        t.t_s = float(k)
+        r.record(t)
+    np.testing.assert_array_equal(r.snapshot()["t_s"], np.arange(2, 12))
