@@ -200,6 +200,33 @@ def _no_echo_bus_class() -> type:
                 if msg is not None:
                     return msg
 
+        def recv_raw_nowait(self) -> tuple[int, bytes, bool, bool, bool] | None:
+            """The next buffered frame as ``(arbitration_id, data,
+            is_extended_id, is_remote_frame, is_error_frame)``, or None at
+            once: for firmware_io.poller, which routes frames by id without
+            building a can.Message. The datagram is checked as can.Message
+            (check=True) would check a classic frame; a bad one raises
+            CanOperationError (and is consumed)."""
+            if self._filters or not self._multicast.timestamp_nanosecond:
+                msg = self.recv(0.0)
+                return None if msg is None else (msg.arbitration_id, bytes(msg.data),
+                                                 msg.is_extended_id, msg.is_remote_frame,
+                                                 msg.is_error_frame)
+            sock = self._multicast._socket
+            size = self._multicast.max_buffer
+            while True:
+                try:
+                    # No ancillary buffer: the kernel's time stamp is not used here.
+                    datagram = sock.recv(size, socket.MSG_DONTWAIT)
+                except BlockingIOError:
+                    return None
+                except OSError as exc:
+                    raise can.CanOperationError(
+                        f"Failed to receive from IP/UDP socket: {exc}") from exc
+                frame = _classic_frame(datagram, self._can_protocol is can.CanProtocol.CAN_FD)
+                if frame is not None:
+                    return frame
+
         def _unpack(self, data: bytes, anc: list[tuple[int, int, bytes]]) -> can.Message | None:
             if len(anc) != 1 or anc[0][0] != socket.SOL_SOCKET or anc[0][1] != _SO_TIMESTAMPNS:
                 raise can.CanOperationError("received control message type that was not "
@@ -222,6 +249,32 @@ def _no_echo_bus_class() -> type:
             super().shutdown()
 
     return NoEchoUdpMulticastBus
+
+
+def _classic_frame(datagram: bytes, fd_bus: bool) -> tuple[int, bytes, bool, bool, bool] | None:
+    """A python-can udp_multicast datagram as (arbitration_id, data, extended,
+    remote, error), with can.Message's checks for a classic frame; None for
+    an FD frame on a bus without FD (python-can drops those too)."""
+    import msgpack
+
+    try:
+        f = msgpack.unpackb(datagram, raw=False)
+        arb, data, dlc = f["arbitration_id"], f["data"], f["dlc"]
+        ext, rtr, err, fd = (f["is_extended_id"], f["is_remote_frame"], f["is_error_frame"],
+                             f["is_fd"])
+    except Exception as exc:  # noqa: BLE001 - as python-can: any bad datagram
+        raise can.CanOperationError("could not unpack received message") from exc
+    if fd:
+        if not fd_bus:
+            return None
+        raise can.CanOperationError("could not unpack received message: CAN FD frame")
+    if type(arb) is not int or type(dlc) is not int or not isinstance(data, bytes):
+        raise can.CanOperationError("could not unpack received message: bad field types")
+    if not 0 <= arb < (0x20000000 if ext else 0x800) or not 0 <= dlc <= 8 or \
+            (rtr and (err or data)) or (not rtr and dlc != len(data)) or \
+            f.get("bitrate_switch") or f.get("error_state_indicator"):
+        raise can.CanOperationError("could not unpack received message: invalid classic frame")
+    return arb, data, bool(ext), bool(rtr), bool(err)
 
 
 def _frame_template(arbitration_id: int, dlc: int) -> tuple[bytes, bytes] | None:

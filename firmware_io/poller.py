@@ -29,6 +29,9 @@ from typing import Any
 
 import can
 
+# handler(arbitration_id, data, is_remote) of a routed listener
+FrameHandler = Callable[[int, bytes, bool], None]
+
 # A poll stops after this many frames so that a backlog (after a stall) costs
 # a bounded time per cycle; the rest is taken over the next cycles. At 1 kHz
 # with two drives a normal cycle finds 1-3 frames.
@@ -50,8 +53,11 @@ class BusPoller:
         # only queue), instead of to the listeners' on_error.
         self._on_error = on_error
         self._lock = threading.Lock()
-        # Copied on write: poll() iterates a tuple without taking the lock.
-        self._listeners: tuple[Any, ...] = tuple(listeners or ())
+        # Copied on write: poll() iterates tuples without taking the lock.
+        self._listeners: tuple[Any, ...] = ()
+        # node id -> handlers of listeners with frame_route() (see _rebuild)
+        self._routes: dict[int, tuple[FrameHandler, ...]] = {}
+        self._unrouted: tuple[Any, ...] = ()
         self.frames = 0          # frames dispatched
         self.errors = 0          # receive errors (each ended a poll)
         self.last_error = ""
@@ -61,6 +67,11 @@ class BusPoller:
         # python-can's buses returns the frame as it comes; recv_nowait (the
         # no-echo udp_multicast bus) also skips the select() per frame.
         self._recv = getattr(bus, "recv_nowait", None) or (lambda: bus.recv(0.0))
+        # (arbitration_id, data, extended, remote, error) without a can.Message
+        # (the no-echo udp_multicast bus): frames go straight to their route.
+        self._recv_raw = getattr(bus, "recv_raw_nowait", None)
+        for listener in listeners or ():
+            self.add_listener(listener)
 
     # -- the Notifier interface ListenerAttachment uses ------------------------
     @property
@@ -69,13 +80,30 @@ class BusPoller:
 
     def add_listener(self, listener: Any) -> None:
         with self._lock:
-            self._listeners = (*self._listeners, listener)
+            self._rebuild((*self._listeners, listener))
 
     def remove_listener(self, listener: Any) -> None:
         with self._lock:
             items = list(self._listeners)
             items.remove(listener)  # ValueError if absent, as can.Notifier
-            self._listeners = tuple(items)
+            self._rebuild(tuple(items))
+
+    def _rebuild(self, listeners: tuple[Any, ...]) -> None:
+        # A listener with frame_route() -> (node_id, handler) takes the classic
+        # 11-bit frames of CAN Simple node node_id (id >> 5) as handler(id, data,
+        # remote); it gets error and extended frames as a can.Message.
+        routes: dict[int, list[FrameHandler]] = {}
+        unrouted = []
+        for listener in listeners:
+            route = getattr(listener, "frame_route", None)
+            if route is None:
+                unrouted.append(listener)
+            else:
+                node, handler = route()
+                routes.setdefault(node, []).append(handler)
+        self._routes = {node: tuple(h) for node, h in routes.items()}
+        self._unrouted = tuple(unrouted)
+        self._listeners = listeners
 
     def stop(self, timeout: float = 0.0) -> None:
         """Stop dispatching (poll() then returns 0). Has no thread to join."""
@@ -103,6 +131,8 @@ class BusPoller:
         how many. Never blocks and never raises for a bus error."""
         if self.stopped:
             return 0
+        if self._recv_raw is not None:
+            return self._poll_raw()
         recv = self._recv
         n = 0
         failed = 0
@@ -125,5 +155,49 @@ class BusPoller:
         self.frames += n
         return n
 
+    def _poll_raw(self) -> int:
+        recv = self._recv_raw
+        assert recv is not None
+        routes, unrouted = self._routes, self._unrouted
+        n = 0
+        failed = 0
+        while n < self.max_frames:
+            try:
+                frame = recv()
+            except Exception as exc:  # noqa: BLE001 - as poll()
+                self._report(exc)
+                failed += 1
+                if failed > 1:
+                    break
+                continue
+            if frame is None:
+                break
+            n += 1
+            arb, data, extended, remote, error = frame
+            if error or extended:
+                msg = _message(frame)
+                for listener in self._listeners:
+                    listener(msg)
+                continue
+            handlers = routes.get(arb >> 5)
+            if handlers is not None:
+                for handler in handlers:
+                    handler(arb, data, remote)
+            if unrouted:
+                msg = _message(frame)
+                for listener in unrouted:
+                    listener(msg)
+        else:
+            self.backlog_polls += 1
+        self.frames += n
+        return n
 
-__all__ = ["DEFAULT_MAX_FRAMES", "BusPoller"]
+
+def _message(frame: tuple[int, bytes, bool, bool, bool]) -> can.Message:
+    arb, data, extended, remote, error = frame
+    return can.Message(arbitration_id=arb, data=data, is_extended_id=extended,
+                       is_remote_frame=remote, is_error_frame=error,
+                       dlc=len(data) if not remote else 0, check=False)
+
+
+__all__ = ["DEFAULT_MAX_FRAMES", "BusPoller", "FrameHandler"]

@@ -41,7 +41,7 @@ import math
 import threading
 import time
 import weakref
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
@@ -89,6 +89,8 @@ _KIND_OF: dict[type, str] = {
 _TYPE_OF: dict[str, type[_Frame]] = {v: k for k, v in _KIND_OF.items()}
 _TWO_PI = 2.0 * math.pi
 _TORQUE_STRUCT = SetInputTorque.struct()
+_ENCODER_STRUCT = EncoderEstimates.struct()
+_ENCODER_CMD = EncoderEstimates.CMD_ID
 # _last_input value meaning "Set_Input_Torque with _last_motor_torque" (the
 # frame object is built only when feed_watchdog() needs it).
 _TORQUE_INPUT = object()
@@ -138,6 +140,16 @@ class _AxisListener(can.Listener):
         axis = self._axis()
         if axis is not None:
             axis._on_message(msg)
+
+    def frame_route(self) -> tuple[int, Callable[[int, bytes, bool], None]]:
+        """For firmware_io.poller: this node's classic frames, without a can.Message."""
+        axis = self._axis()
+        return (axis.node_id if axis is not None else -1), self._on_frame
+
+    def _on_frame(self, arbitration_id: int, data: bytes, is_remote: bool) -> None:
+        axis = self._axis()
+        if axis is not None:
+            axis._on_frame(arbitration_id, data, is_remote)
 
     def on_error(self, exc: Exception) -> None:
         axis = self._axis()
@@ -211,11 +223,37 @@ class ODriveAxis(WheelDriver):
                 return
             if msg.is_extended_id or (msg.arbitration_id >> 5) != self.node_id:
                 return
+            self._on_frame(msg.arbitration_id, msg.data, msg.is_remote_frame)
+        except Exception:  # pragma: no cover - defensive: keep the Notifier alive
+            log.exception("node %d: unexpected error handling a frame", self.node_id)
+
+    def _on_frame(self, arbitration_id: int, data: bytes | bytearray, is_remote: bool) -> None:
+        """A classic 11-bit frame of this node (from _on_message, or routed
+        here directly by firmware_io.poller). Must never raise."""
+        try:
             now = time.monotonic()
+            if arbitration_id & 0x1F == _ENCODER_CMD and not is_remote and len(data) == 8:
+                # The frame every drive sends every few milliseconds: decoded
+                # here as decode() would (tests/firmware_io/test_odrive_fast_path.py);
+                # this whole path with the store takes 2.8 us on the bench
+                # machine, decode() alone 3.8 us. A non-finite value takes
+                # decode()'s path and its error.
+                pos, vel = _ENCODER_STRUCT.unpack(data)
+                if pos - pos == 0.0 and vel - vel == 0.0:
+                    enc = object.__new__(EncoderEstimates)
+                    fields = enc.__dict__
+                    fields["node_id"] = self.node_id
+                    fields["pos_rev"] = pos
+                    fields["vel_rev_s"] = vel
+                    with self._cond:
+                        self._frames += 1
+                        self._latest["encoder"] = enc
+                        self._received_at["encoder"] = now
+                        if self._waiters:
+                            self._cond.notify_all()
+                    return
             try:
-                frame = decode(
-                    msg.arbitration_id, msg.data, msg.is_remote_frame, is_extended_id=False
-                )
+                frame = decode(arbitration_id, data, is_remote, is_extended_id=False)
             except UnknownCommandError:
                 with self._lock:
                     self._unknown += 1

@@ -68,6 +68,22 @@ except can.CanOperationError:
     out["garbage"] = "rejected"
 m = a.recv_nowait()
 out["after_garbage"] = m is not None and m.arbitration_id == 0x2C
+# recv_raw_nowait: the same frames as tuples, the same rejection of garbage
+out["raw_empty"] = a.recv_raw_nowait() is None
+b.send(can.Message(arbitration_id=0x29, is_extended_id=False, data=b"\x01\x02"))
+b.send(can.Message(arbitration_id=0x41, is_extended_id=False, is_remote_frame=True, dlc=8))
+raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+raw.sendto(b"\x81\xa4data\xc0", a._multicast._send_destination)  # msgpack, not a frame
+raw.close()
+time.sleep(0.1)
+out["raw_frame"] = a.recv_raw_nowait() == (0x29, b"\x01\x02", False, False, False)
+out["raw_remote"] = a.recv_raw_nowait() == (0x41, b"", False, True, False)
+try:
+    a.recv_raw_nowait()
+    out["raw_garbage"] = "accepted"
+except can.CanOperationError:
+    out["raw_garbage"] = "rejected"
+out["raw_after"] = a.recv_raw_nowait() is None
 for bus in (a, b, plain):
     bus.shutdown()
 print(json.dumps(out))
@@ -86,4 +102,5 @@ def test_udp_multicast_bus_does_not_receive_its_own_frames():
                    "a_from_b": True, "b_own": False, "plain_own": True, "a_from_plain": True,
                    "fast_frame": True, "fast_own": False, "same_datagram": True,
                    "nowait_empty": True, "nowait_frame": True, "garbage": "rejected",
-                   "after_garbage": True}, out
+                   "after_garbage": True, "raw_empty": True, "raw_frame": True,
+                   "raw_remote": True, "raw_garbage": "rejected", "raw_after": True}, out
