@@ -146,6 +146,10 @@ class LoopConfig:
                                       "young-generation collection in cycle slack")
     switch_interval_s: float = _num(0.0005, 0.00005, 0.005, "s",
                                     "Python GIL switch interval (sys.setswitchinterval)")
+    spin_us: float = _num(50.0, 0.0, 200.0, "us",
+                          "busy-wait the last spin_us before each deadline instead of "
+                          "sleeping: removes the CPU's wake-up latency from the period, costs "
+                          "up to spin_us of CPU per period; 0 = sleep all the way")
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """The fixed-rate control loop: read, estimate, check, control, send.
 
 One thread, timed by the core's absolute-deadline :class:`slipd.RateTimer`
-(clock_nanosleep on CLOCK_MONOTONIC, GIL released while it sleeps). Each
+(clock_nanosleep on CLOCK_MONOTONIC to ``loop.spin_us`` before the deadline,
+then a busy-wait on the clock to it; GIL released throughout). Each
 cycle:
 
 1. drain the CAN bus (``[can] receive = "loop"``: the frames buffered since
@@ -445,7 +446,7 @@ class ControlLoop:
         # the loop waiting up to the interpreter's switch interval (5 ms by
         # default, five periods). A short interval bounds that wait.
         sys.setswitchinterval(cfg.switch_interval_s)
-        timer = RateTimer(self.dt_s)
+        timer = RateTimer(self.dt_s, cfg.spin_us * 1e-6)
         self._timer = timer
         gc.collect()
         gc.freeze()

@@ -770,13 +770,20 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("latency_max_us", &TimerStats::latency_max_us);
 
   py::class_<RateTimer>(m, "RateTimer", "Absolute-deadline periodic timer on CLOCK_MONOTONIC")
-      .def(py::init([](double period_s) {
+      .def(py::init([](double period_s, double spin_s) {
              if (!(std::isfinite(period_s) && period_s >= 1e-5 && period_s <= 10.0))
                throw py::value_error("period_s must be in [1e-5, 10] s");
-             return new RateTimer(static_cast<std::int64_t>(period_s * 1e9 + 0.5));
+             if (!(std::isfinite(spin_s) && spin_s >= 0.0 && spin_s < period_s))
+               throw py::value_error("spin_s must be in [0, period_s) s");
+             return new RateTimer(static_cast<std::int64_t>(period_s * 1e9 + 0.5),
+                                  static_cast<std::int64_t>(spin_s * 1e9 + 0.5));
            }),
-           py::arg("period_s"))
+           py::arg("period_s"), py::arg("spin_s") = 0.0,
+           "spin_s: busy-wait the last spin_s [s] before each deadline instead of sleeping\n"
+           "(removes a waking CPU's latency from the period; costs up to spin_s of CPU\n"
+           "per period).")
       .def_property_readonly("period_s", [](const RateTimer& t) { return t.period_ns() * 1e-9; })
+      .def_property_readonly("spin_s", [](const RateTimer& t) { return t.spin_ns() * 1e-9; })
       .def("start", &RateTimer::start)
       .def("wait", &RateTimer::wait, py::call_guard<py::gil_scoped_release>(),
            "Sleep to the next deadline with the GIL released; False on an overrun.")

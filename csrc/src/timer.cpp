@@ -23,7 +23,10 @@ void atomic_max(std::atomic<std::int64_t>& a, std::int64_t v) {
 }
 }  // namespace
 
-RateTimer::RateTimer(std::int64_t period_ns) : period_ns_(period_ns) { start(); }
+RateTimer::RateTimer(std::int64_t period_ns, std::int64_t spin_ns)
+    : period_ns_(period_ns), spin_ns_(spin_ns < 0 ? 0 : (spin_ns < period_ns ? spin_ns : period_ns)) {
+  start();
+}
 
 std::int64_t RateTimer::now_ns() {
   timespec ts;
@@ -57,10 +60,19 @@ bool RateTimer::wait() {
     }
   } else {
     streak_.store(0, std::memory_order_relaxed);
-    const timespec ts = to_timespec(deadline_ns_);
-    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+    const std::int64_t wake_ns = deadline_ns_ - spin_ns_;
+    if (now < wake_ns) {
+      const timespec ts = to_timespec(wake_ns);
+      while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+      }
     }
     now = now_ns();
+    while (now < deadline_ns_) {  // the spin: clock_gettime is a vDSO call, no syscall
+#if defined(__x86_64__) || defined(__i386__)
+      __builtin_ia32_pause();
+#endif
+      now = now_ns();
+    }
   }
   const std::int64_t latency = now - deadline_ns_;
   record(latency_hist_, latency);

@@ -65,3 +65,49 @@ def test_wait_releases_the_gil():
 def test_bad_period_is_refused(period):
     with pytest.raises(ValueError, match="period_s"):
         slipd.RateTimer(period)
+
+
+def test_spin_wakes_at_the_deadline_never_before_and_spins_on_the_cpu():
+    period, spin = 2e-3, 0.5e-3
+    t = slipd.RateTimer(period, spin)
+    assert t.spin_s == pytest.approx(spin)
+    t0 = slipd.RateTimer.now_ns()
+    t.start()
+    cpu0 = time.thread_time()
+    wakes = []
+    for _ in range(50):
+        t.wait()
+        wakes.append(slipd.RateTimer.now_ns())
+    cpu = time.thread_time() - cpu0
+    # deadline k is at least t0 + (k + 1) periods: the spin never returns early
+    assert all(w >= t0 + (k + 1) * period * 1e9 for k, w in enumerate(wakes))
+    # the last 0.5 ms of each period is spent on the CPU, not asleep (loose:
+    # a busy machine may wake the thread late and shorten the spin)
+    assert cpu > 50 * 0.2e-3
+    assert t.stats().latency_p50_us < 200
+
+
+def test_spin_releases_the_gil():
+    counter = [0]
+    stop = threading.Event()
+
+    def count():
+        while not stop.is_set():
+            counter[0] += 1
+
+    th = threading.Thread(target=count)
+    th.start()
+    t = slipd.RateTimer(2e-3, 1.9e-3)  # nearly the whole period spun
+    t.start()
+    before = counter[0]
+    for _ in range(20):
+        t.wait()
+    stop.set()
+    th.join()
+    assert counter[0] - before > 1000
+
+
+@pytest.mark.parametrize("spin", [-1e-6, 1e-3, float("nan")])
+def test_bad_spin_is_refused(spin):
+    with pytest.raises(ValueError, match="spin_s must be in"):
+        slipd.RateTimer(1e-3, spin)

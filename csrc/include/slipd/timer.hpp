@@ -25,8 +25,14 @@ class RateTimer {
   // 1 us bins up to 20 ms; later values land in the last bin (max is exact).
   static constexpr int kBins = 20000;
 
-  explicit RateTimer(std::int64_t period_ns);
+  // spin_ns: the last spin_ns before each deadline are busy-waited on the
+  // clock instead of slept (0 = sleep all the way). A CPU waking from idle,
+  // above all a virtual one, adds 5-50 us of wake-up latency to every
+  // clock_nanosleep; waking spin_ns early and spinning removes it from the
+  // period, at the cost of up to spin_ns of CPU per period.
+  explicit RateTimer(std::int64_t period_ns, std::int64_t spin_ns = 0);
   std::int64_t period_ns() const { return period_ns_; }
+  std::int64_t spin_ns() const { return spin_ns_; }
   // Anchor the schedule: the first deadline is one period from now.
   void start();
   // Sleep to the next absolute deadline. Returns false if that deadline had
@@ -42,6 +48,7 @@ class RateTimer {
                           double& p50, double& p99);
 
   std::int64_t period_ns_;
+  std::int64_t spin_ns_;
   std::int64_t deadline_ns_ = 0;
   std::int64_t last_wake_ns_ = 0;
   std::atomic<std::uint64_t> cycles_{0}, overruns_{0}, streak_{0}, skipped_{0};
