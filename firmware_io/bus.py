@@ -14,9 +14,11 @@ import socket
 import struct
 import threading
 import weakref
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import can
+from msgpack import unpackb as _unpackb
 
 if TYPE_CHECKING:  # no runtime import: the codec's package imports this module
     from firmware_io.odrive.codec import RemoteRequest, _Frame
@@ -135,6 +137,33 @@ def _no_echo_bus_class() -> type:
                                       data=data), timeout)
                 return
             self._sendto(t[0] + data + t[1], timeout)
+
+        def data_frame_sender(self, arbitration_id: int, dlc: int,
+                              timeout: float | None) -> Callable[[bytes], None] | None:
+            """A function that sends classic data frames with this id and
+            payload length (what send_data_frame does, with the template,
+            socket and destination bound once: for a frame sent every
+            cycle); None where send_data_frame would fall back to send()."""
+            t = _frame_template(arbitration_id, dlc)
+            tx = self._tx
+            if t is None or tx is None:
+                return None
+            prefix, suffix = t
+            dest = self._multicast._send_destination
+            slow = self._sendto
+
+            def send(data: bytes) -> None:
+                datagram = prefix + data + suffix
+                try:
+                    if tx.sendto(datagram, dest) == len(datagram):
+                        return
+                except BlockingIOError:
+                    pass
+                except OSError as exc:
+                    raise can.CanOperationError("failed to send via socket") from exc
+                slow(datagram, timeout)  # buffer full: wait up to timeout
+
+            return send
 
         def _sendto(self, data: bytes, timeout: float | None) -> None:
             tx = self._tx
@@ -255,10 +284,8 @@ def _classic_frame(datagram: bytes, fd_bus: bool) -> tuple[int, bytes, bool, boo
     """A python-can udp_multicast datagram as (arbitration_id, data, extended,
     remote, error), with can.Message's checks for a classic frame; None for
     an FD frame on a bus without FD (python-can drops those too)."""
-    import msgpack
-
     try:
-        f = msgpack.unpackb(datagram, raw=False)
+        f = _unpackb(datagram, raw=False)
         arb, data, dlc = f["arbitration_id"], f["data"], f["dlc"]
         ext, rtr, err, fd = (f["is_extended_id"], f["is_remote_frame"], f["is_error_frame"],
                              f["is_fd"])

@@ -142,14 +142,13 @@ class _AxisListener(can.Listener):
             axis._on_message(msg)
 
     def frame_route(self) -> tuple[int, Callable[[int, bytes, bool], None]]:
-        """For firmware_io.poller: this node's classic frames, without a can.Message."""
+        """For firmware_io.poller: this node's classic frames, without a
+        can.Message, straight to the axis (the poller holds the axis until
+        close() detaches it; a Notifier holds only this weak listener)."""
         axis = self._axis()
-        return (axis.node_id if axis is not None else -1), self._on_frame
-
-    def _on_frame(self, arbitration_id: int, data: bytes, is_remote: bool) -> None:
-        axis = self._axis()
-        if axis is not None:
-            axis._on_frame(arbitration_id, data, is_remote)
+        if axis is None:
+            return -1, lambda arbitration_id, data, is_remote: None
+        return axis.node_id, axis._on_frame
 
     def on_error(self, exc: Exception) -> None:
         axis = self._axis()
@@ -206,6 +205,10 @@ class ODriveAxis(WheelDriver):
         # A bus that sends a data frame without a can.Message (firmware_io.bus
         # udp_multicast): the torque frame goes out every control cycle.
         self._send_data_frame = getattr(bus, "send_data_frame", None)
+        make_sender = getattr(bus, "data_frame_sender", None)
+        self._torque_sender: Callable[[bytes], None] | None = (
+            make_sender(self._torque_arb_id, _TORQUE_STRUCT.size, send_timeout_s)
+            if make_sender is not None else None)
         self._listener = _AxisListener(self)
         self._attachment = ListenerAttachment(bus, self._listener, notifier)
 
@@ -324,10 +327,14 @@ class ODriveAxis(WheelDriver):
         if type(t) is not float or not -_F32_MAX <= t <= _F32_MAX:  # NaN fails too
             t = SetInputTorque(self.node_id, torque_nm).torque_nm
         data = _TORQUE_STRUCT.pack(t)
+        sender = self._torque_sender
         fast = self._send_data_frame
-        if fast is not None:
+        if sender is not None or fast is not None:
             try:
-                fast(self._torque_arb_id, data, self._send_timeout_s)
+                if sender is not None:
+                    sender(data)
+                else:
+                    fast(self._torque_arb_id, data, self._send_timeout_s)
             except can.CanError as exc:
                 with self._lock:
                     self._send_errors += 1

@@ -47,6 +47,12 @@ from firmware_io.bus import _frame_template
 pre, post = _frame_template(0x2E, 4)
 out["same_datagram"] = pre + b"\x01\x02\x03\x04" + post == pack_message(
     can.Message(arbitration_id=0x2E, is_extended_id=False, data=b"\x01\x02\x03\x04"))
+# data_frame_sender: the same frame with the template bound once
+send_torque = a.data_frame_sender(0x2E, 4, 0.002)
+send_torque(b"\x00\x00\x00\x40")
+m = b.recv(0.5)
+out["bound_sender"] = m is not None and m.arbitration_id == 0x2E and m.data == b"\x00\x00\x00\x40"
+out["bound_own"] = a.recv(0.2) is not None
 # recv_nowait (firmware_io.poller): no wait, and a bad datagram costs one error
 import socket, time
 while a.recv(0.1) is not None:
@@ -103,4 +109,5 @@ def test_udp_multicast_bus_does_not_receive_its_own_frames():
                    "fast_frame": True, "fast_own": False, "same_datagram": True,
                    "nowait_empty": True, "nowait_frame": True, "garbage": "rejected",
                    "after_garbage": True, "raw_empty": True, "raw_frame": True,
-                   "raw_remote": True, "raw_garbage": "rejected", "raw_after": True}, out
+                   "raw_remote": True, "raw_garbage": "rejected", "raw_after": True,
+                   "bound_sender": True, "bound_own": False}, out
