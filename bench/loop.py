@@ -141,7 +141,7 @@ def _config(channel: str, interface: str, imu: str, state: str, args: argparse.N
         "imu": {"port": imu},
         "loop": {"rate_hz": args.rate, "realtime_priority": args.realtime_priority,
                  "cpu_affinity": [args.cpu] if args.cpu >= 0 else [], "lock_memory": True,
-                 "overrun_streak_limit": 100000},
+                 "overrun_streak_limit": 100000, "spin_us": args.spin_us},
         "drives": {"heartbeat_timeout_s": 0.5, "encoder_timeout_s": 0.1},
         "state": {"directory": state, "checkpoint_period_s": 30.0},
         "governor": {"enabled": not args.no_governor},
@@ -253,7 +253,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "details": {
             "seconds": wall, "rate_hz": args.rate, "cycles": cycles,
             "encoder_period_s": args.encoder_period_s,
-            "governor": not args.no_governor,
+            "governor": not args.no_governor, "spin_us": args.spin_us,
             "robot": "separate process, udp_multicast in a private netns" if separate
             else "same process, python-can virtual bus (shares the GIL)",
             "p50_jitter_us": stats.period_jitter_p50_us,
@@ -282,6 +282,9 @@ def main() -> int:
     p.add_argument("--encoder-period-s", type=float, default=0.002,
                    help="the virtual drives' encoder-estimate period [s] (default 2 ms: 500 Hz "
                    "per drive; see the module docstring)")
+    p.add_argument("--spin-us", type=float, default=50.0,
+                   help="loop.spin_us: busy-wait before each deadline [us] (default 50, the "
+                   "daemon's default; 0 = sleep all the way)")
     p.add_argument("--no-governor", action="store_true",
                    help="[governor] enabled = false (mu_hat is still estimated)")
     p.add_argument("--cpu", type=int, default=-1, help="pin the loop thread to this CPU")
