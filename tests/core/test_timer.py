@@ -41,17 +41,19 @@ def test_overruns_are_counted_and_missed_periods_skipped():
     assert t.stats().cycles == 0 and t.stats().overruns == 0
 
 
-def test_wait_releases_the_gil():
+@pytest.mark.parametrize(("period", "spin_s"), [(5e-3, 0.0), (2e-3, 1.9e-3)],
+                         ids=["sleep", "spin"])  # spin: nearly the whole period spun
+def test_wait_releases_the_gil(period, spin_s):
     counter = [0]
     stop = threading.Event()
 
-    def spin():
+    def count():
         while not stop.is_set():
             counter[0] += 1
 
-    th = threading.Thread(target=spin)
+    th = threading.Thread(target=count)
     th.start()
-    t = slipd.RateTimer(5e-3)
+    t = slipd.RateTimer(period, spin_s)
     t.start()
     before = counter[0]
     for _ in range(20):
@@ -85,26 +87,6 @@ def test_spin_wakes_at_the_deadline_never_before_and_spins_on_the_cpu():
     # a busy machine may wake the thread late and shorten the spin)
     assert cpu > 50 * 0.2e-3
     assert t.stats().latency_p50_us < 200
-
-
-def test_spin_releases_the_gil():
-    counter = [0]
-    stop = threading.Event()
-
-    def count():
-        while not stop.is_set():
-            counter[0] += 1
-
-    th = threading.Thread(target=count)
-    th.start()
-    t = slipd.RateTimer(2e-3, 1.9e-3)  # nearly the whole period spun
-    t.start()
-    before = counter[0]
-    for _ in range(20):
-        t.wait()
-    stop.set()
-    th.join()
-    assert counter[0] - before > 1000
 
 
 @pytest.mark.parametrize("spin", [-1e-6, 1e-3, float("nan")])
