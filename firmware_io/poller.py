@@ -2,10 +2,10 @@
 
 python-can's :class:`can.Notifier` runs one thread per bus that blocks in
 ``recv()`` and wakes for every frame. In a daemon whose control loop already
-wakes every millisecond that thread is pure overhead: each frame (two
-encoder estimates per millisecond) is a wake-up, a GIL hand-off to and from
+wakes every millisecond that thread is overhead: each frame (an encoder
+estimate from each drive every 2 ms) is a wake-up, a GIL hand-off to and from
 the loop thread, and a cold cache, which cost ~80 us of CPU per frame on the
-bench machine where the Python work itself takes ~20 us. :class:`BusPoller`
+bench machine, where the same frame costs the loop ~35 us to drain. :class:`BusPoller`
 instead drains whatever the bus has buffered, without blocking, when the
 loop calls :meth:`BusPoller.poll` at the start of its cycle (before it reads
 the drives' latest feedback), and hands each frame to its listeners as the
@@ -15,10 +15,13 @@ already allowed.
 
 It is a drop-in for the ``notifier`` argument of :class:`ODriveAxis` and
 :class:`firmware_io.bus.ListenerAttachment` (``add_listener`` /
-``remove_listener`` / ``listeners``). Receive errors (a malformed datagram)
-go to ``on_error`` if given, else to the listeners' ``on_error``, and the
-poll goes on with the next frame;
-a second error in one poll ends it. They never raise into the loop.
+``remove_listener`` / ``listeners``). A listener with ``frame_route()``
+(the ODrive axis) names its CAN Simple node and a handler, and on a bus with
+``recv_raw_nowait()`` (firmware_io.bus's udp_multicast) its node's classic
+frames reach that handler as ``(id, data, remote)`` without a can.Message.
+Receive errors (a malformed datagram) go to ``on_error`` if given, else to
+the listeners' ``on_error``, and the poll goes on with the next frame; a
+second error in one poll ends it. They never raise into the loop.
 """
 
 from __future__ import annotations
