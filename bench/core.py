@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import sys
 import time
@@ -180,6 +181,45 @@ def bench_traction(repeats: int) -> dict[str, float]:
             "traction_speedup_vs_python": t_py / t_core}
 
 
+def bench_estimator(repeats: int) -> dict[str, float]:
+    """Per-cycle cost of the state estimator: a 1 kHz drive along a turning,
+    20 %-slipping path with IMU yaw and rate, and a position fix 30 ms old
+    every 20th cycle (the Python reference against the core's update_scalars,
+    as the loop calls it)."""
+    from slipd.config import EstimationConfig
+    from slipd.estimation import CoreEstimator, Estimator
+
+    cfg, dt, n = EstimationConfig(), 1e-3, 4000
+    x = y = th = 0.0
+    steps = []
+    for k in range(n):
+        t = 10.0 + k * dt
+        th += 0.3 * dt
+        x += 0.8 * math.cos(th) * dt
+        y += 0.8 * math.sin(th) * dt
+        fix = (x, y, t - 0.03) if k % 20 == 0 else None
+        steps.append(((t, dt, 1.0 - 0.0618, 1.0 + 0.0618, th, 0.3), fix))
+
+    def per_update(est, update) -> float:
+        per = []
+        for _ in range(repeats):
+            est.reset()
+            t0 = time.perf_counter()
+            for args, fix in steps:
+                if fix is not None:
+                    est.add_fix(*fix)
+                update(*args)
+            per.append((time.perf_counter() - t0) / n)
+        return statistics.median(per)
+
+    py = Estimator(cfg, 0.0625, 0.412)
+    core = CoreEstimator(cfg, 0.0625, 0.412)
+    t_py = per_update(py, py.update_scalars)
+    t_core = per_update(core, core.update_scalars)
+    return {"estimator_python_update_us": t_py * 1e6, "estimator_core_update_us": t_core * 1e6,
+            "estimator_speedup_vs_python": t_py / t_core}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", metavar="FILE")
@@ -189,6 +229,7 @@ def main() -> int:
     sim = bench_sim(args.repeats)
     gov = bench_governor(args.repeats)
     tr = bench_traction(args.repeats)
+    est = bench_estimator(args.repeats)
     print(f"controller step ({step['n_nodes']} RBF nodes), median per step:")
     print(f"  C++ via pybind11   {step['cpp_step_us']:9.2f} us")
     print(f"  NumPy reference    {step['numpy_step_us']:9.2f} us")
@@ -209,13 +250,19 @@ def main() -> int:
           "CoreTractionEstimator.update_scalars)")
     print(f"  Python reference   {tr['traction_python_update_us']:9.2f} us")
     print(f"  speed-up           {tr['traction_speedup_vs_python']:9.1f} x")
+    print("state estimator update (turning, slipping, a fix every 20 cycles), median per "
+          "update:")
+    print(f"  C++ update_scalars {est['estimator_core_update_us']:9.2f} us")
+    print(f"  Python reference   {est['estimator_python_update_us']:9.2f} us")
+    print(f"  speed-up           {est['estimator_speedup_vs_python']:9.1f} x")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"step_speedup_vs_numpy": step["step_speedup_vs_numpy"],
                        "sim_realtime_factor": sim["sim_realtime_factor"],
                        "governor_speedup_vs_python": gov["governor_speedup_vs_python"],
                        "traction_speedup_vs_python": tr["traction_speedup_vs_python"],
-                       "details": {**step, **sim, **gov, **tr}}, f, indent=2)
+                       "estimator_speedup_vs_python": est["estimator_speedup_vs_python"],
+                       "details": {**step, **sim, **gov, **tr, **est}}, f, indent=2)
         print(f"wrote {args.json}")
     return 0
 
