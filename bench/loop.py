@@ -4,11 +4,12 @@ Usage::
 
     .venv/bin/python bench/loop.py [--seconds 60] [--rate 1000] [--json FILE]
                                    [--realtime-priority 0] [--cpu N]
+                                   [--spin-us 50] [--no-governor]
 
 What runs, in one run:
 
-* the daemon (``slipd.supervisor.Supervisor``: control loop, CAN receive,
-  IMU reader, housekeeping) driving the virtual robot around a circle at
+* the daemon (``slipd.supervisor.Supervisor``: control loop, which also
+  drains the CAN bus, IMU reader, housekeeping) driving the virtual robot around a circle at
   0.5 m/s for ``--seconds`` (60 s by default; shorter for a quick check),
   with the traction estimator and the reference governor in the loop as
   configured by default (``--no-governor``: governor off, mu_hat still
@@ -29,9 +30,8 @@ two drives instead of 2000. Tracking against the in-process virtual robot is
 the same either way (max / RMS error against the reference, 1 ms vs 2 ms:
 floor-a 2 m line 4.5 / 2.4 vs 5.5 / 2.7 mm, floor-c 1 m line 3.8 / 1.5 vs
 3.9 / 1.7 mm, ice-patch 3 m line 99 / 26 vs 99 / 22 mm, floor-b half circle
-3.9 / 2.0 vs 3.6 / 2.0 mm), while each received frame costs the daemon's CAN
-receive thread ~50-90 us of Python (python-can's udp_multicast unpacking,
-the Notifier, the ODrive decoder).
+3.9 / 2.0 vs 3.6 / 2.0 mm), while each
+received frame costs the daemon's loop ~35 us to drain.
 
 Reported: period jitter p50 / p99 / max [us] (|actual period - nominal|),
 deadline-miss rate (cycles that started after their deadline, from the
@@ -44,19 +44,24 @@ time, from /proc). ``--json FILE`` writes ``{"p99_jitter_us", "miss_rate",
 Targets on a 2-core machine: miss rate < 0.1 %, p99 jitter at least 3x better
 than the sleep loop, CPU share < 25 % of one core.
 
-Last full runs (60 s each, one after the other, same machine): governor on
-(default): jitter p50 / p99 / max 5 / 20 / 8995 us, misses 0.015 %, CPU
-28.8 % (loop thread 17.8 %, CAN receive 8.6 %, IMU reader 2.4 %), sleep loop
-p99 145 us; governor off: 4 / 18 / 910 us, 0.010 %, 26.4 %, sleep loop p99
-144 us; before this round's work (commit 7437e37, encoder estimates at
-1 kHz): 4 / 59 / 4217 us, 0.645 %, 57.6 %, sleep loop p99 696 us. Where the
-CPU goes now (``details.threads`` and perf): the loop's two multicast sends
-(~60 us per cycle, about half of it the kernel waking the robot process's
-two receive threads inside sendto), then ~100 us of Python per cycle that
-runs with cold caches at about three times its micro-benchmark cost
-(estimator, traction estimator, governor, checks, telemetry, flight
-recorder row); the CAN receive thread pays ~85 us of python-can and decoder
-Python per received frame.
+Last full runs (60 s each, one after the other, same quiet machine, loop
+spin 50 us): governor on (default), three runs: jitter p50 / p99 / max
+1 / 6 / 10795, 1 / 3 / 6168 and 1 / 9 / 7893 us, misses 0.015, 0.030 and
+0.033 %, CPU 23.0, 21.7 and 22.2 % (loop thread 20-21 %, IMU reader
+1.4-1.7 %), sleep loop p99 167, 153 and 135 us; governor off: 1 / 2 / 1279
+us, 0.005 %, 21.8 %, sleep loop p99 101 us. The spin's share, 30 s runs:
+spin 0 us 19.0 % CPU at p99 24 us, 40 us 20.9 % at 6 us, 50 us 21.6 % at
+1 us. Before this round (encoder estimates at 500 Hz already): 28.8 % (loop
+thread 17.8 %, CAN receive thread 8.6 %, IMU reader 2.4 %), p99 20 us.
+
+Where a cycle's CPU goes now (thread CPU time per section, us per cycle):
+draining the bus 45-55 (1.2 frames and the empty read that ends it), the
+two torque sends 39-44 (most of it the kernel delivering the multicast
+datagram and waking the robot process inside sendto), reading and checking
+feedback 20-24, the flight recorder row 15-17, controller step and limiter
+10-12, governor 7-8, estimator 7-9, traction estimator 4-5 (the last three
+one call each into the C++ core), the spin ~45. A receive thread cost ~80 us
+per frame (wake-up and two GIL hand-offs) where draining costs ~35 us.
 """
 
 from __future__ import annotations

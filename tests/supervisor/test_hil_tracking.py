@@ -15,12 +15,13 @@ ice-patch     0.5 m/s
 floor-c (ice) the same half circle        < 0.20 m      < 0.05 m
 ============  ==========================  ============  ==============
 
-Measured (one run, loaded 2-core machine): line max / final error floor-a
-8 / 2 mm, floor-b 7 / 2 mm, floor-c 4 / 0.4 mm, ice-patch 101 / 2 mm (the
-wheels spin up on the strip at 1 m/s); circle floor-a 4 / 2 mm, floor-b
-4 / 3 mm, floor-c 70 / 9 mm (lateral slip on ice), ice-patch 4 / 2 mm. The
-bounds leave room for a loaded CI box (the daemon and the robot share one
-GIL here).
+Measured (one run, quiet 2-core machine, the daemon's defaults: governor on,
+the loop draining the bus): line max / final error floor-a 5 / 2 mm,
+floor-b 6 / 2 mm, floor-c 3 / 0.6 mm, ice-patch 153 / 7 mm (the wheels spin
+up on the strip at 1 m/s; 98 / 1.3 mm with the governor off); circle
+floor-a 4 / 2 mm, floor-b 4 / 2 mm, floor-c 56 / 4 mm (lateral slip on
+ice), ice-patch 4 / 2 mm. The bounds leave room for a loaded CI box (the
+daemon and the robot share one GIL here).
 """
 
 from __future__ import annotations
