@@ -248,7 +248,9 @@ class ODriveAxis(WheelDriver):
                     fields["node_id"] = self.node_id
                     fields["pos_rev"] = pos
                     fields["vel_rev_s"] = vel
-                    with self._cond:
+                    # The condition's own lock (a plain Lock, C-level enter and
+                    # exit; notify_all() only needs it held).
+                    with self._lock:
                         self._frames += 1
                         self._latest["encoder"] = enc
                         self._received_at["encoder"] = now
@@ -270,7 +272,7 @@ class ODriveAxis(WheelDriver):
             kind = _KIND_OF.get(type(frame))
             if kind is None:
                 return  # a command or RTR from another host: not feedback
-            with self._cond:
+            with self._lock:
                 self._frames += 1
                 self._latest[kind] = frame
                 self._received_at[kind] = now
