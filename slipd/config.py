@@ -133,6 +133,9 @@ class ImuConfig:
     on_stale: str = _choice("fault", ("fault", "degrade"),
                             "fault, or degrade to odometry heading with a warning")
     required_at_start: bool = _plain(True, "refuse to start without the IMU present")
+    receive: str = _choice("loop", ("loop", "thread"),
+                           "loop: the control loop reads the port at the start of each "
+                           "cycle (a thread only reconnects); thread: a reader thread")
 
 
 @dataclass(frozen=True)

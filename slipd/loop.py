@@ -5,9 +5,10 @@ One thread, timed by the core's absolute-deadline :class:`slipd.RateTimer`
 then a busy-wait on the clock to it; GIL released throughout). Each
 cycle:
 
-1. drain the CAN bus (``[can] receive = "loop"``: the frames buffered since
-   the last cycle, non-blocking, through firmware_io.poller.BusPoller; with
-   ``"thread"`` a Notifier thread has done it), then read the latest drive
+1. drain the CAN bus and the IMU's port (``[can] receive`` and ``[imu]
+   receive = "loop"``: what arrived since the last cycle, non-blocking,
+   through firmware_io.poller.BusPoller and WitImuClient.poll; with
+   ``"thread"`` a Notifier and a reader thread have done it), then read the latest drive
    feedback and IMU state (``ODriveAxis.latest_feedback`` and
    ``WitImuClient.latest_yaw``: one lock and one tuple each; never blocks on
    a device);
@@ -58,7 +59,7 @@ import os
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -284,13 +285,14 @@ class ControlLoop:
         imu: Any | None,
         estimator: Estimator | CoreEstimator,
         on_event: Callable[[str, Any], None] | None = None,
-        poll: Callable[[], int] | None = None,
+        polls: Sequence[Callable[[], int]] = (),
     ) -> None:
         self.cfg = cfg
-        # Drains the CAN bus into the drives' latest feedback at the start of
-        # each cycle (firmware_io.poller.BusPoller.poll); None: a Notifier
-        # thread receives.
-        self._poll = poll
+        # Called at the start of each cycle: drain the CAN bus into the
+        # drives' latest feedback (firmware_io.poller.BusPoller.poll), read
+        # the IMU's port (WitImuClient.poll); each returns what it took.
+        # Without them a Notifier and a reader thread receive.
+        self._polls = tuple(polls)
         self.controller = controller
         self.left = DriveReader(left, "left")
         self.right = DriveReader(right, "right")
@@ -456,11 +458,11 @@ class ControlLoop:
         gc_every = max(1, int(round(cfg.gc_collect_period_s * self.rate_hz)))
         full_every = max(gc_every, int(round(_FULL_GC_PERIOD_S * self.rate_hz)))
         n = 0
-        if self._poll is not None:
+        for poll in self._polls:
             # What queued up before the loop (re)started is old: take it all
-            # now (bounded), so the first cycle reads the newest frames.
+            # now (bounded), so the first cycle reads the newest data.
             for _ in range(1000):
-                if self._poll() == 0:
+                if poll() == 0:
                     break
         last = time.monotonic()
         timer.start()
@@ -535,8 +537,8 @@ class ControlLoop:
 
     # -- one cycle -----------------------------------------------------------
     def _cycle(self, now: float, dt: float) -> None:
-        if self._poll is not None:
-            self._poll()
+        for poll in self._polls:
+            poll()
         if self._mailbox:
             self._take_mail()
         tel = self.telemetry

@@ -156,9 +156,11 @@ class Supervisor:
         except BaseException:
             self._close_devices()
             raise
+        polls = [self._poller.poll] if self._poller is not None else []
+        if getattr(self.imu, "polled", False):
+            polls.append(self.imu.poll)
         self.loop = ControlLoop(cfg, self.controller, self.drivers[0], self.drivers[1], self.imu,
-                                self.estimator, on_event=self._on_loop_event,
-                                poll=self._poller.poll if self._poller is not None else None)
+                                self.estimator, on_event=self._on_loop_event, polls=polls)
         self.recorder = FlightRecorder(RECORDED_FIELDS, cfg.loop.rate_hz, cfg.telemetry.recorder_s)
         self.loop.recorder = self.recorder
         self.loop.start()
@@ -214,7 +216,7 @@ class Supervisor:
 
         i = self.cfg.imu
         client = WitImuClient(
-            i.port, i.baudrate, reconnect=True,
+            i.port, i.baudrate, reconnect=True, polled=i.receive == "loop",
             on_disconnect=lambda why: self._events.append(("imu", f"IMU disconnected: {why}")),
             on_connect=lambda dev: self._events.append(("imu", f"IMU connected ({dev})")),
         )

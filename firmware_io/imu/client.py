@@ -1,4 +1,4 @@
-"""WIT serial IMU client: pyserial reader thread, snapshot, reconnect loop.
+"""WIT serial IMU client: pyserial reader thread (or polled), snapshot, reconnect loop.
 
 ``WitImuClient(port_path, baudrate).open()`` opens the port (a missing port
 raises :class:`ImuOpenError` at once) and starts a daemon reader thread that
@@ -15,6 +15,12 @@ back. Open a stable path (``/dev/serial/by-id/...`` or the symlink a
 :class:`~firmware_io.virtual.imu.VirtualWitImu` publishes): it is resolved
 again on every reopen, so a device that comes back under a new ``/dev/tty*``
 or ``/dev/pts/N`` is followed.
+
+Polled mode (``polled=True``, the daemon's ``[imu] receive = "loop"``): the
+control loop calls :meth:`WitImuClient.poll` every cycle, one non-blocking
+read of the descriptor, and the thread only reconnects and watches the
+descriptor for a hang-up; a thread woken for every burst (200 a second)
+cost more CPU than the read in a loop that is awake anyway.
 """
 
 from __future__ import annotations
@@ -57,6 +63,7 @@ class WitImuClient(Imu):
         on_disconnect: Callable[[str], None] | None = None,
         on_connect: Callable[[str], None] | None = None,
         exclusive: bool = True,
+        polled: bool = False,
     ) -> None:
         if not isinstance(baudrate, int) or baudrate <= 0:
             raise ValueError(f"baudrate must be a positive int, got {baudrate!r}")
@@ -68,6 +75,14 @@ class WitImuClient(Imu):
         self.on_disconnect = on_disconnect
         self.on_connect = on_connect
         self.exclusive = exclusive
+        # polled: the owner calls poll() (the control loop, every cycle) and
+        # the thread only handles disconnects and reconnects.
+        self.polled = polled
+        # Held around every use of the port's descriptor and the parser by
+        # poll() and around closing the port, so that the descriptor is never
+        # read after close (or reused by another file). Taken before _lock.
+        self._io_lock = threading.Lock()
+        self._lost_reason = ""  # set by poll() when a read fails; the thread reports it
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
         self._stop = threading.Event()
@@ -126,7 +141,12 @@ class WitImuClient(Imu):
             self._serial = port
             self._connected = port is not None
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="wit-imu-reader", daemon=True)
+        if self.polled:
+            self._thread = threading.Thread(target=self._keep, name="wit-imu-keeper",
+                                            daemon=True)
+        else:
+            self._thread = threading.Thread(target=self._run, name="wit-imu-reader",
+                                            daemon=True)
         self._thread.start()
         return self
 
@@ -135,14 +155,15 @@ class WitImuClient(Imu):
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
-        with self._lock:
-            port, self._serial = self._serial, None
-            self._connected = False
-        if port is not None:
-            try:
-                port.close()
-            except (serial.SerialException, OSError):
-                pass
+        with self._io_lock:
+            with self._lock:
+                port, self._serial = self._serial, None
+                self._connected = False
+            if port is not None:
+                try:
+                    port.close()
+                except (serial.SerialException, OSError):
+                    pass
 
     @property
     def connected(self) -> bool:
@@ -170,6 +191,64 @@ class WitImuClient(Imu):
                 continue
             if data:
                 self._ingest(data, time.monotonic())
+
+    # -- polled mode ---------------------------------------------------------
+    def poll(self) -> int:
+        """Polled mode: take what the device has sent since the last call,
+        without blocking; returns the number of bytes. A failed read is
+        handed to the thread (which logs, calls on_disconnect and reconnects)
+        and never raises here."""
+        with self._io_lock:
+            port = self._serial
+            if port is None or self._lost_reason:
+                return 0
+            try:
+                # pyserial's descriptor is O_NONBLOCK, and a tty in raw mode
+                # with VMIN = 0 returns b'' when nothing is there.
+                data = os.read(port.fd, _READ_CHUNK)
+            except BlockingIOError:
+                return 0
+            except (OSError, TypeError, ValueError) as exc:  # EIO: the device went away
+                self._lost_reason = _one_line(exc) or "read failed"
+                return 0
+            if data:
+                self._ingest(data, time.monotonic())
+            return len(data)
+
+    def _keep(self) -> None:
+        # Polled mode's thread: (re)connects; notices a hang-up (POLLHUP on
+        # the descriptor: an unplugged adapter, a closed pty) and a read that
+        # poll() saw fail, and reports them as the reader thread would.
+        waiter = select.poll()
+        registered: int | None = None
+        while not self._stop.is_set():
+            with self._lock:
+                port = self._serial
+            if port is None:
+                if registered is not None:
+                    waiter.unregister(registered)
+                    registered = None
+                if not self._try_reconnect():
+                    if not self.reconnect:
+                        return
+                    self._stop.wait(self.reconnect_interval_s)
+                continue
+            if registered is None:
+                registered = port.fd
+                waiter.register(registered, 0)  # no events asked: hang-up and errors only
+            hung_up = waiter.poll(self.reconnect_interval_s * 1e3)
+            if self._stop.is_set():
+                return
+            reason = self._lost_reason
+            if not reason and hung_up:
+                reason = "device hung up (disconnected)"
+            if not reason:
+                continue
+            waiter.unregister(registered)
+            registered = None
+            self._disconnected(reason)
+            if not self.reconnect:
+                return
 
     def _read_burst(self, port: serial.Serial) -> bytes:
         """What the device has sent, after waiting up to read_timeout_s for the
@@ -214,17 +293,19 @@ class WitImuClient(Imu):
             self._cond.notify_all()
 
     def _disconnected(self, reason: str) -> None:
-        with self._lock:
-            port, self._serial = self._serial, None
-            self._connected = False
-            self._disconnects += 1
-            self._last_error = reason
-        self._parser.reset()
-        if port is not None:
-            try:
-                port.close()
-            except (serial.SerialException, OSError):
-                pass
+        with self._io_lock:
+            with self._lock:
+                port, self._serial = self._serial, None
+                self._connected = False
+                self._disconnects += 1
+                self._last_error = reason
+            self._parser.reset()
+            if port is not None:
+                try:
+                    port.close()
+                except (serial.SerialException, OSError):
+                    pass
+            self._lost_reason = ""
         log.warning("IMU %s disconnected: %s", self.port_path, reason)
         self._callback(self.on_disconnect, reason)
 

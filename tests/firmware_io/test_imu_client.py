@@ -34,17 +34,32 @@ def imu():
         dev.stop()
 
 
-@pytest.fixture
-def client():
+@pytest.fixture(params=["thread", "polled"])
+def client(request):
+    """Clients in both modes: a reader thread, or polled (here by a stand-in
+    for the control loop calling poll() every millisecond)."""
     made = []
+    stop = threading.Event()
+    pollers = []
 
     def make(path, **kw):
         kw.setdefault("reconnect_interval_s", 0.02)
+        kw.setdefault("polled", request.param == "polled")
         c = WitImuClient(path, 115200, **kw)
         made.append(c)
+        if c.polled:
+            def loop() -> None:
+                while not stop.wait(0.001):
+                    c.poll()
+            t = threading.Thread(target=loop, daemon=True)
+            t.start()
+            pollers.append(t)
         return c
 
     yield make
+    stop.set()
+    for t in pollers:
+        t.join(1.0)
     for c in made:
         c.close()
 

@@ -71,12 +71,15 @@ def test_circle(make_rig, floor, record_property):
     assert m["final_error_m"] < 0.05, m
 
 
-def test_line_with_a_receive_thread(make_rig, wait_until):
-    """[can] receive = "thread": a python-can Notifier receives instead of the
-    loop's poll (the default, which every other test here runs with)."""
+def test_line_with_receive_threads(make_rig, wait_until):
+    """[can] and [imu] receive = "thread": a python-can Notifier and an IMU
+    reader thread receive instead of the loop's polls (the default, which
+    every other test here runs with)."""
     spec, max_bound, final_bound = LINES["floor-a"]
-    rig = make_rig("floor-a", sections={"can": {"receive": "thread"}})
+    rig = make_rig("floor-a", sections={"can": {"receive": "thread"},
+                                        "imu": {"receive": "thread"}})
     assert rig.sup.status()["can"] == {"receive": "thread"}
+    assert not rig.sup.imu.polled and rig.sup.imu._thread.name == "wit-imu-reader"
     assert [n for n in can.Notifier.find_instances(rig.sup._bus) if not n.stopped] != []
     m = rig.drive_and_measure(spec)
     assert rig.sup.fault is None, rig.sup.fault
@@ -89,5 +92,8 @@ def test_default_receive_is_the_loops_poll(make_rig, wait_until):
     wait_until(lambda: rig.sup.status()["can"]["frames"] > 100, 3.0, what="frames polled")
     can_status = rig.sup.status()["can"]
     assert can_status["receive"] == "loop" and can_status["errors"] == 0, can_status
+    # the IMU's port is read by the loop too; its thread only reconnects
+    assert rig.sup.imu.polled and rig.sup.imu._thread.name == "wit-imu-keeper"
+    assert rig.sup.status()["imu"]["connected"]
     # no Notifier (thread) receives on the daemon's bus
     assert [n for n in can.Notifier.find_instances(rig.sup._bus) if not n.stopped] == []
