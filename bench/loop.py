@@ -8,8 +8,9 @@ Usage::
 
 What runs, in one run:
 
-* the daemon (``slipd.supervisor.Supervisor``: control loop, which also
-  drains the CAN bus, IMU reader, housekeeping) driving the virtual robot around a circle at
+* the daemon (``slipd.supervisor.Supervisor``: the control loop, which also
+  drains the CAN bus and reads the IMU's port, the IMU's reconnect thread,
+  housekeeping) driving the virtual robot around a circle at
   0.5 m/s for ``--seconds`` (60 s by default; shorter for a quick check),
   with the traction estimator and the reference governor in the loop as
   configured by default (``--no-governor``: governor off, mu_hat still
@@ -44,15 +45,18 @@ time, from /proc). ``--json FILE`` writes ``{"p99_jitter_us", "miss_rate",
 Targets on a 2-core machine: miss rate < 0.1 %, p99 jitter at least 3x better
 than the sleep loop, CPU share < 25 % of one core.
 
-Last full runs (60 s each, one after the other, same quiet machine, loop
-spin 50 us): governor on (default), three runs: jitter p50 / p99 / max
-1 / 6 / 10795, 1 / 3 / 6168 and 1 / 9 / 7893 us, misses 0.015, 0.030 and
-0.033 %, CPU 23.0, 21.7 and 22.2 % (loop thread 20-21 %, IMU reader
-1.4-1.7 %), sleep loop p99 167, 153 and 135 us; governor off: 1 / 2 / 1279
-us, 0.005 %, 21.8 %, sleep loop p99 101 us. The spin's share, 30 s runs:
-spin 0 us 19.0 % CPU at p99 24 us, 40 us 20.9 % at 6 us, 50 us 21.6 % at
-1 us. Before this round (encoder estimates at 500 Hz already): 28.8 % (loop
-thread 17.8 %, CAN receive thread 8.6 %, IMU reader 2.4 %), p99 20 us.
+Last full runs (60 s each, one after the other, loop spin 50 us, the loop
+reading the CAN bus and the IMU's port itself): governor on (default), two
+runs: jitter p50 / p99 / max 1 / 2 / 2891 and 1 / 2 / 11939 us, misses
+0.022 and 0.030 %, CPU 20.5 and 19.8 % (all of it the loop thread; the IMU
+thread only reconnects), sleep loop p99 163 and 114 us; governor off:
+1 / 1 / 2173 us, 0.007 %, 20.3 %, sleep loop p99 65 us. The spin's share:
+spin 0 (30 s) 17.1 % CPU at p99 17 us against the sleep loop's 51 us (a
+quiet moment: the sleep loop's p99 is then its 50 us timer slack). Host
+noise moves these by several points: with an IMU reader thread still in
+place, five 60 s runs gave 21.7-24.9 %. Before this round (encoder
+estimates at 500 Hz already): 28.8 % (loop thread 17.8 %, CAN receive
+thread 8.6 %, IMU reader 2.4 %), p99 20 us.
 
 Where a cycle's CPU goes now (thread CPU time per section, us per cycle):
 draining the bus 45-55 (1.2 frames and the empty read that ends it), the
@@ -61,7 +65,8 @@ datagram and waking the robot process inside sendto), reading and checking
 feedback 20-24, the flight recorder row 15-17, controller step and limiter
 10-12, governor 7-8, estimator 7-9, traction estimator 4-5 (the last three
 one call each into the C++ core), the spin ~45. A receive thread cost ~80 us
-per frame (wake-up and two GIL hand-offs) where draining costs ~35 us.
+per frame (wake-up and two GIL hand-offs) where draining costs ~35 us; the
+IMU reader thread cost 1.4-2.1 % of a core for 200 bursts a second.
 """
 
 from __future__ import annotations
