@@ -810,12 +810,8 @@ PYBIND11_MODULE(_core, m) {
              c.fix_max_age_s = fix_max_age_s;
              c.wheel_radius_m = wheel_radius_m;
              c.track_m = track_m;
-             const EstimatorCheck k = validate_estimator_config(c);
-             if (k.status != EstimatorStatus::kOk) {
-               std::ostringstream os;
-               os << "invalid estimator config " << k.name << "=" << k.value << ": " << k.reason;
-               throw py::value_error(os.str());
-             }
+             if (const Check k = validate_estimator_config(c); !k.ok)
+               raise_check("estimator config", k);
              return new Estimator(c);
            }),
            py::kw_only(), py::arg("heading_gain_per_s"), py::arg("imu_yaw_offset_rad"),
@@ -833,7 +829,7 @@ PYBIND11_MODULE(_core, m) {
            [](Estimator& e, double x, double y, double t, const py::object& sigma_obj) {
              const double sigma = sigma_obj.is_none() ? e.config().position_fix_noise_m
                                                       : sigma_obj.cast<double>();
-             if (e.add_fix(x, y, t, sigma) == EstimatorStatus::kOk) return;
+             if (e.add_fix(x, y, t, sigma)) return;
              const char* names[] = {"x_m", "y_m", "t_s", "sigma_m"};
              const double values[] = {x, y, t, sigma};
              for (int i = 0; i < 4; ++i) {

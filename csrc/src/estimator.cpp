@@ -20,13 +20,13 @@ double slip_ratio(double nu, double u) {
   return (nu - u) / m;
 }
 
-EstimatorCheck bad(const char* name, double value, const char* reason) {
-  return EstimatorCheck{EstimatorStatus::kBadConfig, name, value, reason};
+Check bad(const char* name, double value, const char* reason) {
+  return Check{false, name, reason, value};
 }
 
 }  // namespace
 
-EstimatorCheck validate_estimator_config(const EstimatorConfig& c) {
+Check validate_estimator_config(const EstimatorConfig& c) {
   struct Positive {
     const char* name;
     double value;
@@ -49,7 +49,7 @@ EstimatorCheck validate_estimator_config(const EstimatorConfig& c) {
   if (!std::isfinite(c.imu_yaw_offset_rad)) {
     return bad("imu_yaw_offset_rad", c.imu_yaw_offset_rad, "must be finite");
   }
-  return EstimatorCheck{};
+  return Check{};
 }
 
 Estimator::Estimator(const EstimatorConfig& cfg) : cfg_(cfg) {
@@ -74,10 +74,10 @@ void Estimator::reset(double x_m, double y_m, double theta_rad, bool theta_known
   t_ = -std::numeric_limits<double>::infinity();
 }
 
-EstimatorStatus Estimator::add_fix(double x_m, double y_m, double t_s, double sigma_m) {
+bool Estimator::add_fix(double x_m, double y_m, double t_s, double sigma_m) {
   if (!(std::isfinite(x_m) && std::isfinite(y_m) && std::isfinite(t_s) &&
         std::isfinite(sigma_m) && sigma_m > 0.0)) {
-    return EstimatorStatus::kBadFix;
+    return false;
   }
   const double sigma = sigma_m;
   if (fix_count_ == kFixQueue) {  // full: the oldest goes (a bounded deque)
@@ -86,7 +86,7 @@ EstimatorStatus Estimator::add_fix(double x_m, double y_m, double t_s, double si
   }
   fixes_[(fix_head_ + fix_count_) % kFixQueue] = Fix{x_m, y_m, t_s, sigma};
   ++fix_count_;
-  return EstimatorStatus::kOk;
+  return true;
 }
 
 bool Estimator::history_at(double t_s, double& x, double& y) const {

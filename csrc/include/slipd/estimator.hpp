@@ -13,7 +13,8 @@
 #pragma once
 
 #include <array>
-#include <cstdint>
+
+#include "slipd/config.hpp"
 
 namespace slipd {
 
@@ -29,20 +30,8 @@ struct EstimatorConfig {
   double track_m = 0.412;                     // wheel separation d [m]
 };
 
-enum class EstimatorStatus : std::uint8_t {
-  kOk = 0,
-  kBadConfig = 1,  // a config value out of range (see validate_estimator_config)
-  kBadFix = 2,     // a non-finite fix, or sigma <= 0: not queued
-};
-
-struct EstimatorCheck {
-  EstimatorStatus status = EstimatorStatus::kOk;
-  const char* name = "";
-  double value = 0.0;
-  const char* reason = "";
-};
-
-EstimatorCheck validate_estimator_config(const EstimatorConfig& c);
+// The first config value out of range, if any.
+Check validate_estimator_config(const EstimatorConfig& c);
 
 // What one update gives the loop.
 struct EstimatorOutput {
@@ -64,9 +53,9 @@ class Estimator {
   void reset(double x_m, double y_m, double theta_rad, bool theta_known);
 
   // Queue an absolute position fix true at monotonic time t_s with 1-sigma
-  // noise sigma_m. Returns kBadFix (and queues nothing) for a non-finite
-  // value or sigma_m <= 0.
-  EstimatorStatus add_fix(double x_m, double y_m, double t_s, double sigma_m);
+  // noise sigma_m. Returns false (and queues nothing) for a non-finite value
+  // or sigma_m <= 0.
+  bool add_fix(double x_m, double y_m, double t_s, double sigma_m);
 
   // One cycle. imu_* NaN: the IMU is stale or absent (heading from
   // odometry). The other inputs must be finite (the loop checks first).

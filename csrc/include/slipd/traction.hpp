@@ -13,7 +13,7 @@
 #include <cstdint>
 #include <optional>
 
-#include "slipd/controller.hpp"  // Check
+#include "slipd/config.hpp"  // Check
 
 namespace slipd {
 
