@@ -103,7 +103,6 @@ def _attach_drop_source_port(sock: socket.socket, port: int) -> None:
 
 @functools.cache
 def _no_echo_bus_class() -> type:
-    import msgpack
     from can.interfaces.udp_multicast import UdpMulticastBus
     from can.interfaces.udp_multicast.utils import pack_message
 
@@ -111,7 +110,6 @@ def _no_echo_bus_class() -> type:
         """UdpMulticastBus that does not receive the frames it sent (see above)."""
 
         _tx: socket.socket | None = None  # non-blocking
-        _templates: dict[tuple[int, int], tuple[bytes, bytes] | None]
 
         def send(self, msg: can.Message, timeout: float | None = None) -> None:
             if self._tx is None:
@@ -122,28 +120,14 @@ def _no_echo_bus_class() -> type:
                                             "disabled")
             self._sendto(pack_message(msg), timeout)
 
-        def send_data_frame(self, arbitration_id: int, data: bytes,
-                            timeout: float | None = None) -> None:
-            """A classic data frame with an 11-bit id, without building a
-            can.Message: the datagram send() would make (a packed template
-            with the payload spliced in), for a sender of the same frames
-            every cycle."""
-            key = (arbitration_id, len(data))
-            t = self._templates.get(key)
-            if t is None:
-                t = self._templates[key] = _frame_template(arbitration_id, len(data))
-            if t is None or self._tx is None:
-                self.send(can.Message(arbitration_id=arbitration_id, is_extended_id=False,
-                                      data=data), timeout)
-                return
-            self._sendto(t[0] + data + t[1], timeout)
-
         def data_frame_sender(self, arbitration_id: int, dlc: int,
                               timeout: float | None) -> Callable[[bytes], None] | None:
             """A function that sends classic data frames with this id and
-            payload length (what send_data_frame does, with the template,
-            socket and destination bound once: for a frame sent every
-            cycle); None where send_data_frame would fall back to send()."""
+            payload length without building a can.Message: the datagram
+            send() would make (a packed template with the payload spliced
+            in), with the template, socket and destination bound once, for a
+            frame sent every cycle. None where the template cannot be made
+            (then send() it is)."""
             t = _frame_template(arbitration_id, dlc)
             tx = self._tx
             if t is None or tx is None:
@@ -208,26 +192,19 @@ def _no_echo_bus_class() -> type:
             except OSError as exc:
                 raise can.CanOperationError(f"Failed to receive from IP/UDP socket: {exc}") \
                     from exc
-            return self._unpack(data, anc), False
-
-        def recv_nowait(self) -> can.Message | None:
-            """The next buffered frame, or None at once if there is none: one
-            recvmsg(MSG_DONTWAIT), no select() (for firmware_io.poller)."""
-            mc = self._multicast
-            if self._filters or not mc.timestamp_nanosecond:
-                return self.recv(0.0)
-            while True:
-                try:
-                    data, anc, _flags, _addr = mc._socket.recvmsg(
-                        mc.max_buffer, mc.received_ancillary_buffer_size, socket.MSG_DONTWAIT)
-                except BlockingIOError:
-                    return None
-                except OSError as exc:
-                    raise can.CanOperationError(
-                        f"Failed to receive from IP/UDP socket: {exc}") from exc
-                msg = self._unpack(data, anc)
-                if msg is not None:
-                    return msg
+            if len(anc) != 1 or anc[0][0] != socket.SOL_SOCKET or anc[0][1] != _SO_TIMESTAMPNS:
+                raise can.CanOperationError("received control message type that was not "
+                                            "requested")
+            sec, nsec = _TIMESPEC.unpack(anc[0][2])
+            try:
+                fields = _unpackb(data, raw=False)
+                fields["timestamp"] = sec + nsec * 1.0e-9
+                msg = can.Message(check=True, **fields)
+            except Exception as exc:  # noqa: BLE001 - as python-can: any bad datagram
+                raise can.CanOperationError("could not unpack received message") from exc
+            if msg.is_fd and self._can_protocol is not can.CanProtocol.CAN_FD:
+                return None, False
+            return msg, False
 
         def recv_raw_nowait(self) -> tuple[int, bytes, bool, bool, bool] | None:
             """The next buffered frame as ``(arbitration_id, data,
@@ -236,7 +213,7 @@ def _no_echo_bus_class() -> type:
             building a can.Message. The datagram is checked as can.Message
             (check=True) would check a classic frame; a bad one raises
             CanOperationError (and is consumed)."""
-            if self._filters or not self._multicast.timestamp_nanosecond:
+            if self._filters:  # python-can filters in software: its recv() it is
                 msg = self.recv(0.0)
                 return None if msg is None else (msg.arbitration_id, bytes(msg.data),
                                                  msg.is_extended_id, msg.is_remote_frame,
@@ -255,21 +232,6 @@ def _no_echo_bus_class() -> type:
                 frame = _classic_frame(datagram, self._can_protocol is can.CanProtocol.CAN_FD)
                 if frame is not None:
                     return frame
-
-        def _unpack(self, data: bytes, anc: list[tuple[int, int, bytes]]) -> can.Message | None:
-            if len(anc) != 1 or anc[0][0] != socket.SOL_SOCKET or anc[0][1] != _SO_TIMESTAMPNS:
-                raise can.CanOperationError("received control message type that was not "
-                                            "requested")
-            sec, nsec = _TIMESPEC.unpack(anc[0][2])
-            try:
-                fields = msgpack.unpackb(data, raw=False)
-                fields["timestamp"] = sec + nsec * 1.0e-9
-                msg = can.Message(check=True, **fields)
-            except Exception as exc:  # noqa: BLE001 - as python-can: any bad datagram
-                raise can.CanOperationError("could not unpack received message") from exc
-            if msg.is_fd and self._can_protocol is not can.CanProtocol.CAN_FD:
-                return None
-            return msg
 
         def shutdown(self) -> None:
             tx, self._tx = self._tx, None
@@ -322,7 +284,6 @@ def _frame_template(arbitration_id: int, dlc: int) -> tuple[bytes, bytes] | None
 
 def _udp_multicast_without_echo(channel: str | int, options: dict[str, Any]) -> can.BusABC:
     bus = _no_echo_bus_class()(channel=channel, **options)
-    bus._templates = {}
     mc = bus._multicast
     rx: socket.socket = mc._socket
     tx = socket.socket(rx.family, socket.SOCK_DGRAM, socket.IPPROTO_UDP)

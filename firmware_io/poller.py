@@ -62,14 +62,11 @@ class BusPoller:
         self._routes: dict[int, tuple[FrameHandler, ...]] = {}
         self._unrouted: tuple[Any, ...] = ()
         self.frames = 0          # frames dispatched
-        self.errors = 0          # receive errors (each ended a poll)
+        self.errors = 0          # receive errors (bad datagrams, bus failures)
         self.last_error = ""
         self.backlog_polls = 0   # polls that stopped at max_frames
         self.stopped = False
-        # Without software filters, recv() of our udp_multicast bus and of
-        # python-can's buses returns the frame as it comes; recv_nowait (the
-        # no-echo udp_multicast bus) also skips the select() per frame.
-        self._recv = getattr(bus, "recv_nowait", None) or (lambda: bus.recv(0.0))
+        self._recv: Callable[[], can.Message | None] = lambda: bus.recv(0.0)
         # (arbitration_id, data, extended, remote, error) without a can.Message
         # (the no-echo udp_multicast bus): frames go straight to their route.
         self._recv_raw = getattr(bus, "recv_raw_nowait", None)
@@ -134,51 +131,31 @@ class BusPoller:
         how many. Never blocks and never raises for a bus error."""
         if self.stopped:
             return 0
-        if self._recv_raw is not None:
-            return self._poll_raw()
-        recv = self._recv
-        n = 0
-        failed = 0
-        while n < self.max_frames:
-            try:
-                msg = recv()
-            except Exception as exc:  # noqa: BLE001 - can.CanError, OSError: report, go on
-                self._report(exc)
-                failed += 1
-                if failed > 1:  # a second one: the bus itself is in trouble
-                    break
-                continue  # one bad datagram: the frames behind it are good
-            if msg is None:
-                break
-            n += 1
-            for listener in self._listeners:
-                listener(msg)
-        else:
-            self.backlog_polls += 1
-        self.frames += n
-        return n
-
-    def _poll_raw(self) -> int:
-        recv = self._recv_raw
+        raw = self._recv_raw is not None
+        recv = self._recv_raw if raw else self._recv
         assert recv is not None
         routes, unrouted = self._routes, self._unrouted
         n = 0
         failed = 0
         while n < self.max_frames:
             try:
-                frame = recv()
-            except Exception as exc:  # noqa: BLE001 - as poll()
+                item = recv()
+            except Exception as exc:  # noqa: BLE001 - can.CanError, OSError: report, go on
                 self._report(exc)
                 failed += 1
-                if failed > 1:
+                if failed > 1:  # a second one: the bus itself is in trouble
                     break
-                continue
-            if frame is None:
+                continue  # one bad datagram: the frames behind it are good
+            if item is None:
                 break
             n += 1
-            arb, data, extended, remote, error = frame
+            if not raw:  # a can.Message: every listener takes it as from a Notifier
+                for listener in self._listeners:
+                    listener(item)
+                continue
+            arb, data, extended, remote, error = item
             if error or extended:
-                msg = _message(frame)
+                msg = _message(item)
                 for listener in self._listeners:
                     listener(msg)
                 continue
@@ -187,7 +164,7 @@ class BusPoller:
                 for handler in handlers:
                     handler(arb, data, remote)
             if unrouted:
-                msg = _message(frame)
+                msg = _message(item)
                 for listener in unrouted:
                     listener(msg)
         else:

@@ -204,7 +204,6 @@ class ODriveAxis(WheelDriver):
         self._torque_arb_id = (node_id << 5) | SetInputTorque.CMD_ID
         # A bus that sends a data frame without a can.Message (firmware_io.bus
         # udp_multicast): the torque frame goes out every control cycle.
-        self._send_data_frame = getattr(bus, "send_data_frame", None)
         make_sender = getattr(bus, "data_frame_sender", None)
         self._torque_sender: Callable[[bytes], None] | None = (
             make_sender(self._torque_arb_id, _TORQUE_STRUCT.size, send_timeout_s)
@@ -294,10 +293,13 @@ class ODriveAxis(WheelDriver):
         try:
             self.bus.send(msg, timeout=self._send_timeout_s)
         except can.CanError as exc:
-            with self._lock:
-                self._send_errors += 1
-            reason = " ".join(str(exc).split())
-            raise DriveSendError(f"node {self.node_id}: cannot send {name}: {reason}") from exc
+            raise self._send_failed(name, exc) from exc
+
+    def _send_failed(self, name: str, exc: can.CanError) -> DriveSendError:
+        with self._lock:
+            self._send_errors += 1
+        reason = " ".join(str(exc).split())
+        return DriveSendError(f"node {self.node_id}: cannot send {name}: {reason}")
 
     def request_state(self, state: AxisState | int) -> None:
         """Send Set_Axis_State (IDLE or CLOSED_LOOP_CONTROL, or any AxisState)."""
@@ -330,19 +332,11 @@ class ODriveAxis(WheelDriver):
             t = SetInputTorque(self.node_id, torque_nm).torque_nm
         data = _TORQUE_STRUCT.pack(t)
         sender = self._torque_sender
-        fast = self._send_data_frame
-        if sender is not None or fast is not None:
+        if sender is not None:
             try:
-                if sender is not None:
-                    sender(data)
-                else:
-                    fast(self._torque_arb_id, data, self._send_timeout_s)
+                sender(data)
             except can.CanError as exc:
-                with self._lock:
-                    self._send_errors += 1
-                reason = " ".join(str(exc).split())
-                raise DriveSendError(f"node {self.node_id}: cannot send "
-                                     f"{SetInputTorque.NAME}: {reason}") from exc
+                raise self._send_failed(SetInputTorque.NAME, exc) from exc
         else:
             self._send_message(
                 can.Message(arbitration_id=self._torque_arb_id, is_extended_id=False,

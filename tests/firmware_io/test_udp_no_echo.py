@@ -34,10 +34,11 @@ plain.recv(0.5)
 plain.send(can.Message(arbitration_id=0x2A, is_extended_id=False, data=b""))
 out["plain_own"] = plain.recv(0.5) is not None
 out["a_from_plain"] = a.recv(0.5) is not None
-# send_data_frame: the same datagram as send() without a can.Message
+# data_frame_sender: the same datagram as send(), without a can.Message
 while b.recv(0.1) is not None:  # (plain's frame)
     pass
-a.send_data_frame(0x2E, b"\x00\x00\x80\x3f", 0.002)
+send_torque = a.data_frame_sender(0x2E, 4, 0.002)
+send_torque(b"\x00\x00\x80\x3f")
 m = b.recv(0.5)
 out["fast_frame"] = m is not None and m.arbitration_id == 0x2E and m.data == b"\x00\x00\x80\x3f" \
     and not m.is_extended_id and m.dlc == 4
@@ -47,48 +48,32 @@ from firmware_io.bus import _frame_template
 pre, post = _frame_template(0x2E, 4)
 out["same_datagram"] = pre + b"\x01\x02\x03\x04" + post == pack_message(
     can.Message(arbitration_id=0x2E, is_extended_id=False, data=b"\x01\x02\x03\x04"))
-# data_frame_sender: the same frame with the template bound once
-send_torque = a.data_frame_sender(0x2E, 4, 0.002)
-send_torque(b"\x00\x00\x00\x40")
-m = b.recv(0.5)
-out["bound_sender"] = m is not None and m.arbitration_id == 0x2E and m.data == b"\x00\x00\x00\x40"
-out["bound_own"] = a.recv(0.2) is not None
-# recv_nowait (firmware_io.poller): no wait, and a bad datagram costs one error
+# recv_raw_nowait (firmware_io.poller): no wait, frames as (id, data, ext, rtr, err)
+# tuples, and a bad datagram costs one error, not the frames behind it
 import socket, time
 while a.recv(0.1) is not None:
     pass
-out["nowait_empty"] = a.recv_nowait() is None
+out["nowait_empty"] = a.recv_raw_nowait() is None
 b.send(can.Message(arbitration_id=0x2B, is_extended_id=False, data=b"\x07"))
+b.send(can.Message(arbitration_id=0x41, is_extended_id=False, is_remote_frame=True, dlc=8))
 time.sleep(0.1)
-m = a.recv_nowait()
-out["nowait_frame"] = m is not None and m.arbitration_id == 0x2B and m.data == b"\x07"
+out["nowait_frame"] = a.recv_raw_nowait() == (0x2B, b"\x07", False, False, False)
+out["raw_remote"] = a.recv_raw_nowait() == (0x41, b"", False, True, False)
 raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 raw.sendto(b"\xc1 not msgpack", a._multicast._send_destination)
+raw.sendto(b"\x81\xa4data\xc0", a._multicast._send_destination)  # msgpack, not a frame
 raw.close()
 b.send(can.Message(arbitration_id=0x2C, is_extended_id=False, data=b""))
 time.sleep(0.1)
-try:
-    a.recv_nowait()
-    out["garbage"] = "accepted"
-except can.CanOperationError:
-    out["garbage"] = "rejected"
-m = a.recv_nowait()
-out["after_garbage"] = m is not None and m.arbitration_id == 0x2C
-# recv_raw_nowait: the same frames as tuples, the same rejection of garbage
-out["raw_empty"] = a.recv_raw_nowait() is None
-b.send(can.Message(arbitration_id=0x29, is_extended_id=False, data=b"\x01\x02"))
-b.send(can.Message(arbitration_id=0x41, is_extended_id=False, is_remote_frame=True, dlc=8))
-raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-raw.sendto(b"\x81\xa4data\xc0", a._multicast._send_destination)  # msgpack, not a frame
-raw.close()
-time.sleep(0.1)
-out["raw_frame"] = a.recv_raw_nowait() == (0x29, b"\x01\x02", False, False, False)
-out["raw_remote"] = a.recv_raw_nowait() == (0x41, b"", False, True, False)
-try:
-    a.recv_raw_nowait()
-    out["raw_garbage"] = "accepted"
-except can.CanOperationError:
-    out["raw_garbage"] = "rejected"
+rejected = []
+for _ in range(2):
+    try:
+        a.recv_raw_nowait()
+        rejected.append("accepted")
+    except can.CanOperationError:
+        rejected.append("rejected")
+out["garbage"], out["raw_garbage"] = rejected
+out["after_garbage"] = a.recv_raw_nowait() == (0x2C, b"", False, False, False)
 out["raw_after"] = a.recv_raw_nowait() is None
 for bus in (a, b, plain):
     bus.shutdown()
@@ -108,6 +93,5 @@ def test_udp_multicast_bus_does_not_receive_its_own_frames():
                    "a_from_b": True, "b_own": False, "plain_own": True, "a_from_plain": True,
                    "fast_frame": True, "fast_own": False, "same_datagram": True,
                    "nowait_empty": True, "nowait_frame": True, "garbage": "rejected",
-                   "after_garbage": True, "raw_empty": True, "raw_frame": True,
-                   "raw_remote": True, "raw_garbage": "rejected", "raw_after": True,
-                   "bound_sender": True, "bound_own": False}, out
+                   "after_garbage": True, "raw_remote": True, "raw_garbage": "rejected",
+                   "raw_after": True}, out
