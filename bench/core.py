@@ -112,6 +112,19 @@ def bench_sim(repeats: int) -> dict[str, float]:
             "sim_speedup_vs_python_stepped": py_wall / wall}
 
 
+def time_updates(update, inputs, repeats: int, reset=None) -> float:
+    """Median seconds per update over `repeats` batches (reset() before each)."""
+    per = []
+    for _ in range(repeats):
+        if reset is not None:
+            reset()
+        t0 = time.perf_counter()
+        for args in inputs:
+            update(*args)
+        per.append((time.perf_counter() - t0) / len(inputs))
+    return statistics.median(per)
+
+
 def bench_governor(repeats: int) -> dict[str, float]:
     """Per-update cost of both governors on a 5 m line, the robot 2 cm behind
     the planned reference and the grip stepping between dry and ice (so the
@@ -123,35 +136,14 @@ def bench_governor(repeats: int) -> dict[str, float]:
     inputs = [(dt, float(planned[k, 0]) - 0.02, float(planned[k, 1]), float(planned[k, 3]),
                0.05 if (k // 500) % 2 else 1.0, 0.8) for k in range(n)]
 
-    def per_update(gov, update) -> float:
-        per = []
-        for _ in range(repeats):
-            gov.reset()
-            t0 = time.perf_counter()
-            for args in inputs:
-                update(*args)
-            per.append((time.perf_counter() - t0) / n)
-        return statistics.median(per)
-
     py = ReferenceGovernor(traj, dt)
     core = CoreGovernor(traj, dt)
-    t_py = per_update(py, py.update)
-    t_core = per_update(core, core.update_scalars)
-    t_core_obj = per_update(core, core.update)
+    t_py = time_updates(py.update, inputs, repeats, py.reset)
+    t_core = time_updates(core.update_scalars, inputs, repeats, core.reset)
+    t_core_obj = time_updates(core.update, inputs, repeats, core.reset)
     return {"py_governor_us": t_py * 1e6, "core_governor_scalars_us": t_core * 1e6,
             "core_governor_update_us": t_core_obj * 1e6,
             "governor_speedup_vs_python": t_py / t_core}
-
-
-def time_updates(update, inputs, repeats: int) -> float:
-    """Median seconds per update over `repeats` batches."""
-    per = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for args in inputs:
-            update(*args)
-        per.append((time.perf_counter() - t0) / len(inputs))
-    return statistics.median(per)
 
 
 def bench_traction(repeats: int) -> dict[str, float]:
@@ -201,6 +193,7 @@ def bench_estimator(repeats: int) -> dict[str, float]:
         steps.append(((t, dt, 1.0 - 0.0618, 1.0 + 0.0618, th, 0.3), fix))
 
     def per_update(est, update) -> float:
+        # time_updates' loop with the fixes queued in between, as the loop sees them
         per = []
         for _ in range(repeats):
             est.reset()
