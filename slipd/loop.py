@@ -65,6 +65,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_io.clock import Clock
 from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.odrive.codec import AxisState, error_names
@@ -286,8 +287,18 @@ class ControlLoop:
         estimator: Estimator | CoreEstimator,
         on_event: Callable[[str, Any], None] | None = None,
         polls: Sequence[Callable[[], int]] = (),
+        *,
+        clock: Clock = time.monotonic,
+        lockstep: bool = False,
     ) -> None:
         self.cfg = cfg
+        # Every instant the loop handles comes from this clock: the
+        # supervisor's (time.monotonic, or a SimClock in lockstep runs).
+        self._clock = clock
+        # Lockstep: no thread and no RateTimer; slipd.lockstep.Lockstep calls
+        # step_lockstep() once per period, after the virtual robot stepped.
+        self.lockstep = bool(lockstep)
+        self._lockstep_running = False
         # Called at the start of each cycle: drain the CAN bus into the
         # drives' latest feedback (firmware_io.poller.BusPoller.poll), read
         # the IMU's port (WitImuClient.poll); each returns what it took.
@@ -356,6 +367,8 @@ class ControlLoop:
     # -- thread control ----------------------------------------------------
     @property
     def alive(self) -> bool:
+        if self.lockstep:
+            return self._lockstep_running
         return self._thread is not None and self._thread.is_alive()
 
     def start(self) -> None:
@@ -363,11 +376,15 @@ class ControlLoop:
             return
         self._stop_evt.clear()
         self.died = ""
+        if self.lockstep:
+            self._lockstep_running = True
+            return
         self._thread = threading.Thread(target=self._run, name="slipd-loop", daemon=True)
         self._thread.start()
 
     def join(self, timeout_s: float = 2.0) -> None:
         self._stop_evt.set()
+        self._lockstep_running = False
         if self._thread is not None:
             self._thread.join(timeout_s)
             self._thread = None
@@ -408,7 +425,7 @@ class ControlLoop:
         return True
 
     def raise_fault(self, code: FaultCode, reason: str) -> None:
-        self.transition(State.FAULT, make_fault(code, reason))
+        self.transition(State.FAULT, make_fault(code, reason, self._clock()))
 
     def force_idle(self) -> None:
         """Shutdown only (loop thread stopped): torque zero, drives idle, IDLE
@@ -464,12 +481,12 @@ class ControlLoop:
             for _ in range(1000):
                 if poll() == 0:
                     break
-        last = time.monotonic()
+        last = self._clock()
         timer.start()
         try:
             while not self._stop_evt.is_set():
                 on_time = timer.wait()
-                now = time.monotonic()
+                now = self._clock()
                 dt = now - last
                 last = now
                 if on_time:
@@ -485,7 +502,7 @@ class ControlLoop:
                 if rec is not None:
                     tel.state_code = _STATE_CODES[self._state]
                     rec.record(tel)
-                busy = time.monotonic() - now
+                busy = self._clock() - now
                 tel.busy_sum_s += busy
                 if busy * 1e6 > tel.busy_max_us:
                     tel.busy_max_us = busy * 1e6
@@ -508,6 +525,25 @@ class ControlLoop:
             gc.unfreeze()
             if gc_was_enabled:
                 gc.enable()
+
+    def step_lockstep(self) -> None:
+        """Lockstep: one control period at the clock's present instant, with
+        the nominal period as dt (never late: there is no wall clock to miss).
+        What a timer cycle does except timing statistics and garbage
+        collection, which depend on the machine, not on the run."""
+        if not (self.lockstep and self._lockstep_running):
+            raise RuntimeError("step_lockstep() needs a started lockstep loop")
+        tel = self.telemetry
+        try:
+            self._cycle(self._clock(), self.dt_s)
+            rec = self.recorder
+            if rec is not None:
+                tel.state_code = _STATE_CODES[self._state]
+                rec.record(tel)
+        except Exception as exc:  # noqa: BLE001 - as the thread: fault, never die silently
+            self.died = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+            self._lockstep_running = False
+            self.raise_fault(FaultCode.LOOP_DIED, f"control loop stopped: {self.died}")
 
     def _take_mail(self) -> None:
         with self._lock:
@@ -677,7 +713,7 @@ class ControlLoop:
         """Called by the supervisor after moving IDLE -> ARMING: clear errors,
         limits, torque mode, zero torque, closed loop."""
         d = self.cfg.drives
-        self._t_arm = time.monotonic()
+        self._t_arm = self._clock()
         self.limiter.reset()
         # (The loop thread may be mid-cycle: a traction update racing this
         # reset only shifts the observers' start by one period.)

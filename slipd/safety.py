@@ -107,8 +107,10 @@ class Fault:
         return f"fault {int(self.code)} {self.code.name}: {self.reason}"
 
 
-def make_fault(code: FaultCode, reason: str) -> Fault:
-    return Fault(code, " ".join(reason.split()), time.monotonic())
+def make_fault(code: FaultCode, reason: str, t_s: float | None = None) -> Fault:
+    """A fault raised at ``t_s`` [s, the loop's clock; now on CLOCK_MONOTONIC
+    if not given], its reason folded onto one line."""
+    return Fault(code, " ".join(reason.split()), time.monotonic() if t_s is None else t_s)
 
 
 WHEELS = ("left", "right")

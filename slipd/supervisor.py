@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_io.clock import Clock
 from firmware_io.drivers import WheelDriver
 from slipd import trajectory
 from slipd._core import Controller
@@ -60,7 +61,7 @@ from slipd.weights import WeightsFileError, load_weights, save_weights
 log = logging.getLogger("slipd.supervisor")
 
 MAX_TRAJECTORY_S = 600.0
-_HOUSEKEEPING_PERIOD_S = 0.05
+HOUSEKEEPING_PERIOD_S = 0.05
 _CAN_ERROR_LOG_PERIOD_S = 1.0
 # Every numeric telemetry field goes into the flight recorder, once per cycle.
 RECORDED_FIELDS = tuple(f for f in Telemetry.__slots__ if f not in ("mode", "heading_source"))
@@ -104,8 +105,16 @@ class Supervisor:
         drivers: tuple[WheelDriver, WheelDriver] | None = None,
         imu: Any | None = None,
         bus: Any | None = None,
+        clock: Clock = time.monotonic,
+        lockstep: bool = False,
     ) -> None:
         self.cfg = cfg
+        # One clock for the loop, the drive and IMU clients and every stamp
+        # here; lockstep (slipd.lockstep) gives a SimClock and runs no thread
+        # of its own: the lockstep driver calls loop.step_lockstep() and
+        # housekeeping_once().
+        self._clock = clock
+        self.lockstep = bool(lockstep)
         self._given_drivers = drivers
         self._given_imu = imu
         self._bus = bus
@@ -128,11 +137,12 @@ class Supervisor:
         self.weights_restored = False
         self.weights_note = ""
         self._last_checkpoint_s: float | None = None
+        self._next_checkpoint_s = math.inf
         self._checkpoints = 0
         self._checkpoint_error = ""
         self._cpu_prev: tuple[float, float] | None = None
         self._cpu_share = 0.0
-        self._opened_at = time.monotonic()
+        self._opened_at = self._clock()
         self.recorder: FlightRecorder | None = None
         self._record_lock = threading.Lock()
         self._pending_record: tuple[float, float, Path] | None = None  # (due, seconds, path)
@@ -160,16 +170,20 @@ class Supervisor:
         if getattr(self.imu, "polled", False):
             polls.append(self.imu.poll)
         self.loop = ControlLoop(cfg, self.controller, self.drivers[0], self.drivers[1], self.imu,
-                                self.estimator, on_event=self._on_loop_event, polls=polls)
+                                self.estimator, on_event=self._on_loop_event, polls=polls,
+                                clock=self._clock, lockstep=self.lockstep)
         self.recorder = FlightRecorder(RECORDED_FIELDS, cfg.loop.rate_hz, cfg.telemetry.recorder_s)
         self.loop.recorder = self.recorder
         self.loop.start()
         self._hk_stop.clear()
-        self._hk_thread = threading.Thread(target=self._housekeeping, name="slipd-housekeeping",
-                                           daemon=True)
-        self._hk_thread.start()
+        period = cfg.state.checkpoint_period_s
+        self._next_checkpoint_s = self._clock() + period if period > 0 else math.inf
+        if not self.lockstep:
+            self._hk_thread = threading.Thread(target=self._housekeeping,
+                                               name="slipd-housekeeping", daemon=True)
+            self._hk_thread.start()
         self._opened = True
-        self._opened_at = time.monotonic()
+        self._opened_at = self._clock()
         log.info("slipd supervisor up: %s controller, %d RBF nodes, loop %g Hz, config %s",
                  cfg.controller.kind, self.controller.n_nodes, cfg.loop.rate_hz, cfg.source)
         return self
@@ -195,9 +209,9 @@ class Supervisor:
 
             notifier = self._poller = BusPoller(self._bus, on_error=self._on_can_error)
         left = ODriveAxis(self._bus, d.left_node_id, r.gear_ratio, r.wheel_radius_m,
-                          direction=d.left_direction, notifier=notifier)
+                          direction=d.left_direction, notifier=notifier, clock=self._clock)
         right = ODriveAxis(self._bus, d.right_node_id, r.gear_ratio, r.wheel_radius_m,
-                           direction=d.right_direction, notifier=notifier)
+                           direction=d.right_direction, notifier=notifier, clock=self._clock)
         return left, right
 
     def _can_status(self) -> dict[str, Any]:
@@ -219,8 +233,9 @@ class Supervisor:
             i.port, i.baudrate, reconnect=True, polled=i.receive == "loop",
             on_disconnect=lambda why: self._events.append(("imu", f"IMU disconnected: {why}")),
             on_connect=lambda dev: self._events.append(("imu", f"IMU connected ({dev})")),
+            clock=self._clock,
         )
-        return client.open(require_present=i.required_at_start)
+        return client.open(require_present=i.required_at_start, threaded=not self.lockstep)
 
     def close(self) -> None:
         """Stop motion (zero torque, drives idle), checkpoint weights, stop threads."""
@@ -302,7 +317,7 @@ class Supervisor:
             self._checkpoint_error = f"cannot write weights to {target}: {exc.strerror or exc}"
             self._warn(self._checkpoint_error)
             return None
-        self._last_checkpoint_s = time.monotonic()
+        self._last_checkpoint_s = self._clock()
         self._checkpoints += 1
         self._checkpoint_error = ""
         log.debug("weights checkpoint (%s) -> %s", why, target)
@@ -313,7 +328,7 @@ class Supervisor:
         self._events.append((kind, payload))  # deque.append: atomic, no lock
 
     def _warn(self, message: str, code: int = 0) -> None:
-        self._warnings.append({"code": code, "message": message, "t_s": time.monotonic()})
+        self._warnings.append({"code": code, "message": message, "t_s": self._clock()})
         log.warning("%s", message)
 
     def _drain_events(self) -> None:
@@ -337,7 +352,7 @@ class Supervisor:
                 log.info("%s", payload)
             elif kind == "can":
                 # A stream of bad datagrams must not become a stream of log lines.
-                now = time.monotonic()
+                now = self._clock()
                 if now - self._can_errors_logged_at >= _CAN_ERROR_LOG_PERIOD_S:
                     more = (f" ({self._can_errors_unlogged} more since the last)"
                             if self._can_errors_unlogged else "")
@@ -348,22 +363,25 @@ class Supervisor:
                     self._can_errors_unlogged += 1
 
     def _housekeeping(self) -> None:
-        period = self.cfg.state.checkpoint_period_s
-        next_cp = time.monotonic() + period if period > 0 else math.inf
-        while not self._hk_stop.wait(_HOUSEKEEPING_PERIOD_S):
-            try:
-                self._drain_events()
-                now = time.monotonic()
-                loop = self.loop
-                self._finish_pending_record(now)
-                if now >= next_cp:
-                    next_cp = now + period
-                    if loop is not None and loop.state in (State.RUNNING, State.STOPPING):
-                        self._checkpoint("periodic")
-                if loop is not None and not loop.alive and loop.died:
-                    pass  # reported as LOOP_DIED; reset() restarts the thread
-            except Exception:  # noqa: BLE001 - housekeeping must survive a bug
-                log.exception("housekeeping failed")
+        while not self._hk_stop.wait(HOUSEKEEPING_PERIOD_S):
+            self.housekeeping_once()
+
+    def housekeeping_once(self) -> None:
+        """One round of housekeeping: log the loop's events, finish a due
+        recording, checkpoint the weights when due. The housekeeping thread
+        runs it every HOUSEKEEPING_PERIOD_S; in lockstep the driver does, on
+        the simulated clock."""
+        try:
+            self._drain_events()
+            now = self._clock()
+            loop = self.loop
+            self._finish_pending_record(now)
+            if now >= self._next_checkpoint_s:
+                self._next_checkpoint_s = now + self.cfg.state.checkpoint_period_s
+                if loop is not None and loop.state in (State.RUNNING, State.STOPPING):
+                    self._checkpoint("periodic")
+        except Exception:  # noqa: BLE001 - housekeeping must survive a bug
+            log.exception("housekeeping failed")
 
     # -- helpers ---------------------------------------------------------------
     def _require_open(self) -> ControlLoop:
@@ -536,7 +554,7 @@ class Supervisor:
             raise CommandError(f"timeout_s={timeout_s!r} must be in [0, 60] s (0 = none)")
         with self._cmd_lock:
             loop = self._require_open()
-            cmd = VelocityCommand(v, w, to, time.monotonic())
+            cmd = VelocityCommand(v, w, to, self._clock())
             st = loop.state
             in_velocity_mode = loop.telemetry.mode == "velocity" or (
                 st is State.ARMING and loop.plan is None)
@@ -705,7 +723,7 @@ class Supervisor:
         with self._record_lock:
             if self._pending_record is not None:
                 raise CommandError(f"a recording to {self._pending_record[2]} is under way")
-            self._pending_record = (time.monotonic() + sec, sec, path)
+            self._pending_record = (self._clock() + sec, sec, path)
         return {"path": str(path), "seconds": sec}
 
     def record_stop(self) -> dict[str, Any]:
@@ -715,9 +733,9 @@ class Supervisor:
             if pending is None:
                 raise CommandError("no recording is under way")
             due, sec, path = pending
-            self._pending_record = (time.monotonic(), sec - max(0.0, due - time.monotonic()),
+            self._pending_record = (self._clock(), sec - max(0.0, due - self._clock()),
                                     path)
-        self._finish_pending_record(time.monotonic())
+        self._finish_pending_record(self._clock())
         return {"path": str(path)}
 
     def _finish_pending_record(self, now: float) -> None:
@@ -742,7 +760,7 @@ class Supervisor:
         if est is None:
             raise CommandError("the supervisor is not running")
         try:
-            est.add_fix(float(x_m), float(y_m), time.monotonic() if t_s is None else float(t_s),
+            est.add_fix(float(x_m), float(y_m), self._clock() if t_s is None else float(t_s),
                         sigma_m)
         except (TypeError, ValueError) as exc:
             raise CommandError(str(exc)) from None
@@ -833,7 +851,7 @@ class Supervisor:
             "weights": {"path": str(self.cfg.weights_path), "restored": self.weights_restored,
                         "note": self.weights_note, "checkpoints": self._checkpoints,
                         "last_checkpoint_age_s": None if self._last_checkpoint_s is None
-                        else time.monotonic() - self._last_checkpoint_s,
+                        else self._clock() - self._last_checkpoint_s,
                         "error": self._checkpoint_error},
             "config": self.cfg.source,
             "recording": {**self._recordings,

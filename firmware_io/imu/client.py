@@ -3,8 +3,8 @@
 ``WitImuClient(port_path, baudrate).open()`` opens the port (a missing port
 raises :class:`ImuOpenError` at once) and starts a daemon reader thread that
 feeds a :class:`~firmware_io.imu.wit.WitParser` and keeps the latest yaw,
-yaw rate, attitude, acceleration and quaternion with ``time.monotonic()``
-receive times.
+yaw rate, attitude, acceleration and quaternion with their receive times
+on its clock (``time.monotonic()`` unless given one).
 
 Disconnects: when a read fails (``SerialException``/``OSError``, including
 the "ready to read but no data" EOF of a hung-up pty or unplugged USB
@@ -36,6 +36,7 @@ from types import MappingProxyType
 
 import serial
 
+from firmware_io.clock import Clock
 from firmware_io.imu.base import IMU_KINDS, Imu, ImuOpenError, ImuState
 from firmware_io.imu.wit import WitAccel, WitAngle, WitGyro, WitParser, WitQuaternion
 
@@ -64,6 +65,7 @@ class WitImuClient(Imu):
         on_connect: Callable[[str], None] | None = None,
         exclusive: bool = True,
         polled: bool = False,
+        clock: Clock = time.monotonic,
     ) -> None:
         if not isinstance(baudrate, int) or baudrate <= 0:
             raise ValueError(f"baudrate must be a positive int, got {baudrate!r}")
@@ -78,6 +80,12 @@ class WitImuClient(Imu):
         # polled: the owner calls poll() (the control loop, every cycle) and
         # the thread only handles disconnects and reconnects.
         self.polled = polled
+        self._clock = clock
+        # Threadless (lockstep runs): poll() also does the keeper thread's
+        # work (report a lost device, retry the port every
+        # reconnect_interval_s on the clock), so nothing happens between polls.
+        self._threadless = False
+        self._retry_at = -math.inf
         # Held around every use of the port's descriptor and the parser by
         # poll() and around closing the port, so that the descriptor is never
         # read after close (or reused by another file). Taken before _lock.
@@ -120,14 +128,18 @@ class WitImuClient(Imu):
             self._device_path = os.path.realpath(path)
         return port
 
-    def open(self, *, require_present: bool = True) -> WitImuClient:
+    def open(self, *, require_present: bool = True, threaded: bool = True) -> WitImuClient:
         """Open the port and start the reader thread.
 
         With ``require_present=False`` a missing device is not an error: the
         reader starts disconnected and connects when the device appears.
+        ``threaded=False`` (polled mode only; lockstep runs) starts no thread:
+        :meth:`poll` then also handles disconnects and reconnects.
         """
-        if self._thread is not None:
+        if self._thread is not None or self._threadless:
             return self
+        if not threaded and not self.polled:
+            raise ValueError("a WitImuClient without a thread must be polled (polled=True)")
         port: serial.Serial | None
         try:
             port = self._open_port()
@@ -141,6 +153,10 @@ class WitImuClient(Imu):
             self._serial = port
             self._connected = port is not None
         self._stop.clear()
+        if not threaded:
+            self._threadless = True
+            self._retry_at = self._clock() + self.reconnect_interval_s
+            return self
         if self.polled:
             self._thread = threading.Thread(target=self._keep, name="wit-imu-keeper",
                                             daemon=True)
@@ -155,6 +171,7 @@ class WitImuClient(Imu):
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
+        self._threadless = False
         with self._io_lock:
             with self._lock:
                 port, self._serial = self._serial, None
@@ -190,7 +207,7 @@ class WitImuClient(Imu):
                     return
                 continue
             if data:
-                self._ingest(data, time.monotonic())
+                self._ingest(data, self._clock())
 
     # -- polled mode ---------------------------------------------------------
     def poll(self) -> int:
@@ -212,8 +229,19 @@ class WitImuClient(Imu):
                 self._lost_reason = _one_line(exc) or "read failed"
                 return 0
             if data:
-                self._ingest(data, time.monotonic())
+                self._ingest(data, self._clock())
             return len(data)
+
+    def _keep_inline(self) -> None:
+        # The keeper thread's work, done by the poller itself (threadless).
+        reason = self._lost_reason
+        if reason:
+            self._disconnected(reason)
+            self._retry_at = self._clock() + self.reconnect_interval_s
+            return
+        if self._serial is None and self.reconnect and self._clock() >= self._retry_at:
+            if not self._try_reconnect():
+                self._retry_at = self._clock() + self.reconnect_interval_s
 
     def _keep(self) -> None:
         # Polled mode's thread: (re)connects; notices a hang-up (POLLHUP on
@@ -364,7 +392,7 @@ class WitImuClient(Imu):
             connected = self._connected
         if angle is None or gyro is None or at_a is None or at_g is None or not connected:
             return math.nan, math.nan, math.inf
-        return angle.yaw_rad, gyro.rate_rad_s[2], time.monotonic() - min(at_a, at_g)
+        return angle.yaw_rad, gyro.rate_rad_s[2], self._clock() - min(at_a, at_g)
 
     def snapshot(self) -> ImuState:
         with self._lock:
@@ -376,7 +404,7 @@ class WitImuClient(Imu):
                 else (accel.temperature_c if accel is not None else math.nan)
             )
             return ImuState(
-                stamp=time.monotonic(),
+                stamp=self._clock(),
                 connected=self._connected,
                 yaw_rad=angle.yaw_rad if angle is not None else math.nan,
                 yaw_rate_rad_s=gyro.rate_rad_s[2] if gyro is not None else math.nan,

@@ -48,6 +48,7 @@ from types import MappingProxyType
 import can
 
 from firmware_io.bus import ListenerAttachment, to_can_message
+from firmware_io.clock import Clock
 from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
 from firmware_io.errors import FrameError, UnknownCommandError
 from firmware_io.odrive.codec import (
@@ -172,6 +173,7 @@ class ODriveAxis(WheelDriver):
         direction: int = 1,
         notifier: can.Notifier | BusPoller | None = None,
         send_timeout_s: float = 0.002,
+        clock: Clock = time.monotonic,
     ) -> None:
         _check_node(node_id)
         if not (math.isfinite(gear_ratio) and gear_ratio > 0):
@@ -186,6 +188,7 @@ class ODriveAxis(WheelDriver):
         self.wheel_radius_m = float(wheel_radius_m)
         self.direction = direction
         self._send_timeout_s = send_timeout_s
+        self._clock = clock
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
         self._latest: dict[str, _Frame | None] = {k: None for k in KINDS}
@@ -233,7 +236,7 @@ class ODriveAxis(WheelDriver):
         """A classic 11-bit frame of this node (from _on_message, or routed
         here directly by firmware_io.poller). Must never raise."""
         try:
-            now = time.monotonic()
+            now = self._clock()
             if arbitration_id & 0x1F == _ENCODER_CMD and not is_remote and len(data) == 8:
                 # The frame every drive sends every few milliseconds: decoded
                 # here as decode() would (tests/firmware_io/test_odrive_fast_path.py);
@@ -306,7 +309,7 @@ class ODriveAxis(WheelDriver):
         frame = SetAxisState(self.node_id, state)  # type: ignore[arg-type]
         with self._lock:
             if frame.requested_state == AxisState.CLOSED_LOOP_CONTROL:
-                self._arm_requested_at = time.monotonic()
+                self._arm_requested_at = self._clock()
             else:
                 self._arm_requested_at = None
         self._send(frame)
@@ -344,7 +347,7 @@ class ODriveAxis(WheelDriver):
                 SetInputTorque.NAME)
         with self._lock:
             self._last_input = _TORQUE_INPUT
-            self._last_input_at = time.monotonic()
+            self._last_input_at = self._clock()
             self._last_motor_torque = t
 
     set_torque = set_motor_torque
@@ -362,7 +365,7 @@ class ODriveAxis(WheelDriver):
         self._send(frame)
         with self._lock:
             self._last_input = frame
-            self._last_input_at = time.monotonic()
+            self._last_input_at = self._clock()
 
     def feed_watchdog(self) -> None:
         """Re-send the last Set_Input_* frame (zero torque if none was sent)."""
@@ -376,13 +379,13 @@ class ODriveAxis(WheelDriver):
             frame = SetInputTorque(self.node_id, torque)
         self._send(frame)
         with self._lock:
-            self._last_input_at = time.monotonic()
+            self._last_input_at = self._clock()
 
     def since_last_input(self) -> float:
         """Seconds since a Set_Input_* frame was last sent (inf if never)."""
         with self._lock:
             at = self._last_input_at
-        return math.inf if at is None else time.monotonic() - at
+        return math.inf if at is None else self._clock() - at
 
     def set_limits(self, velocity_limit_rev_s: float, current_limit_a: float) -> None:
         """Set_Limits, motor side: velocity [rev/s] and current [A]."""
@@ -438,7 +441,7 @@ class ODriveAxis(WheelDriver):
         _check_kind(kind)
         with self._lock:
             at = self._received_at[kind]
-        return math.inf if at is None else time.monotonic() - at
+        return math.inf if at is None else self._clock() - at
 
     def is_stale(self, kind: str, timeout_s: float) -> bool:
         return self.age(kind) > timeout_s
@@ -476,7 +479,7 @@ class ODriveAxis(WheelDriver):
         with self._lock:
             latest = self._latest
             at = self._received_at
-            return (time.monotonic(), latest["heartbeat"], latest["encoder"],  # type: ignore[return-value]
+            return (self._clock(), latest["heartbeat"], latest["encoder"],  # type: ignore[return-value]
                     latest["error"], at["heartbeat"], at["encoder"],
                     at["error"])
 
@@ -484,7 +487,7 @@ class ODriveAxis(WheelDriver):
         with self._lock:
             return ODriveSnapshot(
                 node_id=self.node_id,
-                stamp=time.monotonic(),
+                stamp=self._clock(),
                 heartbeat=self._latest["heartbeat"],  # type: ignore[arg-type]
                 encoder=self._latest["encoder"],  # type: ignore[arg-type]
                 error=self._latest["error"],  # type: ignore[arg-type]

@@ -34,6 +34,7 @@ import tty
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
+from firmware_io.clock import Clock
 from firmware_io.imu.wit import (
     STANDARD_GRAVITY,
     TYPE_ACCEL,
@@ -73,6 +74,7 @@ class VirtualWitImu:
         source: YawSource | None = None,
         version: int = 0x1234,
         seed: int | None = None,
+        clock: Clock = time.monotonic,
     ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz must be > 0, got {rate_hz!r}")
@@ -83,6 +85,8 @@ class VirtualWitImu:
         self.rate_hz = float(rate_hz)
         self.version = version
         self._rng = random.Random(seed)
+        self._clock = clock
+        self._next_t: float | None = None
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -316,25 +320,36 @@ class VirtualWitImu:
         except OSError:
             pass
 
-    def _run(self) -> None:
+    def tick(self, now: float) -> bool:
+        """Send one burst if one is due at ``now`` [s on the device's clock]
+        (lockstep runs call this every step instead of starting the writer
+        thread). Returns whether a burst was written."""
         period = 1.0 / self.rate_hz
-        next_t = time.monotonic()
-        while not self._stop.is_set():
+        if self._next_t is None:
+            self._next_t = now
+        if now < self._next_t:
+            return False
+        self._next_t += period
+        if self._next_t < now:  # fell behind: don't burst
+            self._next_t = now + period
+        with self._lock:
+            paused = self._paused
+        if paused:
+            return False
+        data = self.burst()
+        if self._write(data) == len(data):
             with self._lock:
-                paused = self._paused
-            if not paused:
-                try:
-                    data = self.burst()
-                    if self._write(data) == len(data):
-                        with self._lock:
-                            self._packets += len(self.types)
-                except Exception:  # pragma: no cover - keep the device running
-                    log.exception("virtual IMU write failed")
-            next_t += period
-            now = time.monotonic()
-            if next_t < now:
-                next_t = now + period
-            self._stop.wait(next_t - now)
+                self._packets += len(self.types)
+        return True
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.tick(self._clock())
+            except Exception:  # pragma: no cover - keep the device running
+                log.exception("virtual IMU write failed")
+            assert self._next_t is not None
+            self._stop.wait(max(0.0, self._next_t - self._clock()))
 
 
 def _yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:

@@ -54,6 +54,7 @@ from dataclasses import dataclass
 import can
 
 from firmware_io.bus import ListenerAttachment
+from firmware_io.clock import Clock
 from firmware_io.errors import FrameError
 from firmware_io.odrive.codec import (
     AxisState,
@@ -168,6 +169,7 @@ class VirtualODrive:
         calibration_time_s: float = 0.0,
         notifier: can.Notifier | None = None,
         seed: int | None = None,
+        clock: Clock = time.monotonic,
     ) -> None:
         _check_node(node_id)
         for name, value in (
@@ -193,8 +195,10 @@ class VirtualODrive:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._attachment: ListenerAttachment | None = None
+        self._next_due: dict[str, float] = {}
         self._notifier = notifier
         self._rng = random.Random(seed)
+        self._clock = clock
         # configuration
         self.torque_constant_nm_a = float(torque_constant_nm_a)
         self._torque_limit = float(torque_limit_nm)
@@ -237,15 +241,21 @@ class VirtualODrive:
         self._tx_errors = 0
 
     # -- lifecycle ---------------------------------------------------------
-    def start(self) -> VirtualODrive:
-        if self._thread is not None:
+    def start(self, *, threaded: bool = True) -> VirtualODrive:
+        """Attach to the bus and start the timing thread. With
+        ``threaded=False`` (lockstep runs) nothing runs by itself: the owner
+        delivers frames through ``notifier`` (a BusPoller it polls) and calls
+        :meth:`tick` once per step."""
+        if self._thread is not None or self._attachment is not None:
             return self
         self._stop.clear()
         self._attachment = ListenerAttachment(self.bus, _Listener(self), self._notifier)
-        self._thread = threading.Thread(
-            target=self._run, name=f"virtual-odrive-{self.node_id}", daemon=True
-        )
-        self._thread.start()
+        self._next_due = {k: self._clock() for k, p in self._periods.items() if p > 0}
+        if threaded:
+            self._thread = threading.Thread(
+                target=self._run, name=f"virtual-odrive-{self.node_id}", daemon=True
+            )
+            self._thread.start()
         return self
 
     def stop(self) -> None:
@@ -312,7 +322,7 @@ class VirtualODrive:
         with self._lock:
             self._watchdog_enabled = bool(enabled)
             self._watchdog_timeout = float(timeout_s)
-            self._last_feed = time.monotonic()
+            self._last_feed = self._clock()
         self._wake.set()
 
     def state(self) -> VirtualODriveState:
@@ -419,7 +429,7 @@ class VirtualODrive:
                 self._tx_dropped += 1
                 return
             if self._delay > 0.0:
-                self._delayed.append((time.monotonic() + self._delay, msg))
+                self._delayed.append((self._clock() + self._delay, msg))
                 self._wake.set()
                 return
         self._send_now(msg)
@@ -470,7 +480,7 @@ class VirtualODrive:
                 return
             with self._lock:
                 self._rx += 1
-            self._handle(frame, time.monotonic())
+            self._handle(frame, self._clock())
         except Exception:  # pragma: no cover - keep the Notifier alive
             log.exception("virtual ODrive %d: error handling frame", self.node_id)
 
@@ -562,54 +572,59 @@ class VirtualODrive:
         self._disarm_reason |= error
         self._disarm_locked(ProcedureResult.DISARMED)
 
+    def tick(self, now: float) -> float:
+        """The firmware's timing duties at ``now`` [s on the drive's clock]:
+        watchdog, calibration, delayed frames, cyclic messages. Returns the
+        instant the next duty falls due."""
+        wake_at = now + 0.05
+        due_msgs: list[can.Message] = []
+        with self._lock:
+            # watchdog
+            if (
+                self._watchdog_enabled
+                and self._state == AxisState.CLOSED_LOOP_CONTROL
+                and self._last_feed is not None
+            ):
+                deadline = self._last_feed + self._watchdog_timeout
+                if now >= deadline:
+                    self._watchdog_expired_at = now
+                    self._raise_locked(ODriveError.WATCHDOG_TIMER_EXPIRED)
+                else:
+                    wake_at = min(wake_at, deadline)
+            # calibration in progress
+            if self._busy_until is not None:
+                if now >= self._busy_until:
+                    self._finish_calibration_locked()
+                else:
+                    wake_at = min(wake_at, self._busy_until)
+            # delayed frames
+            while self._delayed and self._delayed[0][0] <= now:
+                due_msgs.append(self._delayed.popleft()[1])
+            if self._delayed:
+                wake_at = min(wake_at, self._delayed[0][0])
+        for msg in due_msgs:
+            self._send_now(msg)
+        next_due = self._next_due
+        for kind, due in list(next_due.items()):
+            if now >= due:
+                try:
+                    self._transmit(self._frame(kind))
+                except Exception:  # pragma: no cover - keep the drive ticking
+                    log.exception("virtual ODrive %d: cannot send %s", self.node_id, kind)
+                period = self._periods[kind]
+                due += period
+                if due < now:  # fell behind (e.g. a GC pause): don't burst
+                    due = now + period
+                next_due[kind] = due
+            wake_at = min(wake_at, next_due[kind])
+        return wake_at
+
     # -- timing thread -----------------------------------------------------
     def _run(self) -> None:
-        now = time.monotonic()
-        next_due = {k: now for k, p in self._periods.items() if p > 0}
         while not self._stop.is_set():
             self._wake.clear()
-            now = time.monotonic()
-            wake_at = now + 0.05
-            due_msgs: list[can.Message] = []
-            with self._lock:
-                # watchdog
-                if (
-                    self._watchdog_enabled
-                    and self._state == AxisState.CLOSED_LOOP_CONTROL
-                    and self._last_feed is not None
-                ):
-                    deadline = self._last_feed + self._watchdog_timeout
-                    if now >= deadline:
-                        self._watchdog_expired_at = now
-                        self._raise_locked(ODriveError.WATCHDOG_TIMER_EXPIRED)
-                    else:
-                        wake_at = min(wake_at, deadline)
-                # calibration in progress
-                if self._busy_until is not None:
-                    if now >= self._busy_until:
-                        self._finish_calibration_locked()
-                    else:
-                        wake_at = min(wake_at, self._busy_until)
-                # delayed frames
-                while self._delayed and self._delayed[0][0] <= now:
-                    due_msgs.append(self._delayed.popleft()[1])
-                if self._delayed:
-                    wake_at = min(wake_at, self._delayed[0][0])
-            for msg in due_msgs:
-                self._send_now(msg)
-            for kind, due in list(next_due.items()):
-                if now >= due:
-                    try:
-                        self._transmit(self._frame(kind))
-                    except Exception:  # pragma: no cover - keep the drive ticking
-                        log.exception("virtual ODrive %d: cannot send %s", self.node_id, kind)
-                    period = self._periods[kind]
-                    due += period
-                    if due < now:  # fell behind (e.g. a GC pause): don't burst
-                        due = now + period
-                    next_due[kind] = due
-                wake_at = min(wake_at, next_due[kind])
-            timeout = wake_at - time.monotonic()
+            wake_at = self.tick(self._clock())
+            timeout = wake_at - self._clock()
             if timeout > 0:
                 self._wake.wait(timeout)
 

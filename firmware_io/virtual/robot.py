@@ -65,8 +65,10 @@ import can
 import numpy as np
 
 from firmware_io.bus import open_bus
+from firmware_io.clock import Clock
 from firmware_io.netns import check_multicast_isolation
 from firmware_io.odrive.codec import ODriveError
+from firmware_io.poller import BusPoller
 from firmware_io.virtual.imu import VirtualWitImu
 from firmware_io.virtual.odrive import VirtualODrive
 
@@ -183,6 +185,8 @@ class VirtualRobot:
         imu_link_path: str | None = None,
         bus_kwargs: Mapping[str, Any] | None = None,
         max_catchup_steps: int = 50,
+        clock: Clock = time.monotonic,
+        lockstep: bool = False,
     ) -> None:
         from slipd import RateTimer, SensorModel, TractionPlant
         from slipd.scenarios import floor_by_name, traction_plant_params
@@ -211,6 +215,9 @@ class VirtualRobot:
         self.watchdog_timeout_s = float(watchdog_timeout_s)
         self.max_catchup_steps = int(max_catchup_steps)
         self.on_position_fix = on_position_fix
+        self._clock = clock
+        self.lockstep = bool(lockstep)
+        self._poller: BusPoller | None = None
 
         # -- plant and sensors ----------------------------------------------
         self.floor_name = floor if isinstance(floor, str) else "custom"
@@ -265,6 +272,9 @@ class VirtualRobot:
             # CAN bus does not have.
             bus = open_bus(can_interface, can_channel, **kwargs)
             self._buses.append(bus)
+            # Lockstep: no Notifier thread; step() drains the bus itself.
+            notifier = BusPoller(bus) if self.lockstep else None
+            self._poller = notifier
             for i, node in enumerate(self.node_ids):
                 drives.append(
                     VirtualODrive(
@@ -278,11 +288,14 @@ class VirtualRobot:
                         current_limit_a=current_limit_a,
                         velocity_limit_rev_s=velocity_limit_rev_s,
                         seed=self.seed * 2 + i,
+                        notifier=notifier,
+                        clock=clock,
                     )
                 )
             self._drives: tuple[VirtualODrive, VirtualODrive] = (drives[0], drives[1])
             self._imu = VirtualWitImu(
-                self.imu_rate_hz, link_path=imu_link_path, source=self._imu_sample, seed=self.seed
+                self.imu_rate_hz, link_path=imu_link_path, source=self._imu_sample,
+                seed=self.seed, clock=clock,
             )
         except BaseException:
             self._close_buses()
@@ -327,6 +340,10 @@ class VirtualRobot:
                 raise RuntimeError("a stopped VirtualRobot cannot be restarted; make a new one")
             return self
         self._started = True
+        if self.lockstep:
+            for drive in self._drives:
+                drive.start(threaded=False)
+            return self
         for drive in self._drives:
             drive.start()
         self._imu.start()
@@ -388,7 +405,7 @@ class VirtualRobot:
             body = np.array(st.body, dtype=float)
             return {
                 "t_s": float(st.t_s),
-                "t_monotonic_s": time.monotonic(),
+                "t_monotonic_s": self._clock(),
                 "x_m": float(pose[0]),
                 "y_m": float(pose[1]),
                 "theta_rad": float(pose[2]),
@@ -535,6 +552,35 @@ class VirtualRobot:
         self._meas_count += 1
         self._steps += 1
         return fix
+
+    def step(self) -> None:
+        """Lockstep: one physics period ending at the clock's present instant.
+
+        In order: the frames the host sent since the last step reach the
+        drives; the plant advances one period under the drives' torque; the
+        sensors sample it and the drives hold the new feedback; each drive
+        does its timing duties (watchdog, cyclic frames onto the bus); the
+        IMU writes its burst if one is due; a position fix due now goes to
+        ``on_position_fix`` in this thread. Nothing runs in between, so the
+        same steps give the same frames, bytes and fixes every run.
+        """
+        if not self.lockstep:
+            raise RuntimeError("step() is for a lockstep VirtualRobot (lockstep=True)")
+        if not self._started or self._stopped:
+            raise RuntimeError("start() the VirtualRobot before stepping it")
+        now = self._clock()
+        poller = self._poller
+        assert poller is not None
+        while poller.poll() >= poller.max_frames:
+            pass
+        with self._lock:
+            fix = self._step_locked(now)
+        for drive in self._drives:
+            drive.tick(now)
+        self._imu.tick(now)
+        cb = self.on_position_fix
+        if fix is not None and cb is not None:
+            cb(*fix)
 
     def _run(self) -> None:
         timer = self._timer

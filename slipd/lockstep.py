@@ -1,0 +1,179 @@
+"""Lockstep hardware-in-the-loop: one simulated clock for the daemon and the
+virtual robot, one period at a time.
+
+In production the daemon's loop runs on ``RateTimer`` against real drives.
+In lockstep the same :class:`~slipd.supervisor.Supervisor` (same loop, same
+safety code, same drive and IMU clients, same socket server if enabled) runs
+against an in-process :class:`~firmware_io.virtual.robot.VirtualRobot`, and
+both read one :class:`~firmware_io.clock.SimClock`. Each period:
+
+1. the clock advances one control period;
+2. the robot steps (``VirtualRobot.step``): the frames the daemon sent reach
+   the drives, the plant advances under their torque, the drives send their
+   cyclic frames, the IMU writes its burst, a due position fix is handed to
+   the supervisor;
+3. the daemon runs one control cycle (``ControlLoop.step_lockstep``): it
+   drains the bus and the IMU's port, estimates, controls and sends torque;
+4. every ``HOUSEKEEPING_PERIOD_S`` of simulated time the supervisor's
+   housekeeping runs (event log, recordings, weight checkpoints).
+
+Nothing sleeps and no thread of the rig runs between these steps: frames go
+through python-can's in-process ``virtual`` bus (delivered into the
+receiver's queue by ``send``), IMU bytes through a pty (readable as soon as
+they are written), position fixes by a direct call. Two runs of the same
+scenario therefore give the same numbers, bit for bit, on an idle or a
+loaded machine; a run takes as long as its computation, not its duration
+(the demo's two 8 s runs take a few seconds).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import uuid
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from typing import Any
+
+from firmware_io.clock import SimClock
+from slipd import config
+from slipd.safety import State
+from slipd.supervisor import HOUSEKEEPING_PERIOD_S, Supervisor
+
+__all__ = ["Lockstep", "LockstepTimeout", "lockstep_config", "lockstep_rig"]
+
+
+class LockstepTimeout(AssertionError):
+    """A condition did not hold within the simulated time allowed."""
+
+
+class Lockstep:
+    """Steps a lockstep VirtualRobot and a lockstep Supervisor on one SimClock.
+
+    Both must have been built with ``clock=`` this clock and ``lockstep=True``
+    (see :func:`lockstep_rig`), the robot at the loop's rate.
+    """
+
+    def __init__(self, robot: Any, sup: Supervisor, clock: SimClock) -> None:
+        if not getattr(robot, "lockstep", False) or not sup.lockstep:
+            raise ValueError("Lockstep needs a VirtualRobot and a Supervisor built with "
+                             "lockstep=True")
+        rate = sup.cfg.loop.rate_hz
+        if abs(robot.rate_hz - rate) > 1e-9 * rate:
+            raise ValueError(f"the virtual robot steps at {robot.rate_hz:g} Hz and the loop "
+                             f"at {rate:g} Hz; lockstep needs one rate")
+        self.robot = robot
+        self.sup = sup
+        self.clock = clock
+        self.period_ns = int(round(1e9 / rate))
+        self.dt_s = self.period_ns * 1e-9
+        self._hk_every = max(1, int(round(HOUSEKEEPING_PERIOD_S * rate)))
+        self.steps = 0
+        self._t0_ns = clock.ns
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time since this driver was made [s]."""
+        return (self.clock.ns - self._t0_ns) * 1e-9
+
+    def step(self, n: int = 1) -> None:
+        """Advance the rig ``n`` periods."""
+        robot, loop, clock = self.robot, self.sup.loop, self.clock
+        assert loop is not None
+        hk_every = self._hk_every
+        for _ in range(n):
+            clock.advance_ns(self.period_ns)
+            robot.step()
+            loop.step_lockstep()
+            self.steps += 1
+            if self.steps % hk_every == 0:
+                self.sup.housekeeping_once()
+
+    def run_for(self, seconds: float) -> None:
+        """Advance the rig by ``seconds`` of simulated time (whole periods)."""
+        self.step(max(0, int(round(seconds / self.dt_s))))
+
+    def run_until(self, predicate: Callable[[], Any], timeout_s: float,
+                  what: str = "condition", *, every_s: float = 0.0) -> Any:
+        """Step until ``predicate()`` is truthy (checked every ``every_s``,
+        default each period); returns its value. Raises LockstepTimeout after
+        ``timeout_s`` of simulated time."""
+        every = max(1, int(round(every_s / self.dt_s))) if every_s > 0 else 1
+        limit = int(math.ceil(timeout_s / self.dt_s))
+        done = 0
+        while True:
+            value = predicate()
+            if value:
+                return value
+            if done >= limit:
+                raise LockstepTimeout(f"{what} not reached within {timeout_s:g} s of "
+                                      f"simulated time (state {self.sup.state.value}, "
+                                      f"fault {self.sup.fault})")
+            self.step(every)
+            done += every
+
+    def wait_state(self, states: State | set[State], timeout_s: float = 10.0) -> State:
+        want = {states} if isinstance(states, State) else set(states)
+        return self.run_until(lambda: self.sup.state if self.sup.state in want else None,
+                              timeout_s, f"state in {sorted(s.value for s in want)}")
+
+    def drives_ready(self) -> bool:
+        """The daemon has heard both drives and the IMU recently (it can arm)."""
+        loop = self.sup.loop
+        assert loop is not None
+        return all(r.hb_age_s < 0.3 and r.enc_age_s < 0.05 for r in (loop.left, loop.right)) \
+            and loop.telemetry.imu_age_s < 0.1
+
+    def wait_ready(self, timeout_s: float = 2.0) -> None:
+        self.run_until(self.drives_ready, timeout_s, "drives and IMU heard from")
+
+
+def lockstep_config(channel: str, imu_path: str, state_dir: str,
+                    sections: Mapping[str, Mapping[str, Any]] | None = None,
+                    source: str = "<lockstep>") -> config.Config:
+    """A daemon configuration for the in-process virtual robot: virtual CAN
+    channel, the robot's IMU link, no real-time privileges (nothing here is
+    timed by the wall clock), then ``sections`` merged over it."""
+    doc: dict[str, dict[str, Any]] = {
+        "can": {"interface": "virtual", "channel": channel},
+        "imu": {"port": imu_path, "baudrate": 921600},
+        "loop": {"realtime_priority": 0, "lock_memory": False, "cpu_affinity": []},
+        "state": {"directory": state_dir},
+    }
+    for name, values in (sections or {}).items():
+        doc.setdefault(name, {}).update(values)
+    return config.from_dict(doc, source=source)
+
+
+@contextmanager
+def lockstep_rig(floor: str = "floor-a", *, seed: int = 1,
+                 sections: Mapping[str, Mapping[str, Any]] | None = None,
+                 robot_kwargs: Mapping[str, Any] | None = None,
+                 state_dir: str | None = None, fixes: bool = True,
+                 drivers: Callable[[config.Config, Any], Any] | None = None,
+                 ) -> Iterator[Lockstep]:
+    """A lockstep VirtualRobot on ``floor`` and a Supervisor for it, open
+    and wired (position fixes to the supervisor unless ``fixes=False``);
+    closed on exit. ``drivers(cfg, clock)`` may build the supervisor's wheel
+    drivers (tests wrap them)."""
+    from firmware_io.virtual.robot import VirtualRobot
+
+    clock = SimClock()
+    channel = f"ls-{uuid.uuid4().hex[:12]}"
+    with tempfile.TemporaryDirectory(prefix="slipd-lockstep-") as tmp:
+        robot = VirtualRobot(floor=floor, can_interface="virtual", can_channel=channel,
+                             seed=seed, clock=clock, lockstep=True, **(robot_kwargs or {}))
+        try:
+            robot.start()
+            cfg = lockstep_config(channel, robot.imu_path, state_dir or tmp, sections)
+            given = drivers(cfg, clock) if drivers is not None else None
+            sup = Supervisor(cfg, drivers=given, clock=clock, lockstep=True)
+            try:
+                sup.open()
+                if fixes:
+                    robot.on_position_fix = lambda t, x, y: sup.position_fix(x, y, t)
+                yield Lockstep(robot, sup, clock)
+            finally:
+                sup.close()
+        finally:
+            robot.stop()
