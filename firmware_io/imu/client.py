@@ -214,7 +214,10 @@ class WitImuClient(Imu):
         """Polled mode: take what the device has sent since the last call,
         without blocking; returns the number of bytes. A failed read is
         handed to the thread (which logs, calls on_disconnect and reconnects)
-        and never raises here."""
+        and never raises here. Threadless, it first does the thread's work
+        (see _keep_inline)."""
+        if self._threadless:
+            self._keep_inline()
         with self._io_lock:
             port = self._serial
             if port is None or self._lost_reason:
@@ -235,6 +238,14 @@ class WitImuClient(Imu):
     def _keep_inline(self) -> None:
         # The keeper thread's work, done by the poller itself (threadless).
         reason = self._lost_reason
+        port = self._serial
+        if not reason and port is not None and isinstance(getattr(port, "fd", None), int):
+            # A hung-up pty or adapter reads as b'' (as does a quiet one):
+            # ask for POLLHUP without waiting, as the keeper thread does.
+            waiter = select.poll()
+            waiter.register(port.fd, 0)
+            if waiter.poll(0):
+                reason = "device hung up (disconnected)"
         if reason:
             self._disconnected(reason)
             self._retry_at = self._clock() + self.reconnect_interval_s

@@ -6,7 +6,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from supervisor.conftest import base_doc, wait_until
+from polling import wait_until
+from supervisor.conftest import realtime_doc
 
 from firmware_io.virtual.robot import VirtualRobot
 from slipd import config
@@ -30,8 +31,7 @@ def daemon(tmp_path) -> Iterator[Daemon]:
     channel = f"op-{uuid.uuid4().hex[:12]}"
     robot = VirtualRobot(floor="floor-a", can_interface="virtual", can_channel=channel, seed=5)
     robot.start()
-    doc = base_doc(channel, robot.imu_path, str(tmp_path / "state"))
-    doc.pop("imu_extra")
+    doc = realtime_doc(channel, robot.imu_path, str(tmp_path / "state"))
     doc["telemetry"] = {"recorder_s": 5.0}
     cfg = config.from_dict(doc)
     sup = Supervisor(cfg).open()

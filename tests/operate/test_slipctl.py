@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from supervisor.conftest import wait_until
+from polling import wait_until
 
 from slipd.recorder import read_recording
 from slipd.safety import State

@@ -1,9 +1,15 @@
-"""Fixtures for the supervisor tests: a virtual robot on a private python-can
-`virtual` channel and a Supervisor configured for it.
+"""Fixtures for the supervisor tests: a virtual robot and a Supervisor for it.
 
-Both run in the test process, so the GIL is shared between the daemon and the
-robot's physics: the overrun-streak fault is set far out of reach (except
-where a test wants it) and every wait is on a condition with a timeout.
+``make_rig(...)`` builds a **lockstep** rig by default (slipd.lockstep): one
+simulated clock for the daemon and the robot, one period at a time, nothing
+sleeping. Every figure a test asserts (tracking errors, fault codes, stop
+distances, governor figures) is then the same on an idle or a loaded machine,
+and ``wait_until`` / ``rig.run_for`` count simulated seconds.
+
+``make_rig(..., realtime=True)`` builds the wall-clock rig instead (the
+robot's physics thread and the daemon's RateTimer loop sharing this
+process's GIL) for the few tests of real-time behaviour; their assertions
+must hold on a loaded machine.
 """
 
 from __future__ import annotations
@@ -17,58 +23,89 @@ from typing import Any
 import pytest
 from polling import wait_until as poll_until
 
+from firmware_io.clock import SimClock
 from firmware_io.virtual.robot import VirtualRobot
 from slipd import config
+from slipd.lockstep import Lockstep, lockstep_config
 from slipd.safety import State
 from slipd.supervisor import Supervisor
 
-
-def wait_until(predicate: Callable[[], Any], timeout: float = 5.0, period: float = 0.01,
-               what: str = "condition") -> Any:
-    return poll_until(predicate, timeout, period, what)
+SAMPLE_PERIOD_S = 0.01  # tracking error sampled every 10 ms
 
 
-def base_doc(channel: str, imu_path: str, state_dir: str) -> dict[str, Any]:
+def realtime_doc(channel: str, imu_path: str, state_dir: str) -> dict[str, Any]:
+    # The daemon and the robot share one GIL: the overrun-streak fault is
+    # set far out of reach and the staleness limits are wide.
     return {
         "can": {"interface": "virtual", "channel": channel},
         "imu": {"port": imu_path, "baudrate": 921600},
         "loop": {"realtime_priority": 0, "lock_memory": False, "overrun_streak_limit": 100000},
         "drives": {"heartbeat_timeout_s": 0.5, "encoder_timeout_s": 0.1, "arm_timeout_s": 2.0},
-        "imu_extra": {},
         "state": {"directory": state_dir, "checkpoint_period_s": 0.5},
     }
 
 
 class Rig:
-    """A running VirtualRobot with a Supervisor attached; position fixes wired."""
+    """A VirtualRobot with a Supervisor attached; position fixes wired.
 
-    def __init__(self, robot: VirtualRobot, sup: Supervisor) -> None:
+    Lockstep rigs have ``ls`` (the driver) and count simulated time; the
+    realtime rig waits on the wall clock.
+    """
+
+    newest: Rig | None = None  # the rig wait_until steps (the test's last made)
+
+    def __init__(self, robot: VirtualRobot, sup: Supervisor, ls: Lockstep | None) -> None:
         self.robot = robot
         self.sup = sup
-        self.track: list[tuple[float, float]] = []
+        self.ls = ls
+
+    @property
+    def lockstep(self) -> bool:
+        return self.ls is not None
+
+    def clock(self) -> float:
+        """The rig's clock [s]: simulated in lockstep, CLOCK_MONOTONIC otherwise."""
+        return self.ls.clock() if self.ls is not None else time.monotonic()
+
+    def run_for(self, seconds: float) -> None:
+        if self.ls is not None:
+            self.ls.run_for(seconds)
+        else:
+            time.sleep(seconds)
+
+    def wait_until(self, predicate: Callable[[], Any], timeout: float = 5.0,
+                   what: str = "condition") -> Any:
+        if self.ls is not None:
+            return self.ls.run_until(predicate, timeout, what)
+        return poll_until(predicate, timeout, 0.01, what)
 
     def wait_state(self, states: State | set[State], timeout: float = 10.0) -> State:
         want = {states} if isinstance(states, State) else states
-        return wait_until(lambda: self.sup.state if self.sup.state in want else None,
-                          timeout, what=f"state in {sorted(s.value for s in want)} "
-                          f"(now {self.sup.state.value}, fault {self.sup.fault})")
+        return self.wait_until(lambda: self.sup.state if self.sup.state in want else None,
+                               timeout, what=f"state in {sorted(s.value for s in want)} "
+                               f"(now {self.sup.state.value}, fault {self.sup.fault})")
+
+    def ready(self) -> bool:
+        loop = self.sup.loop
+        return all(r.hb_age_s < 0.3 and r.enc_age_s < 0.05 for r in (loop.left, loop.right)) \
+            and loop.telemetry.imu_age_s < 0.1
 
     def drive_and_measure(self, spec: dict[str, Any], timeout: float = 20.0) -> dict[str, float]:
         """Run a trajectory to its end; sample the true tracking error (truth
         against the loop's current reference) every 10 ms."""
         sup = self.sup
-        wait_until(lambda: _drives_ready(sup), 5.0, what="drives heard from")
+        self.wait_until(self.ready, 5.0, what="drives heard from")
         sup.start(spec)
         self.wait_state({State.RUNNING, State.FAULT}, 5.0)
-        errs = []
-        deadline = time.monotonic() + timeout
+        errs: list[float] = []
+        t_end = self.clock() + timeout
         while sup.state in (State.RUNNING, State.STOPPING, State.ARMING):
-            if time.monotonic() > deadline:
+            if self.clock() > t_end:
                 pytest.fail(f"trajectory did not end within {timeout} s")
             tel = sup.loop.telemetry
             tr = self.robot.truth()
             errs.append(math.hypot(tr["x_m"] - tel.ref_x_m, tr["y_m"] - tel.ref_y_m))
-            time.sleep(0.01)
+            self.run_for(SAMPLE_PERIOD_S)
         tr = self.robot.truth()
         plan_end = sup.loop.telemetry
         return {
@@ -80,36 +117,39 @@ class Rig:
         }
 
 
-def _drives_ready(sup: Supervisor) -> bool:
-    loop = sup.loop
-    return all(r.hb_age_s < 0.3 and r.enc_age_s < 0.05 for r in (loop.left, loop.right)) and \
-        loop.telemetry.imu_age_s < 0.1
-
-
 @pytest.fixture
 def make_rig(tmp_path) -> Iterator[Callable[..., Rig]]:
     made: list[Rig] = []
 
     def make(floor: str = "floor-a", *, fixes: bool = True, sections: dict | None = None,
-             robot_kwargs: dict | None = None, drivers_wrap: Callable | None = None,
-             start: bool = True) -> Rig:
+             robot_kwargs: dict | None = None, start: bool = True,
+             realtime: bool = False) -> Rig:
         channel = f"sv-{uuid.uuid4().hex[:12]}"
+        state_dir = str(tmp_path / "state")
+        clock = None if realtime else SimClock()
+        kwargs = dict(robot_kwargs or {})
+        if clock is not None:
+            kwargs.update(clock=clock, lockstep=True)
         robot = VirtualRobot(floor=floor, can_interface="virtual", can_channel=channel,
-                             seed=len(made) + 1, **(robot_kwargs or {}))
+                             seed=len(made) + 1, **kwargs)
         robot.start()
-        doc = base_doc(channel, robot.imu_path, str(tmp_path / "state"))
-        doc.pop("imu_extra")
-        for name, values in (sections or {}).items():
-            doc.setdefault(name, {}).update(values)
-        cfg = config.from_dict(doc)
-        drivers = None
-        if drivers_wrap is not None:
-            drivers = drivers_wrap(cfg)
-        sup = Supervisor(cfg, drivers=drivers)
-        rig = Rig(robot, sup)
+        if clock is None:
+            doc = realtime_doc(channel, robot.imu_path, state_dir)
+            for name, values in (sections or {}).items():
+                doc.setdefault(name, {}).update(values)
+            cfg = config.from_dict(doc)
+            sup = Supervisor(cfg)
+        else:
+            cfg = lockstep_config(channel, robot.imu_path, state_dir,
+                                  {"state": {"checkpoint_period_s": 0.5}, **(sections or {})})
+            sup = Supervisor(cfg, clock=clock, lockstep=True)
+        rig = Rig(robot, sup, None)
         made.append(rig)
+        Rig.newest = rig
         if start:
             sup.open()
+            if clock is not None:
+                rig.ls = Lockstep(robot, sup, clock)
             if fixes:
                 robot.on_position_fix = lambda t, x, y: sup.position_fix(x, y, t)
         return rig
@@ -120,8 +160,22 @@ def make_rig(tmp_path) -> Iterator[Callable[..., Rig]]:
             rig.sup.close()
         finally:
             rig.robot.stop()
+    made.clear()
+    Rig.newest = None
 
 
 @pytest.fixture(name="wait_until")
-def wait_until_fixture() -> Callable[..., Any]:
-    return wait_until
+def wait_until_fixture(make_rig) -> Callable[..., Any]:
+    """wait_until(predicate, timeout, what=...): on the newest rig's clock
+    (stepping it in lockstep), or on the wall clock before any rig.
+    Depends on make_rig so that it is torn down first."""
+    del make_rig
+
+    def wait(predicate: Callable[[], Any], timeout: float = 5.0, period: float = 0.01,
+             what: str = "condition") -> Any:
+        rig = Rig.newest
+        if rig is not None:
+            return rig.wait_until(predicate, timeout, what)
+        return poll_until(predicate, timeout, period, what)
+
+    return wait

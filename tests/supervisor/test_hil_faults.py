@@ -22,7 +22,7 @@ def _running(rig, wait_until, spec=LONG_LINE):
     wait_until(lambda: _ready(rig.sup), 5.0, what="drives and IMU heard from")
     rig.sup.start(spec)
     assert rig.wait_state({State.RUNNING, State.FAULT}, 5.0) is State.RUNNING, rig.sup.fault
-    time.sleep(0.3)
+    rig.run_for(0.3)
 
 
 def _ready(sup):
@@ -89,7 +89,7 @@ def test_watchdog_fed_while_running(make_rig, wait_until):
     rig = make_rig()
     assert all(d.state().watchdog_enabled for d in rig.robot.drives)
     _running(rig, wait_until)
-    time.sleep(0.5)
+    rig.run_for(0.5)
     assert rig.sup.state is State.RUNNING
     assert all(d.state().axis_state == AxisState.CLOSED_LOOP_CONTROL for d in rig.robot.drives)
     rig.sup.stop()
@@ -116,7 +116,7 @@ def test_imu_unplug_degrades(make_rig, wait_until):
     rig.robot.unplug_imu()
     wait_until(lambda: rig.sup.status()["estimation"]["heading_source"] == "odometry", 3.0,
                what="heading from odometry")
-    time.sleep(0.3)
+    rig.run_for(0.3)
     assert rig.sup.state is State.RUNNING
     st = rig.sup.status()
     assert st["imu"]["degraded"]
@@ -138,34 +138,14 @@ def test_bad_frames_and_garbage_bytes(make_rig, wait_until):
             rig.robot.inject_bad_frame(i, kind)
     for _ in range(5):
         rig.robot.inject_imu_garbage(64)
-        time.sleep(0.02)
-    time.sleep(0.3)
+        rig.run_for(0.02)
+    rig.run_for(0.3)
     assert rig.sup.state is State.RUNNING, rig.sup.fault
     st = rig.sup.status()
     assert sum(d["malformed_frames"] for d in st["drives"]) >= 6
     assert st["imu"]["dropped_bytes"] > 0 or st["imu"]["bad_checksums"] > 0
     rig.sup.stop()
     assert rig.wait_state(State.IDLE, 10.0) is State.IDLE
-
-
-class NanAxis(ODriveAxis):
-    """An ODrive client whose reported speed turns NaN on request (the codec
-    refuses NaN frames, so this is how a NaN reaches the loop)."""
-
-    nan = False
-
-    @property
-    def _latest(self):  # the receive thread writes and the loop reads this table
-        table = self.__dict__["_latest_table"]
-        if not self.nan or table.get("encoder") is None:
-            return table
-        table = dict(table)
-        table["encoder"] = _NanEncoder(table["encoder"].pos_rev)
-        return table
-
-    @_latest.setter
-    def _latest(self, value):
-        self.__dict__["_latest_table"] = value
 
 
 class _NanEncoder:
@@ -175,29 +155,21 @@ class _NanEncoder:
 
 
 def test_nan_in_feedback(make_rig, wait_until):
-    made = {}
+    """A NaN wheel speed reaching the loop (the codec refuses NaN frames, so
+    the client's latest feedback is patched to carry one)."""
+    rig = make_rig()
+    _running(rig, wait_until)
+    axis = rig.sup.drivers[0]
+    assert isinstance(axis, ODriveAxis)
+    real = axis.latest_feedback
 
-    def wrap(cfg):
-        import can
+    def nan_feedback():
+        stamp, hb, enc, err, hb_at, enc_at, err_at = real()
+        return stamp, hb, _NanEncoder(enc.pos_rev), err, hb_at, enc_at, err_at
 
-        bus = can.Bus(interface="virtual", channel=cfg.can.channel)
-        made["bus"] = bus
-        left = NanAxis(bus, 0, cfg.robot.gear_ratio, cfg.robot.wheel_radius_m)
-        right = ODriveAxis(bus, 1, cfg.robot.gear_ratio, cfg.robot.wheel_radius_m)
-        made["axes"] = (left, right)
-        return left, right
-
-    rig = make_rig(drivers_wrap=wrap)
-    try:
-        _running(rig, wait_until)
-        made["axes"][0].nan = True
-        f = _assert_safe(rig, wait_until, FaultCode.NONFINITE_MEASUREMENT)
-        assert "left" in f.reason and "nan" in f.reason
-    finally:
-        rig.sup.close()
-        for a in made["axes"]:
-            a.close()
-        made["bus"].shutdown()
+    axis.latest_feedback = nan_feedback
+    f = _assert_safe(rig, wait_until, FaultCode.NONFINITE_MEASUREMENT)
+    assert "left" in f.reason and "nan" in f.reason
 
 
 def test_invalid_gains_at_run_time(make_rig, wait_until):
@@ -212,7 +184,7 @@ def test_invalid_gains_at_run_time(make_rig, wait_until):
     assert rig.sup.state is State.RUNNING
     new = rig.sup.set_gains({"kv": 60})
     assert new["kv"] == [60.0, 60.0]
-    time.sleep(0.2)
+    rig.run_for(0.2)
     assert rig.sup.state is State.RUNNING
     rig.sup.stop()
     assert rig.wait_state(State.IDLE, 10.0) is State.IDLE
@@ -223,8 +195,8 @@ def test_tracking_error_fault(make_rig, wait_until):
     _running(rig, wait_until, {"type": "line", "length_m": 20.0, "v_max_mps": 1.0})
     # push the estimate off the path: a burst of fixes 0.5 m to the side
     for _ in range(40):
-        rig.sup.position_fix(rig.sup.estimator.x_m, 0.5, time.monotonic(), 0.001)
-        time.sleep(0.005)
+        rig.sup.position_fix(rig.sup.estimator.x_m, 0.5, rig.clock(), 0.001)
+        rig.run_for(0.005)
     f = _assert_safe(rig, wait_until, FaultCode.TRACKING_ERROR)
     assert "pose error" in f.reason
 
@@ -238,7 +210,9 @@ def test_weight_norm_fault(make_rig, wait_until):
 
 
 def test_overrun_streak(make_rig, wait_until):
-    rig = make_rig(sections={"loop": {"overrun_streak_limit": 5}})
+    """Real time (deadlines exist only on the wall clock): a loop whose
+    every cycle takes three periods faults within the streak limit."""
+    rig = make_rig(sections={"loop": {"overrun_streak_limit": 5}}, realtime=True)
     _running(rig, wait_until)
     est = rig.sup.estimator
     real = est.update_scalars

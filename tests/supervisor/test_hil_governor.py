@@ -24,7 +24,6 @@ count from RUNNING to the end of the reference).
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
 
@@ -66,7 +65,7 @@ def _drive(rig, wait_until, spec, timeout=30.0, stop_after_s=None):
     tel = sup.loop.telemetry
     samples = []
     marks: dict[str, float] = {}
-    t0 = time.monotonic()
+    t0 = rig.clock()
     stopped = False
     while True:
         st = sup.state
@@ -76,19 +75,19 @@ def _drive(rig, wait_until, spec, timeout=30.0, stop_after_s=None):
             marks["stopping"] = tel.t_s
         if st not in (State.ARMING, State.RUNNING, State.STOPPING):
             break
-        if time.monotonic() - t0 > timeout:
+        if rig.clock() - t0 > timeout:
             pytest.fail(f"{spec} did not end within {timeout} s (state {st.value})")
         if stop_after_s is not None and not stopped and st is State.RUNNING and \
-                time.monotonic() - t0 > stop_after_s:
+                rig.clock() - t0 > stop_after_s:
             sup.stop()
             stopped = True
         tr = rig.robot.truth()
-        samples.append({"t": time.monotonic() - t0, "x": tr["x_m"] - x0, "v": tr["v_mps"],
+        samples.append({"t": rig.clock() - t0, "x": tr["x_m"] - x0, "v": tr["v_mps"],
                         "ref_x": tel.ref_x_m - x0, "ref_v": tel.ref_v_mps,
                         "time_scale": tel.time_scale, "lead": tel.lead_m,
                         "state": st})
-        time.sleep(0.005)
-    time.sleep(0.2)
+        rig.run_for(0.005)
+    rig.run_for(0.2)
     final = rig.robot.truth()["x_m"] - x0
     return samples, marks, final
 
@@ -187,10 +186,10 @@ def test_velocity_mode_is_not_governed_but_mu_hat_is_estimated(make_rig, wait_un
     rig = make_rig("floor-c", sections=_sections(True, LOOSE), robot_kwargs=ROBOT)
     sup = rig.sup
     wait_until(lambda: _ready(sup), 5.0)
-    t_end = time.monotonic() + 3.0
-    while time.monotonic() < t_end:
+    t_end = rig.clock() + 3.0
+    while rig.clock() < t_end:
         sup.set_velocity(0.6, 0.0, 0.5)
-        time.sleep(0.1)
+        rig.run_for(0.1)
     st = sup.status()
     tr = st["traction"]
     assert st["mode"] == "velocity" and tr["governor"]["active"] is False

@@ -77,7 +77,7 @@ def test_line_with_receive_threads(make_rig, wait_until):
     every other test here runs with)."""
     spec, max_bound, final_bound = LINES["floor-a"]
     rig = make_rig("floor-a", sections={"can": {"receive": "thread"},
-                                        "imu": {"receive": "thread"}})
+                                        "imu": {"receive": "thread"}}, realtime=True)
     assert rig.sup.status()["can"] == {"receive": "thread"}
     assert not rig.sup.imu.polled and rig.sup.imu._thread.name == "wit-imu-reader"
     assert [n for n in can.Notifier.find_instances(rig.sup._bus) if not n.stopped] != []
@@ -88,7 +88,7 @@ def test_line_with_receive_threads(make_rig, wait_until):
 
 
 def test_default_receive_is_the_loops_poll(make_rig, wait_until):
-    rig = make_rig("floor-a")
+    rig = make_rig("floor-a", realtime=True)
     wait_until(lambda: rig.sup.status()["can"]["frames"] > 100, 3.0, what="frames polled")
     can_status = rig.sup.status()["can"]
     assert can_status["receive"] == "loop" and can_status["errors"] == 0, can_status
