@@ -1,10 +1,29 @@
-"""The demo: the daemon drives the virtual robot across an icy strip, once
-with the adaptive controller and once with the pd baseline.
+"""The demo: the daemon drives the virtual robot where the wheels slip.
+
+Two experiments, each run twice:
+
+* **ice strip** (``ice-patch``: dry floor, ice at x in [2, 3] m), a 5 m line
+  at 1 m/s: the paper's adaptive controller (``nn``) against the ``pd``
+  baseline;
+* **ice rush** (``floor-c``: ice everywhere, peak mu 0.05), a 3 m line
+  planned at 1 m/s and 1 m/s^2, which that floor cannot give (about
+  0.4 m/s^2): the reference governor off, then on.
 
 Real code paths throughout: CAN frames between the daemon's ODrive clients
-and two virtual ODrives on a python-can virtual bus, IMU bytes through a
-pseudo-terminal, the supervisor's fixed-rate loop, estimator and safety, and
+and two virtual ODrives on python-can's ``virtual`` bus, IMU bytes through a
+pseudo-terminal, the supervisor's loop, estimator, governor and safety,
 position fixes from the virtual ceiling-marker sensor.
+
+By default the daemon and the robot run in **lockstep** (slipd.lockstep):
+one simulated clock, so every run prints the same numbers on any machine,
+busy or idle, in a few seconds of wall time. ``realtime=True`` runs the
+daemon's RateTimer loop against the robot's physics thread on the wall
+clock instead (figures then vary with the machine's load).
+
+Every error the tables and plots show is the **true** one: the virtual
+robot's ground-truth pose against the reference the loop tracked, sampled
+every 2 ms (lockstep) or every 20 ms (realtime). The estimator's own
+error (its pose estimate against the truth) is reported separately.
 """
 
 from __future__ import annotations
@@ -14,51 +33,91 @@ import sys
 import tempfile
 import time
 import uuid
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
 
-DEMO_FLOOR = "ice-patch"
-DEMO_LINE = {"type": "line", "length_m": 5.0, "v_max_mps": 1.0, "a_max_mps2": 1.0,
-             "d_max_mps2": 1.0}
+ICE_STRIP_FLOOR = "ice-patch"
+ICE_STRIP_X_M = (2.0, 3.0)  # where the ice-patch floor is icy (slipd.scenarios)
+ICE_STRIP_LINE = {"type": "line", "length_m": 5.0, "v_max_mps": 1.0, "a_max_mps2": 1.0,
+                  "d_max_mps2": 1.0}
+ICE_RUSH_FLOOR = "floor-c"
+ICE_RUSH_LINE = {"type": "line", "length_m": 3.0, "v_max_mps": 1.0, "a_max_mps2": 1.0,
+                 "d_max_mps2": 1.0}
+# Kept from the first demo: its name is still the first experiment's.
+DEMO_FLOOR = ICE_STRIP_FLOOR
+DEMO_LINE = ICE_STRIP_LINE
+
 TABLE_METRICS = (
     ("rms_position_error", "m"), ("max_position_error", "m"), ("final_position_error", "m"),
-    ("rms_wheel_speed_error", "m/s"), ("max_slip", "-"), ("rms_torque", "N m"),
-    ("torque_total_variation", "N m"), ("final_weight_norm", "-"), ("time_to_goal", "s"),
+    ("overshoot", "m"), ("rms_estimate_error", "m"), ("max_slip", "-"), ("rms_torque", "N m"),
+    ("torque_total_variation", "N m"), ("final_weight_norm", "-"), ("mu_hat_final", "-"),
+    ("time_to_goal", "s"),
 )
+GOAL_TOLERANCE_M = 0.05
+_TIMEOUT_S = 40.0
+_REALTIME_SAMPLE_S = 0.02
+_LOCKSTEP_SAMPLE_STEPS = 2  # true pose sampled every 2 ms
+# Encoder estimates at 500 Hz per drive, as in bench/loop.py and the
+# governor's HIL tests (the traction estimator runs at 500 Hz).
+_ROBOT = {"encoder_period_s": 0.002}
 
 
 @dataclass
 class DemoRun:
-    controller: str
+    """One run: its label, figures and the sampled traces (true pose, the
+    loop's reference, wheel slips, torques; one row per sample)."""
+
+    label: str
     metrics: dict[str, float]
-    history: dict[str, np.ndarray]
+    trace: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def controller(self) -> str:  # the first demo's name for the label
+        return self.label
 
 
-def _config(kind: str, channel: str, imu_path: str, state_dir: str, seconds: float) -> Any:
-    from slipd import config
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    floor: str
+    spec: Mapping[str, Any]
+    runs: tuple[tuple[str, Mapping[str, Mapping[str, Any]]], ...]  # (label, config sections)
+    summary: str
 
-    return config.from_dict({
-        "can": {"interface": "virtual", "channel": channel},
-        "controller": {"kind": kind},
-        # The virtual robot runs in this process and shares its interpreter:
-        # on a busy machine its frames can be late by more than a real
-        # drive's would, so the staleness limits are wider than the defaults.
-        "drives": {"heartbeat_timeout_s": 0.5, "encoder_timeout_s": 0.15},
-        "imu": {"port": imu_path, "baudrate": 921600, "stale_timeout_s": 0.25},
-        # A demo runs anywhere: no real-time privileges asked for.
-        # Without SCHED_FIFO on a shared machine the loop can stall for tens of
-        # milliseconds; a robot would fault (20 missed deadlines), the demo
-        # rides it out and reports the overruns in its status instead.
-        "loop": {"realtime_priority": 0, "lock_memory": False, "cpu_affinity": [],
-                 "overrun_streak_limit": 1000},
-        "state": {"directory": state_dir, "restore_weights": False,
-                  "checkpoint_period_s": 0.0},
+
+def experiments(kinds: tuple[str, ...] = ("nn", "pd")) -> tuple[Experiment, ...]:
+    strip = Experiment(
+        "ice-strip", ICE_STRIP_FLOOR, ICE_STRIP_LINE,
+        tuple((k, {"controller": {"kind": k}}) for k in kinds),
+        f"'{ICE_STRIP_FLOOR}' (dry, ice at x in [{ICE_STRIP_X_M[0]:g}, {ICE_STRIP_X_M[1]:g}] m),"
+        f" {ICE_STRIP_LINE['length_m']:g} m line at {ICE_STRIP_LINE['v_max_mps']:g} m/s: "
+        + " vs ".join(kinds))
+    # A robot left behind by an ungoverned reference on ice is metres off it:
+    # the tracking fault would end that run before its overshoot shows.
+    loose = {"tracking_error_max_m": 5.0, "heading_error_max_rad": 1.5}
+    rush = Experiment(
+        "ice-rush", ICE_RUSH_FLOOR, ICE_RUSH_LINE,
+        (("governor off", {"governor": {"enabled": False}, "limits": loose}),
+         ("governor on", {"governor": {"enabled": True}, "limits": loose})),
+        f"'{ICE_RUSH_FLOOR}' (ice, peak mu 0.05), {ICE_RUSH_LINE['length_m']:g} m line planned "
+        f"at {ICE_RUSH_LINE['a_max_mps2']:g} m/s^2 (the floor gives ~0.4): governor off vs on")
+    return strip, rush
+
+
+def _sections(extra: Mapping[str, Mapping[str, Any]], seconds: float) -> dict[str, Any]:
+    out: dict[str, dict[str, Any]] = {
+        "state": {"restore_weights": False, "checkpoint_period_s": 0.0},
         "telemetry": {"recorder_s": seconds},
         "socket": {"enabled": False},
-    }, source="<demo>")
+    }
+    for k, v in extra.items():
+        out.setdefault(k, {}).update(v)
+    return out
 
 
 class _Progress:
@@ -68,23 +127,23 @@ class _Progress:
         self.out, self.label = out, label
         self.tty = hasattr(out, "isatty") and out.isatty()
         self._next_line = 0.0
-        self._last_draw = 0.0
+        self._last_draw = -math.inf
 
     def update(self, frac: float, extra: str) -> None:
         frac = min(max(frac, 0.0), 1.0)
-        now = time.monotonic()
         if self.tty:
+            now = time.monotonic()  # only the redraw rate; never a figure
             if now - self._last_draw < 0.1:
                 return
             self._last_draw = now
             n = 30
             filled = int(round(n * frac))
-            self.out.write(f"\r  {self.label:<4} [{'#' * filled}{'.' * (n - filled)}] "
+            self.out.write(f"\r  {self.label:<13} [{'#' * filled}{'.' * (n - filled)}] "
                            f"{100 * frac:5.1f} %  {extra}")
             self.out.flush()
         elif frac >= self._next_line:
             self._next_line = frac + 0.2
-            self.out.write(f"  {self.label:<4} {100 * frac:5.1f} %  {extra}\n")
+            self.out.write(f"  {self.label:<13} {100 * frac:5.1f} %  {extra}\n")
             self.out.flush()
 
     def done(self) -> None:
@@ -92,109 +151,168 @@ class _Progress:
             self.out.write("\n")
 
 
-def drive_once(kind: str, out: TextIO = sys.stdout, seed: int = 1,
-               timeout_s: float = 40.0) -> DemoRun:
+@dataclass
+class _Rig:
+    robot: Any
+    sup: Any
+    clock: Callable[[], float]
+    advance: Callable[[], None]  # one sample period
+
+
+@contextmanager
+def _rig(floor: str, sections: Mapping[str, Any], seed: int, realtime: bool) -> Iterator[_Rig]:
+    if not realtime:
+        from slipd.lockstep import lockstep_rig
+
+        with lockstep_rig(floor, seed=seed, sections=sections, robot_kwargs=_ROBOT) as ls:
+            yield _Rig(ls.robot, ls.sup, ls.clock, lambda: ls.step(_LOCKSTEP_SAMPLE_STEPS))
+        return
     from firmware_io.virtual.robot import VirtualRobot
-    from slipd.safety import State
+    from slipd import config
     from slipd.supervisor import Supervisor
 
     channel = f"demo-{uuid.uuid4().hex[:10]}"
-    goal = DEMO_LINE["length_m"]
+    doc: dict[str, dict[str, Any]] = {
+        "can": {"interface": "virtual", "channel": channel},
+        # The robot's physics thread shares this interpreter: on a busy
+        # machine its frames can be late by more than a real drive's would.
+        "drives": {"heartbeat_timeout_s": 0.5, "encoder_timeout_s": 0.15},
+        "imu": {"baudrate": 921600, "stale_timeout_s": 0.25},
+        # No real-time privileges asked for; a stall rides through.
+        "loop": {"realtime_priority": 0, "lock_memory": False, "cpu_affinity": [],
+                 "overrun_streak_limit": 1000},
+    }
+    for k, v in sections.items():
+        doc.setdefault(k, {}).update(v)
     with tempfile.TemporaryDirectory(prefix="slipd-demo-") as state_dir, \
-            VirtualRobot(floor=DEMO_FLOOR, can_interface="virtual", can_channel=channel,
-                         seed=seed) as robot:
-        cfg = _config(kind, channel, robot.imu_path, state_dir, timeout_s + 5.0)
-        with Supervisor(cfg) as sup:
+            VirtualRobot(floor=floor, can_interface="virtual", can_channel=channel,
+                         seed=seed, **_ROBOT) as robot:
+        doc["imu"]["port"] = robot.imu_path
+        doc.setdefault("state", {})["directory"] = state_dir
+        with Supervisor(config.from_dict(doc, source="<demo>")) as sup:
             robot.on_position_fix = lambda t, x, y: sup.position_fix(x, y, t)
-            deadline = time.monotonic() + 10.0
-            while True:  # the drives answer within a heartbeat or two
-                try:
-                    plan = sup.start(dict(DEMO_LINE))
-                    break
-                except Exception:  # noqa: BLE001 - not ready yet; retried until the deadline
-                    if time.monotonic() > deadline:
-                        raise
-                    time.sleep(0.05)
-            t0 = time.monotonic()
-            bar = _Progress(out, kind)
-            truth, refs, times = [], [], []
-            reached: float | None = None
-            end = t0 + timeout_s
-            while time.monotonic() < end:
-                st = sup.state
-                tr = robot.truth()
-                tel = sup.loop.telemetry
-                now = time.monotonic() - t0
-                truth.append((tr["x_m"], tr["y_m"], tr["slip"][0], tr["slip"][1]))
-                refs.append((tel.ref_x_m, tel.ref_y_m))
-                times.append(now)
-                if reached is None and math.hypot(tr["x_m"] - goal, tr["y_m"]) < 0.05 and \
-                        abs(tr["v_mps"]) < 0.05:
-                    reached = now
-                slip = max(abs(tr["slip"][0]), abs(tr["slip"][1]))
-                bar.update(tr["x_m"] / goal, f"x {tr['x_m']:5.2f} m  slip {slip:4.2f}  "
-                                             f"{st.value:<8}")
-                if st in (State.IDLE, State.FAULT, State.ESTOP) and now > 0.5:
-                    break
-                time.sleep(0.02)
-            bar.done()
-            elapsed = time.monotonic() - t0
-            rec = sup.recorder.snapshot(elapsed + 0.5)
-            fault = sup.fault
-            final = robot.truth()
-            weight_norm = float(sup.status()["network"]["weight_norm"])
-    tr_a, ref_a = np.asarray(truth), np.asarray(refs)
-    pos_err = np.hypot(tr_a[:, 0] - ref_a[:, 0], tr_a[:, 1] - ref_a[:, 1])
-    moving = np.abs(rec["nu_c_l_mps"]) + np.abs(rec["nu_c_r_mps"]) > 0
-    speed_err = np.concatenate([(rec["nu_c_l_mps"] - rec["nu_l_mps"])[moving],
-                                (rec["nu_c_r_mps"] - rec["nu_r_mps"])[moving]])
-    tau = np.stack([rec["tau_l_nm"], rec["tau_r_nm"]], axis=1)
+            yield _Rig(robot, sup, time.monotonic, lambda: time.sleep(_REALTIME_SAMPLE_S))
+
+
+def _start(rig: _Rig, spec: Mapping[str, Any]) -> dict[str, Any]:
+    t_end = rig.clock() + 10.0
+    while True:  # the drives answer within a heartbeat or two
+        try:
+            return rig.sup.start(dict(spec))  # type: ignore[no-any-return]
+        except Exception:  # noqa: BLE001 - not ready yet; retried until the deadline
+            if rig.clock() > t_end:
+                raise
+            rig.advance()
+
+
+def drive_once(floor: str, spec: Mapping[str, Any], label: str,
+               sections: Mapping[str, Any], out: TextIO = sys.stdout, seed: int = 1,
+               realtime: bool = False, timeout_s: float = _TIMEOUT_S) -> DemoRun:
+    """Drive ``spec`` on ``floor`` to rest; the figures of :data:`TABLE_METRICS`."""
+    from slipd.safety import State
+
+    goal = float(spec["length_m"])
+    with _rig(floor, _sections(sections, timeout_s + 5.0), seed, realtime) as rig:
+        sup, robot = rig.sup, rig.robot
+        plan = _start(rig, spec)
+        t0 = rig.clock()
+        bar = _Progress(out, label)
+        rows: list[tuple[float, ...]] = []
+        reached: float | None = None
+        while rig.clock() - t0 < timeout_s:
+            rig.advance()
+            st = sup.state
+            tr = robot.truth()
+            tel = sup.loop.telemetry
+            now = rig.clock() - t0
+            slip_l, slip_r = float(tr["slip"][0]), float(tr["slip"][1])
+            rows.append((now, tr["x_m"], tr["y_m"], tr["v_mps"], tel.ref_x_m, tel.ref_y_m,
+                         tel.x_m, tel.y_m, slip_l, slip_r, tel.tau_l_nm, tel.tau_r_nm))
+            if reached is None and math.hypot(tr["x_m"] - goal, tr["y_m"]) < GOAL_TOLERANCE_M \
+                    and abs(tr["v_mps"]) < 0.05:
+                reached = now
+            bar.update(tr["x_m"] / goal, f"x {tr['x_m']:5.2f} m  slip "
+                                         f"{max(abs(slip_l), abs(slip_r)):4.2f}  {st.value:<8}")
+            if st in (State.IDLE, State.FAULT, State.ESTOP) and now > 0.5:
+                break
+        bar.done()
+        fault = sup.fault
+        final = robot.truth()
+        status = sup.status()
+    a = np.asarray(rows)
+    names = ("t_s", "x_m", "y_m", "v_mps", "ref_x_m", "ref_y_m", "est_x_m", "est_y_m",
+             "slip_l", "slip_r", "tau_l_nm", "tau_r_nm")
+    trace = {n: a[:, i].copy() for i, n in enumerate(names)}
+    pos_err = np.hypot(trace["x_m"] - trace["ref_x_m"], trace["y_m"] - trace["ref_y_m"])
+    est_err = np.hypot(trace["x_m"] - trace["est_x_m"], trace["y_m"] - trace["est_y_m"])
+    tau = np.stack([trace["tau_l_nm"], trace["tau_r_nm"]], axis=1)
+    mu_hat = status["traction"]["mu_hat"]
     metrics = {
         "rms_position_error": float(np.sqrt(np.mean(pos_err**2))),
         "max_position_error": float(pos_err.max()),
         "final_position_error": float(math.hypot(final["x_m"] - goal, final["y_m"])),
-        "rms_wheel_speed_error": float(np.sqrt(np.mean(speed_err**2))) if speed_err.size
-        else math.nan,
-        "max_slip": float(np.max(np.abs(tr_a[:, 2:4]))),
+        "overshoot": float(max(0.0, float(trace["x_m"].max()) - goal)),
+        "rms_estimate_error": float(np.sqrt(np.mean(est_err**2))),
+        "max_slip": float(np.max(np.abs(np.stack([trace["slip_l"], trace["slip_r"]])))),
         "rms_torque": float(np.sqrt(np.mean(tau**2))),
         "torque_total_variation": float(np.sum(np.abs(np.diff(tau, axis=0)))),
-        "final_weight_norm": weight_norm,
+        "final_weight_norm": float(status["network"]["weight_norm"]),
+        "mu_hat_final": float(min(mu_hat)),
         "time_to_goal": float(reached) if reached is not None else math.nan,
         "plan_duration_s": float(plan["duration_s"]),
         "faulted": float(fault is not None),
     }
     if fault is not None:
-        out.write(f"  {kind}: ended in FAULT {int(fault.code)}: {fault.reason}\n")
-    return DemoRun(kind, metrics, rec)
+        out.write(f"  {label}: ended in FAULT {int(fault.code)}: {fault.reason}\n")
+    return DemoRun(label, metrics, trace)
+
+
+def run_experiment(exp: Experiment, out: TextIO = sys.stdout, realtime: bool = False,
+                   seed: int = 1) -> list[DemoRun]:
+    out.write(f"\n{exp.name}: {exp.summary}\n")
+    return [drive_once(exp.floor, exp.spec, label, sections, out, seed=seed, realtime=realtime)
+            for label, sections in exp.runs]
 
 
 def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
-             out: TextIO = sys.stdout, plot: bool = True) -> list[DemoRun]:
-    from slipd.commands.plot import (
-        RECORDED_G_LABEL,
-        RECORDED_POSITION_LABEL,
-        recording_history,
-    )
-    from slipd.plotting import PlotUnavailable, plot_runs
+             out: TextIO = sys.stdout, plot: bool = True, realtime: bool = False,
+             ) -> dict[str, list[DemoRun]]:
+    """Both experiments; prints their tables and writes slipd-demo.png to
+    ``out_dir`` (checked before anything runs). Returns runs by experiment."""
+    from slipd import metrics as metrics_mod
     from slipd.report import format_table
 
-    out.write(f"slipd demo: virtual robot on '{DEMO_FLOOR}' (dry floor, ice at x in [2, 3] m),"
-              f" {DEMO_LINE['length_m']:g} m line at {DEMO_LINE['v_max_mps']:g} m/s\n")
-    runs = [drive_once(k, out, seed=1) for k in kinds]
-    names = tuple(m for m, _ in TABLE_METRICS)
+    out_path = Path(out_dir)
+    if plot and not out_path.is_dir():
+        raise FileNotFoundError(f"output directory {out_path} does not exist")
+    clock = "wall clock (realtime)" if realtime else "lockstep (simulated time, reproducible)"
+    out.write(f"slipd demo: the daemon drives the virtual robot; {clock}.\n"
+              "Errors are true ones: the robot's ground-truth pose against the loop's "
+              "reference (rms_estimate_error: the estimator's pose against the truth).\n")
     units = dict(TABLE_METRICS)
-    from slipd import metrics as metrics_mod
     metrics_mod.METRIC_UNITS.update({k: v for k, v in units.items()
                                      if k not in metrics_mod.METRIC_UNITS})
-    out.write("\n" + format_table({r.controller: r.metrics for r in runs}, names) + "\n")
+    names = tuple(m for m, _ in TABLE_METRICS)
+    results: dict[str, list[DemoRun]] = {}
+    for exp in experiments(kinds):
+        runs = run_experiment(exp, out, realtime)
+        results[exp.name] = runs
+        out.write("\n" + format_table({r.label: r.metrics for r in runs}, names) + "\n")
     if plot:
-        path = Path(out_dir) / "slipd-demo.png"
+        from slipd.plotting import PlotUnavailable, plot_demo
+
+        path = out_path / "slipd-demo.png"
         try:
-            plot_runs({r.controller: recording_history(r.history) for r in runs}, str(path),
-                      title=f"slipd demo: {DEMO_FLOOR}, "
-                            f"{' vs '.join(r.controller for r in runs)}",
-                      g_true_label=RECORDED_G_LABEL, position_label=RECORDED_POSITION_LABEL)
+            plot_demo(results, str(path), ice_x_m=ICE_STRIP_X_M,
+                      goals_m={"ice-strip": float(ICE_STRIP_LINE["length_m"]),
+                               "ice-rush": float(ICE_RUSH_LINE["length_m"])})
             out.write(f"wrote {path}\n")
         except PlotUnavailable as exc:
             out.write(f"no plot: {exc}\n")
-    return runs
+    return results
+
+
+def results_json(results: Mapping[str, list[DemoRun]], realtime: bool) -> dict[str, Any]:
+    """What ``slipd demo --json`` writes: figures by experiment and run."""
+    return {"clock": "realtime" if realtime else "lockstep",
+            **{name: {r.label: r.metrics for r in runs} for name, runs in results.items()}}

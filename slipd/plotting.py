@@ -3,7 +3,8 @@ matplotlib is an optional extra: `pip install 'slipd[plot]'`."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -63,4 +64,64 @@ def plot_runs(runs: Mapping[str, Mapping[str, np.ndarray]], path: str, title: st
         fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_demo(results: Mapping[str, Sequence[Any]], path: str,
+              ice_x_m: tuple[float, float], goals_m: Mapping[str, float]) -> None:
+    """The demo's figure (slipd.demo): for the icy strip, the true position
+    error against time and against position with the ice shaded, and wheel
+    slip against position; for the rush on ice, position against time and
+    speed against position, governor off and on, with the goal marked.
+    Every error is the true one (ground truth against the loop's
+    reference)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 2, figsize=(12, 11))
+    strip = list(results.get("ice-strip", ()))
+    rush = list(results.get("ice-rush", ()))
+    styles = ("-", "--", ":", "-.")
+
+    def ice(ax: Any) -> None:
+        ax.axvspan(*ice_x_m, color="tab:cyan", alpha=0.18, label="ice")
+
+    for i, run in enumerate(strip):
+        tr = run.trace
+        err = np.hypot(tr["x_m"] - tr["ref_x_m"], tr["y_m"] - tr["ref_y_m"]) * 1e3
+        ls = styles[i % len(styles)]
+        axes[0, 0].plot(tr["t_s"], err, ls, lw=1, label=run.label)
+        axes[0, 1].plot(tr["x_m"], err, ls, lw=1, label=run.label)
+        axes[1, 0].plot(tr["x_m"], tr["slip_l"], ls, lw=1, label=f"{run.label} left")
+        axes[1, 0].plot(tr["x_m"], tr["slip_r"], ls, lw=1, label=f"{run.label} right")
+        axes[1, 1].plot(tr["t_s"], tr["tau_l_nm"], ls, lw=0.8, label=f"{run.label} left")
+    ice(axes[0, 1])
+    ice(axes[1, 0])
+    axes[0, 0].set(title="icy strip: true position error", xlabel="t [s]",
+                   ylabel="|true - reference| [mm]")
+    axes[0, 1].set(title="icy strip: true position error along the path", xlabel="x [m]",
+                   ylabel="|true - reference| [mm]")
+    axes[1, 0].set(title="icy strip: true wheel slip along the path", xlabel="x [m]",
+                   ylabel="slip ratio [-]")
+    axes[1, 1].set(title="icy strip: left wheel torque sent", xlabel="t [s]",
+                   ylabel="torque [N m]")
+    goal = goals_m.get("ice-rush")
+    for i, run in enumerate(rush):
+        tr = run.trace
+        ls = styles[i % len(styles)]
+        axes[2, 0].plot(tr["t_s"], tr["x_m"], ls, lw=1.2, label=f"{run.label}: true x")
+        axes[2, 0].plot(tr["t_s"], tr["ref_x_m"], ls, lw=0.7, alpha=0.6,
+                        label=f"{run.label}: reference x")
+        axes[2, 1].plot(tr["x_m"], tr["v_mps"], ls, lw=1.2, label=run.label)
+    if goal is not None:
+        axes[2, 0].axhline(goal, color="k", lw=0.8, label="goal")
+        axes[2, 1].axvline(goal, color="k", lw=0.8, label="goal")
+    axes[2, 0].set(title="rush on ice (peak mu 0.05): position", xlabel="t [s]",
+                   ylabel="x [m]")
+    axes[2, 1].set(title="rush on ice: true speed along the path", xlabel="x [m]",
+                   ylabel="v [m/s]")
+    for ax in axes.flat:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle("slipd demo (lockstep HIL: daemon + virtual robot; errors are true ones)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
     plt.close(fig)

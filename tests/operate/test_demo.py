@@ -1,6 +1,8 @@
-"""`slipd demo` completes as the README's first command runs it."""
+"""`slipd demo` as the README's first command runs it: lockstep, so the same
+figures every run, on an idle or a loaded machine."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -8,19 +10,54 @@ from pathlib import Path
 SLIPD = str(Path(sys.executable).parent / "slipd")
 
 
-def test_demo_completes_and_both_controllers_reach_the_goal(tmp_path):
-    out = tmp_path / "demo.json"
-    p = subprocess.run([SLIPD, "demo", "--output-dir", str(tmp_path), "--json", str(out)],
-                       capture_output=True, text=True, timeout=180)
+def _demo(tmp_path: Path, name: str, *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
+    out = tmp_path / f"{name}.json"
+    p = subprocess.run([SLIPD, "demo", "--output-dir", str(tmp_path), "--json", str(out),
+                        *extra], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert "rms_position_error" in p.stdout and "nn" in p.stdout and "pd" in p.stdout
+    return p, json.loads(out.read_text())
+
+
+def _burn(n: int) -> list[subprocess.Popen]:
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+
+
+def test_demo_figures_are_identical_on_an_idle_and_a_loaded_machine(tmp_path):
+    p, doc = _demo(tmp_path, "first")
     assert "\r" not in p.stdout  # not a terminal: progress lines, not a redrawn bar
-    doc = json.loads(out.read_text())
-    assert set(doc) == {"nn", "pd"}
-    for m in doc.values():
+    assert "lockstep" in p.stdout and "true" in p.stdout
+    assert doc["clock"] == "lockstep"
+    strip, rush = doc["ice-strip"], doc["ice-rush"]
+    assert set(strip) == {"nn", "pd"} and set(rush) == {"governor off", "governor on"}
+    for m in strip.values():
         assert m["faulted"] == 0.0, p.stdout
         assert m["final_position_error"] < 0.03, p.stdout
         assert m["max_position_error"] < 0.1, p.stdout
-    assert doc["nn"]["final_weight_norm"] > 0 and doc["pd"]["final_weight_norm"] == 0
+    assert strip["nn"]["final_weight_norm"] > 0 and strip["pd"]["final_weight_norm"] == 0
+    # The adaptive controller tracks better than pd across the strip.
+    assert strip["nn"]["rms_position_error"] < strip["pd"]["rms_position_error"], strip
+    # On ice, the infeasible profile overshoots by metres without the
+    # governor and stops at the goal with it.
+    assert rush["governor off"]["overshoot"] > 0.5, rush
+    assert rush["governor on"]["overshoot"] < 0.02, rush
+    assert rush["governor on"]["final_position_error"] < 0.03, rush
     png = tmp_path / "slipd-demo.png"
     assert png.exists() or "no plot" in p.stdout
+
+    burners = _burn(os.cpu_count() or 2)
+    try:
+        _, again = _demo(tmp_path, "loaded", "--no-plot")
+    finally:
+        for b in burners:
+            b.kill()
+            b.wait()
+    assert again == doc
+
+
+def test_demo_refuses_a_missing_output_directory_before_running(tmp_path):
+    missing = tmp_path / "nope"
+    p = subprocess.run([SLIPD, "demo", "--output-dir", str(missing)], capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0 and "does not exist" in p.stderr, p.stderr
+    assert "ice-strip" not in p.stdout  # nothing ran
