@@ -76,15 +76,18 @@ class Lockstep:
         """Simulated time since this driver was made [s]."""
         return (self.clock.ns - self._t0_ns) * 1e-9
 
-    def step(self, n: int = 1) -> None:
-        """Advance the rig ``n`` periods."""
+    def step(self, n: int = 1, *, late: bool = False) -> None:
+        """Advance the rig ``n`` periods. ``late=True`` injects a missed
+        deadline in each of them (the loop counts an overrun), on purpose
+        rather than by the machine's load."""
         robot, loop, clock = self.robot, self.sup.loop, self.clock
         assert loop is not None
         hk_every = self._hk_every
+        on_time = not late
         for _ in range(n):
             clock.advance_ns(self.period_ns)
             robot.step()
-            loop.step_lockstep()
+            loop.step_lockstep(on_time)
             self.steps += 1
             if self.steps % hk_every == 0:
                 self.sup.housekeeping_once()

@@ -526,14 +526,21 @@ class ControlLoop:
             if gc_was_enabled:
                 gc.enable()
 
-    def step_lockstep(self) -> None:
+    def step_lockstep(self, on_time: bool = True) -> None:
         """Lockstep: one control period at the clock's present instant, with
-        the nominal period as dt (never late: there is no wall clock to miss).
-        What a timer cycle does except timing statistics and garbage
-        collection, which depend on the machine, not on the run."""
+        the nominal period as dt. What a timer cycle does except timing
+        statistics and garbage collection, which depend on the machine, not
+        on the run. There is no wall clock to miss a deadline on:
+        ``on_time=False`` injects a missed deadline (counted as the timer's
+        would be, towards the overrun-streak fault)."""
         if not (self.lockstep and self._lockstep_running):
             raise RuntimeError("step_lockstep() needs a started lockstep loop")
         tel = self.telemetry
+        if on_time:
+            self._overrun_streak = 0
+        else:
+            self._overrun_streak += 1
+            tel.overruns += 1
         try:
             self._cycle(self._clock(), self.dt_s)
             rec = self.recorder

@@ -210,22 +210,17 @@ def test_weight_norm_fault(make_rig, wait_until):
 
 
 def test_overrun_streak(make_rig, wait_until):
-    """Real time (deadlines exist only on the wall clock): a loop whose
-    every cycle takes three periods faults within the streak limit."""
-    rig = make_rig(sections={"loop": {"overrun_streak_limit": 5}}, realtime=True)
+    """Deadlines missed on purpose (lockstep injects them; a machine's load
+    never decides a test): four in a row are tolerated, the fifth faults."""
+    rig = make_rig(sections={"loop": {"overrun_streak_limit": 5}})
     _running(rig, wait_until)
-    est = rig.sup.estimator
-    real = est.update_scalars
-
-    def slow(*a):
-        time.sleep(0.003)  # three periods per cycle
-        return real(*a)
-
-    est.update_scalars = slow
-    try:
-        _assert_safe(rig, wait_until, FaultCode.OVERRUN_STREAK)
-    finally:
-        est.update_scalars = real
+    rig.ls.step(4, late=True)
+    rig.ls.step(1)
+    assert rig.sup.state is State.RUNNING
+    assert rig.sup.loop.telemetry.overruns == 4
+    rig.ls.step(5, late=True)
+    f = _assert_safe(rig, wait_until, FaultCode.OVERRUN_STREAK)
+    assert "5 consecutive loop deadlines missed" in f.reason
 
 
 def test_estop_and_reset(make_rig, wait_until):
