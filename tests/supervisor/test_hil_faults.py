@@ -5,7 +5,6 @@ the daemon keeps running (status answers, reset works)."""
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
