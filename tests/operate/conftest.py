@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 from polling import wait_until
-from supervisor.conftest import realtime_doc
+from supervisor.conftest import REALTIME_ROBOT, realtime_doc
 
 from firmware_io.virtual.robot import VirtualRobot
 from slipd import config
@@ -29,7 +29,8 @@ class Daemon:
 @pytest.fixture
 def daemon(tmp_path) -> Iterator[Daemon]:
     channel = f"op-{uuid.uuid4().hex[:12]}"
-    robot = VirtualRobot(floor="floor-a", can_interface="virtual", can_channel=channel, seed=5)
+    robot = VirtualRobot(floor="floor-a", can_interface="virtual", can_channel=channel, seed=5,
+                         **REALTIME_ROBOT)
     robot.start()
     doc = realtime_doc(channel, robot.imu_path, str(tmp_path / "state"))
     doc["telemetry"] = {"recorder_s": 5.0}

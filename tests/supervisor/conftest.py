@@ -33,14 +33,20 @@ from slipd.supervisor import Supervisor
 SAMPLE_PERIOD_S = 0.01  # tracking error sampled every 10 ms
 
 
+# Wall-clock rigs on a loaded machine: the daemon and the robot share one
+# GIL and the CPU with whatever else runs, so a frame or an IMU burst can be
+# hundreds of milliseconds late. These tests assert behaviour (modes,
+# threads, the socket), never timing figures: every staleness limit and the
+# drives' watchdog leave a second of room.
+REALTIME_ROBOT = {"watchdog_timeout_s": 1.0}
+
+
 def realtime_doc(channel: str, imu_path: str, state_dir: str) -> dict[str, Any]:
-    # The daemon and the robot share one GIL: the overrun-streak fault is
-    # set far out of reach and the staleness limits are wide.
     return {
         "can": {"interface": "virtual", "channel": channel},
-        "imu": {"port": imu_path, "baudrate": 921600},
+        "imu": {"port": imu_path, "baudrate": 921600, "stale_timeout_s": 1.0},
         "loop": {"realtime_priority": 0, "lock_memory": False, "overrun_streak_limit": 100000},
-        "drives": {"heartbeat_timeout_s": 0.5, "encoder_timeout_s": 0.1, "arm_timeout_s": 2.0},
+        "drives": {"heartbeat_timeout_s": 1.5, "encoder_timeout_s": 1.0, "arm_timeout_s": 5.0},
         "state": {"directory": state_dir, "checkpoint_period_s": 0.5},
     }
 
@@ -130,6 +136,8 @@ def make_rig(tmp_path) -> Iterator[Callable[..., Rig]]:
         kwargs = dict(robot_kwargs or {})
         if clock is not None:
             kwargs.update(clock=clock, lockstep=True)
+        else:
+            kwargs = {**REALTIME_ROBOT, **kwargs}
         robot = VirtualRobot(floor=floor, can_interface="virtual", can_channel=channel,
                              seed=len(made) + 1, **kwargs)
         robot.start()

@@ -1,6 +1,8 @@
 """Tracking against the virtual robot (in process, python-can `virtual` bus):
-a line and a circle on each floor, driven in real time, the true pose
-(VirtualRobot.truth) compared with the loop's reference every 10 ms.
+a line and a circle on each floor, driven in lockstep (one simulated clock:
+the same figures on any machine), the true pose (VirtualRobot.truth)
+compared with the loop's reference every 10 ms. Two wall-clock tests check
+the receive modes (threads, the loop's poll).
 
 Bounds (true position error against the reference):
 
@@ -83,7 +85,9 @@ def test_line_with_receive_threads(make_rig, wait_until):
     assert [n for n in can.Notifier.find_instances(rig.sup._bus) if not n.stopped] != []
     m = rig.drive_and_measure(spec)
     assert rig.sup.fault is None, rig.sup.fault
-    assert m["max_error_m"] < max_bound, m
+    # Wall clock on a possibly loaded machine: the run completes and settles
+    # at the goal; the tracking figures are the lockstep tests' business.
+    assert m["max_error_m"] < 4 * max_bound, m
     assert m["final_error_m"] < final_bound, m
 
 
