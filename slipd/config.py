@@ -23,6 +23,15 @@ python-can's own configuration is honoured: a key left out of ``[can]``
 (``interface``, ``channel``, ``bitrate``) is taken from python-can's sources
 (``CAN_INTERFACE`` / ``CAN_CHANNEL`` / ``CAN_BITRATE`` environment variables,
 ``~/.canrc``, ``~/can.conf``, ``./can.ini``) via ``can.util.load_config``.
+
+Paths (``imu.port``, ``state.directory``, ``socket.path``,
+``telemetry.directory``) may use one placeholder, ``${SLIPD_RUNTIME_DIR}``,
+a directory of the user the daemon runs as: ``$SLIPD_RUNTIME_DIR`` if set,
+else ``$XDG_RUNTIME_DIR/slipd``, else ``/tmp/slipd-<uid>``; at load it is
+created mode 0700 and refused if another user owns it or others may enter
+it. ``etc/virtual.toml`` uses it, so two users on one machine each reach
+their own daemon; ``slipd virtual-robot --imu-link`` and slipctl's socket
+default to the same directory.
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import stat
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -79,6 +89,79 @@ def _plain(default: Any, doc: str = "") -> Any:
     return field(default=default, metadata=_spec(doc=doc))
 
 
+def _path(default: str | None, doc: str = "") -> Any:
+    """A filesystem path: ``${SLIPD_RUNTIME_DIR}`` in it is expanded at load."""
+    return field(default=default, metadata={**_spec(doc=doc), "path": True})
+
+
+# -- the per-user runtime directory ------------------------------------------
+
+RUNTIME_DIR_PLACEHOLDER = "${SLIPD_RUNTIME_DIR}"
+RUNTIME_DIR_ENV = "SLIPD_RUNTIME_DIR"
+
+
+def runtime_dir(env: Mapping[str, str] | None = None, uid: int | None = None) -> Path:
+    """Where a user's daemon keeps its socket, IMU link and state when the
+    configuration says ``${SLIPD_RUNTIME_DIR}``: the environment variable
+    SLIPD_RUNTIME_DIR if set, else ``$XDG_RUNTIME_DIR/slipd``, else
+    ``/tmp/slipd-<uid>``. Pure: nothing is created (see ensure_runtime_dir)."""
+    env = os.environ if env is None else env
+    uid = os.getuid() if uid is None else uid
+    given = env.get(RUNTIME_DIR_ENV, "")
+    if given:
+        return Path(given)
+    xdg = env.get("XDG_RUNTIME_DIR", "")
+    if xdg and os.path.isabs(xdg):  # the XDG spec: a relative value is to be ignored
+        return Path(xdg) / "slipd"
+    return Path("/tmp") / f"slipd-{uid}"
+
+
+def ensure_runtime_dir(path: str | os.PathLike[str], uid: int | None = None) -> Path:
+    """Create ``path`` mode 0700 if missing; refuse (ConfigError) a symlink, a
+    non-directory, a directory another user owns or one others can enter: in
+    a shared /tmp someone else may have made it first."""
+    p = Path(path)
+    uid = os.getuid() if uid is None else uid
+    if not p.is_absolute():
+        raise ConfigError("", f"{str(p)!r} must be an absolute path")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        os.mkdir(p, 0o700)
+    except FileExistsError:
+        pass
+    except OSError as exc:
+        raise ConfigError("", f"cannot create {p}: {exc.strerror}") from None
+    st = os.lstat(p)
+    if not stat.S_ISDIR(st.st_mode):
+        raise ConfigError("", f"{p} is not a directory (a symlink or a file); "
+                          "remove it or set SLIPD_RUNTIME_DIR")
+    if st.st_uid != uid:
+        raise ConfigError("", f"{p} is owned by uid {st.st_uid}, not by uid {uid}; "
+                          "refusing to use another user's directory (set SLIPD_RUNTIME_DIR)")
+    if st.st_mode & 0o077:
+        raise ConfigError("", f"{p} has mode {stat.S_IMODE(st.st_mode):04o}; "
+                          f"others may enter it (chmod 700 {p})")
+    return p
+
+
+def expand_path(key: str, value: str, env: Mapping[str, str] | None = None,
+                uid: int | None = None, *, create: bool = True) -> str:
+    """``value`` with ``${SLIPD_RUNTIME_DIR}`` replaced by runtime_dir(), which
+    is created and checked first (``create``); any other ``$`` is an error."""
+    if "$" not in value:
+        return value
+    rest = value.replace(RUNTIME_DIR_PLACEHOLDER, "")
+    if "$" in rest:
+        raise ConfigError(key, f"{value!r}: the only placeholder is {RUNTIME_DIR_PLACEHOLDER}")
+    d = runtime_dir(env, uid)
+    if create:
+        try:
+            ensure_runtime_dir(d, uid)
+        except ConfigError as exc:
+            raise ConfigError(key, f"{value!r}: {exc}") from None
+    return value.replace(RUNTIME_DIR_PLACEHOLDER, str(d))
+
+
 @dataclass(frozen=True)
 class RobotConfig:
     mass_kg: float = _num(69.263, 0.0, 1e4, "kg", lo_open=True)
@@ -125,7 +208,7 @@ class DrivesConfig:
 
 @dataclass(frozen=True)
 class ImuConfig:
-    port: str = _plain("/dev/ttyUSB0", "serial device (prefer /dev/serial/by-id/...)")
+    port: str = _path("/dev/ttyUSB0", "serial device (prefer /dev/serial/by-id/...)")
     baudrate: int = _choice(921600, (4800, 9600, 19200, 38400, 57600, 115200, 230400,
                                      460800, 921600))
     protocol: str = _choice("wit", ("wit",))
@@ -207,7 +290,7 @@ class EstimationConfig:
 
 @dataclass(frozen=True)
 class StateConfig:
-    directory: str = _plain("/var/lib/slipd", "weights and run state")
+    directory: str = _path("/var/lib/slipd", "weights and run state")
     checkpoint_period_s: float = _num(30.0, 0.0, 86400.0, "s", "0 = only on stop")
     restore_weights: bool = _plain(True)
 
@@ -215,7 +298,7 @@ class StateConfig:
 @dataclass(frozen=True)
 class SocketConfig:
     enabled: bool = _plain(True, "serve the control and status socket")
-    path: str = _plain("/run/slipd/slipd.sock", "Unix socket path")
+    path: str = _path("/run/slipd/slipd.sock", "Unix socket path")
     mode: int = _num(0o660, 0, 0o777, "", "file mode; TOML takes octal, e.g. 0o660")
     group: str | None = _plain(None, "group owning the socket (default: the daemon's)")
     control_uids: list[int] = _plain([], "uids that may send mutating commands "
@@ -231,7 +314,7 @@ class SocketConfig:
 class TelemetryConfig:
     recorder_s: float = _num(30.0, 1.0, 600.0, "s", "flight recorder length (per-cycle rows)")
     dump_on_fault: bool = _plain(True, "write the recorder to a file on every fault")
-    directory: str | None = _plain(None, "recordings (default: <state.directory>/recordings)")
+    directory: str | None = _path(None, "recordings (default: <state.directory>/recordings)")
 
 
 @dataclass(frozen=True)
@@ -465,6 +548,8 @@ def _check_value(key: str, f: dataclasses.Field, value: Any) -> Any:
     elif isinstance(default, str) or default is None:
         if not isinstance(value, str) or not value:
             raise ConfigError(key, f"{shown} must be a non-empty string")
+        if meta.get("path"):
+            return expand_path(key, value)
     return value
 
 
@@ -571,10 +656,14 @@ def replace(cfg: Config, **sections: Mapping[str, Any]) -> Config:
 __all__ = [
     "DEFAULT_CONFIG_PATH",
     "DEFAULT_GAINS",
+    "RUNTIME_DIR_PLACEHOLDER",
     "Config",
     "ConfigError",
+    "ensure_runtime_dir",
+    "expand_path",
     "from_dict",
     "load",
     "replace",
     "resolve_can",
+    "runtime_dir",
 ]

@@ -7,7 +7,10 @@ Exit codes, for scripts:
   3  no daemon answers on the socket
   4  not allowed (this user may only read status)
   5  internal error in the daemon (it logged the details)
-The socket is --socket PATH, else $SLIPD_SOCKET, else /run/slipd/slipd.sock.
+The socket is --socket PATH, else $SLIPD_SOCKET, else /run/slipd/slipd.sock
+if it exists, else slipd.sock in your runtime directory (${SLIPD_RUNTIME_DIR}
+of etc/virtual.toml: $SLIPD_RUNTIME_DIR, $XDG_RUNTIME_DIR/slipd or
+/tmp/slipd-<uid>) if that exists.
 """
 
 from __future__ import annotations
@@ -248,7 +251,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 epilog=__doc__.split("\n\n", 1)[1],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--socket", default=None,
-                   help=f"control socket (default ${{SLIPD_SOCKET}} or {default_socket_path()})")
+                   help=f"control socket (default ${{SLIPD_SOCKET}} or {default_socket_path()}; "
+                        "see the description)")
     p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a reply")
     sub = p.add_subparsers(dest="command", required=True)
 

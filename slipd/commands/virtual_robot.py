@@ -3,7 +3,7 @@ position sensor) running the traction plant in real time until SIGINT/SIGTERM.
 
 Start-up prints, one per line::
 
-    imu: /tmp/virtual-imu-XXXX/imu0      (stable link to the pty; open it with pyserial)
+    imu: /run/user/UID/slipd/imu0        (stable link to the pty, --imu-link; open it with pyserial)
     imu-pty: /dev/pts/N
     can: <interface> <channel> nodes 0,1 gear 20 wheel-radius 0.0625 m
     floor: ice-patch
@@ -42,6 +42,9 @@ import sys
 import threading
 from collections.abc import Callable
 from typing import Any
+
+# etc/virtual.toml's imu.port: the user's own directory (slipd.config.runtime_dir)
+DEFAULT_IMU_LINK = "${SLIPD_RUNTIME_DIR}/imu0"
 
 _HELP = (
     "commands: silence I, unsilence I, drop I FRACTION, delay I SECONDS, badframe I KIND, "
@@ -237,6 +240,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"slipd virtual-robot: {text}", file=sys.stderr, flush=True)
         return code
 
+    from slipd.config import ConfigError, expand_path
+
+    try:
+        imu_link = expand_path("--imu-link", args.imu_link or DEFAULT_IMU_LINK)
+    except ConfigError as exc:
+        return fail(str(exc))
     sender: _FixSender | None = None
     if args.position_fix_udp:
         try:
@@ -260,7 +269,7 @@ def run(args: argparse.Namespace) -> int:
             watchdog_timeout_s=args.watchdog_timeout_s,
             heartbeat_period_s=args.heartbeat_period_s,
             encoder_period_s=args.encoder_period_s,
-            imu_link_path=args.imu_link,
+            imu_link_path=imu_link,
         )
     except (BusOpenError, MulticastIsolationError, ValueError, OSError) as exc:
         if sender is not None:
@@ -337,7 +346,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="drive watchdog timeout [s]; 0 disables")
     p.add_argument("--heartbeat-period-s", type=float, default=0.1)
     p.add_argument("--encoder-period-s", type=float, default=0.001)
-    p.add_argument("--imu-link", metavar="PATH", help="where to publish the IMU pty link")
+    p.add_argument("--imu-link", metavar="PATH",
+                   help=f"where to publish the IMU pty link (default {DEFAULT_IMU_LINK}, "
+                   "etc/virtual.toml's imu.port: $SLIPD_RUNTIME_DIR, else "
+                   "$XDG_RUNTIME_DIR/slipd, else /tmp/slipd-<uid>)")
     p.add_argument("--position-fix-udp", metavar="127.0.0.1:PORT",
                    help="send position fixes as msgpack datagrams (loopback only)")
     p.add_argument("--duration-s", type=float, help="stop after this long [s]")

@@ -5,16 +5,30 @@ from __future__ import annotations
 import itertools
 import os
 import socket
+from collections.abc import Mapping
 from typing import Any
 
 from slipd.control import protocol as P
 
 DEFAULT_SOCKET = "/run/slipd/slipd.sock"
 SOCKET_ENV = "SLIPD_SOCKET"
+USER_SOCKET_NAME = "slipd.sock"  # in the per-user runtime directory (etc/virtual.toml)
 
 
-def default_socket_path() -> str:
-    return os.environ.get(SOCKET_ENV) or DEFAULT_SOCKET
+def default_socket_path(env: Mapping[str, str] | None = None, uid: int | None = None) -> str:
+    """``$SLIPD_SOCKET``, else the system daemon's socket if it exists, else
+    ``<runtime dir>/slipd.sock`` (slipd.config.runtime_dir, what
+    etc/virtual.toml's ``${SLIPD_RUNTIME_DIR}/slipd.sock`` names) if it
+    exists, else the system daemon's socket."""
+    from slipd.config import runtime_dir
+
+    env = os.environ if env is None else env
+    if env.get(SOCKET_ENV):
+        return env[SOCKET_ENV]
+    if os.path.exists(DEFAULT_SOCKET):
+        return DEFAULT_SOCKET
+    user = runtime_dir(env, uid) / USER_SOCKET_NAME
+    return str(user) if os.path.exists(user) else DEFAULT_SOCKET
 
 
 class ControlError(RuntimeError):

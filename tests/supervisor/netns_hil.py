@@ -28,10 +28,11 @@ def slipd(*args: str) -> list[str]:
 
 
 class Robot:
-    def __init__(self, floor: str) -> None:
+    def __init__(self, floor: str, work: Path) -> None:
         self.p = subprocess.Popen(
             slipd("virtual-robot", "--floor", floor, "--can-interface", "udp_multicast",
-                  "--can-channel", GROUP, "--position-fix-udp", f"127.0.0.1:{FIX_PORT}"),
+                  "--can-channel", GROUP, "--position-fix-udp", f"127.0.0.1:{FIX_PORT}",
+                  "--imu-link", str(work / "imu0")),  # not the user's runtime directory
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         self.imu = None
         deadline = time.monotonic() + 30
@@ -144,7 +145,7 @@ def case_kill(work: Path, robot: Robot) -> dict:
 def main() -> int:
     case, work = sys.argv[1], Path(sys.argv[2])
     check_multicast_isolation("udp_multicast")  # refuses unless only lo is here
-    robot = Robot("floor-a")
+    robot = Robot("floor-a", work)
     try:
         out = {"track": case_track, "kill": case_kill}[case](work, robot)
     finally:
