@@ -7,10 +7,10 @@ Exit codes, for scripts:
   3  no daemon answers on the socket
   4  not allowed (this user may only read status)
   5  internal error in the daemon (it logged the details)
-The socket is --socket PATH, else $SLIPD_SOCKET, else /run/slipd/slipd.sock
-if it exists, else slipd.sock in your runtime directory (${SLIPD_RUNTIME_DIR}
-of etc/virtual.toml: $SLIPD_RUNTIME_DIR, $XDG_RUNTIME_DIR/slipd or
-/tmp/slipd-<uid>) if that exists.
+The socket is --socket PATH, else $SLIPD_SOCKET, else slipd.sock in your
+runtime directory if it exists (${SLIPD_RUNTIME_DIR} of etc/virtual.toml:
+$SLIPD_RUNTIME_DIR, $XDG_RUNTIME_DIR/slipd or /tmp/slipd-<uid>), else
+/run/slipd/slipd.sock.
 """
 
 from __future__ import annotations

@@ -16,17 +16,15 @@ USER_SOCKET_NAME = "slipd.sock"  # in the per-user runtime directory (etc/virtua
 
 
 def default_socket_path(env: Mapping[str, str] | None = None, uid: int | None = None) -> str:
-    """``$SLIPD_SOCKET``, else the system daemon's socket if it exists, else
-    ``<runtime dir>/slipd.sock`` (slipd.config.runtime_dir, what
-    etc/virtual.toml's ``${SLIPD_RUNTIME_DIR}/slipd.sock`` names) if it
-    exists, else the system daemon's socket."""
+    """``$SLIPD_SOCKET``, else ``<runtime dir>/slipd.sock`` if it exists (the
+    user's own daemon: slipd.config.runtime_dir, what etc/virtual.toml's
+    ``${SLIPD_RUNTIME_DIR}/slipd.sock`` names; a private directory, so
+    nobody else's socket), else the system daemon's socket."""
     from slipd.config import runtime_dir
 
     env = os.environ if env is None else env
     if env.get(SOCKET_ENV):
         return env[SOCKET_ENV]
-    if os.path.exists(DEFAULT_SOCKET):
-        return DEFAULT_SOCKET
     user = runtime_dir(env, uid) / USER_SOCKET_NAME
     return str(user) if os.path.exists(user) else DEFAULT_SOCKET
 

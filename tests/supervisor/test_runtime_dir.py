@@ -96,9 +96,7 @@ def test_only_the_documented_placeholder(users, monkeypatch):
 def test_cli_defaults_agree_with_the_virtual_config(users, monkeypatch, tmp_path):
     cfg = _load_as(monkeypatch, users["alice"])
     assert config.expand_path("--imu-link", DEFAULT_IMU_LINK) == cfg.imu.port
-    if os.path.exists(client.DEFAULT_SOCKET):
-        pytest.skip(f"a system daemon's socket exists here ({client.DEFAULT_SOCKET})")
-    assert client.default_socket_path() == client.DEFAULT_SOCKET  # no daemon anywhere yet
+    assert client.default_socket_path() == client.DEFAULT_SOCKET  # alice's daemon is not up
     Path(cfg.socket.path).touch()  # alice's daemon is up
     assert client.default_socket_path() == cfg.socket.path
     monkeypatch.setenv("XDG_RUNTIME_DIR", users["bob"]["XDG_RUNTIME_DIR"])
