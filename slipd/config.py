@@ -216,6 +216,9 @@ class ImuConfig:
     on_stale: str = _choice("fault", ("fault", "degrade"),
                             "fault, or degrade to odometry heading with a warning")
     required_at_start: bool = _plain(True, "refuse to start without the IMU present")
+    open_timeout_s: float = _num(5.0, 0.0, 600.0, "s",
+                                 "at start, wait this long for the port to appear and open "
+                                 "(a device or virtual robot still coming up); 0 = at once")
     receive: str = _choice("loop", ("loop", "thread"),
                            "loop: the control loop reads the port at the start of each "
                            "cycle (a thread only reconnects); thread: a reader thread")

@@ -220,7 +220,7 @@ class Supervisor:
             on_disconnect=lambda why: self._events.append(("imu", f"IMU disconnected: {why}")),
             on_connect=lambda dev: self._events.append(("imu", f"IMU connected ({dev})")),
         )
-        return client.open(require_present=i.required_at_start)
+        return client.open(require_present=i.required_at_start, wait_s=i.open_timeout_s)
 
     def close(self) -> None:
         """Stop motion (zero torque, drives idle), checkpoint weights, stop threads."""

@@ -120,23 +120,36 @@ class WitImuClient(Imu):
             self._device_path = os.path.realpath(path)
         return port
 
-    def open(self, *, require_present: bool = True) -> WitImuClient:
+    def open(self, *, require_present: bool = True, wait_s: float = 0.0) -> WitImuClient:
         """Open the port and start the reader thread.
 
-        With ``require_present=False`` a missing device is not an error: the
+        A port that is missing or cannot be opened is retried every 0.1 s for
+        up to ``wait_s`` (a device still enumerating, a virtual robot still
+        starting); after that, :class:`ImuOpenError`. With
+        ``require_present=False`` a missing device is not an error: the
         reader starts disconnected and connects when the device appears.
         """
         if self._thread is not None:
             return self
         port: serial.Serial | None
-        try:
-            port = self._open_port()
-        except ImuOpenError as exc:
-            if require_present:
-                raise
-            port = None
-            with self._lock:
-                self._last_error = str(exc)
+        deadline = time.monotonic() + max(0.0, wait_s)
+        while True:
+            try:
+                port = self._open_port()
+                break
+            except ImuOpenError as exc:
+                left = deadline - time.monotonic()
+                if require_present and left > 0:
+                    time.sleep(min(0.1, left))
+                    continue
+                if require_present:
+                    if wait_s > 0:
+                        raise ImuOpenError(f"{exc} (waited {wait_s:g} s)") from exc.__cause__
+                    raise
+                port = None
+                with self._lock:
+                    self._last_error = str(exc)
+                break
         with self._lock:
             self._serial = port
             self._connected = port is not None

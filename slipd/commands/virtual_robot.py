@@ -11,7 +11,9 @@ Start-up prints, one per line::
     ready
 
 Fault injection on stdin, one command per line; each gets one line back,
-``ok ...`` or ``error: ...``::
+``ok ...`` or ``error: ...``. Started in the background of a terminal
+(``&``), the robot leaves the terminal to the shell and reads commands only
+once brought to the foreground (``fg``)::
 
     silence I | unsilence I | drop I FRACTION | delay I SECONDS
     badframe I KIND | error I NAME[|NAME] | clear I NAME (end a persistent error)
@@ -31,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import ipaddress
 import json
 import math
@@ -194,6 +197,17 @@ def handle_command(robot: Any, line: str, stop: threading.Event | None = None) -
     return "ok " + " ".join(words)
 
 
+def _in_background(fd: int) -> bool:
+    """True when ``fd`` is a terminal whose foreground job is not ours (started
+    with ``&``): reading it would stop the process (SIGTTIN) and take the
+    shell's input. Such a robot reads commands once brought to the
+    foreground (``fg``)."""
+    try:
+        return os.isatty(fd) and os.tcgetpgrp(fd) != os.getpgrp()
+    except OSError:
+        return False
+
+
 def _serve_stdin(stop: threading.Event, answer: Callable[[str], None],
                  robot: Any) -> None:
     """Read commands from stdin until ``stop``; EOF ends reading, not the run."""
@@ -203,7 +217,7 @@ def _serve_stdin(stop: threading.Event, answer: Callable[[str], None],
         fd = -1
     buf = b""
     while not stop.is_set():
-        if fd < 0:
+        if fd < 0 or _in_background(fd):
             stop.wait(0.2)
             continue
         try:
@@ -211,11 +225,13 @@ def _serve_stdin(stop: threading.Event, answer: Callable[[str], None],
         except (OSError, ValueError):
             fd = -1
             continue
-        if not ready:
+        if not ready or _in_background(fd):  # sent to the background while waiting
             continue
         try:
             chunk = os.read(fd, 4096)
-        except OSError:
+        except OSError as exc:
+            if exc.errno == errno.EIO and _in_background(fd):
+                continue  # SIGTTIN is ignored (run()): a background read fails instead
             chunk = b""
         if not chunk:
             fd = -1  # EOF: keep running until a signal
@@ -285,6 +301,11 @@ def run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(ValueError):  # not the main thread
             previous[sig] = signal.signal(sig, on_signal)
+    # Started with `&` on a terminal, a read of stdin racing a move to the
+    # background must fail (EIO), not stop the robot ("Stopped (tty input)")
+    # and with it the drives the daemon is talking to.
+    with contextlib.suppress(ValueError):
+        previous[signal.SIGTTIN] = signal.signal(signal.SIGTTIN, signal.SIG_IGN)
     try:
         robot.start()
         say(f"imu: {robot.imu_path}")

@@ -218,6 +218,34 @@ def test_wait_for_device_that_appears_later(client, tmp_path, wait_until):
     assert not os.path.lexists(link)
 
 
+def test_open_waits_for_a_port_that_appears(client, tmp_path):
+    link = str(tmp_path / "imu0")
+    devs = []
+    t = threading.Timer(0.4, lambda: devs.append(VirtualWitImu(200.0, link_path=link).start()))
+    t.start()
+    t0 = time.monotonic()
+    try:
+        c = client(link).open(wait_s=5.0)
+        waited = time.monotonic() - t0
+        assert 0.3 < waited < 3.0 and c.connected
+        assert c.wait_for("angle", 2.0)
+        c.close()
+    finally:
+        t.join()
+        for d in devs:
+            d.stop()
+
+
+def test_open_wait_times_out_with_one_line_error(client, tmp_path):
+    path = str(tmp_path / "ttyUSB9")
+    t0 = time.monotonic()
+    with pytest.raises(ImuOpenError) as info:
+        client(path).open(wait_s=0.3)
+    assert time.monotonic() - t0 >= 0.3
+    msg = str(info.value)
+    assert "\n" not in msg and path in msg and "does not exist" in msg and "waited 0.3 s" in msg
+
+
 def test_pty_is_a_plain_serial_port(imu):
     dev = imu(rate_hz=100.0)
     with serial.Serial(dev.path, 921600, timeout=0.5) as port:

@@ -112,3 +112,37 @@ def test_run_cli_config_error(tmp_path, capsys):
     bad.write_text("[imu]\non_stale = 'maybe'\n")
     assert main(["run", "--config", str(bad)]) == 2
     assert "imu.on_stale" in capsys.readouterr().err
+
+
+def test_run_waits_for_a_missing_imu_then_fails_in_one_line(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    missing = tmp_path / "imu0"
+    cfg = tmp_path / "slipd.toml"
+    cfg.write_text(f"""
+[can]
+interface = "virtual"
+channel = "imu-wait-{tmp_path.name}"
+[imu]
+port = "{missing}"
+open_timeout_s = 0.5
+[loop]
+realtime_priority = 0
+lock_memory = false
+[state]
+directory = "{tmp_path / 'state'}"
+[socket]
+enabled = false
+""")
+    assert config.load(cfg).imu.open_timeout_s == 0.5
+    assert config.load(EXAMPLE).imu.open_timeout_s == 5.0  # the default: a few seconds
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, "-P", "-m", "slipd.cli", "run", "--config", str(cfg)],
+                       capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert time.monotonic() - t0 >= 0.5
+    assert p.returncode == 1, p.stderr
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.startswith("slipd run: ") and str(missing) in last, p.stderr
+    assert "does not exist (waited 0.5 s)" in last, p.stderr
