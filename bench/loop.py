@@ -23,7 +23,12 @@ What runs, in one run:
   says so);
 * beside it, for the same duration and at the same rate, a plain Python
   loop in its own process: ``time.sleep(next_deadline - now)``, the way a
-  daemon without an absolute-deadline timer would be written.
+  daemon without an absolute-deadline timer would be written;
+* after it, the machine's floor: the bare core ``RateTimer`` doing no work,
+  in its own process, at the same rate, spin, scheduling and CPU and for the
+  same duration (so a run takes twice ``--seconds``). On a virtual CPU the
+  host's preemption sets that floor; the daemon's figures are stated as
+  ratios to it.
 
 The virtual drives send encoder estimates every 2 ms (``--encoder-period-s``;
 an ODrive's ``encoder_msg_rate_ms``, 10 ms by default): 1000 frames/s for the
@@ -40,10 +45,15 @@ core RateTimer's overrun count; for the sleep loop, periods longer than 1.5
 nominal periods... measured the same way: a wake-up after the next deadline),
 and the daemon's CPU share of one core (its threads' utime + stime over wall
 time, from /proc). ``--json FILE`` writes ``{"p99_jitter_us", "miss_rate",
-"cpu_share", "p99_jitter_us_sleep_loop"}`` plus the details.
+"cpu_share", "p99_jitter_us_sleep_loop", "p99_jitter_us_bare_timer",
+"miss_rate_bare_timer", "cpu_share_bare_timer", "p99_jitter_over_bare_timer",
+"miss_rate_over_bare_timer"}`` (the ratios daemon / bare timer; null when the
+bare timer missed none and the daemon did) plus the details.
 
 Targets on a 2-core machine: miss rate < 0.1 %, p99 jitter at least 3x better
-than the sleep loop, CPU share < 25 % of one core.
+than the sleep loop, CPU share < 25 % of one core. Read the figures against
+the bare timer's of the same run: the host's preemption moves both, and the
+ratio is what the daemon adds to the machine's floor.
 
 Last full runs (60 s each, one after the other, loop spin 50 us, the loop
 reading the CAN bus and the IMU's port itself): governor on (default), two
@@ -106,6 +116,50 @@ print(json.dumps({"p50": jit[len(jit) // 2], "p99": jit[int(0.99 * len(jit))], "
 """
 
 
+# The machine's floor: the core's RateTimer alone, doing nothing, at the same
+# rate, spin and scheduling as the daemon's loop, in a process of its own.
+_BARE_TIMER = r"""
+import json, os, sys, time
+from slipd._core import RateTimer
+from slipd.loop import apply_realtime
+rate, seconds, spin_us, prio = (float(a) for a in sys.argv[1:5])
+cpus = [int(c) for c in sys.argv[5].split(",") if c]
+denied = apply_realtime(int(prio), cpus, True)
+timer = RateTimer(1.0 / rate, spin_us * 1e-6)
+n = int(seconds * rate)
+c0, w0 = time.thread_time(), time.monotonic()
+timer.start()
+for _ in range(n):
+    timer.wait()
+cpu, wall = time.thread_time() - c0, time.monotonic() - w0
+st = timer.stats()
+print(json.dumps({"p50": st.period_jitter_p50_us, "p99": st.period_jitter_p99_us,
+                  "max": st.period_jitter_max_us, "miss_rate": st.overruns / max(1, st.cycles),
+                  "overruns": int(st.overruns), "skipped_periods": int(st.skipped_periods),
+                  "latency_p99_us": st.latency_p99_us, "latency_max_us": st.latency_max_us,
+                  "cycles": int(st.cycles), "seconds": wall, "cpu_share": cpu / wall,
+                  "realtime_denied": denied}))
+"""
+
+
+def _bare_timer(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the bare RateTimer for --seconds at --rate (after the daemon: not
+    competing with it for the cores)."""
+    cpus = str(args.cpu) if args.cpu >= 0 else ""
+    out = subprocess.run([sys.executable, "-c", _BARE_TIMER, str(args.rate), str(args.seconds),
+                          str(args.spin_us), str(args.realtime_priority), cpus],
+                         stdout=subprocess.PIPE, text=True, timeout=args.seconds + 60, check=True,
+                         cwd=Path(__file__).resolve().parent)  # not the source tree's slipd/
+    return json.loads(out.stdout)
+
+
+def _over(a: float, b: float) -> float | None:
+    """a / b; 1 when both are 0, None (JSON null) when only b is."""
+    if b > 0:
+        return a / b
+    return 1.0 if a == 0 else None
+
+
 def _thread_cpu_s(tids: list[int]) -> float:
     """utime + stime of these threads of this process [s]."""
     tick = os.sysconf("SC_CLK_TCK")
@@ -159,12 +213,12 @@ def _config(channel: str, interface: str, imu: str, state: str, args: argparse.N
 
 
 class _RobotProcess:
-    def __init__(self, encoder_period_s: float) -> None:
+    def __init__(self, encoder_period_s: float, imu_link: str) -> None:
         self.p = subprocess.Popen(
             [str(Path(sys.executable).with_name("slipd")), "virtual-robot", "--floor", "floor-a",
              "--can-interface", "udp_multicast", "--can-channel", GROUP,
              "--position-fix-udp", f"127.0.0.1:{FIX_PORT}",
-             "--encoder-period-s", repr(encoder_period_s)],
+             "--encoder-period-s", repr(encoder_period_s), "--imu-link", imu_link],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         self.imu_path = ""
         while True:
@@ -194,7 +248,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     robot: Any
     fixes = None
     if separate:
-        robot = _RobotProcess(args.encoder_period_s)
+        robot = _RobotProcess(args.encoder_period_s, os.path.join(state_dir, "imu0"))
         cfg = _config(GROUP, "udp_multicast", robot.imu_path, state_dir, args)
     else:
         from firmware_io.virtual.robot import VirtualRobot
@@ -248,6 +302,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             robot.close()
         else:
             robot.stop()
+    bare = _bare_timer(args)
     wall = w1 - w0
     cpu_share = (cpu1 - cpu0) / wall
     threads = {
@@ -255,11 +310,19 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                      "runqueue_wait_share": (each1[tid][1] - each0[tid][1]) / wall}
         for tid in tids if tid in each0 and tid in each1
     }
+    miss_rate = stats.overruns / max(1, stats.cycles)
     return {
         "p99_jitter_us": stats.period_jitter_p99_us,
-        "miss_rate": stats.overruns / max(1, stats.cycles),
+        "miss_rate": miss_rate,
         "cpu_share": cpu_share,
         "p99_jitter_us_sleep_loop": sleep_out["p99"],
+        "p99_jitter_us_bare_timer": bare["p99"],
+        "miss_rate_bare_timer": bare["miss_rate"],
+        "cpu_share_bare_timer": bare["cpu_share"],
+        # daemon / bare timer: 1 = the daemon's loop is as punctual as this
+        # machine allows (null: the bare timer had none and the daemon some)
+        "p99_jitter_over_bare_timer": _over(stats.period_jitter_p99_us, bare["p99"]),
+        "miss_rate_over_bare_timer": _over(miss_rate, bare["miss_rate"]),
         "details": {
             "seconds": wall, "rate_hz": args.rate, "cycles": cycles,
             "encoder_period_s": args.encoder_period_s,
@@ -278,6 +341,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             "gc": status["loop"]["gc"], "realtime_denied": status["loop"]["realtime_denied"],
             "state_at_end": status["state"], "fault": status["fault"],
             "sleep_loop": sleep_out,
+            "bare_timer": bare,
         },
     }
 
@@ -322,6 +386,16 @@ def main() -> int:
     s = d["sleep_loop"]
     print(f"  sleep loop : jitter p50 {s['p50']:.0f} us, p99 {s['p99']:.0f} us, max "
           f"{s['max']:.0f} us; misses {s['miss_rate'] * 100:.3f} %")
+    b = d["bare_timer"]
+    print(f"  bare timer : jitter p50 {b['p50']:.0f} us, p99 {b['p99']:.0f} us, max "
+          f"{b['max']:.0f} us; misses {b['miss_rate'] * 100:.3f} %; CPU "
+          f"{b['cpu_share'] * 100:.1f} % (the machine's floor, measured after the daemon)")
+
+    def times(x: float | None) -> str:
+        return "n/a (the bare timer missed none)" if x is None else f"{x:.2f}x"
+
+    print(f"  daemon / bare timer: p99 jitter {times(res['p99_jitter_over_bare_timer'])}, "
+          f"misses {times(res['miss_rate_over_bare_timer'])}")
     ratio = s["p99"] / max(res["p99_jitter_us"], 1e-9)
     print(f"  p99 jitter ratio (sleep / daemon): {ratio:.1f}x; loop busy mean "
           f"{d['busy_mean_us']:.0f} us, max {d['busy_max_us']:.0f} us")
