@@ -235,7 +235,8 @@ class Supervisor:
             on_connect=lambda dev: self._events.append(("imu", f"IMU connected ({dev})")),
             clock=self._clock,
         )
-        return client.open(require_present=i.required_at_start, threaded=not self.lockstep)
+        return client.open(require_present=i.required_at_start, wait_s=i.open_timeout_s,
+                           threaded=not self.lockstep)
 
     def close(self) -> None:
         """Stop motion (zero torque, drives idle), checkpoint weights, stop threads."""

@@ -5,25 +5,43 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
+
+
+def check_outputs(output_dir: str, json_path: str | None, plot: bool) -> str | None:
+    """Before the run (which takes a minute): create ``output_dir`` if the plot
+    goes there and check that it and ``json_path``'s directory can be written.
+    Returns a one-line error, or None."""
+    if plot:
+        d = Path(output_dir)
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            return f"--output-dir {output_dir}: cannot create it: {exc.strerror}"
+        if not os.access(d, os.W_OK | os.X_OK):
+            return f"--output-dir {output_dir}: not writable"
+    if json_path:
+        parent = Path(json_path).parent
+        if not parent.is_dir():
+            return f"--json {json_path}: directory {parent} does not exist"
+        if Path(json_path).is_dir():
+            return f"--json {json_path}: is a directory"
+        if not os.access(parent, os.W_OK | os.X_OK):
+            return f"--json {json_path}: directory {parent} is not writable"
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
     from slipd.demo import results_json, run_demo
 
-    out_dir = Path(args.output_dir)
-    if not args.no_plot and not out_dir.is_dir():
-        print(f"slipd demo: output directory {out_dir} does not exist", file=sys.stderr)
+    error = check_outputs(args.output_dir, args.json, plot=not args.no_plot)
+    if error is not None:
+        print(f"slipd demo: {error}", file=sys.stderr)
         return 2
-    if args.json:
-        parent = Path(args.json).resolve().parent
-        if not parent.is_dir():
-            print(f"slipd demo: cannot write {args.json}: directory {parent} does not exist",
-                  file=sys.stderr)
-            return 2
-    results = run_demo(out_dir, tuple(args.controllers.split(",")), plot=not args.no_plot,
-                       realtime=args.realtime)
+    results = run_demo(Path(args.output_dir), tuple(args.controllers.split(",")),
+                       plot=not args.no_plot, realtime=args.realtime)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results_json(results, args.realtime), f, indent=2, sort_keys=True)
@@ -38,7 +56,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                                     "across an icy strip, the governor off vs on on ice")
     p.add_argument("--controllers", default="nn,pd",
                    help="controller kinds for the icy strip, comma-separated, in run order")
-    p.add_argument("--output-dir", default=".", help="where slipd-demo.png goes (must exist)")
+    p.add_argument("--output-dir", default=".",
+                   help="where slipd-demo.png goes (created if missing)")
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.add_argument("--no-plot", action="store_true")
     p.add_argument("--realtime", action="store_true",

@@ -3,7 +3,7 @@ position sensor) running the traction plant in real time until SIGINT/SIGTERM.
 
 Start-up prints, one per line::
 
-    imu: /tmp/virtual-imu-XXXX/imu0      (stable link to the pty; open it with pyserial)
+    imu: /run/user/UID/slipd/imu0        (stable link to the pty, --imu-link; open it with pyserial)
     imu-pty: /dev/pts/N
     can: <interface> <channel> nodes 0,1 gear 20 wheel-radius 0.0625 m
     floor: ice-patch
@@ -11,7 +11,9 @@ Start-up prints, one per line::
     ready
 
 Fault injection on stdin, one command per line; each gets one line back,
-``ok ...`` or ``error: ...``::
+``ok ...`` or ``error: ...``. Started in the background of a terminal
+(``&``), the robot leaves the terminal to the shell and reads commands only
+once brought to the foreground (``fg``)::
 
     silence I | unsilence I | drop I FRACTION | delay I SECONDS
     badframe I KIND | error I NAME[|NAME] | clear I NAME (end a persistent error)
@@ -31,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import ipaddress
 import json
 import math
@@ -42,6 +45,9 @@ import sys
 import threading
 from collections.abc import Callable
 from typing import Any
+
+# etc/virtual.toml's imu.port: the user's own directory (slipd.config.runtime_dir)
+DEFAULT_IMU_LINK = "${SLIPD_RUNTIME_DIR}/imu0"
 
 _HELP = (
     "commands: silence I, unsilence I, drop I FRACTION, delay I SECONDS, badframe I KIND, "
@@ -191,6 +197,17 @@ def handle_command(robot: Any, line: str, stop: threading.Event | None = None) -
     return "ok " + " ".join(words)
 
 
+def _in_background(fd: int) -> bool:
+    """True when ``fd`` is a terminal whose foreground job is not ours (started
+    with ``&``): reading it would stop the process (SIGTTIN) and take the
+    shell's input. Such a robot reads commands once brought to the
+    foreground (``fg``)."""
+    try:
+        return os.isatty(fd) and os.tcgetpgrp(fd) != os.getpgrp()
+    except OSError:
+        return False
+
+
 def _serve_stdin(stop: threading.Event, answer: Callable[[str], None],
                  robot: Any) -> None:
     """Read commands from stdin until ``stop``; EOF ends reading, not the run."""
@@ -200,7 +217,7 @@ def _serve_stdin(stop: threading.Event, answer: Callable[[str], None],
         fd = -1
     buf = b""
     while not stop.is_set():
-        if fd < 0:
+        if fd < 0 or _in_background(fd):
             stop.wait(0.2)
             continue
         try:
@@ -208,11 +225,13 @@ def _serve_stdin(stop: threading.Event, answer: Callable[[str], None],
         except (OSError, ValueError):
             fd = -1
             continue
-        if not ready:
+        if not ready or _in_background(fd):  # sent to the background while waiting
             continue
         try:
             chunk = os.read(fd, 4096)
-        except OSError:
+        except OSError as exc:
+            if exc.errno == errno.EIO and _in_background(fd):
+                continue  # SIGTTIN is ignored (run()): a background read fails instead
             chunk = b""
         if not chunk:
             fd = -1  # EOF: keep running until a signal
@@ -237,6 +256,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"slipd virtual-robot: {text}", file=sys.stderr, flush=True)
         return code
 
+    from slipd.config import ConfigError, expand_path
+
+    try:
+        imu_link = expand_path("--imu-link", args.imu_link or DEFAULT_IMU_LINK)
+    except ConfigError as exc:
+        return fail(str(exc))
     sender: _FixSender | None = None
     if args.position_fix_udp:
         try:
@@ -260,7 +285,7 @@ def run(args: argparse.Namespace) -> int:
             watchdog_timeout_s=args.watchdog_timeout_s,
             heartbeat_period_s=args.heartbeat_period_s,
             encoder_period_s=args.encoder_period_s,
-            imu_link_path=args.imu_link,
+            imu_link_path=imu_link,
         )
     except (BusOpenError, MulticastIsolationError, ValueError, OSError) as exc:
         if sender is not None:
@@ -276,6 +301,11 @@ def run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(ValueError):  # not the main thread
             previous[sig] = signal.signal(sig, on_signal)
+    # Started with `&` on a terminal, a read of stdin racing a move to the
+    # background must fail (EIO), not stop the robot ("Stopped (tty input)")
+    # and with it the drives the daemon is talking to.
+    with contextlib.suppress(ValueError):
+        previous[signal.SIGTTIN] = signal.signal(signal.SIGTTIN, signal.SIG_IGN)
     try:
         robot.start()
         say(f"imu: {robot.imu_path}")
@@ -337,7 +367,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="drive watchdog timeout [s]; 0 disables")
     p.add_argument("--heartbeat-period-s", type=float, default=0.1)
     p.add_argument("--encoder-period-s", type=float, default=0.001)
-    p.add_argument("--imu-link", metavar="PATH", help="where to publish the IMU pty link")
+    p.add_argument("--imu-link", metavar="PATH",
+                   help=f"where to publish the IMU pty link (default {DEFAULT_IMU_LINK}, "
+                   "etc/virtual.toml's imu.port: $SLIPD_RUNTIME_DIR, else "
+                   "$XDG_RUNTIME_DIR/slipd, else /tmp/slipd-<uid>)")
     p.add_argument("--position-fix-udp", metavar="127.0.0.1:PORT",
                    help="send position fixes as msgpack datagrams (loopback only)")
     p.add_argument("--duration-s", type=float, help="stop after this long [s]")

@@ -12,7 +12,8 @@ SLIPD = str(Path(sys.executable).parent / "slipd")
 
 def _demo(tmp_path: Path, name: str, *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
     out = tmp_path / f"{name}.json"
-    p = subprocess.run([SLIPD, "demo", "--output-dir", str(tmp_path), "--json", str(out),
+    out_dir = tmp_path / name / "plots"  # a missing --output-dir is created before the run
+    p = subprocess.run([SLIPD, "demo", "--output-dir", str(out_dir), "--json", str(out),
                         *extra], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     return p, json.loads(out.read_text())
@@ -41,7 +42,7 @@ def test_demo_figures_are_identical_on_an_idle_and_a_loaded_machine(tmp_path):
     assert rush["governor off"]["overshoot"] > 0.5, rush
     assert rush["governor on"]["overshoot"] < 0.02, rush
     assert rush["governor on"]["final_position_error"] < 0.03, rush
-    png = tmp_path / "slipd-demo.png"
+    png = tmp_path / "first" / "plots" / "slipd-demo.png"
     assert png.exists() or "no plot" in p.stdout
 
     burners = _burn(os.cpu_count() or 2)
@@ -54,10 +55,23 @@ def test_demo_figures_are_identical_on_an_idle_and_a_loaded_machine(tmp_path):
     assert again == doc
 
 
-def test_demo_refuses_a_missing_output_directory_before_running(tmp_path):
-    missing = tmp_path / "nope"
-    p = subprocess.run([SLIPD, "demo", "--output-dir", str(missing)], capture_output=True,
-                       text=True, timeout=60)
-    assert p.returncode == 2
-    assert p.stderr.strip().count("\n") == 0 and "does not exist" in p.stderr, p.stderr
-    assert "ice-strip" not in p.stdout  # nothing ran
+def test_unusable_output_paths_are_refused_before_the_run(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    for extra in (["--output-dir", str(blocker / "sub")],
+                  ["--output-dir", str(tmp_path), "--json", str(tmp_path / "missing" / "d.json")]):
+        p = subprocess.run([SLIPD, "demo", *extra], capture_output=True, text=True, timeout=60)
+        assert p.returncode == 2, p.stdout + p.stderr
+        assert p.stdout == ""  # refused before the run started
+        err = p.stderr.strip()
+        assert "\n" not in err and err.startswith("slipd demo: --"), err
+
+
+def test_missing_output_dir_is_created_before_the_run(tmp_path):
+    from slipd.commands.demo import check_outputs
+
+    out = tmp_path / "new" / "dir"
+    assert check_outputs(str(out), str(out / "demo.json"), plot=True) is None
+    assert out.is_dir()
+    assert check_outputs(str(tmp_path / "unused"), None, plot=False) is None
+    assert not (tmp_path / "unused").exists()  # no plot: the directory is not needed
