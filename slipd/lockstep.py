@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import math
 import tempfile
+import threading
+import time
 import uuid
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
@@ -70,6 +72,53 @@ class Lockstep:
         self._hk_every = max(1, int(round(HOUSEKEEPING_PERIOD_S * rate)))
         self.steps = 0
         self._t0_ns = clock.ns
+        self._bg: threading.Thread | None = None
+        self._bg_stop = threading.Event()
+        self._bg_error = ""
+
+    # -- free-running (a thread of its own) ------------------------------------
+    def start_background(self, speed: float = 1.0) -> None:
+        """Step the rig from a thread of its own, at most ``speed`` x real
+        time, until :meth:`stop_background`: for clients that talk to the
+        daemon from outside (slipctl over the socket) and wait on the wall
+        clock. Simulated time still advances only when both the robot and the
+        daemon stepped, so a loaded machine slows the run down and never makes
+        a frame late; what is not reproducible is only at which cycle an
+        outside command lands."""
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed must be finite and > 0, got {speed!r}")
+        if self._bg is not None:
+            raise RuntimeError("the rig is already stepping in the background")
+        self._bg_stop.clear()
+        self._bg_error = ""
+        self._bg = threading.Thread(target=self._background, args=(speed,),
+                                    name="slipd-lockstep", daemon=True)
+        self._bg.start()
+
+    def stop_background(self, timeout_s: float = 5.0) -> None:
+        """Stop the background thread (after its current step); re-raise what
+        killed it, if anything did."""
+        t = self._bg
+        if t is None:
+            return
+        self._bg_stop.set()
+        t.join(timeout_s)
+        self._bg = None
+        if self._bg_error:
+            raise RuntimeError(f"background lockstep stopped: {self._bg_error}")
+
+    def _background(self, speed: float) -> None:
+        wall0 = time.monotonic()
+        sim0 = self.clock.ns
+        chunk = max(1, self._hk_every // 5)  # 10 ms of simulated time at 1 kHz
+        try:
+            while not self._bg_stop.is_set():
+                self.step(chunk)
+                ahead = (self.clock.ns - sim0) * 1e-9 / speed - (time.monotonic() - wall0)
+                if ahead > 0:
+                    self._bg_stop.wait(ahead)
+        except Exception as exc:  # noqa: BLE001 - reported by stop_background
+            self._bg_error = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
 
     @property
     def t_s(self) -> float:
@@ -171,12 +220,18 @@ def lockstep_rig(floor: str = "floor-a", *, seed: int = 1,
             cfg = lockstep_config(channel, robot.imu_path, state_dir or tmp, sections)
             given = drivers(cfg, clock) if drivers is not None else None
             sup = Supervisor(cfg, drivers=given, clock=clock, lockstep=True)
+            ls: Lockstep | None = None
             try:
                 sup.open()
                 if fixes:
                     robot.on_position_fix = lambda t, x, y: sup.position_fix(x, y, t)
-                yield Lockstep(robot, sup, clock)
+                ls = Lockstep(robot, sup, clock)
+                yield ls
             finally:
-                sup.close()
+                try:
+                    if ls is not None:
+                        ls.stop_background()
+                finally:
+                    sup.close()
         finally:
             robot.stop()

@@ -1,19 +1,17 @@
 """A daemon as `slipd run` builds it (supervisor + control socket) on an
-in-process virtual robot, for slipctl end-to-end tests."""
+in-process virtual robot in free-running lockstep, for slipctl end-to-end
+tests."""
 
-import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 from polling import wait_until
-from supervisor.conftest import REALTIME_ROBOT, realtime_doc
 
-from firmware_io.virtual.robot import VirtualRobot
-from slipd import config
 from slipd.control.handler import CommandHandler
 from slipd.control.server import ControlServer
-from slipd.supervisor import CommandError, Supervisor
+from slipd.lockstep import lockstep_rig
+from slipd.supervisor import CommandError
 
 
 class Daemon:
@@ -28,22 +26,20 @@ class Daemon:
 
 @pytest.fixture
 def daemon(tmp_path) -> Iterator[Daemon]:
-    channel = f"op-{uuid.uuid4().hex[:12]}"
-    robot = VirtualRobot(floor="floor-a", can_interface="virtual", can_channel=channel, seed=5,
-                         **REALTIME_ROBOT)
-    robot.start()
-    doc = realtime_doc(channel, robot.imu_path, str(tmp_path / "state"))
-    doc["telemetry"] = {"recorder_s": 5.0}
-    cfg = config.from_dict(doc)
-    sup = Supervisor(cfg).open()
-    robot.on_position_fix = lambda t, x, y: sup.position_fix(x, y, t)
-    path = tmp_path / "slipd.sock"
-    server = ControlServer(path, CommandHandler(sup, (CommandError,))).start()
-    d = Daemon(robot, sup, server, path)
-    wait_until(d.drives_ready, 5.0, what="drives heard from")
-    try:
-        yield d
-    finally:
-        server.stop()
-        sup.close()
-        robot.stop()
+    """The daemon on a lockstep rig stepped by a thread of its own at real
+    time: slipctl (another process) and the socket wait on the wall clock,
+    while the daemon and the robot share one simulated clock, so a loaded
+    machine slows the run and never makes a frame late."""
+    with lockstep_rig("floor-a", seed=5, sections={"telemetry": {"recorder_s": 5.0}},
+                      state_dir=str(tmp_path / "state")) as ls:
+        sup = ls.sup
+        path = tmp_path / "slipd.sock"
+        server = ControlServer(path, CommandHandler(sup, (CommandError,))).start()
+        d = Daemon(ls.robot, sup, server, path)
+        ls.start_background(speed=1.0)
+        try:
+            wait_until(d.drives_ready, 5.0, what="drives heard from")
+            yield d
+        finally:
+            server.stop()
+            ls.stop_background()

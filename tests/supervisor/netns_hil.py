@@ -63,6 +63,9 @@ class Robot:
 
 
 def write_config(work: Path, imu: str) -> Path:
+    # Two processes on the wall clock of a possibly loaded machine: the
+    # staleness limits leave a second of room (these cases assert behaviour;
+    # timing figures are lockstep's), and the socket is the run's own.
     cfg = work / "slipd.toml"
     cfg.write_text(f"""
 [can]
@@ -70,15 +73,18 @@ interface = "udp_multicast"
 channel = "{GROUP}"
 [imu]
 port = "{imu}"
+stale_timeout_s = 1.0
 [loop]
 realtime_priority = 0
 lock_memory = false
 overrun_streak_limit = 100000
 [drives]
-heartbeat_timeout_s = 0.5
-encoder_timeout_s = 0.1
+heartbeat_timeout_s = 1.5
+encoder_timeout_s = 1.0
 [state]
 directory = "{work / 'state'}"
+[socket]
+path = "{work / 'slipd.sock'}"
 """)
     return cfg
 
