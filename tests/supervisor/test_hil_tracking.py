@@ -4,26 +4,26 @@ the same figures on any machine), the true pose (VirtualRobot.truth)
 compared with the loop's reference every 10 ms. Two wall-clock tests check
 the receive modes (threads, the loop's poll).
 
-Bounds (true position error against the reference):
+Bounds (true position error against the reference), about 1.5-2x the
+lockstep figures (which are the same on every machine):
 
 ============  ==========================  ============  ==============
 floor         motion                      max error     final error
 ============  ==========================  ============  ==============
-floor-a/b     2 m line, 1 m/s, 1 m/s^2    < 0.05 m      < 0.03 m
-floor-c (ice) 1 m line, 0.5 m/s, 0.3 m/s^2 < 0.08 m     < 0.05 m
-ice-patch     3 m line across the strip   < 0.25 m      < 0.05 m
-floor-a/b,    half circle r = 0.8 m,      < 0.08 m      < 0.05 m
+floor-a/b     2 m line, 1 m/s, 1 m/s^2    < 0.008 m     < 0.004 m
+floor-c (ice) 1 m line, 0.5 m/s, 0.3 m/s^2 < 0.006 m    < 0.003 m
+ice-patch     3 m line across the strip   < 0.2 m       < 0.01 m
+floor-a/b,    half circle r = 0.8 m,      < 0.006 m     < 0.004 m
 ice-patch     0.5 m/s
-floor-c (ice) the same half circle        < 0.20 m      < 0.05 m
+floor-c (ice) the same half circle        < 0.09 m      < 0.005 m
 ============  ==========================  ============  ==============
 
-Measured (one run, quiet 2-core machine, the daemon's defaults: governor on,
-the loop draining the bus): line max / final error floor-a 5 / 2 mm,
-floor-b 6 / 2 mm, floor-c 3 / 0.6 mm, ice-patch 153 / 7 mm (the wheels spin
-up on the strip at 1 m/s; 98 / 1.3 mm with the governor off); circle
-floor-a 4 / 2 mm, floor-b 4 / 2 mm, floor-c 56 / 4 mm (lateral slip on
-ice), ice-patch 4 / 2 mm. The bounds leave room for a loaded CI box (the
-daemon and the robot share one GIL here).
+Measured in lockstep (the daemon's defaults: governor on, the loop draining
+the bus): line max / final error floor-a 4.7 / 2.4 mm, floor-b 4.7 / 2.3 mm,
+floor-c 3.8 / 1.5 mm, ice-patch 150 / 5.9 mm (the wheels spin up on the
+strip at 1 m/s); circle floor-a, floor-b and ice-patch 3.5 / 2.0 mm, floor-c
+58 / 3.2 mm (lateral slip on ice). The receive-thread run is on the wall
+clock and keeps the wall-clock bounds (0.05 / 0.03 m).
 """
 
 from __future__ import annotations
@@ -34,12 +34,13 @@ import pytest
 from firmware_io.odrive.codec import AxisState
 
 LINES = {
-    "floor-a": ({"type": "line", "length_m": 2.0}, 0.05, 0.03),
-    "floor-b": ({"type": "line", "length_m": 2.0}, 0.05, 0.03),
+    "floor-a": ({"type": "line", "length_m": 2.0}, 0.008, 0.004),
+    "floor-b": ({"type": "line", "length_m": 2.0}, 0.008, 0.004),
     "floor-c": ({"type": "line", "length_m": 1.0, "v_max_mps": 0.5, "a_max_mps2": 0.3,
-                 "d_max_mps2": 0.3}, 0.08, 0.05),
-    "ice-patch": ({"type": "line", "length_m": 3.0}, 0.25, 0.05),
+                 "d_max_mps2": 0.3}, 0.006, 0.003),
+    "ice-patch": ({"type": "line", "length_m": 3.0}, 0.2, 0.01),
 }
+CIRCLE_BOUNDS = {"floor-c": (0.09, 0.005)}  # (max, final) [m]; others: 0.006, 0.004
 CIRCLE = {"type": "circle", "radius_m": 0.8, "turns": 0.5, "v_max_mps": 0.5,
           "a_max_mps2": 0.3, "d_max_mps2": 0.3, "a_lat_max_mps2": 0.3}
 
@@ -69,15 +70,16 @@ def test_circle(make_rig, floor, record_property):
     record_property("tracking", m)
     print(f"{floor} circle: {m}")
     assert rig.sup.fault is None, rig.sup.fault
-    assert m["max_error_m"] < (0.20 if floor == "floor-c" else 0.08), m
-    assert m["final_error_m"] < 0.05, m
+    max_bound, final_bound = CIRCLE_BOUNDS.get(floor, (0.006, 0.004))
+    assert m["max_error_m"] < max_bound, m
+    assert m["final_error_m"] < final_bound, m
 
 
 def test_line_with_receive_threads(make_rig, wait_until):
     """[can] and [imu] receive = "thread": a python-can Notifier and an IMU
     reader thread receive instead of the loop's polls (the default, which
     every other test here runs with)."""
-    spec, max_bound, final_bound = LINES["floor-a"]
+    spec = LINES["floor-a"][0]
     rig = make_rig("floor-a", sections={"can": {"receive": "thread"},
                                         "imu": {"receive": "thread"}}, realtime=True)
     assert rig.sup.status()["can"] == {"receive": "thread"}
@@ -87,8 +89,8 @@ def test_line_with_receive_threads(make_rig, wait_until):
     assert rig.sup.fault is None, rig.sup.fault
     # Wall clock on a possibly loaded machine: the run completes and settles
     # at the goal; the tracking figures are the lockstep tests' business.
-    assert m["max_error_m"] < 4 * max_bound, m
-    assert m["final_error_m"] < final_bound, m
+    assert m["max_error_m"] < 0.05, m
+    assert m["final_error_m"] < 0.03, m
 
 
 def test_default_receive_is_the_loops_poll(make_rig, wait_until):
