@@ -49,17 +49,19 @@ add_library(slipd_core STATIC
   csrc/src/sim.cpp
   csrc/src/timer.cpp
   csrc/src/estimator.cpp
-  csrc/src/governor.cpp)
+  csrc/src/governor.cpp
+  csrc/src/cycle.cpp)
 target_include_directories(slipd_core PUBLIC csrc/include)
 target_link_libraries(slipd_core PUBLIC Eigen3::Eigen)
 # -fno-math-errno lets sqrt inline; it changes no result.
 target_compile_options(slipd_core PRIVATE -Wall -Wextra -Wpedantic -fno-math-errno)
 target_compile_definitions(slipd_core PUBLIC EIGEN_MPL2_ONLY)
-# The governor and the estimators are ports of slipd/governor.py,
-# slipd/estimation.py and slipd/traction.py that must agree with them to
+# The governor, the estimators and the cycle are ports of slipd/governor.py,
+# slipd/estimation.py, slipd/traction.py and slipd/loop.py that must agree with them to
 # rounding: no fused multiply-adds, so each operation rounds as in CPython
 # (matters once someone builds with -march supporting FMA).
 set_source_files_properties(csrc/src/governor.cpp csrc/src/estimator.cpp csrc/src/traction.cpp
+  csrc/src/cycle.cpp
   PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 if(SKBUILD)
@@ -77,7 +79,7 @@ if(SLIPD_BUILD_TESTS)
     csrc/src/kinematics.cpp csrc/src/controller.cpp csrc/src/friction.cpp
     csrc/src/paper_plant.cpp csrc/src/traction_plant.cpp csrc/src/sensors.cpp
     csrc/src/sim.cpp csrc/src/timer.cpp csrc/src/estimator.cpp csrc/src/governor.cpp
-    csrc/src/traction.cpp)
+    csrc/src/traction.cpp csrc/src/cycle.cpp)
   target_include_directories(slipd_alloc_check PRIVATE csrc/include)
   target_link_libraries(slipd_alloc_check PRIVATE Eigen3::Eigen)
   target_compile_definitions(slipd_alloc_check PRIVATE EIGEN_RUNTIME_NO_MALLOC)

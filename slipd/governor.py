@@ -469,6 +469,12 @@ class CoreGovernor:
         """:meth:`stop` was called since the last :meth:`reset`."""
         return bool(self._core.stopping)
 
+    @property
+    def core(self) -> _core.Governor:
+        """The core governor itself (what ``slipd._core.Cycle.set_governor``
+        takes)."""
+        return self._core
+
     def _sync(self, c: _core.GovernorOutput) -> GovernorOutput:
         o = self._output
         o.ref[:] = c.ref

@@ -6,10 +6,12 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <memory>
 #include <sstream>
 #include <string>
 
 #include "slipd/controller.hpp"
+#include "slipd/cycle.hpp"
 #include "slipd/estimator.hpp"
 #include "slipd/friction.hpp"
 #include "slipd/governor.hpp"
@@ -156,6 +158,45 @@ py::tuple governor_scalars(const GovernorOutput& o) {
   return py::make_tuple(o.ref[0], o.ref[1], o.ref[2], o.ref[3], o.ref[4], o.ref[5], o.ref[6],
                         o.time_scale, o.lead_m, o.virtual_time_s, o.done);
 }
+
+py::list column_list(const HistoryColumn* cols, std::size_t n) {
+  py::list out;
+  for (std::size_t i = 0; i < n; ++i)
+    out.append(py::make_tuple(cols[i].name, cols[i].offset, cols[i].width));
+  return out;
+}
+
+// A caller-owned output buffer: float64, C-contiguous, writable, shape
+// (width,) for a row or (n, width) for a table.
+double* out_buffer(const py::handle& obj, const char* name, py::ssize_t rows, int width) {
+  if (!py::isinstance<py::array>(obj))
+    throw py::type_error(std::string(name) + " must be a numpy float64 array");
+  py::array a = py::reinterpret_borrow<py::array>(obj);
+  if (!a.dtype().is(py::dtype::of<double>()))
+    throw py::type_error(std::string(name) + " must have dtype float64");
+  if (!(a.flags() & py::array::c_style))
+    throw py::value_error(std::string(name) + " must be C-contiguous");
+  if (!a.writeable()) throw py::value_error(std::string(name) + " must be writable");
+  const bool ok = rows < 0 ? (a.ndim() == 1 && a.shape(0) == width)
+                           : (a.ndim() == 2 && a.shape(0) == rows && a.shape(1) == width);
+  if (!ok) {
+    std::ostringstream os;
+    os << name << " must have shape (";
+    if (rows >= 0) os << rows << ", ";
+    os << width << (rows < 0 ? ",)" : ")") << ", got (";
+    for (py::ssize_t i = 0; i < a.ndim(); ++i) os << (i ? ", " : "") << a.shape(i);
+    os << (a.ndim() == 1 ? ",)" : ")");
+    throw py::value_error(os.str());
+  }
+  return static_cast<double*>(a.mutable_data());
+}
+
+// The Cycle and the Python objects it refers to (kept alive while referred to).
+struct PyCycle {
+  py::object controller;
+  py::object governor;
+  std::unique_ptr<Cycle> cycle;
+};
 
 }  // namespace
 
@@ -898,4 +939,183 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("wheel_radius_m",
                              [](const Estimator& e) { return e.config().wheel_radius_m; })
       .def_property_readonly("track_m", [](const Estimator& e) { return e.config().track_m; });
+
+  // -- one control period in the core (cycle.hpp) --------------------------------
+  py::class_<CycleParams>(m, "CycleParams",
+                          "Limits of one Cycle: torque limiter, loop checks, absurd inputs")
+      .def(py::init<>())
+      .def_readwrite("tau_max_nm", &CycleParams::tau_max_nm)
+      .def_readwrite("torque_rate_max_nm_per_s", &CycleParams::torque_rate_max_nm_per_s)
+      .def_readwrite("nominal_dt_s", &CycleParams::nominal_dt_s)
+      .def_readwrite("traction_every", &CycleParams::traction_every)
+      .def_readwrite("tracking_error_max_m", &CycleParams::tracking_error_max_m)
+      .def_readwrite("heading_error_max_rad", &CycleParams::heading_error_max_rad)
+      .def_readwrite("weight_norm_max", &CycleParams::weight_norm_max)
+      .def_readwrite("dt_max_s", &CycleParams::dt_max_s)
+      .def_readwrite("wheel_speed_max_mps", &CycleParams::wheel_speed_max_mps);
+
+  py::dict status_codes;
+  for (int i = 0; i < kCycleStatusCount; ++i)
+    status_codes[cycle_status_name(static_cast<CycleStatus>(i))] = i;
+  m.attr("CYCLE_STATUS") = status_codes;
+  m.attr("CYCLE_COLUMNS") = column_list(kCycleColumns.data(), kCycleColumns.size());
+  m.attr("CYCLE_WIDTH") = kCycleWidth;
+  m.attr("PLANT_COLUMNS") = column_list(kPlantColumns.data(), kPlantColumns.size());
+  m.attr("PLANT_WIDTH") = kPlantWidth;
+
+  py::class_<PyCycle>(m, "Cycle",
+                      "One control period: estimator, traction estimator, governor or an\n"
+                      "external reference, controller, torque limiter, the loop's checks")
+      .def(py::init([](const py::object& controller, const Estimator& estimator,
+                       const TractionEstimatorParams& tp, const CycleParams& params) {
+             Controller& c = controller.cast<Controller&>();
+             if (Check k = validate_traction_params(tp); !k.ok)
+               raise_check("traction estimator parameter", k);
+             if (Check k = validate_cycle_params(params); !k.ok) raise_check("cycle parameter", k);
+             if (std::fabs(tp.wheel_radius_m - c.robot().wheel_radius_m) > 1e-12)
+               throw py::value_error("traction params wheel_radius_m differs from the controller's");
+             auto* p = new PyCycle();
+             p->controller = controller;
+             p->cycle = std::make_unique<Cycle>(c, estimator, tp, params);
+             return p;
+           }),
+           py::arg("controller"), py::arg("estimator"), py::arg("traction_params"),
+           py::arg("params"),
+           "controller: referred to (gains may be set on it at run time); estimator: copied\n"
+           "(configuration and state); the traction estimator is built from its params.")
+      .def("step",
+           [](PyCycle& self, double t, double dt, double nu_l, double nu_r, double yaw,
+              double rate, const py::handle& ref, const py::handle& row, bool ref_final,
+              bool governed, bool powered, bool control, bool stopping) {
+             CycleInput in;
+             double q[7];
+             if (!ref.is_none()) {
+               read_seq7(ref, q);
+               in.ref = q;
+             }
+             double* out_row = row.is_none() ? nullptr : out_buffer(row, "row", -1, kCycleWidth);
+             in.t_s = t;
+             in.dt_s = dt;
+             in.nu_l_mps = nu_l;
+             in.nu_r_mps = nu_r;
+             in.imu_yaw_rad = yaw;
+             in.imu_rate_radps = rate;
+             in.ref_final = ref_final;
+             in.governed = governed;
+             in.powered = powered;
+             in.control = control;
+             in.stopping = stopping;
+             CycleOutput out;
+             {
+               py::gil_scoped_release release;
+               self.cycle->step(in, out, out_row);
+             }
+             return py::make_tuple(out.tau_l_nm, out.tau_r_nm, static_cast<int>(out.status),
+                                   out.final);
+           },
+           py::arg("t_s"), py::arg("dt_s"), py::arg("nu_l_mps"), py::arg("nu_r_mps"),
+           py::arg("imu_yaw_rad"), py::arg("imu_rate_radps"), py::arg("ref") = py::none(),
+           py::arg("row") = py::none(), py::kw_only(), py::arg("ref_final") = false,
+           py::arg("governed") = false, py::arg("powered") = true, py::arg("control") = true,
+           py::arg("stopping") = false,
+           "One period (GIL released around it). ref: 7 numbers (x, y, theta, v, w, dv, dw)\n"
+           "or None when governed; row: None or a float64 array of shape (CYCLE_WIDTH,)\n"
+           "that receives the telemetry row. Returns (tau_l_nm, tau_r_nm, status, final)\n"
+           "with status a CYCLE_STATUS code; bad input is a status, never an exception.")
+      .def("add_fix",
+           [](PyCycle& self, double x, double y, double t, const py::object& sigma_obj) {
+             const double sigma = sigma_obj.is_none()
+                                      ? self.cycle->estimator().config().position_fix_noise_m
+                                      : sigma_obj.cast<double>();
+             if (!self.cycle->add_fix(x, y, t, sigma))
+               throw py::value_error("position fix must be finite with sigma_m > 0, got x_m=" +
+                                     py::repr(py::float_(x)).cast<std::string>() + " y_m=" +
+                                     py::repr(py::float_(y)).cast<std::string>() + " t_s=" +
+                                     py::repr(py::float_(t)).cast<std::string>() + " sigma_m=" +
+                                     py::repr(py::float_(sigma)).cast<std::string>());
+           },
+           py::arg("x_m"), py::arg("y_m"), py::arg("t_s"), py::arg("sigma_m") = py::none(),
+           "Queue a position fix for the estimator (any thread).")
+      .def("arm", [](PyCycle& self) { self.cycle->arm(); },
+           "The drives are arming: limiter, traction estimator and torque sent back to zero.")
+      .def("zero_torque", [](PyCycle& self) { self.cycle->zero_torque(); },
+           "Torque to zero: limiter reset, nothing sent.")
+      .def("set_torque_sent",
+           [](PyCycle& self, double l, double r) { self.cycle->set_torque_sent(l, r); },
+           py::arg("tau_l_nm"), py::arg("tau_r_nm"),
+           "What went out, where it differs from step's output (a failed send).")
+      .def("set_governor",
+           [](PyCycle& self, const py::object& gov, double decel) {
+             if (gov.is_none()) {
+               self.cycle->set_governor(nullptr, 0.0);
+               self.governor = py::none();
+               return;
+             }
+             Governor& g = gov.cast<Governor&>();
+             self.cycle->set_governor(&g, decel);
+             self.governor = gov;
+           },
+           py::arg("governor"), py::arg("stop_decel_mps2") = 0.0,
+           "The plan's governor (a _core.Governor, or None), braked at stop_decel_mps2 on\n"
+           "STOPPING; the Cycle alone updates it from then on.")
+      .def("reset_estimator",
+           [](PyCycle& self, double x, double y, const py::object& theta) {
+             const bool known = !theta.is_none();
+             self.cycle->reset_estimator(x, y, known ? theta.cast<double>() : 0.0, known);
+           },
+           py::arg("x_m") = 0.0, py::arg("y_m") = 0.0, py::arg("theta_rad") = py::none())
+      .def_property_readonly("governor", [](const PyCycle& self) { return self.governor; })
+      .def_property_readonly("controller", [](const PyCycle& self) { return self.controller; })
+      .def_property_readonly("estimator",
+                             [](const PyCycle& self) { return self.cycle->estimator(); },
+                             "A copy of the estimator (state and configuration).")
+      .def_property_readonly("traction_estimate",
+                             [](const PyCycle& self) { return self.cycle->traction_estimate(); },
+                             "A copy of the traction estimator's TractionEstimate.")
+      .def_property_readonly("params", [](const PyCycle& self) { return self.cycle->params(); })
+      .def_property_readonly("steps", [](const PyCycle& self) { return self.cycle->steps(); })
+      .def_property_readonly_static("columns", [](const py::object&) {
+        return column_list(kCycleColumns.data(), kCycleColumns.size());
+      });
+
+  m.def("simulate_cycle",
+        [](PyCycle& self, Plant& plant, SensorModel& sensors, const py::object& ref_obj,
+           long n, double dt, double fix_sigma_m) {
+          if (!(dt > 0 && std::isfinite(dt))) throw py::value_error("dt must be > 0 s");
+          if (!(fix_sigma_m > 0 && std::isfinite(fix_sigma_m)))
+            throw py::value_error("fix_sigma_m must be finite and > 0 m");
+          if (n < 0) throw py::value_error("n must be >= 0");
+          Array ref;
+          const double* in = nullptr;
+          if (!ref_obj.is_none()) {
+            ref = as_array(ref_obj, "ref");
+            if (ref.ndim() != 2 || ref.shape(1) != 7 || ref.shape(0) != n)
+              throw py::value_error("ref must have shape (n, 7) = (" + std::to_string(n) +
+                                    ", 7)");
+            for (long i = 0; i < n * 7; ++i)
+              if (!std::isfinite(ref.data()[i]))
+                throw py::value_error("ref contains NaN or infinite values");
+            in = ref.data();
+          } else if (!self.cycle->has_governor()) {
+            throw py::value_error("ref=None needs a governor on the cycle (set_governor)");
+          }
+          py::array_t<double> prow({static_cast<py::ssize_t>(n),
+                                    static_cast<py::ssize_t>(kPlantWidth)});
+          py::array_t<double> crow({static_cast<py::ssize_t>(n),
+                                    static_cast<py::ssize_t>(kCycleWidth)});
+          double* pp = prow.mutable_data();
+          double* cp = crow.mutable_data();
+          long done;
+          {
+            py::gil_scoped_release release;
+            done = simulate_cycle(*self.cycle, plant, sensors, in, n, dt, fix_sigma_m, pp, cp);
+          }
+          return py::make_tuple(prow, crow, done);
+        },
+        py::arg("cycle"), py::arg("plant"), py::arg("sensors"), py::arg("ref"), py::arg("n"),
+        py::arg("dt"), py::arg("fix_sigma_m"),
+        "Closed loop through the Cycle for n periods of dt [s]: ref (n, 7) replayed, or\n"
+        "None for the cycle's governor. Returns (plant_rows (n, PLANT_WIDTH), cycle_rows\n"
+        "(n, CYCLE_WIDTH), steps run); it stops after the first step not OK (rows\n"
+        "after it are not written).");
 }

@@ -63,4 +63,47 @@ void simulate(Controller& controller, Plant& plant, SensorModel& sensors, Refere
   }
 }
 
+long simulate_cycle(Cycle& cycle, Plant& plant, SensorModel& sensors, const double* ref, long n,
+                    double dt, double fix_sigma_m, double* plant_rows, double* cycle_rows) {
+  sensors.reset(plant.state());
+  const double radius = cycle.controller().robot().wheel_radius_m;
+  const SensorParams& sp = sensors.params();
+  const long fix_every = sp.position_period_steps > 0 ? sp.position_period_steps : 1;
+  CycleInput in;
+  in.powered = true;
+  in.control = true;
+  in.governed = ref == nullptr;
+  CycleOutput out;
+  for (long k = 0; k < n; ++k) {
+    const PlantState& truth = plant.state();
+    const Measurement m = sensors.measure(truth, dt);
+    if (k % fix_every == 0)
+      cycle.add_fix(m.position_m(0), m.position_m(1), truth.t_s - sp.delay_steps * dt,
+                    fix_sigma_m);
+    in.t_s = truth.t_s;
+    in.dt_s = dt;
+    in.nu_l_mps = radius * m.wheel_speed_radps(0);
+    in.nu_r_mps = radius * m.wheel_speed_radps(1);
+    in.imu_yaw_rad = m.yaw_rad;
+    in.imu_rate_radps = m.yaw_rate_radps;
+    if (ref != nullptr) {
+      in.ref = ref + 7 * k;
+      in.ref_final = k == n - 1;
+    }
+    double* prow = plant_rows + k * kPlantWidth;
+    prow[0] = truth.t_s;
+    put(prow, 1, truth.pose);
+    put(prow, 4, Vec3(m.position_m(0), m.position_m(1), m.yaw_rad));
+    put(prow, 7, truth.body);
+    put(prow, 9, Vec2(radius * truth.wheel_omega));
+    put(prow, 11, truth.slip);
+    put(prow, 13, truth.mu_available);
+    put(prow, 15, truth.contact_force);
+    const CycleStatus s = cycle.step(in, out, cycle_rows + k * kCycleWidth);
+    if (s != CycleStatus::kOk) return k + 1;
+    plant.step(Vec2(out.tau_l_nm, out.tau_r_nm), dt);
+  }
+  return n;
+}
+
 }  // namespace slipd

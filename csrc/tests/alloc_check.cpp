@@ -46,6 +46,7 @@ extern "C" void* aligned_alloc(std::size_t align, std::size_t n) noexcept {
 #include <vector>
 
 #include "slipd/controller.hpp"
+#include "slipd/cycle.hpp"
 #include "slipd/estimator.hpp"
 #include "slipd/governor.hpp"
 #include "slipd/plant.hpp"
@@ -276,6 +277,57 @@ int main() {
     tr_est.update(1e-3, 1, 1, 2, 2, 0.1, 0.2, 0.3, 0.0, true);
     tr_est.reset();
   }
+
+  // The whole period: estimator, traction estimator, governor or an external
+  // row, controller, limiter, checks; bad input, arming, fixes from the
+  // caller, then simulate_cycle on the traction plant, governed and not.
+  Controller cyc_ctrl(ControllerKind::kNN, robot, gains, grid_layout(3));
+  CycleParams cp;
+  cp.weight_norm_max = 1e9;
+  cp.tracking_error_max_m = 1e3;
+  cp.heading_error_max_rad = 10.0;
+  static Cycle cycle(cyc_ctrl, Estimator(EstimatorConfig{}), TractionEstimatorParams{}, cp);
+  gov.reset();
+  {
+    Guard g("Cycle::step/add_fix/arm (governed, external)");
+    double row[kCycleWidth];
+    CycleOutput out;
+    CycleInput in;
+    in.powered = true;
+    cycle.arm();
+    for (int i = 0; i < 6000; ++i) {
+      in.t_s = 1e-3 * i;
+      in.dt_s = i % 777 == 0 ? -1.0 : 1e-3;
+      in.nu_l_mps = i % 555 == 0 ? std::nan("") : 0.5;
+      in.nu_r_mps = 0.52;
+      in.imu_yaw_rad = (i / 700) % 2 ? std::nan("") : 0.01;
+      in.imu_rate_radps = (i / 700) % 2 ? std::nan("") : 0.0;
+      in.control = i > 20;
+      in.governed = i < 3000;
+      in.stopping = i > 2500 && i < 3000;
+      if (i == 0) cycle.set_governor(&gov, 0.5);
+      in.ref = refs + 7 * (i % n);
+      in.ref_final = false;
+      if (i % 10 == 3) cycle.add_fix(0.0005 * i, 0.0, in.t_s - 0.002, 0.002);
+      if (i == 4000) cycle.zero_torque();
+      cycle.step(in, out, row);
+    }
+    cycle.set_torque_sent(0.0, 0.0);
+    cycle.set_governor(nullptr, 0.0);
+  }
+  TractionPlant cyc_plant(tp);
+  double* prows = static_cast<double*>(std::calloc(kPlantWidth * n, sizeof(double)));
+  double* crows = static_cast<double*>(std::calloc(kCycleWidth * n, sizeof(double)));
+  {
+    Guard g("simulate_cycle (3000 steps, ref and governed)");
+    cycle.arm();
+    simulate_cycle(cycle, cyc_plant, sensors, refs, n, 1e-3, 0.002, prows, crows);
+    gov.reset();
+    cycle.set_governor(&gov, 0.5);
+    simulate_cycle(cycle, cyc_plant, sensors, nullptr, n, 1e-3, 0.002, prows, crows);
+  }
+  std::free(prows);
+  std::free(crows);
 
   RateTimer timer(200000);  // 200 us
   {

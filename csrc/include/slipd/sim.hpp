@@ -6,16 +6,11 @@
 #include <array>
 
 #include "slipd/controller.hpp"
+#include "slipd/cycle.hpp"
 #include "slipd/plant.hpp"
 #include "slipd/sensors.hpp"
 
 namespace slipd {
-
-struct HistoryColumn {
-  const char* name;
-  int offset;
-  int width;
-};
 
 // One row per control step; values are sampled at the start of the step,
 // before the plant advances under the torque computed in it.
@@ -53,5 +48,32 @@ enum class ReferenceMode { kPose, kWheel };
 // plant's present state first; the controller keeps its learned state.
 void simulate(Controller& controller, Plant& plant, SensorModel& sensors, ReferenceMode mode,
               const double* ref, long n, double dt, double* history);
+
+// The daemon's whole period in the loop: sensors -> Cycle (state estimator,
+// traction estimator, governor or the planned row, controller, torque
+// limiter) -> plant. One truth row per step (kPlantColumns, sampled at the
+// start of the step like kHistoryColumns) and one Cycle telemetry row
+// (kCycleColumns).
+inline constexpr std::array<HistoryColumn, 8> kPlantColumns{{
+    {"t", 0, 1},              // [s]
+    {"pose", 1, 3},           // true x, y [m], theta [rad]
+    {"pose_meas", 4, 3},      // measured (position fix, IMU yaw)
+    {"body", 7, 2},           // true v [m/s], w [rad/s]
+    {"nu", 9, 2},             // true rim speeds r*Omega [m/s]
+    {"slip", 11, 2},          // true slip ratio per wheel
+    {"mu_available", 13, 2},  // peak mu of the floor under each wheel
+    {"contact_force", 15, 2}, // ground force per wheel [N]
+}};
+inline constexpr int kPlantWidth = 17;
+
+// Run n periods of dt. ref: n x 7 planned rows (replayed, the last one
+// final), or nullptr to take the reference from the Cycle's governor. Each new
+// position fix of the sensor model (every position_period_steps) goes to the
+// estimator with its time stamp (delay_steps periods old) and fix_sigma_m.
+// The drives are powered and the controller runs throughout. Stops early at
+// the first step whose status is not kOk (returns the steps run); plant_rows
+// holds n x kPlantWidth, cycle_rows n x kCycleWidth doubles.
+long simulate_cycle(Cycle& cycle, Plant& plant, SensorModel& sensors, const double* ref, long n,
+                    double dt, double fix_sigma_m, double* plant_rows, double* cycle_rows);
 
 }  // namespace slipd
