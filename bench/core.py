@@ -10,9 +10,14 @@
    update_scalars (bound once) against the Python reference
    slipd.traction.TractionEstimator.update on the same recorded inputs.
 
-3. The reference governor's update per control period: the Python
+4. The reference governor's update per control period: the Python
    ReferenceGovernor.update against CoreGovernor.update_scalars (the same
    law in C++, what the daemon's loop calls) on the same inputs.
+5. The daemon's whole period in the core (slipd._core.Cycle: state
+   estimator, traction estimator, governor, controller, limiter): the
+   governed closed loop simulate_cycle on the traction plant at 1 kHz
+   (governed_sim_realtime_factor, target >= 1000) and one Cycle.step called
+   from Python with a caller-owned row (cycle_us).
 
 All baselines are measured in the same run, because these machines are
 shared and noisy. Usage: python bench/core.py [--json FILE] [--repeats N]
@@ -110,6 +115,51 @@ def bench_sim(repeats: int) -> dict[str, float]:
     return {"sim_realtime_factor": sim_s / wall, "sim_us_per_control_step": wall / ref.shape[0]
             * 1e6, "python_stepped_realtime_factor": sim_s / py_wall,
             "sim_speedup_vs_python_stepped": py_wall / wall}
+
+
+def bench_cycle(repeats: int) -> dict[str, float]:
+    """The governed rush on ice (floor-c-rush, 14 s at 1 kHz) through
+    simulate_cycle, and Cycle.step from Python on that run's measurements."""
+    from slipd import governed, simulation
+
+    sc = scenarios.build("floor-c-rush")
+    n = sc.reference.shape[0]
+    sim_s = n * sc.dt_s
+    fix_sigma = max(sc.sensors.position_noise_m, 1e-3)
+    walls = []
+    for _ in range(repeats):
+        ctrl = simulation.make_controller("nn", sc)
+        cyc = simulation.make_cycle(sc, ctrl, governed.estimator_params_for(sc))
+        gov = CoreGovernor(sc.trajectory, sc.dt_s)
+        cyc.set_governor(gov.core)
+        plant, sensors = sc.make_plant(), slipd.SensorModel(sc.sensors)
+        t0 = time.perf_counter()
+        prow, crow, steps = slipd._core.simulate_cycle(cyc, plant, sensors, None, n, sc.dt_s,
+                                                       fix_sigma)
+        walls.append(time.perf_counter() - t0)
+        assert steps == n
+    wall = statistics.median(walls)
+
+    # One step from Python, as a loop would call it, on the recorded inputs.
+    cols = {name: (o, w) for name, o, w in slipd._core.CYCLE_COLUMNS}
+    o_nu = cols["nu_meas"][0]
+    inputs = [(float(prow[k, 0]), sc.dt_s, float(crow[k, o_nu]), float(crow[k, o_nu + 1]),
+               float(prow[k, 6]), 0.0) for k in range(4000)]
+    row = np.empty(slipd._core.CYCLE_WIDTH)
+    per = []
+    for _ in range(repeats):
+        ctrl = simulation.make_controller("nn", sc)
+        cyc = simulation.make_cycle(sc, ctrl, governed.estimator_params_for(sc))
+        gov = CoreGovernor(sc.trajectory, sc.dt_s)
+        cyc.set_governor(gov.core)
+        step = cyc.step
+        t0 = time.perf_counter()
+        for t, dt, nl, nr, yaw, rate in inputs:
+            step(t, dt, nl, nr, yaw, rate, None, row, governed=True)
+        per.append((time.perf_counter() - t0) / len(inputs))
+    return {"governed_sim_realtime_factor": sim_s / wall,
+            "governed_sim_us_per_control_step": wall / n * 1e6,
+            "cycle_us": statistics.median(per) * 1e6}
 
 
 def time_updates(update, inputs, repeats: int, reset=None) -> float:
@@ -223,6 +273,7 @@ def main() -> int:
     gov = bench_governor(args.repeats)
     tr = bench_traction(args.repeats)
     est = bench_estimator(args.repeats)
+    cyc = bench_cycle(args.repeats)
     print(f"controller step ({step['n_nodes']} RBF nodes), median per step:")
     print(f"  C++ via pybind11   {step['cpp_step_us']:9.2f} us")
     print(f"  NumPy reference    {step['numpy_step_us']:9.2f} us")
@@ -248,6 +299,13 @@ def main() -> int:
     print(f"  C++ update_scalars {est['estimator_core_update_us']:9.2f} us")
     print(f"  Python reference   {est['estimator_python_update_us']:9.2f} us")
     print(f"  speed-up           {est['estimator_speedup_vs_python']:9.1f} x")
+    print("the daemon's period in the core (Cycle: estimators, governor, controller, "
+          "limiter):")
+    print(f"  governed simulate_cycle {cyc['governed_sim_realtime_factor']:9.0f} x real time "
+          f"({cyc['governed_sim_us_per_control_step']:.2f} us per period; floor-c-rush; "
+          "target >= 1000)")
+    print(f"  Cycle.step from Python  {cyc['cycle_us']:9.2f} us per period (governed, row "
+          "written)")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"step_speedup_vs_numpy": step["step_speedup_vs_numpy"],
@@ -255,7 +313,9 @@ def main() -> int:
                        "governor_speedup_vs_python": gov["governor_speedup_vs_python"],
                        "traction_speedup_vs_python": tr["traction_speedup_vs_python"],
                        "estimator_speedup_vs_python": est["estimator_speedup_vs_python"],
-                       "details": {**step, **sim, **gov, **tr, **est}}, f, indent=2)
+                       "governed_sim_realtime_factor": cyc["governed_sim_realtime_factor"],
+                       "cycle_us": cyc["cycle_us"],
+                       "details": {**step, **sim, **gov, **tr, **est, **cyc}}, f, indent=2)
         print(f"wrote {args.json}")
     return 0
 

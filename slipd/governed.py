@@ -1,11 +1,13 @@
-"""Closed loop stepped from Python with the traction estimator and, optionally,
-the reference governor in it: sensors.measure -> estimator -> governor ->
-controller.step -> plant.step, once per control period.
+"""Governed runs and the traction helpers around them.
 
-The governor changes the reference online from feedback, so the whole-run C++
-:func:`slipd.simulate` cannot be used; a 10 s run takes well under a second.
-With ``governor=False`` the planned reference is replayed unchanged (the
-estimator still runs, so ``mu_hat`` is reported either way).
+:func:`run` is :func:`slipd.simulation.run_cycle`: the daemon's period
+(``slipd._core.Cycle``: state estimator, traction estimator, the reference
+governor or the planned rows, controller, torque limiter) between the sensor
+models and the plant, all in C++. With ``governor=False`` the planned
+reference is replayed unchanged (the estimators still run, so ``mu_hat`` is
+reported either way). Also here: the estimator model for a scenario, the
+path as a polyline, a causal replay of the Python traction estimator over a
+recorded history, and the floor's minimum time to goal.
 """
 
 from __future__ import annotations
@@ -14,25 +16,13 @@ import math
 
 import numpy as np
 
-from slipd._core import SensorModel
-from slipd.governor import CoreGovernor, GovernorParams
-from slipd.metrics import tracking_metrics
+from slipd.governor import GovernorParams
 from slipd.scenarios import Scenario
-from slipd.simulation import SimResult, make_controller
-from slipd.traction import TractionEstimate, TractionEstimator, TractionEstimatorParams
+from slipd.simulation import SimResult, run_cycle
+from slipd.traction import TractionEstimator, TractionEstimatorParams
 
 __all__ = ["estimator_params_for", "minimum_time_to_goal_s", "path_polyline", "replay_estimator",
            "run"]
-
-# Recorded columns: name -> width.
-_COLUMNS = (
-    ("t", 1), ("pose", 3), ("pose_meas", 3), ("ref_pose", 3), ("body", 2), ("nu", 2),
-    ("nu_meas", 2), ("nu_c", 2), ("dnu_c", 2), ("tau", 2), ("weight_norm", 1), ("slip", 2),
-    ("saturated", 2), ("mu_available", 2), ("contact_force", 2), ("mu_hat", 2),
-    ("mu_confidence", 2), ("mu_obs", 2), ("sliding", 2), ("ref_v", 1), ("time_scale", 1),
-    ("lead", 1), ("s_ref", 1), ("s_robot", 1),
-)
-
 
 def estimator_params_for(scenario: Scenario, **overrides: float) -> TractionEstimatorParams:
     """Estimator model from what the controller is told about the robot."""
@@ -66,74 +56,10 @@ def run(
     governor_params: GovernorParams | None = None,
     duration_s: float | None = None,
 ) -> SimResult:
-    """Run ``scenario`` (pose mode, with a trajectory) through the Python loop.
-
-    The run lasts ``duration_s`` (default: the scenario's reference length).
-    History keys are those of :func:`slipd.simulation.run` that the metrics
-    use plus ``mu_hat``, ``mu_confidence``, ``mu_obs``, ``sliding``,
-    ``time_scale``, ``lead``, ``s_ref``, ``s_robot``.
-    """
-    if scenario.mode != "pose" or scenario.trajectory is None:
-        raise ValueError(f"scenario {scenario.name!r} has no pose trajectory to govern")
-    dt = scenario.dt_s
-    n = scenario.reference.shape[0] if duration_s is None else int(round(duration_s / dt))
-    ctrl = make_controller(kind, scenario)
-    plant = scenario.make_plant()
-    sensors = SensorModel(scenario.sensors)
-    sensors.reset(plant.state)
-    est = TractionEstimator(estimator_params or estimator_params_for(scenario))
-    # The daemon's governor (ReferenceGovernor's law in C++; the two agree to
-    # rounding, tests/governor/test_governor_core.py).
-    gov = CoreGovernor(scenario.trajectory, dt, governor_params) if governor else None
-    radius = scenario.robot.wheel_radius_m
-    planned = scenario.reference
-    last_row = planned.shape[0] - 1
-    tau_l = tau_r = 0.0
-    rows: list[tuple[float, ...]] = []
-    append = rows.append
-    lam = 1.0
-    lead = s_ref = s_rob = 0.0
-    for k in range(n):
-        st = plant.state
-        m = sensors.measure(st, dt)
-        om = m.wheel_speed_radps
-        pos = m.position_m
-        x_m, y_m, yaw = float(pos[0]), float(pos[1]), m.yaw_rad
-        e: TractionEstimate = est.update(dt, tau_l, tau_r, float(om[0]), float(om[1]), x_m, y_m,
-                                         yaw, m.yaw_rate_radps)
-        if gov is not None:
-            g = gov.update(dt, x_m, y_m, e.body_speed_mps, e.mu_hat_min, e.confidence_min)
-            ref = g.ref
-            lam, lead, s_ref, s_rob = g.time_scale, g.lead_m, g.s_ref_m, g.s_robot_m
-        else:
-            ref = planned[min(k, last_row)]
-        nu_meas = (radius * float(om[0]), radius * float(om[1]))
-        res = ctrl.step((x_m, y_m, yaw), nu_meas, ref, dt)
-        tau = res.tau
-        tau_l, tau_r = float(tau[0]), float(tau[1])
-        pose, body, wo = st.pose, st.body, st.wheel_omega
-        sl, mu_av, cf, nc, dnc = st.slip, st.mu_available, st.contact_force, res.nu_c, res.dnu_c
-        sat = res.saturated
-        append((
-            st.t_s, pose[0], pose[1], pose[2], x_m, y_m, yaw, ref[0], ref[1], ref[2],
-            body[0], body[1], radius * wo[0], radius * wo[1], nu_meas[0], nu_meas[1],
-            nc[0], nc[1], dnc[0], dnc[1], tau_l, tau_r, res.weight_norm, sl[0], sl[1],
-            float(sat[0]), float(sat[1]), mu_av[0], mu_av[1], cf[0], cf[1],
-            e.mu_hat[0], e.mu_hat[1], e.confidence[0], e.confidence[1], e.mu_obs[0],
-            e.mu_obs[1], float(e.sliding[0]), float(e.sliding[1]), ref[3], lam, lead, s_ref,
-            s_rob,
-        ))
-        plant.step(tau, dt)
-    raw = np.asarray(rows, dtype=float)
-    hist: dict[str, np.ndarray] = {}
-    off = 0
-    for name, width in _COLUMNS:
-        hist[name] = raw[:, off] if width == 1 else raw[:, off:off + width]
-        off += width
-    metrics = tracking_metrics(hist, dt, scenario.goal_xy_m, path_polyline(scenario))
-    metrics["mu_hat_final"] = float(np.min(hist["mu_hat"][-1]))
-    label = f"{kind}+governor" if governor else kind
-    return SimResult(scenario.name, label, hist, metrics)
+    """``scenario`` through the daemon's whole period in C++
+    (:func:`slipd.simulation.run_cycle`: state estimator, traction estimator,
+    governor or the planned rows, controller, torque limiter)."""
+    return run_cycle(scenario, kind, governor, estimator_params, governor_params, duration_s)
 
 
 def replay_estimator(

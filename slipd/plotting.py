@@ -44,10 +44,14 @@ def plot_runs(runs: Mapping[str, Mapping[str, np.ndarray]], path: str, title: st
         axes[0].plot(t, h["nu"][:, 1], style, lw=1, label=f"{label} right")
         axes[1].plot(t, h["tau"][:, 0], style, lw=0.8, label=f"{label} left")
         axes[1].plot(t, h["tau"][:, 1], style, lw=0.8, label=f"{label} right")
-        if np.any(h["g_hat"]):
-            axes[2].plot(t, h["g_hat"][:, 0], style, lw=1, label=f"{label} g_hat left")
-        if i == 0:
-            axes[2].plot(t, h["g_true"][:, 0], "k", lw=0.6, alpha=0.6, label=f"{g_true_label} left")
+        # A governed run (slipd.simulation.run_cycle) has g_hat but no true g;
+        # a recording may have neither.
+        g_hat = h.get("g_hat")
+        if g_hat is not None and np.any(g_hat):
+            axes[2].plot(t, g_hat[:, 0], style, lw=1, label=f"{label} g_hat left")
+        g_true = h.get("g_true")
+        if i == 0 and g_true is not None:
+            axes[2].plot(t, g_true[:, 0], "k", lw=0.6, alpha=0.6, label=f"{g_true_label} left")
         pos_err = np.hypot(h["pose"][:, 0] - h["ref_pose"][:, 0],
                            h["pose"][:, 1] - h["ref_pose"][:, 1])
         axes[3].plot(t, pos_err, style, lw=1, label=f"{label} |{position_label}|")

@@ -1,14 +1,25 @@
-"""Run a scenario through the C++ closed-loop simulator and score it."""
+"""Run a scenario through the C++ closed-loop simulator and score it:
+:func:`run` (controller, plant and sensors: ``simulate``) and
+:func:`run_cycle` (the daemon's whole period, ``slipd._core.Cycle``: state
+estimator, traction estimator, governor or the planned rows, controller,
+torque limiter; ``simulate_cycle``)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from slipd import _core
 from slipd._core import HISTORY_COLUMNS, Controller, SensorModel, simulate
 from slipd.metrics import tracking_metrics
 from slipd.scenarios import Scenario
+
+if TYPE_CHECKING:
+    from slipd.governor import GovernorParams
+    from slipd.traction import TractionEstimatorParams
 
 
 @dataclass
@@ -55,3 +66,95 @@ def integrate_wheel_reference(nu_c: np.ndarray, track_m: float, dt_s: float) -> 
     x = np.concatenate([[0.0], np.cumsum(v[:-1] * np.cos(th[:-1])) * dt_s])
     y = np.concatenate([[0.0], np.cumsum(v[:-1] * np.sin(th[:-1])) * dt_s])
     return np.stack([x, y, th], axis=1)
+
+
+# The daemon's torque-rate limit ([limits] torque_rate_max_nm_per_s default).
+SIM_TORQUE_RATE_MAX_NM_PER_S = 400.0
+
+
+def split_rows(raw: np.ndarray, columns: list[tuple[str, int, int]]) -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
+    for name, offset, width in columns:
+        out[name] = raw[:, offset] if width == 1 else raw[:, offset:offset + width]
+    return out
+
+
+def make_cycle(scenario: Scenario, controller: Controller,
+               estimator_params: TractionEstimatorParams) -> _core.Cycle:
+    """A Cycle as the daemon builds it, for a simulated run: the scenario's
+    torque limit, the default torque-rate limit, traction every 2 ms, the
+    state estimator at its defaults started at the plant's pose. The loop's
+    fault checks are set out of reach (a simulation records, it does not
+    fault)."""
+    from slipd.config import EstimationConfig
+    from slipd.estimation import CoreEstimator
+    from slipd.traction import core_params
+
+    r = scenario.robot
+    dt = scenario.dt_s
+    est = CoreEstimator(EstimationConfig(), r.wheel_radius_m, r.track_m)
+    plant = scenario.make_plant()
+    x, y, th = (float(v) for v in plant.state.pose)
+    est.reset(x, y, th)
+    p = _core.CycleParams()
+    p.tau_max_nm = controller.gains.tau_max
+    p.torque_rate_max_nm_per_s = SIM_TORQUE_RATE_MAX_NM_PER_S
+    p.nominal_dt_s = dt
+    p.traction_every = max(1, int(round(1.0 / (500.0 * dt))))
+    p.tracking_error_max_m = 1e6
+    p.heading_error_max_rad = 10.0
+    p.weight_norm_max = math.inf
+    p.dt_max_s = 10.0 * dt
+    return _core.Cycle(controller, est, core_params(estimator_params), p)
+
+
+def run_cycle(
+    scenario: Scenario,
+    kind: str = "nn",
+    governor: bool = True,
+    estimator_params: TractionEstimatorParams | None = None,
+    governor_params: GovernorParams | None = None,
+    duration_s: float | None = None,
+    cycle: _core.Cycle | None = None,
+) -> SimResult:
+    """``scenario`` (pose mode, with a trajectory) through the daemon's period
+    in C++ (``simulate_cycle``): governed by ``slipd.governor.CoreGovernor``
+    or replaying the planned rows (the last one held past the end). Lasts
+    ``duration_s`` (default: the planned reference's length).
+
+    History keys: the plant's (``PLANT_COLUMNS``: t, pose, pose_meas, body,
+    nu, slip, mu_available, contact_force), the Cycle's (``CYCLE_COLUMNS``:
+    pose_est, nu_meas, ref, nu_c, tau, g_hat, mu_hat, mu_confidence, mu_obs,
+    sliding, time_scale, lead, s_ref, s_robot, status, ...) and ref_pose,
+    ref_v. Metrics: tracking and path figures, mu_hat_final."""
+    from slipd.governed import estimator_params_for, path_polyline
+    from slipd.governor import CoreGovernor
+
+    if scenario.mode != "pose" or scenario.trajectory is None:
+        raise ValueError(f"scenario {scenario.name!r} has no pose trajectory to govern")
+    dt = scenario.dt_s
+    planned = scenario.reference
+    n = planned.shape[0] if duration_s is None else int(round(duration_s / dt))
+    ctrl = make_controller(kind, scenario)
+    cyc = cycle if cycle is not None else make_cycle(
+        scenario, ctrl, estimator_params or estimator_params_for(scenario))
+    plant = scenario.make_plant()
+    sensors = SensorModel(scenario.sensors)
+    ref = None
+    if governor:
+        gov = CoreGovernor(scenario.trajectory, dt, governor_params)
+        cyc.set_governor(gov.core)
+    else:
+        ref = planned[np.minimum(np.arange(n), planned.shape[0] - 1)]
+    fix_sigma = max(scenario.sensors.position_noise_m, 1e-3)
+    prow, crow, steps = _core.simulate_cycle(cyc, plant, sensors, ref, n, dt, fix_sigma)
+    hist = split_rows(prow[:steps], _core.PLANT_COLUMNS)
+    for name, values in split_rows(crow[:steps], _core.CYCLE_COLUMNS).items():
+        if name != "t":
+            hist[name] = values
+    hist["ref_pose"] = hist["ref"][:, :3]
+    hist["ref_v"] = hist["ref"][:, 3]
+    metrics = tracking_metrics(hist, dt, scenario.goal_xy_m, path_polyline(scenario))
+    metrics["mu_hat_final"] = float(np.min(hist["mu_hat"][-1]))
+    label = f"{kind}+governor" if governor else kind
+    return SimResult(scenario.name, label, hist, metrics)

@@ -70,9 +70,10 @@ def _json_number(x: float | None) -> float | None:
 
 
 def _run_one(scenario: Scenario, kind: str, governed_on: bool) -> SimResult:
-    """Governed runs step the loop from Python; plain ones use the C++ loop and
-    get the goal metrics from the history and mu_hat from a causal replay of
-    the estimator over the recorded measurements."""
+    """Governed runs go through the daemon's period in C++ (slipd._core.Cycle
+    via simulate_cycle: estimators, governor, controller, limiter); plain ones
+    use simulate() and get the goal metrics from the history and mu_hat from
+    a causal replay of the estimator over the recorded measurements."""
     from slipd import governed, simulation
     from slipd.metrics import path_metrics
 

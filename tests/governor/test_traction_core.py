@@ -95,8 +95,8 @@ class Trio:
 # -- simulated runs ---------------------------------------------------------------
 
 class _GovernedTrio(Trio):
-    """Stands in for TractionEstimator inside slipd.governed: the run itself
-    uses the reference's estimate (so it is the reference run)."""
+    """Stands in for TractionEstimator inside slipd.governed.replay_estimator:
+    the replay uses the reference's estimate (so it is the reference run)."""
 
     runs: list["_GovernedTrio"] = []
 
@@ -111,18 +111,22 @@ class _GovernedTrio(Trio):
 
 @pytest.mark.parametrize("name,governor", [("floor-c-rush", True), ("ice-patch-rush", False)])
 def test_closed_loop_run_agrees_step_by_step(monkeypatch, name, governor):
-    # slipd.governed.run: plant, sensors, estimator, governor, controller in a
-    # Python loop. The rush on ice slides both wheels until the governor has
+    # slipd.governed.run (the core's Cycle: estimators, governor, controller)
+    # records a closed-loop run; the three estimators replay its measurements
+    # step by step. The rush on ice slides both wheels until the governor has
     # learnt the grip; the other run rolls across an icy strip.
     _GovernedTrio.runs.clear()
     monkeypatch.setattr(governed, "TractionEstimator", _GovernedTrio)
     sc = scenarios.build(name)
     res = governed.run(sc, governor=governor, duration_s=8.0)
+    assert res.history["t"].shape[0] == 8000
+    mu = governed.replay_estimator(res.history, sc.dt_s, governed.estimator_params_for(sc))
     (trio,) = _GovernedTrio.runs
-    assert trio.steps == res.history["t"].shape[0] == 8000
+    assert trio.steps == 8000
     assert trio.py.estimate.rejected == 0
     if name == "floor-c-rush":
         assert res.history["sliding"].any() and res.history["mu_hat"].min() < 0.2
+        assert mu.min() < 0.2
 
 
 def test_replay_of_a_core_simulation_agrees(monkeypatch):
