@@ -191,9 +191,20 @@ double* out_buffer(const py::handle& obj, const char* name, py::ssize_t rows, in
   return static_cast<double*>(a.mutable_data());
 }
 
+// A getter that holds the object's mutex() (objects the Cycle may be using
+// from a thread without the GIL).
+template <class T, class R>
+auto locked(R (T::*get)() const) {
+  return [get](const T& o) {
+    std::lock_guard<std::mutex> lock(o.mutex());
+    return (o.*get)();
+  };
+}
+
 // The Cycle and the Python objects it refers to (kept alive while referred to).
 struct PyCycle {
   py::object controller;
+  py::object estimator;
   py::object governor;
   std::unique_ptr<Cycle> cycle;
 };
@@ -658,12 +669,23 @@ PYBIND11_MODULE(_core, m) {
            py::arg("dt_s"), py::arg("params"),
            "Per-tau tables on tau_k = k dt_s (k = 0..n) and the projection grid s_j = j\n"
            "grid_spacing_m, as slipd.governor builds them; copied.")
-      .def("reset", &Governor::reset, "Back to the start of the trajectory.")
-      .def("stop", &Governor::stop, py::arg("decel_mps2"),
+      .def("reset",
+           [](Governor& g) {
+             std::lock_guard<std::mutex> lock(g.mutex());
+             g.reset();
+           },
+           "Back to the start of the trajectory.")
+      .def("stop",
+           [](Governor& g, double decel) {
+             std::lock_guard<std::mutex> lock(g.mutex());
+             g.stop(decel);
+           },
+           py::arg("decel_mps2"),
            "Brake the reference to rest at decel_mps2 [m/s^2] or the grip's limit.")
-      .def_property_readonly("stopping", &Governor::stopping)
+      .def_property_readonly("stopping", locked(&Governor::stopping))
       .def("update",
            [](Governor& g, double dt, double x, double y, double v, double mu, double conf) {
+             std::lock_guard<std::mutex> lock(g.mutex());
              g.update(dt, x, y, v, mu, conf);  // a bad dt counts in output.rejected
              return g.output();
            },
@@ -675,6 +697,7 @@ PYBIND11_MODULE(_core, m) {
              // GIL held: the update takes about a microsecond, and releasing
              // the GIL would hand it to any waiting thread for up to the
              // interpreter's switch interval.
+             std::lock_guard<std::mutex> lock(g.mutex());
              g.update(dt, x, y, v, mu, conf);
              return governor_scalars(g.output());
            },
@@ -682,7 +705,7 @@ PYBIND11_MODULE(_core, m) {
            py::arg("mu_hat"), py::arg("confidence"),
            "The update for a real-time loop: scalars in, one tuple out, GIL held. Returns\n"
            "(x, y, theta, v, w, dv, dw, time_scale, lead_m, virtual_time_s, done).")
-      .def_property_readonly("output", [](const Governor& g) { return g.output(); },
+      .def_property_readonly("output", locked(&Governor::output),
                              "A copy of the last output.")
       .def_property_readonly("params", [](const Governor& g) { return g.params(); },
                              "A copy: the governor's own parameters cannot be changed.")
@@ -862,6 +885,7 @@ PYBIND11_MODULE(_core, m) {
       .def("reset",
            [](Estimator& e, double x, double y, const py::object& theta) {
              const bool known = !theta.is_none();
+             std::lock_guard<std::mutex> lock(e.mutex());
              e.reset(x, y, known ? theta.cast<double>() : 0.0, known);
            },
            py::arg("x_m") = 0.0, py::arg("y_m") = 0.0, py::arg("theta_rad") = py::none(),
@@ -870,7 +894,10 @@ PYBIND11_MODULE(_core, m) {
            [](Estimator& e, double x, double y, double t, const py::object& sigma_obj) {
              const double sigma = sigma_obj.is_none() ? e.config().position_fix_noise_m
                                                       : sigma_obj.cast<double>();
-             if (e.add_fix(x, y, t, sigma)) return;
+             {
+               std::lock_guard<std::mutex> lock(e.mutex());
+               if (e.add_fix(x, y, t, sigma)) return;
+             }
              const char* names[] = {"x_m", "y_m", "t_s", "sigma_m"};
              const double values[] = {x, y, t, sigma};
              for (int i = 0; i < 4; ++i) {
@@ -891,6 +918,7 @@ PYBIND11_MODULE(_core, m) {
            [](Estimator& e, double t, double dt, double nu_l, double nu_r, double yaw,
               double rate) {
              EstimatorOutput o;
+             std::lock_guard<std::mutex> lock(e.mutex());
              e.update(t, dt, nu_l, nu_r, yaw, rate, o);
            },
            py::arg("t_s"), py::arg("dt_s"), py::arg("nu_l_mps"), py::arg("nu_r_mps"),
@@ -900,6 +928,7 @@ PYBIND11_MODULE(_core, m) {
            [](Estimator& e, double t, double dt, double nu_l, double nu_r, double yaw,
               double rate) {
              EstimatorOutput o;
+             std::lock_guard<std::mutex> lock(e.mutex());
              e.update(t, dt, nu_l, nu_r, yaw, rate, o);
              return py::make_tuple(o.x_m, o.y_m, o.theta_rad, o.v_mps, o.w_radps, o.slip_l,
                                    o.slip_r, o.slip_mean);
@@ -908,30 +937,32 @@ PYBIND11_MODULE(_core, m) {
            py::arg("imu_yaw_rad"), py::arg("imu_rate_radps"),
            "update() for a real-time loop: returns (x_m, y_m, theta_rad, v_mps, w_radps,\n"
            "slip_l, slip_r, slip_mean).")
-      .def_property_readonly("x_m", &Estimator::x_m)
-      .def_property_readonly("y_m", &Estimator::y_m)
-      .def_property_readonly("theta_rad", &Estimator::theta_rad)
-      .def_property_readonly("v_mps", &Estimator::v_mps)
-      .def_property_readonly("w_radps", &Estimator::w_radps)
-      .def_property_readonly("v_odo_mps", &Estimator::v_odo_mps)
-      .def_property_readonly("nu_l_mps", &Estimator::nu_l_mps)
-      .def_property_readonly("nu_r_mps", &Estimator::nu_r_mps)
-      .def_property_readonly("slip_l", &Estimator::slip_l)
-      .def_property_readonly("slip_r", &Estimator::slip_r)
-      .def_property_readonly("slip_mean", &Estimator::slip_mean)
-      .def_property_readonly("heading_initialised", &Estimator::heading_initialised)
+      .def_property_readonly("x_m", locked(&Estimator::x_m))
+      .def_property_readonly("y_m", locked(&Estimator::y_m))
+      .def_property_readonly("theta_rad", locked(&Estimator::theta_rad))
+      .def_property_readonly("v_mps", locked(&Estimator::v_mps))
+      .def_property_readonly("w_radps", locked(&Estimator::w_radps))
+      .def_property_readonly("v_odo_mps", locked(&Estimator::v_odo_mps))
+      .def_property_readonly("nu_l_mps", locked(&Estimator::nu_l_mps))
+      .def_property_readonly("nu_r_mps", locked(&Estimator::nu_r_mps))
+      .def_property_readonly("slip_l", locked(&Estimator::slip_l))
+      .def_property_readonly("slip_r", locked(&Estimator::slip_r))
+      .def_property_readonly("slip_mean", locked(&Estimator::slip_mean))
+      .def_property_readonly("heading_initialised", locked(&Estimator::heading_initialised))
       .def_property_readonly("heading_source",
                              [](const Estimator& e) {
+                               std::lock_guard<std::mutex> lock(e.mutex());
                                return e.heading_from_imu() ? "imu" : "odometry";
                              })
-      .def_property_readonly("fixes_used", &Estimator::fixes_used)
-      .def_property_readonly("fixes_dropped", &Estimator::fixes_dropped)
-      .def_property_readonly("fix_now_x_m", &Estimator::fix_now_x_m)
-      .def_property_readonly("fix_now_y_m", &Estimator::fix_now_y_m)
-      .def_property_readonly("position_sigma_m", &Estimator::position_sigma_m)
-      .def_property_readonly("slip_sigma", &Estimator::slip_sigma)
+      .def_property_readonly("fixes_used", locked(&Estimator::fixes_used))
+      .def_property_readonly("fixes_dropped", locked(&Estimator::fixes_dropped))
+      .def_property_readonly("fix_now_x_m", locked(&Estimator::fix_now_x_m))
+      .def_property_readonly("fix_now_y_m", locked(&Estimator::fix_now_y_m))
+      .def_property_readonly("position_sigma_m", locked(&Estimator::position_sigma_m))
+      .def_property_readonly("slip_sigma", locked(&Estimator::slip_sigma))
       .def_property_readonly("covariance",
                              [](const Estimator& e) {
+                               std::lock_guard<std::mutex> lock(e.mutex());
                                const auto& p = e.covariance();
                                return py::make_tuple(p[0], p[1], p[2], p[3], p[4], p[5]);
                              },
@@ -966,9 +997,10 @@ PYBIND11_MODULE(_core, m) {
   py::class_<PyCycle>(m, "Cycle",
                       "One control period: estimator, traction estimator, governor or an\n"
                       "external reference, controller, torque limiter, the loop's checks")
-      .def(py::init([](const py::object& controller, const Estimator& estimator,
+      .def(py::init([](const py::object& controller, const py::object& estimator,
                        const TractionEstimatorParams& tp, const CycleParams& params) {
              Controller& c = controller.cast<Controller&>();
+             Estimator& e = estimator.cast<Estimator&>();
              if (Check k = validate_traction_params(tp); !k.ok)
                raise_check("traction estimator parameter", k);
              if (Check k = validate_cycle_params(params); !k.ok) raise_check("cycle parameter", k);
@@ -976,13 +1008,15 @@ PYBIND11_MODULE(_core, m) {
                throw py::value_error("traction params wheel_radius_m differs from the controller's");
              auto* p = new PyCycle();
              p->controller = controller;
-             p->cycle = std::make_unique<Cycle>(c, estimator, tp, params);
+             p->estimator = estimator;
+             p->cycle = std::make_unique<Cycle>(c, e, tp, params);
              return p;
            }),
            py::arg("controller"), py::arg("estimator"), py::arg("traction_params"),
            py::arg("params"),
-           "controller: referred to (gains may be set on it at run time); estimator: copied\n"
-           "(configuration and state); the traction estimator is built from its params.")
+           "controller and estimator (a _core.Estimator, e.g. slipd.estimation.CoreEstimator):\n"
+           "referred to, not copied (gains and position fixes may come from other threads);\n"
+           "the traction estimator is the Cycle's own, built from traction_params.")
       .def("step",
            [](PyCycle& self, double t, double dt, double nu_l, double nu_r, double yaw,
               double rate, const py::handle& ref, const py::handle& row, bool ref_final,
@@ -1066,9 +1100,18 @@ PYBIND11_MODULE(_core, m) {
            py::arg("x_m") = 0.0, py::arg("y_m") = 0.0, py::arg("theta_rad") = py::none())
       .def_property_readonly("governor", [](const PyCycle& self) { return self.governor; })
       .def_property_readonly("controller", [](const PyCycle& self) { return self.controller; })
-      .def_property_readonly("estimator",
-                             [](const PyCycle& self) { return self.cycle->estimator(); },
-                             "A copy of the estimator (state and configuration).")
+      .def_property_readonly("estimator", [](const PyCycle& self) { return self.estimator; },
+                             "The estimator the Cycle updates (the caller's).")
+      .def_property("tau_max_nm", [](const PyCycle& self) { return self.cycle->tau_max_nm(); },
+                    [](PyCycle& self, double v) {
+                      if (!self.cycle->set_tau_max(v))
+                        throw py::value_error("tau_max_nm must be finite and > 0, got " +
+                                              py::repr(py::float_(v)).cast<std::string>());
+                    },
+                    "Torque limit of the limiter [N m] (set with the controller's gains).")
+      .def_property_readonly("torque_limited",
+                             [](const PyCycle& self) { return self.cycle->torque_limited(); },
+                             "The limiter changed a torque in the last controlled step.")
       .def_property_readonly("traction_estimate",
                              [](const PyCycle& self) { return self.cycle->traction_estimate(); },
                              "A copy of the traction estimator's TractionEstimate.")

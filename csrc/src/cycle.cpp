@@ -48,7 +48,7 @@ const char* cycle_status_name(CycleStatus s) {
   return "?";
 }
 
-Cycle::Cycle(Controller& controller, const Estimator& estimator,
+Cycle::Cycle(Controller& controller, Estimator& estimator,
              const TractionEstimatorParams& tp, const CycleParams& params)
     : controller_(controller),
       estimator_(estimator),
@@ -58,16 +58,35 @@ Cycle::Cycle(Controller& controller, const Estimator& estimator,
       step_nm_(params.torque_rate_max_nm_per_s * params.nominal_dt_s) {
   const TractionEstimate& e = traction_.estimate();
   tr_out_ = {e.mu_hat[0], e.mu_hat[1], e.confidence[0], e.confidence[1], e.body_speed_mps};
+  std::lock_guard<std::mutex> est_lock(estimator_.mutex());
   fixes_seen_ = estimator_.fixes_used();
 }
 
 bool Cycle::add_fix(double x_m, double y_m, double t_s, double sigma_m) {
-  std::lock_guard<std::mutex> lock(mutex_);
+  std::lock_guard<std::mutex> lock(estimator_.mutex());
   return estimator_.add_fix(x_m, y_m, t_s, sigma_m);
+}
+
+bool Cycle::set_tau_max(double tau_max_nm) {
+  if (!(std::isfinite(tau_max_nm) && tau_max_nm > 0.0)) return false;
+  std::lock_guard<std::mutex> lock(mutex_);
+  p_.tau_max_nm = tau_max_nm;
+  return true;
+}
+
+double Cycle::tau_max_nm() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return p_.tau_max_nm;
+}
+
+bool Cycle::torque_limited() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return limited_;
 }
 
 void Cycle::arm() {
   std::lock_guard<std::mutex> lock(mutex_);
+  std::lock_guard<std::mutex> est_lock(estimator_.mutex());
   lim_l_ = lim_r_ = 0.0;
   limited_ = false;
   traction_.reset();
@@ -107,13 +126,9 @@ bool Cycle::has_governor() const {
 
 void Cycle::reset_estimator(double x_m, double y_m, double theta_rad, bool theta_known) {
   std::lock_guard<std::mutex> lock(mutex_);
+  std::lock_guard<std::mutex> est_lock(estimator_.mutex());
   estimator_.reset(x_m, y_m, theta_rad, theta_known);
   fixes_seen_ = estimator_.fixes_used();
-}
-
-Estimator Cycle::estimator() const {
-  std::lock_guard<std::mutex> lock(mutex_);
-  return estimator_;
 }
 
 TractionEstimate Cycle::traction_estimate() const {
@@ -148,6 +163,7 @@ void Cycle::apply_limiter(double law_l, double law_r) {
 
 CycleStatus Cycle::step(const CycleInput& in, CycleOutput& out, double* row) {
   std::lock_guard<std::mutex> lock(mutex_);
+  std::lock_guard<std::mutex> est_lock(estimator_.mutex());
   out.tau_l_nm = out.tau_r_nm = 0.0;
   out.final = false;
   const auto refuse = [&](CycleStatus s) {
@@ -221,6 +237,7 @@ CycleStatus Cycle::step(const CycleInput& in, CycleOutput& out, double* row) {
   bool final;
   if (in.governed) {
     Governor& g = *governor_;
+    std::lock_guard<std::mutex> gov_lock(g.mutex());
     if (in.stopping && !g.stopping()) g.stop(stop_decel_mps2_);
     const double mu_l = tr_out_[0], mu_r = tr_out_[1], c_l = tr_out_[2], c_r = tr_out_[3];
     g.update(in.dt_s, estimator_.x_m(), estimator_.y_m(), tr_out_[4], mu_l < mu_r ? mu_l : mu_r,

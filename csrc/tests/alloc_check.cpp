@@ -286,7 +286,8 @@ int main() {
   cp.weight_norm_max = 1e9;
   cp.tracking_error_max_m = 1e3;
   cp.heading_error_max_rad = 10.0;
-  static Cycle cycle(cyc_ctrl, Estimator(EstimatorConfig{}), TractionEstimatorParams{}, cp);
+  static Estimator cyc_est{EstimatorConfig{}};
+  static Cycle cycle(cyc_ctrl, cyc_est, TractionEstimatorParams{}, cp);
   gov.reset();
   {
     Guard g("Cycle::step/add_fix/arm (governed, external)");

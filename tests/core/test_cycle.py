@@ -390,3 +390,26 @@ def test_governed_without_governor_and_edge_errors():
     assert [c[0] for c in _core.Cycle.columns][:3] == ["t", "pose_est", "body_est"]
     off, width = _core.CYCLE_COLUMNS[-1][1:]
     assert off + width == _core.CYCLE_WIDTH
+
+
+def test_cycle_updates_the_callers_estimator_and_takes_a_new_torque_limit():
+    sc = scenarios.build("floor-a")
+    r = sc.robot
+    est = CoreEstimator(EstimationConfig(), r.wheel_radius_m, r.track_m)
+    ctrl = make_controller("nn", sc)
+    cyc = _core.Cycle(ctrl, est, core_params(TractionEstimatorParams()), cycle_params())
+    assert cyc.estimator is est and cyc.controller is ctrl
+    est.add_fix(0.01, 0.0, 10.0, 0.01)      # on the estimator, from any thread
+    row = np.zeros(_core.CYCLE_WIDTH)
+    cyc.step(*_good(0), sc.reference[0].tolist(), row)
+    assert est.fixes_used == 1 and col(row, "fixes_used")[0] == 1.0
+    assert est.x_m == col(row, "pose_est")[0]
+    far = sc.reference[1].tolist()
+    far[3] = 1.0                              # asks for a large torque
+    cyc.tau_max_nm = 0.1
+    for k in range(1, 30):
+        tl, tr, _, _ = cyc.step(*_good(k), far, row)
+        assert abs(tl) <= 0.1 and abs(tr) <= 0.1
+    assert cyc.torque_limited and cyc.tau_max_nm == 0.1
+    with pytest.raises(ValueError, match="tau_max_nm must be finite and > 0"):
+        cyc.tau_max_nm = math.nan

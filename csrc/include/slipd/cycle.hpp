@@ -11,12 +11,12 @@
 // Real-time rules as Controller: fixed-size state, no allocation and no
 // exception in step(); errors come back as a CycleStatus. A step refused for
 // bad input (CycleStatus below kControllerRejectedInput) changes nothing.
-// Thread safety: step(), add_fix(), arm(), zero_torque(), set_governor() and
-// the state copies hold one mutex, so position fixes may come from any thread
-// while the loop steps with the GIL released. The Controller keeps its own
-// mutex (gains are swapped by the daemon between two steps); a Governor set
-// on the Cycle is updated only by step() and must not be updated elsewhere
-// meanwhile.
+// Thread safety: step(), arm(), zero_torque(), set_governor() and the other
+// setters hold the Cycle's mutex; step() also holds the estimator's (and, when
+// governed, the governor's) mutex() while it uses them, so position fixes
+// may come to the estimator from any thread (the bindings lock it too) while
+// the loop steps with the GIL released. The Controller keeps its own mutex
+// (gains are swapped by the daemon between two steps).
 #pragma once
 
 #include <array>
@@ -130,10 +130,10 @@ inline constexpr int kCycleWidth = 53;
 
 class Cycle {
  public:
-  // controller must outlive the Cycle; the Cycle starts from a copy of
-  // estimator (configuration and state). Arguments must have passed the
-  // validate_* checks (traction params, cycle params).
-  Cycle(Controller& controller, const Estimator& estimator, const TractionEstimatorParams& tp,
+  // controller and estimator are the caller's (the daemon sets gains on the
+  // one and fixes on the other) and must outlive the Cycle. Arguments must
+  // have passed the validate_* checks (traction params, cycle params).
+  Cycle(Controller& controller, Estimator& estimator, const TractionEstimatorParams& tp,
         const CycleParams& params);
 
   // One period; row (kCycleWidth doubles) may be null.
@@ -141,6 +141,9 @@ class Cycle {
 
   // Position fix for the estimator (any thread); false for bad values.
   bool add_fix(double x_m, double y_m, double t_s, double sigma_m);
+  // Torque limit of the limiter (the daemon's set_gains changes tau_max);
+  // false, and no change, unless finite and > 0.
+  bool set_tau_max(double tau_max_nm);
   // The drives were asked to arm (slipd/loop.py begin_arming): limiter,
   // traction estimator and its torque accumulators back to zero.
   void arm();
@@ -155,9 +158,11 @@ class Cycle {
   bool has_governor() const;
   void reset_estimator(double x_m, double y_m, double theta_rad, bool theta_known);
 
+  Estimator& estimator() { return estimator_; }
   // Copies under the lock.
-  Estimator estimator() const;
   TractionEstimate traction_estimate() const;
+  double tau_max_nm() const;
+  bool torque_limited() const;
   const CycleParams& params() const { return p_; }
   const TractionEstimatorParams& traction_params() const { return traction_.params(); }
   Controller& controller() { return controller_; }
@@ -170,7 +175,7 @@ class Cycle {
 
   mutable std::mutex mutex_;
   Controller& controller_;
-  Estimator estimator_;
+  Estimator& estimator_;
   TractionEstimator traction_;
   CycleParams p_;
   Governor* governor_ = nullptr;

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <array>
+#include <mutex>
 
 #include "slipd/config.hpp"
 
@@ -84,6 +85,11 @@ class Estimator {
   double slip_sigma() const;
   const std::array<double, 6>& covariance() const { return p_; }  // p00 p01 p02 p11 p12 p22
 
+  // For callers that share the estimator between threads (the bindings hold
+  // it for every call, Cycle::step for its whole use); the methods above do
+  // not lock.
+  std::mutex& mutex() const { return mutex_; }
+
  private:
   struct Fix {
     double x_m, y_m, t_s, sigma_m;
@@ -91,6 +97,7 @@ class Estimator {
   bool history_at(double t_s, double& x, double& y) const;
   void apply_fix(const Fix& f);
 
+  mutable std::mutex mutex_;
   EstimatorConfig cfg_;
   double x_ = 0.0, y_ = 0.0, theta_ = 0.0;
   bool heading_initialised_ = false;

@@ -16,6 +16,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <limits>
+#include <mutex>
 #include <vector>
 
 #include "slipd/config.hpp"
@@ -116,6 +117,11 @@ class Governor {
   double duration_s() const { return duration_s_; }
   double dt_s() const { return dt_s_; }
 
+  // For callers that share the governor between threads (the bindings hold
+  // it for every call, Cycle::step while it updates the governor); the
+  // methods above do not lock.
+  std::mutex& mutex() const { return mutex_; }
+
  private:
   struct Row {
     std::size_t i;
@@ -126,6 +132,7 @@ class Governor {
   void fill_at(Row r, double v, double dv, bool exact);
   double project(double x_m, double y_m) const;
 
+  mutable std::mutex mutex_;
   GovernorParams p_;
   // Per-tau tables, n_ + 1 rows each.
   std::vector<double> s_, v_, a_, x_, y_, th_, k_, dk_;
