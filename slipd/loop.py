@@ -68,19 +68,20 @@ import numpy as np
 from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.odrive.codec import AxisState, error_names
-from slipd._core import Controller, RateTimer
+from slipd._core import CYCLE_COLUMNS, CYCLE_STATUS, CYCLE_WIDTH, Controller, Cycle, RateTimer
+from slipd._core import CycleParams as _CycleParams
+from slipd._core import Estimator as _CoreEstimatorBase
 from slipd.config import Config
-from slipd.estimation import CoreEstimator, Estimator
+from slipd.estimation import CoreEstimator
 from slipd.safety import (
     DRIVING,
     Fault,
     FaultCode,
     State,
-    TorqueLimiter,
     can_transition,
     make_fault,
 )
-from slipd.traction import CoreTractionEstimator
+from slipd.traction import core_params
 
 _TWO_PI = 2.0 * math.pi
 _CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
@@ -89,6 +90,20 @@ _MAX_SETTLE_S = 3.0
 _FULL_GC_PERIOD_S = 60.0
 # State as a number for the flight recorder (its columns are float64).
 _STATE_CODES = {st: float(i) for i, st in enumerate(State)}
+# The Cycle's telemetry row (slipd._core.CYCLE_COLUMNS) and status codes.
+_COL = {name: off for name, off, _ in CYCLE_COLUMNS}
+_ST_OK = CYCLE_STATUS["OK"]
+_ST_REJECTED = CYCLE_STATUS["CONTROLLER_REJECTED_INPUT"]
+_ST_TRACKING = CYCLE_STATUS["TRACKING_ERROR"]
+_ST_HEADING = CYCLE_STATUS["HEADING_ERROR"]
+_ST_WEIGHT = CYCLE_STATUS["WEIGHT_NORM"]
+_ST_NAMES = {code: name for name, code in CYCLE_STATUS.items()}
+# The controller's StepStatus, as the bindings word it (Controller.step_scalars).
+_STEP_REASONS = {
+    1: "measurement contains NaN or infinite values; step not taken",
+    2: "reference contains NaN or infinite values; step not taken",
+    3: "dt must be finite and > 0 s; step not taken",
+}
 
 
 # -- plans handed to the loop ---------------------------------------------------
@@ -232,6 +247,47 @@ class Telemetry:
         return {name: getattr(self, name) for name in self.__slots__}
 
 
+# -- the Cycle's limiter and traction estimator, as the supervisor reads them ----
+
+class CycleLimiter:
+    """The torque limiter inside the loop's :class:`slipd._core.Cycle`, with
+    the attributes of :class:`slipd.safety.TorqueLimiter` the supervisor uses."""
+
+    __slots__ = ("_cycle",)
+
+    def __init__(self, cycle: Cycle) -> None:
+        self._cycle = cycle
+
+    @property
+    def tau_max_nm(self) -> float:
+        return float(self._cycle.tau_max_nm)
+
+    @tau_max_nm.setter
+    def tau_max_nm(self, v: float) -> None:
+        self._cycle.tau_max_nm = v
+
+    @property
+    def limited(self) -> bool:
+        return bool(self._cycle.torque_limited)
+
+    def reset(self) -> None:
+        self._cycle.zero_torque()
+
+
+class CycleTraction:
+    """The traction estimator inside the loop's Cycle: ``estimate`` is a copy
+    of its current slipd._core.TractionEstimate."""
+
+    __slots__ = ("_cycle",)
+
+    def __init__(self, cycle: Cycle) -> None:
+        self._cycle = cycle
+
+    @property
+    def estimate(self) -> Any:
+        return self._cycle.traction_estimate
+
+
 # -- real-time setup -------------------------------------------------------------
 
 def apply_realtime(priority: int, cpus: list[int], lock_memory: bool) -> list[str]:
@@ -283,7 +339,7 @@ class ControlLoop:
         left: WheelDriver,
         right: WheelDriver,
         imu: Any | None,
-        estimator: Estimator | CoreEstimator,
+        estimator: CoreEstimator,
         on_event: Callable[[str, Any], None] | None = None,
         polls: Sequence[Callable[[], int]] = (),
     ) -> None:
@@ -300,34 +356,39 @@ class ControlLoop:
         self.imu = imu
         self._imu_fast = callable(getattr(imu, "latest_yaw", None))
         self.estimator = estimator
-        # Controller.step_scalars: scalars in, a tuple of scalars out, GIL held.
-        self._step = controller.step_scalars
-        # Floor grip under each wheel (slipd.traction), estimated while the
-        # drives are powered, in every mode; fed the torque sent the cycle
-        # before (the one applied over the period that just ended). Computed
-        # by the core: update_scalars, scalars in and out, GIL held, bound
-        # once (no Python frame of the wrapper). _tr_out keeps what it
-        # returned last, (mu_hat_l, mu_hat_r, conf_l, conf_r, body speed [m/s]),
-        # for the governor.
-        self.traction = CoreTractionEstimator(cfg.traction_params())
-        self._tr_update = self.traction.core.update_scalars
-        self._tr_out = self._traction_reset_out()
-        self._inv_radius = 1.0 / cfg.robot.wheel_radius_m
-        self._tau_sent_l = self._tau_sent_r = 0.0
-        self._fixes_seen = 0
-        # It runs at about 500 Hz (every second cycle at 1 kHz; encoder
-        # estimates come at that rate), on the time-weighted mean torque of
-        # the cycles since its last update.
-        self._traction_every = max(1, int(round(cfg.loop.rate_hz / 500.0)))
-        self._tr_n = 0
-        self._tr_dt = self._tr_tl = self._tr_tr = 0.0
+        if not isinstance(estimator, _CoreEstimatorBase):
+            raise TypeError("ControlLoop needs the core estimator (slipd.estimation."
+                            f"CoreEstimator), got {type(estimator).__name__}")
         self.on_event = on_event or (lambda kind, payload: None)
         self.rate_hz = cfg.loop.rate_hz
         self.dt_s = 1.0 / self.rate_hz
         self.telemetry = Telemetry()
-        self.limiter = TorqueLimiter(
-            self.controller.gains.tau_max, cfg.limits.torque_rate_max_nm_per_s, self.dt_s
-        )
+        # The numeric work of a period is one core call, Cycle.step (GIL
+        # released): the estimator above; the floor's grip under each wheel
+        # (slipd.traction) while the drives are powered, in every mode, at
+        # about 500 Hz (every second cycle at 1 kHz) on the time-weighted mean
+        # torque sent since its last update; the plan's governor or the
+        # reference row; Controller.step (paper Eq. 8-20); torque and
+        # torque-rate limits; the tracking, heading and weight-norm checks
+        # (a status the loop turns into a fault). It writes one telemetry row
+        # into self._row.
+        lim = cfg.limits
+        p = _CycleParams()
+        p.tau_max_nm = controller.gains.tau_max
+        p.torque_rate_max_nm_per_s = lim.torque_rate_max_nm_per_s
+        p.nominal_dt_s = self.dt_s
+        p.traction_every = max(1, int(round(cfg.loop.rate_hz / 500.0)))
+        p.tracking_error_max_m = lim.tracking_error_max_m
+        p.heading_error_max_rad = lim.heading_error_max_rad
+        p.weight_norm_max = lim.weight_norm_max
+        p.dt_max_s = 20.0 * self.dt_s  # _run bounds the period to 10 nominal ones
+        self.cycle = Cycle(controller, estimator, core_params(cfg.traction_params()), p)
+        self._cycle_step = self.cycle.step
+        self._row = np.zeros(CYCLE_WIDTH)
+        self._cycle_gov: Any = None  # the governor set on the cycle
+        self.traction = CycleTraction(self.cycle)
+        self.limiter = CycleLimiter(self.cycle)
+        self._tau_sent_l = self._tau_sent_r = 0.0
         self._lock = threading.Lock()
         self._state = State.IDLE
         self._fault: Fault | None = None
@@ -529,7 +590,7 @@ class ControlLoop:
                 self.telemetry.mode = "velocity"
                 self.telemetry.time_scale, self.telemetry.lead_m = 1.0, 0.0
             elif isinstance(item, StopPlan):
-                # A governed plan stops through its governor (see _governed).
+                # A governed plan stops through its governor (see _cycle).
                 if item.grid is not None and (self._plan is None or
                                               self._plan.governor is None):
                     self._stop_plan = item
@@ -565,49 +626,55 @@ class ControlLoop:
             if driving and cfg.imu.on_stale == "degrade":
                 self.on_event("warning", "IMU stale: heading from odometry" if degraded
                               else "IMU back: heading from IMU")
-        nu_l = L.rim_mps if L.rim_mps == L.rim_mps else 0.0
-        nu_r = R.rim_mps if R.rim_mps == R.rim_mps else 0.0
-        est = self.estimator
         if not imu_fresh:
             yaw = rate = math.nan
-        (tel.x_m, tel.y_m, tel.theta_rad, tel.v_mps, tel.w_radps, tel.slip_l, tel.slip_r,
-         tel.slip_mean) = est.update_scalars(now, dt, nu_l, nu_r, yaw, rate)
-        tel.nu_l_mps, tel.nu_r_mps = nu_l, nu_r
-        tel.heading_source = est.heading_source
-        if driving:
-            self._traction(dt, nu_l, nu_r)
+        running = state is State.RUNNING or state is State.STOPPING
+        ref: list[float] | None = None
+        final = governed = False
+        if running:
+            plan = self._plan
+            governed = plan is not None and plan.governor is not None
+            if governed:
+                assert plan is not None
+                if plan.governor is not self._cycle_gov:
+                    # STOPPING brakes the governed reference from where it is, at
+                    # the plan's deceleration limit or the grip's, whichever is
+                    # smaller (the grid and any StopPlan grid are not used).
+                    self.cycle.set_governor(plan.governor.core, plan.decel_mps2)
+                    self._cycle_gov = plan.governor
+            else:
+                final = self._reference(state, now, dt)
+                ref = self._ref
+        # Estimate, traction, reference, controller, limits, checks: one call.
+        tl, tr, status, final = self._cycle_step(
+            now, dt, L.rim_mps, R.rim_mps, yaw, rate, ref, self._row, ref_final=final,
+            governed=governed, powered=driving, control=running,
+            stopping=state is State.STOPPING, imu_fresh=imu_fresh)
+        row = self._row.tolist()
+        o = _COL["pose_est"]
+        tel.x_m, tel.y_m, tel.theta_rad, tel.v_mps, tel.w_radps = row[o:o + 5]
+        o = _COL["slip_est"]
+        tel.slip_l, tel.slip_r, tel.slip_mean = row[o:o + 3]
+        o = _COL["nu_meas"]
+        nu_l, nu_r = tel.nu_l_mps, tel.nu_r_mps = row[o], row[o + 1]
+        tel.heading_source = "imu" if row[_COL["heading_imu"]] else "odometry"
+        o = _COL["mu_hat"]
+        tel.mu_hat_l, tel.mu_hat_r, tel.mu_conf_l, tel.mu_conf_r = row[o:o + 4]
+        if status != _ST_OK and status < _ST_REJECTED:
+            # The numeric input checks (_check_inputs has normally faulted first).
+            self.raise_fault(FaultCode.NONFINITE_MEASUREMENT,
+                             f"control cycle refused its input ({_ST_NAMES[status]}): wheel "
+                             f"speeds {L.rim_mps!r}, {R.rim_mps!r} m/s, IMU yaw {yaw!r} rad, "
+                             f"yaw rate {rate!r} rad/s, dt {dt!r} s")
+            return
         if state is State.ARMING:
             self._arming(now)
-        elif state is State.RUNNING or state is State.STOPPING:
-            self._drive(state, now, dt, nu_l, nu_r)
-
-    def _traction(self, dt: float, nu_l: float, nu_r: float) -> None:
-        # torque sent last cycle = applied over the period that just ended
-        self._tr_dt += dt
-        self._tr_tl += self._tau_sent_l * dt
-        self._tr_tr += self._tau_sent_r * dt
-        self._tr_n += 1
-        if self._tr_n < self._traction_every:
-            return
-        span = self._tr_dt
-        tl, tr = self._tr_tl / span, self._tr_tr / span
-        self._tr_n = 0
-        self._tr_dt = self._tr_tl = self._tr_tr = 0.0
-        est = self.estimator
-        n = est.fixes_used
-        fresh = n != self._fixes_seen
-        self._fixes_seen = n
-        k = self._inv_radius
-        self._tr_out = out = self._tr_update(span, tl, tr, nu_l * k, nu_r * k, est.fix_now_x_m,
-                                             est.fix_now_y_m, est.theta_rad, est.w_radps, fresh)
-        tel = self.telemetry
-        tel.mu_hat_l, tel.mu_hat_r, tel.mu_conf_l, tel.mu_conf_r, _ = out
-
-    def _traction_reset_out(self) -> tuple[float, float, float, float, float]:
-        """What update_scalars would return for the estimator as it is (the
-        prior after a reset): (mu_hat_l, mu_hat_r, conf_l, conf_r, body speed)."""
-        e = self.traction.estimate
-        return (e.mu_hat[0], e.mu_hat[1], e.confidence[0], e.confidence[1], e.body_speed_mps)
+        elif running:
+            if governed:
+                tel.index = int(row[_COL["virtual_time"]] * self.rate_hz + 0.5)
+                tel.time_scale = row[_COL["time_scale"]]
+                tel.lead_m = row[_COL["lead"]]
+            self._drive(state, now, tl, tr, status, final, nu_l, nu_r, row)
 
     def _read_imu(self) -> tuple[float, float, float]:
         imu = self.imu
@@ -678,15 +745,10 @@ class ControlLoop:
         limits, torque mode, zero torque, closed loop."""
         d = self.cfg.drives
         self._t_arm = time.monotonic()
-        self.limiter.reset()
-        # (The loop thread may be mid-cycle: a traction update racing this
-        # reset only shifts the observers' start by one period.)
-        self.traction.reset()
-        self._tr_out = self._traction_reset_out()
+        # Limiter, traction estimator and the torque sent back to zero (the
+        # Cycle's lock: lands between two cycles).
+        self.cycle.arm()
         self._tau_sent_l = self._tau_sent_r = 0.0
-        self._fixes_seen = self.estimator.fixes_used
-        self._tr_n = 0
-        self._tr_dt = self._tr_tl = self._tr_tr = 0.0
         for drv in self.drivers:
             drv.clear_faults()
             if isinstance(drv, ODriveAxis) and (d.velocity_limit_motor_rev_s > 0 or
@@ -725,8 +787,6 @@ class ControlLoop:
         """Fill self._ref; returns True when the reference is at rest and final."""
         ref = self._ref
         plan = self._plan
-        if plan is not None and plan.governor is not None:
-            return self._governed(plan, state, dt)
         if plan is not None:
             if self._t0 < 0:
                 self._t0 = now
@@ -777,69 +837,49 @@ class ControlLoop:
         ref[5], ref[6] = (v1 - v0) / dt, (w1 - w0) / dt
         return v1 == 0.0 and w1 == 0.0 and v_target == 0.0 and w_target == 0.0
 
-    def _governed(self, plan: TrajectoryPlan, state: State, dt: float) -> bool:
-        """The reference from the plan's governor (slipd.governor): time-scaled
-        to the estimated grip, waiting for the robot. STOPPING (a stop command)
-        brakes the governed reference from where it is, at the plan's
-        deceleration limit or the grip's, whichever is smaller. Returns whether
-        it is at rest and final."""
-        gov = plan.governor
-        if state is State.STOPPING and not gov.stopping:
-            gov.stop(plan.decel_mps2)
-        est = self.estimator
-        mu_l, mu_r, c_l, c_r, v_body = self._tr_out  # the last traction update's
-        ref = self._ref
-        # One call into the core, one tuple back (no output object per cycle).
-        (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6], lam, lead, tau,
-         done) = gov.update_scalars(dt, est.x_m, est.y_m, v_body, mu_l if mu_l < mu_r else mu_r,
-                                    c_l if c_l < c_r else c_r)
+    def _drive(self, state: State, now: float, tl: float, tr: float, status: int, final: bool,
+               nu_l: float, nu_r: float, row: list[float]) -> None:
+        """Send what the cycle computed, publish it, turn its check into a
+        fault, and run the end of a path or of a stop."""
         tel = self.telemetry
-        tel.index = int(tau * self.rate_hz + 0.5)
-        tel.time_scale = lam
-        tel.lead_m = lead
-        return done  # type: ignore[no-any-return]
-
-    def _drive(self, state: State, now: float, dt: float, nu_l: float, nu_r: float) -> None:
-        final = self._reference(state, now, dt)
-        ref = self._ref
-        est = self.estimator
-        tel = self.telemetry
-        try:
-            (law_l, law_r, xe, ye, the, ncl, ncr, gl, gr, wn,
-             sat) = self._step(est.x_m, est.y_m, est.theta_rad, nu_l, nu_r, ref, dt)
-        except ValueError as exc:
+        if status == _ST_REJECTED:
             self._send(0.0, 0.0)
-            self.raise_fault(FaultCode.CONTROLLER_REJECTED_INPUT, f"controller step: {exc}")
+            reason = _STEP_REASONS.get(int(row[_COL["step_status"]]), "step not taken")
+            self.raise_fault(FaultCode.CONTROLLER_REJECTED_INPUT, f"controller step: {reason}")
             return
-        tl, tr = self.limiter.apply(law_l, law_r)
         if self._state is not state:  # an estop/fault from another thread meanwhile
             return
         self._send(tl, tr)
         # after the torques went out: checks and telemetry
-        tel.ref_x_m, tel.ref_y_m, tel.ref_theta_rad = ref[0], ref[1], ref[2]
-        tel.ref_v_mps, tel.ref_w_radps = ref[3], ref[4]
-        tel.x_e_m, tel.y_e_m, tel.th_e_rad = xe, ye, the
+        o = _COL["ref"]
+        (tel.ref_x_m, tel.ref_y_m, tel.ref_theta_rad, tel.ref_v_mps,
+         tel.ref_w_radps) = row[o:o + 5]
+        o = _COL["pose_error"]
+        xe, ye, the = tel.x_e_m, tel.y_e_m, tel.th_e_rad = row[o:o + 3]
         tel.tau_l_nm, tel.tau_r_nm = tl, tr
-        tel.tau_law_l_nm, tel.tau_law_r_nm = law_l, law_r
-        tel.nu_c_l_mps, tel.nu_c_r_mps = ncl, ncr
-        tel.g_hat_l_nm, tel.g_hat_r_nm = gl, gr
-        tel.weight_norm = wn
-        tel.saturated = sat
-        tel.torque_limited = self.limiter.limited
+        o = _COL["tau_law"]
+        tel.tau_law_l_nm, tel.tau_law_r_nm = row[o], row[o + 1]
+        o = _COL["nu_c"]
+        tel.nu_c_l_mps, tel.nu_c_r_mps = row[o], row[o + 1]
+        o = _COL["g_hat"]
+        tel.g_hat_l_nm, tel.g_hat_r_nm = row[o], row[o + 1]
+        wn = tel.weight_norm = row[_COL["weight_norm"]]
+        tel.saturated = row[_COL["saturated"]] != 0.0
+        tel.torque_limited = row[_COL["torque_limited"]] != 0.0
         err = math.hypot(xe, ye)
         if err > tel.max_pose_error_m:
             tel.max_pose_error_m = err
         lim = self.cfg.limits
-        if err > lim.tracking_error_max_m:
+        if status == _ST_TRACKING:
             self.raise_fault(FaultCode.TRACKING_ERROR,
                              f"pose error {err:.3f} m exceeds {lim.tracking_error_max_m:g} m")
             return
-        if abs(the) > lim.heading_error_max_rad:
+        if status == _ST_HEADING:
             self.raise_fault(FaultCode.HEADING_ERROR,
                              f"heading error {the:.3f} rad exceeds "
                              f"{lim.heading_error_max_rad:g} rad")
             return
-        if not wn <= lim.weight_norm_max:
+        if status == _ST_WEIGHT:
             self.raise_fault(FaultCode.WEIGHT_NORM,
                              f"weight norm {wn:.4g} exceeds {lim.weight_norm_max:g}")
             return
@@ -886,6 +926,8 @@ class ControlLoop:
             self._tau_sent_l, self._tau_sent_r = tl, tr
             self._send_streak = 0
         except Exception as exc:  # noqa: BLE001 - DriveSendError, CanError, OSError
+            # The traction estimator is fed what went out, not what was asked.
+            self.cycle.set_torque_sent(self._tau_sent_l, self._tau_sent_r)
             self._send_streak += 1
             self.telemetry.send_errors += 1
             if self._send_streak >= self.cfg.drives.send_error_streak_limit:

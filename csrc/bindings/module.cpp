@@ -1020,7 +1020,8 @@ PYBIND11_MODULE(_core, m) {
       .def("step",
            [](PyCycle& self, double t, double dt, double nu_l, double nu_r, double yaw,
               double rate, const py::handle& ref, const py::handle& row, bool ref_final,
-              bool governed, bool powered, bool control, bool stopping) {
+              bool governed, bool powered, bool control, bool stopping,
+              const py::handle& imu_fresh) {
              CycleInput in;
              double q[7];
              if (!ref.is_none()) {
@@ -1034,6 +1035,9 @@ PYBIND11_MODULE(_core, m) {
              in.nu_r_mps = nu_r;
              in.imu_yaw_rad = yaw;
              in.imu_rate_radps = rate;
+             // Default: both NaN = stale.
+             in.imu_fresh = imu_fresh.is_none() ? !(std::isnan(yaw) && std::isnan(rate))
+                                                : imu_fresh.cast<bool>();
              in.ref_final = ref_final;
              in.governed = governed;
              in.powered = powered;
@@ -1051,8 +1055,9 @@ PYBIND11_MODULE(_core, m) {
            py::arg("imu_yaw_rad"), py::arg("imu_rate_radps"), py::arg("ref") = py::none(),
            py::arg("row") = py::none(), py::kw_only(), py::arg("ref_final") = false,
            py::arg("governed") = false, py::arg("powered") = true, py::arg("control") = true,
-           py::arg("stopping") = false,
-           "One period (GIL released around it). ref: 7 numbers (x, y, theta, v, w, dv, dw)\n"
+           py::arg("stopping") = false, py::arg("imu_fresh") = py::none(),
+           "One period (GIL released around it). imu_fresh: the IMU's data is fresh (then\n"
+           "both values must be finite); None: fresh unless both are NaN. ref: 7 numbers (x, y, theta, v, w, dv, dw)\n"
            "or None when governed; row: None or a float64 array of shape (CYCLE_WIDTH,)\n"
            "that receives the telemetry row. Returns (tau_l_nm, tau_r_nm, status, final)\n"
            "with status a CYCLE_STATUS code; bad input is a status, never an exception.")

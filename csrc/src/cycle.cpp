@@ -184,7 +184,9 @@ CycleStatus Cycle::step(const CycleInput& in, CycleOutput& out, double* row) {
   if (!ok_l) nu_l = 0.0;
   if (!ok_r) nu_r = 0.0;
   double yaw = in.imu_yaw_rad, rate = in.imu_rate_radps;
-  if (!(std::isnan(yaw) && std::isnan(rate)) && !(std::isfinite(yaw) && std::isfinite(rate))) {
+  if (!in.imu_fresh) {
+    yaw = rate = std::nan("");  // stale: heading from odometry
+  } else if (!(std::isfinite(yaw) && std::isfinite(rate))) {
     if (in.powered) return refuse(CycleStatus::kBadImu);
     yaw = rate = std::nan("");  // outside DRIVING a bad IMU value is only ignored
   }
@@ -339,6 +341,7 @@ void Cycle::write_row(double* row, const CycleInput& in, CycleStatus s, bool fin
   row[50] = b(controlled);
   row[51] = b(traction_updated);
   row[52] = b(in.governed && controlled);
+  row[53] = static_cast<double>(static_cast<int>(diag_.status));
 }
 
 }  // namespace slipd

@@ -371,7 +371,7 @@ def test_governed_without_governor_and_edge_errors():
     row = np.zeros(_core.CYCLE_WIDTH)
     assert a.step(*_good(0), None, row, governed=True)[2] == ST["NO_GOVERNOR"]
     assert a.steps == 0
-    with pytest.raises(ValueError, match=r"row must have shape \(53,\), got \(52,\)"):
+    with pytest.raises(ValueError, match=r"row must have shape \(54,\), got \(52,\)"):
         a.step(*_good(0), sc.reference[0].tolist(), np.zeros(52))
     with pytest.raises(TypeError, match="float64"):
         a.step(*_good(0), sc.reference[0].tolist(), np.zeros(_core.CYCLE_WIDTH, np.float32))

@@ -7,13 +7,12 @@ import dataclasses
 import math
 import random
 
+import numpy as np
 import pytest
 
 from slipd import Controller, _core, config, governed, scenarios, simulation
-from slipd.estimation import Estimator
-from slipd.governor import GovernorOutput
-from slipd.loop import ControlLoop, TrajectoryPlan
-from slipd.safety import State
+from slipd.estimation import CoreEstimator, Estimator
+from slipd.loop import ControlLoop
 from slipd.traction import (
     CoreTractionEstimator,
     TractionEstimate,
@@ -430,78 +429,38 @@ class _Drive:
         pass
 
 
-class _RecordingGovernor:
-    stopping = False
-
-    def __init__(self) -> None:
-        self.calls: list[tuple[float, ...]] = []
-        self.out = GovernorOutput()
-
-    def update_scalars(self, *args: float) -> tuple:
-        self.calls.append(args)
-        o = self.out
-        return (*o.ref, o.time_scale, o.lead_m, o.virtual_time_s, o.done)
-
-
-def test_loop_feeds_telemetry_and_governor_as_the_python_estimator_did():
-    # The loop's traction step (every second cycle at 1 kHz, on the mean torque
-    # sent since the last update, fresh when the estimator used a new fix) and
-    # what _governed hands the governor, against the Python reference driven
-    # the way the loop drove it before the port; across an arming reset.
+def test_loop_runs_its_period_through_one_core_cycle():
+    # The loop's traction step, governor inputs, limiter and checks are the
+    # core's Cycle (tests/core/test_cycle.py holds it bit for bit against the
+    # Python composition the loop ran before); here: the loop builds it from
+    # the configuration, on the supervisor's core estimator, and arming resets
+    # the traction estimator to the prior.
     cfg = config.from_dict({})
     lay = cfg.rbf_layout()
     ctrl = Controller(cfg.controller.kind, cfg.robot_params(), cfg.gains(), lay.centres,
                       lay.widths, lay.input_scale)
-    est = Estimator(cfg.estimation, cfg.robot.wheel_radius_m, cfg.robot.track_m)
+    est = CoreEstimator(cfg.estimation, cfg.robot.wheel_radius_m, cfg.robot.track_m)
     lp = ControlLoop(cfg, ctrl, _Drive(), _Drive(), None, est)
-    gov = _RecordingGovernor()
-    plan = TrajectoryPlan(grid=None, s_m=None, path=None, decel_mps2=1.0, spec={},
-                          duration_s=1.0, governor=gov)
-    ref = TractionEstimator(cfg.traction_params())
-    k_rad = 1.0 / cfg.robot.wheel_radius_m
-    rng = random.Random(9)
-    acc = [0, 0.0, 0.0, 0.0]  # cycles, dt, tau_l dt, tau_r dt
-    sent = (0.0, 0.0)
-    seen = 0
-    x = v = 0.0
-    updates = 0
-    for k in range(3000):
-        if k == 1500:  # re-arm: both back to the prior
-            lp.begin_arming()
-            ref.reset()
-            acc = [0, 0.0, 0.0, 0.0]
-            sent = (0.0, 0.0)
-            seen = est.fixes_used
-        dt = 1e-3 if rng.random() > 0.05 else 2e-3
-        v = min(v + 0.5 * dt, 1.0)
-        x += v * dt
-        spin = 1.8 if 600 < k % 1500 < 900 else 1.0  # left wheel spins for a while
-        nu_l, nu_r = v * spin + rng.gauss(0, 0.01), v + rng.gauss(0, 0.01)
-        if k % 5 == 0:
-            est.fixes_used += 1
-            est.fix_now_x_m, est.fix_now_y_m = x + rng.gauss(0, 1e-3), rng.gauss(0, 1e-3)
-        est.theta_rad, est.w_radps = rng.gauss(0, 1e-3), rng.gauss(0, 5e-3)
-        lp._traction(dt, nu_l, nu_r)
-        # The loop's _traction before the port, on the Python estimator:
-        acc = [acc[0] + 1, acc[1] + dt, acc[2] + sent[0] * dt, acc[3] + sent[1] * dt]
-        if acc[0] >= 2:
-            span = acc[1]
-            n = est.fixes_used
-            e = ref.update(span, acc[2] / span, acc[3] / span, nu_l * k_rad, nu_r * k_rad,
-                           est.fix_now_x_m, est.fix_now_y_m, est.theta_rad, est.w_radps,
-                           n != seen)
-            seen = n
-            acc = [0, 0.0, 0.0, 0.0]
-            updates += 1
-            tel = lp.telemetry
-            assert (tel.mu_hat_l, tel.mu_hat_r, tel.mu_conf_l, tel.mu_conf_r) == (
-                e.mu_hat[0], e.mu_hat[1], e.confidence[0], e.confidence[1])
-        e = ref.estimate
-        lp._governed(plan, State.RUNNING, dt)
-        assert gov.calls[-1] == (dt, est.x_m, est.y_m, e.body_speed_mps, e.mu_hat_min,
-                                 e.confidence_min)
-        tau = (2.0 + 8.0 * (600 < k % 1500 < 900) + rng.gauss(0, 0.1), 2.0 + rng.gauss(0, 0.1))
-        lp._send(*tau)
-        sent = tau
-    assert updates > 1400
-    assert min(c[4] for c in gov.calls) < 1.0  # the spinning wheel lowered mu_hat
+    p = lp.cycle.params
+    lim = cfg.limits
+    assert (p.tau_max_nm, p.torque_rate_max_nm_per_s, p.tracking_error_max_m,
+            p.heading_error_max_rad, p.weight_norm_max) == (
+        ctrl.gains.tau_max, lim.torque_rate_max_nm_per_s, lim.tracking_error_max_m,
+        lim.heading_error_max_rad, lim.weight_norm_max)
+    assert p.traction_every == max(1, round(cfg.loop.rate_hz / 500.0))
+    assert lp.cycle.estimator is est and lp.cycle.controller is ctrl
+    prior = TractionEstimator(cfg.traction_params()).estimate
+    row = np.zeros(_core.CYCLE_WIDTH)
+    for k in range(200):   # ARMING with the left wheel spinning: the grip is learnt
+        lp.cycle.step(1.0 + k * 1e-3, 1e-3, 0.5 + 0.002 * k, 0.0, 0.0, 0.0, None, row,
+                      powered=True, control=False)
+    assert lp.traction.estimate.mu_hat != tuple(prior.mu_hat) or \
+        lp.traction.estimate.confidence != tuple(prior.confidence)
+    lp.begin_arming()
+    e = lp.traction.estimate
+    assert tuple(e.mu_hat) == tuple(prior.mu_hat) and tuple(e.confidence) == (0.0, 0.0)
+    lp.limiter.tau_max_nm = 3.0
+    assert lp.cycle.tau_max_nm == 3.0 and not lp.limiter.limited
+    with pytest.raises(TypeError, match="core estimator"):
+        ControlLoop(cfg, ctrl, _Drive(), _Drive(), None,
+                    Estimator(cfg.estimation, cfg.robot.wheel_radius_m, cfg.robot.track_m))

@@ -60,7 +60,7 @@ enum class CycleStatus : std::uint8_t {
   kOk = 0,
   kBadTime = 1,            // t not finite, or dt not in (0, dt_max_s]
   kBadWheelSpeed = 2,      // powered and a wheel speed NaN/inf or beyond wheel_speed_max_mps
-  kBadImu = 3,             // powered and the IMU pair partly NaN, or inf (both NaN = stale)
+  kBadImu = 3,             // powered, the IMU fresh and its yaw or rate NaN/inf
   kNoGovernor = 4,         // governed reference asked for and no governor set
   kControllerRejectedInput = 5,  // Controller::step refused (e.g. NaN reference): torques 0
   kTrackingError = 6,      // hypot(x_e, y_e) > tracking_error_max_m
@@ -75,8 +75,11 @@ struct CycleInput {
   double dt_s = 1e-3;            // its length [s]
   double nu_l_mps = 0.0;         // wheel rim speeds [m/s]; NaN = no estimate
   double nu_r_mps = 0.0;
-  double imu_yaw_rad = 0.0;      // both NaN: IMU stale or absent
+  double imu_yaw_rad = 0.0;      // IMU yaw [rad] and yaw rate [rad/s]
   double imu_rate_radps = 0.0;
+  // The IMU's data is fresh: both values must then be finite (powered:
+  // kBadImu). Not fresh, they are ignored (heading from odometry).
+  bool imu_fresh = true;
   const double* ref = nullptr;   // external reference row x, y, theta, v, w, dv, dw
   bool ref_final = false;        // ... which is at rest and final
   bool governed = false;         // reference from the governor instead of ref
@@ -93,7 +96,7 @@ struct CycleOutput {
 };
 
 // Telemetry row of one period, written into a caller-owned double buffer.
-inline constexpr std::array<HistoryColumn, 31> kCycleColumns{{
+inline constexpr std::array<HistoryColumn, 32> kCycleColumns{{
     {"t", 0, 1},               // [s]
     {"pose_est", 1, 3},        // estimated x, y [m], theta [rad]
     {"body_est", 4, 2},        // estimated v [m/s], w [rad/s]
@@ -125,8 +128,9 @@ inline constexpr std::array<HistoryColumn, 31> kCycleColumns{{
     {"controlled", 50, 1},     // 1 the controller ran this period
     {"traction_updated", 51, 1},  // 1 the traction estimator updated this period
     {"governed", 52, 1},       // 1 the reference came from the governor
+    {"step_status", 53, 1},    // the controller's StepStatus (why it rejected a step)
 }};
-inline constexpr int kCycleWidth = 53;
+inline constexpr int kCycleWidth = 54;
 
 class Cycle {
  public:
