@@ -13,18 +13,19 @@ cycle:
    ``WitImuClient.latest_yaw``: one lock and one tuple each; never blocks on
    a device);
 2. check freshness, drive errors and finiteness (faults, see slipd.safety);
-3. estimate pose, velocity and slip (slipd.estimation.CoreEstimator: one
-   call into the C++ core) and, while the drives
-   are powered, the floor's grip under each wheel (slipd.traction, at about
-   500 Hz, on the torque applied over the period that just ended);
-4. take the reference: the trajectory's reference governor (slipd.governor
-   CoreGovernor.update_scalars, the law in C++: time-scaled to the estimated
-   grip, waiting for the robot) when ``[governor] enabled``, else the
-   precomputed grid row, or the velocity-command generator (never governed);
-   run ``Controller.step_scalars`` (paper Eq. 8-20; scalars in and out, GIL
-   held), limit torque and torque rate, send both wheel torques (which also
-   feeds the drives' watchdogs);
-5. check tracking error and weight norm; publish telemetry; one flight
+3. one call into the C++ core, ``slipd._core.Cycle.step`` (GIL released):
+   estimate pose, velocity and slip (the supervisor's
+   slipd.estimation.CoreEstimator) and, while the drives are powered, the
+   floor's grip under each wheel (slipd.traction, at about 500 Hz, on the
+   torque applied over the period that just ended); take the reference: the
+   trajectory's reference governor (slipd.governor: time-scaled to the
+   estimated grip, waiting for the robot) when ``[governor] enabled``, else
+   the precomputed grid row or the velocity-command generator (never
+   governed; both computed here, in Python, and handed in); the controller
+   (paper Eq. 8-20); torque and torque-rate limits; the tracking, heading
+   and weight-norm checks, as a status; the telemetry row;
+4. send both wheel torques (which also feeds the drives' watchdogs);
+5. turn a failed check into a fault; publish telemetry; one flight
    recorder row.
 
 What the cycle does not do: logging, file or socket I/O, planning, NumPy
