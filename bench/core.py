@@ -155,7 +155,8 @@ def bench_cycle(repeats: int) -> dict[str, float]:
         step = cyc.step
         t0 = time.perf_counter()
         for t, dt, nl, nr, yaw, rate in inputs:
-            step(t, dt, nl, nr, yaw, rate, None, row, governed=True)
+            # positional, as the loop calls it (keywords cost ~1.5 us in pybind11)
+            step(t, dt, nl, nr, yaw, rate, None, row, False, True, True, True, False, True)
         per.append((time.perf_counter() - t0) / len(inputs))
     return {"governed_sim_realtime_factor": sim_s / wall,
             "governed_sim_us_per_control_step": wall / n * 1e6,

@@ -647,10 +647,11 @@ class ControlLoop:
                 final = self._reference(state, now, dt)
                 ref = self._ref
         # Estimate, traction, reference, controller, limits, checks: one call.
+        # All arguments positional (ref_final, governed, powered, control,
+        # stopping, imu_fresh): keywords cost pybind11 about 1.5 us a call.
         tl, tr, status, final = self._cycle_step(
-            now, dt, L.rim_mps, R.rim_mps, yaw, rate, ref, self._row, ref_final=final,
-            governed=governed, powered=driving, control=running,
-            stopping=state is State.STOPPING, imu_fresh=imu_fresh)
+            now, dt, L.rim_mps, R.rim_mps, yaw, rate, ref, self._row, final, governed, driving,
+            running, state is State.STOPPING, imu_fresh)
         row = self._row.tolist()
         o = _COL["pose_est"]
         tel.x_m, tel.y_m, tel.theta_rad, tel.v_mps, tel.w_radps = row[o:o + 5]

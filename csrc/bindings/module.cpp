@@ -1053,10 +1053,11 @@ PYBIND11_MODULE(_core, m) {
            },
            py::arg("t_s"), py::arg("dt_s"), py::arg("nu_l_mps"), py::arg("nu_r_mps"),
            py::arg("imu_yaw_rad"), py::arg("imu_rate_radps"), py::arg("ref") = py::none(),
-           py::arg("row") = py::none(), py::kw_only(), py::arg("ref_final") = false,
+           py::arg("row") = py::none(), py::arg("ref_final") = false,
            py::arg("governed") = false, py::arg("powered") = true, py::arg("control") = true,
            py::arg("stopping") = false, py::arg("imu_fresh") = py::none(),
-           "One period (GIL released around it). imu_fresh: the IMU's data is fresh (then\n"
+           "One period (GIL released around it); pass the flags positionally in a loop\n"
+           "(keywords cost about 1.5 us a call). imu_fresh: the IMU's data is fresh (then\n"
            "both values must be finite); None: fresh unless both are NaN. ref: 7 numbers (x, y, theta, v, w, dv, dw)\n"
            "or None when governed; row: None or a float64 array of shape (CYCLE_WIDTH,)\n"
            "that receives the telemetry row. Returns (tau_l_nm, tau_r_nm, status, final)\n"
