@@ -5,12 +5,14 @@ torque sent, CoreGovernor.update_scalars, Controller.step_scalars,
 slipd.safety.TorqueLimiter and the numeric checks), fed identical inputs:
 jittered periods, IMU gaps, late position fixes, ARMING -> RUNNING ->
 STOPPING, a governed plan and an external-reference plan. Then bad input:
-a status code and no change of state."""
+a status code and no change of state. Last, slipd.loop.ControlLoop._cycle
+itself (which now calls the Cycle) against the same composition."""
 
 from __future__ import annotations
 
 import math
 import random
+import time
 
 import numpy as np
 import pytest
@@ -413,3 +415,131 @@ def test_cycle_updates_the_callers_estimator_and_takes_a_new_torque_limit():
     assert cyc.torque_limited and cyc.tau_max_nm == 0.1
     with pytest.raises(ValueError, match="tau_max_nm must be finite and > 0"):
         cyc.tau_max_nm = math.nan
+
+
+# -- the daemon's loop itself against the composition it ran before ----------------
+
+class _FakeDrive:
+    """A WheelDriver as DriveReader's generic path reads it: always armed and
+    fresh; records the torques sent."""
+
+    def __init__(self) -> None:
+        self.rim_mps = 0.0
+        self.sent: list[float] = []
+
+    def snapshot(self):
+        from firmware_io.drivers import DriverState, DriveStatus
+        return DriverState(stamp=self.now, status=DriveStatus.ARMED, wheel_angle_rad=0.0,
+                           wheel_speed_rad_s=0.0, rim_speed_m_s=self.rim_mps, axis_state=8,
+                           errors=0, error_names=(),
+                           ages={"heartbeat": 0.001, "encoder": 0.001})
+
+    now = 0.0
+
+    def clear_faults(self) -> None:
+        pass
+
+    def arm(self) -> None:
+        pass
+
+    def disarm(self) -> None:
+        pass
+
+    def set_wheel_torque(self, tau_nm: float) -> None:
+        self.sent.append(tau_nm)
+
+
+class _FakeImu:
+    def __init__(self) -> None:
+        self.value = (0.0, 0.0, 0.0)
+
+    def latest_yaw(self):
+        return self.value
+
+
+@pytest.mark.parametrize("governed", [True, False], ids=["governed", "grid"])
+def test_control_loop_sends_what_the_loop_composition_did(governed):
+    from slipd import config
+    from slipd.loop import ControlLoop, TrajectoryPlan
+    from slipd.safety import State
+
+    cfg = config.from_dict({"imu": {"on_stale": "degrade"}})
+    assert (cfg.gains().tau_max, cfg.limits.torque_rate_max_nm_per_s) == (TAU_MAX, RATE_MAX)
+    assert (cfg.limits.tracking_error_max_m, cfg.limits.heading_error_max_rad,
+            cfg.limits.weight_norm_max) == (TRACK_MAX, HEAD_MAX, WN_MAX)
+    sc = scenarios.build("ice-patch-rush")
+    lay = cfg.rbf_layout()
+
+    def ctrl():
+        return _core.Controller(cfg.controller.kind, cfg.robot_params(), cfg.gains(),
+                                lay.centres, lay.widths, lay.input_scale)
+
+    def est():
+        return CoreEstimator(cfg.estimation, cfg.robot.wheel_radius_m, cfg.robot.track_m)
+
+    left, right, imu = _FakeDrive(), _FakeDrive(), _FakeImu()
+    lp = ControlLoop(cfg, ctrl(), left, right, imu, est())
+    gov_py = CoreGovernor(sc.trajectory, DT) if governed else None
+    py = LoopComposition(ctrl(), est(), cfg.traction_params(), gov_py, decel=0.3)
+    grid = sc.reference
+    lp._plan = TrajectoryPlan(grid=grid, s_m=None, path=None, decel_mps2=0.3, spec={},
+                              duration_s=sc.duration_s,
+                              governor=CoreGovernor(sc.trajectory, DT) if governed else None)
+    lp._t0 = -1.0
+    lp._state = State.ARMING
+    lp.begin_arming()
+    py.arm()
+    plant = sc.make_plant()
+    sensors = _core.SensorModel(sc.sensors)
+    sensors.reset(plant.state)
+    rng = random.Random(3)
+    now, t0 = time.monotonic() + 1.0, None   # heartbeats newer than the arming request
+    n_sent = 0
+    seen = set()
+    for k in range(4000):
+        if k == 3000:
+            lp.transition(State.STOPPING)
+        state = lp.state
+        seen.add(state)
+        name = {State.ARMING: "arming", State.RUNNING: "running",
+                State.STOPPING: "stopping"}[state]
+        dt = DT * (1.0 + 0.2 * (rng.random() - 0.5))
+        now += dt
+        m = sensors.measure(plant.state, dt)
+        r = cfg.robot.wheel_radius_m
+        left.rim_mps, right.rim_mps = r * m.wheel_speed_radps[0], r * m.wheel_speed_radps[1]
+        _FakeDrive.now = now
+        stale = 1200 <= k < 1400
+        imu.value = (math.nan, math.nan, math.inf) if stale else (m.yaw_rad, m.yaw_rate_radps,
+                                                                    0.0)
+        yaw, rate = (math.nan, math.nan) if stale else (m.yaw_rad, m.yaw_rate_radps)
+        if k % 10 == 3:
+            pos = m.position_m
+            lp.estimator.add_fix(float(pos[0]), float(pos[1]), now - 0.003, 0.002)
+            py.est.add_fix(float(pos[0]), float(pos[1]), now - 0.003, 0.002)
+        row, final_in = None, False
+        if not governed and name != "arming":
+            if t0 is None:
+                t0 = now
+            j = int((now - t0) * 1000.0 + 0.5)
+            last = grid.shape[0] - 1
+            row, final_in = grid[min(j, last)], j >= last
+        lp._cycle(now, dt)
+        tl, tr, status, _ = py.cycle(now, dt, left.rim_mps, right.rim_mps, yaw, rate, name, row,
+                                     final_in)
+        assert status == ST["OK"] and lp.state is not State.FAULT, (k, lp.fault)
+        assert (left.sent[-1], right.sent[-1]) == (tl, tr), k
+        n_sent += 1
+        tel = lp.telemetry
+        assert (tel.x_m, tel.y_m, tel.theta_rad) == tuple(py.tel["est"][:3])
+        e = py.traction.estimate
+        assert (tel.mu_hat_l, tel.mu_hat_r) == tuple(e.mu_hat)
+        if name != "arming":
+            assert (tel.tau_law_l_nm, tel.g_hat_l_nm, tel.weight_norm) == (
+                py.tel["drive"][0], py.tel["drive"][7], py.tel["drive"][9])
+            if governed:
+                assert tel.time_scale == py.tel["gov"][0]
+        plant.step((tl, tr), dt)
+    assert seen == {State.ARMING, State.RUNNING, State.STOPPING}
+    assert n_sent == 4000 and plant.state.pose[0] > 1.0
+    assert tel.imu_degraded is False and lp.state is State.STOPPING
