@@ -207,6 +207,7 @@ struct PyCycle {
   py::object estimator;
   py::object governor;
   std::unique_ptr<Cycle> cycle;
+  bool release_gil = true;
 };
 
 }  // namespace
@@ -1044,8 +1045,10 @@ PYBIND11_MODULE(_core, m) {
              in.control = control;
              in.stopping = stopping;
              CycleOutput out;
-             {
+             if (self.release_gil) {
                py::gil_scoped_release release;
+               self.cycle->step(in, out, out_row);
+             } else {
                self.cycle->step(in, out, out_row);
              }
              return py::make_tuple(out.tau_l_nm, out.tau_r_nm, static_cast<int>(out.status),
@@ -1104,6 +1107,10 @@ PYBIND11_MODULE(_core, m) {
              self.cycle->reset_estimator(x, y, known ? theta.cast<double>() : 0.0, known);
            },
            py::arg("x_m") = 0.0, py::arg("y_m") = 0.0, py::arg("theta_rad") = py::none())
+      .def_readwrite("release_gil", &PyCycle::release_gil,
+                     "step() releases the GIL around the work (default). False keeps it:\n"
+                     "a real-time loop then does not wait up to the switch interval to get\n"
+                     "it back; the Cycle's locks still serialise it with other threads.")
       .def_property_readonly("governor", [](const PyCycle& self) { return self.governor; })
       .def_property_readonly("controller", [](const PyCycle& self) { return self.controller; })
       .def_property_readonly("estimator", [](const PyCycle& self) { return self.estimator; },

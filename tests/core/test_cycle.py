@@ -413,6 +413,8 @@ def test_cycle_updates_the_callers_estimator_and_takes_a_new_torque_limit():
         tl, tr, _, _ = cyc.step(*_good(k), far, row)
         assert abs(tl) <= 0.1 and abs(tr) <= 0.1
     assert cyc.torque_limited and cyc.tau_max_nm == 0.1
+    cyc.release_gil = False                   # the same step with the GIL held
+    assert cyc.step(*_good(30), far, row)[2] == ST["OK"] and not cyc.release_gil
     with pytest.raises(ValueError, match="tau_max_nm must be finite and > 0"):
         cyc.tau_max_nm = math.nan
 
