@@ -6,10 +6,12 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <memory>
 #include <sstream>
 #include <string>
 
 #include "slipd/controller.hpp"
+#include "slipd/cycle.hpp"
 #include "slipd/estimator.hpp"
 #include "slipd/friction.hpp"
 #include "slipd/governor.hpp"
@@ -156,6 +158,57 @@ py::tuple governor_scalars(const GovernorOutput& o) {
   return py::make_tuple(o.ref[0], o.ref[1], o.ref[2], o.ref[3], o.ref[4], o.ref[5], o.ref[6],
                         o.time_scale, o.lead_m, o.virtual_time_s, o.done);
 }
+
+py::list column_list(const HistoryColumn* cols, std::size_t n) {
+  py::list out;
+  for (std::size_t i = 0; i < n; ++i)
+    out.append(py::make_tuple(cols[i].name, cols[i].offset, cols[i].width));
+  return out;
+}
+
+// A caller-owned output buffer: float64, C-contiguous, writable, shape
+// (width,) for a row or (n, width) for a table.
+double* out_buffer(const py::handle& obj, const char* name, py::ssize_t rows, int width) {
+  if (!py::isinstance<py::array>(obj))
+    throw py::type_error(std::string(name) + " must be a numpy float64 array");
+  py::array a = py::reinterpret_borrow<py::array>(obj);
+  if (!a.dtype().is(py::dtype::of<double>()))
+    throw py::type_error(std::string(name) + " must have dtype float64");
+  if (!(a.flags() & py::array::c_style))
+    throw py::value_error(std::string(name) + " must be C-contiguous");
+  if (!a.writeable()) throw py::value_error(std::string(name) + " must be writable");
+  const bool ok = rows < 0 ? (a.ndim() == 1 && a.shape(0) == width)
+                           : (a.ndim() == 2 && a.shape(0) == rows && a.shape(1) == width);
+  if (!ok) {
+    std::ostringstream os;
+    os << name << " must have shape (";
+    if (rows >= 0) os << rows << ", ";
+    os << width << (rows < 0 ? ",)" : ")") << ", got (";
+    for (py::ssize_t i = 0; i < a.ndim(); ++i) os << (i ? ", " : "") << a.shape(i);
+    os << (a.ndim() == 1 ? ",)" : ")");
+    throw py::value_error(os.str());
+  }
+  return static_cast<double*>(a.mutable_data());
+}
+
+// A getter that holds the object's mutex() (objects the Cycle may be using
+// from a thread without the GIL).
+template <class T, class R>
+auto locked(R (T::*get)() const) {
+  return [get](const T& o) {
+    std::lock_guard<std::mutex> lock(o.mutex());
+    return (o.*get)();
+  };
+}
+
+// The Cycle and the Python objects it refers to (kept alive while referred to).
+struct PyCycle {
+  py::object controller;
+  py::object estimator;
+  py::object governor;
+  std::unique_ptr<Cycle> cycle;
+  bool release_gil = true;
+};
 
 }  // namespace
 
@@ -617,12 +670,23 @@ PYBIND11_MODULE(_core, m) {
            py::arg("dt_s"), py::arg("params"),
            "Per-tau tables on tau_k = k dt_s (k = 0..n) and the projection grid s_j = j\n"
            "grid_spacing_m, as slipd.governor builds them; copied.")
-      .def("reset", &Governor::reset, "Back to the start of the trajectory.")
-      .def("stop", &Governor::stop, py::arg("decel_mps2"),
+      .def("reset",
+           [](Governor& g) {
+             std::lock_guard<std::mutex> lock(g.mutex());
+             g.reset();
+           },
+           "Back to the start of the trajectory.")
+      .def("stop",
+           [](Governor& g, double decel) {
+             std::lock_guard<std::mutex> lock(g.mutex());
+             g.stop(decel);
+           },
+           py::arg("decel_mps2"),
            "Brake the reference to rest at decel_mps2 [m/s^2] or the grip's limit.")
-      .def_property_readonly("stopping", &Governor::stopping)
+      .def_property_readonly("stopping", locked(&Governor::stopping))
       .def("update",
            [](Governor& g, double dt, double x, double y, double v, double mu, double conf) {
+             std::lock_guard<std::mutex> lock(g.mutex());
              g.update(dt, x, y, v, mu, conf);  // a bad dt counts in output.rejected
              return g.output();
            },
@@ -634,6 +698,7 @@ PYBIND11_MODULE(_core, m) {
              // GIL held: the update takes about a microsecond, and releasing
              // the GIL would hand it to any waiting thread for up to the
              // interpreter's switch interval.
+             std::lock_guard<std::mutex> lock(g.mutex());
              g.update(dt, x, y, v, mu, conf);
              return governor_scalars(g.output());
            },
@@ -641,7 +706,7 @@ PYBIND11_MODULE(_core, m) {
            py::arg("mu_hat"), py::arg("confidence"),
            "The update for a real-time loop: scalars in, one tuple out, GIL held. Returns\n"
            "(x, y, theta, v, w, dv, dw, time_scale, lead_m, virtual_time_s, done).")
-      .def_property_readonly("output", [](const Governor& g) { return g.output(); },
+      .def_property_readonly("output", locked(&Governor::output),
                              "A copy of the last output.")
       .def_property_readonly("params", [](const Governor& g) { return g.params(); },
                              "A copy: the governor's own parameters cannot be changed.")
@@ -821,6 +886,7 @@ PYBIND11_MODULE(_core, m) {
       .def("reset",
            [](Estimator& e, double x, double y, const py::object& theta) {
              const bool known = !theta.is_none();
+             std::lock_guard<std::mutex> lock(e.mutex());
              e.reset(x, y, known ? theta.cast<double>() : 0.0, known);
            },
            py::arg("x_m") = 0.0, py::arg("y_m") = 0.0, py::arg("theta_rad") = py::none(),
@@ -829,7 +895,10 @@ PYBIND11_MODULE(_core, m) {
            [](Estimator& e, double x, double y, double t, const py::object& sigma_obj) {
              const double sigma = sigma_obj.is_none() ? e.config().position_fix_noise_m
                                                       : sigma_obj.cast<double>();
-             if (e.add_fix(x, y, t, sigma)) return;
+             {
+               std::lock_guard<std::mutex> lock(e.mutex());
+               if (e.add_fix(x, y, t, sigma)) return;
+             }
              const char* names[] = {"x_m", "y_m", "t_s", "sigma_m"};
              const double values[] = {x, y, t, sigma};
              for (int i = 0; i < 4; ++i) {
@@ -850,6 +919,7 @@ PYBIND11_MODULE(_core, m) {
            [](Estimator& e, double t, double dt, double nu_l, double nu_r, double yaw,
               double rate) {
              EstimatorOutput o;
+             std::lock_guard<std::mutex> lock(e.mutex());
              e.update(t, dt, nu_l, nu_r, yaw, rate, o);
            },
            py::arg("t_s"), py::arg("dt_s"), py::arg("nu_l_mps"), py::arg("nu_r_mps"),
@@ -859,6 +929,7 @@ PYBIND11_MODULE(_core, m) {
            [](Estimator& e, double t, double dt, double nu_l, double nu_r, double yaw,
               double rate) {
              EstimatorOutput o;
+             std::lock_guard<std::mutex> lock(e.mutex());
              e.update(t, dt, nu_l, nu_r, yaw, rate, o);
              return py::make_tuple(o.x_m, o.y_m, o.theta_rad, o.v_mps, o.w_radps, o.slip_l,
                                    o.slip_r, o.slip_mean);
@@ -867,30 +938,32 @@ PYBIND11_MODULE(_core, m) {
            py::arg("imu_yaw_rad"), py::arg("imu_rate_radps"),
            "update() for a real-time loop: returns (x_m, y_m, theta_rad, v_mps, w_radps,\n"
            "slip_l, slip_r, slip_mean).")
-      .def_property_readonly("x_m", &Estimator::x_m)
-      .def_property_readonly("y_m", &Estimator::y_m)
-      .def_property_readonly("theta_rad", &Estimator::theta_rad)
-      .def_property_readonly("v_mps", &Estimator::v_mps)
-      .def_property_readonly("w_radps", &Estimator::w_radps)
-      .def_property_readonly("v_odo_mps", &Estimator::v_odo_mps)
-      .def_property_readonly("nu_l_mps", &Estimator::nu_l_mps)
-      .def_property_readonly("nu_r_mps", &Estimator::nu_r_mps)
-      .def_property_readonly("slip_l", &Estimator::slip_l)
-      .def_property_readonly("slip_r", &Estimator::slip_r)
-      .def_property_readonly("slip_mean", &Estimator::slip_mean)
-      .def_property_readonly("heading_initialised", &Estimator::heading_initialised)
+      .def_property_readonly("x_m", locked(&Estimator::x_m))
+      .def_property_readonly("y_m", locked(&Estimator::y_m))
+      .def_property_readonly("theta_rad", locked(&Estimator::theta_rad))
+      .def_property_readonly("v_mps", locked(&Estimator::v_mps))
+      .def_property_readonly("w_radps", locked(&Estimator::w_radps))
+      .def_property_readonly("v_odo_mps", locked(&Estimator::v_odo_mps))
+      .def_property_readonly("nu_l_mps", locked(&Estimator::nu_l_mps))
+      .def_property_readonly("nu_r_mps", locked(&Estimator::nu_r_mps))
+      .def_property_readonly("slip_l", locked(&Estimator::slip_l))
+      .def_property_readonly("slip_r", locked(&Estimator::slip_r))
+      .def_property_readonly("slip_mean", locked(&Estimator::slip_mean))
+      .def_property_readonly("heading_initialised", locked(&Estimator::heading_initialised))
       .def_property_readonly("heading_source",
                              [](const Estimator& e) {
+                               std::lock_guard<std::mutex> lock(e.mutex());
                                return e.heading_from_imu() ? "imu" : "odometry";
                              })
-      .def_property_readonly("fixes_used", &Estimator::fixes_used)
-      .def_property_readonly("fixes_dropped", &Estimator::fixes_dropped)
-      .def_property_readonly("fix_now_x_m", &Estimator::fix_now_x_m)
-      .def_property_readonly("fix_now_y_m", &Estimator::fix_now_y_m)
-      .def_property_readonly("position_sigma_m", &Estimator::position_sigma_m)
-      .def_property_readonly("slip_sigma", &Estimator::slip_sigma)
+      .def_property_readonly("fixes_used", locked(&Estimator::fixes_used))
+      .def_property_readonly("fixes_dropped", locked(&Estimator::fixes_dropped))
+      .def_property_readonly("fix_now_x_m", locked(&Estimator::fix_now_x_m))
+      .def_property_readonly("fix_now_y_m", locked(&Estimator::fix_now_y_m))
+      .def_property_readonly("position_sigma_m", locked(&Estimator::position_sigma_m))
+      .def_property_readonly("slip_sigma", locked(&Estimator::slip_sigma))
       .def_property_readonly("covariance",
                              [](const Estimator& e) {
+                               std::lock_guard<std::mutex> lock(e.mutex());
                                const auto& p = e.covariance();
                                return py::make_tuple(p[0], p[1], p[2], p[3], p[4], p[5]);
                              },
@@ -898,4 +971,207 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("wheel_radius_m",
                              [](const Estimator& e) { return e.config().wheel_radius_m; })
       .def_property_readonly("track_m", [](const Estimator& e) { return e.config().track_m; });
+
+  // -- one control period in the core (cycle.hpp) --------------------------------
+  py::class_<CycleParams>(m, "CycleParams",
+                          "Limits of one Cycle: torque limiter, loop checks, absurd inputs")
+      .def(py::init<>())
+      .def_readwrite("tau_max_nm", &CycleParams::tau_max_nm)
+      .def_readwrite("torque_rate_max_nm_per_s", &CycleParams::torque_rate_max_nm_per_s)
+      .def_readwrite("nominal_dt_s", &CycleParams::nominal_dt_s)
+      .def_readwrite("traction_every", &CycleParams::traction_every)
+      .def_readwrite("tracking_error_max_m", &CycleParams::tracking_error_max_m)
+      .def_readwrite("heading_error_max_rad", &CycleParams::heading_error_max_rad)
+      .def_readwrite("weight_norm_max", &CycleParams::weight_norm_max)
+      .def_readwrite("dt_max_s", &CycleParams::dt_max_s)
+      .def_readwrite("wheel_speed_max_mps", &CycleParams::wheel_speed_max_mps);
+
+  py::dict status_codes;
+  for (int i = 0; i < kCycleStatusCount; ++i)
+    status_codes[cycle_status_name(static_cast<CycleStatus>(i))] = i;
+  m.attr("CYCLE_STATUS") = status_codes;
+  m.attr("CYCLE_COLUMNS") = column_list(kCycleColumns.data(), kCycleColumns.size());
+  m.attr("CYCLE_WIDTH") = kCycleWidth;
+  m.attr("PLANT_COLUMNS") = column_list(kPlantColumns.data(), kPlantColumns.size());
+  m.attr("PLANT_WIDTH") = kPlantWidth;
+
+  py::class_<PyCycle>(m, "Cycle",
+                      "One control period: estimator, traction estimator, governor or an\n"
+                      "external reference, controller, torque limiter, the loop's checks")
+      .def(py::init([](const py::object& controller, const py::object& estimator,
+                       const TractionEstimatorParams& tp, const CycleParams& params) {
+             Controller& c = controller.cast<Controller&>();
+             Estimator& e = estimator.cast<Estimator&>();
+             if (Check k = validate_traction_params(tp); !k.ok)
+               raise_check("traction estimator parameter", k);
+             if (Check k = validate_cycle_params(params); !k.ok) raise_check("cycle parameter", k);
+             if (std::fabs(tp.wheel_radius_m - c.robot().wheel_radius_m) > 1e-12)
+               throw py::value_error("traction params wheel_radius_m differs from the controller's");
+             auto* p = new PyCycle();
+             p->controller = controller;
+             p->estimator = estimator;
+             p->cycle = std::make_unique<Cycle>(c, e, tp, params);
+             return p;
+           }),
+           py::arg("controller"), py::arg("estimator"), py::arg("traction_params"),
+           py::arg("params"),
+           "controller and estimator (a _core.Estimator, e.g. slipd.estimation.CoreEstimator):\n"
+           "referred to, not copied (gains and position fixes may come from other threads);\n"
+           "the traction estimator is the Cycle's own, built from traction_params.")
+      .def("step",
+           [](PyCycle& self, double t, double dt, double nu_l, double nu_r, double yaw,
+              double rate, const py::handle& ref, const py::handle& row, bool ref_final,
+              bool governed, bool powered, bool control, bool stopping,
+              const py::handle& imu_fresh) {
+             CycleInput in;
+             double q[7];
+             if (!ref.is_none()) {
+               read_seq7(ref, q);
+               in.ref = q;
+             }
+             double* out_row = row.is_none() ? nullptr : out_buffer(row, "row", -1, kCycleWidth);
+             in.t_s = t;
+             in.dt_s = dt;
+             in.nu_l_mps = nu_l;
+             in.nu_r_mps = nu_r;
+             in.imu_yaw_rad = yaw;
+             in.imu_rate_radps = rate;
+             // Default: both NaN = stale.
+             in.imu_fresh = imu_fresh.is_none() ? !(std::isnan(yaw) && std::isnan(rate))
+                                                : imu_fresh.cast<bool>();
+             in.ref_final = ref_final;
+             in.governed = governed;
+             in.powered = powered;
+             in.control = control;
+             in.stopping = stopping;
+             CycleOutput out;
+             if (self.release_gil) {
+               py::gil_scoped_release release;
+               self.cycle->step(in, out, out_row);
+             } else {
+               self.cycle->step(in, out, out_row);
+             }
+             return py::make_tuple(out.tau_l_nm, out.tau_r_nm, static_cast<int>(out.status),
+                                   out.final);
+           },
+           py::arg("t_s"), py::arg("dt_s"), py::arg("nu_l_mps"), py::arg("nu_r_mps"),
+           py::arg("imu_yaw_rad"), py::arg("imu_rate_radps"), py::arg("ref") = py::none(),
+           py::arg("row") = py::none(), py::arg("ref_final") = false,
+           py::arg("governed") = false, py::arg("powered") = true, py::arg("control") = true,
+           py::arg("stopping") = false, py::arg("imu_fresh") = py::none(),
+           "One period (GIL released around it); pass the flags positionally in a loop\n"
+           "(keywords cost about 1.5 us a call). imu_fresh: the IMU's data is fresh (then\n"
+           "both values must be finite); None: fresh unless both are NaN. ref: 7 numbers (x, y, theta, v, w, dv, dw)\n"
+           "or None when governed; row: None or a float64 array of shape (CYCLE_WIDTH,)\n"
+           "that receives the telemetry row. Returns (tau_l_nm, tau_r_nm, status, final)\n"
+           "with status a CYCLE_STATUS code; bad input is a status, never an exception.")
+      .def("add_fix",
+           [](PyCycle& self, double x, double y, double t, const py::object& sigma_obj) {
+             const double sigma = sigma_obj.is_none()
+                                      ? self.cycle->estimator().config().position_fix_noise_m
+                                      : sigma_obj.cast<double>();
+             if (!self.cycle->add_fix(x, y, t, sigma))
+               throw py::value_error("position fix must be finite with sigma_m > 0, got x_m=" +
+                                     py::repr(py::float_(x)).cast<std::string>() + " y_m=" +
+                                     py::repr(py::float_(y)).cast<std::string>() + " t_s=" +
+                                     py::repr(py::float_(t)).cast<std::string>() + " sigma_m=" +
+                                     py::repr(py::float_(sigma)).cast<std::string>());
+           },
+           py::arg("x_m"), py::arg("y_m"), py::arg("t_s"), py::arg("sigma_m") = py::none(),
+           "Queue a position fix for the estimator (any thread).")
+      .def("arm", [](PyCycle& self) { self.cycle->arm(); },
+           "The drives are arming: limiter, traction estimator and torque sent back to zero.")
+      .def("zero_torque", [](PyCycle& self) { self.cycle->zero_torque(); },
+           "Torque to zero: limiter reset, nothing sent.")
+      .def("set_torque_sent",
+           [](PyCycle& self, double l, double r) { self.cycle->set_torque_sent(l, r); },
+           py::arg("tau_l_nm"), py::arg("tau_r_nm"),
+           "What went out, where it differs from step's output (a failed send).")
+      .def("set_governor",
+           [](PyCycle& self, const py::object& gov, double decel) {
+             if (gov.is_none()) {
+               self.cycle->set_governor(nullptr, 0.0);
+               self.governor = py::none();
+               return;
+             }
+             Governor& g = gov.cast<Governor&>();
+             self.cycle->set_governor(&g, decel);
+             self.governor = gov;
+           },
+           py::arg("governor"), py::arg("stop_decel_mps2") = 0.0,
+           "The plan's governor (a _core.Governor, or None), braked at stop_decel_mps2 on\n"
+           "STOPPING; the Cycle alone updates it from then on.")
+      .def("reset_estimator",
+           [](PyCycle& self, double x, double y, const py::object& theta) {
+             const bool known = !theta.is_none();
+             self.cycle->reset_estimator(x, y, known ? theta.cast<double>() : 0.0, known);
+           },
+           py::arg("x_m") = 0.0, py::arg("y_m") = 0.0, py::arg("theta_rad") = py::none())
+      .def_readwrite("release_gil", &PyCycle::release_gil,
+                     "step() releases the GIL around the work (default). False keeps it:\n"
+                     "a real-time loop then does not wait up to the switch interval to get\n"
+                     "it back; the Cycle's locks still serialise it with other threads.")
+      .def_property_readonly("governor", [](const PyCycle& self) { return self.governor; })
+      .def_property_readonly("controller", [](const PyCycle& self) { return self.controller; })
+      .def_property_readonly("estimator", [](const PyCycle& self) { return self.estimator; },
+                             "The estimator the Cycle updates (the caller's).")
+      .def_property("tau_max_nm", [](const PyCycle& self) { return self.cycle->tau_max_nm(); },
+                    [](PyCycle& self, double v) {
+                      if (!self.cycle->set_tau_max(v))
+                        throw py::value_error("tau_max_nm must be finite and > 0, got " +
+                                              py::repr(py::float_(v)).cast<std::string>());
+                    },
+                    "Torque limit of the limiter [N m] (set with the controller's gains).")
+      .def_property_readonly("torque_limited",
+                             [](const PyCycle& self) { return self.cycle->torque_limited(); },
+                             "The limiter changed a torque in the last controlled step.")
+      .def_property_readonly("traction_estimate",
+                             [](const PyCycle& self) { return self.cycle->traction_estimate(); },
+                             "A copy of the traction estimator's TractionEstimate.")
+      .def_property_readonly("params", [](const PyCycle& self) { return self.cycle->params(); })
+      .def_property_readonly("steps", [](const PyCycle& self) { return self.cycle->steps(); })
+      .def_property_readonly_static("columns", [](const py::object&) {
+        return column_list(kCycleColumns.data(), kCycleColumns.size());
+      });
+
+  m.def("simulate_cycle",
+        [](PyCycle& self, Plant& plant, SensorModel& sensors, const py::object& ref_obj,
+           long n, double dt, double fix_sigma_m) {
+          if (!(dt > 0 && std::isfinite(dt))) throw py::value_error("dt must be > 0 s");
+          if (!(fix_sigma_m > 0 && std::isfinite(fix_sigma_m)))
+            throw py::value_error("fix_sigma_m must be finite and > 0 m");
+          if (n < 0) throw py::value_error("n must be >= 0");
+          Array ref;
+          const double* in = nullptr;
+          if (!ref_obj.is_none()) {
+            ref = as_array(ref_obj, "ref");
+            if (ref.ndim() != 2 || ref.shape(1) != 7 || ref.shape(0) != n)
+              throw py::value_error("ref must have shape (n, 7) = (" + std::to_string(n) +
+                                    ", 7)");
+            for (long i = 0; i < n * 7; ++i)
+              if (!std::isfinite(ref.data()[i]))
+                throw py::value_error("ref contains NaN or infinite values");
+            in = ref.data();
+          } else if (!self.cycle->has_governor()) {
+            throw py::value_error("ref=None needs a governor on the cycle (set_governor)");
+          }
+          py::array_t<double> prow({static_cast<py::ssize_t>(n),
+                                    static_cast<py::ssize_t>(kPlantWidth)});
+          py::array_t<double> crow({static_cast<py::ssize_t>(n),
+                                    static_cast<py::ssize_t>(kCycleWidth)});
+          double* pp = prow.mutable_data();
+          double* cp = crow.mutable_data();
+          long done;
+          {
+            py::gil_scoped_release release;
+            done = simulate_cycle(*self.cycle, plant, sensors, in, n, dt, fix_sigma_m, pp, cp);
+          }
+          return py::make_tuple(prow, crow, done);
+        },
+        py::arg("cycle"), py::arg("plant"), py::arg("sensors"), py::arg("ref"), py::arg("n"),
+        py::arg("dt"), py::arg("fix_sigma_m"),
+        "Closed loop through the Cycle for n periods of dt [s]: ref (n, 7) replayed, or\n"
+        "None for the cycle's governor. Returns (plant_rows (n, PLANT_WIDTH), cycle_rows\n"
+        "(n, CYCLE_WIDTH), steps run); it stops after the first step not OK (rows\n"
+        "after it are not written).");
 }
