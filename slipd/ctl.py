@@ -73,7 +73,8 @@ def status_lines(s: dict[str, Any]) -> list[str]:
     ]
     for d in s.get("drives", []):
         rows.append((f"drive {d.get('name', '?')}",
-                     f"{d.get('status', '?')}  axis {d.get('axis_state', '?')}  errors "
+                     f"{d.get('status', '?')}  axis "
+                     f"{d.get('axis_state_name') or d.get('axis_state', '?')}  errors "
                      f"{','.join(d.get('error_names') or []) or 'none'}  heartbeat age "
                      f"{_fmt(d.get('heartbeat_age_s'), 's')}"))
     if imu.get("present"):

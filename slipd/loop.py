@@ -941,11 +941,16 @@ def _age(age_s: float) -> str:
     return "ever (never received)" if math.isinf(age_s) else f"{age_s * 1e3:.0f} ms"
 
 
-def _axis_state_name(v: int) -> str:
+def axis_state_name(v: int) -> str:
+    """An ODrive axis state by name; a value 0.6.10 does not define as
+    ``"axis state 99 (unknown)"`` (the codec delivers it as a plain int)."""
     try:
         return AxisState(v).name
     except ValueError:
-        return f"axis state {v}"
+        return f"axis state {int(v)} (unknown)"
+
+
+_axis_state_name = axis_state_name
 
 
 __all__ = [
@@ -956,4 +961,5 @@ __all__ = [
     "TrajectoryPlan",
     "VelocityCommand",
     "apply_realtime",
+    "axis_state_name",
 ]

@@ -53,7 +53,14 @@ from slipd._core import Controller
 from slipd.config import Config
 from slipd.estimation import CoreEstimator
 from slipd.gains import gains_from_dict, gains_to_dict
-from slipd.loop import ControlLoop, StopPlan, Telemetry, TrajectoryPlan, VelocityCommand
+from slipd.loop import (
+    ControlLoop,
+    StopPlan,
+    Telemetry,
+    TrajectoryPlan,
+    VelocityCommand,
+    axis_state_name,
+)
 from slipd.recorder import FlightRecorder
 from slipd.safety import DRIVING, Fault, State, WarningCode
 from slipd.weights import WeightsFileError, load_weights, save_weights
@@ -896,7 +903,8 @@ class Supervisor:
             return {"name": r.name, "error": str(exc)}
         return {
             "name": r.name, "node_id": r.node, "status": s.status.value,
-            "axis_state": s.axis_state, "errors": s.errors, "error_names": list(s.error_names),
+            "axis_state": s.axis_state, "axis_state_name": axis_state_name(s.axis_state),
+            "errors": s.errors, "error_names": list(s.error_names),
             "heartbeat_age_s": _finite_or_none(s.ages.get("heartbeat", math.inf)),
             "encoder_age_s": _finite_or_none(s.ages.get("encoder", math.inf)),
             "wheel_speed_rad_s": _finite_or_none(s.wheel_speed_rad_s),

@@ -11,27 +11,42 @@ command, 29-bit or out-of-range id, NaN/inf floats, unknown enum values and
 misplaced remote frames all raise a :class:`~firmware_io.errors.FrameError`
 subclass. Nothing else escapes :func:`decode`.
 
-Payload lengths (exact, the length the firmware sends/expects):
+Payload lengths are those of ODrive's DBC for firmware 0.6.10
+(``firmware_io/dbc/odrive-cansimple-0.6.10.dbc``): 8 data bytes for every
+message except Estop and Enter_DFU_Mode (0) and Reboot and Clear_Errors (1).
+A layout shorter than its message is zero-padded on encode; the padding is
+ignored on decode.
 
-| cmd  | message                 | dir         | bytes | layout                     |
-|------|-------------------------|-------------|-------|----------------------------|
-| 0x01 | Heartbeat               | drive->host | 8     | u32 err, u8 state, u8 proc, u8 traj |
-| 0x02 | Estop                   | host->drive | 0     |                            |
-| 0x03 | Get_Error               | drive->host | 8     | u32 active, u32 disarm     |
-| 0x07 | Set_Axis_State          | host->drive | 4     | u32 state                  |
-| 0x09 | Get_Encoder_Estimates   | drive->host | 8     | f32 pos rev, f32 vel rev/s |
-| 0x0B | Set_Controller_Mode     | host->drive | 8     | u32 control, u32 input     |
-| 0x0D | Set_Input_Vel           | host->drive | 8     | f32 vel rev/s, f32 torque_ff N m |
-| 0x0E | Set_Input_Torque        | host->drive | 4     | f32 torque N m             |
-| 0x0F | Set_Limits              | host->drive | 8     | f32 vel limit rev/s, f32 current limit A |
-| 0x17 | Get_Bus_Voltage_Current | drive->host | 8     | f32 V, f32 A               |
-| 0x18 | Clear_Errors            | host->drive | 1 (0) | u8 identify                |
-| 0x1C | Get_Torques             | drive->host | 8     | f32 target N m, f32 estimate N m |
+| cmd  | message                 | dir   | bytes | also | layout                        |
+|------|-------------------------|-------|-------|------|-------------------------------|
+| 0x01 | Heartbeat               | drive | 8     |      | u32 err, u8 state, u8 proc, u8 traj |
+| 0x02 | Estop                   | host  | 0     |      |                               |
+| 0x03 | Get_Error               | drive | 8     |      | u32 active, u32 disarm        |
+| 0x07 | Set_Axis_State          | host  | 8     | 4    | u32 state                     |
+| 0x09 | Get_Encoder_Estimates   | drive | 8     |      | f32 pos rev, f32 vel rev/s    |
+| 0x0B | Set_Controller_Mode     | host  | 8     |      | u32 control, u32 input        |
+| 0x0D | Set_Input_Vel           | host  | 8     |      | f32 vel rev/s, f32 torque_ff N m |
+| 0x0E | Set_Input_Torque        | host  | 8     | 4    | f32 torque N m                |
+| 0x0F | Set_Limits              | host  | 8     |      | f32 vel limit rev/s, f32 current A |
+| 0x17 | Get_Bus_Voltage_Current | drive | 8     |      | f32 V, f32 A                  |
+| 0x18 | Clear_Errors            | host  | 1     | 0    | u8 identify                   |
+| 0x1C | Get_Torques             | drive | 8     |      | f32 target N m, f32 estimate N m |
 
-Clear_Errors is also accepted with an empty payload (identify = 0), which is
-what 0.5-era hosts send; it is always encoded with 1 byte. In the heartbeat
-only bit 0 of byte 6 (trajectory done) is defined; the other bits of bytes
-6-7 are reserved: ignored on decode, zero on encode.
+"dir": who sends it (drive -> host, or host -> drive).
+
+"also": the shorter forms older hosts send (slipd itself sent 4-byte
+Set_Axis_State and Set_Input_Torque before it followed the DBC; 0.5-era hosts
+send Clear_Errors empty). They decode as if zero-padded to the DBC length and
+are always encoded at the DBC length. Every other length is refused with a
+one-line :class:`~firmware_io.errors.FrameLengthError`. In the heartbeat only
+bit 0 of byte 6 (trajectory done) is defined; the other bits of bytes 6-7 are
+reserved: ignored on decode, zero on encode.
+
+Enumerations (axis state, procedure result, control and input mode) decode
+to their :mod:`enum` member where the value is known and to the plain ``int``
+otherwise: a value this table does not know (a newer firmware's state, say)
+never drops a frame, so the error words next to it always reach the client.
+Error words are :class:`ODriveError` flags and keep unknown bits.
 
 Remote (RTR) frames are valid only for the ``Get_*`` messages (cmd 0x03,
 0x09, 0x17, 0x1C) and must carry no data; they decode to
@@ -64,13 +79,15 @@ _F32_MAX = 3.4028234663852886e38
 
 
 class AxisState(enum.IntEnum):
-    """``ODrive.Axis.AxisState`` (0.6)."""
+    """``ODrive.Axis.AxisState`` (0.6.10). A decoded state not in this table
+    is kept as a plain ``int`` (see :func:`enum_name`)."""
 
     UNDEFINED = 0
     IDLE = 1
     STARTUP_SEQUENCE = 2
     FULL_CALIBRATION_SEQUENCE = 3
     MOTOR_CALIBRATION = 4
+    SENSORLESS_CONTROL = 5
     ENCODER_INDEX_SEARCH = 6
     ENCODER_OFFSET_CALIBRATION = 7
     CLOSED_LOOP_CONTROL = 8
@@ -171,6 +188,21 @@ def error_names(value: int) -> tuple[str, ...]:
     return tuple(names)
 
 
+def enum_name(kind: type[enum.IntEnum], value: int) -> str:
+    """``kind(value).name`` if known, else ``"<value> (unknown <kind>)"``."""
+    try:
+        return kind(value).name
+    except ValueError:
+        return f"{int(value)} (unknown {kind.__name__})"
+
+
+def _member_or_int(kind: type[enum.IntEnum], value: int) -> enum.IntEnum | int:
+    try:
+        return kind(value)
+    except ValueError:
+        return int(value)
+
+
 def arbitration_id(node_id: int, cmd_id: int) -> int:
     """``node_id << 5 | cmd_id`` with range checks."""
     _check_node(node_id)
@@ -209,7 +241,9 @@ class _Frame:
     RTR_REQUESTABLE: ClassVar[bool] = False
     # (field name, struct code, kind)
     LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = ()
-    PAD: ClassVar[str] = ""
+    # Data length in ODrive's DBC (0.6.10); a shorter layout is zero-padded.
+    LENGTH: ClassVar[int] = 8
+    # Shorter lengths also accepted on decode (older hosts), read zero-padded.
     ALT_LENGTHS: ClassVar[tuple[int, ...]] = ()
 
     node_id: int
@@ -245,9 +279,10 @@ class _Frame:
         if len(data) != st.size:
             if len(data) in cls.ALT_LENGTHS:
                 return cls._decode_alt(node_id, data)
+            also = "".join(f" or {n}" for n in cls.ALT_LENGTHS)
             raise FrameLengthError(
                 f"{cls.NAME} (cmd 0x{cls.CMD_ID:02X}) from node {node_id} needs "
-                f"{st.size} data bytes, got {len(data)}"
+                f"{st.size}{also} data bytes, got {len(data)}"
             )
         # Fast path: struct already guarantees the integer ranges and float32
         # representability, so only finiteness and enum membership are checked
@@ -260,8 +295,8 @@ class _Frame:
         return frame
 
     @classmethod
-    def _decode_alt(cls, node_id: int, data: bytes) -> _Frame:  # pragma: no cover - override
-        raise FrameLengthError(f"{cls.NAME}: unexpected length {len(data)}")
+    def _decode_alt(cls, node_id: int, data: bytes) -> _Frame:
+        return cls._decode_payload(node_id, data + bytes(_STRUCTS[cls].size - len(data)))
 
 
 def _validate(frame: _Frame, name: str, code: str, kind: object, value: object) -> object:
@@ -291,10 +326,7 @@ def _validate(frame: _Frame, name: str, code: str, kind: object, value: object) 
     assert isinstance(kind, type)
     if issubclass(kind, enum.IntFlag):
         return kind(value)
-    try:
-        return kind(value)
-    except ValueError:
-        raise ValueRangeError(f"{where} = {value} is not a known {kind.__name__}") from None
+    return _member_or_int(kind, value)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -308,11 +340,10 @@ class Heartbeat(_Frame):
         ("procedure_result", "B", ProcedureResult),
         ("trajectory_done", "B", "bool"),
     )
-    PAD: ClassVar[str] = "x"
 
     axis_error: ODriveError = ODriveError.NONE
-    axis_state: AxisState = AxisState.IDLE
-    procedure_result: ProcedureResult = ProcedureResult.SUCCESS
+    axis_state: AxisState | int = AxisState.IDLE
+    procedure_result: ProcedureResult | int = ProcedureResult.SUCCESS
     trajectory_done: bool = False
 
 
@@ -320,6 +351,7 @@ class Heartbeat(_Frame):
 class Estop(_Frame):
     CMD_ID: ClassVar[int] = 0x02
     NAME: ClassVar[str] = "Estop"
+    LENGTH: ClassVar[int] = 0
 
 
 @dataclass(frozen=True)
@@ -342,8 +374,9 @@ class SetAxisState(_Frame):
     CMD_ID: ClassVar[int] = 0x07
     NAME: ClassVar[str] = "Set_Axis_State"
     LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (("requested_state", "I", AxisState),)
+    ALT_LENGTHS: ClassVar[tuple[int, ...]] = (4,)
 
-    requested_state: AxisState = AxisState.IDLE
+    requested_state: AxisState | int = AxisState.IDLE
 
 
 @dataclass(frozen=True)
@@ -372,8 +405,8 @@ class SetControllerMode(_Frame):
         ("input_mode", "I", InputMode),
     )
 
-    control_mode: ControlMode = ControlMode.TORQUE
-    input_mode: InputMode = InputMode.PASSTHROUGH
+    control_mode: ControlMode | int = ControlMode.TORQUE
+    input_mode: InputMode | int = InputMode.PASSTHROUGH
 
 
 @dataclass(frozen=True)
@@ -396,6 +429,7 @@ class SetInputTorque(_Frame):
     CMD_ID: ClassVar[int] = 0x0E
     NAME: ClassVar[str] = "Set_Input_Torque"
     LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (("torque_nm", "f", "f32"),)
+    ALT_LENGTHS: ClassVar[tuple[int, ...]] = (4,)
 
     torque_nm: float = 0.0
 
@@ -433,13 +467,10 @@ class ClearErrors(_Frame):
     CMD_ID: ClassVar[int] = 0x18
     NAME: ClassVar[str] = "Clear_Errors"
     LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (("identify", "B", "u8"),)
+    LENGTH: ClassVar[int] = 1
     ALT_LENGTHS: ClassVar[tuple[int, ...]] = (0,)
 
     identify: int = 0
-
-    @classmethod
-    def _decode_alt(cls, node_id: int, data: bytes) -> ClearErrors:
-        return cls(node_id, 0)
 
 
 @dataclass(frozen=True)
@@ -472,8 +503,19 @@ MESSAGE_TYPES: tuple[type[_Frame], ...] = (
     Torques,
 )
 BY_CMD_ID: dict[int, type[_Frame]] = {cls.CMD_ID: cls for cls in MESSAGE_TYPES}
-_STRUCTS: dict[type, struct.Struct] = {
-    cls: struct.Struct("<" + "".join(code for _n, code, _k in cls.LAYOUT) + cls.PAD)
+
+
+def _struct_of(cls: type[_Frame]) -> struct.Struct:
+    fmt = "<" + "".join(code for _n, code, _k in cls.LAYOUT)
+    used = struct.calcsize(fmt)
+    assert used <= cls.LENGTH, cls
+    assert all(n < cls.LENGTH for n in cls.ALT_LENGTHS), cls
+    return struct.Struct(fmt + "x" * (cls.LENGTH - used))
+
+
+_STRUCTS: dict[type, struct.Struct] = {cls: _struct_of(cls) for cls in MESSAGE_TYPES}
+USED_LENGTHS: dict[type, int] = {
+    cls: struct.calcsize("<" + "".join(code for _n, code, _k in cls.LAYOUT))
     for cls in MESSAGE_TYPES
 }
 
@@ -497,13 +539,10 @@ def _dec_bool(cls: type[_Frame], name: str, value: int) -> bool:
 def _dec_enum(kind: type[enum.IntEnum]) -> _Converter:
     members = {m.value: m for m in kind}
 
-    def convert(cls: type[_Frame], name: str, value: int) -> enum.IntEnum:
-        try:
-            return members[value]
-        except KeyError:
-            raise ValueRangeError(
-                f"{cls.NAME}.{name} = {value} is not a known {kind.__name__}"
-            ) from None
+    def convert(cls: type[_Frame], name: str, value: int) -> enum.IntEnum | int:
+        # An unknown value is kept as the plain int: never a reason to drop
+        # the frame (the error words beside it must reach the client).
+        return members.get(value, value)
 
     return convert
 
@@ -647,7 +686,9 @@ __all__ = [
     "SetLimits",
     "Torques",
     "arbitration_id",
+    "USED_LENGTHS",
     "decode",
+    "enum_name",
     "error_names",
     "split_arbitration_id",
 ]

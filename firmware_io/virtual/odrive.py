@@ -94,6 +94,7 @@ _CALIBRATION_STATES = frozenset(
     }
 )
 BAD_FRAME_KINDS = ("short", "truncated", "nan", "unknown_cmd", "bad_enum")
+UNKNOWN_AXIS_STATE = 99  # "bad_enum": an axis state no firmware defines
 
 
 @dataclass(frozen=True)
@@ -383,7 +384,9 @@ class VirtualODrive:
 
         kinds: "short" (7-byte heartbeat), "truncated" (5-byte encoder
         estimate), "nan" (encoder estimate with NaN), "unknown_cmd" (cmd 0x1E),
-        "bad_enum" (heartbeat with axis state 5, not a 0.6 state).
+        "bad_enum" (heartbeat with axis state 99, which no firmware defines,
+        carrying the drive's active errors: a well-formed frame the host must
+        deliver, not drop).
         Returns the message sent.
         """
         base = self.node_id << 5
@@ -397,7 +400,9 @@ class VirtualODrive:
         elif kind == "unknown_cmd":
             msg = can.Message(arbitration_id=base | 0x1E, data=bytes(8), is_extended_id=False)
         elif kind == "bad_enum":
-            data = struct.pack("<IBBBx", 0, 5, 0, 0)
+            with self._lock:
+                active = int(self._active)
+            data = struct.pack("<IBBBx", active, UNKNOWN_AXIS_STATE, 0, 0)
             msg = can.Message(arbitration_id=base | 0x01, data=data, is_extended_id=False)
         else:
             raise ValueError(f"unknown bad frame kind {kind!r} (one of {BAD_FRAME_KINDS})")
@@ -502,8 +507,12 @@ class VirtualODrive:
             elif isinstance(frame, SetAxisState):
                 self._request_state_locked(frame.requested_state, now)
             elif isinstance(frame, SetControllerMode):
-                self._control_mode = frame.control_mode
-                self._input_mode = frame.input_mode
+                # A mode this firmware does not know is not applied (the
+                # codec delivers it as a plain int).
+                if isinstance(frame.control_mode, ControlMode) and \
+                        isinstance(frame.input_mode, InputMode):
+                    self._control_mode = frame.control_mode
+                    self._input_mode = frame.input_mode
             elif isinstance(frame, SetLimits):
                 self._vel_limit = frame.velocity_limit_rev_s
                 self._current_limit = frame.current_limit_a
@@ -519,7 +528,7 @@ class VirtualODrive:
             # Frames a drive sends (another node with our id) are ignored.
         self._wake.set()
 
-    def _request_state_locked(self, requested: AxisState, now: float) -> None:
+    def _request_state_locked(self, requested: AxisState | int, now: float) -> None:
         if requested == AxisState.IDLE:
             if self._state == AxisState.CLOSED_LOOP_CONTROL or self._busy_until is not None:
                 self._result = ProcedureResult.CANCELLED

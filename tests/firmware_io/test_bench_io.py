@@ -46,12 +46,14 @@ def test_can_frame_bits_range():
 
 def test_bus_load_figures():
     load = _load_bench().bus_load(1_000_000)
-    # per axis: 1 kHz x 95 (torque, 4 B) + 1 kHz x 135 (encoder, 8 B) + 10 Hz x 135 (heartbeat)
-    assert load["total_bits_per_s"] == 2 * (1000 * 95 + 1000 * 135 + 10 * 135)
-    assert load["percent"] == pytest.approx(46.27)
-    assert load["percent_unstuffed"] == pytest.approx(38.222)
+    # per axis: 1 kHz x 135 (torque, 8 B as ODrive's DBC says) + 1 kHz x 135 (encoder, 8 B)
+    # + 10 Hz x 135 (heartbeat)
+    assert load["total_bits_per_s"] == 2 * (1000 * 135 + 1000 * 135 + 10 * 135)
+    assert load["percent"] == pytest.approx(54.27)
+    assert load["percent_unstuffed"] == pytest.approx(44.622)
     assert load["frames_per_s"] == 4020
-    assert _load_bench().bus_load(500_000)["percent"] == pytest.approx(92.54)
+    # 1 kHz on two axes does not fit a 500 kbit/s bus (worst-case stuffing)
+    assert _load_bench().bus_load(500_000)["percent"] == pytest.approx(108.54)
 
 
 def test_bench_cli_writes_json(tmp_path):
@@ -67,8 +69,8 @@ def test_bench_cli_writes_json(tmp_path):
         timeout=60,
         check=True,
     )
-    assert "CAN bus load" in proc.stdout and "46.27%" in proc.stdout
+    assert "CAN bus load" in proc.stdout and "54.27%" in proc.stdout
     data = json.loads(out.read_text())
     assert data["can_codec"]["decode_msgs_per_s"] > 1000
     assert data["wit_parser"]["packets_per_s_chunked"] > 1000
-    assert data["bus_load"]["percent"] == pytest.approx(46.27)
+    assert data["bus_load"]["percent"] == pytest.approx(54.27)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import struct
 
+import odrive_frames
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
@@ -16,26 +17,8 @@ FUZZ = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCh
 
 # ---------------------------------------------------------------- CAN decoder
 
-f32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
-
-
-@st.composite
-def valid_frames(draw):
-    cls = draw(st.sampled_from(codec.MESSAGE_TYPES))
-    node = draw(st.integers(0, 63))
-    args = []
-    for _name, _code, kind in cls.LAYOUT:
-        if kind == "f32":
-            args.append(draw(f32))
-        elif kind == "bool":
-            args.append(draw(st.booleans()))
-        elif kind == "u8":
-            args.append(draw(st.integers(0, 255)))
-        elif issubclass(kind, codec.ODriveError):
-            args.append(draw(st.integers(0, 2**32 - 1)))
-        else:
-            args.append(draw(st.sampled_from(list(kind))))
-    return cls(node, *args)
+def valid_frames():
+    return odrive_frames.frames()
 
 
 def _decode_checked(arb_id, data, is_remote=False, is_extended_id=False):
@@ -50,7 +33,11 @@ def _decode_checked(arb_id, data, is_remote=False, is_extended_id=False):
     assert enc_id == arb_id
     assert codec.decode(enc_id, enc_data, is_remote) == msg  # idempotent
     if not is_remote and not isinstance(msg, (codec.Heartbeat, codec.ClearErrors)):
-        assert enc_data == bytes(data)  # every bit is meaningful: exact round trip
+        # every bit of the layout is meaningful: exact round trip (padding and
+        # the shorter forms older hosts send are encoded zero-padded)
+        used = codec.USED_LENGTHS[type(msg)]
+        assert enc_data[:used] == (bytes(data) + bytes(8))[:used]
+        assert enc_data[used:] == bytes(len(enc_data) - used)
     return msg
 
 

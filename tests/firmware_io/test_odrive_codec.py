@@ -52,10 +52,16 @@ SAMPLES = [
     Torques(8, 0.5, 0.375),
 ]
 
+# ODrive's DBC for firmware 0.6.10 (firmware_io/dbc/odrive-cansimple-0.6.10.dbc):
+# 8 data bytes for every message except Estop, Enter_DFU_Mode (0), Reboot and
+# Clear_Errors (1). tests/firmware_io/test_odrive_dbc_conformance.py reads them
+# from the DBC itself.
 EXPECTED_LENGTHS = {
-    0x01: 8, 0x02: 0, 0x03: 8, 0x07: 4, 0x09: 8, 0x0B: 8,
-    0x0D: 8, 0x0E: 4, 0x0F: 8, 0x17: 8, 0x18: 1, 0x1C: 8,
+    0x01: 8, 0x02: 0, 0x03: 8, 0x07: 8, 0x09: 8, 0x0B: 8,
+    0x0D: 8, 0x0E: 8, 0x0F: 8, 0x17: 8, 0x18: 1, 0x1C: 8,
 }  # fmt: skip
+# the shorter forms older hosts send, accepted on decode
+ALSO_ACCEPTED = {0x07: (4,), 0x0E: (4,), 0x18: (0,)}
 
 
 def test_every_message_type_has_a_sample():
@@ -82,13 +88,14 @@ def test_golden_set_input_vel():
 
 
 def test_golden_layouts():
-    # Set_Axis_State node 0 -> CLOSED_LOOP: id 0x007, u32 8
-    assert SetAxisState(0, AxisState.CLOSED_LOOP_CONTROL).encode() == (0x007, b"\x08\0\0\0")
+    # Set_Axis_State node 0 -> CLOSED_LOOP: id 0x007, u32 8, zero-padded to 8 bytes
+    assert SetAxisState(0, AxisState.CLOSED_LOOP_CONTROL).encode() == (
+        0x007, b"\x08\0\0\0\0\0\0\0")
     # Heartbeat: u32 error, u8 state, u8 result, u8 traj flag, pad
     hb = Heartbeat(1, ODriveError.ESTOP_REQUESTED, AxisState.IDLE, ProcedureResult.DISARMED)
     assert hb.encode() == (0x021, bytes.fromhex("00 00 00 02 01 03 00 00"))
     assert Estop(2).encode() == (0x042, b"")
-    assert SetInputTorque(1, 1.0).encode() == (0x02E, struct.pack("<f", 1.0))
+    assert SetInputTorque(1, 1.0).encode() == (0x02E, struct.pack("<f", 1.0) + bytes(4))
     assert ClearErrors(0).encode() == (0x018, b"\x00")
 
 
@@ -126,16 +133,36 @@ def test_clear_errors_empty_payload_accepted():
         decode(0x038, b"\x00\x00")
 
 
+def test_short_forms_of_older_hosts_accepted():
+    # Set_Axis_State and Set_Input_Torque as 4 bytes (slipd before it followed
+    # the DBC, and other older hosts): same frame as the 8-byte form
+    assert decode(0x027, struct.pack("<I", 8)) == SetAxisState(1, AxisState.CLOSED_LOOP_CONTROL)
+    assert decode(0x027, struct.pack("<I4x", 8)) == SetAxisState(1, AxisState.CLOSED_LOOP_CONTROL)
+    assert decode(0x02E, struct.pack("<f", -0.5)) == SetInputTorque(1, -0.5)
+    assert decode(0x02E, struct.pack("<f4x", -0.5)) == SetInputTorque(1, -0.5)
+    # padding bytes are not looked at (cantools does not either)
+    assert decode(0x02E, struct.pack("<f", -0.5) + b"\xff" * 4) == SetInputTorque(1, -0.5)
+
+
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: m.NAME)
-def test_wrong_lengths_refused(msg):
+def test_every_length_0_to_8(msg):
+    """Frames of every length 0-8: the DBC length and the older short forms
+    decode to the same frame; every other length is one clear line."""
     arb_id, data = msg.encode()
+    accepted = {EXPECTED_LENGTHS[msg.CMD_ID], *ALSO_ACCEPTED.get(msg.CMD_ID, ())}
     for n in range(9):
-        if n == len(data) or (msg.CMD_ID == 0x18 and n == 0):
+        cut = (data + bytes(9))[:n]
+        if n in accepted:
+            back = decode(arb_id, cut)
+            if n == len(data) or msg.CMD_ID != 0x18:
+                assert back == msg
             continue
         with pytest.raises(errors.FrameLengthError) as info:
-            decode(arb_id, (data + bytes(9))[:n])
+            decode(arb_id, cut)
         assert info.value.code == 10
-        assert "\n" not in str(info.value)
+        text = str(info.value)
+        assert "\n" not in text
+        assert msg.NAME in text and f"got {n}" in text and f"needs {len(data)}" in text
 
 
 def test_long_payload_refused():
@@ -205,15 +232,27 @@ def test_float32_overflow_and_types_refused():
         SetInputTorque(0, True)  # type: ignore[arg-type]
 
 
-def test_enum_values_refused():
-    with pytest.raises(errors.ValueRangeError):
-        decode(0x027, struct.pack("<I", 5))  # 5 = SENSORLESS_CONTROL, not 0.6
-    with pytest.raises(errors.ValueRangeError):
-        decode(0x02B, struct.pack("<II", 4, 1))
-    with pytest.raises(errors.ValueRangeError):
-        decode(0x02B, struct.pack("<II", 1, 99))
-    with pytest.raises(errors.ValueRangeError):
-        decode(0x021, struct.pack("<IBBBx", 0, 8, 16, 0))
+def test_unknown_enum_values_kept_as_ints():
+    """A value the tables do not know never drops the frame: it is kept as
+    the plain int, and the error words beside it arrive."""
+    # 5 is SENSORLESS_CONTROL in 0.6.10
+    assert decode(0x027, struct.pack("<I4x", 5)).requested_state is AxisState.SENSORLESS_CONTROL
+    sa = decode(0x027, struct.pack("<I4x", 99)).requested_state
+    assert sa == 99 and type(sa) is int
+    m = decode(0x02B, struct.pack("<II", 4, 99))
+    assert (m.control_mode, m.input_mode) == (4, 99)
+    assert type(m.control_mode) is int and type(m.input_mode) is int
+    for state in (5, 99):
+        hb = decode(0x021, struct.pack("<IBBBx", ODriveError.DRV_FAULT, state, 16, 0))
+        assert hb.axis_error == ODriveError.DRV_FAULT
+        assert int(hb.axis_state) == state and hb.procedure_result == 16
+        assert hb.encode() == (0x021, struct.pack("<IBBBx", 0x20, state, 16, 0))
+    assert Heartbeat(0, 0, 99).axis_state == 99  # constructed the same way
+    assert codec.enum_name(AxisState, 99) == "99 (unknown AxisState)"
+    assert codec.enum_name(AxisState, 5) == "SENSORLESS_CONTROL"
+
+
+def test_out_of_range_values_refused():
     with pytest.raises(errors.ValueRangeError):
         SetAxisState(0, 1 << 32)
     with pytest.raises(errors.ValueRangeError):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 import time
 
 import can
@@ -341,11 +342,13 @@ def test_bad_frames_counted_not_raised(wait_until, make_rig):
     rig.settle()
     for kind in BAD_FRAME_KINDS:
         rig.drive.inject_bad_frame(kind)
-    wait_until(lambda: rig.axis.raw_snapshot().malformed_frames == 4)
+    # short, truncated, nan are malformed; unknown_cmd is unknown; bad_enum
+    # (axis state 99) is well-formed and delivered
+    wait_until(lambda: rig.axis.raw_snapshot().malformed_frames == 3)
     raw = rig.axis.raw_snapshot()
     assert raw.unknown_frames == 1
     assert raw.last_malformed and "\n" not in raw.last_malformed
-    assert rig.axis.snapshot().malformed_frames == 4
+    assert rig.axis.snapshot().malformed_frames == 3
     # the receive thread survived
     assert rig.axis.wait_for("encoder", 1.0, newer_than=time.monotonic())
     with pytest.raises(ValueError):
@@ -355,9 +358,26 @@ def test_bad_frames_counted_not_raised(wait_until, make_rig):
 def test_malformed_commands_ignored_by_drive(wait_until, make_rig):
     rig = make_rig()
     rig.host_bus.send(can.Message(arbitration_id=0x027, data=b"\x08", is_extended_id=False))
-    rig.host_bus.send(can.Message(arbitration_id=0x027, data=b"\x05\0\0\0", is_extended_id=False))
+    rig.host_bus.send(can.Message(arbitration_id=0x027, data=bytes(7), is_extended_id=False))
     wait_until(lambda: rig.drive.state().rx_malformed == 2)
     assert rig.settle().axis_state is AxisState.IDLE
+    # the 4-byte form older hosts send is a command: SENSORLESS_CONTROL (5),
+    # which this virtual drive does not do, and an unknown state (99)
+    for state in (5, 99):
+        before = rig.drive.state().rx_frames
+        rig.host_bus.send(can.Message(arbitration_id=0x027, data=bytes([state, 0, 0, 0]),
+                                      is_extended_id=False))
+        wait_until(lambda b=before: rig.drive.state().rx_frames > b)
+        st = rig.settle()
+        assert st.axis_state is AxisState.IDLE
+        assert st.procedure_result is ProcedureResult.INVALID_STATE
+    assert rig.drive.state().rx_malformed == 2
+    # 8-byte (DBC) and 4-byte (older hosts) Set_Input_Torque both reach the drive
+    for data in (struct.pack("<f4x", 0.25), struct.pack("<f", 0.5)):
+        rig.host_bus.send(can.Message(arbitration_id=0x02E, data=data, is_extended_id=False))
+        torque = struct.unpack_from("<f", data)[0]
+        wait_until(lambda t=torque: rig.drive.state().input_torque_nm == t)
+    assert rig.drive.state().rx_malformed == 2
 
 
 def test_other_nodes_and_foreign_frames_ignored(wait_until, make_rig, make_bus):
@@ -473,3 +493,26 @@ def test_virtual_drive_validation(make_bus):
     with drive:
         time.sleep(0.05)
         assert drive.state().tx_frames > 0
+
+
+def test_unknown_axis_state_keeps_the_error_word(make_bus):
+    """Heartbeats carrying DRV_FAULT with state 5 (SENSORLESS_CONTROL in
+    0.6.10) or 99 (no firmware's): the client delivers the error word and the
+    raw state, and stops calling the drive ARMED."""
+    axis = ODriveAxis(make_bus(), 1, 10.0)
+    tx = make_bus()
+    try:
+        for state, err, status in ((8, 0, DriveStatus.ARMED), (5, 0x20, DriveStatus.FAULT),
+                                   (8, 0, DriveStatus.ARMED), (99, 0x20, DriveStatus.FAULT)):
+            t = time.monotonic()
+            tx.send(can.Message(arbitration_id=0x021, is_extended_id=False,
+                                data=struct.pack("<IBBBx", err, state, 0, 0)))
+            assert axis.wait_for("heartbeat", 1.0, newer_than=t)
+            snap = axis.snapshot()
+            assert (snap.status, snap.axis_state, snap.errors) == (status, state, err)
+            if err:
+                assert snap.error_names == ("DRV_FAULT",)
+                assert axis.errors == ODriveError.DRV_FAULT
+        assert axis.raw_snapshot().malformed_frames == 0
+    finally:
+        axis.close()

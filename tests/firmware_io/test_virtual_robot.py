@@ -404,9 +404,11 @@ def test_fault_silence_drop_and_bad_frames(rig):
         robot.inject_bad_frame(1, kind)
         if kind == "unknown_cmd":
             wait_for(lambda b=before: right.raw_snapshot().unknown_frames > b.unknown_frames)
+        elif kind == "bad_enum":  # well-formed (axis state 99): delivered, not malformed
+            wait_for(lambda b=before: right.raw_snapshot().frames_received > b.frames_received)
         else:
             wait_for(lambda b=before: right.raw_snapshot().malformed_frames > b.malformed_frames)
-    assert right.raw_snapshot().malformed_frames == len(BAD_FRAME_KINDS) - 1
+    assert right.raw_snapshot().malformed_frames == len(BAD_FRAME_KINDS) - 2
     assert left.raw_snapshot().malformed_frames == 0
 
 

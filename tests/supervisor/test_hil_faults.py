@@ -5,7 +5,9 @@ the daemon keeps running (status answers, reset works)."""
 from __future__ import annotations
 
 import math
+import struct
 
+import can
 import numpy as np
 import pytest
 
@@ -132,7 +134,9 @@ def test_imu_unplug_degrades(make_rig, wait_until):
 def test_bad_frames_and_garbage_bytes(make_rig, wait_until):
     rig = make_rig()
     _running(rig, wait_until)
-    for kind in ("short", "truncated", "nan", "unknown_cmd", "bad_enum"):
+    # (the "bad_enum" kind, a heartbeat with axis state 99, is well-formed and
+    # delivered: test_unknown_axis_state_faults_naming_it)
+    for kind in ("short", "truncated", "nan", "unknown_cmd"):
         for i in (0, 1):
             rig.robot.inject_bad_frame(i, kind)
     for _ in range(5):
@@ -145,6 +149,32 @@ def test_bad_frames_and_garbage_bytes(make_rig, wait_until):
     assert st["imu"]["dropped_bytes"] > 0 or st["imu"]["bad_checksums"] > 0
     rig.sup.stop()
     assert rig.wait_state(State.IDLE, 10.0) is State.IDLE
+
+
+def test_unknown_axis_state_faults_naming_it(make_rig, wait_until):
+    """A heartbeat with an axis state no firmware defines (99) is delivered,
+    not dropped as malformed: while running it is a fault naming the raw state."""
+    rig = make_rig()
+    _running(rig, wait_until)
+    malformed = rig.sup.drivers[1].raw_snapshot().malformed_frames
+    rig.robot.inject_bad_frame(1, "bad_enum")
+    f = _assert_safe(rig, wait_until, FaultCode.DRIVE_LEFT_CLOSED_LOOP)
+    assert "right drive (node 1)" in f.reason and "axis state 99 (unknown)" in f.reason
+    assert rig.sup.drivers[1].raw_snapshot().malformed_frames == malformed
+
+
+@pytest.mark.parametrize("state", [5, 99])
+def test_unknown_axis_state_delivers_the_error_word(make_rig, wait_until, state):
+    """The drive reports DRV_FAULT in a heartbeat whose state slipd's table
+    did not know (5, SENSORLESS_CONTROL, before 0.6.10's table; 99): the
+    error word reaches the daemon and names the fault."""
+    rig = make_rig()
+    _running(rig, wait_until)
+    drive = rig.robot.drives[1]
+    data = struct.pack("<IBBBx", int(ODriveError.DRV_FAULT), state, 0, 0)
+    drive.bus.send(can.Message(arbitration_id=1 << 5 | 0x01, data=data, is_extended_id=False))
+    f = _assert_safe(rig, wait_until, FaultCode.DRIVE_ERROR)
+    assert "right drive (node 1)" in f.reason and "DRV_FAULT" in f.reason
 
 
 class _NanEncoder:
