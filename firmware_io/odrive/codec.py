@@ -19,24 +19,42 @@ ignored on decode.
 
 | cmd  | message                 | dir   | bytes | also | layout                        |
 |------|-------------------------|-------|-------|------|-------------------------------|
+| 0x00 | Get_Version             | drive | 8     |      | u8 x 8: protocol, hw x 3, fw x 4 |
 | 0x01 | Heartbeat               | drive | 8     |      | u32 err, u8 state, u8 proc, u8 traj |
 | 0x02 | Estop                   | host  | 0     |      |                               |
 | 0x03 | Get_Error               | drive | 8     |      | u32 active, u32 disarm        |
+| 0x04 | RxSdo                   | host  | 8     |      | u8 op, u16 endpoint, u8 -, u32 value |
+| 0x05 | TxSdo                   | drive | 8     |      | u8 -, u16 endpoint, u8 -, u32 value |
+| 0x06 | Address                 | both  | 8     | 0    | u8 node id, u48 serial number |
 | 0x07 | Set_Axis_State          | host  | 8     | 4    | u32 state                     |
 | 0x09 | Get_Encoder_Estimates   | drive | 8     |      | f32 pos rev, f32 vel rev/s    |
 | 0x0B | Set_Controller_Mode     | host  | 8     |      | u32 control, u32 input        |
+| 0x0C | Set_Input_Pos           | host  | 8     |      | f32 pos, i16 vel/torque ff x 0.001 |
 | 0x0D | Set_Input_Vel           | host  | 8     |      | f32 vel rev/s, f32 torque_ff N m |
 | 0x0E | Set_Input_Torque        | host  | 8     | 4    | f32 torque N m                |
 | 0x0F | Set_Limits              | host  | 8     |      | f32 vel limit rev/s, f32 current A |
+| 0x11 | Set_Traj_Vel_Limit      | host  | 8     | 4    | f32 rev/s                     |
+| 0x12 | Set_Traj_Accel_Limits   | host  | 8     |      | f32 accel, f32 decel rev/s^2  |
+| 0x13 | Set_Traj_Inertia        | host  | 8     | 4    | f32 N m / (rev/s^2)           |
+| 0x14 | Get_Iq                  | drive | 8     |      | f32 setpoint A, f32 measured A |
+| 0x15 | Get_Temperature         | drive | 8     |      | f32 FET C, f32 motor C        |
+| 0x16 | Reboot                  | host  | 1     | 0    | u8 action                     |
 | 0x17 | Get_Bus_Voltage_Current | drive | 8     |      | f32 V, f32 A                  |
 | 0x18 | Clear_Errors            | host  | 1     | 0    | u8 identify                   |
+| 0x19 | Set_Absolute_Position   | host  | 8     | 4    | f32 pos rev                   |
+| 0x1A | Set_Pos_Gain            | host  | 8     | 4    | f32 (rev/s) / rev             |
+| 0x1B | Set_Vel_Gains           | host  | 8     |      | f32 gain, f32 integrator gain |
 | 0x1C | Get_Torques             | drive | 8     |      | f32 target N m, f32 estimate N m |
+| 0x1D | Get_Powers              | drive | 8     |      | f32 electrical W, f32 mechanical W |
+| 0x1F | Enter_DFU_Mode          | host  | 0     |      | (never sent by the daemon)    |
 
-"dir": who sends it (drive -> host, or host -> drive).
+"dir": who sends it (drive -> host, host -> drive, or both). The 28 commands are
+the whole CAN Simple set of firmware 0.6.10.
 
 "also": the shorter forms older hosts send (slipd itself sent 4-byte
-Set_Axis_State and Set_Input_Torque before it followed the DBC; 0.5-era hosts
-send Clear_Errors empty). They decode as if zero-padded to the DBC length and
+Set_Axis_State and Set_Input_Torque before it followed the DBC; the other
+messages whose signals fit 4 bytes were 4 bytes in older firmware; 0.5-era
+hosts send Clear_Errors and Reboot empty). They decode as if zero-padded to the DBC length and
 are always encoded at the DBC length. Every other length is refused with a
 one-line :class:`~firmware_io.errors.FrameLengthError`. In the heartbeat only
 bit 0 of byte 6 (trajectory done) is defined; the other bits of bytes 6-7 are
@@ -48,9 +66,10 @@ otherwise: a value this table does not know (a newer firmware's state, say)
 never drops a frame, so the error words next to it always reach the client.
 Error words are :class:`ODriveError` flags and keep unknown bits.
 
-Remote (RTR) frames are valid only for the ``Get_*`` messages (cmd 0x03,
-0x09, 0x17, 0x1C) and must carry no data; they decode to
-:class:`RemoteRequest`.
+Remote (RTR) frames are valid only for the ``Get_*`` messages and Address
+(cmd 0x00, 0x03, 0x06, 0x09, 0x14, 0x15, 0x17, 0x1C, 0x1D) and must carry no
+data; they decode to :class:`RemoteRequest`, as does an empty Address frame
+(ODrive's discovery request).
 """
 
 from __future__ import annotations
@@ -143,6 +162,22 @@ class ProcedureResult(enum.IntEnum):
     NOT_CONVERGING = 15
 
 
+class RebootAction(enum.IntEnum):
+    """Reboot's ``Action`` byte (0.6.10)."""
+
+    REBOOT = 0
+    SAVE_CONFIGURATION = 1
+    ERASE_CONFIGURATION = 2
+    ENTER_DFU_MODE = 3
+
+
+class SdoOpcode(enum.IntEnum):
+    """RxSdo's ``Opcode``."""
+
+    READ = 0
+    WRITE = 1
+
+
 class ODriveError(enum.IntFlag):
     """``ODrive.Error`` bits (0.6). Bits unknown to this table are kept."""
 
@@ -225,8 +260,11 @@ def _check_node(node_id: object) -> None:
         raise NodeIdError(f"node id {node_id} outside 0..{MAX_NODE_ID}")
 
 
-# Field kinds: "f32", "u32", "u8", "bool" (1 bit in a u8), or an IntEnum/IntFlag type
-# (encoded as the struct code given next to it).
+# Field kinds: "f32", "u32", "u16", "u8", "u48" (struct code "6s"), "bool" (1 bit
+# in a u8), "ff16" (int16 counts of FF16_SCALE, carried as the float it stands
+# for), or an IntEnum/IntFlag type (encoded as the struct code given next to it).
+FF16_SCALE = 0.001  # Set_Input_Pos Vel_FF / Torque_FF: the DBC's factor (the
+FF16_COUNTS_PER_UNIT = 1000.0  # drive's default input_vel_scale/input_torque_scale)
 _FieldSpec = tuple[str, str, object]
 
 
@@ -239,6 +277,7 @@ class _Frame:
     NAME: ClassVar[str] = ""
     FROM_DRIVE: ClassVar[bool] = False
     RTR_REQUESTABLE: ClassVar[bool] = False
+    BOTH_WAYS: ClassVar[bool] = False  # sent by the host and by the drive (Address)
     # (field name, struct code, kind)
     LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = ()
     # Data length in ODrive's DBC (0.6.10); a shorter layout is zero-padded.
@@ -267,10 +306,17 @@ class _Frame:
         return (self.node_id << 5) | self.CMD_ID
 
     def encode(self) -> tuple[int, bytes]:
-        values = []
+        values: list[object] = []
         for name, _code, kind in self.LAYOUT:
             value = getattr(self, name)
-            values.append(int(value) if kind != "f32" else value)
+            if kind == "f32":
+                values.append(value)
+            elif kind == "ff16":
+                values.append(round(value * FF16_COUNTS_PER_UNIT))
+            elif kind == "u48":
+                values.append(int(value).to_bytes(6, "little"))
+            else:
+                values.append(int(value))
         return self.arbitration_id, _STRUCTS[type(self)].pack(*values)
 
     @classmethod
@@ -310,6 +356,16 @@ def _validate(frame: _Frame, name: str, code: str, kind: object, value: object) 
         if abs(value) > _F32_MAX:
             raise ValueRangeError(f"{where} = {value!r} does not fit a float32")
         return value
+    if kind == "ff16":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueRangeError(f"{where} must be a number, got {type(value).__name__}")
+        if not math.isfinite(value):
+            raise NonFiniteError(f"{where} is not finite ({value!r})")
+        counts = round(value * FF16_COUNTS_PER_UNIT)
+        if not -32768 <= counts <= 32767:
+            raise ValueRangeError(f"{where} = {value!r} outside the int16 range of "
+                                  f"1/{FF16_COUNTS_PER_UNIT:g} steps")
+        return counts * FF16_SCALE  # the value the frame carries (as decoded)
     if kind == "bool":
         if isinstance(value, bool):
             return value
@@ -318,15 +374,48 @@ def _validate(frame: _Frame, name: str, code: str, kind: object, value: object) 
         raise ValueRangeError(f"{where} must be a bool, got {value!r}")
     if isinstance(value, bool) or not isinstance(value, int):
         raise ValueRangeError(f"{where} must be an int, got {type(value).__name__}")
-    bits = {"I": 32, "B": 8}[code]
+    bits = {"I": 32, "H": 16, "B": 8, "6s": 48}[code]
     if not 0 <= value < (1 << bits):
         raise ValueRangeError(f"{where} = {value} outside u{bits}")
-    if kind in ("u32", "u8"):
+    if kind in ("u32", "u16", "u8", "u48"):
         return int(value)
     assert isinstance(kind, type)
     if issubclass(kind, enum.IntFlag):
         return kind(value)
     return _member_or_int(kind, value)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class Version(_Frame):
+    """Get_Version: protocol, hardware and firmware version (answer to an RTR)."""
+
+    CMD_ID: ClassVar[int] = 0x00
+    NAME: ClassVar[str] = "Get_Version"
+    FROM_DRIVE: ClassVar[bool] = True
+    RTR_REQUESTABLE: ClassVar[bool] = True
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("protocol_version", "B", "u8"),
+        ("hw_version_major", "B", "u8"),
+        ("hw_version_minor", "B", "u8"),
+        ("hw_version_variant", "B", "u8"),
+        ("fw_version_major", "B", "u8"),
+        ("fw_version_minor", "B", "u8"),
+        ("fw_version_revision", "B", "u8"),
+        ("fw_version_unreleased", "B", "u8"),
+    )
+
+    protocol_version: int = 2
+    hw_version_major: int = 0
+    hw_version_minor: int = 0
+    hw_version_variant: int = 0
+    fw_version_major: int = 0
+    fw_version_minor: int = 0
+    fw_version_revision: int = 0
+    fw_version_unreleased: int = 0
+
+    @property
+    def firmware(self) -> tuple[int, int, int]:
+        return (self.fw_version_major, self.fw_version_minor, self.fw_version_revision)
 
 
 @dataclass(frozen=True)
@@ -367,6 +456,82 @@ class GetError(_Frame):
 
     active_errors: ODriveError = ODriveError.NONE
     disarm_reason: ODriveError = ODriveError.NONE
+
+
+def sdo_value_from_float(value: float) -> int:
+    """The 32-bit SDO ``Value`` carrying a float32 endpoint's value."""
+    return int.from_bytes(struct.pack("<f", value), "little")
+
+
+def sdo_value_to_float(value: int) -> float:
+    """A float32 endpoint's value from the 32-bit SDO ``Value``."""
+    return float(struct.unpack("<f", int(value).to_bytes(4, "little"))[0])
+
+
+@dataclass(frozen=True)
+class RxSdo(_Frame):
+    """Read or write one endpoint (id from the firmware's ``flat_endpoints.json``).
+    ``value`` is the endpoint's value as 32 raw bits (its type and length
+    depend on the endpoint: :func:`sdo_value_from_float` for a float)."""
+
+    CMD_ID: ClassVar[int] = 0x04
+    NAME: ClassVar[str] = "RxSdo"
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("opcode", "B", SdoOpcode),
+        ("endpoint_id", "H", "u16"),
+        ("reserved", "B", "u8"),
+        ("value", "I", "u32"),
+    )
+
+    opcode: SdoOpcode | int = SdoOpcode.READ
+    endpoint_id: int = 0
+    reserved: int = 0
+    value: int = 0
+
+
+@dataclass(frozen=True)
+class TxSdo(_Frame):
+    """The drive's answer to an RxSdo READ: the endpoint's value as 32 raw bits."""
+
+    CMD_ID: ClassVar[int] = 0x05
+    NAME: ClassVar[str] = "TxSdo"
+    FROM_DRIVE: ClassVar[bool] = True
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("reserved0", "B", "u8"),
+        ("endpoint_id", "H", "u16"),
+        ("reserved1", "B", "u8"),
+        ("value", "I", "u32"),
+    )
+
+    reserved0: int = 0
+    endpoint_id: int = 0
+    reserved1: int = 0
+    value: int = 0
+
+
+@dataclass(frozen=True)
+class Address(_Frame):
+    """Node discovery and addressing. Host -> drive: ``serial_number`` takes
+    ``address_node_id`` (serial 0 matches any); drive -> host: its serial and
+    node id. An empty Address frame (or its RTR) asks every drive for its
+    address and decodes to :class:`RemoteRequest` (cmd 0x06)."""
+
+    CMD_ID: ClassVar[int] = 0x06
+    NAME: ClassVar[str] = "Address"
+    RTR_REQUESTABLE: ClassVar[bool] = True
+    BOTH_WAYS: ClassVar[bool] = True
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("address_node_id", "B", "u8"),
+        ("serial_number", "6s", "u48"),
+    )
+    ALT_LENGTHS: ClassVar[tuple[int, ...]] = (0,)
+
+    address_node_id: int = 0
+    serial_number: int = 0
+
+    @classmethod
+    def _decode_alt(cls, node_id: int, data: bytes) -> RemoteRequest:  # type: ignore[override]
+        return RemoteRequest(node_id, cls.CMD_ID)
 
 
 @dataclass(frozen=True)
@@ -410,6 +575,25 @@ class SetControllerMode(_Frame):
 
 
 @dataclass(frozen=True)
+class SetInputPos(_Frame):
+    """Position setpoint [rev] with velocity [rev/s] and torque [N m] feed-forward
+    as int16 counts of 0.001 (the drive's default ``input_vel_scale`` and
+    ``input_torque_scale``, 1000): the fields hold the value the frame carries."""
+
+    CMD_ID: ClassVar[int] = 0x0C
+    NAME: ClassVar[str] = "Set_Input_Pos"
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("input_pos_rev", "f", "f32"),
+        ("vel_ff_rev_s", "h", "ff16"),
+        ("torque_ff_nm", "h", "ff16"),
+    )
+
+    input_pos_rev: float = 0.0
+    vel_ff_rev_s: float = 0.0
+    torque_ff_nm: float = 0.0
+
+
+@dataclass(frozen=True)
 class SetInputVel(_Frame):
     CMD_ID: ClassVar[int] = 0x0D
     NAME: ClassVar[str] = "Set_Input_Vel"
@@ -448,6 +632,87 @@ class SetLimits(_Frame):
 
 
 @dataclass(frozen=True)
+class SetTrajVelLimit(_Frame):
+    CMD_ID: ClassVar[int] = 0x11
+    NAME: ClassVar[str] = "Set_Traj_Vel_Limit"
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("traj_vel_limit_rev_s", "f", "f32"),
+    )
+    ALT_LENGTHS: ClassVar[tuple[int, ...]] = (4,)
+
+    traj_vel_limit_rev_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class SetTrajAccelLimits(_Frame):
+    CMD_ID: ClassVar[int] = 0x12
+    NAME: ClassVar[str] = "Set_Traj_Accel_Limits"
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("traj_accel_limit_rev_s2", "f", "f32"),
+        ("traj_decel_limit_rev_s2", "f", "f32"),
+    )
+
+    traj_accel_limit_rev_s2: float = 0.0
+    traj_decel_limit_rev_s2: float = 0.0
+
+
+@dataclass(frozen=True)
+class SetTrajInertia(_Frame):
+    CMD_ID: ClassVar[int] = 0x13
+    NAME: ClassVar[str] = "Set_Traj_Inertia"
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("traj_inertia_nm_per_rev_s2", "f", "f32"),
+    )
+    ALT_LENGTHS: ClassVar[tuple[int, ...]] = (4,)
+
+    traj_inertia_nm_per_rev_s2: float = 0.0
+
+
+@dataclass(frozen=True)
+class Iq(_Frame):
+    CMD_ID: ClassVar[int] = 0x14
+    NAME: ClassVar[str] = "Get_Iq"
+    FROM_DRIVE: ClassVar[bool] = True
+    RTR_REQUESTABLE: ClassVar[bool] = True
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("iq_setpoint_a", "f", "f32"),
+        ("iq_measured_a", "f", "f32"),
+    )
+
+    iq_setpoint_a: float = 0.0
+    iq_measured_a: float = 0.0
+
+
+@dataclass(frozen=True)
+class Temperature(_Frame):
+    CMD_ID: ClassVar[int] = 0x15
+    NAME: ClassVar[str] = "Get_Temperature"
+    FROM_DRIVE: ClassVar[bool] = True
+    RTR_REQUESTABLE: ClassVar[bool] = True
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("fet_temperature_c", "f", "f32"),
+        ("motor_temperature_c", "f", "f32"),
+    )
+
+    fet_temperature_c: float = 0.0
+    motor_temperature_c: float = 0.0
+
+
+@dataclass(frozen=True)
+class Reboot(_Frame):
+    """Reboot, save or erase the configuration, or enter DFU (axis must be IDLE).
+    An empty Reboot (0.5-era hosts) is action 0, reboot."""
+
+    CMD_ID: ClassVar[int] = 0x16
+    NAME: ClassVar[str] = "Reboot"
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (("action", "B", RebootAction),)
+    LENGTH: ClassVar[int] = 1
+    ALT_LENGTHS: ClassVar[tuple[int, ...]] = (0,)
+
+    action: RebootAction | int = RebootAction.REBOOT
+
+
+@dataclass(frozen=True)
 class BusVoltageCurrent(_Frame):
     CMD_ID: ClassVar[int] = 0x17
     NAME: ClassVar[str] = "Get_Bus_Voltage_Current"
@@ -474,6 +739,43 @@ class ClearErrors(_Frame):
 
 
 @dataclass(frozen=True)
+class SetAbsolutePosition(_Frame):
+    CMD_ID: ClassVar[int] = 0x19
+    NAME: ClassVar[str] = "Set_Absolute_Position"
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("position_rev", "f", "f32"),
+    )
+    ALT_LENGTHS: ClassVar[tuple[int, ...]] = (4,)
+
+    position_rev: float = 0.0
+
+
+@dataclass(frozen=True)
+class SetPosGain(_Frame):
+    CMD_ID: ClassVar[int] = 0x1A
+    NAME: ClassVar[str] = "Set_Pos_Gain"
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("pos_gain_rev_s_per_rev", "f", "f32"),
+    )
+    ALT_LENGTHS: ClassVar[tuple[int, ...]] = (4,)
+
+    pos_gain_rev_s_per_rev: float = 0.0
+
+
+@dataclass(frozen=True)
+class SetVelGains(_Frame):
+    CMD_ID: ClassVar[int] = 0x1B
+    NAME: ClassVar[str] = "Set_Vel_Gains"
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("vel_gain_nm_per_rev_s", "f", "f32"),
+        ("vel_integrator_gain_nm_per_rev", "f", "f32"),
+    )
+
+    vel_gain_nm_per_rev_s: float = 0.0
+    vel_integrator_gain_nm_per_rev: float = 0.0
+
+
+@dataclass(frozen=True)
 class Torques(_Frame):
     CMD_ID: ClassVar[int] = 0x1C
     NAME: ClassVar[str] = "Get_Torques"
@@ -488,20 +790,61 @@ class Torques(_Frame):
     torque_estimate_nm: float = 0.0
 
 
+@dataclass(frozen=True)
+class Powers(_Frame):
+    CMD_ID: ClassVar[int] = 0x1D
+    NAME: ClassVar[str] = "Get_Powers"
+    FROM_DRIVE: ClassVar[bool] = True
+    RTR_REQUESTABLE: ClassVar[bool] = True
+    LAYOUT: ClassVar[tuple[_FieldSpec, ...]] = (
+        ("electrical_power_w", "f", "f32"),
+        ("mechanical_power_w", "f", "f32"),
+    )
+
+    electrical_power_w: float = 0.0
+    mechanical_power_w: float = 0.0
+
+
+@dataclass(frozen=True)
+class EnterDfuMode(_Frame):
+    """Puts the drive into DFU mode. Encodable; the daemon never sends it."""
+
+    CMD_ID: ClassVar[int] = 0x1F
+    NAME: ClassVar[str] = "Enter_DFU_Mode"
+    LENGTH: ClassVar[int] = 0
+
+
 MESSAGE_TYPES: tuple[type[_Frame], ...] = (
+    Version,
     Heartbeat,
     Estop,
     GetError,
+    RxSdo,
+    TxSdo,
+    Address,
     SetAxisState,
     EncoderEstimates,
     SetControllerMode,
+    SetInputPos,
     SetInputVel,
     SetInputTorque,
     SetLimits,
+    SetTrajVelLimit,
+    SetTrajAccelLimits,
+    SetTrajInertia,
+    Iq,
+    Temperature,
+    Reboot,
     BusVoltageCurrent,
     ClearErrors,
+    SetAbsolutePosition,
+    SetPosGain,
+    SetVelGains,
     Torques,
+    Powers,
+    EnterDfuMode,
 )
+assert len(MESSAGE_TYPES) == 28  # the whole CAN Simple 0.6 set
 BY_CMD_ID: dict[int, type[_Frame]] = {cls.CMD_ID: cls for cls in MESSAGE_TYPES}
 
 
@@ -532,6 +875,14 @@ def _dec_int(cls: type[_Frame], name: str, value: int) -> int:
     return value
 
 
+def _dec_u48(cls: type[_Frame], name: str, value: bytes) -> int:
+    return int.from_bytes(value, "little")
+
+
+def _dec_ff16(cls: type[_Frame], name: str, value: int) -> float:
+    return value * FF16_SCALE
+
+
 def _dec_bool(cls: type[_Frame], name: str, value: int) -> bool:
     return bool(value & 1)
 
@@ -559,8 +910,12 @@ def _decoder(kind: object) -> _Converter:
         return _dec_f32
     if kind == "bool":
         return _dec_bool
-    if kind in ("u8", "u32"):
+    if kind in ("u8", "u16", "u32"):
         return _dec_int
+    if kind == "u48":
+        return _dec_u48
+    if kind == "ff16":
+        return _dec_ff16
     assert isinstance(kind, type)
     return _dec_flag(kind) if issubclass(kind, enum.IntFlag) else _dec_enum(kind)
 
@@ -613,18 +968,34 @@ class RemoteRequest:
 
 
 Frame = (
-    Heartbeat
+    Version
+    | Heartbeat
     | Estop
     | GetError
+    | RxSdo
+    | TxSdo
+    | Address
     | SetAxisState
     | EncoderEstimates
     | SetControllerMode
+    | SetInputPos
     | SetInputVel
     | SetInputTorque
     | SetLimits
+    | SetTrajVelLimit
+    | SetTrajAccelLimits
+    | SetTrajInertia
+    | Iq
+    | Temperature
+    | Reboot
     | BusVoltageCurrent
     | ClearErrors
+    | SetAbsolutePosition
+    | SetPosGain
+    | SetVelGains
     | Torques
+    | Powers
+    | EnterDfuMode
 )
 
 
@@ -663,7 +1034,28 @@ def decode(
 
 
 __all__ = [
+    "Address",
     "AxisState",
+    "EnterDfuMode",
+    "FF16_SCALE",
+    "Iq",
+    "Powers",
+    "Reboot",
+    "RebootAction",
+    "RxSdo",
+    "SdoOpcode",
+    "SetAbsolutePosition",
+    "SetInputPos",
+    "SetPosGain",
+    "SetTrajAccelLimits",
+    "SetTrajInertia",
+    "SetTrajVelLimit",
+    "SetVelGains",
+    "Temperature",
+    "TxSdo",
+    "Version",
+    "sdo_value_from_float",
+    "sdo_value_to_float",
     "BY_CMD_ID",
     "BusVoltageCurrent",
     "ClearErrors",

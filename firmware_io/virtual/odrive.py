@@ -491,8 +491,10 @@ class VirtualODrive:
 
     def _handle(self, frame: _Frame | RemoteRequest, now: float) -> None:
         if isinstance(frame, RemoteRequest):
-            kind = {0x03: "error", 0x09: "encoder", 0x17: "bus", 0x1C: "torques"}[frame.cmd_id]
-            self._transmit(self._frame(kind))
+            kind = {0x03: "error", 0x09: "encoder", 0x17: "bus", 0x1C: "torques"}.get(
+                frame.cmd_id)
+            if kind is not None:  # the other requests are not served here yet
+                self._transmit(self._frame(kind))
             return
         with self._lock:
             if isinstance(frame, SetInputTorque):

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import enum
-import math
-
 import cantools
+import odrive_frames
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -38,56 +36,39 @@ def test_message_table(node, cls):
     msg = DB.get_message_by_name(f"Axis{node}_{cls.NAME}")
     assert msg.frame_id == node << 5 | cls.CMD_ID
     assert not msg.is_extended_frame
-    assert msg.length == cls.payload_length()
+    assert msg.length == cls.payload_length() == cls.LENGTH
     assert {s.name for s in msg.signals} == {
         SIGNAL_NAMES[(cls.CMD_ID, f)] for f, _c, _k in cls.LAYOUT
     }
     expected_sender = f"ODrive_Axis{node}" if cls.FROM_DRIVE else "Master"
-    assert msg.senders == [expected_sender]
+    if cls.BOTH_WAYS:
+        assert msg.senders == ["Master", f"ODrive_Axis{node}"]
+    else:
+        assert msg.senders == [expected_sender]
 
 
 def _signal_values(frame) -> dict[str, float | int]:
     out = {}
     for field, _code, kind in frame.LAYOUT:
         value = getattr(frame, field)
-        out[SIGNAL_NAMES[(frame.CMD_ID, field)]] = float(value) if kind == "f32" else int(value)
+        out[SIGNAL_NAMES[(frame.CMD_ID, field)]] = (
+            float(value) if kind in ("f32", "ff16") else int(value))
     return out
 
 
-@st.composite
-def frames(draw):
-    cls = draw(st.sampled_from(codec.MESSAGE_TYPES))
-    node = draw(st.sampled_from(NODES))
-    args = []
-    for _f, _c, kind in cls.LAYOUT:
-        if kind == "f32":
-            args.append(draw(st.floats(width=32, allow_nan=False, allow_infinity=False)))
-        elif kind == "bool":
-            args.append(draw(st.booleans()))
-        elif kind == "u8":
-            args.append(draw(st.integers(0, 255)))
-        elif issubclass(kind, enum.IntFlag):
-            args.append(draw(st.integers(0, 2**32 - 1)))
-        else:
-            args.append(draw(st.sampled_from(list(kind))))
-    return cls(node, *args)
-
-
 @settings(max_examples=300, deadline=None)
-@given(frame=frames())
+@given(frame=odrive_frames.frames(nodes=st.sampled_from(NODES)))
 def test_codec_to_cantools_and_back(frame):
     arb_id, data = frame.encode()
     msg = DB.get_message_by_frame_id(arb_id)
-    decoded = msg.decode(data, decode_choices=False, scaling=False) if data else {}
+    decoded = (msg.decode(data, decode_choices=False, allow_excess=False)
+               if msg.signals else {})
     expected = _signal_values(frame)
     assert set(decoded) == set(expected)
     for name, value in expected.items():
-        if isinstance(value, float):
-            assert decoded[name] == value or (math.isnan(value) and math.isnan(decoded[name]))
-        else:
-            assert decoded[name] == value
+        assert decoded[name] == value, name
     # cantools -> codec
-    encoded = msg.encode(expected, scaling=False, strict=True) if msg.signals else b""
+    encoded = msg.encode(expected, strict=True) if msg.signals else bytes(msg.length)
     assert bytes(encoded) == data
     assert codec.decode(arb_id, bytes(encoded)) == frame
 

@@ -32,7 +32,7 @@ def _decode_checked(arb_id, data, is_remote=False, is_extended_id=False):
     enc_id, enc_data = msg.encode()
     assert enc_id == arb_id
     assert codec.decode(enc_id, enc_data, is_remote) == msg  # idempotent
-    if not is_remote and not isinstance(msg, (codec.Heartbeat, codec.ClearErrors)):
+    if not isinstance(msg, (codec.RemoteRequest, codec.Heartbeat, codec.ClearErrors)):
         # every bit of the layout is meaningful: exact round trip (padding and
         # the shorter forms older hosts send are encoded zero-padded)
         used = codec.USED_LENGTHS[type(msg)]

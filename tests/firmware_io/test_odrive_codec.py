@@ -50,6 +50,22 @@ SAMPLES = [
     BusVoltageCurrent(4, 24.5, -1.5),
     ClearErrors(6, 1),
     Torques(8, 0.5, 0.375),
+    codec.Version(2, 2, 4, 1, 0, 0, 6, 10, 0),
+    codec.RxSdo(1, codec.SdoOpcode.WRITE, 0x1234, 0, codec.sdo_value_from_float(0.1)),
+    codec.TxSdo(1, 0, 0x0102, 0, 0xDEADBEEF),
+    codec.Address(0x3F, 5, 0x3A5C_1234_5678),
+    codec.SetInputPos(3, -12.25, 1.5, -0.125),
+    codec.SetTrajVelLimit(1, 4.0),
+    codec.SetTrajAccelLimits(1, 2.0, 3.0),
+    codec.SetTrajInertia(1, 0.015625),
+    codec.Iq(0, 3.5, 3.25),
+    codec.Temperature(0, 41.5, 60.0),
+    codec.Reboot(1, codec.RebootAction.SAVE_CONFIGURATION),
+    codec.SetAbsolutePosition(1, 100.5),
+    codec.SetPosGain(1, 20.0),
+    codec.SetVelGains(1, 0.125, 0.25),
+    codec.Powers(1, 48.0, 45.5),
+    codec.EnterDfuMode(1),
 ]
 
 # ODrive's DBC for firmware 0.6.10 (firmware_io/dbc/odrive-cansimple-0.6.10.dbc):
@@ -57,11 +73,16 @@ SAMPLES = [
 # Clear_Errors (1). tests/firmware_io/test_odrive_dbc_conformance.py reads them
 # from the DBC itself.
 EXPECTED_LENGTHS = {
-    0x01: 8, 0x02: 0, 0x03: 8, 0x07: 8, 0x09: 8, 0x0B: 8,
-    0x0D: 8, 0x0E: 8, 0x0F: 8, 0x17: 8, 0x18: 1, 0x1C: 8,
+    0x00: 8, 0x01: 8, 0x02: 0, 0x03: 8, 0x04: 8, 0x05: 8, 0x06: 8, 0x07: 8,
+    0x09: 8, 0x0B: 8, 0x0C: 8, 0x0D: 8, 0x0E: 8, 0x0F: 8, 0x11: 8, 0x12: 8,
+    0x13: 8, 0x14: 8, 0x15: 8, 0x16: 1, 0x17: 8, 0x18: 1, 0x19: 8, 0x1A: 8,
+    0x1B: 8, 0x1C: 8, 0x1D: 8, 0x1F: 0,
 }  # fmt: skip
-# the shorter forms older hosts send, accepted on decode
-ALSO_ACCEPTED = {0x07: (4,), 0x0E: (4,), 0x18: (0,)}
+# the shorter forms older hosts send, accepted on decode: the 4-byte forms of
+# the messages whose signals fit 4 bytes, Clear_Errors and Reboot empty (0.5),
+# an empty Address (the discovery request, like its RTR)
+ALSO_ACCEPTED = {0x07: (4,), 0x0E: (4,), 0x11: (4,), 0x13: (4,), 0x19: (4,), 0x1A: (4,),
+                 0x16: (0,), 0x18: (0,), 0x06: (0,)}
 
 
 def test_every_message_type_has_a_sample():
@@ -97,6 +118,33 @@ def test_golden_layouts():
     assert Estop(2).encode() == (0x042, b"")
     assert SetInputTorque(1, 1.0).encode() == (0x02E, struct.pack("<f", 1.0) + bytes(4))
     assert ClearErrors(0).encode() == (0x018, b"\x00")
+
+
+def test_golden_new_messages():
+    # Set_Input_Pos: f32 pos, int16 vel_ff and torque_ff in 0.001 steps
+    assert codec.SetInputPos(1, 1.0, 1.5, -0.25).encode() == (
+        0x02C, struct.pack("<fhh", 1.0, 1500, -250))
+    assert codec.SetInputPos(1, 0.0, 0.0014, 0.0).vel_ff_rev_s == 1 * codec.FF16_SCALE
+    with pytest.raises(errors.ValueRangeError):
+        codec.SetInputPos(1, 0.0, 32.8, 0.0)  # beyond int16 counts
+    # RxSdo: u8 opcode, u16 endpoint, u8 reserved, u32 value
+    sdo = codec.RxSdo(0, codec.SdoOpcode.WRITE, 0x0123, 0, codec.sdo_value_from_float(0.5))
+    assert sdo.encode() == (0x004, bytes.fromhex("01 23 01 00") + struct.pack("<f", 0.5))
+    assert codec.sdo_value_to_float(sdo.value) == 0.5
+    # Address: u8 node id, 48-bit serial
+    assert codec.Address(0x3F, 2, 0x0000_0102_0304).encode() == (
+        0x7E6, bytes.fromhex("02 04 03 02 01 00 00 00"))
+    assert decode(0x7E6, b"") == RemoteRequest(0x3F, 0x06)  # discovery request
+    assert decode(0x7E6, b"", is_remote=True) == RemoteRequest(0x3F, 0x06)
+    # Reboot: one action byte; empty = reboot
+    assert codec.Reboot(0, codec.RebootAction.SAVE_CONFIGURATION).encode() == (0x016, b"\x01")
+    assert decode(0x016, b"") == codec.Reboot(0, codec.RebootAction.REBOOT)
+    assert decode(0x016, b"\x07").action == 7  # unknown action kept
+    assert codec.EnterDfuMode(0).encode() == (0x01F, b"")
+    v = decode(0x000, bytes([2, 4, 4, 0, 0, 6, 10, 0]))
+    assert v.firmware == (0, 6, 10) and v.hw_version_major == 4
+    # Get_* answer RTRs
+    assert {0x00, 0x06, 0x14, 0x15, 0x1D} <= codec.REQUESTABLE_CMD_IDS
 
 
 def test_enum_values_match_odrive_0_6():
@@ -154,8 +202,13 @@ def test_every_length_0_to_8(msg):
         cut = (data + bytes(9))[:n]
         if n in accepted:
             back = decode(arb_id, cut)
-            if n == len(data) or msg.CMD_ID != 0x18:
+            if n == len(data):
                 assert back == msg
+            elif msg.CMD_ID == 0x06:
+                assert back == RemoteRequest(msg.node_id, 0x06)
+            else:  # read as zero-padded to the DBC length
+                assert back == decode(arb_id, cut + bytes(len(data) - n))
+                assert back.encode() == (arb_id, cut + bytes(len(data) - n))
             continue
         with pytest.raises(errors.FrameLengthError) as info:
             decode(arb_id, cut)
@@ -208,7 +261,8 @@ def test_node_id_type():
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
-@pytest.mark.parametrize("cmd", [0x09, 0x0D, 0x0E, 0x0F, 0x17, 0x1C])
+@pytest.mark.parametrize("cmd", [0x09, 0x0D, 0x0E, 0x0F, 0x11, 0x12, 0x13, 0x14, 0x15, 0x17,
+                                 0x19, 0x1A, 0x1B, 0x1C, 0x1D])
 def test_non_finite_refused_both_ways(cmd, bad):
     cls = codec.BY_CMD_ID[cmd]
     n = len(cls.LAYOUT)

@@ -55,6 +55,12 @@ def test_reference_file_is_odrives_0_6_10_dbc():
     assert len({m.frame_id & 0x1F for m in ODRIVE.messages}) == 28  # the CAN Simple 0.6 set
 
 
+def test_codec_knows_the_whole_set():
+    """Every command of ODrive's DBC, by id and by name."""
+    theirs = {m.frame_id & 0x1F: m.name.split("_", 1)[1] for m in ODRIVE.messages}
+    assert {cls.CMD_ID: cls.NAME for cls in codec.MESSAGE_TYPES} == theirs
+
+
 def test_lengths_as_the_dbc_says():
     """8 data bytes for every message but Estop and Enter_DFU_Mode (0) and
     Reboot and Clear_Errors (1)."""
@@ -74,7 +80,10 @@ def test_message_table_matches_odrive(node, cls):
     assert msg.length == cls.LENGTH
     assert {s.name for s in msg.signals} == {
         SIGNAL_NAMES[(cls.CMD_ID, f)] for f, _c, _k in cls.LAYOUT}
-    assert msg.senders == [f"ODrive_Axis{node}" if cls.FROM_DRIVE else "Master"]
+    if cls.BOTH_WAYS:
+        assert msg.senders == ["Master", f"ODrive_Axis{node}"]
+    else:
+        assert msg.senders == [f"ODrive_Axis{node}" if cls.FROM_DRIVE else "Master"]
 
 
 @pytest.mark.parametrize("cls", codec.MESSAGE_TYPES, ids=lambda c: c.NAME)
@@ -91,8 +100,9 @@ def test_signals_match_odrive(cls):
         for t in theirs.signals:
             o = ours.get_signal_by_name(t.name)
             assert (o.start, o.length, o.byte_order, o.is_signed, o.is_float,
-                    o.scale, o.offset) == (t.start, t.length, t.byte_order, t.is_signed,
-                                           t.is_float, t.scale, t.offset), t.name
+                    o.scale, o.offset, o.is_multiplexer) == (
+                        t.start, t.length, t.byte_order, t.is_signed, t.is_float,
+                        t.scale, t.offset, t.is_multiplexer), t.name
             want = {int(k): str(v) for k, v in (t.choices or {}).items()}
             got = {int(k): str(v) for k, v in (o.choices or {}).items()}
             assert got == want, t.name
