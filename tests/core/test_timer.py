@@ -27,10 +27,13 @@ def test_period_holds_without_drift():
 
 
 def test_overruns_are_counted_and_missed_periods_skipped():
-    t = slipd.RateTimer(1e-3)
+    # 50 ms periods: on a loaded machine this thread can wait several
+    # milliseconds for a CPU between two calls, which must not count as the
+    # re-anchored deadline being missed.
+    t = slipd.RateTimer(50e-3)
     t.start()
     t.wait()
-    time.sleep(0.0105)        # the work took ten periods
+    time.sleep(0.505)         # the work took ten periods
     assert t.wait() is False  # deadline already past
     s = t.stats()
     assert s.overruns == 1 and s.consecutive_overruns == 1
