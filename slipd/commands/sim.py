@@ -33,9 +33,31 @@ def run(args: argparse.Namespace) -> int:
         return 2
     print(f"scenario {scenario.name}: {scenario.description}"
           + (" [governor on]" if governed_on else ""))
+    daemon_cfg = None
+    if args.daemon_config is not None:
+        from slipd import config
+
+        try:
+            daemon_cfg = (config.load(args.daemon_config) if args.daemon_config
+                          else config.from_dict({}, source="<defaults>"))
+        except (config.ConfigError, OSError) as exc:
+            print(f"slipd sim: --daemon-config: {' '.join(str(exc).split())}", file=sys.stderr)
+            return 2
+        if scenario.mode != "pose" or scenario.trajectory is None:
+            print(f"slipd sim: --daemon-config needs a pose trajectory; {scenario.name} has none",
+                  file=sys.stderr)
+            return 2
+        print(f"  with the daemon's configuration ({daemon_cfg.source}) and the virtual "
+              "robot's sensors, as a lockstep HIL run sees it")
     results = {}
     for kind in kinds:
-        results[kind] = _run_one(scenario, kind, governed_on)
+        if daemon_cfg is not None:
+            from slipd import config, twin
+
+            cfg = config.replace(daemon_cfg, controller={"kind": kind})
+            results[kind] = twin.run_daemon_scenario(scenario, cfg, governed_on)
+        else:
+            results[kind] = _run_one(scenario, kind, governed_on)
     print(format_table({k: r.metrics for k, r in results.items()},
                        metrics=METRIC_NAMES + EXTRA_JSON_METRICS))
     if args.json:
@@ -101,4 +123,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", metavar="FILE.png", help="draw a figure like the paper's Fig. 3")
     p.add_argument("--governor", choices=("auto", "on", "off"), default="auto",
                    help="traction-aware reference governor (auto: on for the *-rush scenarios)")
+    p.add_argument("--daemon-config", nargs="?", const="", metavar="FILE",
+                   help="simulate with the daemon's configuration (FILE, or the defaults) and "
+                        "the virtual robot's sensors: the figures a lockstep HIL run gives "
+                        "(slipd.twin)")
     p.set_defaults(func=run)
