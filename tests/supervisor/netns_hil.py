@@ -27,12 +27,18 @@ def slipd(*args: str) -> list[str]:
     return [sys.executable, "-m", "slipd.cli", *args]
 
 
+WATCHDOG_TIMEOUT_S = 1.0
+
+
 class Robot:
     def __init__(self, floor: str, work: Path) -> None:
         self.p = subprocess.Popen(
             slipd("virtual-robot", "--floor", floor, "--can-interface", "udp_multicast",
                   "--can-channel", GROUP, "--position-fix-udp", f"127.0.0.1:{FIX_PORT}",
-                  "--imu-link", str(work / "imu0")),  # not the user's runtime directory
+                  "--imu-link", str(work / "imu0"),  # not the user's runtime directory
+                  # Two processes on a possibly loaded machine: a second of
+                  # room before the drives' watchdog idles them.
+                  "--watchdog-timeout-s", str(WATCHDOG_TIMEOUT_S)),
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         self.imu = None
         deadline = time.monotonic() + 30

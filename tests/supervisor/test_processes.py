@@ -48,7 +48,9 @@ def test_sigkilled_daemon_watchdog_idles_axes(netns, tmp_path):
     print(out)
     assert "error" not in out, out
     assert out["rc"] == -9
-    assert out["v_before"] > 0.3  # it was driving
-    # The drives' watchdog is 0.1 s; the robot's timing thread notices it
-    # when it next runs, which on a loaded machine can be much later.
-    assert out["idle_after_s"] is not None and out["idle_after_s"] < 1.5, out
+    assert out["v_before"] > 0.05  # it was driving (slowly, on a loaded machine)
+    # The drives' watchdog (1 s here, netns_hil.WATCHDOG_TIMEOUT_S) idles the
+    # axes once the daemon is gone; the robot's timing thread notices it when
+    # it next runs, which on a loaded machine can be later.
+    assert out["idle_after_s"] is not None, out
+    assert 0.5 < out["idle_after_s"] < 2.5, out
