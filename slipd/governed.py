@@ -6,8 +6,8 @@ governor or the planned rows, controller, torque limiter) between the sensor
 models and the plant, all in C++. With ``governor=False`` the planned
 reference is replayed unchanged (the estimators still run, so ``mu_hat`` is
 reported either way). Also here: the estimator model for a scenario, the
-path as a polyline, a causal replay of the Python traction estimator over a
-recorded history, and the floor's minimum time to goal.
+path as a polyline, a causal replay of the traction estimator (the core's)
+over a recorded history, and the floor's minimum time to goal.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 from slipd.governor import GovernorParams
 from slipd.scenarios import Scenario
 from slipd.simulation import SimResult, run_cycle
-from slipd.traction import TractionEstimator, TractionEstimatorParams
+from slipd.traction import CoreTractionEstimator, TractionEstimatorParams
 
 __all__ = ["estimator_params_for", "minimum_time_to_goal_s", "path_polyline", "replay_estimator",
            "run"]
@@ -65,10 +65,11 @@ def run(
 def replay_estimator(
     hist: dict[str, np.ndarray], dt_s: float, params: TractionEstimatorParams
 ) -> np.ndarray:
-    """Run the estimator causally over a recorded C++ history (measured rim
-    speeds, position fix and yaw, applied torque; the yaw rate is the
-    recorded yaw differenced over 50 ms). Returns (N, 2) mu_hat."""
-    est = TractionEstimator(params)
+    """Run the traction estimator (:class:`~slipd.traction.CoreTractionEstimator`,
+    the core's) causally over a recorded C++ history (measured rim speeds,
+    position fix and yaw, applied torque; the yaw rate is the recorded yaw
+    differenced over 50 ms). Returns (N, 2) mu_hat."""
+    update = CoreTractionEstimator(params).update_scalars
     r = params.wheel_radius_m
     om = hist["nu_meas"] / r
     pm = hist["pose_meas"]
@@ -82,9 +83,9 @@ def replay_estimator(
     out = np.empty((om.shape[0], 2))
     tl = tr = 0.0
     for k in range(om.shape[0]):
-        e = est.update(dt_s, tl, tr, float(om[k, 0]), float(om[k, 1]), float(pm[k, 0]),
-                       float(pm[k, 1]), float(pm[k, 2]), float(rate[k]))
-        out[k, 0], out[k, 1] = e.mu_hat
+        out[k, 0], out[k, 1], _, _, _ = update(
+            dt_s, tl, tr, float(om[k, 0]), float(om[k, 1]), float(pm[k, 0]), float(pm[k, 1]),
+            float(pm[k, 2]), float(rate[k]))
         tl, tr = float(tau[k, 0]), float(tau[k, 1])
     return out
 

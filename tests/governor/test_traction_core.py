@@ -72,6 +72,11 @@ class Trio:
         self.max_err = 0.0
 
     def update(self, *args, **kw) -> TractionEstimate:
+        return self._step(*args, **kw)[0]
+
+    def _step(self, *args, **kw) -> tuple[TractionEstimate, tuple]:
+        """One update of the three, compared; the reference's estimate and
+        the bare core's scalars."""
         e = self.py.update(*args, **kw)
         c = self.core.update(*args, **kw)
         s = self.scalars.update_scalars(*args, **kw)
@@ -80,7 +85,7 @@ class Trio:
         self.max_err = max(self.max_err, d)
         Trio.worst = max(Trio.worst, d)
         self.steps += 1
-        return e
+        return e, s
 
     def reset(self, *args, **kw) -> None:
         self.py.reset(*args, **kw)
@@ -94,8 +99,10 @@ class Trio:
 # -- simulated runs ---------------------------------------------------------------
 
 class _GovernedTrio(Trio):
-    """Stands in for TractionEstimator inside slipd.governed.replay_estimator:
-    the replay uses the reference's estimate (so it is the reference run)."""
+    """Stands in for CoreTractionEstimator inside
+    slipd.governed.replay_estimator: each update_scalars runs the three,
+    compared, and hands the replay the bare core's scalars (so it is the
+    core's run, as without the stand-in)."""
 
     runs: list["_GovernedTrio"] = []
 
@@ -103,9 +110,8 @@ class _GovernedTrio(Trio):
         super().__init__(params)
         _GovernedTrio.runs.append(self)
 
-    @property
-    def estimate(self) -> TractionEstimate:
-        return self.py.estimate
+    def update_scalars(self, *args, **kw) -> tuple:
+        return self._step(*args, **kw)[1]
 
 
 @pytest.mark.parametrize("name,governor", [("floor-c-rush", True), ("ice-patch-rush", False)])
@@ -115,7 +121,7 @@ def test_closed_loop_run_agrees_step_by_step(monkeypatch, name, governor):
     # step by step. The rush on ice slides both wheels until the governor has
     # learnt the grip; the other run rolls across an icy strip.
     _GovernedTrio.runs.clear()
-    monkeypatch.setattr(governed, "TractionEstimator", _GovernedTrio)
+    monkeypatch.setattr(governed, "CoreTractionEstimator", _GovernedTrio)
     sc = scenarios.build(name)
     res = governed.run(sc, governor=governor, duration_s=8.0)
     assert res.history["t"].shape[0] == 8000
@@ -131,7 +137,7 @@ def test_closed_loop_run_agrees_step_by_step(monkeypatch, name, governor):
 def test_replay_of_a_core_simulation_agrees(monkeypatch):
     # slipd.governed.replay_estimator over a C++ simulate() history.
     _GovernedTrio.runs.clear()
-    monkeypatch.setattr(governed, "TractionEstimator", _GovernedTrio)
+    monkeypatch.setattr(governed, "CoreTractionEstimator", _GovernedTrio)
     sc = scenarios.build("ice-patch")
     res = simulation.run(sc, "nn")
     params = governed.estimator_params_for(sc)
