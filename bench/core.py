@@ -8,11 +8,12 @@
    stepped from Python through the bindings.
 3. The traction estimator update as the daemon's loop calls it: the core's
    update_scalars (bound once) against the Python reference
-   slipd.traction.TractionEstimator.update on the same recorded inputs.
+   TractionEstimator.update (tests/reference) on the same recorded inputs.
 
 4. The reference governor's update per control period: the Python
-   ReferenceGovernor.update against CoreGovernor.update_scalars (the same
-   law in C++, what the daemon's loop calls) on the same inputs.
+   ReferenceGovernor.update (tests/reference) against
+   CoreGovernor.update_scalars (the same law in C++, what the daemon's loop
+   calls) on the same inputs.
 5. The daemon's whole period in the core (slipd._core.Cycle: state
    estimator, traction estimator, governor, controller, limiter): the
    governed closed loop simulate_cycle on the traction plant at 1 kHz
@@ -38,11 +39,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from reference.controller_ref import ReferenceController, RefGains  # noqa: E402
+from reference.estimator_ref import Estimator  # noqa: E402
+from reference.governor_ref import ReferenceGovernor  # noqa: E402
+from reference.traction_ref import TractionEstimator  # noqa: E402
 
 import slipd  # noqa: E402
 from slipd import scenarios, trajectory  # noqa: E402
-from slipd.governor import CoreGovernor, ReferenceGovernor  # noqa: E402
-from slipd.traction import CoreTractionEstimator, TractionEstimator  # noqa: E402
+from slipd.governor import CoreGovernor  # noqa: E402
+from slipd.traction import CoreTractionEstimator  # noqa: E402
 
 
 def ref_controller(sc: scenarios.Scenario) -> ReferenceController:
@@ -230,7 +234,7 @@ def bench_estimator(repeats: int) -> dict[str, float]:
     every 20th cycle (the Python reference against the core's update_scalars,
     as the loop calls it)."""
     from slipd.config import EstimationConfig
-    from slipd.estimation import CoreEstimator, Estimator
+    from slipd.estimation import CoreEstimator
 
     cfg, dt, n = EstimationConfig(), 1e-3, 4000
     x = y = th = 0.0

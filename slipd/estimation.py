@@ -26,257 +26,23 @@ Per-wheel slip ratio, online, with the plant's convention
 gyro rate, low-passed with ``slip_filter_tau_s``. Below 5 cm/s slip is
 undefined (0/0) and reported as 0.
 
-The per-cycle update is plain float arithmetic on attributes: no arrays, no
-allocation beyond Python floats, no locks (fixes come in through a deque,
-whose append/popleft are atomic). :class:`Estimator` is the readable
-reference; the daemon runs :class:`CoreEstimator`, the same equations in the
-C++ core (csrc/src/estimator.cpp), at a tenth of the cost per cycle.
+The daemon runs :class:`CoreEstimator`: these equations in the C++ core
+(csrc/src/estimator.cpp). Their readable Python form, the reference the core
+is tested against and benchmarked by, is ``tests/reference/estimator_ref.py``
+(``Estimator``, not part of the package), at ten times the cost per cycle.
 """
 
 from __future__ import annotations
 
-import collections
-import math
-from dataclasses import dataclass
-
 from slipd import _core
 from slipd.config import EstimationConfig
-
-TWO_PI = 2.0 * math.pi
-SLIP_SPEED_FLOOR_MPS = 0.05
-_HISTORY = 4096  # ring-buffer slots for lag compensation (4 s at 1 kHz)
-_P_SLIP_MAX = 1.0
-
-
-def wrap_pi(a: float) -> float:
-    """Wrap to (-pi, pi]."""
-    r = math.remainder(a, TWO_PI)
-    return math.pi if r == -math.pi else r
-
-
-@dataclass(frozen=True)
-class PositionFix:
-    x_m: float
-    y_m: float
-    t_s: float          # monotonic time the position was true
-    sigma_m: float      # 1-sigma noise
-
-
-class Estimator:
-    """Pose / velocity / slip estimator. See the module docstring.
-
-    Call :meth:`update` once per control cycle from the loop thread;
-    :meth:`add_fix` from any thread.
-    """
-
-    def __init__(self, cfg: EstimationConfig, wheel_radius_m: float, track_m: float) -> None:
-        self.cfg = cfg
-        self.wheel_radius_m = float(wheel_radius_m)
-        self.track_m = float(track_m)
-        self._fixes: collections.deque[PositionFix] = collections.deque(maxlen=64)
-        self._hist_t = [0.0] * _HISTORY
-        self._hist_x = [0.0] * _HISTORY
-        self._hist_y = [0.0] * _HISTORY
-        self.fixes_used = 0
-        self.fixes_dropped = 0
-        self.fix_now_x_m = 0.0
-        self.fix_now_y_m = 0.0
-        self.reset()
-
-    def reset(self, x_m: float = 0.0, y_m: float = 0.0, theta_rad: float | None = None) -> None:
-        """Restart at a pose; ``theta_rad=None`` takes the next IMU yaw."""
-        self.x_m = float(x_m)
-        self.y_m = float(y_m)
-        self.theta_rad = 0.0 if theta_rad is None else float(theta_rad)
-        self.heading_initialised = theta_rad is not None
-        self.slip_mean = 0.0
-        s = self.cfg.position_fix_noise_m
-        # Without any fix the start pose is as good as the caller's word:
-        # start with the variance of one fix.
-        self._p = [s * s, 0.0, 0.0, s * s, 0.0, 0.01]  # p00 p01 p02 p11 p12 p22
-        self.v_mps = 0.0
-        self.w_radps = 0.0
-        self.v_odo_mps = 0.0
-        self.nu_l_mps = 0.0
-        self.nu_r_mps = 0.0
-        self.slip_l = 0.0
-        self.slip_r = 0.0
-        self.heading_source = "imu"
-        self._cx = 0.0  # corrections applied so far (history coordinates)
-        self._cy = 0.0
-        self._hi = 0
-        self._hn = 0
-        self._t_s = -math.inf
-
-    # -- position fixes ------------------------------------------------------
-    def add_fix(self, x_m: float, y_m: float, t_s: float, sigma_m: float | None = None) -> None:
-        """Queue an absolute position fix (thread-safe). Raises ValueError on
-        non-finite values so that a bad fix never reaches the filter."""
-        sigma = self.cfg.position_fix_noise_m if sigma_m is None else float(sigma_m)
-        for name, v in (("x_m", x_m), ("y_m", y_m), ("t_s", t_s), ("sigma_m", sigma)):
-            if not math.isfinite(v):
-                raise ValueError(f"position fix {name}={v!r} must be finite")
-        if sigma <= 0:
-            raise ValueError(f"position fix sigma_m={sigma!r} must be > 0")
-        self._fixes.append(PositionFix(float(x_m), float(y_m), float(t_s), sigma))
-
-    def _history_at(self, t_s: float) -> tuple[float, float] | None:
-        """Estimate (in corrected coordinates) at time t_s, or None if older
-        than the buffer or in the future."""
-        n = self._hn
-        if n == 0:
-            return None
-        i = (self._hi - 1) % _HISTORY
-        if t_s >= self._hist_t[i]:
-            return self._hist_x[i] + self._cx, self._hist_y[i] + self._cy
-        # walk back: fixes are a few tens of ms old, so this is a short walk
-        for _ in range(n - 1):
-            j = (i - 1) % _HISTORY
-            if self._hist_t[j] <= t_s:
-                return self._hist_x[j] + self._cx, self._hist_y[j] + self._cy
-            i = j
-        return None
-
-    def _apply_fix(self, fix: PositionFix) -> None:
-        past = self._history_at(fix.t_s)
-        if past is None or self._t_s - fix.t_s > self.cfg.fix_max_age_s:
-            self.fixes_dropped += 1
-            return
-        ix, iy = fix.x_m - past[0], fix.y_m - past[1]
-        # The fix carried to now by the dead reckoning since its time stamp
-        # (for consumers that want the measured position without the filter).
-        self.fix_now_x_m = self.x_m + ix
-        self.fix_now_y_m = self.y_m + iy
-        p00, p01, p02, p11, p12, p22 = self._p
-        r = fix.sigma_m * fix.sigma_m
-        s00, s01, s11 = p00 + r, p01, p11 + r
-        det = s00 * s11 - s01 * s01
-        i00, i01, i11 = s11 / det, -s01 / det, s00 / det
-        # K = P[:, :2] S^-1 (3 x 2)
-        k00 = p00 * i00 + p01 * i01
-        k01 = p00 * i01 + p01 * i11
-        k10 = p01 * i00 + p11 * i01
-        k11 = p01 * i01 + p11 * i11
-        k20 = p02 * i00 + p12 * i01
-        k21 = p02 * i01 + p12 * i11
-        dx = k00 * ix + k01 * iy
-        dy = k10 * ix + k11 * iy
-        self.x_m += dx
-        self.y_m += dy
-        self._cx += dx
-        self._cy += dy
-        s = self.slip_mean + k20 * ix + k21 * iy
-        self.slip_mean = min(max(s, -1.0), 1.0)
-        # P -= K P[:2, :]
-        self._p = [
-            p00 - (k00 * p00 + k01 * p01),
-            p01 - (k00 * p01 + k01 * p11),
-            p02 - (k00 * p02 + k01 * p12),
-            p11 - (k10 * p01 + k11 * p11),
-            p12 - (k10 * p02 + k11 * p12),
-            p22 - (k20 * p02 + k21 * p12),
-        ]
-        self.fixes_used += 1
-
-    # -- the cycle -----------------------------------------------------------
-    def update(
-        self,
-        t_s: float,
-        dt_s: float,
-        nu_l_mps: float,
-        nu_r_mps: float,
-        imu_yaw_rad: float,
-        imu_rate_radps: float,
-    ) -> None:
-        """One cycle. ``imu_*`` are NaN when the IMU is stale or absent (the
-        heading then follows odometry). Inputs must be finite otherwise; the
-        loop checks before calling."""
-        d = self.track_m
-        self.nu_l_mps, self.nu_r_mps = nu_l_mps, nu_r_mps
-        v_odo = 0.5 * (nu_l_mps + nu_r_mps)
-        self.v_odo_mps = v_odo
-        imu_ok = imu_rate_radps == imu_rate_radps  # not NaN
-        w = imu_rate_radps if imu_ok else (nu_r_mps - nu_l_mps) / d
-        self.w_radps = w
-        # heading: integrate the rate, pull towards the IMU's absolute yaw
-        th0 = self.theta_rad
-        if imu_ok and imu_yaw_rad == imu_yaw_rad:
-            yaw = imu_yaw_rad + self.cfg.imu_yaw_offset_rad
-            if not self.heading_initialised:
-                th0 = yaw
-                self.heading_initialised = True
-            err = math.remainder(yaw - (th0 + w * dt_s), TWO_PI)
-            th1 = th0 + w * dt_s + min(1.0, self.cfg.heading_gain_per_s * dt_s) * err
-            self.heading_source = "imu"
-        else:
-            th1 = th0 + w * dt_s
-            self.heading_source = "odometry"
-        self.theta_rad = th1
-        # position: dead reckoning with the slip-corrected ground speed
-        thm = 0.5 * (th0 + th1)
-        c, sn = math.cos(thm), math.sin(thm)
-        v_g = (1.0 - self.slip_mean) * v_odo
-        self.v_mps = v_g
-        self.x_m += v_g * c * dt_s
-        self.y_m += v_g * sn * dt_s
-        # covariance prediction, F = [[1,0,a],[0,1,b],[0,0,1]]
-        a = -v_odo * c * dt_s
-        b = -v_odo * sn * dt_s
-        p00, p01, p02, p11, p12, p22 = self._p
-        q_xy = self.cfg.odometry_noise_m_per_sqrt_m ** 2 * abs(v_odo) * dt_s + 1e-12
-        q_s = self.cfg.slip_process_noise_per_sqrt_s ** 2 * dt_s
-        n02 = p02 + a * p22
-        n12 = p12 + b * p22
-        self._p = [
-            p00 + 2.0 * a * p02 + a * a * p22 + q_xy,
-            p01 + a * p12 + b * n02,
-            n02,
-            p11 + 2.0 * b * p12 + b * b * p22 + q_xy,
-            n12,
-            min(p22 + q_s, _P_SLIP_MAX),
-        ]
-        # lag-compensation history, in uncorrected coordinates
-        i = self._hi
-        self._hist_t[i] = t_s
-        self._hist_x[i] = self.x_m - self._cx
-        self._hist_y[i] = self.y_m - self._cy
-        self._hi = (i + 1) % _HISTORY
-        if self._hn < _HISTORY:
-            self._hn += 1
-        self._t_s = t_s
-        fixes = self._fixes
-        while fixes:
-            self._apply_fix(fixes.popleft())
-        # per-wheel slip ratio from contact speeds
-        half = 0.5 * w * d
-        v_g = (1.0 - self.slip_mean) * v_odo
-        alpha = min(1.0, dt_s / self.cfg.slip_filter_tau_s)
-        self.slip_l += alpha * (_slip(nu_l_mps, v_g - half) - self.slip_l)
-        self.slip_r += alpha * (_slip(nu_r_mps, v_g + half) - self.slip_r)
-
-    def update_scalars(self, t_s: float, dt_s: float, nu_l_mps: float, nu_r_mps: float,
-                       imu_yaw_rad: float, imu_rate_radps: float
-                       ) -> tuple[float, float, float, float, float, float, float, float]:
-        """:meth:`update`, then ``(x_m, y_m, theta_rad, v_mps, w_radps, slip_l,
-        slip_r, slip_mean)``: the call the control loop makes (as on
-        :class:`CoreEstimator`)."""
-        self.update(t_s, dt_s, nu_l_mps, nu_r_mps, imu_yaw_rad, imu_rate_radps)
-        return (self.x_m, self.y_m, self.theta_rad, self.v_mps, self.w_radps, self.slip_l,
-                self.slip_r, self.slip_mean)
-
-    @property
-    def position_sigma_m(self) -> float:
-        return math.sqrt(max(0.0, 0.5 * (self._p[0] + self._p[3])))
-
-    @property
-    def slip_sigma(self) -> float:
-        return math.sqrt(max(0.0, self._p[5]))
 
 
 class CoreEstimator(_core.Estimator):  # type: ignore[misc]
     """The same estimator in the C++ core (``slipd._core.Estimator``), for the
-    control loop: :class:`Estimator` above is its reference, and the two agree
-    to rounding (tests/supervisor/test_estimator_core.py). Same constructor,
+    control loop: ``Estimator`` in tests/reference/estimator_ref.py is its
+    reference, and the two agree to rounding
+    (tests/supervisor/test_estimator_core.py). Same constructor,
     attributes and methods, plus ``update_scalars(t_s, dt_s, nu_l_mps,
     nu_r_mps, imu_yaw_rad, imu_rate_radps) -> (x_m, y_m, theta_rad, v_mps,
     w_radps, slip_l, slip_r, slip_mean)``, the one call per cycle the loop
@@ -298,11 +64,4 @@ class CoreEstimator(_core.Estimator):  # type: ignore[misc]
         self.cfg = cfg
 
 
-def _slip(nu: float, u: float) -> float:
-    m = max(abs(nu), abs(u))
-    if m < SLIP_SPEED_FLOOR_MPS:
-        return 0.0
-    return (nu - u) / m
-
-
-__all__ = ["SLIP_SPEED_FLOOR_MPS", "CoreEstimator", "Estimator", "PositionFix", "wrap_pi"]
+__all__ = ["CoreEstimator"]

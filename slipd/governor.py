@@ -1,6 +1,6 @@
 """Traction-aware reference governor.
 
-:class:`ReferenceGovernor` replays a planned :class:`~slipd.trajectory.Trajectory`
+The governor replays a planned :class:`~slipd.trajectory.Trajectory`
 through a *virtual time* ``tau`` that advances at ``dtau/dt = lambda`` in
 ``[0, 1]`` (time scaling: the path is never changed, only how fast it is
 traversed). Each control period it picks the largest ``lambda`` such that the
@@ -24,11 +24,11 @@ sample for sample (to rounding), so feasible references are left untouched.
 backwards; bad inputs (NaN, negative or zero mu, NaN pose) fall back to safe
 values and every output is finite.
 
-The class is a plain per-step object (scalar float arithmetic, tables built at
-construction, no I/O), and the reference implementation of the law.
-:class:`CoreGovernor` runs the same law in the C++ core
-(``csrc/src/governor.cpp``) for the daemon's 1 kHz loop, where the Python
-update costs too much of the period.
+:class:`CoreGovernor` runs the law in the C++ core (``csrc/src/governor.cpp``)
+for the daemon's 1 kHz loop and the simulations, on the tables
+:func:`_governor_tables` builds. Its reference implementation, a plain Python
+per-step object, is ``ReferenceGovernor`` in ``tests/reference/governor_ref.py``
+(not part of the package: its update costs too much of a 1 kHz period).
 """
 
 from __future__ import annotations
@@ -41,12 +41,12 @@ import numpy as np
 from slipd import _core
 from slipd.trajectory import Trajectory
 
-__all__ = ["CoreGovernor", "GovernorOutput", "GovernorParams", "ReferenceGovernor"]
+__all__ = ["CoreGovernor", "GovernorOutput", "GovernorParams"]
 
 
 @dataclass(frozen=True)
 class GovernorParams:
-    """Tuning of :class:`ReferenceGovernor` (SI units)."""
+    """Tuning of the reference governor (SI units)."""
 
     margin: float = 0.85              # share of the estimated friction accelerating may use
     brake_margin: float = 0.8         # share braking may use (braking never probes)
@@ -140,281 +140,6 @@ def _governor_tables(trajectory: Trajectory, dt_s: float) -> _GovernorTables:
         grid_spacing_m=length_m / (m - 1), length_m=length_m, duration_s=duration_s)
 
 
-class ReferenceGovernor:
-    """Time-scales ``trajectory`` online from feedback; see the module docstring.
-
-    ``dt_s`` is the control period the tables are built on (with ``lambda = 1``
-    the virtual time stays on this grid and the reference is exact).
-    """
-
-    def __init__(self, trajectory: Trajectory, dt_s: float,
-                 params: GovernorParams | None = None) -> None:
-        if not (math.isfinite(dt_s) and dt_s > 0.0):
-            raise ValueError(f"ReferenceGovernor.dt_s must be finite and > 0, got {dt_s!r}")
-        self.params = params if params is not None else GovernorParams()
-        self.trajectory = trajectory
-        self.dt_s = float(dt_s)
-        tb = _governor_tables(trajectory, dt_s)
-        self.length_m = tb.length_m
-        self.duration_s = tb.duration_s
-        # Per-tau tables as Python lists (fast scalar indexing).
-        self._s, self._v, self._a = tb.s_m.tolist(), tb.v_mps.tolist(), tb.a_mps2.tolist()
-        self._x, self._y, self._th = tb.x_m.tolist(), tb.y_m.tolist(), tb.theta_rad.tolist()
-        self._k, self._dk = tb.kappa_1pm.tolist(), tb.dkappa_1pm2.tolist()
-        self._n = tb.n
-        # Uniform arc-length table for projecting the robot on the path.
-        self._gs = tb.grid_spacing_m
-        self._gx, self._gy = tb.grid_x_m.tolist(), tb.grid_y_m.tolist()
-        self._gc, self._gsn = tb.grid_cos.tolist(), tb.grid_sin.tolist()
-        self.output = GovernorOutput()
-        self.reset()
-
-    def reset(self) -> None:
-        """Back to the start of the trajectory (at rest, lambda = 1)."""
-        self._tau = 0.0
-        self._lam = 1.0
-        self._vref = 0.0
-        self._s_robot = 0.0
-        self._mu = self.params.mu_cap
-        self._goal_s = self.length_m    # where the reference comes to rest
-        self._stop_decel = math.inf     # stop(): deceleration cap [m/s^2]
-        self.stopping = False
-        self._stopped = False
-        o = self.output
-        self._fill(0.0, 0.0, 0.0, exact=True)
-        # The first update advances to tau = 0: update k returns the planned
-        # sample k, as a precomputed reference would.
-        self._tau = -self.dt_s
-        o.s_robot_m = 0.0
-        o.lead_m = 0.0
-        o.time_scale = 1.0
-        o.virtual_time_s = 0.0
-        o.done = False
-        o.rejected = 0
-
-    # ------------------------------------------------------------ tables
-    def _row(self, tau: float) -> tuple[int, float]:
-        """Table index and fraction for virtual time tau (snapped to the grid)."""
-        q = (tau if tau > 0.0 else 0.0) / self.dt_s
-        i = int(q)
-        f = q - i
-        if f > 1.0 - 1e-7:
-            i, f = i + 1, 0.0
-        elif f < 1e-7:
-            f = 0.0
-        if i >= self._n:
-            return self._n, 0.0
-        return i, f
-
-    def _lerp(self, col: list[float], i: int, f: float) -> float:
-        return col[i] if f == 0.0 else col[i] + f * (col[i + 1] - col[i])
-
-    def _fill(self, tau: float, v: float, dv: float, exact: bool) -> None:
-        i, f = self._row(tau)
-        self._fill_at(i, f, v, dv, exact)
-
-    def _fill_at(self, i: int, f: float, v: float, dv: float, exact: bool) -> None:
-        o = self.output
-        ref = o.ref
-        if f == 0.0:  # on the grid (lambda = 1 keeps it there): plain samples
-            k = self._k[i]
-            if exact:  # lambda = 1 throughout: the planned sample itself
-                v, dv = self._v[i], self._a[i]
-            ref[0] = self._x[i]
-            ref[1] = self._y[i]
-            ref[2] = self._th[i]
-            dk = self._dk[i]
-            o.s_ref_m = self._s[i]
-        else:
-            lp = self._lerp
-            k = lp(self._k, i, f)
-            if exact:
-                v, dv = lp(self._v, i, f), lp(self._a, i, f)
-            ref[0] = lp(self._x, i, f)
-            ref[1] = lp(self._y, i, f)
-            ref[2] = lp(self._th, i, f)
-            dk = lp(self._dk, i, f)
-            o.s_ref_m = lp(self._s, i, f)
-        ref[3] = v
-        ref[4] = k * v
-        ref[5] = dv
-        ref[6] = dk * v * v + k * dv
-
-    def _project(self, x: float, y: float) -> float:
-        """Arc length of the point of the path nearest (x, y), searched locally
-        from the last projection (extrapolated past the end)."""
-        s = self._s_robot
-        gs, last = self._gs, len(self._gx) - 1
-        gx, gy, gc, gsn = self._gx, self._gy, self._gc, self._gsn
-        for _ in range(3):
-            j = int(s / gs)
-            j = 0 if j < 0 else (last if j > last else j)
-            ds = (x - gx[j]) * gc[j] + (y - gy[j]) * gsn[j]
-            s_new = j * gs + ds
-            if j == last and ds > 0.0:  # past the goal: keep the extrapolation
-                return s_new
-            if s_new < 0.0:
-                s_new = 0.0
-            d = s_new - s
-            if -1e-9 < d < 1e-9:
-                return s_new
-            s = s_new
-        return s
-
-    # ------------------------------------------------------------ stop
-    def stop(self, decel_mps2: float) -> None:
-        """Bring the reference to rest along the path as soon as allowed: from
-        the current reference speed at ``decel_mps2`` or less (the friction
-        budget ``brake_margin * mu_hat ...`` if smaller), never past the goal.
-        The reference keeps waiting for the robot (virtual vehicle) while it
-        brakes; once at rest it holds there and ``output.done`` is True. A bad
-        ``decel_mps2`` (NaN, <= 0) takes ``wait_decel_mps2``."""
-        p = self.params
-        d = decel_mps2 if math.isfinite(decel_mps2) and decel_mps2 > 0.0 else p.wait_decel_mps2
-        o = self.output
-        d_eff = min(d, o.decel_limit_mps2) if o.decel_limit_mps2 > 0.0 else d
-        v = self._vref
-        self._stop_decel = d
-        self._goal_s = min(self.length_m, o.s_ref_m + v * v / (2.0 * d_eff))
-        self.stopping = True
-
-    # ------------------------------------------------------------ step
-    def update(self, dt_s: float, x_m: float, y_m: float, robot_speed_mps: float,
-               mu_hat: float, confidence: float) -> GovernorOutput:
-        """Advance one control period.
-
-        Args:
-            dt_s: period [s] (> 0; otherwise the last reference is returned).
-            x_m, y_m: measured robot position [m].
-            robot_speed_mps: estimated robot speed along its heading [m/s].
-            mu_hat: estimated available (peak) friction coefficient; the
-                smaller wheel's is the safe choice.
-            confidence: its confidence in [0, 1].
-
-        Returns the (reused) :class:`GovernorOutput`; ``output.ref`` is the
-        reference (x, y, theta, v, w, dv, dw) for this period.
-        """
-        o = self.output
-        p = self.params
-        if not (math.isfinite(dt_s) and dt_s > 0.0):
-            o.rejected += 1
-            return o
-        dt = dt_s
-        if math.isfinite(mu_hat):
-            self._mu = p.mu_floor if mu_hat < p.mu_floor else (
-                p.mu_cap if mu_hat > p.mu_cap else mu_hat)
-        mu = self._mu
-        if math.isfinite(confidence):
-            conf = 0.0 if confidence < 0.0 else (1.0 if confidence > 1.0 else confidence)
-        else:
-            conf = 0.0
-        if math.isfinite(x_m) and math.isfinite(y_m):
-            self._s_robot = self._project(x_m, y_m)
-        v_prev = self._vref
-        v_rob = robot_speed_mps if math.isfinite(robot_speed_mps) else v_prev
-        s_ref = o.s_ref_m
-        lead = s_ref - self._s_robot
-        o.s_robot_m = self._s_robot
-        o.lead_m = lead
-
-        if self._stopped:  # stop() brought the reference to rest: hold it
-            o.time_scale = 0.0
-            o.done = True
-            return o
-
-        if self._tau >= self.duration_s:
-            self._tau = self.duration_s
-            self._lam = 0.0
-            self._vref = 0.0
-            self._fill(self._tau, 0.0, 0.0, exact=True)
-            o.time_scale = 0.0
-            o.virtual_time_s = self._tau
-            o.done = True
-            return o
-
-        # Friction budgets along the path (friction ellipse with the lateral part).
-        row, lerp = self._row, self._lerp
-        tab_v = self._v
-        i, f = row(self._tau)
-        kappa = self._k[i] if f == 0.0 else lerp(self._k, i, f)
-        a_mu = mu * p.gravity_mps2 * p.driven_load_share
-        a_lat = abs(kappa) * v_prev * v_prev
-        x = a_mu * a_mu - a_lat * a_lat
-        a_tan = math.sqrt(x) if x > 0.0 else 0.0
-        a_dec = p.brake_margin * a_tan
-        if a_dec > self._stop_decel:
-            a_dec = self._stop_decel
-        if a_dec < 1e-3:
-            a_dec = 1e-3
-        a_acc = (p.margin * a_tan * (1.0 + p.probe_gain * (1.0 - conf))
-                 - p.drag_per_mass_1ps * v_prev)
-        if a_acc < 0.0:
-            a_acc = 0.0
-        o.accel_limit_mps2 = a_acc
-        o.decel_limit_mps2 = a_dec
-
-        # Speed caps for the next period.
-        remaining = self._goal_s - s_ref
-        v_brake = math.sqrt(2.0 * a_dec * remaining) if remaining > 0.0 else 0.0
-        if lead >= p.lead_max_m:
-            v_lead = 0.0
-        else:
-            v_lead = v_rob + p.lead_gain_1ps * (p.lead_target_m - lead)
-            if v_lead < 0.0:
-                v_lead = 0.0
-        v_hi = v_prev + a_acc * dt
-        wd = p.wait_decel_mps2
-        v_lo = v_prev - (a_dec if a_dec > wd else wd) * dt
-        if v_lo < 0.0:
-            v_lo = 0.0
-        v_target = v_brake if v_brake < v_lead else v_lead
-        if v_hi < v_target:
-            v_target = v_hi
-        if v_target < v_lo:
-            v_target = v_lo
-
-        # Largest lambda in [0, 1] whose speed lambda * ds/dtau(tau + lambda dt)
-        # stays below v_target.
-        t_next = self._tau + dt
-        j, g = row(t_next if t_next < self.duration_s else self.duration_s)
-        v_orig_next = tab_v[j] if g == 0.0 else lerp(tab_v, j, g)
-        if v_target >= v_orig_next - 1e-9:
-            lam = 1.0
-        else:
-            sd = lerp(tab_v, i, f)
-            sdd = lerp(self._a, i, f) * dt
-            if sdd > 1e-12:
-                lam = (-sd + math.sqrt(sd * sd + 4.0 * sdd * v_target)) / (2.0 * sdd)
-            elif sd > 1e-12:
-                lam = v_target / sd
-            else:
-                lam = 1.0
-            lam = 0.0 if lam < 0.0 else (1.0 if lam > 1.0 else lam)
-        exact = lam == 1.0 and self._lam == 1.0
-        tau = self._tau + lam * dt
-        if tau > self.duration_s:
-            tau = self.duration_s
-        self._tau = tau
-        i, f = row(tau)
-        if exact:
-            self._fill_at(i, f, 0.0, 0.0, True)
-            v_new = o.ref[3]
-        else:
-            v_new = lam * (tab_v[i] if f == 0.0 else lerp(tab_v, i, f))
-            self._fill_at(i, f, v_new, (v_new - v_prev) / dt, False)
-        self._lam = lam
-        self._vref = v_new
-        o.time_scale = lam
-        o.virtual_time_s = tau if tau > 0.0 else 0.0
-        o.done = tau >= self.duration_s
-        if self.stopping and v_new <= 1e-9:
-            self._stopped = True
-            o.ref[3] = o.ref[4] = o.ref[5] = o.ref[6] = 0.0
-            o.time_scale = 0.0
-            o.done = True
-        return o
-
-
 def _core_params(p: GovernorParams) -> _core.GovernorParams:
     """The same parameters as the core's plain struct (every field; a field
     the core lacks raises AttributeError rather than being dropped)."""
@@ -425,12 +150,13 @@ def _core_params(p: GovernorParams) -> _core.GovernorParams:
 
 
 class CoreGovernor:
-    """:class:`ReferenceGovernor`'s law run by the C++ core (``slipd._core.Governor``,
-    ``csrc/src/governor.cpp``): the same tables, branches and floating-point
-    operations, so the two agree to rounding, at a fraction of the cost per
-    period. ``ReferenceGovernor`` stays the reference implementation.
+    """The governor's law run by the C++ core (``slipd._core.Governor``,
+    ``csrc/src/governor.cpp``). The reference implementation is
+    ``ReferenceGovernor`` in tests/reference/governor_ref.py (the same tables,
+    branches and floating-point operations, so the two agree to rounding; the
+    core costs a fraction of it per period).
 
-    Same constructor and public API. Differences: ``params`` is read-only (the
+    The reference's constructor and public API. Differences: ``params`` is read-only (the
     core keeps its own validated copy), and ``output`` is a property that
     copies the core's last output into one reused :class:`GovernorOutput`
     (so it is current after :meth:`update_scalars` too).
@@ -494,16 +220,29 @@ class CoreGovernor:
         self._core.reset()
 
     def stop(self, decel_mps2: float) -> None:
-        """Brake the reference to rest along the path at ``decel_mps2`` [m/s^2]
-        or less (the friction budget if smaller), never past the goal; see
-        :meth:`ReferenceGovernor.stop`."""
+        """Bring the reference to rest along the path as soon as allowed: from
+        the current reference speed at ``decel_mps2`` or less (the friction
+        budget ``brake_margin * mu_hat ...`` if smaller), never past the goal.
+        The reference keeps waiting for the robot (virtual vehicle) while it
+        brakes; once at rest it holds there and ``output.done`` is True. A bad
+        ``decel_mps2`` (NaN, <= 0) takes ``wait_decel_mps2``."""
         self._core.stop(decel_mps2)
 
     def update(self, dt_s: float, x_m: float, y_m: float, robot_speed_mps: float,
                mu_hat: float, confidence: float) -> GovernorOutput:
-        """Advance one control period; arguments and result as
-        :meth:`ReferenceGovernor.update` (dt_s [s], x_m, y_m [m],
-        robot_speed_mps [m/s], mu_hat [-], confidence in [0, 1])."""
+        """Advance one control period.
+
+        Args:
+            dt_s: period [s] (> 0; otherwise the last reference is returned).
+            x_m, y_m: measured robot position [m].
+            robot_speed_mps: estimated robot speed along its heading [m/s].
+            mu_hat: estimated available (peak) friction coefficient; the
+                smaller wheel's is the safe choice.
+            confidence: its confidence in [0, 1].
+
+        Returns the (reused) :class:`GovernorOutput`; ``output.ref`` is the
+        reference (x, y, theta, v, w, dv, dw) for this period.
+        """
         return self._sync(self._core.update(dt_s, x_m, y_m, robot_speed_mps, mu_hat, confidence))
 
     def update_scalars(self, dt_s: float, x_m: float, y_m: float, robot_speed_mps: float,

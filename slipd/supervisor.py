@@ -490,7 +490,7 @@ class Supervisor:
         s_m = np.asarray(traj.profile.evaluate(times).s_m, dtype=float)
         governor = None
         if self.cfg.governor.enabled:  # issue 6: time-scaled to the grip, online
-            # The law of slipd.governor.ReferenceGovernor, run in the C++ core.
+            # The governor's law (slipd.governor), run in the C++ core.
             from slipd.governor import CoreGovernor
 
             governor = CoreGovernor(traj, dt, self.cfg.governor_params())

@@ -1,12 +1,11 @@
 """Online estimate of the friction the floor can deliver under each driven wheel.
 
-:class:`TractionEstimator` turns what the controller already has each control
+The traction estimator turns what the controller already has each control
 period -- the torque applied over the last period, encoder wheel speeds, the
 position fix, IMU yaw and yaw rate -- into ``mu_hat`` per wheel (an estimate of
 the *peak* friction coefficient of the floor under that wheel) with a
-confidence in ``[0, 1]``. It is a plain class with a per-step
-:meth:`TractionEstimator.update` made of scalar float arithmetic (no NumPy, no
-I/O, no allocation beyond Python floats), cheap enough for a 1 kHz loop.
+confidence in ``[0, 1]``, with a per-step update of scalar arithmetic and no
+allocation.
 
 Force observation (per wheel ``i``, N = normal load per driven wheel
 ``0.5 * load_share * m * g``)::
@@ -43,12 +42,14 @@ Bad inputs (NaN/inf, dt <= 0) leave the state unchanged and are counted in
 ``TractionEstimate.rejected``; the outputs are always finite and within
 ``[mu_floor, mu_prior]``.
 
-:class:`CoreTractionEstimator` is the same estimator computed by the C++ core
-(``csrc/src/traction.cpp``, the same arithmetic in the same order; it agrees
-with :class:`TractionEstimator` to rounding, see
-``tests/governor/test_traction_core.py``), for the daemon's loop. This module's
-:class:`TractionEstimator` stays the reference implementation: change both
-together.
+:class:`CoreTractionEstimator` runs it in the C++ core
+(``csrc/src/traction.cpp``), for the daemon's loop and the simulations. The
+reference implementation, in Python, is ``TractionEstimator`` in
+``tests/reference/traction_ref.py`` (not part of the package; the same
+arithmetic in the same order, and the core agrees with it to rounding, see
+``tests/governor/test_traction_core.py``): change both together. This module
+holds what the package needs: the parameters, the estimate type and the core
+wrapper.
 """
 
 from __future__ import annotations
@@ -62,20 +63,14 @@ from slipd import _core
 __all__ = [
     "CoreTractionEstimator",
     "TractionEstimate",
-    "TractionEstimator",
     "TractionEstimatorParams",
     "core_params",
 ]
 
 
-# Largest bandwidth * fix interval of the along-track correction (its gains
-# are 3 w h, 3 w^2 h, w^3 h: at w h = 0.25 the first is 0.75, still < 1).
-_FIX_GAP_BANDWIDTH = 0.25
-
-
 @dataclass(frozen=True)
 class TractionEstimatorParams:
-    """Model and tuning of :class:`TractionEstimator` (SI units).
+    """Model and tuning of the traction estimator (SI units).
 
     The model defaults are the traction plant's (paper Table 1 plus a
     0.05 kg m^2 reflected wheel inertia, 80 % of the weight on the driven
@@ -161,8 +156,8 @@ class TractionEstimatorParams:
 
 @dataclass
 class TractionEstimate:
-    """Output of one :meth:`TractionEstimator.update`; the same object is
-    updated in place every step (copy it to keep a history)."""
+    """Output of one traction estimator update (:meth:`CoreTractionEstimator.update`);
+    the same object is updated in place every step (copy it to keep a history)."""
 
     mu_hat: list[float] = field(default_factory=lambda: [0.0, 0.0])      # per wheel (l, r)
     confidence: list[float] = field(default_factory=lambda: [0.0, 0.0])  # [0, 1]
@@ -184,232 +179,6 @@ class TractionEstimate:
         return min(self.confidence[0], self.confidence[1])
 
 
-class TractionEstimator:
-    """Per-wheel peak-friction estimator; see the module docstring.
-
-    Call :meth:`update` once per control period with the torque that was
-    applied over the period that just ended and the measurements at its end.
-    """
-
-    def __init__(self, params: TractionEstimatorParams | None = None) -> None:
-        self.params = params if params is not None else TractionEstimatorParams()
-        p = self.params
-        self._normal_n = p.normal_force_n
-        self.estimate = TractionEstimate()
-        self.reset()
-        del p
-
-    # ------------------------------------------------------------------ state
-    def reset(self, x_m: float | None = None, y_m: float | None = None,
-              yaw_rad: float | None = None) -> None:
-        """Back to the prior (confidence 0). The observers start at rest at the
-        given pose, or at the first measurement if none is given."""
-        p = self.params
-        self._init = x_m is not None and y_m is not None and yaw_rad is not None
-        # Along-track distance integrated from the position fixes, and its
-        # observer: distance, speed, force bias (sum of both wheels).
-        self._x_last = x_m if x_m is not None else 0.0
-        self._y_last = y_m if y_m is not None else 0.0
-        self._track = self._sig = self._v = self._bias_sum = 0.0
-        self._fix_gap = 0.0  # time since the last fresh fix [s]
-        self._k_dt = -1.0    # period the cached filter coefficients are for
-        self._k: tuple[float, ...] = ()
-        # Yaw-rate observer: rate and force-difference bias.
-        self._w = self._bias_diff = 0.0
-        # Wheel load observers: speed and load torque.
-        self._om = [0.0, 0.0]
-        self._load = [0.0, 0.0]
-        self._wheel_init = False
-        self._mu_obs = [0.0, 0.0]
-        self._peak = [0.0, 0.0]
-        self._mu = [p.mu_prior, p.mu_prior]
-        self._conf = [0.0, 0.0]
-        e = self.estimate
-        e.mu_hat[:] = self._mu
-        e.confidence[:] = self._conf
-        e.mu_obs[:] = [0.0, 0.0]
-        e.slip[:] = [0.0, 0.0]
-        e.sliding[:] = [False, False]
-        e.force_n[:] = [0.0, 0.0]
-        e.body_speed_mps = 0.0
-        e.body_accel_mps2 = 0.0
-        e.rejected = 0
-
-    # ------------------------------------------------------------------ step
-    def update(
-        self,
-        dt_s: float,
-        tau_l_nm: float,
-        tau_r_nm: float,
-        omega_l_radps: float,
-        omega_r_radps: float,
-        x_m: float,
-        y_m: float,
-        yaw_rad: float,
-        yaw_rate_radps: float,
-        fix_fresh: bool = True,
-    ) -> TractionEstimate:
-        """Advance one control period.
-
-        Args:
-            dt_s: period length [s] (> 0).
-            tau_l_nm, tau_r_nm: wheel torques applied over the period [N m].
-            omega_l_radps, omega_r_radps: measured wheel angular speeds [rad/s].
-            x_m, y_m: position fix [m]; yaw_rad: IMU heading [rad];
-            yaw_rate_radps: IMU yaw rate [rad/s].
-            fix_fresh: whether (x_m, y_m) is a new fix since the last update.
-                A held fix repeated between updates of a slower position
-                sensor would look like a stopped robot: pass False and the
-                along-track observer only predicts (from the wheel forces);
-                the next fresh fix corrects it over the whole gap, with the
-                bandwidth reduced to what that fix rate supports
-                (``min(position_bandwidth_radps, 0.25 / gap)``).
-
-        Returns the (reused) :class:`TractionEstimate`.
-        """
-        e = self.estimate
-        # One finiteness test for all: a NaN or infinity anywhere makes the sum
-        # non-finite (finite values cannot overflow it at these magnitudes).
-        if not (math.isfinite(dt_s + tau_l_nm + tau_r_nm + omega_l_radps + omega_r_radps
-                              + x_m + y_m + yaw_rad + yaw_rate_radps) and dt_s > 0.0):
-            e.rejected += 1
-            return e
-        p = self.params
-        dt = dt_s
-        if not self._init:
-            self._x_last, self._y_last = x_m, y_m
-            self._init = True
-        if not self._wheel_init:
-            self._om[0], self._om[1] = omega_l_radps, omega_r_radps
-            self._w = yaw_rate_radps
-            self._wheel_init = True
-
-        # --- wheel load observers: I_w dOmega = tau - losses - d, d = r F + unmodelled
-        r = p.wheel_radius_m
-        ww = p.wheel_bandwidth_radps
-        k1w, k2w = 2.0 * ww * dt, ww * ww * dt * p.wheel_inertia_kg_m2
-        inertia = p.wheel_inertia_kg_m2
-        taus = (tau_l_nm, tau_r_nm)
-        meas = (omega_l_radps, omega_r_radps)
-        f_wheel = [0.0, 0.0]
-        for i in (0, 1):
-            om = self._om[i]
-            loss = (p.wheel_viscous_nms * om
-                    + p.wheel_coulomb_nm * _smooth_sign(om / p.coulomb_smoothing_radps))
-            if inertia > 0.0:
-                om += (taus[i] - loss - self._load[i]) / inertia * dt
-                r_om = meas[i] - om
-                self._om[i] = om + k1w * r_om
-                self._load[i] -= k2w * r_om
-            else:  # massless wheel: the torque balance is static
-                self._om[i] = meas[i]
-                self._load[i] = taus[i] - loss
-            f_wheel[i] = self._load[i] / r
-
-        # --- along-track observer from the position fixes, driven by the wheel
-        # forces; its bias state absorbs what the wheel side gets wrong.
-        wb = p.body_force_weight
-        m = p.mass_kg
-        a_in = (f_wheel[0] + f_wheel[1] + self._bias_sum
-                - p.body_drag_ns_per_m * self._v) / m
-        sig = self._sig + self._v * dt + 0.5 * a_in * dt * dt
-        v = self._v + a_in * dt
-        gap = self._fix_gap + dt
-        if fix_fresh:
-            c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-            self._track += (x_m - self._x_last) * c + (y_m - self._y_last) * s
-            self._x_last, self._y_last = x_m, y_m
-            # Correct over the time since the last fix (one period when every
-            # update brings a fix: then exactly the per-step observer).
-            wp = _FIX_GAP_BANDWIDTH / gap
-            if p.position_bandwidth_radps < wp:
-                wp = p.position_bandwidth_radps
-            r_s = self._track - sig
-            sig += 3.0 * wp * gap * r_s
-            v += 3.0 * wp * wp * gap * r_s
-            self._bias_sum += wb * m * wp * wp * wp * gap * r_s
-            gap = 0.0
-        self._fix_gap = gap
-        self._sig = sig
-        self._v = v
-
-        # --- yaw-rate observer, driven by the wheel force difference ----------
-        half = 0.5 * p.track_m
-        wy = p.yaw_rate_bandwidth_radps
-        ic = p.yaw_inertia_kg_m2
-        dw_in = (half * (f_wheel[1] - f_wheel[0] + self._bias_diff)
-                 - p.yaw_drag_nms * self._w) / ic
-        w_pred = self._w + dw_in * dt
-        r_w = yaw_rate_radps - w_pred
-        self._w = w_pred + 2.0 * wy * dt * r_w
-        self._bias_diff += wb * (ic / half) * wy * wy * dt * r_w
-        w = self._w
-
-        bias = (0.5 * (self._bias_sum - self._bias_diff), 0.5 * (self._bias_sum + self._bias_diff))
-        u = (v - w * half, v + w * half)
-        if dt != self._k_dt:  # filter coefficients for this period (usually constant)
-            self._k_dt = dt
-            self._k = (dt / (p.force_filter_tau_s + dt), dt / (p.sliding_tau_s + dt),
-                       dt / (p.peak_hold_tau_s + dt), dt / (p.raise_tau_s + dt),
-                       dt / (p.recover_tau_s + dt), dt / p.confidence_tau_s,
-                       dt / (p.confidence_rise_tau_s + dt))
-        k_f, k_sl, k_pk, k_up, k_rec, k_cd, k_cr = self._k
-        n_force = self._normal_n
-        floor_mps = p.slip_speed_floor_mps
-        slip_th, speed_th = p.slip_threshold, p.slip_speed_threshold_mps
-        raise_ratio, recover_ratio = p.raise_ratio, p.recover_ratio
-        mu_floor, mu_prior = p.mu_floor, p.mu_prior
-        mu_obs_s, peak_s, mu_s, conf_s = self._mu_obs, self._peak, self._mu, self._conf
-        for i in (0, 1):
-            f = f_wheel[i] + bias[i]
-            mu_raw = abs(f) / n_force
-            mu_obs = mu_obs_s[i] + k_f * (mu_raw - mu_obs_s[i])
-            mu_obs_s[i] = mu_obs
-            # Held peak: a wheel that slides has just passed the top of its curve.
-            peak = peak_s[i]
-            peak = mu_obs if mu_obs > peak else peak - k_pk * (peak - mu_obs)
-            peak_s[i] = peak
-            rim = r * self._om[i]
-            ui = u[i]
-            slip_speed = rim - ui
-            denom = abs(rim)
-            au = abs(ui)
-            if au > denom:
-                denom = au
-            if floor_mps > denom:
-                denom = floor_mps
-            slip = slip_speed / denom
-            sliding = abs(slip) > slip_th and abs(slip_speed) > speed_th
-            mu = mu_s[i]
-            conf = conf_s[i]
-            if sliding:
-                mu += k_sl * (peak - mu)
-                conf += k_cr * (1.0 - conf)
-            else:
-                if mu_obs > raise_ratio * mu:
-                    mu += k_up * (mu_obs / raise_ratio - mu)
-                elif mu_obs >= recover_ratio * mu and abs(slip) < p.recover_slip:
-                    mu += k_rec * (mu_prior - mu)
-                conf -= k_cd * conf
-            mu = mu_floor if mu < mu_floor else (mu_prior if mu > mu_prior else mu)
-            conf = 0.0 if conf < 0.0 else (1.0 if conf > 1.0 else conf)
-            mu_s[i] = mu
-            conf_s[i] = conf
-            e.mu_hat[i] = mu
-            e.confidence[i] = conf
-            e.mu_obs[i] = mu_obs
-            e.slip[i] = slip
-            e.sliding[i] = sliding
-            e.force_n[i] = f
-        e.body_accel_mps2 = a_in
-        e.body_speed_mps = v
-        return e
-
-
-def _smooth_sign(x: float) -> float:
-    return x / math.sqrt(1.0 + x * x)
-
-
 def core_params(params: TractionEstimatorParams) -> _core.TractionEstimatorParams:
     """The core's parameter struct with every field of ``params`` (a field the
     core does not have raises AttributeError: the two definitions drifted)."""
@@ -420,10 +189,11 @@ def core_params(params: TractionEstimatorParams) -> _core.TractionEstimatorParam
 
 
 class CoreTractionEstimator:
-    """:class:`TractionEstimator` computed by the C++ core, with the same API.
+    """The traction estimator computed by the C++ core, with the API of the
+    Python reference (tests/reference/traction_ref.py ``TractionEstimator``).
 
     :meth:`update` and :meth:`reset` refresh the one :class:`TractionEstimate`
-    object (as :class:`TractionEstimator` does); :meth:`update_scalars` is the
+    object (as the reference does); :meth:`update_scalars` is the
     real-time call, which returns the five numbers a loop needs and leaves that
     object alone. Reading :attr:`estimate` refreshes it from the core, so it is
     current after either kind of update.
@@ -457,7 +227,7 @@ class CoreTractionEstimator:
               yaw_rad: float | None = None) -> None:
         """Back to the prior (confidence 0). The observers start at rest at the
         given pose (x_m, y_m [m], yaw_rad [rad]; all three, else it is taken
-        from the first update), as :meth:`TractionEstimator.reset`."""
+        from the first update)."""
         self._core.reset(x_m, y_m, yaw_rad)
         self._fill(self._core.estimate)
 
@@ -474,11 +244,26 @@ class CoreTractionEstimator:
         yaw_rate_radps: float,
         fix_fresh: bool = True,
     ) -> TractionEstimate:
-        """Advance one control period; arguments and result as
-        :meth:`TractionEstimator.update` (period [s], torques applied over it
-        [N m], wheel speeds [rad/s], position fix [m], IMU yaw [rad] and yaw
-        rate [rad/s], whether the fix is new). Returns the (reused)
-        :class:`TractionEstimate`; bad input is counted in its ``rejected``."""
+        """Advance one control period, with the torque applied over the period
+        that just ended and the measurements at its end.
+
+        Args:
+            dt_s: period length [s] (> 0).
+            tau_l_nm, tau_r_nm: wheel torques applied over the period [N m].
+            omega_l_radps, omega_r_radps: measured wheel angular speeds [rad/s].
+            x_m, y_m: position fix [m]; yaw_rad: IMU heading [rad];
+            yaw_rate_radps: IMU yaw rate [rad/s].
+            fix_fresh: whether (x_m, y_m) is a new fix since the last update.
+                A held fix repeated between updates of a slower position
+                sensor would look like a stopped robot: pass False and the
+                along-track observer only predicts (from the wheel forces);
+                the next fresh fix corrects it over the whole gap, with the
+                bandwidth reduced to what that fix rate supports
+                (``min(position_bandwidth_radps, 0.25 / gap)``).
+
+        Returns the (reused) :class:`TractionEstimate`; bad input (NaN/inf,
+        dt <= 0) leaves the state unchanged and is counted in its
+        ``rejected``."""
         return self._fill(self._core.update(dt_s, tau_l_nm, tau_r_nm, omega_l_radps,
                                             omega_r_radps, x_m, y_m, yaw_rad, yaw_rate_radps,
                                             fix_fresh))

@@ -640,7 +640,8 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("rejected", &GovernorOutput::rejected);
 
   py::class_<Governor>(m, "Governor",
-                       "Traction-aware reference governor (port of slipd.governor.ReferenceGovernor)")
+                       "Traction-aware reference governor (port of ReferenceGovernor,\n"
+                       "tests/reference/governor_ref.py)")
       .def(py::init([](const py::handle& s, const py::handle& v, const py::handle& a,
                        const py::handle& x, const py::handle& y, const py::handle& th,
                        const py::handle& k, const py::handle& dk, const py::handle& gx,
@@ -776,7 +777,7 @@ PYBIND11_MODULE(_core, m) {
   // up to the interpreter's switch interval.
   py::class_<TractionEstimator>(m, "TractionEstimator",
                                 "Per-wheel peak-friction estimator (C++ port of\n"
-                                "slipd.traction.TractionEstimator, same arithmetic)")
+                                "TractionEstimator in tests/reference/traction_ref.py, same arithmetic)")
       .def(py::init([](const TractionEstimatorParams& p) {
              if (Check c = validate_traction_params(p); !c.ok)
                raise_check("traction estimator parameter", c);
@@ -860,7 +861,8 @@ PYBIND11_MODULE(_core, m) {
   // loop thread calls update(), and the GIL is what serialises them (each
   // call is ~1 us; releasing it would hand it away for the switch interval).
   py::class_<Estimator>(m, "Estimator",
-                        "Pose / velocity / slip estimator (slipd.estimation is the reference)")
+                        "Pose / velocity / slip estimator (the reference:\n"
+                        "tests/reference/estimator_ref.py)")
       .def(py::init([](double heading_gain_per_s, double imu_yaw_offset_rad,
                        double position_fix_noise_m, double odometry_noise_m_per_sqrt_m,
                        double slip_process_noise_per_sqrt_s, double slip_filter_tau_s,

@@ -1,6 +1,6 @@
-// Pose / velocity / slip estimator; see estimator.hpp and slipd/estimation.py
-// (the reference: the operations below are in its order so that the two agree
-// to rounding).
+// Pose / velocity / slip estimator; see estimator.hpp and the reference,
+// tests/reference/estimator_ref.py (the operations below are in its order so
+// that the two agree to rounding).
 #include "slipd/estimator.hpp"
 
 #include <algorithm>

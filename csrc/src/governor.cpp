@@ -1,4 +1,4 @@
-// Port of slipd/governor.py ReferenceGovernor (see governor.hpp). Each block
+// Port of ReferenceGovernor, tests/reference/governor_ref.py (see governor.hpp). Each block
 // below follows the Python statement by statement; where the Python relies
 // on a built-in (int(), min(), a chained comparison) the C++ spells out the
 // same result. The file is built with -ffp-contract=off (CMakeLists.txt): a

@@ -1,5 +1,6 @@
-// TractionEstimator: port of slipd/traction.py (the reference implementation;
-// its module docstring derives the observers and the peak logic). Every
+// TractionEstimator: port of tests/reference/traction_ref.py (the reference
+// implementation; slipd/traction.py's module docstring derives the observers
+// and the peak logic). Every
 // expression keeps the Python's operand order, and this file is compiled with
 // -ffp-contract=off (CMakeLists.txt), so each operation rounds as in CPython
 // and the differential test can ask for agreement to 1e-9 and better.

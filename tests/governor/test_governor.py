@@ -6,9 +6,10 @@ import random
 
 import numpy as np
 import pytest
+from reference.governor_ref import ReferenceGovernor
 
 from slipd import trajectory
-from slipd.governor import GovernorParams, ReferenceGovernor
+from slipd.governor import GovernorParams
 
 DT = 1e-3
 

@@ -1,20 +1,20 @@
 """CoreGovernor (the law in C++, csrc/src/governor.cpp) against the reference
-implementation ReferenceGovernor, step by step on the same inputs: every
-output field agrees to 1e-9 (the port keeps Python's operation order, so in
-practice they agree bit for bit)."""
+implementation ReferenceGovernor (tests/reference/governor_ref.py), step by
+step on the same inputs: every output field agrees to 1e-9 (the port keeps
+Python's operation order, so in practice they agree bit for bit)."""
 
 import dataclasses
 import math
 import random
 
 import pytest
+from reference.governor_ref import ReferenceGovernor
 
 from slipd import _core, trajectory
 from slipd.governor import (
     CoreGovernor,
     GovernorOutput,
     GovernorParams,
-    ReferenceGovernor,
     _governor_tables,
 )
 

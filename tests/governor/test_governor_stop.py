@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from reference.governor_ref import ReferenceGovernor
 
 from slipd import trajectory
-from slipd.governor import GovernorParams, ReferenceGovernor
+from slipd.governor import GovernorParams
 
 DT = 1e-3
 LINE = trajectory.line(5.0, trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0))

@@ -3,9 +3,10 @@
 import math
 
 import pytest
+from reference.traction_ref import TractionEstimator
 
 from slipd import SURFACES, Floor, SensorModel, TractionPlant, scenarios
-from slipd.traction import TractionEstimator, TractionEstimatorParams
+from slipd.traction import TractionEstimatorParams
 
 
 def _drive(floor, torque, duration_s, seed=5):

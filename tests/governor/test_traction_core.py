@@ -1,7 +1,8 @@
-"""The core's TractionEstimator against the Python reference (slipd.traction),
-step by step: closed-loop simulated runs, synthetic rolling / sliding / grip
-loss and recovery with held fixes, bad inputs and resets; parameter
-validation; the CoreTractionEstimator wrapper's API."""
+"""The core's TractionEstimator against the Python reference
+(tests/reference/traction_ref.py), step by step: closed-loop simulated runs,
+synthetic rolling / sliding / grip loss and recovery with held fixes, bad
+inputs and resets; parameter validation; the CoreTractionEstimator wrapper's
+API."""
 
 import dataclasses
 import math
@@ -9,14 +10,15 @@ import random
 
 import numpy as np
 import pytest
+from reference.estimator_ref import Estimator
+from reference.traction_ref import TractionEstimator
 
 from slipd import Controller, _core, config, governed, scenarios, simulation
-from slipd.estimation import CoreEstimator, Estimator
+from slipd.estimation import CoreEstimator
 from slipd.loop import ControlLoop
 from slipd.traction import (
     CoreTractionEstimator,
     TractionEstimate,
-    TractionEstimator,
     TractionEstimatorParams,
     core_params,
 )

@@ -1,5 +1,6 @@
 """Differential test: the C++ estimator the daemon runs (slipd.estimation.
-CoreEstimator) against the Python reference (slipd.estimation.Estimator),
+CoreEstimator) against the Python reference (tests/reference/estimator_ref.py
+Estimator),
 step by step on the same inputs: turning, slipping, IMU dropouts, late,
 too-old and future position fixes, resets with and without a heading."""
 
@@ -9,9 +10,10 @@ import math
 import random
 
 import pytest
+from reference.estimator_ref import Estimator
 
 from slipd import _core, config
-from slipd.estimation import CoreEstimator, Estimator
+from slipd.estimation import CoreEstimator
 
 TOL = 1e-12
 FIELDS = ("x_m", "y_m", "theta_rad", "v_mps", "w_radps", "v_odo_mps", "nu_l_mps", "nu_r_mps",

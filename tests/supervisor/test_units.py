@@ -5,9 +5,10 @@ from __future__ import annotations
 import math
 
 import pytest
+from reference.estimator_ref import Estimator
 
 from slipd import config
-from slipd.estimation import CoreEstimator, Estimator
+from slipd.estimation import CoreEstimator
 from slipd.loop import apply_realtime
 from slipd.safety import FaultCode, State, TorqueLimiter, can_transition
 

@@ -1,6 +1,7 @@
 // State estimation for the control loop: pose, body velocity and wheel slip.
-// The same equations as slipd/estimation.py (the reference the differential
-// tests compare against; its module docstring has the derivation):
+// The same equations as tests/reference/estimator_ref.py (the reference the
+// differential tests compare against; slipd/estimation.py's module docstring
+// has the derivation):
 //  * heading: complementary filter of the gyro rate and the IMU yaw,
 //    theta += w dt + min(1, k dt) wrap(yaw + offset - (theta + w dt));
 //  * position: dead reckoning with the slip-corrected ground speed

@@ -3,10 +3,10 @@
 // period from the estimated grip, the braking distance left and the robot's
 // lag (the path never changes, only how fast it is traversed).
 //
-// A port of slipd/governor.py ReferenceGovernor, which stays the reference
-// implementation and documents the law: the same branches in the same order
-// and the same floating-point operations in the same order, so the two agree
-// to rounding (tests/governor/test_governor_core.py). Real-time path: the
+// A port of ReferenceGovernor (tests/reference/governor_ref.py), which stays
+// the reference implementation (slipd/governor.py documents the law): the
+// same branches in the same order and the same floating-point operations in
+// the same order, so the two agree to rounding (tests/governor/test_governor_core.py). Real-time path: the
 // tables are copied at construction; update(), stop() and reset() never
 // allocate or throw. Not thread-safe: one caller at a time (the bindings hold
 // the GIL for every call, which serialises the loop and the status reader).

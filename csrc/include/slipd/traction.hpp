@@ -1,6 +1,6 @@
 // Online estimate of the peak friction the floor delivers under each driven
-// wheel: the C++ port of slipd/traction.py (TractionEstimator), which stays the
-// reference implementation. The arithmetic follows the Python line by line, in
+// wheel: the C++ port of TractionEstimator in tests/reference/traction_ref.py,
+// which stays the reference implementation (slipd/traction.py documents it). The arithmetic follows the Python line by line, in
 // the same order, so the two agree to rounding (tests/governor/
 // test_traction_core.py); change both together.
 //

@@ -1,0 +1,236 @@
+"""The Python reference of the per-wheel peak-friction estimator: the readable
+form of the law that ``slipd.traction`` describes and
+``slipd.traction.CoreTractionEstimator`` (csrc/src/traction.cpp, the same
+arithmetic in the same order) computes for the daemon. The differential tests
+hold the core to it (tests/governor/test_traction_core.py), and bench/core.py
+uses it as the baseline. Not part of the runtime package: change both
+together.
+
+:meth:`TractionEstimator.update` is scalar float arithmetic (no NumPy, no I/O,
+no allocation beyond Python floats).
+"""
+
+from __future__ import annotations
+
+import math
+
+from slipd.traction import TractionEstimate, TractionEstimatorParams
+
+__all__ = ["TractionEstimator"]
+
+
+# Largest bandwidth * fix interval of the along-track correction (its gains
+# are 3 w h, 3 w^2 h, w^3 h: at w h = 0.25 the first is 0.75, still < 1).
+_FIX_GAP_BANDWIDTH = 0.25
+
+
+class TractionEstimator:
+    """Per-wheel peak-friction estimator; see the docstring of slipd.traction.
+
+    Call :meth:`update` once per control period with the torque that was
+    applied over the period that just ended and the measurements at its end.
+    """
+
+    def __init__(self, params: TractionEstimatorParams | None = None) -> None:
+        self.params = params if params is not None else TractionEstimatorParams()
+        p = self.params
+        self._normal_n = p.normal_force_n
+        self.estimate = TractionEstimate()
+        self.reset()
+        del p
+
+    # ------------------------------------------------------------------ state
+    def reset(self, x_m: float | None = None, y_m: float | None = None,
+              yaw_rad: float | None = None) -> None:
+        """Back to the prior (confidence 0). The observers start at rest at the
+        given pose, or at the first measurement if none is given."""
+        p = self.params
+        self._init = x_m is not None and y_m is not None and yaw_rad is not None
+        # Along-track distance integrated from the position fixes, and its
+        # observer: distance, speed, force bias (sum of both wheels).
+        self._x_last = x_m if x_m is not None else 0.0
+        self._y_last = y_m if y_m is not None else 0.0
+        self._track = self._sig = self._v = self._bias_sum = 0.0
+        self._fix_gap = 0.0  # time since the last fresh fix [s]
+        self._k_dt = -1.0    # period the cached filter coefficients are for
+        self._k: tuple[float, ...] = ()
+        # Yaw-rate observer: rate and force-difference bias.
+        self._w = self._bias_diff = 0.0
+        # Wheel load observers: speed and load torque.
+        self._om = [0.0, 0.0]
+        self._load = [0.0, 0.0]
+        self._wheel_init = False
+        self._mu_obs = [0.0, 0.0]
+        self._peak = [0.0, 0.0]
+        self._mu = [p.mu_prior, p.mu_prior]
+        self._conf = [0.0, 0.0]
+        e = self.estimate
+        e.mu_hat[:] = self._mu
+        e.confidence[:] = self._conf
+        e.mu_obs[:] = [0.0, 0.0]
+        e.slip[:] = [0.0, 0.0]
+        e.sliding[:] = [False, False]
+        e.force_n[:] = [0.0, 0.0]
+        e.body_speed_mps = 0.0
+        e.body_accel_mps2 = 0.0
+        e.rejected = 0
+
+    # ------------------------------------------------------------------ step
+    def update(
+        self,
+        dt_s: float,
+        tau_l_nm: float,
+        tau_r_nm: float,
+        omega_l_radps: float,
+        omega_r_radps: float,
+        x_m: float,
+        y_m: float,
+        yaw_rad: float,
+        yaw_rate_radps: float,
+        fix_fresh: bool = True,
+    ) -> TractionEstimate:
+        """Advance one control period; arguments and result as
+        ``slipd.traction.CoreTractionEstimator.update`` (period [s], torques
+        applied over it [N m], wheel speeds [rad/s], position fix [m], IMU yaw
+        [rad] and yaw rate [rad/s], whether the fix is new)."""
+        e = self.estimate
+        # One finiteness test for all: a NaN or infinity anywhere makes the sum
+        # non-finite (finite values cannot overflow it at these magnitudes).
+        if not (math.isfinite(dt_s + tau_l_nm + tau_r_nm + omega_l_radps + omega_r_radps
+                              + x_m + y_m + yaw_rad + yaw_rate_radps) and dt_s > 0.0):
+            e.rejected += 1
+            return e
+        p = self.params
+        dt = dt_s
+        if not self._init:
+            self._x_last, self._y_last = x_m, y_m
+            self._init = True
+        if not self._wheel_init:
+            self._om[0], self._om[1] = omega_l_radps, omega_r_radps
+            self._w = yaw_rate_radps
+            self._wheel_init = True
+
+        # --- wheel load observers: I_w dOmega = tau - losses - d, d = r F + unmodelled
+        r = p.wheel_radius_m
+        ww = p.wheel_bandwidth_radps
+        k1w, k2w = 2.0 * ww * dt, ww * ww * dt * p.wheel_inertia_kg_m2
+        inertia = p.wheel_inertia_kg_m2
+        taus = (tau_l_nm, tau_r_nm)
+        meas = (omega_l_radps, omega_r_radps)
+        f_wheel = [0.0, 0.0]
+        for i in (0, 1):
+            om = self._om[i]
+            loss = (p.wheel_viscous_nms * om
+                    + p.wheel_coulomb_nm * _smooth_sign(om / p.coulomb_smoothing_radps))
+            if inertia > 0.0:
+                om += (taus[i] - loss - self._load[i]) / inertia * dt
+                r_om = meas[i] - om
+                self._om[i] = om + k1w * r_om
+                self._load[i] -= k2w * r_om
+            else:  # massless wheel: the torque balance is static
+                self._om[i] = meas[i]
+                self._load[i] = taus[i] - loss
+            f_wheel[i] = self._load[i] / r
+
+        # --- along-track observer from the position fixes, driven by the wheel
+        # forces; its bias state absorbs what the wheel side gets wrong.
+        wb = p.body_force_weight
+        m = p.mass_kg
+        a_in = (f_wheel[0] + f_wheel[1] + self._bias_sum
+                - p.body_drag_ns_per_m * self._v) / m
+        sig = self._sig + self._v * dt + 0.5 * a_in * dt * dt
+        v = self._v + a_in * dt
+        gap = self._fix_gap + dt
+        if fix_fresh:
+            c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+            self._track += (x_m - self._x_last) * c + (y_m - self._y_last) * s
+            self._x_last, self._y_last = x_m, y_m
+            # Correct over the time since the last fix (one period when every
+            # update brings a fix: then exactly the per-step observer).
+            wp = _FIX_GAP_BANDWIDTH / gap
+            if p.position_bandwidth_radps < wp:
+                wp = p.position_bandwidth_radps
+            r_s = self._track - sig
+            sig += 3.0 * wp * gap * r_s
+            v += 3.0 * wp * wp * gap * r_s
+            self._bias_sum += wb * m * wp * wp * wp * gap * r_s
+            gap = 0.0
+        self._fix_gap = gap
+        self._sig = sig
+        self._v = v
+
+        # --- yaw-rate observer, driven by the wheel force difference ----------
+        half = 0.5 * p.track_m
+        wy = p.yaw_rate_bandwidth_radps
+        ic = p.yaw_inertia_kg_m2
+        dw_in = (half * (f_wheel[1] - f_wheel[0] + self._bias_diff)
+                 - p.yaw_drag_nms * self._w) / ic
+        w_pred = self._w + dw_in * dt
+        r_w = yaw_rate_radps - w_pred
+        self._w = w_pred + 2.0 * wy * dt * r_w
+        self._bias_diff += wb * (ic / half) * wy * wy * dt * r_w
+        w = self._w
+
+        bias = (0.5 * (self._bias_sum - self._bias_diff), 0.5 * (self._bias_sum + self._bias_diff))
+        u = (v - w * half, v + w * half)
+        if dt != self._k_dt:  # filter coefficients for this period (usually constant)
+            self._k_dt = dt
+            self._k = (dt / (p.force_filter_tau_s + dt), dt / (p.sliding_tau_s + dt),
+                       dt / (p.peak_hold_tau_s + dt), dt / (p.raise_tau_s + dt),
+                       dt / (p.recover_tau_s + dt), dt / p.confidence_tau_s,
+                       dt / (p.confidence_rise_tau_s + dt))
+        k_f, k_sl, k_pk, k_up, k_rec, k_cd, k_cr = self._k
+        n_force = self._normal_n
+        floor_mps = p.slip_speed_floor_mps
+        slip_th, speed_th = p.slip_threshold, p.slip_speed_threshold_mps
+        raise_ratio, recover_ratio = p.raise_ratio, p.recover_ratio
+        mu_floor, mu_prior = p.mu_floor, p.mu_prior
+        mu_obs_s, peak_s, mu_s, conf_s = self._mu_obs, self._peak, self._mu, self._conf
+        for i in (0, 1):
+            f = f_wheel[i] + bias[i]
+            mu_raw = abs(f) / n_force
+            mu_obs = mu_obs_s[i] + k_f * (mu_raw - mu_obs_s[i])
+            mu_obs_s[i] = mu_obs
+            # Held peak: a wheel that slides has just passed the top of its curve.
+            peak = peak_s[i]
+            peak = mu_obs if mu_obs > peak else peak - k_pk * (peak - mu_obs)
+            peak_s[i] = peak
+            rim = r * self._om[i]
+            ui = u[i]
+            slip_speed = rim - ui
+            denom = abs(rim)
+            au = abs(ui)
+            if au > denom:
+                denom = au
+            if floor_mps > denom:
+                denom = floor_mps
+            slip = slip_speed / denom
+            sliding = abs(slip) > slip_th and abs(slip_speed) > speed_th
+            mu = mu_s[i]
+            conf = conf_s[i]
+            if sliding:
+                mu += k_sl * (peak - mu)
+                conf += k_cr * (1.0 - conf)
+            else:
+                if mu_obs > raise_ratio * mu:
+                    mu += k_up * (mu_obs / raise_ratio - mu)
+                elif mu_obs >= recover_ratio * mu and abs(slip) < p.recover_slip:
+                    mu += k_rec * (mu_prior - mu)
+                conf -= k_cd * conf
+            mu = mu_floor if mu < mu_floor else (mu_prior if mu > mu_prior else mu)
+            conf = 0.0 if conf < 0.0 else (1.0 if conf > 1.0 else conf)
+            mu_s[i] = mu
+            conf_s[i] = conf
+            e.mu_hat[i] = mu
+            e.confidence[i] = conf
+            e.mu_obs[i] = mu_obs
+            e.slip[i] = slip
+            e.sliding[i] = sliding
+            e.force_n[i] = f
+        e.body_accel_mps2 = a_in
+        e.body_speed_mps = v
+        return e
+
+
+def _smooth_sign(x: float) -> float:
+    return x / math.sqrt(1.0 + x * x)
