@@ -416,15 +416,20 @@ class Config:
                             lim.a_lat_max_mps2)
 
     def traction_params(self) -> Any:
-        """slipd.traction.TractionEstimatorParams for this robot."""
-        from slipd.traction import TractionEstimatorParams
+        """The core's traction estimator parameters for this robot
+        (``slipd._core.TractionEstimatorParams``, what the loop's Cycle takes):
+        the defaults with the robot's model and [governor]'s traction keys,
+        validated (ValueError names the parameter)."""
+        from slipd._core import TractionEstimatorParams, validate_traction_params
 
+        p = TractionEstimatorParams()
         r, g = self.robot, self.governor
-        return TractionEstimatorParams(
-            wheel_radius_m=r.wheel_radius_m, track_m=r.track_m, mass_kg=r.mass_kg,
-            yaw_inertia_kg_m2=r.yaw_inertia_kg_m2, wheel_inertia_kg_m2=r.wheel_inertia_kg_m2,
-            driven_load_share=g.driven_load_share, mu_prior=g.mu_prior,
-            slip_threshold=g.slip_threshold, slip_speed_threshold_mps=g.slip_speed_threshold_mps)
+        p.wheel_radius_m, p.track_m, p.mass_kg = r.wheel_radius_m, r.track_m, r.mass_kg
+        p.yaw_inertia_kg_m2, p.wheel_inertia_kg_m2 = r.yaw_inertia_kg_m2, r.wheel_inertia_kg_m2
+        p.driven_load_share, p.mu_prior = g.driven_load_share, g.mu_prior
+        p.slip_threshold, p.slip_speed_threshold_mps = g.slip_threshold, g.slip_speed_threshold_mps
+        validate_traction_params(p)
+        return p
 
     def governor_params(self) -> Any:
         """slipd.governor.GovernorParams from [governor]."""

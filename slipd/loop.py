@@ -83,7 +83,6 @@ from slipd.safety import (
     can_transition,
     make_fault,
 )
-from slipd.traction import core_params
 
 _TWO_PI = 2.0 * math.pi
 _CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
@@ -394,7 +393,7 @@ class ControlLoop:
         p.heading_error_max_rad = lim.heading_error_max_rad
         p.weight_norm_max = lim.weight_norm_max
         p.dt_max_s = 20.0 * self.dt_s  # _run bounds the period to 10 nominal ones
-        self.cycle = Cycle(controller, estimator, core_params(cfg.traction_params()), p)
+        self.cycle = Cycle(controller, estimator, cfg.traction_params(), p)
         self._cycle_step = self.cycle.step
         self._row = np.zeros(CYCLE_WIDTH)
         self._cycle_gov: Any = None  # the governor set on the cycle

@@ -23,7 +23,7 @@ from slipd.estimation import CoreEstimator
 from slipd.governor import CoreGovernor
 from slipd.safety import TorqueLimiter
 from slipd.simulation import make_controller
-from slipd.traction import CoreTractionEstimator, TractionEstimatorParams, core_params
+from slipd.traction import TractionEstimatorParams, core_params
 
 ST = _core.CYCLE_STATUS
 COL = {name: (off, width) for name, off, width in _core.CYCLE_COLUMNS}
@@ -42,12 +42,12 @@ def col(row: np.ndarray, name: str) -> np.ndarray:
 class LoopComposition:
     """The numeric part of slipd.loop.ControlLoop, line by line."""
 
-    def __init__(self, ctrl, est: CoreEstimator, tp: TractionEstimatorParams, gov=None,
+    def __init__(self, ctrl, est: CoreEstimator, tp: _core.TractionEstimatorParams, gov=None,
                  decel: float = 1.0) -> None:
         self.est = est
         self._step = ctrl.step_scalars
-        self.traction = CoreTractionEstimator(tp)
-        self._tr_update = self.traction.core.update_scalars
+        self.traction = _core.TractionEstimator(tp)
+        self._tr_update = self.traction.update_scalars
         self._inv_radius = 1.0 / tp.wheel_radius_m
         self.limiter = TorqueLimiter(TAU_MAX, RATE_MAX, DT)
         self.gov, self.decel = gov, decel
@@ -154,15 +154,15 @@ def cycle_params() -> _core.CycleParams:
 
 def make_pair(sc, governed: bool):
     r = sc.robot
-    tp = TractionEstimatorParams(wheel_radius_m=r.wheel_radius_m, track_m=r.track_m,
-                                 mass_kg=r.mass_kg, yaw_inertia_kg_m2=r.yaw_inertia_kg_m2,
-                                 wheel_inertia_kg_m2=r.wheel_inertia_kg_m2)
+    tp = core_params(TractionEstimatorParams(
+        wheel_radius_m=r.wheel_radius_m, track_m=r.track_m, mass_kg=r.mass_kg,
+        yaw_inertia_kg_m2=r.yaw_inertia_kg_m2, wheel_inertia_kg_m2=r.wheel_inertia_kg_m2))
     est_py = CoreEstimator(EstimationConfig(), r.wheel_radius_m, r.track_m)
     est_template = CoreEstimator(EstimationConfig(), r.wheel_radius_m, r.track_m)
     gov_py = CoreGovernor(sc.trajectory, DT) if governed else None
     gov_c = CoreGovernor(sc.trajectory, DT) if governed else None
     py = LoopComposition(make_controller("nn", sc), est_py, tp, gov_py, decel=0.3)
-    cyc = _core.Cycle(make_controller("nn", sc), est_template, core_params(tp), cycle_params())
+    cyc = _core.Cycle(make_controller("nn", sc), est_template, tp, cycle_params())
     if governed:
         cyc.set_governor(gov_c.core, 0.3)
     return py, cyc, gov_py, gov_c

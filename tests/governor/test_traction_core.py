@@ -472,3 +472,21 @@ def test_loop_runs_its_period_through_one_core_cycle():
     with pytest.raises(TypeError, match="core estimator"):
         ControlLoop(cfg, ctrl, _Drive(), _Drive(), None,
                     Estimator(cfg.estimation, cfg.robot.wheel_radius_m, cfg.robot.track_m))
+
+
+def test_config_builds_the_core_params_directly():
+    # [robot] and [governor] into the core's struct, as the Python
+    # parameters converted field by field would give.
+    cfg = config.from_dict({"governor": {"mu_prior": 1.0, "slip_threshold": 0.08,
+                                         "driven_load_share": 0.7}})
+    r, g = cfg.robot, cfg.governor
+    want = core_params(TractionEstimatorParams(
+        wheel_radius_m=r.wheel_radius_m, track_m=r.track_m, mass_kg=r.mass_kg,
+        yaw_inertia_kg_m2=r.yaw_inertia_kg_m2, wheel_inertia_kg_m2=r.wheel_inertia_kg_m2,
+        driven_load_share=g.driven_load_share, mu_prior=g.mu_prior,
+        slip_threshold=g.slip_threshold, slip_speed_threshold_mps=g.slip_speed_threshold_mps))
+    got = cfg.traction_params()
+    assert isinstance(got, _core.TractionEstimatorParams)
+    for f in dataclasses.fields(TractionEstimatorParams):
+        assert getattr(got, f.name) == getattr(want, f.name), f.name
+    assert (got.mu_prior, got.slip_threshold, got.driven_load_share) == (1.0, 0.08, 0.7)
