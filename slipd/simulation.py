@@ -80,7 +80,8 @@ def split_rows(raw: np.ndarray, columns: list[tuple[str, int, int]]) -> dict[str
 
 
 def make_cycle(scenario: Scenario, controller: Controller,
-               estimator_params: TractionEstimatorParams) -> _core.Cycle:
+               estimator_params: TractionEstimatorParams | _core.TractionEstimatorParams,
+               ) -> _core.Cycle:
     """A Cycle as the daemon builds it, for a simulated run: the scenario's
     torque limit, the default torque-rate limit, traction every 2 ms, the
     state estimator at its defaults started at the plant's pose. The loop's
@@ -112,7 +113,7 @@ def run_cycle(
     scenario: Scenario,
     kind: str = "nn",
     governor: bool = True,
-    estimator_params: TractionEstimatorParams | None = None,
+    estimator_params: TractionEstimatorParams | _core.TractionEstimatorParams | None = None,
     governor_params: GovernorParams | None = None,
     duration_s: float | None = None,
     cycle: _core.Cycle | None = None,

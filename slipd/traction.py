@@ -179,9 +179,14 @@ class TractionEstimate:
         return min(self.confidence[0], self.confidence[1])
 
 
-def core_params(params: TractionEstimatorParams) -> _core.TractionEstimatorParams:
+def core_params(
+    params: TractionEstimatorParams | _core.TractionEstimatorParams,
+) -> _core.TractionEstimatorParams:
     """The core's parameter struct with every field of ``params`` (a field the
-    core does not have raises AttributeError: the two definitions drifted)."""
+    core does not have raises AttributeError: the two definitions drifted).
+    A core struct (e.g. ``Config.traction_params()``) is returned as it is."""
+    if isinstance(params, _core.TractionEstimatorParams):
+        return params
     cp = _core.TractionEstimatorParams()
     for f in dataclasses.fields(params):
         setattr(cp, f.name, float(getattr(params, f.name)))

@@ -490,3 +490,8 @@ def test_config_builds_the_core_params_directly():
     for f in dataclasses.fields(TractionEstimatorParams):
         assert getattr(got, f.name) == getattr(want, f.name), f.name
     assert (got.mu_prior, got.slip_threshold, got.driven_load_share) == (1.0, 0.08, 0.7)
+    # what simulations take as well (core_params passes a core struct through)
+    assert core_params(got) is got
+    sc = scenarios.build("floor-c-rush")
+    cyc = simulation.make_cycle(sc, simulation.make_controller("nn", sc), got)
+    assert tuple(cyc.traction_estimate.mu_hat) == (1.0, 1.0)   # the prior: mu_prior
