@@ -1,7 +1,8 @@
-"""The core's TractionEstimator against the Python reference (slipd.traction),
-step by step: closed-loop simulated runs, synthetic rolling / sliding / grip
-loss and recovery with held fixes, bad inputs and resets; parameter
-validation; the CoreTractionEstimator wrapper's API."""
+"""The core's TractionEstimator against the Python reference
+(tests/reference/traction_ref.py), step by step: closed-loop simulated runs,
+synthetic rolling / sliding / grip loss and recovery with held fixes, bad
+inputs and resets; parameter validation; the CoreTractionEstimator wrapper's
+API."""
 
 import dataclasses
 import math
@@ -9,14 +10,15 @@ import random
 
 import numpy as np
 import pytest
+from reference.estimator_ref import Estimator
+from reference.traction_ref import TractionEstimator
 
 from slipd import Controller, _core, config, governed, scenarios, simulation
-from slipd.estimation import CoreEstimator, Estimator
+from slipd.estimation import CoreEstimator
 from slipd.loop import ControlLoop
 from slipd.traction import (
     CoreTractionEstimator,
     TractionEstimate,
-    TractionEstimator,
     TractionEstimatorParams,
     core_params,
 )
@@ -72,6 +74,11 @@ class Trio:
         self.max_err = 0.0
 
     def update(self, *args, **kw) -> TractionEstimate:
+        return self._step(*args, **kw)[0]
+
+    def _step(self, *args, **kw) -> tuple[TractionEstimate, tuple]:
+        """One update of the three, compared; the reference's estimate and
+        the bare core's scalars."""
         e = self.py.update(*args, **kw)
         c = self.core.update(*args, **kw)
         s = self.scalars.update_scalars(*args, **kw)
@@ -80,7 +87,7 @@ class Trio:
         self.max_err = max(self.max_err, d)
         Trio.worst = max(Trio.worst, d)
         self.steps += 1
-        return e
+        return e, s
 
     def reset(self, *args, **kw) -> None:
         self.py.reset(*args, **kw)
@@ -94,8 +101,10 @@ class Trio:
 # -- simulated runs ---------------------------------------------------------------
 
 class _GovernedTrio(Trio):
-    """Stands in for TractionEstimator inside slipd.governed.replay_estimator:
-    the replay uses the reference's estimate (so it is the reference run)."""
+    """Stands in for CoreTractionEstimator inside
+    slipd.governed.replay_estimator: each update_scalars runs the three,
+    compared, and hands the replay the bare core's scalars (so it is the
+    core's run, as without the stand-in)."""
 
     runs: list["_GovernedTrio"] = []
 
@@ -103,9 +112,8 @@ class _GovernedTrio(Trio):
         super().__init__(params)
         _GovernedTrio.runs.append(self)
 
-    @property
-    def estimate(self) -> TractionEstimate:
-        return self.py.estimate
+    def update_scalars(self, *args, **kw) -> tuple:
+        return self._step(*args, **kw)[1]
 
 
 @pytest.mark.parametrize("name,governor", [("floor-c-rush", True), ("ice-patch-rush", False)])
@@ -115,7 +123,7 @@ def test_closed_loop_run_agrees_step_by_step(monkeypatch, name, governor):
     # step by step. The rush on ice slides both wheels until the governor has
     # learnt the grip; the other run rolls across an icy strip.
     _GovernedTrio.runs.clear()
-    monkeypatch.setattr(governed, "TractionEstimator", _GovernedTrio)
+    monkeypatch.setattr(governed, "CoreTractionEstimator", _GovernedTrio)
     sc = scenarios.build(name)
     res = governed.run(sc, governor=governor, duration_s=8.0)
     assert res.history["t"].shape[0] == 8000
@@ -131,7 +139,7 @@ def test_closed_loop_run_agrees_step_by_step(monkeypatch, name, governor):
 def test_replay_of_a_core_simulation_agrees(monkeypatch):
     # slipd.governed.replay_estimator over a C++ simulate() history.
     _GovernedTrio.runs.clear()
-    monkeypatch.setattr(governed, "TractionEstimator", _GovernedTrio)
+    monkeypatch.setattr(governed, "CoreTractionEstimator", _GovernedTrio)
     sc = scenarios.build("ice-patch")
     res = simulation.run(sc, "nn")
     params = governed.estimator_params_for(sc)
@@ -464,3 +472,26 @@ def test_loop_runs_its_period_through_one_core_cycle():
     with pytest.raises(TypeError, match="core estimator"):
         ControlLoop(cfg, ctrl, _Drive(), _Drive(), None,
                     Estimator(cfg.estimation, cfg.robot.wheel_radius_m, cfg.robot.track_m))
+
+
+def test_config_builds_the_core_params_directly():
+    # [robot] and [governor] into the core's struct, as the Python
+    # parameters converted field by field would give.
+    cfg = config.from_dict({"governor": {"mu_prior": 1.0, "slip_threshold": 0.08,
+                                         "driven_load_share": 0.7}})
+    r, g = cfg.robot, cfg.governor
+    want = core_params(TractionEstimatorParams(
+        wheel_radius_m=r.wheel_radius_m, track_m=r.track_m, mass_kg=r.mass_kg,
+        yaw_inertia_kg_m2=r.yaw_inertia_kg_m2, wheel_inertia_kg_m2=r.wheel_inertia_kg_m2,
+        driven_load_share=g.driven_load_share, mu_prior=g.mu_prior,
+        slip_threshold=g.slip_threshold, slip_speed_threshold_mps=g.slip_speed_threshold_mps))
+    got = cfg.traction_params()
+    assert isinstance(got, _core.TractionEstimatorParams)
+    for f in dataclasses.fields(TractionEstimatorParams):
+        assert getattr(got, f.name) == getattr(want, f.name), f.name
+    assert (got.mu_prior, got.slip_threshold, got.driven_load_share) == (1.0, 0.08, 0.7)
+    # what simulations take as well (core_params passes a core struct through)
+    assert core_params(got) is got
+    sc = scenarios.build("floor-c-rush")
+    cyc = simulation.make_cycle(sc, simulation.make_controller("nn", sc), got)
+    assert tuple(cyc.traction_estimate.mu_hat) == (1.0, 1.0)   # the prior: mu_prior
