@@ -153,19 +153,22 @@ def test_forced_error_disarms_and_persistent_error_returns(make_rig):
 
 
 @pytest.mark.parametrize("timeout_s", [0.08, 0.15])
-def test_watchdog_expiry_timing(wait_until, make_rig, timeout_s):
+def test_watchdog_expiry_timing(make_sim_rig, timeout_s):
+    """On one simulated clock (no thread, 1 ms steps): fed, the drive stays
+    armed; unfed, it expires exactly one timeout after the last feed, says so
+    in the next heartbeat, and needs Clear_Errors before it arms again."""
     hb_period = 0.02
-    rig = make_rig(heartbeat_period_s=hb_period)
+    rig = make_sim_rig(heartbeat_period_s=hb_period)
     rig.drive.configure_watchdog(True, timeout_s)
     rig.axis.arm()
-    assert rig.settle().axis_state is AxisState.CLOSED_LOOP_CONTROL
-    # keep it fed for a while: stays armed
-    for _ in range(int(2 * timeout_s / 0.02)):
+    closed = AxisState.CLOSED_LOOP_CONTROL
+    rig.step_until(lambda: rig.drive.state().axis_state is closed, 0.01)
+    for _ in range(int(2 * timeout_s / 0.02)):  # fed every 20 ms: stays armed
         rig.axis.set_wheel_torque(1.0)
-        time.sleep(0.02)
-    assert rig.settle().axis_state is AxisState.CLOSED_LOOP_CONTROL
+        rig.step(20)
+    assert rig.drive.state().axis_state is closed
     rig.axis.set_wheel_torque(1.0)
-    t_last_feed = time.monotonic()
+    t_last_feed = rig.clock()
 
     def expired_heartbeat():
         hb = rig.axis.raw_snapshot()
@@ -173,38 +176,37 @@ def test_watchdog_expiry_timing(wait_until, make_rig, timeout_s):
             return hb.received_at["heartbeat"]
         return None
 
-    t_seen = wait_until(expired_heartbeat, timeout=timeout_s + 1.0, period=0.001)
-    latency = t_seen - t_last_feed
-    assert timeout_s - 0.005 <= latency <= timeout_s + hb_period + 0.02, latency
+    t_seen = rig.step_until(expired_heartbeat, timeout_s + 1.0)
     expired_at = rig.drive.state().watchdog_expired_at
     assert expired_at is not None
-    assert timeout_s - 0.005 <= expired_at - t_last_feed <= timeout_s + 0.015
-    hb = rig.axis.raw_snapshot().heartbeat
-    assert hb.axis_state is AxisState.IDLE
+    # the feed reaches the drive in the next 1 ms step; it expires the
+    # timeout after that, to the step
+    assert expired_at - t_last_feed == pytest.approx(timeout_s + 0.001, abs=1e-6)
+    assert 0.0 < t_seen - expired_at <= hb_period + 0.001
+    assert rig.axis.raw_snapshot().heartbeat.axis_state is AxisState.IDLE
     assert rig.drive.torque_command() == 0.0
     # needs Clear_Errors and a new closed-loop request
     rig.axis.arm()
-    assert rig.settle().axis_state is AxisState.IDLE
+    rig.step(50)
+    assert rig.drive.state().axis_state is AxisState.IDLE
     rig.axis.clear_errors()
     rig.axis.arm()
-    assert rig.settle().axis_state is AxisState.CLOSED_LOOP_CONTROL
+    rig.step_until(lambda: rig.drive.state().axis_state is closed, 0.01)
 
 
-def test_feed_watchdog_resends_last_input(make_rig):
-    rig = make_rig(gear_ratio=1.0)
+def test_feed_watchdog_resends_last_input(make_sim_rig):
+    rig = make_sim_rig(gear_ratio=1.0)
     rig.drive.configure_watchdog(True, 0.06)
     rig.axis.arm()
-    rig.settle()
     rig.axis.set_motor_torque(0.05)
-    t_end = time.monotonic() + 0.3
-    while time.monotonic() < t_end:
+    for _ in range(20):  # 0.3 s, fed every 15 ms
         rig.axis.feed_watchdog()
-        assert rig.axis.since_last_input() < 0.01
-        time.sleep(0.015)
-    assert rig.settle().axis_state is AxisState.CLOSED_LOOP_CONTROL
+        assert rig.axis.since_last_input() == 0.0
+        rig.step(15)
+    assert rig.drive.state().axis_state is AxisState.CLOSED_LOOP_CONTROL
     assert rig.drive.torque_command() == pytest.approx(0.05)
-    time.sleep(0.03)
-    assert rig.axis.since_last_input() >= 0.03
+    rig.step(30)
+    assert rig.axis.since_last_input() == pytest.approx(0.045, abs=1e-9)
 
 
 def test_feed_watchdog_without_prior_input_sends_zero(wait_until, make_rig):
