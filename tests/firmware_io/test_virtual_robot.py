@@ -4,7 +4,9 @@ In-process tests run on python-can's ``virtual`` bus with unique channels.
 The cross-process test runs ``slipd virtual-robot`` in a subprocess over
 ``udp_multicast``, only inside a private network namespace whose only
 interface is loopback (``unshare -n``); it is skipped where that is not
-permitted. Timing tolerances are generous: the machine may be loaded.
+permitted. Rates, ages and fault effects are asserted in lockstep (the robot
+and the host clients on one simulated clock: LockstepHost); the tests left on
+the wall clock have generous tolerances: the machine may be loaded.
 """
 
 from __future__ import annotations
@@ -37,6 +39,63 @@ ROOT = Path(__file__).resolve().parents[2]
 INNER_ENV = "SLIPD_VR_NETNS_INNER"
 GEAR = 20.0
 RADIUS_M = 0.0625
+
+# --------------------------------------------------------------------------
+# lockstep: the robot and the host clients on one simulated clock
+
+
+class LockstepHost:
+    """A lockstep VirtualRobot (no thread) and host ODriveAxis clients on one
+    SimClock: step() advances one robot period and delivers the robot's
+    frames to the host. Rates, ages and fault effects are then exact."""
+
+    def __init__(self, **robot_kwargs) -> None:
+        import can
+
+        from firmware_io.clock import SimClock
+        from firmware_io.odrive.client import ODriveAxis
+        from firmware_io.poller import BusPoller
+        from firmware_io.virtual import VirtualRobot
+
+        self.clock = SimClock()
+        channel = f"vr-ls-{uuid.uuid4().hex}"
+        self.robot = VirtualRobot(can_channel=channel, clock=self.clock, lockstep=True,
+                                  **robot_kwargs).start()
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.poller = BusPoller(self.bus)
+        self.axes = tuple(ODriveAxis(self.bus, node, GEAR, RADIUS_M, notifier=self.poller,
+                                     clock=self.clock) for node in (0, 1))
+        self.period_ns = int(round(1e9 / self.robot.rate_hz))
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            self.clock.advance_ns(self.period_ns)
+            self.robot.step()
+            self.poller.poll()
+
+    def run_for(self, seconds: float) -> None:
+        self.step(int(round(seconds * 1e9 / self.period_ns)))
+
+    def close(self) -> None:
+        for a in self.axes:
+            a.close()
+        self.bus.shutdown()
+        self.robot.stop()
+
+
+@pytest.fixture
+def ls_host() -> Iterator[Callable[..., LockstepHost]]:
+    made: list[LockstepHost] = []
+
+    def make(**robot_kwargs) -> LockstepHost:
+        h = LockstepHost(**robot_kwargs)
+        made.append(h)
+        return h
+
+    yield make
+    for h in made:
+        h.close()
+
 
 # --------------------------------------------------------------------------
 # helpers
@@ -332,82 +391,71 @@ def test_ice_slips_more_than_dry(rig):
 
 
 @pytest.mark.parametrize("rate_hz", [20.0, 50.0])
-def test_position_fixes_rate_and_noise(rig, rate_hz):
+def test_position_fixes_rate_and_noise(ls_host, rate_hz):
+    """Lockstep: one fix every rate_hz-th of a second of robot time, stamped
+    with the instant it samples, delivered in the step that takes it."""
     fixes: list[tuple[float, float, float, float]] = []  # t, x error, y error, received
-    lock = threading.Lock()
     holder: list = []
 
     def on_fix(t: float, x: float, y: float) -> None:
-        # Idle drives: the plant's load-torque disturbance rolls the robot a
-        # few cm/s, so compare with the truth now (< 1 ms after the fix).
-        truth = holder[0].truth() if holder else {"x_m": 0.0, "y_m": 0.0}
-        with lock:
-            fixes.append((t, x - truth["x_m"], y - truth["y_m"], time.monotonic()))
+        truth = holder[0].robot.truth()
+        fixes.append((t, x - truth["x_m"], y - truth["y_m"], holder[0].clock()))
 
-    robot, host = rig(floor="floor-a", position_rate_hz=rate_hz, position_noise_m=0.005,
-                      on_position_fix=on_fix, seed=3)
-    holder.append(robot)
-    wait_for(lambda: len(fixes) >= 2)
-    with lock:
-        n0 = len(fixes)
-    t_start = time.monotonic()
-    time.sleep(1.0)
-    with lock:
-        window = fixes[n0:]
-        elapsed = time.monotonic() - t_start
-        all_fixes = list(fixes)
-    measured = len(window) / elapsed
-    stamps = [f[0] for f in all_fixes]
-    spacing = statistics.mean(b - a for a, b in zip(stamps, stamps[1:], strict=False))
-    latency = max(f[3] - f[0] for f in all_fixes)
-    noise = statistics.pstdev([f[1] for f in all_fixes] + [f[2] for f in all_fixes])
-    print(f"position fixes at {rate_hz:g} Hz: {measured:.1f} Hz received, stamp spacing "
-          f"{spacing * 1e3:.2f} ms, noise {noise * 1e3:.2f} mm, max delivery latency "
-          f"{latency * 1e3:.1f} ms")
-    assert measured == pytest.approx(rate_hz, rel=0.2)
-    assert spacing == pytest.approx(1.0 / rate_hz, rel=0.05)
-    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
-    assert 0 <= latency < 0.25
+    h = ls_host(floor="floor-a", position_rate_hz=rate_hz, position_noise_m=0.005,
+                on_position_fix=on_fix, seed=3)
+    holder.append(h)
+    h.run_for(2.0)
+    stamps = [f[0] for f in fixes]
+    spacing = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
+    noise = statistics.pstdev([f[1] for f in fixes] + [f[2] for f in fixes])
+    print(f"position fixes at {rate_hz:g} Hz: {len(fixes)} in 2 s, noise {noise * 1e3:.2f} mm")
+    assert len(fixes) == int(2.0 * rate_hz)
+    assert all(d == pytest.approx(1.0 / rate_hz, abs=1e-9) for d in spacing)
+    assert all(f[3] == f[0] for f in fixes)  # delivered at the instant it samples
     assert 0.0035 < noise < 0.0075  # 0.005 m configured
-    assert robot.stats()["position_fixes"] >= len(all_fixes)
-    assert robot.last_position_fix() is not None
+    assert h.robot.stats()["position_fixes"] == len(fixes)
+    assert h.robot.last_position_fix()[0] == fixes[-1][0]
 
 
-def test_fault_silence_drop_and_bad_frames(rig):
-    robot, host = rig(floor="floor-a", heartbeat_period_s=0.02)
-    left, right = host.axes
-    wait_for(lambda: left.age("encoder") < 0.05 and right.age("encoder") < 0.05)
+def test_fault_silence_drop_and_bad_frames(ls_host):
+    h = ls_host(floor="floor-a", heartbeat_period_s=0.02)
+    left, right = h.axes
+    h.run_for(0.05)
+    assert left.age("encoder") <= 0.001 and right.age("encoder") <= 0.001
 
-    robot.silence_drive(0)
-    time.sleep(0.3)
-    assert left.age("heartbeat") > 0.2 and left.age("encoder") > 0.2
-    assert right.age("heartbeat") < 0.1 and right.age("encoder") < 0.05
-    robot.silence_drive(0, on=False)
-    wait_for(lambda: left.age("encoder") < 0.05, 1.0)
+    h.robot.silence_drive(0)
+    h.run_for(0.3)
+    assert left.age("heartbeat") > 0.28 and left.age("encoder") == pytest.approx(0.3, abs=1e-6)
+    assert right.age("heartbeat") < 0.021 and right.age("encoder") <= 0.001
+    h.robot.silence_drive(0, on=False)
+    h.step()
+    assert left.age("encoder") == 0.0
 
-    robot.drop_frames(1, 0.5)
+    h.robot.drop_frames(1, 0.5)
     n_l, n_r = left.raw_snapshot().frames_received, right.raw_snapshot().frames_received
-    dropped0 = robot.drives[1].state().tx_dropped
-    time.sleep(0.5)
+    dropped0 = h.robot.drives[1].state().tx_dropped
+    h.run_for(0.5)
     got_l = left.raw_snapshot().frames_received - n_l
     got_r = right.raw_snapshot().frames_received - n_r
     print(f"drop 0.5 on node 1: received {got_r} vs {got_l} from node 0 "
           f"(ratio {got_r / got_l:.2f})")
-    assert 0.3 < got_r / got_l < 0.7
-    assert robot.drives[1].state().tx_dropped > dropped0
-    robot.drop_frames(1, 0.0)
+    assert 0.4 < got_r / got_l < 0.6
+    assert h.robot.drives[1].state().tx_dropped - dropped0 == got_l - got_r
+    h.robot.drop_frames(1, 0.0)
 
     from firmware_io.virtual.odrive import BAD_FRAME_KINDS
 
     for kind in BAD_FRAME_KINDS:
         before = right.raw_snapshot()
-        robot.inject_bad_frame(1, kind)
+        h.robot.inject_bad_frame(1, kind)
+        h.poller.poll()
+        after = right.raw_snapshot()
         if kind == "unknown_cmd":
-            wait_for(lambda b=before: right.raw_snapshot().unknown_frames > b.unknown_frames)
+            assert after.unknown_frames == before.unknown_frames + 1
         elif kind == "bad_enum":  # well-formed (axis state 99): delivered, not malformed
-            wait_for(lambda b=before: right.raw_snapshot().frames_received > b.frames_received)
+            assert after.frames_received == before.frames_received + 1
         else:
-            wait_for(lambda b=before: right.raw_snapshot().malformed_frames > b.malformed_frames)
+            assert after.malformed_frames == before.malformed_frames + 1
     assert right.raw_snapshot().malformed_frames == len(BAD_FRAME_KINDS) - 2
     assert left.raw_snapshot().malformed_frames == 0
 
