@@ -41,6 +41,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from slipd.metrics import GOAL_SPEED_MPS, GOAL_TOLERANCE_M
+
 ICE_STRIP_FLOOR = "ice-patch"
 ICE_STRIP_X_M = (2.0, 3.0)  # where the ice-patch floor is icy (slipd.scenarios)
 ICE_STRIP_LINE = {"type": "line", "length_m": 5.0, "v_max_mps": 1.0, "a_max_mps2": 1.0,
@@ -48,9 +50,6 @@ ICE_STRIP_LINE = {"type": "line", "length_m": 5.0, "v_max_mps": 1.0, "a_max_mps2
 ICE_RUSH_FLOOR = "floor-c"
 ICE_RUSH_LINE = {"type": "line", "length_m": 3.0, "v_max_mps": 1.0, "a_max_mps2": 1.0,
                  "d_max_mps2": 1.0}
-# Kept from the first demo: its name is still the first experiment's.
-DEMO_FLOOR = ICE_STRIP_FLOOR
-DEMO_LINE = ICE_STRIP_LINE
 
 TABLE_METRICS = (
     ("rms_position_error", "m"), ("max_position_error", "m"), ("final_position_error", "m"),
@@ -58,7 +57,6 @@ TABLE_METRICS = (
     ("torque_total_variation", "N m"), ("final_weight_norm", "-"), ("mu_hat_final", "-"),
     ("time_to_goal", "s"),
 )
-GOAL_TOLERANCE_M = 0.05
 _TIMEOUT_S = 40.0
 _REALTIME_SAMPLE_S = 0.02
 _LOCKSTEP_SAMPLE_STEPS = 2  # true pose sampled every 2 ms
@@ -75,10 +73,6 @@ class DemoRun:
     label: str
     metrics: dict[str, float]
     trace: dict[str, np.ndarray] = field(default_factory=dict)
-
-    @property
-    def controller(self) -> str:  # the first demo's name for the label
-        return self.label
 
 
 @dataclass(frozen=True)
@@ -229,7 +223,7 @@ def drive_once(floor: str, spec: Mapping[str, Any], label: str,
             rows.append((now, tr["x_m"], tr["y_m"], tr["v_mps"], tel.ref_x_m, tel.ref_y_m,
                          tel.x_m, tel.y_m, slip_l, slip_r, tel.tau_l_nm, tel.tau_r_nm))
             if reached is None and math.hypot(tr["x_m"] - goal, tr["y_m"]) < GOAL_TOLERANCE_M \
-                    and abs(tr["v_mps"]) < 0.05:
+                    and abs(tr["v_mps"]) < GOAL_SPEED_MPS:
                 reached = now
             bar.update(tr["x_m"] / goal, f"x {tr['x_m']:5.2f} m  slip "
                                          f"{max(abs(slip_l), abs(slip_r)):4.2f}  {st.value:<8}")

@@ -42,7 +42,17 @@ from slipd import config
 from slipd.safety import State
 from slipd.supervisor import HOUSEKEEPING_PERIOD_S, Supervisor
 
-__all__ = ["Lockstep", "LockstepTimeout", "lockstep_config", "lockstep_rig"]
+__all__ = ["Lockstep", "LockstepTimeout", "heard_from", "lockstep_config", "lockstep_rig"]
+
+
+def heard_from(sup: Supervisor) -> bool:
+    """The supervisor's loop has heard both drives (heartbeat within 0.3 s,
+    encoder estimate within 50 ms) and the IMU (within 0.1 s): it can arm."""
+    loop = sup.loop
+    if loop is None:
+        return False
+    return all(r.hb_age_s < 0.3 and r.enc_age_s < 0.05 for r in (loop.left, loop.right)) \
+        and loop.telemetry.imu_age_s < 0.1
 
 
 class LockstepTimeout(AssertionError):
@@ -171,10 +181,7 @@ class Lockstep:
 
     def drives_ready(self) -> bool:
         """The daemon has heard both drives and the IMU recently (it can arm)."""
-        loop = self.sup.loop
-        assert loop is not None
-        return all(r.hb_age_s < 0.3 and r.enc_age_s < 0.05 for r in (loop.left, loop.right)) \
-            and loop.telemetry.imu_age_s < 0.1
+        return heard_from(self.sup)
 
     def wait_ready(self, timeout_s: float = 2.0) -> None:
         self.run_until(self.drives_ready, timeout_s, "drives and IMU heard from")

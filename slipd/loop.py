@@ -550,19 +550,9 @@ class ControlLoop:
                 now = self._clock()
                 dt = now - last
                 last = now
-                if on_time:
-                    self._overrun_streak = 0
-                else:
-                    self._overrun_streak += 1
-                    tel.overruns += 1
                 # The controller integrates over the real interval, bounded so
                 # that a long stall does not become one huge step.
-                dt = min(max(dt, 0.5 * self.dt_s), 10.0 * self.dt_s)
-                self._cycle(now, dt)
-                rec = self.recorder
-                if rec is not None:
-                    tel.state_code = _STATE_CODES[self._state]
-                    rec.record(tel)
+                self._period(now, min(max(dt, 0.5 * self.dt_s), 10.0 * self.dt_s), on_time)
                 busy = self._clock() - now
                 tel.busy_sum_s += busy
                 if busy * 1e6 > tel.busy_max_us:
@@ -580,8 +570,7 @@ class ControlLoop:
                     else:
                         tel.gc_young_max_us = max(tel.gc_young_max_us, us)
         except BaseException as exc:  # noqa: BLE001 - the loop must not die silently
-            self.died = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-            self.raise_fault(FaultCode.LOOP_DIED, f"control loop stopped: {self.died}")
+            self._died(exc)
         finally:
             gc.unfreeze()
             if gc_was_enabled:
@@ -596,22 +585,30 @@ class ControlLoop:
         would be, towards the overrun-streak fault)."""
         if not (self.lockstep and self._lockstep_running):
             raise RuntimeError("step_lockstep() needs a started lockstep loop")
+        try:
+            self._period(self._clock(), self.dt_s, on_time)
+        except Exception as exc:  # noqa: BLE001 - as the thread: fault, never die silently
+            self._lockstep_running = False
+            self._died(exc)
+
+    def _period(self, now: float, dt: float, on_time: bool) -> None:
+        """What every period does, timed by RateTimer or by the lockstep
+        driver: count a missed deadline, run the cycle, one recorder row."""
         tel = self.telemetry
         if on_time:
             self._overrun_streak = 0
         else:
             self._overrun_streak += 1
             tel.overruns += 1
-        try:
-            self._cycle(self._clock(), self.dt_s)
-            rec = self.recorder
-            if rec is not None:
-                tel.state_code = _STATE_CODES[self._state]
-                rec.record(tel)
-        except Exception as exc:  # noqa: BLE001 - as the thread: fault, never die silently
-            self.died = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-            self._lockstep_running = False
-            self.raise_fault(FaultCode.LOOP_DIED, f"control loop stopped: {self.died}")
+        self._cycle(now, dt)
+        rec = self.recorder
+        if rec is not None:
+            tel.state_code = _STATE_CODES[self._state]
+            rec.record(tel)
+
+    def _died(self, exc: BaseException) -> None:
+        self.died = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        self.raise_fault(FaultCode.LOOP_DIED, f"control loop stopped: {self.died}")
 
     def _take_mail(self) -> None:
         with self._lock:

@@ -86,6 +86,8 @@ class WitImuClient(Imu):
         # reconnect_interval_s on the clock), so nothing happens between polls.
         self._threadless = False
         self._retry_at = -math.inf
+        self._hup_waiter: select.poll | None = None
+        self._hup_fd: int | None = None
         # Held around every use of the port's descriptor and the parser by
         # poll() and around closing the port, so that the descriptor is never
         # read after close (or reused by another file). Taken before _lock.
@@ -253,12 +255,16 @@ class WitImuClient(Imu):
         # The keeper thread's work, done by the poller itself (threadless).
         reason = self._lost_reason
         port = self._serial
-        if not reason and port is not None and isinstance(getattr(port, "fd", None), int):
+        fd = getattr(port, "fd", None) if port is not None else None
+        if not reason and isinstance(fd, int):
             # A hung-up pty or adapter reads as b'' (as does a quiet one):
-            # ask for POLLHUP without waiting, as the keeper thread does.
-            waiter = select.poll()
-            waiter.register(port.fd, 0)
-            if waiter.poll(0):
+            # ask for POLLHUP without waiting, as the keeper thread does. One
+            # poll object per descriptor, not one per call.
+            if self._hup_fd != fd:
+                self._hup_waiter = select.poll()
+                self._hup_waiter.register(fd, 0)
+                self._hup_fd = fd
+            if self._hup_waiter.poll(0):
                 reason = "device hung up (disconnected)"
         if reason:
             self._disconnected(reason)

@@ -15,6 +15,9 @@ from firmware_io.odrive.client import ODriveAxis
 from firmware_io.poller import BusPoller
 from firmware_io.virtual.odrive import VirtualODrive
 
+# Faster cyclic messages than a VirtualODrive's defaults, for short tests.
+DRIVE_DEFAULTS = {"heartbeat_period_s": 0.02, "encoder_period_s": 0.005}
+
 
 @pytest.fixture(name="wait_until")
 def wait_until_fixture():
@@ -69,9 +72,7 @@ def make_rig(make_bus) -> Iterator[Callable[..., Rig]]:
         direction: int = 1,
         **drive_kwargs,
     ) -> Rig:
-        drive_kwargs.setdefault("heartbeat_period_s", 0.02)
-        drive_kwargs.setdefault("encoder_period_s", 0.005)
-        drive = VirtualODrive(make_bus(), node_id, **drive_kwargs).start()
+        drive = VirtualODrive(make_bus(), node_id, **{**DRIVE_DEFAULTS, **drive_kwargs}).start()
         host_bus = make_bus()
         axis = ODriveAxis(host_bus, node_id, gear_ratio, wheel_radius_m, direction=direction)
         rig = Rig(drive, axis, host_bus)
@@ -119,12 +120,10 @@ def make_sim_rig(make_bus) -> Iterator[Callable[..., SimRig]]:
 
     def make(node_id: int = 1, gear_ratio: float = 10.0, **drive_kwargs) -> SimRig:
         clock = SimClock()
-        drive_kwargs.setdefault("heartbeat_period_s", 0.02)
-        drive_kwargs.setdefault("encoder_period_s", 0.005)
         drive_bus, host_bus = make_bus(), make_bus()
         drive_poller, host_poller = BusPoller(drive_bus), BusPoller(host_bus)
         drive = VirtualODrive(drive_bus, node_id, notifier=drive_poller, clock=clock,
-                              **drive_kwargs).start(threaded=False)
+                              **{**DRIVE_DEFAULTS, **drive_kwargs}).start(threaded=False)
         axis = ODriveAxis(host_bus, node_id, gear_ratio, notifier=host_poller, clock=clock)
         rig = SimRig(drive, axis, clock, drive_poller, host_poller)
         made.append(rig)

@@ -10,7 +10,7 @@ from polling import wait_until
 
 from slipd.control.handler import CommandHandler
 from slipd.control.server import ControlServer
-from slipd.lockstep import lockstep_rig
+from slipd.lockstep import heard_from, lockstep_rig
 from slipd.supervisor import CommandError
 
 
@@ -19,9 +19,7 @@ class Daemon:
         self.robot, self.sup, self.server, self.socket = robot, sup, server, socket_path
 
     def drives_ready(self) -> bool:
-        loop = self.sup.loop
-        return all(r.hb_age_s < 0.3 and r.enc_age_s < 0.05 for r in (loop.left, loop.right)) \
-            and loop.telemetry.imu_age_s < 0.1
+        return heard_from(self.sup)
 
 
 @pytest.fixture

@@ -26,7 +26,7 @@ from polling import wait_until as poll_until
 from firmware_io.clock import SimClock
 from firmware_io.virtual.robot import VirtualRobot
 from slipd import config
-from slipd.lockstep import Lockstep, lockstep_config
+from slipd.lockstep import Lockstep, heard_from, lockstep_config
 from slipd.safety import State
 from slipd.supervisor import Supervisor
 
@@ -92,9 +92,7 @@ class Rig:
                                f"(now {self.sup.state.value}, fault {self.sup.fault})")
 
     def ready(self) -> bool:
-        loop = self.sup.loop
-        return all(r.hb_age_s < 0.3 and r.enc_age_s < 0.05 for r in (loop.left, loop.right)) \
-            and loop.telemetry.imu_age_s < 0.1
+        return heard_from(self.sup)
 
     def drive_and_measure(self, spec: dict[str, Any], timeout: float = 20.0) -> dict[str, float]:
         """Run a trajectory to its end; sample the true tracking error (truth

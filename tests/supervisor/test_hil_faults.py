@@ -20,16 +20,10 @@ LONG_LINE = {"type": "line", "length_m": 20.0, "v_max_mps": 0.5}
 
 
 def _running(rig, wait_until, spec=LONG_LINE):
-    wait_until(lambda: _ready(rig.sup), 5.0, what="drives and IMU heard from")
+    wait_until(lambda: rig.ready(), 5.0, what="drives and IMU heard from")
     rig.sup.start(spec)
     assert rig.wait_state({State.RUNNING, State.FAULT}, 5.0) is State.RUNNING, rig.sup.fault
     rig.run_for(0.3)
-
-
-def _ready(sup):
-    loop = sup.loop
-    return all(r.hb_age_s < 0.3 and r.enc_age_s < 0.05 for r in (loop.left, loop.right)) and \
-        loop.telemetry.imu_age_s < 0.1
 
 
 def _assert_safe(rig, wait_until, code):
@@ -59,7 +53,7 @@ def test_driver_silent(make_rig, wait_until):
     with pytest.raises(CommandError, match="right drive"):
         rig.sup.start(LONG_LINE)
     rig.robot.silence_drive(1, False)
-    wait_until(lambda: _ready(rig.sup), 3.0, what="drive back")
+    wait_until(lambda: rig.ready(), 3.0, what="drive back")
     rig.sup.start({"type": "line", "length_m": 0.3})
     assert rig.wait_state(State.IDLE, 10.0) is State.IDLE and rig.sup.fault is None
 
@@ -78,7 +72,7 @@ def test_drive_error(make_rig, wait_until):
 def test_drive_refuses_closed_loop(make_rig, wait_until):
     rig = make_rig(sections={"drives": {"arm_timeout_s": 0.5}})
     rig.robot.drives[1]._calibrated = False  # firmware answers NOT_CALIBRATED, stays IDLE
-    wait_until(lambda: _ready(rig.sup), 5.0)
+    wait_until(lambda: rig.ready(), 5.0)
     rig.sup.start(LONG_LINE)
     f = _assert_safe(rig, wait_until, FaultCode.DRIVE_REFUSED_CLOSED_LOOP)
     assert "right" in f.reason and "closed loop" in f.reason
@@ -103,7 +97,7 @@ def test_imu_unplug_fault_then_replug(make_rig, wait_until):
     rig.robot.unplug_imu()
     _assert_safe(rig, wait_until, FaultCode.IMU_STALE)
     rig.robot.replug_imu()
-    wait_until(lambda: _ready(rig.sup), 5.0, what="IMU reconnected")
+    wait_until(lambda: rig.ready(), 5.0, what="IMU reconnected")
     st = rig.sup.status()["imu"]
     assert st["connected"] and st["disconnects"] >= 1 and st["reconnects"] >= 1
     rig.sup.reset()
@@ -263,7 +257,7 @@ def test_estop_and_reset(make_rig, wait_until):
         rig.sup.start(LONG_LINE)
     rig.sup.reset()
     assert rig.sup.state is State.IDLE
-    wait_until(lambda: _ready(rig.sup) and not rig.sup.loop.left.errors, 3.0)
+    wait_until(lambda: rig.ready() and not rig.sup.loop.left.errors, 3.0)
     rig.sup.start({"type": "line", "length_m": 0.3})
     assert rig.wait_state(State.IDLE, 10.0) is State.IDLE and rig.sup.fault is None
 
@@ -286,7 +280,7 @@ def test_stop_decelerates_along_path(make_rig, wait_until):
 
 def test_velocity_mode_with_timeout(make_rig, wait_until):
     rig = make_rig()
-    wait_until(lambda: _ready(rig.sup), 5.0)
+    wait_until(lambda: rig.ready(), 5.0)
     rig.sup.set_velocity(0.4, 0.2, timeout_s=0.8)
     assert rig.wait_state(State.RUNNING, 5.0) is State.RUNNING
     wait_until(lambda: abs(rig.robot.truth()["v_mps"] - 0.4) < 0.05, 3.0, what="at 0.4 m/s")

@@ -48,18 +48,12 @@ def _sections(enabled: bool, extra: dict | None = None) -> dict:
     return out
 
 
-def _ready(sup) -> bool:
-    loop = sup.loop
-    return all(r.hb_age_s < 0.3 and r.enc_age_s < 0.05 for r in (loop.left, loop.right)) and \
-        loop.telemetry.imu_age_s < 0.1
-
-
 def _drive(rig, wait_until, spec, timeout=30.0, stop_after_s=None):
     """Run `spec` to rest. Returns samples (every ~5 ms) and the loop's clock
     [s] at the RUNNING and STOPPING entries (its clock, not a cycle count: a
     cycle skipped on a busy machine still advances the reference)."""
     sup = rig.sup
-    wait_until(lambda: _ready(sup), 5.0, what="drives and IMU heard from")
+    wait_until(rig.ready, 5.0, what="drives and IMU heard from")
     x0 = rig.robot.truth()["x_m"]
     sup.start(spec)
     tel = sup.loop.telemetry
@@ -185,7 +179,7 @@ def test_stop_on_ice_brakes_the_governed_reference(make_rig, wait_until):
 def test_velocity_mode_is_not_governed_but_mu_hat_is_estimated(make_rig, wait_until):
     rig = make_rig("floor-c", sections=_sections(True, LOOSE), robot_kwargs=ROBOT)
     sup = rig.sup
-    wait_until(lambda: _ready(sup), 5.0)
+    wait_until(rig.ready, 5.0)
     t_end = rig.clock() + 3.0
     while rig.clock() < t_end:
         sup.set_velocity(0.6, 0.0, 0.5)
