@@ -50,7 +50,8 @@ add_library(slipd_core STATIC
   csrc/src/timer.cpp
   csrc/src/estimator.cpp
   csrc/src/governor.cpp
-  csrc/src/cycle.cpp)
+  csrc/src/cycle.cpp
+  csrc/src/frame_io.cpp)
 target_include_directories(slipd_core PUBLIC csrc/include)
 target_link_libraries(slipd_core PUBLIC Eigen3::Eigen)
 # -fno-math-errno lets sqrt inline; it changes no result.

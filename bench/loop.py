@@ -201,7 +201,7 @@ def _config(channel: str, interface: str, imu: str, state: str, args: argparse.N
     from slipd import config
 
     return config.from_dict({
-        "can": {"interface": interface, "channel": channel},
+        "can": {"interface": interface, "channel": channel, "batch_io": not args.no_batch_io},
         "imu": {"port": imu},
         "loop": {"rate_hz": args.rate, "realtime_priority": args.realtime_priority,
                  "cpu_affinity": [args.cpu] if args.cpu >= 0 else [], "lock_memory": True,
@@ -327,6 +327,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             "seconds": wall, "rate_hz": args.rate, "cycles": cycles,
             "encoder_period_s": args.encoder_period_s,
             "governor": not args.no_governor, "spin_us": args.spin_us,
+            "batch_io": not args.no_batch_io,
             "robot": "separate process, udp_multicast in a private netns" if separate
             else "same process, python-can virtual bus (shares the GIL)",
             "p50_jitter_us": stats.period_jitter_p50_us,
@@ -361,6 +362,9 @@ def main() -> int:
                    "daemon's default; 0 = sleep all the way)")
     p.add_argument("--no-governor", action="store_true",
                    help="[governor] enabled = false (mu_hat is still estimated)")
+    p.add_argument("--no-batch-io", action="store_true",
+                   help="[can] batch_io = false: drain and send frame by frame through "
+                        "python-can (the A/B of the core's batch I/O)")
     p.add_argument("--cpu", type=int, default=-1, help="pin the loop thread to this CPU")
     p.add_argument("--in-process", action="store_true",
                    help="robot in this process on the virtual bus (no netns)")

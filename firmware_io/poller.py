@@ -32,6 +32,8 @@ from typing import Any
 
 import can
 
+from firmware_io.frame_batch import batch_io
+
 # handler(arbitration_id, data, is_remote) of a routed listener
 FrameHandler = Callable[[int, bytes, bool], None]
 
@@ -47,7 +49,8 @@ class BusPoller:
 
     def __init__(self, bus: can.BusABC, listeners: list[Any] | None = None, *,
                  max_frames: int = DEFAULT_MAX_FRAMES,
-                 on_error: Callable[[Exception], None] | None = None) -> None:
+                 on_error: Callable[[Exception], None] | None = None,
+                 use_batch: bool = True) -> None:
         if max_frames < 1:
             raise ValueError(f"max_frames must be >= 1, got {max_frames!r}")
         self.bus = bus
@@ -70,8 +73,17 @@ class BusPoller:
         # (arbitration_id, data, extended, remote, error) without a can.Message
         # (the no-echo udp_multicast bus): frames go straight to their route.
         self._recv_raw = getattr(bus, "recv_raw_nowait", None)
+        # The core's batch receive on the bus's descriptor (firmware_io.frame_batch):
+        # one recvmmsg() per poll instead of a recv per frame. None: python-can.
+        self._batch = batch_io(bus) if use_batch else None
+        self._batch_bad = 0
         for listener in listeners or ():
             self.add_listener(listener)
+
+    @property
+    def batched(self) -> bool:
+        """Frames come through the core's batch receive (firmware_io.frame_batch)."""
+        return self._batch is not None
 
     # -- the Notifier interface ListenerAttachment uses ------------------------
     @property
@@ -109,6 +121,7 @@ class BusPoller:
         """Stop dispatching (poll() then returns 0). Has no thread to join."""
         del timeout
         self.stopped = True
+        self._batch = None  # closes its duplicated descriptors
         for listener in self._listeners:
             stop = getattr(listener, "stop", None)
             if stop is not None:
@@ -131,6 +144,8 @@ class BusPoller:
         how many. Never blocks and never raises for a bus error."""
         if self.stopped:
             return 0
+        if self._batch is not None:
+            return self._poll_batch(self._batch)
         raw = self._recv_raw is not None
         recv = self._recv_raw if raw else self._recv
         assert recv is not None
@@ -167,6 +182,47 @@ class BusPoller:
                 msg = _message(item)
                 for listener in unrouted:
                     listener(msg)
+        else:
+            self.backlog_polls += 1
+        self.frames += n
+        return n
+
+
+    def _poll_batch(self, batch: Any) -> int:
+        # As poll()'s raw path, with the frames taken by the core in batches.
+        routes, unrouted, listeners = self._routes, self._unrouted, self._listeners
+        n = 0
+        while n < self.max_frames:
+            want = min(self.max_frames - n, 64)
+            try:
+                items = batch.drain(want)
+            except OSError as exc:  # the socket itself failed: report, end this poll
+                self._report(can.CanOperationError(f"Failed to receive from socket: {exc}"))
+                break
+            bad = batch.bad_datagrams
+            if bad != self._batch_bad:
+                # As python-can would raise for each: one report per poll.
+                self._batch_bad = bad
+                self._report(can.CanOperationError(
+                    f"could not unpack received message: {batch.last_error}"))
+            for item in items:
+                arb, data, extended, remote, error = item
+                if error or extended:
+                    msg = _message(item)
+                    for listener in listeners:
+                        listener(msg)
+                    continue
+                handlers = routes.get(arb >> 5)
+                if handlers is not None:
+                    for handler in handlers:
+                        handler(arb, data, remote)
+                if unrouted:
+                    msg = _message(item)
+                    for listener in unrouted:
+                        listener(msg)
+            n += len(items)
+            if len(items) < want:
+                break
         else:
             self.backlog_polls += 1
         self.frames += n

@@ -184,6 +184,9 @@ class CanConfig:
     receive: str = _choice("loop", ("loop", "thread"),
                            "loop: the control loop drains the bus at the start of each cycle; "
                            "thread: a python-can Notifier thread receives")
+    batch_io: bool = _plain(True, "on socketcan and the udp_multicast HIL bus: drain the bus "
+                            "and send both torque frames through the core (recvmmsg / "
+                            "sendmmsg), not frame by frame through python-can")
 
 
 @dataclass(frozen=True)

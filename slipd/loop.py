@@ -364,6 +364,13 @@ class ControlLoop:
         self.left = DriveReader(left, "left")
         self.right = DriveReader(right, "right")
         self.drivers = (left, right)
+        # Both torque frames in one system call where the bus allows it
+        # (firmware_io.odrive.torque_pair); else each drive sends its own.
+        self._pair = None
+        if cfg.can.batch_io:
+            from firmware_io.odrive.torque_pair import TorquePairSender
+
+            self._pair = TorquePairSender.for_axes(left, right)
         self.imu = imu
         self._imu_fast = callable(getattr(imu, "latest_yaw", None))
         self.estimator = estimator
@@ -495,6 +502,11 @@ class ControlLoop:
         with self._lock:
             self._state = State.IDLE
             self._plan = self._stop_plan = self._vel = None
+
+    def release_io(self) -> None:
+        """Drop the batch torque sender (and its duplicated bus descriptors)
+        before the bus closes; later sends go through the drives."""
+        self._pair = None
 
     def post(self, item: Any) -> None:
         """Hand a plan or command to the loop (taken at the next cycle)."""
@@ -962,8 +974,12 @@ class ControlLoop:
 
     def _send(self, tl: float, tr: float) -> None:
         try:
-            self.drivers[0].set_wheel_torque(tl)
-            self.drivers[1].set_wheel_torque(tr)
+            pair = self._pair
+            if pair is not None:
+                pair.send(tl, tr)
+            else:
+                self.drivers[0].set_wheel_torque(tl)
+                self.drivers[1].set_wheel_torque(tr)
             self._tau_sent_l, self._tau_sent_r = tl, tr
             self._send_streak = 0
         except Exception as exc:  # noqa: BLE001 - DriveSendError, CanError, OSError

@@ -214,7 +214,8 @@ class Supervisor:
         if cfg.can.receive == "loop" and not _has_active_notifier(self._bus):
             from firmware_io.poller import BusPoller
 
-            notifier = self._poller = BusPoller(self._bus, on_error=self._on_can_error)
+            notifier = self._poller = BusPoller(self._bus, on_error=self._on_can_error,
+                                                use_batch=cfg.can.batch_io)
         left = ODriveAxis(self._bus, d.left_node_id, r.gear_ratio, r.wheel_radius_m,
                           direction=d.left_direction, notifier=notifier, clock=self._clock)
         right = ODriveAxis(self._bus, d.right_node_id, r.gear_ratio, r.wheel_radius_m,
@@ -225,8 +226,9 @@ class Supervisor:
         p = self._poller
         if p is None:
             return {"receive": "thread"}
-        return {"receive": "loop", "frames": p.frames, "errors": p.errors,
-                "last_error": p.last_error, "backlog_polls": p.backlog_polls}
+        return {"receive": "loop", "batch_io": p.batched, "frames": p.frames,
+                "errors": p.errors, "last_error": p.last_error,
+                "backlog_polls": p.backlog_polls}
 
     def _on_can_error(self, exc: Exception) -> None:
         # Called in the loop thread: queue only (housekeeping logs it).
@@ -266,6 +268,8 @@ class Supervisor:
         self._opened = False
 
     def _close_devices(self) -> None:
+        if self.loop is not None:
+            self.loop.release_io()
         if self._given_imu is None and self.imu is not None:
             self.imu.close()
         if self._given_drivers is None and self.drivers is not None:
