@@ -1,0 +1,125 @@
+"""What each fault and warning code means and what to do about it.
+
+One entry per :class:`slipd.safety.FaultCode` and
+:class:`slipd.safety.WarningCode` (a test fails when a code has none), so
+that ``slipd fault-codes`` and the fault table of ``docs/real-robot.md``
+(generated from here by ``slipd fault-codes --markdown``, and compared with
+it by a test) cannot drift from the code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from slipd.safety import FaultCode, WarningCode
+
+
+@dataclass(frozen=True)
+class CodeHelp:
+    meaning: str
+    action: str
+
+
+FAULT_HELP: dict[str, CodeHelp] = {
+    "DRIVE_HEARTBEAT_STALE": CodeHelp(
+        "no heartbeat from a drive within drives.heartbeat_timeout_s",
+        "check the drive's power, CAN wiring and termination (60 ohm between CANH and CANL "
+        "with power off), its node id, and that heartbeat_msg_rate_ms is well under the "
+        "timeout"),
+    "DRIVE_ENCODER_STALE": CodeHelp(
+        "no encoder estimate from a drive within drives.encoder_timeout_s",
+        "set the drive's encoder_msg_rate_ms (2-10 ms); check the bus load in slipctl status "
+        "(a saturated bus delays frames)"),
+    "DRIVE_ERROR": CodeHelp(
+        "a drive reports an active error (named in the reason)",
+        "read the named error (odrivetool: dump_errors(odrv0)); fix its cause; slipctl reset "
+        "clears it on the drive"),
+    "DRIVE_REFUSED_CLOSED_LOOP": CodeHelp(
+        "a drive did not enter closed loop within drives.arm_timeout_s",
+        "the drive is not calibrated or its configuration was not saved; run the motor and "
+        "encoder calibration in odrivetool, save_configuration(), and check the procedure "
+        "result in the reason"),
+    "DRIVE_LEFT_CLOSED_LOOP": CodeHelp(
+        "a drive dropped out of closed loop while driving (the state it went to is named)",
+        "a disconnected motor, an undervoltage or a drive-side fault; read the drive's "
+        "disarm reason and errors, check the motor phases and the bus voltage"),
+    "DRIVE_SEND_FAILED": CodeHelp(
+        "a streak of frames the CAN interface refused (drives.send_error_streak_limit)",
+        "the bus is off or unplugged: check ip -details link show can0 (state BUS-OFF?), "
+        "termination and bitrate; with restart-ms set the kernel restarts the bus"),
+    "IMU_STALE": CodeHelp(
+        "no IMU packet within imu.stale_timeout_s (imu.on_stale = fault)",
+        "check the IMU's USB cable and its serial path (/dev/serial/by-id/...), baud rate "
+        "and output rate (>= 100 Hz)"),
+    "NONFINITE_MEASUREMENT": CodeHelp(
+        "a NaN or infinite wheel speed, IMU value or pose",
+        "a sensor or its link is broken (the reason names which); inspect the flight "
+        "record (slipd plot) around the fault"),
+    "TRACKING_ERROR": CodeHelp(
+        "the pose error exceeded limits.tracking_error_max_m",
+        "the robot could not follow the plan: slip beyond what the controller and governor "
+        "handle, an obstacle, wrong wheel radius or track, or a wheel direction reversed; "
+        "check calibration and direction (docs/real-robot.md), then the record"),
+    "HEADING_ERROR": CodeHelp(
+        "the heading error exceeded limits.heading_error_max_rad",
+        "one wheel slipping or blocked, a reversed motor direction or IMU yaw offset; check "
+        "drives.*_direction and the IMU mounting"),
+    "WEIGHT_NORM": CodeHelp(
+        "the network's weight norm ||W||_F exceeded limits.weight_norm_max",
+        "adaptation ran away: lower the learning rate (gains eta), check the robot "
+        "parameters (mass, inertia) in the configuration, then slipctl reset (weights kept) "
+        "or load a known-good weights file"),
+    "CONTROLLER_REJECTED_INPUT": CodeHelp(
+        "the controller step refused its input (non-finite or out of range)",
+        "a bug or a corrupted estimate: keep the flight record and the log and report it"),
+    "OVERRUN_STREAK": CodeHelp(
+        "loop.overrun_streak_limit consecutive control deadlines missed",
+        "the machine cannot keep the rate: give the loop SCHED_FIFO and a core of its own "
+        "(loop.cpu_affinity, isolcpus), check slipctl status for denied real-time settings, "
+        "or lower loop.rate_hz"),
+    "LOOP_DIED": CodeHelp(
+        "the control loop thread ended with an exception",
+        "a bug: keep the journal (journalctl -u slipd) and the flight record and report it; "
+        "systemd restarts the service"),
+}
+
+WARNING_HELP: dict[str, CodeHelp] = {
+    "IMU_DEGRADED": CodeHelp(
+        "the IMU is stale and imu.on_stale = degrade: heading from odometry",
+        "as IMU_STALE; the robot keeps driving with a heading that drifts with slip"),
+}
+
+
+def _codes() -> list[tuple[int, str, CodeHelp]]:
+    rows = []
+    for table, enum_ in ((FAULT_HELP, FaultCode), (WARNING_HELP, WarningCode)):
+        for code in enum_:
+            rows.append((int(code), code.name, table[code.name]))
+    return rows
+
+
+def missing_help() -> list[str]:
+    """Codes without an entry here (empty when complete)."""
+    names = [c.name for c in FaultCode if c.name not in FAULT_HELP]
+    return names + [c.name for c in WarningCode if c.name not in WARNING_HELP]
+
+
+def text_table() -> str:
+    """Every code, its meaning and what to do, for a terminal."""
+    out = []
+    for code, name, h in _codes():
+        kind = "warning" if code >= 100 else "fault"
+        out.append(f"{code:3d}  {name} ({kind})\n     {h.meaning}\n     what to do: {h.action}")
+    return "\n".join(out)
+
+
+def markdown_table() -> str:
+    """Every code as a Markdown table (docs/real-robot.md embeds it)."""
+    lines = ["| code | name | meaning | what to do |", "|---:|---|---|---|"]
+    for code, name, h in _codes():
+        lines.append(f"| {code} | `{name}` | {h.meaning} | {h.action} |")
+    return "\n".join(lines)
+
+
+__all__ = ["FAULT_HELP", "WARNING_HELP", "CodeHelp", "markdown_table", "missing_help",
+           "text_table"]
