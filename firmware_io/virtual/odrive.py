@@ -37,7 +37,8 @@ Behaviour (documented simplifications of the real firmware):
   thread, which wakes at the watchdog deadline.
 
 Fault injection: ``set_silent``, ``set_drop_fraction``, ``set_tx_delay``,
-``inject_bad_frame``, ``force_error`` / ``release_error``.
+``inject_bad_frame``, ``force_error`` / ``release_error``,
+``force_transient_error`` (disarms; only the disarm reason keeps the error).
 """
 
 from __future__ import annotations
@@ -417,6 +418,17 @@ class VirtualODrive:
             if persistent:
                 self._persistent |= error
             self._raise_locked(error)
+
+    def force_transient_error(self, error: ODriveError | int) -> None:
+        """An error whose condition is over by the next message (a bus
+        voltage dip that recovered): the axis disarms with ``error`` as its
+        disarm reason, and ``error`` is no longer active. The next heartbeat
+        shows IDLE without errors; only Get_Error says why."""
+        error = ODriveError(int(error))
+        with self._lock:
+            before = self._active
+            self._raise_locked(error)
+            self._active = ODriveError(int(before) | int(self._persistent))
 
     def release_error(self, error: ODriveError | int) -> None:
         """End a persistent forced error (it stays latched until Clear_Errors)."""

@@ -501,6 +501,14 @@ class VirtualRobot:
         """End a persistent forced error (it stays latched until Clear_Errors)."""
         self._drive(i).release_error(parse_odrive_error(error))
 
+    def transient_drive_error(self, i: int, error: ODriveError | int | str) -> ODriveError:
+        """Drive ``i`` disarms for ``error`` which is over at once (see
+        VirtualODrive.force_transient_error): IDLE without active errors,
+        the error in its disarm reason. Returns the error."""
+        err = parse_odrive_error(error)
+        self._drive(i).force_transient_error(err)
+        return err
+
     def unplug_imu(self) -> None:
         """Close the IMU pty and remove its link (the reader sees a disconnect)."""
         self._imu.unplug()
