@@ -13,6 +13,7 @@ Layout (see etc/slipd.toml for a documented example)::
     [estimation]   filter constants
     [state]        state directory and weight checkpoints
     [governor]     traction-aware references: mu_hat estimate, reference governor
+    [stop]         fault reaction: stop category per fault group, controlled-stop bounds
     [log]          log level
 
 An error names the key, the value and what is allowed, e.g.
@@ -352,6 +353,38 @@ class GovernorConfig:
                                            "wheel", lo_open=True)
 
 
+_CATEGORY_DOC = ("stop category (IEC 60204-1): 1 = brake along the path at the floor's "
+                 "grip, then idle the drives; 0 = idle the drives at once (the robot coasts)")
+
+
+@dataclass(frozen=True)
+class StopConfig:
+    """Fault reaction (slipd.safety: FAULT_GROUPS, FAULT_STOP). Drive faults,
+    NaN measurements, a controller that refuses its input and a dead loop
+    always stop in category 0: nothing is left to brake with."""
+
+    imu: int = _choice(1, (0, 1), "IMU_STALE (30): " + _CATEGORY_DOC)
+    tracking: int = _choice(1, (0, 1), "TRACKING_ERROR, HEADING_ERROR (40, 41)")
+    weights: int = _choice(0, (0, 1), "WEIGHT_NORM (42): the network's output is suspect")
+    overrun: int = _choice(0, (0, 1), "OVERRUN_STREAK (50): the loop that would brake is late")
+    operator: int = _choice(1, (0, 1), "slipctl stop and SIGTERM: 1 brakes along the path "
+                            "at [limits] d_max_mps2 and the grip; 0 idles at once")
+    decel_max_mps2: float = _num(2.0, 0.0, 50.0, "m/s^2", "a category 1 fault brakes at "
+                                 "brake_margin * mu_hat * g * driven_load_share, at most this",
+                                 lo_open=True)
+    decel_min_mps2: float = _num(0.2, 0.0, 50.0, "m/s^2", "and at least this (an estimate "
+                                 "of no grip must not mean no braking)", lo_open=True)
+    max_duration_s: float = _num(5.0, 0.0, 60.0, "s", "a controlled stop (fault or operator) "
+                                 "idles the drives after this, at rest or not", lo_open=True)
+    divergence_m: float = _num(0.25, 0.0, 10.0, "m", "pose error growth during a controlled "
+                               "stop that escalates it to category 0", lo_open=True)
+
+    def categories(self) -> dict[str, int]:
+        """Per fault group (slipd.safety.FAULT_GROUPS) its category."""
+        return {"imu": self.imu, "tracking": self.tracking, "weights": self.weights,
+                "overrun": self.overrun}
+
+
 @dataclass(frozen=True)
 class LogConfig:
     level: str = _choice("info", ("debug", "info", "warning", "error"))
@@ -373,6 +406,7 @@ class Config:
     socket: SocketConfig = field(default_factory=SocketConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     governor: GovernorConfig = field(default_factory=GovernorConfig)
+    stop: StopConfig = field(default_factory=StopConfig)
     source: str = "<defaults>"
 
     # -- derived objects -----------------------------------------------------
@@ -505,7 +539,7 @@ def _section_types() -> dict[str, type]:
         "loop": LoopConfig, "controller": ControllerConfig, "rbf": RbfConfig,
         "limits": LimitsConfig, "estimation": EstimationConfig, "state": StateConfig,
         "log": LogConfig, "socket": SocketConfig, "telemetry": TelemetryConfig,
-        "governor": GovernorConfig,
+        "governor": GovernorConfig, "stop": StopConfig,
     }
 
 
@@ -614,6 +648,15 @@ def _cross_checks(cfg: Config) -> None:
             "drives.watchdog_timeout_s",
             f"{cfg.drives.watchdog_timeout_s:g} s is under 5 loop periods at "
             f"{cfg.loop.rate_hz:g} Hz; a normal jitter would trip it")
+    st = cfg.stop
+    if st.decel_min_mps2 > st.decel_max_mps2:
+        raise ConfigError("stop.decel_min_mps2",
+                          f"{st.decel_min_mps2:g} m/s^2 must not exceed stop.decel_max_mps2 = "
+                          f"{st.decel_max_mps2:g} m/s^2")
+    if st.max_duration_s < cfg.limits.stop_settle_s:
+        raise ConfigError("stop.max_duration_s",
+                          f"{st.max_duration_s:g} s is shorter than limits.stop_settle_s = "
+                          f"{cfg.limits.stop_settle_s:g} s: no stop could ever settle")
     try:
         cfg.motion_limits()
     except ValueError as exc:
@@ -667,6 +710,7 @@ __all__ = [
     "RUNTIME_DIR_PLACEHOLDER",
     "Config",
     "ConfigError",
+    "StopConfig",
     "ensure_runtime_dir",
     "expand_path",
     "from_dict",

@@ -4,9 +4,22 @@ States::
 
     IDLE --start--> ARMING --both drives closed loop--> RUNNING
     RUNNING --stop / end of path--> STOPPING --at rest--> IDLE
-    any --fault--> FAULT (latched: torque 0, drives idle)
+    RUNNING / STOPPING --category 1 fault--> FAULT_STOP --at rest--> FAULT
+    any --category 0 fault--> FAULT (latched: torque 0, drives idle)
     any --estop--> ESTOP (latched: drive Estop sent)
     FAULT / ESTOP --reset--> IDLE
+
+Stop categories (IEC 60204-1): a fault of category 0 removes torque at once
+(drives idle; the robot coasts). A fault of category 1 is latched at once
+(FAULT_STOP: status shows it, nothing new is accepted) while the loop keeps
+closing the loop on a reference that brakes along the path at what the floor
+allows; at rest, after ``[stop] max_duration_s`` at the latest, or as soon as
+a category 0 fault or a diverging pose error escalates it, the drives idle
+and the state is FAULT. Which faults may stop in category 1 is fixed by what
+still works (FAULT_GROUPS): with a drive silent, in error or out of closed
+loop, with a NaN wheel speed or a controller that refuses its input, or with
+the loop itself dead, nothing can brake under control, so those are always
+category 0; the others are configurable per group in ``[stop]``.
 
 Fault codes are grouped by decade the way mjbots moteus groups its fault
 numbers (a code says at a glance which subsystem failed):
@@ -49,19 +62,26 @@ class State(enum.Enum):
     STOPPING = "stopping"
     FAULT = "fault"
     ESTOP = "estop"
+    # Last, so that the flight recorder's state codes (the enum's order) of
+    # the states before it keep their numbers.
+    FAULT_STOP = "fault_stop"
 
 
 # Transitions the supervisor and loop may make (FAULT and ESTOP reachable from all).
 TRANSITIONS: dict[State, frozenset[State]] = {
     State.IDLE: frozenset({State.ARMING}),
     State.ARMING: frozenset({State.RUNNING, State.IDLE}),
-    State.RUNNING: frozenset({State.STOPPING}),
-    State.STOPPING: frozenset({State.IDLE, State.RUNNING}),
+    State.RUNNING: frozenset({State.STOPPING, State.FAULT_STOP}),
+    State.STOPPING: frozenset({State.IDLE, State.RUNNING, State.FAULT_STOP}),
+    # FAULT_STOP ends in FAULT (or ESTOP), both reachable from every state.
+    State.FAULT_STOP: frozenset(),
     State.FAULT: frozenset({State.IDLE}),
     State.ESTOP: frozenset({State.IDLE}),
 }
 # States in which the drives are powered and the loop sends torque.
-DRIVING = frozenset({State.ARMING, State.RUNNING, State.STOPPING})
+DRIVING = frozenset({State.ARMING, State.RUNNING, State.STOPPING, State.FAULT_STOP})
+# States in which the reference brakes to rest.
+BRAKING = frozenset({State.STOPPING, State.FAULT_STOP})
 
 
 def can_transition(src: State, dst: State) -> bool:
@@ -85,6 +105,43 @@ class FaultCode(enum.IntEnum):
     CONTROLLER_REJECTED_INPUT = 43
     OVERRUN_STREAK = 50
     LOOP_DIED = 51
+
+
+class StopCategory(enum.IntEnum):
+    """IEC 60204-1 stop categories slipd implements (2, a controlled stop
+    that keeps power, is not one: a stopped slipd robot idles its drives)."""
+
+    IMMEDIATE = 0   # torque removed at once
+    CONTROLLED = 1  # brake along the path under control, then torque removed
+
+
+# Fault groups: the [stop] key that sets a group's category, or None when
+# the group can only stop in category 0 (nothing left to brake with).
+FAULT_GROUPS: dict[FaultCode, str | None] = {
+    FaultCode.DRIVE_HEARTBEAT_STALE: None,
+    FaultCode.DRIVE_ENCODER_STALE: None,
+    FaultCode.DRIVE_ERROR: None,
+    FaultCode.DRIVE_REFUSED_CLOSED_LOOP: None,
+    FaultCode.DRIVE_LEFT_CLOSED_LOOP: None,
+    FaultCode.DRIVE_SEND_FAILED: None,
+    FaultCode.IMU_STALE: "imu",
+    FaultCode.NONFINITE_MEASUREMENT: None,
+    FaultCode.TRACKING_ERROR: "tracking",
+    FaultCode.HEADING_ERROR: "tracking",
+    FaultCode.WEIGHT_NORM: "weights",
+    FaultCode.CONTROLLER_REJECTED_INPUT: None,
+    FaultCode.OVERRUN_STREAK: "overrun",
+    FaultCode.LOOP_DIED: None,
+}
+
+
+def stop_category(code: FaultCode, categories: dict[str, int]) -> StopCategory:
+    """The category ``code`` stops in, given the per-group ``categories``
+    of ``[stop]`` (a group missing from it stops in category 0)."""
+    group = FAULT_GROUPS.get(code)
+    if group is None:
+        return StopCategory.IMMEDIATE
+    return StopCategory(categories.get(group, 0))
 
 
 class WarningCode(enum.IntEnum):
@@ -156,14 +213,18 @@ class TorqueLimiter:
 
 
 __all__ = [
+    "BRAKING",
     "DRIVING",
+    "FAULT_GROUPS",
     "TRANSITIONS",
     "WHEELS",
     "Fault",
     "FaultCode",
     "State",
+    "StopCategory",
     "TorqueLimiter",
     "WarningCode",
     "can_transition",
     "make_fault",
+    "stop_category",
 ]

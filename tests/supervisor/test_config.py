@@ -22,6 +22,7 @@ def test_defaults_are_valid():
 
 def test_example_config_is_valid():
     cfg = config.load(EXAMPLE)
+    assert cfg.stop == config.StopConfig()  # the example spells out the defaults
     assert cfg.can.interface == "socketcan" and cfg.can.channel == "can0"
     assert cfg.drives.left_node_id == 0 and cfg.drives.right_node_id == 1
     assert cfg.imu.protocol == "wit"
@@ -47,6 +48,12 @@ def test_example_config_is_valid():
     ({"rbf": {"levels": 5}}, "rbf.levels", ["128"]),
     ({"drives": {"watchdog_timeout_s": 0.002}}, "drives.watchdog_timeout_s", ["5 loop periods"]),
     ({"can": {"bitrate": 5}}, "can.bitrate", ["5", "bit/s"]),
+    ({"stop": {"imu": 2}}, "stop.imu", ["2", "0, 1"]),
+    ({"stop": {"drive": 1}}, "stop.drive", ["unknown key", "imu", "tracking"]),
+    ({"stop": {"decel_max_mps2": 0}}, "stop.decel_max_mps2", ["0", "(0, 50]", "m/s^2"]),
+    ({"stop": {"decel_min_mps2": 3.0}}, "stop.decel_min_mps2", ["3", "decel_max_mps2"]),
+    ({"stop": {"max_duration_s": 0.1}}, "stop.max_duration_s", ["0.1", "stop_settle_s"]),
+    ({"stop": {"divergence_m": -1}}, "stop.divergence_m", ["-1", "(0, 10]"]),
 ])
 def test_errors_name_key_value_and_range(doc, key, words):
     doc = {"can": {"interface": "virtual", "channel": "x"}, **doc}

@@ -8,9 +8,20 @@ import pytest
 from reference.estimator_ref import Estimator
 
 from slipd import config
+from slipd.config import StopConfig
 from slipd.estimation import CoreEstimator
 from slipd.loop import apply_realtime
-from slipd.safety import FaultCode, State, TorqueLimiter, can_transition
+from slipd.safety import (
+    BRAKING,
+    DRIVING,
+    FAULT_GROUPS,
+    FaultCode,
+    State,
+    StopCategory,
+    TorqueLimiter,
+    can_transition,
+    stop_category,
+)
 
 EST = config.EstimationConfig()
 # The Python reference and the C++ core the daemon runs: the same behaviour.
@@ -30,6 +41,44 @@ def test_transitions():
     assert not can_transition(State.ESTOP, State.FAULT)  # estop is the stronger latch
     assert not can_transition(State.FAULT, State.RUNNING)  # only reset leaves FAULT
     assert can_transition(State.FAULT, State.IDLE)
+
+
+def test_fault_stop_transitions():
+    """A category 1 fault brakes from RUNNING or STOPPING and ends in FAULT
+    (or ESTOP); nothing else leaves FAULT_STOP."""
+    assert can_transition(State.RUNNING, State.FAULT_STOP)
+    assert can_transition(State.STOPPING, State.FAULT_STOP)
+    assert not can_transition(State.IDLE, State.FAULT_STOP)
+    assert not can_transition(State.ARMING, State.FAULT_STOP)
+    assert can_transition(State.FAULT_STOP, State.FAULT)
+    assert can_transition(State.FAULT_STOP, State.ESTOP)
+    for dst in (State.IDLE, State.RUNNING, State.STOPPING, State.ARMING):
+        assert not can_transition(State.FAULT_STOP, dst)
+    assert State.FAULT_STOP in DRIVING and State.FAULT_STOP in BRAKING
+    # the flight recorder's state codes of the older states are unchanged
+    assert list(State)[:6] == [State.IDLE, State.ARMING, State.RUNNING, State.STOPPING,
+                               State.FAULT, State.ESTOP]
+
+
+def test_stop_categories_by_fault_group():
+    cats = StopConfig().categories()
+    assert stop_category(FaultCode.IMU_STALE, cats) is StopCategory.CONTROLLED
+    assert stop_category(FaultCode.TRACKING_ERROR, cats) is StopCategory.CONTROLLED
+    assert stop_category(FaultCode.HEADING_ERROR, cats) is StopCategory.CONTROLLED
+    assert stop_category(FaultCode.WEIGHT_NORM, cats) is StopCategory.IMMEDIATE
+    assert stop_category(FaultCode.OVERRUN_STREAK, cats) is StopCategory.IMMEDIATE
+    everything = {g: 1 for g in cats}
+    assert stop_category(FaultCode.OVERRUN_STREAK, everything) is StopCategory.CONTROLLED
+    # what cannot brake under control is category 0 whatever the config says
+    for code in (FaultCode.DRIVE_HEARTBEAT_STALE, FaultCode.DRIVE_ENCODER_STALE,
+                 FaultCode.DRIVE_ERROR, FaultCode.DRIVE_REFUSED_CLOSED_LOOP,
+                 FaultCode.DRIVE_LEFT_CLOSED_LOOP, FaultCode.DRIVE_SEND_FAILED,
+                 FaultCode.NONFINITE_MEASUREMENT, FaultCode.CONTROLLER_REJECTED_INPUT,
+                 FaultCode.LOOP_DIED):
+        assert FAULT_GROUPS[code] is None
+        assert stop_category(code, everything) is StopCategory.IMMEDIATE
+    assert set(FAULT_GROUPS) == set(FaultCode)
+    assert {g for g in FAULT_GROUPS.values() if g} == set(cats)
 
 
 def test_fault_codes_unique_and_grouped():
