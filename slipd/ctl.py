@@ -45,7 +45,7 @@ def _fmt(v: Any, unit: str = "", prec: int = 3) -> str:
 def status_lines(s: dict[str, Any]) -> list[str]:
     """A readable table of a status reply (used by `status` and `watch`)."""
     pose, vel, wheels = s.get("pose", {}), s.get("velocity", {}), s.get("wheels", {})
-    ref, trk, tq = s.get("reference", {}), s.get("tracking", {}), s.get("torque", {})
+    ref, trk, tq = s.get("reference"), s.get("tracking", {}), s.get("torque", {})
     net, loop, imu = s.get("network", {}), s.get("loop", {}), s.get("imu", {})
     fault = s.get("fault")
     rows = [
@@ -54,7 +54,8 @@ def status_lines(s: dict[str, Any]) -> list[str]:
                                         f"{fault.get('reason', '')}"),
         ("pose", f"x {_fmt(pose.get('x_m'))} m  y {_fmt(pose.get('y_m'))} m  "
                  f"theta {_fmt(pose.get('theta_rad'))} rad"),
-        ("reference", f"x {_fmt(ref.get('x_m'))} m  y {_fmt(ref.get('y_m'))} m  "
+        ("reference", "none (not driving)" if not ref else
+                      f"x {_fmt(ref.get('x_m'))} m  y {_fmt(ref.get('y_m'))} m  "
                       f"v {_fmt(ref.get('v_mps'))} m/s  w {_fmt(ref.get('w_radps'))} rad/s"),
         ("speed", f"v {_fmt(vel.get('v_mps'))} m/s  w {_fmt(vel.get('w_radps'))} rad/s  "
                   f"wheels {_fmt(wheels.get('nu_mps'), 'm/s')}"),
@@ -71,6 +72,13 @@ def status_lines(s: dict[str, Any]) -> list[str]:
                  f"{_fmt(loop.get('period_jitter_max_us'), 'us', 0)}  overruns "
                  f"{loop.get('overruns', '-')}"),
     ]
+    stop = s.get("stop")
+    if stop:
+        rows.append(("last stop", f"{stop.get('kind', '?')} category {stop.get('category', '?')}"
+                                  f"  {stop.get('outcome') or 'braking'}  at "
+                                  f"{_fmt(stop.get('decel_mps2'), 'm/s^2', 2)}  "
+                                  f"{_fmt(stop.get('distance_m'), 'm', 2)} in "
+                                  f"{_fmt(stop.get('duration_s'), 's', 2)}"))
     for d in s.get("drives", []):
         rows.append((f"drive {d.get('name', '?')}",
                      f"{d.get('status', '?')}  axis "

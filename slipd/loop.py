@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import dataclasses
 import gc
 import math
 import os
@@ -69,19 +70,22 @@ import numpy as np
 from firmware_io.clock import Clock
 from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
 from firmware_io.odrive.client import ODriveAxis
-from firmware_io.odrive.codec import AxisState, error_names
+from firmware_io.odrive.codec import AxisState, ProcedureResult, error_names
 from slipd._core import CYCLE_COLUMNS, CYCLE_STATUS, CYCLE_WIDTH, Controller, Cycle, RateTimer
 from slipd._core import CycleParams as _CycleParams
 from slipd._core import Estimator as _CoreEstimatorBase
 from slipd.config import Config
 from slipd.estimation import CoreEstimator
 from slipd.safety import (
+    BRAKING,
     DRIVING,
     Fault,
     FaultCode,
     State,
+    StopCategory,
     can_transition,
     make_fault,
+    stop_category,
 )
 
 _TWO_PI = 2.0 * math.pi
@@ -89,6 +93,10 @@ _CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
 _AT_REST_MPS = 0.02
 _MAX_SETTLE_S = 3.0
 _FULL_GC_PERIOD_S = 60.0
+_GRAVITY_MPS2 = 9.80665
+# How long a Get_Error answer is waited for after an unexpected axis state
+# (the fault is raised at once; the answer is added to its reason).
+_DISARM_QUERY_S = 0.2
 # State as a number for the flight recorder (its columns are float64).
 _STATE_CODES = {st: float(i) for i, st in enumerate(State)}
 # The Cycle's telemetry row (slipd._core.CYCLE_COLUMNS) and status codes.
@@ -145,6 +153,37 @@ class VelocityCommand:
     t_s: float                # monotonic time it was given
 
 
+class PathBrake:
+    """A reference that brakes along ``path`` from arc length ``s_m`` at
+    ``v_mps`` to rest at ``decel_mps2``: one scalar path evaluation a period.
+    A category 1 fault of an ungoverned plan brakes with it; it is built in
+    the loop thread, where no grid may be planned."""
+
+    __slots__ = ("path", "s_m", "v_mps", "decel_mps2")
+
+    def __init__(self, path: Any, s_m: float, v_mps: float, decel_mps2: float) -> None:
+        self.path = path
+        self.s_m = min(max(float(s_m), 0.0), float(path.length_m))
+        self.v_mps = max(0.0, float(v_mps))
+        self.decel_mps2 = float(decel_mps2)
+
+    def step(self, dt_s: float, ref: list[float]) -> bool:
+        """Advance one period of ``dt_s``; write the reference row (x, y,
+        theta, v, w, dv, dw) into ``ref``; True once at rest."""
+        v0 = self.v_mps
+        v1 = max(v0 - self.decel_mps2 * dt_s, 0.0)
+        end = float(self.path.length_m)
+        s1 = self.s_m + 0.5 * (v0 + v1) * dt_s
+        if s1 >= end:  # the path ends first: rest at its end
+            s1, v1 = end, 0.0
+        self.s_m, self.v_mps = s1, v1
+        x, y, th, kappa, dkappa = self.path.evaluate(s1)
+        acc = (v1 - v0) / dt_s
+        ref[0], ref[1], ref[2], ref[3] = x, y, th, v1
+        ref[4], ref[5], ref[6] = kappa * v1, acc, dkappa * v1 * v1 + kappa * acc
+        return v1 == 0.0
+
+
 # -- drive reading -----------------------------------------------------------
 
 class DriveReader:
@@ -156,7 +195,8 @@ class DriveReader:
     """
 
     __slots__ = ("driver", "name", "node", "_fast", "_scale", "rim_mps", "hb_age_s",
-                 "enc_age_s", "axis_state", "errors", "hb_at", "enc_at", "procedure_result")
+                 "enc_age_s", "axis_state", "errors", "hb_at", "enc_at", "procedure_result",
+                 "err_at", "active_errors", "disarm_reason")
 
     def __init__(self, driver: WheelDriver, name: str) -> None:
         self.driver = driver
@@ -176,6 +216,10 @@ class DriveReader:
         self.hb_at: float | None = None
         self.enc_at: float | None = None
         self.procedure_result = 0
+        # The latest Get_Error answer (ODrive only): when, and its two words.
+        self.err_at: float | None = None
+        self.active_errors = 0
+        self.disarm_reason = 0
 
     def read(self) -> None:
         if self._fast:
@@ -193,8 +237,13 @@ class DriveReader:
             self.axis_state = int(hb.axis_state)
             self.errors = int(hb.axis_error)
             self.procedure_result = int(hb.procedure_result)
-        if err is not None and err_at is not None and (hb_at is None or err_at > hb_at):
-            self.errors = int(err.active_errors)
+        if err is not None and err_at is not None:
+            if err_at != self.err_at:
+                self.err_at = err_at
+                self.active_errors = int(err.active_errors)
+                self.disarm_reason = int(err.disarm_reason)
+            if hb_at is None or err_at > hb_at:
+                self.errors = self.active_errors
 
     def _read_generic(self) -> None:
         s: DriverState = self.driver.snapshot()
@@ -420,6 +469,20 @@ class ControlLoop:
         self._vref = [0.0, 0.0]     # velocity-mode generator (v, w)
         self._send_streak = 0
         self._overrun_streak = 0
+        # Braking (STOPPING or FAULT_STOP), loop thread only: when it began,
+        # whether the fault stop's reference is set up, its pose error at the
+        # start (divergence is measured from there), the ungoverned plan's
+        # brake and the deceleration the velocity generator brakes at.
+        self._categories = cfg.stop.categories()
+        self._brake_t0: float | None = None
+        self._fstop_ready = False
+        self._fstop_err0_m = 0.0
+        self._path_brake: PathBrake | None = None
+        self._brake_decel_mps2 = cfg.limits.d_max_mps2
+        # The last controlled stop, for status: category, outcome, figures.
+        self.last_stop: dict[str, Any] | None = None
+        # Get_Error requests sent after an unexpected axis state: (reader, sent at).
+        self._disarm_queries: list[tuple[DriveReader, float]] = []
         self._timer: RateTimer | None = None
         # Flight recorder (slipd.recorder.FlightRecorder): fed one row per
         # cycle from this thread, after the torques went out.
@@ -467,7 +530,8 @@ class ControlLoop:
         return self._plan
 
     def transition(self, dst: State, fault: Fault | None = None) -> bool:
-        """Change state if allowed; FAULT latches the first fault. Returns
+        """Change state if allowed; FAULT and FAULT_STOP latch the fault
+        (FAULT after FAULT_STOP keeps the one the stop began with). Returns
         whether the state changed. Entry actions for FAULT are done here,
         in the calling thread, so that torque goes to zero at once."""
         with self._lock:
@@ -475,18 +539,53 @@ class ControlLoop:
             if src is dst or not can_transition(src, dst):
                 return False
             self._state = dst
-            if dst is State.FAULT:
+            latched = dst in (State.FAULT, State.FAULT_STOP) and src is not State.FAULT_STOP
+            if latched:
                 self._fault = fault
             elif dst is State.IDLE:
                 self._fault = None
         if dst is State.FAULT:
             self._zero_and_idle()
+        if latched:
             self.on_event("fault", fault)
         self.on_event("state", (src, dst))
         return True
 
     def raise_fault(self, code: FaultCode, reason: str) -> None:
-        self.transition(State.FAULT, make_fault(code, reason, self._clock()))
+        """Latch a fault and react by its stop category ([stop],
+        slipd.safety.FAULT_GROUPS): category 1 while the robot is under
+        control (RUNNING, STOPPING) brakes first (FAULT_STOP); anything else
+        idles the drives at once (FAULT). During FAULT_STOP a category 0
+        fault escalates the stop; a category 1 one changes nothing (the
+        robot is already braking)."""
+        fault = make_fault(code, reason, self._clock())
+        cat = stop_category(code, self._categories)
+        st = self._state
+        if st is State.FAULT_STOP:
+            if cat is StopCategory.IMMEDIATE:
+                self._escalate(fault)
+            return
+        if cat is StopCategory.CONTROLLED and st in (State.RUNNING, State.STOPPING) and \
+                self.transition(State.FAULT_STOP, fault):
+            return
+        self.transition(State.FAULT, fault)
+
+    def _escalate(self, cause: Fault) -> None:
+        """FAULT_STOP -> FAULT at once: torque zero, drives idle. The fault
+        the stop began with stays latched, its reason saying what ended it."""
+        with self._lock:
+            if self._state is not State.FAULT_STOP:
+                return
+            self._state = State.FAULT
+            first = self._fault
+            if first is not None:
+                self._fault = dataclasses.replace(
+                    first, reason=f"{first.reason}; controlled stop escalated to category 0: "
+                    f"{cause}")
+        self._zero_and_idle()
+        self._end_brake(f"escalated: {cause}")
+        self.on_event("fault", cause)
+        self.on_event("state", (State.FAULT_STOP, State.FAULT))
 
     def force_idle(self) -> None:
         """Shutdown only (loop thread stopped): torque zero, drives idle, IDLE
@@ -504,6 +603,9 @@ class ControlLoop:
     def _zero_and_idle(self) -> None:
         self.limiter.reset()
         self._tau_sent_l = self._tau_sent_r = 0.0
+        # What status shows: the drives get 0 from now on.
+        tel = self.telemetry
+        tel.tau_l_nm = tel.tau_r_nm = tel.tau_law_l_nm = tel.tau_law_r_nm = 0.0
         for d in self.drivers:
             try:
                 d.set_wheel_torque(0.0)
@@ -652,11 +754,27 @@ class ControlLoop:
         tel.enc_age_l_s, tel.enc_age_r_s = L.enc_age_s, R.enc_age_s
         yaw, rate, imu_age = self._read_imu()
         tel.imu_age_s = imu_age
+        if self._disarm_queries:
+            self._answer_disarm_queries(now)
         state = self._state
         driving = state in DRIVING
         cfg = self.cfg
-        if driving and not self._check_inputs(state, now, imu_age, yaw, rate):
-            return
+        if driving:
+            if not self._check_inputs(state, now, imu_age, yaw, rate):
+                return
+            state = self._state  # a category 1 fault just began a FAULT_STOP
+        braking = state in BRAKING
+        if braking:
+            if self._brake_t0 is None:
+                self._begin_brake(state, now)
+                if state is State.STOPPING and cfg.stop.operator == 0:
+                    self.last_stop["category"] = int(StopCategory.IMMEDIATE)  # type: ignore[index]
+                    self._finish_stop("stop.operator = 0: drives idled at once")
+                    return
+            if state is State.FAULT_STOP and not self._fstop_ready:
+                self._begin_fault_stop()
+        elif self._brake_t0 is not None:  # left braking otherwise (estop, a new command)
+            self._end_brake(f"ended by {state.value}")
         imu_fresh = imu_age <= cfg.imu.stale_timeout_s
         if imu_fresh and not (math.isfinite(yaw) and math.isfinite(rate)):
             imu_fresh = False  # outside DRIVING a bad IMU value is only ignored
@@ -668,7 +786,7 @@ class ControlLoop:
                               else "IMU back: heading from IMU")
         if not imu_fresh:
             yaw = rate = math.nan
-        running = state is State.RUNNING or state is State.STOPPING
+        running = state is State.RUNNING or braking
         ref: list[float] | None = None
         final = governed = False
         if running:
@@ -690,7 +808,7 @@ class ControlLoop:
         # stopping, imu_fresh): keywords cost pybind11 about 1.5 us a call.
         tl, tr, status, final = self._cycle_step(
             now, dt, L.rim_mps, R.rim_mps, yaw, rate, ref, self._row, final, governed, driving,
-            running, state is State.STOPPING, imu_fresh)
+            running, braking, imu_fresh)
         row = self._row.tolist()
         o = _COL["pose_est"]
         tel.x_m, tel.y_m, tel.theta_rad, tel.v_mps, tel.w_radps = row[o:o + 5]
@@ -734,51 +852,97 @@ class ControlLoop:
     def _check_inputs(self, state: State, now: float, imu_age: float, yaw: float,
                       rate: float) -> bool:
         """Freshness, errors and finiteness while the drives are powered.
-        Returns False if a fault was raised."""
+        Returns False if a fault idled the drives (the cycle ends here); a
+        category 1 fault (FAULT_STOP) lets the cycle go on braking."""
         d = self.cfg.drives
+        fail = self._fail
         for r in (self.left, self.right):
             if r.errors:
                 names = "|".join(error_names(r.errors)) or hex(r.errors)
-                self.raise_fault(FaultCode.DRIVE_ERROR,
-                                 f"{r.describe()} reports error {names} (0x{r.errors:08X})")
-                return False
+                return fail(FaultCode.DRIVE_ERROR,
+                            f"{r.describe()} reports error {names} (0x{r.errors:08X})")
             if r.hb_age_s > d.heartbeat_timeout_s and now - self._t_arm > d.heartbeat_timeout_s:
-                self.raise_fault(FaultCode.DRIVE_HEARTBEAT_STALE,
-                                 f"{r.describe()}: no heartbeat for {_age(r.hb_age_s)} "
-                                 f"(timeout {d.heartbeat_timeout_s:g} s)")
-                return False
+                return fail(FaultCode.DRIVE_HEARTBEAT_STALE,
+                            f"{r.describe()}: no heartbeat for {_age(r.hb_age_s)} "
+                            f"(timeout {d.heartbeat_timeout_s:g} s)")
             if r.enc_age_s > d.encoder_timeout_s:
-                self.raise_fault(FaultCode.DRIVE_ENCODER_STALE,
-                                 f"{r.describe()}: no encoder estimate for {_age(r.enc_age_s)} "
-                                 f"(timeout {d.encoder_timeout_s:g} s)")
-                return False
+                return fail(FaultCode.DRIVE_ENCODER_STALE,
+                            f"{r.describe()}: no encoder estimate for {_age(r.enc_age_s)} "
+                            f"(timeout {d.encoder_timeout_s:g} s)")
             if not math.isfinite(r.rim_mps):
-                self.raise_fault(FaultCode.NONFINITE_MEASUREMENT,
-                                 f"{r.describe()}: wheel speed is {r.rim_mps!r}")
-                return False
+                return fail(FaultCode.NONFINITE_MEASUREMENT,
+                            f"{r.describe()}: wheel speed is {r.rim_mps!r}")
             if state is not State.ARMING and r.axis_state != _CLOSED_LOOP and \
                     r.hb_at is not None and r.hb_at > self._t_arm:
-                self.raise_fault(FaultCode.DRIVE_LEFT_CLOSED_LOOP,
-                                 f"{r.describe()} left closed loop "
-                                 f"({_axis_state_name(r.axis_state)}) without an error")
-                return False
+                return fail(FaultCode.DRIVE_LEFT_CLOSED_LOOP, self._left_closed_loop(r, now))
         i = self.cfg.imu
         if imu_age <= i.stale_timeout_s:
             if not (math.isfinite(yaw) and math.isfinite(rate)):
-                self.raise_fault(FaultCode.NONFINITE_MEASUREMENT,
-                                 f"IMU yaw {yaw!r} rad, yaw rate {rate!r} rad/s")
-                return False
+                if not fail(FaultCode.NONFINITE_MEASUREMENT,
+                            f"IMU yaw {yaw!r} rad, yaw rate {rate!r} rad/s"):
+                    return False
         elif i.on_stale == "fault":
             what = "no IMU data" if math.isinf(imu_age) else f"no IMU data for {_age(imu_age)}"
-            self.raise_fault(FaultCode.IMU_STALE,
-                             f"{what} (timeout {i.stale_timeout_s:g} s, on_stale = fault)")
-            return False
+            if not fail(FaultCode.IMU_STALE,
+                        f"{what} (timeout {i.stale_timeout_s:g} s, on_stale = fault)"):
+                return False
         if self._overrun_streak >= self.cfg.loop.overrun_streak_limit:
-            self.raise_fault(FaultCode.OVERRUN_STREAK,
-                             f"{self._overrun_streak} consecutive loop deadlines missed at "
-                             f"{self.rate_hz:g} Hz")
-            return False
+            if not fail(FaultCode.OVERRUN_STREAK,
+                        f"{self._overrun_streak} consecutive loop deadlines missed at "
+                        f"{self.rate_hz:g} Hz"):
+                return False
         return True
+
+    def _fail(self, code: FaultCode, reason: str) -> bool:
+        """raise_fault; True while the drives are still powered after it
+        (a controlled stop), False when they were idled."""
+        self.raise_fault(code, reason)
+        return self._state in DRIVING
+
+    def _left_closed_loop(self, r: DriveReader, now: float) -> str:
+        """The reason of an unexpected axis state while armed: the state by
+        name (the raw value when 0.6.10 does not define it) and the disarm
+        reason the drive gave last; a Get_Error request goes out so that its
+        answer can be added to the fault (_answer_disarm_queries)."""
+        v = int(r.axis_state)
+        name = _axis_state_name(v)  # "IDLE", or "axis state 99 (unknown)"
+        state = name if name.startswith("axis state") else f"{name} (axis state {v})"
+        why = (f"{r.describe()} left closed loop without an error in its heartbeat: "
+               f"{state}, procedure result {_procedure_result_name(r.procedure_result)}")
+        drv = r.driver
+        if isinstance(drv, ODriveAxis):
+            try:
+                drv.request_errors()
+                self._disarm_queries.append((r, now))
+            except Exception:  # noqa: BLE001 - the fault matters more than its detail
+                pass
+        if r.err_at is not None:
+            why += f"; last Get_Error: {_disarm_text(r.active_errors, r.disarm_reason)}"
+        return why
+
+    def _answer_disarm_queries(self, now: float) -> None:
+        """A Get_Error answer newer than its request: its active errors and
+        disarm reason are added to the latched fault's reason."""
+        keep: list[tuple[DriveReader, float]] = []
+        for r, at in self._disarm_queries:
+            if r.err_at is not None and r.err_at > at:
+                self._amend_fault(f"{r.describe()} Get_Error: "
+                                  f"{_disarm_text(r.active_errors, r.disarm_reason)}")
+            elif now - at < _DISARM_QUERY_S:
+                keep.append((r, at))
+            else:
+                self._amend_fault(f"{r.describe()} did not answer Get_Error within "
+                                  f"{_DISARM_QUERY_S * 1e3:.0f} ms")
+        self._disarm_queries = keep
+
+    def _amend_fault(self, detail: str) -> None:
+        with self._lock:
+            f = self._fault
+            if f is None:
+                return
+            self._fault = dataclasses.replace(f, reason=f"{f.reason}; {detail}")
+            amended = self._fault
+        self.on_event("fault_detail", amended)
 
     # -- arming ----------------------------------------------------------------
     def begin_arming(self) -> None:
@@ -833,6 +997,9 @@ class ControlLoop:
                 self._t0 = now
             k = int((now - self._t0) * self.rate_hz + 0.5)
             self.telemetry.index = k
+            pb = self._path_brake
+            if pb is not None:
+                return pb.step(dt, ref)
             sp = self._stop_plan
             if sp is not None and k >= sp.start_index:
                 g = sp.grid
@@ -860,11 +1027,16 @@ class ControlLoop:
         v_target, w_target = vc.v_mps, vc.w_radps
         timed_out = vc.timeout_s > 0 and now - vc.t_s > vc.timeout_s
         self.telemetry.command_timed_out = timed_out
-        if timed_out or state is State.STOPPING:
+        braking = state in BRAKING
+        if timed_out or braking:
             v_target = w_target = 0.0
         v0, w0 = self._vref
-        # accelerate in magnitude at a_max, decelerate at d_max
-        a = lim.a_max_mps2 if abs(v_target) > abs(v0) and v_target * v0 >= 0 else lim.d_max_mps2
+        # accelerate in magnitude at a_max, decelerate at d_max (braking: at
+        # what the floor allows, _begin_brake)
+        if abs(v_target) > abs(v0) and v_target * v0 >= 0:
+            a = lim.a_max_mps2
+        else:
+            a = self._brake_decel_mps2 if braking else lim.d_max_mps2
         v1 = v0 + min(max(v_target - v0, -a * dt), a * dt)
         aw = lim.dw_max_radps2 * dt
         w1 = w0 + min(max(w_target - w0, -aw), aw)
@@ -911,18 +1083,20 @@ class ControlLoop:
         if err > tel.max_pose_error_m:
             tel.max_pose_error_m = err
         lim = self.cfg.limits
+        # A failed check is a fault of its category: from RUNNING or STOPPING
+        # a category 1 one begins a FAULT_STOP (braking from the next cycle),
+        # during FAULT_STOP it changes nothing and a category 0 one escalates.
         if status == _ST_TRACKING:
             self.raise_fault(FaultCode.TRACKING_ERROR,
                              f"pose error {err:.3f} m exceeds {lim.tracking_error_max_m:g} m")
-            return
-        if status == _ST_HEADING:
+        elif status == _ST_HEADING:
             self.raise_fault(FaultCode.HEADING_ERROR,
                              f"heading error {the:.3f} rad exceeds "
                              f"{lim.heading_error_max_rad:g} rad")
-            return
-        if status == _ST_WEIGHT:
+        elif status == _ST_WEIGHT:
             self.raise_fault(FaultCode.WEIGHT_NORM,
                              f"weight norm {wn:.4g} exceeds {lim.weight_norm_max:g}")
+        if self._state is not state:
             return
         if state is State.RUNNING:
             if final and self._plan is not None:
@@ -930,7 +1104,21 @@ class ControlLoop:
                 self._rest_since = self._final_since = None
                 self.transition(State.STOPPING)
             return
-        # STOPPING: disarm once the reference is final and the wheels are at rest
+        # Braking (STOPPING, FAULT_STOP): a fault stop whose pose error grows
+        # is not under control any more; no stop outlasts stop.max_duration_s.
+        st = self.cfg.stop
+        if state is State.FAULT_STOP and err > self._fstop_err0_m + st.divergence_m:
+            self._escalate(make_fault(
+                FaultCode.TRACKING_ERROR,
+                f"pose error {err:.3f} m grew by more than stop.divergence_m = "
+                f"{st.divergence_m:g} m from {self._fstop_err0_m:.3f} m during the "
+                "controlled stop", now))
+            return
+        if self._brake_t0 is not None and now - self._brake_t0 > st.max_duration_s:
+            self._finish_stop(f"not at rest within stop.max_duration_s = "
+                              f"{st.max_duration_s:g} s; drives idled anyway")
+            return
+        # disarm once the reference is final and the wheels are at rest
         if final:
             at_rest = abs(nu_l) < _AT_REST_MPS and abs(nu_r) < _AT_REST_MPS
             if at_rest:
@@ -942,12 +1130,109 @@ class ControlLoop:
                 self._final_since = now
             settled = self._rest_since is not None and \
                 now - self._rest_since >= lim.stop_settle_s
-            if settled or now - self._final_since > lim.stop_settle_s + _MAX_SETTLE_S:
-                self._finish_stop()
+            if settled:
+                self._finish_stop("at rest")
+            elif now - self._final_since > lim.stop_settle_s + _MAX_SETTLE_S:
+                self._finish_stop(f"reference at rest, wheels not within "
+                                  f"{lim.stop_settle_s + _MAX_SETTLE_S:g} s; drives idled")
 
-    def _finish_stop(self) -> None:
+    # -- braking -------------------------------------------------------------------
+    def floor_decel_mps2(self) -> float:
+        """The deceleration the floor allows now [m/s^2]: brake_margin times
+        the tangential share of the grip mu_hat * g * driven_load_share (the
+        smaller wheel's mu_hat; the reference's lateral acceleration |v w|
+        takes its share of the friction ellipse), within stop.decel_min_mps2
+        and stop.decel_max_mps2."""
+        e = self.cycle.traction_estimate
+        mu = min(float(e.mu_hat[0]), float(e.mu_hat[1]))
+        g = self.cfg.governor
+        a_mu = mu * _GRAVITY_MPS2 * g.driven_load_share
+        tel = self.telemetry
+        a_lat = abs(tel.ref_v_mps * tel.ref_w_radps)
+        a = g.brake_margin * math.sqrt(max(a_mu * a_mu - a_lat * a_lat, 0.0))
+        st = self.cfg.stop
+        if not math.isfinite(a):
+            a = st.decel_min_mps2
+        return min(max(a, st.decel_min_mps2), st.decel_max_mps2)
+
+    def _begin_brake(self, state: State, now: float) -> None:
+        """First braking cycle (STOPPING or FAULT_STOP): start the clock of
+        stop.max_duration_s and note where the robot is. An operator stop
+        brakes at d_max_mps2 or what the floor allows, whichever is less."""
+        self._brake_t0 = now
+        est = self.estimator
+        self.last_stop = {
+            "kind": "operator" if state is State.STOPPING else "fault",
+            "category": int(StopCategory.CONTROLLED), "started_s": now,
+            "x0_m": est.x_m, "y0_m": est.y_m, "v0_mps": est.v_mps,
+            "decel_mps2": None, "reference": None, "outcome": None,
+            "duration_s": None, "distance_m": None,
+        }
+        self._brake_decel_mps2 = min(self.cfg.limits.d_max_mps2, self.floor_decel_mps2())
+        self.last_stop["decel_mps2"] = self._brake_decel_mps2
+        plan = self._plan
+        self.last_stop["reference"] = ("velocity generator" if plan is None else
+                                       "governor" if plan.governor is not None else
+                                       "stop plan")
+
+    def _begin_fault_stop(self) -> None:
+        """A category 1 fault: brake along the path at what the floor allows
+        (floor_decel_mps2) from the reference where it is. Governed, the
+        governor brakes (its own grip limit applies as well); an ungoverned
+        plan brakes through a PathBrake; velocity mode through its generator.
+        An operator stop already braking goes on as it is."""
+        self._fstop_ready = True
+        tel = self.telemetry
+        self._fstop_err0_m = math.hypot(tel.x_e_m, tel.y_e_m)
+        decel = self.floor_decel_mps2()
+        self._brake_decel_mps2 = decel
+        how = "velocity generator"
+        plan = self._plan
+        if plan is not None:
+            if plan.governor is not None:
+                if not plan.governor.stopping:
+                    self.cycle.set_governor(plan.governor.core, decel)
+                    self._cycle_gov = plan.governor
+                how = "governor"
+            else:
+                sp = self._stop_plan
+                k = min(max(int(tel.index), 0), plan.grid.shape[0] - 1)
+                if sp is None or k < sp.start_index:
+                    self._path_brake = PathBrake(plan.path, float(plan.s_m[k]),
+                                                 float(plan.grid[k, 3]), decel)
+                    self._stop_plan = None
+                    how = "path brake"
+                else:
+                    how = "stop plan"
+        ls = self.last_stop
+        if ls is not None:
+            ls.update(kind="fault", decel_mps2=decel, reference=how)
+            f = self._fault
+            if f is not None:
+                ls["fault"] = int(f.code)
+        self._rest_since = self._final_since = None
+
+    def _end_brake(self, outcome: str) -> None:
+        """Braking is over (at rest, timed out, escalated, interrupted): the
+        figures of this stop into last_stop; the braking state cleared."""
+        t0 = self._brake_t0
+        ls = self.last_stop
+        if t0 is not None and ls is not None:
+            est = self.estimator
+            ls.update(outcome=outcome, duration_s=self._clock() - t0,
+                      distance_m=math.hypot(est.x_m - ls["x0_m"], est.y_m - ls["y0_m"]))
+        self._brake_t0 = None
+        self._fstop_ready = False
+        self._path_brake = None
+        self._brake_decel_mps2 = self.cfg.limits.d_max_mps2
+
+    def _finish_stop(self, outcome: str) -> None:
+        """End of a controlled stop: zero torque, drives idle, then IDLE
+        (STOPPING) or FAULT (FAULT_STOP, the latched fault saying how the
+        stop ended)."""
         with self._lock:
-            if self._state is not State.STOPPING:
+            st = self._state
+            if st not in BRAKING:
                 return
         self._send(0.0, 0.0)
         for d in self.drivers:
@@ -958,7 +1243,15 @@ class ControlLoop:
         self._plan = self._stop_plan = self._vel = None
         self._rest_since = self._final_since = None
         self.telemetry.mode = "none"
-        self.transition(State.IDLE)
+        self._zero_and_idle()
+        self._end_brake(outcome)
+        if st is State.FAULT_STOP:
+            ls = self.last_stop or {}
+            self._amend_fault(f"controlled stop: {outcome} after {ls.get('duration_s', 0):.2f} s, "
+                              f"{ls.get('distance_m', 0):.2f} m")
+            self.transition(State.FAULT)
+        else:
+            self.transition(State.IDLE)
 
     def _send(self, tl: float, tr: float) -> None:
         try:
@@ -981,6 +1274,15 @@ def _age(age_s: float) -> str:
     return "ever (never received)" if math.isinf(age_s) else f"{age_s * 1e3:.0f} ms"
 
 
+def _error_text(value: int) -> str:
+    v = int(value)
+    return "NONE" if v == 0 else f"{'|'.join(error_names(v))} (0x{v:08X})"
+
+
+def _disarm_text(active: int, reason: int) -> str:
+    return f"active errors {_error_text(active)}, disarm reason {_error_text(reason)}"
+
+
 def axis_state_name(v: int) -> str:
     """An ODrive axis state by name; a value 0.6.10 does not define as
     ``"axis state 99 (unknown)"`` (the codec delivers it as a plain int)."""
@@ -991,6 +1293,13 @@ def axis_state_name(v: int) -> str:
 
 
 _axis_state_name = axis_state_name
+
+
+def _procedure_result_name(v: int) -> str:
+    try:
+        return f"{ProcedureResult(v).name} ({int(v)})"
+    except ValueError:
+        return f"{int(v)} (unknown)"
 
 
 __all__ = [

@@ -348,6 +348,14 @@ class Supervisor:
                 log.error("%s", f)
                 if self.cfg.telemetry.dump_on_fault:
                     self._dump_fault_recording(f)
+            elif kind == "fault_detail":
+                # The latched fault with more said about it (a Get_Error
+                # answer, how its controlled stop ended): same code and time.
+                f = payload
+                for i, old in enumerate(self._faults):
+                    if old["code"] == int(f.code) and old["t_s"] == f.t_s:
+                        self._faults[i] = f.as_dict()
+                log.error("%s", f)
             elif kind == "state":
                 src, dst = payload
                 log.info("state %s -> %s", src.value, dst.value)
@@ -505,14 +513,16 @@ class Supervisor:
                               spec=dict(spec), duration_s=float(traj.duration_s),
                               governor=governor)
 
-    def stop_plan(self, plan: TrajectoryPlan, start_index: int) -> StopPlan:
-        """Decelerate along ``plan.path`` at the plan's deceleration limit from
-        the reference speed at ``start_index`` to rest (trapezoidal ramp)."""
+    def stop_plan(self, plan: TrajectoryPlan, start_index: int,
+                  decel_mps2: float | None = None) -> StopPlan:
+        """Decelerate along ``plan.path`` at ``decel_mps2`` (default: the
+        plan's deceleration limit) from the reference speed at
+        ``start_index`` to rest (trapezoidal ramp)."""
         n = plan.grid.shape[0]
         k = min(max(start_index, 0), n - 1)
         s0 = float(plan.s_m[k])
         v0 = max(0.0, float(plan.grid[k, 3]))
-        d = plan.decel_mps2
+        d = plan.decel_mps2 if decel_mps2 is None else min(plan.decel_mps2, decel_mps2)
         dt = 1.0 / self.cfg.loop.rate_hz
         t = np.arange(int(math.ceil(v0 / d / dt)) + 1) * dt
         v = np.maximum(v0 - d * t, 0.0)
@@ -581,8 +591,10 @@ class Supervisor:
             return {"state": loop.state.value, "v_mps": v, "w_radps": w, "timeout_s": to}
 
     def stop(self) -> dict[str, Any]:
-        """RUNNING -> STOPPING (decelerate along the path, then disarm); ARMING
-        -> IDLE. Anything else is left as it is."""
+        """RUNNING -> STOPPING (decelerate along the path at d_max or what the
+        floor allows, then disarm; with ``[stop] operator = 0`` the loop idles
+        the drives at once); ARMING -> IDLE. Anything else is left as it is
+        (FAULT_STOP is braking already)."""
         with self._cmd_lock:
             loop = self._require_open()
             st = loop.state
@@ -596,7 +608,9 @@ class Supervisor:
                 if plan is not None and plan.governor is None and \
                         loop.telemetry.mode == "trajectory":
                     lead = max(2, int(0.01 * self.cfg.loop.rate_hz))
-                    loop.post(self.stop_plan(plan, int(loop.telemetry.index) + lead))
+                    # At the plan's deceleration or what the floor allows.
+                    loop.post(self.stop_plan(plan, int(loop.telemetry.index) + lead,
+                                             loop.floor_decel_mps2()))
                 else:
                     loop.post(StopPlan(grid=None, start_index=0))
                 loop.transition(State.STOPPING)
@@ -622,21 +636,27 @@ class Supervisor:
 
     def reset(self) -> dict[str, Any]:
         """FAULT / ESTOP -> IDLE: clear drive errors, drives idle, loop restarted
-        if it had died. Elsewhere a no-op."""
+        if it had died. In IDLE: clear the errors the drives latched on their
+        own (a watchdog that expired while no daemon fed it; Clear_Errors to
+        an idle drive changes nothing else). Elsewhere a no-op. ``cleared``
+        names the drives that reported errors when it was sent."""
         with self._cmd_lock:
             loop = self._require_open()
-            if loop.state not in (State.FAULT, State.ESTOP):
-                return {"state": loop.state.value}
+            st = loop.state
+            if st not in (State.FAULT, State.ESTOP, State.IDLE):
+                return {"state": st.value, "cleared": []}
+            cleared = [r.name for r in (loop.left, loop.right) if r.errors]
             for d in self.drivers or ():
                 try:
                     d.clear_faults()
                     d.disarm()
                 except Exception as exc:  # noqa: BLE001
                     raise CommandError(f"reset: cannot reach the drives: {exc}") from None
-            loop.transition(State.IDLE)
+            if st is not State.IDLE:
+                loop.transition(State.IDLE)
             if not loop.alive:
                 loop.start()
-            return {"state": loop.state.value}
+            return {"state": loop.state.value, "cleared": cleared}
 
     def set_gains(self, values: Mapping[str, Any]) -> dict[str, Any]:
         """Apply some gains (names as slipd.gains); invalid values raise
@@ -838,9 +858,13 @@ class Supervisor:
             "wheels": {"nu_mps": [tel.nu_l_mps, tel.nu_r_mps],
                        "slip": [est.slip_l, est.slip_r], "slip_mean": est.slip_mean,
                        "slip_sigma": est.slip_sigma},
+            # The reference the loop follows; none while it follows none
+            # (IDLE, ARMING, after a fault), whatever the last one was.
             "reference": {"x_m": tel.ref_x_m, "y_m": tel.ref_y_m,
                           "theta_rad": tel.ref_theta_rad, "v_mps": tel.ref_v_mps,
-                          "w_radps": tel.ref_w_radps},
+                          "w_radps": tel.ref_w_radps}
+            if st in (State.RUNNING, State.STOPPING, State.FAULT_STOP) else None,
+            "stop": None if loop.last_stop is None else dict(loop.last_stop),
             "tracking": {"x_e_m": tel.x_e_m, "y_e_m": tel.y_e_m, "th_e_rad": tel.th_e_rad,
                          "max_pose_error_m": tel.max_pose_error_m},
             "torque": {"tau_nm": [tel.tau_l_nm, tel.tau_r_nm],

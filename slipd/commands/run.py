@@ -233,7 +233,9 @@ def run(args: argparse.Namespace) -> int:
         if sup.state in DRIVING:
             log.info("stopping motion before exit")
             sup.stop()
-            sup.wait_for_state({State.IDLE, State.FAULT, State.ESTOP}, 10.0)
+            # a controlled stop idles within stop.max_duration_s, at rest or not
+            sup.wait_for_state({State.IDLE, State.FAULT, State.ESTOP},
+                               cfg.stop.max_duration_s + 1.0)
     finally:
         health.notifier.stopping()
         if server is not None:
