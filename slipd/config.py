@@ -290,6 +290,9 @@ class EstimationConfig:
     slip_filter_tau_s: float = _num(0.05, 0.0, 10.0, "s", lo_open=True)
     fix_max_age_s: float = _num(0.5, 0.0, 10.0, "s", "older position fixes are dropped",
                                 lo_open=True)
+    fix_timeout_s: float = _num(0.0, 0.0, 60.0, "s", "while driving, no position fix used "
+                                "for this long (from arming) is fault 32 POSITION_FIXES_LOST; "
+                                "0 = fixes are optional (odometry and IMU alone)")
 
 
 @dataclass(frozen=True)
@@ -364,6 +367,7 @@ class StopConfig:
     always stop in category 0: nothing is left to brake with."""
 
     imu: int = _choice(1, (0, 1), "IMU_STALE (30): " + _CATEGORY_DOC)
+    fixes: int = _choice(1, (0, 1), "POSITION_FIXES_LOST (32)")
     tracking: int = _choice(1, (0, 1), "TRACKING_ERROR, HEADING_ERROR (40, 41)")
     weights: int = _choice(0, (0, 1), "WEIGHT_NORM (42): the network's output is suspect")
     overrun: int = _choice(0, (0, 1), "OVERRUN_STREAK (50): the loop that would brake is late")
@@ -381,8 +385,8 @@ class StopConfig:
 
     def categories(self) -> dict[str, int]:
         """Per fault group (slipd.safety.FAULT_GROUPS) its category."""
-        return {"imu": self.imu, "tracking": self.tracking, "weights": self.weights,
-                "overrun": self.overrun}
+        return {"imu": self.imu, "fixes": self.fixes, "tracking": self.tracking,
+                "weights": self.weights, "overrun": self.overrun}
 
 
 @dataclass(frozen=True)

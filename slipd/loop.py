@@ -107,6 +107,7 @@ _ST_TRACKING = CYCLE_STATUS["TRACKING_ERROR"]
 _ST_HEADING = CYCLE_STATUS["HEADING_ERROR"]
 _ST_WEIGHT = CYCLE_STATUS["WEIGHT_NORM"]
 _ST_NAMES = {code: name for name, code in CYCLE_STATUS.items()}
+_FIXES_COL = _COL["fixes_used"]
 # The controller's StepStatus, as the bindings word it (Controller.step_scalars).
 _STEP_REASONS = {
     1: "measurement contains NaN or infinite values; step not taken",
@@ -463,6 +464,10 @@ class ControlLoop:
         self._vel: VelocityCommand | None = None
         self._t0 = 0.0
         self._t_arm = 0.0
+        # Position fixes the estimator has used (the row's count) and when
+        # the count last grew: estimation.fix_timeout_s.
+        self._fixes_seen = 0
+        self._fix_at = -math.inf
         self._rest_since: float | None = None
         self._final_since: float | None = None
         self._ref = [0.0] * 7
@@ -875,6 +880,17 @@ class ControlLoop:
             if state is not State.ARMING and r.axis_state != _CLOSED_LOOP and \
                     r.hb_at is not None and r.hb_at > self._t_arm:
                 return fail(FaultCode.DRIVE_LEFT_CLOSED_LOOP, self._left_closed_loop(r, now))
+        n = int(self._row[_FIXES_COL])  # written by the last cycle
+        if n != self._fixes_seen:
+            self._fixes_seen, self._fix_at = n, now
+        fix_to = self.cfg.estimation.fix_timeout_s
+        if fix_to > 0 and now - max(self._fix_at, self._t_arm) > fix_to:
+            seen = "none since arming" if self._fix_at < self._t_arm else \
+                f"the last {_age(now - self._fix_at)} ago"
+            if not fail(FaultCode.POSITION_FIXES_LOST,
+                        f"no position fix used for {_age(now - max(self._fix_at, self._t_arm))} "
+                        f"({seen}; estimation.fix_timeout_s = {fix_to:g} s)"):
+                return False
         i = self.cfg.imu
         if imu_age <= i.stale_timeout_s:
             if not (math.isfinite(yaw) and math.isfinite(rate)):

@@ -35,6 +35,7 @@ code name                         meaning
  25  DRIVE_SEND_FAILED            a streak of frames the CAN interface refused
  30  IMU_STALE                    no IMU packet within its timeout (policy: fault)
  31  NONFINITE_MEASUREMENT        NaN or infinite encoder / IMU / pose value
+ 32  POSITION_FIXES_LOST          no position fix used within estimation.fix_timeout_s
  40  TRACKING_ERROR               pose error beyond limits.tracking_error_max_m
  41  HEADING_ERROR                heading error beyond limits.heading_error_max_rad
  42  WEIGHT_NORM                  ||W||_F beyond limits.weight_norm_max
@@ -99,6 +100,7 @@ class FaultCode(enum.IntEnum):
     DRIVE_SEND_FAILED = 25
     IMU_STALE = 30
     NONFINITE_MEASUREMENT = 31
+    POSITION_FIXES_LOST = 32
     TRACKING_ERROR = 40
     HEADING_ERROR = 41
     WEIGHT_NORM = 42
@@ -126,6 +128,7 @@ FAULT_GROUPS: dict[FaultCode, str | None] = {
     FaultCode.DRIVE_SEND_FAILED: None,
     FaultCode.IMU_STALE: "imu",
     FaultCode.NONFINITE_MEASUREMENT: None,
+    FaultCode.POSITION_FIXES_LOST: "fixes",
     FaultCode.TRACKING_ERROR: "tracking",
     FaultCode.HEADING_ERROR: "tracking",
     FaultCode.WEIGHT_NORM: "weights",

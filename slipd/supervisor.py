@@ -132,6 +132,8 @@ class Supervisor:
         self._cmd_lock = threading.RLock()
         self._events: collections.deque[tuple[str, Any]] = collections.deque(maxlen=1024)
         self._faults: collections.deque[dict[str, Any]] = collections.deque(maxlen=20)
+        # A category 1 fault's recording is written when its stop has ended.
+        self._dump_after_stop = False
         self._warnings: collections.deque[dict[str, Any]] = collections.deque(maxlen=20)
         self._hk_stop = threading.Event()
         self._hk_thread: threading.Thread | None = None
@@ -347,7 +349,14 @@ class Supervisor:
                 self._faults.append(f.as_dict())
                 log.error("%s", f)
                 if self.cfg.telemetry.dump_on_fault:
-                    self._dump_fault_recording(f)
+                    latched = self.loop.fault if self.loop is not None else None
+                    if self.loop is not None and self.loop.state is State.FAULT_STOP and \
+                            latched is not None and \
+                            (latched.code, latched.t_s) == (f.code, f.t_s):
+                        # Dumped when its controlled stop ends, with the stop in it.
+                        self._dump_after_stop = True
+                    else:
+                        self._dump_fault_recording(f)
             elif kind == "fault_detail":
                 # The latched fault with more said about it (a Get_Error
                 # answer, how its controlled stop ended): same code and time.
@@ -361,6 +370,11 @@ class Supervisor:
                 log.info("state %s -> %s", src.value, dst.value)
                 if src is State.STOPPING and dst is State.IDLE:
                     self._checkpoint("stop")
+                if src is State.FAULT_STOP and self._dump_after_stop:
+                    self._dump_after_stop = False
+                    latched = self.loop.fault if self.loop is not None else None
+                    if latched is not None:
+                        self._dump_fault_recording(latched)
             elif kind == "warning":
                 code = WarningCode.IMU_DEGRADED if str(payload).startswith("IMU") else 0
                 self._warn(str(payload), int(code))

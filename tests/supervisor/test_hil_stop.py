@@ -10,9 +10,11 @@ import math
 import struct
 
 import can
+import numpy as np
 import pytest
 
 from firmware_io.odrive.codec import AxisState, ODriveError
+from slipd.recorder import read_recording
 from slipd.safety import FaultCode, State
 
 LINE = {"type": "line", "length_m": 40.0, "v_max_mps": 1.0}
@@ -74,6 +76,28 @@ def test_imu_lost_at_1mps_stops_within_0_6_m(make_rig, wait_until):
     assert st["stop"]["decel_mps2"] == pytest.approx(2.0)
     rig.run_for(0.15)  # the next heartbeats (every 100 ms) report the drives' state by name
     assert [d["axis_state_name"] for d in rig.sup.status()["drives"]] == ["IDLE", "IDLE"]
+
+
+def test_fault_recording_holds_the_whole_controlled_stop(make_rig, wait_until):
+    """A category 1 fault's flight recording is written once its stop has
+    ended: braking in FAULT_STOP with torque, then FAULT with none."""
+    rig = make_rig("floor-a")
+    _cruise(rig, wait_until)
+    rig.robot.unplug_imu()
+    _fault_raised(rig)
+    _watch_until_idle(rig, 3.0)
+    rig.run_for(0.2)
+    rec = rig.sup.status()["recording"]
+    assert rec["fault_dumps"] == 1, rec
+    doc = read_recording(rec["last_fault_dump"])
+    assert "controlled stop: at rest" in doc["meta"]["fault"]["reason"]
+    cols = doc["columns"]
+    codes = {s: float(i) for i, s in enumerate(State)}
+    stop = cols["state_code"] == codes[State.FAULT_STOP]
+    assert stop.sum() > 500  # >= 0.5 s of braking, every cycle
+    assert np.max(np.abs(cols["tau_l_nm"][stop])) > 2.0  # braking torque
+    assert cols["state_code"][-1] == codes[State.FAULT]
+    assert cols["tau_l_nm"][-1] == 0.0 and cols["tau_r_nm"][-1] == 0.0
 
 
 def test_imu_lost_category_0_coasts(make_rig, wait_until):
@@ -278,3 +302,30 @@ def test_reset_in_idle_clears_latched_drive_errors(make_rig, wait_until):
     assert all(d.state().active_errors == ODriveError.NONE for d in rig.robot.drives)
     rig.sup.start({"type": "line", "length_m": 0.3})
     assert rig.wait_state(State.IDLE, 10.0) is State.IDLE and rig.sup.fault is None
+
+
+def test_position_fixes_lost_brakes_under_control(make_rig, wait_until):
+    """estimation.fix_timeout_s > 0 makes the fixes required: when they stop
+    while driving, fault 32 (category 1 by default) brakes along the path on
+    odometry and the IMU, then idles the drives."""
+    rig = make_rig("floor-a", sections={"estimation": {"fix_timeout_s": 0.2}})
+    _cruise(rig, wait_until)
+    rig.robot.on_position_fix = None  # the position sensor goes quiet
+    at = _fault_raised(rig)
+    f = rig.sup.fault
+    assert f.code is FaultCode.POSITION_FIXES_LOST and rig.sup.state is State.FAULT_STOP
+    assert "estimation.fix_timeout_s = 0.2 s" in f.reason
+    y_max, _ = _watch_until_idle(rig, 3.0)
+    tr = rig.robot.truth()
+    assert math.hypot(tr["x_m"] - at["x_m"], tr["y_m"] - at["y_m"]) < 0.6 and y_max < 0.02
+    assert all(d.torque_command() == 0.0 for d in rig.robot.drives)
+
+
+def test_position_fixes_required_from_arming(make_rig, wait_until):
+    """Required fixes that never come: the run stops fix_timeout_s after arming."""
+    rig = make_rig("floor-a", fixes=False, sections={"estimation": {"fix_timeout_s": 0.3}})
+    wait_until(lambda: rig.ready(), 5.0, what="drives and IMU heard from")
+    rig.sup.start(LINE)
+    rig.wait_state(State.FAULT, 5.0)
+    assert rig.sup.fault.code is FaultCode.POSITION_FIXES_LOST
+    assert "none since arming" in rig.sup.fault.reason
