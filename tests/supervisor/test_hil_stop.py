@@ -329,3 +329,22 @@ def test_position_fixes_required_from_arming(make_rig, wait_until):
     rig.wait_state(State.FAULT, 5.0)
     assert rig.sup.fault.code is FaultCode.POSITION_FIXES_LOST
     assert "none since arming" in rig.sup.fault.reason
+
+
+def test_velocity_mode_fault_stop(make_rig, wait_until):
+    """Velocity mode brakes through its generator at what the floor allows
+    (2 m/s^2 here, not limits.d_max_mps2 = 1), turning as it was."""
+    rig = make_rig("floor-a")
+    wait_until(lambda: rig.ready(), 5.0, what="drives and IMU heard from")
+    rig.sup.set_velocity(0.8, 0.4, timeout_s=0)
+    wait_until(lambda: abs(rig.robot.truth()["v_mps"] - 0.8) < 0.02, 5.0, what="at 0.8 m/s")
+    rig.robot.unplug_imu()
+    at = _fault_raised(rig)
+    assert rig.sup.state is State.FAULT_STOP
+    _watch_until_idle(rig, 3.0)
+    tr = rig.robot.truth()
+    travelled = math.hypot(tr["x_m"] - at["x_m"], tr["y_m"] - at["y_m"])
+    assert 0.1 < travelled < 0.8 ** 2 / (2 * 1.0), travelled  # harder than d_max would
+    st = rig.sup.status()["stop"]
+    assert st["reference"] == "velocity generator" and st["decel_mps2"] == pytest.approx(2.0)
+    assert all(d.torque_command() == 0.0 for d in rig.robot.drives)
