@@ -1182,7 +1182,7 @@ class ControlLoop:
             "category": int(StopCategory.CONTROLLED), "started_s": now,
             "x0_m": est.x_m, "y0_m": est.y_m, "v0_mps": est.v_mps,
             "decel_mps2": None, "reference": None, "outcome": None,
-            "duration_s": None, "distance_m": None,
+            "duration_s": None, "distance_m": None, "fault": None,
         }
         self._brake_decel_mps2 = min(self.cfg.limits.d_max_mps2, self.floor_decel_mps2())
         self.last_stop["decel_mps2"] = self._brake_decel_mps2
