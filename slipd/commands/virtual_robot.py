@@ -51,8 +51,8 @@ DEFAULT_IMU_LINK = "${SLIPD_RUNTIME_DIR}/imu0"
 
 _HELP = (
     "commands: silence I, unsilence I, drop I FRACTION, delay I SECONDS, badframe I KIND, "
-    "error I NAME, clear I NAME, unplug-imu, replug-imu, garbage N, truth, stats, "
-    "reset [X Y THETA], help, quit"
+    "error I NAME, transient I NAME, clear I NAME, unplug-imu, replug-imu, garbage N, truth, "
+    "stats, reset [X Y THETA], help, quit"
 )
 
 
@@ -159,6 +159,11 @@ def handle_command(robot: Any, line: str, stop: threading.Event | None = None) -
             need(2, "error I NAME")
             err = robot.force_drive_error(_index(args[0]), args[1])
             return f"ok error {args[0]} {err.name or hex(int(err))}"
+        elif cmd == "transient":
+            # disarms; only Get_Error's disarm reason keeps the error
+            need(2, "transient I NAME")
+            err = robot.transient_drive_error(_index(args[0]), args[1])
+            return f"ok transient {args[0]} {err.name or hex(int(err))}"
         elif cmd == "clear":
             need(2, "clear I NAME")
             robot.release_drive_error(_index(args[0]), args[1])

@@ -735,6 +735,11 @@ def test_cli_command_parser_and_refusals(rig, capsys):
     assert handle_command(robot, "error 0 DRV_FAULT") == "ok error 0 DRV_FAULT"
     assert robot.drives[0].state().active_errors.name == "DRV_FAULT"
     assert handle_command(robot, "error 0 NOPE").startswith("error: unknown ODrive error")
+    assert handle_command(robot, "transient 1 DC_BUS_UNDER_VOLTAGE") == \
+        "ok transient 1 DC_BUS_UNDER_VOLTAGE"
+    st = robot.drives[1].state()
+    assert st.active_errors == 0 and st.disarm_reason.name == "DC_BUS_UNDER_VOLTAGE"
+    assert handle_command(robot, "transient 1").startswith("error: usage")
     assert handle_command(robot, "garbage 10") == "ok garbage 10"
     assert handle_command(robot, "reset 1 0 0") == "ok reset 1 0 0"
     truth = json.loads(handle_command(robot, "truth").split(" ", 2)[2])
