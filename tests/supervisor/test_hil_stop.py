@@ -348,3 +348,21 @@ def test_velocity_mode_fault_stop(make_rig, wait_until):
     st = rig.sup.status()["stop"]
     assert st["reference"] == "velocity generator" and st["decel_mps2"] == pytest.approx(2.0)
     assert all(d.torque_command() == 0.0 for d in rig.robot.drives)
+
+
+def test_controlled_stop_on_the_timer_loop(make_rig, wait_until):
+    """The wall-clock rig (RateTimer loop thread, robot thread): the same
+    reaction, asserted as behaviour only (the machine may be loaded): the
+    IMU fault brakes in FAULT_STOP, ends in FAULT with the fault it began
+    with and no torque at the drives."""
+    rig = make_rig("floor-a", realtime=True)
+    wait_until(lambda: rig.ready(), 10.0, what="drives and IMU heard from")
+    rig.sup.set_velocity(0.4, 0.0, timeout_s=0)
+    wait_until(lambda: rig.robot.truth()["v_mps"] > 0.3, 10.0, what="moving")
+    rig.robot.unplug_imu()
+    wait_until(lambda: rig.sup.state in (State.FAULT_STOP, State.FAULT), 10.0, what="fault")
+    wait_until(lambda: rig.sup.state is State.FAULT, 10.0, what="stop ended")
+    f = rig.sup.fault
+    assert f.code is FaultCode.IMU_STALE and "controlled stop" in f.reason, f
+    wait_until(lambda: all(d.torque_command() == 0.0 for d in rig.robot.drives), 3.0,
+               what="zero torque at the drives")
