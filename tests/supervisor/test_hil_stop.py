@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from firmware_io.odrive.codec import AxisState, ODriveError
+from slipd.ctl import status_lines
 from slipd.recorder import read_recording
 from slipd.safety import FaultCode, State
 
@@ -76,6 +77,9 @@ def test_imu_lost_at_1mps_stops_within_0_6_m(make_rig, wait_until):
     assert st["stop"]["decel_mps2"] == pytest.approx(2.0)
     rig.run_for(0.15)  # the next heartbeats (every 100 ms) report the drives' state by name
     assert [d["axis_state_name"] for d in rig.sup.status()["drives"]] == ["IDLE", "IDLE"]
+    lines = "\n".join(status_lines(rig.sup.status()))  # what slipctl status prints
+    assert "none (not driving)" in lines and "axis IDLE" in lines
+    assert "fault category 1  at rest  at 2.00 m/s^2" in lines, lines
 
 
 def test_fault_recording_holds_the_whole_controlled_stop(make_rig, wait_until):
