@@ -55,6 +55,10 @@ FAULT_HELP: dict[str, CodeHelp] = {
         "a NaN or infinite wheel speed, IMU value or pose",
         "a sensor or its link is broken (the reason names which); inspect the flight "
         "record (slipd plot) around the fault"),
+    "POSITION_FIXES_LOST": CodeHelp(
+        "no position fix used within estimation.fix_timeout_s (only when that is > 0)",
+        "check the localisation system that sends fixes and its link; a controlled stop "
+        "(stop category 1) has brought the robot to rest"),
     "TRACKING_ERROR": CodeHelp(
         "the pose error exceeded limits.tracking_error_max_m",
         "the robot could not follow the plan: slip beyond what the controller and governor "
