@@ -4,8 +4,9 @@
 from __future__ import annotations
 
 import configparser
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[2]
 # systemd.network(5), systemd 252: the [CAN] section's settings.
