@@ -24,6 +24,11 @@ What runs, in one run:
 * beside it, for the same duration and at the same rate, a plain Python
   loop in its own process: ``time.sleep(next_deadline - now)``, the way a
   daemon without an absolute-deadline timer would be written;
+* after it, the HIL transport's floor (robot in its own process only): two
+  torque datagrams a period through the core's ``FrameIo`` (one sendmmsg) to
+  an echo process that answers every second one, and the drain of the
+  answers; its CPU is what udp_multicast costs the kernel, which a daemon
+  cannot avoid on this transport (``cpu_share_transport_floor``);
 * after it, the machine's floor: the bare core ``RateTimer`` doing no work,
   in its own process, at the same rate, spin, scheduling and CPU and for the
   same duration (so a run takes twice ``--seconds``). On a virtual CPU the
@@ -140,6 +145,71 @@ print(json.dumps({"p50": st.period_jitter_p50_us, "p99": st.period_jitter_p99_us
                   "cycles": int(st.cycles), "seconds": wall, "cpu_share": cpu / wall,
                   "realtime_denied": denied}))
 """
+
+
+# The HIL transport's own cost: what the daemon's loop pays the kernel per
+# period for its frames, with no daemon: the two torque datagrams (one
+# sendmmsg) to a robot process that blocks in recv and answers every second
+# one with an encoder frame, and the drain that takes the answers, at the
+# same rate, through the same core FrameIo, in a process of its own.
+_ECHO_ROBOT = r"""
+import can, sys
+from firmware_io.bus import open_bus
+bus = open_bus("udp_multicast", sys.argv[1])
+print("up", flush=True)
+n = 0
+while bus.recv(1.0) is not None:
+    n += 1
+    if n % 2 == 0:
+        bus.send(can.Message(arbitration_id=0x09, is_extended_id=False, data=bytes(8)))
+bus.shutdown()
+"""
+_TRANSPORT_FLOOR = r"""
+import json, subprocess, sys, time
+from firmware_io.bus import open_bus
+from firmware_io.frame_batch import batch_io
+from slipd._core import RateTimer
+from slipd.loop import apply_realtime
+rate, seconds, group, prio, echo_code = (float(sys.argv[1]), float(sys.argv[2]), sys.argv[3],
+                                         int(sys.argv[4]), sys.argv[5])
+echo = subprocess.Popen([sys.executable, "-c", echo_code, group], stdout=subprocess.PIPE,
+                        text=True)
+echo.stdout.readline()
+bus = open_bus("udp_multicast", group)
+io = batch_io(bus)
+denied = apply_realtime(prio, [], True)
+frames = ((0x0E, bytes(8)), (0x2E, bytes(8)))
+n = int(seconds * rate)
+timer = RateTimer(1.0 / rate, 0.0)
+timer.start()
+send_ns = drain_ns = got = 0
+w0 = time.monotonic()
+for _ in range(n):
+    timer.wait()
+    a = time.thread_time_ns()
+    io.send(frames)
+    b = time.thread_time_ns()
+    got += len(io.drain(64))
+    drain_ns += time.thread_time_ns() - b
+    send_ns += b - a
+wall = time.monotonic() - w0
+echo.wait(5)
+bus.shutdown()
+print(json.dumps({"send_us": send_ns / n / 1e3, "drain_us": drain_ns / n / 1e3,
+                  "frames_per_period": got / n, "cpu_share": (send_ns + drain_ns) * 1e-9 / wall,
+                  "realtime_denied": denied}))
+"""
+
+
+def _transport_floor(args: argparse.Namespace) -> dict[str, Any]:
+    """The udp_multicast transport's kernel cost per period, without the
+    daemon (after it, for up to 10 s)."""
+    out = subprocess.run([sys.executable, "-c", _TRANSPORT_FLOOR, str(args.rate),
+                          str(min(args.seconds, 10.0)), "239.74.163.3",
+                          str(args.realtime_priority), _ECHO_ROBOT],
+                         stdout=subprocess.PIPE, text=True, timeout=args.seconds + 60, check=True,
+                         cwd=Path(__file__).resolve().parent)  # not the source tree's slipd/
+    return json.loads(out.stdout)
 
 
 def _bare_timer(args: argparse.Namespace) -> dict[str, Any]:
@@ -303,6 +373,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         else:
             robot.stop()
     bare = _bare_timer(args)
+    transport = _transport_floor(args) if separate else None
     wall = w1 - w0
     cpu_share = (cpu1 - cpu0) / wall
     threads = {
@@ -319,6 +390,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "p99_jitter_us_bare_timer": bare["p99"],
         "miss_rate_bare_timer": bare["miss_rate"],
         "cpu_share_bare_timer": bare["cpu_share"],
+        # the HIL transport's kernel cost alone (sends + drain, no daemon)
+        "cpu_share_transport_floor": None if transport is None else transport["cpu_share"],
         # daemon / bare timer: 1 = the daemon's loop is as punctual as this
         # machine allows (null: the bare timer had none and the daemon some)
         "p99_jitter_over_bare_timer": _over(stats.period_jitter_p99_us, bare["p99"]),
@@ -343,6 +416,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             "state_at_end": status["state"], "fault": status["fault"],
             "sleep_loop": sleep_out,
             "bare_timer": bare,
+            "transport_floor": transport,
         },
     }
 
@@ -394,6 +468,15 @@ def main() -> int:
     print(f"  bare timer : jitter p50 {b['p50']:.0f} us, p99 {b['p99']:.0f} us, max "
           f"{b['max']:.0f} us; misses {b['miss_rate'] * 100:.3f} %; CPU "
           f"{b['cpu_share'] * 100:.1f} % (the machine's floor, measured after the daemon)")
+
+    t = d["transport_floor"]
+    if t is not None:
+        print(f"  transport  : sending the two torque frames {t['send_us']:.0f} us, draining "
+              f"{t['frames_per_period']:.1f} frames {t['drain_us']:.0f} us per period: CPU "
+              f"{t['cpu_share'] * 100:.1f} % (udp_multicast's kernel cost, no daemon)")
+        floor = b["cpu_share"] + t["cpu_share"]
+        print(f"  daemon CPU above the floor (timer spin + transport = {floor * 100:.1f} %): "
+              f"{(res['cpu_share'] - floor) * 100:.1f} % of one core")
 
     def times(x: float | None) -> str:
         return "n/a (the bare timer missed none)" if x is None else f"{x:.2f}x"
