@@ -31,7 +31,10 @@ What runs, in one run:
   cannot avoid on this transport (``cpu_share_transport_floor``);
 * after it, the machine's floor: the bare core ``RateTimer`` doing no work,
   in its own process, at the same rate, spin, scheduling and CPU and for the
-  same duration (so a run takes twice ``--seconds``). On a virtual CPU the
+  same duration, under the background the daemon had (the robot still
+  stepping its plant, the sleep loop beside it): ``*_bare_timer``; then once
+  more alone (``details.bare_timer_alone``), so a run takes three times
+  ``--seconds``. On a virtual CPU the
   host's preemption sets that floor; the daemon's figures are stated as
   ratios to it.
 
@@ -368,11 +371,19 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         if fixes is not None:
             fixes.close()
         sup.close()
-        if separate:
-            robot.close()
-        else:
-            robot.stop()
-    bare = _bare_timer(args)
+        try:
+            # The machine's floor under the background the daemon had: the
+            # robot still stepping its plant and the sleep loop beside it.
+            sleeper = subprocess.Popen([sys.executable, "-c", _SLEEP_LOOP, str(args.rate),
+                                        str(args.seconds)], stdout=subprocess.PIPE, text=True)
+            bare = _bare_timer(args)
+            sleeper.communicate(timeout=args.seconds + 30)
+        finally:
+            if separate:
+                robot.close()
+            else:
+                robot.stop()
+    bare_alone = _bare_timer(args)
     transport = _transport_floor(args) if separate else None
     wall = w1 - w0
     cpu_share = (cpu1 - cpu0) / wall
@@ -416,6 +427,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             "state_at_end": status["state"], "fault": status["fault"],
             "sleep_loop": sleep_out,
             "bare_timer": bare,
+            "bare_timer_alone": bare_alone,
             "transport_floor": transport,
         },
     }
@@ -467,7 +479,11 @@ def main() -> int:
     b = d["bare_timer"]
     print(f"  bare timer : jitter p50 {b['p50']:.0f} us, p99 {b['p99']:.0f} us, max "
           f"{b['max']:.0f} us; misses {b['miss_rate'] * 100:.3f} %; CPU "
-          f"{b['cpu_share'] * 100:.1f} % (the machine's floor, measured after the daemon)")
+          f"{b['cpu_share'] * 100:.1f} % (the machine's floor under the daemon's background: "
+          f"robot and sleep loop running)")
+    a = d["bare_timer_alone"]
+    print(f"  bare alone : jitter p50 {a['p50']:.0f} us, p99 {a['p99']:.0f} us, max "
+          f"{a['max']:.0f} us; misses {a['miss_rate'] * 100:.3f} %")
 
     t = d["transport_floor"]
     if t is not None:

@@ -22,8 +22,13 @@ def test_loop_bench_json_has_the_bare_timer_floor_and_ratios(tmp_path):
     for key in ("miss_rate", "miss_rate_bare_timer", "p99_jitter_us", "p99_jitter_us_bare_timer",
                 "cpu_share", "cpu_share_bare_timer", "p99_jitter_us_sleep_loop"):
         assert isinstance(doc[key], float) and doc[key] >= 0, key
-    bare = doc["details"]["bare_timer"]
-    assert bare["cycles"] == 1000 and 0.9 < bare["seconds"] < 1.5
+    for which in ("bare_timer", "bare_timer_alone"):
+        bare = doc["details"][which]
+        # 1000 periods of 1 ms; a loaded machine may stretch the wall time
+        # (the timer skips whole missed periods), never shorten it.
+        assert bare["cycles"] == 1000 and 0.9 < bare["seconds"] < 5.0, which
+    # in-process robot: no udp_multicast transport to measure
+    assert doc["cpu_share_transport_floor"] is None and doc["details"]["transport_floor"] is None
     for ratio, a, b in (("p99_jitter_over_bare_timer", "p99_jitter_us", "p99_jitter_us_bare_timer"),
                         ("miss_rate_over_bare_timer", "miss_rate", "miss_rate_bare_timer")):
         if doc[b] > 0:
