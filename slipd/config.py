@@ -311,6 +311,30 @@ class SocketConfig:
                                      "requests beyond this are delayed, not served at once")
     max_busy_share: float = _num(0.1, 0.01, 1.0, "", "at most this share of one core goes to "
                                  "serving requests; the control loop shares the interpreter")
+    control_socket: bool = _plain(True, "also serve the control socket beside path "
+                                  "(slipd-control.sock for slipd.sock): stops never queue "
+                                  "behind other users' connections")
+    control_group: str | None = _plain(None, "group that may open the control socket (mode "
+                                       "0660); default: none (mode 0600, the daemon's user "
+                                       "and root)")
+    max_connections: int = _num(64, 2, 4096, "", "open connections at most")
+    reserved_control_connections: int = _num(8, 1, 4095, "", "of max_connections, kept for "
+                                             "peers that may control (a stop always finds one)")
+    max_connections_per_uid: int = _num(16, 1, 4096, "", "connections one status-only uid "
+                                        "may hold")
+    idle_timeout_s: float = _num(60.0, 0.1, 86400.0, "s", "a connection silent this long is "
+                                 "closed", lo_open=False)
+    read_timeout_s: float = _num(5.0, 0.1, 600.0, "s", "a frame must arrive whole within this")
+    slow_timeout_s: float = _num(4.0, 0.1, 600.0, "s", "planning, weight files and "
+                                 "recordings answer within this or change nothing")
+
+    def server_limits(self) -> Any:
+        """The control server's limits (slipd.control.server.ServerLimits)."""
+        from slipd.control.server import ServerLimits
+
+        return ServerLimits(self.max_connections, self.reserved_control_connections,
+                            self.max_connections_per_uid, self.idle_timeout_s,
+                            self.read_timeout_s, self.slow_timeout_s)
 
 
 @dataclass(frozen=True)
@@ -575,6 +599,11 @@ def _build_section(name: str, cls: type, table: Any) -> Any:
 
 
 def _cross_checks(cfg: Config) -> None:
+    sc = cfg.socket
+    if sc.reserved_control_connections >= sc.max_connections:
+        raise ConfigError("socket.reserved_control_connections",
+                          f"{sc.reserved_control_connections} must be below "
+                          f"socket.max_connections = {sc.max_connections}")
     gv = cfg.governor
     if gv.lead_max_m <= gv.lead_target_m:
         raise ConfigError("governor.lead_max_m",

@@ -91,8 +91,10 @@ def status_lines(s: dict[str, Any]) -> list[str]:
     return [f"{k:<{w}}  {v}" for k, v in rows]
 
 
-def _client(args: argparse.Namespace) -> ControlClient:
-    return ControlClient(args.socket, timeout_s=args.timeout)
+def _client(args: argparse.Namespace, control: bool = False) -> ControlClient:
+    """``control``: a mutating command; through the control socket if this
+    user may open it (slipd.control.client.control_socket_path)."""
+    return ControlClient(args.socket, timeout_s=args.timeout, control=control)
 
 
 def cmd_status(args: argparse.Namespace) -> int:
@@ -160,7 +162,7 @@ def cmd_start(args: argparse.Namespace) -> int:
             print(f"slipctl: --points must be 'x,y x,y ...', got {args.points!r}",
                   file=sys.stderr)
             return EXIT_USAGE
-    with _client(args) as c:
+    with _client(args, control=True) as c:
         r = c.call("start", trajectory=spec)
     print(f"started {args.shape}: {_fmt(r.get('duration_s'), 's', 2)}, state {r.get('state')}")
     return EXIT_OK
@@ -170,7 +172,7 @@ def cmd_velocity(args: argparse.Namespace) -> int:
     call_args: dict[str, Any] = {"v_mps": args.v, "w_radps": args.w}
     if args.timeout_cmd is not None:
         call_args["timeout_s"] = args.timeout_cmd
-    with _client(args) as c:
+    with _client(args, control=True) as c:
         r = c.call("velocity", **call_args)
     print(f"velocity v {r.get('v_mps')} m/s w {r.get('w_radps')} rad/s "
           f"(timeout {r.get('timeout_s')} s), state {r.get('state')}")
@@ -179,7 +181,7 @@ def cmd_velocity(args: argparse.Namespace) -> int:
 
 def _simple(name: str) -> Any:
     def run(args: argparse.Namespace) -> int:
-        with _client(args) as c:
+        with _client(args, control=True) as c:
             r = c.call(name)
         print(f"{name}: state {r.get('state', '?')}")
         return EXIT_OK
@@ -189,7 +191,7 @@ def _simple(name: str) -> Any:
 def cmd_gains(args: argparse.Namespace) -> int:
     from slipd.gains import parse_assignments
 
-    with _client(args) as c:
+    with _client(args, control=args.action == "set") as c:
         old = c.call("gains_get")
         if args.action == "get":
             if args.json:
@@ -213,7 +215,7 @@ def cmd_gains(args: argparse.Namespace) -> int:
 
 def cmd_weights(args: argparse.Namespace) -> int:
     call_args = {"path": args.path} if args.path else {}
-    with _client(args) as c:
+    with _client(args, control=True) as c:
         r = c.call(f"weights_{args.action}", **call_args)
     print(f"weights {args.action}d: {r.get('path')} (||W|| {_fmt(r.get('weight_norm'))})")
     return EXIT_OK
@@ -221,7 +223,7 @@ def cmd_weights(args: argparse.Namespace) -> int:
 
 def cmd_record(args: argparse.Namespace) -> int:
     dest = Path(args.file)
-    with _client(args) as c:
+    with _client(args, control=True) as c:
         r = c.call("record_start", seconds=args.seconds)
         src = Path(r["path"])
         deadline = time.monotonic() + args.seconds + max(5.0, args.timeout)
@@ -241,7 +243,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_fix(args: argparse.Namespace) -> int:
-    with _client(args) as c:
+    with _client(args, control=True) as c:
         c.call("position_fix", x_m=args.x, y_m=args.y)
     print(f"position fix ({args.x}, {args.y}) m sent")
     return EXIT_OK

@@ -40,7 +40,7 @@ import math
 import os
 import threading
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -130,6 +130,8 @@ class Supervisor:
         self._can_errors_logged_at = -math.inf
         self._can_errors_unlogged = 0
         self._cmd_lock = threading.RLock()
+        # Bumped by every stop and estop: a start planned across one is dropped.
+        self._stop_generation = 0
         self._events: collections.deque[tuple[str, Any]] = collections.deque(maxlen=1024)
         self._faults: collections.deque[dict[str, Any]] = collections.deque(maxlen=20)
         self._warnings: collections.deque[dict[str, Any]] = collections.deque(maxlen=20)
@@ -525,21 +527,40 @@ class Supervisor:
         return StopPlan(grid=np.ascontiguousarray(grid), start_index=k)
 
     # -- commands --------------------------------------------------------------------
-    def start(self, spec: Mapping[str, Any]) -> dict[str, Any]:
-        """Plan ``spec`` from the current pose and drive it (IDLE only)."""
+    def start(self, spec: Mapping[str, Any],
+              commit: Callable[[], bool] | None = None) -> dict[str, Any]:
+        """Plan ``spec`` from the current pose and drive it (IDLE only).
+
+        Planning runs outside the command lock, so a stop or estop never
+        waits for it; a stop or estop that arrives while it plans wins (the
+        plan is dropped). ``commit`` (the control server's deadline) is asked
+        last, just before arming: False drops the plan too."""
         with self._cmd_lock:
             loop = self._require_open()
-            if loop.state is not State.IDLE:
-                raise CommandError(f"cannot start: state is {loop.state.value}"
-                                   + (" (reset first)" if loop.state in
-                                      (State.FAULT, State.ESTOP) else ""))
+            self._refuse_start(loop)
             est = self.estimator
-            plan = self.plan(spec, (est.x_m, est.y_m, est.theta_rad))
+            pose = (est.x_m, est.y_m, est.theta_rad)
+            generation = self._stop_generation
+        plan = self.plan(spec, pose)
+        with self._cmd_lock:
+            if self._stop_generation != generation:
+                raise CommandError("a stop arrived while the trajectory was planned; "
+                                   "not started")
+            self._refuse_start(loop)
             self._check_ready()
+            if commit is not None and not commit():
+                raise CommandError("planning ran past its deadline; not started")
             loop.post(plan)
             self._arm(loop)
             return {"state": loop.state.value, "duration_s": plan.duration_s,
                     "type": spec["type"], "points": int(plan.grid.shape[0])}
+
+    @staticmethod
+    def _refuse_start(loop: ControlLoop) -> None:
+        if loop.state is not State.IDLE:
+            raise CommandError(f"cannot start: state is {loop.state.value}"
+                               + (" (reset first)" if loop.state in
+                                  (State.FAULT, State.ESTOP) else ""))
 
     def set_velocity(self, v_mps: float, w_radps: float,
                      timeout_s: float | None = None) -> dict[str, Any]:
@@ -583,6 +604,7 @@ class Supervisor:
     def stop(self) -> dict[str, Any]:
         """RUNNING -> STOPPING (decelerate along the path, then disarm); ARMING
         -> IDLE. Anything else is left as it is."""
+        self._stop_generation += 1  # a start being planned now must not arm after this
         with self._cmd_lock:
             loop = self._require_open()
             st = loop.state
@@ -606,6 +628,7 @@ class Supervisor:
         """Send the drives' Estop now (from this thread, so it works even if
         the loop is stuck) and latch ESTOP until reset()."""
         loop = self._require_open()
+        self._stop_generation += 1  # a start being planned now must not arm after this
         errors = []
         for d in self.drivers or ():
             try:

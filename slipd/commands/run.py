@@ -99,11 +99,17 @@ def _start_socket(cfg: Any, sup: Any, args: argparse.Namespace) -> Any:
     sc = cfg.socket
     if args.no_socket or not (sc.enabled or args.socket):
         return None
+    from slipd.control.client import control_socket_path
+
     path = args.socket or sc.path
     server = ControlServer(path, CommandHandler(sup, (CommandError,)), mode=sc.mode,
                            group=sc.group, policy=policy_from(sc.control_uids, sc.control_gids),
                            max_requests_per_s=sc.max_requests_per_s,
-                           max_busy_share=sc.max_busy_share)
+                           max_busy_share=sc.max_busy_share, limits=sc.server_limits(),
+                           control_path=control_socket_path(path) if sc.control_socket
+                           else None,
+                           control_mode=0o660 if sc.control_group else 0o600,
+                           control_group=sc.control_group)
     server.start()
     logging.getLogger("slipd.run").info("control socket on %s", path)
     return server

@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import os
 import socket
+import struct
 from collections.abc import Mapping
 from typing import Any
 
@@ -29,6 +30,20 @@ def default_socket_path(env: Mapping[str, str] | None = None, uid: int | None = 
     return str(user) if os.path.exists(user) else DEFAULT_SOCKET
 
 
+def connect_unix(s: socket.socket, path: str, timeout_s: float) -> None:
+    """Connect a Unix stream socket, waiting up to ``timeout_s`` for room in
+    the listener's backlog. (With a Python timeout the socket is
+    non-blocking and a full backlog fails at once with EAGAIN; a blocking
+    AF_UNIX connect waits for room, bounded by SO_SNDTIMEO, see unix(7).)
+    The socket keeps ``timeout_s`` for what follows."""
+    s.settimeout(None)
+    sec = int(timeout_s)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO,
+                 struct.pack("ll", sec, int((timeout_s - sec) * 1e6)))
+    s.connect(path)
+    s.settimeout(timeout_s)
+
+
 class ControlError(RuntimeError):
     """The daemon answered with an error; `code` is a protocol error code."""
 
@@ -41,19 +56,46 @@ class DaemonUnreachable(ConnectionError):
     """No daemon answers on the socket."""
 
 
+def control_socket_path(path: str | os.PathLike[str]) -> str:
+    """The daemon's control socket beside ``path``: ``slipd.sock`` ->
+    ``slipd-control.sock`` (only peers that may control can open it; its
+    backlog is theirs, so nobody else's connections queue before a stop)."""
+    p = os.fspath(path)
+    head, tail = os.path.split(p)
+    stem, dot, ext = tail.rpartition(".")
+    name = f"{stem}-control.{ext}" if dot and stem else f"{tail}-control"
+    return os.path.join(head, name)
+
+
 class ControlClient:
-    def __init__(self, path: str | None = None, timeout_s: float = 5.0) -> None:
+    """``control=True``: use the control socket when this user may open it,
+    the public one otherwise (what slipctl does for mutating commands)."""
+
+    def __init__(self, path: str | None = None, timeout_s: float = 5.0,
+                 control: bool = False) -> None:
         self.path = path or default_socket_path()
+        self.public_path = self.path
         self.timeout_s = timeout_s
+        self.control = control
         self._sock: socket.socket | None = None
         self._reader = P.FrameReader()
         self._ids = itertools.count(1)
 
     def connect(self) -> ControlClient:
+        if self.control:
+            cpath = control_socket_path(self.public_path)
+            s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            try:
+                connect_unix(s, cpath, self.timeout_s)
+            except OSError:
+                s.close()  # not there, not ours, or not listening: the public socket
+            else:
+                self.path = cpath
+                self._sock = s
+                return self
         s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        s.settimeout(self.timeout_s)
         try:
-            s.connect(self.path)
+            connect_unix(s, self.path, self.timeout_s)
         except FileNotFoundError:
             s.close()
             raise DaemonUnreachable(f"no slipd socket at {self.path} (is the daemon running? "
@@ -62,6 +104,15 @@ class ControlClient:
             s.close()
             raise DaemonUnreachable(f"permission denied on {self.path} (join the slipd "
                                     "group)") from None
+        except BlockingIOError:
+            s.close()
+            raise DaemonUnreachable(f"slipd at {self.path} accepts no connection within "
+                                    f"{self.timeout_s:g} s (its backlog is full: is slipd "
+                                    "running, and not stuck?)") from None
+        except ConnectionRefusedError:
+            s.close()
+            raise DaemonUnreachable(f"nothing listens on {self.path}: a stale socket "
+                                    "(is slipd running?)") from None
         except OSError as exc:
             s.close()
             raise DaemonUnreachable(f"cannot connect to {self.path}: {exc.strerror}") from None
@@ -87,7 +138,7 @@ class ControlClient:
         rid = next(self._ids)
         try:
             self._sock.sendall(P.request_frame(cmd, args, rid))
-            reply = self._receive()
+            reply = self._receive(rid)
         except TimeoutError:
             raise DaemonUnreachable(f"slipd did not answer {cmd!r} within "
                                     f"{self.timeout_s:g} s") from None
@@ -98,7 +149,10 @@ class ControlClient:
             raise ControlError(str(err.get("code", P.INTERNAL)), str(err.get("message", "")))
         return reply.get("result")
 
-    def _receive(self) -> dict[str, Any]:
+    def _receive(self, rid: int) -> dict[str, Any]:
+        """The reply to request ``rid`` (or an id-less one: the server
+        refusing the connection); replies to earlier requests that arrive
+        late (slow work) are skipped."""
         import msgpack
 
         assert self._sock is not None
@@ -106,6 +160,9 @@ class ControlClient:
             data = self._sock.recv(65536)
             if not data:
                 raise DaemonUnreachable("slipd closed the connection")
-            frames = self._reader.feed(data)
-            if frames:
-                return msgpack.unpackb(frames[0], raw=False)
+            for body in self._reader.feed(data):
+                reply = msgpack.unpackb(body, raw=False)
+                if not isinstance(reply, dict):
+                    continue
+                if reply.get("id") in (rid, None):
+                    return reply

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Protocol
 
 from slipd.control.protocol import Request
@@ -10,7 +11,8 @@ from slipd.control.server import HandlerRejection
 
 class SupervisorAPI(Protocol):
     def status(self) -> dict[str, Any]: ...
-    def start(self, spec: dict[str, Any]) -> dict[str, Any]: ...
+    def start(self, spec: dict[str, Any],
+              commit: Callable[[], bool] | None = None) -> dict[str, Any]: ...
     def set_velocity(self, v_mps: float, w_radps: float,
                      timeout_s: float | None = None) -> dict[str, Any]: ...
     def stop(self) -> dict[str, Any]: ...
@@ -43,7 +45,7 @@ class CommandHandler:
             if req.cmd == "status":
                 return s.status()
             if req.cmd == "start":
-                return s.start(a["trajectory"])
+                return s.start(a["trajectory"], commit=req.commit)
             if req.cmd == "velocity":
                 return s.set_velocity(a["v_mps"], a["w_radps"], a.get("timeout_s"))
             if req.cmd == "stop":

@@ -11,8 +11,8 @@ resynchronised past a bad length, the connection is closed after the reply).
 from __future__ import annotations
 
 import struct
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import msgpack
@@ -30,6 +30,8 @@ BAD_ARGS = "bad_args"              # wrong, missing or extra arguments
 FORBIDDEN = "forbidden"            # peer not allowed to send mutating commands
 REJECTED = "rejected"              # the daemon refused (wrong state, invalid gain, ...)
 INTERNAL = "internal"              # a bug: the daemon logged it
+BUSY = "busy"                      # no room now (connections, slow work): try again later
+TIMEOUT = "timeout"                # slow work ran past its deadline and was abandoned
 
 # name -> (mutating, {arg: (types, required)})
 _NUM = (int, float)
@@ -53,6 +55,14 @@ COMMANDS: dict[str, tuple[bool, dict[str, tuple[tuple[type, ...], bool]]]] = {
 }
 
 
+# Served before anything else, never throttled, never queued behind slow
+# work (for peers that may send them): a stop always gets through.
+URGENT_COMMANDS = frozenset({"stop", "estop"})
+# Run off the server thread (planning, weight files, writing a recording),
+# bounded in time; their reply comes later, matched by its id.
+SLOW_COMMANDS = frozenset({"start", "weights_save", "weights_load", "record_stop"})
+
+
 class ProtocolError(ValueError):
     """A request that cannot be served; ``code`` is one of the codes above."""
 
@@ -66,6 +76,10 @@ class Request:
     id: int | None
     cmd: str
     args: dict[str, Any]
+    # Slow work only: called by the handler just before the request takes
+    # effect; False means the server has already answered "timeout", so the
+    # request must change nothing.
+    commit: Callable[[], bool] | None = field(default=None, compare=False)
 
     @property
     def mutating(self) -> bool:
@@ -110,10 +124,17 @@ class FrameReader:
     def __init__(self) -> None:
         self._buf = bytearray()
 
-    def feed(self, data: bytes) -> list[bytes]:
+    @property
+    def buffered_bytes(self) -> int:
+        """Bytes received and not yet returned as frames."""
+        return len(self._buf)
+
+    def feed(self, data: bytes, limit: int | None = None) -> list[bytes]:
+        """Append ``data``; return the complete frames, at most ``limit`` of
+        them (the rest stay buffered for the next call)."""
         self._buf += data
-        frames = []
-        while len(self._buf) >= _HEADER.size:
+        frames: list[bytes] = []
+        while len(self._buf) >= _HEADER.size and (limit is None or len(frames) < limit):
             (n,) = _HEADER.unpack_from(self._buf)
             if n > MAX_FRAME_BYTES:
                 raise ProtocolError(TOO_LARGE, f"frame of {n} bytes exceeds {MAX_FRAME_BYTES}")

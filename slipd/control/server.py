@@ -1,61 +1,66 @@
-"""The control socket server: a Unix stream socket, one thread, msgpack frames.
+"""The control socket server: a Unix stream socket, msgpack frames, one
+thread that never sleeps while it has work and never waits for slow work.
 
-It runs beside the control loop, never in it. Mutating commands are served
-only to peers the configuration allows (SO_PEERCRED uid/gid, including the
-peer's supplementary groups); status is served to anyone who can connect,
-which the socket's mode (0660) and group limit to the service group. A flood
-of requests is throttled twice: a token bucket on the request rate, and a
-duty-cycle bound on the time the server spends handling requests (it shares
-the interpreter with the control loop), so the loop keeps its deadlines.
+Who may do what: mutating commands are served only to peers the
+configuration allows (SO_PEERCRED uid and gid, SO_PEERGROUPS supplementary
+groups, both as the kernel recorded them at connect time:
+slipd.control.credentials); status to anyone who can connect, which the
+socket's mode (0660) and group limit to the service group.
+
+Why a stop always gets through:
+
+- connection slots: ``reserved_control_connections`` of the table are kept
+  for peers that may control, and a peer that may not holds at most
+  ``max_connections_per_uid``; a refused connection gets a one-line "busy"
+  reply and is closed at once, so the listen backlog never fills;
+- idle connections are closed after ``idle_timeout_s``, a partial frame
+  after ``read_timeout_s``, a client that does not read its replies past
+  ``MAX_PENDING_OUT`` bytes;
+- stop and estop from a peer that may control are parsed as soon as they
+  arrive and served before anything else: never throttled, never queued;
+- everything else is rate-limited (a token bucket) and duty-cycle-limited
+  (the server shares the interpreter with the control loop) by deferring:
+  requests wait in their connection's bounded inbox and the socket is not
+  read while it is full, so a flood costs its sender, not the server; the
+  thread never sleeps with work it has read;
+- slow requests (slipd.control.protocol.SLOW_COMMANDS: planning, weight
+  files, writing a recording) run on a worker thread
+  (slipd.control.worker) with a deadline; their reply comes later.
+
+Replies carry the request's id; a slow request's reply may come after
+replies to requests sent after it on the same connection.
 """
 
 from __future__ import annotations
 
+import collections
+import dataclasses
+import errno
 import grp
+import itertools
 import logging
 import os
 import selectors
 import socket
 import stat
-import struct
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from slipd.control import protocol as P
+from slipd.control.credentials import PeerCredentials, peer_credentials
+from slipd.control.worker import Job, SlowWorker
 
 log = logging.getLogger("slipd.control")
 
 Handler = Callable[[P.Request], Any]
-_PEERCRED = struct.Struct("3i")
 
 
 class HandlerRejection(Exception):
     """Raised by a handler for a request it refuses (reported as 'rejected')."""
-
-
-@dataclass(frozen=True)
-class PeerCredentials:
-    pid: int
-    uid: int
-    gid: int
-    groups: frozenset[int] = field(default_factory=frozenset)
-
-
-def peer_credentials(sock: socket.socket) -> PeerCredentials:
-    raw = sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, _PEERCRED.size)
-    pid, uid, gid = _PEERCRED.unpack(raw)
-    groups: set[int] = {gid}
-    try:  # supplementary groups of the peer process
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("Groups:"):
-                groups.update(int(g) for g in line.split()[1:])
-    except (OSError, ValueError):
-        pass
-    return PeerCredentials(pid, uid, gid, frozenset(groups))
 
 
 @dataclass(frozen=True)
@@ -71,6 +76,26 @@ class AccessPolicy:
                 or bool(peer.groups & self.control_gids))
 
 
+@dataclass(frozen=True)
+class ServerLimits:
+    """Connection and time limits of the control socket (socket.* in the
+    configuration)."""
+
+    max_connections: int = 64
+    reserved_control_connections: int = 8
+    max_connections_per_uid: int = 16
+    idle_timeout_s: float = 60.0
+    read_timeout_s: float = 5.0
+    slow_timeout_s: float = 4.0  # below slipctl's 5 s default timeout
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.reserved_control_connections < self.max_connections:
+            raise ValueError("reserved_control_connections must be below max_connections")
+        for name in ("idle_timeout_s", "read_timeout_s", "slow_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0")
+
+
 def resolve_group(group: str | int | None) -> int | None:
     if group is None or group == "":
         return None
@@ -83,21 +108,34 @@ def resolve_group(group: str | int | None) -> int | None:
 
 
 class _Conn:
-    __slots__ = ("sock", "reader", "out", "peer", "closing")
+    __slots__ = ("key", "sock", "reader", "out", "peer", "control", "inbox", "closing",
+                 "last_active_s", "partial_since_s", "events")
 
-    def __init__(self, sock: socket.socket, peer: PeerCredentials) -> None:
+    def __init__(self, key: int, sock: socket.socket, peer: PeerCredentials, control: bool,
+                 now: float) -> None:
+        self.key = key
         self.sock = sock
         self.reader = P.FrameReader()
         self.out = bytearray()
         self.peer = peer
+        self.control = control
+        # Parsed requests (or the ProtocolError a frame gave) awaiting service.
+        self.inbox: collections.deque[P.Request | P.ProtocolError] = collections.deque()
         self.closing = False
+        self.last_active_s = now
+        self.partial_since_s: float | None = None
+        self.events = 0
 
 
 class ControlServer:
     """Serve `handler` on a Unix socket at `path` until stop()."""
 
-    MAX_CONNECTIONS = 32
-    MAX_PENDING_OUT = 1 << 20  # a client that never reads is dropped past this
+    MAX_PENDING_OUT = 1 << 20   # a client that never reads is dropped past this
+    MAX_INBOX = 64              # parsed requests per connection before it is not read
+    MAX_BUFFERED_IN = 1 << 16   # unparsed bytes per connection before it is not read
+    OUT_HIGH_WATER = 1 << 16    # stop reading a client that does not read its replies
+    PER_CONN_BATCH = 8          # requests served per connection per round (fairness)
+    ACCEPT_BATCH = 128
 
     def __init__(
         self,
@@ -109,80 +147,133 @@ class ControlServer:
         policy: AccessPolicy | None = None,
         max_requests_per_s: float = 2000.0,
         max_busy_share: float = 0.1,
+        limits: ServerLimits | None = None,
+        control_path: str | os.PathLike[str] | None = None,
+        control_mode: int = 0o600,
+        control_group: str | int | None = None,
+        switch_interval_s: float | None = 0.0005,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.path = Path(path)
+        # The control socket: only peers that may control can open it (its
+        # mode and group) and only they are served on it; its backlog is
+        # theirs, so a connect storm on the public socket never queues in
+        # front of a stop.
+        self.control_path = Path(control_path) if control_path is not None else None
+        self.control_mode = control_mode
+        self.control_gid = resolve_group(control_group)
+        self.switch_interval_s = switch_interval_s
+        self._old_switch_interval: float | None = None
         self.handler = handler
         self.mode = mode
         self.gid = resolve_group(group)
         self.policy = policy or AccessPolicy()
+        self.limits = limits or ServerLimits()
+        self._clock = clock
         self.rate = max_requests_per_s
         self._tokens = max_requests_per_s / 10.0
-        self._last_refill = time.monotonic()
+        self._last_refill = clock()
         # Busy-time bucket [s]: refills at max_busy_share seconds per second.
         self.busy_share = max_busy_share
         self._busy_budget = 0.02
-        self._busy_refill = time.monotonic()
+        self._busy_refill = clock()
         self._sel = selectors.DefaultSelector()
         self._listener: socket.socket | None = None
+        self._control_listener: socket.socket | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._wake_r, self._wake_w = os.pipe()
-        self.counters = {"requests": 0, "errors": 0, "forbidden": 0, "connections": 0,
-                         "throttled_s": 0.0}
+        os.set_blocking(self._wake_w, False)
+        self._conns: dict[int, _Conn] = {}
+        self._per_uid: collections.Counter[int] = collections.Counter()
+        self._keys = itertools.count(1)
+        self._jobs: dict[int, Job] = {}  # id(job) -> job awaiting its reply
+        self._worker = SlowWorker(self._run_job, self._wake)
+        self._next_sweep_s = 0.0
+        self.counters: dict[str, float] = {
+            "requests": 0, "errors": 0, "forbidden": 0, "connections": 0, "refused": 0,
+            "idle_closed": 0, "read_timeouts": 0, "slow_jobs": 0, "slow_timeouts": 0,
+            "urgent": 0, "deferred_s": 0.0}
 
     # -- lifecycle ------------------------------------------------------------
     def start(self) -> ControlServer:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._remove_stale()
-        ls = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        old = os.umask(0o777 & ~self.mode)
-        try:
-            ls.bind(str(self.path))
-        finally:
-            os.umask(old)
-        os.chmod(self.path, self.mode)
-        if self.gid is not None:
-            os.chown(self.path, -1, self.gid)
-        ls.listen(16)
-        ls.setblocking(False)
-        self._listener = ls
-        self._sel.register(ls, selectors.EVENT_READ, None)
+        self._listener = self._listen(self.path, self.mode, self.gid)
+        self._sel.register(self._listener, selectors.EVENT_READ, "public")
+        if self.control_path is not None:
+            self._control_listener = self._listen(self.control_path, self.control_mode,
+                                                  self.control_gid)
+            self._sel.register(self._control_listener, selectors.EVENT_READ, "control")
         self._sel.register(self._wake_r, selectors.EVENT_READ, "wake")
+        if self.switch_interval_s is not None:
+            # The server thread gives the interpreter up at every system call;
+            # a CPU-bound thread (planning) then holds it for up to the switch
+            # interval before the server gets it back. 5 ms (Python's default)
+            # times the calls of one request is too long for a stop.
+            import sys
+
+            self._old_switch_interval = sys.getswitchinterval()
+            sys.setswitchinterval(min(self.switch_interval_s, self._old_switch_interval))
+        self._worker.start()
         self._thread = threading.Thread(target=self._serve, name="slipd-control", daemon=True)
         self._thread.start()
         return self
 
-    def _remove_stale(self) -> None:
+    @staticmethod
+    def _listen(path: Path, mode: int, gid: int | None) -> socket.socket:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        ControlServer._remove_stale(path)
+        ls = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        old = os.umask(0o777 & ~mode)
         try:
-            st = os.lstat(self.path)
+            ls.bind(str(path))
+        finally:
+            os.umask(old)
+        os.chmod(path, mode)
+        if gid is not None:
+            os.chown(path, -1, gid)
+        ls.listen(128)
+        ls.setblocking(False)
+        return ls
+
+    @staticmethod
+    def _remove_stale(path: Path) -> None:
+        try:
+            st = os.lstat(path)
         except FileNotFoundError:
             return
         if not stat.S_ISSOCK(st.st_mode):
-            raise OSError(f"{self.path} exists and is not a socket; refusing to replace it")
+            raise OSError(f"{path} exists and is not a socket; refusing to replace it")
         probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         try:
-            probe.connect(str(self.path))
+            probe.connect(str(path))
         except OSError:
-            self.path.unlink()  # nobody listens: a leftover of a crash
+            path.unlink()  # nobody listens: a leftover of a crash
         else:
-            raise OSError(f"another daemon is listening on {self.path}")
+            raise OSError(f"another daemon is listening on {path}")
         finally:
             probe.close()
 
     def stop(self) -> None:
         self._stop.set()
-        os.write(self._wake_w, b"x")
+        self._wake()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        for key in list(self._sel.get_map().values()):
-            if isinstance(key.data, _Conn):
-                key.data.sock.close()
-        if self._listener is not None:
-            self._listener.close()
-            try:
-                self.path.unlink()
-            except FileNotFoundError:
-                pass
+        self._worker.stop()
+        for conn in list(self._conns.values()):
+            conn.sock.close()
+        self._conns.clear()
+        for ls, path in ((self._listener, self.path),
+                         (self._control_listener, self.control_path)):
+            if ls is not None and path is not None:
+                ls.close()
+                try:
+                    path.unlink()
+                except FileNotFoundError:
+                    pass
+        if self._old_switch_interval is not None:
+            import sys
+
+            sys.setswitchinterval(self._old_switch_interval)
         self._sel.close()
         os.close(self._wake_r)
         os.close(self._wake_w)
@@ -193,42 +284,181 @@ class ControlServer:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    # -- serving ----------------------------------------------------------------
-    def _serve(self) -> None:
-        while not self._stop.is_set():
-            for key, events in self._sel.select(timeout=0.5):
-                if key.data == "wake":
-                    os.read(self._wake_r, 64)
-                elif key.data is None:
-                    self._accept()
-                else:
-                    conn: _Conn = key.data
-                    if events & selectors.EVENT_READ:
-                        self._read(conn)
-                    if events & selectors.EVENT_WRITE and conn.sock.fileno() != -1:
-                        self._flush(conn)
-
-    def _accept(self) -> None:
-        assert self._listener is not None
+    def _wake(self) -> None:
         try:
-            sock, _ = self._listener.accept()
-        except (BlockingIOError, InterruptedError):
-            return
-        if len(self._sel.get_map()) - 2 >= self.MAX_CONNECTIONS:
-            sock.close()
-            return
-        sock.setblocking(False)
-        conn = _Conn(sock, peer_credentials(sock))
-        self.counters["connections"] += 1
-        self._sel.register(sock, selectors.EVENT_READ, conn)
+            os.write(self._wake_w, b"x")
+        except (BlockingIOError, OSError):
+            pass  # a wake-up is already pending (or the server is gone)
+
+    @property
+    def connection_count(self) -> int:
+        return len(self._conns)
+
+    # -- the loop ----------------------------------------------------------------
+    ROUND_BUDGET_S = 0.003  # public work per round before control gets another look
+
+    def _priority(self, data: Any) -> bool:
+        return data in ("wake", "control") or (isinstance(data, _Conn) and data.control)
+
+    def _serve(self) -> None:
+        timeout: float | None = 0.5
+        while not self._stop.is_set():
+            ready = self._sel.select(timeout=timeout)
+            # Control first; public work only within the round's budget (the
+            # selector is level-triggered: what is left is reported again).
+            ready.sort(key=lambda kv: not self._priority(kv[0].data))
+            t_end = self._clock() + self.ROUND_BUDGET_S
+            more = False
+            for key, events in ready:
+                data = key.data
+                if not self._priority(data) and self._clock() > t_end:
+                    more = True
+                    break
+                if data == "wake":
+                    try:
+                        os.read(self._wake_r, 4096)
+                    except BlockingIOError:
+                        pass
+                elif data in ("public", "control"):
+                    more |= self._accept(data == "control", t_end)
+                elif data.key in self._conns:
+                    if events & selectors.EVENT_WRITE:
+                        self._flush(data)
+                    if events & selectors.EVENT_READ and data.key in self._conns:
+                        self._read(data)
+                if self._priority(data):
+                    self._serve_urgent()
+            now = self._clock()
+            self._collect_jobs(now)
+            self._serve_urgent()
+            wait = self._serve_inboxes(t_end)
+            if now >= self._next_sweep_s:
+                self._next_sweep_s = now + 0.1
+                self._sweep(now)
+            timeout = 0.0 if more or wait == 0.0 else 0.1 if wait is None else min(wait, 0.1)
+            for conn in list(self._conns.values()):
+                self._update_interest(conn)
+
+    # -- connections ---------------------------------------------------------------
+    def _admit(self, peer: PeerCredentials, control: bool) -> str | None:
+        """None if the peer may have one more connection, else why not."""
+        lim = self.limits
+        total = len(self._conns)
+        if total >= lim.max_connections:
+            return f"connection table full ({lim.max_connections})"
+        if control:
+            return None
+        others = sum(1 for c in self._conns.values() if not c.control)
+        if others >= lim.max_connections - lim.reserved_control_connections:
+            return (f"connection table full for status-only peers "
+                    f"({lim.max_connections - lim.reserved_control_connections}; "
+                    f"{lim.reserved_control_connections} kept for control)")
+        if self._per_uid[peer.uid] >= lim.max_connections_per_uid:
+            return f"uid {peer.uid} already has {lim.max_connections_per_uid} connections"
+        return None
+
+    def _accept(self, via_control: bool, t_end: float) -> bool:
+        """Accept what waits on one listener (the public one within the
+        round's budget); True if the budget ran out first."""
+        ls = self._control_listener if via_control else self._listener
+        assert ls is not None
+        for _ in range(self.ACCEPT_BATCH):
+            if not via_control and self._clock() > t_end:
+                return True
+            try:
+                sock, _ = ls.accept()
+            except (BlockingIOError, InterruptedError):
+                return False
+            except OSError as exc:  # EMFILE and friends: try again next round
+                if exc.errno in (errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM):
+                    log.warning("control socket: cannot accept: %s", exc.strerror)
+                    return False
+                raise
+            sock.setblocking(False)
+            try:
+                peer = peer_credentials(sock)
+            except OSError:
+                sock.close()
+                continue
+            control = self.policy.may_control(peer)
+            why = self._admit(peer, control)
+            if via_control and not control:
+                why = f"uid {peer.uid} may not use the control socket"
+            if why is not None:
+                self.counters["refused"] += 1
+                try:  # one best-effort line, then close: never block on it
+                    sock.send(P.pack(P.error_reply(None, P.BUSY, f"slipd is busy: {why}")))
+                except OSError:
+                    pass
+                sock.close()
+                continue
+            conn = _Conn(next(self._keys), sock, peer, control, self._clock())
+            self._conns[conn.key] = conn
+            self._per_uid[peer.uid] += 1
+            self.counters["connections"] += 1
+            self._update_interest(conn)
+        return not via_control
 
     def _close(self, conn: _Conn) -> None:
-        try:
-            self._sel.unregister(conn.sock)
-        except (KeyError, ValueError):
-            pass
+        if self._conns.pop(conn.key, None) is None:
+            return
+        self._per_uid[conn.peer.uid] -= 1
+        if self._per_uid[conn.peer.uid] <= 0:
+            del self._per_uid[conn.peer.uid]
+        if conn.events:
+            try:
+                self._sel.unregister(conn.sock)
+            except (KeyError, ValueError):
+                pass
         conn.sock.close()
 
+    def _update_interest(self, conn: _Conn) -> None:
+        """Read only while the connection's buffers have room (backpressure);
+        write while replies wait."""
+        if conn.key not in self._conns:
+            return
+        want = 0
+        if (not conn.closing and len(conn.inbox) < self.MAX_INBOX
+                and conn.reader.buffered_bytes < self.MAX_BUFFERED_IN
+                and len(conn.out) < self.OUT_HIGH_WATER):
+            want |= selectors.EVENT_READ
+        if conn.out:
+            want |= selectors.EVENT_WRITE
+        if want == conn.events:
+            return
+        if conn.events and want:
+            self._sel.modify(conn.sock, want, conn)
+        elif want:
+            self._sel.register(conn.sock, want, conn)
+        else:
+            self._sel.unregister(conn.sock)
+        conn.events = want
+
+    def _sweep(self, now: float) -> None:
+        """Idle connections, partial frames and late slow work."""
+        lim = self.limits
+        for conn in list(self._conns.values()):
+            waiting = any(j.owner == conn.key for j in self._jobs.values())
+            if conn.partial_since_s is not None and \
+                    now - conn.partial_since_s > lim.read_timeout_s:
+                self.counters["read_timeouts"] += 1
+                self._close(conn)
+            elif not conn.inbox and not conn.out and not waiting and \
+                    now - conn.last_active_s > lim.idle_timeout_s:
+                self.counters["idle_closed"] += 1
+                self._close(conn)
+        for jid, job in list(self._jobs.items()):
+            if now >= job.deadline_s and job.expire():
+                del self._jobs[jid]
+                self.counters["slow_timeouts"] += 1
+                req: P.Request = job.payload
+                conn = self._conns.get(job.owner)
+                if conn is not None:
+                    self._queue(conn, P.error_reply(
+                        req.id, P.TIMEOUT, f"{req.cmd} did not finish within "
+                        f"{lim.slow_timeout_s:g} s (socket.slow_timeout_s); it changed nothing"))
+
+    # -- reading -------------------------------------------------------------------
     def _read(self, conn: _Conn) -> None:
         try:
             data = conn.sock.recv(65536)
@@ -240,71 +470,155 @@ class ControlServer:
         if not data:
             self._close(conn)
             return
+        self._parse(conn, data)
+
+    def _parse(self, conn: _Conn, data: bytes = b"") -> None:
+        """Split what arrived into requests, up to the inbox's room; stop and
+        estop from a control peer jump the queue."""
+        now = self._clock()
+        room = self.MAX_INBOX - len(conn.inbox)
         try:
-            frames = conn.reader.feed(data)
+            frames = conn.reader.feed(data, limit=max(0, room))
         except P.ProtocolError as exc:
             self.counters["errors"] += 1
             conn.closing = True  # a bad length cannot be skipped: reply, then close
             self._queue(conn, P.error_reply(None, exc.code, str(exc)))
             return
         for body in frames:
-            self._throttle()
-            t0 = time.monotonic()
-            self._queue(conn, self._dispatch(conn.peer, body))
-            self._charge(time.monotonic() - t0)
+            try:
+                conn.inbox.append(P.parse_request(body))
+            except P.ProtocolError as exc:
+                conn.inbox.append(exc)
+        if frames:
+            conn.last_active_s = now
+        conn.partial_since_s = (None if conn.reader.buffered_bytes == 0 else
+                                conn.partial_since_s if conn.partial_since_s is not None
+                                and not frames else now)
 
-    def _throttle(self) -> None:
-        """Token bucket: beyond `rate` requests/s the server sleeps (with the
-        GIL released) instead of competing with the control loop."""
-        now = time.monotonic()
+    # -- serving -----------------------------------------------------------------------
+    def _serve_urgent(self) -> None:
+        for conn in list(self._conns.values()):
+            if not conn.control or not conn.inbox:
+                continue
+            keep: collections.deque[P.Request | P.ProtocolError] = collections.deque()
+            for item in conn.inbox:
+                if isinstance(item, P.Request) and item.cmd in P.URGENT_COMMANDS:
+                    self.counters["urgent"] += 1
+                    self._queue(conn, self._call(conn, item))
+                else:
+                    keep.append(item)
+            conn.inbox = keep
+
+    def _serve_inboxes(self, t_end: float) -> float | None:
+        """Round-robin over the inboxes within the rate and duty-cycle
+        budgets and the round's time. Returns the seconds until the budget
+        allows more (0: the round's time ran out), if work is left; None
+        otherwise."""
+        while True:
+            served = False
+            for conn in list(self._conns.values()):
+                for _ in range(self.PER_CONN_BATCH):
+                    if not conn.inbox or conn.key not in self._conns:
+                        break
+                    if self._clock() > t_end:
+                        return 0.0
+                    wait = self._budget_wait()
+                    if wait > 0:
+                        self.counters["deferred_s"] += wait
+                        return wait
+                    item = conn.inbox.popleft()
+                    t0 = self._clock()
+                    self._serve_one(conn, item)
+                    self._charge(self._clock() - t0)
+                    served = True
+                if conn.key in self._conns and conn.reader.buffered_bytes and \
+                        len(conn.inbox) < self.MAX_INBOX:
+                    self._parse(conn)  # frames that were held back for lack of room
+            if not served:
+                return None
+
+    def _budget_wait(self) -> float:
+        """0 if a request may be served now, else the seconds until one may."""
+        now = self._clock()
         self._tokens = min(self.rate / 10.0, self._tokens + (now - self._last_refill) * self.rate)
         self._last_refill = now
+        self._busy_budget = min(0.02, self._busy_budget
+                                + (now - self._busy_refill) * self.busy_share)
+        self._busy_refill = now
+        wait = 0.0
         if self._tokens < 1.0:
             wait = (1.0 - self._tokens) / self.rate
-            self.counters["throttled_s"] += wait
-            time.sleep(wait)
-            self._tokens = 1.0
-            self._last_refill = time.monotonic()
-        self._tokens -= 1.0
+        if self._busy_budget < 0.0:
+            wait = max(wait, -self._busy_budget / self.busy_share)
+        if wait <= 0.0:
+            self._tokens -= 1.0
+        return wait
 
     def _charge(self, busy_s: float) -> None:
-        """Duty-cycle bound: past max_busy_share of wall time, sleep (GIL
-        released) until the budget has refilled."""
-        now = time.monotonic()
-        self._busy_budget = min(0.02, self._busy_budget
-                                + (now - self._busy_refill) * self.busy_share) - busy_s
-        self._busy_refill = now
-        if self._busy_budget < 0.0:
-            wait = -self._busy_budget / self.busy_share
-            self.counters["throttled_s"] += wait
-            time.sleep(wait)
-            self._busy_budget = 0.0
-            self._busy_refill = time.monotonic()
+        self._busy_budget -= busy_s
 
-    def _dispatch(self, peer: PeerCredentials, body: bytes) -> dict[str, Any]:
-        self.counters["requests"] += 1
-        rid = None
-        try:
-            req = P.parse_request(body)
-            rid = req.id
-            if req.mutating and not self.policy.may_control(peer):
+    def _serve_one(self, conn: _Conn, item: P.Request | P.ProtocolError) -> None:
+        if isinstance(item, P.ProtocolError):
+            self.counters["requests"] += 1
+            self.counters["errors"] += 1
+            self._queue(conn, P.error_reply(None, item.code, str(item)))
+            return
+        if item.cmd in P.SLOW_COMMANDS and conn.control:
+            self.counters["requests"] += 1
+            job = Job(conn.key, item, self._clock() + self.limits.slow_timeout_s)
+            if not self._worker.submit(job):
+                self.counters["errors"] += 1
+                self._queue(conn, P.error_reply(item.id, P.BUSY,
+                                                f"{item.cmd}: other slow requests are "
+                                                "running; try again"))
+                return
+            self.counters["slow_jobs"] += 1
+            self._jobs[id(job)] = job
+            return
+        self._queue(conn, self._call(conn, item))
+
+    def _run_job(self, job: Job) -> dict[str, Any]:
+        """In the worker thread."""
+        return self._call(None, dataclasses.replace(job.payload, commit=job.commit))
+
+    def _collect_jobs(self, now: float) -> None:
+        done = self._worker.done
+        while done:
+            job = done.popleft()
+            self._jobs.pop(id(job), None)
+            conn = self._conns.get(job.owner)
+            if conn is not None:
+                conn.last_active_s = now
+                self._queue(conn, job.reply)
+
+    def _call(self, conn: _Conn | None, req: P.Request) -> dict[str, Any]:
+        """Authorise (by ``conn``'s peer; None: already authorised) and run
+        one request; always a reply, never an exception."""
+        if conn is not None:
+            self.counters["requests"] += 1
+            if req.mutating and not conn.control:
                 self.counters["forbidden"] += 1
-                return P.error_reply(rid, P.FORBIDDEN,
-                                     f"uid {peer.uid} may not send {req.cmd}; allowed: root, "
-                                     "the daemon's user and the configured control uids/gids")
-            return P.ok_reply(rid, self.handler(req))
+                return P.error_reply(req.id, P.FORBIDDEN,
+                                     f"uid {conn.peer.uid} may not send {req.cmd}; allowed: "
+                                     "root, the daemon's user and the configured control "
+                                     "uids/gids")
+        try:
+            return P.ok_reply(req.id, self.handler(req))
         except P.ProtocolError as exc:
             self.counters["errors"] += 1
-            return P.error_reply(rid, exc.code, str(exc))
+            return P.error_reply(req.id, exc.code, str(exc))
         except HandlerRejection as exc:
             self.counters["errors"] += 1
-            return P.error_reply(rid, P.REJECTED, str(exc))
+            return P.error_reply(req.id, P.REJECTED, str(exc))
         except Exception as exc:  # a bug in a handler must not kill the server
             log.exception("control request failed")
             self.counters["errors"] += 1
-            return P.error_reply(rid, P.INTERNAL, f"{type(exc).__name__}: {exc}")
+            return P.error_reply(req.id, P.INTERNAL, f"{type(exc).__name__}: {exc}")
 
+    # -- writing -----------------------------------------------------------------------
     def _queue(self, conn: _Conn, reply: Mapping[str, Any]) -> None:
+        if conn.key not in self._conns:
+            return
         try:
             conn.out += P.pack(reply)
         except P.ProtocolError as exc:  # the result itself is too large
@@ -323,12 +637,8 @@ class ControlServer:
         except OSError:
             self._close(conn)
             return
-        if conn.out:
-            self._sel.modify(conn.sock, selectors.EVENT_READ | selectors.EVENT_WRITE, conn)
-        elif conn.closing:
+        if not conn.out and conn.closing:
             self._close(conn)
-        else:
-            self._sel.modify(conn.sock, selectors.EVENT_READ, conn)
 
 
 def policy_from(uids: Iterable[int | str], gids: Iterable[int | str]) -> AccessPolicy:
@@ -343,3 +653,7 @@ def policy_from(uids: Iterable[int | str], gids: Iterable[int | str]) -> AccessP
             raise ValueError(f"control user {x!r} does not exist") from None
     g = {resolve_group(x) for x in gids}
     return AccessPolicy(frozenset(u), frozenset(x for x in g if x is not None))
+
+
+__all__ = ["AccessPolicy", "ControlServer", "HandlerRejection", "PeerCredentials",
+           "ServerLimits", "peer_credentials", "policy_from", "resolve_group"]

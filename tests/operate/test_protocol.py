@@ -172,7 +172,7 @@ def test_flood_is_throttled_and_served(tmp_path):
         s.close()
     assert got == 400
     assert elapsed > 0.4  # 400 requests at <= 500/s after a 50-request burst
-    assert srv.counters["throttled_s"] > 0
+    assert srv.counters["deferred_s"] > 0  # deferred, never slept
 
 
 def test_no_daemon_is_a_clear_error(tmp_path):
