@@ -231,6 +231,9 @@ class LoopConfig:
     cpu_affinity: list[int] = _plain([], "CPUs for the loop thread; [] = leave as is")
     lock_memory: bool = _plain(True, "mlockall(MCL_CURRENT | MCL_FUTURE)")
     overrun_streak_limit: int = _num(20, 1, 100_000, "cycles")
+    stall_fault_s: float = _num(0.05, 0.0, 10.0, "s", "one period longer than this while "
+                                "driving faults (half the drives' 0.1 s watchdog: the daemon "
+                                "stops before the drives would); 0 = off")
     gc_collect_period_s: float = _num(0.1, 0.001, 10.0, "s",
                                       "young-generation collection in cycle slack")
     switch_interval_s: float = _num(0.0005, 0.00005, 0.005, "s",
@@ -275,6 +278,8 @@ class LimitsConfig:
                                   lo_open=True)
     command_timeout_s: float = _num(0.5, 0.0, 60.0, "s", "velocity mode; 0 = none")
     stop_settle_s: float = _num(0.3, 0.0, 10.0, "s", "hold at rest before disarming")
+    workspace_half_width_m: float = _num(1000.0, 0.0, 1e6, "m", "plans and position fixes "
+                                         "stay within |x|, |y| <= this", lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -283,7 +288,11 @@ class EstimationConfig:
                                      "complementary filter: weight of the IMU yaw")
     imu_yaw_offset_rad: float = _num(0.0, -math.pi, math.pi, "rad",
                                      "world heading = IMU yaw + offset")
-    position_fix_noise_m: float = _num(0.005, 0.0, 10.0, "m", lo_open=True)
+    position_fix_noise_m: float = _num(0.005, 0.001, 100.0, "m", "default 1-sigma of a fix "
+                                       "(a fix's own sigma must be in [0.001, 100] m)")
+    fix_gate_sigma: float = _num(6.0, 0.0, 1000.0, "", "fixes farther than this many sigma "
+                                 "(Mahalanobis, against the estimate) are not fused, only "
+                                 "counted and warned about; 0 = no gate")
     odometry_noise_m_per_sqrt_m: float = _num(0.01, 0.0, 10.0, "m/sqrt(m)", lo_open=True)
     slip_process_noise_per_sqrt_s: float = _num(0.5, 0.0, 100.0, "1/sqrt(s)", lo_open=True)
     slip_filter_tau_s: float = _num(0.05, 0.0, 10.0, "s", lo_open=True)
@@ -600,6 +609,14 @@ def _build_section(name: str, cls: type, table: Any) -> Any:
 
 def _cross_checks(cfg: Config) -> None:
     sc = cfg.socket
+    if sc.mode == 0 or sc.mode & 0o002:
+        raise ConfigError("socket.mode", f"{sc.mode:#o} must let the daemon's group in and "
+                          "nobody else write (e.g. 0o660); 0 locks everyone out, o+w lets "
+                          "anyone send")
+    for key, ids in (("socket.control_uids", sc.control_uids),
+                     ("socket.control_gids", sc.control_gids)):
+        if any(i < 0 for i in ids):
+            raise ConfigError(key, f"{ids!r} must be ids >= 0")
     if sc.reserved_control_connections >= sc.max_connections:
         raise ConfigError("socket.reserved_control_connections",
                           f"{sc.reserved_control_connections} must be below "
@@ -666,13 +683,18 @@ def from_dict(doc: Mapping[str, Any], source: str = "<dict>") -> Config:
     return cfg
 
 
+MAX_CONFIG_BYTES = 1 << 20
+
+
 def load(path: str | os.PathLike[str] = DEFAULT_CONFIG_PATH) -> Config:
     """Read and validate a TOML file; raises ConfigError (message names key and value)."""
+    from slipd.safeio import UnsafeFileError, read_bounded
+
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ConfigError("", f"cannot read config file {p}: {exc.strerror}") from None
+    try:  # bounded, non-blocking, regular files only: /dev/zero or a FIFO is an error
+        raw = read_bounded(p, MAX_CONFIG_BYTES, "config file")
+    except UnsafeFileError as exc:
+        raise ConfigError("", str(exc)) from None
     try:
         doc = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

@@ -191,6 +191,9 @@ def _simple(name: str) -> Any:
 def cmd_gains(args: argparse.Namespace) -> int:
     from slipd.gains import parse_assignments
 
+    if args.action == "set" and not args.assignments:
+        print("slipctl: gains set needs at least one name=value, e.g. kv=60", file=sys.stderr)
+        return EXIT_USAGE
     with _client(args, control=args.action == "set") as c:
         old = c.call("gains_get")
         if args.action == "get":
@@ -214,7 +217,7 @@ def cmd_gains(args: argparse.Namespace) -> int:
 
 
 def cmd_weights(args: argparse.Namespace) -> int:
-    call_args = {"path": args.path} if args.path else {}
+    call_args = {"name": args.name} if args.name else {}
     with _client(args, control=True) as c:
         r = c.call(f"weights_{args.action}", **call_args)
     print(f"weights {args.action}d: {r.get('path')} (||W|| {_fmt(r.get('weight_norm'))})")
@@ -242,6 +245,30 @@ def cmd_record(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_faults(args: argparse.Namespace) -> int:
+    with _client(args) as c:
+        s = c.call("status")
+    faults = s.get("faults_recent") or []
+    if not faults:
+        print("no faults since slipd started")
+    for f in faults:
+        print(f"t {_fmt(f.get('t_s'), 's', 3)}  fault {f.get('code')} {f.get('name')}: "
+              f"{f.get('reason')}")
+    cur = s.get("fault")
+    print(f"now: state {s.get('state')}" + (f", fault {cur.get('code')} latched (reset)"
+                                            if cur else ""))
+    return EXIT_OK
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("slipd")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def cmd_fix(args: argparse.Namespace) -> int:
     with _client(args, control=True) as c:
         c.call("position_fix", x_m=args.x, y_m=args.y)
@@ -257,7 +284,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"control socket (default ${{SLIPD_SOCKET}} or {default_socket_path()}; "
                         "see the description)")
     p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a reply")
+    p.add_argument("--version", action="version", version=f"slipctl {_version()}")
+    # The same options after the subcommand (slipctl status --timeout 2);
+    # SUPPRESS keeps a value given before it.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--socket", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    common.add_argument("--timeout", type=float, default=argparse.SUPPRESS,
+                        help=argparse.SUPPRESS)
     sub = p.add_subparsers(dest="command", required=True)
+    _add = sub.add_parser
+
+    def add_parser(name: str, **kw: Any) -> argparse.ArgumentParser:
+        return _add(name, parents=[common], **kw)
+
+    sub.add_parser = add_parser  # type: ignore[method-assign]
 
     s = sub.add_parser("status", help="state, pose, errors, torques, loop timing")
     s.add_argument("--json", action="store_true")
@@ -269,6 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     st = sub.add_parser("start", help="drive a trajectory from the current pose")
     shapes = st.add_subparsers(dest="shape", required=True)
+    _add_shape = shapes.add_parser
+    shapes.add_parser = lambda name, **kw: _add_shape(name, parents=[common], **kw)  # type: ignore[method-assign]
     for name, extra in (("line", [("--length", "length_m", True)]),
                         ("circle", [("--radius", "radius_m", True)]),
                         ("figure-eight", [("--size", "lobe size [m]", True)]),
@@ -307,12 +349,14 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=cmd_gains)
     wt = sub.add_parser("weights", help="save or load the learned weights")
     wt.add_argument("action", choices=("save", "load"))
-    wt.add_argument("path", nargs="?", help="default: the daemon's state directory")
+    wt.add_argument("name", nargs="?", help="a file name in the daemon's state directory "
+                    "(default: its checkpoint, weights.msgpack); not a path")
     wt.set_defaults(func=cmd_weights)
     r = sub.add_parser("record", help="record the next N seconds of every cycle")
     r.add_argument("file")
     r.add_argument("--seconds", type=float, default=10.0)
     r.set_defaults(func=cmd_record)
+    sub.add_parser("faults", help="the recent fault history").set_defaults(func=cmd_faults)
     f = sub.add_parser("fix", help="send an absolute position fix")
     f.add_argument("x", type=float, help="[m]")
     f.add_argument("y", type=float, help="[m]")
@@ -320,7 +364,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-_CODE_EXIT = {P.FORBIDDEN: EXIT_FORBIDDEN, P.INTERNAL: EXIT_INTERNAL}
+_CODE_EXIT = {P.FORBIDDEN: EXIT_FORBIDDEN, P.INTERNAL: EXIT_INTERNAL,
+              P.BUSY: EXIT_UNREACHABLE}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

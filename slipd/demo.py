@@ -174,7 +174,7 @@ def _rig(floor: str, sections: Mapping[str, Any], seed: int, realtime: bool) -> 
         "imu": {"baudrate": 921600, "stale_timeout_s": 0.25},
         # No real-time privileges asked for; a stall rides through.
         "loop": {"realtime_priority": 0, "lock_memory": False, "cpu_affinity": [],
-                 "overrun_streak_limit": 1000},
+                 "overrun_streak_limit": 1000, "stall_fault_s": 0.0},
     }
     for k, v in sections.items():
         doc.setdefault(k, {}).update(v)

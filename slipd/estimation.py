@@ -60,6 +60,7 @@ class CoreEstimator(_core.Estimator):  # type: ignore[misc]
             fix_max_age_s=cfg.fix_max_age_s,
             wheel_radius_m=float(wheel_radius_m),
             track_m=float(track_m),
+            fix_gate_sigma=cfg.fix_gate_sigma,
         )
         self.cfg = cfg
 

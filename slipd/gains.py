@@ -46,6 +46,8 @@ def gains_to_dict(g: Gains) -> dict[str, float | list[float]]:
 
 
 def _number(name: str, value: object) -> float:
+    if isinstance(value, bool):  # float(True) is 1.0: a typo, not a gain
+        raise ValueError(f"invalid gain {name}={value!r}: a boolean is not a number")
     try:
         v = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):

@@ -135,18 +135,21 @@ class Lockstep:
         """Simulated time since this driver was made [s]."""
         return (self.clock.ns - self._t0_ns) * 1e-9
 
-    def step(self, n: int = 1, *, late: bool = False) -> None:
+    def step(self, n: int = 1, *, late: bool | float = False) -> None:
         """Advance the rig ``n`` periods. ``late=True`` injects a missed
         deadline in each of them (the loop counts an overrun), on purpose
-        rather than by the machine's load."""
+        rather than by the machine's load; ``late=S`` (seconds) a stall: the
+        loop's period comes S late (the clock, and with it the drives'
+        watchdogs, moves on by S first)."""
         robot, loop, clock = self.robot, self.sup.loop, self.clock
         assert loop is not None
         hk_every = self._hk_every
+        late_s = 0.0 if isinstance(late, bool) else float(late)
         on_time = not late
         for _ in range(n):
-            clock.advance_ns(self.period_ns)
+            clock.advance_ns(self.period_ns + int(round(late_s * 1e9)))
             robot.step()
-            loop.step_lockstep(on_time)
+            loop.step_lockstep(on_time, late_s)
             self.steps += 1
             if self.steps % hk_every == 0:
                 self.sup.housekeeping_once()

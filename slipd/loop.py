@@ -552,7 +552,8 @@ class ControlLoop:
                 last = now
                 # The controller integrates over the real interval, bounded so
                 # that a long stall does not become one huge step.
-                self._period(now, min(max(dt, 0.5 * self.dt_s), 10.0 * self.dt_s), on_time)
+                self._period(now, min(max(dt, 0.5 * self.dt_s), 10.0 * self.dt_s), on_time,
+                             interval_s=dt)
                 busy = self._clock() - now
                 tel.busy_sum_s += busy
                 if busy * 1e6 > tel.busy_max_us:
@@ -576,30 +577,44 @@ class ControlLoop:
             if gc_was_enabled:
                 gc.enable()
 
-    def step_lockstep(self, on_time: bool = True) -> None:
+    def step_lockstep(self, on_time: bool = True, late_s: float = 0.0) -> None:
         """Lockstep: one control period at the clock's present instant, with
         the nominal period as dt. What a timer cycle does except timing
         statistics and garbage collection, which depend on the machine, not
         on the run. There is no wall clock to miss a deadline on:
         ``on_time=False`` injects a missed deadline (counted as the timer's
-        would be, towards the overrun-streak fault)."""
+        would be, towards the overrun-streak fault); ``late_s`` > 0 says the
+        period came that much late (a stall: the driver has advanced the
+        clock by it), towards the stall fault."""
         if not (self.lockstep and self._lockstep_running):
             raise RuntimeError("step_lockstep() needs a started lockstep loop")
         try:
-            self._period(self._clock(), self.dt_s, on_time)
+            self._period(self._clock(), self.dt_s, on_time and late_s <= 0.0,
+                         interval_s=self.dt_s + max(0.0, late_s))
         except Exception as exc:  # noqa: BLE001 - as the thread: fault, never die silently
             self._lockstep_running = False
             self._died(exc)
 
-    def _period(self, now: float, dt: float, on_time: bool) -> None:
+    def _period(self, now: float, dt: float, on_time: bool,
+                interval_s: float | None = None) -> None:
         """What every period does, timed by RateTimer or by the lockstep
-        driver: count a missed deadline, run the cycle, one recorder row."""
+        driver: count a missed deadline, fault on a stall, run the cycle,
+        one recorder row. ``interval_s``: the time since the last period."""
         tel = self.telemetry
         if on_time:
             self._overrun_streak = 0
         else:
             self._overrun_streak += 1
             tel.overruns += 1
+        stall = self.cfg.loop.stall_fault_s
+        # One long stall is not a streak of overruns but leaves the torque of
+        # before it on the wheels all along: past the bound, fault (the cycle
+        # below then sends the fault reaction).
+        if stall > 0 and interval_s is not None and interval_s > stall and \
+                self._state in DRIVING:
+            self.raise_fault(FaultCode.LOOP_STALL,
+                             f"one control period took {interval_s * 1e3:.1f} ms "
+                             f"(loop.stall_fault_s = {stall * 1e3:g} ms)")
         self._cycle(now, dt)
         rec = self.recorder
         if rec is not None:
@@ -694,6 +709,15 @@ class ControlLoop:
         row = self._row.tolist()
         o = _COL["pose_est"]
         tel.x_m, tel.y_m, tel.theta_rad, tel.v_mps, tel.w_radps = row[o:o + 5]
+        if not (math.isfinite(tel.x_m) and math.isfinite(tel.y_m)
+                and math.isfinite(tel.theta_rad)):
+            # Gated inputs cannot make it so; if it happens anyway, nothing
+            # may start from a pose like this (reset re-initialises it).
+            if state is not State.FAULT and state is not State.ESTOP:
+                self.raise_fault(FaultCode.NONFINITE_ESTIMATE,
+                                 f"the pose estimate is not finite (x {tel.x_m!r} m, y "
+                                 f"{tel.y_m!r} m, theta {tel.theta_rad!r} rad); reset")
+            return
         o = _COL["slip_est"]
         tel.slip_l, tel.slip_r, tel.slip_mean = row[o:o + 3]
         o = _COL["nu_meas"]

@@ -37,7 +37,6 @@ from __future__ import annotations
 import collections
 import logging
 import math
-import os
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -62,12 +61,20 @@ from slipd.loop import (
     axis_state_name,
 )
 from slipd.recorder import FlightRecorder
+from slipd.safeio import file_in
 from slipd.safety import DRIVING, Fault, State, WarningCode
-from slipd.weights import WeightsFileError, load_weights, save_weights
+from slipd.weights import WeightsFileError, read_weights, save_weights, set_aside
 
 log = logging.getLogger("slipd.supervisor")
 
 MAX_TRAJECTORY_S = 600.0
+MAX_WAYPOINTS = 1000
+MAX_HEADING_RAD = 20 * math.pi  # ten turns: beyond that an angle is a mistake
+MIN_SIZE_M = 1e-3               # lengths, radii, sizes
+MIN_LIMIT_SHARE = 1e-3          # a plan's limit is at least this share of the configured one
+# status stays far below the socket's 64 KiB frame: 20 warnings and 20
+# faults of at most this many characters each, plus the fixed fields.
+MAX_MESSAGE_CHARS = 400
 HOUSEKEEPING_PERIOD_S = 0.05
 _CAN_ERROR_LOG_PERIOD_S = 1.0
 # Every numeric telemetry field goes into the flight recorder, once per cycle.
@@ -90,6 +97,22 @@ class CommandError(RuntimeError):
 
     def __init__(self, message: str) -> None:
         super().__init__(" ".join(str(message).split()))
+
+
+def _clip(text: str, limit: int = MAX_MESSAGE_CHARS) -> str:
+    """``text`` cut to ``limit`` characters, saying how much was cut."""
+    text = " ".join(str(text).split())
+    if len(text) <= limit:
+        return text
+    keep = limit - 40  # the note takes at most 40
+    return text[:keep] + f" ... [{len(text) - keep} more characters]"
+
+
+def _clipped_fault(f: Fault) -> dict[str, Any]:
+    d = f.as_dict()
+    if isinstance(d.get("reason"), str):
+        d["reason"] = _clip(d["reason"])
+    return d
 
 
 def _finite_or_none(x: float) -> float | None:
@@ -149,6 +172,10 @@ class Supervisor:
         self._next_checkpoint_s = math.inf
         self._checkpoints = 0
         self._checkpoint_error = ""
+        self._refused_checkpoint = False
+        self._warnings_dropped = 0
+        self._gated_seen = 0
+        self._gated_warned_at = -math.inf
         self._cpu_prev: tuple[float, float] | None = None
         self._cpu_share = 0.0
         self._opened_at = self._clock()
@@ -166,6 +193,7 @@ class Supervisor:
         layout = cfg.rbf_layout()
         self.controller = Controller(cfg.controller.kind, cfg.robot_params(), cfg.gains(),
                                      layout.centres, layout.widths, layout.input_scale)
+        self._remove_stale_temporaries()
         self._restore_weights()
         self.estimator = CoreEstimator(cfg.estimation, cfg.robot.wheel_radius_m,
                                        cfg.robot.track_m)
@@ -287,26 +315,65 @@ class Supervisor:
         self.close()
 
     # -- weights ----------------------------------------------------------------
+    def _weight_norm_bound(self) -> float:
+        """The largest weight norm a file may bring: the projection bound
+        w_max when projection is on (the loop never holds more), else the
+        fault limit."""
+        g = self.controller.gains if self.controller is not None else None
+        w_max = float(g.w_max) if g is not None else 0.0
+        return w_max * (1.0 + 1e-9) if w_max > 0 else self.cfg.limits.weight_norm_max
+
+    def _remove_stale_temporaries(self) -> None:
+        """atomic_write's temporaries (``.<name>.<random>.tmp``) left by a
+        crash: nothing else writes such names in these directories."""
+        for d in {Path(self.cfg.state.directory), self.cfg.recordings_dir}:
+            try:
+                stale = [p for p in d.glob(".*.tmp") if p.is_file() and not p.is_symlink()]
+            except OSError:
+                continue
+            for p in stale:
+                try:
+                    p.unlink()
+                    log.info("removed a stale temporary %s", p)
+                except OSError as exc:
+                    log.warning("cannot remove stale temporary %s: %s", p, exc.strerror)
+
+    def _refuse_file(self, path: Path, why: str) -> str:
+        """Move a refused checkpoint aside before the next checkpoint could
+        overwrite it; returns the note."""
+        try:
+            kept = set_aside(path)
+        except OSError as exc:
+            return f"{why}; could not move it aside ({exc.strerror}): checkpoints are off"
+        return f"{why}; kept as {kept.name}"
+
     def _restore_weights(self) -> None:
         path = self.cfg.weights_path
         if not self.cfg.state.restore_weights or not _has_network(self.controller):
             return
-        if not path.exists():
+        if not path.exists() and not path.is_symlink():
             self.weights_note = f"no weights at {path}; starting from zero"
             return
+        c = self.controller
+        assert c is not None
         try:
-            load_weights(path, self.controller)
+            w = read_weights(path, c)
         except WeightsFileError as exc:
-            self.weights_note = f"weights not restored: {exc}"
-            self._warn(str(self.weights_note))
-            return
-        wn = float(np.linalg.norm(self.controller.get_weights()))
-        if not wn <= self.cfg.limits.weight_norm_max:
-            self.controller.set_weights(np.zeros_like(self.controller.get_weights()))
-            self.weights_note = (f"weights at {path} refused: norm {wn:.4g} exceeds "
-                                 f"limits.weight_norm_max {self.cfg.limits.weight_norm_max:g}")
+            self._refused_checkpoint = True
+            self.weights_note = "weights not restored: " + self._refuse_file(path, str(exc))
             self._warn(self.weights_note)
             return
+        wn = float(np.linalg.norm(w))
+        bound = self._weight_norm_bound()
+        if not wn <= bound:
+            self._refused_checkpoint = True
+            self.weights_note = self._refuse_file(
+                path, f"weights at {path} refused: norm {wn:.4g} exceeds {bound:.6g} "
+                "(controller.gains.w_max, or limits.weight_norm_max without projection)")
+            self._warn(self.weights_note)
+            return
+        c.set_weights(w)
+        self._refused_checkpoint = False
         self.weights_restored = True
         self.weights_note = f"restored weights from {path} (norm {wn:.4g})"
         log.info("%s", self.weights_note)
@@ -321,8 +388,12 @@ class Supervisor:
             self._checkpoint_error = f"checkpoint skipped: weight norm {wn:.4g} beyond limit"
             return None
         target = path or self.cfg.weights_path
+        if target == self.cfg.weights_path and self._refused_checkpoint and target.exists():
+            self._checkpoint_error = (f"checkpoint skipped: {target} was refused at start and "
+                                      "could not be moved aside")
+            return None
         try:
-            save_weights(target, c)
+            save_weights(target, c, w)
         except OSError as exc:
             self._checkpoint_error = f"cannot write weights to {target}: {exc.strerror or exc}"
             self._warn(self._checkpoint_error)
@@ -338,15 +409,17 @@ class Supervisor:
         self._events.append((kind, payload))  # deque.append: atomic, no lock
 
     def _warn(self, message: str, code: int = 0) -> None:
-        self._warnings.append({"code": code, "message": message, "t_s": self._clock()})
-        log.warning("%s", message)
+        if len(self._warnings) == self._warnings.maxlen:
+            self._warnings_dropped += 1
+        self._warnings.append({"code": code, "message": _clip(message), "t_s": self._clock()})
+        log.warning("%s", _clip(message, 4 * MAX_MESSAGE_CHARS))
 
     def _drain_events(self) -> None:
         while self._events:
             kind, payload = self._events.popleft()
             if kind == "fault":
                 f: Fault = payload
-                self._faults.append(f.as_dict())
+                self._faults.append(_clipped_fault(f))
                 log.error("%s", f)
                 if self.cfg.telemetry.dump_on_fault:
                     self._dump_fault_recording(f)
@@ -372,6 +445,19 @@ class Supervisor:
                 else:
                     self._can_errors_unlogged += 1
 
+    def _warn_gated_fixes(self, now: float) -> None:
+        """One warning a second at most while fixes are gated as outliers."""
+        est = self.estimator
+        if est is None or est.fixes_gated == self._gated_seen or \
+                now - self._gated_warned_at < 1.0:
+            return
+        new = est.fixes_gated - self._gated_seen
+        self._gated_seen = est.fixes_gated
+        self._gated_warned_at = now
+        self._warn(f"{new} position fix(es) gated: more than "
+                   f"{self.cfg.estimation.fix_gate_sigma:g} sigma from the estimate "
+                   f"({est.fixes_gated} in all); if the robot was moved, reset its pose")
+
     def _housekeeping(self) -> None:
         while not self._hk_stop.wait(HOUSEKEEPING_PERIOD_S):
             self.housekeeping_once()
@@ -386,6 +472,7 @@ class Supervisor:
             now = self._clock()
             loop = self.loop
             self._finish_pending_record(now)
+            self._warn_gated_fixes(now)
             if now >= self._next_checkpoint_s:
                 self._next_checkpoint_s = now + self.cfg.state.checkpoint_period_s
                 if loop is not None and loop.state in (State.RUNNING, State.STOPPING):
@@ -439,9 +526,12 @@ class Supervisor:
             if key in spec:
                 x = _spec_number(spec, key)
                 cap = getattr(base, attr)
-                if not 0 < x <= cap:
-                    raise CommandError(f"{key}={x!r} must be in (0, {cap:g}] "
-                                       "(the configured limit)")
+                # Below a thousandth of the configured limit a profile takes
+                # forever or underflows to nothing (j_max = 1e-300).
+                if not MIN_LIMIT_SHARE * cap <= x <= cap:
+                    raise CommandError(f"{key}={x!r} must be in [{MIN_LIMIT_SHARE * cap:g}, "
+                                       f"{cap:g}] (a thousandth of the configured limit, "
+                                       "up to it)")
                 values[attr] = x
         return trajectory.MotionLimits(**values)
 
@@ -463,40 +553,48 @@ class Supervisor:
         if not isinstance(relative, bool):
             raise CommandError(f"relative={relative!r} must be true or false")
         x0, y0, th0 = pose if relative else (0.0, 0.0, 0.0)
+        reach = self.cfg.limits.v_max_mps * MAX_TRAJECTORY_S  # no longer path is followable
         try:
-            heading = th0 + (_spec_number(spec, "heading_rad") if "heading_rad" in spec else 0.0)
+            heading = th0 + (_spec_in(spec, "heading_rad", -MAX_HEADING_RAD, MAX_HEADING_RAD)
+                             if "heading_rad" in spec else 0.0)
             if kind == "line":
-                traj = trajectory.line(_spec_number(spec, "length_m"), limits, (x0, y0), heading)
+                traj = trajectory.line(_spec_in(spec, "length_m", MIN_SIZE_M, reach), limits,
+                                       (x0, y0), heading)
             elif kind == "circle":
-                traj = trajectory.circle(_spec_number(spec, "radius_m"), limits, (x0, y0),
-                                         heading, float(spec.get("turns", 1.0)),
-                                         int(spec.get("direction", 1)))
+                turns = _spec_in(spec, "turns", 0.01, 100.0) if "turns" in spec else 1.0
+                traj = trajectory.circle(_spec_in(spec, "radius_m", MIN_SIZE_M, reach), limits,
+                                         (x0, y0), heading, turns, _direction(spec))
             elif kind == "figure_eight":
-                traj = trajectory.figure_eight(_spec_number(spec, "size_m"), limits, (x0, y0),
-                                               heading, int(spec.get("direction", 1)))
+                traj = trajectory.figure_eight(_spec_in(spec, "size_m", MIN_SIZE_M, reach),
+                                               limits, (x0, y0), heading, _direction(spec))
             else:
-                pts = np.asarray(spec.get("points"), dtype=float)
-                if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
-                    raise CommandError("points must be a list of at least two [x, y] pairs")
+                pts = _points(spec.get("points"), self.cfg.limits.workspace_half_width_m)
                 c, s = math.cos(th0), math.sin(th0)
                 world = np.column_stack((x0 + c * pts[:, 0] - s * pts[:, 1],
                                          y0 + s * pts[:, 0] + c * pts[:, 1]))
-                sh = spec.get("start_heading_rad")
-                eh = spec.get("end_heading_rad")
+                sh = _spec_in(spec, "start_heading_rad", -MAX_HEADING_RAD, MAX_HEADING_RAD) \
+                    if "start_heading_rad" in spec else None
+                eh = _spec_in(spec, "end_heading_rad", -MAX_HEADING_RAD, MAX_HEADING_RAD) \
+                    if "end_heading_rad" in spec else None
                 traj = trajectory.waypoints(world, limits,
                                             None if sh is None else th0 + float(sh),
                                             None if eh is None else th0 + float(eh))
         except CommandError:
             raise
-        except (ValueError, TypeError) as exc:
+        except (ValueError, TypeError, IndexError, OverflowError, FloatingPointError) as exc:
             raise CommandError(f"invalid {kind} trajectory: {exc}") from None
+        dt = 1.0 / self.cfg.loop.rate_hz
+        if not (math.isfinite(traj.duration_s) and traj.duration_s >= 2 * dt):
+            raise CommandError(f"the {kind} cannot be followed: its profile lasts "
+                               f"{traj.duration_s:.3g} s (limits too small for the path?)")
         if traj.duration_s > MAX_TRAJECTORY_S:
             raise CommandError(f"trajectory lasts {traj.duration_s:.0f} s; at most "
                                f"{MAX_TRAJECTORY_S:g} s per command")
-        dt = 1.0 / self.cfg.loop.rate_hz
         times = traj.grid_times_s(dt, traj.duration_s)
-        grid = np.ascontiguousarray(traj.sample_array(times))
-        s_m = np.asarray(traj.profile.evaluate(times).s_m, dtype=float)
+        with np.errstate(all="ignore"):  # non-finite output is refused just below
+            grid = np.ascontiguousarray(traj.sample_array(times))
+            s_m = np.asarray(traj.profile.evaluate(times).s_m, dtype=float)
+        self._check_followable(kind, grid, s_m, traj.path.length_m, limits)
         governor = None
         if self.cfg.governor.enabled:  # issue 6: time-scaled to the grip, online
             # The governor's law (slipd.governor), run in the C++ core.
@@ -506,6 +604,27 @@ class Supervisor:
         return TrajectoryPlan(grid=grid, s_m=s_m, path=traj.path, decel_mps2=limits.d_max,
                               spec=dict(spec), duration_s=float(traj.duration_s),
                               governor=governor)
+
+    def _check_followable(self, kind: str, grid: np.ndarray, s_m: np.ndarray,
+                          length_m: float, limits: trajectory.MotionLimits) -> None:
+        """A plan is accepted only if every reference value is finite, it
+        stays in the workspace, it reaches the end of its path, and its
+        speed and accelerations respect the limits (1 % slack for sampling)."""
+        if not (np.all(np.isfinite(grid)) and np.all(np.isfinite(s_m))):
+            raise CommandError(f"the {kind} cannot be followed: its reference is not finite")
+        ws = self.cfg.limits.workspace_half_width_m
+        if np.max(np.abs(grid[:, :2])) > ws:
+            raise CommandError(f"the {kind} leaves the workspace |x|, |y| <= {ws:g} m "
+                               "(limits.workspace_half_width_m)")
+        if abs(s_m[-1] - length_m) > 1e-3 * max(1.0, length_m):
+            raise CommandError(f"the {kind} cannot be followed: its profile ends at "
+                               f"{s_m[-1]:.4g} m of a {length_m:.4g} m path")
+        slack = 1.01
+        v, dv = grid[:, 3], grid[:, 5]
+        if np.max(np.abs(v)) > slack * limits.v_max or \
+                np.max(dv) > slack * limits.a_max or -np.min(dv) > slack * limits.d_max:
+            raise CommandError(f"the {kind} cannot be followed within the speed and "
+                               "acceleration limits")
 
     def stop_plan(self, plan: TrajectoryPlan, start_index: int) -> StopPlan:
         """Decelerate along ``plan.path`` at the plan's deceleration limit from
@@ -656,6 +775,12 @@ class Supervisor:
                     d.disarm()
                 except Exception as exc:  # noqa: BLE001
                     raise CommandError(f"reset: cannot reach the drives: {exc}") from None
+            est = self.estimator
+            if est is not None and not all(math.isfinite(v) for v in
+                                           (est.x_m, est.y_m, est.theta_rad)):
+                est.reset(0.0, 0.0, None)  # heading from the next IMU yaw
+                self._warn("the pose estimate was not finite: restarted at (0, 0) m; send a "
+                           "position fix")
             loop.transition(State.IDLE)
             if not loop.alive:
                 loop.start()
@@ -672,11 +797,26 @@ class Supervisor:
             assert c is not None and self.loop is not None
             try:
                 g = gains_from_dict(values, base=c.gains)
+                self._check_gain_limits(g)
                 c.set_gains(g)
             except ValueError as exc:
                 raise CommandError(str(exc)) from None
             self.loop.limiter.tau_max_nm = float(g.tau_max)
             return gains_to_dict(c.gains)
+
+    def _check_gain_limits(self, g: Any) -> None:
+        """Runtime gains stay within what the configuration allows: the
+        configured torque limit is a ceiling (the drives and the mechanics
+        were sized for it), and the weight projection stays on and below
+        the weight-norm fault limit if it was configured on."""
+        base = self.cfg.gains()
+        if not g.tau_max <= base.tau_max:
+            raise ValueError(f"invalid gain tau_max={g.tau_max:g}: at most the configured "
+                             f"controller.gains tau_max = {base.tau_max:g} N m")
+        if base.w_max > 0 and not 0 < g.w_max < self.cfg.limits.weight_norm_max:
+            raise ValueError(f"invalid gain w_max={g.w_max:g}: must be in (0, "
+                             f"{self.cfg.limits.weight_norm_max:g}) (limits.weight_norm_max; "
+                             "projection was configured on)")
 
     def get_gains(self) -> dict[str, Any]:
         c = self.controller
@@ -684,34 +824,54 @@ class Supervisor:
             raise CommandError("the supervisor is not running")
         return gains_to_dict(c.gains)
 
-    def save_weights(self, path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
-        with self._cmd_lock:
-            self._require_open()
-            target = Path(path) if path is not None else self.cfg.weights_path
-            if self._checkpoint("command", target) is None:
-                raise CommandError(self._checkpoint_error or
-                                   "this controller has no network weights")
-            return {"path": str(target), "weight_norm": self._weight_norm()}
+    def _weights_file(self, name: str | None) -> Path:
+        """The file a client means: a plain name in the state directory
+        (default: the checkpoint), never a path."""
+        if name is None:
+            return self.cfg.weights_path
+        try:
+            return file_in(self.cfg.state.directory, name, "weights file")
+        except ValueError as exc:
+            raise CommandError(str(exc)) from None
 
-    def load_weights(self, path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+    def save_weights(self, name: str | None = None) -> dict[str, Any]:
+        """Write the weights to ``name`` in the state directory now (default:
+        the checkpoint). The file is written outside the command lock: a stop
+        never waits for a disk."""
+        self._require_open()
+        target = self._weights_file(name)
+        if self._checkpoint("command", target) is None:
+            raise CommandError(self._checkpoint_error or
+                               "this controller has no network weights")
+        return {"path": str(target), "weight_norm": self._weight_norm()}
+
+    def load_weights(self, name: str | None = None,
+                     commit: Callable[[], bool] | None = None) -> dict[str, Any]:
+        """Restore weights from ``name`` in the state directory (default: the
+        checkpoint); not while driving. The file is read and checked
+        outside the command lock; ``commit`` as for start()."""
+        loop = self._require_open()
+        target = self._weights_file(name)
+        c = self.controller
+        assert c is not None
+        if not _has_network(c):
+            raise CommandError("this controller has no network weights")
+        try:
+            w = read_weights(target, c)
+        except WeightsFileError as exc:
+            raise CommandError(str(exc)) from None
+        wn = float(np.linalg.norm(w))
+        bound = self._weight_norm_bound()
+        if not wn <= bound:
+            raise CommandError(f"{target}: weight norm {wn:.4g} exceeds {bound:.6g} "
+                               "(controller.gains.w_max, or limits.weight_norm_max)")
         with self._cmd_lock:
-            loop = self._require_open()
             if loop.state in DRIVING:
                 raise CommandError(f"cannot load weights while {loop.state.value}; stop first")
-            target = Path(path) if path is not None else self.cfg.weights_path
-            c = self.controller
-            assert c is not None
-            old = c.get_weights()
-            try:
-                load_weights(target, c)
-            except WeightsFileError as exc:
-                raise CommandError(str(exc)) from None
-            wn = self._weight_norm()
-            if not wn <= self.cfg.limits.weight_norm_max:
-                c.set_weights(old)
-                raise CommandError(f"{target}: weight norm {wn:.4g} exceeds "
-                                   f"limits.weight_norm_max {self.cfg.limits.weight_norm_max:g}")
-            return {"path": str(target), "weight_norm": wn}
+            if commit is not None and not commit():
+                raise CommandError("loading ran past its deadline; weights unchanged")
+            c.set_weights(w)
+        return {"path": str(target), "weight_norm": wn}
 
     # -- flight recorder ------------------------------------------------------------
     def _recording_path(self, prefix: str, name: str | None = None) -> Path:
@@ -720,10 +880,10 @@ class Supervisor:
             stamp = time.strftime("%Y%m%d-%H%M%S") + f"-{int(time.time() * 1000) % 1000:03d}"
             return d / f"{prefix}-{stamp}.msgpack"
         # Only a file name: the daemon writes nowhere but its recordings directory.
-        if not name or Path(name).name != name or name.startswith("."):
-            raise CommandError(f"recording name {name!r} must be a plain file name; it is "
-                               f"written to {d}")
-        return d / name
+        try:
+            return file_in(d, name, "recording")
+        except ValueError as exc:
+            raise CommandError(str(exc)) from None
 
     def _dump_fault_recording(self, fault: Fault) -> None:
         if self.recorder is None:
@@ -790,7 +950,17 @@ class Supervisor:
         est = self.estimator
         if est is None:
             raise CommandError("the supervisor is not running")
-        try:
+        ws = self.cfg.limits.workspace_half_width_m
+        for name, v in (("x_m", x_m), ("y_m", y_m), ("t_s", t_s), ("sigma_m", sigma_m)):
+            if v is None and name in ("t_s", "sigma_m"):
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise CommandError(f"position fix {name}={v!r} must be a finite number")
+        for name, v in (("x_m", x_m), ("y_m", y_m)):
+            if abs(v) > ws:
+                raise CommandError(f"position fix {name}={v!r} is outside the workspace "
+                                   f"|x|, |y| <= {ws:g} m (limits.workspace_half_width_m)")
+        try:  # the core bounds sigma_m to [0.001, 100] m
             est.add_fix(float(x_m), float(y_m), self._clock() if t_s is None else float(t_s),
                         sigma_m)
         except (TypeError, ValueError) as exc:
@@ -846,9 +1016,10 @@ class Supervisor:
         out: dict[str, Any] = {
             "state": st.value,
             "mode": tel.mode,
-            "fault": fault.as_dict() if fault is not None else None,
+            "fault": _clipped_fault(fault) if fault is not None else None,
             "faults_recent": list(self._faults),
             "warnings": list(self._warnings),
+            "warnings_dropped": self._warnings_dropped,
             "trajectory": None if plan is None else {
                 "spec": plan.spec, "duration_s": plan.duration_s,
                 "progress_s": int(tel.index) / self.cfg.loop.rate_hz,
@@ -873,7 +1044,7 @@ class Supervisor:
                         "g_hat_nm": [tel.g_hat_l_nm, tel.g_hat_r_nm]},
             "traction": self._traction_status(loop),
             "estimation": {"heading_source": est.heading_source, "fixes_used": est.fixes_used,
-                           "fixes_dropped": est.fixes_dropped},
+                           "fixes_dropped": est.fixes_dropped, "fixes_gated": est.fixes_gated},
             "drives": [self._drive_status(d, r) for d, r in
                        zip(self.drivers or (), (loop.left, loop.right), strict=False)],
             "imu": self._imu_status(tel),
@@ -983,6 +1154,36 @@ def _has_active_notifier(bus: Any) -> bool:
 
 def _has_network(c: Controller) -> bool:
     return c.kind in ("nn", "nn-norobust")
+
+
+def _spec_in(spec: Mapping[str, Any], key: str, lo: float, hi: float) -> float:
+    x = _spec_number(spec, key)
+    if not lo <= x <= hi:
+        raise CommandError(f"{key}={x!r} must be in [{lo:g}, {hi:g}]")
+    return x
+
+
+def _direction(spec: Mapping[str, Any]) -> int:
+    d = spec.get("direction", 1)
+    if isinstance(d, bool) or d not in (1, -1):
+        raise CommandError(f"direction={d!r} must be 1 or -1")
+    return int(d)
+
+
+def _points(raw: Any, half_width_m: float) -> np.ndarray:
+    """Waypoints: 2 to MAX_WAYPOINTS [x, y] pairs of finite numbers within
+    the workspace (robot frame, before placing them at the pose)."""
+    if not isinstance(raw, (list, tuple)) or not 2 <= len(raw) <= MAX_WAYPOINTS or not all(
+            isinstance(p, (list, tuple)) and len(p) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in p)
+            for p in raw):
+        raise CommandError(f"points must be a list of 2 to {MAX_WAYPOINTS} [x, y] pairs of "
+                           "numbers")
+    pts = np.asarray(raw, dtype=float)
+    if not np.all(np.isfinite(pts)) or np.max(np.abs(pts)) > half_width_m:
+        raise CommandError(f"every waypoint coordinate must be finite and within "
+                           f"+-{half_width_m:g} m (limits.workspace_half_width_m)")
+    return pts
 
 
 def _spec_number(spec: Mapping[str, Any], key: str) -> float:

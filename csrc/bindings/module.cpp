@@ -866,8 +866,10 @@ PYBIND11_MODULE(_core, m) {
       .def(py::init([](double heading_gain_per_s, double imu_yaw_offset_rad,
                        double position_fix_noise_m, double odometry_noise_m_per_sqrt_m,
                        double slip_process_noise_per_sqrt_s, double slip_filter_tau_s,
-                       double fix_max_age_s, double wheel_radius_m, double track_m) {
+                       double fix_max_age_s, double wheel_radius_m, double track_m,
+                       double fix_gate_sigma) {
              EstimatorConfig c;
+             c.fix_gate_sigma = fix_gate_sigma;
              c.heading_gain_per_s = heading_gain_per_s;
              c.imu_yaw_offset_rad = imu_yaw_offset_rad;
              c.position_fix_noise_m = position_fix_noise_m;
@@ -884,7 +886,8 @@ PYBIND11_MODULE(_core, m) {
            py::kw_only(), py::arg("heading_gain_per_s"), py::arg("imu_yaw_offset_rad"),
            py::arg("position_fix_noise_m"), py::arg("odometry_noise_m_per_sqrt_m"),
            py::arg("slip_process_noise_per_sqrt_s"), py::arg("slip_filter_tau_s"),
-           py::arg("fix_max_age_s"), py::arg("wheel_radius_m"), py::arg("track_m"))
+           py::arg("fix_max_age_s"), py::arg("wheel_radius_m"), py::arg("track_m"),
+           py::arg("fix_gate_sigma") = 0.0)
       .def("reset",
            [](Estimator& e, double x, double y, const py::object& theta) {
              const bool known = !theta.is_none();
@@ -910,13 +913,21 @@ PYBIND11_MODULE(_core, m) {
                                        " must be finite");
                }
              }
+             for (int i = 0; i < 2; ++i) {
+               if (std::fabs(values[i]) > Estimator::kFixCoordinateMaxM) {
+                 throw py::value_error(std::string("position fix ") + names[i] + "=" +
+                                       py::repr(py::float_(values[i])).cast<std::string>() +
+                                       " is beyond 1e7 m");
+               }
+             }
              throw py::value_error("position fix sigma_m=" +
                                    py::repr(py::float_(sigma)).cast<std::string>() +
-                                   " must be > 0");
+                                   " must be in [0.001, 100] m");
            },
            py::arg("x_m"), py::arg("y_m"), py::arg("t_s"), py::arg("sigma_m") = py::none(),
            "Queue an absolute position fix true at monotonic time t_s [s] (any thread).\n"
-           "Non-finite values or sigma_m <= 0 raise ValueError and queue nothing.")
+           "Non-finite values, sigma_m outside [0.001, 100] m or a coordinate beyond 1e7 m\n"
+           "raise ValueError and queue nothing.")
       .def("update",
            [](Estimator& e, double t, double dt, double nu_l, double nu_r, double yaw,
               double rate) {
@@ -959,6 +970,8 @@ PYBIND11_MODULE(_core, m) {
                              })
       .def_property_readonly("fixes_used", locked(&Estimator::fixes_used))
       .def_property_readonly("fixes_dropped", locked(&Estimator::fixes_dropped))
+      .def_property_readonly("fixes_gated", locked(&Estimator::fixes_gated),
+                             "fixes refused by the Mahalanobis gate (fix_gate_sigma)")
       .def_property_readonly("fix_now_x_m", locked(&Estimator::fix_now_x_m))
       .def_property_readonly("fix_now_y_m", locked(&Estimator::fix_now_y_m))
       .def_property_readonly("position_sigma_m", locked(&Estimator::position_sigma_m))

@@ -49,6 +49,13 @@ Check validate_estimator_config(const EstimatorConfig& c) {
   if (!std::isfinite(c.imu_yaw_offset_rad)) {
     return bad("imu_yaw_offset_rad", c.imu_yaw_offset_rad, "must be finite");
   }
+  if (!(std::isfinite(c.fix_gate_sigma) && c.fix_gate_sigma >= 0.0)) {
+    return bad("fix_gate_sigma", c.fix_gate_sigma, "must be finite and >= 0 (0 = no gate)");
+  }
+  if (!(c.position_fix_noise_m >= Estimator::kFixSigmaMinM &&
+        c.position_fix_noise_m <= Estimator::kFixSigmaMaxM)) {
+    return bad("position_fix_noise_m", c.position_fix_noise_m, "must be in [0.001, 100] m");
+  }
   return Check{};
 }
 
@@ -76,7 +83,8 @@ void Estimator::reset(double x_m, double y_m, double theta_rad, bool theta_known
 
 bool Estimator::add_fix(double x_m, double y_m, double t_s, double sigma_m) {
   if (!(std::isfinite(x_m) && std::isfinite(y_m) && std::isfinite(t_s) &&
-        std::isfinite(sigma_m) && sigma_m > 0.0)) {
+        sigma_m >= kFixSigmaMinM && sigma_m <= kFixSigmaMaxM &&
+        std::fabs(x_m) <= kFixCoordinateMaxM && std::fabs(y_m) <= kFixCoordinateMaxM)) {
     return false;
   }
   const double sigma = sigma_m;
@@ -117,14 +125,21 @@ void Estimator::apply_fix(const Fix& f) {
     return;
   }
   const double ix = f.x_m - px, iy = f.y_m - py;
-  // The fix carried to now by the dead reckoning since its time stamp.
-  fix_now_x_ = x_ + ix;
-  fix_now_y_ = y_ + iy;
   const double p00 = p_[0], p01 = p_[1], p02 = p_[2], p11 = p_[3], p12 = p_[4], p22 = p_[5];
   const double r = f.sigma_m * f.sigma_m;
   const double s00 = p00 + r, s01 = p01, s11 = p11 + r;
   const double det = s00 * s11 - s01 * s01;
   const double i00 = s11 / det, i01 = -s01 / det, i11 = s00 / det;
+  // Mahalanobis distance^2 of the innovation; an outlier changes nothing.
+  const double d2 = ix * (i00 * ix + i01 * iy) + iy * (i01 * ix + i11 * iy);
+  const double gate = cfg_.fix_gate_sigma;
+  if (gate > 0.0 && !(d2 <= gate * gate)) {
+    ++fixes_gated_;
+    return;
+  }
+  // The fix carried to now by the dead reckoning since its time stamp.
+  fix_now_x_ = x_ + ix;
+  fix_now_y_ = y_ + iy;
   // K = P[:, :2] S^-1 (3 x 2)
   const double k00 = p00 * i00 + p01 * i01;
   const double k01 = p00 * i01 + p01 * i11;

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 
 def run(args: argparse.Namespace) -> int:
@@ -15,6 +16,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = config_mod.load(args.path)
         can = cfg.can_bus_config()
+        _check_host(cfg)
     except config_mod.ConfigError as exc:
         print(f"slipd check-config: {exc}", file=sys.stderr)
         return 2
@@ -33,7 +35,55 @@ def run(args: argparse.Namespace) -> int:
           f"CPUs {cfg.loop.cpu_affinity or 'any'}")
     print(f"  controller: {cfg.controller.kind}, {layout.n_nodes} RBF nodes")
     print(f"  state: {cfg.state.directory}")
+    print(f"  flight recorder: {cfg.telemetry.recorder_s:g} s, "
+          f"{recorder_bytes(cfg) / 2**20:.1f} MiB, {_memlock_note(cfg)}")
     return 0
+
+
+# The unit's MemoryMax= is 768M; the locked flight recorder may take a third.
+MAX_RECORDER_BYTES = 256 << 20
+
+
+def _check_host(cfg: Any) -> None:
+    """What depends on this machine, not on the file alone: the socket's
+    groups exist, and the flight recorder's ring fits in locked memory."""
+    import grp
+
+    from slipd.config import ConfigError
+
+    for key, group in (("socket.group", cfg.socket.group),
+                       ("socket.control_group", cfg.socket.control_group)):
+        if group is not None:
+            try:
+                grp.getgrnam(group) if isinstance(group, str) else grp.getgrgid(group)
+            except KeyError:
+                raise ConfigError(key, f"group {group!r} does not exist on this machine") \
+                    from None
+    ring = recorder_bytes(cfg)
+    if ring > MAX_RECORDER_BYTES:
+        raise ConfigError("telemetry.recorder_s",
+                          f"{cfg.telemetry.recorder_s:g} s at {cfg.loop.rate_hz:g} Hz is a "
+                          f"{ring / 2**20:.0f} MiB flight recorder; at most "
+                          f"{MAX_RECORDER_BYTES / 2**20:.0f} MiB are locked in memory (a third "
+                          "of the unit's MemoryMax=768M)")
+
+
+def recorder_bytes(cfg: Any) -> int:
+    from slipd.supervisor import RECORDED_FIELDS
+
+    return int(cfg.telemetry.recorder_s * cfg.loop.rate_hz) * len(RECORDED_FIELDS) * 8
+
+
+def _memlock_note(cfg: Any) -> str:
+    import resource
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    if not cfg.loop.lock_memory:
+        return "not locked (loop.lock_memory = false)"
+    if soft == resource.RLIM_INFINITY:
+        return "locked (RLIMIT_MEMLOCK unlimited)"
+    return (f"locked if RLIMIT_MEMLOCK allows: {soft / 2**20:.0f} MiB for this shell; the "
+            "unit sets LimitMEMLOCK=infinity")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

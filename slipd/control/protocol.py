@@ -46,9 +46,11 @@ COMMANDS: dict[str, tuple[bool, dict[str, tuple[tuple[type, ...], bool]]]] = {
     "reset": (True, {}),
     "gains_get": (False, {}),
     "gains_set": (True, {"values": ((dict,), True)}),
-    "weights_save": (True, {"path": ((str,), False)}),
-    "weights_load": (True, {"path": ((str,), False)}),
-    "record_start": (True, {"path": ((str,), False), "seconds": (_NUM, False)}),
+    # Files are named, never pathed: they live in the daemon's state and
+    # recordings directories (slipd.safeio.file_in).
+    "weights_save": (True, {"name": ((str,), False)}),
+    "weights_load": (True, {"name": ((str,), False)}),
+    "record_start": (True, {"name": ((str,), False), "seconds": (_NUM, False)}),
     "record_stop": (True, {}),
     "position_fix": (True, {"x_m": (_NUM, True), "y_m": (_NUM, True),
                             "t_s": (_NUM, False), "sigma_m": (_NUM, False)}),

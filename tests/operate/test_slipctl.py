@@ -86,8 +86,12 @@ def test_weights_save_and_load(daemon, tmp_path):
     assert Path(daemon.sup.cfg.weights_path).exists()
     p = ctl(daemon, "weights", "load")
     assert p.returncode == 0, p.stderr
-    p = ctl(daemon, "weights", "load", str(tmp_path / "missing.msgpack"))
+    p = ctl(daemon, "weights", "load", "missing.msgpack")
     assert p.returncode == 1 and "cannot read" in p.stderr
+    for bad in (str(tmp_path / "w.msgpack"), "../weights.msgpack", ".hidden", "a/b"):
+        p = ctl(daemon, "weights", "save", bad)
+        assert p.returncode == 1 and "plain file name" in p.stderr, (bad, p.stderr)
+    assert not (tmp_path / "w.msgpack").exists()
 
 
 def test_record_writes_a_recording(daemon, tmp_path):
@@ -142,3 +146,27 @@ def test_flight_recorder_dumps_on_an_injected_fault(daemon):
     wait_until(lambda: all(d.torque_command() == 0.0 for d in daemon.robot.drives), 2.0,
                what="zero torque at the drives")
     daemon.robot.silence_drive(1, False)
+    p = ctl(daemon, "faults")
+    assert p.returncode == 0 and daemon.sup.fault.code.name in p.stdout and "latched" in p.stdout
+
+
+def test_operator_habits(daemon, tmp_path):
+    p = subprocess.run([SLIPCTL, "--version"], capture_output=True, text=True, timeout=30)
+    assert p.returncode == 0 and p.stdout.startswith("slipctl ")
+    # global options after the subcommand
+    p = subprocess.run([SLIPCTL, "status", "--json", "--timeout", "2", "--socket",
+                        str(daemon.socket)], capture_output=True, text=True, timeout=30)
+    assert p.returncode == 0 and json.loads(p.stdout)["state"] == "idle"
+    p = ctl(daemon, "gains", "set")
+    assert p.returncode == 2 and "needs at least one name=value" in p.stderr
+    p = ctl(daemon, "faults")
+    assert p.returncode == 0 and "no faults" in p.stdout
+    # a stale socket (nobody listens) says what is wrong
+    import socket as so
+    stale = tmp_path / "stale.sock"
+    s = so.socket(so.AF_UNIX, so.SOCK_STREAM)
+    s.bind(str(stale))
+    s.close()
+    p = subprocess.run([SLIPCTL, "--socket", str(stale), "status"], capture_output=True,
+                       text=True, timeout=30)
+    assert p.returncode == 3 and "is slipd running?" in p.stderr

@@ -21,6 +21,10 @@ from slipd.config import EstimationConfig
 TWO_PI = 2.0 * math.pi
 SLIP_SPEED_FLOOR_MPS = 0.05
 _HISTORY = 4096  # ring-buffer slots for lag compensation (4 s at 1 kHz)
+# Physical bounds of a fix (the core's Estimator::kFixSigma*/kFixCoordinateMaxM).
+FIX_SIGMA_MIN_M = 1e-3
+FIX_SIGMA_MAX_M = 100.0
+FIX_COORDINATE_MAX_M = 1e7
 _P_SLIP_MAX = 1.0
 
 
@@ -55,6 +59,7 @@ class Estimator:
         self._hist_y = [0.0] * _HISTORY
         self.fixes_used = 0
         self.fixes_dropped = 0
+        self.fixes_gated = 0
         self.fix_now_x_m = 0.0
         self.fix_now_y_m = 0.0
         self.reset()
@@ -92,8 +97,11 @@ class Estimator:
         for name, v in (("x_m", x_m), ("y_m", y_m), ("t_s", t_s), ("sigma_m", sigma)):
             if not math.isfinite(v):
                 raise ValueError(f"position fix {name}={v!r} must be finite")
-        if sigma <= 0:
-            raise ValueError(f"position fix sigma_m={sigma!r} must be > 0")
+        for name, v in (("x_m", x_m), ("y_m", y_m)):
+            if abs(v) > FIX_COORDINATE_MAX_M:
+                raise ValueError(f"position fix {name}={v!r} is beyond 1e7 m")
+        if not FIX_SIGMA_MIN_M <= sigma <= FIX_SIGMA_MAX_M:
+            raise ValueError(f"position fix sigma_m={sigma!r} must be in [0.001, 100] m")
         self._fixes.append(PositionFix(float(x_m), float(y_m), float(t_s), sigma))
 
     def _history_at(self, t_s: float) -> tuple[float, float] | None:
@@ -119,15 +127,21 @@ class Estimator:
             self.fixes_dropped += 1
             return
         ix, iy = fix.x_m - past[0], fix.y_m - past[1]
-        # The fix carried to now by the dead reckoning since its time stamp
-        # (for consumers that want the measured position without the filter).
-        self.fix_now_x_m = self.x_m + ix
-        self.fix_now_y_m = self.y_m + iy
         p00, p01, p02, p11, p12, p22 = self._p
         r = fix.sigma_m * fix.sigma_m
         s00, s01, s11 = p00 + r, p01, p11 + r
         det = s00 * s11 - s01 * s01
         i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+        # Mahalanobis distance^2 of the innovation; an outlier changes nothing.
+        d2 = ix * (i00 * ix + i01 * iy) + iy * (i01 * ix + i11 * iy)
+        gate = self.cfg.fix_gate_sigma
+        if gate > 0.0 and not d2 <= gate * gate:
+            self.fixes_gated += 1
+            return
+        # The fix carried to now by the dead reckoning since its time stamp
+        # (for consumers that want the measured position without the filter).
+        self.fix_now_x_m = self.x_m + ix
+        self.fix_now_y_m = self.y_m + iy
         # K = P[:, :2] S^-1 (3 x 2)
         k00 = p00 * i00 + p01 * i01
         k01 = p00 * i01 + p01 * i11

@@ -45,7 +45,8 @@ def realtime_doc(channel: str, imu_path: str, state_dir: str) -> dict[str, Any]:
     return {
         "can": {"interface": "virtual", "channel": channel},
         "imu": {"port": imu_path, "baudrate": 921600, "stale_timeout_s": 1.0},
-        "loop": {"realtime_priority": 0, "lock_memory": False, "overrun_streak_limit": 100000},
+        "loop": {"realtime_priority": 0, "lock_memory": False, "overrun_streak_limit": 100000,
+                 "stall_fault_s": 0.9},  # below the robot's 1 s watchdog
         "drives": {"heartbeat_timeout_s": 1.5, "encoder_timeout_s": 1.0, "arm_timeout_s": 5.0},
         "state": {"directory": state_dir, "checkpoint_period_s": 0.5},
     }

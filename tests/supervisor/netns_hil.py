@@ -84,6 +84,7 @@ stale_timeout_s = 1.0
 realtime_priority = 0
 lock_memory = false
 overrun_streak_limit = 100000
+stall_fault_s = 0.0  # a loaded machine stalls; the drives' watchdog bounds it here
 [drives]
 heartbeat_timeout_s = 1.5
 encoder_timeout_s = 1.0

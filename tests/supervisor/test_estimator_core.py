@@ -18,8 +18,8 @@ from slipd.estimation import CoreEstimator
 TOL = 1e-12
 FIELDS = ("x_m", "y_m", "theta_rad", "v_mps", "w_radps", "v_odo_mps", "nu_l_mps", "nu_r_mps",
           "slip_l", "slip_r", "slip_mean", "heading_initialised", "heading_source",
-          "fixes_used", "fixes_dropped", "fix_now_x_m", "fix_now_y_m", "position_sigma_m",
-          "slip_sigma")
+          "fixes_used", "fixes_dropped", "fixes_gated", "fix_now_x_m", "fix_now_y_m",
+          "position_sigma_m", "slip_sigma")
 
 
 def _assert_same(py: Estimator, core: CoreEstimator, where: str) -> None:
@@ -66,6 +66,8 @@ def _scenario(seed: int, cfg: config.EstimationConfig) -> None:
             lag = rng.choice([0.0, 0.02, 0.05, 0.3, 0.7, -0.01])  # 0.7 s: too old; < 0: future
             sigma = rng.choice([None, 0.002, 0.02])
             fx, fy = x + rng.gauss(0.0, 0.003), y + rng.gauss(0.0, 0.003)
+            if rng.random() < 0.1:  # an outlier: the Mahalanobis gate's case
+                fx += rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 50.0)
             py.add_fix(fx, fy, t - lag, sigma)
             core.add_fix(fx, fy, t - lag, sigma)
         if k % 2500 == 2499:
@@ -77,6 +79,7 @@ def _scenario(seed: int, cfg: config.EstimationConfig) -> None:
             th = 0.3 if theta is not None else th
             _assert_same(py, core, f"seed {seed} reset at {k}")
     assert core.fixes_used > 100 and core.fixes_dropped > 5
+    assert cfg.fix_gate_sigma == 0 or core.fixes_gated > 0
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -88,6 +91,7 @@ def test_core_matches_reference_with_other_gains():
     _scenario(4, config.EstimationConfig(heading_gain_per_s=0.0, imu_yaw_offset_rad=0.2,
                                          slip_filter_tau_s=0.5, fix_max_age_s=0.1,
                                          odometry_noise_m_per_sqrt_m=0.05))
+    _scenario(5, config.EstimationConfig(fix_gate_sigma=0.0))  # no gate: outliers fused
 
 
 def test_fix_queue_keeps_the_newest_64_as_the_reference():
@@ -107,7 +111,10 @@ def test_fix_queue_keeps_the_newest_64_as_the_reference():
     ((math.nan, 0.0, 1.0), "position fix x_m=nan must be finite"),
     ((0.0, math.inf, 1.0), "position fix y_m=inf must be finite"),
     ((0.0, 0.0, -math.inf), "position fix t_s=-inf must be finite"),
-    ((0.0, 0.0, 1.0, 0.0), "position fix sigma_m=0.0 must be > 0"),
+    ((0.0, 0.0, 1.0, 0.0), "position fix sigma_m=0.0 must be in [0.001, 100] m"),
+    ((0.0, 0.0, 1.0, 1e155), "position fix sigma_m=1e+155 must be in [0.001, 100] m"),
+    ((0.0, 0.0, 1.0, 9e-4), "position fix sigma_m=0.0009 must be in [0.001, 100] m"),
+    ((2e7, 0.0, 1.0), "position fix x_m=20000000.0 is beyond 1e7 m"),
     ((0.0, 0.0, 1.0, math.nan), "position fix sigma_m=nan must be finite"),
 ])
 def test_bad_fix_same_error_and_nothing_queued(args, message):

@@ -214,7 +214,10 @@ def test_invalid_gains_at_run_time(make_rig, wait_until):
 
 
 def test_tracking_error_fault(make_rig, wait_until):
-    rig = make_rig(sections={"limits": {"tracking_error_max_m": 0.05}})
+    # No fix gate: the test pushes the estimate 0.5 m off with fixes the gate
+    # would refuse as outliers (tests/supervisor/test_inputs_gated.py).
+    rig = make_rig(sections={"limits": {"tracking_error_max_m": 0.05},
+                             "estimation": {"fix_gate_sigma": 0.0}})
     _running(rig, wait_until, {"type": "line", "length_m": 20.0, "v_max_mps": 1.0})
     # push the estimate off the path: a burst of fixes 0.5 m to the side
     for _ in range(40):
@@ -313,7 +316,11 @@ def test_weights_checkpoint_and_restore(make_rig, wait_until, tmp_path):
     assert not rig3.sup.weights_restored
     assert "refusing" in rig3.sup.weights_note or "nodes" in rig3.sup.weights_note
     assert np.linalg.norm(rig3.sup.controller.get_weights()) == 0
-    with pytest.raises(CommandError):
-        rig3.sup.load_weights(path)
-    out = rig3.sup.save_weights(tmp_path / "other.msgpack")
-    assert (tmp_path / "other.msgpack").exists() and out["weight_norm"] == 0.0
+    kept = list(path.parent.glob("weights.msgpack.rejected-*"))
+    assert len(kept) == 1 and not path.exists()  # moved aside, not overwritten later
+    with pytest.raises(CommandError, match="plain file name"):
+        rig3.sup.load_weights(str(kept[0]))  # a path, not a name
+    with pytest.raises(CommandError, match="refusing|nodes"):
+        rig3.sup.load_weights(kept[0].name)
+    out = rig3.sup.save_weights("other.msgpack")
+    assert (path.parent / "other.msgpack").exists() and out["weight_norm"] == 0.0

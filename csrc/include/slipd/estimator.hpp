@@ -28,6 +28,10 @@ struct EstimatorConfig {
   double slip_process_noise_per_sqrt_s = 0.5; // random walk of s_bar [1/sqrt(s)]
   double slip_filter_tau_s = 0.05;            // per-wheel slip low-pass [s]
   double fix_max_age_s = 0.5;                 // older fixes are dropped [s]
+  // Mahalanobis gate: a fix whose innovation is more than this many sigma
+  // from the estimate (innovation covariance P_xy + sigma^2 I) is not fused,
+  // only counted; 0 = no gate.
+  double fix_gate_sigma = 0.0;
   double wheel_radius_m = 0.0625;
   double track_m = 0.412;                     // wheel separation d [m]
 };
@@ -47,6 +51,12 @@ class Estimator {
   static constexpr int kHistory = 4096;   // lag-compensation slots (4 s at 1 kHz)
   static constexpr int kFixQueue = 64;    // queued fixes; the oldest goes when full
   static constexpr double kSlipSpeedFloorMps = 0.05;
+  // Physical bounds of a fix: below 1 mm nothing measures a robot's position,
+  // above 100 m a fix says nothing; sigma^2 and the innovations then stay far
+  // from overflow (sigma 1e155 once made sigma^2 inf and the pose NaN).
+  static constexpr double kFixSigmaMinM = 1e-3;
+  static constexpr double kFixSigmaMaxM = 100.0;
+  static constexpr double kFixCoordinateMaxM = 1e7;  // |x|, |y| (the supervisor's workspace is tighter)
 
   // cfg must have passed validate_estimator_config.
   explicit Estimator(const EstimatorConfig& cfg);
@@ -55,8 +65,9 @@ class Estimator {
   void reset(double x_m, double y_m, double theta_rad, bool theta_known);
 
   // Queue an absolute position fix true at monotonic time t_s with 1-sigma
-  // noise sigma_m. Returns false (and queues nothing) for a non-finite value
-  // or sigma_m <= 0.
+  // noise sigma_m. Returns false (and queues nothing) for a non-finite value,
+  // sigma_m outside [kFixSigmaMinM, kFixSigmaMaxM] or a coordinate beyond
+  // kFixCoordinateMaxM.
   bool add_fix(double x_m, double y_m, double t_s, double sigma_m);
 
   // One cycle. imu_* NaN: the IMU is stale or absent (heading from
@@ -80,6 +91,7 @@ class Estimator {
   bool heading_from_imu() const { return heading_from_imu_; }
   long fixes_used() const { return fixes_used_; }
   long fixes_dropped() const { return fixes_dropped_; }
+  long fixes_gated() const { return fixes_gated_; }
   double fix_now_x_m() const { return fix_now_x_; }
   double fix_now_y_m() const { return fix_now_y_; }
   double position_sigma_m() const;
@@ -113,7 +125,7 @@ class Estimator {
   std::array<double, kHistory> hist_t_{}, hist_x_{}, hist_y_{};
   std::array<Fix, kFixQueue> fixes_{};
   int fix_head_ = 0, fix_count_ = 0;
-  long fixes_used_ = 0, fixes_dropped_ = 0;
+  long fixes_used_ = 0, fixes_dropped_ = 0, fixes_gated_ = 0;
   double fix_now_x_ = 0.0, fix_now_y_ = 0.0;
 };
 
