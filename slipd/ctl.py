@@ -87,6 +87,26 @@ def status_lines(s: dict[str, Any]) -> list[str]:
         rows.append(("can", f"polled by the loop  frames {can_rx.get('frames', 0)}  receive "
                             f"errors {can_rx.get('errors', 0)}  backlogged polls "
                             f"{can_rx.get('backlog_polls', 0)}"))
+    denied = loop.get("realtime_denied") or []
+    if denied:
+        rows.append(("real time denied", "; ".join(str(d) for d in denied)))
+    est = s.get("estimation", {})
+    if est.get("fixes_gated"):
+        rows.append(("position fixes", f"used {est.get('fixes_used', 0)}  dropped "
+                                       f"{est.get('fixes_dropped', 0)}  gated "
+                                       f"{est.get('fixes_gated', 0)}"))
+    faults = s.get("faults_recent") or []
+    if faults:
+        rows.append(("recent faults", f"{len(faults)} (slipctl faults); last: "
+                                      f"{faults[-1].get('code')} {faults[-1].get('name', '')}"))
+    warnings = s.get("warnings") or []
+    dropped = s.get("warnings_dropped") or 0
+    for i, wr in enumerate(warnings[-3:]):
+        label = "warnings" if i == 0 else ""
+        rows.append((label, str(wr.get("message", ""))[:160]))
+    more = max(0, len(warnings) - 3) + dropped
+    if more:
+        rows.append(("", f"... {more} more (status --json)"))
     w = max(len(r[0]) for r in rows)
     return [f"{k:<{w}}  {v}" for k, v in rows]
 

@@ -11,13 +11,15 @@ from typing import Any
 import msgpack
 
 
-def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
+def atomic_write(path: str | os.PathLike[str], data: bytes, mode: int = 0o600) -> None:
     """Replace `path` with `data` so that a crash leaves the old file or the new
-    one, never a torn one."""
+    one, never a torn one. The file gets `mode` (mkstemp's 0600 otherwise)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        if mode != 0o600:
+            os.fchmod(fd, mode)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -35,9 +37,9 @@ def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
 
 
 def write_doc(path: str | os.PathLike[str], fmt: str, version: int,
-              fields: dict[str, Any]) -> None:
+              fields: dict[str, Any], mode: int = 0o600) -> None:
     atomic_write(path, msgpack.packb({"format": fmt, "version": version, **fields},
-                                     use_bin_type=True))
+                                     use_bin_type=True), mode)
 
 
 def read_doc(path: str | os.PathLike[str], fmt: str, version: int, error: type[Exception],

@@ -77,6 +77,11 @@ class FlightRecorder:
         return Path(path)
 
 
+# Readable by the daemon's group (slipctl record copies it out as the
+# operator); the unit's UMask=0027 keeps everyone else out.
+RECORDING_MODE = 0o640
+
+
 def write_recording(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray],
                     rate_hz: float, reason: str, meta: Mapping[str, Any] | None = None) -> None:
     write_doc(path, FORMAT, VERSION, {
@@ -88,7 +93,7 @@ def write_recording(path: str | os.PathLike[str], columns: Mapping[str, np.ndarr
         "n": int(len(next(iter(columns.values())))) if columns else 0,
         # Columns as little-endian float64 bytes: compact and exact.
         "data": {k: np.asarray(v, dtype="<f8").tobytes() for k, v in columns.items()},
-    })
+    }, mode=RECORDING_MODE)
 
 
 def read_recording(path: str | os.PathLike[str]) -> dict[str, Any]:

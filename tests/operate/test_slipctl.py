@@ -98,6 +98,8 @@ def test_record_writes_a_recording(daemon, tmp_path):
     out = tmp_path / "rec.msgpack"
     p = ctl(daemon, "record", str(out), "--seconds", "1")
     assert p.returncode == 0, p.stderr
+    src = Path(daemon.sup.status()["recording"]["last_record"])
+    assert src.stat().st_mode & 0o777 == 0o640  # the control group may read it
     doc = read_recording(out)
     n = len(doc["columns"]["t_s"])
     assert 900 <= n <= 1000
@@ -161,6 +163,9 @@ def test_operator_habits(daemon, tmp_path):
     assert p.returncode == 2 and "needs at least one name=value" in p.stderr
     p = ctl(daemon, "faults")
     assert p.returncode == 0 and "no faults" in p.stdout
+    daemon.sup._warn("a warning an operator must see")
+    p = ctl(daemon, "status")
+    assert p.returncode == 0 and "a warning an operator must see" in p.stdout
     # a stale socket (nobody listens) says what is wrong
     import socket as so
     stale = tmp_path / "stale.sock"
