@@ -164,6 +164,16 @@ void Estimator::apply_fix(const Fix& f) {
 
 void Estimator::update(double t_s, double dt_s, double nu_l_mps, double nu_r_mps,
                        double imu_yaw_rad, double imu_rate_radps, EstimatorOutput& out) {
+  // Physical bounds, far beyond any real sensor (the loop checks those
+  // tighter): past them a value counts as missing, so that no finite input,
+  // however absurd, can overflow the state (tests/supervisor/
+  // test_estimator_core.py fuzzes it). NaN keeps its meaning for the IMU.
+  if (!(std::fabs(nu_l_mps) <= kWheelSpeedMaxMps)) nu_l_mps = 0.0;
+  if (!(std::fabs(nu_r_mps) <= kWheelSpeedMaxMps)) nu_r_mps = 0.0;
+  if (std::fabs(imu_rate_radps) > kImuRateMaxRadps) imu_rate_radps = imu_yaw_rad = std::nan("");
+  if (std::fabs(imu_yaw_rad) > kImuYawMaxRad) imu_yaw_rad = std::nan("");
+  if (!(dt_s >= 0.0)) dt_s = 0.0;
+  if (dt_s > kDtMaxS) dt_s = kDtMaxS;
   const double d = cfg_.track_m;
   nu_l_ = nu_l_mps;
   nu_r_ = nu_r_mps;

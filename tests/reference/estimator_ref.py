@@ -25,6 +25,10 @@ _HISTORY = 4096  # ring-buffer slots for lag compensation (4 s at 1 kHz)
 FIX_SIGMA_MIN_M = 1e-3
 FIX_SIGMA_MAX_M = 100.0
 FIX_COORDINATE_MAX_M = 1e7
+WHEEL_SPEED_MAX_MPS = 100.0
+IMU_RATE_MAX_RADPS = 100.0
+IMU_YAW_MAX_RAD = 1e6
+DT_MAX_S = 1.0
 _P_SLIP_MAX = 1.0
 
 
@@ -180,7 +184,21 @@ class Estimator:
     ) -> None:
         """One cycle. ``imu_*`` are NaN when the IMU is stale or absent (the
         heading then follows odometry). Inputs must be finite otherwise; the
-        loop checks before calling."""
+        loop checks before calling. Past the physical bounds (the core's
+        Estimator::kWheelSpeedMaxMps ...) a wheel speed counts as 0, an IMU
+        value as missing, and dt is clamped to [0, DT_MAX_S]."""
+        if not abs(nu_l_mps) <= WHEEL_SPEED_MAX_MPS:
+            nu_l_mps = 0.0
+        if not abs(nu_r_mps) <= WHEEL_SPEED_MAX_MPS:
+            nu_r_mps = 0.0
+        if abs(imu_rate_radps) > IMU_RATE_MAX_RADPS:
+            imu_rate_radps = imu_yaw_rad = math.nan
+        if abs(imu_yaw_rad) > IMU_YAW_MAX_RAD:
+            imu_yaw_rad = math.nan
+        if not dt_s >= 0.0:
+            dt_s = 0.0
+        if dt_s > DT_MAX_S:
+            dt_s = DT_MAX_S
         d = self.track_m
         self.nu_l_mps, self.nu_r_mps = nu_l_mps, nu_r_mps
         v_odo = 0.5 * (nu_l_mps + nu_r_mps)

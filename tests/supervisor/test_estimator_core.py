@@ -135,3 +135,29 @@ def test_bad_config_is_one_clear_line():
             heading_gain_per_s=5.0, imu_yaw_offset_rad=0.0, position_fix_noise_m=0.005,
             odometry_noise_m_per_sqrt_m=0.01, slip_process_noise_per_sqrt_s=0.5,
             slip_filter_tau_s=0.0, fix_max_age_s=0.5, wheel_radius_m=0.0625, track_m=0.412)
+
+
+def test_no_finite_input_makes_the_estimate_non_finite():
+    """Absurd but finite inputs (up to 1.7e308), fixes at the bounds, far-off
+    time stamps: the core and the reference stay finite and agree."""
+    rng = random.Random(11)
+    extremes = [0.0, 1e-300, 1e-3, 1.0, 10.0, 99.0, 1e3, 1e10, 1e100, 1e300, 1.7e308]
+    cfg = config.EstimationConfig()
+    for trial in range(20):
+        py, core = Estimator(cfg, 0.0625, 0.412), CoreEstimator(cfg, 0.0625, 0.412)
+        t = 0.0
+        for k in range(500):
+            dt = rng.choice([1e-3, 0.0, 2.0, 1e300, -1.0])
+            t += 1e-3
+            args = [t, dt] + [rng.choice(extremes) * rng.choice([-1, 1]) for _ in range(4)]
+            py.update(*args)
+            core.update(*args)
+            if k % 7 == 3:
+                fix = (rng.choice([-1e7, 0.0, 1e7, 3.3]), rng.choice([-1e7, 0.0, 1e7]),
+                       t - rng.choice([0.0, 1e-3, 1e300, -1e300]), rng.choice([1e-3, 100.0]))
+                py.add_fix(*fix)
+                core.add_fix(*fix)
+            for f in ("x_m", "y_m", "theta_rad", "v_mps", "w_radps", "slip_mean",
+                      "position_sigma_m", "slip_sigma"):
+                assert math.isfinite(getattr(core, f)), (trial, k, f, args)
+            _assert_same(py, core, f"fuzz {trial} step {k}")

@@ -56,7 +56,13 @@ class Estimator {
   // from overflow (sigma 1e155 once made sigma^2 inf and the pose NaN).
   static constexpr double kFixSigmaMinM = 1e-3;
   static constexpr double kFixSigmaMaxM = 100.0;
-  static constexpr double kFixCoordinateMaxM = 1e7;  // |x|, |y| (the supervisor's workspace is tighter)
+  static constexpr double kFixCoordinateMaxM = 1e7;
+  // update(): beyond these a wheel speed counts as 0, an IMU value as missing,
+  // and dt is clamped to [0, kDtMaxS].
+  static constexpr double kWheelSpeedMaxMps = 100.0;
+  static constexpr double kImuRateMaxRadps = 100.0;  // a WIT gyro ends at 34.9 rad/s
+  static constexpr double kImuYawMaxRad = 1e6;
+  static constexpr double kDtMaxS = 1.0;  // |x|, |y| (the supervisor's workspace is tighter)
 
   // cfg must have passed validate_estimator_config.
   explicit Estimator(const EstimatorConfig& cfg);
