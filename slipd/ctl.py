@@ -280,6 +280,15 @@ def cmd_faults(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_clear_errors(args: argparse.Namespace) -> int:
+    with _client(args, control=True) as c:
+        r = c.call("clear_errors")
+    cleared = r.get("cleared") or {}
+    what = ", ".join(f"{k} 0x{v:08X}" for k, v in cleared.items()) or "none were latched"
+    print(f"drive errors cleared ({what}); state {r.get('state')}")
+    return EXIT_OK
+
+
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -377,6 +386,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seconds", type=float, default=10.0)
     r.set_defaults(func=cmd_record)
     sub.add_parser("faults", help="the recent fault history").set_defaults(func=cmd_faults)
+    sub.add_parser("clear-errors", help="clear the drives' latched errors (not while "
+                   "driving)").set_defaults(func=cmd_clear_errors)
     f = sub.add_parser("fix", help="send an absolute position fix")
     f.add_argument("x", type=float, help="[m]")
     f.add_argument("y", type=float, help="[m]")

@@ -11,6 +11,7 @@ Commands (each returns a JSON-serialisable dict or raises
 ``stop()``                          decelerate along the path to rest, disarm
 ``estop()``                         drive Estop at once; latched until reset
 ``reset()``                         leave FAULT / ESTOP: clear drive errors
+``clear_errors()``                  clear the drives' latched errors (not driving)
 ``set_gains(values)``               change gains at a step boundary
 ``get_gains()``                     all gains by name (slipd.gains)
 ``status()``                        everything a dashboard shows
@@ -785,6 +786,26 @@ class Supervisor:
             if not loop.alive:
                 loop.start()
             return {"state": loop.state.value}
+
+    def clear_errors(self) -> dict[str, Any]:
+        """Clear the drives' latched errors (odrivetool's clear_errors): in
+        IDLE, where a drive that reports an error refuses arming and reset()
+        has nothing to leave; FAULT and ESTOP keep their state (reset()
+        leaves them). Refused while driving."""
+        with self._cmd_lock:
+            loop = self._require_open()
+            if loop.state in DRIVING:
+                raise CommandError(f"cannot clear drive errors while {loop.state.value}; "
+                                   "stop first")
+            before = {r.name: r.errors for r in (loop.left, loop.right)}
+            for d in self.drivers or ():
+                try:
+                    d.clear_faults()
+                except Exception as exc:  # noqa: BLE001
+                    raise CommandError(f"clear errors: cannot reach the drives: {exc}") \
+                        from None
+            return {"state": loop.state.value,
+                    "cleared": {k: v for k, v in before.items() if v}}
 
     def set_gains(self, values: Mapping[str, Any]) -> dict[str, Any]:
         """Apply some gains (names as slipd.gains); invalid values raise

@@ -44,6 +44,7 @@ COMMANDS: dict[str, tuple[bool, dict[str, tuple[tuple[type, ...], bool]]]] = {
     "stop": (True, {}),
     "estop": (True, {}),
     "reset": (True, {}),
+    "clear_errors": (True, {}),
     "gains_get": (False, {}),
     "gains_set": (True, {"values": ((dict,), True)}),
     # Files are named, never pathed: they live in the daemon's state and

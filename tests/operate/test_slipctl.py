@@ -163,6 +163,8 @@ def test_operator_habits(daemon, tmp_path):
     assert p.returncode == 2 and "needs at least one name=value" in p.stderr
     p = ctl(daemon, "faults")
     assert p.returncode == 0 and "no faults" in p.stdout
+    p = ctl(daemon, "clear-errors")
+    assert p.returncode == 0 and "none were latched" in p.stdout, p.stderr
     daemon.sup._warn("a warning an operator must see")
     p = ctl(daemon, "status")
     assert p.returncode == 0 and "a warning an operator must see" in p.stdout

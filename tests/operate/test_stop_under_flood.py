@@ -83,7 +83,7 @@ def test_estop_latency_under_connection_frame_and_plan_floods():
                "refused_during": counters["refused"] - refused0,
                "flood_errors_during": counters["errors"] - errors0, "elapsed_s": elapsed,
                "deferred_s": counters["deferred_s"]}
-    print("estop under flood:", json.dumps(figures), sorted(lat)[-8:])
+    print("estop under flood:", json.dumps(figures))
     assert len(lat) == ROUNDS
     # The floods went on all through the measurement.
     assert figures["refused_during"] > 100 and figures["flood_errors_during"] > 100, figures

@@ -1,0 +1,27 @@
+"""clear_errors (issue 12, item 6): a drive error latched while IDLE refuses
+arming, and reset() has no FAULT to leave; clear_errors clears it, and is
+refused while driving."""
+
+import pytest
+
+from slipd.safety import State
+from slipd.supervisor import CommandError
+
+
+def test_clear_errors_lets_an_idle_robot_arm_again(make_rig):
+    rig = make_rig()
+    sup = rig.sup
+    rig.wait_until(rig.ready, 5.0, what="ready")
+    rig.robot.force_drive_error(0, "DRV_FAULT")
+    rig.wait_until(lambda: sup.loop.left.errors, 1.0, what="error heard")
+    with pytest.raises(CommandError, match="DRV_FAULT"):
+        sup.start({"type": "line", "length_m": 0.5})
+    assert sup.reset() == {"state": "idle"}  # nothing to leave: still latched
+    out = sup.clear_errors()
+    assert out["state"] == "idle" and list(out["cleared"]) == ["left"]
+    rig.wait_until(lambda: not sup.loop.left.errors, 1.0, what="error cleared")
+    sup.start({"type": "line", "length_m": 0.5})
+    rig.wait_state(State.RUNNING, 5.0)
+    with pytest.raises(CommandError, match="stop first"):
+        sup.clear_errors()
+    assert rig.wait_state({State.IDLE, State.FAULT}, 10.0) is State.IDLE, sup.fault
