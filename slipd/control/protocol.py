@@ -6,6 +6,9 @@ reply echoes the id: ``{"v": 1, "id": ..., "ok": true, "result": ...}`` or
 ``{"v": 1, "id": ..., "ok": false, "error": {"code": <str>, "message": <str>}}``.
 Frames larger than MAX_FRAME_BYTES are refused (and, since a stream cannot be
 resynchronised past a bad length, the connection is closed after the reply).
+Replies to SLOW_COMMANDS come when the work is done (or "timeout" at its
+deadline), possibly after replies to later requests: match replies by id. A
+reply with id nil is the server refusing the connection ("busy").
 """
 
 from __future__ import annotations
