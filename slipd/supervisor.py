@@ -434,6 +434,8 @@ class Supervisor:
                 self._warn(str(payload), int(code))
             elif kind == "imu":
                 log.info("%s", payload)
+            elif kind == "log":
+                log.warning("%s", payload)
             elif kind == "can":
                 # A stream of bad datagrams must not become a stream of log lines.
                 now = self._clock()
@@ -758,9 +760,13 @@ class Supervisor:
         with self._cmd_lock:
             loop.transition(State.ESTOP)
             loop.limiter.reset()
+        # Logged by housekeeping, not here: a log record is a handler lock
+        # and a write, which under load held the reply to an estop for 10-15 ms.
         if errors:
-            self._warn("estop: " + "; ".join(errors))
-        log.warning("ESTOP")
+            self._warnings.append({"code": 0, "message": _clip("estop: " + "; ".join(errors)),
+                                   "t_s": self._clock()})
+        self._events.append(("log", "ESTOP" + (f" (send errors: {'; '.join(errors)})"
+                                               if errors else "")))
         return {"state": loop.state.value, "send_errors": errors}
 
     def reset(self) -> dict[str, Any]:

@@ -397,6 +397,11 @@ class ControlServer:
             self._per_uid[peer.uid] += 1
             self.counters["connections"] += 1
             self._update_interest(conn)
+            if via_control:
+                # slipctl sends its request right after connecting: it is
+                # usually here already, so serve it now, not a round later.
+                self._read(conn)
+                self._serve_urgent()
         return not via_control
 
     def _close(self, conn: _Conn) -> None:
