@@ -192,3 +192,23 @@ def test_control_socket_is_private_and_preferred(tmp_path):
             assert c.call("status") == {"cmd": "status"} and c.path == str(path)
         assert srv.counters["urgent"] == 1
     assert not cpath.exists() and not path.exists()
+
+
+def test_slipd_run_serves_both_sockets(tmp_path):
+    """`slipd run`'s socket set-up: the public socket at socket.path, the
+    control socket beside it (mode 0600 without socket.control_group), the
+    configured limits."""
+    import argparse
+
+    from slipd import config
+    from slipd.commands.run import _start_socket
+
+    cfg = config.from_dict({"socket": {"path": str(tmp_path / "slipd.sock"),
+                                       "max_connections": 10, "idle_timeout_s": 7.0}})
+    server = _start_socket(cfg, object(), argparse.Namespace(no_socket=False, socket=None))
+    try:
+        assert server.limits.max_connections == 10 and server.limits.idle_timeout_s == 7.0
+        assert oct(os.stat(tmp_path / "slipd.sock").st_mode & 0o777) == "0o660"
+        assert oct(os.stat(tmp_path / "slipd-control.sock").st_mode & 0o777) == "0o600"
+    finally:
+        server.stop()
