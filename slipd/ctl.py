@@ -95,12 +95,34 @@ def status_lines(s: dict[str, Any]) -> list[str]:
         rows.append(("can", f"polled by the loop  frames {can_rx.get('frames', 0)}  receive "
                             f"errors {can_rx.get('errors', 0)}  backlogged polls "
                             f"{can_rx.get('backlog_polls', 0)}"))
+    denied = loop.get("realtime_denied") or []
+    if denied:
+        rows.append(("real time denied", "; ".join(str(d) for d in denied)))
+    est = s.get("estimation", {})
+    if est.get("fixes_gated"):
+        rows.append(("position fixes", f"used {est.get('fixes_used', 0)}  dropped "
+                                       f"{est.get('fixes_dropped', 0)}  gated "
+                                       f"{est.get('fixes_gated', 0)}"))
+    faults = s.get("faults_recent") or []
+    if faults:
+        rows.append(("recent faults", f"{len(faults)} (slipctl faults); last: "
+                                      f"{faults[-1].get('code')} {faults[-1].get('name', '')}"))
+    warnings = s.get("warnings") or []
+    dropped = s.get("warnings_dropped") or 0
+    for i, wr in enumerate(warnings[-3:]):
+        label = "warnings" if i == 0 else ""
+        rows.append((label, str(wr.get("message", ""))[:160]))
+    more = max(0, len(warnings) - 3) + dropped
+    if more:
+        rows.append(("", f"... {more} more (status --json)"))
     w = max(len(r[0]) for r in rows)
     return [f"{k:<{w}}  {v}" for k, v in rows]
 
 
-def _client(args: argparse.Namespace) -> ControlClient:
-    return ControlClient(args.socket, timeout_s=args.timeout)
+def _client(args: argparse.Namespace, control: bool = False) -> ControlClient:
+    """``control``: a mutating command; through the control socket if this
+    user may open it (slipd.control.client.control_socket_path)."""
+    return ControlClient(args.socket, timeout_s=args.timeout, control=control)
 
 
 def cmd_status(args: argparse.Namespace) -> int:
@@ -168,7 +190,7 @@ def cmd_start(args: argparse.Namespace) -> int:
             print(f"slipctl: --points must be 'x,y x,y ...', got {args.points!r}",
                   file=sys.stderr)
             return EXIT_USAGE
-    with _client(args) as c:
+    with _client(args, control=True) as c:
         r = c.call("start", trajectory=spec)
     print(f"started {args.shape}: {_fmt(r.get('duration_s'), 's', 2)}, state {r.get('state')}")
     return EXIT_OK
@@ -178,7 +200,7 @@ def cmd_velocity(args: argparse.Namespace) -> int:
     call_args: dict[str, Any] = {"v_mps": args.v, "w_radps": args.w}
     if args.timeout_cmd is not None:
         call_args["timeout_s"] = args.timeout_cmd
-    with _client(args) as c:
+    with _client(args, control=True) as c:
         r = c.call("velocity", **call_args)
     print(f"velocity v {r.get('v_mps')} m/s w {r.get('w_radps')} rad/s "
           f"(timeout {r.get('timeout_s')} s), state {r.get('state')}")
@@ -187,7 +209,7 @@ def cmd_velocity(args: argparse.Namespace) -> int:
 
 def _simple(name: str) -> Any:
     def run(args: argparse.Namespace) -> int:
-        with _client(args) as c:
+        with _client(args, control=True) as c:
             r = c.call(name)
         print(f"{name}: state {r.get('state', '?')}")
         return EXIT_OK
@@ -197,7 +219,10 @@ def _simple(name: str) -> Any:
 def cmd_gains(args: argparse.Namespace) -> int:
     from slipd.gains import parse_assignments
 
-    with _client(args) as c:
+    if args.action == "set" and not args.assignments:
+        print("slipctl: gains set needs at least one name=value, e.g. kv=60", file=sys.stderr)
+        return EXIT_USAGE
+    with _client(args, control=args.action == "set") as c:
         old = c.call("gains_get")
         if args.action == "get":
             if args.json:
@@ -220,8 +245,8 @@ def cmd_gains(args: argparse.Namespace) -> int:
 
 
 def cmd_weights(args: argparse.Namespace) -> int:
-    call_args = {"path": args.path} if args.path else {}
-    with _client(args) as c:
+    call_args = {"name": args.name} if args.name else {}
+    with _client(args, control=True) as c:
         r = c.call(f"weights_{args.action}", **call_args)
     print(f"weights {args.action}d: {r.get('path')} (||W|| {_fmt(r.get('weight_norm'))})")
     return EXIT_OK
@@ -229,7 +254,7 @@ def cmd_weights(args: argparse.Namespace) -> int:
 
 def cmd_record(args: argparse.Namespace) -> int:
     dest = Path(args.file)
-    with _client(args) as c:
+    with _client(args, control=True) as c:
         r = c.call("record_start", seconds=args.seconds)
         src = Path(r["path"])
         deadline = time.monotonic() + args.seconds + max(5.0, args.timeout)
@@ -248,8 +273,41 @@ def cmd_record(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def cmd_fix(args: argparse.Namespace) -> int:
+def cmd_faults(args: argparse.Namespace) -> int:
     with _client(args) as c:
+        s = c.call("status")
+    faults = s.get("faults_recent") or []
+    if not faults:
+        print("no faults since slipd started")
+    for f in faults:
+        print(f"t {_fmt(f.get('t_s'), 's', 3)}  fault {f.get('code')} {f.get('name')}: "
+              f"{f.get('reason')}")
+    cur = s.get("fault")
+    print(f"now: state {s.get('state')}" + (f", fault {cur.get('code')} latched (reset)"
+                                            if cur else ""))
+    return EXIT_OK
+
+
+def cmd_clear_errors(args: argparse.Namespace) -> int:
+    with _client(args, control=True) as c:
+        r = c.call("clear_errors")
+    cleared = r.get("cleared") or {}
+    what = ", ".join(f"{k} 0x{v:08X}" for k, v in cleared.items()) or "none were latched"
+    print(f"drive errors cleared ({what}); state {r.get('state')}")
+    return EXIT_OK
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("slipd")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def cmd_fix(args: argparse.Namespace) -> int:
+    with _client(args, control=True) as c:
         c.call("position_fix", x_m=args.x, y_m=args.y)
     print(f"position fix ({args.x}, {args.y}) m sent")
     return EXIT_OK
@@ -263,7 +321,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"control socket (default ${{SLIPD_SOCKET}} or {default_socket_path()}; "
                         "see the description)")
     p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a reply")
+    p.add_argument("--version", action="version", version=f"slipctl {_version()}")
+    # The same options after the subcommand (slipctl status --timeout 2);
+    # SUPPRESS keeps a value given before it.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--socket", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    common.add_argument("--timeout", type=float, default=argparse.SUPPRESS,
+                        help=argparse.SUPPRESS)
     sub = p.add_subparsers(dest="command", required=True)
+    _add = sub.add_parser
+
+    def add_parser(name: str, **kw: Any) -> argparse.ArgumentParser:
+        return _add(name, parents=[common], **kw)
+
+    sub.add_parser = add_parser  # type: ignore[method-assign]
 
     s = sub.add_parser("status", help="state, pose, errors, torques, loop timing")
     s.add_argument("--json", action="store_true")
@@ -275,6 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     st = sub.add_parser("start", help="drive a trajectory from the current pose")
     shapes = st.add_subparsers(dest="shape", required=True)
+    _add_shape = shapes.add_parser
+    shapes.add_parser = lambda name, **kw: _add_shape(name, parents=[common], **kw)  # type: ignore[method-assign]
     for name, extra in (("line", [("--length", "length_m", True)]),
                         ("circle", [("--radius", "radius_m", True)]),
                         ("figure-eight", [("--size", "lobe size [m]", True)]),
@@ -313,12 +386,16 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=cmd_gains)
     wt = sub.add_parser("weights", help="save or load the learned weights")
     wt.add_argument("action", choices=("save", "load"))
-    wt.add_argument("path", nargs="?", help="default: the daemon's state directory")
+    wt.add_argument("name", nargs="?", help="a file name in the daemon's state directory "
+                    "(default: its checkpoint, weights.msgpack); not a path")
     wt.set_defaults(func=cmd_weights)
     r = sub.add_parser("record", help="record the next N seconds of every cycle")
     r.add_argument("file")
     r.add_argument("--seconds", type=float, default=10.0)
     r.set_defaults(func=cmd_record)
+    sub.add_parser("faults", help="the recent fault history").set_defaults(func=cmd_faults)
+    sub.add_parser("clear-errors", help="clear the drives' latched errors (not while "
+                   "driving)").set_defaults(func=cmd_clear_errors)
     f = sub.add_parser("fix", help="send an absolute position fix")
     f.add_argument("x", type=float, help="[m]")
     f.add_argument("y", type=float, help="[m]")
@@ -326,7 +403,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-_CODE_EXIT = {P.FORBIDDEN: EXIT_FORBIDDEN, P.INTERNAL: EXIT_INTERNAL}
+_CODE_EXIT = {P.FORBIDDEN: EXIT_FORBIDDEN, P.INTERNAL: EXIT_INTERNAL,
+              P.BUSY: EXIT_UNREACHABLE}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

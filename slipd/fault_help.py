@@ -59,6 +59,10 @@ FAULT_HELP: dict[str, CodeHelp] = {
         "no position fix used within estimation.fix_timeout_s (only when that is > 0)",
         "check the localisation system that sends fixes and its link; a controlled stop "
         "(stop category 1) has brought the robot to rest"),
+    "NONFINITE_ESTIMATE": CodeHelp(
+        "the pose estimate became NaN or infinite (checked in every state)",
+        "keep the flight record and report it; slipctl reset restarts the estimator at "
+        "(0, 0): send a position fix before driving"),
     "TRACKING_ERROR": CodeHelp(
         "the pose error exceeded limits.tracking_error_max_m",
         "the robot could not follow the plan: slip beyond what the controller and governor "
@@ -81,6 +85,11 @@ FAULT_HELP: dict[str, CodeHelp] = {
         "the machine cannot keep the rate: give the loop SCHED_FIFO and a core of its own "
         "(loop.cpu_affinity, isolcpus), check slipctl status for denied real-time settings, "
         "or lower loop.rate_hz"),
+    "LOOP_STALL": CodeHelp(
+        "one control period took longer than loop.stall_fault_s while driving",
+        "something stopped the loop thread (swap, a page fault storm, a higher-priority "
+        "task, a VM pause): check lock_memory and realtime settings in slipctl status and "
+        "the machine's load"),
     "LOOP_DIED": CodeHelp(
         "the control loop thread ended with an exception",
         "a bug: keep the journal (journalctl -u slipd) and the flight record and report it; "

@@ -36,12 +36,14 @@ code name                         meaning
  30  IMU_STALE                    no IMU packet within its timeout (policy: fault)
  31  NONFINITE_MEASUREMENT        NaN or infinite encoder / IMU / pose value
  32  POSITION_FIXES_LOST          no position fix used within estimation.fix_timeout_s
+ 33  NONFINITE_ESTIMATE           the pose estimate became NaN or infinite
  40  TRACKING_ERROR               pose error beyond limits.tracking_error_max_m
  41  HEADING_ERROR                heading error beyond limits.heading_error_max_rad
  42  WEIGHT_NORM                  ||W||_F beyond limits.weight_norm_max
  43  CONTROLLER_REJECTED_INPUT    the controller step refused its input
  50  OVERRUN_STREAK               consecutive loop deadline misses
  51  LOOP_DIED                    the loop thread ended with an exception
+ 52  LOOP_STALL                   one loop period longer than loop.stall_fault_s
 ==== ============================ =============================================
 
 ESTOP is a state, not a fault: it has no code. Warnings (not latched) have
@@ -101,12 +103,14 @@ class FaultCode(enum.IntEnum):
     IMU_STALE = 30
     NONFINITE_MEASUREMENT = 31
     POSITION_FIXES_LOST = 32
+    NONFINITE_ESTIMATE = 33
     TRACKING_ERROR = 40
     HEADING_ERROR = 41
     WEIGHT_NORM = 42
     CONTROLLER_REJECTED_INPUT = 43
     OVERRUN_STREAK = 50
     LOOP_DIED = 51
+    LOOP_STALL = 52
 
 
 class StopCategory(enum.IntEnum):
@@ -135,6 +139,9 @@ FAULT_GROUPS: dict[FaultCode, str | None] = {
     FaultCode.CONTROLLER_REJECTED_INPUT: None,
     FaultCode.OVERRUN_STREAK: "overrun",
     FaultCode.LOOP_DIED: None,
+    # A NaN pose leaves nothing to steer by; a stall is the overrun group's.
+    FaultCode.NONFINITE_ESTIMATE: None,
+    FaultCode.LOOP_STALL: "overrun",
 }
 
 

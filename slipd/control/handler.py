@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Protocol
 
 from slipd.control.protocol import Request
@@ -10,19 +11,22 @@ from slipd.control.server import HandlerRejection
 
 class SupervisorAPI(Protocol):
     def status(self) -> dict[str, Any]: ...
-    def start(self, spec: dict[str, Any]) -> dict[str, Any]: ...
+    def start(self, spec: dict[str, Any],
+              commit: Callable[[], bool] | None = None) -> dict[str, Any]: ...
     def set_velocity(self, v_mps: float, w_radps: float,
                      timeout_s: float | None = None) -> dict[str, Any]: ...
     def stop(self) -> dict[str, Any]: ...
     def estop(self) -> dict[str, Any]: ...
     def reset(self) -> dict[str, Any]: ...
+    def clear_errors(self) -> dict[str, Any]: ...
     def set_gains(self, values: dict[str, Any]) -> dict[str, Any]: ...
     def get_gains(self) -> dict[str, Any]: ...
-    def save_weights(self, path: str | None = None) -> dict[str, Any]: ...
-    def load_weights(self, path: str | None = None) -> dict[str, Any]: ...
+    def save_weights(self, name: str | None = None) -> dict[str, Any]: ...
+    def load_weights(self, name: str | None = None,
+                     commit: Callable[[], bool] | None = None) -> dict[str, Any]: ...
     def position_fix(self, x_m: float, y_m: float, t_s: float | None = None,
                      sigma_m: float | None = None) -> Any: ...
-    def record(self, seconds: float | None, path: str | None) -> dict[str, Any]: ...
+    def record(self, seconds: float | None, name: str | None) -> dict[str, Any]: ...
     def record_stop(self) -> dict[str, Any]: ...
 
 
@@ -43,7 +47,7 @@ class CommandHandler:
             if req.cmd == "status":
                 return s.status()
             if req.cmd == "start":
-                return s.start(a["trajectory"])
+                return s.start(a["trajectory"], commit=req.commit)
             if req.cmd == "velocity":
                 return s.set_velocity(a["v_mps"], a["w_radps"], a.get("timeout_s"))
             if req.cmd == "stop":
@@ -52,16 +56,18 @@ class CommandHandler:
                 return s.estop()
             if req.cmd == "reset":
                 return s.reset()
+            if req.cmd == "clear_errors":
+                return s.clear_errors()
             if req.cmd == "gains_get":
                 return s.get_gains()
             if req.cmd == "gains_set":
                 return s.set_gains(a["values"])
             if req.cmd == "weights_save":
-                return s.save_weights(a.get("path"))
+                return s.save_weights(a.get("name"))
             if req.cmd == "weights_load":
-                return s.load_weights(a.get("path"))
+                return s.load_weights(a.get("name"), commit=req.commit)
             if req.cmd == "record_start":
-                return s.record(a.get("seconds"), a.get("path"))
+                return s.record(a.get("seconds"), a.get("name"))
             if req.cmd == "record_stop":
                 return s.record_stop()
             if req.cmd == "position_fix":
