@@ -217,7 +217,9 @@ def test_diverging_pose_error_escalates(make_rig, wait_until):
     """Fixes walking off to the side: the tracking error (category 1)
     begins a controlled stop; the pose error keeps growing, so the stop is
     not under control and escalates to category 0."""
-    rig = make_rig("floor-a", sections={"limits": {"tracking_error_max_m": 0.05}})
+    # No fix gate: these fixes are the outliers it would refuse.
+    rig = make_rig("floor-a", sections={"limits": {"tracking_error_max_m": 0.05},
+                                        "estimation": {"fix_gate_sigma": 0.0}})
     _cruise(rig, wait_until, 0.5)
     for k in range(200):  # the fixes walk away sideways at 2 m/s
         rig.sup.position_fix(rig.sup.estimator.x_m, 0.01 * k, rig.clock(), 0.001)
