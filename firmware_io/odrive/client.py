@@ -27,6 +27,22 @@ the time it last sent one (``since_last_input()``) and ``feed_watchdog()``
 re-sends the last input command. It deliberately has no keep-alive thread: if
 the control loop stops, the drive's watchdog must fire.
 
+The whole CAN Simple 0.6 set
+----------------------------
+Every host-to-drive message has a typed method (``set_input_pos``,
+``set_traj_vel_limit``, ``set_traj_accel_limits``, ``set_traj_inertia``,
+``set_pos_gain``, ``set_vel_gains``, ``set_absolute_position``, ``reboot``,
+``save_configuration``, ``set_node_id``, ...) and every Get_* message an RTR
+request (``request_version``, ``request_iq``, ``request_temperature``,
+``request_powers``, ...) whose answer lands in the snapshot like the cyclic
+frames. Enter_DFU_Mode is encodable in the codec but deliberately has no
+method here: the daemon never sends it.
+
+Parameters go over RxSdo/TxSdo by endpoint id: ``sdo_read_request(endpoint)``
+sends the READ, the answer is kept per endpoint id (``sdo_answer(id)``);
+``sdo_write(endpoint, value)`` and ``sdo_call(endpoint)`` send a WRITE. The
+waiting (and the version check) is :mod:`firmware_io.odrive.sdo`'s.
+
 Several axes on one bus share one Notifier: pass ``notifier=`` explicitly, or
 let the client find the Notifier already attached to ``bus`` (python-can
 refuses two Notifiers on one bus). A :class:`firmware_io.poller.BusPoller`
@@ -53,6 +69,7 @@ from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
 from firmware_io.errors import FrameError, UnknownCommandError
 from firmware_io.odrive.codec import (
     _F32_MAX,
+    Address,
     AxisState,
     BusVoltageCurrent,
     ClearErrors,
@@ -62,30 +79,53 @@ from firmware_io.odrive.codec import (
     GetError,
     Heartbeat,
     InputMode,
+    Iq,
     ODriveError,
+    Powers,
+    Reboot,
+    RebootAction,
     RemoteRequest,
+    RxSdo,
+    SdoOpcode,
+    SetAbsolutePosition,
     SetAxisState,
     SetControllerMode,
+    SetInputPos,
     SetInputTorque,
     SetInputVel,
     SetLimits,
+    SetPosGain,
+    SetTrajAccelLimits,
+    SetTrajInertia,
+    SetTrajVelLimit,
+    SetVelGains,
+    Temperature,
     Torques,
+    TxSdo,
+    Version,
     _check_node,
     _Frame,
     decode,
     error_names,
 )
+from firmware_io.odrive.endpoints import Endpoint
 from firmware_io.poller import BusPoller
 
 log = logging.getLogger("firmware_io.odrive")
 
-KINDS: tuple[str, ...] = ("heartbeat", "encoder", "error", "bus", "torques")
+KINDS: tuple[str, ...] = ("heartbeat", "encoder", "error", "bus", "torques", "version",
+                          "iq", "temperature", "powers", "address")
 _KIND_OF: dict[type, str] = {
     Heartbeat: "heartbeat",
     EncoderEstimates: "encoder",
     GetError: "error",
     BusVoltageCurrent: "bus",
     Torques: "torques",
+    Version: "version",
+    Iq: "iq",
+    Temperature: "temperature",
+    Powers: "powers",
+    Address: "address",
 }
 _TYPE_OF: dict[str, type[_Frame]] = {v: k for k, v in _KIND_OF.items()}
 _TWO_PI = 2.0 * math.pi
@@ -121,6 +161,11 @@ class ODriveSnapshot:
     error_frames: int
     send_errors: int
     last_malformed: str
+    version: Version | None = None
+    iq: Iq | None = None
+    temperature: Temperature | None = None
+    powers: Powers | None = None
+    sdo_answers: int = 0
 
     def age(self, kind: str) -> float:
         at = self.received_at[_check_kind(kind)]
@@ -204,6 +249,11 @@ class ODriveAxis(WheelDriver):
         self._send_errors = 0
         self._last_malformed = ""
         self._waiters = 0  # threads in wait_for(): notify only when someone waits
+        # endpoint id -> (raw 32-bit value, receive time, sequence number) of
+        # the latest TxSdo; the sequence (TxSdo frames received so far) tells
+        # an answer to this request from an older one at the same instant.
+        self._sdo: dict[int, tuple[int, float, int]] = {}
+        self._sdo_answers = 0
         self._torque_arb_id = (node_id << 5) | SetInputTorque.CMD_ID
         # A bus that sends a data frame without a can.Message (firmware_io.bus
         # udp_multicast): the torque frame goes out every control cycle.
@@ -270,6 +320,14 @@ class ODriveAxis(WheelDriver):
                     self._malformed += 1
                     self._last_malformed = str(exc)
                 log.debug("node %d: malformed frame: %s", self.node_id, exc)
+                return
+            if type(frame) is TxSdo:
+                with self._lock:
+                    self._frames += 1
+                    self._sdo_answers += 1
+                    self._sdo[frame.endpoint_id] = (frame.value, now, self._sdo_answers)
+                    if self._waiters:
+                        self._cond.notify_all()
                 return
             kind = _KIND_OF.get(type(frame))
             if kind is None:
@@ -399,6 +457,78 @@ class ODriveAxis(WheelDriver):
     def clear_errors(self, identify: bool = False) -> None:
         self._send(ClearErrors(self.node_id, int(bool(identify))))
 
+    def set_input_pos(self, pos_rev: float, vel_ff_rev_s: float = 0.0,
+                      torque_ff_nm: float = 0.0) -> None:
+        """Set_Input_Pos (motor side; feed-forwards in 0.001 steps); feeds the
+        watchdog."""
+        frame = SetInputPos(self.node_id, pos_rev, vel_ff_rev_s, torque_ff_nm)
+        self._send(frame)
+        with self._lock:
+            self._last_input = frame
+            self._last_input_at = self._clock()
+
+    def set_traj_vel_limit(self, vel_limit_rev_s: float) -> None:
+        self._send(SetTrajVelLimit(self.node_id, vel_limit_rev_s))
+
+    def set_traj_accel_limits(self, accel_rev_s2: float, decel_rev_s2: float) -> None:
+        self._send(SetTrajAccelLimits(self.node_id, accel_rev_s2, decel_rev_s2))
+
+    def set_traj_inertia(self, inertia_nm_per_rev_s2: float) -> None:
+        self._send(SetTrajInertia(self.node_id, inertia_nm_per_rev_s2))
+
+    def set_pos_gain(self, gain_rev_s_per_rev: float) -> None:
+        self._send(SetPosGain(self.node_id, gain_rev_s_per_rev))
+
+    def set_vel_gains(self, gain_nm_per_rev_s: float, integrator_gain_nm_per_rev: float) -> None:
+        self._send(SetVelGains(self.node_id, gain_nm_per_rev_s, integrator_gain_nm_per_rev))
+
+    def set_absolute_position(self, pos_rev: float) -> None:
+        """Set_Absolute_Position: the drive reports ``pos_rev`` [rev] from here on."""
+        self._send(SetAbsolutePosition(self.node_id, pos_rev))
+
+    def reboot(self, action: RebootAction = RebootAction.REBOOT) -> None:
+        """Reboot (or save/erase the configuration, which reboots too). The
+        firmware acts on it only while the axis is IDLE. ENTER_DFU_MODE is
+        refused here: the daemon never puts a drive into DFU."""
+        if int(action) == RebootAction.ENTER_DFU_MODE:
+            raise ValueError("slipd never sends a drive into DFU mode")
+        self._send(Reboot(self.node_id, action))
+
+    def save_configuration(self) -> None:
+        """Reboot with SAVE_CONFIGURATION: the drive saves and reboots."""
+        self.reboot(RebootAction.SAVE_CONFIGURATION)
+
+    def set_node_id(self, new_node_id: int, serial_number: int) -> None:
+        """Address: the drive with ``serial_number`` takes ``new_node_id``.
+        This client keeps talking to its own node id."""
+        _check_node(new_node_id)
+        self._send(Address(self.node_id, new_node_id, serial_number))
+
+    # -- parameters (SDO) --------------------------------------------------
+    def sdo_read_request(self, endpoint: Endpoint) -> int:
+        """Send RxSdo READ for ``endpoint``; returns the TxSdo sequence number
+        before it: an answer with a higher one came after this request."""
+        with self._lock:
+            seq = self._sdo_answers
+        self._send(RxSdo(self.node_id, SdoOpcode.READ, endpoint.id, 0, 0))
+        return seq
+
+    def sdo_write(self, endpoint: Endpoint, value: object) -> None:
+        """Send RxSdo WRITE of ``value`` (checked against the endpoint's type)."""
+        self._send(RxSdo(self.node_id, SdoOpcode.WRITE, endpoint.id, 0, endpoint.encode(value)))
+
+    def sdo_call(self, endpoint: Endpoint) -> None:
+        """Call a function endpoint (a WRITE of 0 to its id)."""
+        if not endpoint.is_function:
+            raise ValueError(f"{endpoint.path} is not a function")
+        self._send(RxSdo(self.node_id, SdoOpcode.WRITE, endpoint.id, 0, 0))
+
+    def sdo_answer(self, endpoint_id: int) -> tuple[int, float, int] | None:
+        """``(raw value, receive time, sequence number)`` of the latest TxSdo
+        for the id, or None."""
+        with self._lock:
+            return self._sdo.get(endpoint_id)
+
     # WheelDriver -----------------------------------------------------------
     def arm(self) -> None:
         """Torque mode + zero torque + CLOSED_LOOP_CONTROL request."""
@@ -417,11 +547,18 @@ class ODriveAxis(WheelDriver):
 
     # -- remote requests -------------------------------------------------
     def request(self, kind: str) -> None:
-        """Send an RTR for ``kind`` in {"encoder", "error", "bus", "torques"}."""
+        """Send an RTR for ``kind`` (every kind but "heartbeat")."""
         cls = _TYPE_OF[_check_kind(kind)]
         if not cls.RTR_REQUESTABLE:
             raise ValueError(f"{kind!r} ({cls.NAME}) cannot be requested by RTR")
         self._send(RemoteRequest.for_message(self.node_id, cls))
+
+    def latest(self, kind: str) -> tuple[_Frame | None, float | None]:
+        """``(frame, receive time)`` of the latest ``kind`` frame (None, None
+        if never)."""
+        _check_kind(kind)
+        with self._lock:
+            return self._latest[kind], self._received_at[kind]
 
     def request_encoder_estimates(self) -> None:
         self.request("encoder")
@@ -434,6 +571,21 @@ class ODriveAxis(WheelDriver):
 
     def request_torques(self) -> None:
         self.request("torques")
+
+    def request_version(self) -> None:
+        self.request("version")
+
+    def request_iq(self) -> None:
+        self.request("iq")
+
+    def request_temperature(self) -> None:
+        self.request("temperature")
+
+    def request_powers(self) -> None:
+        self.request("powers")
+
+    def request_address(self) -> None:
+        self.request("address")
 
     # -- state -------------------------------------------------------------
     def age(self, kind: str) -> float:
@@ -502,6 +654,11 @@ class ODriveAxis(WheelDriver):
                 error_frames=self._error_frames,
                 send_errors=self._send_errors,
                 last_malformed=self._last_malformed,
+                version=self._latest["version"],  # type: ignore[arg-type]
+                iq=self._latest["iq"],  # type: ignore[arg-type]
+                temperature=self._latest["temperature"],  # type: ignore[arg-type]
+                powers=self._latest["powers"],  # type: ignore[arg-type]
+                sdo_answers=self._sdo_answers,
             )
 
     def snapshot(self) -> DriverState:

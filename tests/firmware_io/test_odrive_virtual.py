@@ -262,7 +262,10 @@ def test_rtr_answers(wait_until, make_rig):
     assert raw.torques.torque_target_nm == pytest.approx(0.25)
     assert raw.torques.torque_estimate_nm == pytest.approx(0.25)
     assert raw.bus.bus_voltage_v == pytest.approx(36.0)
-    assert raw.bus.bus_current_a == pytest.approx(0.25 * 2.0 * 2 * math.pi / 36.0, rel=1e-5)
+    # electrical = mechanical (0.25 N m at 2 rev/s) + copper loss 1.5 Iq^2 (R_motor + R_fet)
+    iq = 0.25 / 0.1
+    electrical = 0.25 * 2.0 * 2 * math.pi + 1.5 * iq**2 * (0.05 + 0.01)
+    assert raw.bus.bus_current_a == pytest.approx(electrical / 36.0, rel=1e-5)
     assert raw.error.active_errors == ODriveError.NONE
     s = rig.axis.snapshot()
     assert s.torque_estimate_nm == pytest.approx(0.5)  # wheel side: x gear 2
