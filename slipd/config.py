@@ -204,6 +204,13 @@ class DrivesConfig:
     current_limit_a: float = _num(0.0, 0.0, 1000.0, "A",
                                   "sent with Set_Limits at arming; 0 = leave as is")
     send_error_streak_limit: int = _num(20, 1, 100_000, "cycles")
+    torque_constant_nm_a: float = _num(0.0, 0.0, 100.0, "N m/A",
+                                       "the motors' torque constant (8.27 / KV); slipd drives "
+                                       "checks the drives' against it; 0 = not checked")
+    endpoints_file: str | None = _path(None, "ODrive's flat_endpoints.json for the drives' "
+                                       "firmware; unset = the table slipd ships (0.6.10)")
+    require_watchdog: bool = _plain(True, "refuse to arm a drive whose watchdog is off or "
+                                    "outside its bounds (read over SDO)")
 
 
 @dataclass(frozen=True)

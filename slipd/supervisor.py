@@ -155,12 +155,18 @@ class Supervisor:
         self._pending_record: tuple[float, float, Path] | None = None  # (due, seconds, path)
         self._recordings: dict[str, Any] = {"fault_dumps": 0, "last_fault_dump": None,
                                             "last_record": None, "error": ""}
+        self._arm_check: Any | None = None  # slipd.arm_check.ArmCheck (drives.require_watchdog)
 
     # -- lifecycle -------------------------------------------------------------
     def open(self) -> Supervisor:
         if self._opened:
             return self
         cfg = self.cfg
+        table = None
+        if cfg.drives.require_watchdog:
+            from firmware_io.odrive.endpoints import load_table
+
+            table = load_table(cfg.drives.endpoints_file)  # a bad file: before any device
         layout = cfg.rbf_layout()
         self.controller = Controller(cfg.controller.kind, cfg.robot_params(), cfg.gains(),
                                      layout.centres, layout.widths, layout.input_scale)
@@ -182,6 +188,8 @@ class Supervisor:
         self.recorder = FlightRecorder(RECORDED_FIELDS, cfg.loop.rate_hz, cfg.telemetry.recorder_s)
         self.loop.recorder = self.recorder
         self.loop.start()
+        if table is not None:
+            self._start_arm_check(table)
         self._hk_stop.clear()
         period = cfg.state.checkpoint_period_s
         self._next_checkpoint_s = self._clock() + period if period > 0 else math.inf
@@ -220,6 +228,19 @@ class Supervisor:
         right = ODriveAxis(self._bus, d.right_node_id, r.gear_ratio, r.wheel_radius_m,
                            direction=d.right_direction, notifier=notifier, clock=self._clock)
         return left, right
+
+    def _odrives(self) -> list[Any]:
+        from firmware_io.odrive.client import ODriveAxis
+
+        return [d for d in self.drivers or () if isinstance(d, ODriveAxis)]
+
+    def _start_arm_check(self, table: Any) -> None:
+        # Asked now, answered while the loop runs: arming never waits on the bus.
+        from slipd.arm_check import ArmCheck
+
+        self._arm_check = ArmCheck(self.cfg, table)
+        for axis in self._odrives():
+            self._arm_check.request(axis)
 
     def _can_status(self) -> dict[str, Any]:
         p = self._poller
@@ -419,6 +440,17 @@ class Supervisor:
         if self.cfg.imu.on_stale == "fault" and loop.telemetry.imu_age_s > \
                 self.cfg.imu.stale_timeout_s:
             raise CommandError("cannot arm: no fresh IMU data (imu.on_stale = fault)")
+        if self._arm_check is not None:
+            try:
+                for axis in self._odrives():
+                    why, warnings = self._arm_check.problem(axis)
+                    if why is not None:
+                        raise CommandError(f"cannot arm: {why}")
+                    for text in warnings:
+                        self._warn(text)
+            finally:  # fresh answers for the next check, from every drive
+                for axis in self._odrives():
+                    self._arm_check.request(axis)
 
     def _arm(self, loop: ControlLoop) -> None:
         c = self.controller

@@ -31,6 +31,10 @@ def _drain(bus: can.BusABC, out: list[can.Message]) -> None:
         out.append(msg)
 
 
+REQUESTED = ("encoder", "error", "bus", "torques", "version", "iq", "temperature", "powers",
+             "address")
+
+
 def test_every_emitted_frame_decodes_strictly_with_odrives_dbc():
     frames: list[can.Message] = []
     with lockstep_rig("floor-a") as ls:
@@ -52,7 +56,13 @@ def test_every_emitted_frame_decodes_strictly_with_odrives_dbc():
                 axis.set_limits(10.0, 5.0)
                 axis.set_controller_mode(codec.ControlMode.TORQUE)
                 axis.clear_errors(identify=False)
-                for kind in ("encoder", "error", "bus", "torques"):
+                axis.set_input_pos(0.0, 0.0, 0.0)
+                axis.set_traj_vel_limit(2.0)
+                axis.set_traj_accel_limits(1.0, 1.0)
+                axis.set_traj_inertia(0.0)
+                axis.set_pos_gain(20.0)
+                axis.set_vel_gains(0.16, 0.0)
+                for kind in REQUESTED:
                     axis.request(kind)
                 axis.disarm()
             ls.run_for(0.2)  # the drives answer the requests
@@ -61,6 +71,7 @@ def test_every_emitted_frame_decodes_strictly_with_odrives_dbc():
             tap.shutdown()
 
     by_name: collections.Counter[str] = collections.Counter()
+    remote_by_name: collections.Counter[str] = collections.Counter()
     remote = 0
     for msg in frames:
         assert not msg.is_extended_id and not msg.is_error_frame
@@ -69,6 +80,7 @@ def test_every_emitted_frame_decodes_strictly_with_odrives_dbc():
         if msg.is_remote_frame:
             assert msg.dlc == spec.length and len(msg.data) == 0, spec.name
             remote += 1
+            remote_by_name[spec.name.split("_", 1)[1]] += 1
             continue
         data = bytes(msg.data)
         assert len(data) == spec.length, (spec.name, data.hex())
@@ -84,6 +96,11 @@ def test_every_emitted_frame_decodes_strictly_with_odrives_dbc():
     # what the run must have exercised, from both sides
     for name in ("Heartbeat", "Get_Encoder_Estimates", "Set_Axis_State", "Set_Input_Torque",
                  "Set_Controller_Mode", "Clear_Errors", "Estop", "Set_Input_Vel",
-                 "Set_Limits", "Get_Error", "Get_Bus_Voltage_Current", "Get_Torques"):
+                 "Set_Limits", "Get_Error", "Get_Bus_Voltage_Current", "Get_Torques",
+                 "Get_Version", "Get_Iq", "Get_Temperature", "Get_Powers", "Address",
+                 "RxSdo", "TxSdo", "Set_Input_Pos", "Set_Traj_Vel_Limit",
+                 "Set_Traj_Accel_Limits", "Set_Traj_Inertia", "Set_Pos_Gain", "Set_Vel_Gains"):
         assert by_name[name] > 0, name
-    assert by_name["Set_Input_Torque"] > 1000 and remote == 8
+    # 9 requests from each axis, plus the arm check's Get_Version after the start
+    assert by_name["Set_Input_Torque"] > 1000
+    assert remote == 18 + 2 and remote_by_name["Get_Version"] == 2 + 2

@@ -1,0 +1,66 @@
+"""The drives' watchdog, checked before the daemon arms (issue 11 item 3).
+
+The loop thread owns the bus, so nothing here waits for an answer: when the
+supervisor opens, :meth:`ArmCheck.request` asks each ODrive for Get_Version
+and reads its watchdog endpoints over SDO; the loop receives the answers
+with the rest of the drive's frames. When a start is asked,
+:meth:`ArmCheck.problem` reads what arrived: no answer yet, another firmware,
+or a disabled watchdog is a reason not to arm (one line, naming the node and
+what to do). The supervisor asks again after every check (of all drives),
+so the next one reads fresh answers.
+"""
+
+from __future__ import annotations
+
+from firmware_io.odrive.client import DriveSendError, ODriveAxis
+from firmware_io.odrive.endpoints import EndpointError, EndpointTable
+from slipd.config import Config
+from slipd.drive_checks import ARM_PATHS, arm_findings, format_value
+
+
+class ArmCheck:
+    def __init__(self, cfg: Config, table: EndpointTable) -> None:
+        self.cfg = cfg
+        self.table = table
+
+    def request(self, axis: ODriveAxis) -> None:
+        """Ask (do not wait): Get_Version and the watchdog endpoints."""
+        try:
+            axis.request_version()
+            for path in ARM_PATHS:
+                axis.sdo_read_request(self.table[path])
+        except DriveSendError:
+            pass  # no answer follows: problem() says so and asks again
+
+    def problem(self, axis: ODriveAxis) -> tuple[str | None, list[str]]:
+        """``(why not to arm or None, warnings)`` from the answers received."""
+        n = axis.node_id
+        version, _ = axis.latest("version")
+        if version is None:
+            return (f"node {n} has not answered Get_Version (needed to read its watchdog "
+                    "over SDO); try again"), []
+        try:
+            self.table.check_firmware(version.firmware)  # type: ignore[union-attr]
+        except EndpointError as exc:
+            return f"node {n}: {exc}", []
+        values = {}
+        for path in ARM_PATHS:
+            endpoint = self.table[path]
+            answer = axis.sdo_answer(endpoint.id)
+            if answer is None:
+                return (f"node {n} has not answered the read of {path} (endpoint "
+                        f"{endpoint.id}); try again"), []
+            try:
+                values[path] = endpoint.decode(answer[0])
+            except EndpointError as exc:
+                return f"node {n}: {exc}", []
+        blockers, warnings = arm_findings(values, self.cfg)
+        if blockers:
+            f = blockers[0]
+            return (f"node {n}: {f.path} = {format_value(f.value)} (want {f.want}): "
+                    f"{f.why}; run `slipd drives --apply`"), []
+        return None, [f"node {n}: {f.path} = {format_value(f.value)} s (want {f.want}): "
+                      f"{f.why}" for f in warnings]
+
+
+__all__ = ["ArmCheck"]
