@@ -211,6 +211,16 @@ class DrivesConfig:
                                        "firmware; unset = the table slipd ships (0.6.10)")
     require_watchdog: bool = _plain(True, "refuse to arm a drive whose watchdog is off or "
                                     "outside its bounds (read over SDO)")
+    health_poll_period_s: float = _num(0.1, 0.0, 60.0, "s",
+                                       "bus voltage, temperatures and Iq of every drive asked "
+                                       "(RTR) once per period, spread over the cycles; 0 = off")
+    temperature_derate_c: float = _num(80.0, 0.0, 200.0, "C",
+                                       "above this (FET or motor) the torque limit falls "
+                                       "linearly, to 0 at temperature_fault_c")
+    temperature_fault_c: float = _num(100.0, 0.0, 200.0, "C", "fault at or above this")
+    undervoltage_fault_v: float = _num(0.0, 0.0, 100.0, "V",
+                                       "bus voltage under this faults while driving; 0 = only "
+                                       "the drive's own trip level")
 
 
 @dataclass(frozen=True)
@@ -593,6 +603,10 @@ def _cross_checks(cfg: Config) -> None:
     except ValueError as exc:
         raise ConfigError("governor", str(exc)) from None
     d = cfg.drives
+    if d.temperature_derate_c >= d.temperature_fault_c:
+        raise ConfigError("drives.temperature_derate_c",
+                          f"{d.temperature_derate_c:g} C must be below drives.temperature_fault_c"
+                          f" ({d.temperature_fault_c:g} C)")
     if d.left_node_id == d.right_node_id:
         raise ConfigError("drives.right_node_id",
                           f"{d.right_node_id} must differ from drives.left_node_id")

@@ -75,6 +75,7 @@ from slipd._core import CycleParams as _CycleParams
 from slipd._core import Estimator as _CoreEstimatorBase
 from slipd.config import Config
 from slipd.estimation import CoreEstimator
+from slipd.health import HealthMonitor
 from slipd.safety import (
     DRIVING,
     Fault,
@@ -399,6 +400,9 @@ class ControlLoop:
         self._cycle_gov: Any = None  # the governor set on the cycle
         self.traction = CycleTraction(self.cycle)
         self.limiter = CycleLimiter(self.cycle)
+        # Bus voltage, temperatures, Iq: one RTR every few cycles, judged when
+        # asked (slipd.health): the temperature derate scales the limiter.
+        self.health = HealthMonitor(cfg, self.drivers, self.rate_hz)
         self._tau_sent_l = self._tau_sent_r = 0.0
         self._lock = threading.Lock()
         self._state = State.IDLE
@@ -648,6 +652,8 @@ class ControlLoop:
         L, R = self.left, self.right
         L.read()
         R.read()
+        if self.health.poll(tel.cycles) and not self._judge_health():
+            return
         tel.hb_age_l_s, tel.hb_age_r_s = L.hb_age_s, R.hb_age_s
         tel.enc_age_l_s, tel.enc_age_r_s = L.enc_age_s, R.enc_age_s
         yaw, rate, imu_age = self._read_imu()
@@ -778,6 +784,21 @@ class ControlLoop:
                              f"{self._overrun_streak} consecutive loop deadlines missed at "
                              f"{self.rate_hz:g} Hz")
             return False
+        return True
+
+    def _judge_health(self) -> bool:
+        """Derate the torque limit by the drives' temperatures; fault on
+        over-temperature or undervoltage while the drives are powered.
+        Returns False if a fault was raised."""
+        h = self.health
+        fault = h.check()
+        if fault is not None and self._state in DRIVING:
+            self.raise_fault(*fault)
+            return False
+        # the limiter never reaches 0: at temperature_fault_c the loop faults
+        want = self.controller.gains.tau_max * max(h.factor, 1e-3)
+        if self.limiter.tau_max_nm != want:
+            self.limiter.tau_max_nm = want
         return True
 
     # -- arming ----------------------------------------------------------------

@@ -20,6 +20,8 @@ code name                         meaning
  23  DRIVE_REFUSED_CLOSED_LOOP    a drive did not enter closed loop when armed
  24  DRIVE_LEFT_CLOSED_LOOP       a drive dropped out of closed loop while driving
  25  DRIVE_SEND_FAILED            a streak of frames the CAN interface refused
+ 28  DRIVE_OVER_TEMPERATURE       a drive's FET or motor at drives.temperature_fault_c
+ 29  DRIVE_UNDERVOLTAGE           a drive's bus under drives.undervoltage_fault_v
  30  IMU_STALE                    no IMU packet within its timeout (policy: fault)
  31  NONFINITE_MEASUREMENT        NaN or infinite encoder / IMU / pose value
  40  TRACKING_ERROR               pose error beyond limits.tracking_error_max_m
@@ -77,6 +79,8 @@ class FaultCode(enum.IntEnum):
     DRIVE_REFUSED_CLOSED_LOOP = 23
     DRIVE_LEFT_CLOSED_LOOP = 24
     DRIVE_SEND_FAILED = 25
+    DRIVE_OVER_TEMPERATURE = 28
+    DRIVE_UNDERVOLTAGE = 29
     IMU_STALE = 30
     NONFINITE_MEASUREMENT = 31
     TRACKING_ERROR = 40

@@ -863,6 +863,7 @@ class Supervisor:
                 "progress_s": int(tel.index) / self.cfg.loop.rate_hz,
             },
             "velocity_command_timed_out": bool(tel.command_timed_out),
+            "health": loop.health.status(),
             "pose": {"x_m": est.x_m, "y_m": est.y_m, "theta_rad": est.theta_rad,
                      "sigma_m": est.position_sigma_m},
             "velocity": {"v_mps": est.v_mps, "w_radps": est.w_radps,

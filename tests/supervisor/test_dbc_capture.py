@@ -101,6 +101,11 @@ def test_every_emitted_frame_decodes_strictly_with_odrives_dbc():
                  "RxSdo", "TxSdo", "Set_Input_Pos", "Set_Traj_Vel_Limit",
                  "Set_Traj_Accel_Limits", "Set_Traj_Inertia", "Set_Pos_Gain", "Set_Vel_Gains"):
         assert by_name[name] > 0, name
-    # 9 requests from each axis, plus the arm check's Get_Version after the start
     assert by_name["Set_Input_Torque"] > 1000
-    assert remote == 18 + 2 and remote_by_name["Get_Version"] == 2 + 2
+    # the 9 requests from each axis; Get_Version also from the arm check, bus,
+    # temperature and Iq also from the health polling (slipd.health)
+    for name in ("Get_Encoder_Estimates", "Get_Error", "Get_Torques", "Get_Powers", "Address"):
+        assert remote_by_name[name] == 2, name
+    for name in ("Get_Version", "Get_Bus_Voltage_Current", "Get_Temperature", "Get_Iq"):
+        assert remote_by_name[name] > 2, name
+    assert remote == sum(remote_by_name.values())

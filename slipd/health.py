@@ -1,0 +1,128 @@
+"""Drive health in the loop: bus voltage and current, FET and motor
+temperatures and Iq, polled at a low rate (issue 11 item 4).
+
+The drives send these only when asked (their ``*_msg_rate_ms`` are 0 by
+default and slipd leaves them so): the loop asks by RTR, one request in
+every ``every`` cycles, round robin over (drive, kind), so a whole round of
+6 requests takes ``drives.health_poll_period_s`` and the bus carries at most
+one extra request and answer per ``every`` cycles. The answers arrive with
+the drive's other frames (the loop drains the bus) and are judged here:
+
+* the hotter of a drive's FET and motor temperature above
+  ``drives.temperature_derate_c`` scales the torque limit down linearly, to
+  0 at ``drives.temperature_fault_c``; at or above that the loop faults
+  (DRIVE_OVER_TEMPERATURE) before the drive's own limit trips;
+* a bus voltage under ``drives.undervoltage_fault_v`` (0: not checked; the
+  drive's own trip level still disarms it, seen as DRIVE_ERROR) faults
+  (DRIVE_UNDERVOLTAGE).
+
+Nothing here blocks, allocates per cycle beyond a tuple, or logs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from firmware_io.bus import can_frame_bits
+from firmware_io.odrive.client import DriveSendError, ODriveAxis
+from slipd.config import Config
+from slipd.safety import FaultCode
+
+KINDS: tuple[str, ...] = ("bus", "temperature", "iq")
+NAMES = ("left", "right")
+
+
+class HealthMonitor:
+    def __init__(self, cfg: Config, drivers: Sequence[Any], rate_hz: float) -> None:
+        d = cfg.drives
+        self.derate_c = d.temperature_derate_c
+        self.fault_c = d.temperature_fault_c
+        self.undervoltage_v = d.undervoltage_fault_v
+        self.axes: list[tuple[str, ODriveAxis]] = [
+            (NAMES[i], a) for i, a in enumerate(drivers) if isinstance(a, ODriveAxis)]
+        self._slots = [(axis, kind) for kind in KINDS for _n, axis in self.axes]
+        period = d.health_poll_period_s
+        self.every = (max(1, int(round(period * rate_hz / len(self._slots))))
+                      if self._slots and period > 0 else 0)
+        self.rate_hz = rate_hz
+        self.factor = 1.0  # the torque limit's share left by the temperatures
+        self.requests = 0
+        self.send_errors = 0
+
+    @property
+    def enabled(self) -> bool:
+        return self.every > 0
+
+    def bus_load_bits_per_s(self) -> float:
+        """What the polling adds to the bus: one RTR and its 8-byte answer
+        per ``every`` cycles (worst-case bit stuffing)."""
+        if not self.enabled:
+            return 0.0
+        # an RTR carries no data bytes on the wire; the answer carries 8
+        return (can_frame_bits(0) + can_frame_bits(8)) * self.rate_hz / self.every
+
+    def poll(self, cycle: int) -> bool:
+        """On every ``every``-th cycle send the next request; True when it
+        is time to judge the answers (:meth:`check`)."""
+        if not self.every or cycle % self.every:
+            return False
+        axis, kind = self._slots[(cycle // self.every) % len(self._slots)]
+        try:
+            axis.request(kind)
+            self.requests += 1
+        except DriveSendError:
+            self.send_errors += 1  # the torque sends report a failing bus
+        return True
+
+    def check(self) -> tuple[FaultCode, str] | None:
+        """Update :attr:`factor` from the latest answers; the fault to raise,
+        if any."""
+        factor = 1.0
+        fault: tuple[FaultCode, str] | None = None
+        for name, axis in self.axes:
+            temp, _ = axis.latest("temperature")
+            if temp is not None:
+                fet, motor = temp.fet_temperature_c, temp.motor_temperature_c  # type: ignore[union-attr]
+                hot = max(fet, motor)
+                if hot >= self.fault_c and fault is None:
+                    fault = (FaultCode.DRIVE_OVER_TEMPERATURE,
+                             f"{name} drive (node {axis.node_id}) at {hot:.1f} C (FET "
+                             f"{fet:.1f} C, motor {motor:.1f} C): at or over "
+                             f"drives.temperature_fault_c = {self.fault_c:g} C")
+                if hot > self.derate_c:
+                    factor = min(factor, max(0.0, (self.fault_c - hot) /
+                                             (self.fault_c - self.derate_c)))
+            bus, _ = axis.latest("bus")
+            if bus is not None and self.undervoltage_v > 0 and fault is None:
+                v = bus.bus_voltage_v  # type: ignore[union-attr]
+                if v < self.undervoltage_v:
+                    fault = (FaultCode.DRIVE_UNDERVOLTAGE,
+                             f"{name} drive (node {axis.node_id}) bus at {v:.2f} V, under "
+                             f"drives.undervoltage_fault_v = {self.undervoltage_v:g} V")
+        self.factor = factor
+        return fault
+
+    def status(self) -> dict[str, Any]:
+        drives = []
+        for name, axis in self.axes:
+            row: dict[str, Any] = {"name": name, "node_id": axis.node_id}
+            bus, at_b = axis.latest("bus")
+            temp, at_t = axis.latest("temperature")
+            iq, at_i = axis.latest("iq")
+            now = axis._clock()
+            row["bus_voltage_v"] = bus.bus_voltage_v if bus else None  # type: ignore[union-attr]
+            row["bus_current_a"] = bus.bus_current_a if bus else None  # type: ignore[union-attr]
+            row["fet_temperature_c"] = temp.fet_temperature_c if temp else None  # type: ignore[union-attr]
+            row["motor_temperature_c"] = temp.motor_temperature_c if temp else None  # type: ignore[union-attr]
+            row["iq_measured_a"] = iq.iq_measured_a if iq else None  # type: ignore[union-attr]
+            row["age_s"] = {k: (None if at is None else now - at)
+                            for k, at in (("bus", at_b), ("temperature", at_t), ("iq", at_i))}
+            drives.append(row)
+        return {"enabled": self.enabled, "poll_every_cycles": self.every,
+                "requests": self.requests, "send_errors": self.send_errors,
+                "torque_derate": self.factor,
+                "bus_load_bits_per_s": self.bus_load_bits_per_s(), "drives": drives}
+
+
+__all__ = ["HealthMonitor", "KINDS"]

@@ -1,0 +1,82 @@
+"""Drive health in the loop (lockstep): bus voltage, temperatures and Iq
+polled by RTR at a low rate and shown in status; the torque limit derated
+above drives.temperature_derate_c; over-temperature and undervoltage are
+faults. Simulated time throughout: the same figures on any machine."""
+
+from __future__ import annotations
+
+import pytest
+
+from firmware_io.bus import can_frame_bits
+from slipd import config
+from slipd.safety import FaultCode, State
+
+LINE = {"type": "line", "length_m": 20.0}
+
+
+def running(rig):
+    rig.wait_until(rig.ready, 2.0, what="drives heard from")
+    rig.sup.start(LINE)
+    rig.wait_state(State.RUNNING, 5.0)
+
+
+def test_polled_at_a_low_rate_and_shown_in_status(make_rig):
+    rig = make_rig()
+    rig.run_for(1.0)
+    h = rig.sup.status()["health"]
+    # 6 requests (2 drives x bus, temperature, Iq) per 0.1 s: one every 17 cycles at 1 kHz
+    assert h["enabled"] and h["poll_every_cycles"] == 17
+    assert 1000 // 17 - 1 <= h["requests"] <= 1000 // 17 + 1
+    # one 0-byte RTR (55 bits) and its 8-byte answer (135 bits) per 17 ms
+    bits = (can_frame_bits(0) + can_frame_bits(8)) * 1000 / 17
+    assert h["bus_load_bits_per_s"] == pytest.approx(bits) == pytest.approx(11176, abs=1)
+    assert h["bus_load_bits_per_s"] / 1e6 < 0.012  # 1.1 % of a 1 Mbit/s bus
+    for d in h["drives"]:
+        assert d["bus_voltage_v"] == pytest.approx(24.0)
+        assert d["fet_temperature_c"] == pytest.approx(25.0, abs=0.01)
+        assert d["motor_temperature_c"] == pytest.approx(25.0, abs=0.01)
+        assert d["iq_measured_a"] == 0.0
+        assert all(age is not None and age <= 0.11 for age in d["age_s"].values())
+    assert h["torque_derate"] == 1.0
+
+
+def test_hot_drive_derates_the_torque_limit_then_faults(make_rig):
+    rig = make_rig()
+    running(rig)
+    tau_max = rig.sup.controller.gains.tau_max
+    rig.robot.drives[0].set_temperatures(fet_c=90.0)  # halfway from 80 to 100 C
+    rig.run_for(0.15)  # the next temperature answer (every 0.1 s)
+    h = rig.sup.status()["health"]
+    assert h["torque_derate"] == pytest.approx(0.5, abs=0.01)
+    assert rig.sup.loop.limiter.tau_max_nm == pytest.approx(tau_max * h["torque_derate"])
+    assert rig.sup.state is State.RUNNING
+    rig.robot.drives[1].set_temperatures(motor_c=100.5)
+    rig.run_for(0.15)
+    f = rig.sup.fault
+    assert rig.sup.state is State.FAULT and f.code is FaultCode.DRIVE_OVER_TEMPERATURE
+    assert "right drive (node 1)" in f.reason and "motor 100.5 C" in f.reason
+    assert all(d.torque_command() == 0.0 for d in rig.robot.drives)
+
+
+def test_undervoltage_is_a_fault(make_rig):
+    rig = make_rig(sections={"drives": {"undervoltage_fault_v": 20.0}})
+    running(rig)
+    rig.robot.drives[1].set_bus_voltage(19.0)  # above the drive's own 10.5 V trip
+    rig.run_for(0.15)
+    f = rig.sup.fault
+    assert rig.sup.state is State.FAULT and f.code is FaultCode.DRIVE_UNDERVOLTAGE
+    assert "19.00 V" in f.reason and "20 V" in f.reason
+    assert all(d.torque_command() == 0.0 for d in rig.robot.drives)
+
+
+def test_off_sends_no_request(make_rig):
+    rig = make_rig(sections={"drives": {"health_poll_period_s": 0.0}})
+    rig.run_for(0.5)
+    h = rig.sup.status()["health"]
+    assert not h["enabled"] and h["requests"] == 0 and h["bus_load_bits_per_s"] == 0.0
+
+
+def test_derate_must_be_below_fault():
+    with pytest.raises(config.ConfigError, match="temperature_derate_c.*below"):
+        config.from_dict({"drives": {"temperature_derate_c": 100.0,
+                                     "temperature_fault_c": 90.0}})
