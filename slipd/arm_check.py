@@ -40,7 +40,8 @@ class ArmCheck:
             return (f"node {n} has not answered Get_Version (needed to read its watchdog "
                     "over SDO); try again"), []
         try:
-            self.table.check_firmware(version.firmware)  # type: ignore[union-attr]
+            self.table.check_firmware(version.firmware,  # type: ignore[union-attr]
+                                      version.hardware)  # type: ignore[union-attr]
         except EndpointError as exc:
             return f"node {n}: {exc}", []
         values = {}

@@ -417,6 +417,11 @@ class Version(_Frame):
     def firmware(self) -> tuple[int, int, int]:
         return (self.fw_version_major, self.fw_version_minor, self.fw_version_revision)
 
+    @property
+    def hardware(self) -> tuple[int, int, int]:
+        """(major, minor, variant): how ODrive's endpoint tables name a board."""
+        return (self.hw_version_major, self.hw_version_minor, self.hw_version_variant)
+
 
 @dataclass(frozen=True)
 class Heartbeat(_Frame):

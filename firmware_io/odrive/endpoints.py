@@ -3,8 +3,10 @@
 CAN Simple's RxSdo / TxSdo frames address a firmware property or function by
 a 16-bit endpoint id. ODrive publishes the ids as ``flat_endpoints.json``
 with each firmware release; they change between releases, so a table is
-only valid for the firmware version it names (checked against the drive's
-Get_Version before any SDO access: :meth:`EndpointTable.check_firmware`).
+only valid for the firmware version it names, and for the board (its
+``hw_version``) when it names one: the ids follow the board's interface.
+Both are checked against the drive's Get_Version before any SDO access
+(:meth:`EndpointTable.check_firmware`).
 
 slipd ships the entries it uses for firmware 0.6.10
 (``endpoints/flat_endpoints-0.6.10.json``, origin stated inside). Any file in
@@ -122,6 +124,8 @@ class EndpointTable:
         self.fw_version = fw_version
         self.firmware: tuple[int, int, int] = _version_tuple(fw_version, source)
         self.hw_version = hw_version
+        self.hardware: tuple[int, int, int] | None = (
+            _version_tuple(hw_version, source) if hw_version is not None else None)
         self.source = source
         self._by_path = MappingProxyType(dict(endpoints))
         self._by_id = MappingProxyType({e.id: e for e in endpoints.values()})
@@ -189,15 +193,26 @@ class EndpointTable:
     def paths(self) -> tuple[str, ...]:
         return tuple(self._by_path)
 
-    def check_firmware(self, firmware: tuple[int, int, int]) -> None:
+    def check_firmware(self, firmware: tuple[int, int, int],
+                       hardware: tuple[int, int, int] | None = None) -> None:
         """Raise :class:`EndpointError` unless ``firmware`` (from the drive's
-        Get_Version) is the version this table was made for."""
+        Get_Version) is the version this table was made for, and ``hardware``
+        (major, minor, variant) its board when the table names one: the ids
+        follow the board's interface (its GPIOs, thermistors), so a table for
+        another board can name other endpoints by the same ids."""
         if tuple(firmware) != self.firmware:
             fw = ".".join(str(x) for x in firmware)
             raise EndpointError(f"the drive runs firmware {fw}, the endpoint table "
                                 f"{self.source} is for {self.fw_version}: endpoint ids differ "
                                 "between versions; give ODrive's flat_endpoints.json for "
                                 f"{fw}")
+        if hardware is not None and self.hardware is not None and \
+                tuple(hardware) != self.hardware:
+            hw = ".".join(str(x) for x in hardware)
+            raise EndpointError(f"the drive is hardware {hw}, the endpoint table {self.source} "
+                                f"is for hardware {self.hw_version}: endpoint ids can differ "
+                                "between boards; give ODrive's flat_endpoints.json for this "
+                                "board and firmware")
 
 
 def load_table(path: str | os.PathLike[str] | None) -> EndpointTable:

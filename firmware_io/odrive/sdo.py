@@ -109,10 +109,10 @@ class SdoSession:
                          f"{self.attempts} x {self.timeout_s:g} s")
 
     def check_version(self) -> Version:
-        """Get_Version, and refuse a table made for another firmware."""
+        """Get_Version, and refuse a table made for another firmware or board."""
         version = self.request_version()
         try:
-            self.table.check_firmware(version.firmware)
+            self.table.check_firmware(version.firmware, version.hardware)
         except EndpointError as exc:
             raise SdoError(f"node {self.node_id}: {exc}") from None
         return version

@@ -160,6 +160,18 @@ def test_different_firmware_is_refused_before_any_access(make_sim_rig):
     assert rig.drive.state().sdo_reads == 0  # nothing was asked
 
 
+def test_another_board_is_refused_too(make_sim_rig):
+    rig = make_sim_rig(hardware_version=(4, 4, 58))
+    with pytest.raises(SdoError, match="hardware 4.4.58.*for hardware 6.2.0.*between boards"):
+        session(rig).read("axis0.config.enable_watchdog")
+    assert rig.drive.state().sdo_reads == 0
+    # a table that names no board is taken for any board of its firmware
+    doc = json.loads((SHIPPED_DIR / "flat_endpoints-0.6.10.json").read_text())
+    del doc["hw_version"]
+    s = SdoSession(rig.axis, EndpointTable.from_dict(doc), pump=rig.step)
+    assert s.read("axis0.config.enable_watchdog") is False
+
+
 @pytest.mark.parametrize("fault", ["silent", "wrong_endpoint", "short"])
 def test_no_usable_answer_times_out_on_the_simulated_clock(make_sim_rig, fault):
     rig = make_sim_rig()

@@ -271,6 +271,7 @@ def test_the_daemon_warns_about_a_watchdog_longer_than_configured(make_rig):
 
 @pytest.mark.parametrize("change,words", [
     ({"firmware_version": (0, 6, 11)}, "firmware 0.6.11"),
+    ({"hardware_version": (4, 4, 58)}, "hardware 4.4.58"),
     ({"silent": True}, "has not answered Get_Version"),
     ({"sdo": "silent"}, "has not answered the read of axis0.config.enable_watchdog"),
     ({"sdo": "bad_value"}, "answer"),
@@ -279,7 +280,7 @@ def test_arm_check_reasons(world, change, words):
     from firmware_io.odrive.client import ODriveAxis
     from slipd.arm_check import ArmCheck
 
-    kw = {**GOOD, **{k: v for k, v in change.items() if k == "firmware_version"}}
+    kw = {**GOOD, **{k: v for k, v in change.items() if k.endswith("_version")}}
     w, ch = world({0: kw})
     if change.get("silent"):
         w.drives[0].set_silent(True)
