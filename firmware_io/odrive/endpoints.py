@@ -4,7 +4,8 @@ CAN Simple's RxSdo / TxSdo frames address a firmware property or function by
 a 16-bit endpoint id. ODrive publishes the ids as ``flat_endpoints.json``
 with each firmware release; they change between releases, so a table is
 only valid for the firmware version it names, and for the board (its
-``hw_version``) when it names one: the ids follow the board's interface.
+``hw_version``) when it names one: the ids may differ between boards, whose
+interfaces differ (GPIOs, thermistors).
 Both are checked against the drive's Get_Version before any SDO access
 (:meth:`EndpointTable.check_firmware`).
 
@@ -197,9 +198,9 @@ class EndpointTable:
                        hardware: tuple[int, int, int] | None = None) -> None:
         """Raise :class:`EndpointError` unless ``firmware`` (from the drive's
         Get_Version) is the version this table was made for, and ``hardware``
-        (major, minor, variant) its board when the table names one: the ids
-        follow the board's interface (its GPIOs, thermistors), so a table for
-        another board can name other endpoints by the same ids."""
+        (major, minor, variant) its board when the table names one: boards
+        differ in their interface (GPIOs, thermistors), so a table for another
+        board may name other endpoints by the same ids."""
         if tuple(firmware) != self.firmware:
             fw = ".".join(str(x) for x in firmware)
             raise EndpointError(f"the drive runs firmware {fw}, the endpoint table "
