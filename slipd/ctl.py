@@ -77,6 +77,16 @@ def status_lines(s: dict[str, Any]) -> list[str]:
                      f"{d.get('axis_state_name') or d.get('axis_state', '?')}  errors "
                      f"{','.join(d.get('error_names') or []) or 'none'}  heartbeat age "
                      f"{_fmt(d.get('heartbeat_age_s'), 's')}"))
+    health = s.get("health", {})
+    for d in health.get("drives", []) if health.get("enabled") else ():
+        rows.append((f"health {d.get('name', '?')}",
+                     f"bus {_fmt(d.get('bus_voltage_v'), 'V')} "
+                     f"{_fmt(d.get('bus_current_a'), 'A')}  FET "
+                     f"{_fmt(d.get('fet_temperature_c'), 'C', 1)}  motor "
+                     f"{_fmt(d.get('motor_temperature_c'), 'C', 1)}  Iq "
+                     f"{_fmt(d.get('iq_measured_a'), 'A')}"))
+    if health.get("enabled") and health.get("torque_derate", 1.0) < 1.0:
+        rows.append(("torque derate", f"{_fmt(health.get('torque_derate'))} (hot drive)"))
     if imu.get("present"):
         rows.append(("imu", f"{'connected' if imu.get('connected') else 'DISCONNECTED'}  "
                             f"age {_fmt(imu.get('age_s'), 's')}  bad checksums "

@@ -38,6 +38,11 @@ def test_polled_at_a_low_rate_and_shown_in_status(make_rig):
         assert d["iq_measured_a"] == 0.0
         assert all(age is not None and age <= 0.11 for age in d["age_s"].values())
     assert h["torque_derate"] == 1.0
+    from slipd.ctl import status_lines
+
+    lines = status_lines(rig.sup.status())
+    assert any(ln.startswith("health left") and "bus 24.000 V" in ln and "FET 25.0 C" in ln
+               for ln in lines), lines
 
 
 def test_hot_drive_derates_the_torque_limit_then_faults(make_rig):
@@ -50,6 +55,9 @@ def test_hot_drive_derates_the_torque_limit_then_faults(make_rig):
     assert h["torque_derate"] == pytest.approx(0.5, abs=0.01)
     assert rig.sup.loop.limiter.tau_max_nm == pytest.approx(tau_max * h["torque_derate"])
     assert rig.sup.state is State.RUNNING
+    from slipd.ctl import status_lines
+
+    assert any(ln.startswith("torque derate") for ln in status_lines(rig.sup.status()))
     rig.robot.drives[1].set_temperatures(motor_c=100.5)
     rig.run_for(0.15)
     f = rig.sup.fault
