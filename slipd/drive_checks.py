@@ -93,9 +93,8 @@ def check_values(values: Mapping[str, Any], cfg: Config) -> list[Finding]:
         f"at least {WATCHDOG_MIN_PERIODS} loop periods (jitter), at most "
         "drives.watchdog_timeout_s (how long the robot may run unattended)", hi)
     add(CONTROL_MODE, values.get(CONTROL_MODE) == TORQUE_CONTROL, "1 (TORQUE_CONTROL)",
-        "slipd commands torque (Set_Input_Torque) and selects torque mode when it arms; saved, "
-        "the drive boots in it, so one armed by another tool or at startup does not chase a "
-        "position or velocity setpoint", TORQUE_CONTROL)
+        "slipd commands torque; it selects torque mode when it arms, saved the drive also "
+        "boots in it (armed by another tool it chases no setpoint)", TORQUE_CONTROL)
     add(INPUT_MODE, values.get(INPUT_MODE) == PASSTHROUGH, "1 (PASSTHROUGH)",
         "a ramp or filter would delay the loop's torque", PASSTHROUGH)
     kt = values.get(TORQUE_CONSTANT)

@@ -17,6 +17,9 @@ once brought to the foreground (``fg``)::
 
     silence I | unsilence I | drop I FRACTION | delay I SECONDS
     badframe I KIND | error I NAME[|NAME] | clear I NAME (end a persistent error)
+    param I PATH [VALUE] (read or set a drive endpoint, e.g. to misconfigure it
+    for `slipd drives`) | save I (save its configuration) | hot I FET_C MOTOR_C
+    | vbus I VOLTS
     unplug-imu | replug-imu | garbage N | truth | stats | reset [X Y THETA]
     help | quit
 
@@ -51,7 +54,8 @@ DEFAULT_IMU_LINK = "${SLIPD_RUNTIME_DIR}/imu0"
 
 _HELP = (
     "commands: silence I, unsilence I, drop I FRACTION, delay I SECONDS, badframe I KIND, "
-    "error I NAME, clear I NAME, unplug-imu, replug-imu, garbage N, truth, stats, "
+    "error I NAME, clear I NAME, param I PATH [VALUE], save I, hot I FET_C MOTOR_C, "
+    "vbus I VOLTS, unplug-imu, replug-imu, garbage N, truth, stats, "
     "reset [X Y THETA], help, quit"
 )
 
@@ -131,6 +135,26 @@ def _float(text: str, what: str) -> float:
     return value
 
 
+def _endpoint_value(drive: Any, path: str, text: str) -> Any:
+    """``text`` as a value of the endpoint's type (true/false for a bool)."""
+    from firmware_io.odrive.endpoints import EndpointError
+
+    try:
+        etype = drive.endpoints[path].type
+    except EndpointError as exc:
+        raise ValueError(str(exc)) from None
+    if etype == "bool":
+        if text.lower() not in ("true", "false", "1", "0"):
+            raise ValueError(f"{path} is a bool: true or false, got {text!r}")
+        return text.lower() in ("true", "1")
+    if etype == "float":
+        return _float(text, path)
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f"{path} is a {etype}: an integer, got {text!r}") from None
+
+
 def handle_command(robot: Any, line: str, stop: threading.Event | None = None) -> str:
     """Run one stdin command on ``robot``; returns the one-line answer."""
     words = line.split()
@@ -162,6 +186,23 @@ def handle_command(robot: Any, line: str, stop: threading.Event | None = None) -
         elif cmd == "clear":
             need(2, "clear I NAME")
             robot.release_drive_error(_index(args[0]), args[1])
+        elif cmd == "param":
+            if len(args) not in (2, 3):
+                raise ValueError("usage: param I PATH [VALUE]")
+            drive = robot.drives[_index(args[0])]
+            if len(args) == 3:
+                drive.set_param(args[1], _endpoint_value(drive, args[1], args[2]))
+            return f"ok param {args[0]} {args[1]} {drive.param(args[1])!r}"
+        elif cmd == "save":
+            need(1, "save I")
+            robot.drives[_index(args[0])].save_configuration()
+        elif cmd == "hot":
+            need(3, "hot I FET_C MOTOR_C")
+            robot.drives[_index(args[0])].set_temperatures(_float(args[1], "temperature"),
+                                                           _float(args[2], "temperature"))
+        elif cmd == "vbus":
+            need(2, "vbus I VOLTS")
+            robot.drives[_index(args[0])].set_bus_voltage(_float(args[1], "voltage"))
         elif cmd == "unplug-imu":
             need(0, "unplug-imu")
             robot.unplug_imu()
@@ -192,6 +233,8 @@ def handle_command(robot: Any, line: str, stop: threading.Event | None = None) -
                 stop.set()
         else:
             raise ValueError(f"unknown command {cmd!r}; {_HELP}")
+    except KeyError as exc:  # an endpoint the drive does not serve
+        return f"error: {exc.args[0] if exc.args else exc}"
     except (ValueError, IndexError, TypeError, OSError) as exc:
         return f"error: {' '.join(str(exc).split()) or type(exc).__name__}"
     return "ok " + " ".join(words)

@@ -743,6 +743,26 @@ def test_cli_command_parser_and_refusals(rig, capsys):
         assert handle_command(robot, line) == ""
     for line in ("silence", "silence 2", "drop x 1", "garbage lots", "frobnicate", "reset 1"):
         assert handle_command(robot, line).startswith("error:"), line
+    # misconfigure a drive for `slipd drives`, heat it, sag its bus
+    assert handle_command(robot, "param 0 axis0.config.enable_watchdog") == \
+        "ok param 0 axis0.config.enable_watchdog True"
+    assert handle_command(robot, "param 0 axis0.config.enable_watchdog false") == \
+        "ok param 0 axis0.config.enable_watchdog False"
+    assert handle_command(robot, "param 1 axis0.controller.config.control_mode 2") == \
+        "ok param 1 axis0.controller.config.control_mode 2"
+    assert handle_command(robot, "param 1 axis0.config.motor.torque_constant 0.05") == \
+        "ok param 1 axis0.config.motor.torque_constant 0.05"
+    assert handle_command(robot, "save 0") == "ok save 0"
+    assert robot.drives[0].state().saves == 1
+    assert handle_command(robot, "hot 1 90 70") == "ok hot 1 90 70"
+    assert robot.drives[1].state().fet_temperature_c == 90.0
+    assert handle_command(robot, "vbus 0 21.5") == "ok vbus 0 21.5"
+    assert robot.drives[0].state().bus_voltage_v == 21.5
+    for line in ("param 0 axis0.nonsense 1", "param 0 axis0.config.enable_watchdog maybe",
+                 "param 0 axis0.controller.config.control_mode 1.5", "param 0 vbus_voltage 3",
+                 "hot 0 90", "vbus 2 20"):
+        answer = handle_command(robot, line)
+        assert answer.startswith("error:") and "\n" not in answer, (line, answer)
     stop = threading.Event()
     assert handle_command(robot, "quit", stop) == "ok quit" and stop.is_set()
 
