@@ -33,9 +33,9 @@ CHECKED_PATHS: tuple[str, ...] = (
     WATCHDOG_ENABLE, WATCHDOG_TIMEOUT, CONTROL_MODE, INPUT_MODE, TORQUE_CONSTANT, VEL_LIMIT,
     CURRENT_LIMIT, ENCODER_RATE, HEARTBEAT_RATE, CAN_BITRATE,
 )
-# What the daemon reads before it arms: the watchdog. Disabled, it refuses
-# to arm (the drive would not stop by itself); a timeout outside its bounds
-# is a warning.
+# What the daemon must have read before it arms: the watchdog. Disabled, it
+# refuses to arm (the drive would not stop by itself); every other check is
+# a warning there.
 ARM_PATHS: tuple[str, ...] = (WATCHDOG_ENABLE, WATCHDOG_TIMEOUT)
 
 TORQUE_CONTROL = 1  # ODrive ControlMode.TORQUE_CONTROL
@@ -157,10 +157,9 @@ def check_values(values: Mapping[str, Any], cfg: Config) -> list[Finding]:
 
 
 def arm_findings(values: Mapping[str, Any], cfg: Config) -> tuple[list[Finding], list[Finding]]:
-    """``(blockers, warnings)`` among the watchdog findings: a disabled
-    watchdog stops the daemon from arming, a timeout out of bounds is warned
-    about."""
-    wrong = [f for f in check_values(values, cfg) if not f.ok and f.path in ARM_PATHS]
+    """``(blockers, warnings)``: a disabled watchdog stops the daemon from
+    arming; every other wrong finding is warned about."""
+    wrong = [f for f in check_values(values, cfg) if not f.ok]
     return ([f for f in wrong if f.path == WATCHDOG_ENABLE],
             [f for f in wrong if f.path != WATCHDOG_ENABLE])
 

@@ -266,7 +266,14 @@ def test_the_daemon_warns_about_a_watchdog_longer_than_configured(make_rig):
     rig.sup.start({"type": "line", "length_m": 0.3})
     assert rig.wait_state(State.IDLE, 10.0) is State.IDLE
     warnings = [w["message"] for w in rig.sup.status()["warnings"]]
-    assert any("watchdog_timeout = 0.3 s" in w for w in warnings), warnings
+    assert any("watchdog_timeout = 0.3 (want 0.005..0.1 s)" in w for w in warnings), warnings
+    # every check slipd drives makes, as warnings, each once: the virtual
+    # robot's drives boot in position control (the firmware default)
+    mode = [w for w in warnings if "control_mode = 3" in w]
+    assert len(mode) == 2 and {w.split(":")[0] for w in mode} == {"node 0", "node 1"}
+    rig.sup.start({"type": "line", "length_m": 0.3})
+    assert rig.wait_state(State.IDLE, 10.0) is State.IDLE
+    assert [w["message"] for w in rig.sup.status()["warnings"]] == warnings
 
 
 @pytest.mark.parametrize("change,words", [

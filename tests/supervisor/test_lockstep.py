@@ -77,8 +77,8 @@ def test_simulated_time_is_what_the_components_see():
         assert st["steps"] == 250
         assert st["imu_packets_sent"] == 3 * 50  # 200 Hz bursts of three packets
         # heartbeats at 10 Hz, encoder estimates at 1 kHz, per drive, and the
-        # answers to the arm check's Get_Version and two watchdog reads
-        assert st["frames_sent_per_drive"] == (3 + 250 + 3, 3 + 250 + 3)
+        # answers to the arm check's Get_Version and its 10 reads (slipd.arm_check)
+        assert st["frames_sent_per_drive"] == (3 + 250 + 11, 3 + 250 + 11)
 
 
 def test_run_until_counts_simulated_time():
