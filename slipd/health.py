@@ -15,6 +15,9 @@ the drive's other frames (the loop drains the bus) and are judged here:
 * a bus voltage under ``drives.undervoltage_fault_v`` (0: not checked; the
   drive's own trip level still disarms it, seen as DRIVE_ERROR) faults
   (DRIVE_UNDERVOLTAGE).
+* a kind a drive has not answered for ``STALE_ROUNDS`` rounds (a drive or
+  filter that drops RTRs) is a warning, once per drive and kind until it
+  answers again: the protection it feeds is blind meanwhile.
 
 Nothing here blocks, allocates per cycle beyond a tuple, or logs.
 """
@@ -30,6 +33,7 @@ from slipd.config import Config
 from slipd.safety import FaultCode
 
 KINDS: tuple[str, ...] = ("bus", "temperature", "iq")
+STALE_ROUNDS = 5  # answers missing for this many polling rounds: warn
 NAMES = ("left", "right")
 
 
@@ -46,6 +50,9 @@ class HealthMonitor:
         self.every = (max(1, int(round(period * rate_hz / len(self._slots))))
                       if self._slots and period > 0 else 0)
         self.rate_hz = rate_hz
+        self.stale_after_s = STALE_ROUNDS * period
+        self._since: float | None = None  # the first request (ages count from it)
+        self._stale: set[tuple[int, str]] = set()  # (node, kind) warned about
         self.factor = 1.0  # the torque limit's share left by the temperatures
         self.requests = 0
         self.send_errors = 0
@@ -68,6 +75,8 @@ class HealthMonitor:
         if not self.every or cycle % self.every:
             return False
         axis, kind = self._slots[(cycle // self.every) % len(self._slots)]
+        if self._since is None:
+            self._since = axis._clock()
         try:
             axis.request(kind)
             self.requests += 1
@@ -102,6 +111,24 @@ class HealthMonitor:
                              f"drives.undervoltage_fault_v = {self.undervoltage_v:g} V")
         self.factor = factor
         return fault
+
+    def stale(self, now: float) -> list[str]:
+        """Warnings, once each, for a kind a drive has stopped answering."""
+        if self._since is None or now - self._since < self.stale_after_s:
+            return []
+        out = []
+        for name, axis in self.axes:
+            for kind in KINDS:
+                _, at = axis.latest(kind)
+                key = (axis.node_id, kind)
+                if at is not None and now - at < self.stale_after_s:
+                    self._stale.discard(key)
+                elif key not in self._stale:
+                    self._stale.add(key)
+                    age = "never" if at is None else f"not for {now - at:.2f} s"
+                    out.append(f"{name} drive (node {axis.node_id}) answered no {kind} request "
+                               f"({age}): its health check is blind")
+        return out
 
     def status(self) -> dict[str, Any]:
         drives = []

@@ -791,6 +791,8 @@ class ControlLoop:
         over-temperature or undervoltage while the drives are powered.
         Returns False if a fault was raised."""
         h = self.health
+        for text in h.stale(self._clock()):
+            self.on_event("warning", text)
         fault = h.check()
         if fault is not None and self._state in DRIVING:
             self.raise_fault(*fault)

@@ -88,3 +88,45 @@ def test_derate_must_be_below_fault():
     with pytest.raises(config.ConfigError, match="temperature_derate_c.*below"):
         config.from_dict({"drives": {"temperature_derate_c": 100.0,
                                      "temperature_fault_c": 90.0}})
+
+
+def test_a_drive_that_stops_answering_is_warned_about_once():
+    """Node 0 answers, node 1 is absent: after 5 rounds (0.5 s) one warning
+    per kind for node 1, none for node 0, none repeated (simulated clock)."""
+    import uuid
+
+    import can
+
+    from firmware_io.clock import SimClock
+    from firmware_io.odrive.client import ODriveAxis
+    from firmware_io.poller import BusPoller
+    from firmware_io.virtual.odrive import VirtualODrive
+    from slipd.health import HealthMonitor
+
+    ch = f"hl-{uuid.uuid4().hex[:10]}"
+    clock = SimClock()
+    drive_bus, host_bus = (can.Bus(interface="virtual", channel=ch) for _ in range(2))
+    try:
+        dp, hp = BusPoller(drive_bus), BusPoller(host_bus)
+        drive = VirtualODrive(drive_bus, 0, notifier=dp, clock=clock).start(threaded=False)
+        axes = [ODriveAxis(host_bus, n, notifier=hp, clock=clock) for n in (0, 1)]
+        h = HealthMonitor(config.from_dict({}), axes, 1000.0)
+        warnings: list[tuple[float, str]] = []
+        for cycle in range(2000):
+            clock.advance_ns(1_000_000)
+            dp.poll()
+            drive.tick(clock())
+            hp.poll()
+            if h.poll(cycle):
+                warnings += [(clock(), w) for w in h.stale(clock())]
+                assert h.check() is None
+        assert [w for _, w in warnings] == [
+            f"right drive (node 1) answered no {k} request (never): its health check is blind"
+            for k in ("bus", "temperature", "iq")]
+        assert all(0.5 <= t - 1000.0 <= 0.52 for t, _ in warnings)
+        drive.stop()
+        for a in axes:
+            a.close()
+    finally:
+        drive_bus.shutdown()
+        host_bus.shutdown()
