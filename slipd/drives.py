@@ -29,7 +29,7 @@ import can
 from firmware_io.clock import Clock
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.odrive.codec import AxisState, Heartbeat, enum_name
-from firmware_io.odrive.endpoints import EndpointTable
+from firmware_io.odrive.endpoints import EndpointError, EndpointTable
 from firmware_io.odrive.sdo import SdoError, SdoSession
 from firmware_io.poller import BusPoller
 from slipd import drive_checks as dc
@@ -140,10 +140,12 @@ class Survey:
         try:
             version = session.request_version()
             report.firmware = ".".join(str(x) for x in version.firmware)
-            report.hardware = (f"{version.hw_version_major}.{version.hw_version_minor}."
-                               f"{version.hw_version_variant}")
-            session.check_version()
+            report.hardware = ".".join(str(x) for x in version.hardware)
+            self.table.check_firmware(version.firmware, version.hardware)
             report.values = {p: session.read(p) for p in dc.CHECKED_PATHS if p in self.table}
+        except EndpointError as exc:
+            report.problem = f"node {node}: {exc}"
+            return report
         except SdoError as exc:
             report.problem = str(exc)
             return report

@@ -33,7 +33,10 @@ def _daemon_socket(paths: list[str]) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import can
+
     from firmware_io.bus import BusOpenError, open_bus
+    from firmware_io.odrive.client import DriveSendError
     from firmware_io.odrive.endpoints import EndpointError, load_table
     from slipd import config as config_mod
     from slipd.control.client import default_socket_path
@@ -69,6 +72,9 @@ def run(args: argparse.Namespace) -> int:
         reports = survey(bus, cfg, table, clock=time.monotonic,
                          world_step=lambda: time.sleep(0.0005), nodes=nodes,
                          listen_s=args.listen_s, timeout_s=args.timeout_s, apply=args.apply)
+    except (can.CanError, DriveSendError, OSError) as exc:  # a frame refused (bus off, down)
+        print(f"slipd drives: CAN: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
     finally:
         bus.shutdown()
     print(render(reports, table))

@@ -116,7 +116,7 @@ def test_finds_and_fixes_a_misconfigured_drive(world):
                                 dc.CONTROL_MODE}
     assert wrong(before[1]) == set() and before[1].ok
     # 0.3 s of listening plus 10 reads and Get_Version per drive, 1 ms each
-    assert took_s == pytest.approx(0.3 + 2 * 11 * 0.001, abs=0.003)
+    assert took_s == pytest.approx(0.3 + 2 * 11 * 0.001, abs=1e-6)
     text = render(before, TABLE)
     assert "WRONG  axis0.config.enable_watchdog" in text and "--apply sets True" in text
     assert w.drives[0].state().sdo_writes == 0  # reading writes nothing
@@ -303,3 +303,19 @@ def test_arm_check_reasons(world, change, words):
     why, warnings = check.problem(axis)
     assert why is not None and words in why and "\n" not in why
     axis.close()
+
+
+def test_cli_a_refused_frame_is_one_line(tmp_path, capsys, monkeypatch):
+    """The interface refuses every frame (bus off): one line, exit 2."""
+    channel = f"drv-{uuid.uuid4().hex[:10]}"
+    cfg = tmp_path / "slipd.toml"
+    write_toml(cfg, channel)
+
+    def refuse(self, msg, timeout=None):
+        raise can.CanOperationError("Transmit buffer full (bus off?)")
+
+    monkeypatch.setattr(can.interfaces.virtual.VirtualBus, "send", refuse)
+    assert main(["drives", "--config", str(cfg), "--listen-s", "0.05"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("slipd drives: CAN: ") and "bus off" in err
+    assert len(err.strip().splitlines()) == 1
