@@ -327,19 +327,24 @@ def test_drop_fraction(make_rig):
         rig.drive.set_drop_fraction(1.5)
 
 
-def test_tx_delay(make_rig):
-    rig = make_rig(encoder_period_s=0.0, heartbeat_period_s=0.5)
+def test_tx_delay(make_sim_rig):
+    """On the simulated clock (1 ms steps): a 60 ms delay delivers the answer
+    60 ms after the step that handled the request; without it, in that step
+    (a wall-clock version of this missed its 120 ms bound on a loaded host)."""
+    rig = make_sim_rig(encoder_period_s=0.0, heartbeat_period_s=0.5)
+    rig.step()
     rig.drive.set_tx_delay(0.06)
-    t0 = time.monotonic()
+    t0 = rig.clock()
     rig.axis.request_errors()
-    assert rig.axis.wait_for("error", 1.0, newer_than=t0)
+    t_seen = rig.step_until(lambda: rig.axis.age("error") < math.inf, 1.0)
     delay = rig.axis.raw_snapshot().received_at["error"] - t0
-    assert 0.055 <= delay <= 0.12, delay
+    assert delay == pytest.approx(0.061, abs=1e-9)  # the step that took it, + 60 ms
+    assert t_seen == pytest.approx(t0 + 0.061, abs=1e-9)  # seen by the host in that step
     rig.drive.set_tx_delay(0.0)
-    t0 = time.monotonic()
+    t0 = rig.clock()
     rig.axis.request_errors()
-    assert rig.axis.wait_for("error", 1.0, newer_than=t0)
-    assert rig.axis.raw_snapshot().received_at["error"] - t0 < 0.03
+    rig.step()
+    assert rig.axis.raw_snapshot().received_at["error"] - t0 == pytest.approx(0.001, abs=1e-9)
 
 
 def test_bad_frames_counted_not_raised(wait_until, make_rig):
