@@ -163,6 +163,7 @@ _CALIBRATION_STATES = frozenset(
 BAD_FRAME_KINDS = ("short", "truncated", "nan", "unknown_cmd", "bad_enum")
 UNKNOWN_AXIS_STATE = 99  # "bad_enum": an axis state no firmware defines
 SDO_FAULTS = ("silent", "wrong_endpoint", "bad_value", "short")
+THERMAL_STEP_S = 0.01
 BROADCAST_NODE_ID = 0x3F
 # cyclic message kind -> its msg-rate endpoint
 _RATE_ENDPOINTS = {
@@ -663,11 +664,18 @@ class VirtualODrive:
         return elec, mech, current
 
     def _heat_locked(self, now: float) -> None:
-        """Advance the two first-order thermal models to ``now``."""
-        last, self._thermal_at = self._thermal_at, now
-        if last is None or now <= last:
+        """Advance the two first-order thermal models to ``now``, in steps of
+        at least THERMAL_STEP_S (time constants are tens of seconds: the
+        exact solution over 10 ms with the present Iq is as good as per tick,
+        and the tick stays cheap)."""
+        last = self._thermal_at
+        if last is None:
+            self._thermal_at = now
             return
         dt = now - last
+        if dt < THERMAL_STEP_S:
+            return
+        self._thermal_at = now
         iq = self._iq_locked()
         for name, resistance_ohm in (("motor", self.phase_resistance_ohm),
                                      ("fet", self.fet_resistance_ohm)):
