@@ -47,6 +47,16 @@ FAULT_HELP: dict[str, CodeHelp] = {
         "a streak of frames the CAN interface refused (drives.send_error_streak_limit)",
         "the bus is off or unplugged: check ip -details link show can0 (state BUS-OFF?), "
         "termination and bitrate; with restart-ms set the kernel restarts the bus"),
+    "DRIVE_OVER_TEMPERATURE": CodeHelp(
+        "a drive's FET or motor temperature reached drives.temperature_fault_c (the torque "
+        "limit was derated from drives.temperature_derate_c on)",
+        "let it cool (slipctl status shows the temperatures); check the motor current "
+        "against its rating, the cooling, and a dragging brake or gearbox; lower the load "
+        "or limits.a_max_mps2"),
+    "DRIVE_UNDERVOLTAGE": CodeHelp(
+        "a drive's bus voltage fell under drives.undervoltage_fault_v",
+        "charge or replace the battery; check the supply wiring and connectors for voltage "
+        "drop under load (slipctl status shows the bus voltage and current)"),
     "IMU_STALE": CodeHelp(
         "no IMU packet within imu.stale_timeout_s (imu.on_stale = fault)",
         "check the IMU's USB cable and its serial path (/dev/serial/by-id/...), baud rate "

@@ -33,6 +33,8 @@ code name                         meaning
  23  DRIVE_REFUSED_CLOSED_LOOP    a drive did not enter closed loop when armed
  24  DRIVE_LEFT_CLOSED_LOOP       a drive dropped out of closed loop while driving
  25  DRIVE_SEND_FAILED            a streak of frames the CAN interface refused
+ 28  DRIVE_OVER_TEMPERATURE       a drive's FET or motor at drives.temperature_fault_c
+ 29  DRIVE_UNDERVOLTAGE           a drive's bus under drives.undervoltage_fault_v
  30  IMU_STALE                    no IMU packet within its timeout (policy: fault)
  31  NONFINITE_MEASUREMENT        NaN or infinite encoder / IMU / pose value
  32  POSITION_FIXES_LOST          no position fix used within estimation.fix_timeout_s
@@ -100,6 +102,8 @@ class FaultCode(enum.IntEnum):
     DRIVE_REFUSED_CLOSED_LOOP = 23
     DRIVE_LEFT_CLOSED_LOOP = 24
     DRIVE_SEND_FAILED = 25
+    DRIVE_OVER_TEMPERATURE = 28
+    DRIVE_UNDERVOLTAGE = 29
     IMU_STALE = 30
     NONFINITE_MEASUREMENT = 31
     POSITION_FIXES_LOST = 32
@@ -130,6 +134,10 @@ FAULT_GROUPS: dict[FaultCode, str | None] = {
     FaultCode.DRIVE_REFUSED_CLOSED_LOOP: None,
     FaultCode.DRIVE_LEFT_CLOSED_LOOP: None,
     FaultCode.DRIVE_SEND_FAILED: None,
+    # At temperature_fault_c the derate has taken the torque limit to 0, and
+    # a sagging bus may brown the power stage out: nothing to brake with.
+    FaultCode.DRIVE_OVER_TEMPERATURE: None,
+    FaultCode.DRIVE_UNDERVOLTAGE: None,
     FaultCode.IMU_STALE: "imu",
     FaultCode.NONFINITE_MEASUREMENT: None,
     FaultCode.POSITION_FIXES_LOST: "fixes",

@@ -64,7 +64,8 @@ def test_two_runs_are_bit_identical_even_under_load():
 
 
 def test_simulated_time_is_what_the_components_see():
-    with lockstep_rig("floor-a") as ls:
+    # (health polling off: its requests and answers are counted in test_health)
+    with lockstep_rig("floor-a", sections={"drives": {"health_poll_period_s": 0.0}}) as ls:
         t0 = ls.clock()
         ls.step(250)
         assert ls.t_s == pytest.approx(0.25, abs=1e-12)
@@ -75,8 +76,9 @@ def test_simulated_time_is_what_the_components_see():
         st = ls.robot.stats()
         assert st["steps"] == 250
         assert st["imu_packets_sent"] == 3 * 50  # 200 Hz bursts of three packets
-        # heartbeats at 10 Hz, encoder estimates at 1 kHz, per drive
-        assert st["frames_sent_per_drive"] == (3 + 250, 3 + 250)
+        # heartbeats at 10 Hz, encoder estimates at 1 kHz, per drive, and the
+        # answers to the arm check's Get_Version and its 10 reads (slipd.arm_check)
+        assert st["frames_sent_per_drive"] == (3 + 250 + 11, 3 + 250 + 11)
 
 
 def test_run_until_counts_simulated_time():
