@@ -64,6 +64,8 @@ class BusPoller:
         # node id -> handlers of listeners with frame_route() (see _rebuild)
         self._routes: dict[int, tuple[FrameHandler, ...]] = {}
         self._unrouted: tuple[Any, ...] = ()
+        # Called with each error frame only (slipd.bus_health), not with data frames.
+        self._error_listeners: tuple[Callable[[can.Message], None], ...] = ()
         self.frames = 0          # frames dispatched
         self.errors = 0          # receive errors (bad datagrams, bus failures)
         self.last_error = ""
@@ -93,6 +95,12 @@ class BusPoller:
     def add_listener(self, listener: Any) -> None:
         with self._lock:
             self._rebuild((*self._listeners, listener))
+
+    def add_error_listener(self, fn: Callable[[can.Message], None]) -> None:
+        """Also hand every error frame to ``fn`` (in the polling thread; it
+        must not block or raise)."""
+        with self._lock:
+            self._error_listeners = (*self._error_listeners, fn)
 
     def remove_listener(self, listener: Any) -> None:
         with self._lock:
@@ -167,12 +175,13 @@ class BusPoller:
             if not raw:  # a can.Message: every listener takes it as from a Notifier
                 for listener in self._listeners:
                     listener(item)
+                if item.is_error_frame:
+                    for fn in self._error_listeners:
+                        fn(item)
                 continue
             arb, data, extended, remote, error = item
             if error or extended:
-                msg = _message(item)
-                for listener in self._listeners:
-                    listener(msg)
+                self._dispatch_message(item, error)
                 continue
             handlers = routes.get(arb >> 5)
             if handlers is not None:
@@ -188,9 +197,18 @@ class BusPoller:
         return n
 
 
+    def _dispatch_message(self, item: tuple[int, bytes, bool, bool, bool], error: bool) -> None:
+        # An error or extended frame: every listener takes it as a can.Message.
+        msg = _message(item)
+        for listener in self._listeners:
+            listener(msg)
+        if error:
+            for fn in self._error_listeners:
+                fn(msg)
+
     def _poll_batch(self, batch: Any) -> int:
         # As poll()'s raw path, with the frames taken by the core in batches.
-        routes, unrouted, listeners = self._routes, self._unrouted, self._listeners
+        routes, unrouted = self._routes, self._unrouted
         n = 0
         while n < self.max_frames:
             want = min(self.max_frames - n, 64)
@@ -208,9 +226,7 @@ class BusPoller:
             for item in items:
                 arb, data, extended, remote, error = item
                 if error or extended:
-                    msg = _message(item)
-                    for listener in listeners:
-                        listener(msg)
+                    self._dispatch_message(item, error)
                     continue
                 handlers = routes.get(arb >> 5)
                 if handlers is not None:

@@ -207,7 +207,7 @@ class DrivesConfig:
                                              "sent with Set_Limits at arming; 0 = leave as is")
     current_limit_a: float = _num(0.0, 0.0, 1000.0, "A",
                                   "sent with Set_Limits at arming; 0 = leave as is")
-    send_error_streak_limit: int = _num(20, 1, 100_000, "cycles")
+    send_error_streak_limit: int = _num(5, 1, 100_000, "cycles")
     torque_constant_nm_a: float = _num(0.0, 0.0, 100.0, "N m/A",
                                        "the motors' torque constant (8.27 / KV); slipd drives "
                                        "checks the drives' against it; 0 = not checked")

@@ -57,6 +57,13 @@ FAULT_HELP: dict[str, CodeHelp] = {
         "a drive's bus voltage fell under drives.undervoltage_fault_v",
         "charge or replace the battery; check the supply wiring and connectors for voltage "
         "drop under load (slipctl status shows the bus voltage and current)"),
+    "CAN_BUS_OFF": CodeHelp(
+        "the CAN controller went bus-off (an error frame said so, or a send failed with "
+        "ENETDOWN): nothing reaches the drives, whose watchdogs idle the wheels",
+        "check the wiring, the two terminators (60 ohm between CANH and CANL, power off) and "
+        "that every node runs at the same bitrate; with RestartSec= (restart-ms) the kernel "
+        "restarts the controller, slipctl status shows the bus error-active again, then "
+        "slipctl reset"),
     "IMU_STALE": CodeHelp(
         "no IMU packet within imu.stale_timeout_s (imu.on_stale = fault)",
         "check the IMU's USB cable and its serial path (/dev/serial/by-id/...), baud rate "

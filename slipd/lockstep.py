@@ -85,6 +85,7 @@ class Lockstep:
         self._bg: threading.Thread | None = None
         self._bg_stop = threading.Event()
         self._bg_error = ""
+        self.daemon_bus: Any = None  # the daemon's bus when lockstep_rig wrapped it
 
     # -- free-running (a thread of its own) ------------------------------------
     def start_background(self, speed: float = 1.0) -> None:
@@ -213,11 +214,14 @@ def lockstep_rig(floor: str = "floor-a", *, seed: int = 1,
                  robot_kwargs: Mapping[str, Any] | None = None,
                  state_dir: str | None = None, fixes: bool = True,
                  drivers: Callable[[config.Config, Any], Any] | None = None,
+                 daemon_bus: Callable[[Any], Any] | None = None,
                  ) -> Iterator[Lockstep]:
     """A lockstep VirtualRobot on ``floor`` and a Supervisor for it, open
     and wired (position fixes to the supervisor unless ``fixes=False``);
     closed on exit. ``drivers(cfg, clock)`` may build the supervisor's wheel
-    drivers (tests wrap them)."""
+    drivers (tests wrap them); ``daemon_bus(bus)`` may wrap the daemon's bus
+    (firmware_io.virtual.faulty_bus.FaultyBus: injected send failures), then
+    ``Lockstep.daemon_bus`` is the wrapper."""
     from firmware_io.virtual.robot import VirtualRobot
 
     clock = SimClock()
@@ -229,13 +233,19 @@ def lockstep_rig(floor: str = "floor-a", *, seed: int = 1,
             robot.start()
             cfg = lockstep_config(channel, robot.imu_path, state_dir or tmp, sections)
             given = drivers(cfg, clock) if drivers is not None else None
-            sup = Supervisor(cfg, drivers=given, clock=clock, lockstep=True)
+            bus = None
+            if daemon_bus is not None:
+                from firmware_io.bus import open_bus
+
+                bus = daemon_bus(open_bus("virtual", channel))
+            sup = Supervisor(cfg, drivers=given, bus=bus, clock=clock, lockstep=True)
             ls: Lockstep | None = None
             try:
                 sup.open()
                 if fixes:
                     robot.on_position_fix = lambda t, x, y: sup.position_fix(x, y, t)
                 ls = Lockstep(robot, sup, clock)
+                ls.daemon_bus = bus
                 yield ls
             finally:
                 try:
@@ -243,5 +253,7 @@ def lockstep_rig(floor: str = "floor-a", *, seed: int = 1,
                         ls.stop_background()
                 finally:
                     sup.close()
+                    if bus is not None:
+                        bus.shutdown()
         finally:
             robot.stop()

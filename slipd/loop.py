@@ -55,6 +55,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import dataclasses
+import errno
 import gc
 import math
 import os
@@ -503,6 +504,8 @@ class ControlLoop:
         # Flight recorder (slipd.recorder.FlightRecorder): fed one row per
         # cycle from this thread, after the torques went out.
         self.recorder: Any | None = None
+        # slipd.bus_health.BusHealth (error frames from the bus poller), or None.
+        self.bus_health: Any | None = None
 
     # -- thread control ----------------------------------------------------
     @property
@@ -780,6 +783,16 @@ class ControlLoop:
             poll()
         if self._mailbox:
             self._take_mail()
+        health = self.bus_health
+        if health is not None and health.take_bus_off():
+            # Faulted in the cycle that reads the error frame: nothing sent
+            # from now on reaches the drives, their watchdogs idle them.
+            if self._state in DRIVING:
+                self.raise_fault(FaultCode.CAN_BUS_OFF,
+                                 f"CAN bus off ({health.last_error}): no frame reaches the "
+                                 "drives; their watchdogs idle the wheels")
+                return
+            self.on_event("warning", f"CAN bus off ({health.last_error})")
         tel = self.telemetry
         tel.t_s = now
         tel.cycles += 1
@@ -1342,10 +1355,28 @@ class ControlLoop:
             self.cycle.set_torque_sent(self._tau_sent_l, self._tau_sent_r)
             self._send_streak += 1
             self.telemetry.send_errors += 1
-            if self._send_streak >= self.cfg.drives.send_error_streak_limit:
+            if _interface_down(exc):
+                # SocketCAN's answer while the controller is bus-off or the
+                # link is down: no later send can succeed either.
+                self.raise_fault(FaultCode.CAN_BUS_OFF,
+                                 f"CAN interface down: {' '.join(str(exc).split())}")
+            elif self._send_streak >= self.cfg.drives.send_error_streak_limit:
                 self.raise_fault(FaultCode.DRIVE_SEND_FAILED,
                                  f"{self._send_streak} consecutive sends failed: "
                                  f"{' '.join(str(exc).split())}")
+
+
+def _interface_down(exc: BaseException) -> bool:
+    """A send error (or its cause, e.g. DriveSendError from can.CanError) that
+    says the CAN interface is down: ENETDOWN or ENODEV."""
+    seen = 0
+    e: BaseException | None = exc
+    while e is not None and seen < 4:
+        code = getattr(e, "error_code", None) or getattr(e, "errno", None)
+        if code in (errno.ENETDOWN, errno.ENODEV):
+            return True
+        e, seen = e.__cause__, seen + 1
+    return False
 
 
 def _age(age_s: float) -> str:

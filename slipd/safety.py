@@ -33,6 +33,7 @@ code name                         meaning
  23  DRIVE_REFUSED_CLOSED_LOOP    a drive did not enter closed loop when armed
  24  DRIVE_LEFT_CLOSED_LOOP       a drive dropped out of closed loop while driving
  25  DRIVE_SEND_FAILED            a streak of frames the CAN interface refused
+ 26  CAN_BUS_OFF                  the CAN controller went bus-off (error frame or ENETDOWN)
  28  DRIVE_OVER_TEMPERATURE       a drive's FET or motor at drives.temperature_fault_c
  29  DRIVE_UNDERVOLTAGE           a drive's bus under drives.undervoltage_fault_v
  30  IMU_STALE                    no IMU packet within its timeout (policy: fault)
@@ -102,6 +103,7 @@ class FaultCode(enum.IntEnum):
     DRIVE_REFUSED_CLOSED_LOOP = 23
     DRIVE_LEFT_CLOSED_LOOP = 24
     DRIVE_SEND_FAILED = 25
+    CAN_BUS_OFF = 26
     DRIVE_OVER_TEMPERATURE = 28
     DRIVE_UNDERVOLTAGE = 29
     IMU_STALE = 30
@@ -134,6 +136,7 @@ FAULT_GROUPS: dict[FaultCode, str | None] = {
     FaultCode.DRIVE_REFUSED_CLOSED_LOOP: None,
     FaultCode.DRIVE_LEFT_CLOSED_LOOP: None,
     FaultCode.DRIVE_SEND_FAILED: None,
+    FaultCode.CAN_BUS_OFF: None,  # nothing reaches the drives: their watchdogs idle them
     # At temperature_fault_c the derate has taken the torque limit to 0, and
     # a sagging bus may brown the power stage out: nothing to brake with.
     FaultCode.DRIVE_OVER_TEMPERATURE: None,

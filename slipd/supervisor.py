@@ -50,6 +50,7 @@ from firmware_io.clock import Clock
 from firmware_io.drivers import WheelDriver
 from slipd import trajectory
 from slipd._core import Controller
+from slipd.bus_health import BusHealth
 from slipd.config import Config
 from slipd.estimation import CoreEstimator
 from slipd.gains import gains_from_dict, gains_to_dict
@@ -151,6 +152,10 @@ class Supervisor:
         self._bus = bus
         self._own_bus = False
         self._poller: Any | None = None  # firmware_io.poller.BusPoller (can.receive = loop)
+        # Error frames and the controller's state (needs can.receive = loop).
+        self.bus_health = BusHealth()
+        self._bus_off_count_seen = 0
+        self._bus_off_seen_at = -math.inf
         self._can_errors_logged_at = -math.inf
         self._can_errors_unlogged = 0
         self._cmd_lock = threading.RLock()
@@ -220,6 +225,7 @@ class Supervisor:
                                 clock=self._clock, lockstep=self.lockstep)
         self.recorder = FlightRecorder(RECORDED_FIELDS, cfg.loop.rate_hz, cfg.telemetry.recorder_s)
         self.loop.recorder = self.recorder
+        self.loop.bus_health = self.bus_health if self._poller is not None else None
         self.loop.start()
         if table is not None:
             self._start_arm_check(table)
@@ -257,6 +263,7 @@ class Supervisor:
 
             notifier = self._poller = BusPoller(self._bus, on_error=self._on_can_error,
                                                 use_batch=cfg.can.batch_io)
+            notifier.add_error_listener(self.bus_health.on_error_frame)
         left = ODriveAxis(self._bus, d.left_node_id, r.gear_ratio, r.wheel_radius_m,
                           direction=d.left_direction, notifier=notifier, clock=self._clock)
         right = ODriveAxis(self._bus, d.right_node_id, r.gear_ratio, r.wheel_radius_m,
@@ -280,9 +287,11 @@ class Supervisor:
         p = self._poller
         if p is None:
             return {"receive": "thread"}
+        loop = self.loop
         return {"receive": "loop", "batch_io": p.batched, "frames": p.frames,
                 "errors": p.errors, "last_error": p.last_error,
-                "backlog_polls": p.backlog_polls}
+                "backlog_polls": p.backlog_polls, "bus": self.bus_health.as_dict(),
+                "send_errors": loop.telemetry.send_errors if loop is not None else 0}
 
     def _on_can_error(self, exc: Exception) -> None:
         # Called in the loop thread: queue only (housekeeping logs it).
@@ -523,12 +532,27 @@ class Supervisor:
             loop = self.loop
             self._finish_pending_record(now)
             self._warn_gated_fixes(now)
+            self._note_bus_traffic()
             if now >= self._next_checkpoint_s:
                 self._next_checkpoint_s = now + self.cfg.state.checkpoint_period_s
                 if loop is not None and loop.state in (State.RUNNING, State.STOPPING):
                     self._checkpoint("periodic")
         except Exception:  # noqa: BLE001 - housekeeping must survive a bug
             log.exception("housekeeping failed")
+
+    def _note_bus_traffic(self) -> None:
+        # A bus-off bus that carries the drives' heartbeats again is back
+        # (a kernel restart without a CAN_ERR_RESTARTED report, or a frame
+        # from before the restart report): error-active again.
+        loop, health = self.loop, self.bus_health
+        if health.bus_off_count != self._bus_off_count_seen:
+            self._bus_off_count_seen = health.bus_off_count
+            self._bus_off_seen_at = self._clock()
+        if loop is None or health.state != "bus-off":
+            return
+        if all(r.hb_age_s < self.cfg.drives.heartbeat_timeout_s and r.hb_at is not None
+               and r.hb_at > self._bus_off_seen_at for r in (loop.left, loop.right)):
+            self.bus_health.traffic()
 
     # -- helpers ---------------------------------------------------------------
     def _require_open(self) -> ControlLoop:

@@ -497,6 +497,13 @@ class VirtualRobot:
         self._drive(i).force_error(err, persistent=persistent)
         return err
 
+    def send_error_frame(self, classes: int, data: bytes = bytes(8)) -> None:
+        """Put a SocketCAN error frame (firmware_io.can_errors: ``classes`` =
+        CAN_ERR_* bits of its id, ``data`` its 8 bytes) on the bus, as a CAN
+        controller reports trouble: for tests of the daemon's bus health."""
+        self._buses[0].send(can.Message(arbitration_id=classes, is_error_frame=True,
+                                        is_extended_id=True, data=data, check=False))
+
     def release_drive_error(self, i: int, error: ODriveError | int | str) -> None:
         """End a persistent forced error (it stays latched until Clear_Errors)."""
         self._drive(i).release_error(parse_odrive_error(error))
