@@ -5,6 +5,10 @@ controller set-up each one runs with.
 paper's experiment groups A (normal), B (damp) and C (icy) on the traction
 plant, a 1 m/s straight line with acceleration limits the floor can deliver;
 `ice-patch` crosses an icy strip at x in [2, 3] m on an otherwise dry floor.
+The model-error scenarios of issue 13 run the dry floor with a plant that
+differs from what the controller is told: `radius-error` (true wheel radii
+3 % below the configured ones, the same as a steady 3 % slip), `payload`
+(mass and yaw inertia +30 %), and `dry-trapezoid` (no jerk limit, 3 m/s^2).
 """
 
 from __future__ import annotations
@@ -125,12 +129,18 @@ def _traction(
     seed: int,
     tail_s: float = 2.0,
     governor_default: bool = False,
+    plant_robot: RobotParams | None = None,
 ) -> Scenario:
+    """A straight line on ``floor``; ``plant_robot`` (default: the nominal
+    robot the controller is told about) is the robot the plant really is."""
     traj = trajectory.line(length_m, limits)
     ref = traj.sample_grid(CONTROL_DT_S, traj.duration_s + tail_s)
 
     def make_plant() -> Plant:
-        return TractionPlant(traction_plant_params(floor))
+        p = traction_plant_params(floor)
+        if plant_robot is not None:
+            p.robot = plant_robot
+        return TractionPlant(p)
 
     gains = gains_from_dict(
         {"kv": 50, "lambda": 5, "ks": 0.3, "phi": 0.02, "adapt_gain": 200,
@@ -195,6 +205,30 @@ def traction_plant_params(floor: Floor) -> TractionPlantParams:
     return p
 
 
+# Issue 13: plant against model. A wheel radius 3 % under the configured one
+# makes the encoders report 3 % more rim speed than the ground sees: the
+# kinematic effect of a steady 3 % slip.
+RADIUS_ERROR = 0.03
+PAYLOAD_FACTOR = 1.3
+DRY_LINE_LIMITS = trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0)
+TRAPEZOID_LIMITS = trajectory.MotionLimits(1.0, 3.0, 3.0)  # no jerk limit
+
+
+def radius_error_robot(error: float = RADIUS_ERROR) -> RobotParams:
+    """The traction plant's robot with wheel radii ``error`` below nominal."""
+    r = paper_robot(WHEEL_INERTIA_KG_M2)
+    r.wheel_radius_m *= 1.0 - error
+    return r
+
+
+def payload_robot(factor: float = PAYLOAD_FACTOR) -> RobotParams:
+    """The traction plant's robot with mass and yaw inertia times ``factor``."""
+    r = paper_robot(WHEEL_INERTIA_KG_M2)
+    r.mass_kg *= factor
+    r.yaw_inertia_kg_m2 *= factor
+    return r
+
+
 def build(name: str) -> Scenario:
     """A fresh Scenario by name (see SCENARIOS)."""
     if name not in SCENARIOS:
@@ -222,4 +256,15 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "ice-patch-rush": lambda: _traction(
         "ice-patch-rush", "dry floor, icy strip at x in [2, 3] m, 5 m line at 1 m/s, 1 m/s^2",
         ice_patch_floor(), 5.0, RUSH_LIMITS, seed=6, tail_s=RUSH_TAIL_S, governor_default=True),
+    "radius-error": lambda: _traction(
+        "radius-error", "dry floor, 6 m line at 1 m/s, 1 m/s^2; true wheel radii 3 % below "
+        "the configured ones", _floor("dry"), 6.0, DRY_LINE_LIMITS, seed=7,
+        plant_robot=radius_error_robot()),
+    "payload": lambda: _traction(
+        "payload", "dry floor, 6 m line at 1 m/s, 1 m/s^2; mass and yaw inertia +30 % "
+        "against the nominal model", _floor("dry"), 6.0, DRY_LINE_LIMITS, seed=8,
+        plant_robot=payload_robot()),
+    "dry-trapezoid": lambda: _traction(
+        "dry-trapezoid", "dry floor, 5 m line at 1 m/s, trapezoid 3 m/s^2 (no jerk limit)",
+        _floor("dry"), 5.0, TRAPEZOID_LIMITS, seed=9),
 }
