@@ -50,6 +50,7 @@ add_library(slipd_core STATIC
   csrc/src/timer.cpp
   csrc/src/estimator.cpp
   csrc/src/governor.cpp
+  csrc/src/compensation.cpp
   csrc/src/cycle.cpp
   csrc/src/frame_io.cpp)
 target_include_directories(slipd_core PUBLIC csrc/include)
@@ -62,6 +63,7 @@ target_compile_definitions(slipd_core PUBLIC EIGEN_MPL2_ONLY)
 # rounding: no fused multiply-adds, so each operation rounds as in CPython
 # (matters once someone builds with -march supporting FMA).
 set_source_files_properties(csrc/src/governor.cpp csrc/src/estimator.cpp csrc/src/traction.cpp
+  csrc/src/compensation.cpp
   csrc/src/cycle.cpp
   PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
@@ -80,7 +82,7 @@ if(SLIPD_BUILD_TESTS)
     csrc/src/kinematics.cpp csrc/src/controller.cpp csrc/src/friction.cpp
     csrc/src/paper_plant.cpp csrc/src/traction_plant.cpp csrc/src/sensors.cpp
     csrc/src/sim.cpp csrc/src/timer.cpp csrc/src/estimator.cpp csrc/src/governor.cpp
-    csrc/src/traction.cpp csrc/src/cycle.cpp)
+    csrc/src/traction.cpp csrc/src/compensation.cpp csrc/src/cycle.cpp)
   target_include_directories(slipd_alloc_check PRIVATE csrc/include)
   target_link_libraries(slipd_alloc_check PRIVATE Eigen3::Eigen)
   target_compile_definitions(slipd_alloc_check PRIVATE EIGEN_RUNTIME_NO_MALLOC)

@@ -8,6 +8,7 @@ Layout (see etc/slipd.toml for a documented example)::
     [imu]          serial port, baud, protocol, staleness policy
     [loop]         rate, real-time scheduling, overrun policy
     [controller]   controller kind and [controller.gains] (slipd.gains names)
+    [compensation] slip compensation in the kinematic loop (off by default)
     [rbf]          network layout and input scales (slipd.rbf)
     [limits]       motion, torque-rate and safety limits
     [estimation]   filter constants
@@ -252,6 +253,35 @@ class ControllerConfig:
 
 
 @dataclass(frozen=True)
+class CompensationConfig:
+    """Slip compensation in the kinematic loop (issue 13; the equations are in
+    csrc/include/slipd/compensation.hpp and ARCHITECTURE.md): integral action
+    on the along-track and cross-track errors, a velocity limit on the outer
+    loop's command, wheel references divided by (1 - estimated slip)."""
+
+    enabled: bool = _plain(False, "apply the terms below (off: the paper's Eq. 10-12 as is)")
+    ki_along_1ps2: float = _num(1.0, 0.0, 1000.0, "1/s^2", "integral gain on the "
+                                "along-track error x_e; 0 = none")
+    ki_cross_1pm2s: float = _num(2.0, 0.0, 1000.0, "1/(m^2 s)", "integral gain on the "
+                                 "cross-track error y_e (times v_r, like k2); 0 = none")
+    integral_max_mps: float = _num(0.1, 0.0, 10.0, "m/s", "bound on the along-track "
+                                   "integral term (anti-windup)")
+    integral_max_radps: float = _num(0.2, 0.0, 50.0, "rad/s", "bound on the cross-track "
+                                     "integral term (anti-windup)")
+    velocity_limit: bool = _plain(True, "limit |v_c| to limits.v_max_mps * (1 + v_margin): a "
+                                  "reference the robot cannot follow is slowed, not chased")
+    v_margin: float = _num(0.1, 0.0, 1.0, "", "share above limits.v_max_mps the outer loop "
+                           "may command to catch up")
+    slip: bool = _plain(True, "divide each wheel reference by (1 - the estimated slip), "
+                        "paper Eq. 7")
+    slip_max: float = _num(0.05, 0.0, 0.5, "", "largest |slip| the correction uses (a "
+                           "sliding wheel must not be asked to spin ever faster)")
+    slip_filter_tau_s: float = _num(0.5, 0.0, 100.0, "s", "low-pass of the slip the "
+                                    "correction uses (steady slip only; held while the "
+                                    "traction estimator judges a wheel sliding)", lo_open=True)
+
+
+@dataclass(frozen=True)
 class RbfConfig:
     levels: int = _num(2, 2, 5)
     dims: list[int] = _plain([4, 5, 6, 7], "network input dimensions the grid spans")
@@ -405,6 +435,7 @@ class Config:
     imu: ImuConfig = field(default_factory=ImuConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    compensation: CompensationConfig = field(default_factory=CompensationConfig)
     rbf: RbfConfig = field(default_factory=RbfConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     estimation: EstimationConfig = field(default_factory=EstimationConfig)
@@ -470,6 +501,22 @@ class Config:
         p.driven_load_share, p.mu_prior = g.driven_load_share, g.mu_prior
         p.slip_threshold, p.slip_speed_threshold_mps = g.slip_threshold, g.slip_speed_threshold_mps
         validate_traction_params(p)
+        return p
+
+    def compensation_params(self) -> Any:
+        """The core's ``CompensationParams`` from [compensation] and
+        limits.v_max_mps, validated (ValueError names the parameter)."""
+        from slipd._core import CompensationParams, validate_compensation_params
+
+        c = self.compensation
+        p = CompensationParams()
+        p.enabled = c.enabled
+        p.ki_along_1ps2, p.ki_cross_1pm2s = c.ki_along_1ps2, c.ki_cross_1pm2s
+        p.integral_max_mps, p.integral_max_radps = c.integral_max_mps, c.integral_max_radps
+        p.v_max_mps = self.limits.v_max_mps if c.velocity_limit else 0.0
+        p.v_margin = c.v_margin
+        p.slip, p.slip_max, p.slip_filter_tau_s = c.slip, c.slip_max, c.slip_filter_tau_s
+        validate_compensation_params(p)
         return p
 
     def governor_params(self) -> Any:
@@ -543,7 +590,8 @@ def resolve_can(can_cfg: CanConfig) -> dict[str, Any]:
 def _section_types() -> dict[str, type]:
     return {
         "robot": RobotConfig, "can": CanConfig, "drives": DrivesConfig, "imu": ImuConfig,
-        "loop": LoopConfig, "controller": ControllerConfig, "rbf": RbfConfig,
+        "loop": LoopConfig, "controller": ControllerConfig,
+        "compensation": CompensationConfig, "rbf": RbfConfig,
         "limits": LimitsConfig, "estimation": EstimationConfig, "state": StateConfig,
         "log": LogConfig, "socket": SocketConfig, "telemetry": TelemetryConfig,
         "governor": GovernorConfig, "stop": StopConfig,
@@ -644,6 +692,10 @@ def _cross_checks(cfg: Config) -> None:
         g = cfg.gains()
     except ValueError as exc:
         raise ConfigError("controller.gains", str(exc)) from None
+    try:
+        cfg.compensation_params()
+    except ValueError as exc:
+        raise ConfigError("compensation", str(exc)) from None
     if cfg.controller.kind in ("nn", "nn-norobust") and 0 < g.w_max and \
             cfg.limits.weight_norm_max <= g.w_max:
         raise ConfigError(
@@ -717,6 +769,7 @@ __all__ = [
     "RUNTIME_DIR_PLACEHOLDER",
     "Config",
     "ConfigError",
+    "CompensationConfig",
     "StopConfig",
     "ensure_runtime_dir",
     "expand_path",

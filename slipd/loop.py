@@ -450,6 +450,7 @@ class ControlLoop:
         p.heading_error_max_rad = lim.heading_error_max_rad
         p.weight_norm_max = lim.weight_norm_max
         p.dt_max_s = 20.0 * self.dt_s  # _run bounds the period to 10 nominal ones
+        p.compensation = cfg.compensation_params()  # [compensation] (off by default)
         self.cycle = Cycle(controller, estimator, cfg.traction_params(), p)
         self._cycle_step = self.cycle.step
         self._row = np.zeros(CYCLE_WIDTH)

@@ -79,12 +79,27 @@ def split_rows(raw: np.ndarray, columns: list[tuple[str, int, int]]) -> dict[str
     return out
 
 
+def compensation_for(scenario: Scenario, enabled: bool = True) -> _core.CompensationParams:
+    """The daemon's default [compensation] (integral action, velocity limit,
+    slip correction; csrc/include/slipd/compensation.hpp) for ``scenario``:
+    the velocity limit at its trajectory's v_max."""
+    from slipd import config
+
+    traj = scenario.trajectory
+    v_max = traj.profile.limits.v_max if traj is not None else 1.0
+    cfg = config.from_dict({"compensation": {"enabled": enabled},
+                            "limits": {"v_max_mps": v_max}}, source="<defaults>")
+    return cfg.compensation_params()
+
+
 def make_cycle(scenario: Scenario, controller: Controller,
                estimator_params: TractionEstimatorParams | _core.TractionEstimatorParams,
+               compensation: _core.CompensationParams | None = None,
                ) -> _core.Cycle:
     """A Cycle as the daemon builds it, for a simulated run: the scenario's
     torque limit, the default torque-rate limit, traction every 2 ms, the
-    state estimator at its defaults started at the plant's pose. The loop's
+    state estimator at its defaults started at the plant's pose, the
+    kinematic compensation ``compensation`` (default: off). The loop's
     fault checks are set out of reach (a simulation records, it does not
     fault)."""
     from slipd.config import EstimationConfig
@@ -106,6 +121,8 @@ def make_cycle(scenario: Scenario, controller: Controller,
     p.heading_error_max_rad = 10.0
     p.weight_norm_max = math.inf
     p.dt_max_s = 10.0 * dt
+    if compensation is not None:
+        p.compensation = compensation
     return _core.Cycle(controller, est, core_params(estimator_params), p)
 
 
@@ -117,11 +134,14 @@ def run_cycle(
     governor_params: GovernorParams | None = None,
     duration_s: float | None = None,
     cycle: _core.Cycle | None = None,
+    compensation: _core.CompensationParams | None = None,
 ) -> SimResult:
     """``scenario`` (pose mode, with a trajectory) through the daemon's period
     in C++ (``simulate_cycle``): governed by ``slipd.governor.CoreGovernor``
     or replaying the planned rows (the last one held past the end). Lasts
-    ``duration_s`` (default: the planned reference's length).
+    ``duration_s`` (default: the planned reference's length). ``compensation``:
+    the kinematic loop's slip compensation (default off; see
+    :func:`compensation_for`).
 
     History keys: the plant's (``PLANT_COLUMNS``: t, pose, pose_meas, body,
     nu, slip, mu_available, contact_force), the Cycle's (``CYCLE_COLUMNS``:
@@ -138,7 +158,7 @@ def run_cycle(
     n = planned.shape[0] if duration_s is None else int(round(duration_s / dt))
     ctrl = make_controller(kind, scenario)
     cyc = cycle if cycle is not None else make_cycle(
-        scenario, ctrl, estimator_params or estimator_params_for(scenario))
+        scenario, ctrl, estimator_params or estimator_params_for(scenario), compensation)
     plant = scenario.make_plant()
     sensors = SensorModel(scenario.sensors)
     ref = None
@@ -158,4 +178,6 @@ def run_cycle(
     metrics = tracking_metrics(hist, dt, scenario.goal_xy_m, path_polyline(scenario))
     metrics["mu_hat_final"] = float(np.min(hist["mu_hat"][-1]))
     label = f"{kind}+governor" if governor else kind
+    if compensation is not None and compensation.enabled:
+        label += "+comp"
     return SimResult(scenario.name, label, hist, metrics)

@@ -61,4 +61,5 @@ def run_daemon_scenario(scenario: Scenario | str, cfg: Config,
     sc = daemon_scenario(scenario, cfg)
     on = cfg.governor.enabled if governor is None else governor
     return run_cycle(sc, cfg.controller.kind, on, estimator_params=cfg.traction_params(),
-                     governor_params=cfg.governor_params())
+                     governor_params=cfg.governor_params(),
+                     compensation=cfg.compensation_params())

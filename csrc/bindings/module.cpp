@@ -980,6 +980,72 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("track_m", [](const Estimator& e) { return e.config().track_m; });
 
   // -- one control period in the core (cycle.hpp) --------------------------------
+  py::class_<CompensationParams>(
+      m, "CompensationParams",
+      "Slip compensation in the kinematic loop (compensation.hpp): integral action on\n"
+      "x_e and y_e, a velocity limit on v_c, wheel references / (1 - s) (paper Eq. 7)")
+      .def(py::init<>())
+      .def_readwrite("enabled", &CompensationParams::enabled)
+      .def_readwrite("ki_along_1ps2", &CompensationParams::ki_along_1ps2)
+      .def_readwrite("ki_cross_1pm2s", &CompensationParams::ki_cross_1pm2s)
+      .def_readwrite("integral_max_mps", &CompensationParams::integral_max_mps)
+      .def_readwrite("integral_max_radps", &CompensationParams::integral_max_radps)
+      .def_readwrite("v_max_mps", &CompensationParams::v_max_mps)
+      .def_readwrite("v_margin", &CompensationParams::v_margin)
+      .def_readwrite("slip", &CompensationParams::slip)
+      .def_readwrite("slip_max", &CompensationParams::slip_max)
+      .def_readwrite("slip_filter_tau_s", &CompensationParams::slip_filter_tau_s);
+  m.def("validate_compensation_params", [](const CompensationParams& p) {
+    if (Check c = validate_compensation_params(p); !c.ok) raise_check("compensation parameter", c);
+  }, "Raise ValueError naming the first parameter out of range.");
+  py::class_<CompensationState>(m, "CompensationState", "What the compensation did last period")
+      .def_readonly("z_along_ms", &CompensationState::z_along_ms)
+      .def_readonly("z_cross_ms", &CompensationState::z_cross_ms)
+      .def_readonly("v_int_mps", &CompensationState::v_int_mps)
+      .def_readonly("w_int_radps", &CompensationState::w_int_radps)
+      .def_readonly("slip_l", &CompensationState::slip_l)
+      .def_readonly("slip_r", &CompensationState::slip_r)
+      .def_readonly("v_limited", &CompensationState::v_limited);
+
+  py::class_<KinematicCompensator>(
+      m, "KinematicCompensator",
+      "The Cycle's kinematic compensation alone (differential tests): Eq. 8-12 via\n"
+      "kinematic_step, then integral action, velocity limit and slip correction")
+      .def(py::init([](const CompensationParams& p) {
+             if (Check c = validate_compensation_params(p); !c.ok)
+               raise_check("compensation parameter", c);
+             return new KinematicCompensator(p);
+           }),
+           py::arg("params"))
+      .def("step",
+           [](KinematicCompensator& self, const py::object& ref, const py::object& pose,
+              const py::object& nu, double k1, double k2, double k3, double track_m,
+              double slip_l, double slip_r, bool sliding_l, bool sliding_r, double dt,
+              bool hold) {
+             double q[7], p[3];
+             read_vector(ref, "ref", 7, q);
+             read_vector(pose, "pose", 3, p);
+             const Reference r{q[0], q[1], q[2], q[3], q[4], q[5], q[6]};
+             KinematicOutput k = kinematic_step(r, PoseMeasurement{p[0], p[1], p[2]},
+                                                vec2(nu, "nu"), k1, k2, k3, track_m);
+             self.apply(k, r, slip_l, slip_r, sliding_l, sliding_r, track_m, dt, hold);
+             py::dict d;
+             d["pose_error"] = Vec3(k.pose_error);
+             d["v_c"] = k.v_c;
+             d["w_c"] = k.w_c;
+             d["dv_c"] = k.dv_c;
+             d["dw_c"] = k.dw_c;
+             d["nu_c"] = vec_out(k.nu_c);
+             d["dnu_c"] = vec_out(k.dnu_c);
+             return d;
+           },
+           py::arg("ref"), py::arg("pose"), py::arg("nu"), py::arg("k1"), py::arg("k2"),
+           py::arg("k3"), py::arg("track_m"), py::arg("slip_l"), py::arg("slip_r"),
+           py::arg("sliding_l"), py::arg("sliding_r"), py::arg("dt"), py::arg("hold"),
+           "One period: returns the compensated outer-loop output like kinematic_step.")
+      .def_property_readonly("state", &KinematicCompensator::state)
+      .def("reset", &KinematicCompensator::reset);
+
   py::class_<CycleParams>(m, "CycleParams",
                           "Limits of one Cycle: torque limiter, loop checks, absurd inputs")
       .def(py::init<>())
@@ -991,7 +1057,8 @@ PYBIND11_MODULE(_core, m) {
       .def_readwrite("heading_error_max_rad", &CycleParams::heading_error_max_rad)
       .def_readwrite("weight_norm_max", &CycleParams::weight_norm_max)
       .def_readwrite("dt_max_s", &CycleParams::dt_max_s)
-      .def_readwrite("wheel_speed_max_mps", &CycleParams::wheel_speed_max_mps);
+      .def_readwrite("wheel_speed_max_mps", &CycleParams::wheel_speed_max_mps)
+      .def_readwrite("compensation", &CycleParams::compensation);
 
   py::dict status_codes;
   for (int i = 0; i < kCycleStatusCount; ++i)
@@ -1137,6 +1204,9 @@ PYBIND11_MODULE(_core, m) {
                              "A copy of the traction estimator's TractionEstimate.")
       .def_property_readonly("params", [](const PyCycle& self) { return self.cycle->params(); })
       .def_property_readonly("steps", [](const PyCycle& self) { return self.cycle->steps(); })
+      .def_property_readonly("compensation_state",
+                             [](const PyCycle& self) { return self.cycle->compensation_state(); },
+                             "The kinematic compensation after the last period (a copy).")
       .def_property_readonly_static("columns", [](const py::object&) {
         return column_list(kCycleColumns.data(), kCycleColumns.size());
       });

@@ -30,7 +30,7 @@ Check validate_cycle_params(const CycleParams& p) {
     return {false, "dt_max_s", "must be finite and >= nominal_dt_s", p.dt_max_s};
   if (!finite_pos(p.wheel_speed_max_mps))
     return {false, "wheel_speed_max_mps", "must be finite and > 0", p.wheel_speed_max_mps};
-  return {};
+  return validate_compensation_params(p.compensation);
 }
 
 const char* cycle_status_name(CycleStatus s) {
@@ -55,7 +55,8 @@ Cycle::Cycle(Controller& controller, Estimator& estimator,
       traction_(tp),
       p_(params),
       inv_radius_(1.0 / tp.wheel_radius_m),
-      step_nm_(params.torque_rate_max_nm_per_s * params.nominal_dt_s) {
+      step_nm_(params.torque_rate_max_nm_per_s * params.nominal_dt_s),
+      comp_(params.compensation) {
   const TractionEstimate& e = traction_.estimate();
   tr_out_ = {e.mu_hat[0], e.mu_hat[1], e.confidence[0], e.confidence[1], e.body_speed_mps};
   std::lock_guard<std::mutex> est_lock(estimator_.mutex());
@@ -96,6 +97,7 @@ void Cycle::arm() {
   fixes_seen_ = estimator_.fixes_used();
   tr_n_ = 0;
   tr_dt_ = tr_tl_ = tr_tr_ = 0.0;
+  comp_.reset();
 }
 
 void Cycle::zero_torque() {
@@ -134,6 +136,11 @@ void Cycle::reset_estimator(double x_m, double y_m, double theta_rad, bool theta
 TractionEstimate Cycle::traction_estimate() const {
   std::lock_guard<std::mutex> lock(mutex_);
   return traction_.estimate();
+}
+
+CompensationState Cycle::compensation_state() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return comp_.state();
 }
 
 long Cycle::steps() const {
@@ -259,9 +266,32 @@ CycleStatus Cycle::step(const CycleInput& in, CycleOutput& out, double* row) {
 
   // -- controller, paper Eq. 8-20 ----------------------------------------------
   const Reference r{ref_[0], ref_[1], ref_[2], ref_[3], ref_[4], ref_[5], ref_[6]};
-  const StepStatus st = controller_.step(
-      r, PoseMeasurement{estimator_.x_m(), estimator_.y_m(), estimator_.theta_rad()},
-      Vec2(nu_l, nu_r), in.dt_s, diag_);
+  const PoseMeasurement pose{estimator_.x_m(), estimator_.y_m(), estimator_.theta_rad()};
+  const Vec2 nu(nu_l, nu_r);
+  StepStatus st;
+  const bool finite_ref = std::isfinite(r.x_m) && std::isfinite(r.y_m) &&
+                          std::isfinite(r.theta_rad) && std::isfinite(r.v_mps) &&
+                          std::isfinite(r.w_radps) && std::isfinite(r.dv_mps2) &&
+                          std::isfinite(r.dw_radps2);
+  const bool finite_pose =
+      std::isfinite(pose.x_m) && std::isfinite(pose.y_m) && std::isfinite(pose.theta_rad);
+  if (p_.compensation.enabled && finite_ref && finite_pose) {
+    // Eq. 8-12, the compensation of compensation.hpp (integral action,
+    // velocity limit, Eq. 7 slip correction), then the inner loop Eq. 13-20.
+    // Anti-windup: the torque of the period before was saturated or limited.
+    const bool hold = limited_ || diag_.saturated[0] || diag_.saturated[1];
+    const Gains g = controller_.gains();
+    const double track = controller_.robot().track_m;
+    KinematicOutput k = kinematic_step(r, pose, nu, g.k1, g.k2, g.k3, track);
+    const TractionEstimate& te = traction_.estimate();
+    comp_.apply(k, r, estimator_.slip_l(), estimator_.slip_r(), te.sliding[0], te.sliding[1],
+                track, in.dt_s, hold);
+    st = controller_.step_wheel(nu, k.nu_c, k.dnu_c, in.dt_s, diag_);
+    diag_.pose_error = k.pose_error;
+  } else {
+    // The paper's law as it stands (and any refusal of bad input).
+    st = controller_.step(r, pose, nu, in.dt_s, diag_);
+  }
   if (st != StepStatus::kOk) {
     // The loop sends zero torque and faults; the limiter is reset with it.
     sent_l_ = sent_r_ = 0.0;

@@ -327,6 +327,18 @@ int main() {
     cycle.set_governor(&gov, 0.5);
     simulate_cycle(cycle, cyc_plant, sensors, nullptr, n, 1e-3, 0.002, prows, crows);
   }
+  {
+    // The same period with the kinematic compensation on (compensation.hpp).
+    CycleParams cpc = cp;
+    cpc.compensation.enabled = true;
+    static Estimator comp_est{EstimatorConfig{}};
+    static Cycle comp_cycle(cyc_ctrl, comp_est, TractionEstimatorParams{}, cpc);
+    TractionPlant comp_plant(tp);
+    Guard g("simulate_cycle with compensation (3000 steps)");
+    comp_cycle.arm();
+    simulate_cycle(comp_cycle, comp_plant, sensors, refs, n, 1e-3, 0.002, prows, crows);
+    comp_cycle.compensation_state();
+  }
   std::free(prows);
   std::free(crows);
 

@@ -27,12 +27,18 @@ def run(args: argparse.Namespace) -> int:
         return 2
     mode = getattr(args, "governor", "auto")
     governed_on = scenario.governor_default if mode == "auto" else mode == "on"
+    comp_on = getattr(args, "compensation", "off") == "on"
+    if comp_on and (scenario.mode != "pose" or scenario.trajectory is None):
+        print(f"slipd sim: --compensation on needs a pose trajectory; {scenario.name} has none",
+              file=sys.stderr)
+        return 2
     if governed_on and scenario.trajectory is None:
         print(f"slipd sim: --governor on needs a pose trajectory; {scenario.name} has none",
               file=sys.stderr)
         return 2
     print(f"scenario {scenario.name}: {scenario.description}"
-          + (" [governor on]" if governed_on else ""))
+          + (" [governor on]" if governed_on else "")
+          + (" [compensation on]" if comp_on else ""))
     daemon_cfg = None
     if args.daemon_config is not None:
         from slipd import config
@@ -57,13 +63,14 @@ def run(args: argparse.Namespace) -> int:
             cfg = config.replace(daemon_cfg, controller={"kind": kind})
             results[kind] = twin.run_daemon_scenario(scenario, cfg, governed_on)
         else:
-            results[kind] = _run_one(scenario, kind, governed_on)
+            results[kind] = _run_one(scenario, kind, governed_on, comp_on)
     print(format_table({k: r.metrics for k, r in results.items()},
                        metrics=METRIC_NAMES + EXTRA_JSON_METRICS))
     if args.json:
         doc = {
             "scenario": scenario.name,
             "governor": governed_on,
+            "compensation": comp_on,
             "results": {
                 k: {m: _json_number(r.metrics.get(m)) for m in METRIC_NAMES + EXTRA_JSON_METRICS}
                 for k, r in results.items()
@@ -91,14 +98,19 @@ def _json_number(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def _run_one(scenario: Scenario, kind: str, governed_on: bool) -> SimResult:
-    """Governed runs go through the daemon's period in C++ (slipd._core.Cycle
-    via simulate_cycle: estimators, governor, controller, limiter); plain ones
-    use simulate() and get the goal metrics from the history and mu_hat from
-    a causal replay of the estimator over the recorded measurements."""
+def _run_one(scenario: Scenario, kind: str, governed_on: bool, comp_on: bool = False
+             ) -> SimResult:
+    """Governed or compensated runs go through the daemon's period in C++
+    (slipd._core.Cycle via simulate_cycle: estimators, governor, kinematic
+    compensation, controller, limiter); plain ones use simulate() and get the
+    goal metrics from the history and mu_hat from a causal replay of the
+    estimator over the recorded measurements."""
     from slipd import governed, simulation
     from slipd.metrics import path_metrics
 
+    if comp_on:
+        return simulation.run_cycle(scenario, kind, governor=governed_on,
+                                    compensation=simulation.compensation_for(scenario))
     if governed_on:
         return governed.run(scenario, kind, governor=True)
     res = simulation.run(scenario, kind)
@@ -123,6 +135,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", metavar="FILE.png", help="draw a figure like the paper's Fig. 3")
     p.add_argument("--governor", choices=("auto", "on", "off"), default="auto",
                    help="traction-aware reference governor (auto: on for the *-rush scenarios)")
+    p.add_argument("--compensation", choices=("off", "on"), default="off",
+                   help="slip compensation in the kinematic loop (integral action, velocity "
+                        "limit, wheel references / (1 - slip)) with the daemon's default "
+                        "[compensation]; runs through the daemon's period (Cycle)")
     p.add_argument("--daemon-config", nargs="?", const="", metavar="FILE",
                    help="simulate with the daemon's configuration (FILE, or the defaults) and "
                         "the virtual robot's sensors: the figures a lockstep HIL run gives "

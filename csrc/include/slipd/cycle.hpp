@@ -23,6 +23,7 @@
 #include <cstdint>
 #include <mutex>
 
+#include "slipd/compensation.hpp"
 #include "slipd/config.hpp"
 #include "slipd/controller.hpp"
 #include "slipd/estimator.hpp"
@@ -49,6 +50,8 @@ struct CycleParams {
   double weight_norm_max = 1e6;             // ||W||_F above it (or NaN): kWeightNorm
   double dt_max_s = 0.01;                   // a period outside (0, dt_max_s]: kBadTime
   double wheel_speed_max_mps = 100.0;       // |nu_i| above it: kBadWheelSpeed
+  // Slip compensation in the kinematic loop (compensation.hpp); off by default.
+  CompensationParams compensation{};
 };
 
 Check validate_cycle_params(const CycleParams& p);
@@ -171,6 +174,8 @@ class Cycle {
   const TractionEstimatorParams& traction_params() const { return traction_.params(); }
   Controller& controller() { return controller_; }
   long steps() const;
+  // The kinematic compensation's state after the last period (a copy).
+  CompensationState compensation_state() const;
 
  private:
   void write_row(double* row, const CycleInput& in, CycleStatus s, bool final,
@@ -201,6 +206,7 @@ class Cycle {
   double nu_l_ = 0.0, nu_r_ = 0.0;
   std::array<double, 7> ref_{};
   StepDiagnostics diag_{};
+  KinematicCompensator comp_;
   double time_scale_ = 1.0, lead_ = 0.0, vtime_ = 0.0, s_ref_ = 0.0, s_robot_ = 0.0;
   long steps_ = 0;
 };
