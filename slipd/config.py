@@ -248,7 +248,9 @@ class LoopConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    kind: str = _choice("nn", ("nn", "pd", "nn-norobust", "ct"))
+    kind: str = _choice("nn", ("nn", "pd", "nn-norobust", "ct", "nn-residual"),
+                        "nn: the paper's law; nn-residual: ct's nominal model plus the "
+                        "network learning only the residual")
     gains: dict[str, Any] = _plain({}, "slipd.gains names; missing ones take defaults")
 
 
@@ -696,7 +698,7 @@ def _cross_checks(cfg: Config) -> None:
         cfg.compensation_params()
     except ValueError as exc:
         raise ConfigError("compensation", str(exc)) from None
-    if cfg.controller.kind in ("nn", "nn-norobust") and 0 < g.w_max and \
+    if cfg.controller.kind in ("nn", "nn-norobust", "nn-residual") and 0 < g.w_max and \
             cfg.limits.weight_norm_max <= g.w_max:
         raise ConfigError(
             "limits.weight_norm_max",

@@ -38,7 +38,7 @@ CONTROL_DT_S = 1e-3
 # 2 levels over (nu_c, dnu_c) = 16 nodes: within 12 % of the 3-level (81-node)
 # grid's RMS position error on every floor at a fifth of the cost.
 DEFAULT_RBF_LEVELS = 2
-CONTROLLERS = ("nn", "pd", "nn-norobust", "ct")
+CONTROLLERS = ("nn", "pd", "nn-norobust", "ct", "nn-residual")
 
 # Reflected rotor + gear + wheel inertia of the traction plant (not in the
 # paper): 1e-4 kg m^2 rotor behind 20:1 is 0.04, plus 0.01 for the wheel.

@@ -1001,7 +1001,7 @@ def _has_active_notifier(bus: Any) -> bool:
 
 
 def _has_network(c: Controller) -> bool:
-    return c.kind in ("nn", "nn-norobust")
+    return c.kind in ("nn", "nn-norobust", "nn-residual")
 
 
 def _spec_number(spec: Mapping[str, Any], key: str) -> float:

@@ -100,7 +100,9 @@ ControllerKind parse_kind(const std::string& s) {
   if (s == "pd") return ControllerKind::kPD;
   if (s == "nn-norobust") return ControllerKind::kNNNoRobust;
   if (s == "ct") return ControllerKind::kCT;
-  throw py::value_error("unknown controller '" + s + "': choose nn, pd, nn-norobust or ct");
+  if (s == "nn-residual") return ControllerKind::kNNResidual;
+  throw py::value_error("unknown controller '" + s +
+                        "': choose nn, pd, nn-norobust, ct or nn-residual");
 }
 
 const char* kind_name(ControllerKind k) {
@@ -109,6 +111,7 @@ const char* kind_name(ControllerKind k) {
     case ControllerKind::kPD: return "pd";
     case ControllerKind::kNNNoRobust: return "nn-norobust";
     case ControllerKind::kCT: return "ct";
+    case ControllerKind::kNNResidual: return "nn-residual";
   }
   return "?";
 }
@@ -275,7 +278,8 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("tau_r", [](const StepDiagnostics& d) { return d.tau(1); });
 
   py::class_<Controller>(m, "Controller",
-                         "Paper Eq. 8-20 controller (nn) and baselines (pd, nn-norobust, ct)")
+                         "Paper Eq. 8-20 controller (nn), baselines (pd, nn-norobust, ct) and\n"
+                         "nn-residual (ct's nominal model + the network on the residual)")
       .def(py::init([](const std::string& kind, const RobotParams& robot, const Gains& gains,
                        const py::object& centres, const py::object& widths,
                        const py::object& input_scale) {

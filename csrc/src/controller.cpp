@@ -62,7 +62,8 @@ Check validate_robot(const RobotParams& p) {
 }
 
 Check validate_layout(const RbfLayout& layout, ControllerKind kind) {
-  const bool needs_nodes = kind == ControllerKind::kNN || kind == ControllerKind::kNNNoRobust;
+  const bool needs_nodes = kind == ControllerKind::kNN || kind == ControllerKind::kNNNoRobust ||
+                           kind == ControllerKind::kNNResidual;
   if (layout.n_nodes < (needs_nodes ? 1 : 0) || layout.n_nodes > kMaxNodes)
     return fail("n_nodes", needs_nodes ? "must be in [1, kMaxNodes]" : "must be in [0, kMaxNodes]",
                 layout.n_nodes);
@@ -233,18 +234,22 @@ StepStatus Controller::inner_step(const Vec2& nu, const Vec2& nu_c, const Vec2& 
     out.g_hat(1) = w_.col(1).head(n).dot(phi_.head(n));
     tau += out.g_hat;
   }
-  if (kind_ == ControllerKind::kNN) {
+  if (kind_ == ControllerKind::kNN || kind_ == ControllerKind::kNNResidual) {
     // Eq. 19: sliding robust term with boundary layer (phi = 0: sgn, the paper's law).
     for (int i = 0; i < 2; ++i)
       out.robust(i) = g.ks * (g.phi > 0.0 ? sat(r(i) / g.phi) : sgn(r(i)));
     tau += out.robust;
   }
-  if (kind_ == ControllerKind::kCT) {
+  if (kind_ == ControllerKind::kCT || kind_ == ControllerKind::kNNResidual) {
     // Nominal model, no slip: g = r_w (M0 (dnu_c + Lambda de) + F_c sgn(nu)).
+    // nn-residual adds it to the network's W^T phi (Eq. 18 with g = g_0 +
+    // residual): Eq. 20 then adapts W on the residual only; g_hat reports the
+    // sum, the whole estimate of the unknown function.
     Vec2 coulomb(sgn(nu(0)), sgn(nu(1)));
-    out.g_hat = robot_.wheel_radius_m *
-                (nominal_inertia_ * (dnu_c + g.lambda * de) + g.coulomb_nominal_n * coulomb);
-    tau += out.g_hat;
+    const Vec2 g0 = robot_.wheel_radius_m *
+                    (nominal_inertia_ * (dnu_c + g.lambda * de) + g.coulomb_nominal_n * coulomb);
+    out.g_hat += g0;
+    tau += g0;
   }
 
   out.tau_unsat = tau;

@@ -158,9 +158,10 @@ int main() {
   const Vec2 nu(0.9, 1.0);
 
   const ControllerKind kinds[] = {ControllerKind::kNN, ControllerKind::kPD,
-                                  ControllerKind::kNNNoRobust, ControllerKind::kCT};
-  const char* names[] = {"nn", "pd", "nn-norobust", "ct"};
-  for (int k = 0; k < 4; ++k) {
+                                  ControllerKind::kNNNoRobust, ControllerKind::kCT,
+                                  ControllerKind::kNNResidual};
+  const char* names[] = {"nn", "pd", "nn-norobust", "ct", "nn-residual"};
+  for (int k = 0; k < 5; ++k) {
     for (int variant = 0; variant < 2; ++variant) {
       const RbfLayout layout = variant == 0 ? grid_layout(3) : scattered_layout(40);
       Controller c(kinds[k], robot, gains, layout);

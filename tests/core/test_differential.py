@@ -1,6 +1,7 @@
 """C++ core against the plain NumPy reference (tests/reference): the same
 equations must give the same numbers, to 1e-9, on random states and along
-whole runs."""
+whole runs (every kind, nn-residual too; see also the tighter 1e-12 check of
+nn-residual below)."""
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ import slipd
 from slipd import rbf, scenarios, simulation
 
 TOL = 1e-9
-KINDS = ("nn", "pd", "nn-norobust", "ct")
+KINDS = ("nn", "pd", "nn-norobust", "ct", "nn-residual")
 
 
 def robot_dict(r):
@@ -134,13 +135,14 @@ def test_step_matches_reference_on_random_inputs(kind, layout_name, gains_name):
     np.testing.assert_allclose(c.integral_error, r.e, rtol=0, atol=TOL)
 
 
-@pytest.mark.parametrize("name", ["floor-a", "ice-patch"])
-def test_whole_run_matches_reference(name):
+@pytest.mark.parametrize("kind", ["nn", "nn-residual"])
+@pytest.mark.parametrize("name", ["floor-a", "ice-patch", "payload"])
+def test_whole_run_matches_reference(name, kind):
     """Replay a closed-loop run's measurements through both controllers."""
     sc = scenarios.build(name)
-    res = simulation.run(sc, "nn")
+    res = simulation.run(sc, kind)
     h = res.history
-    c, r = make_pair("nn", sc.layout, sc.gains, sc.robot)
+    c, r = make_pair(kind, sc.layout, sc.gains, sc.robot)
     worst = 0.0
     for k in range(0, h["t"].shape[0]):
         pose, nu, ref = h["pose_meas"][k], h["nu_meas"][k], sc.reference[k]
@@ -153,14 +155,53 @@ def test_whole_run_matches_reference(name):
     np.testing.assert_allclose(c.get_weights(), r.w, rtol=0, atol=TOL)
 
 
-def test_paper_run_matches_reference_in_wheel_mode():
+@pytest.mark.parametrize("kind", ["nn", "nn-residual"])
+def test_paper_run_matches_reference_in_wheel_mode(kind):
     sc = scenarios.build("paper")
     sc.reference = sc.reference[:10000]
-    h = simulation.run(sc, "nn").history
-    c, r = make_pair("nn", sc.layout, sc.gains, sc.robot)
+    h = simulation.run(sc, kind).history
+    c, r = make_pair(kind, sc.layout, sc.gains, sc.robot)
     for k in range(h["t"].shape[0]):
         nu, q = h["nu_meas"][k], sc.reference[k]
         out = c.step_wheel(nu, q[:2], q[2:], sc.dt_s)
         exp = r.step_wheel(nu, q[:2], q[2:], sc.dt_s)
         assert np.max(np.abs(np.asarray(out.tau) - exp["tau"])) < TOL
         assert np.max(np.abs(np.asarray(out.tau) - h["tau"][k])) < TOL
+
+
+@pytest.mark.parametrize("layout_name", ["grid2", "random"])
+@pytest.mark.parametrize("gains_name", ["default", "tight"])
+def test_nn_residual_matches_reference_to_1e12(layout_name, gains_name):
+    """nn-residual = ct's nominal model + the paper's network on the residual:
+    the core and tests/reference/controller_ref.py agree to ~1e-12."""
+    c, r = make_pair("nn-residual", layouts()[layout_name], gain_variants()[gains_name],
+                     scenarios.paper_robot(0.05))
+    rng = np.random.default_rng(4)
+    for _ in range(1000):
+        pose = rng.normal(size=3) * [0.05, 0.05, 0.1]
+        nu = rng.normal(size=2) * 0.5 + 0.5
+        ref = np.array([0.0, 0.0, 0.0, 1.0, 0.1, 0.5, 0.2]) + rng.normal(size=7) * 0.1
+        out = c.step(pose, nu, ref, 1e-3)
+        exp = r.step(pose, nu, ref, 1e-3)
+        for k in ("tau", "g_hat", "r", "e"):
+            np.testing.assert_allclose(np.asarray(getattr(out, k)), exp[k], rtol=0, atol=1e-12,
+                                       err_msg=k)
+    np.testing.assert_allclose(c.get_weights(), r.w, rtol=0, atol=1e-12)
+
+
+def test_nn_residual_is_ct_plus_the_network():
+    """With the weights at zero and no adaptation, nn-residual's torque is
+    ct's plus the sliding term; the paper's nn is untouched (its own tests
+    above stay exact)."""
+    lay = layouts()["grid2"]
+    g = slipd.Gains()
+    g.adapt_gain = 0.0
+    res, ct = (slipd.Controller(k, scenarios.paper_robot(0.05), g, lay.centres, lay.widths,
+                                lay.input_scale) for k in ("nn-residual", "ct"))
+    for i in range(50):
+        nu = [0.6 - 0.001 * i, 0.49]   # errors small: no torque saturates
+        a = res.step_wheel(nu, [0.6, 0.5], [0.3, 0.2], 1e-3)
+        b = ct.step_wheel(nu, [0.6, 0.5], [0.3, 0.2], 1e-3)
+        assert not any(a.saturated) and not any(b.saturated)
+        np.testing.assert_allclose(np.asarray(a.tau) - np.asarray(a.robust), b.tau, atol=1e-12)
+        np.testing.assert_allclose(a.g_hat, b.g_hat, atol=1e-12)

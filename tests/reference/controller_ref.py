@@ -77,7 +77,7 @@ def rbf_activations(centres, widths, x):
 
 
 class ReferenceController:
-    """NumPy twin of slipd.Controller (kinds nn, pd, nn-norobust, ct)."""
+    """NumPy twin of slipd.Controller (kinds nn, pd, nn-norobust, ct, nn-residual)."""
 
     def __init__(self, kind, robot, gains: RefGains, centres, widths, input_scale):
         self.kind = kind
@@ -98,7 +98,7 @@ class ReferenceController:
 
     @property
     def network(self):
-        return self.kind in ("nn", "nn-norobust")
+        return self.kind in ("nn", "nn-norobust", "nn-residual")
 
     def step(self, pose, nu, ref, dt):
         g = self.gains
@@ -123,14 +123,16 @@ class ReferenceController:
             phi = rbf_activations(self.centres, self.widths, x)
             g_hat = self.w.T @ phi                                        # Eq. 18
             tau = tau + g_hat
-        if self.kind == "nn":                                             # Eq. 19
+        if self.kind in ("nn", "nn-residual"):                            # Eq. 19
             robust = g.ks * (np.clip(r / g.phi, -1, 1) if g.phi > 0 else np.sign(r))
             tau = tau + robust
-        if self.kind == "ct":
-            g_hat = self.radius * (
+        if self.kind in ("ct", "nn-residual"):
+            # Nominal model g_0; nn-residual's network learns g - g_0 only.
+            g0 = self.radius * (
                 self.m_nom @ (dnu_c + g.lambda_ @ de) + g.coulomb_nominal_n * np.sign(nu)
             )
-            tau = tau + g_hat
+            g_hat = g_hat + g0
+            tau = tau + g0
         tau_unsat = tau.copy()
         saturated = np.abs(tau) >= g.tau_max
         tau = np.clip(tau, -g.tau_max, g.tau_max)

@@ -63,7 +63,8 @@ class Controller {
   const RbfLayout& layout() const { return layout_; }
   const RobotParams& robot() const { return robot_; }
   bool uses_network() const {
-    return kind_ == ControllerKind::kNN || kind_ == ControllerKind::kNNNoRobust;
+    return kind_ == ControllerKind::kNN || kind_ == ControllerKind::kNNNoRobust ||
+           kind_ == ControllerKind::kNNResidual;
   }
 
  private:
