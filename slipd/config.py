@@ -278,7 +278,7 @@ class CompensationConfig:
                         "paper Eq. 7")
     slip_max: float = _num(0.05, 0.0, 0.5, "", "largest |slip| the correction uses (a "
                            "sliding wheel must not be asked to spin ever faster)")
-    slip_filter_tau_s: float = _num(0.5, 0.0, 100.0, "s", "low-pass of the slip the "
+    slip_filter_tau_s: float = _num(0.25, 0.0, 100.0, "s", "low-pass of the slip the "
                                     "correction uses (steady slip only; held while the "
                                     "traction estimator judges a wheel sliding)", lo_open=True)
 

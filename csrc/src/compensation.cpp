@@ -75,13 +75,20 @@ void KinematicCompensator::apply(KinematicOutput& k, const Reference& ref, doubl
   const double half = 0.5 * track_m;
   double gl = 1.0, gr = 1.0;
   if (p_.slip) {
-    // Steady slip: first-order low-pass of the clamped estimate, held while
-    // the wheel slides.
-    const double a = dt < p_.slip_filter_tau_s ? dt / p_.slip_filter_tau_s : 1.0;
-    if (!sliding_l && std::isfinite(slip_l))
-      s_.slip_l += a * (clamp(slip_l, p_.slip_max) - s_.slip_l);
-    if (!sliding_r && std::isfinite(slip_r))
-      s_.slip_r += a * (clamp(slip_r, p_.slip_max) - s_.slip_r);
+    // Steady slip: a first-order low-pass of the clamped estimate while the
+    // reference moves (a slip ratio at rest means nothing), held while the
+    // wheel slides. (A running mean over the first seconds converged worse
+    // with 20 Hz fixes: the estimate is biased while the EKF catches up at
+    // low speed, and a mean weights those samples most.)
+    if (std::fabs(vr) >= kMovingMps) {
+      s_.slip_time_s += dt;
+      const double span = p_.slip_filter_tau_s;
+      const double a = dt < span ? dt / span : 1.0;
+      if (!sliding_l && std::isfinite(slip_l))
+        s_.slip_l += a * (clamp(slip_l, p_.slip_max) - s_.slip_l);
+      if (!sliding_r && std::isfinite(slip_r))
+        s_.slip_r += a * (clamp(slip_r, p_.slip_max) - s_.slip_r);
+    }
     gl = 1.0 / (1.0 - s_.slip_l);
     gr = 1.0 / (1.0 - s_.slip_r);
   }

@@ -75,7 +75,7 @@ def test_each_term_alone():
         RefCompensationParams(ki_along_1ps2=0.0, ki_cross_1pm2s=0.0, slip=False)))
     out = lim.step(ref, [0, 0, 0], nu, 2.0, 4.0, 4.0, TRACK, 0, 0, False, False, 1e-3, False)
     assert out["v_c"] == pytest.approx(1.1) and out["dv_c"] == 0.0 and lim.state.v_limited
-    # Slip: a steady 3 % slip converges to nu_c / 0.97 (tau 0.5 s: 5 s is 10 tau).
+    # Slip: a steady 3 % slip converges to nu_c / 0.97 (tau 0.25 s: 5 s is 20 tau).
     sc = _core.KinematicCompensator(core_params(
         RefCompensationParams(ki_along_1ps2=0.0, ki_cross_1pm2s=0.0, v_max_mps=0.0)))
     for _ in range(5000):

@@ -6,7 +6,8 @@ Paper Eq. 10 extended with integrals z_x = int x_e dt, z_y = int y_e dt:
 v_c = v_r cos th_e + k1 x_e + k_ix z_x and w_c = w_r + k2 v_r y_e +
 k3 v_r sin th_e + k_iy v_r z_y (Eq. 11's derivatives extended alike); then
 |v_c| <= v_max (1 + margin); then Eq. 12 with the slip correction of Eq. 7,
-nu_c,i = u_c,i / (1 - s_i), s_i the low-passed steady slip.
+nu_c,i = u_c,i / (1 - s_i), s_i the steady slip (low-passed while the
+reference moves).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ class RefCompensationParams:
     v_margin: float = 0.1
     slip: bool = True
     slip_max: float = 0.05
-    slip_filter_tau_s: float = 0.5
+    slip_filter_tau_s: float = 0.25
 
 
 def _clamp(x: float, lim: float) -> float:
@@ -43,6 +44,7 @@ class ReferenceCompensator:
         self.slip_l = 0.0
         self.slip_r = 0.0
         self.v_limited = False
+        self.slip_time = 0.0
 
     def step(self, ref, pose, nu, k1, k2, k3, track_m, slip_l, slip_r, sliding_l, sliding_r,
              dt, hold):
@@ -71,11 +73,14 @@ class ReferenceCompensator:
         half = 0.5 * track_m
         gl = gr = 1.0
         if p.slip:
-            a = dt / p.slip_filter_tau_s if dt < p.slip_filter_tau_s else 1.0
-            if not sliding_l and np.isfinite(slip_l):
-                self.slip_l += a * (_clamp(slip_l, p.slip_max) - self.slip_l)
-            if not sliding_r and np.isfinite(slip_r):
-                self.slip_r += a * (_clamp(slip_r, p.slip_max) - self.slip_r)
+            if abs(vr) >= 0.05:               # averaged while the reference moves
+                self.slip_time += dt
+                span = p.slip_filter_tau_s
+                a = dt / span if dt < span else 1.0
+                if not sliding_l and np.isfinite(slip_l):
+                    self.slip_l += a * (_clamp(slip_l, p.slip_max) - self.slip_l)
+                if not sliding_r and np.isfinite(slip_r):
+                    self.slip_r += a * (_clamp(slip_r, p.slip_max) - self.slip_r)
             gl, gr = 1.0 / (1.0 - self.slip_l), 1.0 / (1.0 - self.slip_r)
         self.v_limited = limited
         return {

@@ -13,8 +13,9 @@
 //  * slip correction (paper Eq. 7: the ground speed of wheel i is
 //    u_i = (1 - s_i) nu_i): the wheel references of Eq. 12 become
 //    nu_c,i / (1 - s_i) with s_i the steady part of the estimator's slip:
-//    low-passed (slip_filter_tau_s), held while the traction estimator
-//    judges the wheel sliding, clamped to +-slip_max. A sliding wheel's slip
+//    low-passed (slip_filter_tau_s) while the reference moves, held while
+//    the traction estimator judges the wheel sliding, clamped to
+//    +-slip_max, and kept from one run to the next. A sliding wheel's slip
 //    is not steady, and asking it for more speed would only make it slide
 //    more (positive feedback measured on ice); that slip is the governor's.
 //    s_i is taken as constant over a period, so dnu_c,i scales the same way.
@@ -40,7 +41,7 @@ struct CompensationParams {
   double v_margin = 0.1;            // [-]
   bool slip = true;                 // nu_c,i / (1 - s_i)
   double slip_max = 0.05;           // |s_i| used at most [-]
-  double slip_filter_tau_s = 0.5;   // low-pass of the slip used [s]
+  double slip_filter_tau_s = 0.25;  // low-pass of the slip used [s]
 };
 
 Check validate_compensation_params(const CompensationParams& p);
@@ -54,6 +55,7 @@ struct CompensationState {
   double slip_l = 0.0;       // s_i as applied (filtered, clamped) [-]
   double slip_r = 0.0;
   bool v_limited = false;    // |v_c| was clamped
+  double slip_time_s = 0.0;  // time the slip filter has averaged over [s]
 };
 
 class KinematicCompensator {
@@ -68,7 +70,19 @@ class KinematicCompensator {
   // (no integration).
   void apply(KinematicOutput& k, const Reference& ref, double slip_l, double slip_r,
              bool sliding_l, bool sliding_r, double track_m, double dt, bool hold);
-  void reset() { s_ = CompensationState{}; }
+  // A new run (the drives arm): the integrals restart; the steady slip,
+  // a property of the robot and its floor, is kept.
+  void reset() {
+    const CompensationState kept = s_;
+    s_ = CompensationState{};
+    s_.slip_l = kept.slip_l;
+    s_.slip_r = kept.slip_r;
+    s_.slip_time_s = kept.slip_time_s;
+  }
+  // Everything back to zero, the steady slip too.
+  void forget() { s_ = CompensationState{}; }
+  // Below this reference speed the slip filter holds [m/s].
+  static constexpr double kMovingMps = 0.05;
 
   const CompensationParams& params() const { return p_; }
   const CompensationState& state() const { return s_; }
