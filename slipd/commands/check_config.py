@@ -32,6 +32,14 @@ def run(args: argparse.Namespace) -> int:
     print(f"  loop: {cfg.loop.rate_hz:g} Hz, SCHED_FIFO {cfg.loop.realtime_priority or 'off'}, "
           f"CPUs {cfg.loop.cpu_affinity or 'any'}")
     print(f"  controller: {cfg.controller.kind}, {layout.n_nodes} RBF nodes")
+    comp = cfg.compensation
+    if comp.enabled:
+        vlim = (f"|v_c| <= {cfg.limits.v_max_mps * (1 + comp.v_margin):g} m/s"
+                if comp.velocity_limit else "no velocity limit")
+        print(f"  compensation: on (integral gains {comp.ki_along_1ps2:g} along, "
+              f"{comp.ki_cross_1pm2s:g} cross; {vlim}; slip {'on' if comp.slip else 'off'})")
+    else:
+        print("  compensation: off")
     print(f"  state: {cfg.state.directory}")
     return 0
 

@@ -130,7 +130,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sim", help="closed-loop simulation of a named scenario")
     p.add_argument("--scenario", default="ice-patch", choices=list(scenarios.SCENARIOS))
     p.add_argument("--controller", default="nn", choices=list(scenarios.CONTROLLERS))
-    p.add_argument("--compare", action="store_true", help="run all four controllers")
+    p.add_argument("--compare", action="store_true", help="run every controller")
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     p.add_argument("--plot", metavar="FILE.png", help="draw a figure like the paper's Fig. 3")
     p.add_argument("--governor", choices=("auto", "on", "off"), default="auto",

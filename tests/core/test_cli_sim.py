@@ -21,11 +21,11 @@ def test_sim_compare_writes_json_with_every_metric(tmp_path):
     out = tmp_path / "r.json"
     p = run("sim", "--scenario", "ice-patch", "--compare", "--json", str(out))
     assert p.returncode == 0, p.stderr
-    for kind in ("nn", "pd", "nn-norobust", "ct"):
+    for kind in ("nn", "pd", "nn-norobust", "ct", "nn-residual"):
         assert kind in p.stdout
     doc = json.loads(out.read_text())
     assert doc["scenario"] == "ice-patch"
-    assert set(doc["results"]) == {"nn", "pd", "nn-norobust", "ct"}
+    assert set(doc["results"]) == {"nn", "pd", "nn-norobust", "ct", "nn-residual"}
     for metrics in doc["results"].values():
         assert set(METRIC_NAMES) <= set(metrics)
         assert all(isinstance(v, float) for v in metrics.values())

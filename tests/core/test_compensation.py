@@ -134,3 +134,19 @@ def test_core_refuses_bad_params_naming_them():
     with pytest.raises(ValueError, match="slip_max"):
         simulation.make_cycle(sc, simulation.make_controller("nn", sc),
                               governed.estimator_params_for(sc), cp.compensation)
+
+
+def test_check_config_reports_and_refuses_the_section(tmp_path, capsys):
+    from slipd.cli import main
+
+    good = tmp_path / "good.toml"
+    good.write_text('[can]\ninterface = "virtual"\nchannel = "x"\n'
+                    "[compensation]\nenabled = true\n")
+    assert main(["check-config", str(good)]) == 0
+    assert "compensation: on (integral gains 1 along, 2 cross; |v_c| <= 1.1 m/s; slip on)" \
+        in capsys.readouterr().out
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[compensation]\nv_margin = 3\n")
+    assert main(["check-config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "compensation.v_margin" in err and "3" in err and "[0, 1]" in err

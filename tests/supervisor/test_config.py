@@ -23,6 +23,7 @@ def test_defaults_are_valid():
 def test_example_config_is_valid():
     cfg = config.load(EXAMPLE)
     assert cfg.stop == config.StopConfig()  # the example spells out the defaults
+    assert cfg.compensation == config.CompensationConfig()
     assert cfg.can.interface == "socketcan" and cfg.can.channel == "can0"
     assert cfg.drives.left_node_id == 0 and cfg.drives.right_node_id == 1
     assert cfg.imu.protocol == "wit"
