@@ -1279,7 +1279,7 @@ def _has_active_notifier(bus: Any) -> bool:
 
 
 def _has_network(c: Controller) -> bool:
-    return c.kind in ("nn", "nn-norobust")
+    return c.kind in ("nn", "nn-norobust", "nn-residual")
 
 
 def _spec_in(spec: Mapping[str, Any], key: str, lo: float, hi: float) -> float:

@@ -158,9 +158,10 @@ int main() {
   const Vec2 nu(0.9, 1.0);
 
   const ControllerKind kinds[] = {ControllerKind::kNN, ControllerKind::kPD,
-                                  ControllerKind::kNNNoRobust, ControllerKind::kCT};
-  const char* names[] = {"nn", "pd", "nn-norobust", "ct"};
-  for (int k = 0; k < 4; ++k) {
+                                  ControllerKind::kNNNoRobust, ControllerKind::kCT,
+                                  ControllerKind::kNNResidual};
+  const char* names[] = {"nn", "pd", "nn-norobust", "ct", "nn-residual"};
+  for (int k = 0; k < 5; ++k) {
     for (int variant = 0; variant < 2; ++variant) {
       const RbfLayout layout = variant == 0 ? grid_layout(3) : scattered_layout(40);
       Controller c(kinds[k], robot, gains, layout);
@@ -326,6 +327,18 @@ int main() {
     gov.reset();
     cycle.set_governor(&gov, 0.5);
     simulate_cycle(cycle, cyc_plant, sensors, nullptr, n, 1e-3, 0.002, prows, crows);
+  }
+  {
+    // The same period with the kinematic compensation on (compensation.hpp).
+    CycleParams cpc = cp;
+    cpc.compensation.enabled = true;
+    static Estimator comp_est{EstimatorConfig{}};
+    static Cycle comp_cycle(cyc_ctrl, comp_est, TractionEstimatorParams{}, cpc);
+    TractionPlant comp_plant(tp);
+    Guard g("simulate_cycle with compensation (3000 steps)");
+    comp_cycle.arm();
+    simulate_cycle(comp_cycle, comp_plant, sensors, refs, n, 1e-3, 0.002, prows, crows);
+    comp_cycle.compensation_state();
   }
   std::free(prows);
   std::free(crows);
