@@ -104,7 +104,16 @@ def status_lines(s: dict[str, Any]) -> list[str]:
     if can_rx.get("receive") == "loop":
         rows.append(("can", f"polled by the loop  frames {can_rx.get('frames', 0)}  receive "
                             f"errors {can_rx.get('errors', 0)}  backlogged polls "
-                            f"{can_rx.get('backlog_polls', 0)}"))
+                            f"{can_rx.get('backlog_polls', 0)}  failed sends "
+                            f"{can_rx.get('send_errors', 0)}"
+                            + ("  (batch I/O)" if can_rx.get("batch_io") else "")))
+        bus = can_rx.get("bus")
+        if bus:
+            rows.append(("can bus", f"{bus.get('state')}  error frames {bus.get('error_frames', 0)}"
+                                    f"  bus-off {bus.get('bus_off_count', 0)}  restarts "
+                                    f"{bus.get('restarts', 0)}"
+                                    + (f"  last: {bus['last_error']}" if bus.get("last_error")
+                                       else "")))
     denied = loop.get("realtime_denied") or []
     if denied:
         rows.append(("real time denied", "; ".join(str(d) for d in denied)))
