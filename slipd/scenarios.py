@@ -5,6 +5,9 @@ controller set-up each one runs with.
 paper's experiment groups A (normal), B (damp) and C (icy) on the traction
 plant, a 1 m/s straight line with acceleration limits the floor can deliver;
 `ice-patch` crosses an icy strip at x in [2, 3] m on an otherwise dry floor.
+`ice-tail` and `ice-tail-curve` (issue 13) meet ice while cruising, where only
+the stop at the goal needs the grip: the last 2 m of a 5 m line, and the
+second half of a half circle.
 """
 
 from __future__ import annotations
@@ -125,8 +128,13 @@ def _traction(
     seed: int,
     tail_s: float = 2.0,
     governor_default: bool = False,
+    traj: trajectory.Trajectory | None = None,
 ) -> Scenario:
-    traj = trajectory.line(length_m, limits)
+    """A traction-plant scenario on ``floor``: a ``length_m`` line along +x
+    under ``limits``, or ``traj`` when given (its goal is its path's end)."""
+    if traj is None:
+        traj = trajectory.line(length_m, limits)
+    gx, gy, _, _, _ = traj.path.evaluate(traj.path.length_m)
     ref = traj.sample_grid(CONTROL_DT_S, traj.duration_s + tail_s)
 
     def make_plant() -> Plant:
@@ -148,7 +156,7 @@ def _traction(
         gains=gains,
         layout=grid_layout(scale, levels=DEFAULT_RBF_LEVELS),
         sensors=_traction_sensors(seed),
-        goal_xy_m=(length_m, 0.0),
+        goal_xy_m=(float(gx), float(gy)),
         trajectory=traj,
         governor_default=governor_default,
     )
@@ -164,7 +172,29 @@ def ice_patch_floor() -> Floor:
     return f
 
 
-FLOORS = ("floor-a", "floor-b", "floor-c", "ice-patch")
+def ice_tail_floor() -> Floor:
+    """Dry, then ice for x >= 3 m: the last 2 m of the 5 m ice-tail line."""
+    f = Floor(SURFACES["dry"])
+    f.add_patch(ICE_TAIL_START_M, 1e3, -1e3, 1e3, SURFACES["ice"])
+    return f
+
+
+def ice_tail_curve_floor() -> Floor:
+    """Dry, then ice for y >= 1 m: the second half of the ice-tail-curve half
+    circle (radius 1 m from (0, 0) heading +x, centre (0, 1))."""
+    f = Floor(SURFACES["dry"])
+    f.add_patch(-1e3, 1e3, ICE_TAIL_CURVE_RADIUS_M, 1e3, SURFACES["ice"])
+    return f
+
+
+ICE_TAIL_START_M = 3.0
+ICE_TAIL_CURVE_RADIUS_M = 1.0
+ICE_TAIL_LIMITS = trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0)
+ICE_TAIL_CURVE_LIMITS = trajectory.MotionLimits(0.6, 1.0, 1.0, 4.0)
+# Ungoverned on ice the stop takes ~1 m more than planned: room to show it.
+ICE_TAIL_TAIL_S = 4.0
+
+FLOORS = ("floor-a", "floor-b", "floor-c", "ice-patch", "ice-tail", "ice-tail-curve")
 # The "rush" scenarios ask for more than the floor gives (issue 6); their
 # references run longer so a governed (slower) run still reaches the goal.
 RUSH_LIMITS = trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0)
@@ -173,12 +203,15 @@ RUSH_TAIL_S = 8.0
 
 def floor_by_name(name: str) -> Floor:
     """The floor of a named scenario: floor-a dry, floor-b wet, floor-c ice,
-    ice-patch dry with an icy strip at x in [2, 3] m."""
+    ice-patch dry with an icy strip at x in [2, 3] m, ice-tail dry then ice
+    from x = 3 m, ice-tail-curve dry then ice from y = 1 m."""
     makers = {
         "floor-a": lambda: _floor("dry"),
         "floor-b": lambda: _floor("wet"),
         "floor-c": lambda: _floor("ice"),
         "ice-patch": ice_patch_floor,
+        "ice-tail": ice_tail_floor,
+        "ice-tail-curve": ice_tail_curve_floor,
     }
     if name not in makers:
         raise ValueError(f"unknown floor {name!r}; choose one of {', '.join(makers)}")
@@ -222,4 +255,11 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "ice-patch-rush": lambda: _traction(
         "ice-patch-rush", "dry floor, icy strip at x in [2, 3] m, 5 m line at 1 m/s, 1 m/s^2",
         ice_patch_floor(), 5.0, RUSH_LIMITS, seed=6, tail_s=RUSH_TAIL_S, governor_default=True),
+    "ice-tail": lambda: _traction(
+        "ice-tail", "dry floor, then ice for the last 2 m of a 5 m line at 1 m/s, 1 m/s^2",
+        ice_tail_floor(), 5.0, ICE_TAIL_LIMITS, seed=7, tail_s=ICE_TAIL_TAIL_S),
+    "ice-tail-curve": lambda: _traction(
+        "ice-tail-curve", "half circle of radius 1 m at 0.6 m/s, 1 m/s^2 whose second half is ice",
+        ice_tail_curve_floor(), 0.0, ICE_TAIL_CURVE_LIMITS, seed=8, tail_s=ICE_TAIL_TAIL_S,
+        traj=trajectory.circle(ICE_TAIL_CURVE_RADIUS_M, ICE_TAIL_CURVE_LIMITS, turns=0.5)),
 }
