@@ -357,6 +357,28 @@ class GovernorConfig:
                                  lo_open=True)
     slip_speed_threshold_mps: float = _num(0.12, 0.0, 10.0, "m/s", "slip speed of a sliding "
                                            "wheel", lo_open=True)
+    # Grip before slip (issue 13; slipd.governor): braking planned from a
+    # lower confidence bound on mu, and short deceleration probes before the
+    # bound's braking curve binds.
+    probing: bool = _plain(True, "plan braking from a lower confidence bound on mu and probe "
+                           "the floor's grip (a short deceleration) before the stop needs it")
+    mu_assured: float = _num(0.04, 0.0, 5.0, "", "grip every floor is assumed to give (the "
+                             "bound's floor; ice ~0.05)", lo_open=True)
+    grip_hold_m: float = _num(1.5, 0.0, 100.0, "m", "grip the floor has shown is trusted this "
+                              "far of travel ...")
+    grip_fade_m: float = _num(0.5, 0.0, 100.0, "m", "... then fades with this e-folding "
+                              "distance", lo_open=True)
+    probe_accept: float = _num(0.95, 0.0, 1.0, "", "grip shown within this share of the need "
+                               "covers it", lo_open=True)
+    probe_lead_s: float = _num(0.25, 0.0, 10.0, "s", "probe this long before the bound's "
+                               "braking curve binds")
+    probe_duration_s: float = _num(0.3, 0.0, 10.0, "s", "longest probe", lo_open=True)
+    probe_jerk_mps3: float = _num(10.0, 0.0, 1000.0, "m/s^3", "jerk into and out of a probe",
+                                  lo_open=True)
+    probe_min_speed_mps: float = _num(0.1, 0.0, 10.0, "m/s", "no probe below this reference "
+                                      "speed")
+    probe_confidence_max: float = _num(0.25, 0.0, 1.0, "", "no probe while mu_hat's confidence "
+                                       "is above this (a recent slide measured the floor)")
 
 
 _CATEGORY_DOC = ("stop category (IEC 60204-1): 1 = brake along the path at the floor's "
@@ -482,7 +504,12 @@ class Config:
             lead_target_m=g.lead_target_m, lead_gain_1ps=g.lead_gain_1ps,
             lead_max_m=g.lead_max_m, wait_decel_mps2=g.wait_decel_mps2,
             driven_load_share=g.driven_load_share,
-            drag_per_mass_1ps=2.0 / self.robot.mass_kg)
+            drag_per_mass_1ps=2.0 / self.robot.mass_kg,
+            probing=g.probing, mu_assured=g.mu_assured, grip_hold_m=g.grip_hold_m,
+            grip_fade_m=g.grip_fade_m, probe_accept=g.probe_accept, probe_lead_s=g.probe_lead_s,
+            probe_duration_s=g.probe_duration_s, probe_jerk_mps3=g.probe_jerk_mps3,
+            probe_min_speed_mps=g.probe_min_speed_mps,
+            probe_confidence_max=g.probe_confidence_max)
 
     def can_bus_config(self) -> dict[str, Any]:
         """interface/channel/bitrate merged with python-can's own configuration."""

@@ -18,6 +18,31 @@ reference speed ``v = lambda * ds/dtau``
   s_robot`` the arc-length lead over the robot's projection on the path, and
   ``v = 0`` once ``lead >= lead_max``.
 
+Grip before slip (issue 13; ``probing``, on by default). mu_hat falls only
+while a wheel slides, and a wheel cruising at constant speed never does, so
+the point estimate says nothing about the braking the stop at the goal will
+need. Braking is therefore planned from a lower confidence bound
+
+    mu_lcb = min(mu_hat, max(mu_assured, mu_shown))
+
+(``d = min(brake_margin * a_tan(mu_hat), a_tan(mu_lcb))``, ``a_tan`` the
+friction ellipse's tangential share), where ``mu_shown`` is the grip the floor
+has shown: the largest ``hypot(mu_used, kappa v^2 / (g share))`` the wheels
+have transmitted without sliding, trusted for ``grip_hold_m`` of travel and
+then fading with ``grip_fade_m`` (floors change); a slide caps it at
+``brake_margin`` of what the sliding wheel transmits for the next
+``grip_hold_m``. When the bound does not cover (within ``probe_accept``) the
+braking the path ahead needs (the largest planned deceleration from here on,
+``mu_need``), its braking curve would bind within ``probe_lead_s`` and no
+recent slide has measured the floor (confidence below
+``probe_confidence_max``), the reference decelerates at that level for up to
+``probe_duration_s`` (a *probe*, jerk-limited by ``probe_jerk_mps3`` in and
+out). If the wheels transmit it, the shown grip covers the stop and the speed
+is restored along an S-curve at no more than the probe's rate; if a wheel
+slides, mu_hat learns the floor as it always did, the speed is not restored
+and the braking curve, already planned from the bound, takes over. A stop
+(:meth:`CoreGovernor.stop`) brakes on the point estimate as before.
+
 When no limit binds, ``lambda = 1`` and the output is the planned reference
 sample for sample (to rounding), so feasible references are left untouched.
 ``tau`` never decreases and ``lambda >= 0``, so the reference never moves
@@ -60,6 +85,19 @@ class GovernorParams:
     wait_decel_mps2: float = 2.0      # how hard the reference may slow to wait for the robot
     mu_floor: float = 0.005           # mu_hat is clamped to [mu_floor, mu_cap]
     mu_cap: float = 2.0
+    # Grip before slip (issue 13): braking is planned from a lower confidence
+    # bound on mu, and a short deceleration probe finds out whether the floor
+    # gives the braking the path ahead needs before it is needed.
+    probing: bool = True              # plan braking from the bound and probe
+    mu_assured: float = 0.04          # grip every floor is assumed to give: the bound's floor
+    grip_hold_m: float = 1.5          # grip the floor has shown is trusted this far [m] ...
+    grip_fade_m: float = 0.5          # ... then fades with this e-folding distance [m]
+    probe_accept: float = 0.95        # grip shown within this share of the need covers it
+    probe_lead_s: float = 0.25        # probe this long before the bound's braking curve binds [s]
+    probe_duration_s: float = 0.3     # longest probe [s]
+    probe_jerk_mps3: float = 10.0     # jerk into and out of a probe [m/s^3]
+    probe_min_speed_mps: float = 0.1  # no probe below this reference speed [m/s]
+    probe_confidence_max: float = 0.25  # no probe while mu_hat's confidence is above this
 
     def __post_init__(self) -> None:
         for name in ("margin", "brake_margin", "driven_load_share", "gravity_mps2", "lead_target_m",
@@ -71,6 +109,22 @@ class GovernorParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"GovernorParams.{name} must be finite and >= 0, got {v!r}")
+        for name in ("mu_assured", "grip_fade_m", "probe_duration_s", "probe_jerk_mps3"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"GovernorParams.{name} must be finite and > 0, got {v!r}")
+        for name in ("grip_hold_m", "probe_lead_s", "probe_min_speed_mps"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"GovernorParams.{name} must be finite and >= 0, got {v!r}")
+        if not (0.0 <= self.probe_confidence_max <= 1.0):
+            raise ValueError("GovernorParams.probe_confidence_max must be in [0, 1], got "
+                             f"{self.probe_confidence_max!r}")
+        if not (0.0 < self.probe_accept <= 1.0):
+            raise ValueError(
+                f"GovernorParams.probe_accept must be in (0, 1], got {self.probe_accept!r}")
+        if not isinstance(self.probing, bool):
+            raise ValueError(f"GovernorParams.probing must be a bool, got {self.probing!r}")
         if self.lead_max_m <= self.lead_target_m:
             raise ValueError("GovernorParams.lead_max_m must exceed lead_target_m")
         if self.mu_floor >= self.mu_cap:
@@ -91,6 +145,10 @@ class GovernorOutput:
     decel_limit_mps2: float = math.inf
     done: bool = False             # the reference has reached the goal
     rejected: int = 0              # updates refused (bad dt)
+    mu_lcb: float = math.nan       # lower confidence bound on mu braking was planned from
+    mu_shown: float = 0.0          # grip the floor has shown (held, then fading)
+    probing: bool = False          # a deceleration probe is on
+    probes: int = 0                # probes since reset
 
 
 @dataclass(frozen=True)
@@ -145,7 +203,8 @@ def _core_params(p: GovernorParams) -> _core.GovernorParams:
     the core lacks raises AttributeError rather than being dropped)."""
     cp = _core.GovernorParams()
     for f in fields(p):
-        setattr(cp, f.name, float(getattr(p, f.name)))
+        v = getattr(p, f.name)
+        setattr(cp, f.name, v if isinstance(v, bool) else float(v))
     return cp
 
 
@@ -213,6 +272,10 @@ class CoreGovernor:
         o.decel_limit_mps2 = c.decel_limit_mps2
         o.done = c.done
         o.rejected = c.rejected
+        o.mu_lcb = c.mu_lcb
+        o.mu_shown = c.mu_shown
+        o.probing = c.probing
+        o.probes = c.probes
         return o
 
     def reset(self) -> None:
@@ -229,7 +292,8 @@ class CoreGovernor:
         self._core.stop(decel_mps2)
 
     def update(self, dt_s: float, x_m: float, y_m: float, robot_speed_mps: float,
-               mu_hat: float, confidence: float) -> GovernorOutput:
+               mu_hat: float, confidence: float, mu_used: float = math.nan,
+               sliding: bool = False) -> GovernorOutput:
         """Advance one control period.
 
         Args:
@@ -239,17 +303,23 @@ class CoreGovernor:
             mu_hat: estimated available (peak) friction coefficient; the
                 smaller wheel's is the safe choice.
             confidence: its confidence in [0, 1].
+            mu_used: longitudinal friction the wheels transmit now without
+                sliding (the smaller wheel's |F|/N, ``mu_obs``): grip the floor
+                has shown. NaN: nothing shown.
+            sliding: a wheel is sliding (the floor gives no more than mu_hat).
 
         Returns the (reused) :class:`GovernorOutput`; ``output.ref`` is the
         reference (x, y, theta, v, w, dv, dw) for this period.
         """
-        return self._sync(self._core.update(dt_s, x_m, y_m, robot_speed_mps, mu_hat, confidence))
+        return self._sync(self._core.update(dt_s, x_m, y_m, robot_speed_mps, mu_hat, confidence,
+                                            mu_used, sliding))
 
     def update_scalars(self, dt_s: float, x_m: float, y_m: float, robot_speed_mps: float,
-                       mu_hat: float, confidence: float) -> tuple[float, ...]:
+                       mu_hat: float, confidence: float, mu_used: float = math.nan,
+                       sliding: bool = False) -> tuple[float, ...]:
         """:meth:`update` for the 1 kHz loop: one call into the core (GIL held)
         and no copy into ``output``. Returns ``(x [m], y [m], theta [rad],
         v [m/s], w [rad/s], dv [m/s^2], dw [rad/s^2], time_scale [-], lead_m [m],
         virtual_time_s [s], done)``."""
         return self._core.update_scalars(  # type: ignore[no-any-return]
-            dt_s, x_m, y_m, robot_speed_mps, mu_hat, confidence)
+            dt_s, x_m, y_m, robot_speed_mps, mu_hat, confidence, mu_used, sliding)

@@ -626,7 +626,17 @@ PYBIND11_MODULE(_core, m) {
       .def_readwrite("lead_max_m", &GovernorParams::lead_max_m)
       .def_readwrite("wait_decel_mps2", &GovernorParams::wait_decel_mps2)
       .def_readwrite("mu_floor", &GovernorParams::mu_floor)
-      .def_readwrite("mu_cap", &GovernorParams::mu_cap);
+      .def_readwrite("mu_cap", &GovernorParams::mu_cap)
+      .def_readwrite("probing", &GovernorParams::probing)
+      .def_readwrite("mu_assured", &GovernorParams::mu_assured)
+      .def_readwrite("grip_hold_m", &GovernorParams::grip_hold_m)
+      .def_readwrite("grip_fade_m", &GovernorParams::grip_fade_m)
+      .def_readwrite("probe_accept", &GovernorParams::probe_accept)
+      .def_readwrite("probe_lead_s", &GovernorParams::probe_lead_s)
+      .def_readwrite("probe_duration_s", &GovernorParams::probe_duration_s)
+      .def_readwrite("probe_jerk_mps3", &GovernorParams::probe_jerk_mps3)
+      .def_readwrite("probe_min_speed_mps", &GovernorParams::probe_min_speed_mps)
+      .def_readwrite("probe_confidence_max", &GovernorParams::probe_confidence_max);
 
   m.def("validate_governor_params", [](const GovernorParams& p) {
     if (Check c = validate_governor_params(p); !c.ok) raise_governor_params(c);
@@ -642,7 +652,11 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("accel_limit_mps2", &GovernorOutput::accel_limit_mps2)
       .def_readonly("decel_limit_mps2", &GovernorOutput::decel_limit_mps2)
       .def_readonly("done", &GovernorOutput::done)
-      .def_readonly("rejected", &GovernorOutput::rejected);
+      .def_readonly("rejected", &GovernorOutput::rejected)
+      .def_readonly("mu_lcb", &GovernorOutput::mu_lcb)
+      .def_readonly("mu_shown", &GovernorOutput::mu_shown)
+      .def_readonly("probing", &GovernorOutput::probing)
+      .def_readonly("probes", &GovernorOutput::probes);
 
   py::class_<Governor>(m, "Governor",
                        "Traction-aware reference governor (port of ReferenceGovernor,\n"
@@ -691,25 +705,32 @@ PYBIND11_MODULE(_core, m) {
            "Brake the reference to rest at decel_mps2 [m/s^2] or the grip's limit.")
       .def_property_readonly("stopping", locked(&Governor::stopping))
       .def("update",
-           [](Governor& g, double dt, double x, double y, double v, double mu, double conf) {
+           [](Governor& g, double dt, double x, double y, double v, double mu, double conf,
+              double mu_used, bool sliding) {
              std::lock_guard<std::mutex> lock(g.mutex());
-             g.update(dt, x, y, v, mu, conf);  // a bad dt counts in output.rejected
+             // a bad dt counts in output.rejected
+             g.update(dt, x, y, v, mu, conf, mu_used, sliding);
              return g.output();
            },
            py::arg("dt_s"), py::arg("x_m"), py::arg("y_m"), py::arg("robot_speed_mps"),
            py::arg("mu_hat"), py::arg("confidence"),
+           py::arg("mu_used") = std::numeric_limits<double>::quiet_NaN(),
+           py::arg("sliding") = false,
            "One period; returns a copy of the output (GovernorOutput).")
       .def("update_scalars",
-           [](Governor& g, double dt, double x, double y, double v, double mu, double conf) {
+           [](Governor& g, double dt, double x, double y, double v, double mu, double conf,
+              double mu_used, bool sliding) {
              // GIL held: the update takes about a microsecond, and releasing
              // the GIL would hand it to any waiting thread for up to the
              // interpreter's switch interval.
              std::lock_guard<std::mutex> lock(g.mutex());
-             g.update(dt, x, y, v, mu, conf);
+             g.update(dt, x, y, v, mu, conf, mu_used, sliding);
              return governor_scalars(g.output());
            },
            py::arg("dt_s"), py::arg("x_m"), py::arg("y_m"), py::arg("robot_speed_mps"),
            py::arg("mu_hat"), py::arg("confidence"),
+           py::arg("mu_used") = std::numeric_limits<double>::quiet_NaN(),
+           py::arg("sliding") = false,
            "The update for a real-time loop: scalars in, one tuple out, GIL held. Returns\n"
            "(x, y, theta, v, w, dv, dw, time_scale, lead_m, virtual_time_s, done).")
       .def_property_readonly("output", locked(&Governor::output),

@@ -37,6 +37,20 @@ Check validate_governor_params(const GovernorParams& p) {
        {std::pair{"drag_per_mass_1ps", p.drag_per_mass_1ps}, {"probe_gain", p.probe_gain}}) {
     if (!(finite(v) && v >= 0.0)) return fail(name, "must be finite and >= 0", v);
   }
+  for (auto [name, v] : {std::pair{"mu_assured", p.mu_assured}, {"grip_fade_m", p.grip_fade_m},
+                         {"probe_duration_s", p.probe_duration_s},
+                         {"probe_jerk_mps3", p.probe_jerk_mps3}}) {
+    if (!(finite(v) && v > 0.0)) return fail(name, "must be finite and > 0", v);
+  }
+  for (auto [name, v] : {std::pair{"grip_hold_m", p.grip_hold_m},
+                         {"probe_lead_s", p.probe_lead_s},
+                         {"probe_min_speed_mps", p.probe_min_speed_mps}}) {
+    if (!(finite(v) && v >= 0.0)) return fail(name, "must be finite and >= 0", v);
+  }
+  if (!(0.0 <= p.probe_confidence_max && p.probe_confidence_max <= 1.0))
+    return fail("probe_confidence_max", "must be in [0, 1]", p.probe_confidence_max);
+  if (!(0.0 < p.probe_accept && p.probe_accept <= 1.0))
+    return fail("probe_accept", "must be in (0, 1]", p.probe_accept);
   if (p.lead_max_m <= p.lead_target_m)
     return fail("lead_max_m", "must exceed lead_target_m", p.lead_max_m);
   if (p.mu_floor >= p.mu_cap) return fail("mu_floor", "must be < mu_cap", p.mu_floor);
@@ -86,6 +100,14 @@ Governor::Governor(const GovernorParams& params, const GovernorTables& t)
       length_m_(t.length_m),
       duration_s_(t.duration_s),
       dt_s_(t.dt_s) {
+  // Largest planned deceleration from row k to the end (suffix maximum, >= 0).
+  brake_ahead_.assign(n_ + 1, 0.0);
+  double m = 0.0;
+  for (std::size_t k = n_ + 1; k-- > 0;) {
+    const double d = -a_[k];
+    if (d > m) m = d;
+    brake_ahead_[k] = m;
+  }
   reset();
 }
 
@@ -99,6 +121,14 @@ void Governor::reset() {
   stop_decel_ = std::numeric_limits<double>::infinity();
   stopping_ = false;
   stopped_ = false;
+  shown_ = shown_dist_ = probe_left_ = probe_decel_ = probe_acc_ = 0.0;
+  cap_ = std::numeric_limits<double>::infinity();
+  cap_dist_ = 0.0;
+  restoring_ = false;
+  out_.mu_lcb = mu_;
+  out_.mu_shown = 0.0;
+  out_.probing = false;
+  out_.probes = 0;
   fill_at(row(0.0), 0.0, 0.0, true);
   // The first update advances to tau = 0: update k returns the planned
   // sample k, as a precomputed reference would. (accel/decel limits keep
@@ -199,7 +229,7 @@ double Governor::project(double x, double y) const {
 
 void Governor::stop(double decel_mps2) {
   const double d = finite(decel_mps2) && decel_mps2 > 0.0 ? decel_mps2 : p_.wait_decel_mps2;
-  const double lim = out_.decel_limit_mps2;
+  const double lim = a_dec_pt_;
   // Python min(a, b) returns b only if b < a.
   const double d_eff = lim > 0.0 ? (lim < d ? lim : d) : d;
   const double v = vref_;
@@ -212,7 +242,7 @@ void Governor::stop(double decel_mps2) {
 // ------------------------------------------------------------------ step
 
 StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_speed_mps,
-                            double mu_hat, double confidence) {
+                            double mu_hat, double confidence, double mu_used, bool sliding) {
   GovernorOutput& o = out_;
   const GovernorParams& p = p_;
   if (!(finite(dt_s) && dt_s > 0.0)) {
@@ -256,11 +286,67 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
   // Friction budgets along the path (friction ellipse with the lateral part).
   Row r = row(tau_);
   const double kappa = r.f == 0.0 ? k_[r.i] : lerp(k_, r);
-  const double a_mu = mu * p.gravity_mps2 * p.driven_load_share;
+  const double g_share = p.gravity_mps2 * p.driven_load_share;
+  const double a_mu = mu * g_share;
   const double a_lat = std::fabs(kappa) * v_prev * v_prev;
   const double xx = a_mu * a_mu - a_lat * a_lat;
   const double a_tan = xx > 0.0 ? std::sqrt(xx) : 0.0;
   double a_dec = p.brake_margin * a_tan;
+  double a_pt = a_dec;
+  if (a_pt > stop_decel_) a_pt = stop_decel_;
+  if (a_pt < 1e-3) a_pt = 1e-3;
+  a_dec_pt_ = a_pt;
+  double lcb = mu;
+  double mu_need = 0.0;
+  double a_need = 0.0;
+  // A stop (stop()) brakes on the point estimate as it always did: it must
+  // happen now, and a slide during it is learned as usual.
+  if (p.probing && !stopping_) {
+    // Grip the floor has shown (issue 13): held for grip_hold_m of travel,
+    // then fading; a slide caps it at what the floor gives.
+    const double ds = (v_rob > 0.0 ? v_rob : -v_rob) * dt;
+    double shown = shown_;
+    if (sliding) {
+      // The floor gives what a sliding wheel transmits: for grip_hold_m
+      // nothing raises the bound above brake_margin of it (the observed force
+      // reads high right after a slide).
+      const double peak = finite(mu_used) ? mu_used : mu;
+      cap_ = p.brake_margin * peak;
+      cap_dist_ = 0.0;
+      shown_dist_ = 0.0;
+    } else if (finite(mu_used)) {
+      const double lat = std::fabs(kappa) * v_rob * v_rob / g_share;
+      const double used = std::sqrt(mu_used * mu_used + lat * lat);
+      if (used >= shown) {
+        shown = used;
+        shown_dist_ = 0.0;
+      }
+    }
+    const double dist = shown_dist_ + ds;
+    shown_dist_ = dist;
+    if (dist > p.grip_hold_m) shown -= shown * ds / (p.grip_fade_m + ds);
+    const double cap_dist = cap_dist_ + ds;
+    cap_dist_ = cap_dist;
+    if (cap_dist > p.grip_hold_m) cap_ = std::numeric_limits<double>::infinity();
+    if (shown > cap_) shown = cap_;
+    shown_ = shown;
+    // Lower confidence bound on mu; braking is planned from it.
+    lcb = p.mu_assured;
+    if (shown > lcb) lcb = shown;
+    if (lcb > mu) lcb = mu;
+    const double a_b = lcb * g_share;
+    const double xb = a_b * a_b - a_lat * a_lat;
+    const double a_lcb = xb > 0.0 ? std::sqrt(xb) : 0.0;
+    if (a_lcb < a_dec) a_dec = a_lcb;
+    // The braking the path ahead needs (no more than the point estimate
+    // allows), as friction with the lateral part.
+    a_need = brake_ahead_[r.i];
+    if (a_need > p.brake_margin * a_tan) a_need = p.brake_margin * a_tan;
+    mu_need = std::sqrt(a_need * a_need + a_lat * a_lat) / g_share;
+    if (mu_need > mu) mu_need = mu;
+  }
+  o.mu_lcb = lcb;
+  o.mu_shown = shown_;
   if (a_dec > stop_decel_) a_dec = stop_decel_;
   if (a_dec < 1e-3) a_dec = 1e-3;
   double a_acc =
@@ -285,13 +371,58 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
   if (v_lo < 0.0) v_lo = 0.0;
   double v_target = v_brake < v_lead ? v_brake : v_lead;
   if (v_hi < v_target) v_target = v_hi;
+  const double t_next = tau_ + dt;
+  const Row rn = row(t_next < duration_s_ ? t_next : duration_s_);
+  const double v_orig_next = rn.f == 0.0 ? v_[rn.i] : lerp(v_, rn);
+  if (p.probing) {
+    if (probe_left_ > 0.0) {
+      if (sliding) {  // a slide was learned: no speed back, the bound brakes
+        probe_left_ = 0.0;
+        probe_decel_ = 0.0;
+      } else if (lcb >= p.probe_accept * mu_need) {  // the floor showed the grip
+        probe_left_ = 0.0;
+      }
+    }
+    // No probe while a recent slide has measured the floor (the traction
+    // estimate is confident): mu_hat is then its peak.
+    if (probe_left_ <= 0.0 && !stopping_ && !sliding && conf < p.probe_confidence_max &&
+        lcb < p.probe_accept * mu_need &&
+        a_need > 1e-3 &&
+        v_prev > p.probe_min_speed_mps &&
+        remaining - v_prev * v_prev / (2.0 * a_dec) <= v_prev * p.probe_lead_s) {
+      probe_left_ = p.probe_duration_s;
+      probe_decel_ = a_need;
+      if (!restoring_) probe_acc_ = 0.0;
+      restoring_ = true;
+      ++o.probes;
+    }
+    // The probe's acceleration is jerk-limited both ways: down to -a_need
+    // while probing, then back up, easing into the planned speed (an S-curve:
+    // a <= sqrt(2 j dv) arrives with a = 0).
+    const double jerk_dt = p.probe_jerk_mps3 * dt;
+    if (probe_left_ > 0.0) {
+      double pa = probe_acc_ - jerk_dt;
+      if (pa < -probe_decel_) pa = -probe_decel_;
+      probe_acc_ = pa;
+      probe_left_ -= dt;
+    } else if (restoring_) {
+      double pa = probe_acc_ + jerk_dt;
+      if (pa > probe_decel_) pa = probe_decel_;
+      const double dv_left = v_orig_next - v_prev;
+      const double ease = dv_left > 0.0 ? std::sqrt(2.0 * p.probe_jerk_mps3 * dv_left) : 0.0;
+      if (pa > ease) pa = ease;
+      probe_acc_ = pa;
+    }
+    if (restoring_) {
+      const double v_p = v_prev + probe_acc_ * dt;
+      if (v_p < v_target) v_target = v_p;
+    }
+  }
+  o.probing = probe_left_ > 0.0;
   if (v_target < v_lo) v_target = v_lo;
 
   // Largest lambda in [0, 1] whose speed lambda * ds/dtau(tau + lambda dt)
   // stays below v_target.
-  const double t_next = tau_ + dt;
-  const Row rn = row(t_next < duration_s_ ? t_next : duration_s_);
-  const double v_orig_next = rn.f == 0.0 ? v_[rn.i] : lerp(v_, rn);
   double lam;
   if (v_target >= v_orig_next - 1e-9) {
     lam = 1.0;
@@ -305,6 +436,10 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
     else
       lam = 1.0;
     lam = lam < 0.0 ? 0.0 : (lam > 1.0 ? 1.0 : lam);
+  }
+  if (lam == 1.0 && probe_left_ <= 0.0) {  // back on the plan
+    restoring_ = false;
+    probe_acc_ = 0.0;
   }
   const bool exact = lam == 1.0 && lam_ == 1.0;
   double tau = tau_ + lam * dt;

@@ -59,10 +59,18 @@ class LoopComposition:
         e = self.traction.estimate
         return (e.mu_hat[0], e.mu_hat[1], e.confidence[0], e.confidence[1], e.body_speed_mps)
 
+    def _shown(self):
+        # What the governor is told the floor shows (issue 13): the smaller
+        # wheel's mu_obs, and whether a wheel slides.
+        e = self.traction.estimate
+        return (e.mu_obs[0] if e.mu_obs[0] < e.mu_obs[1] else e.mu_obs[1],
+                e.sliding[0] or e.sliding[1])
+
     def arm(self) -> None:   # ControlLoop.begin_arming
         self.limiter.reset()
         self.traction.reset()
         self._tr_out = self._reset_out()
+        self._tr_shown = self._shown()
         self._tau_sent_l = self._tau_sent_r = 0.0
         self._fixes_seen = self.est.fixes_used
         self._tr_n = 0
@@ -86,6 +94,7 @@ class LoopComposition:
         k = self._inv_radius
         self._tr_out = self._tr_update(span, tl, tr, nu_l * k, nu_r * k, est.fix_now_x_m,
                                        est.fix_now_y_m, est.theta_rad, est.w_radps, fresh)
+        self._tr_shown = self._shown()
 
     def cycle(self, now, dt, raw_l, raw_r, yaw, rate, state, row=None, final_in=False):
         """state: 'idle', 'arming', 'running', 'stopping'. Returns (tl, tr, status, final)."""
@@ -112,7 +121,7 @@ class LoopComposition:
             (ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6], lam, lead, tau,
              done) = gov.update_scalars(dt, est.x_m, est.y_m, v_body,
                                         mu_l if mu_l < mu_r else mu_r,
-                                        c_l if c_l < c_r else c_r)
+                                        c_l if c_l < c_r else c_r, *self._tr_shown)
             self.tel["gov"] = (lam, lead, tau)
             final = done
         else:

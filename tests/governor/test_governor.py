@@ -14,10 +14,11 @@ from slipd.governor import GovernorParams
 DT = 1e-3
 
 
-def _follow(traj, mu, conf=1.0, robot=None, n=None):
+def _follow(traj, mu, conf=1.0, robot=None, n=None, params=None):
     """Run the governor with a robot that sits exactly on the reference
-    (or at `robot(k, out)`); returns the (n, 7) reference and time scales."""
-    gov = ReferenceGovernor(traj, DT)
+    (or at `robot(k, out)`); returns the (n, 7) reference and time scales.
+    Probing is off unless `params` turn it on: this robot shows no grip."""
+    gov = ReferenceGovernor(traj, DT, params or GovernorParams(probing=False))
     n = n if n is not None else int(traj.duration_s / DT) + 500
     refs, lams = [], []
     x, y, v = 0.0, 0.0, 0.0
@@ -124,3 +125,65 @@ def test_params_validation():
         GovernorParams(lead_target_m=0.2, lead_max_m=0.1)
     with pytest.raises(ValueError):
         ReferenceGovernor(trajectory.line(1.0, trajectory.MotionLimits(1, 1, 1)), math.nan)
+
+
+# --------------------------------------------------------------- probing (issue 13)
+G_SHARE = 9.80665 * 0.8
+
+
+def _point_mass(traj, mu_at, params, n=14000):
+    """The governor driving a point mass along a line on a floor whose peak
+    friction is ``mu_at(x)``: the mass follows the reference's acceleration
+    plus a PD on the reference, clipped at the floor's grip (then it slides,
+    and mu_hat learns the floor there, as the traction estimator does).
+    Returns (positions, probes, slid, final output)."""
+    gov = ReferenceGovernor(traj, DT, params)
+    x = v = 0.0
+    mu_hat, slid = 1.2, False
+    xs = []
+    a = 0.0
+    sliding = False
+    for _ in range(n):
+        o = gov.update(DT, x, 0.0, v, mu_hat, 1.0 if slid else 0.0,
+                       abs(a) / G_SHARE, sliding)
+        a_want = o.ref[5] + 8.0 * (o.ref[3] - v) + 16.0 * (o.ref[0] - x)
+        a_max = mu_at(x) * G_SHARE
+        sliding = abs(a_want) > a_max
+        a = max(-a_max, min(a_max, a_want))
+        if sliding:
+            slid, mu_hat = True, mu_at(x)
+        v += a * DT
+        x += v * DT
+        xs.append(x)
+    return np.array(xs), gov.output.probes, slid, gov.output
+
+
+LINE5 = trajectory.line(5.0, trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0))
+
+
+def _ice_tail(x):
+    return 1.2 if x < 3.0 else 0.05
+
+
+def test_probe_on_ice_tail_stops_at_the_goal():
+    xs, probes, slid, out = _point_mass(LINE5, _ice_tail, GovernorParams())
+    assert probes >= 1 and slid
+    assert xs.max() - 5.0 <= 0.02
+    assert out.done
+
+
+def test_ice_tail_without_probing_overshoots():
+    xs, probes, slid, _ = _point_mass(LINE5, _ice_tail, GovernorParams(probing=False))
+    assert probes == 0
+    assert xs.max() - 5.0 > 0.2
+
+
+def test_probe_on_dry_floor_costs_little_and_never_slides():
+    dry = lambda x: 1.2  # noqa: E731
+    xs_on, probes, slid, _ = _point_mass(LINE5, dry, GovernorParams())
+    xs_off, _, _, _ = _point_mass(LINE5, dry, GovernorParams(probing=False))
+    assert probes >= 1 and not slid
+    t_on = np.argmax(xs_on >= 5.0 - 1e-3) * DT
+    t_off = np.argmax(xs_off >= 5.0 - 1e-3) * DT
+    assert t_on <= 1.03 * t_off
+    assert xs_on.max() - 5.0 <= 0.005

@@ -336,3 +336,70 @@ def test_core_rejects_bad_tables():
     g = _core.Governor(*args, p)
     g.params.margin = -1.0
     assert g.params.margin == 0.85
+
+
+# ------------------------------------------------------------- probing (issue 13)
+@pytest.mark.parametrize("name", sorted(TRAJECTORIES))
+def test_probing_with_shown_grip_and_slides(name, worst):
+    """The grip-before-slip branches: grip shown and fading, slides capping
+    it, probes starting, ending on a slide or on shown grip, restoring."""
+    traj = TRAJECTORIES[name]()
+    params = GovernorParams(grip_hold_m=0.3, grip_fade_m=0.2, mu_assured=0.03,
+                            probe_confidence_max=0.6)
+    pair = Pair(traj, params=params)
+    rng = random.Random(7)
+    n = int(traj.duration_s / DT) * 2
+    for k in range(n):
+        o = pair.py.output
+        phase = (k // 700) % 5
+        sliding = phase == 3 and rng.random() < 0.7
+        mu_used = (math.nan if phase == 4 else
+                   abs(o.ref[5]) / (9.80665 * 0.8) * (1.0 + 0.05 * math.sin(0.01 * k)))
+        pair.update(DT, o.ref[0] + 0.003 * math.sin(k * 1e-2), o.ref[1], 0.95 * o.ref[3],
+                    (1.2, 0.6, 1.2, 0.08, 0.3)[phase], 0.5 * (phase == 3), mu_used, sliding)
+    assert pair.py.output.probes == pair.core.output.probes >= 1, name
+    worst[0] = max(worst[0], pair.worst)
+
+
+def test_probing_happens_and_slide_ends_it():
+    traj = TRAJECTORIES["line"]()
+    pair = Pair(traj)
+    probing_seen = slide_ended = False
+    for k in range(int(traj.duration_s / DT) + 2000):
+        o = pair.py.output
+        was = o.probing
+        pair.update(DT, o.ref[0], o.ref[1], o.ref[3], 1.2, 0.0, 0.002,
+                    was and k % 3 == 0)
+        probing_seen |= pair.py.output.probing
+        slide_ended |= was and not pair.py.output.probing
+    assert pair.py.output.probes >= 1 and probing_seen and slide_ended
+
+
+def test_probing_off_is_the_old_law():
+    """probing=False: mu_used and sliding change nothing."""
+    traj = TRAJECTORIES["circle"]()
+    a = CoreGovernor(traj, DT, GovernorParams(probing=False))
+    b = CoreGovernor(traj, DT, GovernorParams(probing=False))
+    for k in range(int(traj.duration_s / DT) + 500):
+        o = a.output
+        args = (DT, o.ref[0], o.ref[1], o.ref[3], _mu_schedule(k), 0.5)
+        a.update(*args)
+        b.update(*args, 0.3 * (k % 7), k % 5 == 0)
+        assert _diff(a.output, b.output) == 0.0
+    assert a.output.probes == 0
+
+
+@pytest.mark.parametrize("bad", [
+    {"mu_assured": 0.0}, {"grip_hold_m": -1.0}, {"grip_fade_m": 0.0}, {"probe_accept": 1.5},
+    {"probe_accept": 0.0}, {"probe_lead_s": math.nan}, {"probe_duration_s": 0.0},
+    {"probe_jerk_mps3": -1.0}, {"probe_min_speed_mps": math.inf},
+    {"probe_confidence_max": 1.2},
+])
+def test_probe_params_validation_matches(bad):
+    cp = _core.GovernorParams()
+    for k, v in bad.items():
+        setattr(cp, k, v)
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        GovernorParams(**bad)
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        _core.validate_governor_params(cp)

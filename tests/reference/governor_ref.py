@@ -44,11 +44,25 @@ class ReferenceGovernor:
         self._x, self._y, self._th = tb.x_m.tolist(), tb.y_m.tolist(), tb.theta_rad.tolist()
         self._k, self._dk = tb.kappa_1pm.tolist(), tb.dkappa_1pm2.tolist()
         self._n = tb.n
+        # Braking the path ahead needs: the largest planned deceleration from
+        # row k to the end (a suffix maximum, >= 0) [m/s^2].
+        ahead = [0.0] * (self._n + 1)
+        m = 0.0
+        for k in range(self._n, -1, -1):
+            d = -self._a[k]
+            if d > m:
+                m = d
+            ahead[k] = m
+        self._brake_ahead = ahead
         # Uniform arc-length table for projecting the robot on the path.
         self._gs = tb.grid_spacing_m
         self._gx, self._gy = tb.grid_x_m.tolist(), tb.grid_y_m.tolist()
         self._gc, self._gsn = tb.grid_cos.tolist(), tb.grid_sin.tolist()
         self.output = GovernorOutput()
+        # The point estimate's braking limit of the last update: stop() brakes
+        # on it (a stop is a reaction, not a plan; see update). Like the
+        # output's limits it survives reset().
+        self._a_dec_pt = math.inf
         self.reset()
 
     def reset(self) -> None:
@@ -62,7 +76,20 @@ class ReferenceGovernor:
         self._stop_decel = math.inf     # stop(): deceleration cap [m/s^2]
         self.stopping = False
         self._stopped = False
+        # Grip before slip: grip shown, travel since it was shown, the probe.
+        self._shown = 0.0
+        self._shown_dist = 0.0
+        self._cap = math.inf         # ceiling a slide put on the shown grip
+        self._cap_dist = 0.0         # travel since that slide [m]
+        self._probe_left = 0.0      # time left in the probe [s] (> 0: probing)
+        self._probe_decel = 0.0     # its deceleration [m/s^2]
+        self._probe_acc = 0.0       # the probe's jerk-limited acceleration [m/s^2]
+        self._restoring = False     # a probe's speed is being restored (until lambda = 1)
         o = self.output
+        o.mu_lcb = self._mu
+        o.mu_shown = 0.0
+        o.probing = False
+        o.probes = 0
         self._fill(0.0, 0.0, 0.0, exact=True)
         # The first update advances to tau = 0: update k returns the planned
         # sample k, as a precomputed reference would.
@@ -150,7 +177,7 @@ class ReferenceGovernor:
         p = self.params
         d = decel_mps2 if math.isfinite(decel_mps2) and decel_mps2 > 0.0 else p.wait_decel_mps2
         o = self.output
-        d_eff = min(d, o.decel_limit_mps2) if o.decel_limit_mps2 > 0.0 else d
+        d_eff = min(d, self._a_dec_pt) if self._a_dec_pt > 0.0 else d
         v = self._vref
         self._stop_decel = d
         self._goal_s = min(self.length_m, o.s_ref_m + v * v / (2.0 * d_eff))
@@ -158,10 +185,12 @@ class ReferenceGovernor:
 
     # ------------------------------------------------------------ step
     def update(self, dt_s: float, x_m: float, y_m: float, robot_speed_mps: float,
-               mu_hat: float, confidence: float) -> GovernorOutput:
+               mu_hat: float, confidence: float, mu_used: float = math.nan,
+               sliding: bool = False) -> GovernorOutput:
         """Advance one control period; arguments and result as
         ``slipd.governor.CoreGovernor.update`` (dt_s [s], x_m, y_m [m],
-        robot_speed_mps [m/s], mu_hat [-], confidence in [0, 1])."""
+        robot_speed_mps [m/s], mu_hat [-], confidence in [0, 1], mu_used [-],
+        sliding)."""
         o = self.output
         p = self.params
         if not (math.isfinite(dt_s) and dt_s > 0.0):
@@ -205,11 +234,74 @@ class ReferenceGovernor:
         tab_v = self._v
         i, f = row(self._tau)
         kappa = self._k[i] if f == 0.0 else lerp(self._k, i, f)
-        a_mu = mu * p.gravity_mps2 * p.driven_load_share
+        g_share = p.gravity_mps2 * p.driven_load_share
+        a_mu = mu * g_share
         a_lat = abs(kappa) * v_prev * v_prev
         x = a_mu * a_mu - a_lat * a_lat
         a_tan = math.sqrt(x) if x > 0.0 else 0.0
         a_dec = p.brake_margin * a_tan
+        a_pt = a_dec
+        if a_pt > self._stop_decel:
+            a_pt = self._stop_decel
+        if a_pt < 1e-3:
+            a_pt = 1e-3
+        self._a_dec_pt = a_pt
+        lcb = mu
+        mu_need = 0.0
+        a_need = 0.0
+        # A stop (stop()) brakes on the point estimate as it always did: it
+        # must happen now, and a slide during it is learned as usual.
+        if p.probing and not self.stopping:
+            # Grip the floor has shown (issue 13): held for grip_hold_m of
+            # travel, then fading; a slide caps it at what the floor gives.
+            ds = (v_rob if v_rob > 0.0 else -v_rob) * dt
+            shown = self._shown
+            if sliding:
+                # The floor gives what a sliding wheel transmits: for
+                # grip_hold_m nothing raises the bound above brake_margin of it
+                # (the observed force reads high right after a slide).
+                peak = mu_used if math.isfinite(mu_used) else mu
+                self._cap = p.brake_margin * peak
+                self._cap_dist = 0.0
+                self._shown_dist = 0.0
+            elif math.isfinite(mu_used):
+                lat = abs(kappa) * v_rob * v_rob / g_share
+                used = math.sqrt(mu_used * mu_used + lat * lat)
+                if used >= shown:
+                    shown = used
+                    self._shown_dist = 0.0
+            dist = self._shown_dist + ds
+            self._shown_dist = dist
+            if dist > p.grip_hold_m:
+                shown -= shown * ds / (p.grip_fade_m + ds)
+            cap_dist = self._cap_dist + ds
+            self._cap_dist = cap_dist
+            if cap_dist > p.grip_hold_m:
+                self._cap = math.inf
+            if shown > self._cap:
+                shown = self._cap
+            self._shown = shown
+            # Lower confidence bound on mu; braking is planned from it.
+            lcb = p.mu_assured
+            if shown > lcb:
+                lcb = shown
+            if lcb > mu:
+                lcb = mu
+            a_b = lcb * g_share
+            xb = a_b * a_b - a_lat * a_lat
+            a_lcb = math.sqrt(xb) if xb > 0.0 else 0.0
+            if a_lcb < a_dec:
+                a_dec = a_lcb
+            # The braking the path ahead needs (no more than the point
+            # estimate allows), as friction with the lateral part.
+            a_need = self._brake_ahead[i]
+            if a_need > p.brake_margin * a_tan:
+                a_need = p.brake_margin * a_tan
+            mu_need = math.sqrt(a_need * a_need + a_lat * a_lat) / g_share
+            if mu_need > mu:
+                mu_need = mu
+        o.mu_lcb = lcb
+        o.mu_shown = self._shown
         if a_dec > self._stop_decel:
             a_dec = self._stop_decel
         if a_dec < 1e-3:
@@ -238,14 +330,57 @@ class ReferenceGovernor:
         v_target = v_brake if v_brake < v_lead else v_lead
         if v_hi < v_target:
             v_target = v_hi
+        t_next = self._tau + dt
+        j, g = row(t_next if t_next < self.duration_s else self.duration_s)
+        v_orig_next = tab_v[j] if g == 0.0 else lerp(tab_v, j, g)
+        if p.probing:
+            if self._probe_left > 0.0:
+                if sliding:  # a slide was learned: no speed back, the bound brakes
+                    self._probe_left = 0.0
+                    self._probe_decel = 0.0
+                elif lcb >= p.probe_accept * mu_need:  # the floor showed the grip
+                    self._probe_left = 0.0
+            # No probe while a recent slide has measured the floor (the
+            # traction estimate is confident): mu_hat is then its peak.
+            if (self._probe_left <= 0.0 and not self.stopping and not sliding
+                    and conf < p.probe_confidence_max and lcb < p.probe_accept * mu_need
+                    and a_need > 1e-3 and v_prev > p.probe_min_speed_mps
+                    and remaining - v_prev * v_prev / (2.0 * a_dec) <= v_prev * p.probe_lead_s):
+                self._probe_left = p.probe_duration_s
+                self._probe_decel = a_need
+                if not self._restoring:
+                    self._probe_acc = 0.0
+                self._restoring = True
+                o.probes += 1
+            # The probe's acceleration is jerk-limited both ways: down to
+            # -a_need while probing, then back up, easing into the planned
+            # speed (an S-curve: a <= sqrt(2 j dv) arrives with a = 0).
+            jerk_dt = p.probe_jerk_mps3 * dt
+            if self._probe_left > 0.0:
+                pa = self._probe_acc - jerk_dt
+                if pa < -self._probe_decel:
+                    pa = -self._probe_decel
+                self._probe_acc = pa
+                self._probe_left -= dt
+            elif self._restoring:
+                pa = self._probe_acc + jerk_dt
+                if pa > self._probe_decel:
+                    pa = self._probe_decel
+                dv_left = v_orig_next - v_prev
+                ease = math.sqrt(2.0 * p.probe_jerk_mps3 * dv_left) if dv_left > 0.0 else 0.0
+                if pa > ease:
+                    pa = ease
+                self._probe_acc = pa
+            if self._restoring:
+                v_p = v_prev + self._probe_acc * dt
+                if v_p < v_target:
+                    v_target = v_p
+        o.probing = self._probe_left > 0.0
         if v_target < v_lo:
             v_target = v_lo
 
         # Largest lambda in [0, 1] whose speed lambda * ds/dtau(tau + lambda dt)
         # stays below v_target.
-        t_next = self._tau + dt
-        j, g = row(t_next if t_next < self.duration_s else self.duration_s)
-        v_orig_next = tab_v[j] if g == 0.0 else lerp(tab_v, j, g)
         if v_target >= v_orig_next - 1e-9:
             lam = 1.0
         else:
@@ -258,6 +393,9 @@ class ReferenceGovernor:
             else:
                 lam = 1.0
             lam = 0.0 if lam < 0.0 else (1.0 if lam > 1.0 else lam)
+        if lam == 1.0 and self._probe_left <= 0.0:  # back on the plan
+            self._restoring = False
+            self._probe_acc = 0.0
         exact = lam == 1.0 and self._lam == 1.0
         tau = self._tau + lam * dt
         if tau > self.duration_s:

@@ -54,6 +54,10 @@ def test_example_config_is_valid():
     ({"stop": {"decel_min_mps2": 3.0}}, "stop.decel_min_mps2", ["3", "decel_max_mps2"]),
     ({"stop": {"max_duration_s": 0.1}}, "stop.max_duration_s", ["0.1", "stop_settle_s"]),
     ({"stop": {"divergence_m": -1}}, "stop.divergence_m", ["-1", "(0, 10]"]),
+    ({"governor": {"probe_accept": 1.5}}, "governor.probe_accept", ["1.5", "(0, 1]"]),
+    ({"governor": {"mu_assured": 0}}, "governor.mu_assured", ["0", "(0, 5]"]),
+    ({"governor": {"probing": "on"}}, "governor.probing", ["true or false"]),
+    ({"governor": {"grip_hold_m": -1}}, "governor.grip_hold_m", ["-1", "[0, 100]", "m"]),
 ])
 def test_errors_name_key_value_and_range(doc, key, words):
     doc = {"can": {"interface": "virtual", "channel": "x"}, **doc}
@@ -153,3 +157,14 @@ enabled = false
     last = p.stderr.strip().splitlines()[-1]
     assert last.startswith("slipd run: ") and str(missing) in last, p.stderr
     assert "does not exist (waited 0.5 s)" in last, p.stderr
+
+
+def test_governor_probing_keys_reach_the_governor():
+    cfg = config.from_dict({"can": {"interface": "virtual", "channel": "x"},
+                            "governor": {"probing": False, "mu_assured": 0.03,
+                                         "grip_hold_m": 2.0, "probe_jerk_mps3": 8.0}})
+    gp = cfg.governor_params()
+    got = (gp.probing, gp.mu_assured, gp.grip_hold_m, gp.probe_jerk_mps3)
+    assert got == (False, 0.03, 2.0, 8.0)
+    assert config.from_dict({"can": {"interface": "virtual", "channel": "x"}}
+                            ).governor_params().probing is True

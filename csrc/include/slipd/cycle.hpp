@@ -191,11 +191,12 @@ class Cycle {
   bool limited_ = false;
   // Torque sent last period (applied over the one that just ended).
   double sent_l_ = 0.0, sent_r_ = 0.0;
-  // Traction accumulators and its last output (mu_l, mu_r, c_l, c_r, v).
+  // Traction accumulators and its last output (mu_l, mu_r, c_l, c_r, v,
+  // min mu_obs, 1 if a wheel slides).
   int tr_n_ = 0;
   double tr_dt_ = 0.0, tr_tl_ = 0.0, tr_tr_ = 0.0;
   long fixes_seen_ = 0;
-  std::array<double, 5> tr_out_{};
+  std::array<double, 7> tr_out_{};
   // Last values for the telemetry row.
   EstimatorOutput est_out_{};
   double nu_l_ = 0.0, nu_r_ = 0.0;

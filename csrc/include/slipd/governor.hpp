@@ -38,6 +38,18 @@ struct GovernorParams {
   double wait_decel_mps2 = 2.0;       // how hard the reference may slow to wait for the robot
   double mu_floor = 0.005;            // mu_hat is clamped to [mu_floor, mu_cap]
   double mu_cap = 2.0;
+  // Grip before slip (issue 13): braking planned from a lower confidence
+  // bound on mu, deceleration probes before the bound's braking curve binds.
+  bool probing = true;
+  double mu_assured = 0.04;           // grip every floor is assumed to give (the bound's floor)
+  double grip_hold_m = 1.5;           // shown grip is trusted this far of travel [m] ...
+  double grip_fade_m = 0.5;           // ... then fades with this e-folding distance [m]
+  double probe_accept = 0.95;         // shown grip within this share of the need covers it
+  double probe_lead_s = 0.25;         // probe this long before the bound's curve binds [s]
+  double probe_duration_s = 0.3;      // longest probe [s]
+  double probe_jerk_mps3 = 10.0;      // jerk into and out of a probe [m/s^3]
+  double probe_min_speed_mps = 0.1;   // no probe below this reference speed [m/s]
+  double probe_confidence_max = 0.25; // no probe while mu_hat's confidence is above this
 };
 
 // The checks of GovernorParams.__post_init__, in its order; `name` is the
@@ -88,6 +100,10 @@ struct GovernorOutput {
   double decel_limit_mps2 = std::numeric_limits<double>::infinity();
   bool done = false;                  // the reference has reached the goal
   std::int64_t rejected = 0;          // updates refused (bad dt)
+  double mu_lcb = std::numeric_limits<double>::quiet_NaN();  // bound braking was planned from
+  double mu_shown = 0.0;              // grip the floor has shown (held, then fading)
+  bool probing = false;               // a deceleration probe is on
+  std::int64_t probes = 0;            // probes since reset
 };
 
 class Governor {
@@ -105,11 +121,14 @@ class Governor {
 
   // Advance one control period of dt_s [s] from the measured position
   // (x_m, y_m) [m], the robot speed [m/s], mu_hat and its confidence in
-  // [0, 1]. Non-finite inputs fall back as in Python. A dt_s that is not
-  // finite and > 0 changes nothing but output().rejected and returns
-  // kNonPositiveDt; otherwise kOk.
+  // [0, 1], the friction the wheels transmit now without sliding (mu_used,
+  // NaN: nothing shown) and whether a wheel slides. Non-finite inputs fall
+  // back as in Python. A dt_s that is not finite and > 0 changes nothing but
+  // output().rejected and returns kNonPositiveDt; otherwise kOk.
   StepStatus update(double dt_s, double x_m, double y_m, double robot_speed_mps, double mu_hat,
-                    double confidence);
+                    double confidence,
+                    double mu_used = std::numeric_limits<double>::quiet_NaN(),
+                    bool sliding = false);
   const GovernorOutput& output() const { return out_; }
 
   const GovernorParams& params() const { return p_; }
@@ -136,6 +155,7 @@ class Governor {
   GovernorParams p_;
   // Per-tau tables, n_ + 1 rows each.
   std::vector<double> s_, v_, a_, x_, y_, th_, k_, dk_;
+  std::vector<double> brake_ahead_;  // largest planned deceleration from row k on [m/s^2]
   std::size_t n_ = 0;
   // Projection grid.
   std::vector<double> gx_, gy_, gc_, gsn_;
@@ -153,6 +173,19 @@ class Governor {
   double stop_decel_ = 0.0;
   bool stopping_ = false;
   bool stopped_ = false;
+  // Grip before slip (Python: _shown, _shown_dist, _probe_left, _probe_decel,
+  // _probe_acc, _restoring).
+  double shown_ = 0.0;
+  double shown_dist_ = 0.0;
+  double cap_ = std::numeric_limits<double>::infinity();  // ceiling a slide put on shown_
+  double cap_dist_ = 0.0;                                  // travel since that slide [m]
+  double probe_left_ = 0.0;
+  double probe_decel_ = 0.0;
+  double probe_acc_ = 0.0;
+  bool restoring_ = false;
+  // The point estimate's braking limit of the last update, what stop() brakes
+  // on; like the output's limits it survives reset().
+  double a_dec_pt_ = std::numeric_limits<double>::infinity();
   GovernorOutput out_;
 };
 
