@@ -935,6 +935,10 @@ class Supervisor:
                 "accel_limit_mps2": _finite_or_none(o.accel_limit_mps2),
                 "decel_limit_mps2": _finite_or_none(o.decel_limit_mps2),
                 "stopping": bool(gov.stopping), "done": bool(o.done),
+                # grip before slip (issue 13): the bound braking is planned
+                # from, the grip the floor has shown, the probes
+                "mu_lcb": _finite_or_none(o.mu_lcb), "mu_shown": float(o.mu_shown),
+                "probing": bool(o.probing), "probes": int(o.probes),
             })
         return out
 

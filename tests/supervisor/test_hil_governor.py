@@ -133,7 +133,10 @@ def test_floor_c_rush_without_the_governor_overshoots(make_rig, wait_until, reco
 
 @pytest.mark.parametrize("enabled", [True, False])
 def test_floor_a_feasible_reference_untouched(make_rig, wait_until, enabled, record_property):
-    rig = make_rig("floor-a", sections=_sections(enabled), robot_kwargs=ROBOT)
+    # Probing (issue 13) touches a feasible reference on purpose, by a probe:
+    # test_floor_a_probing_costs_little_and_never_slides.
+    rig = make_rig("floor-a", sections=_sections(enabled, {"governor": {"probing": False}}),
+                   robot_kwargs=ROBOT)
     sup = rig.sup
     samples, marks, final = _drive(rig, wait_until, FEASIBLE)
     assert sup.fault is None, sup.fault
@@ -150,6 +153,23 @@ def test_floor_a_feasible_reference_untouched(make_rig, wait_until, enabled, rec
     tr = sup.status()["traction"]
     assert tr["mu_hat"] == [pytest.approx(1.2), pytest.approx(1.2)]  # never slid: the prior
     assert tr["governor"]["enabled"] is enabled
+
+
+def test_floor_a_probing_costs_little_and_never_slides(make_rig, wait_until, record_property):
+    rig = make_rig("floor-a", sections=_sections(True), robot_kwargs=ROBOT)
+    sup = rig.sup
+    samples, marks, final = _drive(rig, wait_until, FEASIBLE)
+    assert sup.fault is None, sup.fault
+    duration = sup.plan(FEASIBLE, (0.0, 0.0, 0.0)).duration_s
+    t_goal = marks["stopping"] - marks["running"]
+    record_property("time_to_goal", {"probing": True, "t_s": t_goal, "planned_s": duration})
+    print(f"floor-a feasible, probing: time to goal {t_goal:.3f} s, planned {duration:.3f} s, "
+          f"min time scale {min(s['time_scale'] for s in samples):.3f}")
+    assert t_goal == pytest.approx(duration, rel=0.01)
+    assert abs(final - FEASIBLE["length_m"]) < 0.03
+    tr = sup.status()["traction"]
+    # no slide, not even a false one
+    assert tr["mu_hat"] == [pytest.approx(1.2), pytest.approx(1.2)]
 
 
 def test_stop_on_ice_brakes_the_governed_reference(make_rig, wait_until):

@@ -1,0 +1,75 @@
+"""Grip before slip in the daemon (issue 13), lockstep HIL: the `ice-tail`
+floor (dry, then Burckhardt ice from x = 3 m) under a 5 m line at 1 m/s,
+1 m/s^2 -- the daemon's configuration, the virtual robot's sensors (fixes at
+20 Hz with 5 mm noise), simulated time, so the figures do not depend on the
+machine's load.
+
+Measured: probing on (the default), overshoot +0.0076 m, two probes, mu_hat
+0.061 / 0.061 on the ice (true peak 0.05); probing off, the stop is planned
+from the prior (1.2) and the robot overshoots by 0.725 m.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from slipd.safety import State
+
+LINE = {"type": "line", "length_m": 5.0, "v_max_mps": 1.0, "a_max_mps2": 1.0,
+        "d_max_mps2": 1.0}
+ROBOT = {"encoder_period_s": 0.002}
+# Ungoverned on ice the robot runs far past its reference: keep the tracking
+# fault out of the way so the overshoot shows.
+LOOSE = {"limits": {"tracking_error_max_m": 5.0, "heading_error_max_rad": 1.5}}
+
+
+def _sections(probing: bool) -> dict:
+    return {"governor": {"enabled": True, "probing": probing},
+            "state": {"restore_weights": False}, **LOOSE}
+
+
+def _drive(rig, wait_until, timeout=40.0):
+    """Run LINE to rest; returns (max x, final x, probes, status traction)."""
+    sup = rig.sup
+    wait_until(rig.ready, 5.0, what="drives and IMU heard from")
+    x0 = rig.robot.truth()["x_m"]
+    sup.start(LINE)
+    t0 = rig.clock()
+    x_max = 0.0
+    probes = 0
+    while sup.state in (State.ARMING, State.RUNNING, State.STOPPING):
+        if rig.clock() - t0 > timeout:
+            pytest.fail(f"did not end within {timeout} s (state {sup.state.value})")
+        x_max = max(x_max, rig.robot.truth()["x_m"] - x0)
+        plan = sup.loop.plan
+        if plan is not None and plan.governor is not None:
+            probes = max(probes, plan.governor.output.probes)
+        rig.run_for(0.005)
+    rig.run_for(0.5)
+    final = rig.robot.truth()["x_m"] - x0
+    return max(x_max, final), final, probes, sup.status()["traction"]
+
+
+def test_ice_tail_probe_finds_the_ice_before_the_stop(make_rig, wait_until, record_property):
+    rig = make_rig("ice-tail", sections=_sections(True), robot_kwargs=ROBOT)
+    x_max, final, probes, tr = _drive(rig, wait_until)
+    assert rig.sup.fault is None, rig.sup.fault
+    overshoot = x_max - LINE["length_m"]
+    record_property("ice_tail", {"overshoot_m": overshoot, "final_m": final, "probes": probes,
+                                 "mu_hat": tr["mu_hat"]})
+    print(f"ice-tail lockstep, probing: overshoot {overshoot:+.4f} m, rest at {final:.4f} m, "
+          f"{probes} probe(s), mu_hat {tr['mu_hat']}")
+    assert overshoot <= 0.02
+    assert abs(final - LINE["length_m"]) <= 0.03
+    assert probes >= 1
+    assert max(tr["mu_hat"]) < 0.15  # the ice was learned
+
+
+def test_ice_tail_without_probing_overshoots(make_rig, wait_until, record_property):
+    rig = make_rig("ice-tail", sections=_sections(False), robot_kwargs=ROBOT)
+    x_max, final, probes, _ = _drive(rig, wait_until)
+    overshoot = x_max - LINE["length_m"]
+    record_property("ice_tail_no_probe", {"overshoot_m": overshoot})
+    print(f"ice-tail lockstep, no probing: overshoot {overshoot:+.3f} m")
+    assert probes == 0
+    assert overshoot > 0.3
