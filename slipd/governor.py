@@ -31,9 +31,11 @@ has shown: the largest ``hypot(mu_used, kappa v^2 / (g share))`` the wheels
 have transmitted without sliding, trusted for ``grip_hold_m`` of travel and
 then fading with ``grip_fade_m`` (floors change); a slide caps it at
 ``brake_margin`` of what the sliding wheel transmits for the next
-``grip_hold_m``. When the bound does not cover (within ``probe_accept``) the
-braking the path ahead needs (the largest planned deceleration from here on,
-``mu_need``), its braking curve would bind within ``probe_lead_s`` and no
+``grip_hold_m`` (unless it transmits less than the grip just shown there:
+then the slide is the estimator's, read as the force is released). When the
+bound does not cover (within ``probe_accept``) the braking the path ahead
+needs (the largest planned deceleration from here on, ``mu_need``), its
+braking curve would bind within ``probe_lead_s`` and no
 recent slide has measured the floor (confidence below
 ``probe_confidence_max``), the reference decelerates at that level for up to
 ``probe_duration_s`` (a *probe*, jerk-limited by ``probe_jerk_mps3`` in and
@@ -44,7 +46,8 @@ and the braking curve, already planned from the bound, takes over. A stop
 (:meth:`CoreGovernor.stop`) brakes on the point estimate as before.
 
 When no limit binds, ``lambda = 1`` and the output is the planned reference
-sample for sample (to rounding), so feasible references are left untouched.
+sample for sample (to rounding), so feasible references are left untouched
+(but for the probes, which touch them on purpose).
 ``tau`` never decreases and ``lambda >= 0``, so the reference never moves
 backwards; bad inputs (NaN, negative or zero mu, NaN pose) fall back to safe
 values and every output is finite.

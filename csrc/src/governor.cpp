@@ -299,6 +299,7 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
   double lcb = mu;
   double mu_need = 0.0;
   double a_need = 0.0;
+  bool slid = sliding;
   // A stop (stop()) brakes on the point estimate as it always did: it must
   // happen now, and a slide during it is learned as usual.
   if (p.probing && !stopping_) {
@@ -306,7 +307,11 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
     // then fading; a slide caps it at what the floor gives.
     const double ds = (v_rob > 0.0 ? v_rob : -v_rob) * dt;
     double shown = shown_;
-    if (sliding) {
+    // A slide at less force than the grip the floor has just shown (held) is
+    // not the floor's peak (the estimator reads one as the force is
+    // released): it neither caps the bound nor ends a probe.
+    slid = sliding && !(finite(mu_used) && mu_used < shown);
+    if (slid) {
       // The floor gives what a sliding wheel transmits: for grip_hold_m
       // nothing raises the bound above brake_margin of it (the observed force
       // reads high right after a slide).
@@ -376,7 +381,7 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
   const double v_orig_next = rn.f == 0.0 ? v_[rn.i] : lerp(v_, rn);
   if (p.probing) {
     if (probe_left_ > 0.0) {
-      if (sliding) {  // a slide was learned: no speed back, the bound brakes
+      if (slid) {  // a slide was learned: no speed back, the bound brakes
         probe_left_ = 0.0;
         probe_decel_ = 0.0;
       } else if (lcb >= p.probe_accept * mu_need) {  // the floor showed the grip

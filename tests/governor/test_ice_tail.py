@@ -9,9 +9,13 @@ scenario        governor            overshoot   max path error  time to goal
 ice-tail        off / no probing    0.673 m     0.2 mm          never (within the run)
 ice-tail        on (probing)        0.1 mm      0.1 mm          6.98 s
 ice-tail-curve  off / no probing    0.231 m     84.6 mm         never
-ice-tail-curve  on (probing)        1.1 mm      2.0 mm          6.72 s
+ice-tail-curve  on (probing)        9.2 mm      9.7 mm          6.64 s
 floor-a         on, no probing      0.2 mm                      7.081 s
 floor-a         on (probing)        0.0 mm                      7.150 s (+0.97 %, one probe)
+
+With the daemon's configuration (slipd sim --daemon-config, the lockstep
+twin): ice-tail overshoot 0.7 mm; floor-a 7.155 s against 7.091 s without
+probing (+0.9 %).
 """
 
 import json

@@ -249,6 +249,7 @@ class ReferenceGovernor:
         lcb = mu
         mu_need = 0.0
         a_need = 0.0
+        slid = sliding
         # A stop (stop()) brakes on the point estimate as it always did: it
         # must happen now, and a slide during it is learned as usual.
         if p.probing and not self.stopping:
@@ -256,7 +257,11 @@ class ReferenceGovernor:
             # travel, then fading; a slide caps it at what the floor gives.
             ds = (v_rob if v_rob > 0.0 else -v_rob) * dt
             shown = self._shown
-            if sliding:
+            # A slide at less force than the grip the floor has just shown
+            # (held) is not the floor's peak (the estimator reads one as the
+            # force is released): it neither caps the bound nor ends a probe.
+            slid = sliding and not (math.isfinite(mu_used) and mu_used < shown)
+            if slid:
                 # The floor gives what a sliding wheel transmits: for
                 # grip_hold_m nothing raises the bound above brake_margin of it
                 # (the observed force reads high right after a slide).
@@ -335,7 +340,7 @@ class ReferenceGovernor:
         v_orig_next = tab_v[j] if g == 0.0 else lerp(tab_v, j, g)
         if p.probing:
             if self._probe_left > 0.0:
-                if sliding:  # a slide was learned: no speed back, the bound brakes
+                if slid:  # a slide was learned: no speed back, the bound brakes
                     self._probe_left = 0.0
                     self._probe_decel = 0.0
                 elif lcb >= p.probe_accept * mu_need:  # the floor showed the grip

@@ -4,8 +4,8 @@ floor (dry, then Burckhardt ice from x = 3 m) under a 5 m line at 1 m/s,
 20 Hz with 5 mm noise), simulated time, so the figures do not depend on the
 machine's load.
 
-Measured: probing on (the default), overshoot +0.0076 m, two probes, mu_hat
-0.061 / 0.061 on the ice (true peak 0.05); probing off, the stop is planned
+Measured: probing on (the default), overshoot +0.0055 m, one probe, mu_hat
+0.053 / 0.053 on the ice (true peak 0.05); probing off, the stop is planned
 from the prior (1.2) and the robot overshoots by 0.725 m.
 """
 
