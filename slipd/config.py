@@ -379,6 +379,13 @@ class GovernorConfig:
                                       "speed")
     probe_confidence_max: float = _num(0.25, 0.0, 1.0, "", "no probe while mu_hat's confidence "
                                        "is above this (a recent slide measured the floor)")
+    # The traction map (issue 13; slipd.traction_map): measured mu_hat by
+    # floor position, the prior of the next pass, kept in the state directory.
+    traction_map: bool = _plain(True, "remember mu_hat by floor position and plan the next "
+                                "pass's braking from it (<state.directory>/traction_map)")
+    map_cell_m: float = _num(0.25, 0.01, 10.0, "m", "traction map cell size")
+    map_memory_s: float = _num(3600.0, 1.0, 1e7, "s", "a remembered cell's confidence decays "
+                               "with this time constant (floors change)")
 
 
 _CATEGORY_DOC = ("stop category (IEC 60204-1): 1 = brake along the path at the floor's "
@@ -439,6 +446,11 @@ class Config:
     source: str = "<defaults>"
 
     # -- derived objects -----------------------------------------------------
+    @property
+    def traction_map_path(self) -> Path:
+        """Where the traction map is kept (slipd.traction_map)."""
+        return Path(self.state.directory) / "traction_map.msgpack"
+
     @property
     def weights_path(self) -> Path:
         return Path(self.state.directory) / "weights.msgpack"

@@ -95,6 +95,19 @@ def status_lines(s: dict[str, Any]) -> list[str]:
         rows.append(("can", f"polled by the loop  frames {can_rx.get('frames', 0)}  receive "
                             f"errors {can_rx.get('errors', 0)}  backlogged polls "
                             f"{can_rx.get('backlog_polls', 0)}"))
+    tr = s.get("traction")
+    if tr:
+        gov = tr.get("governor", {})
+        line = f"mu_hat {_fmt(tr.get('mu_hat'))}  confidence {_fmt(tr.get('confidence'))}"
+        if gov.get("active"):
+            line += (f"  bound {_fmt(gov.get('mu_lcb'))}  probes {gov.get('probes', 0)}"
+                     f"{'  PROBING' if gov.get('probing') else ''}")
+        rows.append(("grip", line))
+        tm = tr.get("traction_map")
+        if tm:
+            rows.append(("traction map", f"{tm.get('trusted_cells', 0)} of {tm.get('cells', 0)} "
+                                         f"cells trusted ({_fmt(tm.get('cell_m'), 'm', 2)})  "
+                                         f"least mu {_fmt(tm.get('mu_min'))}"))
     w = max(len(r[0]) for r in rows)
     return [f"{k:<{w}}  {v}" for k, v in rows]
 

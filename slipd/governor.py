@@ -62,6 +62,7 @@ per-step object, is ``ReferenceGovernor`` in ``tests/reference/governor_ref.py``
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -69,7 +70,11 @@ import numpy as np
 from slipd import _core
 from slipd.trajectory import Trajectory
 
-__all__ = ["CoreGovernor", "GovernorOutput", "GovernorParams"]
+__all__ = ["CoreGovernor", "GovernorOutput", "GovernorParams", "MuPrior"]
+
+# The floor's remembered peak friction at points (x [m], y [m]) -> mu, inf
+# where nothing is known (slipd.traction_map.TractionMap.prior_along).
+MuPrior = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -152,6 +157,7 @@ class GovernorOutput:
     mu_shown: float = 0.0          # grip the floor has shown (held, then fading)
     probing: bool = False          # a deceleration probe is on
     probes: int = 0                # probes since reset
+    mu_map_ahead: float = math.inf  # least remembered grip from here to the goal (inf: none)
 
 
 @dataclass(frozen=True)
@@ -174,14 +180,17 @@ class _GovernorTables:
     grid_y_m: np.ndarray
     grid_cos: np.ndarray
     grid_sin: np.ndarray
+    grid_mu_prior: np.ndarray  # the traction map's grip on the grid (inf: unknown)
     grid_spacing_m: float
     length_m: float            # path length L [m]
     duration_s: float          # planned duration [s]
 
 
-def _governor_tables(trajectory: Trajectory, dt_s: float) -> _GovernorTables:
+def _governor_tables(trajectory: Trajectory, dt_s: float,
+                     mu_prior: MuPrior | None = None) -> _GovernorTables:
     """Sample ``trajectory`` on the virtual-time grid of step ``dt_s`` [s]
-    (one row past the end) and its path on a 1 cm arc-length grid."""
+    (one row past the end) and its path on a 1 cm arc-length grid, with the
+    floor's remembered grip there (``mu_prior(x, y)``; inf where unknown)."""
     length_m = float(trajectory.path.length_m)
     duration_s = float(trajectory.duration_s)
     n = int(math.ceil(duration_s / dt_s - 1e-9)) + 1
@@ -191,6 +200,9 @@ def _governor_tables(trajectory: Trajectory, dt_s: float) -> _GovernorTables:
     m = max(2, int(math.ceil(length_m / 0.01)) + 1)
     sg = np.linspace(0.0, length_m, m)
     gx, gy, gh, _, _ = trajectory.path.evaluate(sg)
+    gmu = (np.full(m, np.inf) if mu_prior is None
+           else np.asarray(mu_prior(np.asarray(gx, dtype=float), np.asarray(gy, dtype=float)),
+                           dtype=float))
     f64 = np.ascontiguousarray
     return _GovernorTables(
         s_m=f64(s, dtype=float), v_mps=f64(v, dtype=float), a_mps2=f64(a, dtype=float),
@@ -198,6 +210,7 @@ def _governor_tables(trajectory: Trajectory, dt_s: float) -> _GovernorTables:
         kappa_1pm=f64(k, dtype=float), dkappa_1pm2=f64(dk, dtype=float), n=n,
         grid_x_m=f64(gx, dtype=float), grid_y_m=f64(gy, dtype=float),
         grid_cos=f64(np.cos(gh), dtype=float), grid_sin=f64(np.sin(gh), dtype=float),
+        grid_mu_prior=f64(gmu, dtype=float),
         grid_spacing_m=length_m / (m - 1), length_m=length_m, duration_s=duration_s)
 
 
@@ -225,19 +238,20 @@ class CoreGovernor:
     """
 
     def __init__(self, trajectory: Trajectory, dt_s: float,
-                 params: GovernorParams | None = None) -> None:
+                 params: GovernorParams | None = None, mu_prior: MuPrior | None = None) -> None:
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise ValueError(f"CoreGovernor.dt_s must be finite and > 0, got {dt_s!r}")
         self._params = params if params is not None else GovernorParams()
         self.trajectory = trajectory
         self.dt_s = float(dt_s)
-        tb = _governor_tables(trajectory, dt_s)
+        tb = _governor_tables(trajectory, dt_s, mu_prior)
         self.length_m = tb.length_m
         self.duration_s = tb.duration_s
         self._core = _core.Governor(
             tb.s_m, tb.v_mps, tb.a_mps2, tb.x_m, tb.y_m, tb.theta_rad, tb.kappa_1pm,
             tb.dkappa_1pm2, tb.grid_x_m, tb.grid_y_m, tb.grid_cos, tb.grid_sin,
-            tb.grid_spacing_m, tb.length_m, tb.duration_s, self.dt_s, _core_params(self._params))
+            tb.grid_spacing_m, tb.length_m, tb.duration_s, self.dt_s, _core_params(self._params),
+            tb.grid_mu_prior)
         self._output = GovernorOutput()
         self._sync(self._core.output)
 
@@ -279,6 +293,7 @@ class CoreGovernor:
         o.mu_shown = c.mu_shown
         o.probing = c.probing
         o.probes = c.probes
+        o.mu_map_ahead = c.mu_map_ahead
         return o
 
     def reset(self) -> None:

@@ -63,6 +63,7 @@ from slipd.loop import (
 )
 from slipd.recorder import FlightRecorder
 from slipd.safety import DRIVING, Fault, State, WarningCode
+from slipd.traction_map import TractionMap, TractionMapError
 from slipd.weights import WeightsFileError, load_weights, save_weights
 
 log = logging.getLogger("slipd.supervisor")
@@ -148,6 +149,13 @@ class Supervisor:
         self._last_checkpoint_s: float | None = None
         self._next_checkpoint_s = math.inf
         self._checkpoints = 0
+        # The traction map (issue 13): measured grip by floor position; the
+        # housekeeping records it, plans brake on it, checkpoints keep it.
+        gcfg = cfg.governor
+        self.traction_map = (TractionMap(gcfg.map_cell_m, gcfg.map_memory_s)
+                             if gcfg.traction_map else None)
+        self._map_lock = threading.Lock()
+        self.traction_map_note = ""
         self._checkpoint_error = ""
         self._cpu_prev: tuple[float, float] | None = None
         self._cpu_share = 0.0
@@ -167,6 +175,7 @@ class Supervisor:
         self.controller = Controller(cfg.controller.kind, cfg.robot_params(), cfg.gains(),
                                      layout.centres, layout.widths, layout.input_scale)
         self._restore_weights()
+        self._restore_traction_map()
         self.estimator = CoreEstimator(cfg.estimation, cfg.robot.wheel_radius_m,
                                        cfg.robot.track_m)
         try:
@@ -315,7 +324,47 @@ class Supervisor:
         self.weights_note = f"restored weights from {path} (norm {wn:.4g})"
         log.info("%s", self.weights_note)
 
+    def _restore_traction_map(self) -> None:
+        m = self.traction_map
+        path = self.cfg.traction_map_path
+        if m is None or not path.exists():
+            return
+        try:
+            with self._map_lock:
+                m.load(path, self._clock())
+        except TractionMapError as exc:
+            self.traction_map_note = f"traction map not restored: {exc}"
+            self._warn(self.traction_map_note)
+            return
+        self.traction_map_note = f"restored traction map from {path} ({len(m)} cells)"
+        log.info("%s", self.traction_map_note)
+
+    def _save_traction_map(self) -> None:
+        m = self.traction_map
+        if m is None:
+            return
+        try:
+            with self._map_lock:
+                m.save(self.cfg.traction_map_path, self._clock())
+        except OSError as exc:
+            self._warn(f"cannot write the traction map to {self.cfg.traction_map_path}: "
+                       f"{exc.strerror or exc}")
+
+    def _record_traction(self, now: float) -> None:
+        """Remember mu_hat where the robot is while a slide has measured it
+        (confidence >= the map's min_confidence: not the prior)."""
+        m, loop = self.traction_map, self.loop
+        if m is None or loop is None or loop.state not in DRIVING:
+            return
+        tel = loop.telemetry
+        conf = min(tel.mu_conf_l, tel.mu_conf_r)
+        if conf >= m.min_confidence:
+            with self._map_lock:
+                m.observe(tel.x_m, tel.y_m, min(tel.mu_hat_l, tel.mu_hat_r), now)
+
     def _checkpoint(self, why: str, path: Path | None = None) -> Path | None:
+        if path is None:
+            self._save_traction_map()
         c = self.controller
         if c is None or not _has_network(c):
             return None
@@ -410,6 +459,7 @@ class Supervisor:
             now = self._clock()
             loop = self.loop
             self._finish_pending_record(now)
+            self._record_traction(now)
             if now >= self._next_checkpoint_s:
                 self._next_checkpoint_s = now + self.cfg.state.checkpoint_period_s
                 if loop is not None and loop.state in (State.RUNNING, State.STOPPING):
@@ -526,7 +576,16 @@ class Supervisor:
             # The governor's law (slipd.governor), run in the C++ core.
             from slipd.governor import CoreGovernor
 
-            governor = CoreGovernor(traj, dt, self.cfg.governor_params())
+            tmap = self.traction_map
+            prior = None
+            if tmap is not None:
+                now = self._clock()
+
+                def prior(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+                    with self._map_lock:
+                        return tmap.prior_along(x, y, now)
+
+            governor = CoreGovernor(traj, dt, self.cfg.governor_params(), mu_prior=prior)
         return TrajectoryPlan(grid=grid, s_m=s_m, path=traj.path, decel_mps2=limits.d_max,
                               spec=dict(spec), duration_s=float(traj.duration_s),
                               governor=governor)
@@ -939,7 +998,11 @@ class Supervisor:
                 # from, the grip the floor has shown, the probes
                 "mu_lcb": _finite_or_none(o.mu_lcb), "mu_shown": float(o.mu_shown),
                 "probing": bool(o.probing), "probes": int(o.probes),
+                "mu_map_ahead": _finite_or_none(o.mu_map_ahead),
             })
+        if self.traction_map is not None:
+            with self._map_lock:
+                out["traction_map"] = self.traction_map.summary(self._clock())
         return out
 
     def _drive_status(self, d: WheelDriver, r: Any) -> dict[str, Any]:

@@ -656,7 +656,8 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("mu_lcb", &GovernorOutput::mu_lcb)
       .def_readonly("mu_shown", &GovernorOutput::mu_shown)
       .def_readonly("probing", &GovernorOutput::probing)
-      .def_readonly("probes", &GovernorOutput::probes);
+      .def_readonly("probes", &GovernorOutput::probes)
+      .def_readonly("mu_map_ahead", &GovernorOutput::mu_map_ahead);
 
   py::class_<Governor>(m, "Governor",
                        "Traction-aware reference governor (port of ReferenceGovernor,\n"
@@ -666,7 +667,7 @@ PYBIND11_MODULE(_core, m) {
                        const py::handle& k, const py::handle& dk, const py::handle& gx,
                        const py::handle& gy, const py::handle& gc, const py::handle& gsn,
                        double grid_spacing_m, double length_m, double duration_s, double dt_s,
-                       const GovernorParams& params) {
+                       const GovernorParams& params, const py::handle& gmu) {
              if (Check c = validate_governor_params(params); !c.ok) raise_governor_params(c);
              py::ssize_t n = -1, m = -1;
              const Array cs = column(s, "s_m", n), cv = column(v, "v_mps", n),
@@ -675,10 +676,15 @@ PYBIND11_MODULE(_core, m) {
                          ck = column(k, "kappa_1pm", n), cdk = column(dk, "dkappa_1pm2", n);
              const Array cgx = column(gx, "grid_x_m", m), cgy = column(gy, "grid_y_m", m),
                          cgc = column(gc, "grid_cos", m), cgs = column(gsn, "grid_sin", m);
+             // The traction map's grip on the grid (issue 13), optional.
+             Array cmu;
+             if (!gmu.is_none()) cmu = column(gmu, "grid_mu_prior", m);
              const GovernorTables t{cs.data(), cv.data(), ca.data(), cx.data(), cy.data(),
                                     cth.data(), ck.data(), cdk.data(),
                                     static_cast<std::size_t>(n), cgx.data(), cgy.data(),
-                                    cgc.data(), cgs.data(), static_cast<std::size_t>(m),
+                                    cgc.data(), cgs.data(),
+                                    gmu.is_none() ? nullptr : cmu.data(),
+                                    static_cast<std::size_t>(m),
                                     grid_spacing_m, length_m, duration_s, dt_s};
              if (Check c = validate_governor_tables(t); !c.ok) raise_check("governor table", c);
              return new Governor(params, t);
@@ -687,9 +693,10 @@ PYBIND11_MODULE(_core, m) {
            py::arg("theta_rad"), py::arg("kappa_1pm"), py::arg("dkappa_1pm2"),
            py::arg("grid_x_m"), py::arg("grid_y_m"), py::arg("grid_cos"), py::arg("grid_sin"),
            py::arg("grid_spacing_m"), py::arg("length_m"), py::arg("duration_s"),
-           py::arg("dt_s"), py::arg("params"),
+           py::arg("dt_s"), py::arg("params"), py::arg("grid_mu_prior") = py::none(),
            "Per-tau tables on tau_k = k dt_s (k = 0..n) and the projection grid s_j = j\n"
-           "grid_spacing_m, as slipd.governor builds them; copied.")
+           "grid_spacing_m, as slipd.governor builds them, and the traction map's grip on\n"
+           "that grid (inf: unknown; None: no map); copied.")
       .def("reset",
            [](Governor& g) {
              std::lock_guard<std::mutex> lock(g.mutex());

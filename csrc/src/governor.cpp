@@ -71,6 +71,11 @@ Check validate_governor_tables(const GovernorTables& t) {
     if (col == nullptr || !all_finite(col, t.n_grid))
       return fail(name, "must be n_grid finite numbers", static_cast<double>(t.n_grid));
   }
+  if (t.grid_mu_prior != nullptr) {
+    for (std::size_t j = 0; j < t.n_grid; ++j)
+      if (!(t.grid_mu_prior[j] > 0.0))  // NaN fails too; inf = unknown
+        return fail("grid_mu_prior", "must be > 0 (inf: unknown)", t.grid_mu_prior[j]);
+  }
   if (!(finite(t.grid_spacing_m) && t.grid_spacing_m > 0.0))
     return fail("grid_spacing_m", "must be finite and > 0", t.grid_spacing_m);
   if (!(finite(t.dt_s) && t.dt_s > 0.0)) return fail("dt_s", "must be finite and > 0", t.dt_s);
@@ -101,6 +106,14 @@ Governor::Governor(const GovernorParams& params, const GovernorTables& t)
       duration_s_(t.duration_s),
       dt_s_(t.dt_s) {
   // Largest planned deceleration from row k to the end (suffix maximum, >= 0).
+  // The traction map's least grip from grid point j to the goal (suffix
+  // minimum; inf where nothing is remembered).
+  mu_map_.assign(gx_.size(), std::numeric_limits<double>::infinity());
+  double mm = std::numeric_limits<double>::infinity();
+  for (std::size_t j = gx_.size(); j-- > 0;) {
+    if (t.grid_mu_prior != nullptr && t.grid_mu_prior[j] < mm) mm = t.grid_mu_prior[j];
+    mu_map_[j] = mm;
+  }
   brake_ahead_.assign(n_ + 1, 0.0);
   double m = 0.0;
   for (std::size_t k = n_ + 1; k-- > 0;) {
@@ -129,6 +142,7 @@ void Governor::reset() {
   out_.mu_shown = 0.0;
   out_.probing = false;
   out_.probes = 0;
+  out_.mu_map_ahead = mu_map_[0];
   fill_at(row(0.0), 0.0, 0.0, true);
   // The first update advances to tau = 0: update k returns the planned
   // sample k, as a precomputed reference would. (accel/decel limits keep
@@ -291,7 +305,28 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
   const double a_lat = std::fabs(kappa) * v_prev * v_prev;
   const double xx = a_mu * a_mu - a_lat * a_lat;
   const double a_tan = xx > 0.0 ? std::sqrt(xx) : 0.0;
-  double a_dec = p.brake_margin * a_tan;
+  // The traction map (issue 13): braking is planned on the least grip
+  // remembered from here to the goal, when it is below mu_hat.
+  const double qm = s_robot_ / gs_;
+  const std::size_t last_m = mu_map_.size() - 1;
+  std::size_t jm;
+  if (qm >= static_cast<double>(last_m))
+    jm = last_m;
+  else if (qm > 0.0)
+    jm = static_cast<std::size_t>(qm);
+  else
+    jm = 0;
+  const double mu_map = mu_map_[jm];
+  o.mu_map_ahead = mu_map;
+  double mu_b = mu;
+  double a_tan_b = a_tan;
+  if (mu_map < mu) {
+    mu_b = mu_map;
+    const double a_m = mu_map * g_share;
+    const double xm = a_m * a_m - a_lat * a_lat;
+    a_tan_b = xm > 0.0 ? std::sqrt(xm) : 0.0;
+  }
+  double a_dec = p.brake_margin * a_tan_b;
   double a_pt = a_dec;
   if (a_pt > stop_decel_) a_pt = stop_decel_;
   if (a_pt < 1e-3) a_pt = 1e-3;
@@ -315,7 +350,7 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
       // The floor gives what a sliding wheel transmits: for grip_hold_m
       // nothing raises the bound above brake_margin of it (the observed force
       // reads high right after a slide).
-      const double peak = finite(mu_used) ? mu_used : mu;
+      const double peak = finite(mu_used) ? mu_used : mu_b;
       cap_ = p.brake_margin * peak;
       cap_dist_ = 0.0;
       shown_dist_ = 0.0;
@@ -338,7 +373,7 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
     // Lower confidence bound on mu; braking is planned from it.
     lcb = p.mu_assured;
     if (shown > lcb) lcb = shown;
-    if (lcb > mu) lcb = mu;
+    if (lcb > mu_b) lcb = mu_b;
     const double a_b = lcb * g_share;
     const double xb = a_b * a_b - a_lat * a_lat;
     const double a_lcb = xb > 0.0 ? std::sqrt(xb) : 0.0;
@@ -346,9 +381,9 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
     // The braking the path ahead needs (no more than the point estimate
     // allows), as friction with the lateral part.
     a_need = brake_ahead_[r.i];
-    if (a_need > p.brake_margin * a_tan) a_need = p.brake_margin * a_tan;
+    if (a_need > p.brake_margin * a_tan_b) a_need = p.brake_margin * a_tan_b;
     mu_need = std::sqrt(a_need * a_need + a_lat * a_lat) / g_share;
-    if (mu_need > mu) mu_need = mu;
+    if (mu_need > mu_b) mu_need = mu_b;
   }
   o.mu_lcb = lcb;
   o.mu_shown = shown_;
@@ -390,7 +425,9 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
     }
     // No probe while a recent slide has measured the floor (the traction
     // estimate is confident): mu_hat is then its peak.
-    if (probe_left_ <= 0.0 && !stopping_ && !sliding && conf < p.probe_confidence_max &&
+    // ... nor where the map remembers the floor ahead.
+    if (probe_left_ <= 0.0 && !stopping_ && !sliding &&
+        mu_map == std::numeric_limits<double>::infinity() && conf < p.probe_confidence_max &&
         lcb < p.probe_accept * mu_need &&
         a_need > 1e-3 &&
         v_prev > p.probe_min_speed_mps &&

@@ -7,6 +7,7 @@ import dataclasses
 import math
 import random
 
+import numpy as np
 import pytest
 from reference.governor_ref import ReferenceGovernor
 
@@ -403,3 +404,33 @@ def test_probe_params_validation_matches(bad):
         GovernorParams(**bad)
     with pytest.raises(ValueError, match=next(iter(bad))):
         _core.validate_governor_params(cp)
+
+
+# ------------------------------------------------------------ traction map prior
+def _ice_beyond(x0):
+    return lambda x, y: np.where(np.asarray(x) >= x0, 0.05, np.inf)
+
+
+@pytest.mark.parametrize("name", ["line", "waypoints", "half-circle-cw"])
+def test_map_prior_agrees_and_brakes_on_the_remembered_ice(name, worst):
+    traj = TRAJECTORIES[name]()
+    x_end = float(traj.path.evaluate(traj.path.length_m)[0])
+    prior = _ice_beyond(0.5 * x_end)
+    pair = Pair(traj)
+    pair.py = ReferenceGovernor(traj, DT, None, prior)
+    pair.core = CoreGovernor(traj, DT, None, prior)
+    pair.check()
+    assert pair.py.output.mu_map_ahead == 0.05
+    for _ in range(int(traj.duration_s / DT) * 3):
+        o = pair.py.output
+        pair.update(DT, o.ref[0], o.ref[1], o.ref[3], 1.2, 0.0, 0.05, False)
+    # Braking planned on the remembered ice, never on the prior 1.2; no probe.
+    assert pair.core.output.probes == 0
+    assert pair.core.output.done
+    worst[0] = max(worst[0], pair.worst)
+
+
+def test_map_prior_bad_values_refused():
+    traj = TRAJECTORIES["line"]()
+    with pytest.raises(ValueError, match="grid_mu_prior"):
+        CoreGovernor(traj, DT, None, lambda x, y: np.full(np.shape(x), np.nan))

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from slipd.governor import GovernorOutput, GovernorParams, _governor_tables
+from slipd.governor import GovernorOutput, GovernorParams, MuPrior, _governor_tables
 from slipd.trajectory import Trajectory
 
 __all__ = ["ReferenceGovernor"]
@@ -30,13 +30,13 @@ class ReferenceGovernor:
     """
 
     def __init__(self, trajectory: Trajectory, dt_s: float,
-                 params: GovernorParams | None = None) -> None:
+                 params: GovernorParams | None = None, mu_prior: MuPrior | None = None) -> None:
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise ValueError(f"ReferenceGovernor.dt_s must be finite and > 0, got {dt_s!r}")
         self.params = params if params is not None else GovernorParams()
         self.trajectory = trajectory
         self.dt_s = float(dt_s)
-        tb = _governor_tables(trajectory, dt_s)
+        tb = _governor_tables(trajectory, dt_s, mu_prior)
         self.length_m = tb.length_m
         self.duration_s = tb.duration_s
         # Per-tau tables as Python lists (fast scalar indexing).
@@ -58,6 +58,15 @@ class ReferenceGovernor:
         self._gs = tb.grid_spacing_m
         self._gx, self._gy = tb.grid_x_m.tolist(), tb.grid_y_m.tolist()
         self._gc, self._gsn = tb.grid_cos.tolist(), tb.grid_sin.tolist()
+        # The traction map's least grip from grid point j to the goal (suffix
+        # minimum; inf where nothing is remembered): braking is planned on it.
+        mins = tb.grid_mu_prior.tolist()
+        m = math.inf
+        for j in range(len(mins) - 1, -1, -1):
+            if mins[j] < m:
+                m = mins[j]
+            mins[j] = m
+        self._mu_map = mins
         self.output = GovernorOutput()
         # The point estimate's braking limit of the last update: stop() brakes
         # on it (a stop is a reaction, not a plan; see update). Like the
@@ -90,6 +99,7 @@ class ReferenceGovernor:
         o.mu_shown = 0.0
         o.probing = False
         o.probes = 0
+        o.mu_map_ahead = self._mu_map[0]
         self._fill(0.0, 0.0, 0.0, exact=True)
         # The first update advances to tau = 0: update k returns the planned
         # sample k, as a precomputed reference would.
@@ -239,7 +249,21 @@ class ReferenceGovernor:
         a_lat = abs(kappa) * v_prev * v_prev
         x = a_mu * a_mu - a_lat * a_lat
         a_tan = math.sqrt(x) if x > 0.0 else 0.0
-        a_dec = p.brake_margin * a_tan
+        # The traction map (issue 13): braking is planned on the least grip
+        # remembered from here to the goal, when it is below mu_hat.
+        q = self._s_robot / self._gs
+        last = len(self._mu_map) - 1
+        jm = last if q >= last else (int(q) if q > 0.0 else 0)
+        mu_map = self._mu_map[jm]
+        o.mu_map_ahead = mu_map
+        mu_b = mu
+        a_tan_b = a_tan
+        if mu_map < mu:
+            mu_b = mu_map
+            a_m = mu_map * g_share
+            xm = a_m * a_m - a_lat * a_lat
+            a_tan_b = math.sqrt(xm) if xm > 0.0 else 0.0
+        a_dec = p.brake_margin * a_tan_b
         a_pt = a_dec
         if a_pt > self._stop_decel:
             a_pt = self._stop_decel
@@ -265,7 +289,7 @@ class ReferenceGovernor:
                 # The floor gives what a sliding wheel transmits: for
                 # grip_hold_m nothing raises the bound above brake_margin of it
                 # (the observed force reads high right after a slide).
-                peak = mu_used if math.isfinite(mu_used) else mu
+                peak = mu_used if math.isfinite(mu_used) else mu_b
                 self._cap = p.brake_margin * peak
                 self._cap_dist = 0.0
                 self._shown_dist = 0.0
@@ -290,8 +314,8 @@ class ReferenceGovernor:
             lcb = p.mu_assured
             if shown > lcb:
                 lcb = shown
-            if lcb > mu:
-                lcb = mu
+            if lcb > mu_b:
+                lcb = mu_b
             a_b = lcb * g_share
             xb = a_b * a_b - a_lat * a_lat
             a_lcb = math.sqrt(xb) if xb > 0.0 else 0.0
@@ -300,11 +324,11 @@ class ReferenceGovernor:
             # The braking the path ahead needs (no more than the point
             # estimate allows), as friction with the lateral part.
             a_need = self._brake_ahead[i]
-            if a_need > p.brake_margin * a_tan:
-                a_need = p.brake_margin * a_tan
+            if a_need > p.brake_margin * a_tan_b:
+                a_need = p.brake_margin * a_tan_b
             mu_need = math.sqrt(a_need * a_need + a_lat * a_lat) / g_share
-            if mu_need > mu:
-                mu_need = mu
+            if mu_need > mu_b:
+                mu_need = mu_b
         o.mu_lcb = lcb
         o.mu_shown = self._shown
         if a_dec > self._stop_decel:
@@ -347,8 +371,10 @@ class ReferenceGovernor:
                     self._probe_left = 0.0
             # No probe while a recent slide has measured the floor (the
             # traction estimate is confident): mu_hat is then its peak.
+            # ... nor where the map remembers the floor ahead.
             if (self._probe_left <= 0.0 and not self.stopping and not sliding
-                    and conf < p.probe_confidence_max and lcb < p.probe_accept * mu_need
+                    and mu_map == math.inf and conf < p.probe_confidence_max
+                    and lcb < p.probe_accept * mu_need
                     and a_need > 1e-3 and v_prev > p.probe_min_speed_mps
                     and remaining - v_prev * v_prev / (2.0 * a_dec) <= v_prev * p.probe_lead_s):
                 self._probe_left = p.probe_duration_s

@@ -58,6 +58,8 @@ def test_example_config_is_valid():
     ({"governor": {"mu_assured": 0}}, "governor.mu_assured", ["0", "(0, 5]"]),
     ({"governor": {"probing": "on"}}, "governor.probing", ["true or false"]),
     ({"governor": {"grip_hold_m": -1}}, "governor.grip_hold_m", ["-1", "[0, 100]", "m"]),
+    ({"governor": {"map_cell_m": 0}}, "governor.map_cell_m", ["0", "[0.01, 10]", "m"]),
+    ({"governor": {"traction_map": 1}}, "governor.traction_map", ["true or false"]),
 ])
 def test_errors_name_key_value_and_range(doc, key, words):
     doc = {"can": {"interface": "virtual", "channel": "x"}, **doc}

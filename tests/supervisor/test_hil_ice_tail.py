@@ -73,3 +73,27 @@ def test_ice_tail_without_probing_overshoots(make_rig, wait_until, record_proper
     print(f"ice-tail lockstep, no probing: overshoot {overshoot:+.3f} m")
     assert probes == 0
     assert overshoot > 0.3
+
+
+def test_second_pass_brakes_on_the_remembered_ice(make_rig, wait_until, record_property):
+    """The traction map: the first pass measures the ice (one probe, then the
+    slides of the stop) and the supervisor keeps it in the state directory;
+    a second daemon on the same state directory plans its stop from it, so it
+    needs no probe and still stops at the goal."""
+    first = make_rig("ice-tail", sections=_sections(True), robot_kwargs=ROBOT)
+    _, _, probes_1, tr_1 = _drive(first, wait_until)
+    first.sup.close()  # checkpoint: the map goes to <state.directory>
+    assert first.sup.cfg.traction_map_path.exists()
+    assert tr_1["traction_map"]["trusted_cells"] >= 4
+    second = make_rig("ice-tail", sections=_sections(True), robot_kwargs=ROBOT)
+    assert "restored traction map" in second.sup.traction_map_note
+    x_max, final, probes_2, tr_2 = _drive(second, wait_until)
+    assert second.sup.fault is None, second.sup.fault
+    overshoot = x_max - LINE["length_m"]
+    record_property("ice_tail_second_pass", {"overshoot_m": overshoot, "probes": probes_2,
+                                             "map": tr_2["traction_map"]})
+    print(f"ice-tail second pass: overshoot {overshoot:+.4f} m, probes {probes_1} -> "
+          f"{probes_2}, map {tr_2['traction_map']}")
+    assert probes_1 >= 1 and probes_2 == 0
+    assert overshoot <= 0.02
+    assert abs(final - LINE["length_m"]) <= 0.03

@@ -77,6 +77,9 @@ struct GovernorTables {
   const double* grid_y_m = nullptr;
   const double* grid_cos = nullptr;
   const double* grid_sin = nullptr;
+  // The traction map's remembered grip at each grid point (inf: unknown);
+  // nullptr: no map.
+  const double* grid_mu_prior = nullptr;
   std::size_t n_grid = 0;
   double grid_spacing_m = 0.0;
   double length_m = 0.0;    // path length L
@@ -104,6 +107,7 @@ struct GovernorOutput {
   double mu_shown = 0.0;              // grip the floor has shown (held, then fading)
   bool probing = false;               // a deceleration probe is on
   std::int64_t probes = 0;            // probes since reset
+  double mu_map_ahead = std::numeric_limits<double>::infinity();  // least remembered grip ahead
 };
 
 class Governor {
@@ -159,6 +163,7 @@ class Governor {
   std::size_t n_ = 0;
   // Projection grid.
   std::vector<double> gx_, gy_, gc_, gsn_;
+  std::vector<double> mu_map_;  // least remembered grip from grid point j on (inf: none)
   double gs_ = 0.0;
   double length_m_ = 0.0, duration_s_ = 0.0, dt_s_ = 0.0;
 

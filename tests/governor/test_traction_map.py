@@ -1,0 +1,101 @@
+"""slipd.traction_map: grip remembered by floor position (issue 13), its
+decay, and its file (checksummed, bounded read, one-line refusals that leave
+the map as it was)."""
+
+import math
+
+import msgpack
+import numpy as np
+import pytest
+
+from slipd.traction_map import MAX_FILE_BYTES, TractionMap, TractionMapError
+
+
+def _ice_map():
+    m = TractionMap(cell_m=0.25, memory_s=100.0)
+    for x in np.arange(3.0, 5.0, 0.1):
+        assert m.observe(float(x), 0.0, 0.055, t_s=10.0)
+    return m
+
+
+def test_observe_prior_and_decay():
+    m = _ice_map()
+    assert m.prior(4.0, 0.01, 10.0) == (0.055, 1.0)
+    assert m.prior(1.0, 0.0, 10.0) == (math.inf, 0.0)
+    mu, conf = m.prior(4.0, 0.0, 10.0 + 100.0 * math.log(2.0))
+    assert mu == 0.055 and conf == pytest.approx(0.5)
+    along = m.prior_along(np.array([1.0, 4.0]), np.array([0.0, 0.0]), 10.0)
+    assert along[0] == math.inf and along[1] == 0.055
+    # faded below min_confidence: unknown
+    assert m.prior_along(np.array([4.0]), np.array([0.0]), 10.0 + 1000.0)[0] == math.inf
+    # a smaller measurement wins while trusted; a faded cell takes the new one
+    m.observe(4.0, 0.0, 0.04, 11.0)
+    m.observe(4.0, 0.0, 0.9, 12.0)
+    assert m.prior(4.0, 0.0, 12.0)[0] == 0.04
+    m.observe(4.0, 0.0, 0.9, 2000.0)
+    assert m.prior(4.0, 0.0, 2000.0)[0] == 0.9
+    assert not m.observe(math.nan, 0.0, 0.1, 0.0) and not m.observe(0.0, 0.0, -1.0, 0.0)
+    s = m.summary(12.0)
+    assert s["cells"] == len(m) and s["mu_min"] == 0.055
+
+
+def test_file_roundtrip_keeps_ages(tmp_path):
+    m = _ice_map()
+    path = tmp_path / "traction_map.msgpack"
+    m.save(path, t_s=60.0)                       # cells 50 s old
+    n = TractionMap(cell_m=0.25, memory_s=100.0)
+    n.load(path, t_s=1000.0)                     # another clock
+    mu, conf = n.prior(4.0, 0.0, 1000.0)
+    assert mu == 0.055 and conf == pytest.approx(math.exp(-0.5))
+    assert len(n) == len(m)
+
+
+def _refused(path, t=0.0):
+    n = _ice_map()
+    before = n.summary(10.0)
+    with pytest.raises(TractionMapError) as exc:
+        n.load(path, t)
+    assert "\n" not in str(exc.value) and str(path) in str(exc.value)
+    assert n.summary(10.0) == before            # nothing changed
+    return str(exc.value)
+
+
+def test_corrupt_files_refused_in_one_line(tmp_path):
+    good = tmp_path / "good.msgpack"
+    _ice_map().save(good, 10.0)
+    raw = bytearray(good.read_bytes())
+    flipped = tmp_path / "flipped.msgpack"
+    raw[-5] ^= 0xFF
+    flipped.write_bytes(bytes(raw))
+    assert "checksum" in _refused(flipped) or "not a slipd" in _refused(flipped)
+    torn = tmp_path / "torn.msgpack"
+    torn.write_bytes(good.read_bytes()[:20])
+    assert "not a slipd traction map" in _refused(torn)
+    other = tmp_path / "other.msgpack"
+    other.write_bytes(msgpack.packb({"format": "slipd-weights", "version": 1}))
+    assert "not a slipd traction map" in _refused(other)
+    big = tmp_path / "big.msgpack"
+    big.write_bytes(b"\0" * (MAX_FILE_BYTES + 1))
+    assert "larger than" in _refused(big)
+    assert "cannot read" in _refused(tmp_path / "missing.msgpack")
+    coarse = tmp_path / "coarse.msgpack"
+    TractionMap(cell_m=1.0).save(coarse, 0.0)
+    assert "cells" in _refused(coarse)
+
+
+def test_bad_parameters():
+    for kw in ({"cell_m": 0.0}, {"memory_s": math.inf}, {"min_confidence": 1.0}):
+        with pytest.raises(ValueError):
+            TractionMap(**kw)
+
+
+def test_slipctl_status_shows_the_grip_and_the_map():
+    from slipd.ctl import status_lines
+
+    lines = status_lines({"state": "running", "traction": {
+        "mu_hat": [0.055, 0.06], "confidence": [0.9, 0.8],
+        "governor": {"active": True, "mu_lcb": 0.04, "probes": 1, "probing": False},
+        "traction_map": {"cells": 10, "trusted_cells": 9, "cell_m": 0.25, "mu_min": 0.048}}})
+    text = "\n".join(lines)
+    assert "mu_hat 0.055 / 0.060" in text and "probes 1" in text and "bound 0.040" in text
+    assert "9 of 10 cells trusted (0.25 m)  least mu 0.048" in text
