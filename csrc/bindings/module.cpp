@@ -682,10 +682,9 @@ PYBIND11_MODULE(_core, m) {
              const GovernorTables t{cs.data(), cv.data(), ca.data(), cx.data(), cy.data(),
                                     cth.data(), ck.data(), cdk.data(),
                                     static_cast<std::size_t>(n), cgx.data(), cgy.data(),
-                                    cgc.data(), cgs.data(),
-                                    gmu.is_none() ? nullptr : cmu.data(),
-                                    static_cast<std::size_t>(m),
-                                    grid_spacing_m, length_m, duration_s, dt_s};
+                                    cgc.data(), cgs.data(), static_cast<std::size_t>(m),
+                                    grid_spacing_m, length_m, duration_s, dt_s,
+                                    gmu.is_none() ? nullptr : cmu.data()};
              if (Check c = validate_governor_tables(t); !c.ok) raise_check("governor table", c);
              return new Governor(params, t);
            }),

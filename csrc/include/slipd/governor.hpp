@@ -77,14 +77,14 @@ struct GovernorTables {
   const double* grid_y_m = nullptr;
   const double* grid_cos = nullptr;
   const double* grid_sin = nullptr;
-  // The traction map's remembered grip at each grid point (inf: unknown);
-  // nullptr: no map.
-  const double* grid_mu_prior = nullptr;
   std::size_t n_grid = 0;
   double grid_spacing_m = 0.0;
   double length_m = 0.0;    // path length L
   double duration_s = 0.0;  // planned duration (tau stops there)
   double dt_s = 0.0;        // step of the per-tau grid
+  // The traction map's remembered grip at each grid point (n_grid; inf:
+  // unknown); nullptr: no map (issue 13).
+  const double* grid_mu_prior = nullptr;
 };
 
 // Sizes (n_rows, n_grid >= 2), finite entries, dt_s and grid_spacing_m > 0,
