@@ -630,7 +630,17 @@ PYBIND11_MODULE(_core, m) {
       .def_readwrite("lead_max_m", &GovernorParams::lead_max_m)
       .def_readwrite("wait_decel_mps2", &GovernorParams::wait_decel_mps2)
       .def_readwrite("mu_floor", &GovernorParams::mu_floor)
-      .def_readwrite("mu_cap", &GovernorParams::mu_cap);
+      .def_readwrite("mu_cap", &GovernorParams::mu_cap)
+      .def_readwrite("probing", &GovernorParams::probing)
+      .def_readwrite("mu_assured", &GovernorParams::mu_assured)
+      .def_readwrite("grip_hold_m", &GovernorParams::grip_hold_m)
+      .def_readwrite("grip_fade_m", &GovernorParams::grip_fade_m)
+      .def_readwrite("probe_accept", &GovernorParams::probe_accept)
+      .def_readwrite("probe_lead_s", &GovernorParams::probe_lead_s)
+      .def_readwrite("probe_duration_s", &GovernorParams::probe_duration_s)
+      .def_readwrite("probe_jerk_mps3", &GovernorParams::probe_jerk_mps3)
+      .def_readwrite("probe_min_speed_mps", &GovernorParams::probe_min_speed_mps)
+      .def_readwrite("probe_confidence_max", &GovernorParams::probe_confidence_max);
 
   m.def("validate_governor_params", [](const GovernorParams& p) {
     if (Check c = validate_governor_params(p); !c.ok) raise_governor_params(c);
@@ -646,7 +656,12 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("accel_limit_mps2", &GovernorOutput::accel_limit_mps2)
       .def_readonly("decel_limit_mps2", &GovernorOutput::decel_limit_mps2)
       .def_readonly("done", &GovernorOutput::done)
-      .def_readonly("rejected", &GovernorOutput::rejected);
+      .def_readonly("rejected", &GovernorOutput::rejected)
+      .def_readonly("mu_lcb", &GovernorOutput::mu_lcb)
+      .def_readonly("mu_shown", &GovernorOutput::mu_shown)
+      .def_readonly("probing", &GovernorOutput::probing)
+      .def_readonly("probes", &GovernorOutput::probes)
+      .def_readonly("mu_map_ahead", &GovernorOutput::mu_map_ahead);
 
   py::class_<Governor>(m, "Governor",
                        "Traction-aware reference governor (port of ReferenceGovernor,\n"
@@ -656,7 +671,7 @@ PYBIND11_MODULE(_core, m) {
                        const py::handle& k, const py::handle& dk, const py::handle& gx,
                        const py::handle& gy, const py::handle& gc, const py::handle& gsn,
                        double grid_spacing_m, double length_m, double duration_s, double dt_s,
-                       const GovernorParams& params) {
+                       const GovernorParams& params, const py::handle& gmu) {
              if (Check c = validate_governor_params(params); !c.ok) raise_governor_params(c);
              py::ssize_t n = -1, m = -1;
              const Array cs = column(s, "s_m", n), cv = column(v, "v_mps", n),
@@ -665,11 +680,15 @@ PYBIND11_MODULE(_core, m) {
                          ck = column(k, "kappa_1pm", n), cdk = column(dk, "dkappa_1pm2", n);
              const Array cgx = column(gx, "grid_x_m", m), cgy = column(gy, "grid_y_m", m),
                          cgc = column(gc, "grid_cos", m), cgs = column(gsn, "grid_sin", m);
+             // The traction map's grip on the grid (issue 13), optional.
+             Array cmu;
+             if (!gmu.is_none()) cmu = column(gmu, "grid_mu_prior", m);
              const GovernorTables t{cs.data(), cv.data(), ca.data(), cx.data(), cy.data(),
                                     cth.data(), ck.data(), cdk.data(),
                                     static_cast<std::size_t>(n), cgx.data(), cgy.data(),
                                     cgc.data(), cgs.data(), static_cast<std::size_t>(m),
-                                    grid_spacing_m, length_m, duration_s, dt_s};
+                                    grid_spacing_m, length_m, duration_s, dt_s,
+                                    gmu.is_none() ? nullptr : cmu.data()};
              if (Check c = validate_governor_tables(t); !c.ok) raise_check("governor table", c);
              return new Governor(params, t);
            }),
@@ -677,9 +696,10 @@ PYBIND11_MODULE(_core, m) {
            py::arg("theta_rad"), py::arg("kappa_1pm"), py::arg("dkappa_1pm2"),
            py::arg("grid_x_m"), py::arg("grid_y_m"), py::arg("grid_cos"), py::arg("grid_sin"),
            py::arg("grid_spacing_m"), py::arg("length_m"), py::arg("duration_s"),
-           py::arg("dt_s"), py::arg("params"),
+           py::arg("dt_s"), py::arg("params"), py::arg("grid_mu_prior") = py::none(),
            "Per-tau tables on tau_k = k dt_s (k = 0..n) and the projection grid s_j = j\n"
-           "grid_spacing_m, as slipd.governor builds them; copied.")
+           "grid_spacing_m, as slipd.governor builds them, and the traction map's grip on\n"
+           "that grid (inf: unknown; None: no map); copied.")
       .def("reset",
            [](Governor& g) {
              std::lock_guard<std::mutex> lock(g.mutex());
@@ -695,25 +715,32 @@ PYBIND11_MODULE(_core, m) {
            "Brake the reference to rest at decel_mps2 [m/s^2] or the grip's limit.")
       .def_property_readonly("stopping", locked(&Governor::stopping))
       .def("update",
-           [](Governor& g, double dt, double x, double y, double v, double mu, double conf) {
+           [](Governor& g, double dt, double x, double y, double v, double mu, double conf,
+              double mu_used, bool sliding) {
              std::lock_guard<std::mutex> lock(g.mutex());
-             g.update(dt, x, y, v, mu, conf);  // a bad dt counts in output.rejected
+             // a bad dt counts in output.rejected
+             g.update(dt, x, y, v, mu, conf, mu_used, sliding);
              return g.output();
            },
            py::arg("dt_s"), py::arg("x_m"), py::arg("y_m"), py::arg("robot_speed_mps"),
            py::arg("mu_hat"), py::arg("confidence"),
+           py::arg("mu_used") = std::numeric_limits<double>::quiet_NaN(),
+           py::arg("sliding") = false,
            "One period; returns a copy of the output (GovernorOutput).")
       .def("update_scalars",
-           [](Governor& g, double dt, double x, double y, double v, double mu, double conf) {
+           [](Governor& g, double dt, double x, double y, double v, double mu, double conf,
+              double mu_used, bool sliding) {
              // GIL held: the update takes about a microsecond, and releasing
              // the GIL would hand it to any waiting thread for up to the
              // interpreter's switch interval.
              std::lock_guard<std::mutex> lock(g.mutex());
-             g.update(dt, x, y, v, mu, conf);
+             g.update(dt, x, y, v, mu, conf, mu_used, sliding);
              return governor_scalars(g.output());
            },
            py::arg("dt_s"), py::arg("x_m"), py::arg("y_m"), py::arg("robot_speed_mps"),
            py::arg("mu_hat"), py::arg("confidence"),
+           py::arg("mu_used") = std::numeric_limits<double>::quiet_NaN(),
+           py::arg("sliding") = false,
            "The update for a real-time loop: scalars in, one tuple out, GIL held. Returns\n"
            "(x, y, theta, v, w, dv, dw, time_scale, lead_m, virtual_time_s, done).")
       .def_property_readonly("output", locked(&Governor::output),

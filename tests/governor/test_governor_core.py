@@ -7,6 +7,7 @@ import dataclasses
 import math
 import random
 
+import numpy as np
 import pytest
 from reference.governor_ref import ReferenceGovernor
 
@@ -336,3 +337,100 @@ def test_core_rejects_bad_tables():
     g = _core.Governor(*args, p)
     g.params.margin = -1.0
     assert g.params.margin == 0.85
+
+
+# ------------------------------------------------------------- probing (issue 13)
+@pytest.mark.parametrize("name", sorted(TRAJECTORIES))
+def test_probing_with_shown_grip_and_slides(name, worst):
+    """The grip-before-slip branches: grip shown and fading, slides capping
+    it, probes starting, ending on a slide or on shown grip, restoring."""
+    traj = TRAJECTORIES[name]()
+    params = GovernorParams(grip_hold_m=0.3, grip_fade_m=0.2, mu_assured=0.03,
+                            probe_confidence_max=0.6)
+    pair = Pair(traj, params=params)
+    rng = random.Random(7)
+    n = int(traj.duration_s / DT) * 2
+    for k in range(n):
+        o = pair.py.output
+        phase = (k // 700) % 5
+        sliding = phase == 3 and rng.random() < 0.7
+        mu_used = (math.nan if phase == 4 else
+                   abs(o.ref[5]) / (9.80665 * 0.8) * (1.0 + 0.05 * math.sin(0.01 * k)))
+        pair.update(DT, o.ref[0] + 0.003 * math.sin(k * 1e-2), o.ref[1], 0.95 * o.ref[3],
+                    (1.2, 0.6, 1.2, 0.08, 0.3)[phase], 0.5 * (phase == 3), mu_used, sliding)
+    assert pair.py.output.probes == pair.core.output.probes >= 1, name
+    worst[0] = max(worst[0], pair.worst)
+
+
+def test_probing_happens_and_slide_ends_it():
+    traj = TRAJECTORIES["line"]()
+    pair = Pair(traj)
+    probing_seen = slide_ended = False
+    for k in range(int(traj.duration_s / DT) + 2000):
+        o = pair.py.output
+        was = o.probing
+        pair.update(DT, o.ref[0], o.ref[1], o.ref[3], 1.2, 0.0, 0.002,
+                    was and k % 3 == 0)
+        probing_seen |= pair.py.output.probing
+        slide_ended |= was and not pair.py.output.probing
+    assert pair.py.output.probes >= 1 and probing_seen and slide_ended
+
+
+def test_probing_off_is_the_old_law():
+    """probing=False: mu_used and sliding change nothing."""
+    traj = TRAJECTORIES["circle"]()
+    a = CoreGovernor(traj, DT, GovernorParams(probing=False))
+    b = CoreGovernor(traj, DT, GovernorParams(probing=False))
+    for k in range(int(traj.duration_s / DT) + 500):
+        o = a.output
+        args = (DT, o.ref[0], o.ref[1], o.ref[3], _mu_schedule(k), 0.5)
+        a.update(*args)
+        b.update(*args, 0.3 * (k % 7), k % 5 == 0)
+        assert _diff(a.output, b.output) == 0.0
+    assert a.output.probes == 0
+
+
+@pytest.mark.parametrize("bad", [
+    {"mu_assured": 0.0}, {"grip_hold_m": -1.0}, {"grip_fade_m": 0.0}, {"probe_accept": 1.5},
+    {"probe_accept": 0.0}, {"probe_lead_s": math.nan}, {"probe_duration_s": 0.0},
+    {"probe_jerk_mps3": -1.0}, {"probe_min_speed_mps": math.inf},
+    {"probe_confidence_max": 1.2},
+])
+def test_probe_params_validation_matches(bad):
+    cp = _core.GovernorParams()
+    for k, v in bad.items():
+        setattr(cp, k, v)
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        GovernorParams(**bad)
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        _core.validate_governor_params(cp)
+
+
+# ------------------------------------------------------------ traction map prior
+def _ice_beyond(x0):
+    return lambda x, y: np.where(np.asarray(x) >= x0, 0.05, np.inf)
+
+
+@pytest.mark.parametrize("name", ["line", "waypoints", "half-circle-cw"])
+def test_map_prior_agrees_and_brakes_on_the_remembered_ice(name, worst):
+    traj = TRAJECTORIES[name]()
+    x_end = float(traj.path.evaluate(traj.path.length_m)[0])
+    prior = _ice_beyond(0.5 * x_end)
+    pair = Pair(traj)
+    pair.py = ReferenceGovernor(traj, DT, None, prior)
+    pair.core = CoreGovernor(traj, DT, None, prior)
+    pair.check()
+    assert pair.py.output.mu_map_ahead == 0.05
+    for _ in range(int(traj.duration_s / DT) * 3):
+        o = pair.py.output
+        pair.update(DT, o.ref[0], o.ref[1], o.ref[3], 1.2, 0.0, 0.05, False)
+    # Braking planned on the remembered ice, never on the prior 1.2; no probe.
+    assert pair.core.output.probes == 0
+    assert pair.core.output.done
+    worst[0] = max(worst[0], pair.worst)
+
+
+def test_map_prior_bad_values_refused():
+    traj = TRAJECTORIES["line"]()
+    with pytest.raises(ValueError, match="grid_mu_prior"):
+        CoreGovernor(traj, DT, None, lambda x, y: np.full(np.shape(x), np.nan))
