@@ -46,10 +46,14 @@ def drive(floor: str, kind: str, robot_kwargs: dict | None = None,
     """LINE in lockstep; every controller compared on the same seed (the
     same sensor noise). The true position error against the loop's
     reference every 10 ms while the plan runs, as conftest's
-    Rig.drive_and_measure."""
+    Rig.drive_and_measure. The governor's probing is off: it reshapes the
+    reference where the floor changes, and these tests compare the
+    controllers on one reference (tests/supervisor/test_hil_ice_tail.py
+    tests probing)."""
     with lockstep_rig(floor, seed=seed, robot_kwargs=robot_kwargs,
                       sections={"controller": {"kind": kind},
-                                "compensation": {"enabled": compensation}}) as ls:
+                                "compensation": {"enabled": compensation},
+                                "governor": {"probing": False}}) as ls:
         sup = ls.sup
         ls.wait_ready()
         sup.start(LINE)
