@@ -67,7 +67,7 @@ import numpy as np
 from firmware_io.bus import open_bus
 from firmware_io.clock import Clock
 from firmware_io.netns import check_multicast_isolation
-from firmware_io.odrive.codec import ODriveError
+from firmware_io.odrive.codec import ControlMode, ODriveError
 from firmware_io.poller import BusPoller
 from firmware_io.virtual.imu import VirtualWitImu
 from firmware_io.virtual.odrive import VirtualODrive
@@ -182,6 +182,7 @@ class VirtualRobot:
         velocity_limit_rev_s: float = 100.0,
         current_limit_a: float = 40.0,
         torque_constant_nm_a: float = 0.04,
+        control_mode: ControlMode = ControlMode.TORQUE,
         imu_link_path: str | None = None,
         bus_kwargs: Mapping[str, Any] | None = None,
         max_catchup_steps: int = 50,
@@ -285,6 +286,10 @@ class VirtualRobot:
                         watchdog_enabled=self.watchdog_timeout_s > 0,
                         watchdog_timeout_s=self.watchdog_timeout_s,
                         torque_constant_nm_a=torque_constant_nm_a,
+                        # A set-up robot's drives boot in torque control (saved
+                        # with slipd drives --apply); POSITION is the firmware's
+                        # out-of-the-box default, for tests of that check.
+                        control_mode=control_mode,
                         current_limit_a=current_limit_a,
                         velocity_limit_rev_s=velocity_limit_rev_s,
                         seed=self.seed * 2 + i,

@@ -261,14 +261,15 @@ def test_the_daemon_refuses_to_arm_a_drive_without_a_watchdog(make_rig):
 
 
 def test_the_daemon_warns_about_a_watchdog_longer_than_configured(make_rig):
-    rig = make_rig(robot_kwargs={"watchdog_timeout_s": 0.3})  # config: 0.1 s
+    # config: 0.1 s; drives as out of the box (position control)
+    rig = make_rig(robot_kwargs={"watchdog_timeout_s": 0.3, "control_mode": ControlMode.POSITION})
     rig.wait_until(rig.ready, 2.0, what="drives heard from")
     rig.sup.start({"type": "line", "length_m": 0.3})
     assert rig.wait_state(State.IDLE, 10.0) is State.IDLE
     warnings = [w["message"] for w in rig.sup.status()["warnings"]]
     assert any("watchdog_timeout = 0.3 (want 0.005..0.1 s)" in w for w in warnings), warnings
-    # every check slipd drives makes, as warnings, each once: the virtual
-    # robot's drives boot in position control (the firmware default)
+    # every check slipd drives makes, as warnings, each once: these drives
+    # boot in position control (the firmware default)
     mode = [w for w in warnings if "control_mode = 3" in w]
     assert len(mode) == 2 and {w.split(":")[0] for w in mode} == {"node 0", "node 1"}
     rig.sup.start({"type": "line", "length_m": 0.3})
