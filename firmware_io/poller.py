@@ -179,32 +179,37 @@ class BusPoller:
                     for fn in self._error_listeners:
                         fn(item)
                 continue
-            arb, data, extended, remote, error = item
-            if error or extended:
-                self._dispatch_message(item, error)
-                continue
-            handlers = routes.get(arb >> 5)
-            if handlers is not None:
-                for handler in handlers:
-                    handler(arb, data, remote)
-            if unrouted:
-                msg = _message(item)
-                for listener in unrouted:
-                    listener(msg)
+            self._dispatch_raw(item, routes, unrouted)
         else:
             self.backlog_polls += 1
         self.frames += n
         return n
 
-
-    def _dispatch_message(self, item: tuple[int, bytes, bool, bool, bool], error: bool) -> None:
-        # An error or extended frame: every listener takes it as a can.Message.
-        msg = _message(item)
-        for listener in self._listeners:
-            listener(msg)
-        if error:
-            for fn in self._error_listeners:
-                fn(msg)
+    def _dispatch_raw(self, item: tuple[int, bytes, bool, bool, bool],
+                      routes: dict[int, tuple[FrameHandler, ...]],
+                      unrouted: tuple[Any, ...]) -> None:
+        # One (id, data, extended, remote, error) frame, from recv_raw_nowait
+        # or the core's batch: a classic frame to its node's route (and to
+        # the unrouted listeners as a can.Message); an error or extended
+        # frame to every listener as a can.Message, error frames also to the
+        # error listeners.
+        arb, data, extended, remote, error = item
+        if error or extended:
+            msg = _message(item)
+            for listener in self._listeners:
+                listener(msg)
+            if error:
+                for fn in self._error_listeners:
+                    fn(msg)
+            return
+        handlers = routes.get(arb >> 5)
+        if handlers is not None:
+            for handler in handlers:
+                handler(arb, data, remote)
+        if unrouted:
+            msg = _message(item)
+            for listener in unrouted:
+                listener(msg)
 
     def _poll_batch(self, batch: Any) -> int:
         # As poll()'s raw path, with the frames taken by the core in batches.
@@ -224,18 +229,7 @@ class BusPoller:
                 self._report(can.CanOperationError(
                     f"could not unpack received message: {batch.last_error}"))
             for item in items:
-                arb, data, extended, remote, error = item
-                if error or extended:
-                    self._dispatch_message(item, error)
-                    continue
-                handlers = routes.get(arb >> 5)
-                if handlers is not None:
-                    for handler in handlers:
-                        handler(arb, data, remote)
-                if unrouted:
-                    msg = _message(item)
-                    for listener in unrouted:
-                        listener(msg)
+                self._dispatch_raw(item, routes, unrouted)
             n += len(items)
             if len(items) < want:
                 break

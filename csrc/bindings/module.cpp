@@ -218,6 +218,13 @@ struct PyCycle {
   bool release_gil = true;
 };
 
+// The wire formats of FrameIo by name, as firmware_io.frame_batch names them.
+Wire parse_wire(const std::string& wire) {
+  if (wire == "socketcan") return Wire::SocketCan;
+  if (wire == "python-can-udp") return Wire::PythonCanUdp;
+  throw py::value_error("wire must be 'socketcan' or 'python-can-udp', got '" + wire + "'");
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
@@ -1304,11 +1311,7 @@ PYBIND11_MODULE(_core, m) {
                       "sendmmsg); wire 'socketcan' (struct can_frame) or 'python-can-udp'\n"
                       "(python-can udp_multicast's msgpack datagrams)")
       .def(py::init([](const std::string& wire, int rx_fd, int tx_fd, py::object dest) {
-             Wire w;
-             if (wire == "socketcan") w = Wire::SocketCan;
-             else if (wire == "python-can-udp") w = Wire::PythonCanUdp;
-             else throw py::value_error("wire must be 'socketcan' or 'python-can-udp', got '" +
-                                        wire + "'");
+             const Wire w = parse_wire(wire);
              if (rx_fd < 0 || tx_fd < 0) throw py::value_error("descriptors must be >= 0");
              auto made = [](FrameIo* io) {
                if (!io->ok()) {
@@ -1423,9 +1426,7 @@ PYBIND11_MODULE(_core, m) {
       });
   m.def("decode_datagram",
         [](const std::string& wire, py::bytes datagram) -> py::object {
-          const Wire w = wire == "socketcan" ? Wire::SocketCan : Wire::PythonCanUdp;
-          if (wire != "socketcan" && wire != "python-can-udp")
-            throw py::value_error("wire must be 'socketcan' or 'python-can-udp'");
+          const Wire w = parse_wire(wire);
           const std::string s = datagram;
           CanFrame f;
           const int rc = decode_datagram(w, reinterpret_cast<const std::uint8_t*>(s.data()),
@@ -1442,9 +1443,7 @@ PYBIND11_MODULE(_core, m) {
   m.def("encode_datagram",
         [](const std::string& wire, std::uint32_t id, py::bytes data, bool extended, bool remote,
            bool error, int dlc, double timestamp_s) {
-          if (wire != "socketcan" && wire != "python-can-udp")
-            throw py::value_error("wire must be 'socketcan' or 'python-can-udp'");
-          const Wire w = wire == "socketcan" ? Wire::SocketCan : Wire::PythonCanUdp;
+          const Wire w = parse_wire(wire);
           const std::string s = data;
           CanFrame f;
           f.id = id;
