@@ -432,9 +432,10 @@ class GovernorConfig:
                                     "wheels", lo_open=True)
     mu_prior: float = _num(1.2, 0.01, 5.0, "", "prior and upper bound of the peak friction "
                            "coefficient")
-    # A wheel counts as sliding (working at its friction peak) beyond both;
-    # they must clear the noise of the ground speed the position fixes give
-    # (20 Hz, 5 mm fixes: ~0.03 m/s RMS).
+    # A wheel counts as sliding (working at its friction peak) beyond both
+    # (and beyond 4 sigma of the speed noise the fixes leave, which the
+    # estimator learns). The defaults are the core's, the one set the
+    # simulations use too (tests/governor/test_estimator_params.py).
     slip_threshold: float = _num(0.1, 0.0, 1.0, "", "slip ratio of a sliding wheel",
                                  lo_open=True)
     slip_speed_threshold_mps: float = _num(0.12, 0.0, 10.0, "m/s", "slip speed of a sliding "

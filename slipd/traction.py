@@ -22,11 +22,22 @@ lags; the complementary blend keeps the fast part of the first and the mean of
 the second. ``body_force_weight`` = 0 uses the wheel side alone (no position
 sensor), 1 the full blend.
 
+The body observers themselves are driven by the torque balance with the
+*measured* wheel acceleration, ``(tau_i - losses - I_w dOmega_i/dt) / r``
+(``dOmega/dt`` differenced and low-passed with ``wheel_accel_filter_tau_s``):
+the wheel-side load observer lags a torque step by ~50 ms, and a body
+observer driven by it trailed a 3 m/s^2 trapezoid by 0.1-0.2 m/s, which
+read as a slide on a dry floor (issue 13, item 5).
+
 Peak logic: a rolling wheel's ``mu_obs`` is only a lower bound of the peak. A
 wheel counts as *sliding* when its slip ``s = (r Omega - u) / max(|r Omega|,
 |u|, eps)`` (``u`` its ground-contact speed from the body observer) exceeds
-``slip_threshold`` *and* its slip speed exceeds ``slip_speed_threshold_mps``;
-it then works at (or past) the peak of its friction curve, so ``mu_hat``
+``slip_threshold`` *and* its slip speed exceeds both
+``slip_speed_threshold_mps`` and ``slide_noise_sigmas`` standard deviations of
+the speed estimate's noise (learnt from the RMS of the fixes' innovations over
+``fix_noise_tau_s``: 10 Hz and 50 Hz fixes, 2 mm and 10 mm of noise, one
+setting), *and* it pushes (force and slip speed of one sign, ``mu_obs`` at
+least ``slide_min_mu``), all for ``slide_confirm_s``; it then works at (or past) the peak of its friction curve, so ``mu_hat``
 tracks quickly the *held peak* of ``mu_obs`` (its maximum, decaying with
 ``peak_hold_tau_s``: past the peak the force of a spinning wheel falls, e.g.
 to 70 % of the peak on snow at full spin) and the confidence rises to 1. While the wheel rolls,
@@ -96,18 +107,28 @@ class TractionEstimatorParams:
     mu_floor: float = 0.005
     # Force observation.
     body_force_weight: float = 1.0     # 0: wheel side only, 1: complementary blend
-    position_bandwidth_radps: float = 20.0   # triple pole of the position observer
+    position_bandwidth_radps: float = 5.0    # triple pole of the position observer
     yaw_rate_bandwidth_radps: float = 20.0   # double pole of the yaw-rate observer
     wheel_bandwidth_radps: float = 40.0      # double pole of the wheel-speed observer
     bias_tau_s: float = 0.25           # complementary crossover
-    force_filter_tau_s: float = 0.05   # low-pass on mu_obs
+    force_filter_tau_s: float = 0.07   # low-pass on mu_obs
     # Sliding detection.
-    slip_threshold: float = 0.05
-    slip_speed_threshold_mps: float = 0.03
+    slip_threshold: float = 0.1
+    slip_speed_threshold_mps: float = 0.12
     slip_speed_floor_mps: float = 0.05  # eps in the slip denominator
+    # A slide must push (force and slip speed of one sign), transmit at least
+    # slide_min_mu and hold for slide_confirm_s (issue 13, item 5).
+    slide_min_mu: float = 0.02
+    slide_confirm_s: float = 0.04
+    slide_noise_sigmas: float = 4.0     # ... and clear this many sigma of the speed noise
+    fix_noise_tau_s: float = 2.0        # RMS of the fix innovations over this time
+    # The body observers use tau - losses - I_w dOmega/dt (dOmega/dt measured,
+    # low-passed with this time constant), not the lagging load observer.
+    wheel_accel_filter_tau_s: float = 0.01
+    grip_filter_tau_s: float = 0.02     # low-pass of mu_shown (the governor's shown grip)
     # Peak tracking.
     sliding_tau_s: float = 0.03        # mu_hat -> mu_obs while sliding
-    peak_hold_tau_s: float = 0.3       # decay of the held peak of mu_obs
+    peak_hold_tau_s: float = 0.15      # decay of the held peak of mu_obs
     raise_tau_s: float = 0.3           # mu_hat -> larger mu_obs while rolling
     raise_ratio: float = 1.1           # ... once mu_obs exceeds this share of mu_hat
     recover_ratio: float = 0.95        # rolling at >= this share of mu_hat = grip back
@@ -124,7 +145,8 @@ class TractionEstimatorParams:
             "force_filter_tau_s", "slip_threshold", "slip_speed_threshold_mps",
             "slip_speed_floor_mps", "sliding_tau_s", "raise_tau_s", "recover_tau_s",
             "confidence_tau_s", "confidence_rise_tau_s", "coulomb_smoothing_radps",
-            "recover_slip", "peak_hold_tau_s",
+            "recover_slip", "peak_hold_tau_s", "fix_noise_tau_s", "wheel_accel_filter_tau_s",
+            "grip_filter_tau_s",
         )
         for name in positive:
             v = getattr(self, name)
@@ -132,7 +154,8 @@ class TractionEstimatorParams:
                 raise ValueError(f"TractionEstimatorParams.{name} must be finite and > 0, "
                                  f"got {v!r}")
         for name in ("wheel_inertia_kg_m2", "body_drag_ns_per_m", "yaw_drag_nms",
-                     "wheel_viscous_nms", "wheel_coulomb_nm"):
+                     "wheel_viscous_nms", "wheel_coulomb_nm", "slide_min_mu", "slide_confirm_s",
+                     "slide_noise_sigmas"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"TractionEstimatorParams.{name} must be finite and >= 0, "
@@ -162,11 +185,15 @@ class TractionEstimate:
     mu_hat: list[float] = field(default_factory=lambda: [0.0, 0.0])      # per wheel (l, r)
     confidence: list[float] = field(default_factory=lambda: [0.0, 0.0])  # [0, 1]
     mu_obs: list[float] = field(default_factory=lambda: [0.0, 0.0])      # filtered |F|/N
+    # The same |F|/N filtered with grip_filter_tau_s: the grip shown to the
+    # governor's probing.
+    mu_shown: list[float] = field(default_factory=lambda: [0.0, 0.0])
     slip: list[float] = field(default_factory=lambda: [0.0, 0.0])        # estimated slip
     sliding: list[bool] = field(default_factory=lambda: [False, False])
     force_n: list[float] = field(default_factory=lambda: [0.0, 0.0])     # fused F_i [N]
     body_speed_mps: float = 0.0
     body_accel_mps2: float = 0.0
+    speed_noise_mps: float = 0.0   # 1-sigma of body_speed_mps from the fixes' noise
     rejected: int = 0              # updates refused for bad input
 
     @property
@@ -303,10 +330,12 @@ class CoreTractionEstimator:
         e.mu_hat[:] = c.mu_hat
         e.confidence[:] = c.confidence
         e.mu_obs[:] = c.mu_obs
+        e.mu_shown[:] = c.mu_shown
         e.slip[:] = c.slip
         e.sliding[:] = c.sliding
         e.force_n[:] = c.force_n
         e.body_speed_mps = c.body_speed_mps
         e.body_accel_mps2 = c.body_accel_mps2
+        e.speed_noise_mps = c.speed_noise_mps
         e.rejected = c.rejected
         return e

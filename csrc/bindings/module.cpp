@@ -785,6 +785,12 @@ PYBIND11_MODULE(_core, m) {
       .def_readwrite("slip_threshold", &TractionEstimatorParams::slip_threshold)
       .def_readwrite("slip_speed_threshold_mps", &TractionEstimatorParams::slip_speed_threshold_mps)
       .def_readwrite("slip_speed_floor_mps", &TractionEstimatorParams::slip_speed_floor_mps)
+      .def_readwrite("slide_min_mu", &TractionEstimatorParams::slide_min_mu)
+      .def_readwrite("slide_confirm_s", &TractionEstimatorParams::slide_confirm_s)
+      .def_readwrite("slide_noise_sigmas", &TractionEstimatorParams::slide_noise_sigmas)
+      .def_readwrite("fix_noise_tau_s", &TractionEstimatorParams::fix_noise_tau_s)
+      .def_readwrite("wheel_accel_filter_tau_s", &TractionEstimatorParams::wheel_accel_filter_tau_s)
+      .def_readwrite("grip_filter_tau_s", &TractionEstimatorParams::grip_filter_tau_s)
       .def_readwrite("sliding_tau_s", &TractionEstimatorParams::sliding_tau_s)
       .def_readwrite("peak_hold_tau_s", &TractionEstimatorParams::peak_hold_tau_s)
       .def_readwrite("raise_tau_s", &TractionEstimatorParams::raise_tau_s)
@@ -813,6 +819,8 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("force_n", [](const TractionEstimate& e) { return pair_out(e.force_n); })
       .def_readonly("body_speed_mps", &TractionEstimate::body_speed_mps)
       .def_readonly("body_accel_mps2", &TractionEstimate::body_accel_mps2)
+      .def_readonly("speed_noise_mps", &TractionEstimate::speed_noise_mps)
+      .def_property_readonly("mu_shown", [](const TractionEstimate& e) { return pair_out(e.mu_shown); })
       .def_readonly("rejected", &TractionEstimate::rejected);
 
   // GIL held in update and update_scalars: an update takes well under a

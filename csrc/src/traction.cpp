@@ -15,6 +15,14 @@ namespace {
 // Largest bandwidth * fix interval of the along-track correction (its gains
 // are 3 w h, 3 w^2 h, w^3 h: at w h = 0.25 the first is 0.75, still < 1).
 constexpr double kFixGapBandwidth = 0.25;
+// Standard deviation of the along-track speed from white fix noise, per
+// (RMS innovation x w sqrt(w h)) of that observer (bandwidth w, fix interval
+// h): 1.15-1.36 for w h in [0.002, 0.25] (simulated; bench/estimator.py's
+// docstring), the upper end taken.
+constexpr double kSpeedNoisePerInnovation = 1.36;
+// An innovation counts at most this much into the noise estimate [m]: a
+// slide's own innovations must not raise the bar for detecting it.
+constexpr double kInnovationClipM = 0.05;
 
 double smooth_sign(double x) { return x / std::sqrt(1.0 + x * x); }
 
@@ -48,7 +56,10 @@ Check validate_traction_params(const TractionEstimatorParams& p) {
                          {"confidence_rise_tau_s", p.confidence_rise_tau_s},
                          {"coulomb_smoothing_radps", p.coulomb_smoothing_radps},
                          {"recover_slip", p.recover_slip},
-                         {"peak_hold_tau_s", p.peak_hold_tau_s}}) {
+                         {"peak_hold_tau_s", p.peak_hold_tau_s},
+                         {"fix_noise_tau_s", p.fix_noise_tau_s},
+                         {"wheel_accel_filter_tau_s", p.wheel_accel_filter_tau_s},
+                         {"grip_filter_tau_s", p.grip_filter_tau_s}}) {
     if (!(std::isfinite(v) && v > 0.0)) return fail(name, "must be finite and > 0", v);
   }
   for (auto [name, v] : {std::pair{"wheel_inertia_kg_m2", p.wheel_inertia_kg_m2},
@@ -56,6 +67,11 @@ Check validate_traction_params(const TractionEstimatorParams& p) {
                          {"yaw_drag_nms", p.yaw_drag_nms},
                          {"wheel_viscous_nms", p.wheel_viscous_nms},
                          {"wheel_coulomb_nm", p.wheel_coulomb_nm}}) {
+    if (!(std::isfinite(v) && v >= 0.0)) return fail(name, "must be finite and >= 0", v);
+  }
+  for (auto [name, v] : {std::pair{"slide_min_mu", p.slide_min_mu},
+                         {"slide_confirm_s", p.slide_confirm_s},
+                         {"slide_noise_sigmas", p.slide_noise_sigmas}}) {
     if (!(std::isfinite(v) && v >= 0.0)) return fail(name, "must be finite and >= 0", v);
   }
   // Written as in Python so that NaN fails each of these.
@@ -88,6 +104,10 @@ void TractionEstimator::reset(std::optional<double> x_m, std::optional<double> y
   om_ = {{0.0, 0.0}};
   load_ = {{0.0, 0.0}};
   wheel_init_ = false;
+  slide_t_ = {{0.0, 0.0}};
+  innov_var_ = speed_noise_ = 0.0;
+  meas_prev_ = {{0.0, 0.0}};
+  alpha_ = {{0.0, 0.0}};
   mu_obs_ = {{0.0, 0.0}};
   peak_ = {{0.0, 0.0}};
   mu_ = {{p_.mu_prior, p_.mu_prior}};
@@ -96,11 +116,13 @@ void TractionEstimator::reset(std::optional<double> x_m, std::optional<double> y
   e.mu_hat = mu_;
   e.confidence = conf_;
   e.mu_obs = {{0.0, 0.0}};
+  e.mu_shown = {{0.0, 0.0}};
   e.slip = {{0.0, 0.0}};
   e.sliding = {{false, false}};
   e.force_n = {{0.0, 0.0}};
   e.body_speed_mps = 0.0;
   e.body_accel_mps2 = 0.0;
+  e.speed_noise_mps = 0.0;
   e.rejected = 0;
 }
 
@@ -128,6 +150,8 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
     om_[0] = omega_l_radps;
     om_[1] = omega_r_radps;
     w_ = yaw_rate_radps;
+    meas_prev_[0] = omega_l_radps;
+    meas_prev_[1] = omega_r_radps;
     wheel_init_ = true;
   }
 
@@ -140,6 +164,8 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
   const double taus[2] = {tau_l_nm, tau_r_nm};
   const double meas[2] = {omega_l_radps, omega_r_radps};
   double f_wheel[2] = {0.0, 0.0};
+  double f_body[2] = {0.0, 0.0};
+  const double k_a = dt / (p.wheel_accel_filter_tau_s + dt);
   for (int i = 0; i < 2; ++i) {
     double om = om_[i];
     const double loss = p.wheel_viscous_nms * om +
@@ -154,13 +180,18 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
       load_[i] = taus[i] - loss;
     }
     f_wheel[i] = load_[i] / r;
+    // Torque balance with the measured acceleration: no observer lag.
+    const double acc_raw = (meas[i] - meas_prev_[i]) / dt;
+    meas_prev_[i] = meas[i];
+    alpha_[i] += k_a * (acc_raw - alpha_[i]);
+    f_body[i] = inertia > 0.0 ? (taus[i] - loss - inertia * alpha_[i]) / r : f_wheel[i];
   }
 
   // --- along-track observer from the position fixes, driven by the wheel
   // forces; its bias state absorbs what the wheel side gets wrong.
   const double wb = p.body_force_weight;
   const double m = p.mass_kg;
-  const double a_in = (f_wheel[0] + f_wheel[1] + bias_sum_ - p.body_drag_ns_per_m * v_) / m;
+  const double a_in = (f_body[0] + f_body[1] + bias_sum_ - p.body_drag_ns_per_m * v_) / m;
   double sig = sig_ + v_ * dt + 0.5 * a_in * dt * dt;
   double v = v_ + a_in * dt;
   double gap = fix_gap_ + dt;
@@ -174,6 +205,10 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
     double wp = kFixGapBandwidth / gap;
     if (p.position_bandwidth_radps < wp) wp = p.position_bandwidth_radps;
     const double r_s = track_ - sig;
+    const double r_c = r_s > kInnovationClipM ? kInnovationClipM
+                                              : (r_s < -kInnovationClipM ? -kInnovationClipM : r_s);
+    innov_var_ += gap / (p.fix_noise_tau_s + gap) * (r_c * r_c - innov_var_);
+    speed_noise_ = kSpeedNoisePerInnovation * std::sqrt(innov_var_) * wp * std::sqrt(wp * gap);
     sig += 3.0 * wp * gap * r_s;
     v += 3.0 * wp * wp * gap * r_s;
     bias_sum_ += wb * m * wp * wp * wp * gap * r_s;
@@ -187,7 +222,7 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
   const double half = 0.5 * p.track_m;
   const double wy = p.yaw_rate_bandwidth_radps;
   const double ic = p.yaw_inertia_kg_m2;
-  const double dw_in = (half * (f_wheel[1] - f_wheel[0] + bias_diff_) - p.yaw_drag_nms * w_) / ic;
+  const double dw_in = (half * (f_body[1] - f_body[0] + bias_diff_) - p.yaw_drag_nms * w_) / ic;
   const double w_pred = w_ + dw_in * dt;
   const double r_w = yaw_rate_radps - w_pred;
   w_ = w_pred + 2.0 * wy * dt * r_w;
@@ -206,9 +241,13 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
     k_cd_ = dt / p.confidence_tau_s;
     k_cr_ = dt / (p.confidence_rise_tau_s + dt);
   }
+  const double k_g = dt / (p.grip_filter_tau_s + dt);
+  double speed_th = p.slide_noise_sigmas * speed_noise_;
+  if (p.slip_speed_threshold_mps > speed_th) speed_th = p.slip_speed_threshold_mps;
   for (int i = 0; i < 2; ++i) {
     const double f = f_wheel[i] + bias[i];
     const double mu_raw = std::abs(f) / normal_n_;
+    e.mu_shown[i] += k_g * (mu_raw - e.mu_shown[i]);
     const double mu_obs = mu_obs_[i] + k_f_ * (mu_raw - mu_obs_[i]);
     mu_obs_[i] = mu_obs;
     // Held peak: a wheel that slides has just passed the top of its curve.
@@ -223,8 +262,12 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
     if (au > denom) denom = au;
     if (p.slip_speed_floor_mps > denom) denom = p.slip_speed_floor_mps;
     const double slip = slip_speed / denom;
-    const bool sliding =
-        std::abs(slip) > p.slip_threshold && std::abs(slip_speed) > p.slip_speed_threshold_mps;
+    const bool slide_now = std::abs(slip) > p.slip_threshold &&
+                           std::abs(slip_speed) > speed_th &&
+                           slip_speed * f > 0.0 && mu_obs >= p.slide_min_mu;
+    const double held = slide_now ? slide_t_[i] + dt : 0.0;
+    slide_t_[i] = held;
+    const bool sliding = slide_now && held >= p.slide_confirm_s;
     double mu = mu_[i];
     double conf = conf_[i];
     if (sliding) {
@@ -251,6 +294,7 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
   }
   e.body_accel_mps2 = a_in;
   e.body_speed_mps = v;
+  e.speed_noise_mps = speed_noise_;
   return true;
 }
 

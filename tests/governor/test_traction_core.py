@@ -26,7 +26,7 @@ from slipd.traction import (
 # Same arithmetic in the same order (and no FMA): the port is expected to be
 # bit-exact; this is the promise made to callers.
 TOL = 1e-9
-_PAIRS = ("mu_hat", "confidence", "mu_obs", "slip", "force_n")
+_PAIRS = ("mu_hat", "confidence", "mu_obs", "mu_shown", "slip", "force_n")
 _SCALARS = ("body_speed_mps", "body_accel_mps2")
 
 
@@ -140,7 +140,9 @@ def test_replay_of_a_core_simulation_agrees(monkeypatch):
     # slipd.governed.replay_estimator over a C++ simulate() history.
     _GovernedTrio.runs.clear()
     monkeypatch.setattr(governed, "CoreTractionEstimator", _GovernedTrio)
-    sc = scenarios.build("ice-patch")
+    # The ungoverned rush on ice: the wheels slide, so the replay's peak logic
+    # runs (cruising across ice-patch's strip no longer reads as a slide).
+    sc = scenarios.build("floor-c-rush")
     res = simulation.run(sc, "nn")
     params = governed.estimator_params_for(sc)
     governed.replay_estimator(res.history, sc.dt_s, params)
@@ -462,8 +464,9 @@ def test_loop_runs_its_period_through_one_core_cycle():
     for k in range(200):   # ARMING with the left wheel spinning: the grip is learnt
         lp.cycle.step(1.0 + k * 1e-3, 1e-3, 0.5 + 0.002 * k, 0.0, 0.0, 0.0, None, row,
                       powered=True, control=False)
-    assert lp.traction.estimate.mu_hat != tuple(prior.mu_hat) or \
-        lp.traction.estimate.confidence != tuple(prior.confidence)
+    # (No torque: a slide needs a force, so mu_hat stays; the observers moved.)
+    assert lp.traction.estimate.slip != tuple(prior.slip) or \
+        lp.traction.estimate.mu_obs != tuple(prior.mu_obs)
     lp.begin_arming()
     e = lp.traction.estimate
     assert tuple(e.mu_hat) == tuple(prior.mu_hat) and tuple(e.confidence) == (0.0, 0.0)

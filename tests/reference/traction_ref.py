@@ -22,6 +22,11 @@ __all__ = ["TractionEstimator"]
 # Largest bandwidth * fix interval of the along-track correction (its gains
 # are 3 w h, 3 w^2 h, w^3 h: at w h = 0.25 the first is 0.75, still < 1).
 _FIX_GAP_BANDWIDTH = 0.25
+# Along-track speed noise per (RMS innovation x w sqrt(w h)) of that observer
+# with white fix noise (csrc/src/traction.cpp kSpeedNoisePerInnovation).
+_SPEED_NOISE_PER_INNOVATION = 1.36
+# An innovation counts at most this much into the noise estimate [m].
+_INNOVATION_CLIP_M = 0.05
 
 
 class TractionEstimator:
@@ -52,6 +57,11 @@ class TractionEstimator:
         self._y_last = y_m if y_m is not None else 0.0
         self._track = self._sig = self._v = self._bias_sum = 0.0
         self._fix_gap = 0.0  # time since the last fresh fix [s]
+        self._innov_var = 0.0    # mean square fix innovation [m^2]
+        self._speed_noise = 0.0  # 1-sigma of the speed estimate from fix noise [m/s]
+        self._slide_t = [0.0, 0.0]  # time each wheel's slide condition has held [s]
+        self._meas_prev = [0.0, 0.0]  # last wheel speeds [rad/s]
+        self._alpha = [0.0, 0.0]      # filtered wheel accelerations [rad/s^2]
         self._k_dt = -1.0    # period the cached filter coefficients are for
         self._k: tuple[float, ...] = ()
         # Yaw-rate observer: rate and force-difference bias.
@@ -68,11 +78,13 @@ class TractionEstimator:
         e.mu_hat[:] = self._mu
         e.confidence[:] = self._conf
         e.mu_obs[:] = [0.0, 0.0]
+        e.mu_shown[:] = [0.0, 0.0]
         e.slip[:] = [0.0, 0.0]
         e.sliding[:] = [False, False]
         e.force_n[:] = [0.0, 0.0]
         e.body_speed_mps = 0.0
         e.body_accel_mps2 = 0.0
+        e.speed_noise_mps = 0.0
         e.rejected = 0
 
     # ------------------------------------------------------------------ step
@@ -108,6 +120,7 @@ class TractionEstimator:
         if not self._wheel_init:
             self._om[0], self._om[1] = omega_l_radps, omega_r_radps
             self._w = yaw_rate_radps
+            self._meas_prev[0], self._meas_prev[1] = omega_l_radps, omega_r_radps
             self._wheel_init = True
 
         # --- wheel load observers: I_w dOmega = tau - losses - d, d = r F + unmodelled
@@ -118,6 +131,8 @@ class TractionEstimator:
         taus = (tau_l_nm, tau_r_nm)
         meas = (omega_l_radps, omega_r_radps)
         f_wheel = [0.0, 0.0]
+        f_body = [0.0, 0.0]
+        k_a = dt / (p.wheel_accel_filter_tau_s + dt)
         for i in (0, 1):
             om = self._om[i]
             loss = (p.wheel_viscous_nms * om
@@ -131,12 +146,18 @@ class TractionEstimator:
                 self._om[i] = meas[i]
                 self._load[i] = taus[i] - loss
             f_wheel[i] = self._load[i] / r
+            # Torque balance with the measured acceleration: no observer lag.
+            acc_raw = (meas[i] - self._meas_prev[i]) / dt
+            self._meas_prev[i] = meas[i]
+            self._alpha[i] += k_a * (acc_raw - self._alpha[i])
+            f_body[i] = ((taus[i] - loss - inertia * self._alpha[i]) / r if inertia > 0.0
+                         else f_wheel[i])
 
         # --- along-track observer from the position fixes, driven by the wheel
         # forces; its bias state absorbs what the wheel side gets wrong.
         wb = p.body_force_weight
         m = p.mass_kg
-        a_in = (f_wheel[0] + f_wheel[1] + self._bias_sum
+        a_in = (f_body[0] + f_body[1] + self._bias_sum
                 - p.body_drag_ns_per_m * self._v) / m
         sig = self._sig + self._v * dt + 0.5 * a_in * dt * dt
         v = self._v + a_in * dt
@@ -151,6 +172,11 @@ class TractionEstimator:
             if p.position_bandwidth_radps < wp:
                 wp = p.position_bandwidth_radps
             r_s = self._track - sig
+            r_c = (_INNOVATION_CLIP_M if r_s > _INNOVATION_CLIP_M
+                   else (-_INNOVATION_CLIP_M if r_s < -_INNOVATION_CLIP_M else r_s))
+            self._innov_var += gap / (p.fix_noise_tau_s + gap) * (r_c * r_c - self._innov_var)
+            self._speed_noise = (_SPEED_NOISE_PER_INNOVATION * math.sqrt(self._innov_var) * wp
+                                 * math.sqrt(wp * gap))
             sig += 3.0 * wp * gap * r_s
             v += 3.0 * wp * wp * gap * r_s
             self._bias_sum += wb * m * wp * wp * wp * gap * r_s
@@ -163,7 +189,7 @@ class TractionEstimator:
         half = 0.5 * p.track_m
         wy = p.yaw_rate_bandwidth_radps
         ic = p.yaw_inertia_kg_m2
-        dw_in = (half * (f_wheel[1] - f_wheel[0] + self._bias_diff)
+        dw_in = (half * (f_body[1] - f_body[0] + self._bias_diff)
                  - p.yaw_drag_nms * self._w) / ic
         w_pred = self._w + dw_in * dt
         r_w = yaw_rate_radps - w_pred
@@ -182,13 +208,19 @@ class TractionEstimator:
         k_f, k_sl, k_pk, k_up, k_rec, k_cd, k_cr = self._k
         n_force = self._normal_n
         floor_mps = p.slip_speed_floor_mps
-        slip_th, speed_th = p.slip_threshold, p.slip_speed_threshold_mps
+        k_g = dt / (p.grip_filter_tau_s + dt)
+        slip_th = p.slip_threshold
+        # A slide's slip speed must clear the fixes' speed noise too.
+        speed_th = p.slide_noise_sigmas * self._speed_noise
+        if p.slip_speed_threshold_mps > speed_th:
+            speed_th = p.slip_speed_threshold_mps
         raise_ratio, recover_ratio = p.raise_ratio, p.recover_ratio
         mu_floor, mu_prior = p.mu_floor, p.mu_prior
         mu_obs_s, peak_s, mu_s, conf_s = self._mu_obs, self._peak, self._mu, self._conf
         for i in (0, 1):
             f = f_wheel[i] + bias[i]
             mu_raw = abs(f) / n_force
+            e.mu_shown[i] += k_g * (mu_raw - e.mu_shown[i])
             mu_obs = mu_obs_s[i] + k_f * (mu_raw - mu_obs_s[i])
             mu_obs_s[i] = mu_obs
             # Held peak: a wheel that slides has just passed the top of its curve.
@@ -205,7 +237,14 @@ class TractionEstimator:
             if floor_mps > denom:
                 denom = floor_mps
             slip = slip_speed / denom
-            sliding = abs(slip) > slip_th and abs(slip_speed) > speed_th
+            # A slide pushes (force and slip speed of one sign), transmits
+            # at least slide_min_mu and lasts slide_confirm_s: fix noise and a
+            # torque step's spin-up transient do not do all three.
+            slide_now = (abs(slip) > slip_th and abs(slip_speed) > speed_th
+                         and slip_speed * f > 0.0 and mu_obs >= p.slide_min_mu)
+            held = self._slide_t[i] + dt if slide_now else 0.0
+            self._slide_t[i] = held
+            sliding = slide_now and held >= p.slide_confirm_s
             mu = mu_s[i]
             conf = conf_s[i]
             if sliding:
@@ -229,6 +268,7 @@ class TractionEstimator:
             e.force_n[i] = f
         e.body_accel_mps2 = a_in
         e.body_speed_mps = v
+        e.speed_noise_mps = self._speed_noise
         return e
 
 

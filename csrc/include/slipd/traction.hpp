@@ -39,18 +39,34 @@ struct TractionEstimatorParams {
   double mu_floor = 0.005;
   // Force observation.
   double body_force_weight = 1.0;          // 0: wheel side only, 1: complementary blend
-  double position_bandwidth_radps = 20.0;  // triple pole of the position observer
+  double position_bandwidth_radps = 5.0;   // triple pole of the position observer
   double yaw_rate_bandwidth_radps = 20.0;  // double pole of the yaw-rate observer
   double wheel_bandwidth_radps = 40.0;     // double pole of the wheel-speed observer
   double bias_tau_s = 0.25;                // complementary crossover
-  double force_filter_tau_s = 0.05;        // low-pass on mu_obs
+  double force_filter_tau_s = 0.07;        // low-pass on mu_obs
   // Sliding detection.
-  double slip_threshold = 0.05;
-  double slip_speed_threshold_mps = 0.03;
+  double slip_threshold = 0.1;
+  double slip_speed_threshold_mps = 0.12;
   double slip_speed_floor_mps = 0.05;      // eps in the slip denominator
+  // A slide must push (force and slip speed of one sign), transmit at least
+  // slide_min_mu and last slide_confirm_s: what the fixes' speed noise and a
+  // torque step's spin-up transient never do together (issue 13, item 5).
+  double slide_min_mu = 0.02;
+  double slide_confirm_s = 0.04;
+  // ... and its slip speed must clear this many standard deviations of the
+  // along-track speed estimate's noise, learnt from the fixes' innovations
+  // (RMS over fix_noise_tau_s): one threshold for 10-50 Hz fixes of any noise.
+  double slide_noise_sigmas = 4.0;
+  // The body observers are driven by the torque balance with a measured
+  // wheel acceleration (low-passed with this time constant), not by the load
+  // observer, whose lag after a torque step made the speed estimate trail a
+  // trapezoid's acceleration by 0.1-0.2 m/s (false slides on a dry floor).
+  double wheel_accel_filter_tau_s = 0.01;
+  double grip_filter_tau_s = 0.02;  // low-pass of mu_shown
+  double fix_noise_tau_s = 2.0;
   // Peak tracking.
   double sliding_tau_s = 0.03;             // mu_hat -> held peak while sliding
-  double peak_hold_tau_s = 0.3;            // decay of the held peak of mu_obs
+  double peak_hold_tau_s = 0.15;           // decay of the held peak of mu_obs
   double raise_tau_s = 0.3;                // mu_hat -> larger mu_obs while rolling
   double raise_ratio = 1.1;                // ... once mu_obs exceeds this share of mu_hat
   double recover_ratio = 0.95;             // rolling at >= this share of mu_hat = grip back
@@ -72,11 +88,15 @@ struct TractionEstimate {
   std::array<double, 2> mu_hat{{0.0, 0.0}};      // per wheel (l, r)
   std::array<double, 2> confidence{{0.0, 0.0}};  // [0, 1]
   std::array<double, 2> mu_obs{{0.0, 0.0}};      // filtered |F| / N
+  // The same |F| / N filtered with grip_filter_tau_s: the grip shown to the
+  // governor's probing (a probe ends as soon as the floor shows the need).
+  std::array<double, 2> mu_shown{{0.0, 0.0}};
   std::array<double, 2> slip{{0.0, 0.0}};        // estimated slip
   std::array<bool, 2> sliding{{false, false}};
   std::array<double, 2> force_n{{0.0, 0.0}};     // fused F_i [N]
   double body_speed_mps = 0.0;
   double body_accel_mps2 = 0.0;
+  double speed_noise_mps = 0.0;                  // 1-sigma of body_speed_mps from fix noise
   std::int64_t rejected = 0;                     // updates refused for bad input
 };
 
@@ -123,6 +143,11 @@ class TractionEstimator {
   std::array<double, 2> om_{{0.0, 0.0}};
   std::array<double, 2> load_{{0.0, 0.0}};
   bool wheel_init_ = false;
+  std::array<double, 2> slide_t_{{0.0, 0.0}};  // time the slide condition has held [s]
+  double innov_var_ = 0.0;   // mean square fix innovation [m^2]
+  std::array<double, 2> meas_prev_{{0.0, 0.0}};  // last wheel speed [rad/s]
+  std::array<double, 2> alpha_{{0.0, 0.0}};      // filtered wheel acceleration [rad/s^2]
+  double speed_noise_ = 0.0; // 1-sigma of v_ from fix noise [m/s]
   std::array<double, 2> mu_obs_{{0.0, 0.0}};
   std::array<double, 2> peak_{{0.0, 0.0}};
   std::array<double, 2> mu_{{0.0, 0.0}};
