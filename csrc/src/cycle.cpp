@@ -59,7 +59,7 @@ Cycle::Cycle(Controller& controller, Estimator& estimator,
       comp_(params.compensation) {
   const TractionEstimate& e = traction_.estimate();
   tr_out_ = {e.mu_hat[0], e.mu_hat[1], e.confidence[0], e.confidence[1], e.body_speed_mps,
-             e.mu_obs[0] < e.mu_obs[1] ? e.mu_obs[0] : e.mu_obs[1],
+             e.mu_shown[0] < e.mu_shown[1] ? e.mu_shown[0] : e.mu_shown[1],
              e.sliding[0] || e.sliding[1] ? 1.0 : 0.0};
   std::lock_guard<std::mutex> est_lock(estimator_.mutex());
   fixes_seen_ = estimator_.fixes_used();
@@ -95,7 +95,7 @@ void Cycle::arm() {
   traction_.reset();
   const TractionEstimate& e = traction_.estimate();
   tr_out_ = {e.mu_hat[0], e.mu_hat[1], e.confidence[0], e.confidence[1], e.body_speed_mps,
-             e.mu_obs[0] < e.mu_obs[1] ? e.mu_obs[0] : e.mu_obs[1],
+             e.mu_shown[0] < e.mu_shown[1] ? e.mu_shown[0] : e.mu_shown[1],
              e.sliding[0] || e.sliding[1] ? 1.0 : 0.0};
   sent_l_ = sent_r_ = 0.0;
   fixes_seen_ = estimator_.fixes_used();
@@ -234,7 +234,7 @@ CycleStatus Cycle::step(const CycleInput& in, CycleOutput& out, double* row) {
                        fresh);
       const TractionEstimate& e = traction_.estimate();
       tr_out_ = {e.mu_hat[0], e.mu_hat[1], e.confidence[0], e.confidence[1], e.body_speed_mps,
-                 e.mu_obs[0] < e.mu_obs[1] ? e.mu_obs[0] : e.mu_obs[1],
+                 e.mu_shown[0] < e.mu_shown[1] ? e.mu_shown[0] : e.mu_shown[1],
                  e.sliding[0] || e.sliding[1] ? 1.0 : 0.0};
       tr_updated = true;
     }
@@ -255,7 +255,7 @@ CycleStatus Cycle::step(const CycleInput& in, CycleOutput& out, double* row) {
     std::lock_guard<std::mutex> gov_lock(g.mutex());
     if (in.stopping && !g.stopping()) g.stop(stop_decel_mps2_);
     const double mu_l = tr_out_[0], mu_r = tr_out_[1], c_l = tr_out_[2], c_r = tr_out_[3];
-    // The smaller wheel's grip and confidence; the grip in use (mu_obs) is
+    // The smaller wheel's grip and confidence; the grip in use (mu_shown) is
     // what the floor has shown unless a wheel slides (issue 13's probing).
     g.update(in.dt_s, estimator_.x_m(), estimator_.y_m(), tr_out_[4], mu_l < mu_r ? mu_l : mu_r,
              c_l < c_r ? c_l : c_r, tr_out_[5], tr_out_[6] != 0.0);

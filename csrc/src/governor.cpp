@@ -134,7 +134,7 @@ void Governor::reset() {
   stop_decel_ = std::numeric_limits<double>::infinity();
   stopping_ = false;
   stopped_ = false;
-  shown_ = shown_dist_ = probe_left_ = probe_decel_ = probe_acc_ = 0.0;
+  shown_ = shown_dist_ = probe_left_ = probe_decel_ = probe_acc_ = probe_jerk_ = 0.0;
   cap_ = std::numeric_limits<double>::infinity();
   cap_dist_ = 0.0;
   restoring_ = false;
@@ -434,6 +434,11 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
         remaining - v_prev * v_prev / (2.0 * a_dec) <= v_prev * p.probe_lead_s) {
       probe_left_ = p.probe_duration_s;
       probe_decel_ = a_need;
+      // Steep enough to reach the need within a third of the probe, so the
+      // grip can show before it ends (a trapezoid plan's 3 m/s^2 needs
+      // 30 m/s^3; probe_jerk_mps3 alone reached 1.5 m/s^2 and probed again).
+      probe_jerk_ = 3.0 * a_need / p.probe_duration_s;
+      if (probe_jerk_ < p.probe_jerk_mps3) probe_jerk_ = p.probe_jerk_mps3;
       if (!restoring_) probe_acc_ = 0.0;
       restoring_ = true;
       ++o.probes;
@@ -441,7 +446,7 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
     // The probe's acceleration is jerk-limited both ways: down to -a_need
     // while probing, then back up, easing into the planned speed (an S-curve:
     // a <= sqrt(2 j dv) arrives with a = 0).
-    const double jerk_dt = p.probe_jerk_mps3 * dt;
+    const double jerk_dt = probe_jerk_ * dt;
     if (probe_left_ > 0.0) {
       double pa = probe_acc_ - jerk_dt;
       if (pa < -probe_decel_) pa = -probe_decel_;
@@ -451,7 +456,7 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
       double pa = probe_acc_ + jerk_dt;
       if (pa > probe_decel_) pa = probe_decel_;
       const double dv_left = v_orig_next - v_prev;
-      const double ease = dv_left > 0.0 ? std::sqrt(2.0 * p.probe_jerk_mps3 * dv_left) : 0.0;
+      const double ease = dv_left > 0.0 ? std::sqrt(2.0 * probe_jerk_ * dv_left) : 0.0;
       if (pa > ease) pa = ease;
       probe_acc_ = pa;
     }

@@ -61,9 +61,9 @@ class LoopComposition:
 
     def _shown(self):
         # What the governor is told the floor shows (issue 13): the smaller
-        # wheel's mu_obs, and whether a wheel slides.
+        # wheel's mu_shown, and whether a wheel slides.
         e = self.traction.estimate
-        return (e.mu_obs[0] if e.mu_obs[0] < e.mu_obs[1] else e.mu_obs[1],
+        return (e.mu_shown[0] if e.mu_shown[0] < e.mu_shown[1] else e.mu_shown[1],
                 e.sliding[0] or e.sliding[1])
 
     def arm(self) -> None:   # ControlLoop.begin_arming

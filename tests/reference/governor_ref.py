@@ -92,6 +92,7 @@ class ReferenceGovernor:
         self._cap_dist = 0.0         # travel since that slide [m]
         self._probe_left = 0.0      # time left in the probe [s] (> 0: probing)
         self._probe_decel = 0.0     # its deceleration [m/s^2]
+        self._probe_jerk = 0.0      # its jerk [m/s^3]
         self._probe_acc = 0.0       # the probe's jerk-limited acceleration [m/s^2]
         self._restoring = False     # a probe's speed is being restored (until lambda = 1)
         o = self.output
@@ -379,6 +380,10 @@ class ReferenceGovernor:
                     and remaining - v_prev * v_prev / (2.0 * a_dec) <= v_prev * p.probe_lead_s):
                 self._probe_left = p.probe_duration_s
                 self._probe_decel = a_need
+                # Steep enough to reach the need within a third of the probe.
+                self._probe_jerk = 3.0 * a_need / p.probe_duration_s
+                if self._probe_jerk < p.probe_jerk_mps3:
+                    self._probe_jerk = p.probe_jerk_mps3
                 if not self._restoring:
                     self._probe_acc = 0.0
                 self._restoring = True
@@ -386,7 +391,7 @@ class ReferenceGovernor:
             # The probe's acceleration is jerk-limited both ways: down to
             # -a_need while probing, then back up, easing into the planned
             # speed (an S-curve: a <= sqrt(2 j dv) arrives with a = 0).
-            jerk_dt = p.probe_jerk_mps3 * dt
+            jerk_dt = self._probe_jerk * dt
             if self._probe_left > 0.0:
                 pa = self._probe_acc - jerk_dt
                 if pa < -self._probe_decel:
@@ -398,7 +403,7 @@ class ReferenceGovernor:
                 if pa > self._probe_decel:
                     pa = self._probe_decel
                 dv_left = v_orig_next - v_prev
-                ease = math.sqrt(2.0 * p.probe_jerk_mps3 * dv_left) if dv_left > 0.0 else 0.0
+                ease = math.sqrt(2.0 * self._probe_jerk * dv_left) if dv_left > 0.0 else 0.0
                 if pa > ease:
                     pa = ease
                 self._probe_acc = pa

@@ -186,6 +186,7 @@ class Governor {
   double cap_dist_ = 0.0;                                  // travel since that slide [m]
   double probe_left_ = 0.0;
   double probe_decel_ = 0.0;
+  double probe_jerk_ = 0.0;  // the probe's jerk [m/s^3]
   double probe_acc_ = 0.0;
   bool restoring_ = false;
   // The point estimate's braking limit of the last update, what stop() brakes
