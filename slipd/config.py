@@ -407,6 +407,22 @@ class TelemetryConfig:
     recorder_s: float = _num(30.0, 1.0, 600.0, "s", "flight recorder length (per-cycle rows)")
     dump_on_fault: bool = _plain(True, "write the recorder to a file on every fault")
     directory: str | None = _path(None, "recordings (default: <state.directory>/recordings)")
+    # Recordings are MCAP files (slipd.telemetry); the rest is issue 15's
+    # optional live view and metrics, both off by default and on loopback.
+    compression: str = _choice("zstd", ("zstd", "lz4", "none"),
+                               "MCAP chunk compression of recordings")
+    live: bool = _plain(False, "Foxglove WebSocket live view (pip install 'slipd[telemetry]')")
+    live_address: str = _plain("127.0.0.1", "address the live view listens on")
+    live_port: int = _num(8765, 0, 65535, "", "TCP port of the live view (0: any free one)")
+    live_decimation: int = _num(10, 1, 100000, "cycles", "publish every Nth cycle "
+                                "(10 at 1 kHz: 100 Hz)")
+    metrics: bool = _plain(False, "Prometheus metrics endpoint (pip install "
+                           "'slipd[telemetry]')")
+    metrics_address: str = _plain("127.0.0.1", "address the metrics endpoint listens on")
+    metrics_port: int = _num(9108, 0, 65535, "", "TCP port of the metrics endpoint (0: any "
+                             "free one)")
+    allow_remote: bool = _plain(False, "let live_address and metrics_address be other than "
+                                "loopback (a warning is printed; nothing is authenticated)")
 
 
 @dataclass(frozen=True)
@@ -768,6 +784,17 @@ def _cross_checks(cfg: Config) -> None:
         raise ConfigError("socket.reserved_control_connections",
                           f"{sc.reserved_control_connections} must be below "
                           f"socket.max_connections = {sc.max_connections}")
+    from slipd.telemetry import is_loopback
+
+    tm = cfg.telemetry
+    for key, addr in (("telemetry.live_address", tm.live_address),
+                      ("telemetry.metrics_address", tm.metrics_address)):
+        if not is_loopback(addr) and not tm.allow_remote:
+            raise ConfigError(key, f"{addr!r} is not a loopback address; serving other "
+                              "machines needs telemetry.allow_remote = true")
+    if tm.live and tm.metrics and tm.live_port == tm.metrics_port != 0:
+        raise ConfigError("telemetry.metrics_port", f"{tm.metrics_port} is also "
+                          "telemetry.live_port")
     gv = cfg.governor
     if gv.lead_max_m <= gv.lead_target_m:
         raise ConfigError("governor.lead_max_m",

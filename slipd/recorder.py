@@ -1,9 +1,14 @@
 """Flight recorder: the last N seconds of per-cycle records in a ring buffer,
-dumped to a msgpack file on every fault and on demand.
+dumped to a file on every fault and on demand.
 
 Recording a cycle is one attribute gather and one row store into memory
 allocated at start, cheap enough for the 1 kHz loop. Files are written by the
-supervisor's housekeeping thread, never by the loop.
+supervisor's recording worker, never by the loop, and the live view and the
+metrics endpoint (slipd.telemetry) read the buffer from threads of their own.
+
+Recordings are MCAP files (slipd.telemetry.mcap_writer). The msgpack format
+this module wrote before (FORMAT, VERSION) is still read by
+:func:`read_recording` for one release (slipd 0.2 will drop it).
 """
 
 from __future__ import annotations
@@ -58,6 +63,22 @@ class FlightRecorder:
     def __len__(self) -> int:
         return min(self._n, self.capacity)
 
+    @property
+    def written(self) -> int:
+        """Rows recorded since start (a reader's cursor: see rows_since)."""
+        return self._n
+
+    def rows_since(self, start: int) -> tuple[int, np.ndarray]:
+        """(index of the first row returned, rows from it to the newest) as a
+        copy, columns in ``fields`` order: the rows recorded since row
+        ``start`` that the buffer still holds. For readers that follow the
+        loop (slipd.telemetry); like snapshot(), the newest row may be half
+        written, and the loop never waits."""
+        n_end = self._n
+        first = max(int(start), n_end - self.capacity, 0)
+        idx = np.arange(first, n_end) % self.capacity
+        return first, self._buf[idx].copy()
+
     def snapshot(self, seconds: float | None = None) -> dict[str, np.ndarray]:
         """The last `seconds` (default: all held) in time order, as columns.
         Taken while the loop records, the newest row may be half written: the
@@ -96,9 +117,19 @@ def write_recording(path: str | os.PathLike[str], columns: Mapping[str, np.ndarr
     }, mode=RECORDING_MODE)
 
 
+LEGACY_NOTE = ("msgpack recordings are deprecated: slipd 0.1 still reads them, 0.2 will not; "
+               "recordings are MCAP files now")
+
+
 def read_recording(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """{'rate_hz', 'reason', 'meta', 'columns': {field: ndarray}}; RecordingError
-    on anything that is not a slipd recording of this version."""
+    """{'rate_hz', 'reason', 'meta', 'columns': {field: ndarray}, 'format'}
+    of an MCAP recording (its first run; all of them under 'runs') or of the
+    deprecated msgpack format ('format': 'msgpack'); RecordingError on
+    anything that is not a slipd recording."""
+    from slipd.telemetry.mcap_reader import is_mcap, read_mcap
+
+    if is_mcap(path):
+        return read_mcap(path)
     doc = read_doc(path, FORMAT, VERSION, RecordingError, "recording")
     n = doc.get("n")
     cols = {}
@@ -107,5 +138,6 @@ def read_recording(path: str | os.PathLike[str]) -> dict[str, Any]:
         if a.shape[0] != n:
             raise RecordingError(f"{path}: column {k} has {a.shape[0]} rows, expected {n}")
         cols[k] = a
-    return {"rate_hz": doc["rate_hz"], "reason": doc.get("reason", ""),
-            "meta": doc.get("meta", {}), "columns": cols}
+    run = {"rate_hz": doc["rate_hz"], "reason": doc.get("reason", ""),
+           "meta": doc.get("meta", {}), "columns": cols}
+    return {**run, "runs": {"": run}, "format": "msgpack"}

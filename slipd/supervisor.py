@@ -36,6 +36,7 @@ each optionally with ``v_max_mps``, ``a_max_mps2``, ``d_max_mps2``,
 from __future__ import annotations
 
 import collections
+import json
 import logging
 import math
 import threading
@@ -65,6 +66,7 @@ from slipd.loop import (
 from slipd.recorder import FlightRecorder
 from slipd.safeio import file_in
 from slipd.safety import DRIVING, Fault, State, WarningCode
+from slipd.telemetry.worker import RecordingWorker
 from slipd.traction_map import TractionMap, TractionMapError
 from slipd.weights import WeightsFileError, read_weights, save_weights, set_aside
 
@@ -201,6 +203,13 @@ class Supervisor:
         self._recordings: dict[str, Any] = {"fault_dumps": 0, "last_fault_dump": None,
                                             "last_record": None, "error": ""}
         self._arm_check: Any | None = None  # slipd.arm_check.ArmCheck (drives.require_watchdog)
+        # Recordings are encoded and written on a worker thread (inline in
+        # lockstep); the live view and the metrics endpoint (issue 15) read
+        # the recorder's ring buffer from their own threads.
+        self._rec_worker = RecordingWorker(inline=self.lockstep)
+        self.fault_counts: collections.Counter[tuple[int, str]] = collections.Counter()
+        self.live: Any | None = None     # slipd.telemetry.live.LiveServer
+        self.metrics: Any | None = None  # slipd.telemetry.metrics_server.MetricsServer
 
     # -- lifecycle -------------------------------------------------------------
     def open(self) -> Supervisor:
@@ -236,6 +245,13 @@ class Supervisor:
         self.loop.recorder = self.recorder
         self.loop.bus_health = self.bus_health if self._poller is not None else None
         self.loop.start()
+        try:
+            self._start_telemetry()
+        except BaseException:
+            self.loop.join()
+            self.loop.force_idle()
+            self._close_devices()
+            raise
         if table is not None:
             self._start_arm_check(table)
         self._hk_stop.clear()
@@ -250,6 +266,35 @@ class Supervisor:
         log.info("slipd supervisor up: %s controller, %d RBF nodes, loop %g Hz, config %s",
                  cfg.controller.kind, self.controller.n_nodes, cfg.loop.rate_hz, cfg.source)
         return self
+
+    def _start_telemetry(self) -> None:
+        """The optional live view and metrics endpoint ([telemetry]); a
+        missing extra or a port in use fails the start with one line."""
+        tm = self.cfg.telemetry
+        if tm.live:
+            from slipd.telemetry.live import LiveServer
+
+            self.live = LiveServer(self, tm.live_address, tm.live_port, tm.live_decimation,
+                                   time_offset_s=self._unix_offset_s()).start()
+        if tm.metrics:
+            from slipd.telemetry.metrics_server import MetricsServer
+
+            self.metrics = MetricsServer(self, tm.metrics_address, tm.metrics_port).start()
+        for what, srv in (("live view", self.live), ("metrics endpoint", self.metrics)):
+            if srv is not None:
+                log.info("%s on %s", what, srv.url)
+
+    def _stop_telemetry(self) -> None:
+        for srv in (self.live, self.metrics):
+            if srv is not None:
+                srv.stop()
+        self.live = self.metrics = None
+
+    def _unix_offset_s(self) -> float:
+        """Added to the loop's clock in recordings and the live view: the Unix
+        epoch on the wall clock, 0 in lockstep (simulated time, so that a run
+        gives the same file every time)."""
+        return 0.0 if self.lockstep else time.time() - self._clock()
 
     def _open_drivers(self) -> tuple[WheelDriver, WheelDriver]:
         from firmware_io.bus import open_bus
@@ -335,6 +380,8 @@ class Supervisor:
         if self._hk_thread is not None:
             self._hk_thread.join(2.0)
         self._drain_events()
+        self._stop_telemetry()
+        self._rec_worker.close()
         self._checkpoint("shutdown")
         self._close_devices()
         self._opened = False
@@ -506,6 +553,7 @@ class Supervisor:
             if kind == "fault":
                 f: Fault = payload
                 self._faults.append(_clipped_fault(f))
+                self.fault_counts[(int(f.code), f.code.name)] += 1
                 log.error("%s", f)
                 if self.cfg.telemetry.dump_on_fault:
                     latched = self.loop.fault if self.loop is not None else None
@@ -1058,27 +1106,59 @@ class Supervisor:
         d = self.cfg.recordings_dir
         if name is None:
             stamp = time.strftime("%Y%m%d-%H%M%S") + f"-{int(time.time() * 1000) % 1000:03d}"
-            return d / f"{prefix}-{stamp}.msgpack"
+            return d / f"{prefix}-{stamp}.mcap"
         # Only a file name: the daemon writes nowhere but its recordings directory.
         try:
             return file_in(d, name, "recording")
         except ValueError as exc:
             raise CommandError(str(exc)) from None
 
+    def _write_recording(self, path: Path, reason: str, seconds: float | None,
+                         meta: Mapping[str, Any], done: Callable[[], None]) -> None:
+        """Snapshot the ring buffer now (cheap); encode and write the MCAP
+        file on the recording worker, then call ``done`` there."""
+        from slipd.telemetry.mcap_writer import write_mcap
+
+        assert self.recorder is not None
+        cols = self.recorder.snapshot(seconds)
+        faults = list(self._faults)
+        meta = {**meta, "config_source": self.cfg.source, "config": self._config_doc()}
+        offset = self._unix_offset_s()
+        rate = self.recorder.rate_hz
+        compression = self.cfg.telemetry.compression
+
+        def job() -> None:
+            try:
+                write_mcap(path, cols, rate, reason, meta, compression=compression,
+                           faults=faults, time_offset_s=offset)
+            except OSError as exc:
+                self._recordings["error"] = f"cannot write {path}: {exc.strerror or exc}"
+                self._warn(self._recordings["error"])
+                return
+            done()
+
+        self._rec_worker.submit(job)
+
+    def _config_doc(self) -> Any:
+        """The configuration as recordings keep it (JSON-able)."""
+        return json.loads(json.dumps(self.cfg.as_dict(), default=str))
+
+    def flush_recordings(self) -> None:
+        """Wait until the recordings asked for so far are on disk."""
+        self._rec_worker.flush()
+
     def _dump_fault_recording(self, fault: Fault) -> None:
         if self.recorder is None:
             return
         path = self._recording_path(f"fault-{int(fault.code)}")
-        try:
-            self.recorder.dump(path, f"fault {int(fault.code)}: {fault.reason}",
-                               meta={"fault": fault.as_dict(), "config": self.cfg.source})
-        except OSError as exc:
-            self._recordings["error"] = f"cannot write {path}: {exc.strerror or exc}"
-            self._warn(self._recordings["error"])
-            return
-        self._recordings["fault_dumps"] += 1
-        self._recordings["last_fault_dump"] = str(path)
-        log.error("flight recorder dumped to %s", path)
+
+        def done() -> None:
+            self._recordings["fault_dumps"] += 1
+            self._recordings["last_fault_dump"] = str(path)
+            log.error("flight recorder dumped to %s", path)
+
+        self._write_recording(path, f"fault {int(fault.code)}: {fault.reason}", None,
+                              {"fault": fault.as_dict()}, done)
 
     def record(self, seconds: float | None = None, name: str | None = None) -> dict[str, Any]:
         """Record the next ``seconds`` of every cycle (at most the recorder's
@@ -1116,12 +1196,11 @@ class Supervisor:
                 return
             self._pending_record = None
         _, sec, path = pending
-        try:
-            self.recorder.dump(path, "on demand", seconds=sec, meta={"config": self.cfg.source})
+
+        def done() -> None:
             self._recordings["last_record"] = str(path)
-        except OSError as exc:
-            self._recordings["error"] = f"cannot write {path}: {exc.strerror or exc}"
-            self._warn(self._recordings["error"])
+
+        self._write_recording(path, "on demand", sec, {}, done)
 
     def position_fix(self, x_m: float, y_m: float, t_s: float | None = None,
                      sigma_m: float | None = None) -> None:
@@ -1173,7 +1252,8 @@ class Supervisor:
         CAN receive) for CPU accounting."""
         ids = []
         for t in (getattr(self.loop, "_thread", None), self._hk_thread,
-                  getattr(self.imu, "_thread", None)):
+                  getattr(self.imu, "_thread", None), getattr(self.live, "thread", None),
+                  getattr(self.metrics, "thread", None)):
             if isinstance(t, threading.Thread) and t.native_id is not None:
                 ids.append(t.native_id)
         for d in self.drivers or ():
@@ -1244,7 +1324,9 @@ class Supervisor:
             "recording": {**self._recordings,
                           "pending": None if self._pending_record is None
                           else str(self._pending_record[2]),
-                          "directory": str(self.cfg.recordings_dir)},
+                          "directory": str(self.cfg.recordings_dir), "format": "mcap"},
+            "telemetry": {"live": None if self.live is None else self.live.url,
+                          "metrics": None if self.metrics is None else self.metrics.url},
         }
         return out
 

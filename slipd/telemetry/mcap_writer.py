@@ -1,0 +1,182 @@
+"""Recordings as MCAP files (https://mcap.dev), written with the ``mcap``
+package: one channel per topic of :mod:`slipd.telemetry.channels`, JSON
+messages with JSON schemas (Foxglove's well-known schemas for poses,
+transforms and logs), Zstd chunks by default, the configuration and the
+software version as metadata.
+
+Writing is done by whichever thread calls it -- the supervisor's recording
+worker or housekeeping, the demo between runs -- from a snapshot of the
+ring buffer; never by the loop thread. A file appears atomically (written in
+memory, then slipd.docfile.atomic_write) and its content depends only on the
+columns given: log times are the loop's clock plus ``time_offset_s`` (0 for
+lockstep runs, so two runs of one scenario give the same bytes).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from slipd.docfile import atomic_write
+from slipd.telemetry import channels as ch
+
+COMPRESSIONS: dict[str, CompressionType] = {
+    "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+# Readable by the daemon's group (slipctl record copies it out as the
+# operator), as the msgpack recordings were (slipd.recorder.RECORDING_MODE).
+RECORDING_MODE = 0o640
+METADATA_NAME = "slipd"
+FORMAT_VERSION = "1"  # of the topic set; a reader refuses another
+
+
+def _software_version() -> str:
+    from slipd import __version__
+
+    return str(__version__)
+
+
+class McapRecording:
+    """An MCAP file under construction holding one or more runs. A run's
+    topics carry ``prefix`` (the demo: ``/ice-strip/nn``); its metadata
+    record is ``slipd`` (no prefix) or ``slipd:<prefix>``."""
+
+    def __init__(self, path: str | os.PathLike[str], compression: str = "zstd") -> None:
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression {compression!r} is not one of "
+                             f"{', '.join(COMPRESSIONS)}")
+        self.path = Path(path)
+        self._buf = io.BytesIO()
+        self._writer = Writer(self._buf, compression=COMPRESSIONS[compression])
+        self._writer.start(profile="", library=f"slipd {_software_version()}")
+        self._schemas: dict[str, int] = {}
+        self._topics: set[str] = set()
+        self.counts: dict[str, int] = {}
+
+    def _schema(self, name: str, schema: Mapping[str, Any]) -> int:
+        if name not in self._schemas:
+            self._schemas[name] = self._writer.register_schema(
+                name=name, encoding=ch.JSON_SCHEMA, data=ch.schema_bytes(schema))
+        return self._schemas[name]
+
+    def _channel(self, topic: str, schema_name: str, schema: Mapping[str, Any]) -> int:
+        if topic in self._topics:
+            raise ValueError(f"topic {topic} is already in {self.path}; give runs a prefix")
+        self._topics.add(topic)
+        self.counts[topic] = 0
+        return self._writer.register_channel(topic=topic, message_encoding=ch.JSON,
+                                             schema_id=self._schema(schema_name, schema))
+
+    def add_run(self, columns: Mapping[str, np.ndarray], rate_hz: float, *, reason: str = "",
+                prefix: str = "", meta: Mapping[str, Any] | None = None,
+                faults: Iterable[Mapping[str, Any]] = (), time_offset_s: float = 0.0,
+                ) -> dict[str, int]:
+        """Write one run of recorder columns (``t_s`` among them); returns its
+        message count by topic."""
+        if "t_s" not in columns:
+            raise ValueError("a recording needs the t_s column")
+        prefix = prefix.rstrip("/")
+        t_s = np.asarray(columns["t_s"], dtype=np.float64)
+        n = int(t_s.shape[0])
+        ns = ch.stamps_ns(t_s, time_offset_s)
+        fields = [f for f in columns if f != "t_s"]
+        streams: list[tuple[int, str, list[bytes]]] = []
+        for topic in ch.topics_for(fields):
+            cid = self._channel(prefix + topic.name, topic.schema_name, ch.topic_schema(topic))
+            streams.append((cid, prefix + topic.name, ch.encode_topic(topic, columns)))
+        for topic_name, schema_name, src in ch.FOXGLOVE_TOPICS:
+            if all(f in columns for f in src):
+                cid = self._channel(prefix + topic_name, schema_name,
+                                    ch.FOXGLOVE_SCHEMAS[schema_name])
+                streams.append((cid, prefix + topic_name,
+                                ch.encode_foxglove(schema_name, columns, src, ns)))  # type: ignore[arg-type]
+        events = self._events(columns, t_s, ns, faults)
+        ev_cid = self._channel(prefix + ch.EVENTS_TOPIC, "foxglove.Log",
+                               ch.FOXGLOVE_SCHEMAS["foxglove.Log"])
+        add = self._writer.add_message
+        # Interleaved in time, so that a chunk holds every topic of its span.
+        ev = 0
+        for i in range(n):
+            t = int(ns[i])
+            while ev < len(events) and events[ev][0] <= i:
+                add(ev_cid, log_time=int(events[ev][1]), data=events[ev][2],
+                    publish_time=int(events[ev][1]), sequence=ev)
+                ev += 1
+            for cid, _, msgs in streams:
+                add(cid, log_time=t, data=msgs[i], publish_time=t, sequence=i)
+        for _, t_ev, data in events[ev:]:
+            add(ev_cid, log_time=int(t_ev), data=data, publish_time=int(t_ev), sequence=ev)
+            ev += 1
+        counts = {name: n for _, name, _ in streams}
+        counts[prefix + ch.EVENTS_TOPIC] = len(events)
+        self.counts.update(counts)
+        self._writer.add_metadata(
+            METADATA_NAME if not prefix else f"{METADATA_NAME}:{prefix}",
+            self._metadata(rate_hz, reason, prefix, n, fields, meta, time_offset_s))
+        return counts
+
+    @staticmethod
+    def _events(columns: Mapping[str, np.ndarray], t_s: np.ndarray, ns: np.ndarray,
+                faults: Iterable[Mapping[str, Any]]) -> list[tuple[int, int, bytes]]:
+        """(row, log time [ns], foxglove.Log) for state changes and faults, in
+        time order; a fault goes at the first row at or after its time."""
+        out: list[tuple[int, int, bytes]] = []
+        n = int(t_s.shape[0])
+        if n == 0:
+            return out
+        if "state_code" in columns:
+            for i, msg in ch.state_events(t_s, columns["state_code"]):
+                out.append((i, int(ns[i]), ch.encode_log(int(ns[i]), ch.event_level(msg), msg)))
+        for t_f, msg in ch.fault_events(faults):
+            i = int(np.searchsorted(t_s, t_f)) if math.isfinite(t_f) else n - 1
+            i = min(max(i, 0), n - 1)
+            out.append((i, int(ns[i]), ch.encode_log(int(ns[i]), ch.LOG_ERROR, msg)))
+        out.sort(key=lambda e: (e[0], e[1]))
+        return out
+
+    @staticmethod
+    def _metadata(rate_hz: float, reason: str, prefix: str, n: int, fields: list[str],
+                  meta: Mapping[str, Any] | None, time_offset_s: float) -> dict[str, str]:
+        out = {"format_version": FORMAT_VERSION, "software": f"slipd {_software_version()}",
+               "reason": reason, "rate_hz": repr(float(rate_hz)), "rows": str(n),
+               "prefix": prefix, "fields": json.dumps(["t_s", *fields]),
+               "time_offset_s": repr(float(time_offset_s))}
+        for k, v in (meta or {}).items():
+            out[str(k)] = v if isinstance(v, str) else json.dumps(v, sort_keys=True, default=str)
+        return out
+
+    def close(self) -> Path:
+        """Finish the file and put it in place (atomically, RECORDING_MODE)."""
+        self._writer.finish()
+        atomic_write(self.path, self._buf.getvalue(), mode=RECORDING_MODE)
+        self._buf = io.BytesIO()
+        return self.path
+
+    def __enter__(self) -> McapRecording:
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+
+
+def write_mcap(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray],
+               rate_hz: float, reason: str, meta: Mapping[str, Any] | None = None, *,
+               compression: str = "zstd", faults: Iterable[Mapping[str, Any]] = (),
+               time_offset_s: float = 0.0) -> dict[str, int]:
+    """One run to one file; returns its message count by topic."""
+    rec = McapRecording(path, compression)
+    counts = rec.add_run(columns, rate_hz, reason=reason, meta=meta, faults=faults,
+                         time_offset_s=time_offset_s)
+    rec.close()
+    return counts
+
+
+__all__ = ["COMPRESSIONS", "METADATA_NAME", "McapRecording", "RECORDING_MODE", "write_mcap"]
