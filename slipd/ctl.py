@@ -301,7 +301,10 @@ def cmd_record(args: argparse.Namespace) -> int:
         print(f"slipctl: recorded to {src} but cannot copy it to {dest}: {exc.strerror}",
               file=sys.stderr)
         return EXIT_REFUSED
-    print(f"recorded {args.seconds:g} s to {dest}")
+    print(f"recorded {args.seconds:g} s to {dest} (MCAP: slipd plot, or open it in Foxglove)")
+    if dest.suffix != ".mcap":
+        print(f"slipctl: note: {dest} is an MCAP file; name it .mcap so that Foxglove "
+              "and other tools recognise it", file=sys.stderr)
     return EXIT_OK
 
 
@@ -421,8 +424,9 @@ def build_parser() -> argparse.ArgumentParser:
     wt.add_argument("name", nargs="?", help="a file name in the daemon's state directory "
                     "(default: its checkpoint, weights.msgpack); not a path")
     wt.set_defaults(func=cmd_weights)
-    r = sub.add_parser("record", help="record the next N seconds of every cycle")
-    r.add_argument("file")
+    r = sub.add_parser("record", help="record the next N seconds of every cycle to an MCAP "
+                       "file")
+    r.add_argument("file", help="where the recording goes, e.g. run.mcap")
     r.add_argument("--seconds", type=float, default=10.0)
     r.set_defaults(func=cmd_record)
     sub.add_parser("faults", help="the recent fault history").set_defaults(func=cmd_faults)

@@ -28,6 +28,7 @@ error (its pose estimate against the truth) is reported separately.
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import tempfile
@@ -199,10 +200,36 @@ def _start(rig: _Rig, spec: Mapping[str, Any]) -> dict[str, Any]:
             rig.advance()
 
 
+def _topic_prefix(experiment: str, label: str) -> str:
+    """``/ice-rush/governor-off``: a run's topics in a demo's MCAP file."""
+    def slug(text: str) -> str:
+        return "-".join("".join(c if c.isalnum() else " " for c in text).split()).lower()
+
+    return f"/{slug(experiment)}/{slug(label)}"
+
+
+# The rig's throwaway names (a random CAN channel, pty and state directory):
+# left out of a lockstep run's metadata so that two runs write the same file.
+_RIG_KEYS = (("can", "channel"), ("imu", "port"), ("state", "directory"))
+
+
+def _config_meta(cfg: Any, realtime: bool) -> dict[str, Any]:
+    doc: dict[str, Any] = json.loads(json.dumps(cfg.as_dict(), default=str))
+    if not realtime:
+        for section, key in _RIG_KEYS:
+            if key in doc.get(section, {}):
+                doc[section][key] = "<temporary: lockstep rig>"
+    return doc
+
+
 def drive_once(floor: str, spec: Mapping[str, Any], label: str,
                sections: Mapping[str, Any], out: TextIO = sys.stdout, seed: int = 1,
-               realtime: bool = False, timeout_s: float = _TIMEOUT_S) -> DemoRun:
-    """Drive ``spec`` on ``floor`` to rest; the figures of :data:`TABLE_METRICS`."""
+               realtime: bool = False, timeout_s: float = _TIMEOUT_S,
+               mcap: Any | None = None, experiment: str = "") -> DemoRun:
+    """Drive ``spec`` on ``floor`` to rest; the figures of :data:`TABLE_METRICS`.
+    With ``mcap`` (a slipd.telemetry.mcap_writer.McapRecording) the run's
+    flight record, from the rig's start to rest, is added to it as channels
+    of their own (``/<experiment>/<label>/...``)."""
     from slipd.safety import State
 
     goal = float(spec["length_m"])
@@ -233,6 +260,7 @@ def drive_once(floor: str, spec: Mapping[str, Any], label: str,
         fault = sup.fault
         final = robot.truth()
         status = sup.status()
+        record = sup.recorder.snapshot() if mcap is not None else None
     a = np.asarray(rows)
     names = ("t_s", "x_m", "y_m", "v_mps", "ref_x_m", "ref_y_m", "est_x_m", "est_y_m",
              "slip_l", "slip_r", "tau_l_nm", "tau_r_nm")
@@ -258,21 +286,34 @@ def drive_once(floor: str, spec: Mapping[str, Any], label: str,
     }
     if fault is not None:
         out.write(f"  {label}: ended in FAULT {int(fault.code)}: {fault.reason}\n")
+    if mcap is not None and record is not None:
+        # Written here, between runs: never while a loop runs.
+        mcap.add_run(record, float(sup.cfg.loop.rate_hz), reason=f"demo {experiment}: {label}",
+                     prefix=_topic_prefix(experiment, label),
+                     meta={"experiment": experiment, "label": label, "floor": floor,
+                           "spec": dict(spec), "metrics": metrics,
+                           "config": _config_meta(sup.cfg, realtime)},
+                     faults=status["faults_recent"],
+                     time_offset_s=time.time() - time.monotonic() if realtime else 0.0)
     return DemoRun(label, metrics, trace)
 
 
 def run_experiment(exp: Experiment, out: TextIO = sys.stdout, realtime: bool = False,
-                   seed: int = 1) -> list[DemoRun]:
+                   seed: int = 1, mcap: Any | None = None) -> list[DemoRun]:
     out.write(f"\n{exp.name}: {exp.summary}\n")
-    return [drive_once(exp.floor, exp.spec, label, sections, out, seed=seed, realtime=realtime)
+    return [drive_once(exp.floor, exp.spec, label, sections, out, seed=seed, realtime=realtime,
+                       mcap=mcap, experiment=exp.name)
             for label, sections in exp.runs]
 
 
 def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
              out: TextIO = sys.stdout, plot: bool = True, realtime: bool = False,
+             mcap_path: str | Path | None = None, compression: str = "zstd",
              ) -> dict[str, list[DemoRun]]:
     """Both experiments; prints their tables and writes slipd-demo.png to
-    ``out_dir`` (checked before anything runs). Returns runs by experiment."""
+    ``out_dir`` (checked before anything runs). With ``mcap_path`` every run
+    goes into one MCAP file, each with its own channels and metadata record.
+    Returns runs by experiment."""
     from slipd import metrics as metrics_mod
     from slipd.report import format_table
 
@@ -288,10 +329,19 @@ def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
                                      if k not in metrics_mod.METRIC_UNITS})
     names = tuple(m for m, _ in TABLE_METRICS)
     results: dict[str, list[DemoRun]] = {}
+    mcap = None
+    if mcap_path is not None:
+        from slipd.telemetry.mcap_writer import McapRecording
+
+        mcap = McapRecording(mcap_path, compression)
     for exp in experiments(kinds):
-        runs = run_experiment(exp, out, realtime)
+        runs = run_experiment(exp, out, realtime, mcap=mcap)
         results[exp.name] = runs
         out.write("\n" + format_table({r.label: r.metrics for r in runs}, names) + "\n")
+    if mcap is not None:
+        mcap.close()
+        out.write(f"wrote {mcap.path} ({len(mcap.counts)} channels, "
+                  f"{sum(mcap.counts.values())} messages)\n")
     if plot:
         from slipd.plotting import PlotUnavailable, plot_demo
 

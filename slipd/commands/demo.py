@@ -10,7 +10,8 @@ import sys
 from pathlib import Path
 
 
-def check_outputs(output_dir: str, json_path: str | None, plot: bool) -> str | None:
+def check_outputs(output_dir: str, json_path: str | None, plot: bool,
+                  mcap_path: str | None = None) -> str | None:
     """Before the run (which takes a minute): create ``output_dir`` if the plot
     goes there and check that it and ``json_path``'s directory can be written.
     Returns a one-line error, or None."""
@@ -22,26 +23,29 @@ def check_outputs(output_dir: str, json_path: str | None, plot: bool) -> str | N
             return f"--output-dir {output_dir}: cannot create it: {exc.strerror}"
         if not os.access(d, os.W_OK | os.X_OK):
             return f"--output-dir {output_dir}: not writable"
-    if json_path:
-        parent = Path(json_path).parent
+    for flag, path in (("--json", json_path), ("--mcap", mcap_path)):
+        if not path:
+            continue
+        parent = Path(path).parent
         if not parent.is_dir():
-            return f"--json {json_path}: directory {parent} does not exist"
-        if Path(json_path).is_dir():
-            return f"--json {json_path}: is a directory"
+            return f"{flag} {path}: directory {parent} does not exist"
+        if Path(path).is_dir():
+            return f"{flag} {path}: is a directory"
         if not os.access(parent, os.W_OK | os.X_OK):
-            return f"--json {json_path}: directory {parent} is not writable"
+            return f"{flag} {path}: directory {parent} is not writable"
     return None
 
 
 def run(args: argparse.Namespace) -> int:
     from slipd.demo import results_json, run_demo
 
-    error = check_outputs(args.output_dir, args.json, plot=not args.no_plot)
+    error = check_outputs(args.output_dir, args.json, plot=not args.no_plot,
+                          mcap_path=args.mcap)
     if error is not None:
         print(f"slipd demo: {error}", file=sys.stderr)
         return 2
     results = run_demo(Path(args.output_dir), tuple(args.controllers.split(",")),
-                       plot=not args.no_plot, realtime=args.realtime)
+                       plot=not args.no_plot, realtime=args.realtime, mcap_path=args.mcap)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results_json(results, args.realtime), f, indent=2, sort_keys=True)
@@ -60,6 +64,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="where slipd-demo.png goes (created if missing)")
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.add_argument("--no-plot", action="store_true")
+    p.add_argument("--mcap", metavar="FILE.mcap",
+                   help="write every run's flight record into one MCAP file (each run its "
+                        "own channels, /<experiment>/<run>/...; open it in Foxglove)")
     p.add_argument("--realtime", action="store_true",
                    help="run on the wall clock (RateTimer loop, the robot's physics thread) "
                         "instead of lockstep; figures then vary with the machine's load")

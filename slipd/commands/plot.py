@@ -34,30 +34,39 @@ def recording_history(columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def run(args: argparse.Namespace) -> int:
     from slipd.plotting import PlotUnavailable, plot_runs
-    from slipd.recorder import RecordingError, read_recording
+    from slipd.recorder import LEGACY_NOTE, RecordingError, read_recording
 
     try:
         doc = read_recording(args.file)
-        hist = recording_history(doc["columns"])
+        # An MCAP file may hold several runs (slipd demo --mcap): one curve each.
+        hists = {(prefix.strip("/") or "robot"): recording_history(run["columns"])
+                 for prefix, run in doc["runs"].items()}
     except RecordingError as exc:
         print(f"slipd plot: {exc}", file=sys.stderr)
         return 2
-    except KeyError as exc:
-        print(f"slipd plot: {args.file} lacks the column {exc}", file=sys.stderr)
+    except (KeyError, IndexError) as exc:
+        print(f"slipd plot: {args.file} lacks the column {exc} or has no rows",
+              file=sys.stderr)
         return 2
+    if doc.get("format") == "msgpack":
+        print(f"slipd plot: {args.file}: {LEGACY_NOTE}", file=sys.stderr)
     out = args.output or (str(args.file).rsplit(".", 1)[0] + ".png")
+    title = f"{args.file}: {doc['reason']}" if len(hists) == 1 else str(args.file)
     try:
-        plot_runs({"robot": hist}, out, title=f"{args.file}: {doc['reason']}",
+        plot_runs(hists, out, title=title,
                   g_true_label=RECORDED_G_LABEL, position_label=RECORDED_POSITION_LABEL)
     except PlotUnavailable as exc:
         print(f"slipd plot: {exc}", file=sys.stderr)
         return 3
-    print(f"wrote {out} ({len(hist['t'])} cycles, {hist['t'][-1]:.2f} s)")
+    h = next(iter(hists.values()))
+    runs = f", {len(hists)} runs" if len(hists) > 1 else ""
+    print(f"wrote {out} ({len(h['t'])} cycles, {h['t'][-1]:.2f} s{runs})")
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plot", help="draw Fig. 3 panels from a flight recording")
-    p.add_argument("file", help="a recording (slipctl record, or a fault dump)")
+    p.add_argument("file", help="a recording: an MCAP file (slipctl record, a fault dump, "
+                   "slipd demo --mcap) or the deprecated msgpack format")
     p.add_argument("-o", "--output", metavar="FILE.png")
     p.set_defaults(func=run)
