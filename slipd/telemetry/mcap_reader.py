@@ -43,7 +43,7 @@ def read_mcap(path: str | os.PathLike[str]) -> dict[str, Any]:
             raise RecordingError(f"{p} is not an MCAP file")
         f.seek(0)
         try:
-            reader = make_reader(f)
+            reader = make_reader(f, validate_crcs=True)  # a flipped bit in a chunk: refused
             metas = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
             runs = {}
             for name, md in metas.items():

@@ -95,12 +95,22 @@ def test_weights_save_and_load(daemon, tmp_path):
 
 
 def test_record_writes_a_recording(daemon, tmp_path):
-    out = tmp_path / "rec.msgpack"
+    from mcap.reader import make_reader
+
+    out = tmp_path / "rec.mcap"
     p = ctl(daemon, "record", str(out), "--seconds", "1")
     assert p.returncode == 0, p.stderr
     src = Path(daemon.sup.status()["recording"]["last_record"])
+    assert src.suffix == ".mcap"
     assert src.stat().st_mode & 0o777 == 0o640  # the control group may read it
+    with open(out, "rb") as f:  # the mcap reader opens it with every channel
+        summary = make_reader(f).get_summary()
+    counts = {c.topic: summary.statistics.channel_message_counts.get(cid, 0)
+              for cid, c in summary.channels.items()}
+    assert {"/slipd/wheels", "/slipd/torque", "/slipd/traction", "/slipd/pose", "/tf",
+            "/slipd/events"} <= set(counts)
     doc = read_recording(out)
+    assert counts["/slipd/wheels"] == len(doc["columns"]["t_s"])
     n = len(doc["columns"]["t_s"])
     assert 900 <= n <= 1000
     assert np.all(np.diff(doc["columns"]["t_s"]) > 0)  # time-ordered rows
