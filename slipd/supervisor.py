@@ -248,6 +248,7 @@ class Supervisor:
         try:
             self._start_telemetry()
         except BaseException:
+            self._stop_telemetry()  # the live view, if the metrics endpoint failed
             self.loop.join()
             self.loop.force_idle()
             self._close_devices()
