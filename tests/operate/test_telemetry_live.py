@@ -163,3 +163,33 @@ def test_remote_binding_needs_the_setting_and_warns(monkeypatch, caplog):
     assert seen["addr"] == "192.0.2.7"
     assert any("reachable from other machines" in r.message for r in caplog.records)
     srv.stop()
+
+
+def test_shipped_layout_is_the_built_one_and_names_real_fields():
+    from slipd.telemetry import channels as ch
+    from slipd.telemetry.layout import build_layout, shipped_layout
+
+    doc = shipped_layout()  # from the installed package
+    assert doc == build_layout()
+    fields = {t.name: set(t.fields) | {"t_s"} for t in ch.TOPICS}
+    found: list[str] = []
+
+    def walk(node):
+        if isinstance(node, dict):
+            for k, v in node.items():
+                if k in ("value", "xValuePath") and isinstance(v, str) and "." in v:
+                    found.append(v)
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(doc)
+    assert len(found) >= 14
+    for path in found:
+        topic, field = path.split(".", 1)
+        assert field in fields[topic], path
+    titles = json.dumps(doc)
+    for panel in ("speed", "torque", "slip", "mu_hat", "path (y against x)", "/slipd/pose",
+                  "/slipd/reference/pose"):
+        assert panel in titles, panel
