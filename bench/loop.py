@@ -58,6 +58,13 @@ time, from /proc). ``--json FILE`` writes ``{"p99_jitter_us", "miss_rate",
 "miss_rate_over_bare_timer"}`` (the ratios daemon / bare timer; null when the
 bare timer missed none and the daemon did) plus the details.
 
+``--telemetry-ab S`` adds, on the same daemon after the main measurement,
+four phases of S seconds: telemetry off, on, off, on (on: the Foxglove live
+view at decimation 10 with a client in another process subscribed to every
+channel, and the Prometheus endpoint scraped once a second), and reports the
+loop thread's CPU share off and on (``telemetry_ab`` in the JSON; issue 15's
+target: on adds < 2 % of a core).
+
 Targets on a 2-core machine: miss rate < 0.1 %, p99 jitter at least 3x better
 than the sleep loop, CPU share < 25 % of one core. Read the figures against
 the bare timer's of the same run: the host's preemption moves both, and the
@@ -204,6 +211,106 @@ print(json.dumps({"send_us": send_ns / n / 1e3, "drain_us": drain_ns / n / 1e3,
 """
 
 
+# A Foxglove client and a Prometheus scraper, in a process of their own, for
+# the telemetry A/B: subscribes to every live channel (the most the live view
+# can cost: every topic encoded) and scrapes the metrics once a second.
+_TELEMETRY_CLIENT = r"""
+import json, sys, threading, time, urllib.request
+from websockets.sync.client import connect
+ws_url, metrics_url, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+counts = {"messages": 0, "bytes": 0, "scrapes": 0}
+stop = threading.Event()
+def scrape():
+    opener = urllib.request.build_opener(urllib.request.ProxyHandler({}))
+    while not stop.wait(1.0):
+        with opener.open(metrics_url, timeout=5) as r:
+            r.read()
+        counts["scrapes"] += 1
+with connect(ws_url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
+             proxy=None, max_size=None) as ws:
+    chans = []
+    while not chans:
+        doc = json.loads(ws.recv(timeout=10))
+        if doc.get("op") == "advertise":
+            chans = doc["channels"]
+    ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+        {"id": i, "channelId": c["id"]} for i, c in enumerate(chans)]}))
+    t = threading.Thread(target=scrape, daemon=True)
+    t.start()
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            m = ws.recv(timeout=0.2)
+        except TimeoutError:
+            continue
+        if isinstance(m, bytes):
+            counts["messages"] += 1
+            counts["bytes"] += len(m)
+    stop.set()
+print(json.dumps({**counts, "channels": len(chans)}))
+"""
+
+
+def _telemetry_ab(sup: Any, phase_s: float) -> dict[str, Any]:
+    """The loop thread's CPU share with telemetry off and on, alternating
+    off / on / off / on (``phase_s`` each) on the running daemon: on = the
+    live view (decimation 10) with a client subscribed to every channel,
+    and the metrics endpoint scraped once a second."""
+    import foxglove  # noqa: F401 - imported (a native library) before measuring
+    import prometheus_client  # noqa: F401
+
+    from slipd.telemetry.live import LiveServer
+    from slipd.telemetry.metrics_server import MetricsServer
+
+    loop_tid = sup.loop._thread.native_id
+    timer = sup.loop._timer
+    phases: list[dict[str, Any]] = []
+    for on in (False, True, False, True):
+        live = metrics = client = None
+        if on:
+            live = LiveServer(sup, "127.0.0.1", 0, 10).start()
+            metrics = MetricsServer(sup, "127.0.0.1", 0).start()
+            client = subprocess.Popen([sys.executable, "-c", _TELEMETRY_CLIENT, live.url,
+                                       metrics.url, repr(phase_s + 1.0)],
+                                      stdout=subprocess.PIPE, text=True,
+                                      cwd=Path(__file__).resolve().parent)
+            time.sleep(1.0)  # connected and subscribed before measuring
+        tids = [loop_tid] + [t.native_id for t in (getattr(live, "thread", None),
+                                                   getattr(metrics, "thread", None))
+                             if t is not None and t.native_id is not None]
+        timer.reset_stats()
+        e0, p0, w0 = _thread_cpu_each(tids), _process_cpu_s(), time.monotonic()
+        time.sleep(phase_s)
+        e1, p1, w1 = _thread_cpu_each(tids), _process_cpu_s(), time.monotonic()
+        st = timer.stats()
+        wall = w1 - w0
+        row: dict[str, Any] = {
+            "telemetry": on, "seconds": wall, "state": sup.state.value,
+            "p99_jitter_us": st.period_jitter_p99_us, "max_jitter_us": st.period_jitter_max_us,
+            "miss_rate": st.overruns / max(1, st.cycles),
+            "loop_cpu_share": (e1[loop_tid][0] - e0[loop_tid][0]) / wall,
+            "process_cpu_share": (p1 - p0) / wall}
+        if live is not None:
+            row["live_thread_cpu_share"] = (e1[live.thread.native_id][0]
+                                            - e0[live.thread.native_id][0]) / wall
+            row["live_rows_published"] = live.published
+        if client is not None:
+            out = client.communicate(timeout=phase_s + 30)[0]
+            row["client"] = json.loads(out) if out.strip() else None
+        for srv in (live, metrics):
+            if srv is not None:
+                srv.stop()
+        phases.append(row)
+    off = [p["loop_cpu_share"] for p in phases if not p["telemetry"]]
+    on_ = [p["loop_cpu_share"] for p in phases if p["telemetry"]]
+    return {"phase_s": phase_s, "phases": phases,
+            "loop_cpu_share_off": sum(off) / len(off), "loop_cpu_share_on": sum(on_) / len(on_),
+            "loop_cpu_share_added": sum(on_) / len(on_) - sum(off) / len(off),
+            "process_cpu_share_added":
+                sum(p["process_cpu_share"] for p in phases if p["telemetry"]) / 2
+                - sum(p["process_cpu_share"] for p in phases if not p["telemetry"]) / 2}
+
+
 def _transport_floor(args: argparse.Namespace) -> dict[str, Any]:
     """The udp_multicast transport's kernel cost per period, without the
     daemon (after it, for up to 10 s)."""
@@ -341,7 +448,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         deadline = time.monotonic() + 10
         while True:
             try:
-                turns = (args.seconds + 5) * 0.5 / (2 * math.pi * 1.0)
+                turns = (args.seconds + 4 * args.telemetry_ab + 10) * 0.5 / (2 * math.pi)
                 sup.start({"type": "circle", "radius_m": 1.0, "turns": turns, "v_max_mps": 0.5})
                 break
             except Exception:
@@ -366,6 +473,9 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         cycles = sup.loop.telemetry.cycles - cyc0
         status = sup.status()
         sleep_out = json.loads(sleeper.communicate(timeout=args.seconds + 30)[0])
+        ab = _telemetry_ab(sup, args.telemetry_ab) if args.telemetry_ab > 0 else None
+        if ab is not None and sup.fault is not None:
+            status = sup.status()  # a fault during the A/B invalidates the run too
         sup.stop()
         sup.wait_for_state({State.IDLE, State.FAULT}, 10.0)
     finally:
@@ -408,6 +518,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         # machine allows (null: the bare timer had none and the daemon some)
         "p99_jitter_over_bare_timer": _over(stats.period_jitter_p99_us, bare["p99"]),
         "miss_rate_over_bare_timer": _over(miss_rate, bare["miss_rate"]),
+        # issue 15: the loop thread's CPU share, telemetry off vs on (null: not run)
+        "telemetry_ab": ab,
         "details": {
             "seconds": wall, "rate_hz": args.rate, "cycles": cycles,
             "encoder_period_s": args.encoder_period_s,
@@ -453,6 +565,11 @@ def main() -> int:
                    help="[can] batch_io = false: drain and send frame by frame through "
                         "python-can (the A/B of the core's batch I/O)")
     p.add_argument("--cpu", type=int, default=-1, help="pin the loop thread to this CPU")
+    p.add_argument("--telemetry-ab", type=float, default=0.0, metavar="S",
+                   help="after the main measurement, on the same daemon: telemetry off / on "
+                        "/ off / on for S seconds each (on: live view with a client "
+                        "subscribed to every channel, metrics scraped at 1 Hz); needs the "
+                        "[telemetry] extra and websockets")
     p.add_argument("--in-process", action="store_true",
                    help="robot in this process on the virtual bus (no netns)")
     p.add_argument("--no-netns", action="store_true", help=argparse.SUPPRESS)
@@ -505,6 +622,25 @@ def main() -> int:
           f"{d['busy_mean_us']:.0f} us, max {d['busy_max_us']:.0f} us")
     print("  daemon threads (CPU share of one core): " + ", ".join(
         f"{name} {t['cpu_share'] * 100:.1f} %" for name, t in d["threads"].items()))
+    ab = res["telemetry_ab"]
+    if ab is not None:
+        print(f"  telemetry A/B ({ab['phase_s']:g} s phases, off/on/off/on): loop thread CPU "
+              f"off {ab['loop_cpu_share_off'] * 100:.2f} %, on "
+              f"{ab['loop_cpu_share_on'] * 100:.2f} %: added "
+              f"{ab['loop_cpu_share_added'] * 100:+.2f} % of a core (process "
+              f"{ab['process_cpu_share_added'] * 100:+.2f} %)")
+        for ph in ab["phases"]:
+            extra = ""
+            if ph["telemetry"]:
+                c = ph.get("client") or {}
+                extra = (f"; live thread {ph['live_thread_cpu_share'] * 100:.2f} %, "
+                         f"{c.get('messages', 0)} messages on {c.get('channels', 0)} channels, "
+                         f"{c.get('scrapes', 0)} scrapes")
+            print(f"    {'on ' if ph['telemetry'] else 'off'}: loop "
+                  f"{ph['loop_cpu_share'] * 100:.2f} %, process "
+                  f"{ph['process_cpu_share'] * 100:.2f} %; jitter p99 "
+                  f"{ph['p99_jitter_us']:.0f} us, max {ph['max_jitter_us']:.0f} us, misses "
+                  f"{ph['miss_rate'] * 100:.3f} %; {ph['state']}{extra}")
     if d["realtime_denied"]:
         print(f"  not granted: {'; '.join(d['realtime_denied'])}")
     if args.json:

@@ -244,15 +244,15 @@ class Supervisor:
         self.recorder = FlightRecorder(RECORDED_FIELDS, cfg.loop.rate_hz, cfg.telemetry.recorder_s)
         self.loop.recorder = self.recorder
         self.loop.bus_health = self.bus_health if self._poller is not None else None
-        self.loop.start()
+        # Before the loop starts: importing foxglove-sdk's native library and
+        # binding the servers hold the GIL for tens of milliseconds.
         try:
             self._start_telemetry()
         except BaseException:
             self._stop_telemetry()  # the live view, if the metrics endpoint failed
-            self.loop.join()
-            self.loop.force_idle()
             self._close_devices()
             raise
+        self.loop.start()
         if table is not None:
             self._start_arm_check(table)
         self._hk_stop.clear()

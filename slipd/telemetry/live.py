@@ -8,7 +8,9 @@ Costs the loop nothing it would notice: a thread of its own wakes every
 POLL_S, copies the rows the loop recorded since its last visit out of the
 flight recorder's ring buffer, keeps every Nth (by the row's cycle number,
 so the rate does not depend on when it woke) and hands them to the SDK,
-whose server runs on threads of its own (native code, outside the GIL).
+whose server runs on threads of its own (native code). Handing a message to
+the SDK costs ~30 us of this thread (measured: ~6.5 % of a core with all 15
+topics subscribed at 100 Hz), none of the loop thread's.
 Nothing is encoded for a topic no client subscribes to.
 
 Read-only: the server advertises no capability (no client publishing, no
@@ -28,7 +30,7 @@ from slipd.telemetry import is_loopback
 
 log = logging.getLogger("slipd.telemetry")
 
-POLL_S = 0.02  # 50 wake-ups a second: 2 rows per wake-up at 100 Hz
+POLL_S = 0.05  # 20 wake-ups a second: 5 rows per wake-up at 100 Hz
 
 
 class LiveServer:
