@@ -1,6 +1,7 @@
 """The live view (``[telemetry] live``; needs foxglove-sdk, the
 ``[telemetry]`` extra): a Foxglove WebSocket server (protocol
-``foxglove.websocket.v1``) on 127.0.0.1:8765 by default, publishing the
+``foxglove.sdk.v1``, the successor of ``foxglove.websocket.v1``, which
+foxglove-sdk 0.30 no longer accepts) on 127.0.0.1:8765 by default, publishing the
 recordings' topics (slipd.telemetry.channels) at every
 ``live_decimation``-th loop cycle.
 
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -29,6 +31,15 @@ from slipd.telemetry import channels as ch
 from slipd.telemetry import is_loopback
 
 log = logging.getLogger("slipd.telemetry")
+
+def _yield_gil() -> None:
+    """Let a waiting loop thread have the GIL now rather than at the end of
+    the switch interval: time.sleep(0) releases it (~1 us). Without it the
+    loop, woken for its deadline while this thread encodes, waits up to
+    loop.switch_interval_s and misses the deadline (bench/loop.py
+    --telemetry-ab: misses 0.4 % -> 4.3 %)."""
+    time.sleep(0)
+
 
 POLL_S = 0.05  # 20 wake-ups a second: 5 rows per wake-up at 100 Hz
 
@@ -124,11 +135,13 @@ class LiveServer:
             if chan.has_sinks():
                 for t, msg in zip(ns, ch.encode_topic(topic, cols), strict=True):
                     chan.log(msg, log_time=t)
+                    _yield_gil()
         for name, src, chan in self._derived:
             if chan.has_sinks():
                 arr = np.asarray(ns, dtype=np.int64)
                 for t, msg in zip(ns, ch.encode_foxglove(name, cols, src, arr), strict=True):
                     chan.log(msg, log_time=t)
+                    _yield_gil()
         self.published += rows.shape[0]
         return int(rows.shape[0])
 

@@ -18,6 +18,7 @@ import io
 import json
 import math
 import os
+import time
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -111,6 +112,9 @@ class McapRecording:
                 ev += 1
             for cid, _, msgs in streams:
                 add(cid, log_time=t, data=msgs[i], publish_time=t, sequence=i)
+            # A running loop waiting for the GIL gets it now, not at the end
+            # of the switch interval (a recording takes seconds of Python).
+            time.sleep(0)
         for _, t_ev, data in events[ev:]:
             add(ev_cid, log_time=int(t_ev), data=data, publish_time=int(t_ev), sequence=ev)
             ev += 1
