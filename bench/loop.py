@@ -63,7 +63,12 @@ four phases of S seconds: telemetry off, on, off, on (on: the Foxglove live
 view at decimation 10 with a client in another process subscribed to every
 channel, and the Prometheus endpoint scraped once a second), and reports the
 loop thread's CPU share off and on (``telemetry_ab`` in the JSON; issue 15's
-target: on adds < 2 % of a core).
+target: on adds < 2 % of a core). Measured (``--seconds 10 --telemetry-ab
+15``, load average ~3 on the 2 cores from other work): loop thread 18.9 /
+21.4 % off, 20.3 / 21.0 % on, +0.47 % of a core; the live thread itself
+7.7-8.0 % and the process +12.8 % (the SDK's threads, the scrapes); misses
+0.11 / 0.54 % off, 1.41 / 0.85 % on. Before the live thread yielded the GIL
+after each message the loop missed 4.2-4.4 % of its deadlines with it on.
 
 Targets on a 2-core machine: miss rate < 0.1 %, p99 jitter at least 3x better
 than the sleep loop, CPU share < 25 % of one core. Read the figures against
@@ -227,7 +232,7 @@ def scrape():
             r.read()
         counts["scrapes"] += 1
 with connect(ws_url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
-             proxy=None, max_size=None) as ws:
+             proxy=None, max_size=None, close_timeout=0.5) as ws:
     chans = []
     while not chans:
         doc = json.loads(ws.recv(timeout=10))

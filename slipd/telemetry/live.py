@@ -10,8 +10,9 @@ POLL_S, copies the rows the loop recorded since its last visit out of the
 flight recorder's ring buffer, keeps every Nth (by the row's cycle number,
 so the rate does not depend on when it woke) and hands them to the SDK,
 whose server runs on threads of its own (native code). Handing a message to
-the SDK costs ~30 us of this thread (measured: ~6.5 % of a core with all 15
-topics subscribed at 100 Hz), none of the loop thread's.
+the SDK costs ~30 us of this thread (bench/loop.py --telemetry-ab: 4-8 %
+of a core with all 15 topics subscribed at 100 Hz), none of the loop
+thread's; the thread yields the GIL after each message.
 Nothing is encoded for a topic no client subscribes to.
 
 Read-only: the server advertises no capability (no client publishing, no

@@ -23,8 +23,28 @@ def _burn(n: int) -> list[subprocess.Popen]:
     return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
 
 
+def _mcap_counts(path: Path) -> dict[str, dict[str, int]]:
+    """Message count by run prefix and topic; every run's metadata record."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    runs: dict[str, dict[str, int]] = {}
+    for cid, c in summary.channels.items():
+        prefix = "/".join(c.topic.split("/")[:3])
+        runs.setdefault(prefix, {})[c.topic[len(prefix):]] = \
+            summary.statistics.channel_message_counts.get(cid, 0)
+    assert set(meta) == {f"slipd:{r}" for r in runs}
+    for r, topics in runs.items():
+        rows = int(meta[f"slipd:{r}"]["rows"])
+        assert all(n == rows for t, n in topics.items() if t != "/slipd/events"), (r, topics)
+    return runs
+
+
 def test_demo_figures_are_identical_on_an_idle_and_a_loaded_machine(tmp_path):
-    p, doc = _demo(tmp_path, "first")
+    p, doc = _demo(tmp_path, "first", "--mcap", str(tmp_path / "first.mcap"))
     assert "\r" not in p.stdout  # not a terminal: progress lines, not a redrawn bar
     assert "lockstep" in p.stdout and "true" in p.stdout
     assert doc["clock"] == "lockstep"
@@ -47,12 +67,21 @@ def test_demo_figures_are_identical_on_an_idle_and_a_loaded_machine(tmp_path):
 
     burners = _burn(os.cpu_count() or 2)
     try:
-        _, again = _demo(tmp_path, "loaded", "--no-plot")
+        _, again = _demo(tmp_path, "loaded", "--no-plot", "--mcap", str(tmp_path / "again.mcap"))
     finally:
         for b in burners:
             b.kill()
             b.wait()
     assert again == doc
+    # Both runs of each experiment in one MCAP file, each with its own
+    # channels and metadata, every cycle of each run in each topic; lockstep
+    # on an idle and a loaded machine writes the same bytes.
+    runs = _mcap_counts(tmp_path / "first.mcap")
+    assert set(runs) == {"/ice-strip/nn", "/ice-strip/pd", "/ice-rush/governor-off",
+                         "/ice-rush/governor-on"}
+    for topics in runs.values():
+        assert len(topics) == 15 and topics["/slipd/wheels"] > 3000
+    assert (tmp_path / "first.mcap").read_bytes() == (tmp_path / "again.mcap").read_bytes()
 
 
 def test_unusable_output_paths_are_refused_before_the_run(tmp_path):

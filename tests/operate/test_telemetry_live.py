@@ -47,7 +47,9 @@ def test_live_view_streams_channels_and_is_read_only():
         # foxglove-sdk 0.30's server speaks the protocol's current name,
         # foxglove.sdk.v1 (what Foxglove asks for); foxglove.websocket.v1 is
         # its predecessor, offered second as a client of either would.
-        with connect(live.url, subprotocols=SUBPROTOCOLS, proxy=None, open_timeout=10) as ws:
+        # close_timeout: the SDK does not answer a close frame; do not wait 10 s for it.
+        with connect(live.url, subprotocols=SUBPROTOCOLS, proxy=None, open_timeout=10,
+                     close_timeout=0.5) as ws:
             assert ws.subprotocol in SUBPROTOCOLS
             first = _json_frames(ws, {"serverInfo", "advertise"})
             info = first["serverInfo"]
