@@ -67,7 +67,10 @@ target: on adds < 2 % of a core). Measured (``--seconds 10 --telemetry-ab
 15``, load average ~3 on the 2 cores from other work): loop thread 18.9 /
 21.4 % off, 20.3 / 21.0 % on, +0.47 % of a core; the live thread itself
 7.7-8.0 % and the process +12.8 % (the SDK's threads, the scrapes); misses
-0.11 / 0.54 % off, 1.41 / 0.85 % on. Before the live thread yielded the GIL
+0.11 / 0.54 % off, 1.41 / 0.85 % on. A second run (``--telemetry-ab 20``):
+19.7 / 20.2 % off, 20.3 / 22.1 % on, +1.25 % of a core; live thread
+6.8-8.2 %, process +12.6 %; misses 0.10 / 0.20 % off, 0.27 / 1.38 % on.
+Before the live thread yielded the GIL
 after each message the loop missed 4.2-4.4 % of its deadlines with it on.
 
 Targets on a 2-core machine: miss rate < 0.1 %, p99 jitter at least 3x better
