@@ -1,0 +1,63 @@
+"""CAN bus load of the CiA 402 cyclic traffic slipd sets up.
+
+A classic (CAN 2.0A, 11-bit id) data frame with n data bytes is 47 + 8 n
+bits on the wire (start of frame, arbitration, control, CRC, ACK, end of
+frame, the 3-bit intermission); bit stuffing adds at most
+floor((34 + 8 n - 1) / 4) bits (the 34 + 8 n bits from start of frame to
+the CRC are stuffed, one bit after five equal ones, worst case every
+fourth). At 1 Mbit/s an 8-byte frame is 111 bits nominal, 135 worst case
+(111-135 us), as CiA and the brief say.
+
+Per control cycle and per wheel axis slipd's mapping sends one RPDO
+(controlword + target torque: 4 bytes, 6 with torque offset) and two TPDOs
+(statusword + velocity + torque: 8 bytes; position + mode display:
+5 bytes), plus one SYNC (0 bytes) per cycle when slipd produces it;
+heartbeats (1 byte) of the drives every 0.1 s and of slipd every 0.05 s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+MAX_LOAD = 0.90  # a configuration needing more of the bus than this is refused
+
+
+def frame_bits(n_bytes: int, *, worst: bool = True) -> int:
+    """Bits one classic 11-bit-id data frame of ``n_bytes`` occupies."""
+    if not 0 <= n_bytes <= 8:
+        raise ValueError(f"a classic CAN frame has 0-8 data bytes, got {n_bytes!r}")
+    bits = 47 + 8 * n_bytes
+    return bits + ((34 + 8 * n_bytes - 1) // 4 if worst else 0)
+
+
+@dataclass(frozen=True)
+class BusLoad:
+    nominal: float      # share of the bus without stuffing (0..)
+    worst: float        # with worst-case stuffing
+    frames_per_s: float
+
+
+def cyclic_load(rate_hz: float, bitrate: int, torque_offset: bool = False, *,
+                axes: int = 2, sync: bool = True, nodes: int = 2,
+                drive_heartbeat_s: float = 0.1, master_heartbeat_s: float = 0.05) -> BusLoad:
+    """The bus share of slipd's CiA 402 traffic at ``rate_hz`` on a bus of
+    ``bitrate`` bit/s."""
+    per_cycle = [6 if torque_offset else 4, 8, 5] * axes + ([0] if sync else [])
+    per_s = [(n, rate_hz) for n in per_cycle]
+    per_s += [(1, nodes / drive_heartbeat_s)]
+    if master_heartbeat_s > 0:
+        per_s.append((1, 1.0 / master_heartbeat_s))
+    nominal = sum(frame_bits(n, worst=False) * f for n, f in per_s) / bitrate
+    worst = sum(frame_bits(n) * f for n, f in per_s) / bitrate
+    return BusLoad(nominal, worst, sum(f for _, f in per_s))
+
+
+def measured_load(frames: list[tuple[int, int]], seconds: float, bitrate: int) -> BusLoad:
+    """The load of frames seen on a bus, ``(can_id, n_data_bytes)`` each,
+    over ``seconds``."""
+    nominal = sum(frame_bits(n, worst=False) for _, n in frames) / seconds / bitrate
+    worst = sum(frame_bits(n) for _, n in frames) / seconds / bitrate
+    return BusLoad(nominal, worst, len(frames) / seconds)
+
+
+__all__ = ["MAX_LOAD", "BusLoad", "cyclic_load", "frame_bits", "measured_load"]

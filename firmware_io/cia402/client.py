@@ -1,0 +1,579 @@
+"""A CiA 402 drive axis as a slipd :class:`~firmware_io.drivers.WheelDriver`,
+on the ``canopen`` library.
+
+Start-up (:meth:`Cia402Axis.configure`, SDO, never in the loop thread; the
+supervisor runs it when it opens and again at a start request if it had
+failed): NMT pre-operational; device type 0x1000 must be CiA 402; supported
+modes 0x6502 give cyclic synchronous torque (10) or, lacking it, profile
+torque (4), and a drive with neither is refused; modes of operation 0x6060
+written and its display 0x6061 read back; max torque 0x6072 from the
+configuration; quick stop option 0x605A and fault reaction option 0x605E
+(the drive brakes by itself if the host dies); interpolation period 0x60C2
+and communication cycle period 0x1006 from the loop rate; producer
+heartbeat 0x1017 and the consumer time 0x1016 on the host's heartbeat; the
+PDO mapping (RPDO: controlword 0x6040, target torque 0x6071 [, torque offset
+0x60B2]; TPDO a: statusword 0x6041, velocity 0x606C, torque 0x6077; TPDO b:
+position 0x6064, mode display 0x6061), each transmission type 1 (every
+SYNC); NMT operational. Every write is read back; an SDO abort is reported
+with its code (CiA 301 text).
+
+Cyclic (the loop's thread, no SDO): frames reach canopen through the loop's
+poller; the TPDOs, the heartbeat and EMCY are stamped with the loop's clock
+(lockstep: the SimClock). :meth:`set_wheel_torque` sends the RPDO: the
+controlword that moves the 402 state machine one transition towards
+operation enabled (armed) or ready to switch on (disarmed), and the target
+torque in per mille of the rated torque 0x6076 (0 unless operation is
+enabled). The SYNC after the RPDOs is the network's (end of cycle).
+
+Units: torque N m (wheel side at the API, motor side on the wire via
+``gear_ratio``), position increments per motor revolution
+``counts_per_rev``, velocity increments/s, angles rad, speeds m/s.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
+
+from firmware_io.cia402 import codec
+from firmware_io.cia402.codec import DriveState, OpMode, axis_index
+from firmware_io.cia402.network import Cia402Network
+from firmware_io.cia402.od import (
+    OPTIONAL_AXIS,
+    SHIPPED_EDS,
+    EdsError,
+    load_od,
+    missing_objects,
+    pdo_numbers,
+)
+from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
+
+_TWO_PI = 2.0 * math.pi
+_TPDO_A = struct.Struct("<Hih")   # statusword u16, velocity i32, torque i16
+_TPDO_B = struct.Struct("<ib")    # position i32, mode display i8
+_RPDO = struct.Struct("<Hh")      # controlword u16, target torque i16
+_RPDO_OFFSET = struct.Struct("<Hhh")  # ... and torque offset i16
+
+# fault codes (slipd.safety.FaultCode values; firmware_io does not import slipd)
+FAULT_HEARTBEAT = 20
+FAULT_FEEDBACK = 21
+FAULT_DRIVE = 22
+FAULT_LEFT_ENABLED = 24
+FAULT_SYNC_MISSED = 27
+FAULT_EMCY_STORM = 60
+FAULT_STATUSWORD = 61
+FAULT_NMT_STATE = 62
+FAULT_NOT_FOLLOWING = 63
+
+
+class Cia402ConfigError(RuntimeError):
+    """Start-up configuration of a drive failed (one line: node, object, why)."""
+
+
+@dataclass(frozen=True)
+class Cia402Settings:
+    """What the client configures in a drive (SI units)."""
+
+    cycle_period_s: float = 0.001          # SYNC period = the loop's
+    heartbeat_period_s: float = 0.1        # the drive's producer heartbeat 0x1017
+    heartbeat_timeout_s: float = 0.35      # host's consumer time for it
+    master_node_id: int = 0x7F             # the host's heartbeat id
+    drive_consumer_timeout_s: float = 0.2  # the drive's 0x1016 on the host's heartbeat
+    counts_per_rev: int = 8192             # position increments per motor revolution
+    max_torque_nm: float = 1.0             # motor side -> 0x6072
+    quick_stop_option: int = 2             # 0x605A: quick stop ramp, then switch on disabled
+    fault_reaction_option: int = 2         # 0x605E: quick stop ramp, then fault
+    torque_offset: bool = False            # map 0x60B2 into the RPDO
+    sync_miss_limit: int = 3               # SYNCs without the TPDO answer -> fault
+    following_miss_limit: int = 5          # TPDOs in CST with bit 12 clear -> fault
+    emcy_storm_per_s: int = 20             # EMCY frames in one second -> storm fault
+    position_every_sync: int = 1           # transmission type of the position TPDO
+
+
+class Cia402Node:
+    """What two axes of one node share: the canopen RemoteNode, the node's
+    heartbeat and EMCY as received (stamped with the host's clock)."""
+
+    def __init__(self, net: Cia402Network, node_id: int, eds: str | Path | None, axes: int,
+                 clock: Callable[[], float]) -> None:
+        if not 1 <= int(node_id) <= 127:
+            raise ValueError(f"CANopen node id must be 1..127, got {node_id!r}")
+        self.node_id = int(node_id)
+        self.eds_path = Path(eds) if eds is not None else SHIPPED_EDS[2 if axes > 1 else 1]
+        self.od = load_od(self.eds_path, self.node_id)
+        self.net = net
+        self._clock = clock
+        self.node = net.node(self.node_id, self.od)
+        self.hb_at: float | None = None
+        self.nmt_state = -1
+        self.emcy: tuple[float, int, int] | None = None   # (at, code, register), latched
+        self.emcy_count = 0
+        self._emcy_times: collections.deque[float] = collections.deque(maxlen=256)
+        self.emcy_storm_at: float | None = None
+        self.configured = False
+        net.network.subscribe(codec.COB_HEARTBEAT + self.node_id, self._on_heartbeat)
+        self.node.emcy.add_callback(self._on_emcy)
+
+    def _on_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
+        if len(data) >= 1:
+            self.hb_at = self._clock()
+            self.nmt_state = data[0] & 0x7F
+
+    def _on_emcy(self, err: Any) -> None:
+        now = self._clock()
+        self.emcy_count += 1
+        times = self._emcy_times
+        times.append(now)
+        while times and now - times[0] > 1.0:
+            times.popleft()
+        if err.code == 0:  # "error reset or no error": the drive cleared its errors
+            return
+        self.emcy = (now, int(err.code), int(err.register))
+
+    def emcy_rate(self) -> int:
+        """EMCY frames within the last second."""
+        return len(self._emcy_times)
+
+    def clear(self) -> None:
+        self.emcy = None
+        self.emcy_storm_at = None
+        self._emcy_times.clear()
+
+
+class Cia402Axis(WheelDriver):
+    """One wheel on axis ``axis`` (0 or 1) of CiA 402 node ``node``."""
+
+    def __init__(self, node: Cia402Node, axis: int, gear_ratio: float, wheel_radius_m: float,
+                 *, direction: int = 1, settings: Cia402Settings | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if axis not in (0, 1):
+            raise ValueError(f"axis must be 0 or 1, got {axis!r}")
+        if direction not in (1, -1):
+            raise ValueError(f"direction must be +1 or -1, got {direction!r}")
+        self.node = node
+        self.axis = int(axis)
+        self.node_id = node.node_id
+        self.gear_ratio = float(gear_ratio)
+        self.wheel_radius_m = float(wheel_radius_m)
+        self.direction = int(direction)
+        self.settings = s = settings or Cia402Settings()
+        self._clock = clock
+        missing = missing_objects(node.od, self.axis)
+        if s.torque_offset and axis_index(0x60B2, self.axis) not in node.od:
+            missing.append(f"0x{axis_index(0x60B2, self.axis):04X} torque offset")
+        if missing:
+            raise EdsError(f"EDS {node.eds_path} lacks what slipd needs for node "
+                           f"{self.node_id} axis {self.axis}: {', '.join(missing)}")
+        self.rpdo_no, self.tpdo_nos = pdo_numbers(self.axis)
+        self.rpdo_cob = codec.COB_RPDO[self.rpdo_no - 1] + self.node_id
+        self.tpdo_cobs = tuple(codec.COB_TPDO[n - 1] + self.node_id for n in self.tpdo_nos)
+        self._pack = (_RPDO_OFFSET if s.torque_offset else _RPDO).pack
+        # configured at start-up
+        self.mode: OpMode | None = None
+        self.rated_torque_nm = math.nan
+        self.config_error = ""
+        self.warnings: list[str] = []
+        # received (the loop's thread writes, others read plain attributes)
+        self.statusword = 0
+        self.sw_at: float | None = None
+        self.vel_counts_s = 0
+        self.pos_counts = 0
+        self.torque_permille = 0
+        self.mode_display = 0
+        self.fb_at: float | None = None
+        self.pos_at: float | None = None
+        self.malformed = 0
+        self.syncs_unanswered = 0
+        self._not_following = 0
+        # commanded
+        self._want_enabled = False
+        self._estop = False
+        self._reset_phase = 0      # fault reset: 1 = bit 7 low sent next, 2 = rising edge
+        self._enabled_seen = False  # operation enabled since the last arm()
+        self._armed_at: float | None = None
+        self.controlword = codec.CW_DISABLE_VOLTAGE
+        self.torque_command_nm = 0.0
+        self.last_command_at: float | None = None
+        net = node.net
+        net.network.subscribe(self.tpdo_cobs[0], self._on_tpdo_a)
+        net.network.subscribe(self.tpdo_cobs[1], self._on_tpdo_b)
+        net.sync_listeners.append(self._on_sync_sent)
+
+    # -- start-up (SDO) ------------------------------------------------------------
+    def _where(self) -> str:
+        return f"node {self.node_id}" + (f" axis {self.axis}" if self.axis else "")
+
+    def _sdo(self, index: int, sub: int | None = None) -> Any:
+        var = self.node.node.sdo[index]
+        return var if sub is None else var[sub]
+
+    def _read(self, index: int, what: str, sub: int | None = None) -> int:
+        try:
+            return int(self._sdo(index, sub).raw)
+        except SdoAbortedError as exc:
+            raise Cia402ConfigError(f"{self._where()}: reading 0x{index:04X} {what}: "
+                                    f"{codec.describe_abort(exc.code)}") from None
+        except SdoCommunicationError as exc:
+            raise Cia402ConfigError(f"{self._where()} did not answer (SDO read of 0x{index:04X} "
+                                    f"{what}: {exc})") from None
+
+    def _write(self, index: int, value: int, what: str, sub: int | None = None,
+               verify: bool = True) -> None:
+        name = f"0x{index:04X}" + (f":{sub:02X}" if sub is not None else "")
+        try:
+            self._sdo(index, sub).raw = int(value)
+        except SdoAbortedError as exc:
+            raise Cia402ConfigError(f"{self._where()}: writing {name} {what} = {value}: "
+                                    f"{codec.describe_abort(exc.code)}") from None
+        except SdoCommunicationError as exc:
+            raise Cia402ConfigError(f"{self._where()} did not answer (SDO write of {name} "
+                                    f"{what}: {exc})") from None
+        if verify:
+            got = self._read(index, what, sub)
+            if got != int(value):
+                raise Cia402ConfigError(f"{self._where()}: {name} {what} written {value}, "
+                                        f"read back {got}")
+
+    def _has(self, index: int) -> bool:
+        return index in self.node.od
+
+    def configure(self) -> None:
+        """Configure the drive over SDO (see the module docstring). Raises
+        Cia402ConfigError with one line; sets ``config_error`` too."""
+        try:
+            self._configure()
+            self.config_error = ""
+        except Cia402ConfigError as exc:
+            self.config_error = str(exc)
+            raise
+
+    def _configure(self) -> None:
+        s = self.settings
+        n = self.node
+        ax = self.axis
+        n.net.nmt(self.node_id, "PRE-OPERATIONAL")
+        dev = self._read(0x1000, "device type")
+        if dev & 0xFFFF != 402:
+            raise Cia402ConfigError(f"{self._where()}: device type 0x{dev:08X} is not a CiA 402 "
+                                    f"drive (profile {dev & 0xFFFF}, want 402)")
+        modes = self._read(axis_index(0x6502, ax), "supported drive modes")
+        mode = codec.torque_mode(modes)
+        if mode is None:
+            have = ", ".join(m.name.lower() for m in codec.supported_modes(modes)) or "none"
+            raise Cia402ConfigError(f"{self._where()} offers no torque mode: supported drive "
+                                    f"modes 0x{modes:08X} ({have}); slipd needs cyclic "
+                                    "synchronous torque (10) or profile torque (4)")
+        rated_mnm = self._read(axis_index(0x6076, ax), "motor rated torque")
+        if rated_mnm <= 0:
+            raise Cia402ConfigError(f"{self._where()}: motor rated torque 0x6076 is "
+                                    f"{rated_mnm} mN m; the torque scale needs it > 0")
+        self.rated_torque_nm = rated_mnm * 1e-3
+        self._write(axis_index(0x6071, ax), 0, "target torque")
+        self._write(axis_index(0x6060, ax), int(mode), "modes of operation")
+        shown = self._read(axis_index(0x6061, ax), "modes of operation display")
+        if shown != int(mode):
+            raise Cia402ConfigError(f"{self._where()}: modes of operation {int(mode)} written, "
+                                    f"the display 0x6061 shows {shown}")
+        self.mode = mode
+        permille = min(65535, math.ceil(s.max_torque_nm / self.rated_torque_nm * 1000.0))
+        self._write(axis_index(0x6072, ax), permille, "max torque [per mille]")
+        self.warnings = []
+        for index, value in ((0x605A, s.quick_stop_option), (0x605E, s.fault_reaction_option)):
+            idx = axis_index(index, ax)
+            if self._has(idx):
+                self._write(idx, value, OPTIONAL_AXIS[index])
+            else:
+                self.warnings.append(f"{self._where()}: EDS has no 0x{idx:04X} "
+                                     f"{OPTIONAL_AXIS[index]}; the drive's own reaction stays")
+        if s.torque_offset:
+            self._write(axis_index(0x60B2, ax), 0, "torque offset")
+        ip = axis_index(0x60C2, ax)
+        if self._has(ip):
+            value, exp = interpolation_period(s.cycle_period_s)
+            self._write(ip, value, "interpolation time period value", sub=1)
+            self._write(ip, exp, "interpolation time index", sub=2)
+        if self._has(0x1006):
+            self._write(0x1006, round(s.cycle_period_s * 1e6), "communication cycle period [us]")
+        self._write(0x1017, round(s.heartbeat_period_s * 1e3), "producer heartbeat time [ms]")
+        consumer = (s.master_node_id << 16) | round(s.drive_consumer_timeout_s * 1e3)
+        self._write(0x1016, consumer, "consumer heartbeat time", sub=1)
+        self._map_pdos()
+        n.net.nmt(self.node_id, "OPERATIONAL")
+        n.configured = True
+
+    def _map_pdos(self) -> None:
+        s = self.settings
+        ax = self.axis
+        node = self.node.node
+        rpdo = [axis_index(0x6040, ax), axis_index(0x6071, ax)]
+        if s.torque_offset:
+            rpdo.append(axis_index(0x60B2, ax))
+        plan = (
+            (node.rpdo[self.rpdo_no], self.rpdo_cob, rpdo, 1, "RPDO"),
+            (node.tpdo[self.tpdo_nos[0]], self.tpdo_cobs[0],
+             [axis_index(0x6041, ax), axis_index(0x606C, ax), axis_index(0x6077, ax)], 1, "TPDO"),
+            (node.tpdo[self.tpdo_nos[1]], self.tpdo_cobs[1],
+             [axis_index(0x6064, ax), axis_index(0x6061, ax)], s.position_every_sync, "TPDO"),
+        )
+        for m, cob, objects, trans, kind in plan:
+            no = (self.rpdo_no if kind == "RPDO" else
+                  self.tpdo_nos[0] if cob == self.tpdo_cobs[0] else self.tpdo_nos[1])
+            m.clear()
+            for index in objects:
+                if m.add_variable(index) is None:  # canopen only logs a missing object
+                    raise Cia402ConfigError(f"{self._where()}: 0x{index:04X} cannot be mapped "
+                                            f"into {kind} {no} (not in the EDS)")
+            m.cob_id = cob
+            m.trans_type = trans
+            m.enabled = True
+            objs = ", ".join(f"0x{i:04X}" for i in objects)
+            try:
+                m.save()
+                count = int(m.map_array[0].raw)
+            except SdoAbortedError as exc:
+                raise Cia402ConfigError(f"{self._where()} refused the {kind} {no} mapping "
+                                        f"({objs}): {codec.describe_abort(exc.code)}") from None
+            except SdoCommunicationError as exc:
+                raise Cia402ConfigError(f"{self._where()} did not answer while mapping {kind} "
+                                        f"{no}: {exc}") from None
+            if count != len(objects):
+                raise Cia402ConfigError(f"{self._where()}: {kind} {no} maps {count} objects "
+                                        f"after writing {len(objects)} ({objs})")
+            if kind == "TPDO":
+                # Our own callback decodes it (stamped with the loop's clock);
+                # canopen's map callback would only duplicate the work.
+                try:
+                    self.node.net.network.unsubscribe(cob, m.on_message)
+                except (KeyError, ValueError):
+                    pass
+
+    # -- receive (the loop's thread) ---------------------------------------------------
+    def _on_tpdo_a(self, can_id: int, data: bytes, timestamp: float) -> None:
+        if len(data) != _TPDO_A.size:
+            self.malformed += 1
+            return
+        sw, vel, tq = _TPDO_A.unpack(data)
+        self.statusword, self.vel_counts_s, self.torque_permille = sw, vel, tq
+        self.sw_at = self.fb_at = self._clock()
+        self.syncs_unanswered = 0
+        if (self.mode is OpMode.CYCLIC_SYNC_TORQUE and self._want_enabled
+                and codec.drive_state(sw) is DriveState.OPERATION_ENABLED):
+            self._not_following = 0 if sw & codec.SW_FOLLOWING else self._not_following + 1
+        else:
+            self._not_following = 0
+
+    def _on_tpdo_b(self, can_id: int, data: bytes, timestamp: float) -> None:
+        if len(data) != _TPDO_B.size:
+            self.malformed += 1
+            return
+        self.pos_counts, self.mode_display = _TPDO_B.unpack(data)
+        self.pos_at = self._clock()
+
+    def _on_sync_sent(self) -> None:
+        self.syncs_unanswered += 1
+
+    # -- WheelDriver -----------------------------------------------------------------
+    @property
+    def state(self) -> DriveState | None:
+        return codec.drive_state(self.statusword) if self.sw_at is not None else None
+
+    def arm(self) -> None:
+        self._want_enabled = True
+        self._estop = False
+        self._enabled_seen = False
+        self._armed_at = self._clock()
+
+    def disarm(self) -> None:
+        self._want_enabled = False
+        self._send_command(0.0)
+
+    def estop(self) -> None:
+        """Quick stop (controlword 0x02): the drive brakes on its quick-stop
+        ramp (0x605A) and leaves operation; latched until clear_faults/arm."""
+        self._want_enabled = False
+        self._estop = True
+        self._send_command(0.0)
+        self.node.net.sync_now()
+
+    def clear_faults(self) -> None:
+        """Fault reset on the next commands (bit 7 low, then its rising edge)
+        if the drive is in FAULT; the latched EMCY and storm are forgotten."""
+        self.node.clear()
+        self._estop = False
+        if self.state in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE):
+            self._reset_phase = 1
+
+    def set_wheel_torque(self, torque_nm: float) -> None:
+        self._send_command(float(torque_nm))
+
+    def _send_command(self, wheel_nm: float) -> None:
+        state = self.state
+        if self._estop:
+            cw = codec.CW_QUICK_STOP
+        elif self._reset_phase == 1:
+            cw, self._reset_phase = codec.CW_DISABLE_VOLTAGE, 2
+        elif self._reset_phase == 2:
+            cw, self._reset_phase = codec.CW_FAULT_RESET, 0
+        elif state in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE):
+            cw = codec.CW_DISABLE_VOLTAGE
+        else:
+            cw = codec.next_command(state, self._want_enabled)
+        enabled = self._want_enabled and state is DriveState.OPERATION_ENABLED and not self._estop
+        if enabled:
+            self._enabled_seen = True
+        motor = self.direction * wheel_nm / self.gear_ratio if enabled else 0.0
+        rated = self.rated_torque_nm
+        permille = 0
+        if enabled and math.isfinite(motor) and rated > 0:
+            permille = max(-32768, min(32767, round(motor / rated * 1000.0)))
+        elif enabled and not math.isfinite(motor):
+            raise ValueError(f"{self._where()}: torque {wheel_nm!r} N m is not finite")
+        data = self._pack(cw, permille, 0) if self.settings.torque_offset \
+            else self._pack(cw, permille)
+        self.node.net.send(self.rpdo_cob, data)
+        self.controlword = cw
+        self.torque_command_nm = permille * 1e-3 * rated * self.gear_ratio * self.direction \
+            if enabled else 0.0
+        self.last_command_at = self._clock()
+
+    # -- judgement -----------------------------------------------------------------
+    def fault(self) -> tuple[int, str] | None:
+        """This drive's own fault, judged from what it sent (the loop asks
+        while the drives are powered): (slipd fault code, one line) or None."""
+        s = self.settings
+        n = self.node
+        now = self._clock()
+        where = f"CiA 402 {self._where()}"
+        if n.emcy_rate() >= s.emcy_storm_per_s:
+            if n.emcy_storm_at is None:
+                n.emcy_storm_at = now
+            last = codec.describe_emcy(n.emcy[1], n.emcy[2]) if n.emcy else "EMCY 0x0000"
+            return FAULT_EMCY_STORM, (f"{where}: EMCY storm, {n.emcy_rate()} EMCY frames "
+                                      f"within 1 s (limit {s.emcy_storm_per_s}); last {last}")
+        if n.emcy is not None:
+            _, code, reg = n.emcy
+            return FAULT_DRIVE, f"{where} reports {codec.describe_emcy(code, reg)}"
+        if self.sw_at is not None:
+            st = codec.drive_state(self.statusword)
+            if st is None:
+                sw = codec.describe_statusword(self.statusword)
+                return FAULT_STATUSWORD, (f"{where}: statusword {sw} has a state coding "
+                                          "CiA 402 does not define")
+            if st in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE):
+                return FAULT_DRIVE, (f"{where}: statusword "
+                                     f"{codec.describe_statusword(self.statusword)}")
+        if n.hb_at is None or now - n.hb_at > s.heartbeat_timeout_s:
+            if self._armed_at is None or now - self._armed_at > s.heartbeat_timeout_s:
+                age = "ever" if n.hb_at is None else f"{(now - n.hb_at) * 1e3:.0f} ms"
+                return FAULT_HEARTBEAT, (f"{where}: no NMT heartbeat (COB-ID "
+                                         f"0x{codec.COB_HEARTBEAT + self.node_id:03X}) for {age} "
+                                         f"(consumer time {s.heartbeat_timeout_s * 1e3:.0f} ms)")
+        elif n.nmt_state != codec.NMT_OPERATIONAL:
+            name = codec.NMT_STATES.get(n.nmt_state, f"0x{n.nmt_state:02X}")
+            return FAULT_NMT_STATE, (f"{where}: heartbeat reports NMT state {name}, not "
+                                     "operational (reset or stopped): its PDOs stopped")
+        if self.syncs_unanswered > s.sync_miss_limit:
+            return FAULT_SYNC_MISSED, (f"{where}: no TPDO 0x{self.tpdo_cobs[0]:03X} answered the "
+                                       f"last {self.syncs_unanswered} SYNCs (limit "
+                                       f"{s.sync_miss_limit})")
+        if self._not_following > s.following_miss_limit:
+            return FAULT_NOT_FOLLOWING, (f"{where}: statusword "
+                                         f"{codec.describe_statusword(self.statusword)} bit 12 "
+                                         f"clear for {self._not_following} cycles: the drive "
+                                         "ignores the target torque")
+        if self._enabled_seen and self._want_enabled and \
+                codec.drive_state(self.statusword) is not DriveState.OPERATION_ENABLED:
+            return FAULT_LEFT_ENABLED, (f"{where} left operation enabled: statusword "
+                                        f"{codec.describe_statusword(self.statusword)}")
+        return None
+
+    def arm_problem(self) -> str | None:
+        """Why this drive cannot be armed now (None: it can)."""
+        if self.config_error:
+            return self.config_error
+        if not self.node.configured or self.mode is None:
+            return f"CiA 402 {self._where()} is not configured"
+        f = self.fault()
+        if f is not None and f[0] != FAULT_LEFT_ENABLED:
+            return f[1]
+        return None
+
+    def describe_state(self) -> str:
+        if self.sw_at is None:
+            return "no statusword received"
+        return f"statusword {codec.describe_statusword(self.statusword)}, controlword " \
+               f"0x{self.controlword:04X}"
+
+    def snapshot(self) -> DriverState:
+        now = self._clock()
+        k = self.direction * _TWO_PI / (self.settings.counts_per_rev * self.gear_ratio)
+        have_fb = self.fb_at is not None
+        speed = self.vel_counts_s * k if have_fb else math.nan
+        angle = self.pos_counts * k if self.pos_at is not None else math.nan
+        st = self.state
+        if st is DriveState.OPERATION_ENABLED and self._want_enabled:
+            status = DriveStatus.ARMED
+        elif st in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE) or self.node.emcy:
+            status = DriveStatus.FAULT
+        elif st is None:
+            status = DriveStatus.UNKNOWN
+        elif self._want_enabled:
+            status = DriveStatus.ARMING
+        else:
+            status = DriveStatus.DISARMED
+        emcy = self.node.emcy
+        ages = {
+            "heartbeat": math.inf if self.sw_at is None else now - self.sw_at,
+            "encoder": math.inf if self.fb_at is None else now - self.fb_at,
+            "nmt_heartbeat": math.inf if self.node.hb_at is None else now - self.node.hb_at,
+            "position": math.inf if self.pos_at is None else now - self.pos_at,
+        }
+        rated = self.rated_torque_nm
+        return DriverState(
+            stamp=now, status=status, wheel_angle_rad=angle, wheel_speed_rad_s=speed,
+            rim_speed_m_s=speed * self.wheel_radius_m, axis_state=self.statusword,
+            errors=0 if emcy is None else emcy[1],
+            error_names=() if emcy is None else (codec.describe_emcy(emcy[1], emcy[2]),),
+            motor_pos_rev=self.pos_counts / self.settings.counts_per_rev,
+            motor_vel_rev_s=self.vel_counts_s / self.settings.counts_per_rev,
+            torque_command_nm=self.torque_command_nm,
+            torque_estimate_nm=(self.torque_permille * 1e-3 * rated * self.gear_ratio
+                                * self.direction) if have_fb else math.nan,
+            ages=ages,
+            last_command_age_s=math.inf if self.last_command_at is None
+            else now - self.last_command_at,
+            malformed_frames=self.malformed,
+        )
+
+    def close(self) -> None:
+        net = self.node.net
+        for cob, cb in ((self.tpdo_cobs[0], self._on_tpdo_a), (self.tpdo_cobs[1], self._on_tpdo_b)):
+            try:
+                net.network.unsubscribe(cob, cb)
+            except (KeyError, ValueError):
+                pass
+        if self._on_sync_sent in net.sync_listeners:
+            net.sync_listeners.remove(self._on_sync_sent)
+
+
+def interpolation_period(period_s: float) -> tuple[int, int]:
+    """0x60C2 (value, index) with value * 10^index = ``period_s``, value
+    1..255 (CiA 402-2: sub 1 UNSIGNED8, sub 2 INTEGER8 -128..63)."""
+    for exp in (-3, -4, -5, -6, -2, -1, 0):
+        v = period_s / 10.0 ** exp
+        r = round(v)
+        if 1 <= r <= 255 and abs(v - r) < 1e-6 * max(1.0, v):
+            return r, exp
+    raise ValueError(f"cycle period {period_s!r} s has no 0x60C2 representation")
+
+
+__all__ = ["Cia402Axis", "Cia402ConfigError", "Cia402Node", "Cia402Settings",
+           "interpolation_period"]

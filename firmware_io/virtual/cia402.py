@@ -1,0 +1,626 @@
+"""A virtual CiA 402 drive node on canopen's LocalNode: one or two axes, the
+object dictionary of an EDS file slipd ships (firmware_io/cia402/eds), on
+the virtual robot's traction plant.
+
+What it does, per CiA 301 / 402-2:
+
+* SDO server: canopen's (the LocalNode's), on the EDS's objects. Writes are
+  checked as a drive checks them: a PDO mapping entry for an object the EDS
+  does not mark mappable is refused with abort 0x06040041, a mapping longer
+  than 64 bits with 0x06040042, a mode of operation 0x6502 does not list
+  with 0x06090030; 0x6060 is shown in 0x6061.
+* NMT: canopen's NmtSlave state (boot-up message at start); the heartbeat
+  (0x700 + id, period 0x1017) is produced by :meth:`tick`, not by canopen's
+  periodic-send thread.
+* PDOs as mapped over SDO (0x1400/0x1600, 0x1800/0x1A00: any mapping of the
+  EDS's mappable objects, not only the one slipd writes): a synchronous
+  RPDO (transmission type 0-240) is applied at the next SYNC, an
+  asynchronous one (254/255) on receipt; TPDOs of type 1-240 are sent every
+  n-th SYNC, with the feedback of the plant step that follows the SYNC.
+* The 402 state machine on the controlword (shutdown, switch on, enable
+  operation, disable voltage, quick stop, fault reset on bit 7's rising
+  edge); the statusword codes the state (CiA 402-2 table), bit 4 voltage
+  enabled, bit 9 remote, bit 12 following the target in cyclic synchronous
+  torque; profile torque (4) and cyclic synchronous torque (10).
+* Monitoring: the host's heartbeat as configured in 0x1016 and the SYNC
+  (0x1006): a lost one raises EMCY 0x8130 (heartbeat) or 0x8700 (sync
+  controller) and the fault reaction 0x605E; quick stop follows 0x605A.
+  Both ramps brake the wheel (a velocity loop to rest at max torque 0x6072),
+  so a robot whose host died stops by itself.
+* Injected faults for tests: an EMCY with any code (the drive then faults),
+  an EMCY storm, a forced statusword, silence (no frame out, SDO unanswered),
+  a refused PDO mapping, a drive without torque modes.
+
+Lockstep (``start(threaded=False)``): frames are delivered by the virtual
+robot's BusPoller into this node's canopen Network (``network.notify``), the
+robot calls :meth:`tick` after each plant step; nothing runs in between.
+Threaded: a python-can Notifier delivers, TPDOs go out on SYNC with the
+latest feedback, a thread ticks every 2 ms.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+import canopen
+from canopen.sdo.exceptions import SdoAbortedError
+
+from firmware_io.cia402 import codec
+from firmware_io.cia402.codec import DriveState, OpMode
+from firmware_io.cia402.od import SHIPPED_EDS
+
+log = logging.getLogger("firmware_io.virtual.cia402")
+
+_TICK_S = 0.002            # threaded mode: heartbeat and monitoring resolution
+_SYNC_TIMEOUT_PERIODS = 20  # SYNC lost after this many 0x1006 periods (>= 0.1 s)
+_SYNC_TIMEOUT_MIN_S = 0.1
+_BRAKE_GAIN_NM_PER_REV_S = 0.2  # motor-side velocity loop of the stop ramps
+_AT_REST_REV_S = 0.05
+
+
+@dataclass
+class AxisState:
+    """Snapshot of one virtual axis (tests, the virtual robot)."""
+
+    node_id: int
+    axis: int
+    drive_state: DriveState
+    statusword: int
+    controlword: int
+    mode: int
+    target_permille: int
+    torque_command_nm: float  # motor side
+    axis_state: int           # 8 while operation enabled, else 1 (the ODrive view tests use)
+    tx_frames: int
+    tx_dropped: int
+    rx_frames: int
+    emcy_sent: int
+    fault_reason: str
+
+
+class _Axis:
+    def __init__(self, node: VirtualCia402Node, axis: int) -> None:
+        self.node = node
+        self.axis = axis
+        self.off = codec.AXIS_OFFSET * axis
+        self.state = DriveState.SWITCH_ON_DISABLED
+        self.controlword = 0
+        self.target_permille = 0
+        self.offset_permille = 0
+        self.pos_rev = 0.0
+        self.vel_rev_s = 0.0
+        self.torque_nm = 0.0
+        self.fault_reason = ""
+        self.forced_statusword: int | None = None
+        self.ramp_done_state = DriveState.SWITCH_ON_DISABLED
+
+    def obj(self, index: int) -> int:
+        return index + self.off
+
+    def od_int(self, index: int) -> int:
+        n = self.node
+        data = n.local.get_data(self.obj(index), 0)
+        return int(n.local.object_dictionary[self.obj(index)].decode_raw(data))
+
+    @property
+    def mode(self) -> int:
+        return self.od_int(0x6060)
+
+    def statusword(self) -> int:
+        if self.forced_statusword is not None:
+            return self.forced_statusword
+        coding = {
+            DriveState.NOT_READY_TO_SWITCH_ON: 0x0000,
+            DriveState.SWITCH_ON_DISABLED: 0x0040,
+            DriveState.READY_TO_SWITCH_ON: 0x0031,
+            DriveState.SWITCHED_ON: 0x0033,
+            DriveState.OPERATION_ENABLED: 0x0037,
+            DriveState.QUICK_STOP_ACTIVE: 0x0017,
+            DriveState.FAULT_REACTION_ACTIVE: 0x001F,
+            DriveState.FAULT: 0x0008,
+        }[self.state]
+        sw = coding | codec.SW_REMOTE
+        if self.state is DriveState.OPERATION_ENABLED and self.mode == OpMode.CYCLIC_SYNC_TORQUE:
+            sw |= codec.SW_FOLLOWING
+        return sw
+
+    # -- 402 state machine (CiA 402-2 transitions) ----------------------------------
+    def on_controlword(self, cw: int) -> None:
+        prev, self.controlword = self.controlword, cw
+        st = self.state
+        if st is DriveState.FAULT:
+            if cw & 0x80 and not prev & 0x80:  # transition 15: fault reset
+                self.state = DriveState.SWITCH_ON_DISABLED
+                self.fault_reason = ""
+            return
+        if st is DriveState.FAULT_REACTION_ACTIVE:
+            return
+        if cw & 0x80:  # bit 7 set outside FAULT: no transition
+            return
+        disable_voltage = cw & 0x02 == 0
+        quick_stop = cw & 0x06 == 0x02
+        shutdown = cw & 0x07 == 0x06
+        switch_on = cw & 0x0F == 0x07
+        enable = cw & 0x0F == 0x0F
+        if st is DriveState.SWITCH_ON_DISABLED:
+            if shutdown:
+                self.state = DriveState.READY_TO_SWITCH_ON                 # 2
+        elif st is DriveState.READY_TO_SWITCH_ON:
+            if switch_on or enable:
+                self.state = DriveState.SWITCHED_ON                        # 3
+            elif disable_voltage or quick_stop:
+                self.state = DriveState.SWITCH_ON_DISABLED                 # 7
+        elif st is DriveState.SWITCHED_ON:
+            if enable:
+                self.state = DriveState.OPERATION_ENABLED                  # 4
+            elif shutdown:
+                self.state = DriveState.READY_TO_SWITCH_ON                 # 6
+            elif disable_voltage or quick_stop:
+                self.state = DriveState.SWITCH_ON_DISABLED                 # 10
+        elif st is DriveState.OPERATION_ENABLED:
+            if switch_on:
+                self.state = DriveState.SWITCHED_ON                        # 5
+            elif shutdown:
+                self.state = DriveState.READY_TO_SWITCH_ON                 # 8
+            elif disable_voltage:
+                self.state = DriveState.SWITCH_ON_DISABLED                 # 9
+            elif quick_stop:
+                self.state = DriveState.QUICK_STOP_ACTIVE                  # 11
+                qs = self.od_int(0x605A) if self.node.has(self.obj(0x605A)) else 2
+                self.ramp_done_state = (DriveState.QUICK_STOP_ACTIVE if qs in (5, 6, 7, 8)
+                                        else DriveState.SWITCH_ON_DISABLED)
+                if qs == 0:
+                    self.state = DriveState.SWITCH_ON_DISABLED
+        elif st is DriveState.QUICK_STOP_ACTIVE:
+            if disable_voltage:
+                self.state = DriveState.SWITCH_ON_DISABLED                 # 12
+            elif enable and self.ramp_done_state is DriveState.QUICK_STOP_ACTIVE:
+                self.state = DriveState.OPERATION_ENABLED                  # 16
+
+    def raise_fault(self, reason: str) -> None:
+        if self.state in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE):
+            return
+        self.fault_reason = reason
+        fr = self.od_int(0x605E) if self.node.has(self.obj(0x605E)) else 2
+        moving = self.state in (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE)
+        self.state = DriveState.FAULT_REACTION_ACTIVE if (moving and fr in (1, 2)) \
+            else DriveState.FAULT                                           # 13 (14)
+
+    # -- torque --------------------------------------------------------------------
+    def update_torque(self) -> None:
+        """Motor torque for the next plant step [N m]."""
+        n = self.node
+        rated = self.od_int(0x6076) * 1e-3
+        tmax = self.od_int(0x6072) * 1e-3 * rated
+        st = self.state
+        if st is DriveState.OPERATION_ENABLED and self.mode in (OpMode.CYCLIC_SYNC_TORQUE,
+                                                                OpMode.PROFILE_TORQUE):
+            t = (self.target_permille + self.offset_permille) * 1e-3 * rated
+            self.torque_nm = max(-tmax, min(tmax, t))
+        elif st in (DriveState.QUICK_STOP_ACTIVE, DriveState.FAULT_REACTION_ACTIVE):
+            v = self.vel_rev_s
+            if abs(v) < _AT_REST_REV_S:
+                self.torque_nm = 0.0
+                if st is DriveState.FAULT_REACTION_ACTIVE:
+                    self.state = DriveState.FAULT                           # 14
+                elif self.ramp_done_state is DriveState.SWITCH_ON_DISABLED:
+                    self.state = DriveState.SWITCH_ON_DISABLED              # 12
+            else:
+                self.torque_nm = max(-tmax, min(tmax, -_BRAKE_GAIN_NM_PER_REV_S * v))
+        else:
+            self.torque_nm = 0.0
+        del n
+
+    def value(self, index: int) -> int:
+        """The current value of a mappable object of this axis (TPDOs)."""
+        base = index - self.off
+        cpr = self.node.counts_per_rev
+        rated = self.od_int(0x6076) * 1e-3
+        if base == 0x6041:
+            return self.statusword()
+        if base == 0x6064:
+            v = int(round(self.pos_rev * cpr)) & 0xFFFFFFFF
+            return v - (1 << 32) if v >= 1 << 31 else v
+        if base == 0x606C:
+            return max(-(1 << 31), min((1 << 31) - 1, int(round(self.vel_rev_s * cpr))))
+        if base == 0x6077:
+            return max(-32768, min(32767, int(round(self.torque_nm / rated * 1000.0))))
+        if base == 0x6061:
+            return self.mode
+        if base == 0x603F:
+            return 0x1000 if self.state is DriveState.FAULT else 0
+        return self.od_int(base)
+
+    def store(self, index: int, value: int) -> None:
+        """An RPDO wrote ``value`` into this axis's object ``index``."""
+        base = index - self.off
+        if base == 0x6040:
+            self.on_controlword(value)
+        elif base == 0x6071:
+            self.target_permille = value
+        elif base == 0x60B2:
+            self.offset_permille = value
+
+
+class VirtualCia402Node:
+    """A virtual CiA 402 node (``axes`` 1 or 2) on ``bus``. See the module
+    docstring. ``clock``: seconds; the SimClock in lockstep."""
+
+    def __init__(self, bus: can.BusABC, node_id: int, *, axes: int = 1,
+                 eds: str | Path | None = None, counts_per_rev: int = 8192,
+                 rated_torque_mnm: int = 500, supported_modes: int | None = None,
+                 boot_heartbeat_ms: int = 100, clock: Callable[[], float] = time.monotonic,
+                 network: canopen.Network | None = None) -> None:
+        if axes not in (1, 2):
+            raise ValueError(f"axes must be 1 or 2, got {axes!r}")
+        self.bus = bus
+        self.node_id = int(node_id)
+        self.axes_n = axes
+        self.counts_per_rev = int(counts_per_rev)
+        self._clock = clock
+        self.network = network if network is not None else canopen.Network(bus)
+        path = Path(eds) if eds is not None else SHIPPED_EDS[axes]
+        self.local = canopen.LocalNode(self.node_id, canopen.import_od(str(path), self.node_id))
+        # canopen's NmtSlave would start a periodic-send thread on a 0x1017
+        # write; the heartbeat here is tick()'s.
+        self.local._write_callbacks.remove(self.local.nmt.on_write)
+        self.local.add_write_callback(self._on_sdo_write)
+        self.network[self.node_id] = self.local
+        self.axes = [_Axis(self, a) for a in range(axes)]
+        od = self.local.object_dictionary
+        for a in self.axes:
+            self._set(a.obj(0x6076), rated_torque_mnm)
+            if supported_modes is not None:
+                self._set(a.obj(0x6502), supported_modes)
+        self._set(0x1017, boot_heartbeat_ms)
+        del od
+        self.lock = threading.RLock()
+        self.silent = False
+        self.refuse_mapping = False
+        self.tx_frames = 0
+        self.tx_dropped = 0
+        self.rx_frames = 0
+        self.emcy_sent = 0
+        self.syncs = 0
+        self._sync_count = 0
+        self._tpdo_due: list[int] = []
+        self._pending_rpdo: dict[int, bytes] = {}
+        self._hb_next = 0.0
+        self._master_hb_at: float | None = None
+        self._sync_at: float | None = None
+        self._threaded = False
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._notifier: can.Notifier | None = None
+        self._subscribed: list[int] = []
+        self._resubscribe_later = False
+        self._master_id: int | None = None
+        self.network.subscribe(codec.COB_SYNC, self._on_sync)
+
+    # -- object dictionary helpers --------------------------------------------------
+    def has(self, index: int) -> bool:
+        return index in self.local.object_dictionary
+
+    def _var(self, index: int, sub: int = 0) -> Any:
+        obj = self.local.object_dictionary[index]
+        return obj if isinstance(obj, canopen.objectdictionary.ODVariable) else obj[sub]
+
+    def _set(self, index: int, value: int, sub: int = 0) -> None:
+        self.local.data_store.setdefault(index, {})[sub] = self._var(index, sub).encode_raw(value)
+
+    def _get(self, index: int, sub: int = 0) -> int:
+        return int(self._var(index, sub).decode_raw(self.local.get_data(index, sub)))
+
+    def _on_sdo_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        # canopen stores the value after the callbacks: raising refuses it.
+        if 0x1600 <= index < 0x1800 or 0x1A00 <= index < 0x1C00:
+            if subindex == 0:
+                total = 0
+                for s in range(1, int.from_bytes(data, "little") + 1):
+                    try:
+                        total += self._get(index, s) & 0xFF
+                    except SdoAbortedError:
+                        raise SdoAbortedError(0x06040041) from None
+                if total > 64:
+                    raise SdoAbortedError(0x06040042)
+            else:
+                entry = int.from_bytes(data, "little")
+                if entry:
+                    obj, sub = entry >> 16, (entry >> 8) & 0xFF
+                    if self.refuse_mapping or not self.has(obj) or \
+                            not getattr(self._var(obj, sub), "pdo_mappable", False):
+                        raise SdoAbortedError(0x06040041)
+        for a in self.axes:
+            if index == a.obj(0x6060):
+                mode = int.from_bytes(data, "little", signed=True)
+                bit = codec.SUPPORTED_MODE_BIT.get(OpMode(mode)) if mode in \
+                    OpMode._value2member_map_ else None
+                if bit is None or not self._get(a.obj(0x6502)) >> bit & 1:
+                    raise SdoAbortedError(0x06090030)
+                self._set(a.obj(0x6061), mode)
+        if index in (0x1400, 0x1401, 0x1402, 0x1403, 0x1800, 0x1801, 0x1802, 0x1803) and \
+                subindex == 1:
+            self._resubscribe_later = True
+
+    # -- lifecycle --------------------------------------------------------------------
+    def start(self, *, threaded: bool = True, deliver: bool = True) -> VirtualCia402Node:
+        """Boot-up message, then pre-operational. ``threaded``: a thread
+        ticks, and (``deliver``) a Notifier of its own delivers frames (else
+        the caller delivers and ticks: lockstep)."""
+        self._threaded = threaded
+        now = self._clock()
+        self._hb_next = now
+        self.local.nmt.state = "PRE-OPERATIONAL"
+        self._send(codec.COB_HEARTBEAT + self.node_id, b"\x00")  # boot-up
+        if threaded:
+            if deliver:
+                self._notifier = can.Notifier(self.bus, self.network.listeners, 0.1)
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name=f"vcia402-{self.node_id}",
+                                            daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+            self._thread = None
+        if self._notifier is not None:
+            self._notifier.stop(1.0)
+            self._notifier = None
+
+    def _run(self) -> None:
+        while not self._stop.wait(_TICK_S):
+            try:
+                self.tick(self._clock())
+            except Exception:  # noqa: BLE001 - a virtual device logs and goes on
+                log.exception("virtual CiA 402 node %d tick failed", self.node_id)
+
+    # -- frames -----------------------------------------------------------------------
+    def _send(self, can_id: int, data: bytes) -> None:
+        if self.silent:
+            self.tx_dropped += 1
+            return
+        try:
+            self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+            self.tx_frames += 1
+        except (can.CanError, OSError):
+            self.tx_dropped += 1
+
+    def _mapping(self, map_index: int) -> list[tuple[int, int, int]]:
+        n = self._get(map_index, 0)
+        out = []
+        for s in range(1, n + 1):
+            e = self._get(map_index, s)
+            out.append((e >> 16, (e >> 8) & 0xFF, e & 0xFF))
+        return out
+
+    def _pdo_table(self, comm_base: int) -> list[tuple[int, int, int]]:
+        """(pdo number 0-based, COB-ID, transmission type) of the valid PDOs."""
+        out = []
+        for i in range(4):
+            idx = comm_base + i
+            if not self.has(idx):
+                continue
+            cob = self._get(idx, 1)
+            if cob & 0x80000000:
+                continue
+            out.append((i, cob & 0x7FF, self._get(idx, 2)))
+        return out
+
+    def _axis_of(self, index: int) -> _Axis | None:
+        for a in self.axes:
+            if 0x6000 + a.off <= index < 0x6800 + a.off:
+                return a
+        return None
+
+    def refresh_subscriptions(self) -> None:
+        """Listen on the RPDO COB-IDs as configured now (after SDO writes)."""
+        for cob in self._subscribed:
+            self.network.unsubscribe(cob, self._on_rpdo)
+        self._subscribed = []
+        for _, cob, _ in self._pdo_table(0x1400):
+            self.network.subscribe(cob, self._on_rpdo)
+            self._subscribed.append(cob)
+
+    def _on_rpdo(self, can_id: int, data: bytes, timestamp: float) -> None:
+        with self.lock:
+            self.rx_frames += 1
+            if self.local.nmt._state != codec.NMT_OPERATIONAL:
+                return
+            for i, cob, trans in self._pdo_table(0x1400):
+                if cob == can_id:
+                    if trans <= 240:
+                        self._pending_rpdo[i] = bytes(data)
+                    else:
+                        self._apply_rpdo(i, bytes(data))
+
+    def _apply_rpdo(self, i: int, data: bytes) -> None:
+        bit = 0
+        raw = int.from_bytes(data, "little")
+        for index, sub, length in self._mapping(0x1600 + i):
+            if bit + length > 8 * len(data):
+                break  # CiA 301: a too short RPDO is not processed (EMCY 0x8210)
+            var = self._var(index, sub)
+            value = (raw >> bit) & ((1 << length) - 1)
+            value = int(var.decode_raw(value.to_bytes(length // 8, "little")))
+            bit += length
+            a = self._axis_of(index)
+            if a is not None:
+                a.store(index, value)
+
+    def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
+        with self.lock:
+            self.syncs += 1
+            self._sync_at = self._clock()
+            if self._resubscribe_later:
+                self._resubscribe_later = False
+                self.refresh_subscriptions()
+            if self.local.nmt._state != codec.NMT_OPERATIONAL:
+                return
+            pending, self._pending_rpdo = self._pending_rpdo, {}
+            for i, data_ in sorted(pending.items()):
+                self._apply_rpdo(i, data_)
+            for a in self.axes:
+                a.update_torque()
+            self._sync_count += 1
+            due = [i for i, _, trans in self._pdo_table(0x1800)
+                   if 1 <= trans <= 240 and self._sync_count % trans == 0]
+            if self._threaded:
+                self._send_tpdos(due)
+            else:
+                self._tpdo_due = due
+
+    def _send_tpdos(self, due: list[int]) -> None:
+        table = {i: cob for i, cob, _ in self._pdo_table(0x1800)}
+        for i in due:
+            raw = 0
+            bit = 0
+            for index, sub, length in self._mapping(0x1A00 + i):
+                a = self._axis_of(index)
+                value = a.value(index) if a is not None else self._get(index, sub)
+                raw |= (value & ((1 << length) - 1)) << bit
+                bit += length
+            self._send(table[i], raw.to_bytes((bit + 7) // 8, "little"))
+
+    # -- the robot's side -------------------------------------------------------------
+    def set_feedback(self, axis: int, pos_rev: float, vel_rev_s: float) -> None:
+        """Motor-side position [rev] and velocity [rev/s] of ``axis``."""
+        a = self.axes[axis]
+        a.pos_rev, a.vel_rev_s = float(pos_rev), float(vel_rev_s)
+
+    def torque_command(self, axis: int) -> float:
+        """Motor torque [N m] ``axis`` applies in the next plant step."""
+        return self.axes[axis].torque_nm
+
+    def tick(self, now: float) -> None:
+        """After a plant step: due TPDOs (the new feedback), heartbeat,
+        the host's heartbeat and SYNC monitoring, the stop ramps."""
+        with self.lock:
+            due, self._tpdo_due = self._tpdo_due, []
+            if due:
+                self._send_tpdos(due)
+            hb_ms = self._get(0x1017)
+            if hb_ms > 0 and now >= self._hb_next:
+                self._send(codec.COB_HEARTBEAT + self.node_id,
+                           bytes([self.local.nmt._state & 0x7F]))
+                self._hb_next = now + hb_ms * 1e-3 - 1e-9
+            self._monitor(now)
+            for a in self.axes:
+                if a.state in (DriveState.QUICK_STOP_ACTIVE, DriveState.FAULT_REACTION_ACTIVE):
+                    a.update_torque()
+
+    def _monitor(self, now: float) -> None:
+        consumer = self._get(0x1016, 1) if self.has(0x1016) else 0
+        master, limit_ms = consumer >> 16 & 0x7F, consumer & 0xFFFF
+        if master and limit_ms and master != self._master_id:
+            if self._master_id is not None:
+                self.network.unsubscribe(codec.COB_HEARTBEAT + self._master_id,
+                                         self._on_master_hb)
+            self._master_id = master
+            self.network.subscribe(codec.COB_HEARTBEAT + master, self._on_master_hb)
+        enabled = any(a.state in (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE)
+                      for a in self.axes)
+        if not enabled:
+            return
+        if master and limit_ms and self._master_hb_at is not None and \
+                now - self._master_hb_at > limit_ms * 1e-3:
+            self.fault(0x8130, f"host heartbeat 0x{0x700 + master:03X} lost for "
+                       f"{(now - self._master_hb_at) * 1e3:.0f} ms")
+            return
+        period_us = self._get(0x1006) if self.has(0x1006) else 0
+        if period_us and self._sync_at is not None:
+            limit = max(_SYNC_TIMEOUT_MIN_S, _SYNC_TIMEOUT_PERIODS * period_us * 1e-6)
+            if now - self._sync_at > limit:
+                self.fault(0x8700, f"no SYNC for {(now - self._sync_at) * 1e3:.0f} ms")
+
+    def _on_master_hb(self, can_id: int, data: bytes, timestamp: float) -> None:
+        self._master_hb_at = self._clock()
+
+    # -- fault injection ------------------------------------------------------------
+    def send_emcy(self, code: int, register: int = 0x01) -> None:
+        self.emcy_sent += 1
+        if self.silent:
+            self.tx_dropped += 1
+            return
+        self.local.emcy.send(code, register)
+        self.tx_frames += 1
+
+    def fault(self, code: int, reason: str, axis: int | None = None) -> None:
+        """The drive faults: EMCY ``code``, fault reaction (0x605E) on
+        ``axis`` (None: every axis)."""
+        with self.lock:
+            targets = self.axes if axis is None else [self.axes[axis]]
+            if all(a.state in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)
+                   for a in targets):
+                return
+            for a in targets:
+                a.raise_fault(reason)
+                a.update_torque()
+            self.send_emcy(code)
+
+    def emcy_storm(self, n: int, code: int = 0x1000) -> None:
+        """``n`` EMCY frames now (a drive babbling), without faulting."""
+        for _ in range(int(n)):
+            self.send_emcy(code)
+
+    def force_statusword(self, axis: int, value: int | None) -> None:
+        self.axes[axis].forced_statusword = value
+
+    def set_silent(self, silent: bool = True) -> None:
+        """No frame out, no SDO answered (a node unplugged); still obeys."""
+        self.silent = bool(silent)
+        if silent:
+            try:
+                self.network.unsubscribe(self.local.sdo.rx_cobid, self.local.sdo.on_request)
+            except (KeyError, ValueError):
+                pass
+        elif self.local.sdo.on_request not in self.network.subscribers.get(
+                self.local.sdo.rx_cobid, []):
+            self.network.subscribe(self.local.sdo.rx_cobid, self.local.sdo.on_request)
+
+    def state(self, axis: int = 0) -> AxisState:
+        a = self.axes[axis]
+        return AxisState(
+            node_id=self.node_id, axis=axis, drive_state=a.state, statusword=a.statusword(),
+            controlword=a.controlword, mode=a.mode, target_permille=a.target_permille,
+            torque_command_nm=a.torque_nm,
+            axis_state=8 if a.state is DriveState.OPERATION_ENABLED else 1,
+            tx_frames=self.tx_frames, tx_dropped=self.tx_dropped, rx_frames=self.rx_frames,
+            emcy_sent=self.emcy_sent, fault_reason=a.fault_reason)
+
+
+class VirtualCia402Axis:
+    """One axis of a node, with the methods the virtual robot and the
+    shared tests use on a drive (torque_command, set_feedback, state, ...)."""
+
+    def __init__(self, node: VirtualCia402Node, axis: int) -> None:
+        self.node = node
+        self.axis = axis
+        self.node_id = node.node_id
+
+    def torque_command(self) -> float:
+        return self.node.torque_command(self.axis)
+
+    def set_feedback(self, pos_rev: float, vel_rev_s: float) -> None:
+        self.node.set_feedback(self.axis, pos_rev, vel_rev_s)
+
+    def state(self) -> AxisState:
+        return self.node.state(self.axis)
+
+    def set_silent(self, silent: bool = True) -> None:
+        self.node.set_silent(silent)
+
+    def force_error(self, code: int) -> None:
+        self.node.fault(int(code), f"injected EMCY 0x{int(code):04X}", self.axis)
+
+
+__all__ = ["AxisState", "VirtualCia402Axis", "VirtualCia402Node"]
