@@ -193,9 +193,11 @@ class CanConfig:
 
 @dataclass(frozen=True)
 class DrivesConfig:
-    protocol: str = _choice("odrive-can-simple", ("odrive-can-simple",))
-    left_node_id: int = _num(0, 0, 63)
-    right_node_id: int = _num(1, 0, 63)
+    protocol: str = _choice("odrive", ("odrive", "odrive-can-simple", "cia402"),
+                            "odrive (CAN Simple 0.6; odrive-can-simple is the same), or cia402 "
+                            "(CANopen drive profile, cyclic synchronous or profile torque)")
+    left_node_id: int = _num(0, 0, 127, "", "ODrive: 0-63; CANopen: 1-127")
+    right_node_id: int = _num(1, 0, 127)
     left_direction: int = _choice(1, (1, -1), "+1, or -1 for a mirrored motor")
     right_direction: int = _choice(1, (1, -1))
     heartbeat_timeout_s: float = _num(0.35, 0.0, 10.0, "s", lo_open=True)
@@ -223,6 +225,37 @@ class DrivesConfig:
                                        "above this (FET or motor) the torque limit falls "
                                        "linearly, to 0 at temperature_fault_c")
     temperature_fault_c: float = _num(100.0, 0.0, 200.0, "C", "fault at or above this")
+    # -- CiA 402 (protocol = "cia402"; slipd.cia402_drives, firmware_io.cia402) --
+    left_axis: int = _choice(0, (0, 1), "CiA 402: the axis of left_node_id (1: the second "
+                             "channel of a dual-channel node, objects at 0x6800)")
+    right_axis: int = _choice(0, (0, 1))
+    left_eds_file: str | None = _path(None, "CiA 402: the drive maker's EDS of the left node; "
+                                      "unset = slipd's virtual drive's")
+    right_eds_file: str | None = _path(None, "CiA 402: the right node's EDS")
+    sync_producer: bool = _plain(True, "CiA 402: slipd sends SYNC (0x080) at the end of every "
+                                 "cycle; false when another master produces it")
+    master_node_id: int = _num(127, 1, 127, "", "CiA 402: slipd's own heartbeat id "
+                               "(0x700 + id), which the drives consume (0x1016)")
+    master_heartbeat_period_s: float = _num(0.05, 0.0, 10.0, "s",
+                                            "CiA 402: slipd's heartbeat period; 0 = none")
+    drive_heartbeat_period_s: float = _num(0.1, 0.001, 10.0, "s",
+                                           "CiA 402: the drives' producer heartbeat 0x1017")
+    drive_consumer_timeout_s: float = _num(0.2, 0.001, 10.0, "s",
+                                           "CiA 402: 0x1016, the drive's fault reaction "
+                                           "(0x605E) after slipd's heartbeat is silent this long")
+    counts_per_rev: int = _num(8192, 1, 1 << 24, "counts/rev",
+                               "CiA 402: position increments per motor revolution (0x6064; "
+                               "velocity 0x606C in increments/s)")
+    torque_offset: bool = _plain(False, "CiA 402: map torque offset 0x60B2 into the RPDO "
+                                 "(written 0)")
+    quick_stop_option: int = _num(2, -32768, 32767, "", "CiA 402 0x605A: 2 = quick stop "
+                                  "ramp, then switch on disabled")
+    fault_reaction_option: int = _num(2, -32768, 32767, "", "CiA 402 0x605E: 2 = quick "
+                                      "stop ramp, then fault")
+    sync_miss_limit: int = _num(3, 1, 1000, "cycles", "CiA 402: SYNCs in a row without the "
+                                "drive's TPDO answer before fault 27")
+    emcy_storm_per_s: int = _num(20, 1, 100_000, "1/s", "CiA 402: EMCY frames within one "
+                                 "second that are a storm (fault 60)")
     undervoltage_fault_v: float = _num(0.0, 0.0, 100.0, "V",
                                        "bus voltage under this faults while driving; 0 = only "
                                        "the drive's own trip level")
@@ -783,9 +816,36 @@ def _cross_checks(cfg: Config) -> None:
         raise ConfigError("drives.temperature_derate_c",
                           f"{d.temperature_derate_c:g} C must be below drives.temperature_fault_c"
                           f" ({d.temperature_fault_c:g} C)")
-    if d.left_node_id == d.right_node_id:
-        raise ConfigError("drives.right_node_id",
-                          f"{d.right_node_id} must differ from drives.left_node_id")
+    if d.protocol == "cia402":
+        for key, nid in (("drives.left_node_id", d.left_node_id),
+                         ("drives.right_node_id", d.right_node_id)):
+            if nid < 1:
+                raise ConfigError(key, f"{nid} is not a CANopen node id (1-127)")
+        if (d.left_node_id, d.left_axis) == (d.right_node_id, d.right_axis):
+            raise ConfigError("drives.right_axis",
+                              f"node {d.right_node_id} axis {d.right_axis} is the left wheel's "
+                              "too; give another node or axis")
+        from firmware_io.cia402.busload import MAX_LOAD, cyclic_load
+
+        bitrate = cfg.can.bitrate or 1_000_000
+        load = cyclic_load(cfg.loop.rate_hz, bitrate, d.torque_offset,
+                           sync=d.sync_producer,
+                           nodes=len({d.left_node_id, d.right_node_id}))
+        if load.worst > MAX_LOAD:
+            raise ConfigError("loop.rate_hz",
+                              f"{cfg.loop.rate_hz:g} Hz with two CiA 402 axes needs "
+                              f"{load.worst * 100:.0f} % of a {bitrate / 1e6:g} Mbit/s bus "
+                              f"(worst-case bit stuffing; {load.nominal * 100:.0f} % without); "
+                              f"more than {MAX_LOAD * 100:.0f} % is refused: lower the rate "
+                              "(500 Hz) or raise can.bitrate")
+    else:
+        for key, nid in (("drives.left_node_id", d.left_node_id),
+                         ("drives.right_node_id", d.right_node_id)):
+            if nid > 63:
+                raise ConfigError(key, f"{nid} is not an ODrive node id (0-63)")
+        if d.left_node_id == d.right_node_id:
+            raise ConfigError("drives.right_node_id",
+                              f"{d.right_node_id} must differ from drives.left_node_id")
     # Whether the CPUs exist is checked when applied (one warning, runs anyway).
     for c in cfg.loop.cpu_affinity:
         if not 0 <= c < 1024:

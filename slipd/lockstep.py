@@ -42,7 +42,8 @@ from slipd import config
 from slipd.safety import State
 from slipd.supervisor import HOUSEKEEPING_PERIOD_S, Supervisor
 
-__all__ = ["Lockstep", "LockstepTimeout", "heard_from", "lockstep_config", "lockstep_rig"]
+__all__ = ["Lockstep", "LockstepTimeout", "heard_from", "lockstep_config", "lockstep_rig",
+           "protocol_sections"]
 
 
 def heard_from(sup: Supervisor) -> bool:
@@ -208,6 +209,20 @@ def lockstep_config(channel: str, imu_path: str, state_dir: str,
     return config.from_dict(doc, source=source)
 
 
+def protocol_sections(robot: Any, sections: Mapping[str, Mapping[str, Any]] | None
+                      ) -> dict[str, dict[str, Any]]:
+    """``sections`` with [drives] set for the robot's drive protocol: for
+    CiA 402 drives the protocol and the robot's (node, axis) per wheel."""
+    out = {name: dict(values) for name, values in (sections or {}).items()}
+    if getattr(robot, "protocol", "odrive") == "cia402":
+        (ln, la), (rn, ra) = robot.cia402_nodes
+        d = {"protocol": "cia402", "left_node_id": ln, "left_axis": la,
+             "right_node_id": rn, "right_axis": ra}
+        d.update(out.get("drives", {}))
+        out["drives"] = d
+    return out
+
+
 @contextmanager
 def lockstep_rig(floor: str = "floor-a", *, seed: int = 1,
                  sections: Mapping[str, Mapping[str, Any]] | None = None,
@@ -215,30 +230,36 @@ def lockstep_rig(floor: str = "floor-a", *, seed: int = 1,
                  state_dir: str | None = None, fixes: bool = True,
                  drivers: Callable[[config.Config, Any], Any] | None = None,
                  daemon_bus: Callable[[Any], Any] | None = None,
+                 protocol: str = "odrive",
                  ) -> Iterator[Lockstep]:
     """A lockstep VirtualRobot on ``floor`` and a Supervisor for it, open
     and wired (position fixes to the supervisor unless ``fixes=False``);
     closed on exit. ``drivers(cfg, clock)`` may build the supervisor's wheel
     drivers (tests wrap them); ``daemon_bus(bus)`` may wrap the daemon's bus
     (firmware_io.virtual.faulty_bus.FaultyBus: injected send failures), then
-    ``Lockstep.daemon_bus`` is the wrapper."""
+    ``Lockstep.daemon_bus`` is the wrapper. ``protocol="cia402"``: the robot's
+    drives are virtual CiA 402 nodes (1 and 2) and the daemon speaks CANopen
+    to them (:func:`protocol_sections`)."""
     from firmware_io.virtual.robot import VirtualRobot
 
     clock = SimClock()
     channel = f"ls-{uuid.uuid4().hex[:12]}"
     with tempfile.TemporaryDirectory(prefix="slipd-lockstep-") as tmp:
+        rk = {"drives": protocol, **(robot_kwargs or {})}
         robot = VirtualRobot(floor=floor, can_interface="virtual", can_channel=channel,
-                             seed=seed, clock=clock, lockstep=True, **(robot_kwargs or {}))
+                             seed=seed, clock=clock, lockstep=True, **rk)
         try:
             robot.start()
-            cfg = lockstep_config(channel, robot.imu_path, state_dir or tmp, sections)
+            cfg = lockstep_config(channel, robot.imu_path, state_dir or tmp,
+                                  protocol_sections(robot, sections))
             given = drivers(cfg, clock) if drivers is not None else None
             bus = None
             if daemon_bus is not None:
                 from firmware_io.bus import open_bus
 
                 bus = daemon_bus(open_bus("virtual", channel))
-            sup = Supervisor(cfg, drivers=given, bus=bus, clock=clock, lockstep=True)
+            sup = Supervisor(cfg, drivers=given, bus=bus, clock=clock, lockstep=True,
+                             bus_pump=robot.deliver_frames)
             ls: Lockstep | None = None
             try:
                 sup.open()

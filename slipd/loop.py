@@ -199,7 +199,7 @@ class DriveReader:
 
     __slots__ = ("driver", "name", "node", "_fast", "_scale", "rim_mps", "hb_age_s",
                  "enc_age_s", "axis_state", "errors", "hb_at", "enc_at", "procedure_result",
-                 "err_at", "active_errors", "disarm_reason")
+                 "err_at", "active_errors", "disarm_reason", "fault")
 
     def __init__(self, driver: WheelDriver, name: str) -> None:
         self.driver = driver
@@ -223,6 +223,15 @@ class DriveReader:
         self.err_at: float | None = None
         self.active_errors = 0
         self.disarm_reason = 0
+        # A driver that judges its own faults (CiA 402: EMCY, statusword,
+        # NMT heartbeat, SYNC answers): fault() -> (FaultCode value, text) | None.
+        self.fault: Callable[[], tuple[int, str] | None] | None = \
+            None if self._fast else getattr(driver, "fault", None)
+
+    def state_text(self) -> str:
+        """The drive's state for a message (ODrive: the axis state's name)."""
+        describe = getattr(self.driver, "describe_state", None)
+        return describe() if describe is not None else _axis_state_name(self.axis_state)
 
     def read(self) -> None:
         if self._fast:
@@ -398,6 +407,7 @@ class ControlLoop:
         *,
         clock: Clock = time.monotonic,
         lockstep: bool = False,
+        end_of_cycle: Sequence[Callable[[], None]] = (),
     ) -> None:
         self.cfg = cfg
         # Every instant the loop handles comes from this clock: the
@@ -412,6 +422,10 @@ class ControlLoop:
         # the IMU's port (WitImuClient.poll); each returns what it took.
         # Without them a Notifier and a reader thread receive.
         self._polls = tuple(polls)
+        # Called at the end of each cycle, after the torques went out: the
+        # CiA 402 network's SYNC and heartbeat (firmware_io.cia402.network),
+        # which must come every period whatever the state.
+        self._end_cycle = tuple(end_of_cycle)
         self.controller = controller
         self.left = DriveReader(left, "left")
         self.right = DriveReader(right, "right")
@@ -743,6 +757,8 @@ class ControlLoop:
                              f"one control period took {interval_s * 1e3:.1f} ms "
                              f"(loop.stall_fault_s = {stall * 1e3:g} ms)")
         self._cycle(now, dt)
+        for end in self._end_cycle:
+            end()
         rec = self.recorder
         if rec is not None:
             tel.state_code = _STATE_CODES[self._state]
@@ -918,6 +934,10 @@ class ControlLoop:
         d = self.cfg.drives
         fail = self._fail
         for r in (self.left, self.right):
+            if r.fault is not None:
+                own = r.fault()
+                if own is not None:
+                    return fail(FaultCode(own[0]), f"{r.name} drive: {own[1]}")
             if r.errors:
                 names = "|".join(error_names(r.errors)) or hex(r.errors)
                 return fail(FaultCode.DRIVE_ERROR,
@@ -1066,7 +1086,7 @@ class ControlLoop:
             for r in (self.left, self.right):
                 fresh = r.hb_at is not None and r.hb_at > self._t_arm
                 if not (fresh and r.axis_state == _CLOSED_LOOP):
-                    seen = (_axis_state_name(r.axis_state) if fresh
+                    seen = (r.state_text() if fresh
                             else "no heartbeat since the request")
                     self.raise_fault(
                         FaultCode.DRIVE_REFUSED_CLOSED_LOOP,

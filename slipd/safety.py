@@ -34,6 +34,7 @@ code name                         meaning
  24  DRIVE_LEFT_CLOSED_LOOP       a drive dropped out of closed loop while driving
  25  DRIVE_SEND_FAILED            a streak of frames the CAN interface refused
  26  CAN_BUS_OFF                  the CAN controller went bus-off (error frame or ENETDOWN)
+ 27  DRIVE_SYNC_RESPONSE_MISSED   a CiA 402 drive did not answer drives.sync_miss_limit SYNCs
  28  DRIVE_OVER_TEMPERATURE       a drive's FET or motor at drives.temperature_fault_c
  29  DRIVE_UNDERVOLTAGE           a drive's bus under drives.undervoltage_fault_v
  30  IMU_STALE                    no IMU packet within its timeout (policy: fault)
@@ -47,6 +48,10 @@ code name                         meaning
  50  OVERRUN_STREAK               consecutive loop deadline misses
  51  LOOP_DIED                    the loop thread ended with an exception
  52  LOOP_STALL                   one loop period longer than loop.stall_fault_s
+ 60  DRIVE_EMCY_STORM             a CiA 402 node sent drives.emcy_storm_per_s EMCY in 1 s
+ 61  DRIVE_STATUSWORD_INVALID     a CiA 402 statusword whose state coding 402 does not define
+ 62  DRIVE_NMT_NOT_OPERATIONAL    a CiA 402 node's heartbeat says it left NMT operational
+ 63  DRIVE_NOT_FOLLOWING          a CiA 402 drive in CST clears statusword bit 12 (ignores)
 ==== ============================ =============================================
 
 ESTOP is a state, not a fault: it has no code. Warnings (not latched) have
@@ -104,6 +109,7 @@ class FaultCode(enum.IntEnum):
     DRIVE_LEFT_CLOSED_LOOP = 24
     DRIVE_SEND_FAILED = 25
     CAN_BUS_OFF = 26
+    DRIVE_SYNC_RESPONSE_MISSED = 27
     DRIVE_OVER_TEMPERATURE = 28
     DRIVE_UNDERVOLTAGE = 29
     IMU_STALE = 30
@@ -117,6 +123,11 @@ class FaultCode(enum.IntEnum):
     OVERRUN_STREAK = 50
     LOOP_DIED = 51
     LOOP_STALL = 52
+    # CiA 402 drives (firmware_io.cia402.client judges them)
+    DRIVE_EMCY_STORM = 60
+    DRIVE_STATUSWORD_INVALID = 61
+    DRIVE_NMT_NOT_OPERATIONAL = 62
+    DRIVE_NOT_FOLLOWING = 63
 
 
 class StopCategory(enum.IntEnum):
@@ -136,6 +147,13 @@ FAULT_GROUPS: dict[FaultCode, str | None] = {
     FaultCode.DRIVE_REFUSED_CLOSED_LOOP: None,
     FaultCode.DRIVE_LEFT_CLOSED_LOOP: None,
     FaultCode.DRIVE_SEND_FAILED: None,
+    # CiA 402: a drive that stopped answering, babbles, or is in a state it
+    # should not be in is not one to brake with
+    FaultCode.DRIVE_SYNC_RESPONSE_MISSED: None,
+    FaultCode.DRIVE_EMCY_STORM: None,
+    FaultCode.DRIVE_STATUSWORD_INVALID: None,
+    FaultCode.DRIVE_NMT_NOT_OPERATIONAL: None,
+    FaultCode.DRIVE_NOT_FOLLOWING: None,
     FaultCode.CAN_BUS_OFF: None,  # nothing reaches the drives: their watchdogs idle them
     # At temperature_fault_c the derate has taken the torque limit to 0, and
     # a sagging bus may brown the power stage out: nothing to brake with.

@@ -140,6 +140,7 @@ class Supervisor:
         bus: Any | None = None,
         clock: Clock = time.monotonic,
         lockstep: bool = False,
+        bus_pump: Callable[[], Any] | None = None,
     ) -> None:
         self.cfg = cfg
         # One clock for the loop, the drive and IMU clients and every stamp
@@ -149,6 +150,12 @@ class Supervisor:
         self._clock = clock
         self.lockstep = bool(lockstep)
         self._given_drivers = drivers
+        # Lockstep with CiA 402 drives: delivers the frames on the rig's bus
+        # to the virtual drives (VirtualRobot.deliver_frames), so that SDO at
+        # start-up is answered without the loop or the wall clock.
+        self._bus_pump = bus_pump
+        self._cia402: Any | None = None  # slipd.cia402_drives.Cia402Drives
+        self._cia_notifier: Any | None = None  # can.Notifier ([can] receive = "thread")
         self._given_imu = imu
         self._bus = bus
         self._own_bus = False
@@ -208,7 +215,7 @@ class Supervisor:
             return self
         cfg = self.cfg
         table = None
-        if cfg.drives.require_watchdog:
+        if cfg.drives.require_watchdog and cfg.drives.protocol != "cia402":
             from firmware_io.odrive.endpoints import load_table
 
             table = load_table(cfg.drives.endpoints_file)  # a bad file: before any device
@@ -229,15 +236,21 @@ class Supervisor:
         polls = [self._poller.poll] if self._poller is not None else []
         if getattr(self.imu, "polled", False):
             polls.append(self.imu.poll)
+        ends = [self._cia402.end_cycle] if self._cia402 is not None else []
         self.loop = ControlLoop(cfg, self.controller, self.drivers[0], self.drivers[1], self.imu,
                                 self.estimator, on_event=self._on_loop_event, polls=polls,
-                                clock=self._clock, lockstep=self.lockstep)
+                                clock=self._clock, lockstep=self.lockstep, end_of_cycle=ends)
         self.recorder = FlightRecorder(RECORDED_FIELDS, cfg.loop.rate_hz, cfg.telemetry.recorder_s)
         self.loop.recorder = self.recorder
         self.loop.bus_health = self.bus_health if self._poller is not None else None
         self.loop.start()
         if table is not None:
             self._start_arm_check(table)
+        if self._cia402 is not None:
+            # SDO now that the loop delivers frames (or the rig's pump does)
+            for text in self._cia402.configure():
+                log.warning("CiA 402 start-up: %s", text)
+                self._events.append(("warning", f"CiA 402 start-up: {text}"))
         self._hk_stop.clear()
         period = cfg.state.checkpoint_period_s
         self._next_checkpoint_s = self._clock() + period if period > 0 else math.inf
@@ -273,11 +286,34 @@ class Supervisor:
             notifier = self._poller = BusPoller(self._bus, on_error=self._on_can_error,
                                                 use_batch=cfg.can.batch_io)
             notifier.add_error_listener(self.bus_health.on_error_frame)
+        if d.protocol == "cia402":
+            return self._open_cia402(notifier)
         left = ODriveAxis(self._bus, d.left_node_id, r.gear_ratio, r.wheel_radius_m,
                           direction=d.left_direction, notifier=notifier, clock=self._clock)
         right = ODriveAxis(self._bus, d.right_node_id, r.gear_ratio, r.wheel_radius_m,
                            direction=d.right_direction, notifier=notifier, clock=self._clock)
         return left, right
+
+    def _open_cia402(self, poller: Any | None) -> tuple[WheelDriver, WheelDriver]:
+        import can
+
+        from slipd.cia402_drives import Cia402Drives
+
+        deliver = None
+        if poller is not None and self._bus_pump is not None:
+            pump = self._bus_pump
+
+            def deliver() -> None:
+                pump()
+                poller.poll()
+
+        drives = self._cia402 = Cia402Drives(self.cfg, self._bus, clock=self._clock,
+                                             deliver=deliver)
+        if poller is not None:
+            poller.add_listener(drives.listener)
+        else:  # [can] receive = "thread": canopen's listener on a Notifier
+            self._cia_notifier = can.Notifier(self._bus, [drives.listener], 0.1)
+        return drives.left, drives.right
 
     def _odrives(self) -> list[Any]:
         from firmware_io.odrive.client import ODriveAxis
@@ -347,6 +383,12 @@ class Supervisor:
         if self._given_drivers is None and self.drivers is not None:
             for d in self.drivers:
                 d.close()
+        if self._cia_notifier is not None:
+            self._cia_notifier.stop(1.0)
+            self._cia_notifier = None
+        if self._cia402 is not None:
+            self._cia402.close()
+            self._cia402 = None
         if self._poller is not None:
             self._poller.stop()
             self._poller = None
@@ -618,7 +660,15 @@ class Supervisor:
             raise CommandError(f"the control loop is not running ({loop.died or 'stopped'}); "
                                "reset first")
         d = self.cfg.drives
+        if self._cia402 is not None:
+            # a start-up configuration that failed is tried again (SDO, here
+            # in the command's thread, never in the loop's)
+            self._cia402.configure(only_failed=True)
         for reader in (loop.left, loop.right):
+            problem = getattr(reader.driver, "arm_problem", None)
+            why = problem() if problem is not None else None
+            if why is not None:
+                raise CommandError(f"cannot arm: {reader.name} drive: {why}")
             if reader.hb_age_s > d.heartbeat_timeout_s:
                 raise CommandError(f"cannot arm: {reader.describe()} is silent "
                                    f"(no heartbeat within {d.heartbeat_timeout_s:g} s)")

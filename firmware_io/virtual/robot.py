@@ -1,5 +1,11 @@
-"""A virtual differential-drive robot: two ODrives on CAN, a WIT IMU on a pty,
-an absolute position sensor, and the traction plant from slipd's core.
+"""A virtual differential-drive robot: two ODrives (or CiA 402 drives) on CAN,
+a WIT IMU on a pty, an absolute position sensor, and the traction plant from
+slipd's core.
+
+``drives="cia402"`` puts virtual CiA 402 nodes
+(:mod:`firmware_io.virtual.cia402`) on the bus instead of the ODrives: by
+default nodes 1 and 2 with one axis each, ``cia402_nodes=((1, 0), (1, 1))``
+one dual-channel node; the same plant, sensors and scenarios.
 
 ``VirtualRobot`` is the hardware a slipd supervisor talks to in
 hardware-in-the-loop runs. It couples
@@ -80,6 +86,9 @@ log = logging.getLogger("firmware_io.virtual.robot")
 PositionFixCallback = Callable[[float, float, float], None]
 
 NODE_IDS: tuple[int, int] = (0, 1)
+DRIVE_PROTOCOLS = ("odrive", "cia402")
+# CiA 402 wheels: (node id, axis); two single-axis nodes by default
+CIA402_NODES: tuple[tuple[int, int], tuple[int, int]] = ((1, 0), (2, 0))
 DEFAULT_GEAR_RATIO = 20.0  # motor revolutions per wheel revolution
 DEFAULT_WHEEL_RADIUS_M = 0.0625
 _TWO_PI = 2.0 * math.pi
@@ -188,6 +197,9 @@ class VirtualRobot:
         max_catchup_steps: int = 50,
         clock: Clock = time.monotonic,
         lockstep: bool = False,
+        drives: str = "odrive",
+        cia402_nodes: tuple[tuple[int, int], tuple[int, int]] | None = None,
+        cia402_modes: int | None = None,
     ) -> None:
         from slipd import RateTimer, SensorModel, TractionPlant
         from slipd.scenarios import floor_by_name, traction_plant_params
@@ -207,7 +219,14 @@ class VirtualRobot:
         if int(max_catchup_steps) < 1:
             raise ValueError(f"max_catchup_steps must be >= 1, got {max_catchup_steps!r}")
         self.gear_ratio = _positive("gear_ratio", gear_ratio)
-        self.node_ids: tuple[int, int] = NODE_IDS
+        if drives not in DRIVE_PROTOCOLS:
+            raise ValueError(f"drives must be one of {', '.join(DRIVE_PROTOCOLS)}, got {drives!r}")
+        self.protocol = drives
+        # CiA 402: (node id, axis) per wheel; two nodes of one axis each by
+        # default, ((1, 0), (1, 1)) for one dual-channel node.
+        self.cia402_nodes = tuple(cia402_nodes or CIA402_NODES)
+        self.node_ids: tuple[int, int] = NODE_IDS if drives == "odrive" else (
+            self.cia402_nodes[0][0], self.cia402_nodes[1][0])
         self.directions: tuple[int, int] = (1, 1)
         self.can_interface = can_interface
         self.can_channel = can_channel
@@ -264,7 +283,7 @@ class VirtualRobot:
         check_multicast_isolation(can_interface)
         kwargs = dict(bus_kwargs or {})
         self._buses: list[can.BusABC] = []
-        drives: list[VirtualODrive] = []
+        self._cia_notifier: can.Notifier | None = None
         try:
             # One bus object (one socket, one Notifier thread) for both drives:
             # with a bus object each, every frame the daemon sends is copied
@@ -274,30 +293,15 @@ class VirtualRobot:
             bus = open_bus(can_interface, can_channel, **kwargs)
             self._buses.append(bus)
             # Lockstep: no Notifier thread; step() drains the bus itself.
-            notifier = BusPoller(bus) if self.lockstep else None
-            self._poller = notifier
-            for i, node in enumerate(self.node_ids):
-                drives.append(
-                    VirtualODrive(
-                        bus,
-                        node,
-                        heartbeat_period_s=heartbeat_period_s,
-                        encoder_period_s=encoder_period_s,
-                        watchdog_enabled=self.watchdog_timeout_s > 0,
-                        watchdog_timeout_s=self.watchdog_timeout_s,
-                        torque_constant_nm_a=torque_constant_nm_a,
-                        # A set-up robot's drives boot in torque control (saved
-                        # with slipd drives --apply); POSITION is the firmware's
-                        # out-of-the-box default, for tests of that check.
-                        control_mode=control_mode,
-                        current_limit_a=current_limit_a,
-                        velocity_limit_rev_s=velocity_limit_rev_s,
-                        seed=self.seed * 2 + i,
-                        notifier=notifier,
-                        clock=clock,
-                    )
-                )
-            self._drives: tuple[VirtualODrive, VirtualODrive] = (drives[0], drives[1])
+            if drives == "cia402":
+                self._open_cia402(bus, cia402_modes, clock)
+            else:
+                odrives: list[Any] = []
+                self._open_odrives(bus, odrives, heartbeat_period_s, encoder_period_s,
+                                   torque_constant_nm_a, control_mode, current_limit_a,
+                                   velocity_limit_rev_s, clock)
+                self._drives = (odrives[0], odrives[1])
+                self._tick_targets = list(self._drives)
             self._imu = VirtualWitImu(
                 self.imu_rate_hz, link_path=imu_link_path, source=self._imu_sample,
                 seed=self.seed, clock=clock,
@@ -317,6 +321,56 @@ class VirtualRobot:
         self._started = False
         self._stopped = False
         self._publish_feedback_locked()
+
+
+    def _open_odrives(self, bus: can.BusABC, out: list[Any], heartbeat_period_s: float,
+                      encoder_period_s: float, torque_constant_nm_a: float,
+                      control_mode: ControlMode, current_limit_a: float,
+                      velocity_limit_rev_s: float, clock: Clock) -> None:
+        notifier = BusPoller(bus) if self.lockstep else None
+        self._poller = notifier
+        for i, node in enumerate(self.node_ids):
+            out.append(
+                VirtualODrive(
+                    bus,
+                    node,
+                    heartbeat_period_s=heartbeat_period_s,
+                    encoder_period_s=encoder_period_s,
+                    watchdog_enabled=self.watchdog_timeout_s > 0,
+                    watchdog_timeout_s=self.watchdog_timeout_s,
+                    torque_constant_nm_a=torque_constant_nm_a,
+                    # A set-up robot's drives boot in torque control (saved
+                    # with slipd drives --apply); POSITION is the firmware's
+                    # out-of-the-box default, for tests of that check.
+                    control_mode=control_mode,
+                    current_limit_a=current_limit_a,
+                    velocity_limit_rev_s=velocity_limit_rev_s,
+                    seed=self.seed * 2 + i,
+                    notifier=notifier,
+                    clock=clock,
+                )
+            )
+
+    def _open_cia402(self, bus: can.BusABC, modes: int | None, clock: Clock) -> None:
+        # One canopen Network for the robot's nodes (one bus object, as for
+        # the ODrives); lockstep: step() drains the bus into it.
+        import canopen
+
+        from firmware_io.virtual.cia402 import VirtualCia402Axis, VirtualCia402Node
+
+        net = canopen.Network(bus)
+        self._cia_network = net
+        self._poller = BusPoller(bus, [net.listeners[0]]) if self.lockstep else None
+        per_node: dict[int, int] = {}
+        for node_id, axis in self.cia402_nodes:
+            per_node[node_id] = max(per_node.get(node_id, 0), axis + 1)
+        nodes = {nid: VirtualCia402Node(bus, nid, axes=n, clock=clock, network=net,
+                                        supported_modes=modes)
+                 for nid, n in per_node.items()}
+        self.cia402 = nodes
+        left, right = (VirtualCia402Axis(nodes[n], a) for n, a in self.cia402_nodes)
+        self._drives = (left, right)  # type: ignore[assignment]
+        self._tick_targets = list(nodes.values())
 
     # -- properties --------------------------------------------------------
     @property
@@ -346,11 +400,17 @@ class VirtualRobot:
             return self
         self._started = True
         if self.lockstep:
-            for drive in self._drives:
-                drive.start(threaded=False)
+            for target in self._tick_targets:
+                target.start(threaded=False)
             return self
-        for drive in self._drives:
-            drive.start()
+        if self.protocol == "cia402":
+            # one Notifier for the nodes' shared Network; each node ticks itself
+            self._cia_notifier = can.Notifier(self._buses[0], self._cia_network.listeners, 0.1)
+            for target in self._tick_targets:
+                target.start(threaded=True, deliver=False)
+        else:
+            for drive in self._drives:
+                drive.start()
         self._imu.start()
         self._stop.clear()
         self._fix_thread = threading.Thread(
@@ -375,8 +435,11 @@ class VirtualRobot:
             if t is not None:
                 t.join(timeout=2.0)
         self._thread = self._fix_thread = None
-        for drive in self._drives:
-            drive.stop()
+        for target in self._tick_targets:
+            target.stop()
+        if self._cia_notifier is not None:
+            self._cia_notifier.stop(1.0)
+            self._cia_notifier = None
         self._imu.stop()
         self._close_buses()
 
@@ -498,6 +561,10 @@ class VirtualRobot:
     ) -> ODriveError:
         """Raise an ODrive error on drive ``i`` (disarms it); ``error`` may be a
         name such as ``"DRV_FAULT"``. Returns the error raised."""
+        if self.protocol == "cia402":
+            code = int(error, 0) if isinstance(error, str) else int(error)
+            self._drive(i).force_error(code)  # type: ignore[call-arg]
+            return code  # type: ignore[return-value]
         err = parse_odrive_error(error)
         self._drive(i).force_error(err, persistent=persistent)
         return err
@@ -573,6 +640,18 @@ class VirtualRobot:
         self._steps += 1
         return fix
 
+    def deliver_frames(self) -> None:
+        """Lockstep: hand the frames on the bus to the drives now, without a
+        plant step or time passing. A host's SDO request at start-up is
+        answered this way (a virtual CiA 402 node answers when its frame
+        reaches it); cyclic frames wait for :meth:`step`."""
+        if not self.lockstep:
+            raise RuntimeError("deliver_frames() is for a lockstep VirtualRobot")
+        poller = self._poller
+        assert poller is not None
+        while poller.poll() >= poller.max_frames:
+            pass
+
     def step(self) -> None:
         """Lockstep: one physics period ending at the clock's present instant.
 
@@ -595,8 +674,8 @@ class VirtualRobot:
             pass
         with self._lock:
             fix = self._step_locked(now)
-        for drive in self._drives:
-            drive.tick(now)
+        for target in self._tick_targets:
+            target.tick(now)
         self._imu.tick(now)
         cb = self.on_position_fix
         if fix is not None and cb is not None:
@@ -707,7 +786,9 @@ def parse_odrive_error(error: ODriveError | int | str) -> ODriveError:
 
 
 __all__ = [
+    "CIA402_NODES",
     "DEFAULT_GEAR_RATIO",
+    "DRIVE_PROTOCOLS",
     "DEFAULT_WHEEL_RADIUS_M",
     "NODE_IDS",
     "PositionFixCallback",

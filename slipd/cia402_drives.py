@@ -1,0 +1,92 @@
+"""The supervisor's CiA 402 drives: the two wheels' axes on one canopen
+Network, built from ``[drives]`` (protocol = "cia402"), and their start-up
+configuration.
+
+The configuration is SDO and runs where the loop does not wait on it: at
+:meth:`Cia402Drives.configure` (the supervisor calls it when it opens,
+after the loop started, and again before a start if it had failed), on the
+caller's thread. In lockstep the SDO answers are delivered by pumping the
+rig's bus (``deliver``), never by sleeping.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+from firmware_io.cia402.client import Cia402Axis, Cia402ConfigError, Cia402Node, Cia402Settings
+from firmware_io.cia402.network import Cia402Network
+from slipd.config import Config
+
+log = logging.getLogger("slipd.cia402")
+
+
+class Cia402Drives:
+    """Left and right :class:`Cia402Axis` and the network they share."""
+
+    def __init__(self, cfg: Config, bus: can.BusABC, *, clock: Callable[[], float],
+                 deliver: Callable[[], None] | None = None) -> None:
+        d, r = cfg.drives, cfg.robot
+        period = 1.0 / cfg.loop.rate_hz
+        self.net = Cia402Network(bus, clock=clock, sync_producer=d.sync_producer,
+                                 master_node_id=d.master_node_id,
+                                 heartbeat_period_s=d.master_heartbeat_period_s,
+                                 cycle_period_s=period, deliver=deliver)
+        tau_max = float(cfg.gains().tau_max)
+        settings = Cia402Settings(
+            cycle_period_s=period, heartbeat_period_s=d.drive_heartbeat_period_s,
+            heartbeat_timeout_s=d.heartbeat_timeout_s, master_node_id=d.master_node_id,
+            drive_consumer_timeout_s=d.drive_consumer_timeout_s,
+            counts_per_rev=d.counts_per_rev, max_torque_nm=tau_max / r.gear_ratio,
+            quick_stop_option=d.quick_stop_option,
+            fault_reaction_option=d.fault_reaction_option, torque_offset=d.torque_offset,
+            sync_miss_limit=d.sync_miss_limit, emcy_storm_per_s=d.emcy_storm_per_s)
+        axes_of: dict[int, int] = {}
+        for nid, ax in ((d.left_node_id, d.left_axis), (d.right_node_id, d.right_axis)):
+            axes_of[nid] = max(axes_of.get(nid, 0), ax + 1)
+        eds = {d.left_node_id: d.left_eds_file, d.right_node_id: d.right_eds_file}
+        if d.left_node_id == d.right_node_id:
+            eds[d.left_node_id] = d.left_eds_file or d.right_eds_file
+        self.nodes = {nid: Cia402Node(self.net, nid, eds[nid], n, clock)
+                      for nid, n in axes_of.items()}
+        self.left = Cia402Axis(self.nodes[d.left_node_id], d.left_axis, r.gear_ratio,
+                               r.wheel_radius_m, direction=d.left_direction,
+                               settings=settings, clock=clock)
+        self.right = Cia402Axis(self.nodes[d.right_node_id], d.right_axis, r.gear_ratio,
+                                r.wheel_radius_m, direction=d.right_direction,
+                                settings=settings, clock=clock)
+
+    @property
+    def listener(self) -> Any:
+        """canopen's MessageListener, for the bus's poller or Notifier."""
+        return self.net.listener
+
+    def configure(self, only_failed: bool = False) -> list[str]:
+        """Configure both axes over SDO; returns one line per failure (also
+        kept in each axis's ``config_error``) and logs the warnings."""
+        problems = []
+        for name, axis in (("left", self.left), ("right", self.right)):
+            if only_failed and not axis.config_error and axis.mode is not None:
+                continue
+            try:
+                axis.configure()
+            except Cia402ConfigError as exc:
+                problems.append(f"{name} drive: {exc}")
+                continue
+            for text in axis.warnings:
+                log.warning("%s drive: %s", name, text)
+        return problems
+
+    def end_cycle(self) -> None:
+        self.net.end_cycle()
+
+    def close(self) -> None:
+        self.left.close()
+        self.right.close()
+        self.net.close()
+
+
+__all__ = ["Cia402Drives"]
