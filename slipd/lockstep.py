@@ -48,12 +48,18 @@ __all__ = ["Lockstep", "LockstepTimeout", "heard_from", "lockstep_config", "lock
 
 def heard_from(sup: Supervisor) -> bool:
     """The supervisor's loop has heard both drives (heartbeat within 0.3 s,
-    encoder estimate within 50 ms) and the IMU (within 0.1 s): it can arm."""
+    encoder estimate within 50 ms; a driver that judges itself, CiA 402,
+    has no arm_problem()) and the IMU (within 0.1 s): it can arm."""
     loop = sup.loop
     if loop is None:
         return False
-    return all(r.hb_age_s < 0.3 and r.enc_age_s < 0.05 for r in (loop.left, loop.right)) \
-        and loop.telemetry.imu_age_s < 0.1
+    for r in (loop.left, loop.right):
+        if not (r.hb_age_s < 0.3 and r.enc_age_s < 0.05):
+            return False
+        problem = getattr(r.driver, "arm_problem", None)
+        if problem is not None and problem() is not None:
+            return False
+    return loop.telemetry.imu_age_s < 0.1
 
 
 class LockstepTimeout(AssertionError):

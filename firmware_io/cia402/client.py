@@ -206,6 +206,8 @@ class Cia402Axis(WheelDriver):
         net.network.subscribe(self.tpdo_cobs[0], self._on_tpdo_a)
         net.network.subscribe(self.tpdo_cobs[1], self._on_tpdo_b)
         net.sync_listeners.append(self._on_sync_sent)
+        net.before_sync.append(self._before_sync)
+        self._sent_this_cycle = False
 
     # -- start-up (SDO) ------------------------------------------------------------
     def _where(self) -> str:
@@ -380,6 +382,13 @@ class Cia402Axis(WheelDriver):
     def _on_sync_sent(self) -> None:
         self.syncs_unanswered += 1
 
+    def _before_sync(self) -> None:
+        # A synchronous RPDO acts at the SYNC: a fault reset needs bit 7 low
+        # at one SYNC and high at the next, also while the loop sends nothing.
+        if not self._sent_this_cycle and self._reset_phase:
+            self._send_command(0.0)
+        self._sent_this_cycle = False
+
     # -- WheelDriver -----------------------------------------------------------------
     @property
     def state(self) -> DriveState | None:
@@ -439,6 +448,7 @@ class Cia402Axis(WheelDriver):
         data = self._pack(cw, permille, 0) if self.settings.torque_offset \
             else self._pack(cw, permille)
         self.node.net.send(self.rpdo_cob, data)
+        self._sent_this_cycle = True
         self.controlword = cw
         self.torque_command_nm = permille * 1e-3 * rated * self.gear_ratio * self.direction \
             if enabled else 0.0
@@ -562,6 +572,8 @@ class Cia402Axis(WheelDriver):
                 pass
         if self._on_sync_sent in net.sync_listeners:
             net.sync_listeners.remove(self._on_sync_sent)
+        if self._before_sync in net.before_sync:
+            net.before_sync.remove(self._before_sync)
 
 
 def interpolation_period(period_s: float) -> tuple[int, int]:

@@ -178,9 +178,14 @@ EMCY_NAMES: dict[int, str] = {
 
 
 def emcy_class(code: int) -> str:
+    """The CiA 301 class of an EMCY code; codes the table's exact rows miss
+    (CiA 402's 0x5530, 0x7121, ...) by their first hex digit."""
     code = int(code) & 0xFFFF
     for value, mask, name in EMCY_CLASSES:
         if code & mask == value:
+            return name
+    for value, _, name in EMCY_CLASSES:
+        if code & 0xF000 == value & 0xF000 and value & 0x0F00 == 0:
             return name
     return "unknown class"
 

@@ -108,6 +108,9 @@ class Cia402Network:
         self._hb_msg = can.Message(arbitration_id=COB_HEARTBEAT + self.master_node_id,
                                    data=bytes([NMT_OPERATIONAL]), is_extended_id=False)
         self.sync_listeners: list[Callable[[], None]] = []
+        # Called before the SYNC: an axis sends a command the loop did not
+        # send this cycle (a fault reset's two controlwords while idle).
+        self.before_sync: list[Callable[[], None]] = []
 
     def node(self, node_id: int, eds: str | Any) -> canopen.RemoteNode:
         """The remote node ``node_id`` described by ``eds`` (a path or an
@@ -135,6 +138,8 @@ class Cia402Network:
         and the loop's checks of their answers act on it."""
         self._cycles += 1
         try:
+            for fn in self.before_sync:
+                fn()
             if self.sync_producer:
                 with self.network.send_lock:
                     self.bus.send(self._sync_msg)

@@ -99,6 +99,7 @@ class _Axis:
         self.torque_nm = 0.0
         self.fault_reason = ""
         self.forced_statusword: int | None = None
+        self.refuse_enable = False  # injected: enable operation is not obeyed
         self.ramp_done_state = DriveState.SWITCH_ON_DISABLED
 
     def obj(self, index: int) -> int:
@@ -158,7 +159,7 @@ class _Axis:
             elif disable_voltage or quick_stop:
                 self.state = DriveState.SWITCH_ON_DISABLED                 # 7
         elif st is DriveState.SWITCHED_ON:
-            if enable:
+            if enable and not self.refuse_enable:
                 self.state = DriveState.OPERATION_ENABLED                  # 4
             elif shutdown:
                 self.state = DriveState.READY_TO_SWITCH_ON                 # 6

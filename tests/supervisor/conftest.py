@@ -6,6 +6,11 @@ sleeping. Every figure a test asserts (tracking errors, fault codes, stop
 distances, governor figures) is then the same on an idle or a loaded machine,
 and ``wait_until`` / ``rig.run_for`` count simulated seconds.
 
+``make_rig(..., protocol="cia402")`` puts virtual CiA 402 nodes on the bus
+instead of the ODrives and configures the daemon for them; a test that takes
+the ``protocol`` fixture runs once per drive protocol (odrive, cia402) with
+the same bounds.
+
 ``make_rig(..., realtime=True)`` builds the wall-clock rig instead (the
 robot's physics thread and the daemon's RateTimer loop sharing this
 process's GIL) for the few tests of real-time behaviour; their assertions
@@ -26,11 +31,18 @@ from polling import wait_until as poll_until
 from firmware_io.clock import SimClock
 from firmware_io.virtual.robot import VirtualRobot
 from slipd import config
-from slipd.lockstep import Lockstep, heard_from, lockstep_config
+from slipd.lockstep import Lockstep, heard_from, lockstep_config, protocol_sections
 from slipd.safety import State
 from slipd.supervisor import Supervisor
 
 SAMPLE_PERIOD_S = 0.01  # tracking error sampled every 10 ms
+PROTOCOLS = ("odrive", "cia402")
+
+
+@pytest.fixture(params=PROTOCOLS)
+def protocol(request) -> str:
+    """The drive protocol of the rig: the test runs once with each."""
+    return request.param
 
 
 # Wall-clock rigs on a loaded machine: the daemon and the robot share one
@@ -128,11 +140,11 @@ def make_rig(tmp_path) -> Iterator[Callable[..., Rig]]:
 
     def make(floor: str = "floor-a", *, fixes: bool = True, sections: dict | None = None,
              robot_kwargs: dict | None = None, start: bool = True,
-             realtime: bool = False) -> Rig:
+             realtime: bool = False, protocol: str = "odrive") -> Rig:
         channel = f"sv-{uuid.uuid4().hex[:12]}"
         state_dir = str(tmp_path / "state")
         clock = None if realtime else SimClock()
-        kwargs = dict(robot_kwargs or {})
+        kwargs = {"drives": protocol, **(robot_kwargs or {})}
         if clock is not None:
             kwargs.update(clock=clock, lockstep=True)
         else:
@@ -140,16 +152,17 @@ def make_rig(tmp_path) -> Iterator[Callable[..., Rig]]:
         robot = VirtualRobot(floor=floor, can_interface="virtual", can_channel=channel,
                              seed=len(made) + 1, **kwargs)
         robot.start()
+        sections = protocol_sections(robot, sections)
         if clock is None:
             doc = realtime_doc(channel, robot.imu_path, state_dir)
-            for name, values in (sections or {}).items():
+            for name, values in sections.items():
                 doc.setdefault(name, {}).update(values)
             cfg = config.from_dict(doc)
             sup = Supervisor(cfg)
         else:
             cfg = lockstep_config(channel, robot.imu_path, state_dir,
-                                  {"state": {"checkpoint_period_s": 0.5}, **(sections or {})})
-            sup = Supervisor(cfg, clock=clock, lockstep=True)
+                                  {"state": {"checkpoint_period_s": 0.5}, **sections})
+            sup = Supervisor(cfg, clock=clock, lockstep=True, bus_pump=robot.deliver_frames)
         rig = Rig(robot, sup, None)
         made.append(rig)
         Rig.newest = rig

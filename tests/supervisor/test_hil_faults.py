@@ -32,20 +32,26 @@ def _assert_safe(rig, wait_until, code):
     f = rig.sup.fault
     assert f is not None and f.code is code, f
     assert f.reason and "\n" not in f.reason
-    wait_until(lambda: all(d.state().axis_state == AxisState.IDLE for d in rig.robot.drives),
-               2.0, what="virtual drives idle")
-    assert all(d.torque_command() == 0.0 for d in rig.robot.drives)
+    # (a CiA 402 drive brakes on its own fault reaction ramp, 0x605E, then
+    # holds zero torque)
+    wait_until(lambda: all(d.state().axis_state == AxisState.IDLE and d.torque_command() == 0.0
+                           for d in rig.robot.drives), 2.0, what="virtual drives idle, torque 0")
     st = rig.sup.status()
     assert st["state"] == "fault" and st["fault"]["code"] == int(code)
     assert st["torque"]["tau_nm"] == [0.0, 0.0] or st["loop"]["alive"]
     return f
 
 
-def test_driver_silent(make_rig, wait_until):
-    rig = make_rig()
+# A silent drive: no encoder estimate (ODrive), no TPDO answer to the SYNCs (CiA 402).
+SILENT_CODE = {"odrive": FaultCode.DRIVE_ENCODER_STALE,
+               "cia402": FaultCode.DRIVE_SYNC_RESPONSE_MISSED}
+
+
+def test_driver_silent(make_rig, wait_until, protocol):
+    rig = make_rig(protocol=protocol)
     _running(rig, wait_until)
     rig.robot.silence_drive(1)
-    f = _assert_safe(rig, wait_until, FaultCode.DRIVE_ENCODER_STALE)
+    f = _assert_safe(rig, wait_until, SILENT_CODE[protocol])
     assert "right" in f.reason
     # still silent: reset is possible but a start is refused with a reason
     rig.sup.reset()
@@ -58,9 +64,21 @@ def test_driver_silent(make_rig, wait_until):
     assert rig.wait_state(State.IDLE, 10.0) is State.IDLE and rig.sup.fault is None
 
 
-def test_drive_error(make_rig, wait_until):
-    rig = make_rig()
+def test_drive_error(make_rig, wait_until, protocol):
+    rig = make_rig(protocol=protocol)
     _running(rig, wait_until)
+    if protocol == "cia402":
+        # EMCY 0x2310 (CiA 301 class 0x2xxx current): the drive faults
+        rig.robot.force_drive_error(0, 0x2310)
+        f = _assert_safe(rig, wait_until, FaultCode.DRIVE_ERROR)
+        assert "EMCY 0x2310 (current: continuous over-current)" in f.reason, f.reason
+        assert "left" in f.reason
+        assert rig.sup.reset()["state"] == "idle"
+        wait_until(lambda: rig.robot.drives[0].state().drive_state.value == "switch on disabled",
+                   2.0, what="fault reset (controlword bit 7 rising) reached the drive")
+        rig.sup.start({"type": "line", "length_m": 0.3})
+        assert rig.wait_state(State.IDLE, 10.0) is State.IDLE and rig.sup.fault is None
+        return
     rig.robot.force_drive_error(0, "DRV_FAULT")
     f = _assert_safe(rig, wait_until, FaultCode.DRIVE_ERROR)
     assert "DRV_FAULT" in f.reason and "left" in f.reason
@@ -69,9 +87,12 @@ def test_drive_error(make_rig, wait_until):
                what="Clear_Errors reached the drive")
 
 
-def test_drive_refuses_closed_loop(make_rig, wait_until):
-    rig = make_rig(sections={"drives": {"arm_timeout_s": 0.5}})
-    rig.robot.drives[1]._calibrated = False  # firmware answers NOT_CALIBRATED, stays IDLE
+def test_drive_refuses_closed_loop(make_rig, wait_until, protocol):
+    rig = make_rig(sections={"drives": {"arm_timeout_s": 0.5}}, protocol=protocol)
+    if protocol == "cia402":  # stays switched on: enable operation refused
+        rig.robot.drives[1].node.axes[rig.robot.drives[1].axis].refuse_enable = True
+    else:
+        rig.robot.drives[1]._calibrated = False  # firmware answers NOT_CALIBRATED, stays IDLE
     wait_until(lambda: rig.ready(), 5.0)
     rig.sup.start(LONG_LINE)
     f = _assert_safe(rig, wait_until, FaultCode.DRIVE_REFUSED_CLOSED_LOOP)
@@ -249,12 +270,19 @@ def test_overrun_streak(make_rig, wait_until):
     assert "5 consecutive loop deadlines missed" in f.reason
 
 
-def test_estop_and_reset(make_rig, wait_until):
-    rig = make_rig()
+def test_estop_and_reset(make_rig, wait_until, protocol):
+    rig = make_rig(protocol=protocol)
     _running(rig, wait_until)
     assert rig.sup.estop()["state"] == "estop"
-    wait_until(lambda: all(ODriveError.ESTOP_REQUESTED in d.state().active_errors
-                           for d in rig.robot.drives), 2.0, what="drive Estop latched")
+    if protocol == "cia402":
+        # quick stop (controlword 0x02): the drives brake on their ramp (0x605A)
+        # and end in switch on disabled with zero torque
+        wait_until(lambda: all(d.state().controlword == 0x02 and d.torque_command() == 0.0 and
+                               d.state().drive_state.value == "switch on disabled"
+                               for d in rig.robot.drives), 2.0, what="quick stop done")
+    else:
+        wait_until(lambda: all(ODriveError.ESTOP_REQUESTED in d.state().active_errors
+                               for d in rig.robot.drives), 2.0, what="drive Estop latched")
     assert all(d.torque_command() == 0.0 for d in rig.robot.drives)
     with pytest.raises(CommandError, match="reset"):
         rig.sup.start(LONG_LINE)
@@ -265,8 +293,8 @@ def test_estop_and_reset(make_rig, wait_until):
     assert rig.wait_state(State.IDLE, 10.0) is State.IDLE and rig.sup.fault is None
 
 
-def test_stop_decelerates_along_path(make_rig, wait_until):
-    rig = make_rig()
+def test_stop_decelerates_along_path(make_rig, wait_until, protocol):
+    rig = make_rig(protocol=protocol)
     _running(rig, wait_until, {"type": "line", "length_m": 20.0, "v_max_mps": 0.8,
                                "d_max_mps2": 0.5})
     wait_until(lambda: rig.sup.loop.telemetry.ref_v_mps > 0.79, 5.0, what="cruise")

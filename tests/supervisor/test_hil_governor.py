@@ -13,6 +13,9 @@ robot (in process, python-can `virtual` bus, position fixes at 20 Hz with
   estimated grip, and the robot comes to rest at it.
 * velocity mode is never governed, but mu_hat is estimated and reported.
 
+The governed rush and the stop on ice run on both drive protocols (the
+``protocol`` fixture: virtual ODrives, virtual CiA 402 nodes).
+
 Measured (one run each, 2-core machine): floor-c governed overshoot
 +0.008 m (rest at 2.999 m), time to goal 5.53 s against the floor's
 bang-bang minimum 5.55 s (to 5 mm of the goal), mu_hat 0.059 / 0.063 (true
@@ -86,8 +89,9 @@ def _drive(rig, wait_until, spec, timeout=30.0, stop_after_s=None):
     return samples, marks, final
 
 
-def test_floor_c_rush_is_governed_and_stops_at_the_goal(make_rig, wait_until, record_property):
-    rig = make_rig("floor-c", sections=_sections(True), robot_kwargs=ROBOT)
+def test_floor_c_rush_is_governed_and_stops_at_the_goal(make_rig, wait_until, record_property,
+                                                        protocol):
+    rig = make_rig("floor-c", sections=_sections(True), robot_kwargs=ROBOT, protocol=protocol)
     samples, _, final = _drive(rig, wait_until, RUSH)
     sup = rig.sup
     assert sup.fault is None, sup.fault
@@ -98,7 +102,7 @@ def test_floor_c_rush_is_governed_and_stops_at_the_goal(make_rig, wait_until, re
     tr = st["traction"]
     record_property("governed", {"overshoot_m": overshoot, "final_m": final,
                                  "mu_hat": tr["mu_hat"]})
-    print(f"floor-c rush governed: overshoot {overshoot:+.4f} m, rest at {final:.4f} m, "
+    print(f"{protocol} floor-c rush governed: overshoot {overshoot:+.4f} m, rest at {final:.4f} m, "
           f"mu_hat {tr['mu_hat']}, min time scale "
           f"{min(s['time_scale'] for s in samples):.2f}")
     assert overshoot <= 0.03
@@ -172,8 +176,8 @@ def test_floor_a_probing_costs_little_and_never_slides(make_rig, wait_until, rec
     assert tr["mu_hat"] == [pytest.approx(1.2), pytest.approx(1.2)]
 
 
-def test_stop_on_ice_brakes_the_governed_reference(make_rig, wait_until):
-    rig = make_rig("floor-c", sections=_sections(True), robot_kwargs=ROBOT)
+def test_stop_on_ice_brakes_the_governed_reference(make_rig, wait_until, protocol):
+    rig = make_rig("floor-c", sections=_sections(True), robot_kwargs=ROBOT, protocol=protocol)
     spec = dict(RUSH, length_m=6.0)
     samples, _, final = _drive(rig, wait_until, spec, stop_after_s=3.0)
     sup = rig.sup
