@@ -358,8 +358,11 @@ class VirtualCia402Node:
         self._threaded = threaded
         now = self._clock()
         self._hb_next = now
-        self.local.nmt.state = "PRE-OPERATIONAL"
-        self._send(codec.COB_HEARTBEAT + self.node_id, b"\x00")  # boot-up
+        # Boot-up message, then pre-operational, set directly: canopen's
+        # NmtSlave would start its periodic-send heartbeat thread on this
+        # transition (the heartbeat is tick()'s, on the caller's clock).
+        self._send(codec.COB_HEARTBEAT + self.node_id, b"\x00")
+        self.local.nmt._state = codec.NMT_PRE_OPERATIONAL
         if threaded:
             if deliver:
                 self._notifier = can.Notifier(self.bus, self.network.listeners, 0.1)

@@ -1,0 +1,202 @@
+"""CiA 402 drives under the daemon, in lockstep (virtual CiA 402 nodes on the
+in-process bus): one dual-channel node, the drive's own braking when the
+host dies, heartbeat loss, bad statuswords and EMCY while driving, refused
+configurations. (The tracking, fault and governor tests shared with the
+ODrive take the ``protocol`` fixture: test_hil_tracking, test_hil_faults,
+test_hil_governor.)"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from firmware_io.cia402.codec import DriveState
+from slipd import config
+from slipd.lockstep import lockstep_rig
+from slipd.safety import FaultCode, State
+from slipd.supervisor import CommandError
+
+LINE = {"type": "line", "length_m": 2.0}
+LONG = {"type": "line", "length_m": 20.0, "v_max_mps": 1.0}
+
+
+def _track(ls, spec):
+    ls.wait_ready()
+    ls.sup.start(spec)
+    ls.wait_state({State.RUNNING, State.FAULT}, 2.0)
+    errs = []
+    while ls.sup.state in (State.RUNNING, State.STOPPING, State.ARMING):
+        tel, tr = ls.sup.loop.telemetry, ls.robot.truth()
+        errs.append(math.hypot(tr["x_m"] - tel.ref_x_m, tr["y_m"] - tel.ref_y_m))
+        ls.run_for(0.01)
+    return max(errs), math.sqrt(sum(e * e for e in errs) / len(errs))
+
+
+def _zero_torque(ls):
+    return all(d.torque_command() == 0.0 for d in ls.robot.drives)
+
+
+def _recorded_run() -> str:
+    with lockstep_rig("floor-a", seed=3, protocol="cia402") as ls:
+        assert threading.enumerate() == before, "a thread runs in the lockstep rig"
+        _track(ls, {"type": "line", "length_m": 1.0})
+        rec = ls.sup.recorder.snapshot(30.0)
+        h = hashlib.sha256()
+        for name in sorted(rec):
+            h.update(name.encode())
+            h.update(np.ascontiguousarray(rec[name]).tobytes())
+        return h.hexdigest()
+
+
+before: list = []
+
+
+def test_two_cia402_runs_are_bit_identical_and_run_no_thread():
+    """No canopen Notifier, no periodic-send heartbeat thread, no SDO wait
+    on the wall clock: the same scenario gives the same flight record."""
+    before[:] = threading.enumerate()
+    assert _recorded_run() == _recorded_run()
+
+
+def test_one_dual_channel_node_drives_both_wheels():
+    with lockstep_rig("floor-a", seed=2, protocol="cia402",
+                      robot_kwargs={"cia402_nodes": ((1, 0), (1, 1))}) as ls:
+        assert len(ls.robot.cia402) == 1
+        d = ls.sup.cfg.drives
+        assert (d.left_node_id, d.left_axis, d.right_node_id, d.right_axis) == (1, 0, 1, 1)
+        max_err, rms = _track(ls, LINE)
+        print(f"dual-channel node, floor-a 2 m line: max {max_err * 1e3:.2f} mm, "
+              f"rms {rms * 1e3:.2f} mm")
+        assert ls.sup.fault is None and max_err < 0.008  # test_hil_tracking's bound
+        ls.step(2)
+        assert _zero_torque(ls)
+
+
+def test_the_drive_brakes_by_itself_when_the_host_dies():
+    """The host stops (no SYNC, no heartbeat): the drives' SYNC monitoring
+    (0x1006; 0.1 s) raises EMCY 0x8700 before their consumer heartbeat
+    (0x1016, 0.2 s) would, their fault reaction (0x605E = 2) brakes on the
+    quick-stop ramp, then torque is off."""
+    with lockstep_rig("floor-a", seed=2, protocol="cia402") as ls:
+        ls.wait_ready()
+        ls.sup.start(LONG)
+        ls.run_until(lambda: ls.robot.truth()["v_mps"] > 0.9, 5.0, "at speed")
+        v0 = ls.robot.truth()["v_mps"]
+        t0 = ls.clock()
+        x0 = ls.robot.truth()["x_m"]
+        for _ in range(3000):  # the robot alone: slipd is dead
+            ls.clock.advance_ns(1_000_000)
+            ls.robot.step()
+            if abs(ls.robot.truth()["v_mps"]) < 0.01 and _zero_torque(ls):
+                break
+        t_stop = ls.clock() - t0
+        d_stop = ls.robot.truth()["x_m"] - x0
+        print(f"host dead at {v0:.2f} m/s: at rest after {t_stop:.2f} s, {d_stop:.2f} m")
+        assert abs(ls.robot.truth()["v_mps"]) < 0.01 and _zero_torque(ls)
+        assert all(d.state().drive_state is DriveState.FAULT for d in ls.robot.drives)
+        assert all("no SYNC" in d.state().fault_reason for d in ls.robot.drives)
+        # 0.1 s without SYNC, then a braking ramp at the drive's max torque
+        assert 0.1 <= t_stop < 0.6 and d_stop < 0.5
+
+
+def test_drive_heartbeat_loss_faults_within_the_consumer_time():
+    with lockstep_rig("floor-a", seed=2, protocol="cia402") as ls:
+        ls.wait_ready()
+        ls.sup.start(LONG)
+        ls.wait_state(State.RUNNING)
+        ls.run_for(0.2)
+        node = ls.robot.drives[0].node
+        node._set(0x1017, 0)  # the node stops its heartbeat; PDOs go on
+        last_hb = ls.clock() - ls.sup.drivers[0].snapshot().ages["nmt_heartbeat"]
+        ls.wait_state(State.FAULT, 1.0)
+        f = ls.sup.fault
+        assert f.code is FaultCode.DRIVE_HEARTBEAT_STALE and "0x701" in f.reason
+        late = f.t_s - last_hb
+        assert 0.35 < late <= 0.35 + 0.0011, late  # consumer time + one cycle
+        ls.step(2)
+        assert _zero_torque(ls)
+
+
+@pytest.mark.parametrize(("inject", "code", "words"), [
+    (lambda n: n.force_statusword(0, 0x0001), FaultCode.DRIVE_STATUSWORD_INVALID,
+     "0x0001 (undefined state coding)"),
+    (lambda n: n.force_statusword(0, 0x0008 | 0x0200), FaultCode.DRIVE_ERROR, "(fault)"),
+    (lambda n: n.emcy_storm(40), FaultCode.DRIVE_EMCY_STORM, "EMCY storm"),
+    (lambda n: n.send_emcy(0x3220), FaultCode.DRIVE_ERROR,
+     "EMCY 0x3220 (voltage: DC link under-voltage)"),
+])
+def test_bad_drive_reports_while_driving_fault_with_torque_off(inject, code, words):
+    with lockstep_rig("floor-a", seed=2, protocol="cia402") as ls:
+        ls.wait_ready()
+        ls.sup.start(LONG)
+        ls.wait_state(State.RUNNING)
+        ls.run_for(0.3)
+        inject(ls.robot.drives[0].node)
+        t = ls.clock()
+        ls.wait_state(State.FAULT, 0.01)
+        f = ls.sup.fault
+        assert f.code is code and words in f.reason and "left drive" in f.reason, f
+        assert f.t_s - t <= 0.0021  # two cycles: the frame, then the check
+        ls.run_for(0.5)
+        assert _zero_torque(ls)
+        # the left drive was told to shut down (torque off), the right as well
+        assert all(d.state().target_permille == 0 for d in ls.robot.drives)
+
+
+def test_a_drive_without_torque_modes_cannot_start():
+    with lockstep_rig("floor-a", seed=2, protocol="cia402",
+                      robot_kwargs={"cia402_modes": 0x0101}) as ls:  # pp and csv only
+        ls.run_for(0.1)
+        with pytest.raises(CommandError, match="cannot arm: left drive: node 1 offers no torque "
+                                               r"mode: supported drive modes 0x00000101"):
+            ls.sup.start(LINE)
+        assert ls.sup.state is State.IDLE and _zero_torque(ls)
+
+
+def test_profile_torque_drive_tracks_as_well():
+    with lockstep_rig("floor-a", seed=2, protocol="cia402",
+                      robot_kwargs={"cia402_modes": 0x0008}) as ls:  # profile torque only
+        assert ls.sup.drivers[0].mode.value == 4
+        max_err, _ = _track(ls, LINE)
+        assert ls.sup.fault is None and max_err < 0.008
+
+
+def test_a_silent_node_at_start_up_is_named_and_refused():
+    with lockstep_rig("floor-a", seed=2, protocol="cia402",
+                      sections={"drives": {"right_node_id": 9}}) as ls:
+        ls.run_for(0.2)
+        assert "node 9 did not answer (SDO read of 0x1000" in ls.sup.drivers[1].config_error
+        with pytest.raises(CommandError, match="cannot arm: right drive: node 9 did not answer"):
+            ls.sup.start(LINE)
+
+
+@pytest.mark.parametrize(("rate", "bitrate", "ok"), [
+    (1000.0, 1_000_000, True), (500.0, 500_000, True), (2000.0, 1_000_000, False),
+    (1000.0, 500_000, False)])
+def test_bus_budget_refuses_more_than_90_percent(rate, bitrate, ok):
+    doc = {"drives": {"protocol": "cia402", "left_node_id": 1, "right_node_id": 2},
+           "loop": {"rate_hz": rate}, "can": {"bitrate": bitrate}}
+    if ok:
+        config.from_dict(doc)
+        return
+    with pytest.raises(config.ConfigError, match=r"needs 1[0-9][0-9] % of a .* bus .* more "
+                                                 r"than 90 % is refused"):
+        config.from_dict(doc)
+
+
+def test_the_ice_line_difference_is_the_arming_latency():
+    """test_hil_tracking's floor-c line is an xfail on cia402: an ODrive
+    that arms as fast (heartbeat every 5 ms) gives the same figure."""
+    spec = {"type": "line", "length_m": 1.0, "v_max_mps": 0.5, "a_max_mps2": 0.3,
+            "d_max_mps2": 0.3}
+    with lockstep_rig("floor-c", seed=1, protocol="cia402") as ls:
+        cia, _ = _track(ls, spec)
+    with lockstep_rig("floor-c", seed=1, robot_kwargs={"heartbeat_period_s": 0.005}) as ls:
+        odrive_fast, _ = _track(ls, spec)
+    print(f"floor-c line max error: cia402 {cia * 1e3:.2f} mm, ODrive arming as fast "
+          f"{odrive_fast * 1e3:.2f} mm")
+    assert abs(cia - odrive_fast) < 0.0005
