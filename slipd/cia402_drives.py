@@ -22,6 +22,10 @@ from firmware_io.cia402.network import Cia402Network
 from slipd.config import Config
 
 log = logging.getLogger("slipd.cia402")
+# canopen logs every SDO transfer and PDO mapping step at INFO: dozens of
+# lines per start-up in the daemon's log, none of which slipd's own messages
+# (one line per failure, with the abort code) leave out.
+logging.getLogger("canopen").setLevel(logging.WARNING)
 
 
 class Cia402Drives:

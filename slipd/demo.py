@@ -154,11 +154,13 @@ class _Rig:
 
 
 @contextmanager
-def _rig(floor: str, sections: Mapping[str, Any], seed: int, realtime: bool) -> Iterator[_Rig]:
+def _rig(floor: str, sections: Mapping[str, Any], seed: int, realtime: bool,
+         drives: str = "odrive") -> Iterator[_Rig]:
     if not realtime:
         from slipd.lockstep import lockstep_rig
 
-        with lockstep_rig(floor, seed=seed, sections=sections, robot_kwargs=_ROBOT) as ls:
+        with lockstep_rig(floor, seed=seed, sections=sections, robot_kwargs=_ROBOT,
+                          protocol=drives) as ls:
             yield _Rig(ls.robot, ls.sup, ls.clock, lambda: ls.step(_LOCKSTEP_SAMPLE_STEPS))
         return
     from firmware_io.virtual.robot import VirtualRobot
@@ -176,11 +178,13 @@ def _rig(floor: str, sections: Mapping[str, Any], seed: int, realtime: bool) -> 
         "loop": {"realtime_priority": 0, "lock_memory": False, "cpu_affinity": [],
                  "overrun_streak_limit": 1000, "stall_fault_s": 0.0},
     }
-    for k, v in sections.items():
-        doc.setdefault(k, {}).update(v)
+    from slipd.lockstep import protocol_sections
+
     with tempfile.TemporaryDirectory(prefix="slipd-demo-") as state_dir, \
             VirtualRobot(floor=floor, can_interface="virtual", can_channel=channel,
-                         seed=seed, **_ROBOT) as robot:
+                         seed=seed, drives=drives, **_ROBOT) as robot:
+        for k, v in protocol_sections(robot, sections).items():
+            doc.setdefault(k, {}).update(v)
         doc["imu"]["port"] = robot.imu_path
         doc.setdefault("state", {})["directory"] = state_dir
         with Supervisor(config.from_dict(doc, source="<demo>")) as sup:
@@ -201,12 +205,13 @@ def _start(rig: _Rig, spec: Mapping[str, Any]) -> dict[str, Any]:
 
 def drive_once(floor: str, spec: Mapping[str, Any], label: str,
                sections: Mapping[str, Any], out: TextIO = sys.stdout, seed: int = 1,
-               realtime: bool = False, timeout_s: float = _TIMEOUT_S) -> DemoRun:
+               realtime: bool = False, timeout_s: float = _TIMEOUT_S,
+               drives: str = "odrive") -> DemoRun:
     """Drive ``spec`` on ``floor`` to rest; the figures of :data:`TABLE_METRICS`."""
     from slipd.safety import State
 
     goal = float(spec["length_m"])
-    with _rig(floor, _sections(sections, timeout_s + 5.0), seed, realtime) as rig:
+    with _rig(floor, _sections(sections, timeout_s + 5.0), seed, realtime, drives) as rig:
         sup, robot = rig.sup, rig.robot
         plan = _start(rig, spec)
         t0 = rig.clock()
@@ -262,15 +267,16 @@ def drive_once(floor: str, spec: Mapping[str, Any], label: str,
 
 
 def run_experiment(exp: Experiment, out: TextIO = sys.stdout, realtime: bool = False,
-                   seed: int = 1) -> list[DemoRun]:
+                   seed: int = 1, drives: str = "odrive") -> list[DemoRun]:
     out.write(f"\n{exp.name}: {exp.summary}\n")
-    return [drive_once(exp.floor, exp.spec, label, sections, out, seed=seed, realtime=realtime)
+    return [drive_once(exp.floor, exp.spec, label, sections, out, seed=seed, realtime=realtime,
+                       drives=drives)
             for label, sections in exp.runs]
 
 
 def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
              out: TextIO = sys.stdout, plot: bool = True, realtime: bool = False,
-             ) -> dict[str, list[DemoRun]]:
+             drives: str = "odrive") -> dict[str, list[DemoRun]]:
     """Both experiments; prints their tables and writes slipd-demo.png to
     ``out_dir`` (checked before anything runs). Returns runs by experiment."""
     from slipd import metrics as metrics_mod
@@ -280,7 +286,8 @@ def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
     if plot and not out_path.is_dir():
         raise FileNotFoundError(f"output directory {out_path} does not exist")
     clock = "wall clock (realtime)" if realtime else "lockstep (simulated time, reproducible)"
-    out.write(f"slipd demo: the daemon drives the virtual robot; {clock}.\n"
+    kind = "virtual ODrives" if drives == "odrive" else "virtual CiA 402 drives (CANopen)"
+    out.write(f"slipd demo: the daemon drives the virtual robot ({kind}); {clock}.\n"
               "Errors are true ones: the robot's ground-truth pose against the loop's "
               "reference (rms_estimate_error: the estimator's pose against the truth).\n")
     units = dict(TABLE_METRICS)
@@ -289,7 +296,7 @@ def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
     names = tuple(m for m, _ in TABLE_METRICS)
     results: dict[str, list[DemoRun]] = {}
     for exp in experiments(kinds):
-        runs = run_experiment(exp, out, realtime)
+        runs = run_experiment(exp, out, realtime, drives=drives)
         results[exp.name] = runs
         out.write("\n" + format_table({r.label: r.metrics for r in runs}, names) + "\n")
     if plot:

@@ -59,7 +59,10 @@ from firmware_io.cia402.od import SHIPPED_EDS
 log = logging.getLogger("firmware_io.virtual.cia402")
 
 _TICK_S = 0.002            # threaded mode: heartbeat and monitoring resolution
-_SYNC_TIMEOUT_PERIODS = 20  # SYNC lost after this many 0x1006 periods (>= 0.1 s)
+# SYNC lost after this many 0x1006 periods, and no sooner than the consumer
+# heartbeat time (0x1016) or 0.1 s: a host given a second of heartbeat room
+# gets as much for its SYNC.
+_SYNC_TIMEOUT_PERIODS = 20
 _SYNC_TIMEOUT_MIN_S = 0.1
 _BRAKE_GAIN_NM_PER_REV_S = 0.2  # motor-side velocity loop of the stop ramps
 _AT_REST_REV_S = 0.05
@@ -542,7 +545,8 @@ class VirtualCia402Node:
             return
         period_us = self._get(0x1006) if self.has(0x1006) else 0
         if period_us and self._sync_at is not None:
-            limit = max(_SYNC_TIMEOUT_MIN_S, _SYNC_TIMEOUT_PERIODS * period_us * 1e-6)
+            limit = max(_SYNC_TIMEOUT_MIN_S, _SYNC_TIMEOUT_PERIODS * period_us * 1e-6,
+                        limit_ms * 1e-3)
             if now - self._sync_at > limit:
                 self.fault(0x8700, f"no SYNC for {(now - self._sync_at) * 1e3:.0f} ms")
 

@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"slipd demo: {error}", file=sys.stderr)
         return 2
     results = run_demo(Path(args.output_dir), tuple(args.controllers.split(",")),
-                       plot=not args.no_plot, realtime=args.realtime)
+                       plot=not args.no_plot, realtime=args.realtime, drives=args.drives)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results_json(results, args.realtime), f, indent=2, sort_keys=True)
@@ -60,6 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="where slipd-demo.png goes (created if missing)")
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.add_argument("--no-plot", action="store_true")
+    p.add_argument("--drives", default="odrive", choices=("odrive", "cia402"),
+                   help="the virtual robot's drives: ODrives (CAN Simple) or CiA 402 nodes "
+                        "(CANopen)")
     p.add_argument("--realtime", action="store_true",
                    help="run on the wall clock (RateTimer loop, the robot's physics thread) "
                         "instead of lockstep; figures then vary with the machine's load")

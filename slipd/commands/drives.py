@@ -48,6 +48,8 @@ def run(args: argparse.Namespace) -> int:
     except config_mod.ConfigError as exc:
         print(f"slipd drives: {exc}", file=sys.stderr)
         return 2
+    if cfg.drives.protocol == "cia402":
+        return _run_cia402(args, cfg, can_cfg)
     try:
         table = load_table(args.endpoints or cfg.drives.endpoints_file)
     except EndpointError as exc:
@@ -78,6 +80,39 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bus.shutdown()
     print(render(reports, table))
+    return 0 if reports and all(r.ok for r in reports) else 1
+
+
+def _run_cia402(args: argparse.Namespace, cfg: object, can_cfg: dict) -> int:
+    """CiA 402 nodes: read and check only (slipd configures them at start-up)."""
+    import can
+
+    from firmware_io.bus import BusOpenError, open_bus
+    from slipd.cia402_survey import render_cia402, survey_cia402
+
+    if args.apply:
+        print("slipd drives: --apply is for ODrives; slipd configures CiA 402 nodes itself "
+              "at start-up (nothing was written)", file=sys.stderr)
+        return 2
+    try:
+        bus = open_bus(can_cfg["interface"], can_cfg["channel"], can_cfg["bitrate"],
+                       **can_cfg["options"])
+    except BusOpenError as exc:
+        print(f"slipd drives: {exc}", file=sys.stderr)
+        return 2
+    notifiers: list[can.Notifier] = []
+    try:
+        reports = survey_cia402(
+            bus, cfg, clock=time.monotonic,  # type: ignore[arg-type]
+            listener_sink=lambda lst: notifiers.append(can.Notifier(bus, [lst], 0.1)))
+    except (can.CanError, OSError) as exc:
+        print(f"slipd drives: CAN: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    finally:
+        for n in notifiers:
+            n.stop(1.0)
+        bus.shutdown()
+    print(render_cia402(reports))
     return 0 if reports and all(r.ok for r in reports) else 1
 
 

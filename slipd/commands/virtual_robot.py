@@ -334,6 +334,8 @@ def run(args: argparse.Namespace) -> int:
             heartbeat_period_s=args.heartbeat_period_s,
             encoder_period_s=args.encoder_period_s,
             imu_link_path=imu_link,
+            drives=args.drives,
+            cia402_nodes=args.cia402_nodes,
         )
     except (BusOpenError, MulticastIsolationError, ValueError, OSError) as exc:
         if sender is not None:
@@ -361,6 +363,7 @@ def run(args: argparse.Namespace) -> int:
         say(f"can: {args.can_interface} {args.can_channel} nodes "
             f"{','.join(map(str, robot.node_ids))} gear {robot.gear_ratio:g} "
             f"wheel-radius {robot.wheel_radius_m:g} m")
+        say(f"drives: {robot.protocol}")
         say(f"floor: {args.floor}")
         if args.position_fix_udp:
             say(f"position-fix-udp: {args.position_fix_udp}")
@@ -391,6 +394,19 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cia402_nodes(text: str) -> tuple[tuple[int, int], tuple[int, int]]:
+    try:
+        pairs = [tuple(int(v) for v in part.split(":")) for part in text.split(",")]
+        (ln, la), (rn, ra) = pairs  # type: ignore[misc]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: want left_node:axis,right_node:axis, "
+                                         "e.g. 1:0,2:0") from None
+    if not (1 <= ln <= 127 and 1 <= rn <= 127 and la in (0, 1) and ra in (0, 1)) or \
+            (ln, la) == (rn, ra):
+        raise argparse.ArgumentTypeError(f"{text!r}: nodes 1-127, axes 0 or 1, two wheels")
+    return (ln, la), (rn, ra)
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     from slipd.scenarios import FLOORS
 
@@ -401,6 +417,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(type 'help').",
     )
     p.add_argument("--floor", default="ice-patch", choices=list(FLOORS))
+    p.add_argument("--drives", default="odrive", choices=("odrive", "cia402"),
+                   help="virtual ODrives (nodes 0, 1) or virtual CiA 402 nodes")
+    p.add_argument("--cia402-nodes", type=_cia402_nodes, default=None, metavar="N:A,N:A",
+                   help="CiA 402: (node:axis) of the left and right wheel (default 1:0,2:0; "
+                        "1:0,1:1 is one dual-channel node)")
     p.add_argument("--can-interface", required=True,
                    help="python-can interface (virtual, socketcan, udp_multicast in a netns)")
     p.add_argument("--can-channel", required=True, help="python-can channel (vcan0, 239.x.y.z)")

@@ -75,3 +75,19 @@ def test_missing_output_dir_is_created_before_the_run(tmp_path):
     assert out.is_dir()
     assert check_outputs(str(tmp_path / "unused"), None, plot=False) is None
     assert not (tmp_path / "unused").exists()  # no plot: the directory is not needed
+
+
+def test_demo_on_cia402_drives_prints_the_same_table(tmp_path):
+    """`slipd demo --drives cia402`: the same scenarios and table rows on the
+    virtual CiA 402 nodes, the same claims as on the ODrives."""
+    p, doc = _demo(tmp_path, "cia402", "--no-plot", "--drives", "cia402")
+    assert "virtual CiA 402 drives" in p.stdout
+    odrive_rows = [line.split("  ")[0] for line in p.stdout.splitlines() if " [" in line]
+    assert odrive_rows.count("rms_position_error [m]") == 2
+    strip, rush = doc["ice-strip"], doc["ice-rush"]
+    assert set(strip) == {"nn", "pd"} and set(rush) == {"governor off", "governor on"}
+    assert all(m["faulted"] == 0.0 for r in (strip, rush) for m in r.values()), p.stdout
+    assert strip["nn"]["rms_position_error"] < strip["pd"]["rms_position_error"], strip
+    assert rush["governor off"]["overshoot"] > 0.5, rush
+    assert rush["governor on"]["overshoot"] < 0.02, rush
+    assert rush["governor on"]["final_position_error"] < 0.03, rush

@@ -2,7 +2,8 @@
 lo): `slipd virtual-robot` and `slipd run` as separate processes on the
 `udp_multicast` CAN bus. Prints one JSON line with the results.
 
-Usage: python netns_hil.py CASE WORKDIR   (CASE: track | kill)
+Usage: python netns_hil.py CASE WORKDIR [DRIVES]   (CASE: track | kill;
+DRIVES: odrive (default) | cia402, two virtual CiA 402 nodes 1 and 2)
 Not a test module itself; tests/supervisor/test_processes.py runs it through
 firmware_io.netns.isolated_command.
 """
@@ -31,9 +32,10 @@ WATCHDOG_TIMEOUT_S = 1.0
 
 
 class Robot:
-    def __init__(self, floor: str, work: Path) -> None:
+    def __init__(self, floor: str, work: Path, drives: str = "odrive") -> None:
         self.p = subprocess.Popen(
-            slipd("virtual-robot", "--floor", floor, "--can-interface", "udp_multicast",
+            slipd("virtual-robot", "--floor", floor, "--drives", drives,
+                  "--can-interface", "udp_multicast",
                   "--can-channel", GROUP, "--position-fix-udp", f"127.0.0.1:{FIX_PORT}",
                   "--imu-link", str(work / "imu0"),  # not the user's runtime directory
                   # Two processes on a possibly loaded machine: a second of
@@ -68,7 +70,18 @@ class Robot:
             self.p.kill()
 
 
-def write_config(work: Path, imu: str) -> Path:
+# CiA 402 on the wall clock of a loaded machine: a second of room for the
+# drives' answers (SYNCs unanswered, heartbeats) and for slipd's heartbeat
+# the drives consume, as for the ODrive's watchdog.
+CIA402_DRIVES = """protocol = "cia402"
+left_node_id = 1
+right_node_id = 2
+sync_miss_limit = 1000
+drive_consumer_timeout_s = 1.0
+"""
+
+
+def write_config(work: Path, imu: str, drives: str = "odrive") -> Path:
     # Two processes on the wall clock of a possibly loaded machine: the
     # staleness limits leave a second of room (these cases assert behaviour;
     # timing figures are lockstep's), and the socket is the run's own.
@@ -88,6 +101,7 @@ stall_fault_s = 0.0  # a loaded machine stalls; the drives' watchdog bounds it h
 [drives]
 heartbeat_timeout_s = 1.5
 encoder_timeout_s = 1.0
+{CIA402_DRIVES if drives == "cia402" else ""}
 [state]
 directory = "{work / 'state'}"
 [socket]
@@ -103,8 +117,8 @@ def read_status(path: Path) -> dict | None:
         return None
 
 
-def case_track(work: Path, robot: Robot) -> dict:
-    cfg = write_config(work, robot.imu)
+def case_track(work: Path, robot: Robot, drives: str) -> dict:
+    cfg = write_config(work, robot.imu, drives)
     status = work / "status.json"
     t0 = time.monotonic()
     proc = subprocess.run(
@@ -122,8 +136,8 @@ def case_track(work: Path, robot: Robot) -> dict:
             "loop": st.get("loop")}
 
 
-def case_kill(work: Path, robot: Robot) -> dict:
-    cfg = write_config(work, robot.imu)
+def case_kill(work: Path, robot: Robot, drives: str) -> dict:
+    cfg = write_config(work, robot.imu, drives)
     status = work / "status.json"
     proc = subprocess.Popen(
         slipd("run", "--config", str(cfg), "--start",
@@ -157,10 +171,11 @@ def case_kill(work: Path, robot: Robot) -> dict:
 
 def main() -> int:
     case, work = sys.argv[1], Path(sys.argv[2])
+    drives = sys.argv[3] if len(sys.argv) > 3 else "odrive"
     check_multicast_isolation("udp_multicast")  # refuses unless only lo is here
-    robot = Robot("floor-a", work)
+    robot = Robot("floor-a", work, drives)
     try:
-        out = {"track": case_track, "kill": case_kill}[case](work, robot)
+        out = {"track": case_track, "kill": case_kill}[case](work, robot, drives)
     finally:
         robot.close()
     print(json.dumps(out))

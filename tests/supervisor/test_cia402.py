@@ -77,10 +77,9 @@ def test_one_dual_channel_node_drives_both_wheels():
 
 
 def test_the_drive_brakes_by_itself_when_the_host_dies():
-    """The host stops (no SYNC, no heartbeat): the drives' SYNC monitoring
-    (0x1006; 0.1 s) raises EMCY 0x8700 before their consumer heartbeat
-    (0x1016, 0.2 s) would, their fault reaction (0x605E = 2) brakes on the
-    quick-stop ramp, then torque is off."""
+    """The host stops (no SYNC, no heartbeat): the drives' consumer
+    heartbeat (0x1016, 0.2 s) raises EMCY 0x8130, their fault reaction
+    (0x605E = 2) brakes on the quick-stop ramp, then torque is off."""
     with lockstep_rig("floor-a", seed=2, protocol="cia402") as ls:
         ls.wait_ready()
         ls.sup.start(LONG)
@@ -98,9 +97,9 @@ def test_the_drive_brakes_by_itself_when_the_host_dies():
         print(f"host dead at {v0:.2f} m/s: at rest after {t_stop:.2f} s, {d_stop:.2f} m")
         assert abs(ls.robot.truth()["v_mps"]) < 0.01 and _zero_torque(ls)
         assert all(d.state().drive_state is DriveState.FAULT for d in ls.robot.drives)
-        assert all("no SYNC" in d.state().fault_reason for d in ls.robot.drives)
-        # 0.1 s without SYNC, then a braking ramp at the drive's max torque
-        assert 0.1 <= t_stop < 0.6 and d_stop < 0.5
+        assert all("heartbeat 0x77F lost" in d.state().fault_reason for d in ls.robot.drives)
+        # 0.2 s of consumer time, then a braking ramp at the drive's max torque
+        assert 0.2 <= t_stop < 0.7 and d_stop < 0.6
 
 
 def test_drive_heartbeat_loss_faults_within_the_consumer_time():

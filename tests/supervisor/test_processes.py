@@ -24,16 +24,20 @@ def netns():
         pytest.skip(f"needs a private network namespace: {reason}")
 
 
-def _run(case: str, work: Path) -> dict:
-    proc = subprocess.run(isolated_command([sys.executable, str(SCRIPT), case, str(work)]),
+def _run(case: str, work: Path, drives: str = "odrive") -> dict:
+    proc = subprocess.run(isolated_command([sys.executable, str(SCRIPT), case, str(work),
+                                            drives]),
                           capture_output=True, text=True, timeout=120,
                           cwd=work)  # not the source tree: its slipd/ has no compiled core
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def test_run_drives_virtual_robot_end_to_end(netns, tmp_path):
-    out = _run("track", tmp_path)
+@pytest.mark.parametrize("drives", ["odrive", "cia402"])
+def test_run_drives_virtual_robot_end_to_end(netns, tmp_path, drives):
+    """Also with two virtual CiA 402 nodes (1 and 2) in the robot's process:
+    SDO configuration, SYNC, PDOs and heartbeats across processes."""
+    out = _run("track", tmp_path, drives)
     print(out)
     assert out["rc"] == 0, out["stderr"]
     assert out["state"] == "idle" and out["fault"] is None
