@@ -15,6 +15,11 @@ Usage::
   worst-case bit stuffing, ``8n + 47 + floor((34 + 8n - 1) / 4)`` bits
   (including the 3-bit intermission); the unstuffed ``8n + 47`` is shown
   for comparison.
+* ``--cia402``: the CiA 402 traffic slipd sets up with two single-axis
+  nodes (SYNC, one RPDO and two TPDOs per axis, heartbeats), computed
+  (firmware_io.cia402.busload) and measured: every frame on the bus of a
+  lockstep rig driving the virtual CiA 402 nodes for ``--seconds`` of
+  simulated time, counted by a listening bus, at 1 kHz and 500 Hz.
 """
 
 from __future__ import annotations
@@ -160,6 +165,58 @@ def bus_load(bitrate: int = 1_000_000, control_hz: float = CONTROL_HZ, axes: int
     }
 
 
+def cia402_bus_load(rate_hz: float, bitrate: int, seconds: float) -> dict:
+    """Computed and measured bus share of the CiA 402 traffic at ``rate_hz``."""
+    import can
+
+    from firmware_io.cia402.busload import cyclic_load, measured_load
+    from slipd.lockstep import lockstep_rig
+    from slipd.safety import State
+
+    computed = cyclic_load(rate_hz, bitrate)
+    with lockstep_rig("floor-a", protocol="cia402", sections={"loop": {"rate_hz": rate_hz}},
+                      robot_kwargs={"rate_hz": rate_hz}) as ls:
+        ls.wait_ready()
+        ls.sup.start({"type": "line", "length_m": 20.0, "v_max_mps": 0.5})
+        ls.wait_state(State.RUNNING)
+        ls.run_for(0.05)
+        tap = can.Bus(interface="virtual", channel=ls.sup.cfg.can.channel)
+        try:
+            frames: list[tuple[int, int]] = []
+            step = max(1, int(round(0.01 * rate_hz)))
+            for _ in range(int(round(seconds * rate_hz / step))):
+                ls.step(step)
+                while (m := tap.recv(0.0)) is not None:
+                    frames.append((m.arbitration_id, len(m.data)))
+        finally:
+            tap.shutdown()
+    measured = measured_load(frames, seconds, bitrate)
+    kinds: dict[str, int] = {}
+    for cob, _ in frames:
+        kind = ("SYNC" if cob == 0x080 else "heartbeat" if cob >= 0x700 else
+                "RPDO" if cob >> 7 in (4, 6, 8, 10) else "TPDO" if cob >> 7 in (3, 5, 7, 9)
+                else "other")
+        kinds[kind] = kinds.get(kind, 0) + 1
+    return {"rate_hz": rate_hz, "bitrate": bitrate, "seconds": seconds,
+            "computed_percent": 100 * computed.worst,
+            "computed_percent_unstuffed": 100 * computed.nominal,
+            "measured_percent": 100 * measured.worst,
+            "measured_percent_unstuffed": 100 * measured.nominal,
+            "frames_per_s": measured.frames_per_s,
+            "frames_per_s_by_kind": {k: v / seconds for k, v in sorted(kinds.items())}}
+
+
+def format_cia402(rows: list[dict]) -> str:
+    out = ["", "CiA 402 bus load, two single-axis nodes (worst-case stuffing; unstuffed)"]
+    for r in rows:
+        kinds = ", ".join(f"{k} {v:,.0f}/s" for k, v in r["frames_per_s_by_kind"].items())
+        out.append(f"  {r['rate_hz']:>6.0f} Hz at {r['bitrate'] / 1e6:g} Mbit/s: computed "
+                   f"{r['computed_percent']:.1f}% ({r['computed_percent_unstuffed']:.1f}%), "
+                   f"measured {r['measured_percent']:.1f}% "
+                   f"({r['measured_percent_unstuffed']:.1f}%); {kinds}")
+    return "\n".join(out)
+
+
 def format_report(results: dict) -> str:
     c, w, b = results["can_codec"], results["wit_parser"], results["bus_load"]
     out = [
@@ -199,6 +256,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=1.0, help="time per benchmark group")
     ap.add_argument("--bitrate", type=int, default=1_000_000, help="CAN bitrate for the load")
     ap.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    ap.add_argument("--cia402", action="store_true",
+                    help="also measure the CiA 402 traffic on a lockstep rig (1 kHz, 500 Hz)")
     args = ap.parse_args(argv)
     results = {
         "python": platform.python_version(),
@@ -208,6 +267,10 @@ def main(argv: list[str] | None = None) -> int:
         "bus_load": bus_load(args.bitrate),
     }
     print(format_report(results))
+    if args.cia402:
+        results["cia402_bus_load"] = [cia402_bus_load(hz, args.bitrate, args.seconds)
+                                      for hz in (1000.0, 500.0)]
+        print(format_cia402(results["cia402_bus_load"]))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     return 0

@@ -19,15 +19,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from firmware_io.bus import can_frame_bits
+
 MAX_LOAD = 0.90  # a configuration needing more of the bus than this is refused
 
 
 def frame_bits(n_bytes: int, *, worst: bool = True) -> int:
-    """Bits one classic 11-bit-id data frame of ``n_bytes`` occupies."""
-    if not 0 <= n_bytes <= 8:
-        raise ValueError(f"a classic CAN frame has 0-8 data bytes, got {n_bytes!r}")
-    bits = 47 + 8 * n_bytes
-    return bits + ((34 + 8 * n_bytes - 1) // 4 if worst else 0)
+    """Bits one classic 11-bit-id data frame of ``n_bytes`` occupies
+    (firmware_io.bus.can_frame_bits, the one formula slipd uses)."""
+    return can_frame_bits(n_bytes, stuffing=worst)
 
 
 @dataclass(frozen=True)

@@ -74,3 +74,15 @@ def test_bench_cli_writes_json(tmp_path):
     assert data["can_codec"]["decode_msgs_per_s"] > 1000
     assert data["wit_parser"]["packets_per_s_chunked"] > 1000
     assert data["bus_load"]["percent"] == pytest.approx(54.27)
+
+
+def test_cia402_bus_load_measured_on_the_rig_is_the_computed_one():
+    """bench/io.py --cia402: the frames a lockstep rig puts on the bus with two
+    virtual CiA 402 nodes at 1 kHz are 60-80 % of 1 Mbit/s (the issue's
+    figure) and what firmware_io.cia402.busload computes."""
+    r = _load_bench().cia402_bus_load(1000.0, 1_000_000, 0.2)
+    assert 60.0 <= r["measured_percent_unstuffed"] <= r["measured_percent"] <= 80.0, r
+    assert abs(r["measured_percent"] - r["computed_percent"]) < 0.5, r
+    assert r["frames_per_s_by_kind"]["SYNC"] == 1000.0
+    kinds = r["frames_per_s_by_kind"]
+    assert kinds["RPDO"] == 2000.0 and kinds["TPDO"] == 4000.0
