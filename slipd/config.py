@@ -842,7 +842,8 @@ def _cross_checks(cfg: Config) -> None:
         for key, nid in (("drives.left_node_id", d.left_node_id),
                          ("drives.right_node_id", d.right_node_id)):
             if nid > 63:
-                raise ConfigError(key, f"{nid} is not an ODrive node id (0-63)")
+                raise ConfigError(key, f"{nid} is not an ODrive node id: must be in [0, 63] "
+                                  "(CANopen node ids [1, 127] need protocol = \"cia402\")")
         if d.left_node_id == d.right_node_id:
             raise ConfigError("drives.right_node_id",
                               f"{d.right_node_id} must differ from drives.left_node_id")

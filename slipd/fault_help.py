@@ -69,20 +69,20 @@ FAULT_HELP: dict[str, CodeHelp] = {
         "(statusword, velocity, torque)",
         "check the node's power and wiring; that its TPDO transmission type is 1 (slipd drives "
         "shows the mapping); the bus load at this loop rate (bench/io.py --cia402)"),
-    "DRIVE_EMCY_STORM": CodeHelp(
+    "CIA402_EMCY_STORM": CodeHelp(
         "a CiA 402 node sent drives.emcy_storm_per_s EMCY frames or more within one second",
         "read the EMCY code in the reason and the drive's error history (0x1003); a drive "
         "babbling EMCY often has a loose encoder or a failing supply"),
-    "DRIVE_STATUSWORD_INVALID": CodeHelp(
+    "CIA402_STATUSWORD_INVALID": CodeHelp(
         "a CiA 402 statusword's bits 0-3, 5, 6 code no state of the CiA 402 state machine",
         "check the TPDO mapping (slipd drives: 0x6041 must be the first 16 bits) and the EDS; "
         "a drive that sends it in a correct mapping has a firmware fault"),
-    "DRIVE_NMT_NOT_OPERATIONAL": CodeHelp(
+    "CIA402_NMT_NOT_OPERATIONAL": CodeHelp(
         "a CiA 402 node's heartbeat reports boot-up, pre-operational or stopped while "
         "driving: it reset or another master stopped it, and its PDOs stopped",
         "look for a supply dip (the drive rebooted) or a second NMT master on the bus; slipd "
         "configures the node again at the next start"),
-    "DRIVE_NOT_FOLLOWING": CodeHelp(
+    "CIA402_NOT_FOLLOWING": CodeHelp(
         "a CiA 402 drive in cyclic synchronous torque left statusword bit 12 clear: it "
         "ignores the target torque",
         "check the drive's SYNC settings (0x1006, 0x60C2 as slipd wrote them) and that no "

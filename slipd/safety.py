@@ -48,10 +48,10 @@ code name                         meaning
  50  OVERRUN_STREAK               consecutive loop deadline misses
  51  LOOP_DIED                    the loop thread ended with an exception
  52  LOOP_STALL                   one loop period longer than loop.stall_fault_s
- 60  DRIVE_EMCY_STORM             a CiA 402 node sent drives.emcy_storm_per_s EMCY in 1 s
- 61  DRIVE_STATUSWORD_INVALID     a CiA 402 statusword whose state coding 402 does not define
- 62  DRIVE_NMT_NOT_OPERATIONAL    a CiA 402 node's heartbeat says it left NMT operational
- 63  DRIVE_NOT_FOLLOWING          a CiA 402 drive in CST clears statusword bit 12 (ignores)
+ 60  CIA402_EMCY_STORM            a CiA 402 node sent drives.emcy_storm_per_s EMCY in 1 s
+ 61  CIA402_STATUSWORD_INVALID    a CiA 402 statusword whose state coding 402 does not define
+ 62  CIA402_NMT_NOT_OPERATIONAL   a CiA 402 node's heartbeat says it left NMT operational
+ 63  CIA402_NOT_FOLLOWING         a CiA 402 drive in CST clears statusword bit 12 (ignores)
 ==== ============================ =============================================
 
 ESTOP is a state, not a fault: it has no code. Warnings (not latched) have
@@ -124,10 +124,10 @@ class FaultCode(enum.IntEnum):
     LOOP_DIED = 51
     LOOP_STALL = 52
     # CiA 402 drives (firmware_io.cia402.client judges them)
-    DRIVE_EMCY_STORM = 60
-    DRIVE_STATUSWORD_INVALID = 61
-    DRIVE_NMT_NOT_OPERATIONAL = 62
-    DRIVE_NOT_FOLLOWING = 63
+    CIA402_EMCY_STORM = 60
+    CIA402_STATUSWORD_INVALID = 61
+    CIA402_NMT_NOT_OPERATIONAL = 62
+    CIA402_NOT_FOLLOWING = 63
 
 
 class StopCategory(enum.IntEnum):
@@ -150,10 +150,10 @@ FAULT_GROUPS: dict[FaultCode, str | None] = {
     # CiA 402: a drive that stopped answering, babbles, or is in a state it
     # should not be in is not one to brake with
     FaultCode.DRIVE_SYNC_RESPONSE_MISSED: None,
-    FaultCode.DRIVE_EMCY_STORM: None,
-    FaultCode.DRIVE_STATUSWORD_INVALID: None,
-    FaultCode.DRIVE_NMT_NOT_OPERATIONAL: None,
-    FaultCode.DRIVE_NOT_FOLLOWING: None,
+    FaultCode.CIA402_EMCY_STORM: None,
+    FaultCode.CIA402_STATUSWORD_INVALID: None,
+    FaultCode.CIA402_NMT_NOT_OPERATIONAL: None,
+    FaultCode.CIA402_NOT_FOLLOWING: None,
     FaultCode.CAN_BUS_OFF: None,  # nothing reaches the drives: their watchdogs idle them
     # At temperature_fault_c the derate has taken the torque limit to 0, and
     # a sagging bus may brown the power stage out: nothing to brake with.

@@ -1338,9 +1338,12 @@ class Supervisor:
             s = d.snapshot()
         except Exception as exc:  # noqa: BLE001
             return {"name": r.name, "error": str(exc)}
+        # CiA 402: axis_state is the statusword, named by its 402 state
+        named = getattr(d, "state_name", None)
         return {
             "name": r.name, "node_id": r.node, "status": s.status.value,
-            "axis_state": s.axis_state, "axis_state_name": axis_state_name(s.axis_state),
+            "axis_state": s.axis_state,
+            "axis_state_name": named() if named is not None else axis_state_name(s.axis_state),
             "errors": s.errors, "error_names": list(s.error_names),
             "heartbeat_age_s": _finite_or_none(s.ages.get("heartbeat", math.inf)),
             "encoder_age_s": _finite_or_none(s.ages.get("encoder", math.inf)),

@@ -516,6 +516,13 @@ class Cia402Axis(WheelDriver):
             return f[1]
         return None
 
+    def state_name(self) -> str:
+        """The 402 state the last statusword codes (status' axis_state_name)."""
+        if self.sw_at is None:
+            return "no statusword"
+        st = codec.drive_state(self.statusword)
+        return st.value if st is not None else "undefined state coding"
+
     def describe_state(self) -> str:
         if self.sw_at is None:
             return "no statusword received"

@@ -76,6 +76,8 @@ def describe_statusword(statusword: int) -> str:
         parts.append("internal limit")
     if sw & SW_FOLLOWING:
         parts.append("following")
+    if sw & SW_MANUFACTURER_8:
+        parts.append("bit 8 (manufacturer: in sync on some drives)")
     return f"0x{sw:04X} ({', '.join(parts)})"
 
 

@@ -109,9 +109,7 @@ class _Axis:
         return index + self.off
 
     def od_int(self, index: int) -> int:
-        n = self.node
-        data = n.local.get_data(self.obj(index), 0)
-        return int(n.local.object_dictionary[self.obj(index)].decode_raw(data))
+        return self.node.cached_int(self.obj(index))
 
     @property
     def mode(self) -> int:
@@ -272,6 +270,8 @@ class VirtualCia402Node:
         self.network = network if network is not None else canopen.Network(bus)
         path = Path(eds) if eds is not None else SHIPPED_EDS[axes]
         self.local = canopen.LocalNode(self.node_id, canopen.import_od(str(path), self.node_id))
+        self._cache: dict[tuple[int, int], int] = {}
+        self._tables: dict[int, Any] = {}
         # canopen's NmtSlave would start a periodic-send thread on a 0x1017
         # write; the heartbeat here is tick()'s.
         self.local._write_callbacks.remove(self.local.nmt.on_write)
@@ -317,12 +317,27 @@ class VirtualCia402Node:
         return obj if isinstance(obj, canopen.objectdictionary.ODVariable) else obj[sub]
 
     def _set(self, index: int, value: int, sub: int = 0) -> None:
+        self._cache.clear()
+        self._tables.clear()
         self.local.data_store.setdefault(index, {})[sub] = self._var(index, sub).encode_raw(value)
 
     def _get(self, index: int, sub: int = 0) -> int:
         return int(self._var(index, sub).decode_raw(self.local.get_data(index, sub)))
 
+    def cached_int(self, index: int, sub: int = 0) -> int:
+        """An object's value, decoded once per SDO write (the SYNC path reads
+        the PDO tables and the torque scale every cycle)."""
+        key = (index, sub)
+        v = self._cache.get(key)
+        if v is None:
+            v = self._cache[key] = self._get(index, sub)
+        return v
+
     def _on_sdo_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        # canopen stores the value after this returns: forget every decoded
+        # value, the next read decodes the stored one
+        self._cache.clear()
+        self._tables.clear()
         # canopen stores the value after the callbacks: raising refuses it.
         if 0x1600 <= index < 0x1800 or 0x1A00 <= index < 0x1C00:
             if subindex == 0:
@@ -403,15 +418,26 @@ class VirtualCia402Node:
             self.tx_dropped += 1
 
     def _mapping(self, map_index: int) -> list[tuple[int, int, int]]:
+        found = self._tables.get(map_index)
+        if found is not None:
+            return found  # type: ignore[no-any-return]
         n = self._get(map_index, 0)
         out = []
         for s in range(1, n + 1):
             e = self._get(map_index, s)
             out.append((e >> 16, (e >> 8) & 0xFF, e & 0xFF))
+        self._tables[map_index] = out
         return out
 
     def _pdo_table(self, comm_base: int) -> list[tuple[int, int, int]]:
         """(pdo number 0-based, COB-ID, transmission type) of the valid PDOs."""
+        found = self._tables.get(comm_base)
+        if found is not None:
+            return found  # type: ignore[no-any-return]
+        self._tables[comm_base] = out = self._read_pdo_table(comm_base)
+        return out
+
+    def _read_pdo_table(self, comm_base: int) -> list[tuple[int, int, int]]:
         out = []
         for i in range(4):
             idx = comm_base + i
@@ -515,7 +541,7 @@ class VirtualCia402Node:
             due, self._tpdo_due = self._tpdo_due, []
             if due:
                 self._send_tpdos(due)
-            hb_ms = self._get(0x1017)
+            hb_ms = self.cached_int(0x1017)
             if hb_ms > 0 and now >= self._hb_next:
                 self._send(codec.COB_HEARTBEAT + self.node_id,
                            bytes([self.local.nmt._state & 0x7F]))
@@ -526,7 +552,7 @@ class VirtualCia402Node:
                     a.update_torque()
 
     def _monitor(self, now: float) -> None:
-        consumer = self._get(0x1016, 1) if self.has(0x1016) else 0
+        consumer = self.cached_int(0x1016, 1) if self.has(0x1016) else 0
         master, limit_ms = consumer >> 16 & 0x7F, consumer & 0xFFFF
         if master and limit_ms and master != self._master_id:
             if self._master_id is not None:
@@ -543,7 +569,7 @@ class VirtualCia402Node:
             self.fault(0x8130, f"host heartbeat 0x{0x700 + master:03X} lost for "
                        f"{(now - self._master_hb_at) * 1e3:.0f} ms")
             return
-        period_us = self._get(0x1006) if self.has(0x1006) else 0
+        period_us = self.cached_int(0x1006) if self.has(0x1006) else 0
         if period_us and self._sync_at is not None:
             limit = max(_SYNC_TIMEOUT_MIN_S, _SYNC_TIMEOUT_PERIODS * period_us * 1e-6,
                         limit_ms * 1e-3)

@@ -121,10 +121,10 @@ def test_drive_heartbeat_loss_faults_within_the_consumer_time():
 
 
 @pytest.mark.parametrize(("inject", "code", "words"), [
-    (lambda n: n.force_statusword(0, 0x0001), FaultCode.DRIVE_STATUSWORD_INVALID,
+    (lambda n: n.force_statusword(0, 0x0001), FaultCode.CIA402_STATUSWORD_INVALID,
      "0x0001 (undefined state coding)"),
     (lambda n: n.force_statusword(0, 0x0008 | 0x0200), FaultCode.DRIVE_ERROR, "(fault)"),
-    (lambda n: n.emcy_storm(40), FaultCode.DRIVE_EMCY_STORM, "EMCY storm"),
+    (lambda n: n.emcy_storm(40), FaultCode.CIA402_EMCY_STORM, "EMCY storm"),
     (lambda n: n.send_emcy(0x3220), FaultCode.DRIVE_ERROR,
      "EMCY 0x3220 (voltage: DC link under-voltage)"),
 ])

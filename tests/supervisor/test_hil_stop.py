@@ -39,7 +39,7 @@ def _watch_until_idle(rig, limit_s):
     the largest |y| (the path is y = 0) and how long the stop took."""
     y_max, t0 = 0.0, rig.clock()
     while not (rig.sup.state is State.FAULT and
-               all(d.state().axis_state is AxisState.IDLE for d in rig.robot.drives)):
+               all(d.state().axis_state == AxisState.IDLE for d in rig.robot.drives)):
         assert rig.clock() - t0 < limit_s, (rig.sup.state, rig.sup.fault)
         assert rig.sup.state in (State.FAULT_STOP, State.FAULT), rig.sup.state
         rig.ls.step(1)
@@ -47,11 +47,12 @@ def _watch_until_idle(rig, limit_s):
     return y_max, rig.clock() - t0
 
 
-def test_imu_lost_at_1mps_stops_within_0_6_m(make_rig, wait_until):
+def test_imu_lost_at_1mps_stops_within_0_6_m(make_rig, wait_until, protocol):
     """The issue's figure: IMU lost at 1 m/s on floor-a. Category 1: at rest
     0.23 m from where the fault was raised (braking at stop.decel_max_mps2 =
-    2 m/s^2; v^2/2a = 0.25 m), torque zero at the end, drives idle."""
-    rig = make_rig("floor-a")
+    2 m/s^2; v^2/2a = 0.25 m), torque zero at the end, drives idle. The
+    same controlled stop on CiA 402 drives (``protocol``)."""
+    rig = make_rig("floor-a", protocol=protocol)
     _cruise(rig, wait_until)
     rig.robot.unplug_imu()
     at = _fault_raised(rig)
@@ -76,9 +77,10 @@ def test_imu_lost_at_1mps_stops_within_0_6_m(make_rig, wait_until):
     assert st["stop"]["kind"] == "fault" and st["stop"]["category"] == 1
     assert st["stop"]["decel_mps2"] == pytest.approx(2.0)
     rig.run_for(0.15)  # the next heartbeats (every 100 ms) report the drives' state by name
-    assert [d["axis_state_name"] for d in rig.sup.status()["drives"]] == ["IDLE", "IDLE"]
+    idle = "ready to switch on" if protocol == "cia402" else "IDLE"
+    assert [d["axis_state_name"] for d in rig.sup.status()["drives"]] == [idle, idle]
     lines = "\n".join(status_lines(rig.sup.status()))  # what slipctl status prints
-    assert "none (not driving)" in lines and "axis IDLE" in lines
+    assert "none (not driving)" in lines and f"axis {idle}" in lines
     assert "fault category 1  at rest  at 2.00 m/s^2" in lines, lines
 
 

@@ -86,6 +86,7 @@ def test_fault_codes_unique_and_grouped():
     assert len(codes) == len(set(codes))
     groups = {c.name.split("_")[0]: int(c) // 10 for c in FaultCode}
     assert groups["DRIVE"] == 2 and groups["IMU"] == 3 and groups["OVERRUN"] == 5
+    assert groups["CIA402"] == 6  # CiA 402 drives' own faults
 
 
 def test_torque_limiter_clamps_value_and_rate():
