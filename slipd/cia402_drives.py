@@ -73,8 +73,9 @@ class Cia402Drives:
         kept in each axis's ``config_error``) and logs the warnings."""
         problems = []
         for name, axis in (("left", self.left), ("right", self.right)):
-            if only_failed and not axis.config_error and axis.mode is not None:
-                continue
+            if only_failed and not axis.config_error and axis.mode is not None and \
+                    axis.node.configured:
+                continue  # (a node that sent a boot-up message is configured again)
             try:
                 axis.configure()
             except Cia402ConfigError as exc:
@@ -82,6 +83,24 @@ class Cia402Drives:
                 continue
             for text in axis.warnings:
                 log.warning("%s drive: %s", name, text)
+        return problems
+
+    def reconfigure_rebooted(self) -> list[str]:
+        """Configure the axes of nodes that rebooted since they were
+        configured (each reboot once: a node that then fails keeps its
+        config_error for the next start). Returns what failed."""
+        problems = []
+        for name, axis in (("left", self.left), ("right", self.right)):
+            n = axis.node
+            if n.configured or n.reboots == axis.reboots_handled:
+                continue
+            axis.reboots_handled = n.reboots
+            try:
+                axis.configure()
+                log.warning("%s drive: CiA 402 node %d rebooted; configured again", name,
+                            n.node_id)
+            except Cia402ConfigError as exc:
+                problems.append(f"{name} drive rebooted and could not be configured: {exc}")
         return problems
 
     def end_cycle(self) -> None:

@@ -625,6 +625,13 @@ class Supervisor:
             self._warn_gated_fixes(now)
             self._note_bus_traffic()
             self._record_traction(now)
+            if self._cia402 is not None and loop is not None and loop.state is State.IDLE:
+                # a CiA 402 node that rebooted (boot-up message) while idle is
+                # configured again here (SDO, off the loop thread), so that it
+                # answers the SYNCs again before anyone asks for a start
+                with self._cmd_lock:
+                    for text in self._cia402.reconfigure_rebooted():
+                        self._warn(f"CiA 402: {text}")
             if now >= self._next_checkpoint_s:
                 self._next_checkpoint_s = now + self.cfg.state.checkpoint_period_s
                 if loop is not None and loop.state in (State.RUNNING, State.STOPPING):

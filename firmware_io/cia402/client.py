@@ -119,6 +119,11 @@ class Cia402Node:
         self._emcy_times: collections.deque[float] = collections.deque(maxlen=256)
         self.emcy_storm_at: float | None = None
         self.configured = False
+        self.reboots = 0
+        # When slipd last commanded NMT operational: a heartbeat older than
+        # that says nothing about the state now (NMT has no confirmation;
+        # the next heartbeat is the confirmation).
+        self.started_at: float | None = None
         net.network.subscribe(codec.COB_HEARTBEAT + self.node_id, self._on_heartbeat)
         self.node.emcy.add_callback(self._on_emcy)
 
@@ -126,6 +131,11 @@ class Cia402Node:
         if len(data) >= 1:
             self.hb_at = self._clock()
             self.nmt_state = data[0] & 0x7F
+            if self.nmt_state == 0 and self.configured:
+                # boot-up: the node reset and lost what slipd configured
+                # (unless it stored it); configured again before the next start
+                self.configured = False
+                self.reboots += 1
 
     def _on_emcy(self, err: Any) -> None:
         now = self._clock()
@@ -181,6 +191,7 @@ class Cia402Axis(WheelDriver):
         self.rated_torque_nm = math.nan
         self.config_error = ""
         self.warnings: list[str] = []
+        self.reboots_handled = 0  # node reboots the supervisor reconfigured after
         # received (the loop's thread writes, others read plain attributes)
         self.statusword = 0
         self.sw_at: float | None = None
@@ -309,7 +320,9 @@ class Cia402Axis(WheelDriver):
         self._write(0x1016, consumer, "consumer heartbeat time", sub=1)
         self._map_pdos()
         n.net.nmt(self.node_id, "OPERATIONAL")
+        n.started_at = self._clock()
         n.configured = True
+        self.syncs_unanswered = 0  # SYNCs before operational were not missed answers
 
     def _map_pdos(self) -> None:
         s = self.settings
@@ -486,7 +499,8 @@ class Cia402Axis(WheelDriver):
                 return FAULT_HEARTBEAT, (f"{where}: no NMT heartbeat (COB-ID "
                                          f"0x{codec.COB_HEARTBEAT + self.node_id:03X}) for {age} "
                                          f"(consumer time {s.heartbeat_timeout_s * 1e3:.0f} ms)")
-        elif n.nmt_state != codec.NMT_OPERATIONAL:
+        elif n.nmt_state != codec.NMT_OPERATIONAL and \
+                (n.started_at is None or n.hb_at >= n.started_at):
             name = codec.NMT_STATES.get(n.nmt_state, f"0x{n.nmt_state:02X}")
             return FAULT_NMT_STATE, (f"{where}: heartbeat reports NMT state {name}, not "
                                      "operational (reset or stopped): its PDOs stopped")
@@ -510,7 +524,8 @@ class Cia402Axis(WheelDriver):
         if self.config_error:
             return self.config_error
         if not self.node.configured or self.mode is None:
-            return f"CiA 402 {self._where()} is not configured"
+            again = " (it rebooted)" if self.node.reboots else ""
+            return f"CiA 402 {self._where()} is not configured{again}"
         f = self.fault()
         if f is not None and f[0] != FAULT_LEFT_ENABLED:
             return f[1]

@@ -538,6 +538,15 @@ class VirtualCia402Node:
         """After a plant step: due TPDOs (the new feedback), heartbeat,
         the host's heartbeat and SYNC monitoring, the stop ramps."""
         with self.lock:
+            if self.local.nmt._state == 0:
+                # reset (NMT 0x81/0x82): the boot-up message, then the node
+                # enters pre-operational by itself (CiA 301); canopen's
+                # NmtSlave sends neither on a received reset command
+                self._send(codec.COB_HEARTBEAT + self.node_id, b"\x00")
+                self.local.nmt._state = codec.NMT_PRE_OPERATIONAL
+                for a in self.axes:
+                    a.state = DriveState.SWITCH_ON_DISABLED
+                    a.update_torque()
             due, self._tpdo_due = self._tpdo_due, []
             if due:
                 self._send_tpdos(due)

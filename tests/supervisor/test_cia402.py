@@ -24,8 +24,9 @@ LINE = {"type": "line", "length_m": 2.0}
 LONG = {"type": "line", "length_m": 20.0, "v_max_mps": 1.0}
 
 
-def _track(ls, spec):
-    ls.wait_ready()
+def _track(ls, spec, wait_ready=True):
+    if wait_ready:
+        ls.wait_ready()
     ls.sup.start(spec)
     ls.wait_state({State.RUNNING, State.FAULT}, 2.0)
     errs = []
@@ -199,3 +200,22 @@ def test_the_ice_line_difference_is_the_arming_latency():
     print(f"floor-c line max error: cia402 {cia * 1e3:.2f} mm, ODrive arming as fast "
           f"{odrive_fast * 1e3:.2f} mm")
     assert abs(cia - odrive_fast) < 0.0005
+
+
+def test_a_node_that_rebooted_is_configured_again_before_the_next_start():
+    import can
+
+    with lockstep_rig("floor-a", seed=2, protocol="cia402") as ls:
+        ls.wait_ready()
+        bus = can.Bus(interface="virtual", channel=ls.sup.cfg.can.channel)
+        try:  # NMT reset node (0x81) for node 2, as a supply dip would
+            bus.send(can.Message(arbitration_id=0x000, data=[0x81, 2], is_extended_id=False))
+        finally:
+            bus.shutdown()
+        right = ls.sup.drivers[1]
+        ls.run_until(lambda: right.node.reboots == 1, 0.1, "boot-up seen")
+        assert right.arm_problem() == "CiA 402 node 2 is not configured (it rebooted)"
+        # the supervisor's housekeeping (every 50 ms, off the loop) configures it again
+        ls.run_until(lambda: right.node.configured, 0.06, "configured again")
+        max_err, _ = _track(ls, {"type": "line", "length_m": 0.5})
+        assert right.node.configured and ls.sup.fault is None and max_err < 0.008
