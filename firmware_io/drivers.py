@@ -3,8 +3,8 @@
 A :class:`WheelDriver` is one driven wheel: it arms/disarms the power stage,
 takes a *wheel-side* torque command, and reports wheel-side feedback in a
 plain :class:`DriverState` snapshot. The ODrive CAN Simple client
-(:class:`firmware_io.odrive.client.ODriveAxis`) implements it; a CiA 402 drive
-can be added later by implementing the same methods.
+(:class:`firmware_io.odrive.client.ODriveAxis`) and the CiA 402 client
+(:class:`firmware_io.cia402.client.Cia402Axis`) implement it.
 
 Contract for implementations:
 
@@ -14,6 +14,17 @@ Contract for implementations:
   its gear ratio and applies its direction sign.
 * ``estop()`` must latch in the drive (not just zero the torque).
 * Timestamps and ages are ``time.monotonic()`` seconds; ``inf`` = never received.
+
+Optional methods the loop and the supervisor use when a driver has them
+(the CiA 402 client does; the ODrive's faults are judged by the loop from
+its heartbeat and error words):
+
+* ``fault() -> (slipd fault code, one line) | None``: the drive's own
+  judgement of what it sent (EMCY, statusword, NMT heartbeat, SYNC answers),
+  asked every cycle while the drives are powered, before the loop's checks.
+* ``arm_problem() -> str | None``: why a start must be refused now.
+* ``describe_state() -> str`` and ``state_name() -> str``: the drive's state
+  in a fault message and in status.
 """
 
 from __future__ import annotations
