@@ -158,15 +158,16 @@ def case_kill(work: Path, robot: Robot, drives: str) -> dict:
     proc.send_signal(signal.SIGKILL)
     proc.wait(5)
     t_kill = time.monotonic()
-    idle_after = None
+    idle_after = v_idle = None
     while time.monotonic() - t_kill < 3.0:
-        tau = robot.ask("truth")["tau_nm"]
-        if tau == [0.0, 0.0]:
+        truth = robot.ask("truth")
+        if truth["tau_nm"] == [0.0, 0.0]:
             idle_after = time.monotonic() - t_kill
+            v_idle = truth["v_mps"]
             break
         time.sleep(0.005)
     return {"tau_before": before["tau_nm"], "v_before": before["v_mps"],
-            "idle_after_s": idle_after, "rc": proc.returncode}
+            "idle_after_s": idle_after, "v_at_idle": v_idle, "rc": proc.returncode}
 
 
 def main() -> int:

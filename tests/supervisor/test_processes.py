@@ -47,8 +47,12 @@ def test_run_drives_virtual_robot_end_to_end(netns, tmp_path, drives):
     assert out["fixes_used"] > 20  # position fixes arrived over UDP and were fused
 
 
-def test_sigkilled_daemon_watchdog_idles_axes(netns, tmp_path):
-    out = _run("kill", tmp_path)
+@pytest.mark.parametrize("drives", ["odrive", "cia402"])
+def test_sigkilled_daemon_watchdog_idles_axes(netns, tmp_path, drives):
+    """CiA 402: the drives' consumer heartbeat (1 s here, netns_hil's
+    CIA402_DRIVES) raises their fault reaction, which brakes on the quick-stop
+    ramp (0x605E) and then removes torque."""
+    out = _run("kill", tmp_path, drives)
     print(out)
     assert "error" not in out, out
     assert out["rc"] == -9
@@ -58,3 +62,5 @@ def test_sigkilled_daemon_watchdog_idles_axes(netns, tmp_path):
     # it next runs, which on a loaded machine can be later.
     assert out["idle_after_s"] is not None, out
     assert 0.5 < out["idle_after_s"] < 2.5, out
+    if drives == "cia402":  # braked to rest by the drive itself, not left to coast
+        assert abs(out["v_at_idle"]) < 0.05, out
