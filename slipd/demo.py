@@ -155,11 +155,13 @@ class _Rig:
 
 
 @contextmanager
-def _rig(floor: str, sections: Mapping[str, Any], seed: int, realtime: bool) -> Iterator[_Rig]:
+def _rig(floor: str, sections: Mapping[str, Any], seed: int, realtime: bool,
+         drives: str = "odrive") -> Iterator[_Rig]:
     if not realtime:
         from slipd.lockstep import lockstep_rig
 
-        with lockstep_rig(floor, seed=seed, sections=sections, robot_kwargs=_ROBOT) as ls:
+        with lockstep_rig(floor, seed=seed, sections=sections, robot_kwargs=_ROBOT,
+                          protocol=drives) as ls:
             yield _Rig(ls.robot, ls.sup, ls.clock, lambda: ls.step(_LOCKSTEP_SAMPLE_STEPS))
         return
     from firmware_io.virtual.robot import VirtualRobot
@@ -177,11 +179,13 @@ def _rig(floor: str, sections: Mapping[str, Any], seed: int, realtime: bool) -> 
         "loop": {"realtime_priority": 0, "lock_memory": False, "cpu_affinity": [],
                  "overrun_streak_limit": 1000, "stall_fault_s": 0.0},
     }
-    for k, v in sections.items():
-        doc.setdefault(k, {}).update(v)
+    from slipd.lockstep import protocol_sections
+
     with tempfile.TemporaryDirectory(prefix="slipd-demo-") as state_dir, \
             VirtualRobot(floor=floor, can_interface="virtual", can_channel=channel,
-                         seed=seed, **_ROBOT) as robot:
+                         seed=seed, drives=drives, **_ROBOT) as robot:
+        for k, v in protocol_sections(robot, sections).items():
+            doc.setdefault(k, {}).update(v)
         doc["imu"]["port"] = robot.imu_path
         doc.setdefault("state", {})["directory"] = state_dir
         with Supervisor(config.from_dict(doc, source="<demo>")) as sup:
@@ -225,15 +229,17 @@ def _config_meta(cfg: Any, realtime: bool) -> dict[str, Any]:
 def drive_once(floor: str, spec: Mapping[str, Any], label: str,
                sections: Mapping[str, Any], out: TextIO = sys.stdout, seed: int = 1,
                realtime: bool = False, timeout_s: float = _TIMEOUT_S,
-               mcap: Any | None = None, experiment: str = "") -> DemoRun:
+               mcap: Any | None = None, experiment: str = "",
+               drives: str = "odrive") -> DemoRun:
     """Drive ``spec`` on ``floor`` to rest; the figures of :data:`TABLE_METRICS`.
-    With ``mcap`` (a slipd.telemetry.mcap_writer.McapRecording) the run's
-    flight record, from the rig's start to rest, is added to it as channels
-    of their own (``/<experiment>/<label>/...``)."""
+    ``drives``: the virtual robot's drives (``odrive`` or ``cia402``). With
+    ``mcap`` (a slipd.telemetry.mcap_writer.McapRecording) the run's flight
+    record, from the rig's start to rest, is added to it as channels of their
+    own (``/<experiment>/<label>/...``)."""
     from slipd.safety import State
 
     goal = float(spec["length_m"])
-    with _rig(floor, _sections(sections, timeout_s + 5.0), seed, realtime) as rig:
+    with _rig(floor, _sections(sections, timeout_s + 5.0), seed, realtime, drives) as rig:
         sup, robot = rig.sup, rig.robot
         plan = _start(rig, spec)
         t0 = rig.clock()
@@ -299,17 +305,18 @@ def drive_once(floor: str, spec: Mapping[str, Any], label: str,
 
 
 def run_experiment(exp: Experiment, out: TextIO = sys.stdout, realtime: bool = False,
-                   seed: int = 1, mcap: Any | None = None) -> list[DemoRun]:
+                   seed: int = 1, mcap: Any | None = None,
+                   drives: str = "odrive") -> list[DemoRun]:
     out.write(f"\n{exp.name}: {exp.summary}\n")
     return [drive_once(exp.floor, exp.spec, label, sections, out, seed=seed, realtime=realtime,
-                       mcap=mcap, experiment=exp.name)
+                       mcap=mcap, experiment=exp.name, drives=drives)
             for label, sections in exp.runs]
 
 
 def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
              out: TextIO = sys.stdout, plot: bool = True, realtime: bool = False,
              mcap_path: str | Path | None = None, compression: str = "zstd",
-             ) -> dict[str, list[DemoRun]]:
+             drives: str = "odrive") -> dict[str, list[DemoRun]]:
     """Both experiments; prints their tables and writes slipd-demo.png to
     ``out_dir`` (checked before anything runs). With ``mcap_path`` every run
     goes into one MCAP file, each with its own channels and metadata record.
@@ -321,7 +328,8 @@ def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
     if plot and not out_path.is_dir():
         raise FileNotFoundError(f"output directory {out_path} does not exist")
     clock = "wall clock (realtime)" if realtime else "lockstep (simulated time, reproducible)"
-    out.write(f"slipd demo: the daemon drives the virtual robot; {clock}.\n"
+    kind = "virtual ODrives" if drives == "odrive" else "virtual CiA 402 drives (CANopen)"
+    out.write(f"slipd demo: the daemon drives the virtual robot ({kind}); {clock}.\n"
               "Errors are true ones: the robot's ground-truth pose against the loop's "
               "reference (rms_estimate_error: the estimator's pose against the truth).\n")
     units = dict(TABLE_METRICS)
@@ -335,7 +343,7 @@ def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
 
         mcap = McapRecording(mcap_path, compression)
     for exp in experiments(kinds):
-        runs = run_experiment(exp, out, realtime, mcap=mcap)
+        runs = run_experiment(exp, out, realtime, mcap=mcap, drives=drives)
         results[exp.name] = runs
         out.write("\n" + format_table({r.label: r.metrics for r in runs}, names) + "\n")
     if mcap is not None:

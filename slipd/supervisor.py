@@ -142,6 +142,7 @@ class Supervisor:
         bus: Any | None = None,
         clock: Clock = time.monotonic,
         lockstep: bool = False,
+        bus_pump: Callable[[], Any] | None = None,
     ) -> None:
         self.cfg = cfg
         # One clock for the loop, the drive and IMU clients and every stamp
@@ -151,6 +152,12 @@ class Supervisor:
         self._clock = clock
         self.lockstep = bool(lockstep)
         self._given_drivers = drivers
+        # Lockstep with CiA 402 drives: delivers the frames on the rig's bus
+        # to the virtual drives (VirtualRobot.deliver_frames), so that SDO at
+        # start-up is answered without the loop or the wall clock.
+        self._bus_pump = bus_pump
+        self._cia402: Any | None = None  # slipd.cia402_drives.Cia402Drives
+        self._cia_notifier: Any | None = None  # can.Notifier ([can] receive = "thread")
         self._given_imu = imu
         self._bus = bus
         self._own_bus = False
@@ -217,7 +224,7 @@ class Supervisor:
             return self
         cfg = self.cfg
         table = None
-        if cfg.drives.require_watchdog:
+        if cfg.drives.require_watchdog and cfg.drives.protocol != "cia402":
             from firmware_io.odrive.endpoints import load_table
 
             table = load_table(cfg.drives.endpoints_file)  # a bad file: before any device
@@ -238,9 +245,10 @@ class Supervisor:
         polls = [self._poller.poll] if self._poller is not None else []
         if getattr(self.imu, "polled", False):
             polls.append(self.imu.poll)
+        ends = [self._cia402.end_cycle] if self._cia402 is not None else []
         self.loop = ControlLoop(cfg, self.controller, self.drivers[0], self.drivers[1], self.imu,
                                 self.estimator, on_event=self._on_loop_event, polls=polls,
-                                clock=self._clock, lockstep=self.lockstep)
+                                clock=self._clock, lockstep=self.lockstep, end_of_cycle=ends)
         self.recorder = FlightRecorder(RECORDED_FIELDS, cfg.loop.rate_hz, cfg.telemetry.recorder_s)
         self.loop.recorder = self.recorder
         self.loop.bus_health = self.bus_health if self._poller is not None else None
@@ -255,6 +263,11 @@ class Supervisor:
         self.loop.start()
         if table is not None:
             self._start_arm_check(table)
+        if self._cia402 is not None:
+            # SDO now that the loop delivers frames (or the rig's pump does)
+            for text in self._cia402.configure():
+                log.warning("CiA 402 start-up: %s", text)
+                self._events.append(("warning", f"CiA 402 start-up: {text}"))
         self._hk_stop.clear()
         period = cfg.state.checkpoint_period_s
         self._next_checkpoint_s = self._clock() + period if period > 0 else math.inf
@@ -319,11 +332,34 @@ class Supervisor:
             notifier = self._poller = BusPoller(self._bus, on_error=self._on_can_error,
                                                 use_batch=cfg.can.batch_io)
             notifier.add_error_listener(self.bus_health.on_error_frame)
+        if d.protocol == "cia402":
+            return self._open_cia402(notifier)
         left = ODriveAxis(self._bus, d.left_node_id, r.gear_ratio, r.wheel_radius_m,
                           direction=d.left_direction, notifier=notifier, clock=self._clock)
         right = ODriveAxis(self._bus, d.right_node_id, r.gear_ratio, r.wheel_radius_m,
                            direction=d.right_direction, notifier=notifier, clock=self._clock)
         return left, right
+
+    def _open_cia402(self, poller: Any | None) -> tuple[WheelDriver, WheelDriver]:
+        import can
+
+        from slipd.cia402_drives import Cia402Drives
+
+        deliver = None
+        if poller is not None and self._bus_pump is not None:
+            pump = self._bus_pump
+
+            def deliver() -> None:
+                pump()
+                poller.poll()
+
+        drives = self._cia402 = Cia402Drives(self.cfg, self._bus, clock=self._clock,
+                                             deliver=deliver)
+        if poller is not None:
+            poller.add_listener(drives.listener)
+        else:  # [can] receive = "thread": canopen's listener on a Notifier
+            self._cia_notifier = can.Notifier(self._bus, [drives.listener], 0.1)
+        return drives.left, drives.right
 
     def _odrives(self) -> list[Any]:
         from firmware_io.odrive.client import ODriveAxis
@@ -395,6 +431,12 @@ class Supervisor:
         if self._given_drivers is None and self.drivers is not None:
             for d in self.drivers:
                 d.close()
+        if self._cia_notifier is not None:
+            self._cia_notifier.stop(1.0)
+            self._cia_notifier = None
+        if self._cia402 is not None:
+            self._cia402.close()
+            self._cia402 = None
         if self._poller is not None:
             self._poller.stop()
             self._poller = None
@@ -632,6 +674,13 @@ class Supervisor:
             self._warn_gated_fixes(now)
             self._note_bus_traffic()
             self._record_traction(now)
+            if self._cia402 is not None and loop is not None and loop.state is State.IDLE:
+                # a CiA 402 node that rebooted (boot-up message) while idle is
+                # configured again here (SDO, off the loop thread), so that it
+                # answers the SYNCs again before anyone asks for a start
+                with self._cmd_lock:
+                    for text in self._cia402.reconfigure_rebooted():
+                        self._warn(f"CiA 402: {text}")
             if now >= self._next_checkpoint_s:
                 self._next_checkpoint_s = now + self.cfg.state.checkpoint_period_s
                 if loop is not None and loop.state in (State.RUNNING, State.STOPPING):
@@ -667,7 +716,15 @@ class Supervisor:
             raise CommandError(f"the control loop is not running ({loop.died or 'stopped'}); "
                                "reset first")
         d = self.cfg.drives
+        if self._cia402 is not None:
+            # a start-up configuration that failed is tried again (SDO, here
+            # in the command's thread, never in the loop's)
+            self._cia402.configure(only_failed=True)
         for reader in (loop.left, loop.right):
+            problem = getattr(reader.driver, "arm_problem", None)
+            why = problem() if problem is not None else None
+            if why is not None:
+                raise CommandError(f"cannot arm: {reader.name} drive: {why}")
             if reader.hb_age_s > d.heartbeat_timeout_s:
                 raise CommandError(f"cannot arm: {reader.describe()} is silent "
                                    f"(no heartbeat within {d.heartbeat_timeout_s:g} s)")
@@ -1371,9 +1428,12 @@ class Supervisor:
             s = d.snapshot()
         except Exception as exc:  # noqa: BLE001
             return {"name": r.name, "error": str(exc)}
+        # CiA 402: axis_state is the statusword, named by its 402 state
+        named = getattr(d, "state_name", None)
         return {
             "name": r.name, "node_id": r.node, "status": s.status.value,
-            "axis_state": s.axis_state, "axis_state_name": axis_state_name(s.axis_state),
+            "axis_state": s.axis_state,
+            "axis_state_name": named() if named is not None else axis_state_name(s.axis_state),
             "errors": s.errors, "error_names": list(s.error_names),
             "heartbeat_age_s": _finite_or_none(s.ages.get("heartbeat", math.inf)),
             "encoder_age_s": _finite_or_none(s.ages.get("encoder", math.inf)),

@@ -45,7 +45,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"slipd demo: {error}", file=sys.stderr)
         return 2
     results = run_demo(Path(args.output_dir), tuple(args.controllers.split(",")),
-                       plot=not args.no_plot, realtime=args.realtime, mcap_path=args.mcap)
+                       plot=not args.no_plot, realtime=args.realtime, mcap_path=args.mcap,
+                       drives=args.drives)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results_json(results, args.realtime), f, indent=2, sort_keys=True)
@@ -67,6 +68,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mcap", metavar="FILE.mcap",
                    help="write every run's flight record into one MCAP file (each run its "
                         "own channels, /<experiment>/<run>/...; open it in Foxglove)")
+    p.add_argument("--drives", default="odrive", choices=("odrive", "cia402"),
+                   help="the virtual robot's drives: ODrives (CAN Simple) or CiA 402 nodes "
+                        "(CANopen)")
     p.add_argument("--realtime", action="store_true",
                    help="run on the wall clock (RateTimer loop, the robot's physics thread) "
                         "instead of lockstep; figures then vary with the machine's load")

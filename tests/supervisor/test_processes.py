@@ -24,16 +24,20 @@ def netns():
         pytest.skip(f"needs a private network namespace: {reason}")
 
 
-def _run(case: str, work: Path) -> dict:
-    proc = subprocess.run(isolated_command([sys.executable, str(SCRIPT), case, str(work)]),
+def _run(case: str, work: Path, drives: str = "odrive") -> dict:
+    proc = subprocess.run(isolated_command([sys.executable, str(SCRIPT), case, str(work),
+                                            drives]),
                           capture_output=True, text=True, timeout=120,
                           cwd=work)  # not the source tree: its slipd/ has no compiled core
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def test_run_drives_virtual_robot_end_to_end(netns, tmp_path):
-    out = _run("track", tmp_path)
+@pytest.mark.parametrize("drives", ["odrive", "cia402"])
+def test_run_drives_virtual_robot_end_to_end(netns, tmp_path, drives):
+    """Also with two virtual CiA 402 nodes (1 and 2) in the robot's process:
+    SDO configuration, SYNC, PDOs and heartbeats across processes."""
+    out = _run("track", tmp_path, drives)
     print(out)
     assert out["rc"] == 0, out["stderr"]
     assert out["state"] == "idle" and out["fault"] is None
@@ -43,8 +47,12 @@ def test_run_drives_virtual_robot_end_to_end(netns, tmp_path):
     assert out["fixes_used"] > 20  # position fixes arrived over UDP and were fused
 
 
-def test_sigkilled_daemon_watchdog_idles_axes(netns, tmp_path):
-    out = _run("kill", tmp_path)
+@pytest.mark.parametrize("drives", ["odrive", "cia402"])
+def test_sigkilled_daemon_watchdog_idles_axes(netns, tmp_path, drives):
+    """CiA 402: the drives' consumer heartbeat (1 s here, netns_hil's
+    CIA402_DRIVES) raises their fault reaction, which brakes on the quick-stop
+    ramp (0x605E) and then removes torque."""
+    out = _run("kill", tmp_path, drives)
     print(out)
     assert "error" not in out, out
     assert out["rc"] == -9
@@ -54,3 +62,5 @@ def test_sigkilled_daemon_watchdog_idles_axes(netns, tmp_path):
     # it next runs, which on a loaded machine can be later.
     assert out["idle_after_s"] is not None, out
     assert 0.5 < out["idle_after_s"] < 2.5, out
+    if drives == "cia402":  # braked to rest by the drive itself, not left to coast
+        assert abs(out["v_at_idle"]) < 0.05, out
