@@ -206,6 +206,12 @@ class DrivesConfig:
                                      "the drives' configured watchdog; fed every cycle",
                                      lo_open=True)
     arm_timeout_s: float = _num(1.0, 0.0, 30.0, "s", lo_open=True)
+    # A drive that arms within a few ms (a CiA 402 node answers every SYNC)
+    # would start the motion on estimators reset at arming a moment before;
+    # the ODrive's next heartbeat gave them ~0.1 s at rest. The same for all.
+    arm_settle_s: float = _num(0.1, 0.0, 5.0, "s", "powered at zero torque at least this long "
+                               "before the motion starts (the estimators, reset at arming, "
+                               "see the robot at rest)")
     velocity_limit_motor_rev_s: float = _num(0.0, 0.0, 1000.0, "rev/s",
                                              "sent with Set_Limits at arming; 0 = leave as is")
     current_limit_a: float = _num(0.0, 0.0, 1000.0, "A",

@@ -1079,7 +1079,7 @@ class ControlLoop:
             fresh = r.hb_at is not None and r.hb_at > self._t_arm
             if not (fresh and r.axis_state == _CLOSED_LOOP):
                 ready = False
-        if ready:
+        if ready and now - self._t_arm >= d.arm_settle_s:
             if self.transition(State.RUNNING):
                 return
         if now - self._t_arm > d.arm_timeout_s:

@@ -37,10 +37,11 @@ wheel counts as *sliding* when its slip ``s = (r Omega - u) / max(|r Omega|,
 the speed estimate's noise (learnt from the RMS of the fixes' innovations over
 ``fix_noise_tau_s``: 10 Hz and 50 Hz fixes, 2 mm and 10 mm of noise, one
 setting), *and* it pushes (force and slip speed of one sign, ``mu_obs`` at
-least ``slide_min_mu``), all for ``slide_confirm_s``; it then works at (or past) the peak of its friction curve, so ``mu_hat``
-tracks quickly the *held peak* of ``mu_obs`` (its maximum, decaying with
-``peak_hold_tau_s``: past the peak the force of a spinning wheel falls, e.g.
-to 70 % of the peak on snow at full spin) and the confidence rises to 1. While the wheel rolls,
+least ``slide_min_mu``), all for ``slide_confirm_s``; it then works at (or
+past) the peak of its friction curve, so ``mu_hat`` tracks quickly the *held
+peak* of ``mu_obs`` (its maximum, decaying with ``peak_hold_tau_s``: past the
+peak the force of a spinning wheel falls, e.g. to 70 % of the peak on snow at
+full spin) and the confidence rises to 1. While the wheel rolls,
 ``mu_hat`` is raised (never lowered) toward any ``mu_obs`` larger than
 ``raise_ratio * mu_hat`` (the ratio keeps noise from ratcheting it up) and the
 confidence decays with ``confidence_tau_s``. When a rolling wheel works at

@@ -188,9 +188,11 @@ def test_bus_budget_refuses_more_than_90_percent(rate, bitrate, ok):
         config.from_dict(doc)
 
 
-def test_the_ice_line_difference_is_the_arming_latency():
-    """test_hil_tracking's floor-c line is an xfail on cia402: an ODrive
-    that arms as fast (heartbeat every 5 ms) gives the same figure."""
+def test_the_start_does_not_depend_on_the_drives_arming_latency():
+    """A CiA 402 node arms in 3 ms, an ODrive with a 5 ms heartbeat about as
+    fast; without [drives] arm_settle_s both started the motion on estimators
+    reset a moment before and the floor-c line's error grew from ~5 to 7.8 mm
+    (over test_hil_tracking's 6 mm). With it both give the same figure."""
     spec = {"type": "line", "length_m": 1.0, "v_max_mps": 0.5, "a_max_mps2": 0.3,
             "d_max_mps2": 0.3}
     with lockstep_rig("floor-c", seed=1, protocol="cia402") as ls:
@@ -200,6 +202,7 @@ def test_the_ice_line_difference_is_the_arming_latency():
     print(f"floor-c line max error: cia402 {cia * 1e3:.2f} mm, ODrive arming as fast "
           f"{odrive_fast * 1e3:.2f} mm")
     assert abs(cia - odrive_fast) < 0.0005
+    assert max(cia, odrive_fast) < 0.006
 
 
 def test_a_node_that_rebooted_is_configured_again_before_the_next_start():

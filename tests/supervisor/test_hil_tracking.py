@@ -22,10 +22,11 @@ Each runs on the virtual ODrives and on the virtual CiA 402 nodes (the
 ``protocol`` fixture) with the same bounds.
 
 Measured in lockstep (the daemon's defaults: governor on, the loop draining
-the bus): line max / final error floor-a 4.7 / 2.4 mm, floor-b 4.7 / 2.3 mm,
-floor-c 3.8 / 1.5 mm, ice-patch 150 / 5.9 mm (the wheels spin up on the
-strip at 1 m/s); circle floor-a, floor-b and ice-patch 3.5 / 2.0 mm, floor-c
-58 / 3.2 mm (lateral slip on ice). The receive-thread run is on the wall
+the bus), ODrive (CiA 402 within 0.1 mm unless given): line max / final error
+floor-a 5.4 / 2.3 mm, floor-b 5.5 / 2.3 mm, floor-c 3.8 / 1.5 mm, ice-patch
+163 / 9.4 mm (CiA 402 164 / 3.0; the wheels spin up on the strip at 1 m/s);
+circle floor-a, floor-b and ice-patch 3.5 / 2.0 mm, floor-c 57 / 1.2 mm
+(lateral slip on ice). The receive-thread run is on the wall
 clock and keeps the wall-clock bounds (0.05 / 0.03 m).
 """
 
@@ -48,22 +49,13 @@ CIRCLE = {"type": "circle", "radius_m": 0.8, "turns": 0.5, "v_max_mps": 0.5,
           "a_max_mps2": 0.3, "d_max_mps2": 0.3, "a_lat_max_mps2": 0.3}
 
 
-# floor-c's line bound holds on the ODrive because its arming waits for the
-# next heartbeat (~0.1 s, powered at zero torque, while the traction
-# estimator settles); a CiA 402 drive answers every SYNC and arms in 3 ms.
-# With the ODrive's heartbeat at 5 ms (as fast to arm) the ODrive gives the
-# CiA 402 figure too: 7.9 mm against 7.8 (tests/supervisor/test_cia402.py).
-ARM_LATENCY = pytest.mark.xfail(strict=True, reason="governed ice line: max error 7.8 mm > 6 mm "
-                                "when arming takes 3 ms instead of the ODrive's ~100 ms")
-
-
+# A CiA 402 drive arms in 3 ms (it answers every SYNC), an ODrive at its next
+# heartbeat (~0.1 s); [drives] arm_settle_s (0.1 s at zero torque) gives the
+# estimators, reset at arming, the same time at rest on both, so floor-c's
+# line holds one bound (tests/supervisor/test_cia402.py).
 def _line_cases() -> list:
-    out = []
-    for floor in LINES:
-        for proto in ("odrive", "cia402"):
-            marks = [ARM_LATENCY] if (floor, proto) == ("floor-c", "cia402") else []
-            out.append(pytest.param(floor, proto, marks=marks, id=f"{floor}-{proto}"))
-    return out
+    return [pytest.param(floor, proto, id=f"{floor}-{proto}")
+            for floor in LINES for proto in ("odrive", "cia402")]
 
 
 @pytest.mark.parametrize(("floor", "protocol"), _line_cases())
