@@ -129,3 +129,35 @@ def plot_demo(results: Mapping[str, Sequence[Any]], path: str,
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def plot_traction_map(cells: Sequence[tuple[float, float, float, float]], cell_m: float,
+                      path: str, title: str = "") -> None:
+    """The traction map (slipd.traction_map): one square per remembered cell
+    of ``cell_m`` [m], its colour the remembered peak mu, its opacity the
+    confidence left (floors change, so memory fades)."""
+    plt = _pyplot()
+    from matplotlib.colors import Normalize
+    from matplotlib.patches import Rectangle
+
+    fig, ax = plt.subplots(figsize=(8, 6))
+    cmap = plt.get_cmap("viridis")
+    norm = Normalize(vmin=0.0, vmax=1.2)  # ice ~0.05 to the prior 1.2
+    for x0, y0, mu, conf in cells:
+        ax.add_patch(Rectangle((x0, y0), cell_m, cell_m, facecolor=cmap(norm(mu)),
+                               alpha=max(0.15, conf), edgecolor="0.3", lw=0.3))
+    if cells:
+        xs = [c[0] for c in cells]
+        ys = [c[1] for c in cells]
+        ax.set_xlim(min(xs) - cell_m, max(xs) + 2 * cell_m)
+        ax.set_ylim(min(ys) - cell_m, max(ys) + 2 * cell_m)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+    fig.colorbar(sm, ax=ax, label="remembered peak mu (opacity: confidence)")
+    ax.grid(True, alpha=0.3)
+    ax.set_title(title or f"traction map: {len(cells)} cells of {cell_m:g} m")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

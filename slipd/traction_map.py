@@ -113,6 +113,12 @@ class TractionMap:
                 out.flat[i] = mu
         return out
 
+    def cells(self, t_s: float) -> list[tuple[float, float, float, float]]:
+        """Every remembered cell as (x_min_m, y_min_m, mu, confidence at t_s),
+        sorted by position (for ``slipd traction-map`` and its plot)."""
+        return [(k[0] * self.cell_m, k[1] * self.cell_m, c.mu, self.confidence(c, t_s))
+                for k, c in sorted(self._cells.items())]
+
     def summary(self, t_s: float) -> dict[str, float | int | None]:
         """For status: cells remembered, trusted, and the least trusted mu."""
         trusted = [c.mu for c in self._cells.values()
@@ -132,43 +138,62 @@ class TractionMap:
                "sha256": hashlib.sha256(payload).hexdigest(), "payload": payload}
         atomic_write(path, msgpack.packb(doc, use_bin_type=True))
 
+    @classmethod
+    def read(cls, path: str | os.PathLike[str], t_s: float) -> TractionMap:
+        """The map in ``path`` with its own cell size and memory (ages
+        relative to ``t_s``); :class:`TractionMapError` with one line."""
+        cell_m, memory_s, cells = _parse(Path(path), t_s)
+        m = cls(cell_m, memory_s)
+        m._cells = cells
+        return m
+
     def load(self, path: str | os.PathLike[str], t_s: float) -> None:
         """Replace the cells with those in ``path`` (ages relative to ``t_s``),
         or raise :class:`TractionMapError` with one line and change nothing."""
         p = Path(path)
-        try:
-            with p.open("rb") as f:
-                raw = f.read(MAX_FILE_BYTES + 1)
-        except OSError as exc:
-            raise TractionMapError(f"cannot read traction map {p}: {exc.strerror}") from None
-        if len(raw) > MAX_FILE_BYTES:
-            raise TractionMapError(f"{p} is larger than {MAX_FILE_BYTES} bytes: not a traction "
-                                   "map")
-        try:
-            doc = msgpack.unpackb(raw, raw=False)
-        except Exception as exc:  # msgpack raises several unrelated types
-            raise TractionMapError(f"{p} is not a slipd traction map ({exc})") from None
-        if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-            raise TractionMapError(f"{p} is not a slipd traction map")
-        if doc.get("version") != VERSION:
-            raise TractionMapError(f"{p} has traction map format version "
-                                   f"{doc.get('version')}; this slipd reads {VERSION}")
-        payload = doc.get("payload")
-        if not isinstance(payload, bytes) or \
-                hashlib.sha256(payload).hexdigest() != doc.get("sha256"):
-            raise TractionMapError(f"{p}: traction map checksum mismatch (corrupt file)")
-        try:
-            body = msgpack.unpackb(payload, raw=False)
-            cells = {}
-            for ix, iy, mu, age in body["cells"]:
-                if not (isinstance(ix, int) and isinstance(iy, int) and float(mu) > 0.0
-                        and math.isfinite(float(mu)) and math.isfinite(float(age))):
-                    raise ValueError("bad cell")
-                cells[(ix, iy)] = _Cell(float(mu), t_s - max(0.0, float(age)))
-            cell_m = float(body["cell_m"])
-        except Exception as exc:  # noqa: BLE001 - any malformed body is one error
-            raise TractionMapError(f"{p}: malformed traction map ({exc})") from None
+        cell_m, _, cells = _parse(p, t_s)
         if cell_m != self.cell_m:
             raise TractionMapError(f"{p} has {cell_m:g} m cells; this map uses "
                                    f"{self.cell_m:g} m")
         self._cells = cells
+
+
+def _parse(p: Path, t_s: float) -> tuple[float, float, dict[tuple[int, int], _Cell]]:
+    """(cell_m, memory_s, cells) of the map file ``p``, ages relative to t_s."""
+    try:
+        with p.open("rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise TractionMapError(f"cannot read traction map {p}: {exc.strerror}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise TractionMapError(f"{p} is larger than {MAX_FILE_BYTES} bytes: not a traction "
+                               "map")
+    try:
+        doc = msgpack.unpackb(raw, raw=False)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise TractionMapError(f"{p} is not a slipd traction map ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise TractionMapError(f"{p} is not a slipd traction map")
+    if doc.get("version") != VERSION:
+        raise TractionMapError(f"{p} has traction map format version "
+                               f"{doc.get('version')}; this slipd reads {VERSION}")
+    payload = doc.get("payload")
+    if not isinstance(payload, bytes) or \
+            hashlib.sha256(payload).hexdigest() != doc.get("sha256"):
+        raise TractionMapError(f"{p}: traction map checksum mismatch (corrupt file)")
+    try:
+        body = msgpack.unpackb(payload, raw=False)
+        cells = {}
+        for ix, iy, mu, age in body["cells"]:
+            if not (isinstance(ix, int) and isinstance(iy, int) and float(mu) > 0.0
+                    and math.isfinite(float(mu)) and math.isfinite(float(age))):
+                raise ValueError("bad cell")
+            cells[(ix, iy)] = _Cell(float(mu), t_s - max(0.0, float(age)))
+        cell_m = float(body["cell_m"])
+        memory_s = float(body.get("memory_s", 3600.0))
+        if not (math.isfinite(cell_m) and cell_m > 0.0 and math.isfinite(memory_s)
+                and memory_s > 0.0):
+            raise ValueError("bad cell size or memory")
+    except Exception as exc:  # noqa: BLE001 - any malformed body is one error
+        raise TractionMapError(f"{p}: malformed traction map ({exc})") from None
+    return cell_m, memory_s, cells

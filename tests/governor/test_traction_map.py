@@ -99,3 +99,49 @@ def test_slipctl_status_shows_the_grip_and_the_map():
     text = "\n".join(lines)
     assert "mu_hat 0.055 / 0.060" in text and "probes 1" in text and "bound 0.040" in text
     assert "9 of 10 cells trusted (0.25 m)  least mu 0.048" in text
+
+
+def test_traction_map_command_lists_and_plots_the_cells(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    slipd_bin = str(Path(sys.executable).parent / "slipd")
+    m = TractionMap(cell_m=0.25, memory_s=3600.0)
+    for x in (3.1, 3.4, 3.6):          # the ice tail, measured
+        m.observe(x, 0.0, 0.05, t_s=100.0)
+    m.observe(1.0, 0.0, 0.9, t_s=100.0 - 3600.0)  # an hour old: confidence 1/e
+    path = tmp_path / "traction_map.msgpack"
+    m.save(path, t_s=100.0)
+    png = tmp_path / "map.png"
+    p = subprocess.run([slipd_bin, "traction-map", "--file", str(path), "--plot", str(png)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "4 cells of 0.25 m, 3 trusted" in p.stdout
+    rows = [ln for ln in p.stdout.splitlines() if ln.strip().startswith(("1.00", "3."))]
+    assert len(rows) == 4
+    assert "0.050" in rows[1] and rows[0].split()[-1] == "0.368"  # e^-1
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+    # From the daemon's configuration: the map in its state directory.
+    cfg = tmp_path / "slipd.toml"
+    cfg.write_text(f'[state]\ndirectory = "{tmp_path}"\n')
+    p = subprocess.run([slipd_bin, "traction-map", "--config", str(cfg)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and "4 cells" in p.stdout, p.stdout + p.stderr
+    # A bad file: one line, exit 2, nothing written.
+    (tmp_path / "bad.msgpack").write_bytes(b"\x00garbage")
+    p = subprocess.run([slipd_bin, "traction-map", "--file", str(tmp_path / "bad.msgpack"),
+                        "--plot", str(tmp_path / "bad.png")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and p.stderr.count("\n") == 1, p.stderr
+    assert not (tmp_path / "bad.png").exists()
+
+
+def test_read_takes_the_files_own_cell_size(tmp_path):
+    m = TractionMap(cell_m=0.5)
+    m.observe(1.2, 0.3, 0.2, t_s=5.0)
+    m.save(tmp_path / "m.msgpack", t_s=5.0)
+    got = TractionMap.read(tmp_path / "m.msgpack", t_s=7.0)
+    assert got.cell_m == 0.5 and got.cells(7.0) == [(1.0, 0.0, 0.2, got.cells(7.0)[0][3])]
+    with pytest.raises(TractionMapError, match="0.5 m cells"):
+        TractionMap(cell_m=0.25).load(tmp_path / "m.msgpack", t_s=7.0)
