@@ -43,13 +43,17 @@ def write_doc(path: str | os.PathLike[str], fmt: str, version: int,
 
 
 def read_doc(path: str | os.PathLike[str], fmt: str, version: int, error: type[Exception],
-             what: str) -> dict[str, Any]:
+             what: str, max_bytes: int | None = None) -> dict[str, Any]:
     """The document at `path` if it is a `fmt` of `version`; otherwise `error`
-    with a one-line message (`what` names the kind of file)."""
+    with a one-line message (`what` names the kind of file). With `max_bytes`
+    no more than that is read, and a larger file is refused."""
     try:
-        raw = Path(path).read_bytes()
+        with Path(path).open("rb") as f:
+            raw = f.read() if max_bytes is None else f.read(max_bytes + 1)
     except OSError as exc:
         raise error(f"cannot read {what} {path}: {exc.strerror}") from None
+    if max_bytes is not None and len(raw) > max_bytes:
+        raise error(f"{path} is larger than {max_bytes} bytes: not a {what}")
     try:
         doc = msgpack.unpackb(raw, raw=False)
     except Exception as exc:  # msgpack raises several unrelated types

@@ -28,7 +28,7 @@ from pathlib import Path
 import msgpack
 import numpy as np
 
-from slipd.docfile import atomic_write
+from slipd.docfile import atomic_write, read_doc
 
 __all__ = ["MAX_FILE_BYTES", "TractionMap", "TractionMapError"]
 
@@ -160,23 +160,7 @@ class TractionMap:
 
 def _parse(p: Path, t_s: float) -> tuple[float, float, dict[tuple[int, int], _Cell]]:
     """(cell_m, memory_s, cells) of the map file ``p``, ages relative to t_s."""
-    try:
-        with p.open("rb") as f:
-            raw = f.read(MAX_FILE_BYTES + 1)
-    except OSError as exc:
-        raise TractionMapError(f"cannot read traction map {p}: {exc.strerror}") from None
-    if len(raw) > MAX_FILE_BYTES:
-        raise TractionMapError(f"{p} is larger than {MAX_FILE_BYTES} bytes: not a traction "
-                               "map")
-    try:
-        doc = msgpack.unpackb(raw, raw=False)
-    except Exception as exc:  # msgpack raises several unrelated types
-        raise TractionMapError(f"{p} is not a slipd traction map ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise TractionMapError(f"{p} is not a slipd traction map")
-    if doc.get("version") != VERSION:
-        raise TractionMapError(f"{p} has traction map format version "
-                               f"{doc.get('version')}; this slipd reads {VERSION}")
+    doc = read_doc(p, FORMAT, VERSION, TractionMapError, "traction map", MAX_FILE_BYTES)
     payload = doc.get("payload")
     if not isinstance(payload, bytes) or \
             hashlib.sha256(payload).hexdigest() != doc.get("sha256"):

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from typing import Any
 
 
 def _daemon_socket(paths: list[str]) -> str | None:
@@ -35,7 +36,6 @@ def _daemon_socket(paths: list[str]) -> str | None:
 def run(args: argparse.Namespace) -> int:
     import can
 
-    from firmware_io.bus import BusOpenError, open_bus
     from firmware_io.odrive.client import DriveSendError
     from firmware_io.odrive.endpoints import EndpointError, load_table
     from slipd import config as config_mod
@@ -63,11 +63,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"slipd drives: a daemon answers on {busy}: stop it first; --apply never "
                   "writes to drives the daemon controls (nothing was written)", file=sys.stderr)
             return 2
-    try:
-        bus = open_bus(can_cfg["interface"], can_cfg["channel"], can_cfg["bitrate"],
-                       **can_cfg["options"])
-    except BusOpenError as exc:
-        print(f"slipd drives: {exc}", file=sys.stderr)
+    bus = _open_bus(can_cfg)
+    if bus is None:
         return 2
     try:
         nodes = args.node if args.node else [cfg.drives.left_node_id, cfg.drives.right_node_id]
@@ -83,22 +80,30 @@ def run(args: argparse.Namespace) -> int:
     return 0 if reports and all(r.ok for r in reports) else 1
 
 
+def _open_bus(can_cfg: dict) -> Any:
+    """The configured bus, or None after one line on stderr."""
+    from firmware_io.bus import BusOpenError, open_bus
+
+    try:
+        return open_bus(can_cfg["interface"], can_cfg["channel"], can_cfg["bitrate"],
+                        **can_cfg["options"])
+    except BusOpenError as exc:
+        print(f"slipd drives: {exc}", file=sys.stderr)
+        return None
+
+
 def _run_cia402(args: argparse.Namespace, cfg: object, can_cfg: dict) -> int:
     """CiA 402 nodes: read and check only (slipd configures them at start-up)."""
     import can
 
-    from firmware_io.bus import BusOpenError, open_bus
     from slipd.cia402_survey import render_cia402, survey_cia402
 
     if args.apply:
         print("slipd drives: --apply is for ODrives; slipd configures CiA 402 nodes itself "
               "at start-up (nothing was written)", file=sys.stderr)
         return 2
-    try:
-        bus = open_bus(can_cfg["interface"], can_cfg["channel"], can_cfg["bitrate"],
-                       **can_cfg["options"])
-    except BusOpenError as exc:
-        print(f"slipd drives: {exc}", file=sys.stderr)
+    bus = _open_bus(can_cfg)
+    if bus is None:
         return 2
     notifiers: list[can.Notifier] = []
     try:
