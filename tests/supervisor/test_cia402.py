@@ -222,3 +222,42 @@ def test_a_node_that_rebooted_is_configured_again_before_the_next_start():
         ls.run_until(lambda: right.node.configured, 0.06, "configured again")
         max_err, _ = _track(ls, {"type": "line", "length_m": 0.5})
         assert right.node.configured and ls.sup.fault is None and max_err < 0.008
+
+
+def test_another_master_may_produce_the_sync():
+    """[drives] sync_producer = false: slipd sends no SYNC (0x080) and the
+    drives run on the SYNC of another master, here one frame per period
+    from a second handle on the bus, sent before the robot's step as slipd's
+    own would be at the end of its cycle."""
+    import can
+
+    with lockstep_rig("floor-a", seed=3, protocol="cia402",
+                      sections={"drives": {"sync_producer": False}}) as ls:
+        master = can.Bus(interface="virtual", channel=ls.sup.cfg.can.channel)
+        robot_step = ls.robot.step
+
+        def step_after_sync():
+            master.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
+            robot_step()
+
+        ls.robot.step = step_after_sync
+        try:
+            max_err, rms = _track(ls, LINE)
+        finally:
+            master.shutdown()
+        net = ls.sup._cia402.net
+        assert not net.sync_producer and net.syncs_sent == 0
+        assert ls.sup.fault is None, ls.sup.fault
+        assert max_err < 0.008 and rms < 0.004, (max_err, rms)   # test_hil_tracking's bound
+
+
+def test_without_any_sync_the_drives_are_never_ready():
+    """No SYNC from anyone: the synchronous TPDOs never come, so the daemon
+    never hears the drives and refuses to start, with torque never sent."""
+    with lockstep_rig("floor-a", seed=3, protocol="cia402",
+                      sections={"drives": {"sync_producer": False}}) as ls:
+        ls.run_for(1.0)
+        assert not ls.drives_ready()
+        with pytest.raises(CommandError):
+            ls.sup.start(LINE)
+        assert _zero_torque(ls)
