@@ -24,6 +24,7 @@ Nothing here blocks, allocates per cycle beyond a tuple, or logs.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -54,6 +55,9 @@ class HealthMonitor:
         self._since: float | None = None  # the first request (ages count from it)
         self._stale: set[tuple[int, str]] = set()  # (node, kind) warned about
         self.factor = 1.0  # the torque limit's share left by the temperatures
+        # Last answers per side (left, right) for the recorder; NaN: none yet.
+        self.bus_voltage_v: tuple[float, float] = (math.nan, math.nan)
+        self.hottest_c: tuple[float, float] = (math.nan, math.nan)  # FET or motor
         self.requests = 0
         self.send_errors = 0
 
@@ -89,11 +93,15 @@ class HealthMonitor:
         if any."""
         factor = 1.0
         fault: tuple[FaultCode, str] | None = None
+        volts = [math.nan, math.nan]
+        hottest = [math.nan, math.nan]
         for name, axis in self.axes:
+            side = NAMES.index(name)
             temp, _ = axis.latest("temperature")
             if temp is not None:
                 fet, motor = temp.fet_temperature_c, temp.motor_temperature_c  # type: ignore[union-attr]
                 hot = max(fet, motor)
+                hottest[side] = hot
                 if hot >= self.fault_c and fault is None:
                     fault = (FaultCode.DRIVE_OVER_TEMPERATURE,
                              f"{name} drive (node {axis.node_id}) at {hot:.1f} C (FET "
@@ -103,6 +111,8 @@ class HealthMonitor:
                     factor = min(factor, max(0.0, (self.fault_c - hot) /
                                              (self.fault_c - self.derate_c)))
             bus, _ = axis.latest("bus")
+            if bus is not None:
+                volts[side] = bus.bus_voltage_v  # type: ignore[union-attr]
             if bus is not None and self.undervoltage_v > 0 and fault is None:
                 v = bus.bus_voltage_v  # type: ignore[union-attr]
                 if v < self.undervoltage_v:
@@ -110,6 +120,8 @@ class HealthMonitor:
                              f"{name} drive (node {axis.node_id}) bus at {v:.2f} V, under "
                              f"drives.undervoltage_fault_v = {self.undervoltage_v:g} V")
         self.factor = factor
+        self.bus_voltage_v = (volts[0], volts[1])
+        self.hottest_c = (hottest[0], hottest[1])
         return fault
 
     def stale(self, now: float) -> list[str]:

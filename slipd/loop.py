@@ -287,6 +287,8 @@ class Telemetry:
         "gc_collections", "busy_max_us", "busy_sum_s", "command_timed_out", "max_pose_error_m",
         "nu_c_l_mps", "nu_c_r_mps", "state_code",
         "mu_hat_l", "mu_hat_r", "mu_conf_l", "mu_conf_r", "time_scale", "lead_m",
+        # The drives' health as last polled (slipd.health; NaN: not known).
+        "bus_voltage_l_v", "bus_voltage_r_v", "drive_temp_l_c", "drive_temp_r_c",
     )
 
     def __init__(self) -> None:
@@ -304,6 +306,8 @@ class Telemetry:
         self.send_errors = 0
         self.gc_collections = 0
         self.time_scale = 1.0
+        self.bus_voltage_l_v = self.bus_voltage_r_v = math.nan
+        self.drive_temp_l_c = self.drive_temp_r_c = math.nan
 
     def as_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.__slots__}
@@ -993,6 +997,9 @@ class ControlLoop:
         for text in h.stale(self._clock()):
             self.on_event("warning", text)
         fault = h.check()
+        tel = self.telemetry
+        tel.bus_voltage_l_v, tel.bus_voltage_r_v = h.bus_voltage_v
+        tel.drive_temp_l_c, tel.drive_temp_r_c = h.hottest_c
         if fault is not None and self._state in DRIVING and not self._fail(*fault):
             return False
         # the limiter never reaches 0: at temperature_fault_c the loop faults

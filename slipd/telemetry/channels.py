@@ -73,8 +73,11 @@ TOPICS: tuple[Topic, ...] = (
                           "command_timed_out"),
           "loop timing: cycles, deadline overruns, busy time, garbage collections"),
     Topic("/slipd/drives", ("hb_age_l_s", "hb_age_r_s", "enc_age_l_s", "enc_age_r_s",
-                            "imu_age_s", "imu_degraded"),
-          "drive and IMU health: ages of the last heartbeat, encoder estimate, IMU sample"),
+                            "imu_age_s", "imu_degraded", "bus_voltage_l_v", "bus_voltage_r_v",
+                            "drive_temp_l_c", "drive_temp_r_c"),
+          "drive and IMU health: ages of the last heartbeat, encoder estimate, IMU sample; "
+          "the drives' bus voltage [V] and hotter of FET and motor temperature [C] as last "
+          "polled (null: not known)"),
     Topic("/slipd/state", ("state_code",),
           "the supervisor's state: its code in the recorder and its name"),
 )
@@ -110,7 +113,7 @@ def topics_for(fields: Sequence[str]) -> tuple[Topic, ...]:
 
 def _unit(field: str) -> str:
     for suffix, unit in (("_mps", "m/s"), ("_radps", "rad/s"), ("_nm", "N m"), ("_rad", "rad"),
-                         ("_us", "us"), ("_m", "m"), ("_s", "s")):
+                         ("_us", "us"), ("_m", "m"), ("_s", "s"), ("_v", "V"), ("_c", "C")):
         if field.endswith(suffix):
             return unit
     return "-"

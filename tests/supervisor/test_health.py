@@ -5,6 +5,8 @@ faults. Simulated time throughout: the same figures on any machine."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from firmware_io.bus import can_frame_bits
@@ -43,6 +45,13 @@ def test_polled_at_a_low_rate_and_shown_in_status(make_rig):
     lines = status_lines(rig.sup.status())
     assert any(ln.startswith("health left") and "bus 24.000 V" in ln and "FET 25.0 C" in ln
                for ln in lines), lines
+    # ... and in the flight record (the recordings' /slipd/drives channel):
+    # unknown (NaN) until the first answers, then the polled values.
+    rec = rig.sup.recorder.snapshot(1.0)
+    for key, want in (("bus_voltage_l_v", 24.0), ("bus_voltage_r_v", 24.0),
+                      ("drive_temp_l_c", 25.0), ("drive_temp_r_c", 25.0)):
+        col = rec[key]
+        assert math.isnan(col[0]) and col[-1] == pytest.approx(want, abs=0.01), key
 
 
 def test_hot_drive_derates_the_torque_limit_then_faults(make_rig):
