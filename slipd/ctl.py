@@ -114,6 +114,11 @@ def status_lines(s: dict[str, Any]) -> list[str]:
                                     f"{bus.get('restarts', 0)}"
                                     + (f"  last: {bus['last_error']}" if bus.get("last_error")
                                        else "")))
+    tele = s.get("telemetry") or {}
+    if tele.get("live") or tele.get("metrics"):
+        rows.append(("telemetry", "  ".join(
+            f"{name} {url}" for name, url in (("live view", tele.get("live")),
+                                              ("metrics", tele.get("metrics"))) if url)))
     denied = loop.get("realtime_denied") or []
     if denied:
         rows.append(("real time denied", "; ".join(str(d) for d in denied)))

@@ -106,6 +106,10 @@ def test_metrics_endpoint_answers_with_the_expected_series():
     with lockstep_rig("floor-a", sections=SECTIONS) as ls:
         m = ls.sup.metrics
         assert m is not None and m.url.startswith("http://127.0.0.1:")
+        from slipd.ctl import status_lines
+
+        tele = [ln for ln in status_lines(ls.sup.status()) if ln.startswith("telemetry")]
+        assert tele and f"metrics {m.url}" in tele[0], tele   # slipctl status shows where
         ls.wait_ready()
         ls.sup.start({"type": "line", "length_m": 2.0})
         ls.run_for(0.5)
