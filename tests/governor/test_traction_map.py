@@ -102,6 +102,7 @@ def test_slipctl_status_shows_the_grip_and_the_map():
 
 
 def test_traction_map_command_lists_and_plots_the_cells(tmp_path):
+    import importlib.util
     import subprocess
     import sys
     from pathlib import Path
@@ -113,15 +114,23 @@ def test_traction_map_command_lists_and_plots_the_cells(tmp_path):
     m.observe(1.0, 0.0, 0.9, t_s=100.0 - 3600.0)  # an hour old: confidence 1/e
     path = tmp_path / "traction_map.msgpack"
     m.save(path, t_s=100.0)
-    png = tmp_path / "map.png"
-    p = subprocess.run([slipd_bin, "traction-map", "--file", str(path), "--plot", str(png)],
+    p = subprocess.run([slipd_bin, "traction-map", "--file", str(path)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert "4 cells of 0.25 m, 3 trusted" in p.stdout
     rows = [ln for ln in p.stdout.splitlines() if ln.strip().startswith(("1.00", "3."))]
     assert len(rows) == 4
     assert "0.050" in rows[1] and rows[0].split()[-1] == "0.368"  # e^-1
-    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+    # The plot needs matplotlib (the plot extra); without it, one line and exit 3.
+    png = tmp_path / "map.png"
+    p = subprocess.run([slipd_bin, "traction-map", "--file", str(path), "--plot", str(png)],
+                       capture_output=True, text=True, timeout=120)
+    if importlib.util.find_spec("matplotlib") is None:
+        assert p.returncode == 3 and "pip install" in p.stderr, p.stderr
+        assert not png.exists()
+    else:
+        assert p.returncode == 0, p.stderr
+        assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
     # From the daemon's configuration: the map in its state directory.
     cfg = tmp_path / "slipd.toml"
     cfg.write_text(f'[state]\ndirectory = "{tmp_path}"\n')
