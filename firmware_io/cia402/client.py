@@ -33,10 +33,11 @@ Units: torque N m (wheel side at the API, motor side on the wire via
 from __future__ import annotations
 
 import collections
+import contextlib
 import math
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -228,27 +229,28 @@ class Cia402Axis(WheelDriver):
         var = self.node.node.sdo[index]
         return var if sub is None else var[sub]
 
-    def _read(self, index: int, what: str, sub: int | None = None) -> int:
+    @contextlib.contextmanager
+    def _sdo_errors(self, aborted: str, silent: str) -> Iterator[None]:
+        """SDO failures as one-line Cia402ConfigError: an abort with its code's
+        meaning after ``aborted``, no answer with ``silent`` in brackets."""
         try:
-            return int(self._sdo(index, sub).raw)
+            yield
         except SdoAbortedError as exc:
-            raise Cia402ConfigError(f"{self._where()}: reading 0x{index:04X} {what}: "
+            raise Cia402ConfigError(f"{self._where()}: {aborted}: "
                                     f"{codec.describe_abort(exc.code)}") from None
         except SdoCommunicationError as exc:
-            raise Cia402ConfigError(f"{self._where()} did not answer (SDO read of 0x{index:04X} "
-                                    f"{what}: {exc})") from None
+            raise Cia402ConfigError(f"{self._where()} did not answer ({silent}: {exc})") from None
+
+    def _read(self, index: int, what: str, sub: int | None = None) -> int:
+        with self._sdo_errors(f"reading 0x{index:04X} {what}",
+                              f"SDO read of 0x{index:04X} {what}"):
+            return int(self._sdo(index, sub).raw)
 
     def _write(self, index: int, value: int, what: str, sub: int | None = None,
                verify: bool = True) -> None:
         name = f"0x{index:04X}" + (f":{sub:02X}" if sub is not None else "")
-        try:
+        with self._sdo_errors(f"writing {name} {what} = {value}", f"SDO write of {name} {what}"):
             self._sdo(index, sub).raw = int(value)
-        except SdoAbortedError as exc:
-            raise Cia402ConfigError(f"{self._where()}: writing {name} {what} = {value}: "
-                                    f"{codec.describe_abort(exc.code)}") from None
-        except SdoCommunicationError as exc:
-            raise Cia402ConfigError(f"{self._where()} did not answer (SDO write of {name} "
-                                    f"{what}: {exc})") from None
         if verify:
             got = self._read(index, what, sub)
             if got != int(value):

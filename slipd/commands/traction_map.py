@@ -19,11 +19,11 @@ def run(args: argparse.Namespace) -> int:
         cfg_path = args.config or config_mod.DEFAULT_CONFIG_PATH
         path = Path(args.file) if args.file else config_mod.load(cfg_path).traction_map_path
         # Ages are stored relative to the moment of writing: read them at "now".
-        tmap = TractionMap.read(path, time.monotonic())
+        now = time.monotonic()
+        tmap = TractionMap.read(path, now)
     except (config_mod.ConfigError, TractionMapError) as exc:
         print(f"slipd traction-map: {exc}", file=sys.stderr)
         return 2
-    now = time.monotonic()
     cells = tmap.cells(now)
     summary = tmap.summary(now)
     print(f"{path}: {summary['cells']} cells of {tmap.cell_m:g} m, {summary['trusted_cells']} "
