@@ -511,7 +511,8 @@ class GovernorConfig:
     probe_lead_s: float = _num(0.25, 0.0, 10.0, "s", "probe this long before the bound's "
                                "braking curve binds")
     probe_duration_s: float = _num(0.3, 0.0, 10.0, "s", "longest probe", lo_open=True)
-    probe_jerk_mps3: float = _num(10.0, 0.0, 1000.0, "m/s^3", "jerk into and out of a probe",
+    probe_jerk_mps3: float = _num(10.0, 0.0, 1000.0, "m/s^3", "least jerk into and out of a "
+                                  "probe (at least 6 a_need / probe_duration_s)",
                                   lo_open=True)
     probe_min_speed_mps: float = _num(0.1, 0.0, 10.0, "m/s", "no probe below this reference "
                                       "speed")

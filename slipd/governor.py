@@ -37,12 +37,15 @@ bound does not cover (within ``probe_accept``) the braking the path ahead
 needs (the largest planned deceleration from here on, ``mu_need``), its
 braking curve would bind within ``probe_lead_s`` and no
 recent slide has measured the floor (confidence below
-``probe_confidence_max``), the reference decelerates at that level for up to
-``probe_duration_s`` (a *probe*, jerk-limited by ``probe_jerk_mps3`` in and
-out). If the wheels transmit it, the shown grip covers the stop and the speed
-is restored along an S-curve at no more than the probe's rate; if a wheel
-slides, mu_hat learns the floor as it always did, the speed is not restored
-and the braking curve, already planned from the bound, takes over. A stop
+``probe_confidence_max``) and the plan itself is not braking, the reference
+decelerates at that level over ``probe_accept`` for up to
+``probe_duration_s`` (a *probe*, jerk-limited in and out by the larger of
+``probe_jerk_mps3`` and 6 a_need / ``probe_duration_s``; the waiting
+deceleration ``wait_decel_mps2`` does not hold it back). If the wheels
+transmit it, the shown grip covers the stop and the speed is restored along
+an S-curve at no more than the probe's rate; if a wheel slides, mu_hat
+learns the floor as it always did, the speed is not restored and the braking
+curve, already planned from the bound, takes over. A stop
 (:meth:`CoreGovernor.stop`) brakes on the point estimate as before.
 
 When no limit binds, ``lambda = 1`` and the output is the planned reference

@@ -426,18 +426,25 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
     // No probe while a recent slide has measured the floor (the traction
     // estimate is confident): mu_hat is then its peak.
     // ... nor where the map remembers the floor ahead.
+    // ... nor while the plan itself brakes: that braking shows the grip as
+    // a probe would (a second probe in the final stop of a dry line cut it
+    // short, ahead of the plan).
     if (probe_left_ <= 0.0 && !stopping_ && !sliding &&
         mu_map == std::numeric_limits<double>::infinity() && conf < p.probe_confidence_max &&
         lcb < p.probe_accept * mu_need &&
-        a_need > 1e-3 &&
+        a_need > 1e-3 && lerp(a_, r) >= 0.0 &&
         v_prev > p.probe_min_speed_mps &&
         remaining - v_prev * v_prev / (2.0 * a_dec) <= v_prev * p.probe_lead_s) {
       probe_left_ = p.probe_duration_s;
-      probe_decel_ = a_need;
-      // Steep enough to reach the need within a third of the probe, so the
-      // grip can show before it ends (a trapezoid plan's 3 m/s^2 needs
-      // 30 m/s^3; probe_jerk_mps3 alone reached 1.5 m/s^2 and probed again).
-      probe_jerk_ = 3.0 * a_need / p.probe_duration_s;
+      // Braking a_need leaves the wheels less than m a_need to transmit
+      // (rolling resistance and drag brake too): probing at a_need alone
+      // showed 0.85 of mu_need on a dry floor. Over by 1 / probe_accept.
+      probe_decel_ = a_need / p.probe_accept;
+      // Steep enough to reach the need within a sixth of the probe, so the
+      // grip shows early and the probe costs little speed (a trapezoid
+      // plan's 3 m/s^2 takes 60 m/s^3; probe_jerk_mps3 alone reached
+      // 1.5 m/s^2 and probed again; a third of the probe cost 4.2 %).
+      probe_jerk_ = 6.0 * a_need / p.probe_duration_s;
       if (probe_jerk_ < p.probe_jerk_mps3) probe_jerk_ = p.probe_jerk_mps3;
       if (!restoring_) probe_acc_ = 0.0;
       restoring_ = true;
@@ -461,8 +468,14 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
       probe_acc_ = pa;
     }
     if (restoring_) {
-      const double v_p = v_prev + probe_acc_ * dt;
+      // The probe's own deceleration is planned, not a wait for the robot:
+      // the floor under v_lo (wait_decel_mps2, or the bound's braking) does
+      // not hold it back (it held a 3 m/s^2 probe at 2 m/s^2, and the grip
+      // never showed before the probe ended).
+      double v_p = v_prev + probe_acc_ * dt;
+      if (v_p < 0.0) v_p = 0.0;
       if (v_p < v_target) v_target = v_p;
+      if (v_p < v_lo) v_lo = v_p;
     }
   }
   o.probing = probe_left_ > 0.0;

@@ -6,16 +6,18 @@ the ice before the stop needs it (slipd.governor, csrc/src/governor.cpp).
 Measured (nn, slipd sim, library estimator defaults):
 
 scenario        governor            overshoot   max path error  time to goal
-ice-tail        off / no probing    0.673 m     0.2 mm          never (within the run)
-ice-tail        on (probing)        0.1 mm      0.1 mm          6.98 s
-ice-tail-curve  off / no probing    0.231 m     84.6 mm         never
-ice-tail-curve  on (probing)        9.2 mm      9.7 mm          6.64 s
+ice-tail        off / no probing    0.673 m     0.1 mm          never (within the run)
+ice-tail        on (probing)        0.0 mm      0.2 mm          7.28 s
+ice-tail-curve  off / no probing    0.232 m     55.6 mm         never
+ice-tail-curve  on (probing)        2.4 mm      37.7 mm         7.08 s
 floor-a         on, no probing      0.2 mm                      7.081 s
-floor-a         on (probing)        0.0 mm                      7.150 s (+0.97 %, one probe)
+floor-a         on (probing)        0.0 mm                      7.119 s (+0.54 %, one probe)
+dry-trapezoid   on, no probing      13.6 mm                     5.305 s
+dry-trapezoid   on (probing)        9.3 mm                      5.444 s (+2.6 %, one probe)
 
 With the daemon's configuration (slipd sim --daemon-config, the lockstep
-twin): ice-tail overshoot 0.7 mm; floor-a 7.155 s against 7.091 s without
-probing (+0.9 %).
+twin): ice-tail overshoot 0.1 mm; floor-a 7.128 s against 7.091 s without
+probing (+0.52 %).
 """
 
 import json
@@ -94,6 +96,22 @@ def test_probing_costs_little_on_a_dry_line():
     assert 0.0 <= cost <= 0.03
     assert probes <= 2
     assert on["overshoot"] <= 0.005
+
+
+def test_probing_costs_under_3_percent_on_a_dry_trapezoid():
+    """Issue 13's costly case: a 3 m/s^2 stop with no jerk limit. The probe
+    reaches a_need / probe_accept at 6 a_need / probe_duration_s of jerk, not
+    held at wait_decel_mps2 (2 m/s^2), so the grip shows within it: +2.6 %
+    (+4.8 % before), one probe, no false slide (mu_hat stays the prior)."""
+    on, probes = _run("dry-trapezoid")
+    off, _ = _run("dry-trapezoid", probing=False)
+    cost = on["time_to_goal"] / off["time_to_goal"] - 1.0
+    print(f"\ndry-trapezoid: probing costs {100 * cost:.2f} % of the time to goal, "
+          f"{probes} probe(s)")
+    assert 0.0 <= cost <= 0.03
+    assert probes == 1
+    assert on["mu_hat_final"] >= 1.0
+    assert on["overshoot"] <= off["overshoot"] + 0.001
 
 
 @pytest.mark.parametrize("name", ["ice-tail", "ice-tail-curve"])

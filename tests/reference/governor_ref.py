@@ -373,15 +373,21 @@ class ReferenceGovernor:
             # No probe while a recent slide has measured the floor (the
             # traction estimate is confident): mu_hat is then its peak.
             # ... nor where the map remembers the floor ahead.
+            # ... nor while the plan itself brakes: that braking shows the
+            # grip as a probe would.
             if (self._probe_left <= 0.0 and not self.stopping and not sliding
                     and mu_map == math.inf and conf < p.probe_confidence_max
                     and lcb < p.probe_accept * mu_need
-                    and a_need > 1e-3 and v_prev > p.probe_min_speed_mps
+                    and a_need > 1e-3 and lerp(self._a, i, f) >= 0.0
+                    and v_prev > p.probe_min_speed_mps
                     and remaining - v_prev * v_prev / (2.0 * a_dec) <= v_prev * p.probe_lead_s):
                 self._probe_left = p.probe_duration_s
-                self._probe_decel = a_need
-                # Steep enough to reach the need within a third of the probe.
-                self._probe_jerk = 3.0 * a_need / p.probe_duration_s
+                # Braking a_need leaves the wheels less than m a_need to
+                # transmit (rolling resistance and drag brake too): over by
+                # 1 / probe_accept.
+                self._probe_decel = a_need / p.probe_accept
+                # Steep enough to reach the need within a sixth of the probe.
+                self._probe_jerk = 6.0 * a_need / p.probe_duration_s
                 if self._probe_jerk < p.probe_jerk_mps3:
                     self._probe_jerk = p.probe_jerk_mps3
                 if not self._restoring:
@@ -408,9 +414,15 @@ class ReferenceGovernor:
                     pa = ease
                 self._probe_acc = pa
             if self._restoring:
+                # The probe's own deceleration is planned, not a wait for
+                # the robot: the floor under v_lo does not hold it back.
                 v_p = v_prev + self._probe_acc * dt
+                if v_p < 0.0:
+                    v_p = 0.0
                 if v_p < v_target:
                     v_target = v_p
+                if v_p < v_lo:
+                    v_lo = v_p
         o.probing = self._probe_left > 0.0
         if v_target < v_lo:
             v_target = v_lo

@@ -4,9 +4,10 @@ floor (dry, then Burckhardt ice from x = 3 m) under a 5 m line at 1 m/s,
 20 Hz with 5 mm noise), simulated time, so the figures do not depend on the
 machine's load.
 
-Measured: probing on (the default), overshoot +0.0055 m, one probe, mu_hat
-0.053 / 0.053 on the ice (true peak 0.05); probing off, the stop is planned
-from the prior (1.2) and the robot overshoots by 0.725 m.
+Measured: probing on (the default), overshoot +0.0053 m, one probe, mu_hat
+0.057 / 0.057 on the ice (true peak 0.05); probing off, the stop is planned
+from the prior (1.2) and the robot overshoots by 0.741 m. A second pass on
+the remembered map: no probe, overshoot +0.0074 m.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ floor         motion                      max error     final error
 ============  ==========================  ============  ==============
 floor-a/b     2 m line, 1 m/s, 1 m/s^2    < 0.008 m     < 0.004 m
 floor-c (ice) 1 m line, 0.5 m/s, 0.3 m/s^2 < 0.006 m    < 0.003 m
-ice-patch     3 m line across the strip   < 0.2 m       < 0.01 m
+ice-patch     3 m line across the strip   < 0.2 m       < 0.025 m
 floor-a/b,    half circle r = 0.8 m,      < 0.006 m     < 0.004 m
 ice-patch     0.5 m/s
 floor-c (ice) the same half circle        < 0.09 m      < 0.005 m
@@ -24,7 +24,7 @@ Each runs on the virtual ODrives and on the virtual CiA 402 nodes (the
 Measured in lockstep (the daemon's defaults: governor on, the loop draining
 the bus), ODrive (CiA 402 within 0.1 mm unless given): line max / final error
 floor-a 5.4 / 2.3 mm, floor-b 5.5 / 2.3 mm, floor-c 3.8 / 1.5 mm, ice-patch
-163 / 9.4 mm (CiA 402 164 / 3.0; the wheels spin up on the strip at 1 m/s);
+124 / 3.5 mm (CiA 402 125 / 10.8; the wheels spin up on the strip at 1 m/s);
 circle floor-a, floor-b and ice-patch 3.5 / 2.0 mm, floor-c 57 / 1.2 mm
 (lateral slip on ice). The receive-thread run is on the wall
 clock and keeps the wall-clock bounds (0.05 / 0.03 m).
@@ -42,7 +42,11 @@ LINES = {
     "floor-b": ({"type": "line", "length_m": 2.0}, 0.008, 0.004),
     "floor-c": ({"type": "line", "length_m": 1.0, "v_max_mps": 0.5, "a_max_mps2": 0.3,
                  "d_max_mps2": 0.3}, 0.006, 0.003),
-    "ice-patch": ({"type": "line", "length_m": 3.0}, 0.2, 0.01),
+    # The stop is on the strip's far edge after the robot has slid past the
+    # slowed reference: where it comes to rest varies with the noise draws
+    # (seeds 1-4, both protocols: 2.5-16.5 mm; 1.7-10.1 mm before the probe
+    # decelerated at its own level, the mean 5.8 against 5.7 mm).
+    "ice-patch": ({"type": "line", "length_m": 3.0}, 0.2, 0.025),
 }
 CIRCLE_BOUNDS = {"floor-c": (0.09, 0.005)}  # (max, final) [m]; others: 0.006, 0.004
 CIRCLE = {"type": "circle", "radius_m": 0.8, "turns": 0.5, "v_max_mps": 0.5,
