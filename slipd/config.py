@@ -388,6 +388,9 @@ class EstimationConfig:
     odometry_noise_m_per_sqrt_m: float = _num(0.01, 0.0, 10.0, "m/sqrt(m)", lo_open=True)
     slip_process_noise_per_sqrt_s: float = _num(0.5, 0.0, 100.0, "1/sqrt(s)", lo_open=True)
     slip_filter_tau_s: float = _num(0.05, 0.0, 10.0, "s", lo_open=True)
+    steady_slip_process_noise_per_sqrt_s: float = _num(
+        0.01, 0.0, 100.0, "1/sqrt(s)", "random walk of the steady-slip channel (the slip "
+        "[compensation] corrects the wheel references by)", lo_open=True)
     fix_max_age_s: float = _num(0.5, 0.0, 10.0, "s", "older position fixes are dropped",
                                 lo_open=True)
     fix_timeout_s: float = _num(0.0, 0.0, 60.0, "s", "while driving, no position fix used "

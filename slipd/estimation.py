@@ -61,6 +61,7 @@ class CoreEstimator(_core.Estimator):  # type: ignore[misc]
             wheel_radius_m=float(wheel_radius_m),
             track_m=float(track_m),
             fix_gate_sigma=cfg.fix_gate_sigma,
+            steady_slip_process_noise_per_sqrt_s=cfg.steady_slip_process_noise_per_sqrt_s,
         )
         self.cfg = cfg
 

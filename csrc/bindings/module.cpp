@@ -918,9 +918,10 @@ PYBIND11_MODULE(_core, m) {
                        double position_fix_noise_m, double odometry_noise_m_per_sqrt_m,
                        double slip_process_noise_per_sqrt_s, double slip_filter_tau_s,
                        double fix_max_age_s, double wheel_radius_m, double track_m,
-                       double fix_gate_sigma) {
+                       double fix_gate_sigma, double steady_slip_process_noise_per_sqrt_s) {
              EstimatorConfig c;
              c.fix_gate_sigma = fix_gate_sigma;
+             c.steady_slip_process_noise_per_sqrt_s = steady_slip_process_noise_per_sqrt_s;
              c.heading_gain_per_s = heading_gain_per_s;
              c.imu_yaw_offset_rad = imu_yaw_offset_rad;
              c.position_fix_noise_m = position_fix_noise_m;
@@ -938,7 +939,9 @@ PYBIND11_MODULE(_core, m) {
            py::arg("position_fix_noise_m"), py::arg("odometry_noise_m_per_sqrt_m"),
            py::arg("slip_process_noise_per_sqrt_s"), py::arg("slip_filter_tau_s"),
            py::arg("fix_max_age_s"), py::arg("wheel_radius_m"), py::arg("track_m"),
-           py::arg("fix_gate_sigma") = 0.0)
+           py::arg("fix_gate_sigma") = 0.0,
+           py::arg("steady_slip_process_noise_per_sqrt_s") =
+               EstimatorConfig{}.steady_slip_process_noise_per_sqrt_s)
       .def("reset",
            [](Estimator& e, double x, double y, const py::object& theta) {
              const bool known = !theta.is_none();
@@ -1027,6 +1030,11 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("fix_now_y_m", locked(&Estimator::fix_now_y_m))
       .def_property_readonly("position_sigma_m", locked(&Estimator::position_sigma_m))
       .def_property_readonly("slip_sigma", locked(&Estimator::slip_sigma))
+      .def_property_readonly("steady_slip_mean", locked(&Estimator::steady_slip_mean),
+                             "the steady-slip channel's mean slip ratio")
+      .def_property_readonly("steady_slip_l", locked(&Estimator::steady_slip_l))
+      .def_property_readonly("steady_slip_r", locked(&Estimator::steady_slip_r))
+      .def_property_readonly("steady_slip_sigma", locked(&Estimator::steady_slip_sigma))
       .def_property_readonly("covariance",
                              [](const Estimator& e) {
                                std::lock_guard<std::mutex> lock(e.mutex());

@@ -292,8 +292,11 @@ CycleStatus Cycle::step(const CycleInput& in, CycleOutput& out, double* row) {
     const double track = controller_.robot().track_m;
     KinematicOutput k = kinematic_step(r, pose, nu, g.k1, g.k2, g.k3, track);
     const TractionEstimate& te = traction_.estimate();
-    comp_.apply(k, r, estimator_.slip_l(), estimator_.slip_r(), te.sliding[0], te.sliding[1],
-                track, in.dt_s, hold);
+    // The steady-slip channel's slips: the fast channel's s_bar swings by
+    // +-0.1 between 5 mm fixes, and wheel references scaled by that noise
+    // cost more tracking than a 3 % radius error (estimator.hpp).
+    comp_.apply(k, r, estimator_.steady_slip_l(), estimator_.steady_slip_r(), te.sliding[0],
+                te.sliding[1], track, in.dt_s, hold);
     st = controller_.step_wheel(nu, k.nu_c, k.dnu_c, in.dt_s, diag_);
     diag_.pose_error = k.pose_error;
   } else {

@@ -24,6 +24,50 @@ Check bad(const char* name, double value, const char* reason) {
   return Check{false, name, reason, value};
 }
 
+// Dead reckoning of (x, y) at ground speed v_g along (c, sn) over dt, and
+// the covariance prediction with F = [[1,0,a],[0,1,b],[0,0,1]].
+void ekf_predict(double& x, double& y, std::array<double, 6>& p_, double v_g, double v_odo,
+                 double c, double sn, double dt_s, double q_xy, double q_s) {
+  x += v_g * c * dt_s;
+  y += v_g * sn * dt_s;
+  const double a = -v_odo * c * dt_s;
+  const double b = -v_odo * sn * dt_s;
+  const double p00 = p_[0], p01 = p_[1], p02 = p_[2], p11 = p_[3], p12 = p_[4], p22 = p_[5];
+  const double n02 = p02 + a * p22;
+  const double n12 = p12 + b * p22;
+  p_ = {p00 + 2.0 * a * p02 + a * a * p22 + q_xy, p01 + a * p12 + b * n02, n02,
+        p11 + 2.0 * b * p12 + b * b * p22 + q_xy, n12, std::min(p22 + q_s, kPSlipMax)};
+}
+
+// The Kalman update of X = (x, y, s_bar) by a position innovation (ix, iy)
+// of variance r per axis; (cx, cy) accumulate the position corrections.
+void ekf_correct(double& x, double& y, double& slip, double& cx, double& cy,
+                 std::array<double, 6>& p_, double ix, double iy, double r) {
+  const double p00 = p_[0], p01 = p_[1], p02 = p_[2], p11 = p_[3], p12 = p_[4], p22 = p_[5];
+  const double s00 = p00 + r, s01 = p01, s11 = p11 + r;
+  const double det = s00 * s11 - s01 * s01;
+  const double i00 = s11 / det, i01 = -s01 / det, i11 = s00 / det;
+  // K = P[:, :2] S^-1 (3 x 2)
+  const double k00 = p00 * i00 + p01 * i01;
+  const double k01 = p00 * i01 + p01 * i11;
+  const double k10 = p01 * i00 + p11 * i01;
+  const double k11 = p01 * i01 + p11 * i11;
+  const double k20 = p02 * i00 + p12 * i01;
+  const double k21 = p02 * i01 + p12 * i11;
+  const double dx = k00 * ix + k01 * iy;
+  const double dy = k10 * ix + k11 * iy;
+  x += dx;
+  y += dy;
+  cx += dx;
+  cy += dy;
+  const double s = slip + k20 * ix + k21 * iy;
+  slip = std::min(std::max(s, -1.0), 1.0);
+  // P -= K P[:2, :]
+  p_ = {p00 - (k00 * p00 + k01 * p01), p01 - (k00 * p01 + k01 * p11),
+        p02 - (k00 * p02 + k01 * p12), p11 - (k10 * p01 + k11 * p11),
+        p12 - (k10 * p02 + k11 * p12), p22 - (k20 * p02 + k21 * p12)};
+}
+
 }  // namespace
 
 Check validate_estimator_config(const EstimatorConfig& c) {
@@ -36,6 +80,7 @@ Check validate_estimator_config(const EstimatorConfig& c) {
       {"odometry_noise_m_per_sqrt_m", c.odometry_noise_m_per_sqrt_m},
       {"slip_process_noise_per_sqrt_s", c.slip_process_noise_per_sqrt_s},
       {"slip_filter_tau_s", c.slip_filter_tau_s},
+      {"steady_slip_process_noise_per_sqrt_s", c.steady_slip_process_noise_per_sqrt_s},
       {"fix_max_age_s", c.fix_max_age_s},
       {"wheel_radius_m", c.wheel_radius_m},
       {"track_m", c.track_m},
@@ -73,6 +118,11 @@ void Estimator::reset(double x_m, double y_m, double theta_rad, bool theta_known
   // with the variance of one fix.
   const double s = cfg_.position_fix_noise_m;
   p_ = {s * s, 0.0, 0.0, s * s, 0.0, 0.01};
+  // The steady channel starts from the same prior (a tighter slip prior,
+  // 0.03 or 0.06, learnt a 3 % radius error more slowly in lockstep: 2.9 /
+  // 2.6 mm RMS on the first line against 2.5 mm).
+  steady_ = SlipEkf{x_m, y_m, 0.0, p_, 0.0, 0.0};
+  steady_slip_l_ = steady_slip_r_ = 0.0;
   v_ = w_ = v_odo_ = nu_l_ = nu_r_ = 0.0;
   slip_l_ = slip_r_ = 0.0;
   heading_from_imu_ = true;
@@ -97,40 +147,33 @@ bool Estimator::add_fix(double x_m, double y_m, double t_s, double sigma_m) {
   return true;
 }
 
-bool Estimator::history_at(double t_s, double& x, double& y) const {
-  if (hn_ == 0) return false;
+int Estimator::history_index(double t_s) const {
+  if (hn_ == 0) return -1;
   int i = (hi_ - 1 + kHistory) % kHistory;
-  if (t_s >= hist_t_[i]) {
-    x = hist_x_[i] + cx_;
-    y = hist_y_[i] + cy_;
-    return true;
-  }
+  if (t_s >= hist_t_[i]) return i;
   // Walk back: fixes are a few tens of ms old, so this is a short walk.
   for (int k = 0; k < hn_ - 1; ++k) {
     const int j = (i - 1 + kHistory) % kHistory;
-    if (hist_t_[j] <= t_s) {
-      x = hist_x_[j] + cx_;
-      y = hist_y_[j] + cy_;
-      return true;
-    }
+    if (hist_t_[j] <= t_s) return j;
     i = j;
   }
-  return false;
+  return -1;
 }
 
 void Estimator::apply_fix(const Fix& f) {
-  double px = 0.0, py = 0.0;
-  if (!history_at(f.t_s, px, py) || t_ - f.t_s > cfg_.fix_max_age_s) {
+  const int j = history_index(f.t_s);
+  if (j < 0 || t_ - f.t_s > cfg_.fix_max_age_s) {
     ++fixes_dropped_;
     return;
   }
-  const double ix = f.x_m - px, iy = f.y_m - py;
-  const double p00 = p_[0], p01 = p_[1], p02 = p_[2], p11 = p_[3], p12 = p_[4], p22 = p_[5];
+  const double ix = f.x_m - (hist_x_[j] + cx_), iy = f.y_m - (hist_y_[j] + cy_);
+  const double p00 = p_[0], p01 = p_[1], p11 = p_[3];
   const double r = f.sigma_m * f.sigma_m;
   const double s00 = p00 + r, s01 = p01, s11 = p11 + r;
   const double det = s00 * s11 - s01 * s01;
   const double i00 = s11 / det, i01 = -s01 / det, i11 = s00 / det;
-  // Mahalanobis distance^2 of the innovation; an outlier changes nothing.
+  // Mahalanobis distance^2 of the innovation; an outlier changes nothing
+  // (in either channel).
   const double d2 = ix * (i00 * ix + i01 * iy) + iy * (i01 * ix + i11 * iy);
   const double gate = cfg_.fix_gate_sigma;
   if (gate > 0.0 && !(d2 <= gate * gate)) {
@@ -140,25 +183,10 @@ void Estimator::apply_fix(const Fix& f) {
   // The fix carried to now by the dead reckoning since its time stamp.
   fix_now_x_ = x_ + ix;
   fix_now_y_ = y_ + iy;
-  // K = P[:, :2] S^-1 (3 x 2)
-  const double k00 = p00 * i00 + p01 * i01;
-  const double k01 = p00 * i01 + p01 * i11;
-  const double k10 = p01 * i00 + p11 * i01;
-  const double k11 = p01 * i01 + p11 * i11;
-  const double k20 = p02 * i00 + p12 * i01;
-  const double k21 = p02 * i01 + p12 * i11;
-  const double dx = k00 * ix + k01 * iy;
-  const double dy = k10 * ix + k11 * iy;
-  x_ += dx;
-  y_ += dy;
-  cx_ += dx;
-  cy_ += dy;
-  const double s = slip_mean_ + k20 * ix + k21 * iy;
-  slip_mean_ = std::min(std::max(s, -1.0), 1.0);
-  // P -= K P[:2, :]
-  p_ = {p00 - (k00 * p00 + k01 * p01), p01 - (k00 * p01 + k01 * p11),
-        p02 - (k00 * p02 + k01 * p12), p11 - (k10 * p01 + k11 * p11),
-        p12 - (k10 * p02 + k11 * p12), p22 - (k20 * p02 + k21 * p12)};
+  ekf_correct(x_, y_, slip_mean_, cx_, cy_, p_, ix, iy, r);
+  SlipEkf& st = steady_;
+  ekf_correct(st.x, st.y, st.slip, st.cx, st.cy, st.p, f.x_m - (hist_sx_[j] + st.cx),
+              f.y_m - (hist_sy_[j] + st.cy), r);
   ++fixes_used_;
 }
 
@@ -204,23 +232,19 @@ void Estimator::update(double t_s, double dt_s, double nu_l_mps, double nu_r_mps
   const double c = std::cos(thm), sn = std::sin(thm);
   double v_g = (1.0 - slip_mean_) * v_odo;
   v_ = v_g;
-  x_ += v_g * c * dt_s;
-  y_ += v_g * sn * dt_s;
-  // covariance prediction, F = [[1,0,a],[0,1,b],[0,0,1]]
-  const double a = -v_odo * c * dt_s;
-  const double b = -v_odo * sn * dt_s;
-  const double p00 = p_[0], p01 = p_[1], p02 = p_[2], p11 = p_[3], p12 = p_[4], p22 = p_[5];
   const double q_xy =
       std::pow(cfg_.odometry_noise_m_per_sqrt_m, 2.0) * std::fabs(v_odo) * dt_s + 1e-12;
   const double q_s = std::pow(cfg_.slip_process_noise_per_sqrt_s, 2.0) * dt_s;
-  const double n02 = p02 + a * p22;
-  const double n12 = p12 + b * p22;
-  p_ = {p00 + 2.0 * a * p02 + a * a * p22 + q_xy, p01 + a * p12 + b * n02, n02,
-        p11 + 2.0 * b * p12 + b * b * p22 + q_xy, n12, std::min(p22 + q_s, kPSlipMax)};
+  ekf_predict(x_, y_, p_, v_g, v_odo, c, sn, dt_s, q_xy, q_s);
+  SlipEkf& st = steady_;
+  const double q_ss = std::pow(cfg_.steady_slip_process_noise_per_sqrt_s, 2.0) * dt_s;
+  ekf_predict(st.x, st.y, st.p, (1.0 - st.slip) * v_odo, v_odo, c, sn, dt_s, q_xy, q_ss);
   // lag-compensation history, in uncorrected coordinates
   hist_t_[hi_] = t_s;
   hist_x_[hi_] = x_ - cx_;
   hist_y_[hi_] = y_ - cy_;
+  hist_sx_[hi_] = st.x - st.cx;
+  hist_sy_[hi_] = st.y - st.cy;
   hi_ = (hi_ + 1) % kHistory;
   if (hn_ < kHistory) ++hn_;
   t_ = t_s;
@@ -236,6 +260,9 @@ void Estimator::update(double t_s, double dt_s, double nu_l_mps, double nu_r_mps
   const double alpha = std::min(1.0, dt_s / cfg_.slip_filter_tau_s);
   slip_l_ += alpha * (slip_ratio(nu_l_mps, v_g - half) - slip_l_);
   slip_r_ += alpha * (slip_ratio(nu_r_mps, v_g + half) - slip_r_);
+  const double v_gs = (1.0 - st.slip) * v_odo;
+  steady_slip_l_ += alpha * (slip_ratio(nu_l_mps, v_gs - half) - steady_slip_l_);
+  steady_slip_r_ += alpha * (slip_ratio(nu_r_mps, v_gs + half) - steady_slip_r_);
 
   out.x_m = x_;
   out.y_m = y_;
@@ -252,5 +279,9 @@ double Estimator::position_sigma_m() const {
 }
 
 double Estimator::slip_sigma() const { return std::sqrt(std::max(0.0, p_[5])); }
+
+double Estimator::steady_slip_sigma() const {
+  return std::sqrt(std::max(0.0, steady_.p[5]));
+}
 
 }  // namespace slipd

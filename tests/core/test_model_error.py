@@ -47,7 +47,7 @@ def test_radius_error_lags_every_controller_before(kind):
 @pytest.mark.parametrize("kind", ["nn", "nn-residual"])
 def test_radius_error_with_compensation_under_2_mm(kind):
     m = comp("radius-error", kind).metrics
-    assert m["rms_position_error"] <= 0.002        # measured 1.07 mm (nn), 1.02 (nn-residual)
+    assert m["rms_position_error"] <= 0.002        # measured 0.94 mm (nn), 0.81 (nn-residual)
     assert m["max_position_error"] <= 0.004
     assert m["overshoot"] <= 0.001
 

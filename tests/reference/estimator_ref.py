@@ -61,6 +61,8 @@ class Estimator:
         self._hist_t = [0.0] * _HISTORY
         self._hist_x = [0.0] * _HISTORY
         self._hist_y = [0.0] * _HISTORY
+        self._hist_sx = [0.0] * _HISTORY  # the steady channel's
+        self._hist_sy = [0.0] * _HISTORY
         self.fixes_used = 0
         self.fixes_dropped = 0
         self.fixes_gated = 0
@@ -79,6 +81,11 @@ class Estimator:
         # Without any fix the start pose is as good as the caller's word:
         # start with the variance of one fix.
         self._p = [s * s, 0.0, 0.0, s * s, 0.0, 0.01]  # p00 p01 p02 p11 p12 p22
+        # The steady-slip channel: the same EKF with a slow random walk of
+        # its slip (x, y, s_bar, P, corrections cx, cy).
+        self._steady = _SlipEkf(self.x_m, self.y_m, 0.0, list(self._p))
+        self.steady_slip_l = 0.0
+        self.steady_slip_r = 0.0
         self.v_mps = 0.0
         self.w_radps = 0.0
         self.v_odo_mps = 0.0
@@ -108,35 +115,37 @@ class Estimator:
             raise ValueError(f"position fix sigma_m={sigma!r} must be in [0.001, 100] m")
         self._fixes.append(PositionFix(float(x_m), float(y_m), float(t_s), sigma))
 
-    def _history_at(self, t_s: float) -> tuple[float, float] | None:
-        """Estimate (in corrected coordinates) at time t_s, or None if older
-        than the buffer or in the future."""
+    def _history_index(self, t_s: float) -> int | None:
+        """The newest history slot at or before t_s, or None if older than
+        the buffer or in the future."""
         n = self._hn
         if n == 0:
             return None
         i = (self._hi - 1) % _HISTORY
         if t_s >= self._hist_t[i]:
-            return self._hist_x[i] + self._cx, self._hist_y[i] + self._cy
+            return i
         # walk back: fixes are a few tens of ms old, so this is a short walk
         for _ in range(n - 1):
             j = (i - 1) % _HISTORY
             if self._hist_t[j] <= t_s:
-                return self._hist_x[j] + self._cx, self._hist_y[j] + self._cy
+                return j
             i = j
         return None
 
     def _apply_fix(self, fix: PositionFix) -> None:
-        past = self._history_at(fix.t_s)
-        if past is None or self._t_s - fix.t_s > self.cfg.fix_max_age_s:
+        j = self._history_index(fix.t_s)
+        if j is None or self._t_s - fix.t_s > self.cfg.fix_max_age_s:
             self.fixes_dropped += 1
             return
-        ix, iy = fix.x_m - past[0], fix.y_m - past[1]
-        p00, p01, p02, p11, p12, p22 = self._p
+        ix = fix.x_m - (self._hist_x[j] + self._cx)
+        iy = fix.y_m - (self._hist_y[j] + self._cy)
+        p00, p01, _, p11, _, _ = self._p
         r = fix.sigma_m * fix.sigma_m
         s00, s01, s11 = p00 + r, p01, p11 + r
         det = s00 * s11 - s01 * s01
         i00, i01, i11 = s11 / det, -s01 / det, s00 / det
-        # Mahalanobis distance^2 of the innovation; an outlier changes nothing.
+        # Mahalanobis distance^2 of the innovation; an outlier changes nothing
+        # (in either channel).
         d2 = ix * (i00 * ix + i01 * iy) + iy * (i01 * ix + i11 * iy)
         gate = self.cfg.fix_gate_sigma
         if gate > 0.0 and not d2 <= gate * gate:
@@ -146,30 +155,12 @@ class Estimator:
         # (for consumers that want the measured position without the filter).
         self.fix_now_x_m = self.x_m + ix
         self.fix_now_y_m = self.y_m + iy
-        # K = P[:, :2] S^-1 (3 x 2)
-        k00 = p00 * i00 + p01 * i01
-        k01 = p00 * i01 + p01 * i11
-        k10 = p01 * i00 + p11 * i01
-        k11 = p01 * i01 + p11 * i11
-        k20 = p02 * i00 + p12 * i01
-        k21 = p02 * i01 + p12 * i11
-        dx = k00 * ix + k01 * iy
-        dy = k10 * ix + k11 * iy
-        self.x_m += dx
-        self.y_m += dy
-        self._cx += dx
-        self._cy += dy
-        s = self.slip_mean + k20 * ix + k21 * iy
-        self.slip_mean = min(max(s, -1.0), 1.0)
-        # P -= K P[:2, :]
-        self._p = [
-            p00 - (k00 * p00 + k01 * p01),
-            p01 - (k00 * p01 + k01 * p11),
-            p02 - (k00 * p02 + k01 * p12),
-            p11 - (k10 * p01 + k11 * p11),
-            p12 - (k10 * p02 + k11 * p12),
-            p22 - (k20 * p02 + k21 * p12),
-        ]
+        (self.x_m, self.y_m, self.slip_mean, self._cx, self._cy, self._p) = _ekf_correct(
+            self.x_m, self.y_m, self.slip_mean, self._cx, self._cy, self._p, ix, iy, r)
+        st = self._steady
+        (st.x, st.y, st.slip, st.cx, st.cy, st.p) = _ekf_correct(
+            st.x, st.y, st.slip, st.cx, st.cy, st.p, fix.x_m - (self._hist_sx[j] + st.cx),
+            fix.y_m - (self._hist_sy[j] + st.cy), r)
         self.fixes_used += 1
 
     # -- the cycle -----------------------------------------------------------
@@ -225,29 +216,21 @@ class Estimator:
         c, sn = math.cos(thm), math.sin(thm)
         v_g = (1.0 - self.slip_mean) * v_odo
         self.v_mps = v_g
-        self.x_m += v_g * c * dt_s
-        self.y_m += v_g * sn * dt_s
-        # covariance prediction, F = [[1,0,a],[0,1,b],[0,0,1]]
-        a = -v_odo * c * dt_s
-        b = -v_odo * sn * dt_s
-        p00, p01, p02, p11, p12, p22 = self._p
         q_xy = self.cfg.odometry_noise_m_per_sqrt_m ** 2 * abs(v_odo) * dt_s + 1e-12
         q_s = self.cfg.slip_process_noise_per_sqrt_s ** 2 * dt_s
-        n02 = p02 + a * p22
-        n12 = p12 + b * p22
-        self._p = [
-            p00 + 2.0 * a * p02 + a * a * p22 + q_xy,
-            p01 + a * p12 + b * n02,
-            n02,
-            p11 + 2.0 * b * p12 + b * b * p22 + q_xy,
-            n12,
-            min(p22 + q_s, _P_SLIP_MAX),
-        ]
+        self.x_m, self.y_m, self._p = _ekf_predict(self.x_m, self.y_m, self._p, v_g, v_odo,
+                                                   c, sn, dt_s, q_xy, q_s)
+        st = self._steady
+        q_ss = self.cfg.steady_slip_process_noise_per_sqrt_s ** 2 * dt_s
+        st.x, st.y, st.p = _ekf_predict(st.x, st.y, st.p, (1.0 - st.slip) * v_odo, v_odo,
+                                        c, sn, dt_s, q_xy, q_ss)
         # lag-compensation history, in uncorrected coordinates
         i = self._hi
         self._hist_t[i] = t_s
         self._hist_x[i] = self.x_m - self._cx
         self._hist_y[i] = self.y_m - self._cy
+        self._hist_sx[i] = st.x - st.cx
+        self._hist_sy[i] = st.y - st.cy
         self._hi = (i + 1) % _HISTORY
         if self._hn < _HISTORY:
             self._hn += 1
@@ -261,6 +244,9 @@ class Estimator:
         alpha = min(1.0, dt_s / self.cfg.slip_filter_tau_s)
         self.slip_l += alpha * (_slip(nu_l_mps, v_g - half) - self.slip_l)
         self.slip_r += alpha * (_slip(nu_r_mps, v_g + half) - self.slip_r)
+        v_gs = (1.0 - st.slip) * v_odo
+        self.steady_slip_l += alpha * (_slip(nu_l_mps, v_gs - half) - self.steady_slip_l)
+        self.steady_slip_r += alpha * (_slip(nu_r_mps, v_gs + half) - self.steady_slip_r)
 
     def update_scalars(self, t_s: float, dt_s: float, nu_l_mps: float, nu_r_mps: float,
                        imu_yaw_rad: float, imu_rate_radps: float
@@ -279,6 +265,79 @@ class Estimator:
     @property
     def slip_sigma(self) -> float:
         return math.sqrt(max(0.0, self._p[5]))
+
+    @property
+    def steady_slip_mean(self) -> float:
+        return self._steady.slip
+
+    @property
+    def steady_slip_sigma(self) -> float:
+        return math.sqrt(max(0.0, self._steady.p[5]))
+
+
+@dataclass
+class _SlipEkf:
+    """The steady channel's EKF on (x, y, s_bar): position, covariance
+    (p00 p01 p02 p11 p12 p22) and the corrections applied so far."""
+
+    x: float
+    y: float
+    slip: float
+    p: list[float]
+    cx: float = 0.0
+    cy: float = 0.0
+
+
+def _ekf_predict(x: float, y: float, p: list[float], v_g: float, v_odo: float, c: float,
+                 sn: float, dt_s: float, q_xy: float, q_s: float
+                 ) -> tuple[float, float, list[float]]:
+    """Dead reckoning of (x, y) at ground speed v_g along (c, sn), and the
+    covariance prediction with F = [[1,0,a],[0,1,b],[0,0,1]]."""
+    x += v_g * c * dt_s
+    y += v_g * sn * dt_s
+    a = -v_odo * c * dt_s
+    b = -v_odo * sn * dt_s
+    p00, p01, p02, p11, p12, p22 = p
+    n02 = p02 + a * p22
+    n12 = p12 + b * p22
+    return x, y, [
+        p00 + 2.0 * a * p02 + a * a * p22 + q_xy,
+        p01 + a * p12 + b * n02,
+        n02,
+        p11 + 2.0 * b * p12 + b * b * p22 + q_xy,
+        n12,
+        min(p22 + q_s, _P_SLIP_MAX),
+    ]
+
+
+def _ekf_correct(x: float, y: float, slip: float, cx: float, cy: float, p: list[float],
+                 ix: float, iy: float, r: float
+                 ) -> tuple[float, float, float, float, float, list[float]]:
+    """The Kalman update of (x, y, s_bar) by a position innovation (ix, iy)
+    of variance r per axis; (cx, cy) accumulate the position corrections."""
+    p00, p01, p02, p11, p12, p22 = p
+    s00, s01, s11 = p00 + r, p01, p11 + r
+    det = s00 * s11 - s01 * s01
+    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+    # K = P[:, :2] S^-1 (3 x 2)
+    k00 = p00 * i00 + p01 * i01
+    k01 = p00 * i01 + p01 * i11
+    k10 = p01 * i00 + p11 * i01
+    k11 = p01 * i01 + p11 * i11
+    k20 = p02 * i00 + p12 * i01
+    k21 = p02 * i01 + p12 * i11
+    dx = k00 * ix + k01 * iy
+    dy = k10 * ix + k11 * iy
+    s = slip + k20 * ix + k21 * iy
+    # P -= K P[:2, :]
+    return x + dx, y + dy, min(max(s, -1.0), 1.0), cx + dx, cy + dy, [
+        p00 - (k00 * p00 + k01 * p01),
+        p01 - (k00 * p01 + k01 * p11),
+        p02 - (k00 * p02 + k01 * p12),
+        p11 - (k10 * p01 + k11 * p11),
+        p12 - (k10 * p02 + k11 * p12),
+        p22 - (k20 * p02 + k21 * p12),
+    ]
 
 
 def _slip(nu: float, u: float) -> float:

@@ -19,7 +19,8 @@ TOL = 1e-12
 FIELDS = ("x_m", "y_m", "theta_rad", "v_mps", "w_radps", "v_odo_mps", "nu_l_mps", "nu_r_mps",
           "slip_l", "slip_r", "slip_mean", "heading_initialised", "heading_source",
           "fixes_used", "fixes_dropped", "fixes_gated", "fix_now_x_m", "fix_now_y_m",
-          "position_sigma_m", "slip_sigma")
+          "position_sigma_m", "slip_sigma", "steady_slip_l", "steady_slip_r",
+          "steady_slip_mean", "steady_slip_sigma")
 
 
 def _assert_same(py: Estimator, core: CoreEstimator, where: str) -> None:
@@ -158,6 +159,6 @@ def test_no_finite_input_makes_the_estimate_non_finite():
                 py.add_fix(*fix)
                 core.add_fix(*fix)
             for f in ("x_m", "y_m", "theta_rad", "v_mps", "w_radps", "slip_mean",
-                      "position_sigma_m", "slip_sigma"):
+                      "position_sigma_m", "slip_sigma", "steady_slip_mean", "steady_slip_sigma"):
                 assert math.isfinite(getattr(core, f)), (trial, k, f, args)
             _assert_same(py, core, f"fuzz {trial} step {k}")

@@ -11,10 +11,17 @@ floor unless said otherwise):
 * no model error, nn: 2.27 / 4.68 mm; nn-residual 1.85 / 3.26 mm (the floor
   these sensors set: the fixes' noise goes into the pose the loop tracks);
 * radius-error (the plant's wheel radii 3 % under [robot]), nn: 11.18 /
-  16.66 mm without the kinematic compensation, 2.76 / 6.20 mm with
-  [compensation] enabled (nn-residual 2.79 / 6.62 mm);
+  16.66 mm without the kinematic compensation, 2.57 mm RMS with
+  [compensation] enabled (the wheel references corrected by the
+  estimator's steady-slip channel; 2.76 mm when they were corrected by the
+  fast channel's slip, whose noise cost more than it removed). Over seeds
+  1-8: the first line 2.48 mm (nn-residual 2.53), the second in the same
+  daemon 1.95 mm (1.90), against 1.96 mm for the robot with true radii;
 * payload (the plant's mass and yaw inertia +30 %): nn 2.49 mm, ct 2.29 mm,
-  nn-residual 1.89 mm RMS (0.83x the better of the two; 0.30x in slipd sim);
+  nn-residual 1.89 mm RMS (0.83x the better of the two; 0.30x in slipd sim).
+  Over seeds 1-8 the means are nn 2.12, ct 1.80, nn-residual 1.62 mm (0.90x;
+  per seed 0.76-1.25x): at ~1.7 mm the sensors' floor hides most of what the
+  model error costs here;
 * ice-patch (ice at x in [2, 3] m, governor on), seeds 1-5: ct 38.2-50.1 mm
   (mean 43.9), nn-residual 37.2-50.1 mm (mean 43.3), nn mean 43.4 mm RMS.
 """
@@ -22,6 +29,8 @@ floor unless said otherwise):
 from __future__ import annotations
 
 import math
+
+import pytest
 
 from slipd import scenarios
 from slipd.lockstep import lockstep_rig
@@ -78,9 +87,51 @@ def test_radius_error_compensated_in_lockstep(record_property):
     record_property("tracking", {"off": off, "on": on})
     print(f"radius-error nn: off {off}, on {on}")
     assert off["rms_error_m"] >= 0.009, off        # the lag of a 3 % steady slip
-    assert on["rms_error_m"] <= 0.0035, on         # 11.18 -> 2.76 mm
+    assert on["rms_error_m"] <= 0.0035, on         # 11.18 -> 2.57 mm
     assert on["rms_error_m"] <= 0.3 * off["rms_error_m"]
     assert on["max_error_m"] <= 0.008 and on["final_error_m"] <= 0.003, on
+
+
+def two_lines(kind: str, seed: int) -> tuple[float, float]:
+    """RMS true position error [m] of two LINEs, one after the other, in one
+    daemon with [compensation] on (radius-error robot, probing off): the
+    first learns the steady slip from scratch, the second starts from it."""
+    with lockstep_rig("floor-a", seed=seed, robot_kwargs=radius_error_robot(),
+                      sections={"controller": {"kind": kind}, "compensation": {"enabled": True},
+                                "governor": {"probing": False}}) as ls:
+        ls.wait_ready()
+        out = []
+        for _ in range(2):
+            ls.sup.start(LINE)
+            ls.run_until(lambda: ls.sup.state is State.RUNNING, 5.0, "running")
+            e2 = []
+            while ls.sup.state in (State.RUNNING, State.STOPPING, State.ARMING):
+                tel, tr = ls.sup.loop.telemetry, ls.robot.truth()
+                e2.append((tr["x_m"] - tel.ref_x_m) ** 2 + (tr["y_m"] - tel.ref_y_m) ** 2)
+                ls.run_for(SAMPLE_PERIOD_S)
+            assert ls.sup.fault is None, ls.sup.fault
+            out.append(math.sqrt(sum(e2) / len(e2)))
+            ls.run_for(0.5)
+        return out[0], out[1]
+
+
+@pytest.mark.parametrize("kind", ["nn", "nn-residual"])
+def test_radius_error_at_the_sensor_floor_once_learnt(kind, record_property):
+    """Issue 13's <= 2 mm, seeds 1-8 (eight noise draws; one seed's figure
+    moves by +-0.7 mm with the draw alone). The wheel references are
+    corrected by the estimator's steady-slip channel; from the second line
+    on, the 3 % radius error costs nothing over the sensors' floor: the same
+    robot with true radii gives 1.96 mm with [compensation] on (1.72 mm off).
+    The first line, learning 3 % from 5 mm fixes over its first metre, stays
+    above it."""
+    runs = [two_lines(kind, seed) for seed in range(1, 9)]
+    first = sum(a for a, _ in runs) / len(runs)
+    second = sum(b for _, b in runs) / len(runs)
+    record_property("rms_first_second", runs)
+    print(f"radius-error {kind}: first line {1e3 * first:.2f} mm, second {1e3 * second:.2f} mm")
+    assert second <= 0.002, runs      # measured nn 1.95, nn-residual 1.90 mm
+    assert first <= 0.003, runs       # measured nn 2.48, nn-residual 2.53 mm
+    assert max(b for _, b in runs) <= 0.003, runs
 
 
 def test_payload_nn_residual_in_lockstep(record_property):

@@ -12,7 +12,10 @@
 //    a reference the robot cannot follow is slowed, not chased;
 //  * slip correction (paper Eq. 7: the ground speed of wheel i is
 //    u_i = (1 - s_i) nu_i): the wheel references of Eq. 12 become
-//    nu_c,i / (1 - s_i) with s_i the steady part of the estimator's slip:
+//    nu_c,i / (1 - s_i) with s_i the steady part of the estimator's slip
+//    (its steady-slip channel, estimator.hpp: the fast channel's slip
+//    swings by +-0.1 between 5 mm fixes, and that noise in the wheel
+//    references cost more tracking than a 3 % radius error):
 //    low-passed (slip_filter_tau_s) while the reference moves, held while
 //    the traction estimator judges the wheel sliding, clamped to
 //    +-slip_max, and kept from one run to the next. A sliding wheel's slip

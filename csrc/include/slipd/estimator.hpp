@@ -8,7 +8,12 @@
 //    (1 - s_bar) v_odo (brief section 3, u_i = (1 - s_i) nu_i) and an EKF on
 //    X = (x, y, s_bar) corrected by late position fixes, each compared with
 //    the estimate at its own time stamp from a ring buffer;
-//  * per-wheel slip s_i = (nu_i - u_i) / max(|nu_i|, |u_i|), low-passed.
+//  * per-wheel slip s_i = (nu_i - u_i) / max(|nu_i|, |u_i|), low-passed;
+//  * a second EKF of the same form, the steady-slip channel, on the same
+//    odometry, heading and fixes but with a slow random walk of its slip
+//    (steady_slip_process_noise_per_sqrt_s): the steady part of the slip
+//    (a wheel radius off, a floor's constant creep) without the fast
+//    channel's noise, for the kinematic compensation (compensation.hpp).
 // Fixed-size storage chosen at compile time: update() and add_fix() never
 // allocate.
 #pragma once
@@ -27,6 +32,10 @@ struct EstimatorConfig {
   double odometry_noise_m_per_sqrt_m = 0.01;  // [m/sqrt(m)]
   double slip_process_noise_per_sqrt_s = 0.5; // random walk of s_bar [1/sqrt(s)]
   double slip_filter_tau_s = 0.05;            // per-wheel slip low-pass [s]
+  // Random walk of the steady-slip channel's s_bar [1/sqrt(s)]: 0.01 learns
+  // a 3 % radius error in about 1 m of travel with 5 mm fixes at 20 Hz, where
+  // the fast channel's s_bar (0.5) swings by +-0.1 between fixes.
+  double steady_slip_process_noise_per_sqrt_s = 0.01;
   double fix_max_age_s = 0.5;                 // older fixes are dropped [s]
   // Mahalanobis gate: a fix whose innovation is more than this many sigma
   // from the estimate (innovation covariance P_xy + sigma^2 I) is not fused,
@@ -102,6 +111,12 @@ class Estimator {
   double fix_now_y_m() const { return fix_now_y_; }
   double position_sigma_m() const;
   double slip_sigma() const;
+  // The steady-slip channel: its mean slip, per-wheel slips (low-passed as
+  // slip_l/slip_r) and the 1-sigma of its mean slip.
+  double steady_slip_mean() const { return steady_.slip; }
+  double steady_slip_l() const { return steady_slip_l_; }
+  double steady_slip_r() const { return steady_slip_r_; }
+  double steady_slip_sigma() const;
   const std::array<double, 6>& covariance() const { return p_; }  // p00 p01 p02 p11 p12 p22
 
   // For callers that share the estimator between threads (the bindings hold
@@ -113,7 +128,17 @@ class Estimator {
   struct Fix {
     double x_m, y_m, t_s, sigma_m;
   };
-  bool history_at(double t_s, double& x, double& y) const;
+  // The steady channel's EKF on X = (x, y, s_bar): position, covariance
+  // (p00 p01 p02 p11 p12 p22) and the corrections applied so far (history
+  // coordinates); the same equations as the main channel's (estimator.cpp's
+  // ekf_predict and ekf_correct serve both).
+  struct SlipEkf {
+    double x = 0.0, y = 0.0, slip = 0.0;
+    std::array<double, 6> p{};
+    double cx = 0.0, cy = 0.0;
+  };
+  // Index of the newest history slot at or before t_s; -1: none.
+  int history_index(double t_s) const;
   void apply_fix(const Fix& f);
 
   mutable std::mutex mutex_;
@@ -123,12 +148,15 @@ class Estimator {
   bool heading_from_imu_ = true;
   double slip_mean_ = 0.0;
   std::array<double, 6> p_{};
+  SlipEkf steady_{};
+  double steady_slip_l_ = 0.0, steady_slip_r_ = 0.0;
   double v_ = 0.0, w_ = 0.0, v_odo_ = 0.0, nu_l_ = 0.0, nu_r_ = 0.0;
   double slip_l_ = 0.0, slip_r_ = 0.0;
   double cx_ = 0.0, cy_ = 0.0;  // corrections applied so far (history coordinates)
   int hi_ = 0, hn_ = 0;
   double t_;  // time of the last update [s]; -inf before the first
   std::array<double, kHistory> hist_t_{}, hist_x_{}, hist_y_{};
+  std::array<double, kHistory> hist_sx_{}, hist_sy_{};  // the steady channel's
   std::array<Fix, kFixQueue> fixes_{};
   int fix_head_ = 0, fix_count_ = 0;
   long fixes_used_ = 0, fixes_dropped_ = 0, fixes_gated_ = 0;
