@@ -515,7 +515,7 @@ class GovernorConfig:
                                "braking curve binds")
     probe_duration_s: float = _num(0.3, 0.0, 10.0, "s", "longest probe", lo_open=True)
     probe_jerk_mps3: float = _num(10.0, 0.0, 1000.0, "m/s^3", "least jerk into and out of a "
-                                  "probe (at least 6 a_need / probe_duration_s)",
+                                  "probe (at least 10 a_need / probe_duration_s)",
                                   lo_open=True)
     probe_min_speed_mps: float = _num(0.1, 0.0, 10.0, "m/s", "no probe below this reference "
                                       "speed")

@@ -40,7 +40,7 @@ recent slide has measured the floor (confidence below
 ``probe_confidence_max``) and the plan itself is not braking, the reference
 decelerates at that level over ``probe_accept`` for up to
 ``probe_duration_s`` (a *probe*, jerk-limited in and out by the larger of
-``probe_jerk_mps3`` and 6 a_need / ``probe_duration_s``; the waiting
+``probe_jerk_mps3`` and 10 a_need / ``probe_duration_s``; the waiting
 deceleration ``wait_decel_mps2`` does not hold it back). If the wheels
 transmit it, the shown grip covers the stop and the speed is restored along
 an S-curve at no more than the probe's rate; if a wheel slides, mu_hat

@@ -440,11 +440,13 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
       // (rolling resistance and drag brake too): probing at a_need alone
       // showed 0.85 of mu_need on a dry floor. Over by 1 / probe_accept.
       probe_decel_ = a_need / p.probe_accept;
-      // Steep enough to reach the need within a sixth of the probe, so the
+      // Steep enough to reach the need within a tenth of the probe, so the
       // grip shows early and the probe costs little speed (a trapezoid
-      // plan's 3 m/s^2 takes 60 m/s^3; probe_jerk_mps3 alone reached
-      // 1.5 m/s^2 and probed again; a third of the probe cost 4.2 %).
-      probe_jerk_ = 6.0 * a_need / p.probe_duration_s;
+      // plan's 3 m/s^2 takes 100 m/s^3, still smoother than the plan's own
+      // steps; probe_jerk_mps3 alone reached 1.5 m/s^2 and probed again; a
+      // third of the probe cost 4.2 %, a sixth 2.6 % in slipd sim and 3.0 %
+      // in lockstep).
+      probe_jerk_ = 10.0 * a_need / p.probe_duration_s;
       if (probe_jerk_ < p.probe_jerk_mps3) probe_jerk_ = p.probe_jerk_mps3;
       if (!restoring_) probe_acc_ = 0.0;
       restoring_ = true;

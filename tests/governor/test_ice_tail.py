@@ -7,17 +7,17 @@ Measured (nn, slipd sim, library estimator defaults):
 
 scenario        governor            overshoot   max path error  time to goal
 ice-tail        off / no probing    0.673 m     0.1 mm          never (within the run)
-ice-tail        on (probing)        0.0 mm      0.2 mm          7.28 s
+ice-tail        on (probing)        0.0 mm      0.2 mm          7.29 s
 ice-tail-curve  off / no probing    0.232 m     55.6 mm         never
-ice-tail-curve  on (probing)        2.4 mm      37.7 mm         7.08 s
+ice-tail-curve  on (probing)        2.0 mm      32.8 mm         7.07 s
 floor-a         on, no probing      0.2 mm                      7.081 s
-floor-a         on (probing)        0.0 mm                      7.119 s (+0.54 %, one probe)
+floor-a         on (probing)        0.1 mm                      7.112 s (+0.44 %, one probe)
 dry-trapezoid   on, no probing      13.6 mm                     5.305 s
-dry-trapezoid   on (probing)        9.3 mm                      5.444 s (+2.6 %, one probe)
+dry-trapezoid   on (probing)        9.9 mm                      5.417 s (+2.1 %, one probe)
 
 With the daemon's configuration (slipd sim --daemon-config, the lockstep
-twin): ice-tail overshoot 0.1 mm; floor-a 7.128 s against 7.091 s without
-probing (+0.52 %).
+twin): ice-tail overshoot 0.3 mm; floor-a 7.121 s against 7.091 s without
+probing (+0.42 %); dry-trapezoid 5.432 s against 5.320 s (+2.1 %).
 """
 
 import json
@@ -100,8 +100,8 @@ def test_probing_costs_little_on_a_dry_line():
 
 def test_probing_costs_under_3_percent_on_a_dry_trapezoid():
     """Issue 13's costly case: a 3 m/s^2 stop with no jerk limit. The probe
-    reaches a_need / probe_accept at 6 a_need / probe_duration_s of jerk, not
-    held at wait_decel_mps2 (2 m/s^2), so the grip shows within it: +2.6 %
+    reaches a_need / probe_accept at 10 a_need / probe_duration_s of jerk, not
+    held at wait_decel_mps2 (2 m/s^2), so the grip shows within it: +2.1 %
     (+4.8 % before), one probe, no false slide (mu_hat stays the prior)."""
     on, probes = _run("dry-trapezoid")
     off, _ = _run("dry-trapezoid", probing=False)

@@ -386,8 +386,8 @@ class ReferenceGovernor:
                 # transmit (rolling resistance and drag brake too): over by
                 # 1 / probe_accept.
                 self._probe_decel = a_need / p.probe_accept
-                # Steep enough to reach the need within a sixth of the probe.
-                self._probe_jerk = 6.0 * a_need / p.probe_duration_s
+                # Steep enough to reach the need within a tenth of the probe.
+                self._probe_jerk = 10.0 * a_need / p.probe_duration_s
                 if self._probe_jerk < p.probe_jerk_mps3:
                     self._probe_jerk = p.probe_jerk_mps3
                 if not self._restoring:

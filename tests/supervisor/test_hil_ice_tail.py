@@ -4,13 +4,15 @@ floor (dry, then Burckhardt ice from x = 3 m) under a 5 m line at 1 m/s,
 20 Hz with 5 mm noise), simulated time, so the figures do not depend on the
 machine's load.
 
-Measured: probing on (the default), overshoot +0.0053 m, one probe, mu_hat
-0.057 / 0.057 on the ice (true peak 0.05); probing off, the stop is planned
+Measured: probing on (the default), overshoot +0.0054 m, one probe, mu_hat
+0.056 / 0.060 on the ice (true peak 0.05); probing off, the stop is planned
 from the prior (1.2) and the robot overshoots by 0.741 m. A second pass on
-the remembered map: no probe, overshoot +0.0074 m.
+the remembered map: no probe, overshoot +0.0051 m.
 """
 
 from __future__ import annotations
+
+import math
 
 import pytest
 
@@ -98,3 +100,45 @@ def test_second_pass_brakes_on_the_remembered_ice(make_rig, wait_until, record_p
     assert probes_1 >= 1 and probes_2 == 0
     assert overshoot <= 0.02
     assert abs(final - LINE["length_m"]) <= 0.03
+
+
+TRAPEZOID = {"type": "line", "length_m": 5.0, "v_max_mps": 1.0, "a_max_mps2": 3.0,
+             "d_max_mps2": 3.0}
+TRAPEZOID_LIMITS = {"a_max_mps2": 3.0, "d_max_mps2": 3.0, "j_max_mps3": 0.0}  # 0: trapezoid
+
+
+def _time_to_goal(probing: bool) -> float:
+    """dry-trapezoid in lockstep: the first time [s] from RUNNING the true
+    position is within 5 cm of the goal while slower than 5 cm/s (the
+    definition of slipd.metrics.path_metrics), sampled every 10 ms."""
+    from slipd.lockstep import lockstep_rig
+
+    sections = {"limits": TRAPEZOID_LIMITS, "governor": {"probing": probing}}
+    with lockstep_rig("floor-a", seed=1, sections=sections) as ls:
+        sup = ls.sup
+        ls.wait_ready()
+        sup.start(TRAPEZOID)
+        ls.run_until(lambda: sup.state is State.RUNNING, 5.0, "running")
+        t0, prev = ls.clock(), None
+        while sup.state in (State.RUNNING, State.STOPPING, State.ARMING):
+            tr = ls.robot.truth()
+            if prev is not None:
+                speed = math.hypot(tr["x_m"] - prev[0], tr["y_m"] - prev[1]) / 0.01
+                if math.hypot(tr["x_m"] - 5.0, tr["y_m"]) < 0.05 and speed < 0.05:
+                    return ls.clock() - t0
+            prev = (tr["x_m"], tr["y_m"])
+            ls.run_for(0.01)
+        assert sup.fault is None, sup.fault
+    raise AssertionError("the goal was never reached at rest")
+
+
+def test_probing_costs_under_3_percent_on_a_dry_trapezoid_in_lockstep(record_property):
+    """Issue 13: probing's cost on a dry floor, 3 m/s^2 without a jerk
+    limit, in the daemon. Measured 5.32 s without probing, 5.45 s with
+    (+2.4 %; slipd sim +2.1 %, slipd sim --daemon-config +2.1 %)."""
+    off, on = _time_to_goal(False), _time_to_goal(True)
+    cost = on / off - 1.0
+    record_property("dry_trapezoid_s", {"off": off, "on": on})
+    print(f"dry-trapezoid lockstep: {off:.3f} s without probing, {on:.3f} s with "
+          f"({100 * cost:+.2f} %)")
+    assert 0.0 <= cost <= 0.03

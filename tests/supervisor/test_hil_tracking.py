@@ -24,7 +24,7 @@ Each runs on the virtual ODrives and on the virtual CiA 402 nodes (the
 Measured in lockstep (the daemon's defaults: governor on, the loop draining
 the bus), ODrive (CiA 402 within 0.1 mm unless given): line max / final error
 floor-a 5.4 / 2.3 mm, floor-b 5.5 / 2.3 mm, floor-c 3.8 / 1.5 mm, ice-patch
-124 / 3.5 mm (CiA 402 125 / 10.8; the wheels spin up on the strip at 1 m/s);
+134 / 8.0 mm (CiA 402 127 / 5.9; the wheels spin up on the strip at 1 m/s);
 circle floor-a, floor-b and ice-patch 3.5 / 2.0 mm, floor-c 57 / 1.2 mm
 (lateral slip on ice). The receive-thread run is on the wall
 clock and keeps the wall-clock bounds (0.05 / 0.03 m).
@@ -44,8 +44,10 @@ LINES = {
                  "d_max_mps2": 0.3}, 0.006, 0.003),
     # The stop is on the strip's far edge after the robot has slid past the
     # slowed reference: where it comes to rest varies with the noise draws
-    # (seeds 1-4, both protocols: 2.5-16.5 mm; 1.7-10.1 mm before the probe
-    # decelerated at its own level, the mean 5.8 against 5.7 mm).
+    # (seeds 1-4, both protocols: 2.4-24.7 mm, mean 7.5 mm; 1.7-10.1 mm,
+    # mean 5.7 mm, before the probe decelerated at its own level). The wheels
+    # count as at rest while the body still creeps on the ice; the run ends
+    # wherever that leaves it.
     "ice-patch": ({"type": "line", "length_m": 3.0}, 0.2, 0.025),
 }
 CIRCLE_BOUNDS = {"floor-c": (0.09, 0.005)}  # (max, final) [m]; others: 0.006, 0.004
