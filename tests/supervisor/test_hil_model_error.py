@@ -22,6 +22,9 @@ floor unless said otherwise):
   Over seeds 1-8 the means are nn 2.12, ct 1.80, nn-residual 1.62 mm (0.90x;
   per seed 0.76-1.25x): at ~1.7 mm the sensors' floor hides most of what the
   model error costs here;
+* with 2 mm fixes instead of 5 mm (seeds 1-4), both targets hold on the
+  first line: radius-error nn 1.50, nn-residual 1.11 mm; payload nn-residual
+  0.64x the better of ct and nn;
 * ice-patch (ice at x in [2, 3] m, governor on), seeds 1-5: ct 38.2-50.1 mm
   (mean 43.9), nn-residual 37.2-50.1 mm (mean 43.3), nn mean 43.4 mm RMS.
 """
@@ -149,3 +152,48 @@ def test_ice_patch_nn_residual_not_worse_than_ct_in_lockstep(record_property):
         # measured 38.2 / 37.2 mm (seed 1), 42.5 / 42.0 mm (seed 3): the
         # wheels spin up on the strip
         assert rms["nn-residual"] <= rms["ct"] <= 0.05, rms
+
+
+# The two lockstep targets the 5 mm fixes keep out of reach, with better
+# fixes: 2 mm of noise at 20 Hz (the daemon told so in [estimation]).
+SHARP_FIX_M = 0.002
+
+
+def sharp_line(kind: str, robot_kwargs: dict, compensation: bool, seed: int) -> float:
+    """RMS true position error [m] of LINE, the first the daemon drives,
+    with SHARP_FIX_M fixes."""
+    with lockstep_rig("floor-a", seed=seed, robot_kwargs={**robot_kwargs,
+                                                          "position_noise_m": SHARP_FIX_M},
+                      sections={"controller": {"kind": kind},
+                                "compensation": {"enabled": compensation},
+                                "estimation": {"position_fix_noise_m": SHARP_FIX_M},
+                                "governor": {"probing": False}}) as ls:
+        ls.wait_ready()
+        ls.sup.start(LINE)
+        ls.run_until(lambda: ls.sup.state is State.RUNNING, 5.0, "running")
+        e2 = []
+        while ls.sup.state in (State.RUNNING, State.STOPPING, State.ARMING):
+            tel, tr = ls.sup.loop.telemetry, ls.robot.truth()
+            e2.append((tr["x_m"] - tel.ref_x_m) ** 2 + (tr["y_m"] - tel.ref_y_m) ** 2)
+            ls.run_for(SAMPLE_PERIOD_S)
+        assert ls.sup.fault is None, ls.sup.fault
+        return math.sqrt(sum(e2) / len(e2))
+
+
+def test_model_error_targets_hold_with_2_mm_fixes(record_property):
+    """Issue 13's radius-error (<= 2 mm on the first line, nn and
+    nn-residual) and payload (nn-residual <= 0.8x the better of ct and nn)
+    targets, seeds 1-4, hold once the fixes are 2 mm instead of 5 mm: the
+    sensors' floor, not the controllers, keeps them out of reach above.
+    Measured: radius-error nn 1.50, nn-residual 1.11 mm; payload nn 1.66,
+    ct 1.09, nn-residual 0.70 mm (0.64x)."""
+    seeds = range(1, 5)
+    rad = {k: sum(sharp_line(k, radius_error_robot(), True, s) for s in seeds) / len(seeds)
+           for k in ("nn", "nn-residual")}
+    pay = {k: sum(sharp_line(k, payload_robot(), False, s) for s in seeds) / len(seeds)
+           for k in ("nn", "ct", "nn-residual")}
+    record_property("radius_error_rms", rad)
+    record_property("payload_rms", pay)
+    print(f"2 mm fixes: radius-error {rad}, payload {pay}")
+    assert rad["nn"] <= 0.002 and rad["nn-residual"] <= 0.002, rad
+    assert pay["nn-residual"] <= 0.8 * min(pay["nn"], pay["ct"]), pay
