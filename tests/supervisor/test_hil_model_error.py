@@ -103,19 +103,23 @@ def two_lines(kind: str, seed: int) -> tuple[float, float]:
                       sections={"controller": {"kind": kind}, "compensation": {"enabled": True},
                                 "governor": {"probing": False}}) as ls:
         ls.wait_ready()
-        out = []
-        for _ in range(2):
-            ls.sup.start(LINE)
-            ls.run_until(lambda: ls.sup.state is State.RUNNING, 5.0, "running")
-            e2 = []
-            while ls.sup.state in (State.RUNNING, State.STOPPING, State.ARMING):
-                tel, tr = ls.sup.loop.telemetry, ls.robot.truth()
-                e2.append((tr["x_m"] - tel.ref_x_m) ** 2 + (tr["y_m"] - tel.ref_y_m) ** 2)
-                ls.run_for(SAMPLE_PERIOD_S)
-            assert ls.sup.fault is None, ls.sup.fault
-            out.append(math.sqrt(sum(e2) / len(e2)))
-            ls.run_for(0.5)
-        return out[0], out[1]
+        first = rms_of_a_line(ls)
+        ls.run_for(0.5)
+        return first, rms_of_a_line(ls)
+
+
+def rms_of_a_line(ls) -> float:
+    """Drive LINE to its end; the RMS true position error [m] against the
+    loop's reference every SAMPLE_PERIOD_S."""
+    ls.sup.start(LINE)
+    ls.run_until(lambda: ls.sup.state is State.RUNNING, 5.0, "running")
+    e2 = []
+    while ls.sup.state in (State.RUNNING, State.STOPPING, State.ARMING):
+        tel, tr = ls.sup.loop.telemetry, ls.robot.truth()
+        e2.append((tr["x_m"] - tel.ref_x_m) ** 2 + (tr["y_m"] - tel.ref_y_m) ** 2)
+        ls.run_for(SAMPLE_PERIOD_S)
+    assert ls.sup.fault is None, ls.sup.fault
+    return math.sqrt(sum(e2) / len(e2))
 
 
 @pytest.mark.parametrize("kind", ["nn", "nn-residual"])
@@ -169,15 +173,7 @@ def sharp_line(kind: str, robot_kwargs: dict, compensation: bool, seed: int) -> 
                                 "estimation": {"position_fix_noise_m": SHARP_FIX_M},
                                 "governor": {"probing": False}}) as ls:
         ls.wait_ready()
-        ls.sup.start(LINE)
-        ls.run_until(lambda: ls.sup.state is State.RUNNING, 5.0, "running")
-        e2 = []
-        while ls.sup.state in (State.RUNNING, State.STOPPING, State.ARMING):
-            tel, tr = ls.sup.loop.telemetry, ls.robot.truth()
-            e2.append((tr["x_m"] - tel.ref_x_m) ** 2 + (tr["y_m"] - tel.ref_y_m) ** 2)
-            ls.run_for(SAMPLE_PERIOD_S)
-        assert ls.sup.fault is None, ls.sup.fault
-        return math.sqrt(sum(e2) / len(e2))
+        return rms_of_a_line(ls)
 
 
 def test_model_error_targets_hold_with_2_mm_fixes(record_property):
