@@ -106,7 +106,7 @@ class GovernorParams:
     probe_accept: float = 0.95        # grip shown within this share of the need covers it
     probe_lead_s: float = 0.25        # probe this long before the bound's braking curve binds [s]
     probe_duration_s: float = 0.3     # longest probe [s]
-    probe_jerk_mps3: float = 10.0     # jerk into and out of a probe [m/s^3]
+    probe_jerk_mps3: float = 10.0     # least jerk into and out of a probe [m/s^3]
     probe_min_speed_mps: float = 0.1  # no probe below this reference speed [m/s]
     probe_confidence_max: float = 0.25  # no probe while mu_hat's confidence is above this
 

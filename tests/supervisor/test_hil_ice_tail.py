@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from slipd.safety import State
@@ -108,10 +109,10 @@ TRAPEZOID_LIMITS = {"a_max_mps2": 3.0, "d_max_mps2": 3.0, "j_max_mps3": 0.0}  # 
 
 
 def _time_to_goal(probing: bool) -> float:
-    """dry-trapezoid in lockstep: the first time [s] from RUNNING the true
-    position is within 5 cm of the goal while slower than 5 cm/s (the
-    definition of slipd.metrics.path_metrics), sampled every 10 ms."""
+    """dry-trapezoid in lockstep: slipd.metrics.path_metrics' time to goal
+    [s] from RUNNING, on the true pose and speed sampled every 10 ms."""
     from slipd.lockstep import lockstep_rig
+    from slipd.metrics import path_metrics
 
     sections = {"limits": TRAPEZOID_LIMITS, "governor": {"probing": probing}}
     with lockstep_rig("floor-a", seed=1, sections=sections) as ls:
@@ -119,17 +120,17 @@ def _time_to_goal(probing: bool) -> float:
         ls.wait_ready()
         sup.start(TRAPEZOID)
         ls.run_until(lambda: sup.state is State.RUNNING, 5.0, "running")
-        t0, prev = ls.clock(), None
+        t0, rows = ls.clock(), []
         while sup.state in (State.RUNNING, State.STOPPING, State.ARMING):
             tr = ls.robot.truth()
-            if prev is not None:
-                speed = math.hypot(tr["x_m"] - prev[0], tr["y_m"] - prev[1]) / 0.01
-                if math.hypot(tr["x_m"] - 5.0, tr["y_m"]) < 0.05 and speed < 0.05:
-                    return ls.clock() - t0
-            prev = (tr["x_m"], tr["y_m"])
+            rows.append((ls.clock() - t0, tr["x_m"], tr["y_m"], tr["v_mps"]))
             ls.run_for(0.01)
         assert sup.fault is None, sup.fault
-    raise AssertionError("the goal was never reached at rest")
+    a = np.array(rows)
+    path = np.array([[0.0, 0.0], [TRAPEZOID["length_m"], 0.0]])
+    ttg = path_metrics(a[:, 0], a[:, 1:3], a[:, 3], path)["time_to_goal"]
+    assert math.isfinite(ttg), "the goal was never reached at rest"
+    return ttg
 
 
 def test_probing_costs_under_3_percent_on_a_dry_trapezoid_in_lockstep(record_property):

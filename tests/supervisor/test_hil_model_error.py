@@ -53,35 +53,46 @@ def payload_robot() -> dict:
     return {"plant_params": p}
 
 
+def rig(floor: str, kind: str, robot_kwargs: dict | None = None, compensation: bool = False,
+        seed: int = 1, sections: dict | None = None):
+    """The lockstep rig these tests drive: ``kind`` with [compensation] on or
+    off and the governor's probing off (it reshapes the reference where the
+    floor changes, and these tests compare the controllers on one reference;
+    tests/supervisor/test_hil_ice_tail.py tests probing)."""
+    return lockstep_rig(floor, seed=seed, robot_kwargs=robot_kwargs,
+                        sections={"controller": {"kind": kind},
+                                  "compensation": {"enabled": compensation},
+                                  "governor": {"probing": False}, **(sections or {})})
+
+
+def measure_line(ls) -> dict[str, float]:
+    """Drive LINE to its end; the true position error against the loop's
+    reference every 10 ms while the plan runs, as conftest's
+    Rig.drive_and_measure: RMS, max and at the end [m]."""
+    sup = ls.sup
+    sup.start(LINE)
+    ls.run_until(lambda: sup.state is State.RUNNING, 5.0, "running")
+    t_end = ls.clock() + 30.0
+    errs = []
+    while sup.state in (State.RUNNING, State.STOPPING, State.ARMING):
+        tel, tr = sup.loop.telemetry, ls.robot.truth()
+        errs.append(math.hypot(tr["x_m"] - tel.ref_x_m, tr["y_m"] - tel.ref_y_m))
+        ls.run_for(SAMPLE_PERIOD_S)
+        assert ls.clock() < t_end, "the line did not end"
+    assert sup.fault is None, sup.fault
+    tr, tel = ls.robot.truth(), sup.loop.telemetry
+    return {"rms_error_m": math.sqrt(sum(e * e for e in errs) / len(errs)),
+            "max_error_m": max(errs),
+            "final_error_m": math.hypot(tr["x_m"] - tel.ref_x_m, tr["y_m"] - tel.ref_y_m)}
+
+
 def drive(floor: str, kind: str, robot_kwargs: dict | None = None,
           compensation: bool = False, seed: int = 1) -> dict[str, float]:
-    """LINE in lockstep; every controller compared on the same seed (the
-    same sensor noise). The true position error against the loop's
-    reference every 10 ms while the plan runs, as conftest's
-    Rig.drive_and_measure. The governor's probing is off: it reshapes the
-    reference where the floor changes, and these tests compare the
-    controllers on one reference (tests/supervisor/test_hil_ice_tail.py
-    tests probing)."""
-    with lockstep_rig(floor, seed=seed, robot_kwargs=robot_kwargs,
-                      sections={"controller": {"kind": kind},
-                                "compensation": {"enabled": compensation},
-                                "governor": {"probing": False}}) as ls:
-        sup = ls.sup
+    """LINE in lockstep, the first the daemon drives; every controller
+    compared on the same seed (the same sensor noise)."""
+    with rig(floor, kind, robot_kwargs, compensation, seed) as ls:
         ls.wait_ready()
-        sup.start(LINE)
-        ls.run_until(lambda: sup.state is State.RUNNING, 5.0, "running")
-        t_end = ls.clock() + 30.0
-        errs = []
-        while sup.state in (State.RUNNING, State.STOPPING, State.ARMING):
-            tel, tr = sup.loop.telemetry, ls.robot.truth()
-            errs.append(math.hypot(tr["x_m"] - tel.ref_x_m, tr["y_m"] - tel.ref_y_m))
-            ls.run_for(SAMPLE_PERIOD_S)
-            assert ls.clock() < t_end, "the line did not end"
-        assert sup.fault is None, sup.fault
-        tr, tel = ls.robot.truth(), sup.loop.telemetry
-        return {"rms_error_m": math.sqrt(sum(e * e for e in errs) / len(errs)),
-                "max_error_m": max(errs),
-                "final_error_m": math.hypot(tr["x_m"] - tel.ref_x_m, tr["y_m"] - tel.ref_y_m)}
+        return measure_line(ls)
 
 
 def test_radius_error_compensated_in_lockstep(record_property):
@@ -97,29 +108,13 @@ def test_radius_error_compensated_in_lockstep(record_property):
 
 def two_lines(kind: str, seed: int) -> tuple[float, float]:
     """RMS true position error [m] of two LINEs, one after the other, in one
-    daemon with [compensation] on (radius-error robot, probing off): the
-    first learns the steady slip from scratch, the second starts from it."""
-    with lockstep_rig("floor-a", seed=seed, robot_kwargs=radius_error_robot(),
-                      sections={"controller": {"kind": kind}, "compensation": {"enabled": True},
-                                "governor": {"probing": False}}) as ls:
+    daemon with [compensation] on (radius-error robot): the first learns the
+    steady slip from scratch, the second starts from it."""
+    with rig("floor-a", kind, radius_error_robot(), True, seed) as ls:
         ls.wait_ready()
-        first = rms_of_a_line(ls)
+        first = measure_line(ls)["rms_error_m"]
         ls.run_for(0.5)
-        return first, rms_of_a_line(ls)
-
-
-def rms_of_a_line(ls) -> float:
-    """Drive LINE to its end; the RMS true position error [m] against the
-    loop's reference every SAMPLE_PERIOD_S."""
-    ls.sup.start(LINE)
-    ls.run_until(lambda: ls.sup.state is State.RUNNING, 5.0, "running")
-    e2 = []
-    while ls.sup.state in (State.RUNNING, State.STOPPING, State.ARMING):
-        tel, tr = ls.sup.loop.telemetry, ls.robot.truth()
-        e2.append((tr["x_m"] - tel.ref_x_m) ** 2 + (tr["y_m"] - tel.ref_y_m) ** 2)
-        ls.run_for(SAMPLE_PERIOD_S)
-    assert ls.sup.fault is None, ls.sup.fault
-    return math.sqrt(sum(e2) / len(e2))
+        return first, measure_line(ls)["rms_error_m"]
 
 
 @pytest.mark.parametrize("kind", ["nn", "nn-residual"])
@@ -166,14 +161,10 @@ SHARP_FIX_M = 0.002
 def sharp_line(kind: str, robot_kwargs: dict, compensation: bool, seed: int) -> float:
     """RMS true position error [m] of LINE, the first the daemon drives,
     with SHARP_FIX_M fixes."""
-    with lockstep_rig("floor-a", seed=seed, robot_kwargs={**robot_kwargs,
-                                                          "position_noise_m": SHARP_FIX_M},
-                      sections={"controller": {"kind": kind},
-                                "compensation": {"enabled": compensation},
-                                "estimation": {"position_fix_noise_m": SHARP_FIX_M},
-                                "governor": {"probing": False}}) as ls:
+    with rig("floor-a", kind, {**robot_kwargs, "position_noise_m": SHARP_FIX_M}, compensation,
+             seed, {"estimation": {"position_fix_noise_m": SHARP_FIX_M}}) as ls:
         ls.wait_ready()
-        return rms_of_a_line(ls)
+        return measure_line(ls)["rms_error_m"]
 
 
 def test_model_error_targets_hold_with_2_mm_fixes(record_property):
