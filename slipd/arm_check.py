@@ -36,13 +36,33 @@ class ArmCheck:
         except DriveSendError:
             pass  # no answer follows: problem() says so and asks again
 
-    def problem(self, axis: ODriveAxis) -> tuple[str | None, list[str]]:
-        """``(why not to arm or None, warnings)`` from the answers received."""
+    def pending(self, axis: ODriveAxis) -> str | None:
+        """Why the check cannot judge ``axis`` yet (an answer it needs has not
+        arrived), or None once it can: what a caller polls before it arms."""
         n = axis.node_id
         version, _ = axis.latest("version")
         if version is None:
             return (f"node {n} has not answered Get_Version (needed to read its watchdog "
-                    "over SDO); try again"), []
+                    "over SDO); try again")
+        try:
+            self.table.check_firmware(version.firmware,  # type: ignore[union-attr]
+                                      version.hardware)  # type: ignore[union-attr]
+        except EndpointError:
+            return None  # judged now: another firmware (its endpoints may never answer)
+        for path in self.paths:
+            endpoint = self.table[path]
+            if path in ARM_PATHS and axis.sdo_answer(endpoint.id) is None:
+                return (f"node {n} has not answered the read of {path} (endpoint "
+                        f"{endpoint.id}); try again")
+        return None
+
+    def problem(self, axis: ODriveAxis) -> tuple[str | None, list[str]]:
+        """``(why not to arm or None, warnings)`` from the answers received."""
+        n = axis.node_id
+        waiting = self.pending(axis)
+        if waiting is not None:
+            return waiting, []
+        version, _ = axis.latest("version")
         try:
             self.table.check_firmware(version.firmware,  # type: ignore[union-attr]
                                       version.hardware)  # type: ignore[union-attr]
@@ -54,10 +74,7 @@ class ArmCheck:
             answer = axis.sdo_answer(endpoint.id)
             try:
                 if answer is None:
-                    if path in ARM_PATHS:
-                        return (f"node {n} has not answered the read of {path} (endpoint "
-                                f"{endpoint.id}); try again"), []
-                    continue  # only warned about: judged when it has answered
+                    continue  # not an arm path (pending() saw those): judged when answered
                 values[path] = endpoint.decode(answer[0])
             except EndpointError as exc:
                 if path in ARM_PATHS:

@@ -85,6 +85,8 @@ def status_lines(s: dict[str, Any]) -> list[str]:
                      f"{d.get('axis_state_name') or d.get('axis_state', '?')}  errors "
                      f"{','.join(d.get('error_names') or []) or 'none'}  heartbeat age "
                      f"{_fmt(d.get('heartbeat_age_s'), 's')}"))
+    if s.get("arm_check_pending"):
+        rows.append(("arm check", f"waiting: {s['arm_check_pending']}"))
     health = s.get("health", {})
     for d in health.get("drives", []) if health.get("enabled") else ():
         rows.append((f"health {d.get('name', '?')}",

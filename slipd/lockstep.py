@@ -49,9 +49,10 @@ __all__ = ["Lockstep", "LockstepTimeout", "heard_from", "lockstep_config", "lock
 def heard_from(sup: Supervisor) -> bool:
     """The supervisor's loop has heard both drives (heartbeat within 0.3 s,
     encoder estimate within 50 ms; a driver that judges itself, CiA 402,
-    has no arm_problem()) and the IMU (within 0.1 s): it can arm."""
+    has no arm_problem()), the IMU (within 0.1 s), and the arm check has the
+    ODrives' answers it needs: it can arm."""
     loop = sup.loop
-    if loop is None:
+    if loop is None or sup.arm_check_pending() is not None:
         return False
     for r in (loop.left, loop.right):
         if not (r.hb_age_s < 0.3 and r.enc_age_s < 0.05):

@@ -708,6 +708,18 @@ class Supervisor:
             raise CommandError("the supervisor is not running")
         return self.loop
 
+    def arm_check_pending(self) -> str | None:
+        """Why a start would be refused now only because a drive's answers to
+        the arm check (Get_Version, the watchdog reads) have not arrived, or
+        None: a caller that starts right after opening polls this first."""
+        if self._arm_check is None:
+            return None
+        for axis in self._odrives():
+            why = self._arm_check.pending(axis)
+            if why is not None:
+                return why
+        return None
+
     def _check_ready(self) -> None:
         """Preconditions for arming: drives heard from without errors, IMU
         present (when its staleness is a fault), loop alive."""
@@ -1370,6 +1382,7 @@ class Supervisor:
                            "fixes_dropped": est.fixes_dropped, "fixes_gated": est.fixes_gated},
             "drives": [self._drive_status(d, r) for d, r in
                        zip(self.drivers or (), (loop.left, loop.right), strict=False)],
+            "arm_check_pending": self.arm_check_pending(),
             "imu": self._imu_status(tel),
             "can": self._can_status(),
             "loop": self._loop_status(loop, stats),

@@ -260,6 +260,32 @@ def test_the_daemon_refuses_to_arm_a_drive_without_a_watchdog(make_rig):
     assert rig.wait_state(State.IDLE, 10.0) is State.IDLE and rig.sup.fault is None
 
 
+def test_readiness_waits_for_the_arm_checks_answers(make_rig):
+    """Drives heard from is not enough to arm: the arm check's answers must
+    be in too. Before the robot has answered anything, and while one drive
+    leaves the watchdog read unanswered, status names what is awaited, the
+    rig is not ready and a start is refused with that line; once answered,
+    the same start arms. (A start sent as soon as heartbeats flowed failed
+    this way on a loaded machine.)"""
+    rig = make_rig()
+    pending = rig.sup.status()["arm_check_pending"]
+    assert pending.startswith("node 0 has not answered Get_Version"), pending
+    rig.robot.drives[1].set_sdo_fault("silent")  # before the robot reads the requests
+    rig.run_for(0.5)
+    assert not rig.ready()
+    pending = rig.sup.status()["arm_check_pending"]
+    assert pending == ("node 1 has not answered the read of axis0.config.enable_watchdog "
+                       f"(endpoint {TABLE['axis0.config.enable_watchdog'].id}); try again")
+    with pytest.raises(CommandError, match="cannot arm: node 1 has not answered the read"):
+        rig.sup.start({"type": "line", "length_m": 0.3})
+    assert rig.sup.state is State.IDLE
+    rig.robot.drives[1].set_sdo_fault(None)  # the refusal asked again
+    rig.wait_until(rig.ready, 0.1, what="arm check answered")
+    assert rig.sup.status()["arm_check_pending"] is None
+    rig.sup.start({"type": "line", "length_m": 0.3})
+    assert rig.wait_state(State.IDLE, 10.0) is State.IDLE and rig.sup.fault is None
+
+
 def test_the_daemon_warns_about_a_watchdog_longer_than_configured(make_rig):
     # config: 0.1 s; drives as out of the box (position control)
     rig = make_rig(robot_kwargs={"watchdog_timeout_s": 0.3, "control_mode": ControlMode.POSITION})
