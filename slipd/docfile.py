@@ -1,8 +1,10 @@
 """Versioned msgpack documents on disk, written atomically (write, fsync,
-rename): the learned weights and the flight recordings both use it."""
+rename): the learned weights, the traction map, the learnt steady slip and
+the flight recordings use it."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import tempfile
 from pathlib import Path
@@ -64,3 +66,33 @@ def read_doc(path: str | os.PathLike[str], fmt: str, version: int, error: type[E
         raise error(f"{path} has {what} format version {doc.get('version')}; "
                     f"this slipd reads {version}")
     return doc
+
+
+def write_sealed_doc(path: str | os.PathLike[str], fmt: str, version: int,
+                     fields: dict[str, Any], mode: int = 0o600) -> None:
+    """A `fmt` document whose fields travel as one msgpack payload with its
+    SHA-256 (hex) beside it: a file damaged on disk is told from a torn or
+    foreign one (the traction map and the learnt steady slip use it)."""
+    payload = msgpack.packb(fields, use_bin_type=True)
+    write_doc(path, fmt, version,
+              {"sha256": hashlib.sha256(payload).hexdigest(), "payload": payload}, mode)
+
+
+def read_sealed_doc(path: str | os.PathLike[str], fmt: str, version: int,
+                    error: type[Exception], what: str,
+                    max_bytes: int | None = None) -> dict[str, Any]:
+    """The fields of a document :func:`write_sealed_doc` wrote, or `error`
+    with one line: unreadable, too large, foreign, of another version, a
+    checksum that does not match, or a payload that is not a map."""
+    doc = read_doc(path, fmt, version, error, what, max_bytes)
+    payload = doc.get("payload")
+    if not isinstance(payload, bytes) or \
+            hashlib.sha256(payload).hexdigest() != doc.get("sha256"):
+        raise error(f"{path}: {what} checksum mismatch (corrupt file)")
+    try:
+        fields = msgpack.unpackb(payload, raw=False)
+    except Exception:  # noqa: BLE001 - a checksummed payload that does not parse
+        fields = None
+    if not isinstance(fields, dict):
+        raise error(f"{path}: malformed {what} (its payload is not a map)")
+    return fields

@@ -19,16 +19,14 @@ with one line (:class:`TractionMapError`), leaving the map as it was.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
-import msgpack
 import numpy as np
 
-from slipd.docfile import atomic_write, read_doc
+from slipd.docfile import read_sealed_doc, write_sealed_doc
 
 __all__ = ["MAX_FILE_BYTES", "TractionMap", "TractionMapError"]
 
@@ -130,13 +128,10 @@ class TractionMap:
     def save(self, path: str | os.PathLike[str], t_s: float) -> None:
         """Write the map atomically; ages are stored relative to ``t_s`` (the
         caller's clock need not survive a restart)."""
-        payload = msgpack.packb({
+        write_sealed_doc(path, FORMAT, VERSION, {
             "cell_m": self.cell_m, "memory_s": self.memory_s,
             "cells": [[k[0], k[1], c.mu, t_s - c.t_s] for k, c in self._cells.items()],
-        }, use_bin_type=True)
-        doc = {"format": FORMAT, "version": VERSION,
-               "sha256": hashlib.sha256(payload).hexdigest(), "payload": payload}
-        atomic_write(path, msgpack.packb(doc, use_bin_type=True))
+        })
 
     @classmethod
     def read(cls, path: str | os.PathLike[str], t_s: float) -> TractionMap:
@@ -160,13 +155,9 @@ class TractionMap:
 
 def _parse(p: Path, t_s: float) -> tuple[float, float, dict[tuple[int, int], _Cell]]:
     """(cell_m, memory_s, cells) of the map file ``p``, ages relative to t_s."""
-    doc = read_doc(p, FORMAT, VERSION, TractionMapError, "traction map", MAX_FILE_BYTES)
-    payload = doc.get("payload")
-    if not isinstance(payload, bytes) or \
-            hashlib.sha256(payload).hexdigest() != doc.get("sha256"):
-        raise TractionMapError(f"{p}: traction map checksum mismatch (corrupt file)")
+    body = read_sealed_doc(p, FORMAT, VERSION, TractionMapError, "traction map",
+                           MAX_FILE_BYTES)
     try:
-        body = msgpack.unpackb(payload, raw=False)
         cells = {}
         for ix, iy, mu, age in body["cells"]:
             if not (isinstance(ix, int) and isinstance(iy, int) and float(mu) > 0.0
