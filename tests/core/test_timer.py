@@ -2,6 +2,8 @@
 the GIL released while it sleeps. Bounds are loose: this is behaviour, not a
 benchmark (bench/ measures jitter)."""
 
+import contextlib
+import os
 import threading
 import time
 
@@ -72,24 +74,54 @@ def test_bad_period_is_refused(period):
         slipd.RateTimer(period)
 
 
-def test_spin_wakes_at_the_deadline_never_before_and_spins_on_the_cpu():
-    period, spin = 2e-3, 0.5e-3
-    t = slipd.RateTimer(period, spin)
-    assert t.spin_s == pytest.approx(spin)
+@contextlib.contextmanager
+def fifo_if_allowed():
+    """SCHED_FIFO for this thread while inside, where the process may take it
+    (root, or an RLIMIT_RTPRIO): a thread that wakes and spins ahead of every
+    other process, as the daemon's loop thread does. Yields whether it got it."""
+    try:
+        before = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+    except (OSError, AttributeError):
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        os.sched_setscheduler(0, before[0], before[1])
+
+
+def _timed_waits(period_s: float, spin_s: float, n: int) -> tuple[int, list[int], float]:
+    """(start time [ns], wake times [ns], CPU time of this thread [s]) of n waits."""
+    t = slipd.RateTimer(period_s, spin_s)
+    assert t.spin_s == pytest.approx(spin_s)
     t0 = slipd.RateTimer.now_ns()
     t.start()
     cpu0 = time.thread_time()
     wakes = []
-    for _ in range(50):
+    for _ in range(n):
         t.wait()
         wakes.append(slipd.RateTimer.now_ns())
-    cpu = time.thread_time() - cpu0
+    return t0, wakes, time.thread_time() - cpu0
+
+
+def test_spin_wakes_at_the_deadline_never_before_and_spins_on_the_cpu():
+    """The spin never returns before the deadline, and it is spent on the
+    CPU. On a loaded machine a thread of the normal class is preempted in
+    its spin (4 burners on 2 cores once left 9.7 ms of CPU for 25 ms of
+    spin), so the test takes SCHED_FIFO where it may, as the daemon's loop
+    does; where it may not, the spinning timer is compared with a sleeping
+    one measured in the same run, under the same load."""
+    period, spin, n = 2e-3, 0.5e-3, 50
+    with fifo_if_allowed() as fifo:
+        t0, wakes, cpu = _timed_waits(period, spin, n)
+        _, _, cpu_sleep = _timed_waits(period, 0.0, n)
     # deadline k is at least t0 + (k + 1) periods: the spin never returns early
     assert all(w >= t0 + (k + 1) * period * 1e9 for k, w in enumerate(wakes))
-    # the last 0.5 ms of each period is spent on the CPU, not asleep (loose:
-    # a busy machine may wake the thread late and shorten the spin)
-    assert cpu > 50 * 0.2e-3
-    assert t.stats().latency_p50_us < 200
+    if fifo:  # the last 0.5 ms of each period spent on the CPU, not asleep
+        assert cpu > n * 0.3e-3, (cpu, cpu_sleep)
+    # a sleeping wait costs microseconds of CPU; a spinning one most of spin_s
+    assert cpu > 4 * cpu_sleep, (cpu, cpu_sleep)
 
 
 @pytest.mark.parametrize("spin", [-1e-6, 1e-3, float("nan")])
