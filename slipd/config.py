@@ -403,6 +403,8 @@ class StateConfig:
     directory: str = _path("/var/lib/slipd", "weights and run state")
     checkpoint_period_s: float = _num(30.0, 0.0, 86400.0, "s", "0 = only on stop")
     restore_weights: bool = _plain(True)
+    restore_steady_slip: bool = _plain(True, "start the estimator's steady-slip channel from "
+                                       "the one the last checkpoint saved (slipd.steady_slip)")
 
 
 @dataclass(frozen=True)
@@ -593,6 +595,11 @@ class Config:
     def traction_map_path(self) -> Path:
         """Where the traction map is kept (slipd.traction_map)."""
         return Path(self.state.directory) / "traction_map.msgpack"
+
+    @property
+    def steady_slip_path(self) -> Path:
+        """Where the learnt steady slip is kept (slipd.steady_slip)."""
+        return Path(self.state.directory) / "steady_slip.msgpack"
 
     @property
     def weights_path(self) -> Path:

@@ -66,6 +66,7 @@ from slipd.loop import (
 from slipd.recorder import FlightRecorder
 from slipd.safeio import file_in
 from slipd.safety import DRIVING, Fault, State, WarningCode
+from slipd.steady_slip import SteadySlip, SteadySlipError, read_steady_slip, save_steady_slip
 from slipd.telemetry.worker import RecordingWorker
 from slipd.traction_map import TractionMap, TractionMapError
 from slipd.weights import WeightsFileError, read_weights, save_weights, set_aside
@@ -196,6 +197,7 @@ class Supervisor:
                              if gcfg.traction_map else None)
         self._map_lock = threading.Lock()
         self.traction_map_note = ""
+        self.steady_slip_note = ""
         self._checkpoint_error = ""
         self._refused_checkpoint = False
         self._warnings_dropped = 0
@@ -236,6 +238,7 @@ class Supervisor:
         self._restore_traction_map()
         self.estimator = CoreEstimator(cfg.estimation, cfg.robot.wheel_radius_m,
                                        cfg.robot.track_m)
+        self._restore_steady_slip()
         try:
             self.drivers = self._given_drivers or self._open_drivers()
             self.imu = self._given_imu if self._given_imu is not None else self._open_imu()
@@ -540,6 +543,38 @@ class Supervisor:
             self._warn(f"cannot write the traction map to {self.cfg.traction_map_path}: "
                        f"{exc.strerror or exc}")
 
+    def _restore_steady_slip(self) -> None:
+        est, path = self.estimator, self.cfg.steady_slip_path
+        if est is None or not self.cfg.state.restore_steady_slip or not path.exists():
+            return
+        try:
+            s = read_steady_slip(path, self.cfg.robot.wheel_radius_m, self.cfg.robot.track_m)
+        except SteadySlipError as exc:
+            self.steady_slip_note = f"steady slip not restored: {exc}"
+            self._warn(self.steady_slip_note)
+            return
+        if not est.restore_steady_slip(s.mean, s.sigma):  # checked alike: cannot happen
+            self.steady_slip_note = f"steady slip not restored: the estimator refused {s}"
+            self._warn(self.steady_slip_note)
+            return
+        self.steady_slip_note = (f"restored steady slip {s.mean:+.4f} (sigma {s.sigma:.4f}) "
+                                 f"from {path}")
+        log.info("%s", self.steady_slip_note)
+
+    def _save_steady_slip(self) -> None:
+        est = self.estimator
+        if est is None:
+            return
+        slip = SteadySlip(est.steady_slip_mean, est.steady_slip_sigma,
+                          self.cfg.robot.wheel_radius_m, self.cfg.robot.track_m)
+        try:
+            save_steady_slip(self.cfg.steady_slip_path, slip)
+        except SteadySlipError:
+            pass  # an estimate outside what a restart takes is not kept
+        except OSError as exc:
+            self._warn(f"cannot write the steady slip to {self.cfg.steady_slip_path}: "
+                       f"{exc.strerror or exc}")
+
     def _record_traction(self, now: float) -> None:
         """Remember mu_hat where the robot is while a slide has measured it
         (confidence >= the map's min_confidence: not the prior)."""
@@ -555,6 +590,7 @@ class Supervisor:
     def _checkpoint(self, why: str, path: Path | None = None) -> Path | None:
         if path is None:
             self._save_traction_map()
+            self._save_steady_slip()
         c = self.controller
         if c is None or not _has_network(c):
             return None
@@ -1379,7 +1415,11 @@ class Supervisor:
                         "g_hat_nm": [tel.g_hat_l_nm, tel.g_hat_r_nm]},
             "traction": self._traction_status(loop),
             "estimation": {"heading_source": est.heading_source, "fixes_used": est.fixes_used,
-                           "fixes_dropped": est.fixes_dropped, "fixes_gated": est.fixes_gated},
+                           "fixes_dropped": est.fixes_dropped, "fixes_gated": est.fixes_gated,
+                           "steady_slip": {"mean": est.steady_slip_mean,
+                                           "sigma": est.steady_slip_sigma,
+                                           "wheels": [est.steady_slip_l, est.steady_slip_r],
+                                           "note": self.steady_slip_note}},
             "drives": [self._drive_status(d, r) for d, r in
                        zip(self.drivers or (), (loop.left, loop.right), strict=False)],
             "arm_check_pending": self.arm_check_pending(),

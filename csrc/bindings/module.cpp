@@ -1035,6 +1035,14 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("steady_slip_l", locked(&Estimator::steady_slip_l))
       .def_property_readonly("steady_slip_r", locked(&Estimator::steady_slip_r))
       .def_property_readonly("steady_slip_sigma", locked(&Estimator::steady_slip_sigma))
+      .def("restore_steady_slip",
+           [](Estimator& e, double mean, double sigma) {
+             std::lock_guard<std::mutex> lock(e.mutex());
+             return e.restore_steady_slip(mean, sigma);
+           },
+           py::arg("mean"), py::arg("sigma"),
+           "start the steady-slip channel from a learnt (mean, 1-sigma); False (nothing "
+           "changed) unless finite, |mean| <= 0.5 and 0 < sigma <= 1")
       .def_property_readonly("covariance",
                              [](const Estimator& e) {
                                std::lock_guard<std::mutex> lock(e.mutex());

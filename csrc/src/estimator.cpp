@@ -284,4 +284,16 @@ double Estimator::steady_slip_sigma() const {
   return std::sqrt(std::max(0.0, steady_.p[5]));
 }
 
+bool Estimator::restore_steady_slip(double mean, double sigma) {
+  if (!(std::isfinite(mean) && std::isfinite(sigma) &&
+        std::fabs(mean) <= kSteadySlipRestoreMax && sigma > 0.0 &&
+        sigma <= kSteadySlipSigmaMax)) {
+    return false;
+  }
+  steady_.slip = mean;
+  steady_.p[2] = steady_.p[4] = 0.0;  // p02, p12: no tie to this start's position
+  steady_.p[5] = sigma * sigma;
+  return true;
+}
+
 }  // namespace slipd

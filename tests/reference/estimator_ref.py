@@ -274,6 +274,17 @@ class Estimator:
     def steady_slip_sigma(self) -> float:
         return math.sqrt(max(0.0, self._steady.p[5]))
 
+    def restore_steady_slip(self, mean: float, sigma: float) -> bool:
+        """Start the steady channel from a learnt slip (as the core's)."""
+        if not (math.isfinite(mean) and math.isfinite(sigma) and abs(mean) <= 0.5
+                and 0.0 < sigma <= 1.0):
+            return False
+        self._steady.slip = mean
+        p = self._steady.p
+        p[2] = p[4] = 0.0
+        p[5] = sigma * sigma
+        return True
+
 
 @dataclass
 class _SlipEkf:

@@ -36,6 +36,7 @@ def _assert_same(py: Estimator, core: CoreEstimator, where: str) -> None:
 
 def _scenario(seed: int, cfg: config.EstimationConfig) -> None:
     rng = random.Random(seed)
+    restores = random.Random(-seed)  # its own draws: the motion and fixes stay as they were
     py = Estimator(cfg, 0.0625, 0.412)
     core = CoreEstimator(cfg, 0.0625, 0.412)
     # true motion: speed and yaw rate change every 0.5 s; traction slip 0-40 %
@@ -71,6 +72,9 @@ def _scenario(seed: int, cfg: config.EstimationConfig) -> None:
                 fx += rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 50.0)
             py.add_fix(fx, fy, t - lag, sigma)
             core.add_fix(fx, fy, t - lag, sigma)
+        if k % 2500 == 1200:  # a learnt steady slip read back (slipd.steady_slip)
+            mean, sigma = restores.uniform(-0.1, 0.1), restores.uniform(0.001, 0.2)
+            assert py.restore_steady_slip(mean, sigma) and core.restore_steady_slip(mean, sigma)
         if k % 2500 == 2499:
             pose = (rng.uniform(-1, 1), rng.uniform(-1, 1))
             theta = rng.choice([None, 0.3])
@@ -162,3 +166,15 @@ def test_no_finite_input_makes_the_estimate_non_finite():
                       "position_sigma_m", "slip_sigma", "steady_slip_mean", "steady_slip_sigma"):
                 assert math.isfinite(getattr(core, f)), (trial, k, f, args)
             _assert_same(py, core, f"fuzz {trial} step {k}")
+
+
+@pytest.mark.parametrize("mean,sigma", [
+    (math.nan, 0.01), (0.0, math.inf), (0.6, 0.01), (-0.51, 0.01), (0.0, 0.0), (0.0, -0.1),
+    (0.0, 1.5),
+])
+def test_an_absurd_restored_steady_slip_changes_nothing(mean, sigma):
+    cfg = config.EstimationConfig()
+    for est in (Estimator(cfg, 0.0625, 0.412), CoreEstimator(cfg, 0.0625, 0.412)):
+        before = (est.steady_slip_mean, est.steady_slip_sigma)
+        assert est.restore_steady_slip(mean, sigma) is False
+        assert (est.steady_slip_mean, est.steady_slip_sigma) == before

@@ -17,6 +17,10 @@ floor unless said otherwise):
   fast channel's slip, whose noise cost more than it removed). Over seeds
   1-8: the first line 2.48 mm (nn-residual 2.53), the second in the same
   daemon 1.95 mm (1.90), against 1.96 mm for the robot with true radii;
+  the first line of a daemon restarted on the state directory (the learnt
+  steady slip restored, slipd.steady_slip), seeds 1-4: nn 1.87 mm against
+  2.40 fresh and 2.24 restarted with the weights alone; nn-residual 1.74
+  against 2.14 mm;
 * payload (the plant's mass and yaw inertia +30 %): nn 2.49 mm, ct 2.29 mm,
   nn-residual 1.89 mm RMS (0.83x the better of the two; 0.30x in slipd sim).
   Over seeds 1-8 the means are nn 2.12, ct 1.80, nn-residual 1.62 mm (0.90x;
@@ -32,6 +36,7 @@ floor unless said otherwise):
 from __future__ import annotations
 
 import math
+import shutil
 
 import pytest
 
@@ -54,12 +59,13 @@ def payload_robot() -> dict:
 
 
 def rig(floor: str, kind: str, robot_kwargs: dict | None = None, compensation: bool = False,
-        seed: int = 1, sections: dict | None = None):
+        seed: int = 1, sections: dict | None = None, state_dir: str | None = None):
     """The lockstep rig these tests drive: ``kind`` with [compensation] on or
     off and the governor's probing off (it reshapes the reference where the
     floor changes, and these tests compare the controllers on one reference;
-    tests/supervisor/test_hil_ice_tail.py tests probing)."""
-    return lockstep_rig(floor, seed=seed, robot_kwargs=robot_kwargs,
+    tests/supervisor/test_hil_ice_tail.py tests probing); a fresh state
+    directory unless ``state_dir``."""
+    return lockstep_rig(floor, seed=seed, robot_kwargs=robot_kwargs, state_dir=state_dir,
                         sections={"controller": {"kind": kind},
                                   "compensation": {"enabled": compensation},
                                   "governor": {"probing": False}, **(sections or {})})
@@ -134,6 +140,50 @@ def test_radius_error_at_the_sensor_floor_once_learnt(kind, record_property):
     assert second <= 0.002, runs      # measured nn 1.95, nn-residual 1.90 mm
     assert first <= 0.003, runs       # measured nn 2.48, nn-residual 2.53 mm
     assert max(b for _, b in runs) <= 0.003, runs
+
+
+def restarted_line(kind: str, seed: int, state_dir: str, restore: bool) -> float:
+    """RMS true position error [m] of the first LINE of a daemon started on
+    ``state_dir`` (radius-error robot, [compensation] on), with or without
+    [state] restore_steady_slip."""
+    with rig("floor-a", kind, radius_error_robot(), True, seed,
+             {"state": {"restore_steady_slip": restore}}, state_dir) as ls:
+        ls.wait_ready()
+        if restore:
+            note = ls.sup.status()["estimation"]["steady_slip"]["note"]
+            assert note.startswith("restored steady slip +0.0"), note
+        return measure_line(ls)["rms_error_m"]
+
+
+@pytest.mark.parametrize("kind", ["nn", "nn-residual"])
+def test_radius_error_first_line_after_a_restart(kind, tmp_path, record_property):
+    """The steady slip a daemon learnt is kept in the state directory
+    (slipd.steady_slip): the next daemon's first line starts from it, and
+    issue 13's <= 2 mm holds on it (seeds 1-4). Paired per seed against a
+    copy of the same state directory read without it (the weights restored
+    alike), for nn. Measured (means, mm): nn fresh 2.40, restarted 1.87,
+    restarted without the steady slip 2.24; nn-residual 2.14, 1.74."""
+    fresh, restored, weights_only = [], [], []
+    for seed in range(1, 5):
+        state, copy = tmp_path / f"s{seed}", tmp_path / f"s{seed}-copy"
+        with rig("floor-a", kind, radius_error_robot(), True, seed,
+                 state_dir=str(state)) as ls:
+            ls.wait_ready()
+            fresh.append(measure_line(ls)["rms_error_m"])
+            learnt = ls.sup.estimator.steady_slip_mean
+        assert 0.025 <= learnt <= 0.035, learnt  # the plant's radii are 3 % short
+        shutil.copytree(state, copy)
+        restored.append(restarted_line(kind, seed, str(state), True))
+        if kind == "nn":
+            weights_only.append(restarted_line(kind, seed, str(copy), False))
+    mean = {name: sum(v) / len(v) for name, v in
+            (("fresh", fresh), ("restored", restored), ("weights_only", weights_only)) if v}
+    record_property("rms_mean_m", mean)
+    print(f"radius-error {kind} after a restart: {mean}")
+    assert mean["restored"] <= 0.002, (fresh, restored)
+    assert mean["restored"] <= 0.85 * mean["fresh"], (fresh, restored)
+    if weights_only:
+        assert mean["restored"] <= 0.9 * mean["weights_only"], (restored, weights_only)
 
 
 def test_payload_nn_residual_in_lockstep(record_property):

@@ -117,6 +117,14 @@ class Estimator {
   double steady_slip_l() const { return steady_slip_l_; }
   double steady_slip_r() const { return steady_slip_r_; }
   double steady_slip_sigma() const;
+  // Start the steady channel from a slip learnt earlier (a checkpoint, read
+  // back after a restart): its mean slip and the 1-sigma it had, the
+  // position part of the channel untouched and uncorrelated with it.
+  // Returns false (and changes nothing) unless both are finite,
+  // |mean| <= kSteadySlipRestoreMax and 0 < sigma <= kSteadySlipSigmaMax.
+  static constexpr double kSteadySlipRestoreMax = 0.5;
+  static constexpr double kSteadySlipSigmaMax = 1.0;
+  bool restore_steady_slip(double mean, double sigma);
   const std::array<double, 6>& covariance() const { return p_; }  // p00 p01 p02 p11 p12 p22
 
   // For callers that share the estimator between threads (the bindings hold
