@@ -125,6 +125,12 @@ def status_lines(s: dict[str, Any]) -> list[str]:
     if denied:
         rows.append(("real time denied", "; ".join(str(d) for d in denied)))
     est = s.get("estimation", {})
+    steady = est.get("steady_slip")
+    if steady:
+        rows.append(("steady slip", f"{_fmt(steady.get('mean'), '', 4)} +- "
+                                    f"{_fmt(steady.get('sigma'), '', 4)}  wheels "
+                                    f"{_fmt(steady.get('wheels'), '', 4)}"
+                                    + (f"  ({steady['note']})" if steady.get("note") else "")))
     if est.get("fixes_gated"):
         rows.append(("position fixes", f"used {est.get('fixes_used', 0)}  dropped "
                                        f"{est.get('fixes_dropped', 0)}  gated "

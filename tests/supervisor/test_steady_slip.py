@@ -9,6 +9,7 @@ import math
 
 import pytest
 
+from slipd.ctl import status_lines
 from slipd.docfile import write_doc, write_sealed_doc
 from slipd.lockstep import lockstep_rig
 from slipd.steady_slip import (
@@ -97,6 +98,8 @@ def test_the_supervisor_restores_it_and_writes_it_back(tmp_path):
         st = ls.sup.status()["estimation"]["steady_slip"]
         assert st["note"].startswith("restored steady slip +0.0300 (sigma 0.0100)"), st
         assert st["mean"] == pytest.approx(0.03) and st["sigma"] >= 0.01
+        row = [ln for ln in status_lines(ls.sup.status()) if ln.startswith("steady slip")]
+        assert len(row) == 1 and "0.0300 +- 0.0100" in row[0] and "restored" in row[0], row
         ls.wait_ready()
     # closing checkpointed what the estimator holds now: the same mean (the
     # robot stood still), a sigma grown by the channel's random walk
