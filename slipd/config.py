@@ -370,6 +370,16 @@ class LimitsConfig:
                                   lo_open=True)
     command_timeout_s: float = _num(0.5, 0.0, 60.0, "s", "velocity mode; 0 = none")
     stop_settle_s: float = _num(0.3, 0.0, 10.0, "s", "hold at rest before disarming")
+    # At rest means the robot, not only its wheels: on ice the wheels can
+    # stand while the body slides. The body's speed is the traction
+    # observer's (the wheel forces corrected by the position fixes), averaged
+    # over the stop_settle_s the wheels stood (at rest that mean scatters by
+    # 0.012-0.015 m/s, 1 sigma, over 0.3 s with 5 mm fixes at 20 Hz). Without
+    # a position fix used within estimation.fix_max_age_s the wheels alone
+    # count.
+    stop_body_speed_max_mps: float = _num(0.03, 0.0, 10.0, "m/s", "at rest: the body's "
+                                          "mean speed over stop_settle_s below this too; "
+                                          "0 = the wheels alone")
     workspace_half_width_m: float = _num(1000.0, 0.0, 1e6, "m", "plans and position fixes "
                                          "stay within |x|, |y| <= this", lo_open=True)
 

@@ -110,6 +110,7 @@ _ST_HEADING = CYCLE_STATUS["HEADING_ERROR"]
 _ST_WEIGHT = CYCLE_STATUS["WEIGHT_NORM"]
 _ST_NAMES = {code: name for name, code in CYCLE_STATUS.items()}
 _FIXES_COL = _COL["fixes_used"]
+_BODY_SPEED_COL = _COL["body_speed_tr"]
 # The controller's StepStatus, as the bindings word it (Controller.step_scalars).
 _STEP_REASONS = {
     1: "measurement contains NaN or infinite values; step not taken",
@@ -501,6 +502,10 @@ class ControlLoop:
         self._fix_at = -math.inf
         self._rest_since: float | None = None
         self._final_since: float | None = None
+        # The traction observer's body speed summed over the cycles since
+        # _rest_since, and their count (the at-rest test's mean).
+        self._rest_body_sum = 0.0
+        self._rest_n = 0
         self._ref = [0.0] * 7
         self._vref = [0.0, 0.0]     # velocity-mode generator (v, w)
         self._send_streak = 0
@@ -1233,23 +1238,48 @@ class ControlLoop:
             self._finish_stop(f"not at rest within stop.max_duration_s = "
                               f"{st.max_duration_s:g} s; drives idled anyway")
             return
-        # disarm once the reference is final and the wheels are at rest
+        # Disarm once the reference is final and the robot is at rest: both
+        # wheels below _AT_REST_MPS for stop_settle_s, and the body's mean
+        # speed over that time below limits.stop_body_speed_max_mps (on ice
+        # the wheels can stand while the body slides; the traction
+        # observer's speed is the one the position fixes correct, so it
+        # counts only while fixes are used). A window the body moved in
+        # starts another.
         if final:
-            at_rest = abs(nu_l) < _AT_REST_MPS and abs(nu_r) < _AT_REST_MPS
-            if at_rest:
+            body = row[_BODY_SPEED_COL]
+            if abs(nu_l) < _AT_REST_MPS and abs(nu_r) < _AT_REST_MPS:
                 if self._rest_since is None:
                     self._rest_since = now
+                    self._rest_body_sum, self._rest_n = 0.0, 0
+                self._rest_body_sum += body
+                self._rest_n += 1
             else:
                 self._rest_since = None
             if self._final_since is None:
                 self._final_since = now
             settled = self._rest_since is not None and \
                 now - self._rest_since >= lim.stop_settle_s
+            body_mean = self._rest_body_sum / self._rest_n if self._rest_n else 0.0
+            if settled and self._body_moving(now, body_mean):
+                settled = False
+                self._rest_since = now
+                self._rest_body_sum, self._rest_n = 0.0, 0
             if settled:
                 self._finish_stop("at rest")
             elif now - self._final_since > lim.stop_settle_s + _MAX_SETTLE_S:
-                self._finish_stop(f"reference at rest, wheels not within "
-                                  f"{lim.stop_settle_s + _MAX_SETTLE_S:g} s; drives idled")
+                self._finish_stop(f"reference at rest, robot not within "
+                                  f"{lim.stop_settle_s + _MAX_SETTLE_S:g} s (wheels "
+                                  f"{nu_l:+.3f} / {nu_r:+.3f} m/s, body now {body:+.3f} m/s); "
+                                  "drives idled")
+
+    def _body_moving(self, now: float, body_mean_mps: float) -> bool:
+        """The body's mean speed over the settle window says it moves
+        (limits.stop_body_speed_max_mps; never without a position fix used
+        within estimation.fix_max_age_s, nor when the limit is 0)."""
+        vb = self.cfg.limits.stop_body_speed_max_mps
+        if vb <= 0.0 or now - self._fix_at > self.cfg.estimation.fix_max_age_s:
+            return False
+        return not abs(body_mean_mps) < vb
 
     # -- braking -------------------------------------------------------------------
     def floor_decel_mps2(self) -> float:
