@@ -28,14 +28,14 @@ from dataclasses import dataclass
 
 from slipd.docfile import read_sealed_doc, write_sealed_doc
 
-__all__ = ["MAX_FILE_BYTES", "SteadySlip", "SteadySlipError", "read_steady_slip",
-           "save_steady_slip"]
+__all__ = ["MAX_FILE_BYTES", "MEAN_MAX", "SIGMA_MAX", "SteadySlip", "SteadySlipError",
+           "read_steady_slip", "save_steady_slip"]
 
 FORMAT = "slipd-steady-slip"
 VERSION = 1
 MAX_FILE_BYTES = 4096
 MEAN_MAX = 0.5    # |mean slip| the estimator accepts (Estimator::kSteadySlipRestoreMax)
-SIGMA_MAX = 1.0   # its 1-sigma (Estimator::kSteadySlipSigmaMax)
+SIGMA_MAX = 1.0   # its 1-sigma (Estimator::kSteadySlipSigmaMax; the filter caps it there)
 GEOMETRY_REL_TOL = 1e-9  # the same configured radius and track, written as floats
 
 

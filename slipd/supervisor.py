@@ -569,8 +569,8 @@ class Supervisor:
                           self.cfg.robot.wheel_radius_m, self.cfg.robot.track_m)
         try:
             save_steady_slip(self.cfg.steady_slip_path, slip)
-        except SteadySlipError:
-            pass  # an estimate outside what a restart takes is not kept
+        except SteadySlipError as exc:  # a mean beyond +-0.5: not a steady slip to keep
+            log.debug("steady slip not checkpointed: %s", exc)
         except OSError as exc:
             self._warn(f"cannot write the steady slip to {self.cfg.steady_slip_path}: "
                        f"{exc.strerror or exc}")

@@ -129,3 +129,19 @@ def test_restore_off_starts_from_the_prior(tmp_path):
     with _daemon(str(state), restore_steady_slip=False) as ls:
         st = ls.sup.status()["estimation"]["steady_slip"]
         assert st["mean"] == 0.0 and st["note"] == "", st
+
+
+def test_a_long_idle_keeps_the_mean_with_sigma_at_most_1(tmp_path):
+    """Without information the steady channel's variance grows by its random
+    walk (0.01 / sqrt(s)) up to the estimator's cap (sigma 1, the largest a
+    file may hold); the checkpoint after a long idle still keeps the mean.
+    (No position fixes here: the idle robot's disturbance rolls it, and
+    fixes of that would teach the channel.)"""
+    state = tmp_path / "state"
+    save_steady_slip(state / "steady_slip.msgpack", SteadySlip(0.03, 0.999, R, D))
+    with lockstep_rig("floor-a", seed=2, state_dir=str(state), fixes=False) as ls:
+        ls.run_for(100.0)  # 0.999^2 + 1e-4 * 100 > 1: at the cap
+        assert ls.sup.estimator.steady_slip_sigma == 1.0
+        assert ls.sup.estimator.steady_slip_mean == pytest.approx(0.03)
+    back = read_steady_slip(state / "steady_slip.msgpack", R, D)
+    assert back.mean == pytest.approx(0.03) and back.sigma == 1.0
