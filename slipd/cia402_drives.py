@@ -47,7 +47,8 @@ class Cia402Drives:
             counts_per_rev=d.counts_per_rev, max_torque_nm=tau_max / r.gear_ratio,
             quick_stop_option=d.quick_stop_option,
             fault_reaction_option=d.fault_reaction_option, torque_offset=d.torque_offset,
-            sync_miss_limit=d.sync_miss_limit, emcy_storm_per_s=d.emcy_storm_per_s)
+            sync_miss_limit=d.sync_miss_limit, emcy_storm_per_s=d.emcy_storm_per_s,
+            velocity_unit=d.velocity_unit)
         axes_of: dict[int, int] = {}
         for nid, ax in ((d.left_node_id, d.left_axis), (d.right_node_id, d.right_axis)):
             axes_of[nid] = max(axes_of.get(nid, 0), ax + 1)

@@ -4,7 +4,8 @@ SDO about what slipd relies on, read only.
 Per node: device type 0x1000 (profile 402), identity 0x1018, producer
 heartbeat 0x1017; per axis: supported drive modes 0x6502 (a torque mode:
 cyclic synchronous 10 or profile 4), modes of operation display 0x6061,
-max torque 0x6072, rated torque 0x6076, the stop reactions 0x605A/0x605E;
+max torque 0x6072, rated torque 0x6076, the stop reactions 0x605A/0x605E,
+the SI unit velocity 0x60A9 against ``[drives] velocity_unit``;
 the PDO mapping slipd uses (RPDO 1/2 0x1600.., TPDO 1-4 0x1A00..) as the
 node holds it now. Nothing is written: slipd configures CiA 402 nodes
 itself at start-up (firmware_io.cia402.client).
@@ -41,6 +42,37 @@ def _mapping(node: object, index: int) -> str:
         e = int(sdo[index][s].raw)
         entries.append(f"0x{e >> 16:04X}:{(e >> 8) & 0xFF:02X}/{e & 0xFF}")
     return ", ".join(entries) or "empty"
+
+
+def _velocity_unit(node: object, od: object, ax: int, want: str, rep: NodeReport,
+                   tag: str) -> None:
+    """What 0x60A9 says about 0x606C's unit, and whether ``want`` agrees
+    (the same judgement as Cia402Axis configuration, read only)."""
+    from canopen.sdo.exceptions import SdoAbortedError
+
+    idx = axis_index(0x60A9, ax)
+    if idx not in od:  # type: ignore[operator]
+        rep.facts.append(f"{tag}no SI unit velocity 0x{idx:04X} in the EDS (velocity_unit = "
+                         f"{want})")
+        if want == "from_drive":
+            rep.problems.append(f"{tag}velocity_unit = from_drive needs 0x{idx:04X}")
+        return
+    try:
+        code = int(node.sdo[idx].raw)  # type: ignore[attr-defined]
+    except SdoAbortedError as exc:
+        rep.facts.append(f"{tag}SI unit velocity 0x{idx:04X}: {codec.describe_abort(exc.code)}")
+        if want == "from_drive":
+            rep.problems.append(f"{tag}velocity_unit = from_drive needs 0x{idx:04X}")
+        return
+    name = codec.velocity_unit_name(code)
+    rep.facts.append(f"{tag}SI unit velocity 0x{idx:04X} {codec.describe_si_unit(code)} "
+                     f"(velocity_unit = {want})")
+    if name is None and want == "from_drive":
+        rep.problems.append(f"{tag}0x{idx:04X} {codec.describe_si_unit(code)} is not a velocity "
+                            "unit slipd knows; set velocity_unit")
+    elif name is not None and want not in ("from_drive", name):
+        rep.problems.append(f"{tag}velocity 0x606C is in {name} (0x{idx:04X}), velocity_unit "
+                            f"says {want}")
 
 
 def survey_cia402(bus: can.BusABC, cfg: Config, *, clock: Callable[[], float],
@@ -105,6 +137,7 @@ def survey_cia402(bus: can.BusABC, cfg: Config, *, clock: Callable[[], float],
                     if axis_index(index, ax) in od:
                         rep.facts.append(f"{tag}{what} 0x{index:04X} "
                                          f"{int(node.sdo[axis_index(index, ax)].raw)}")
+                _velocity_unit(node, od, ax, d.velocity_unit, rep, tag)
                 rno, tnos = pdo_numbers(ax)
                 rep.facts.append(f"{tag}RPDO {rno} mapping {_mapping(node, 0x1600 + rno - 1)}")
                 for t in tnos:

@@ -251,7 +251,13 @@ class DrivesConfig:
                                            "(0x605E) after slipd's heartbeat is silent this long")
     counts_per_rev: int = _num(8192, 1, 1 << 24, "counts/rev",
                                "CiA 402: position increments per motor revolution (0x6064; "
-                               "velocity 0x606C in increments/s)")
+                               "and 0x606C with velocity_unit = increments_per_s)")
+    velocity_unit: str = _choice("increments_per_s", ("increments_per_s", "rpm", "0.1rpm",
+                                                      "0.01rpm", "0.001rpm", "from_drive"),
+                                 "CiA 402: the unit of velocity actual value 0x606C: "
+                                 "position increments/s, (fractions of) motor rpm as the "
+                                 "drive's SI unit velocity 0x60A9 says (EPOS4, Nanotec), or "
+                                 "from_drive: read 0x60A9 at start-up")
     torque_offset: bool = _plain(False, "CiA 402: map torque offset 0x60B2 into the RPDO "
                                  "(written 0)")
     quick_stop_option: int = _num(2, -32768, 32767, "", "CiA 402 0x605A: 2 = quick stop "

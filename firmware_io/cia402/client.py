@@ -5,7 +5,8 @@ Start-up (:meth:`Cia402Axis.configure`, SDO, never in the loop thread; the
 supervisor runs it when it opens and again at a start request if it had
 failed): NMT pre-operational; device type 0x1000 must be CiA 402; supported
 modes 0x6502 give cyclic synchronous torque (10) or, lacking it, profile
-torque (4), and a drive with neither is refused; modes of operation 0x6060
+torque (4), and a drive with neither is refused; the SI unit velocity
+0x60A9 read and judged (see Units, below); modes of operation 0x6060
 written and its display 0x6061 read back; max torque 0x6072 from the
 configuration; quick stop option 0x605A and fault reaction option 0x605E
 (the drive brakes by itself if the host dies); interpolation period 0x60C2
@@ -27,7 +28,14 @@ enabled). The SYNC after the RPDOs is the network's (end of cycle).
 
 Units: torque N m (wheel side at the API, motor side on the wire via
 ``gear_ratio``), position increments per motor revolution
-``counts_per_rev``, velocity increments/s, angles rad, speeds m/s.
+``counts_per_rev``, angles rad, speeds m/s. Velocity actual value 0x606C
+in ``velocity_unit``: position increments/s, or the (fractions of) rpm a
+drive with user units reports (its SI unit velocity 0x60A9, see
+:data:`firmware_io.cia402.codec.VELOCITY_UNIT_CODES`); ``from_drive``
+reads 0x60A9 at configuration (SDO, never in the loop) and refuses an
+encoding slipd does not know. A configured unit that contradicts what the
+drive's 0x60A9 says is refused too (CiA 402-2: 0x606C is in the drive's
+velocity units), where the drive has the object.
 """
 
 from __future__ import annotations
@@ -75,6 +83,10 @@ FAULT_NMT_STATE = 62
 FAULT_NOT_FOLLOWING = 63
 
 
+FROM_DRIVE = "from_drive"  # Cia402Settings.velocity_unit: read 0x60A9 at configuration
+_KNOWN_UNITS = ", ".join(f"{n} 0x{c:08X}" for n, c in codec.VELOCITY_UNIT_CODES.items())
+
+
 class Cia402ConfigError(RuntimeError):
     """Start-up configuration of a drive failed (one line: node, object, why)."""
 
@@ -97,6 +109,7 @@ class Cia402Settings:
     following_miss_limit: int = 5          # TPDOs in CST with bit 12 clear -> fault
     emcy_storm_per_s: int = 20             # EMCY frames in one second -> storm fault
     position_every_sync: int = 1           # transmission type of the position TPDO
+    velocity_unit: str = codec.INCREMENTS_PER_S  # of 0x606C; or rpm.., or FROM_DRIVE
 
 
 class Cia402Node:
@@ -177,6 +190,15 @@ class Cia402Axis(WheelDriver):
         self.direction = int(direction)
         self.settings = s = settings or Cia402Settings()
         self._clock = clock
+        if s.velocity_unit not in (*codec.VELOCITY_UNITS, FROM_DRIVE):
+            raise ValueError(f"velocity_unit must be one of {', '.join(codec.VELOCITY_UNITS)} "
+                             f"or {FROM_DRIVE}, got {s.velocity_unit!r}")
+        # 0x606C's unit and motor rev/s per unit of it; from_drive: known once
+        # configured (NaN speeds until then; nothing arms unconfigured)
+        self.velocity_unit: str | None = None if s.velocity_unit == FROM_DRIVE \
+            else s.velocity_unit
+        self._rev_s_per_vel = math.nan if self.velocity_unit is None \
+            else codec.rev_s_per_unit(self.velocity_unit, s.counts_per_rev)
         missing = missing_objects(node.od, self.axis)
         if s.torque_offset and axis_index(0x60B2, self.axis) not in node.od:
             missing.append(f"0x{axis_index(0x60B2, self.axis):04X} torque offset")
@@ -196,7 +218,7 @@ class Cia402Axis(WheelDriver):
         # received (the loop's thread writes, others read plain attributes)
         self.statusword = 0
         self.sw_at: float | None = None
-        self.vel_counts_s = 0
+        self.vel_raw = 0  # 0x606C as sent, in velocity_unit
         self.pos_counts = 0
         self.torque_permille = 0
         self.mode_display = 0
@@ -274,6 +296,7 @@ class Cia402Axis(WheelDriver):
         s = self.settings
         n = self.node
         ax = self.axis
+        self.warnings = []
         n.net.nmt(self.node_id, "PRE-OPERATIONAL")
         dev = self._read(0x1000, "device type")
         if dev & 0xFFFF != 402:
@@ -286,6 +309,8 @@ class Cia402Axis(WheelDriver):
             raise Cia402ConfigError(f"{self._where()} offers no torque mode: supported drive "
                                     f"modes 0x{modes:08X} ({have}); slipd needs cyclic "
                                     "synchronous torque (10) or profile torque (4)")
+        # Read before anything is written: a unit slipd refuses changes nothing.
+        unit = self._velocity_unit()
         rated_mnm = self._read(axis_index(0x6076, ax), "motor rated torque")
         if rated_mnm <= 0:
             raise Cia402ConfigError(f"{self._where()}: motor rated torque 0x6076 is "
@@ -300,7 +325,6 @@ class Cia402Axis(WheelDriver):
         self.mode = mode
         permille = min(65535, math.ceil(s.max_torque_nm / self.rated_torque_nm * 1000.0))
         self._write(axis_index(0x6072, ax), permille, "max torque [per mille]")
-        self.warnings = []
         for index, value in ((0x605A, s.quick_stop_option), (0x605E, s.fault_reaction_option)):
             idx = axis_index(index, ax)
             if self._has(idx):
@@ -321,10 +345,58 @@ class Cia402Axis(WheelDriver):
         consumer = (s.master_node_id << 16) | round(s.drive_consumer_timeout_s * 1e3)
         self._write(0x1016, consumer, "consumer heartbeat time", sub=1)
         self._map_pdos()
+        self.velocity_unit = unit
+        self._rev_s_per_vel = codec.rev_s_per_unit(unit, s.counts_per_rev)
         n.net.nmt(self.node_id, "OPERATIONAL")
         n.started_at = self._clock()
         n.configured = True
         self.syncs_unanswered = 0  # SYNCs before operational were not missed answers
+
+    def _velocity_unit(self) -> str:
+        """The unit of 0x606C: the configured one, checked against the drive's
+        SI unit velocity 0x60A9 where it has one, or (``from_drive``) the one
+        0x60A9 gives. One Cia402ConfigError line for a unit it refuses."""
+        want = self.settings.velocity_unit
+        idx = axis_index(0x60A9, self.axis)
+        fix = ("set [drives] velocity_unit to the unit of 0x606C (" +
+               ", ".join(codec.VELOCITY_UNITS) + ")")
+        if not self._has(idx):
+            if want == FROM_DRIVE:
+                raise Cia402ConfigError(f"{self._where()}: velocity_unit = from_drive, but the "
+                                        f"EDS {self.node.eds_path.name} has no 0x{idx:04X} SI "
+                                        f"unit velocity; {fix}")
+            return want
+        try:
+            code: int | None = int(self._sdo(idx).raw)
+        except SdoAbortedError as exc:
+            if want == FROM_DRIVE:
+                raise Cia402ConfigError(f"{self._where()}: velocity_unit = from_drive, but "
+                                        f"reading 0x{idx:04X} SI unit velocity: "
+                                        f"{codec.describe_abort(exc.code)}; {fix}") from None
+            code = None  # listed in the EDS, absent in the drive: the configured unit stands
+        except SdoCommunicationError as exc:
+            raise Cia402ConfigError(f"{self._where()} did not answer (SDO read of 0x{idx:04X} "
+                                    f"SI unit velocity: {exc})") from None
+        if code is None:
+            return want
+        name = codec.velocity_unit_name(code)
+        shown = codec.describe_si_unit(code)
+        if want == FROM_DRIVE:
+            if name is None:
+                raise Cia402ConfigError(f"{self._where()}: SI unit velocity 0x{idx:04X} is "
+                                        f"{shown}, not an encoding slipd knows ({_KNOWN_UNITS}); "
+                                        f"{fix}")
+            return name
+        if name is not None and name != want:
+            raise Cia402ConfigError(f"{self._where()}: [drives] velocity_unit = {want}, but the "
+                                    f"drive's SI unit velocity 0x{idx:04X} is {shown}: its "
+                                    f"velocity 0x606C is in {name}; set velocity_unit = "
+                                    f"\"{name}\" or \"from_drive\"")
+        if name is None:
+            self.warnings.append(f"{self._where()}: SI unit velocity 0x{idx:04X} is {shown}, "
+                                 f"which slipd does not know; 0x606C taken in {want} as "
+                                 "configured")
+        return want
 
     def _map_pdos(self) -> None:
         s = self.settings
@@ -378,7 +450,7 @@ class Cia402Axis(WheelDriver):
             self.malformed += 1
             return
         sw, vel, tq = _TPDO_A.unpack(data)
-        self.statusword, self.vel_counts_s, self.torque_permille = sw, vel, tq
+        self.statusword, self.vel_raw, self.torque_permille = sw, vel, tq
         self.sw_at = self.fb_at = self._clock()
         self.syncs_unanswered = 0
         if (self.mode is OpMode.CYCLIC_SYNC_TORQUE and self._want_enabled
@@ -549,8 +621,9 @@ class Cia402Axis(WheelDriver):
     def snapshot(self) -> DriverState:
         now = self._clock()
         k = self.direction * _TWO_PI / (self.settings.counts_per_rev * self.gear_ratio)
+        kv = self.direction * _TWO_PI * self._rev_s_per_vel / self.gear_ratio
         have_fb = self.fb_at is not None
-        speed = self.vel_counts_s * k if have_fb else math.nan
+        speed = self.vel_raw * kv if have_fb else math.nan
         angle = self.pos_counts * k if self.pos_at is not None else math.nan
         st = self.state
         if st is DriveState.OPERATION_ENABLED and self._want_enabled:
@@ -577,7 +650,7 @@ class Cia402Axis(WheelDriver):
             errors=0 if emcy is None else emcy[1],
             error_names=() if emcy is None else (codec.describe_emcy(emcy[1], emcy[2]),),
             motor_pos_rev=self.pos_counts / self.settings.counts_per_rev,
-            motor_vel_rev_s=self.vel_counts_s / self.settings.counts_per_rev,
+            motor_vel_rev_s=self.vel_raw * self._rev_s_per_vel,
             torque_command_nm=self.torque_command_nm,
             torque_estimate_nm=(self.torque_permille * 1e-3 * rated * self.gear_ratio
                                 * self.direction) if have_fb else math.nan,
@@ -611,5 +684,5 @@ def interpolation_period(period_s: float) -> tuple[int, int]:
     raise ValueError(f"cycle period {period_s!r} s has no 0x60C2 representation")
 
 
-__all__ = ["Cia402Axis", "Cia402ConfigError", "Cia402Node", "Cia402Settings",
+__all__ = ["FROM_DRIVE", "Cia402Axis", "Cia402ConfigError", "Cia402Node", "Cia402Settings",
            "interpolation_period"]

@@ -126,6 +126,61 @@ SUPPORTED_MODE_BIT: dict[OpMode, int] = {
 }
 
 
+# -- SI unit velocity 0x60A9 (CiA 402-2 / ETG.6010 "SI unit" encoding) ---------
+# UNSIGNED32: byte 3 (bits 24-31) the prefix, a power of ten as a signed byte;
+# byte 2 (bits 16-23) the numerator's unit, byte 1 (bits 8-15) the
+# denominator's, byte 0 reserved (0). Revolution is 0xB4 and minute 0x47, so
+# rpm is 0x00B44700 and 0.001 rpm (prefix -3 = 0xFD) 0xFDB44700: Nanotec's
+# "60A9h SI Unit Velocity" (bits 24-31 exponent, 16-23 position unit, 8-15
+# time unit, preset 00B44700h) and Synapticon SOMANET's 0x60A9 table (1, 0.1,
+# 0.01, 0.001 rpm = 0x00B44700, 0xFFB44700, 0xFEB44700, 0xFDB44700), which
+# Maxon's EPOS4 follows. The velocity actual value 0x606C is in these units.
+# Only these four are known here: a drive reporting anything else (a linear
+# unit such as 0xFD010300 mm/s, another prefix, a non-zero reserved byte) is
+# refused rather than guessed at.
+SI_REVOLUTION = 0xB4
+SI_MINUTE = 0x47
+VELOCITY_UNIT_CODES: dict[str, int] = {
+    "rpm": 0x00B44700,
+    "0.1rpm": 0xFFB44700,
+    "0.01rpm": 0xFEB44700,
+    "0.001rpm": 0xFDB44700,
+}
+# The default of a drive without user units: 0x606C in position increments
+# per second (the encoder's counts, ``counts_per_rev`` per motor revolution).
+INCREMENTS_PER_S = "increments_per_s"
+VELOCITY_UNITS = (INCREMENTS_PER_S, *VELOCITY_UNIT_CODES)
+
+
+def velocity_unit_name(code: int) -> str | None:
+    """The slipd name of a 0x60A9 value (``"0.001rpm"``), None if unknown."""
+    code = int(code) & 0xFFFFFFFF
+    for name, value in VELOCITY_UNIT_CODES.items():
+        if value == code:
+            return name
+    return None
+
+
+def describe_si_unit(code: int) -> str:
+    """``0xFDB44700 (0.001 rpm)``, or the fields of an unknown encoding."""
+    code = int(code) & 0xFFFFFFFF
+    name = velocity_unit_name(code)
+    if name is not None:
+        return f"0x{code:08X} ({name.replace('rpm', ' rpm').strip()})"
+    prefix = (code >> 24) - 256 if code >> 31 else code >> 24
+    return (f"0x{code:08X} (prefix 10^{prefix}, unit 0x{(code >> 16) & 0xFF:02X} / "
+            f"0x{(code >> 8) & 0xFF:02X}, reserved 0x{code & 0xFF:02X})")
+
+
+def rev_s_per_unit(unit: str, counts_per_rev: int) -> float:
+    """Motor revolutions per second of one unit of 0x606C in ``unit``."""
+    if unit == INCREMENTS_PER_S:
+        return 1.0 / int(counts_per_rev)
+    code = VELOCITY_UNIT_CODES[unit]  # KeyError: not a unit slipd knows
+    prefix = (code >> 24) - 256 if code >> 31 else code >> 24
+    return 10.0 ** prefix / 60.0
+
+
 def supported_modes(word: int) -> list[OpMode]:
     return [m for m, bit in SUPPORTED_MODE_BIT.items() if int(word) >> bit & 1]
 
@@ -260,5 +315,5 @@ def axis_index(index: int, axis: int) -> int:
 
 __all__ = [name for name in dir() if name.isupper() or name in (
     "DriveState", "OpMode", "axis_index", "describe_abort", "describe_emcy",
-    "describe_statusword", "drive_state", "emcy_class", "next_command",
-    "supported_modes", "torque_mode")]
+    "describe_si_unit", "describe_statusword", "drive_state", "emcy_class", "next_command",
+    "rev_s_per_unit", "supported_modes", "torque_mode", "velocity_unit_name")]

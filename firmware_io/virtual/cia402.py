@@ -27,9 +27,18 @@ What it does, per CiA 301 / 402-2:
   controller) and the fault reaction 0x605E; quick stop follows 0x605A.
   Both ramps brake the wheel (a velocity loop to rest at max torque 0x6072),
   so a robot whose host died stops by itself.
+* Velocity actual value 0x606C in the unit its SI unit velocity 0x60A9
+  (CiA 402-2 / ETG.6010 encoding) says: ``velocity_unit="rpm"`` (or
+  "0.1rpm", "0.01rpm", "0.001rpm", or a raw 0x60A9 value) sets 0x60A9 and
+  0x606C follows it, as an EPOS4 or a Nanotec drive reports rpm; the default
+  ``"increments_per_s"`` is a drive without user units: 0x606C in encoder
+  increments/s and 0x60A9 absent (an SDO read of it aborts 0x06020000). An
+  unknown 0x60A9 value leaves 0x606C in increments/s.
 * Injected faults for tests: an EMCY with any code (the drive then faults),
   an EMCY storm, a forced statusword, silence (no frame out, SDO unanswered),
-  a refused PDO mapping, a drive without torque modes.
+  a refused PDO mapping, a drive without torque modes, objects the EDS lists
+  that the drive lacks (``absent``: SDO aborts 0x06020000), writes refused
+  with an abort code (``refuse_write``).
 
 Lockstep (``start(threaded=False)``): frames are delivered by the virtual
 robot's BusPoller into this node's canopen Network (``network.notify``), the
@@ -220,6 +229,17 @@ class _Axis:
             self.torque_nm = 0.0
         del n
 
+    def velocity_per_rev_s(self) -> float:
+        """Units of 0x606C per motor rev/s, as 0x60A9 says (absent or not
+        known: increments/s)."""
+        n = self.node
+        idx = self.obj(0x60A9)
+        name = None if idx in n.absent or not n.has(idx) else \
+            codec.velocity_unit_name(self.od_int(0x60A9))
+        if name is None:
+            return float(n.counts_per_rev)
+        return 1.0 / codec.rev_s_per_unit(name, n.counts_per_rev)
+
     def value(self, index: int) -> int:
         """The current value of a mappable object of this axis (TPDOs)."""
         base = index - self.off
@@ -231,7 +251,8 @@ class _Axis:
             v = int(round(self.pos_rev * cpr)) & 0xFFFFFFFF
             return v - (1 << 32) if v >= 1 << 31 else v
         if base == 0x606C:
-            return max(-(1 << 31), min((1 << 31) - 1, int(round(self.vel_rev_s * cpr))))
+            per = self.velocity_per_rev_s()
+            return max(-(1 << 31), min((1 << 31) - 1, int(round(self.vel_rev_s * per))))
         if base == 0x6077:
             return max(-32768, min(32767, int(round(self.torque_nm / rated * 1000.0))))
         if base == 0x6061:
@@ -259,7 +280,8 @@ class VirtualCia402Node:
                  eds: str | Path | None = None, counts_per_rev: int = 8192,
                  rated_torque_mnm: int = 500, supported_modes: int | None = None,
                  boot_heartbeat_ms: int = 100, clock: Callable[[], float] = time.monotonic,
-                 network: canopen.Network | None = None) -> None:
+                 network: canopen.Network | None = None,
+                 velocity_unit: str | int = codec.INCREMENTS_PER_S) -> None:
         if axes not in (1, 2):
             raise ValueError(f"axes must be 1 or 2, got {axes!r}")
         self.bus = bus
@@ -272,10 +294,15 @@ class VirtualCia402Node:
         self.local = canopen.LocalNode(self.node_id, canopen.import_od(str(path), self.node_id))
         self._cache: dict[tuple[int, int], int] = {}
         self._tables: dict[int, Any] = {}
+        # Objects the EDS lists and this drive lacks (SDO: abort 0x06020000),
+        # and writes it refuses: index -> abort code (tests).
+        self.absent: set[int] = set()
+        self.refuse_write: dict[int, int] = {}
         # canopen's NmtSlave would start a periodic-send thread on a 0x1017
         # write; the heartbeat here is tick()'s.
         self.local._write_callbacks.remove(self.local.nmt.on_write)
         self.local.add_write_callback(self._on_sdo_write)
+        self.local.add_read_callback(self._on_sdo_read)
         self.network[self.node_id] = self.local
         self.axes = [_Axis(self, a) for a in range(axes)]
         od = self.local.object_dictionary
@@ -283,6 +310,7 @@ class VirtualCia402Node:
             self._set(a.obj(0x6076), rated_torque_mnm)
             if supported_modes is not None:
                 self._set(a.obj(0x6502), supported_modes)
+            self.set_velocity_unit(velocity_unit, a.axis)
         self._set(0x1017, boot_heartbeat_ms)
         del od
         self.lock = threading.RLock()
@@ -333,7 +361,27 @@ class VirtualCia402Node:
             v = self._cache[key] = self._get(index, sub)
         return v
 
+    def set_velocity_unit(self, unit: str | int, axis: int = 0) -> None:
+        """0x606C of ``axis`` in ``unit`` from now: a slipd name ("rpm",
+        "0.001rpm", ..., "increments_per_s": 0x60A9 absent) or a raw 0x60A9."""
+        idx = codec.axis_index(0x60A9, axis)
+        if unit == codec.INCREMENTS_PER_S:
+            self.absent.add(idx)
+            return
+        code = unit if isinstance(unit, int) else codec.VELOCITY_UNIT_CODES[unit]
+        self.absent.discard(idx)
+        self._set(idx, code)
+
+    def _on_sdo_read(self, index: int, subindex: int, od: Any) -> None:
+        if index in self.absent:
+            raise SdoAbortedError(0x06020000)
+        return None
+
     def _on_sdo_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        if index in self.absent:
+            raise SdoAbortedError(0x06020000)
+        if index in self.refuse_write:
+            raise SdoAbortedError(self.refuse_write[index])
         # canopen stores the value after this returns: forget every decoded
         # value, the next read decodes the stored one
         self._cache.clear()

@@ -6,6 +6,9 @@ slipd's core.
 (:mod:`firmware_io.virtual.cia402`) on the bus instead of the ODrives: by
 default nodes 1 and 2 with one axis each, ``cia402_nodes=((1, 0), (1, 1))``
 one dual-channel node; the same plant, sensors and scenarios.
+``cia402_velocity_unit`` ("rpm", "0.001rpm", ...) makes the nodes report
+velocity 0x606C in that unit (their SI unit velocity 0x60A9), as an EPOS4
+does; the default is encoder increments/s.
 
 ``VirtualRobot`` is the hardware a slipd supervisor talks to in
 hardware-in-the-loop runs. It couples
@@ -200,6 +203,7 @@ class VirtualRobot:
         drives: str = "odrive",
         cia402_nodes: tuple[tuple[int, int], tuple[int, int]] | None = None,
         cia402_modes: int | None = None,
+        cia402_velocity_unit: str | int = "increments_per_s",
     ) -> None:
         from slipd import RateTimer, SensorModel, TractionPlant
         from slipd.scenarios import floor_by_name, traction_plant_params
@@ -294,7 +298,7 @@ class VirtualRobot:
             self._buses.append(bus)
             # Lockstep: no Notifier thread; step() drains the bus itself.
             if drives == "cia402":
-                self._open_cia402(bus, cia402_modes, clock)
+                self._open_cia402(bus, cia402_modes, clock, cia402_velocity_unit)
             else:
                 odrives: list[Any] = []
                 self._open_odrives(bus, odrives, heartbeat_period_s, encoder_period_s,
@@ -351,7 +355,8 @@ class VirtualRobot:
                 )
             )
 
-    def _open_cia402(self, bus: can.BusABC, modes: int | None, clock: Clock) -> None:
+    def _open_cia402(self, bus: can.BusABC, modes: int | None, clock: Clock,
+                     velocity_unit: str | int) -> None:
         # One canopen Network for the robot's nodes (one bus object, as for
         # the ODrives); lockstep: step() drains the bus into it.
         import canopen
@@ -365,7 +370,7 @@ class VirtualRobot:
         for node_id, axis in self.cia402_nodes:
             per_node[node_id] = max(per_node.get(node_id, 0), axis + 1)
         nodes = {nid: VirtualCia402Node(bus, nid, axes=n, clock=clock, network=net,
-                                        supported_modes=modes)
+                                        supported_modes=modes, velocity_unit=velocity_unit)
                  for nid, n in per_node.items()}
         self.cia402 = nodes
         left, right = (VirtualCia402Axis(nodes[n], a) for n, a in self.cia402_nodes)

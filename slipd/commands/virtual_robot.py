@@ -336,6 +336,7 @@ def run(args: argparse.Namespace) -> int:
             imu_link_path=imu_link,
             drives=args.drives,
             cia402_nodes=args.cia402_nodes,
+            cia402_velocity_unit=args.cia402_velocity_unit,
         )
     except (BusOpenError, MulticastIsolationError, ValueError, OSError) as exc:
         if sender is not None:
@@ -422,6 +423,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cia402-nodes", type=_cia402_nodes, default=None, metavar="N:A,N:A",
                    help="CiA 402: (node:axis) of the left and right wheel (default 1:0,2:0; "
                         "1:0,1:1 is one dual-channel node)")
+    p.add_argument("--cia402-velocity-unit", default="increments_per_s",
+                   choices=("increments_per_s", "rpm", "0.1rpm", "0.01rpm", "0.001rpm"),
+                   help="CiA 402: the unit the nodes report velocity 0x606C in (their SI unit "
+                        "velocity 0x60A9; match it with [drives] velocity_unit, or from_drive)")
     p.add_argument("--can-interface", required=True,
                    help="python-can interface (virtual, socketcan, udp_multicast in a netns)")
     p.add_argument("--can-channel", required=True, help="python-can channel (vcan0, 239.x.y.z)")

@@ -105,14 +105,15 @@ class Pair:
     host's RPDOs and SYNC go out."""
 
     def __init__(self, node_id: int = 3, axes: int = 1, *, eds: str | Path | None = None,
-                 modes: int | None = None, host_node: int | None = None) -> None:
+                 modes: int | None = None, host_node: int | None = None,
+                 drive_unit: str | int = "increments_per_s", **settings) -> None:
         ch = f"cia-{uuid.uuid4().hex[:10]}"
         self.clock = SimClock()
         self.robot_bus = can.Bus(interface="virtual", channel=ch)
         self.host_bus = can.Bus(interface="virtual", channel=ch)
         self.tap = can.Bus(interface="virtual", channel=ch)
         self.vnode = VirtualCia402Node(self.robot_bus, node_id, axes=axes, clock=self.clock,
-                                       supported_modes=modes)
+                                       supported_modes=modes, velocity_unit=drive_unit)
         self.rpoll = BusPoller(self.robot_bus, [self.vnode.network.listeners[0]],
                                use_batch=False)
         self.vnode.start(threaded=False)
@@ -121,7 +122,7 @@ class Pair:
         self.hpoll.add_listener(self.net.listener)
         self.node = Cia402Node(self.net, host_node or node_id, eds, axes, self.clock)
         self.axes = [Cia402Axis(self.node, a, 20.0, 0.0625, clock=self.clock,
-                                settings=Cia402Settings(max_torque_nm=1.0))
+                                settings=Cia402Settings(**{"max_torque_nm": 1.0, **settings}))
                      for a in range(axes)]
         self.frames: list[can.Message] = []
 
@@ -355,3 +356,104 @@ def test_torque_is_zero_unless_operation_is_enabled(pair):
     assert last == struct.pack("<Hh", 0x06, 0)
     assert p.vnode.state().drive_state is DriveState.READY_TO_SWITCH_ON
     assert p.vnode.state().torque_command_nm == 0.0
+
+
+# -- velocity units: SI unit velocity 0x60A9 ---------------------------------------------
+# CiA 402-2 / ETG.6010 SI unit encoding, written out from the published tables
+# (Nanotec "60A9h SI Unit Velocity": bits 24-31 the power of ten, 16-23 the
+# position unit, 8-15 the time unit, preset 00B44700h = rpm; Synapticon
+# SOMANET 0x60A9: 1, 0.1, 0.01, 0.001 rpm = 0x00B44700, 0xFFB44700,
+# 0xFEB44700, 0xFDB44700): revolution 0xB4, minute 0x47.
+SPEC_RPM = {"rpm": 0x00B44700, "0.1rpm": 0xFFB44700, "0.01rpm": 0xFEB44700,
+            "0.001rpm": 0xFDB44700}
+
+
+def _sdo_uploads(frames: list[can.Message], node_id: int) -> list[int]:
+    """Indices of SDO upload requests (CiA 301: ccs 2, first byte 0x40)."""
+    return [struct.unpack_from("<H", m.data, 1)[0] for m in frames
+            if m.arbitration_id == 0x600 + node_id and m.data[0] == 0x40]
+
+
+def test_si_unit_velocity_codes_are_the_published_ones():
+    assert codec.VELOCITY_UNIT_CODES == SPEC_RPM
+    for name, code in SPEC_RPM.items():
+        assert code >> 16 & 0xFF == 0xB4 and code >> 8 & 0xFF == 0x47 and code & 0xFF == 0
+        prefix = code >> 24
+        prefix = prefix - 256 if prefix > 127 else prefix
+        assert codec.velocity_unit_name(code) == name
+        # one unit of 0x606C in motor rev/s: 10^prefix rev per minute
+        assert codec.rev_s_per_unit(name, 8192) == pytest.approx(10.0 ** prefix / 60.0)
+    assert codec.rev_s_per_unit("increments_per_s", 4096) == 1 / 4096
+    # mm/s (0xFD010300: milli, metre / second), rev/s and a non-zero reserved byte
+    for code in (0xFD010300, 0x00B40300, 0x00B44701, 0xFCB44700):
+        assert codec.velocity_unit_name(code) is None
+    assert codec.describe_si_unit(0xFDB44700) == "0xFDB44700 (0.001 rpm)"
+    assert codec.describe_si_unit(0xFD010300) == \
+        "0xFD010300 (prefix 10^-3, unit 0x01 / 0x03, reserved 0x00)"
+
+
+@pytest.mark.parametrize(("drive_unit", "host_unit", "raw"), [
+    ("increments_per_s", "increments_per_s", 8192),   # 1 rev/s at 8192 counts/rev
+    ("rpm", "rpm", 60),
+    ("0.1rpm", "0.1rpm", 600),
+    ("0.001rpm", "0.001rpm", 60_000),
+    ("0.01rpm", "from_drive", 6_000),
+])
+def test_velocity_actual_value_in_the_drives_unit(pair, drive_unit, host_unit, raw):
+    """The virtual drive turns at 1 motor rev/s: 0x606C on the wire is that
+    in its unit, and the host's wheel speed is 1 rev/s / 20 whatever the unit."""
+    p = pair(node_id=3, drive_unit=drive_unit, velocity_unit=host_unit)
+    ax = p.axes[0]
+    ax.configure()
+    assert ax.velocity_unit == (drive_unit if host_unit == "from_drive" else host_unit)
+    assert 0x60A9 in _sdo_uploads(p.captured(), 3)  # read at configuration, over SDO
+    p.cycle(n=3)
+    tpdo = next(m for m in reversed(p.captured()) if m.arbitration_id == 0x183)
+    assert struct.unpack("<Hih", tpdo.data)[1] == raw
+    s = ax.snapshot()
+    assert s.motor_vel_rev_s == pytest.approx(1.0)
+    assert s.wheel_speed_rad_s == pytest.approx(2 * 3.141592653589793 / 20.0)
+
+
+@pytest.mark.parametrize(("drive_unit", "host_unit", "eds_without", "words"), [
+    ("increments_per_s", "from_drive", False,
+     r"node 3: velocity_unit = from_drive, but reading 0x60A9 SI unit velocity: SDO abort "
+     r"0x06020000 \(object does not exist in the object dictionary\); set \[drives\] "
+     r"velocity_unit to the unit of 0x606C"),
+    ("rpm", "from_drive", True,
+     r"node 3: velocity_unit = from_drive, but the EDS no-si-unit.eds has no 0x60A9"),
+    (0xFD010300, "from_drive", False,
+     r"node 3: SI unit velocity 0x60A9 is 0xFD010300 \(prefix 10\^-3, unit 0x01 / 0x03, "
+     r"reserved 0x00\), not an encoding slipd knows \(rpm 0x00B44700, 0.1rpm 0xFFB44700"),
+    ("rpm", "increments_per_s", False,
+     r"node 3: \[drives\] velocity_unit = increments_per_s, but the drive's SI unit velocity "
+     r"0x60A9 is 0x00B44700 \(rpm\): its velocity 0x606C is in rpm; set velocity_unit = "
+     r"\"rpm\" or \"from_drive\""),
+    ("0.001rpm", "rpm", False, r"velocity_unit = rpm, but .* 0xFDB44700 \(0.001 rpm\)"),
+])
+def test_a_velocity_unit_slipd_cannot_trust_is_refused_before_any_write(
+        pair, tmp_path, drive_unit, host_unit, eds_without, words):
+    eds = None
+    if eds_without:
+        text = SHIPPED_EDS[1].read_text()
+        start = text.index("[60A9]")
+        eds = tmp_path / "no-si-unit.eds"
+        eds.write_text(text[:start] + text[text.index("[", start + 1):])
+    p = pair(node_id=3, eds=eds, drive_unit=drive_unit, velocity_unit=host_unit)
+    ax = p.axes[0]
+    with pytest.raises(Cia402ConfigError, match=words) as exc:
+        ax.configure()
+    assert "\n" not in str(exc.value)
+    frames = p.captured()
+    assert _sdo_writes(frames, 3) == {}  # nothing written
+    assert not any(m.arbitration_id == 0x000 and m.data[0] == 0x01 for m in frames)  # no start
+    assert ax.arm_problem() == str(exc.value) and not p.node.configured
+
+
+def test_an_unknown_si_unit_with_a_configured_unit_is_said_once(pair):
+    p = pair(node_id=3, drive_unit=0x00B40300)  # rev/s: not one slipd knows
+    ax = p.axes[0]
+    ax.configure()
+    assert ax.warnings == ["node 3: SI unit velocity 0x60A9 is 0x00B40300 (prefix 10^0, unit "
+                           "0xB4 / 0x03, reserved 0x00), which slipd does not know; 0x606C "
+                           "taken in increments_per_s as configured"]

@@ -261,3 +261,49 @@ def test_without_any_sync_the_drives_are_never_ready():
         with pytest.raises(CommandError):
             ls.sup.start(LINE)
         assert _zero_torque(ls)
+
+
+def test_an_rpm_drive_tracks_as_the_increments_drive():
+    """A drive reporting velocity 0x606C in rpm (its SI unit velocity 0x60A9
+    0x00B44700, as an EPOS4's default) or in 0.001 rpm, with [drives]
+    velocity_unit set to match or read from the drive: the same line, the
+    same bound as the increments/s drive (test_hil_tracking's 8 mm / 4 mm).
+    1 rpm is 1/60 motor rev/s (0.33 mm/s at the rim through 20:1), 136 times
+    coarser than 8192 increments/s; measured (seed 2): max / rms 4.6505 /
+    1.9236 mm (increments/s), 4.6498 / 1.9240 (rpm), 4.6507 / 1.9234 (0.001
+    rpm): within a micrometre of each other."""
+    figures = {}
+    for drive_unit, host_unit in (("increments_per_s", "increments_per_s"), ("rpm", "rpm"),
+                                  ("0.001rpm", "from_drive")):
+        with lockstep_rig("floor-a", seed=2, protocol="cia402",
+                          robot_kwargs={"cia402_velocity_unit": drive_unit},
+                          sections={"drives": {"velocity_unit": host_unit}}) as ls:
+            assert [d.velocity_unit for d in ls.sup.drivers] == [drive_unit] * 2
+            max_err, rms = _track(ls, LINE)
+            assert ls.sup.fault is None, ls.sup.fault
+            figures[drive_unit] = (max_err, rms)
+            ls.step(2)
+            assert _zero_torque(ls)
+    print("floor-a 2 m line, max / rms error: " + ", ".join(
+        f"{u} {m * 1e3:.4f} / {r * 1e3:.4f} mm" for u, (m, r) in figures.items()))
+    for max_err, rms in figures.values():
+        assert max_err < 0.008 and rms < 0.004
+    base = figures["increments_per_s"][0]
+    assert all(abs(m - base) < 0.0005 for m, _ in figures.values())
+
+
+def test_a_velocity_unit_the_drive_contradicts_cannot_start():
+    """The drives report rpm (0x60A9 = 0x00B44700); the configuration says
+    increments/s, which would read the wheel speeds 136 times too small: the
+    start is refused with the one line, and no torque is ever sent."""
+    with lockstep_rig("floor-a", seed=2, protocol="cia402",
+                      robot_kwargs={"cia402_velocity_unit": "rpm"}) as ls:
+        ls.run_for(0.2)
+        with pytest.raises(CommandError, match=r"cannot arm: left drive: node 1: \[drives\] "
+                                               r"velocity_unit = increments_per_s, but the "
+                                               r"drive's SI unit velocity 0x60A9 is 0x00B44700 "
+                                               r"\(rpm\)"):
+            ls.sup.start(LINE)
+        assert ls.sup.state is State.IDLE and _zero_torque(ls)
+        assert all(d.state().drive_state is DriveState.SWITCH_ON_DISABLED
+                   for d in ls.robot.drives)

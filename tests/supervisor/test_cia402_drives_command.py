@@ -48,6 +48,20 @@ def test_drives_lists_and_checks_cia402_nodes():
     assert "slipd would use cyclic_sync_torque (10)" in text
     assert "producer heartbeat 0x1017 100 ms" in text
     assert "RPDO 1 mapping" in text and "TPDO 2 mapping" in text
+    # the virtual nodes' velocity is in increments/s: no 0x60A9 in the drive
+    assert "axis 0: SI unit velocity 0x60A9: SDO abort 0x06020000" in text
+
+
+def test_drives_checks_the_velocity_unit_against_the_drives_0x60a9():
+    text, ok = _survey({"cia402_velocity_unit": "0.001rpm"})
+    print(text)
+    assert ok == [False, False]
+    assert ("axis 0: SI unit velocity 0x60A9 0xFDB44700 (0.001 rpm) (velocity_unit = "
+            "increments_per_s)") in text
+    assert "! axis 0: velocity 0x606C is in 0.001rpm (0x60A9), velocity_unit says " \
+           "increments_per_s" in text
+    text, ok = _survey({"cia402_velocity_unit": "0.001rpm"}, {"velocity_unit": "from_drive"})
+    assert ok == [True, True], text
 
 
 def test_drives_names_what_is_wrong():

@@ -38,6 +38,8 @@ def test_example_config_is_valid():
     ({"drives": {"left_node_id": 1.5}}, "drives.left_node_id", ["1.5", "integer"]),
     ({"drives": {"right_node_id": 0}}, "drives.right_node_id", ["differ"]),
     ({"drives": {"left_direction": 2}}, "drives.left_direction", ["2", "1, -1"]),
+    ({"drives": {"velocity_unit": "rad/s"}}, "drives.velocity_unit",
+     ["'rad/s'", "'increments_per_s'", "'0.001rpm'", "'from_drive'"]),
     ({"imu": {"on_stale": "ignore"}}, "imu.on_stale", ["'ignore'", "'fault'", "'degrade'"]),
     ({"imu": {"baudrate": 12345}}, "imu.baudrate", ["12345", "921600"]),
     ({"imu": {"required_at_start": "yes"}}, "imu.required_at_start", ["true or false"]),

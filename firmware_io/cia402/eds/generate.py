@@ -31,6 +31,10 @@ AXIS_OBJECTS = [
     (0x6072, "Max torque", U16, "rw", "1000", 1),
     (0x6076, "Motor rated torque", U32, "rw", "500", 0),
     (0x6077, "Torque actual value", I16, "ro", "0", 1),
+    # CiA 402-2 / ETG.6010 SI unit encoding: 0x00B44700 rpm (the virtual
+    # drive reports 0x606C in increments/s and answers reads of it with abort
+    # 0x06020000 unless it is given a velocity unit)
+    (0x60A9, "SI unit velocity", U32, "rw", "0x00B44700", 0),
     (0x60B2, "Torque offset", I16, "rw", "0", 1),
     # bits 3 (profile torque) and 9 (cyclic synchronous torque)
     (0x6502, "Supported drive modes", U32, "ro", "0x00000208", 0),
