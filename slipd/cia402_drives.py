@@ -48,7 +48,9 @@ class Cia402Drives:
             quick_stop_option=d.quick_stop_option,
             fault_reaction_option=d.fault_reaction_option, torque_offset=d.torque_offset,
             sync_miss_limit=d.sync_miss_limit, emcy_storm_per_s=d.emcy_storm_per_s,
-            velocity_unit=d.velocity_unit)
+            velocity_unit=d.velocity_unit,
+            # profile torque's slope 0x6087: the loop's own rate limit, motor side
+            torque_rate_nm_per_s=cfg.limits.torque_rate_max_nm_per_s / r.gear_ratio)
         axes_of: dict[int, int] = {}
         for nid, ax in ((d.left_node_id, d.left_axis), (d.right_node_id, d.right_axis)):
             axes_of[nid] = max(axes_of.get(nid, 0), ax + 1)

@@ -7,8 +7,9 @@ failed): NMT pre-operational; device type 0x1000 must be CiA 402; supported
 modes 0x6502 give cyclic synchronous torque (10) or, lacking it, profile
 torque (4), and a drive with neither is refused; the SI unit velocity
 0x60A9 read and judged (see Units, below); modes of operation 0x6060
-written and its display 0x6061 read back; max torque 0x6072 from the
-configuration; quick stop option 0x605A and fault reaction option 0x605E
+written and its display 0x6061 read back; in profile torque, the torque
+slope 0x6087 from the loop's torque rate limit (:func:`torque_slope`);
+max torque 0x6072 from the configuration; quick stop option 0x605A and fault reaction option 0x605E
 (the drive brakes by itself if the host dies); interpolation period 0x60C2
 and communication cycle period 0x1006 from the loop rate; producer
 heartbeat 0x1017 and the consumer time 0x1016 on the host's heartbeat; the
@@ -110,6 +111,7 @@ class Cia402Settings:
     emcy_storm_per_s: int = 20             # EMCY frames in one second -> storm fault
     position_every_sync: int = 1           # transmission type of the position TPDO
     velocity_unit: str = codec.INCREMENTS_PER_S  # of 0x606C; or rpm.., or FROM_DRIVE
+    torque_rate_nm_per_s: float = 20.0     # motor side -> 0x6087 in profile torque (mode 4)
 
 
 class Cia402Node:
@@ -211,6 +213,7 @@ class Cia402Axis(WheelDriver):
         self._pack = (_RPDO_OFFSET if s.torque_offset else _RPDO).pack
         # configured at start-up
         self.mode: OpMode | None = None
+        self.torque_slope: int | None = None  # 0x6087 as written (profile torque only)
         self.rated_torque_nm = math.nan
         self.config_error = ""
         self.warnings: list[str] = []
@@ -323,6 +326,23 @@ class Cia402Axis(WheelDriver):
             raise Cia402ConfigError(f"{self._where()}: modes of operation {int(mode)} written, "
                                     f"the display 0x6061 shows {shown}")
         self.mode = mode
+        self.torque_slope = None
+        if mode is OpMode.PROFILE_TORQUE:
+            # Profile torque ramps the target at the torque slope 0x6087 (CiA
+            # 402-2: per mille of rated torque per second, UNSIGNED32; 0
+            # turns the ramp off on some drives, e.g. Beckhoff AMP8000's
+            # 0x6087, and is never written). A drive's own value may be any
+            # ramp (a commissioning tool's slow one lags every command), so
+            # slipd sets the loop's rate limit: the RPDO's steps already obey
+            # it, and the drive then follows each within the cycle.
+            idx = axis_index(0x6087, ax)
+            if self._has(idx):
+                slope = torque_slope(s.torque_rate_nm_per_s, self.rated_torque_nm)
+                self._write(idx, slope, "torque slope [per mille of rated torque per s]")
+                self.torque_slope = slope
+            else:
+                self.warnings.append(f"{self._where()}: EDS has no 0x{idx:04X} torque slope; "
+                                     "in profile torque the drive ramps at its own rate")
         permille = min(65535, math.ceil(s.max_torque_nm / self.rated_torque_nm * 1000.0))
         self._write(axis_index(0x6072, ax), permille, "max torque [per mille]")
         for index, value in ((0x605A, s.quick_stop_option), (0x605E, s.fault_reaction_option)):
@@ -673,6 +693,15 @@ class Cia402Axis(WheelDriver):
             net.before_sync.remove(self._before_sync)
 
 
+def torque_slope(rate_nm_per_s: float, rated_torque_nm: float) -> int:
+    """0x6087 for a motor-side torque rate: per mille of the rated torque
+    0x6076 per second, rounded up, within UNSIGNED32 and never 0 (off)."""
+    if not (math.isfinite(rate_nm_per_s) and rate_nm_per_s > 0 and rated_torque_nm > 0):
+        raise ValueError(f"torque rate {rate_nm_per_s!r} N m/s and rated torque "
+                         f"{rated_torque_nm!r} N m must be finite and > 0")
+    return max(1, min(0xFFFFFFFF, math.ceil(rate_nm_per_s / rated_torque_nm * 1000.0 - 1e-9)))
+
+
 def interpolation_period(period_s: float) -> tuple[int, int]:
     """0x60C2 (value, index) with value * 10^index = ``period_s``, value
     1..255 (CiA 402-2: sub 1 UNSIGNED8, sub 2 INTEGER8 -128..63)."""
@@ -685,4 +714,4 @@ def interpolation_period(period_s: float) -> tuple[int, int]:
 
 
 __all__ = ["FROM_DRIVE", "Cia402Axis", "Cia402ConfigError", "Cia402Node", "Cia402Settings",
-           "interpolation_period"]
+           "interpolation_period", "torque_slope"]

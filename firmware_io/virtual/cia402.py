@@ -21,7 +21,9 @@ What it does, per CiA 301 / 402-2:
   operation, disable voltage, quick stop, fault reset on bit 7's rising
   edge); the statusword codes the state (CiA 402-2 table), bit 4 voltage
   enabled, bit 9 remote, bit 12 following the target in cyclic synchronous
-  torque; profile torque (4) and cyclic synchronous torque (10).
+  torque; profile torque (4) and cyclic synchronous torque (10). In profile
+  torque the applied torque moves to the target at the torque slope 0x6087
+  (per mille of rated torque per second, at each SYNC; 0 = at once).
 * Monitoring: the host's heartbeat as configured in 0x1016 and the SYNC
   (0x1006): a lost one raises EMCY 0x8130 (heartbeat) or 0x8700 (sync
   controller) and the fault reaction 0x605E; quick stop follows 0x605A.
@@ -113,6 +115,7 @@ class _Axis:
         self.forced_statusword: int | None = None
         self.refuse_enable = False  # injected: enable operation is not obeyed
         self.ramp_done_state = DriveState.SWITCH_ON_DISABLED
+        self._slope_at: float | None = None  # profile torque: the last ramp step
 
     def obj(self, index: int) -> int:
         return index + self.off
@@ -213,9 +216,18 @@ class _Axis:
         st = self.state
         if st is DriveState.OPERATION_ENABLED and self.mode in (OpMode.CYCLIC_SYNC_TORQUE,
                                                                 OpMode.PROFILE_TORQUE):
-            t = (self.target_permille + self.offset_permille) * 1e-3 * rated
-            self.torque_nm = max(-tmax, min(tmax, t))
+            t = max(-tmax, min(tmax, (self.target_permille + self.offset_permille) * 1e-3 * rated))
+            slope = self.od_int(0x6087) if self.mode == OpMode.PROFILE_TORQUE and \
+                self.node.has(self.obj(0x6087)) else 0
+            now = n._clock()
+            if slope > 0:  # CiA 402-2 torque slope: the demand ramps to the target
+                dt = 0.0 if self._slope_at is None else max(0.0, now - self._slope_at)
+                step = slope * 1e-3 * rated * dt
+                t = max(self.torque_nm - step, min(self.torque_nm + step, t))
+            self._slope_at = now
+            self.torque_nm = t
         elif st in (DriveState.QUICK_STOP_ACTIVE, DriveState.FAULT_REACTION_ACTIVE):
+            self._slope_at = None
             v = self.vel_rev_s
             if abs(v) < _AT_REST_REV_S:
                 self.torque_nm = 0.0
@@ -226,8 +238,8 @@ class _Axis:
             else:
                 self.torque_nm = max(-tmax, min(tmax, -_BRAKE_GAIN_NM_PER_REV_S * v))
         else:
+            self._slope_at = None
             self.torque_nm = 0.0
-        del n
 
     def velocity_per_rev_s(self) -> float:
         """Units of 0x606C per motor rev/s, as 0x60A9 says (absent or not

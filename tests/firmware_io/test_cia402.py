@@ -457,3 +457,65 @@ def test_an_unknown_si_unit_with_a_configured_unit_is_said_once(pair):
     assert ax.warnings == ["node 3: SI unit velocity 0x60A9 is 0x00B40300 (prefix 10^0, unit "
                            "0xB4 / 0x03, reserved 0x00), which slipd does not know; 0x606C "
                            "taken in increments_per_s as configured"]
+
+
+# -- profile torque: the torque slope 0x6087 ----------------------------------------------
+# CiA 402-2 0x6087 torque slope: UNSIGNED32, per mille of the rated torque per
+# second (Beckhoff AMP8000 "6087 Torque/force slope": 0 turns the ramp off).
+
+def test_profile_torque_sets_the_torque_slope_and_the_drive_ramps_at_it(pair):
+    # the daemon's 400 N m/s at the wheel through 20:1 is 20 N m/s at the motor:
+    # 20 / 0.5 N m rated = 40 rated torques per second = 40000 per mille/s
+    p = pair(node_id=3, modes=0x0008, torque_rate_nm_per_s=20.0)
+    p.vnode._set(0x6087, 1000)  # a slow ramp a commissioning tool left behind
+    ax = p.axes[0]
+    ax.configure()
+    assert ax.mode is codec.OpMode.PROFILE_TORQUE and ax.torque_slope == 40_000
+    assert _sdo_writes(p.captured(), 3)[(0x6087, 0)] == 40_000
+    assert p.vnode.cached_int(0x6087) == 40_000
+    ax.arm()
+    p.cycle(n=6)
+    assert p.vnode.state().drive_state is DriveState.OPERATION_ENABLED
+    # a 6 N m step at the wheel = 0.3 N m motor = 600 per mille: 40 per mille per
+    # 1 ms SYNC, so 0.02 N m more each cycle, there after 15 cycles
+    got = []
+    for _ in range(18):
+        p.cycle(6.0)
+        got.append(p.vnode.torque_command(0))
+    assert p.vnode.state().target_permille == 600
+    steps = [b - a for a, b in zip([0.0, *got[:-1]], got, strict=True)]
+    assert all(abs(d - 0.02) < 1e-9 for d in steps[1:15]), steps
+    assert got[-1] == pytest.approx(0.3) and got[-2] == pytest.approx(0.3)
+
+
+def test_cyclic_synchronous_torque_leaves_the_slope_alone(pair):
+    p = pair(node_id=3)
+    p.axes[0].configure()
+    assert p.axes[0].mode is codec.OpMode.CYCLIC_SYNC_TORQUE and p.axes[0].torque_slope is None
+    assert (0x6087, 0) not in _sdo_writes(p.captured(), 3)
+    p.axes[0].arm()
+    p.cycle(n=6)
+    p.cycle(6.0, n=2)
+    assert p.vnode.torque_command(0) == pytest.approx(0.3)  # at once
+
+
+def test_a_refused_torque_slope_names_the_abort_and_starts_nothing(pair):
+    p = pair(node_id=3, modes=0x0008)
+    p.vnode.refuse_write[0x6087] = 0x06090031
+    with pytest.raises(Cia402ConfigError, match=r"node 3: writing 0x6087 torque slope \[per "
+                                                r"mille of rated torque per s\] = 40000: SDO "
+                                                r"abort 0x06090031 \(value of parameter "
+                                                r"written too high\)"):
+        p.axes[0].configure()
+    assert not p.node.configured
+    assert not any(m.arbitration_id == 0x000 and m.data[0] == 0x01 for m in p.captured())
+
+
+def test_torque_slope_figures():
+    from firmware_io.cia402.client import torque_slope
+
+    assert torque_slope(20.0, 0.5) == 40_000
+    assert torque_slope(1e-9, 10.0) == 1           # never 0: that would turn the ramp off
+    assert torque_slope(1e9, 1e-3) == 0xFFFFFFFF   # UNSIGNED32
+    with pytest.raises(ValueError):
+        torque_slope(0.0, 0.5)

@@ -158,11 +158,24 @@ def test_a_drive_without_torque_modes_cannot_start():
 
 
 def test_profile_torque_drive_tracks_as_well():
+    """Profile torque (4) ramps the target at the torque slope 0x6087, which
+    slipd sets from limits.torque_rate_max_nm_per_s (400 N m/s at the wheel,
+    20 N m/s at the motor: 40000 per mille of the 0.5 N m rated torque per
+    second). The virtual drive ramps at it; the line holds the CST bound."""
     with lockstep_rig("floor-a", seed=2, protocol="cia402",
                       robot_kwargs={"cia402_modes": 0x0008}) as ls:  # profile torque only
-        assert ls.sup.drivers[0].mode.value == 4
-        max_err, _ = _track(ls, LINE)
+        assert [d.mode.value for d in ls.sup.drivers] == [4, 4]
+        assert [d.torque_slope for d in ls.sup.drivers] == [40_000, 40_000]
+        assert [n.cached_int(0x6087) for n in ls.robot.cia402.values()] == [40_000, 40_000]
+        max_err, rms = _track(ls, LINE)
+        print(f"profile torque, floor-a 2 m line: max {max_err * 1e3:.2f} mm, "
+              f"rms {rms * 1e3:.2f} mm")
         assert ls.sup.fault is None and max_err < 0.008
+    # the slope is the daemon's: a gentler rate limit is a gentler drive ramp
+    with lockstep_rig("floor-a", seed=2, protocol="cia402",
+                      robot_kwargs={"cia402_modes": 0x0008},
+                      sections={"limits": {"torque_rate_max_nm_per_s": 100.0}}) as ls:
+        assert [n.cached_int(0x6087) for n in ls.robot.cia402.values()] == [10_000, 10_000]
 
 
 def test_a_silent_node_at_start_up_is_named_and_refused():

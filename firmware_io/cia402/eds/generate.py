@@ -31,6 +31,8 @@ AXIS_OBJECTS = [
     (0x6072, "Max torque", U16, "rw", "1000", 1),
     (0x6076, "Motor rated torque", U32, "rw", "500", 0),
     (0x6077, "Torque actual value", I16, "ro", "0", 1),
+    # per mille of rated torque per second; 0 = no ramp (Nanotec, Beckhoff preset)
+    (0x6087, "Torque slope", U32, "rw", "0", 0),
     # CiA 402-2 / ETG.6010 SI unit encoding: 0x00B44700 rpm (the virtual
     # drive reports 0x606C in increments/s and answers reads of it with abort
     # 0x06020000 unless it is given a velocity unit)
