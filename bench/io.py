@@ -169,11 +169,15 @@ def cia402_bus_load(rate_hz: float, bitrate: int, seconds: float) -> dict:
     """Computed and measured bus share of the CiA 402 traffic at ``rate_hz``."""
     import can
 
-    from firmware_io.cia402.busload import cyclic_load, measured_load
+    from firmware_io.cia402.busload import cyclic_load, dc_link_every, measured_load
+    from slipd.config import DrivesConfig
     from slipd.lockstep import lockstep_rig
     from slipd.safety import State
 
-    computed = cyclic_load(rate_hz, bitrate)
+    # with the two nodes' DC link TPDOs (one per [drives] health_poll_period_s)
+    computed = cyclic_load(rate_hz, bitrate, dc_link_tpdo_nodes=2,
+                           dc_link_every=max(1, dc_link_every(
+                               DrivesConfig().health_poll_period_s, rate_hz)))
     with lockstep_rig("floor-a", protocol="cia402", sections={"loop": {"rate_hz": rate_hz}},
                       robot_kwargs={"rate_hz": rate_hz}) as ls:
         ls.wait_ready()

@@ -7,16 +7,28 @@ The configuration is SDO and runs where the loop does not wait on it: at
 after the loop started, and again before a start if it had failed), on the
 caller's thread. In lockstep the SDO answers are delivered by pumping the
 rig's bus (``deliver``), never by sleeping.
+
+Each node's DC link circuit voltage 0x6079 comes in a low-rate TPDO of its
+own where the node has a TPDO to spare, else over SDO from
+:meth:`Cia402Drives.poll_dc_link`, which the supervisor's housekeeping
+calls (its thread; in lockstep the rig's step), never the loop; why in
+:meth:`firmware_io.cia402.client.Cia402Node.plan_dc_link`. Every SDO user
+here (configuration, reconfiguration, the voltage reads) holds one lock: a
+node has one SDO server channel, and two transfers to it at once would
+take each other's answers.
 """
 
 from __future__ import annotations
 
 import logging
+import math
+import threading
 from collections.abc import Callable
 from typing import Any
 
 import can
 
+from firmware_io.cia402.busload import dc_link_every
 from firmware_io.cia402.client import Cia402Axis, Cia402ConfigError, Cia402Node, Cia402Settings
 from firmware_io.cia402.network import Cia402Network
 from slipd.config import Config
@@ -65,6 +77,17 @@ class Cia402Drives:
         self.right = Cia402Axis(self.nodes[d.right_node_id], d.right_axis, r.gear_ratio,
                                 r.wheel_radius_m, direction=d.right_direction,
                                 settings=settings, clock=clock)
+        # DC link voltage: a TPDO every `every` SYNCs (one per health poll
+        # period, within CiA 301's synchronous 1-240), or SDO at that period
+        self.dc_link_every = dc_link_every(d.health_poll_period_s, cfg.loop.rate_hz)
+        used: dict[int, list[int]] = {}
+        for nid, ax in ((d.left_node_id, d.left_axis), (d.right_node_id, d.right_axis)):
+            used.setdefault(nid, []).append(ax)
+        for nid, node in self.nodes.items():
+            node.plan_dc_link(sorted(used[nid]), self.dc_link_every, d.health_poll_period_s,
+                              required=d.undervoltage_fault_v > 0)
+        self.sdo_lock = threading.RLock()
+        self._next_dc_link: dict[int, float] = {}
 
     @property
     def listener(self) -> Any:
@@ -74,6 +97,10 @@ class Cia402Drives:
     def configure(self, only_failed: bool = False) -> list[str]:
         """Configure both axes over SDO; returns one line per failure (also
         kept in each axis's ``config_error``) and logs the warnings."""
+        with self.sdo_lock:
+            return self._configure(only_failed)
+
+    def _configure(self, only_failed: bool) -> list[str]:
         problems = []
         for name, axis in (("left", self.left), ("right", self.right)):
             if only_failed and not axis.config_error and axis.mode is not None and \
@@ -99,12 +126,39 @@ class Cia402Drives:
                 continue
             axis.reboots_handled = n.reboots
             try:
-                axis.configure()
+                with self.sdo_lock:
+                    axis.configure()
                 log.warning("%s drive: CiA 402 node %d rebooted; configured again", name,
                             n.node_id)
             except Cia402ConfigError as exc:
                 problems.append(f"{name} drive rebooted and could not be configured: {exc}")
         return problems
+
+    def poll_dc_link(self, now: float) -> list[str]:
+        """Read 0x6079 over SDO of the nodes that have no TPDO for it, each
+        every drives.health_poll_period_s (the caller's thread: never the
+        loop's). Returns one line when a node stops answering it (not again
+        until it answers); a node that fails is asked again after 1 s at the
+        soonest, so that a silent one does not hold the caller for the SDO
+        timeout every round."""
+        lines = []
+        for name, axis in (("left", self.left), ("right", self.right)):
+            n = axis.node
+            if axis.axis != n.dc_link_owner or not n.dc_link_by_sdo or not n.configured:
+                continue
+            if now < self._next_dc_link.get(n.node_id, -math.inf):
+                continue
+            self._next_dc_link[n.node_id] = now + n.dc_link_poll_s
+            try:
+                with self.sdo_lock:
+                    axis.read_dc_link()
+                n.dc_link_error = ""
+            except Cia402ConfigError as exc:
+                if not n.dc_link_error:
+                    lines.append(f"{name} drive: DC link voltage not read: {exc}")
+                n.dc_link_error = str(exc)
+                self._next_dc_link[n.node_id] = now + max(1.0, n.dc_link_poll_s)
+        return lines
 
     def end_cycle(self) -> None:
         self.net.end_cycle()
@@ -112,7 +166,10 @@ class Cia402Drives:
     def close(self) -> None:
         self.left.close()
         self.right.close()
+        for node in self.nodes.values():
+            node.close()
         self.net.close()
+
 
 
 __all__ = ["Cia402Drives"]

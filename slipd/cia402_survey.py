@@ -2,8 +2,9 @@
 SDO about what slipd relies on, read only.
 
 Per node: device type 0x1000 (profile 402), identity 0x1018, producer
-heartbeat 0x1017; per axis: supported drive modes 0x6502 (a torque mode:
-cyclic synchronous 10 or profile 4), modes of operation display 0x6061,
+heartbeat 0x1017, DC link circuit voltage 0x6079; per axis: supported drive
+modes 0x6502 (a torque mode: cyclic synchronous 10 or profile 4), modes of
+operation display 0x6061,
 max torque 0x6072, rated torque 0x6076, the stop reactions 0x605A/0x605E,
 the SI unit velocity 0x60A9 against ``[drives] velocity_unit``;
 the PDO mapping slipd uses (RPDO 1/2 0x1600.., TPDO 1-4 0x1A00..) as the
@@ -19,9 +20,10 @@ from dataclasses import dataclass, field
 import can
 
 from firmware_io.cia402 import codec
+from firmware_io.cia402.client import DC_LINK_MAX_MV
 from firmware_io.cia402.codec import axis_index
 from firmware_io.cia402.network import Cia402Network
-from firmware_io.cia402.od import SHIPPED_EDS, EdsError, load_od, pdo_numbers
+from firmware_io.cia402.od import DC_LINK, SHIPPED_EDS, EdsError, load_od, pdo_numbers
 from slipd.config import Config
 
 
@@ -117,6 +119,17 @@ def survey_cia402(bus: can.BusABC, cfg: Config, *, clock: Callable[[], float],
             if hb == 0 or hb * 1e-3 >= d.heartbeat_timeout_s:
                 rep.facts.append(f"  (slipd sets it to {d.drive_heartbeat_period_s * 1e3:.0f} ms "
                                  "at start-up)")
+            if DC_LINK in od:
+                try:
+                    mv = int(node.sdo[DC_LINK].raw)
+                    rep.facts.append(f"DC link circuit voltage 0x6079 {mv} mV")
+                    if mv > DC_LINK_MAX_MV:
+                        rep.problems.append(f"0x6079 reads {mv} mV: not a voltage")
+                except SdoAbortedError as exc:
+                    rep.facts.append(f"DC link circuit voltage 0x6079: "
+                                     f"{codec.describe_abort(exc.code)}")
+            else:
+                rep.facts.append("no DC link circuit voltage 0x6079 in the EDS")
             for ax in axs:
                 tag = f"axis {ax}: "
                 modes = int(node.sdo[axis_index(0x6502, ax)].raw)

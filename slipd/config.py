@@ -886,12 +886,20 @@ def _cross_checks(cfg: Config) -> None:
             raise ConfigError("drives.right_axis",
                               f"node {d.right_node_id} axis {d.right_axis} is the left wheel's "
                               "too; give another node or axis")
-        from firmware_io.cia402.busload import MAX_LOAD, cyclic_load
+        from firmware_io.cia402.busload import MAX_LOAD, cyclic_load, dc_link_every
 
         bitrate = cfg.can.bitrate or 1_000_000
+        # the DC link voltage: a TPDO of its own per one-axis node, SDO for a
+        # dual-channel node (its four TPDOs carry the two axes)
+        one_node = d.left_node_id == d.right_node_id
+        every = dc_link_every(d.health_poll_period_s, cfg.loop.rate_hz)
         load = cyclic_load(cfg.loop.rate_hz, bitrate, d.torque_offset,
                            sync=d.sync_producer,
-                           nodes=len({d.left_node_id, d.right_node_id}))
+                           nodes=len({d.left_node_id, d.right_node_id}),
+                           dc_link_tpdo_nodes=0 if one_node or not every else 2,
+                           dc_link_every=max(1, every),
+                           dc_link_sdo_nodes=1 if one_node and every else 0,
+                           dc_link_sdo_period_s=d.health_poll_period_s)
         if load.worst > MAX_LOAD:
             raise ConfigError("loop.rate_hz",
                               f"{cfg.loop.rate_hz:g} Hz with two CiA 402 axes needs "

@@ -94,7 +94,8 @@ def status_lines(s: dict[str, Any]) -> list[str]:
                      f"{_fmt(d.get('bus_current_a'), 'A')}  FET "
                      f"{_fmt(d.get('fet_temperature_c'), 'C', 1)}  motor "
                      f"{_fmt(d.get('motor_temperature_c'), 'C', 1)}  Iq "
-                     f"{_fmt(d.get('iq_measured_a'), 'A')}"))
+                     f"{_fmt(d.get('iq_measured_a'), 'A')}"
+                     + (f"  ({d['source']})" if d.get("source") else "")))
     if health.get("enabled") and health.get("torque_derate", 1.0) < 1.0:
         rows.append(("torque derate", f"{_fmt(health.get('torque_derate'))} (hot drive)"))
     if imu.get("present"):

@@ -19,6 +19,16 @@ the drive's other frames (the loop drains the bus) and are judged here:
   filter that drops RTRs) is a warning, once per drive and kind until it
   answers again: the protection it feeds is blind meanwhile.
 
+CiA 402 drives (protocol = "cia402") send their DC link circuit voltage
+0x6079 without being asked, in a low-rate TPDO, or the supervisor's
+housekeeping reads it over SDO where a node has no TPDO for it
+(:meth:`firmware_io.cia402.client.Cia402Node.plan_dc_link`): here it is
+only judged, ten times per ``drives.health_poll_period_s``, against
+``drives.undervoltage_fault_v`` like an ODrive's bus voltage, and shown in
+status (CiA 402 has no standard temperature or current object: those stay
+unknown, and a drive's own over-temperature trip is its EMCY 0x4xxx). A
+reading that is no voltage (over 1 kV) is ignored and said once per burst.
+
 Nothing here blocks, allocates per cycle beyond a tuple, or logs.
 """
 
@@ -29,6 +39,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from firmware_io.bus import can_frame_bits
+from firmware_io.cia402.client import Cia402Axis
 from firmware_io.odrive.client import DriveSendError, ODriveAxis
 from slipd.config import Config
 from slipd.safety import FaultCode
@@ -36,6 +47,7 @@ from slipd.safety import FaultCode
 KINDS: tuple[str, ...] = ("bus", "temperature", "iq")
 STALE_ROUNDS = 5  # answers missing for this many polling rounds: warn
 NAMES = ("left", "right")
+CIA402_JUDGED_PER_PERIOD = 10  # CiA 402 voltages judged this often per poll period
 
 
 class HealthMonitor:
@@ -47,9 +59,17 @@ class HealthMonitor:
         self.axes: list[tuple[str, ODriveAxis]] = [
             (NAMES[i], a) for i, a in enumerate(drivers) if isinstance(a, ODriveAxis)]
         self._slots = [(axis, kind) for kind in KINDS for _n, axis in self.axes]
+        # CiA 402 axes whose node reports its DC link voltage by itself
+        self.cia: list[tuple[str, Cia402Axis]] = [
+            (NAMES[i], a) for i, a in enumerate(drivers) if isinstance(a, Cia402Axis)]
+        self._rejected_said: set[int] = set()  # nodes whose absurd readings were said
         period = d.health_poll_period_s
-        self.every = (max(1, int(round(period * rate_hz / len(self._slots))))
-                      if self._slots and period > 0 else 0)
+        if self._slots and period > 0:
+            self.every = max(1, int(round(period * rate_hz / len(self._slots))))
+        elif self.cia and period > 0:
+            self.every = max(1, int(round(period * rate_hz / CIA402_JUDGED_PER_PERIOD)))
+        else:
+            self.every = 0
         self.rate_hz = rate_hz
         self.stale_after_s = STALE_ROUNDS * period
         self._since: float | None = None  # the first request (ages count from it)
@@ -70,6 +90,16 @@ class HealthMonitor:
         per ``every`` cycles (worst-case bit stuffing)."""
         if not self.enabled:
             return 0.0
+        if self.cia:
+            # a 4-byte TPDO per node every dc_link_every SYNCs, or an SDO
+            # request and its answer (8 bytes each) per poll period
+            bits = 0.0
+            for node in {id(a.node): a.node for _n, a in self.cia}.values():
+                if node.dc_link_tpdo is not None and node.dc_link_available:
+                    bits += can_frame_bits(4) * self.rate_hz / node.dc_link_every
+                elif node.dc_link_by_sdo:
+                    bits += 2 * can_frame_bits(8) / node.dc_link_poll_s
+            return bits
         # an RTR carries no data bytes on the wire; the answer carries 8
         return (can_frame_bits(0) + can_frame_bits(8)) * self.rate_hz / self.every
 
@@ -78,6 +108,10 @@ class HealthMonitor:
         is time to judge the answers (:meth:`check`)."""
         if not self.every or cycle % self.every:
             return False
+        if not self._slots:  # CiA 402: nothing to ask, the voltages come by themselves
+            if self._since is None:
+                self._since = self.cia[0][1]._clock()
+            return True
         axis, kind = self._slots[(cycle // self.every) % len(self._slots)]
         if self._since is None:
             self._since = axis._clock()
@@ -119,6 +153,17 @@ class HealthMonitor:
                     fault = (FaultCode.DRIVE_UNDERVOLTAGE,
                              f"{name} drive (node {axis.node_id}) bus at {v:.2f} V, under "
                              f"drives.undervoltage_fault_v = {self.undervoltage_v:g} V")
+        for name, cax in self.cia:
+            side = NAMES.index(name)
+            got = cax.node.dc_link
+            if got is None:
+                continue
+            v = volts[side] = got[0]
+            if self.undervoltage_v > 0 and fault is None and v < self.undervoltage_v:
+                fault = (FaultCode.DRIVE_UNDERVOLTAGE,
+                         f"{name} drive (CiA 402 node {cax.node_id}) DC link at {v:.2f} V "
+                         f"(0x6079), under drives.undervoltage_fault_v = "
+                         f"{self.undervoltage_v:g} V")
         self.factor = factor
         self.bus_voltage_v = (volts[0], volts[1])
         self.hottest_c = (hottest[0], hottest[1])
@@ -126,9 +171,32 @@ class HealthMonitor:
 
     def stale(self, now: float) -> list[str]:
         """Warnings, once each, for a kind a drive has stopped answering."""
-        if self._since is None or now - self._since < self.stale_after_s:
-            return []
         out = []
+        for name, cax in self.cia:
+            n = cax.node
+            if not n.dc_link_rejected_streak:
+                self._rejected_said.discard(n.node_id)
+            elif n.node_id not in self._rejected_said:
+                self._rejected_said.add(n.node_id)
+                out.append(f"{name} drive (CiA 402 node {n.node_id}): DC link circuit voltage "
+                           f"0x6079 read {n.dc_link_rejected_mv} mV, over 1000 V: not a "
+                           "voltage, ignored until it reads one again")
+        if self._since is None or now - self._since < self.stale_after_s:
+            return out
+        for name, cax in self.cia:
+            n = cax.node
+            if not (n.dc_link_every and n.dc_link_available and n.dc_link_index is not None):
+                continue  # said at configuration: this node gives no voltage
+            got = n.dc_link
+            key = (n.node_id, "bus")
+            if got is not None and now - got[1] < self.stale_after_s:
+                self._stale.discard(key)
+            elif key not in self._stale:
+                self._stale.add(key)
+                age = "never" if got is None else f"not for {now - got[1]:.2f} s"
+                out.append(f"{name} drive (CiA 402 node {n.node_id}) sent no DC link voltage "
+                           f"0x6079 ({age}; {n.dc_link_source()}): its undervoltage check is "
+                           "blind")
         for name, axis in self.axes:
             for kind in KINDS:
                 _, at = axis.latest(kind)
@@ -158,6 +226,17 @@ class HealthMonitor:
             row["age_s"] = {k: (None if at is None else now - at)
                             for k, at in (("bus", at_b), ("temperature", at_t), ("iq", at_i))}
             drives.append(row)
+        for name, cax in self.cia:
+            n = cax.node
+            got = n.dc_link
+            now = cax._clock()
+            drives.append({
+                "name": name, "node_id": cax.node_id,
+                "bus_voltage_v": None if got is None else got[0], "bus_current_a": None,
+                "fet_temperature_c": None, "motor_temperature_c": None, "iq_measured_a": None,
+                "age_s": {"bus": None if got is None else now - got[1]},
+                "source": n.dc_link_source(), "rejected": n.dc_link_rejected,
+                "error": n.dc_link_error or None})
         return {"enabled": self.enabled, "poll_every_cycles": self.every,
                 "requests": self.requests, "send_errors": self.send_errors,
                 "torque_derate": self.factor,

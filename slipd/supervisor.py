@@ -717,6 +717,11 @@ class Supervisor:
                 with self._cmd_lock:
                     for text in self._cia402.reconfigure_rebooted():
                         self._warn(f"CiA 402: {text}")
+            if self._cia402 is not None:
+                # the DC link voltage of a node without a TPDO for it: SDO,
+                # here (off the loop thread), at drives.health_poll_period_s
+                for text in self._cia402.poll_dc_link(now):
+                    self._warn(f"CiA 402: {text}")
             if now >= self._next_checkpoint_s:
                 self._next_checkpoint_s = now + self.cfg.state.checkpoint_period_s
                 if loop is not None and loop.state in (State.RUNNING, State.STOPPING):

@@ -13,6 +13,10 @@ Per control cycle and per wheel axis slipd's mapping sends one RPDO
 (statusword + velocity + torque: 8 bytes; position + mode display:
 5 bytes), plus one SYNC (0 bytes) per cycle when slipd produces it;
 heartbeats (1 byte) of the drives every 0.1 s and of slipd every 0.05 s.
+The DC link voltage 0x6079 adds, per node with a TPDO for it, one 4-byte
+TPDO every ``dc_link_every`` SYNCs, and per node read over SDO instead an
+8-byte request and its 8-byte answer every ``dc_link_sdo_period_s``: at
+1 kHz with one per 0.1 s, 0.16 % of 1 Mbit/s for two one-axis nodes.
 """
 
 from __future__ import annotations
@@ -39,17 +43,31 @@ class BusLoad:
 
 def cyclic_load(rate_hz: float, bitrate: int, torque_offset: bool = False, *,
                 axes: int = 2, sync: bool = True, nodes: int = 2,
-                drive_heartbeat_s: float = 0.1, master_heartbeat_s: float = 0.05) -> BusLoad:
+                drive_heartbeat_s: float = 0.1, master_heartbeat_s: float = 0.05,
+                dc_link_tpdo_nodes: int = 0, dc_link_every: int = 100,
+                dc_link_sdo_nodes: int = 0, dc_link_sdo_period_s: float = 0.1) -> BusLoad:
     """The bus share of slipd's CiA 402 traffic at ``rate_hz`` on a bus of
     ``bitrate`` bit/s."""
     per_cycle = [6 if torque_offset else 4, 8, 5] * axes + ([0] if sync else [])
     per_s = [(n, rate_hz) for n in per_cycle]
+    if dc_link_tpdo_nodes:
+        per_s.append((4, dc_link_tpdo_nodes * rate_hz / dc_link_every))
+    if dc_link_sdo_nodes and dc_link_sdo_period_s > 0:
+        per_s.append((8, 2 * dc_link_sdo_nodes / dc_link_sdo_period_s))
     per_s += [(1, nodes / drive_heartbeat_s)]
     if master_heartbeat_s > 0:
         per_s.append((1, 1.0 / master_heartbeat_s))
     nominal = sum(frame_bits(n, worst=False) * f for n, f in per_s) / bitrate
     worst = sum(frame_bits(n) * f for n, f in per_s) / bitrate
     return BusLoad(nominal, worst, sum(f for _, f in per_s))
+
+
+def dc_link_every(health_poll_period_s: float, rate_hz: float) -> int:
+    """SYNCs per DC link TPDO: one per health poll period, within 1-240 (CiA
+    301's synchronous transmission types); 0 when health reporting is off."""
+    if health_poll_period_s <= 0:
+        return 0
+    return max(1, min(240, round(health_poll_period_s * rate_hz)))
 
 
 def measured_load(frames: list[tuple[int, int]], seconds: float, bitrate: int) -> BusLoad:
@@ -60,4 +78,5 @@ def measured_load(frames: list[tuple[int, int]], seconds: float, bitrate: int) -
     return BusLoad(nominal, worst, len(frames) / seconds)
 
 
-__all__ = ["MAX_LOAD", "BusLoad", "cyclic_load", "frame_bits", "measured_load"]
+__all__ = ["MAX_LOAD", "BusLoad", "cyclic_load", "dc_link_every", "frame_bits",
+           "measured_load"]

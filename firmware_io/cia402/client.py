@@ -16,7 +16,9 @@ heartbeat 0x1017 and the consumer time 0x1016 on the host's heartbeat; the
 PDO mapping (RPDO: controlword 0x6040, target torque 0x6071 [, torque offset
 0x60B2]; TPDO a: statusword 0x6041, velocity 0x606C, torque 0x6077; TPDO b:
 position 0x6064, mode display 0x6061), each transmission type 1 (every
-SYNC); NMT operational. Every write is read back; an SDO abort is reported
+SYNC), and where the node has a TPDO to spare the DC link voltage 0x6079
+in one of its own every few SYNCs (:meth:`Cia402Node.plan_dc_link`); NMT
+operational. Every write is read back; an SDO abort is reported
 with its code (CiA 301 text).
 
 Cyclic (the loop's thread, no SDO): frames reach canopen through the loop's
@@ -57,6 +59,7 @@ from firmware_io.cia402 import codec
 from firmware_io.cia402.codec import DriveState, OpMode, axis_index
 from firmware_io.cia402.network import Cia402Network
 from firmware_io.cia402.od import (
+    DC_LINK,
     OPTIONAL_AXIS,
     SHIPPED_EDS,
     EdsError,
@@ -71,6 +74,11 @@ _TPDO_A = struct.Struct("<Hih")   # statusword u16, velocity i32, torque i16
 _TPDO_B = struct.Struct("<ib")    # position i32, mode display i8
 _RPDO = struct.Struct("<Hh")      # controlword u16, target torque i16
 _RPDO_OFFSET = struct.Struct("<Hhh")  # ... and torque offset i16
+_DC_LINK = struct.Struct("<I")    # DC link circuit voltage 0x6079, u32 mV
+# A 0x6079 reading above this is not a DC link voltage (a 400 V AC drive's
+# link runs at 560-800 V; 0xFFFFFFFF is a common "not available"): ignored,
+# counted and said, never taken for a voltage.
+DC_LINK_MAX_MV = 1_000_000
 
 # fault codes (slipd.safety.FaultCode values; firmware_io does not import slipd)
 FAULT_HEARTBEAT = 20
@@ -128,6 +136,21 @@ class Cia402Node:
         self.net = net
         self._clock = clock
         self.node = net.node(self.node_id, self.od)
+        # DC link voltage (plan_dc_link; off until planned)
+        self.dc_link: tuple[float, float] | None = None  # (V, when) last taken
+        self.dc_link_every = 0
+        self.dc_link_poll_s = 0.0
+        self.dc_link_required = False
+        self.dc_link_owner = 0
+        self.dc_link_index: int | None = None
+        self.dc_link_tpdo: int | None = None
+        self.dc_link_cob: int | None = None
+        self.dc_link_available = True   # False: configuration found the drive lacks it
+        self.dc_link_rejected = 0       # absurd readings ignored
+        self.dc_link_rejected_streak = 0  # ... since the last voltage
+        self.dc_link_rejected_mv = 0
+        self.dc_link_malformed = 0
+        self.dc_link_error = ""         # the last SDO read's failure ("" when it answers)
         self.hb_at: float | None = None
         self.nmt_state = -1
         self.emcy: tuple[float, int, int] | None = None   # (at, code, register), latched
@@ -172,6 +195,91 @@ class Cia402Node:
         self.emcy = None
         self.emcy_storm_at = None
         self._emcy_times.clear()
+
+    # -- DC link circuit voltage 0x6079 ---------------------------------------------
+    # CiA 402-2: UNSIGNED32 in mV, read only, TPDO-mappable; a device object
+    # (one DC link for the node's axes: Beckhoff AX8000 "6079 DC link circuit
+    # voltage (Device)"). It feeds drives.undervoltage_fault_v and status.
+    #
+    # Carried by a synchronous TPDO of its own, every ``every`` SYNCs
+    # (transmission type 1-240, CiA 301), where the node has a predefined TPDO
+    # (1-4) its axes leave free: a one-axis node's TPDO 3. That is how CANopen
+    # masters carry monitoring values: process data in PDOs, SDO for
+    # parameters. A periodic SDO read costs two 8-byte frames for a 4-byte
+    # value, holds the node's one SDO server channel (CiA 301's default) that
+    # `slipd drives`, a vendor tool or slipd's own reconfiguration then
+    # collide with, and waits an unbounded time in a thread for its answer; the
+    # PDO is one frame, blocks nothing, and arrives in the loop's drain with
+    # the other feedback, stamped on the loop's clock. A dual-channel node's
+    # four predefined TPDOs all carry its axes' feedback (TPDO 5 and up have
+    # no predefined COB-ID slipd could take without knowing the rest of the
+    # network), or an EDS may not mark 0x6079 mappable: then the voltage is
+    # read over SDO every ``poll_period_s`` from the supervisor's
+    # housekeeping thread (slipd.cia402_drives), never from the loop's.
+    def plan_dc_link(self, used_axes: list[int], every: int, poll_period_s: float,
+                     required: bool) -> None:
+        """How this node's 0x6079 reaches slipd (see above). ``every`` 0:
+        health reporting off. ``required``: drives.undervoltage_fault_v is
+        set, so a node without 0x6079 cannot be configured."""
+        od = self.od
+        self.dc_link_owner = min(used_axes)   # the axis that configures it
+        self.dc_link_required = bool(required) and every > 0
+        self.dc_link_every = int(every)
+        self.dc_link_poll_s = float(poll_period_s)
+        self.dc_link_tpdo = self.dc_link_cob = None
+        self.dc_link_index = next((i for i in (DC_LINK, *(axis_index(DC_LINK, a)
+                                                           for a in used_axes)) if i in od), None)
+        if not every or self.dc_link_index is None:
+            return
+        taken = {n for a in used_axes for n in pdo_numbers(a)[1]}
+        free = [n for n in range(1, 5) if n not in taken and 0x1800 + n - 1 in od
+                and 0x1A00 + n - 1 in od]
+        if free and getattr(od[self.dc_link_index], "pdo_mappable", False):
+            self.dc_link_tpdo = free[0]
+            self.dc_link_cob = codec.COB_TPDO[free[0] - 1] + self.node_id
+            self.net.network.subscribe(self.dc_link_cob, self._on_dc_link_tpdo)
+
+    @property
+    def dc_link_by_sdo(self) -> bool:
+        return bool(self.dc_link_every and self.dc_link_available and self.dc_link_index
+                    is not None and self.dc_link_tpdo is None)
+
+    def dc_link_source(self) -> str:
+        """How the voltage comes, for status: ``TPDO 3 (0x381) every 100 SYNCs``."""
+        if not self.dc_link_every:
+            return "off"
+        if self.dc_link_index is None:
+            return "none (no 0x6079 in the EDS)"
+        if not self.dc_link_available:
+            return "none (the drive did not give 0x6079)"
+        if self.dc_link_tpdo is not None:
+            return (f"TPDO {self.dc_link_tpdo} (0x{self.dc_link_cob:03X}) every "
+                    f"{self.dc_link_every} SYNCs")
+        return f"SDO every {self.dc_link_poll_s:g} s (no free TPDO)"
+
+    def take_dc_link_mv(self, mv: int) -> bool:
+        """A 0x6079 reading: stored (volts, when) unless absurd (counted)."""
+        if not 0 <= mv <= DC_LINK_MAX_MV:
+            self.dc_link_rejected += 1
+            self.dc_link_rejected_streak += 1
+            self.dc_link_rejected_mv = int(mv)
+            return False
+        self.dc_link_rejected_streak = 0
+        self.dc_link = (mv * 1e-3, self._clock())
+        return True
+
+    def close(self) -> None:
+        if self.dc_link_cob is not None:
+            try:
+                self.net.network.unsubscribe(self.dc_link_cob, self._on_dc_link_tpdo)
+            except (KeyError, ValueError):
+                pass
+
+    def _on_dc_link_tpdo(self, can_id: int, data: bytes, timestamp: float) -> None:
+        if len(data) != _DC_LINK.size:
+            self.dc_link_malformed += 1
+            return
+        self.take_dc_link_mv(_DC_LINK.unpack(data)[0])
 
 
 class Cia402Axis(WheelDriver):
@@ -314,6 +422,7 @@ class Cia402Axis(WheelDriver):
                                     "synchronous torque (10) or profile torque (4)")
         # Read before anything is written: a unit slipd refuses changes nothing.
         unit = self._velocity_unit()
+        self._check_dc_link()
         rated_mnm = self._read(axis_index(0x6076, ax), "motor rated torque")
         if rated_mnm <= 0:
             raise Cia402ConfigError(f"{self._where()}: motor rated torque 0x6076 is "
@@ -418,6 +527,48 @@ class Cia402Axis(WheelDriver):
                                  "configured")
         return want
 
+    def _check_dc_link(self) -> None:
+        """The node's 0x6079 read once (its owner axis): present, answering
+        and sane, or refused when drives.undervoltage_fault_v needs it."""
+        n = self.node
+        if not n.dc_link_every or self.axis != n.dc_link_owner:
+            return
+        n.dc_link_available = True
+        idx = n.dc_link_index
+        if idx is None:
+            why = f"EDS {n.eds_path.name} has no 0x{DC_LINK:04X} DC link circuit voltage"
+        else:
+            try:
+                mv = int(self._sdo(idx).raw)
+            except SdoAbortedError as exc:
+                why = f"reading 0x{idx:04X} DC link circuit voltage: " \
+                      f"{codec.describe_abort(exc.code)}"
+            except SdoCommunicationError as exc:
+                raise Cia402ConfigError(f"{self._where()} did not answer (SDO read of "
+                                        f"0x{idx:04X} DC link circuit voltage: {exc})") from None
+            else:
+                if n.take_dc_link_mv(mv):
+                    return
+                why = _absurd_dc_link(idx, mv)
+        n.dc_link_available = False
+        if n.dc_link_required:
+            raise Cia402ConfigError(f"{self._where()}: {why}; drives.undervoltage_fault_v cannot "
+                                    "be checked: set it to 0 (the drive's own undervoltage trip "
+                                    "stays, EMCY 0x3220)")
+        self.warnings.append(f"{self._where()}: {why}: no bus voltage is reported for it")
+
+    def read_dc_link(self) -> float:
+        """DC link circuit voltage 0x6079 over SDO (configuration, or the
+        supervisor's housekeeping for a node without a TPDO for it; never the
+        loop). Returns volts; Cia402ConfigError (one line) on an abort, no
+        answer, or an absurd value (which is not stored)."""
+        n = self.node
+        idx = n.dc_link_index if n.dc_link_index is not None else DC_LINK
+        mv = self._read(idx, "DC link circuit voltage")
+        if not n.take_dc_link_mv(mv):
+            raise Cia402ConfigError(f"{self._where()}: {_absurd_dc_link(idx, mv)}")
+        return mv * 1e-3
+
     def _map_pdos(self) -> None:
         s = self.settings
         ax = self.axis
@@ -425,16 +576,20 @@ class Cia402Axis(WheelDriver):
         rpdo = [axis_index(0x6040, ax), axis_index(0x6071, ax)]
         if s.torque_offset:
             rpdo.append(axis_index(0x60B2, ax))
-        plan = (
-            (node.rpdo[self.rpdo_no], self.rpdo_cob, rpdo, 1, "RPDO"),
-            (node.tpdo[self.tpdo_nos[0]], self.tpdo_cobs[0],
+        plan = [
+            (self.rpdo_no, self.rpdo_cob, rpdo, 1, "RPDO"),
+            (self.tpdo_nos[0], self.tpdo_cobs[0],
              [axis_index(0x6041, ax), axis_index(0x606C, ax), axis_index(0x6077, ax)], 1, "TPDO"),
-            (node.tpdo[self.tpdo_nos[1]], self.tpdo_cobs[1],
+            (self.tpdo_nos[1], self.tpdo_cobs[1],
              [axis_index(0x6064, ax), axis_index(0x6061, ax)], s.position_every_sync, "TPDO"),
-        )
-        for m, cob, objects, trans, kind in plan:
-            no = (self.rpdo_no if kind == "RPDO" else
-                  self.tpdo_nos[0] if cob == self.tpdo_cobs[0] else self.tpdo_nos[1])
+        ]
+        n = self.node
+        if n.dc_link_tpdo is not None and n.dc_link_available and ax == n.dc_link_owner:
+            # the node's DC link voltage, at a low rate (see Cia402Node.plan_dc_link)
+            plan.append((n.dc_link_tpdo, n.dc_link_cob, [n.dc_link_index], n.dc_link_every,
+                         "TPDO"))
+        for no, cob, objects, trans, kind in plan:
+            m = node.rpdo[no] if kind == "RPDO" else node.tpdo[no]
             m.clear()
             for index in objects:
                 if m.add_variable(index) is None:  # canopen only logs a missing object
@@ -693,6 +848,11 @@ class Cia402Axis(WheelDriver):
             net.before_sync.remove(self._before_sync)
 
 
+def _absurd_dc_link(index: int, mv: int) -> str:
+    return (f"DC link circuit voltage 0x{index:04X} reads {mv} mV, over "
+            f"{DC_LINK_MAX_MV // 1000} V: not a voltage, ignored")
+
+
 def torque_slope(rate_nm_per_s: float, rated_torque_nm: float) -> int:
     """0x6087 for a motor-side torque rate: per mille of the rated torque
     0x6076 per second, rounded up, within UNSIGNED32 and never 0 (off)."""
@@ -713,5 +873,5 @@ def interpolation_period(period_s: float) -> tuple[int, int]:
     raise ValueError(f"cycle period {period_s!r} s has no 0x60C2 representation")
 
 
-__all__ = ["FROM_DRIVE", "Cia402Axis", "Cia402ConfigError", "Cia402Node", "Cia402Settings",
-           "interpolation_period", "torque_slope"]
+__all__ = ["DC_LINK_MAX_MV", "FROM_DRIVE", "Cia402Axis", "Cia402ConfigError", "Cia402Node",
+           "Cia402Settings", "interpolation_period", "torque_slope"]

@@ -13,7 +13,9 @@ produces once per control cycle.
   delivering the frames on the bus (the virtual node answers when its frames
   reach it, the daemon's poller then takes the answer), never sleeping on the
   wall clock. Without it canopen's own timed wait is used (a real bus, the
-  loop thread delivers). SDO runs at start-up and arming only.
+  loop thread delivers). SDO runs at start-up, arming and reconfiguration,
+  and for the DC link voltage of a node without a TPDO for it in the
+  supervisor's housekeeping: never in the loop's thread.
 * :meth:`Cia402Network.end_cycle` runs at the end of every control cycle
   (after the RPDOs): SYNC (COB-ID 0x080, if this host is the SYNC producer)
   and, every ``heartbeat_period_s``, the host's own heartbeat

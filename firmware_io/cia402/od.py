@@ -47,6 +47,9 @@ OPTIONAL_AXIS: dict[int, str] = {
     0x60B2: "torque offset",
 }
 OPTIONAL_COMM: dict[int, str] = {0x1006: "communication cycle period"}
+# DC link circuit voltage (CiA 402-2, a device object: mV, UNSIGNED32):
+# reported and judged where the EDS has it (firmware_io.cia402.client).
+DC_LINK = 0x6079
 
 
 class EdsError(ValueError):
@@ -90,5 +93,5 @@ def pdo_numbers(axis: int) -> tuple[int, tuple[int, int]]:
     return 1 + axis, (1 + 2 * axis, 2 + 2 * axis)
 
 
-__all__ = ["EDS_DIR", "OPTIONAL_AXIS", "OPTIONAL_COMM", "REQUIRED_AXIS", "REQUIRED_COMM",
+__all__ = ["DC_LINK", "EDS_DIR", "OPTIONAL_AXIS", "OPTIONAL_COMM", "REQUIRED_AXIS", "REQUIRED_COMM",
            "SHIPPED_EDS", "EdsError", "load_od", "missing_objects", "pdo_numbers"]

@@ -24,6 +24,10 @@ What it does, per CiA 301 / 402-2:
   torque; profile torque (4) and cyclic synchronous torque (10). In profile
   torque the applied torque moves to the target at the torque slope 0x6087
   (per mille of rated torque per second, at each SYNC; 0 = at once).
+* DC link circuit voltage 0x6079 (mV; :meth:`VirtualCia402Node.
+  set_dc_link_voltage`, 24 V at start), in any TPDO it is mapped into or
+  over SDO; under ``undervoltage_trip_v`` (10.5 V) while enabled the drive
+  trips by itself: EMCY 0x3220 (DC link under-voltage) and its fault reaction.
 * Monitoring: the host's heartbeat as configured in 0x1016 and the SYNC
   (0x1006): a lost one raises EMCY 0x8130 (heartbeat) or 0x8700 (sync
   controller) and the fault reaction 0x605E; quick stop follows 0x605A.
@@ -293,7 +297,8 @@ class VirtualCia402Node:
                  rated_torque_mnm: int = 500, supported_modes: int | None = None,
                  boot_heartbeat_ms: int = 100, clock: Callable[[], float] = time.monotonic,
                  network: canopen.Network | None = None,
-                 velocity_unit: str | int = codec.INCREMENTS_PER_S) -> None:
+                 velocity_unit: str | int = codec.INCREMENTS_PER_S,
+                 undervoltage_trip_v: float = 10.5) -> None:
         if axes not in (1, 2):
             raise ValueError(f"axes must be 1 or 2, got {axes!r}")
         self.bus = bus
@@ -310,6 +315,7 @@ class VirtualCia402Node:
         # and writes it refuses: index -> abort code (tests).
         self.absent: set[int] = set()
         self.refuse_write: dict[int, int] = {}
+        self.undervoltage_trip_mv = round(float(undervoltage_trip_v) * 1e3)
         # canopen's NmtSlave would start a periodic-send thread on a 0x1017
         # write; the heartbeat here is tick()'s.
         self.local._write_callbacks.remove(self.local.nmt.on_write)
@@ -383,6 +389,11 @@ class VirtualCia402Node:
         code = unit if isinstance(unit, int) else codec.VELOCITY_UNIT_CODES[unit]
         self.absent.discard(idx)
         self._set(idx, code)
+
+    def set_dc_link_voltage(self, volts: float) -> None:
+        """DC link circuit voltage 0x6079 from now [V] (the next TPDO or read)."""
+        with self.lock:
+            self._set(0x6079, max(0, min(0xFFFFFFFF, round(float(volts) * 1e3))))
 
     def _on_sdo_read(self, index: int, subindex: int, od: Any) -> None:
         if index in self.absent:
@@ -633,6 +644,10 @@ class VirtualCia402Node:
                       for a in self.axes)
         if not enabled:
             return
+        if self.has(0x6079) and self.cached_int(0x6079) < self.undervoltage_trip_mv:
+            self.fault(0x3220, f"DC link at {self.cached_int(0x6079) * 1e-3:.2f} V, under the "
+                       f"{self.undervoltage_trip_mv * 1e-3:g} V trip")
+            return
         if master and limit_ms and self._master_hb_at is not None and \
                 now - self._master_hb_at > limit_ms * 1e-3:
             self.fault(0x8130, f"host heartbeat 0x{0x700 + master:03X} lost for "
@@ -724,6 +739,11 @@ class VirtualCia402Axis:
 
     def force_error(self, code: int) -> None:
         self.node.fault(int(code), f"injected EMCY 0x{int(code):04X}", self.axis)
+
+    def set_bus_voltage(self, volts: float) -> None:
+        """The node's DC link voltage (both axes of a dual-channel node: one
+        link), as VirtualODrive.set_bus_voltage."""
+        self.node.set_dc_link_voltage(volts)
 
 
 __all__ = ["AxisState", "VirtualCia402Axis", "VirtualCia402Node"]

@@ -106,7 +106,8 @@ class Pair:
 
     def __init__(self, node_id: int = 3, axes: int = 1, *, eds: str | Path | None = None,
                  modes: int | None = None, host_node: int | None = None,
-                 drive_unit: str | int = "increments_per_s", **settings) -> None:
+                 drive_unit: str | int = "increments_per_s", dc_link_every: int = 0,
+                 dc_link_required: bool = False, **settings) -> None:
         ch = f"cia-{uuid.uuid4().hex[:10]}"
         self.clock = SimClock()
         self.robot_bus = can.Bus(interface="virtual", channel=ch)
@@ -124,6 +125,7 @@ class Pair:
         self.axes = [Cia402Axis(self.node, a, 20.0, 0.0625, clock=self.clock,
                                 settings=Cia402Settings(**{"max_torque_nm": 1.0, **settings}))
                      for a in range(axes)]
+        self.node.plan_dc_link(list(range(axes)), dc_link_every, 0.1, dc_link_required)
         self.frames: list[can.Message] = []
 
     def deliver(self) -> None:
@@ -519,3 +521,95 @@ def test_torque_slope_figures():
     assert torque_slope(1e9, 1e-3) == 0xFFFFFFFF   # UNSIGNED32
     with pytest.raises(ValueError):
         torque_slope(0.0, 0.5)
+
+
+# -- DC link circuit voltage 0x6079 --------------------------------------------------------
+# CiA 402-2: UNSIGNED32 in mV, read only, TPDO-mappable (a device object:
+# Beckhoff AX8000 "6079 DC link circuit voltage (Device)"); CiA 301: TPDO 3's
+# predefined COB-ID 0x380 + node id, transmission type n (1-240) = every n-th SYNC.
+
+def test_the_dc_link_voltage_rides_a_low_rate_tpdo_of_its_own(pair):
+    p = pair(node_id=3, dc_link_every=10)
+    ax = p.axes[0]
+    ax.configure()
+    writes = _sdo_writes(p.captured(), 3)
+    assert writes[(0x1A02, 1)] == 0x60790020 and writes[(0x1A02, 0)] == 1
+    assert writes[(0x1802, 1)] == 0x383 and writes[(0x1802, 2)] == 10
+    assert p.node.dc_link == (24.0, p.clock())  # read once at configuration (SDO)
+    assert p.node.dc_link_source() == "TPDO 3 (0x383) every 10 SYNCs"
+    ax.arm()
+    p.cycle(n=31)  # (a SYNC reaches the node in the cycle after the one that sent it)
+    health = [bytes(m.data) for m in p.captured() if m.arbitration_id == 0x383]
+    assert len(health) == 3 and set(health) == {struct.pack("<I", 24000)}
+    p.vnode.set_dc_link_voltage(19.5)
+    p.cycle(n=10)
+    assert p.node.dc_link[0] == 19.5 and p.node.dc_link[1] > p.clock() - 0.011
+    # no voltage: 4.29 MV ("not available" on some drives) is ignored and counted
+    p.vnode._set(0x6079, 0xFFFFFFFF)
+    p.cycle(n=10)
+    assert p.node.dc_link[0] == 19.5
+    assert (p.node.dc_link_rejected, p.node.dc_link_rejected_mv) == (1, 0xFFFFFFFF)
+
+
+def test_a_dual_channel_node_has_no_tpdo_to_spare_and_is_read_over_sdo(pair):
+    p = pair(node_id=5, axes=2, dc_link_every=10)
+    assert p.node.dc_link_tpdo is None and p.node.dc_link_by_sdo
+    assert p.node.dc_link_source() == "SDO every 0.1 s (no free TPDO)"
+    for ax in p.axes:
+        ax.configure()
+    writes = _sdo_writes(p.captured(), 5)
+    assert 0x60790020 not in writes.values()  # mapped nowhere: TPDO 1-4 carry the axes
+    p.vnode.set_dc_link_voltage(47.9)
+    assert p.axes[0].read_dc_link() == pytest.approx(47.9) and p.node.dc_link[0] == 47.9
+    p.vnode.set_dc_link_voltage(5000.0)
+    with pytest.raises(Cia402ConfigError, match=r"node 5: DC link circuit voltage 0x6079 reads "
+                                                r"5000000 mV, over 1000 V: not a voltage, "
+                                                r"ignored"):
+        p.axes[0].read_dc_link()
+    assert p.node.dc_link[0] == 47.9
+
+
+@pytest.mark.parametrize("lacking", ["eds", "drive"])
+def test_a_node_without_0x6079_is_refused_only_when_undervoltage_is_checked(pair, tmp_path,
+                                                                           lacking):
+    eds = None
+    if lacking == "eds":
+        text = SHIPPED_EDS[1].read_text()
+        start = text.index("[6079]")
+        eds = tmp_path / "no-dc-link.eds"
+        eds.write_text(text[:start] + text[text.index("[", start + 1):])
+        why = r"EDS no-dc-link.eds has no 0x6079 DC link circuit voltage"
+    else:
+        why = (r"reading 0x6079 DC link circuit voltage: SDO abort 0x06020000 \(object does "
+               r"not exist in the object dictionary\)")
+    for required in (True, False):
+        p = pair(node_id=3, eds=eds, dc_link_every=10, dc_link_required=required)
+        if lacking == "drive":
+            p.vnode.absent.add(0x6079)
+        if required:
+            with pytest.raises(Cia402ConfigError, match=f"node 3: {why}; drives."
+                                                        r"undervoltage_fault_v cannot be checked"):
+                p.axes[0].configure()
+            assert _sdo_writes(p.captured(), 3) == {} and not p.node.configured
+        else:
+            p.axes[0].configure()
+            assert p.node.configured and p.node.dc_link is None
+            assert [w for w in p.axes[0].warnings if "0x6079" in w] == [
+                f"node 3: {why.replace(chr(92), '')}: no bus voltage is reported for it"]
+            assert p.node.dc_link_source().startswith("none")
+            assert 0x60790020 not in _sdo_writes(p.captured(), 3).values()
+
+
+def test_the_bus_budget_counts_the_dc_link_voltage():
+    base = cyclic_load(1000.0, 1_000_000)
+    tpdo = cyclic_load(1000.0, 1_000_000, dc_link_tpdo_nodes=2, dc_link_every=100)
+    # a 4-byte frame: 79 bits, 95 with worst-case stuffing, 10 per second per node
+    assert (tpdo.worst - base.worst) * 1e6 == pytest.approx(2 * 95 * 10)
+    assert (tpdo.nominal - base.nominal) * 1e6 == pytest.approx(2 * 79 * 10)
+    sdo = cyclic_load(1000.0, 1_000_000, nodes=1, dc_link_sdo_nodes=1, dc_link_sdo_period_s=0.1)
+    base1 = cyclic_load(1000.0, 1_000_000, nodes=1)
+    assert (sdo.worst - base1.worst) * 1e6 == pytest.approx(2 * 135 * 10)
+    from firmware_io.cia402.busload import dc_link_every
+
+    assert (dc_link_every(0.1, 1000.0), dc_link_every(1.0, 1000.0), dc_link_every(0.0, 1e3),
+            dc_link_every(0.001, 500.0)) == (100, 240, 0, 1)

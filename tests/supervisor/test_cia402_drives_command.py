@@ -47,6 +47,7 @@ def test_drives_lists_and_checks_cia402_nodes():
     assert "supported drive modes 0x00000208 (profile_torque, cyclic_sync_torque)" in text
     assert "slipd would use cyclic_sync_torque (10)" in text
     assert "producer heartbeat 0x1017 100 ms" in text
+    assert "DC link circuit voltage 0x6079 24000 mV" in text
     assert "RPDO 1 mapping" in text and "TPDO 2 mapping" in text
     # the virtual nodes' velocity is in increments/s: no 0x60A9 in the drive
     assert "axis 0: SI unit velocity 0x60A9: SDO abort 0x06020000" in text

@@ -139,3 +139,156 @@ def test_a_drive_that_stops_answering_is_warned_about_once():
     finally:
         drive_bus.shutdown()
         host_bus.shutdown()
+
+
+# -- CiA 402: the DC link circuit voltage 0x6079 -------------------------------------------
+DUAL = {"cia402_nodes": ((1, 0), (1, 1))}  # one dual-channel node: no TPDO to spare
+
+
+def _sdo_in_the_loop(monkeypatch, rig) -> list[str]:
+    """Records an SDO transfer made while the loop runs a cycle (lockstep:
+    housekeeping and the loop share the rig's thread, so the thread cannot
+    tell them apart; the cycle can)."""
+    from firmware_io.cia402.network import PumpedSdoClient
+
+    inside = [False]
+    seen: list[str] = []
+    loop = rig.sup.loop
+    cycle = loop._cycle
+
+    def wrapped(*args, **kwargs):
+        inside[0] = True
+        try:
+            return cycle(*args, **kwargs)
+        finally:
+            inside[0] = False
+
+    monkeypatch.setattr(loop, "_cycle", wrapped)
+    for name in ("upload", "download"):
+        orig = getattr(PumpedSdoClient, name)
+
+        def spy(self, index, subindex, *a, _orig=orig, **k):
+            if inside[0]:
+                seen.append(f"0x{index:04X}:{subindex}")
+            return _orig(self, index, subindex, *a, **k)
+
+        monkeypatch.setattr(PumpedSdoClient, name, spy)
+    return seen
+
+
+@pytest.mark.parametrize("layout", ["two nodes", "dual-channel"])
+def test_cia402_dc_link_voltage_in_status_metrics_and_record(make_rig, monkeypatch, layout):
+    rig = make_rig(protocol="cia402", robot_kwargs=DUAL if layout == "dual-channel" else None)
+    in_loop = _sdo_in_the_loop(monkeypatch, rig)
+    rig.run_for(1.0)
+    h = rig.sup.status()["health"]
+    # judged 10 times per drives.health_poll_period_s (0.1 s); nothing asked
+    assert h["enabled"] and h["poll_every_cycles"] == 10 and h["requests"] == 0
+    if layout == "two nodes":
+        sources = ["TPDO 3 (0x381) every 100 SYNCs", "TPDO 3 (0x382) every 100 SYNCs"]
+        bits = 2 * can_frame_bits(4) * 10      # 1900 bit/s: 0.19 % of 1 Mbit/s
+    else:
+        sources = ["SDO every 0.1 s (no free TPDO)"] * 2
+        bits = 2 * can_frame_bits(8) * 10      # one node, request and answer: 2700 bit/s
+    assert [d["source"] for d in h["drives"]] == sources
+    assert h["bus_load_bits_per_s"] == pytest.approx(bits)
+    for d in h["drives"]:
+        assert d["bus_voltage_v"] == pytest.approx(24.0) and d["age_s"]["bus"] <= 0.11
+        assert d["fet_temperature_c"] is None and d["error"] is None
+    assert in_loop == []  # never an SDO transfer inside a control cycle
+    from slipd.ctl import status_lines
+
+    lines = status_lines(rig.sup.status())
+    assert any(ln.startswith("health left") and "bus 24.000 V" in ln and sources[0] in ln
+               for ln in lines), lines
+    rec = rig.sup.recorder.snapshot(1.0)
+    assert rec["bus_voltage_l_v"][-1] == pytest.approx(24.0)
+    assert rec["bus_voltage_r_v"][-1] == pytest.approx(24.0)
+    metrics = pytest.importorskip("slipd.telemetry.metrics_server")
+    del metrics  # (the metrics endpoint reads the same status rows: slipd_drive_bus_voltage_volts)
+
+
+@pytest.mark.parametrize(("layout", "latest_s"), [("two nodes", 0.111),
+                                                  ("dual-channel", 0.161)])
+def test_cia402_undervoltage_is_a_fault_with_torque_off(make_rig, monkeypatch, layout,
+                                                       latest_s):
+    """The right node's DC link sags to 19 V, above the drive's own 10.5 V
+    trip, under drives.undervoltage_fault_v = 20 V: fault 29 within one
+    reporting period (the TPDO every 0.1 s, judged every 10 ms; over SDO the
+    housekeeping's 50 ms on top), torque off, no SDO in the loop."""
+    rig = make_rig(protocol="cia402", sections={"drives": {"undervoltage_fault_v": 20.0}},
+                   robot_kwargs=DUAL if layout == "dual-channel" else None)
+    in_loop = _sdo_in_the_loop(monkeypatch, rig)
+    running(rig)
+    rig.run_for(0.3)
+    rig.robot.drives[1].set_bus_voltage(19.0)
+    t0 = rig.clock()
+    rig.wait_state(State.FAULT, 0.3)
+    f = rig.sup.fault
+    late = f.t_s - t0
+    print(f"{layout}: undervoltage fault {late * 1e3:.0f} ms after the sag: {f.reason}")
+    assert f.code is FaultCode.DRIVE_UNDERVOLTAGE and late <= latest_s
+    # (a dual-channel node's one DC link is both wheels': the left one names it first)
+    who = "right drive (CiA 402 node 2)" if layout == "two nodes" else \
+        "left drive (CiA 402 node 1)"
+    assert who in f.reason and "DC link at 19.00 V (0x6079)" in f.reason
+    assert "drives.undervoltage_fault_v = 20 V" in f.reason
+    rig.run_for(0.5)
+    assert all(d.torque_command() == 0.0 for d in rig.robot.drives)
+    assert in_loop == []
+
+
+def test_cia402_absurd_dc_link_reading_is_said_once_and_changes_nothing(make_rig):
+    rig = make_rig(protocol="cia402", sections={"drives": {"undervoltage_fault_v": 20.0}})
+    running(rig)
+    rig.robot.drives[0].set_bus_voltage(5000.0)  # 5 000 000 mV: no DC link's
+    rig.run_for(0.5)
+    assert rig.sup.state is State.RUNNING and rig.sup.fault is None
+    h = rig.sup.status()["health"]["drives"][0]
+    assert h["bus_voltage_v"] == pytest.approx(24.0) and h["rejected"] == 5
+    said = [w["message"] for w in rig.sup.status()["warnings"] if "0x6079" in w["message"]]
+    assert said == ["left drive (CiA 402 node 1): DC link circuit voltage 0x6079 read 5000000 "
+                    "mV, over 1000 V: not a voltage, ignored until it reads one again"]
+    # ... the check is blind while it lasts: said once more after 5 periods
+    rig.run_for(0.5)
+    said = [w["message"] for w in rig.sup.status()["warnings"] if "0x6079" in w["message"]]
+    assert len(said) == 2 and "sent no DC link voltage 0x6079" in said[1], said
+    # a voltage again: taken, and a new absurd one is said again
+    rig.robot.drives[0].set_bus_voltage(23.5)
+    rig.run_for(0.2)
+    assert rig.sup.status()["health"]["drives"][0]["bus_voltage_v"] == pytest.approx(23.5)
+    rig.robot.drives[0].set_bus_voltage(5000.0)
+    rig.run_for(0.2)
+    said = [w["message"] for w in rig.sup.status()["warnings"] if "0x6079" in w["message"]]
+    assert len(said) == 3 and said[2] == said[0]
+    assert rig.sup.state is State.RUNNING
+
+
+def test_cia402_drive_trips_by_itself_below_its_own_level(make_rig):
+    rig = make_rig(protocol="cia402")  # undervoltage_fault_v = 0: the drive's own trip
+    running(rig)
+    rig.robot.drives[0].set_bus_voltage(9.0)
+    rig.wait_state(State.FAULT, 0.05)
+    f = rig.sup.fault
+    assert f.code is FaultCode.DRIVE_ERROR and "EMCY 0x3220" in f.reason, f
+    rig.run_for(0.5)
+    assert all(d.torque_command() == 0.0 for d in rig.robot.drives)
+
+
+def test_cia402_an_eds_without_0x6079_cannot_check_undervoltage(make_rig, tmp_path):
+    from firmware_io.cia402.od import SHIPPED_EDS
+    from slipd.supervisor import CommandError
+
+    text = SHIPPED_EDS[1].read_text()
+    start = text.index("[6079]")
+    eds = tmp_path / "maker.eds"
+    eds.write_text(text[:start] + text[text.index("[", start + 1):])
+    rig = make_rig(protocol="cia402", sections={"drives": {
+        "undervoltage_fault_v": 20.0, "left_eds_file": str(eds)}})
+    rig.run_for(0.2)
+    with pytest.raises(CommandError, match=r"cannot arm: left drive: node 1: EDS maker.eds has "
+                                           r"no 0x6079 DC link circuit voltage; drives."
+                                           r"undervoltage_fault_v cannot be checked: set it "
+                                           r"to 0"):
+        rig.sup.start(LINE)
+    assert all(d.torque_command() == 0.0 for d in rig.robot.drives)

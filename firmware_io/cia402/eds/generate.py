@@ -14,7 +14,10 @@ from __future__ import annotations
 from pathlib import Path
 
 I8, I16, I32, U8, U16, U32 = 0x0002, 0x0003, 0x0004, 0x0005, 0x0006, 0x0007
-PDOS_PER_AXIS = 2
+# The predefined connection set's four RPDOs and four TPDOs (CiA 301) in
+# either file, as a real drive has them (EPOS4: 4 + 4): slipd maps two TPDOs
+# per axis, and a one-axis node's TPDO 3 carries the DC link voltage.
+N_PDO = 4
 
 # index, name, type, access, default, mappable
 AXIS_OBJECTS = [
@@ -60,7 +63,7 @@ def record(index: int, name: str, subs: list[tuple[int, str, int, str, str]],
 
 
 def eds(axes: int) -> str:
-    n_pdo = PDOS_PER_AXIS * axes
+    n_pdo = N_PDO
     objs: list[tuple[int, str]] = []
     objs.append((0x1000, var(0x1000, "Device type", U32, "ro", "0x00020192", 0)))
     objs.append((0x1001, var(0x1001, "Error register", U8, "ro", "0", 0)))
@@ -107,6 +110,11 @@ def eds(axes: int) -> str:
         for index, name, dtype, access, default, pdo in AXIS_OBJECTS:
             objs.append((index + off, var(index + off, name + suffix, dtype, access,
                                           default, pdo)))
+        if a == 0:
+            # a device object (one DC link for the node's axes, as Beckhoff's
+            # "6079 DC link circuit voltage (Device)"): UNSIGNED32 mV, ro, TPDO
+            objs.append((0x6079, var(0x6079, "DC link circuit voltage", U32, "ro", "24000",
+                                     1)))
         objs.append((0x60C2 + off, record(0x60C2 + off, "Interpolation time period" + suffix, [
             (0, "Highest sub-index supported", U8, "const", "2"),
             (1, "Interpolation time period value", U8, "rw", "1"),
