@@ -29,6 +29,19 @@ def test_example_config_is_valid():
     assert cfg.imu.protocol == "wit"
 
 
+def test_example_config_names_every_drives_key():
+    """etc/slipd.toml spells out (or comments) every [drives] key, the CiA 402
+    ones included: a key that is not there is one an operator never hears of."""
+    import dataclasses
+    import re
+
+    text = EXAMPLE.read_text()
+    section = text[text.index("[drives]"):text.index("\n[", text.index("[drives]"))]
+    missing = [f.name for f in dataclasses.fields(config.DrivesConfig)
+               if not re.search(rf"^#? ?{f.name} = ", section, re.MULTILINE)]
+    assert missing == []
+
+
 @pytest.mark.parametrize("doc, key, words", [
     ({"loop": {"rate_hz": 5000}}, "loop.rate_hz", ["5000", "[100, 2000]", "Hz"]),
     ({"loop": {"rate_hz": 50}}, "loop.rate_hz", ["50", "[100, 2000]"]),
