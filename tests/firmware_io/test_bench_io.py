@@ -85,4 +85,6 @@ def test_cia402_bus_load_measured_on_the_rig_is_the_computed_one():
     assert abs(r["measured_percent"] - r["computed_percent"]) < 0.5, r
     assert r["frames_per_s_by_kind"]["SYNC"] == 1000.0
     kinds = r["frames_per_s_by_kind"]
-    assert kinds["RPDO"] == 2000.0 and kinds["TPDO"] == 4000.0
+    # two TPDOs per axis per SYNC, and each node's DC link voltage 0x6079 in a
+    # TPDO of its own every 100 SYNCs (drives.health_poll_period_s = 0.1 s)
+    assert kinds["RPDO"] == 2000.0 and kinds["TPDO"] == 4000.0 + 2 * 10.0
