@@ -54,7 +54,8 @@ FAULT_HELP: dict[str, CodeHelp] = {
         "against its rating, the cooling, and a dragging brake or gearbox; lower the load "
         "or limits.a_max_mps2"),
     "DRIVE_UNDERVOLTAGE": CodeHelp(
-        "a drive's bus voltage fell under drives.undervoltage_fault_v",
+        "a drive's bus voltage (CiA 402: its DC link circuit voltage 0x6079) fell under "
+        "drives.undervoltage_fault_v",
         "charge or replace the battery; check the supply wiring and connectors for voltage "
         "drop under load (slipctl status shows the bus voltage and current)"),
     "CAN_BUS_OFF": CodeHelp(
