@@ -204,8 +204,12 @@ def test_cia402_dc_link_voltage_in_status_metrics_and_record(make_rig, monkeypat
     rec = rig.sup.recorder.snapshot(1.0)
     assert rec["bus_voltage_l_v"][-1] == pytest.approx(24.0)
     assert rec["bus_voltage_r_v"][-1] == pytest.approx(24.0)
-    metrics = pytest.importorskip("slipd.telemetry.metrics_server")
-    del metrics  # (the metrics endpoint reads the same status rows: slipd_drive_bus_voltage_volts)
+    pytest.importorskip("prometheus_client")
+    from slipd.telemetry.metrics_server import _status_metrics
+
+    fams = {f.name: f for f in _status_metrics(rig.sup.status(), rig.sup)}
+    volts = {s.labels["drive"]: s.value for s in fams["slipd_drive_bus_voltage_volts"].samples}
+    assert volts == {"left": pytest.approx(24.0), "right": pytest.approx(24.0)}
 
 
 @pytest.mark.parametrize(("layout", "latest_s"), [("two nodes", 0.111),
