@@ -15,7 +15,9 @@ the host's interfaces.
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import socket
 import subprocess
 from collections.abc import Sequence
@@ -91,6 +93,30 @@ def isolated_command(argv: Sequence[str]) -> list[str]:
     return ["unshare", "-n", "sh", "-c", _SETUP + ' && exec "$@"', "sh", *argv]
 
 
+def run_isolated(argv: Sequence[str], timeout_s: float, *,
+                 cwd: str | os.PathLike[str] | None = None,
+                 env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    """Run ``argv`` in a new network namespace (:func:`isolated_command`) in a
+    session of its own, text output captured. Past ``timeout_s`` the whole
+    session is killed, the processes ``argv`` started included (a virtual
+    robot of a test that hung outlived ``subprocess.run``'s kill of the
+    direct child), and ``subprocess.TimeoutExpired`` carries what it printed."""
+    proc = subprocess.Popen(isolated_command(argv), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=cwd, env=env,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, err = proc.communicate()
+        raise subprocess.TimeoutExpired(proc.args, timeout_s, out, err) from None
+    finally:
+        if proc.poll() is None:  # interrupted otherwise (KeyboardInterrupt)
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
 __all__ = [
     "DEFAULT_IPV4_GROUP",
     "MULTICAST_INTERFACES",
@@ -100,5 +126,6 @@ __all__ = [
     "isolated_command",
     "loopback_only",
     "network_interfaces",
+    "run_isolated",
     "unshare_available",
 ]

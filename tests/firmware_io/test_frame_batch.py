@@ -10,7 +10,6 @@ import json
 import os
 import random
 import socket
-import subprocess
 import sys
 from pathlib import Path
 
@@ -20,7 +19,7 @@ from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_fram
 from can.interfaces.udp_multicast.utils import pack_message
 
 from firmware_io.bus import _classic_frame
-from firmware_io.netns import isolated_command, unshare_available
+from firmware_io.netns import run_isolated, unshare_available
 from slipd import _core
 
 UDP, SCAN = "python-can-udp", "socketcan"
@@ -272,8 +271,7 @@ def test_batch_poll_and_torque_pair_over_udp_multicast(tmp_path: Path) -> None:
     dbc = Path(__file__).resolve().parents[2] / "firmware_io" / "dbc" / \
         "odrive-cansimple-0.6.10.dbc"
     code = f"DBC = {str(dbc)!r}\n" + _INNER
-    res = subprocess.run(isolated_command([sys.executable, "-c", code]), capture_output=True,
-                         text=True, timeout=120, cwd=tmp_path)  # the installed slipd
+    res = run_isolated([sys.executable, "-c", code], 120, cwd=tmp_path)  # the installed slipd
     assert res.returncode == 0, res.stderr[-2000:]
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out["batched"] and not out["plain_batched"]

@@ -6,12 +6,11 @@ namespace with only loopback (skipped with the reason where not permitted)."""
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 
 import pytest
 
-from firmware_io.netns import isolated_command, unshare_available
+from firmware_io.netns import run_isolated, unshare_available
 
 _INNER = r"""
 import json, can
@@ -85,8 +84,7 @@ def test_udp_multicast_bus_does_not_receive_its_own_frames():
     ok, reason = unshare_available()
     if not ok:
         pytest.skip(f"needs a private network namespace: {reason}")
-    proc = subprocess.run(isolated_command([sys.executable, "-c", _INNER]), capture_output=True,
-                          text=True, timeout=60)
+    proc = run_isolated([sys.executable, "-c", _INNER], 60)
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out == {"filtered": True, "a_own": False, "b_from_a": True, "plain_from_a": True,

@@ -33,7 +33,7 @@ from polling import wait_until
 # which puts the source checkout first on sys.path, and a later first import
 # of slipd would then find the source tree (no compiled core).
 import slipd  # noqa: F401
-from firmware_io.netns import isolated_command, loopback_only, unshare_available
+from firmware_io.netns import loopback_only, run_isolated, unshare_available
 
 ROOT = Path(__file__).resolve().parents[2]
 INNER_ENV = "SLIPD_VR_NETNS_INNER"
@@ -537,11 +537,10 @@ def test_cross_process_udp_multicast_in_netns(tmp_path):
     if not ok:
         pytest.skip(f"cross-process udp_multicast test needs a private network namespace: {reason}")
     env = dict(os.environ, **{INNER_ENV: "1"})
-    cmd = isolated_command(
+    proc = run_isolated(
         [sys.executable, "-P", "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider",
-         f"{Path(__file__).resolve()}::test_inner_cross_process", f"--basetemp={tmp_path}/inner"]
-    )
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=90)
+         f"{Path(__file__).resolve()}::test_inner_cross_process", f"--basetemp={tmp_path}/inner"],
+        90, cwd=ROOT, env=env)
     out = proc.stdout + proc.stderr
     print(out[-3000:])
     assert proc.returncode == 0, out[-4000:]
@@ -651,11 +650,16 @@ def test_inner_cross_process(tmp_path):
         def recv_fix():
             try:
                 return msgpack.unpackb(fix_sock.recv(4096), raw=False)
-            except TimeoutError:
+            except (TimeoutError, BlockingIOError):
                 return None
 
+        # Non-blocking: what is queued now, not "until a gap": with a 50 ms
+        # timeout against 20 Hz fixes that loop ran until the jitter left a
+        # gap (42 s of this test's 45 s idle; past the 90 s limit under load).
+        fix_sock.setblocking(False)
         while recv_fix() is not None:
             pass
+        fix_sock.settimeout(0.05)
         got = []
         end = time.monotonic() + 1.0
         while time.monotonic() < end:

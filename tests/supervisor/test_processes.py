@@ -6,13 +6,12 @@ where `unshare -n` is not permitted."""
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from firmware_io.netns import isolated_command, unshare_available
+from firmware_io.netns import run_isolated, unshare_available
 
 SCRIPT = Path(__file__).with_name("netns_hil.py")
 
@@ -25,10 +24,8 @@ def netns():
 
 
 def _run(case: str, work: Path, drives: str = "odrive") -> dict:
-    proc = subprocess.run(isolated_command([sys.executable, str(SCRIPT), case, str(work),
-                                            drives]),
-                          capture_output=True, text=True, timeout=120,
-                          cwd=work)  # not the source tree: its slipd/ has no compiled core
+    proc = run_isolated([sys.executable, str(SCRIPT), case, str(work), drives], 120,
+                        cwd=work)  # not the source tree: its slipd/ has no compiled core
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
