@@ -29,16 +29,32 @@ def test_example_config_is_valid():
     assert cfg.imu.protocol == "wit"
 
 
-def test_example_config_names_every_drives_key():
-    """etc/slipd.toml spells out (or comments) every [drives] key, the CiA 402
-    ones included: a key that is not there is one an operator never hears of."""
+def _example_section(text: str, name: str) -> str:
+    import re
+
+    m = re.search(rf"^\[{re.escape(name)}\]", text, re.MULTILINE)
+    assert m is not None, f"etc/slipd.toml has no [{name}]"
+    nxt = re.search(r"^\[", text[m.end():], re.MULTILINE)
+    return text[m.start():m.end() + (nxt.start() if nxt else len(text))]
+
+
+def test_example_config_names_every_key():
+    """etc/slipd.toml spells out (or comments) every key of every section:
+    a key that is not there is one an operator never hears of."""
     import dataclasses
     import re
 
     text = EXAMPLE.read_text()
-    section = text[text.index("[drives]"):text.index("\n[", text.index("[drives]"))]
-    missing = [f.name for f in dataclasses.fields(config.DrivesConfig)
-               if not re.search(rf"^#? ?{f.name} = ", section, re.MULTILINE)]
+    missing = []
+    defaults = config.Config()
+    for section in dataclasses.fields(defaults):
+        value = getattr(defaults, section.name)
+        if not dataclasses.is_dataclass(value):
+            continue  # source: where the configuration came from
+        body = _example_section(text, section.name)
+        missing += [f"{section.name}.{f.name}" for f in dataclasses.fields(value)
+                    if not re.search(rf"^#? ?{f.name} = ", body, re.MULTILINE)
+                    and f"[{section.name}.{f.name}]" not in text]  # a table: [controller.gains]
     assert missing == []
 
 
