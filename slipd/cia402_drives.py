@@ -63,14 +63,14 @@ class Cia402Drives:
             velocity_unit=d.velocity_unit,
             # profile torque's slope 0x6087: the loop's own rate limit, motor side
             torque_rate_nm_per_s=cfg.limits.torque_rate_max_nm_per_s / r.gear_ratio)
-        axes_of: dict[int, int] = {}
+        used: dict[int, list[int]] = {}  # node id -> the axes of it that drive wheels
         for nid, ax in ((d.left_node_id, d.left_axis), (d.right_node_id, d.right_axis)):
-            axes_of[nid] = max(axes_of.get(nid, 0), ax + 1)
+            used.setdefault(nid, []).append(ax)
         eds = {d.left_node_id: d.left_eds_file, d.right_node_id: d.right_eds_file}
         if d.left_node_id == d.right_node_id:
             eds[d.left_node_id] = d.left_eds_file or d.right_eds_file
-        self.nodes = {nid: Cia402Node(self.net, nid, eds[nid], n, clock)
-                      for nid, n in axes_of.items()}
+        self.nodes = {nid: Cia402Node(self.net, nid, eds[nid], max(axes) + 1, clock)
+                      for nid, axes in used.items()}
         self.left = Cia402Axis(self.nodes[d.left_node_id], d.left_axis, r.gear_ratio,
                                r.wheel_radius_m, direction=d.left_direction,
                                settings=settings, clock=clock)
@@ -80,9 +80,6 @@ class Cia402Drives:
         # DC link voltage: a TPDO every `every` SYNCs (one per health poll
         # period, within CiA 301's synchronous 1-240), or SDO at that period
         self.dc_link_every = dc_link_every(d.health_poll_period_s, cfg.loop.rate_hz)
-        used: dict[int, list[int]] = {}
-        for nid, ax in ((d.left_node_id, d.left_axis), (d.right_node_id, d.right_axis)):
-            used.setdefault(nid, []).append(ax)
         for nid, node in self.nodes.items():
             node.plan_dc_link(sorted(used[nid]), self.dc_link_every, d.health_poll_period_s,
                               required=d.undervoltage_fault_v > 0)

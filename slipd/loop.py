@@ -1259,8 +1259,7 @@ class ControlLoop:
                 self._final_since = now
             settled = self._rest_since is not None and \
                 now - self._rest_since >= lim.stop_settle_s
-            body_mean = self._rest_body_sum / self._rest_n if self._rest_n else 0.0
-            if settled and self._body_moving(now, body_mean):
+            if settled and self._body_moving(now):
                 settled = False
                 self._rest_since = now
                 self._rest_body_sum, self._rest_n = 0.0, 0
@@ -1272,13 +1271,14 @@ class ControlLoop:
                                   f"{nu_l:+.3f} / {nu_r:+.3f} m/s, body now {body:+.3f} m/s); "
                                   "drives idled")
 
-    def _body_moving(self, now: float, body_mean_mps: float) -> bool:
+    def _body_moving(self, now: float) -> bool:
         """The body's mean speed over the settle window says it moves
         (limits.stop_body_speed_max_mps; never without a position fix used
         within estimation.fix_max_age_s, nor when the limit is 0)."""
         vb = self.cfg.limits.stop_body_speed_max_mps
         if vb <= 0.0 or now - self._fix_at > self.cfg.estimation.fix_max_age_s:
             return False
+        body_mean_mps = self._rest_body_sum / self._rest_n if self._rest_n else 0.0
         return not abs(body_mean_mps) < vb
 
     # -- braking -------------------------------------------------------------------
