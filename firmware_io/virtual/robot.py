@@ -567,7 +567,13 @@ class VirtualRobot:
         """Raise an ODrive error on drive ``i`` (disarms it); ``error`` may be a
         name such as ``"DRV_FAULT"``. Returns the error raised."""
         if self.protocol == "cia402":
-            code = int(error, 0) if isinstance(error, str) else int(error)
+            try:
+                code = int(error, 0) if isinstance(error, str) else int(error)
+            except ValueError:
+                raise ValueError(f"a CiA 402 drive takes an EMCY code (e.g. 0x2310), got "
+                                 f"{error!r}") from None
+            if not 0 < code <= 0xFFFF:
+                raise ValueError(f"an EMCY code is 0x0001..0xFFFF, got {error!r}")
             self._drive(i).force_error(code)  # type: ignore[call-arg]
             return code  # type: ignore[return-value]
         err = parse_odrive_error(error)

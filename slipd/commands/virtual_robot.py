@@ -16,7 +16,8 @@ Fault injection on stdin, one command per line; each gets one line back,
 once brought to the foreground (``fg``)::
 
     silence I | unsilence I | drop I FRACTION | delay I SECONDS
-    badframe I KIND | error I NAME[|NAME] | clear I NAME (end a persistent error)
+    badframe I KIND | error I NAME[|NAME] (CiA 402 drives: an EMCY code, error 0 0x2310)
+    | clear I NAME (end a persistent error)
     param I PATH [VALUE] (read or set a drive endpoint, e.g. to misconfigure it
     for `slipd drives`) | save I (save its configuration) | hot I FET_C MOTOR_C
     | vbus I VOLTS
@@ -39,6 +40,7 @@ import contextlib
 import errno
 import ipaddress
 import json
+import logging
 import math
 import os
 import select
@@ -48,6 +50,8 @@ import sys
 import threading
 from collections.abc import Callable
 from typing import Any
+
+log = logging.getLogger("slipd.virtual_robot")
 
 # etc/virtual.toml's imu.port: the user's own directory (slipd.config.runtime_dir)
 DEFAULT_IMU_LINK = "${SLIPD_RUNTIME_DIR}/imu0"
@@ -155,6 +159,12 @@ def _endpoint_value(drive: Any, path: str, text: str) -> Any:
         raise ValueError(f"{path} is a {etype}: an integer, got {text!r}") from None
 
 
+def _error_name(err: Any) -> str:
+    """An ODrive error flag by name, a CiA 402 EMCY code (a plain int) in hex."""
+    name = getattr(err, "name", None)
+    return name if name else f"0x{int(err):04X}"
+
+
 def handle_command(robot: Any, line: str, stop: threading.Event | None = None) -> str:
     """Run one stdin command on ``robot``; returns the one-line answer."""
     words = line.split()
@@ -182,12 +192,12 @@ def handle_command(robot: Any, line: str, stop: threading.Event | None = None) -
         elif cmd == "error":
             need(2, "error I NAME")
             err = robot.force_drive_error(_index(args[0]), args[1])
-            return f"ok error {args[0]} {err.name or hex(int(err))}"
+            return f"ok error {args[0]} {_error_name(err)}"
         elif cmd == "transient":
             # disarms; only Get_Error's disarm reason keeps the error
             need(2, "transient I NAME")
             err = robot.transient_drive_error(_index(args[0]), args[1])
-            return f"ok transient {args[0]} {err.name or hex(int(err))}"
+            return f"ok transient {args[0]} {_error_name(err)}"
         elif cmd == "clear":
             need(2, "clear I NAME")
             robot.release_drive_error(_index(args[0]), args[1])
@@ -287,7 +297,12 @@ def _serve_stdin(stop: threading.Event, answer: Callable[[str], None],
         buf += chunk
         while b"\n" in buf:
             raw, buf = buf.split(b"\n", 1)
-            reply = handle_command(robot, raw.decode("utf-8", "replace"), stop)
+            text = raw.decode("utf-8", "replace")
+            try:
+                reply = handle_command(robot, text, stop)
+            except Exception as exc:  # noqa: BLE001 - one bad command must not end the reading
+                log.exception("virtual-robot command %r failed", text)
+                reply = f"error: {type(exc).__name__}: {' '.join(str(exc).split())}"
             if reply:
                 answer(reply)
 

@@ -776,3 +776,53 @@ def test_cli_command_parser_and_refusals(rig, capsys):
     assert handle_command(robot, "quit", stop) == "ok quit" and stop.is_set()
 
 
+
+
+def test_cia402_error_command_and_the_stdin_reader_survive(rig, monkeypatch):
+    """`error 0 0x2310` on CiA 402 drives faults node 0 and answers; the
+    commands after it are still read (the reader once died on the answer)."""
+    import io
+
+    from firmware_io.cia402.codec import DriveState
+    from slipd.commands import virtual_robot as vr
+
+    robot, _host = rig(drives="cia402")
+    assert vr.handle_command(robot, "error 0 0x2310") == "ok error 0 0x2310"
+    st = robot.drives[0].state()
+    assert st.drive_state in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)
+    assert "0x2310" in st.fault_reason
+    for line in ("error 0 DRV_FAULT", "error 0 0", "error 0 0x10000"):
+        answer = vr.handle_command(robot, line)
+        assert answer.startswith("error:") and "EMCY code" in answer, (line, answer)
+
+    # the stdin reader: one command raising anything does not end it
+    r, w = os.pipe()
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.FileIO(r, "rb")))
+    answers: list[str] = []
+    stop = threading.Event()
+    boom = {"n": 0}
+    real = vr.handle_command
+
+    def flaky(robot_, line, stop_=None):
+        if line.startswith("boom"):
+            boom["n"] += 1
+            raise AttributeError("'int' object has no attribute 'name'")
+        return real(robot_, line, stop_)
+
+    monkeypatch.setattr(vr, "handle_command", flaky)
+    t = threading.Thread(target=vr._serve_stdin, args=(stop, answers.append, robot), daemon=True)
+    t.start()
+    try:
+        os.write(w, b"error 1 0x2310\nboom\nvbus 1 20\nsilence 0\nunsilence 0\n")
+        deadline = time.monotonic() + 10.0
+        while len(answers) < 5 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert answers[0] == "ok error 1 0x2310"
+        assert answers[1].startswith("error: AttributeError") and boom["n"] == 1
+        assert answers[2:] == ["ok vbus 1 20", "ok silence 0", "ok unsilence 0"]
+        assert robot.drives[1].state().drive_state in (DriveState.FAULT,
+                                                       DriveState.FAULT_REACTION_ACTIVE)
+    finally:
+        stop.set()
+        os.close(w)
+        t.join(2.0)
