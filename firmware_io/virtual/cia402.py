@@ -4,26 +4,40 @@ the virtual robot's traction plant.
 
 What it does, per CiA 301 / 402-2:
 
+* One object dictionary: every access, SDO or PDO, goes through canopen's
+  LocalNode (``get_data`` / ``set_data``) and this node's read and write
+  callbacks. Reads of live objects (statusword 0x6041, position 0x6064,
+  velocity 0x606C, torque 0x6077, mode display 0x6061, error code 0x603F,
+  error register 0x1001, and the controlword and targets as applied) give
+  the drive's values, the same a TPDO carries; a write, from an SDO
+  download or an RPDO, is checked and acted on the same way (a controlword
+  runs the state machine, 0x6060 changes the mode, 0x6071 the torque).
 * SDO server: canopen's (the LocalNode's), on the EDS's objects. Writes are
   checked as a drive checks them: a PDO mapping entry for an object the EDS
   does not mark mappable is refused with abort 0x06040041, a mapping longer
   than 64 bits with 0x06040042, a mode of operation 0x6502 does not list
-  with 0x06090030; 0x6060 is shown in 0x6061.
+  with 0x06090030 (in an RPDO: that object is left unchanged).
 * NMT: canopen's NmtSlave state (boot-up message at start); the heartbeat
   (0x700 + id, period 0x1017) is produced by :meth:`tick`, not by canopen's
-  periodic-send thread.
+  periodic-send thread. PDOs only in operational.
 * PDOs as mapped over SDO (0x1400/0x1600, 0x1800/0x1A00: any mapping of the
-  EDS's mappable objects, not only the one slipd writes): a synchronous
-  RPDO (transmission type 0-240) is applied at the next SYNC, an
-  asynchronous one (254/255) on receipt; TPDOs of type 1-240 are sent every
-  n-th SYNC, with the feedback of the plant step that follows the SYNC.
+  EDS's mappable objects, not only the one slipd writes; a new COB-ID
+  applies at once): a synchronous RPDO (transmission type 0-240) is applied
+  at the next SYNC, an asynchronous one (254/255) on receipt; TPDOs of type
+  1-240 are sent every n-th SYNC with the feedback of the plant step that
+  follows the SYNC, type 0 at a SYNC when their data changed, and 254/255
+  (event-driven) when their data changes, no sooner than the inhibit time
+  (sub 3) after the last, and when the event timer (sub 5) runs out.
+* Error register 0x1001: a fault sets bit 0 and its class's bit (current,
+  voltage, temperature, communication), the EMCY carries it; the fault
+  reset clears it with an EMCY 0x0000 (error reset).
 * The 402 state machine on the controlword (shutdown, switch on, enable
   operation, disable voltage, quick stop, fault reset on bit 7's rising
   edge); the statusword codes the state (CiA 402-2 table), bit 4 voltage
   enabled, bit 9 remote, bit 12 following the target in cyclic synchronous
   torque; profile torque (4) and cyclic synchronous torque (10). In profile
   torque the applied torque moves to the target at the torque slope 0x6087
-  (per mille of rated torque per second, at each SYNC; 0 = at once).
+  (per mille of rated torque per second, on the drive's clock; 0 = at once).
 * DC link circuit voltage 0x6079 (mV; :meth:`VirtualCia402Node.
   set_dc_link_voltage`, 24 V at start), in any TPDO it is mapped into or
   over SDO; under ``undervoltage_trip_v`` (10.5 V) while enabled the drive
@@ -103,6 +117,18 @@ class AxisState:
     fault_reason: str
 
 
+def error_register_bits(code: int) -> int:
+    """The error register 0x1001 bits (CiA 301) an EMCY code sets: bit 0
+    generic, always; bit 1 current (0x2xxx), bit 2 voltage (0x3xxx), bit 3
+    temperature (0x4xxx), bit 4 communication (0x81xx, 0x82xx)."""
+    code = int(code) & 0xFFFF
+    bits = 0x01
+    bits |= {0x2: 0x02, 0x3: 0x04, 0x4: 0x08}.get(code >> 12, 0)
+    if code >> 8 in (0x81, 0x82):
+        bits |= 0x10
+    return bits
+
+
 class _Axis:
     def __init__(self, node: VirtualCia402Node, axis: int) -> None:
         self.node = node
@@ -116,6 +142,7 @@ class _Axis:
         self.vel_rev_s = 0.0
         self.torque_nm = 0.0
         self.fault_reason = ""
+        self.error_code = 0  # 0x603F: the EMCY code of the fault, 0 once reset
         self.forced_statusword: int | None = None
         self.refuse_enable = False  # injected: enable operation is not obeyed
         self.ramp_done_state = DriveState.SWITCH_ON_DISABLED
@@ -157,6 +184,8 @@ class _Axis:
             if cw & 0x80 and not prev & 0x80:  # transition 15: fault reset
                 self.state = DriveState.SWITCH_ON_DISABLED
                 self.fault_reason = ""
+                self.error_code = 0
+                self.node.on_fault_reset()
             return
         if st is DriveState.FAULT_REACTION_ACTIVE:
             return
@@ -202,10 +231,11 @@ class _Axis:
             elif enable and self.ramp_done_state is DriveState.QUICK_STOP_ACTIVE:
                 self.state = DriveState.OPERATION_ENABLED                  # 16
 
-    def raise_fault(self, reason: str) -> None:
+    def raise_fault(self, reason: str, code: int = 0x1000) -> None:
         if self.state in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE):
             return
         self.fault_reason = reason
+        self.error_code = int(code) & 0xFFFF
         fr = self.od_int(0x605E) if self.node.has(self.obj(0x605E)) else 2
         moving = self.state in (DriveState.OPERATION_ENABLED, DriveState.QUICK_STOP_ACTIVE)
         self.state = DriveState.FAULT_REACTION_ACTIVE if (moving and fr in (1, 2)) \
@@ -256,36 +286,47 @@ class _Axis:
             return float(n.counts_per_rev)
         return 1.0 / codec.rev_s_per_unit(name, n.counts_per_rev)
 
-    def value(self, index: int) -> int:
-        """The current value of a mappable object of this axis (TPDOs)."""
+    def value(self, index: int) -> int | None:
+        """The live value of this axis's object ``index`` (what the drive
+        does now, for SDO reads and TPDOs alike), None for an object whose
+        value is the one stored in the object dictionary."""
         base = index - self.off
-        cpr = self.node.counts_per_rev
-        rated = self.od_int(0x6076) * 1e-3
         if base == 0x6041:
             return self.statusword()
         if base == 0x6064:
-            v = int(round(self.pos_rev * cpr)) & 0xFFFFFFFF
+            v = int(round(self.pos_rev * self.node.counts_per_rev)) & 0xFFFFFFFF
             return v - (1 << 32) if v >= 1 << 31 else v
         if base == 0x606C:
             per = self.velocity_per_rev_s()
             return max(-(1 << 31), min((1 << 31) - 1, int(round(self.vel_rev_s * per))))
         if base == 0x6077:
+            rated = self.od_int(0x6076) * 1e-3
             return max(-32768, min(32767, int(round(self.torque_nm / rated * 1000.0))))
         if base == 0x6061:
             return self.mode
         if base == 0x603F:
-            return 0x1000 if self.state is DriveState.FAULT else 0
-        return self.od_int(base)
+            return self.error_code
+        if base == 0x6040:
+            return self.controlword
+        if base == 0x6071:
+            return self.target_permille
+        if base == 0x60B2:
+            return self.offset_permille
+        return None
 
-    def store(self, index: int, value: int) -> None:
-        """An RPDO wrote ``value`` into this axis's object ``index``."""
-        base = index - self.off
+    def written(self, base: int, value: int) -> bool:
+        """An SDO or RPDO wrote ``value`` into this axis's object ``base``
+        (its 0x6xxx index): the drive acts on it. True if it changes what
+        the drive applies (controlword, targets, mode)."""
         if base == 0x6040:
             self.on_controlword(value)
         elif base == 0x6071:
             self.target_permille = value
         elif base == 0x60B2:
             self.offset_permille = value
+        elif base != 0x6060:
+            return False
+        return True
 
 
 class VirtualCia402Node:
@@ -316,6 +357,8 @@ class VirtualCia402Node:
         self.absent: set[int] = set()
         self.refuse_write: dict[int, int] = {}
         self.undervoltage_trip_mv = round(float(undervoltage_trip_v) * 1e3)
+        self.lock = threading.RLock()
+        self.error_register = 0  # 0x1001 (CiA 301): set by a fault, cleared by its reset
         # canopen's NmtSlave would start a periodic-send thread on a 0x1017
         # write; the heartbeat here is tick()'s.
         self.local._write_callbacks.remove(self.local.nmt.on_write)
@@ -331,7 +374,6 @@ class VirtualCia402Node:
             self.set_velocity_unit(velocity_unit, a.axis)
         self._set(0x1017, boot_heartbeat_ms)
         del od
-        self.lock = threading.RLock()
         self.silent = False
         self.refuse_mapping = False
         self.tx_frames = 0
@@ -350,8 +392,10 @@ class VirtualCia402Node:
         self._stop = threading.Event()
         self._notifier: can.Notifier | None = None
         self._subscribed: list[int] = []
-        self._resubscribe_later = False
         self._master_id: int | None = None
+        self._applying_sync = False  # synchronous RPDOs: the SYNC updates the torque
+        # event-driven TPDOs (254/255) and type 0: pdo number -> (sent at, data)
+        self._tpdo_sent: dict[int, tuple[float, bytes]] = {}
         self.network.subscribe(codec.COB_SYNC, self._on_sync)
 
     # -- object dictionary helpers --------------------------------------------------
@@ -395,21 +439,47 @@ class VirtualCia402Node:
         with self.lock:
             self._set(0x6079, max(0, min(0xFFFFFFFF, round(float(volts) * 1e3))))
 
-    def _on_sdo_read(self, index: int, subindex: int, od: Any) -> None:
+    def _live(self, index: int, sub: int = 0) -> int | None:
+        """The drive's own value of ``index`` (None: the stored one): what an
+        SDO read and a TPDO both report."""
+        if index == 0x1001:
+            return self.error_register
+        a = self._axis_of(index)
+        return a.value(index) if a is not None and sub == 0 else None
+
+    def _on_sdo_read(self, index: int, subindex: int, od: Any) -> int | None:
         if index in self.absent:
             raise SdoAbortedError(0x06020000)
-        return None
+        with self.lock:
+            return self._live(index, subindex)
 
     def _on_sdo_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        """Every write, SDO and RPDO alike (canopen's LocalNode.set_data):
+        checked as a drive checks it (raising refuses it), stored, then acted
+        on."""
         if index in self.absent:
             raise SdoAbortedError(0x06020000)
         if index in self.refuse_write:
             raise SdoAbortedError(self.refuse_write[index])
-        # canopen stores the value after this returns: forget every decoded
-        # value, the next read decodes the stored one
-        self._cache.clear()
-        self._tables.clear()
-        # canopen stores the value after the callbacks: raising refuses it.
+        with self.lock:
+            self._check_write(index, subindex, data)
+            # Stored here, under the lock, so that nothing decodes the old
+            # value in between (canopen stores the same bytes after this).
+            self.local.data_store.setdefault(index, {})[subindex] = bytes(data)
+            self._cache.pop((index, subindex), None)
+            if 0x1400 <= index < 0x1C00:
+                self._tables.clear()
+                if index < 0x1600 and subindex in (1, 2):
+                    self.refresh_subscriptions()  # a new COB-ID applies at once
+            a = self._axis_of(index)
+            if a is None:
+                return
+            base = index - a.off
+            value = int(od.decode_raw(data)) if base in (0x6040, 0x6071, 0x60B2, 0x6060) else 0
+            if a.written(base, value) and not self._applying_sync:
+                a.update_torque()  # an SDO or asynchronous RPDO acts on receipt
+
+    def _check_write(self, index: int, subindex: int, data: bytes) -> None:
         if 0x1600 <= index < 0x1800 or 0x1A00 <= index < 0x1C00:
             if subindex == 0:
                 total = 0
@@ -434,10 +504,6 @@ class VirtualCia402Node:
                     OpMode._value2member_map_ else None
                 if bit is None or not self._get(a.obj(0x6502)) >> bit & 1:
                     raise SdoAbortedError(0x06090030)
-                self._set(a.obj(0x6061), mode)
-        if index in (0x1400, 0x1401, 0x1402, 0x1403, 0x1800, 0x1801, 0x1802, 0x1803) and \
-                subindex == 1:
-            self._resubscribe_later = True
 
     # -- lifecycle --------------------------------------------------------------------
     def start(self, *, threaded: bool = True, deliver: bool = True) -> VirtualCia402Node:
@@ -548,52 +614,103 @@ class VirtualCia402Node:
                         self._apply_rpdo(i, bytes(data))
 
     def _apply_rpdo(self, i: int, data: bytes) -> None:
+        """Write each mapped object through the object dictionary, as an SDO
+        write would (the same checks and actions)."""
+        mapping = self._mapping(0x1600 + i)
+        if sum(length for _, _, length in mapping) > 8 * len(data):
+            return  # CiA 301: a too short RPDO is not processed
         bit = 0
         raw = int.from_bytes(data, "little")
-        for index, sub, length in self._mapping(0x1600 + i):
-            if bit + length > 8 * len(data):
-                break  # CiA 301: a too short RPDO is not processed (EMCY 0x8210)
-            var = self._var(index, sub)
+        for index, sub, length in mapping:
             value = (raw >> bit) & ((1 << length) - 1)
-            value = int(var.decode_raw(value.to_bytes(length // 8, "little")))
             bit += length
-            a = self._axis_of(index)
-            if a is not None:
-                a.store(index, value)
+            if index < 0x1000:
+                continue  # a dummy entry (CiA 301: data types as place holders)
+            try:
+                self.local.set_data(index, sub, value.to_bytes((length + 7) // 8, "little"))
+            except SdoAbortedError:
+                continue  # a value the drive refuses (a mode it lacks): that object unchanged
 
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
         with self.lock:
             self.syncs += 1
             self._sync_at = self._clock()
-            if self._resubscribe_later:
-                self._resubscribe_later = False
-                self.refresh_subscriptions()
             if self.local.nmt._state != codec.NMT_OPERATIONAL:
                 return
             pending, self._pending_rpdo = self._pending_rpdo, {}
-            for i, data_ in sorted(pending.items()):
-                self._apply_rpdo(i, data_)
+            self._applying_sync = True
+            try:
+                for i, data_ in sorted(pending.items()):
+                    self._apply_rpdo(i, data_)
+            finally:
+                self._applying_sync = False
             for a in self.axes:
                 a.update_torque()
             self._sync_count += 1
+            # 1-240: every n-th SYNC; 0: at a SYNC, if the data changed
             due = [i for i, _, trans in self._pdo_table(0x1800)
-                   if 1 <= trans <= 240 and self._sync_count % trans == 0]
+                   if trans == 0 or (trans <= 240 and self._sync_count % trans == 0)]
             if self._threaded:
                 self._send_tpdos(due)
             else:
                 self._tpdo_due = due
 
+    def _tpdo_data(self, i: int) -> bytes | None:
+        """TPDO ``i``'s data now (None: nothing mapped)."""
+        raw = 0
+        bit = 0
+        for index, sub, length in self._mapping(0x1A00 + i):
+            value = self._live(index, sub)
+            if value is None:
+                value = self.cached_int(index, sub)
+            raw |= (value & ((1 << length) - 1)) << bit
+            bit += length
+        return raw.to_bytes((bit + 7) // 8, "little") if bit else None
+
     def _send_tpdos(self, due: list[int]) -> None:
-        table = {i: cob for i, cob, _ in self._pdo_table(0x1800)}
+        table = {i: (cob, trans) for i, cob, trans in self._pdo_table(0x1800)}
         for i in due:
-            raw = 0
-            bit = 0
-            for index, sub, length in self._mapping(0x1A00 + i):
-                a = self._axis_of(index)
-                value = a.value(index) if a is not None else self._get(index, sub)
-                raw |= (value & ((1 << length) - 1)) << bit
-                bit += length
-            self._send(table[i], raw.to_bytes((bit + 7) // 8, "little"))
+            cob, trans = table[i]
+            data = self._tpdo_data(i)
+            if data is None:
+                continue
+            if trans == 0:
+                last = self._tpdo_sent.get(i)
+                if last is not None and last[1] == data:
+                    continue
+                self._tpdo_sent[i] = (self._clock(), data)
+            self._send(cob, data)
+
+    def _comm_ms(self, index: int, sub: int) -> int:
+        return self.cached_int(index, sub) if self._has_sub(index, sub) else 0
+
+    def _has_sub(self, index: int, sub: int) -> bool:
+        obj = self.local.object_dictionary.get(index) if self.has(index) else None
+        return obj is not None and not isinstance(obj, canopen.objectdictionary.ODVariable) \
+            and sub in obj
+
+    def _send_event_tpdos(self, now: float) -> None:
+        """Transmission types 254/255 (CiA 301 event-driven): sent when the
+        data changes, no sooner than the inhibit time (sub 3, 100 us) after
+        the last one, and at the latest when the event timer (sub 5, ms)
+        runs out since the last one."""
+        for i, cob, trans in self._pdo_table(0x1800):
+            if trans < 254:
+                continue
+            data = self._tpdo_data(i)
+            if data is None:
+                continue
+            comm = 0x1800 + i
+            last = self._tpdo_sent.get(i)
+            if last is not None:
+                since = now - last[0] + 1e-9
+                timer_s = self._comm_ms(comm, 5) * 1e-3
+                if data == last[1] and not (timer_s and since >= timer_s):
+                    continue
+                if since < self._comm_ms(comm, 3) * 1e-4:
+                    continue
+            self._tpdo_sent[i] = (now, data)
+            self._send(cob, data)
 
     # -- the robot's side -------------------------------------------------------------
     def set_feedback(self, axis: int, pos_rev: float, vel_rev_s: float) -> None:
@@ -617,10 +734,20 @@ class VirtualCia402Node:
                 self.local.nmt._state = codec.NMT_PRE_OPERATIONAL
                 for a in self.axes:
                     a.state = DriveState.SWITCH_ON_DISABLED
+                    a.error_code = 0
                     a.update_torque()
+                self.error_register = 0
             due, self._tpdo_due = self._tpdo_due, []
             if due:
                 self._send_tpdos(due)
+            if self.local.nmt._state == codec.NMT_OPERATIONAL:
+                for a in self.axes:
+                    if a.state is DriveState.OPERATION_ENABLED and \
+                            a.mode == OpMode.PROFILE_TORQUE:
+                        a.update_torque()  # the torque slope runs on the drive's clock
+                self._send_event_tpdos(now)
+            elif self._tpdo_sent:
+                self._tpdo_sent.clear()  # sent again at once when operational again
             hb_ms = self.cached_int(0x1017)
             if hb_ms > 0 and now >= self._hb_next:
                 self._send(codec.COB_HEARTBEAT + self.node_id,
@@ -664,13 +791,23 @@ class VirtualCia402Node:
         self._master_hb_at = self._clock()
 
     # -- fault injection ------------------------------------------------------------
-    def send_emcy(self, code: int, register: int = 0x01) -> None:
+    def send_emcy(self, code: int, register: int | None = None) -> None:
+        """An EMCY frame: ``code`` and the error register (None: 0x1001's)."""
         self.emcy_sent += 1
         if self.silent:
             self.tx_dropped += 1
             return
-        self.local.emcy.send(code, register)
+        self.local.emcy.send(code, self.error_register if register is None else register)
         self.tx_frames += 1
+
+    def on_fault_reset(self) -> None:
+        """An axis left FAULT: with none left, 0x1001 clears and the EMCY
+        "error reset" (0x0000) with the new register goes out (CiA 301)."""
+        if any(a.state in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)
+               for a in self.axes):
+            return
+        self.error_register = 0
+        self.send_emcy(0x0000)
 
     def fault(self, code: int, reason: str, axis: int | None = None) -> None:
         """The drive faults: EMCY ``code``, fault reaction (0x605E) on
@@ -681,14 +818,15 @@ class VirtualCia402Node:
                    for a in targets):
                 return
             for a in targets:
-                a.raise_fault(reason)
+                a.raise_fault(reason, code)
                 a.update_torque()
+            self.error_register |= error_register_bits(code)
             self.send_emcy(code)
 
     def emcy_storm(self, n: int, code: int = 0x1000) -> None:
         """``n`` EMCY frames now (a drive babbling), without faulting."""
         for _ in range(int(n)):
-            self.send_emcy(code)
+            self.send_emcy(code, 0x01)
 
     def force_statusword(self, axis: int, value: int | None) -> None:
         self.axes[axis].forced_statusword = value
@@ -746,4 +884,4 @@ class VirtualCia402Axis:
         self.node.set_dc_link_voltage(volts)
 
 
-__all__ = ["AxisState", "VirtualCia402Axis", "VirtualCia402Node"]
+__all__ = ["AxisState", "VirtualCia402Axis", "VirtualCia402Node", "error_register_bits"]
