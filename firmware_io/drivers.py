@@ -25,6 +25,9 @@ its heartbeat and error words):
 * ``arm_problem() -> str | None``: why a start must be refused now.
 * ``describe_state() -> str`` and ``state_name() -> str``: the drive's state
   in a fault message and in status.
+* ``fault_stop()``: a category 0 stop where the drive can brake by itself
+  (CiA 402: its quick stop, 0x605A's ramp, then disabled); a driver
+  without it is disarmed and its wheel coasts (the ODrive).
 """
 
 from __future__ import annotations

@@ -61,6 +61,8 @@ class Cia402Drives:
             fault_reaction_option=d.fault_reaction_option, torque_offset=d.torque_offset,
             sync_miss_limit=d.sync_miss_limit, emcy_storm_per_s=d.emcy_storm_per_s,
             velocity_unit=d.velocity_unit,
+            # a quick stop the drive holds (0x605A 5-8) ends as a controlled stop does
+            quick_stop_max_s=cfg.stop.max_duration_s,
             # profile torque's slope 0x6087: the loop's own rate limit, motor side
             torque_rate_nm_per_s=cfg.limits.torque_rate_max_nm_per_s / r.gear_ratio)
         used: dict[int, list[int]] = {}  # node id -> the axes of it that drive wheels

@@ -260,8 +260,11 @@ class DrivesConfig:
                                  "from_drive: read 0x60A9 at start-up")
     torque_offset: bool = _plain(False, "CiA 402: map torque offset 0x60B2 into the RPDO "
                                  "(written 0)")
-    quick_stop_option: int = _num(2, -32768, 32767, "", "CiA 402 0x605A: 2 = quick stop "
-                                  "ramp, then switch on disabled")
+    quick_stop_option: int = _num(2, -32768, 32767, "", "CiA 402 0x605A, what the drive does "
+                                  "on slipd's quick stop (estop, category 0 faults): 2 = quick "
+                                  "stop ramp, then switch on disabled; 5-8 hold in quick stop "
+                                  "active until slipd disables at rest or after "
+                                  "stop.max_duration_s")
     fault_reaction_option: int = _num(2, -32768, 32767, "", "CiA 402 0x605E: 2 = quick "
                                       "stop ramp, then fault")
     sync_miss_limit: int = _num(3, 1, 1000, "cycles", "CiA 402: SYNCs in a row without the "

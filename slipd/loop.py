@@ -588,7 +588,8 @@ class ControlLoop:
             elif dst is State.IDLE:
                 self._fault = None
         if dst is State.FAULT:
-            self._zero_and_idle()
+            # (after a controlled stop the drives were idled where it ended)
+            self._zero_and_idle(fault_stop=src is not State.FAULT_STOP)
         if latched:
             self.on_event("fault", fault)
         self.on_event("state", (src, dst))
@@ -625,7 +626,7 @@ class ControlLoop:
                 self._fault = dataclasses.replace(
                     first, reason=f"{first.reason}; controlled stop escalated to category 0: "
                     f"{cause}")
-        self._zero_and_idle()
+        self._zero_and_idle(fault_stop=True)
         self._end_brake(f"escalated: {cause}")
         self.on_event("fault", cause)
         self.on_event("state", (State.FAULT_STOP, State.FAULT))
@@ -648,7 +649,11 @@ class ControlLoop:
         with self._lock:
             self._mailbox.append(item)
 
-    def _zero_and_idle(self) -> None:
+    def _zero_and_idle(self, fault_stop: bool = False) -> None:
+        """Torque zero from the host and the drives idle. ``fault_stop`` (a
+        category 0 stop): a drive that can stop itself does (``fault_stop``:
+        a CiA 402 node's quick stop, its own ramp, then disabled); the
+        others are disarmed and the robot coasts."""
         self.limiter.reset()
         self._tau_sent_l = self._tau_sent_r = 0.0
         # What status shows: the drives get 0 from now on.
@@ -660,7 +665,8 @@ class ControlLoop:
             except Exception:  # noqa: BLE001 - a dead bus must not stop the others
                 pass
             try:
-                d.disarm()
+                stop = getattr(d, "fault_stop", None) if fault_stop else None
+                (stop or d.disarm)()
             except Exception:  # noqa: BLE001
                 pass
 

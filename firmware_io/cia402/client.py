@@ -75,6 +75,9 @@ _TPDO_B = struct.Struct("<ib")    # position i32, mode display i8
 _RPDO = struct.Struct("<Hh")      # controlword u16, target torque i16
 _RPDO_OFFSET = struct.Struct("<Hhh")  # ... and torque offset i16
 _DC_LINK = struct.Struct("<I")    # DC link circuit voltage 0x6079, u32 mV
+# a motor this slow has ended its quick-stop ramp [rev/s] (0.05 rev/s: 2.5 mm/s
+# at a 0.0625 m wheel through 20:1)
+_AT_REST_MOTOR_REV_S = 0.05
 # A 0x6079 reading above this is not a DC link voltage (a 400 V AC drive's
 # link runs at 560-800 V; 0xFFFFFFFF is a common "not available"): ignored,
 # counted and said, never taken for a voltage.
@@ -120,6 +123,10 @@ class Cia402Settings:
     position_every_sync: int = 1           # transmission type of the position TPDO
     velocity_unit: str = codec.INCREMENTS_PER_S  # of 0x606C; or rpm.., or FROM_DRIVE
     torque_rate_nm_per_s: float = 20.0     # motor side -> 0x6087 in profile torque (mode 4)
+    # A quick stop (estop, category 0 fault) the drive holds in quick stop
+    # active (0x605A 5-8, or a ramp that does not end): disable voltage once
+    # the motor is at rest, or after this at the latest
+    quick_stop_max_s: float = 5.0
 
 
 class Cia402Node:
@@ -341,6 +348,7 @@ class Cia402Axis(WheelDriver):
         # commanded
         self._want_enabled = False
         self._estop = False
+        self._estop_at: float | None = None  # when the quick stop was commanded
         self._reset_phase = 0      # fault reset: 1 = bit 7 low sent next, 2 = rising edge
         self._enabled_seen = False  # operation enabled since the last arm()
         self._armed_at: float | None = None
@@ -646,10 +654,21 @@ class Cia402Axis(WheelDriver):
 
     def _before_sync(self) -> None:
         # A synchronous RPDO acts at the SYNC: a fault reset needs bit 7 low
-        # at one SYNC and high at the next, also while the loop sends nothing.
-        if not self._sent_this_cycle and self._reset_phase:
+        # at one SYNC and high at the next, also while the loop sends nothing;
+        # a quick stop held too long is ended the same way.
+        if not self._sent_this_cycle and (self._reset_phase or self._quick_stop_over()):
             self._send_command(0.0)
         self._sent_this_cycle = False
+
+    def _quick_stop_over(self) -> bool:
+        """A commanded quick stop the drive still holds (quick stop active)
+        that should end now: the motor at rest, or quick_stop_max_s passed."""
+        if not self._estop or self.controlword == codec.CW_DISABLE_VOLTAGE or \
+                self.state is not DriveState.QUICK_STOP_ACTIVE:
+            return False
+        at_rest = abs(self.vel_raw * self._rev_s_per_vel) < _AT_REST_MOTOR_REV_S
+        return at_rest or (self._estop_at is not None and
+                           self._clock() - self._estop_at >= self.settings.quick_stop_max_s)
 
     # -- WheelDriver -----------------------------------------------------------------
     @property
@@ -668,11 +687,22 @@ class Cia402Axis(WheelDriver):
 
     def estop(self) -> None:
         """Quick stop (controlword 0x02): the drive brakes on its quick-stop
-        ramp (0x605A) and leaves operation; latched until clear_faults/arm."""
+        ramp (0x605A) and leaves operation; latched until clear_faults/arm.
+        Where the drive stays in quick stop active (0x605A 5-8), disable
+        voltage follows once the motor is at rest, or after
+        ``quick_stop_max_s``: a stop never ends with torque on."""
         self._want_enabled = False
+        if not self._estop:
+            self._estop_at = self._clock()
         self._estop = True
         self._send_command(0.0)
         self.node.net.sync_now()
+
+    def fault_stop(self) -> None:
+        """A category 0 stop: the drive's own quick stop (as :meth:`estop`),
+        so that the drive brakes the wheel on its ramp before it disables,
+        rather than letting the robot coast."""
+        self.estop()
 
     def clear_faults(self) -> None:
         """Fault reset on the next commands (bit 7 low, then its rising edge)
@@ -688,7 +718,8 @@ class Cia402Axis(WheelDriver):
     def _send_command(self, wheel_nm: float) -> None:
         state = self.state
         if self._estop:
-            cw = codec.CW_QUICK_STOP
+            cw = codec.CW_DISABLE_VOLTAGE if self.controlword == codec.CW_DISABLE_VOLTAGE or \
+                self._quick_stop_over() else codec.CW_QUICK_STOP
         elif self._reset_phase == 1:
             cw, self._reset_phase = codec.CW_DISABLE_VOLTAGE, 2
         elif self._reset_phase == 2:

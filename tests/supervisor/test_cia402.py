@@ -117,8 +117,11 @@ def test_drive_heartbeat_loss_faults_within_the_consumer_time():
         assert f.code is FaultCode.DRIVE_HEARTBEAT_STALE and "0x701" in f.reason
         late = f.t_s - last_hb
         assert 0.35 < late <= 0.35 + 0.0011, late  # consumer time + one cycle
+        # the host commands none at once; the drives brake on their quick stop, then off
+        assert ls.sup.status()["torque"]["tau_nm"] == [0.0, 0.0]
         ls.step(2)
-        assert _zero_torque(ls)
+        assert all(d.state().controlword == 0x02 for d in ls.robot.drives)
+        ls.run_until(lambda: _zero_torque(ls), 0.5, "torque off after the quick stop")
 
 
 @pytest.mark.parametrize(("inject", "code", "words"), [
@@ -320,3 +323,84 @@ def test_a_velocity_unit_the_drive_contradicts_cannot_start():
         assert ls.sup.state is State.IDLE and _zero_torque(ls)
         assert all(d.state().drive_state is DriveState.SWITCH_ON_DISABLED
                    for d in ls.robot.drives)
+
+
+def _at_speed_then_category_0(ls):
+    """At 1 m/s on LONG, then a host fault of category 0 (WEIGHT_NORM, [stop]
+    weights = 0): (time, x, y, heading) when it was raised."""
+    ls.wait_ready()
+    ls.sup.start(LONG)
+    ls.run_until(lambda: ls.robot.truth()["v_mps"] > 0.995, 10.0, "at 1 m/s")
+    tr = ls.robot.truth()
+    at = (ls.clock(), tr["x_m"], tr["y_m"], tr["theta_rad"])
+    ls.sup.loop.raise_fault(FaultCode.WEIGHT_NORM, "category 0 roll-out measurement")
+    assert ls.sup.state is State.FAULT
+    return at
+
+
+def test_a_category_0_fault_brakes_on_the_drives_quick_stop():
+    """A host fault of category 0 on CiA 402 nodes is the nodes' quick stop
+    (controlword 0x02; 0x605A = 2: the drive's quick-stop ramp, then switch
+    on disabled by itself): the drive brakes the wheel, then its torque is
+    off. Plain disabling (what an ODrive's idle is) lets the robot coast.
+    Measured (lockstep, floor-a, seed 2, from 1 m/s): quick stop under 0.05
+    m/s after 0.14 s and 0.074 m, heading within 0.04 degrees, drives'
+    torque off 0.205 s after the fault; disabled instead: 0.95 m after 1 s
+    at 0.93 m/s, 8.4 m after 20 s at 0.06 m/s (docs/real-robot.md)."""
+    with lockstep_rig("floor-a", seed=2, protocol="cia402") as ls:
+        t0, x0, _, th0 = _at_speed_then_category_0(ls)
+        ls.step(2)
+        nodes = [d.state() for d in ls.robot.drives]
+        assert all(s.controlword == 0x02 for s in nodes)
+        assert all(s.drive_state is DriveState.QUICK_STOP_ACTIVE for s in nodes)
+        assert all(s.torque_command_nm < 0.0 for s in nodes)  # braking, against the motion
+        assert ls.sup.status()["torque"]["tau_nm"] == [0.0, 0.0]  # the host commands none
+        ls.run_until(lambda: abs(ls.robot.truth()["v_mps"]) < 0.05, 0.5, "braked")
+        tr = ls.robot.truth()
+        t_brake, d_brake = ls.clock() - t0, tr["x_m"] - x0
+        ls.run_until(lambda: _zero_torque(ls), 0.5, "torque off")
+        t_off = ls.clock() - t0
+        print(f"category 0 quick stop from 1 m/s, floor-a: under 0.05 m/s after {t_brake:.3f} s, "
+              f"{d_brake:.3f} m, heading {math.degrees(tr['theta_rad'] - th0):.3f} deg; "
+              f"torque off after {t_off:.3f} s")
+        assert t_brake < 0.25 and d_brake < 0.12 and t_off < 0.3
+        assert abs(tr["theta_rad"] - th0) < math.radians(0.5)
+        assert all(d.state().drive_state is DriveState.SWITCH_ON_DISABLED for d in ls.robot.drives)
+        ls.run_for(0.2)
+        assert _zero_torque(ls)  # and it stays off
+        # reset and a new start: the latched quick stop does not hold the drives
+        assert ls.sup.reset()["state"] == "idle"
+        _track(ls, {"type": "line", "length_m": 0.3})
+        assert ls.sup.fault is None
+    with lockstep_rig("floor-a", seed=2, protocol="cia402") as ls:
+        for d in ls.sup.drivers:
+            d.fault_stop = d.disarm  # the drive only disabled: it coasts
+        t0, x0, _, _ = _at_speed_then_category_0(ls)
+        ls.run_for(1.0)
+        tr = ls.robot.truth()
+        print(f"category 0 by disabling only: {tr['x_m'] - x0:.3f} m after 1 s, still at "
+              f"{tr['v_mps']:.3f} m/s")
+        assert _zero_torque(ls) and tr["v_mps"] > 0.9 and tr["x_m"] - x0 > 0.9
+
+
+@pytest.mark.parametrize("max_s", [5.0, 0.05])
+def test_a_drive_holding_its_quick_stop_is_disabled_at_rest_or_after_max_duration(max_s):
+    """0x605A = 6: the drive brakes and stays in quick stop active. slipd
+    sends disable voltage (transition 12) once the motor is at rest, or after
+    [stop] max_duration_s at the latest: the stop ends with torque off."""
+    with lockstep_rig("floor-a", seed=2, protocol="cia402",
+                      sections={"drives": {"quick_stop_option": 6},
+                                "stop": {"max_duration_s": max_s},
+                                "limits": {"stop_settle_s": min(0.3, max_s)}}) as ls:
+        assert [n.cached_int(0x605A) for n in ls.robot.cia402.values()] == [6, 6]
+        t0, _, _, _ = _at_speed_then_category_0(ls)
+        ls.step(2)
+        assert all(d.state().drive_state is DriveState.QUICK_STOP_ACTIVE for d in ls.robot.drives)
+        ls.run_until(lambda: all(d.state().drive_state is DriveState.SWITCH_ON_DISABLED
+                                 for d in ls.robot.drives), 1.0, "disabled")
+        t_off, v = ls.clock() - t0, ls.robot.truth()["v_mps"]
+        assert _zero_torque(ls) and all(d.state().controlword == 0x00 for d in ls.robot.drives)
+        if max_s < 1.0:  # cut short while still moving: after max_duration_s, one SYNC later
+            assert max_s <= t_off <= max_s + 0.005 and v > 0.2, (t_off, v)
+        else:  # at rest: the drive's ramp ended it
+            assert t_off < 0.3 and abs(v) < 0.05, (t_off, v)
