@@ -11,8 +11,9 @@ States::
 
 Stop categories (IEC 60204-1): a fault of category 0 removes torque at once
 (drives idle; the robot coasts, unless the drive can brake by itself: a
-CiA 402 node gets its quick stop, its own ramp, then disables). A fault of category 1 is latched at once
-(FAULT_STOP: status shows it, nothing new is accepted) while the loop keeps
+CiA 402 node gets its quick stop, its own ramp, then disables). A fault of
+category 1 is latched at once (FAULT_STOP: status shows it, nothing new is
+accepted) while the loop keeps
 closing the loop on a reference that brakes along the path at what the floor
 allows; at rest, after ``[stop] max_duration_s`` at the latest, or as soon as
 a category 0 fault or a diverging pose error escalates it, the drives idle

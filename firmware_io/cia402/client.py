@@ -469,6 +469,9 @@ class Cia402Axis(WheelDriver):
             else:
                 self.warnings.append(f"{self._where()}: EDS has no 0x{idx:04X} "
                                      f"{OPTIONAL_AXIS[index]}; the drive's own reaction stays")
+        if s.quick_stop_option == 0:  # CiA 402-2: 0 = disable drive function
+            self.warnings.append(f"{self._where()}: quick_stop_option = 0 (0x605A: disable drive "
+                                 "function): an estop or a category 0 fault lets the wheels coast")
         if s.torque_offset:
             self._write(axis_index(0x60B2, ax), 0, "torque offset")
         ip = axis_index(0x60C2, ax)

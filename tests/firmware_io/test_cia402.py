@@ -613,3 +613,16 @@ def test_the_bus_budget_counts_the_dc_link_voltage():
 
     assert (dc_link_every(0.1, 1000.0), dc_link_every(1.0, 1000.0), dc_link_every(0.0, 1e3),
             dc_link_every(0.001, 500.0)) == (100, 240, 0, 1)
+
+
+def test_a_quick_stop_option_that_coasts_is_said(pair):
+    """0x605A = 0 (CiA 402-2: disable drive function): slipd's quick stop
+    (estop, category 0 faults) would let the wheels coast; configured as
+    asked, with a warning. The default (2) says nothing."""
+    p = pair(quick_stop_option=0)
+    p.axes[0].configure()
+    assert p.vnode.cached_int(0x605A) == 0
+    assert any("quick_stop_option = 0" in w and "coast" in w for w in p.axes[0].warnings)
+    q = pair()
+    q.axes[0].configure()
+    assert not any("quick_stop_option" in w for w in q.axes[0].warnings)

@@ -404,3 +404,21 @@ def test_a_drive_holding_its_quick_stop_is_disabled_at_rest_or_after_max_duratio
             assert max_s <= t_off <= max_s + 0.005 and v > 0.2, (t_off, v)
         else:  # at rest: the drive's ramp ended it
             assert t_off < 0.3 and abs(v) < 0.05, (t_off, v)
+
+
+def test_on_ice_the_quick_stop_stops_the_wheels_not_the_robot():
+    """floor-c (mu 0.05): the drive's ramp (here at its max torque 0x6072)
+    stops the motor in 0.055 s, the wheels slide, and the drive, at rest as
+    far as it can see, disables: the robot rolls on. Measured (seed 2, from
+    1 m/s): torque off 0.055 s after the fault, 0.79 m in the first second,
+    still at 0.61 m/s (5.2 m in 20 s; disabled only: 7.8 m)."""
+    with lockstep_rig("floor-c", seed=2, protocol="cia402") as ls:
+        t0, x0, _, _ = _at_speed_then_category_0(ls)
+        ls.run_until(lambda: _zero_torque(ls), 0.2, "torque off")
+        t_off = ls.clock() - t0
+        ls.run_for(1.0 - t_off)
+        tr = ls.robot.truth()
+        print(f"category 0 quick stop from 1 m/s on floor-c: torque off after {t_off:.3f} s; "
+              f"{tr['x_m'] - x0:.3f} m after 1 s, still at {tr['v_mps']:.3f} m/s")
+        assert t_off < 0.1 and 0.4 < tr["v_mps"] < 0.8
+        assert all(d.state().drive_state is DriveState.SWITCH_ON_DISABLED for d in ls.robot.drives)
