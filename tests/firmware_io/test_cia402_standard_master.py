@@ -41,6 +41,7 @@ class Rig:
     def __init__(self) -> None:
         ch = f"p402-{uuid.uuid4().hex[:10]}"
         self.net = canopen.Network()
+        self.net.NOTIFIER_CYCLE = 0.05  # its receive timeout: how long disconnect() waits
         self.net.connect(interface="virtual", channel=ch)
         self.node = BaseNode402(NODE, str(SHIPPED_EDS[1]))
         self.net.add_node(self.node)
