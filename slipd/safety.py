@@ -10,18 +10,17 @@ States::
     FAULT / ESTOP --reset--> IDLE
 
 Stop categories (IEC 60204-1): a fault of category 0 removes torque at once
-(drives idle; the robot coasts, unless the drive can brake by itself: a CiA
-402 node gets its quick stop, its own ramp, then disables). A fault of
-category 1 is latched at once (FAULT_STOP: status shows it, nothing new is
-accepted) while the loop keeps closing the loop on a reference that brakes
-along the path at what the floor allows; at rest, after ``[stop]
-max_duration_s`` at the latest, or as soon as a category 0 fault or a
-diverging pose error escalates it, the drives idle and the state is FAULT.
-Which faults may stop in category 1 is fixed by what still works
-(FAULT_GROUPS): with a drive silent, in error or out of closed loop, with a
-NaN wheel speed or a controller that refuses its input, or with the loop
-itself dead, nothing can brake under control, so those are always category
-0; the others are configurable per group in ``[stop]``.
+(drives idle; the robot coasts, unless the drive brakes by itself: a CiA
+402 node's quick stop, its own ramp). A fault of category 1 is latched at once
+(FAULT_STOP: status shows it, nothing new is accepted) while the loop keeps
+closing the loop on a reference that brakes along the path at what the floor
+allows; at rest, after ``[stop] max_duration_s`` at the latest, or as soon as
+a category 0 fault or a diverging pose error escalates it, the drives idle
+and the state is FAULT. Which faults may stop in category 1 is fixed by what
+still works (FAULT_GROUPS): with a drive silent, in error or out of closed
+loop, with a NaN wheel speed or a controller that refuses its input, or with
+the loop itself dead, nothing can brake under control, so those are always
+category 0; the others are configurable per group in ``[stop]``.
 
 Fault codes are grouped by decade the way mjbots moteus groups its fault
 numbers (a code says at a glance which subsystem failed):
