@@ -582,6 +582,46 @@ class StopConfig:
 
 
 @dataclass(frozen=True)
+class Ros2Config:
+    """`slipd ros2-bridge` (slipd.ros2): ROS 2 topics and services over DDS.
+    Defaults are diff_drive_controller's (Jazzy)."""
+
+    distro: str = _choice("jazzy", ("jazzy", "humble"), "ROS 2 message definitions (rosbags')")
+    domain_id: int = _num(0, 0, 232, "", "DDS domain (ROS_DOMAIN_ID)")
+    interface: str = _plain("lo", "network interface DDS uses; lo: loopback only, multicast "
+                            "off, peer 127.0.0.1; any other is used with a warning")
+    namespace: str = _plain("/", "ROS namespace of every relative name")
+    node_name: str = _plain("slipd", "node name: services are ~/estop, ~/stop, ~/reset")
+    cmd_vel_topic: str = _plain("cmd_vel", "velocity commands in")
+    cmd_vel_stamped: bool = _plain(True, "cmd_vel is geometry_msgs/msg/TwistStamped (Jazzy); "
+                                   "false: Twist (Humble, Nav2's default)")
+    cmd_vel_timeout_s: float = _num(0.5, 0.0, 60.0, "s", "no cmd_vel this long: brake to "
+                                    "rest at the floor's grip, not latched (0 = never)",
+                                    lo_open=True)
+    initialpose_topic: str = _plain("initialpose", "geometry_msgs/msg/PoseWithCovariance"
+                                    "Stamped in, taken as position fixes")
+    odom_topic: str = _plain("odom", "nav_msgs/msg/Odometry out")
+    joint_states_topic: str = _plain("joint_states", "sensor_msgs/msg/JointState out")
+    diagnostics_topic: str = _plain("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray out")
+    odom_frame_id: str = _plain("odom", "frame of odom's pose")
+    base_frame_id: str = _plain("base_link", "the robot's frame (odom's child frame)")
+    enable_odom_tf: bool = _plain(True, "publish odom -> base_link on /tf")
+    left_wheel_joint: str = _plain("left_wheel_joint", "joint_states name of the left wheel")
+    right_wheel_joint: str = _plain("right_wheel_joint", "joint_states name of the right wheel")
+    publish_rate_hz: float = _num(50.0, 0.0, 1000.0, "Hz", "odom, tf and joint_states",
+                                  lo_open=True)
+    diagnostics_rate_hz: float = _num(1.0, 0.0, 100.0, "Hz", "/diagnostics", lo_open=True)
+    yaw_sigma_rad: float = _num(0.01, 0.0, 10.0, "rad", "odom's yaw standard deviation "
+                                "(the IMU heading's)", lo_open=True)
+    speed_sigma_mps: float = _num(0.01, 0.0, 10.0, "m/s", "odom's forward speed standard "
+                                  "deviation", lo_open=True)
+    yaw_rate_sigma_radps: float = _num(0.01, 0.0, 10.0, "rad/s", "odom's yaw rate standard "
+                                       "deviation", lo_open=True)
+    reconnect_s: float = _num(0.5, 0.01, 60.0, "s", "retry the daemon's socket this often "
+                              "when it is gone")
+
+
+@dataclass(frozen=True)
 class LogConfig:
     level: str = _choice("info", ("debug", "info", "warning", "error"))
 
@@ -604,6 +644,7 @@ class Config:
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     governor: GovernorConfig = field(default_factory=GovernorConfig)
     stop: StopConfig = field(default_factory=StopConfig)
+    ros2: Ros2Config = field(default_factory=Ros2Config)
     source: str = "<defaults>"
 
     # -- derived objects -----------------------------------------------------
@@ -768,7 +809,7 @@ def _section_types() -> dict[str, type]:
         "compensation": CompensationConfig, "rbf": RbfConfig,
         "limits": LimitsConfig, "estimation": EstimationConfig, "state": StateConfig,
         "log": LogConfig, "socket": SocketConfig, "telemetry": TelemetryConfig,
-        "governor": GovernorConfig, "stop": StopConfig,
+        "governor": GovernorConfig, "stop": StopConfig, "ros2": Ros2Config,
     }
 
 
