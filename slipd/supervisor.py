@@ -1386,6 +1386,8 @@ class Supervisor:
         plan = loop.plan
         out: dict[str, Any] = {
             "state": st.value,
+            # the loop's clock at its last cycle [s]: what position fixes' t_s is on
+            "t_s": tel.t_s,
             "mode": tel.mode,
             "fault": _clipped_fault(fault) if fault is not None else None,
             "faults_recent": list(self._faults),
