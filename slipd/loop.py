@@ -1152,11 +1152,16 @@ class ControlLoop:
             v_target = w_target = 0.0
         v0, w0 = self._vref
         # accelerate in magnitude at a_max, decelerate at d_max (braking: at
-        # what the floor allows, _begin_brake)
+        # what the floor allows, _begin_brake); governed, no faster than the
+        # floor carries either way; a command that timed out brakes to rest
+        # at the floor's grip like a controlled stop, but latches nothing
+        grip = self.cfg.governor.enabled or timed_out
         if abs(v_target) > abs(v0) and v_target * v0 >= 0:
             a = lim.a_max_mps2
         else:
             a = self._brake_decel_mps2 if braking else lim.d_max_mps2
+        if grip and not braking:
+            a = min(a, self.floor_decel_mps2())
         v1 = v0 + min(max(v_target - v0, -a * dt), a * dt)
         aw = lim.dw_max_radps2 * dt
         w1 = w0 + min(max(w_target - w0, -aw), aw)
