@@ -1498,6 +1498,7 @@ class Supervisor:
             "heartbeat_age_s": _finite_or_none(s.ages.get("heartbeat", math.inf)),
             "encoder_age_s": _finite_or_none(s.ages.get("encoder", math.inf)),
             "wheel_speed_rad_s": _finite_or_none(s.wheel_speed_rad_s),
+            "wheel_angle_rad": _finite_or_none(s.wheel_angle_rad),
             "torque_command_nm": s.torque_command_nm,
             "malformed_frames": s.malformed_frames,
         }

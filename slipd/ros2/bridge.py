@@ -416,15 +416,18 @@ class Bridge:
             child_frame_id=r.base_frame_id, transform=T.msg(
                 "geometry_msgs/msg/Transform", rotation=quat,
                 translation=T.msg(V3, x=x, y=y, z=0.0)))])
-        # wheel angles: the rim speeds integrated on the daemon's clock
+        # wheel angles: the drives' encoders; where a drive gives none, the
+        # rim speed integrated on the daemon's clock
         radius = self.cfg.robot.wheel_radius_m
         nu = [float(v) for v in s["wheels"]["nu_mps"]]
         t = float(s.get("t_s", stamp))
-        if self._wheel_t is not None and t > self._wheel_t:
-            dt = t - self._wheel_t
-            self._wheel_angle = [a + n / radius * dt for a, n in zip(self._wheel_angle, nu,
-                                                                    strict=True)]
+        dt = t - self._wheel_t if self._wheel_t is not None and t > self._wheel_t else 0.0
         self._wheel_t = t
+        drives = s.get("drives") or []
+        for i in range(2):
+            enc = drives[i].get("wheel_angle_rad") if i < len(drives) else None
+            self._wheel_angle[i] = (float(enc) if enc is not None
+                                    else self._wheel_angle[i] + nu[i] / radius * dt)
         js = T.msg("sensor_msgs/msg/JointState", header=self._header(stamp, ""),
                    name=[r.left_wheel_joint, r.right_wheel_joint],
                    position=np.array(self._wheel_angle),

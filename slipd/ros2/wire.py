@@ -46,8 +46,9 @@ def service_names(ros_name: str) -> tuple[str, str]:
 def qos(depth: int = 10, transient_local: bool = False) -> Any:
     """Reliable, keep last ``depth``, volatile (or transient local), XCDR1."""
     from cyclonedds.qos import Policy, Qos
+    from cyclonedds.util import duration
 
-    return Qos(Policy.Reliability.Reliable(max_blocking_time=0.1),
+    return Qos(Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)),
                Policy.History.KeepLast(depth),
                Policy.Durability.TransientLocal if transient_local
                else Policy.Durability.Volatile,
