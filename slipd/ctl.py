@@ -316,6 +316,12 @@ def cmd_record(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return EXIT_REFUSED
     print(f"recorded {args.seconds:g} s to {dest} (MCAP: slipd plot, or open it in Foxglove)")
+    if args.ros2:
+        from slipd.ros2.bag_command import record_rosbag
+
+        rc = record_rosbag(args, dest)
+        if rc:
+            return rc
     if dest.suffix != ".mcap":
         print(f"slipctl: note: {dest} is an MCAP file; name it .mcap so that Foxglove "
               "and other tools recognise it", file=sys.stderr)
@@ -442,6 +448,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "file")
     r.add_argument("file", help="where the recording goes, e.g. run.mcap")
     r.add_argument("--seconds", type=float, default=10.0)
+    r.add_argument("--ros2", metavar="DIR", help="also write it as a rosbag2 directory (MCAP, "
+                   "CDR: odom, tf, joint_states, diagnostics; pip install 'slipd[ros2]')")
     r.set_defaults(func=cmd_record)
     sub.add_parser("faults", help="the recent fault history").set_defaults(func=cmd_faults)
     sub.add_parser("clear-errors", help="clear the drives' latched errors (not while "

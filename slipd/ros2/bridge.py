@@ -34,17 +34,13 @@ from typing import Any
 
 from slipd.config import Config
 from slipd.control.client import ControlClient, ControlError, DaemonUnreachable
+from slipd.ros2 import messages as M
 from slipd.ros2 import wire
 from slipd.ros2.types import RosTypes
 
 log = logging.getLogger("slipd.ros2")
 
 SERVICES = ("estop", "stop", "reset")
-# Pose and twist components the estimator does not measure (z, roll, pitch;
-# a planar robot's) carry this variance: "unknown" to a ROS consumer.
-UNMEASURED_VARIANCE = 1e6
-# A differential drive cannot move sideways: its lateral speed is known.
-LATERAL_SPEED_VARIANCE = 1e-9
 
 
 @dataclass
@@ -64,16 +60,6 @@ class BridgeStats:
     services_served: dict[str, int] = field(default_factory=lambda: dict.fromkeys(SERVICES, 0))
     odom_published: int = 0
     diagnostics_published: int = 0
-
-
-def quaternion_z(theta_rad: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of a rotation by ``theta_rad`` about z."""
-    return 0.0, 0.0, math.sin(0.5 * theta_rad), math.cos(0.5 * theta_rad)
-
-
-def yaw_of(q: Any) -> float:
-    """The rotation about z of a geometry_msgs Quaternion."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
 def stamp_s(stamp: Any) -> float:
@@ -373,49 +359,15 @@ class Bridge:
                 self._stop_evt.wait(delay)
 
     def _header(self, stamp: float, frame: str) -> Any:
-        T = self.types
-        sec = math.floor(stamp)
-        return T.msg("std_msgs/msg/Header",
-                     stamp=T.msg("builtin_interfaces/msg/Time", sec=int(sec),
-                                 nanosec=min(int((stamp - sec) * 1e9), 999_999_999)),
-                     frame_id=frame)
+        return M.header(self.types, stamp, frame)
 
     def state_messages(self, s: dict[str, Any], stamp: float) -> dict[str, Any]:
         """odom, tf and joint_states (rosbags' message objects) of a status."""
-        import numpy as np
-
         T, r = self.types, self.cfg.ros2
         pose, vel = s["pose"], s["velocity"]
         x, y, th = float(pose["x_m"]), float(pose["y_m"]), float(pose["theta_rad"])
-        qx, qy, qz, qw = quaternion_z(th)
-        pos_var = float(pose["sigma_m"]) ** 2 if pose.get("sigma_m") is not None \
-            else UNMEASURED_VARIANCE
-        pc = np.zeros(36)
-        pc[0] = pc[7] = pos_var
-        pc[14] = pc[21] = pc[28] = UNMEASURED_VARIANCE
-        pc[35] = r.yaw_sigma_rad ** 2
-        tc = np.zeros(36)
-        tc[0] = r.speed_sigma_mps ** 2
-        tc[7] = LATERAL_SPEED_VARIANCE
-        tc[14] = tc[21] = tc[28] = UNMEASURED_VARIANCE
-        tc[35] = r.yaw_rate_sigma_radps ** 2
-        V3 = "geometry_msgs/msg/Vector3"
-        quat = T.msg("geometry_msgs/msg/Quaternion", x=qx, y=qy, z=qz, w=qw)
-        odom = T.msg(
-            "nav_msgs/msg/Odometry", header=self._header(stamp, r.odom_frame_id),
-            child_frame_id=r.base_frame_id,
-            pose=T.msg("geometry_msgs/msg/PoseWithCovariance", covariance=pc, pose=T.msg(
-                "geometry_msgs/msg/Pose", orientation=quat,
-                position=T.msg("geometry_msgs/msg/Point", x=x, y=y, z=0.0))),
-            twist=T.msg("geometry_msgs/msg/TwistWithCovariance", covariance=tc, twist=T.msg(
-                "geometry_msgs/msg/Twist",
-                linear=T.msg(V3, x=float(vel["v_mps"]), y=0.0, z=0.0),
-                angular=T.msg(V3, x=0.0, y=0.0, z=float(vel["w_radps"])))))
-        tf = T.msg("tf2_msgs/msg/TFMessage", transforms=[T.msg(
-            "geometry_msgs/msg/TransformStamped", header=self._header(stamp, r.odom_frame_id),
-            child_frame_id=r.base_frame_id, transform=T.msg(
-                "geometry_msgs/msg/Transform", rotation=quat,
-                translation=T.msg(V3, x=x, y=y, z=0.0)))])
+        odom = M.odometry(T, r, stamp, x, y, th, float(vel["v_mps"]), float(vel["w_radps"]),
+                          pose.get("sigma_m"))
         # wheel angles: the drives' encoders; where a drive gives none, the
         # rim speed integrated on the daemon's clock
         radius = self.cfg.robot.wheel_radius_m
@@ -428,12 +380,9 @@ class Bridge:
             enc = drives[i].get("wheel_angle_rad") if i < len(drives) else None
             self._wheel_angle[i] = (float(enc) if enc is not None
                                     else self._wheel_angle[i] + nu[i] / radius * dt)
-        js = T.msg("sensor_msgs/msg/JointState", header=self._header(stamp, ""),
-                   name=[r.left_wheel_joint, r.right_wheel_joint],
-                   position=np.array(self._wheel_angle),
-                   velocity=np.array([n / radius for n in nu]),
-                   effort=np.array([float(v) for v in s["torque"]["tau_nm"]]))
-        return {"odom": odom, "tf": tf, "joint_states": js}
+        js = M.joint_state(T, r, stamp, self._wheel_angle, [n / radius for n in nu],
+                           [float(v) for v in s["torque"]["tau_nm"]])
+        return {"odom": odom, "tf": M.odom_tf(T, r, stamp, x, y, th), "joint_states": js}
 
     def publish_state(self, s: dict[str, Any]) -> None:
         with self._status_lock:
@@ -458,4 +407,4 @@ class Bridge:
         self.stats.diagnostics_published += 1
 
 
-__all__ = ["Bridge", "BridgeStats", "SERVICES", "quaternion_z", "yaw_of"]
+__all__ = ["Bridge", "BridgeStats", "SERVICES", "stamp_s"]

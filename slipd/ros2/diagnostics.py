@@ -27,6 +27,22 @@ def _text(v: Any) -> str:
     return "" if v is None else str(v)
 
 
+def _bridge_status(types: Any, stats: Any, socket_path: str) -> Any:
+    bridge = {"daemon_socket": socket_path, "connected": stats.connected,
+              "reconnects": stats.reconnects, "disconnects": stats.disconnects,
+              "last_error": stats.last_error, "cmd_vel_received": stats.cmd_vel_received,
+              "cmd_vel_sent": stats.cmd_vel_sent, "cmd_vel_stale": stats.cmd_vel_stale,
+              "cmd_vel_rejected": stats.cmd_vel_rejected,
+              "last_rejection": stats.last_rejection, "fixes_sent": stats.fixes_sent,
+              **{f"{k}_served": v for k, v in stats.services_served.items()}}
+    if stats.connected:
+        link = (f"connected to the daemon (reconnected {stats.reconnects} times)"
+                if stats.reconnects else "connected to the daemon")
+    else:
+        link = f"no daemon at {socket_path}: {stats.last_error or 'not reached yet'}"
+    return _status(types, OK if stats.connected else ERROR, "bridge", link, bridge)
+
+
 def _status(types: Any, level: int, name: str, message: str, values: dict[str, Any]) -> Any:
     return types.msg("diagnostic_msgs/msg/DiagnosticStatus", level=level, name=f"slipd: {name}",
                      message=message, hardware_id="slipd", values=_kv(types, values))
@@ -42,21 +58,13 @@ def fault_help_line(fault: dict[str, Any] | None) -> str:
     return h.action if h is not None else ""
 
 
-def diagnostic_array(types: Any, s: dict[str, Any] | None, stats: Any, header: Any,
-                     socket_path: str) -> Any:
-    bridge = {"daemon_socket": socket_path, "connected": stats.connected,
-              "reconnects": stats.reconnects, "disconnects": stats.disconnects,
-              "last_error": stats.last_error, "cmd_vel_received": stats.cmd_vel_received,
-              "cmd_vel_sent": stats.cmd_vel_sent, "cmd_vel_stale": stats.cmd_vel_stale,
-              "cmd_vel_rejected": stats.cmd_vel_rejected,
-              "last_rejection": stats.last_rejection, "fixes_sent": stats.fixes_sent,
-              **{f"{k}_served": v for k, v in stats.services_served.items()}}
-    if stats.connected:
-        link = (f"connected to the daemon (reconnected {stats.reconnects} times)"
-                if stats.reconnects else "connected to the daemon")
-    else:
-        link = f"no daemon at {socket_path}: {stats.last_error or 'not reached yet'}"
-    out = [_status(types, OK if stats.connected else ERROR, "bridge", link, bridge)]
+def diagnostic_array(types: Any, s: dict[str, Any] | None, stats: Any | None, header: Any,
+                     socket_path: str = "") -> Any:
+    """``s`` a daemon status (None: unreachable); ``stats`` the bridge's
+    (slipd.ros2.bridge.BridgeStats), None where there is no bridge (a recording)."""
+    out = []
+    if stats is not None:
+        out.append(_bridge_status(types, stats, socket_path))
     if s is None:
         out.append(_status(types, STALE, "state", "daemon unreachable", {}))
         return types.msg("diagnostic_msgs/msg/DiagnosticArray", header=header, status=out)
