@@ -66,6 +66,24 @@ def stamp_s(stamp: Any) -> float:
     return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
 
 
+def command_of(msg: Any, stamped: bool, now_s: float, timeout_s: float, v_max_mps: float,
+               w_max_radps: float) -> tuple[float, float] | None:
+    """(v [m/s], w [rad/s]) of a Twist or TwistStamped (rosbags' message),
+    clamped to the limits; None for a TwistStamped whose (non-zero) stamp is
+    older than ``timeout_s`` on the ROS clock ``now_s``; ValueError if not finite."""
+    if stamped:
+        st = msg.header.stamp
+        if (st.sec or st.nanosec) and now_s - stamp_s(st) > timeout_s:
+            return None
+        tw = msg.twist
+    else:
+        tw = msg
+    v, w = float(tw.linear.x), float(tw.angular.z)
+    if not (math.isfinite(v) and math.isfinite(w)):
+        raise ValueError(f"cmd_vel not finite: linear.x {v!r}, angular.z {w!r}")
+    return min(max(v, -v_max_mps), v_max_mps), min(max(w, -w_max_radps), w_max_radps)
+
+
 class Bridge:
     """The DDS side and the socket side; :meth:`start`, :meth:`stop`."""
 
@@ -255,23 +273,20 @@ class Bridge:
         samples = self.cmd_r.take(N=64)
         if not samples:
             return
-        r, lim = self.cfg.ros2, self.cfg.limits
+        r = self.cfg.ros2
         self.stats.cmd_vel_received += len(samples)
         msg = self.types.from_dds(samples[-1], self.cmd_type)  # the newest counts
-        if r.cmd_vel_stamped:
-            age = self.ros_clock() - stamp_s(msg.header.stamp)
-            if (msg.header.stamp.sec or msg.header.stamp.nanosec) and age > r.cmd_vel_timeout_s:
-                self.stats.cmd_vel_stale += 1  # older than the timeout: as if not sent
-                return
-            tw = msg.twist
-        else:
-            tw = msg
-        v = min(max(float(tw.linear.x), -lim.v_max_mps), lim.v_max_mps)
-        w = min(max(float(tw.angular.z), -lim.w_max_radps), lim.w_max_radps)
-        if not (math.isfinite(v) and math.isfinite(w)):
+        try:
+            vw = command_of(msg, r.cmd_vel_stamped, self.ros_clock(), r.cmd_vel_timeout_s,
+                            self.cfg.limits.v_max_mps, self.cfg.limits.w_max_radps)
+        except ValueError as exc:
             self.stats.cmd_vel_rejected += 1
-            self.stats.last_rejection = f"cmd_vel not finite: {tw.linear.x!r}, {tw.angular.z!r}"
+            self.stats.last_rejection = str(exc)
             return
+        if vw is None:
+            self.stats.cmd_vel_stale += 1  # older than the timeout: as if not sent
+            return
+        v, w = vw
         s = self.last_status
         if v == 0.0 and w == 0.0 and (s is None or s.get("state") == "idle"):
             return  # a zero command does not arm an idle robot
@@ -407,4 +422,4 @@ class Bridge:
         self.stats.diagnostics_published += 1
 
 
-__all__ = ["Bridge", "BridgeStats", "SERVICES", "stamp_s"]
+__all__ = ["Bridge", "BridgeStats", "SERVICES", "command_of", "stamp_s"]

@@ -39,7 +39,9 @@ from slipd.ros2.wire import open_domain  # noqa: E402
 from slipd.supervisor import CommandError  # noqa: E402
 
 DOMAIN = 7
-CMD_TIMEOUT_S = 0.5
+# A second, not diff_drive_controller's 0.5 s: a bridge process starved
+# for half a second on a loaded machine must not look like a silent cmd_vel.
+CMD_TIMEOUT_S = 1.0
 
 
 def qos(depth: int = 10) -> Qos:
@@ -136,7 +138,7 @@ def start_bridge(cfg_path: Path) -> subprocess.Popen:
 
 def main(work: Path) -> dict[str, Any]:
     assert loopback_only(), "run me inside unshare -n"
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = {"cmd_timeout_s": CMD_TIMEOUT_S}
     with lockstep_rig("floor-a", seed=5, state_dir=str(work / "state")) as ls:
         sup, robot = ls.sup, ls.robot
         sock = work / "slipd.sock"
@@ -186,8 +188,11 @@ def main(work: Path) -> dict[str, Any]:
             sigma: list[float] = []
 
             def drive(v: float, w: float, seconds: float) -> None:
-                t_end = time.monotonic() + seconds
-                while time.monotonic() < t_end:
+                """Publish (v, w) every 50 ms for ``seconds`` of the rig's
+                (simulated) time: a loaded machine slows it, never shortens it."""
+                t_end = ls.clock() + seconds
+                wall_end = time.monotonic() + 20 * seconds
+                while ls.clock() < t_end and time.monotonic() < wall_end:
                     peer.send(v, w)
                     for o in peer.odom.take(N=100):
                         # against the truth's path over the last second (the

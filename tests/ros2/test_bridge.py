@@ -6,8 +6,8 @@ tests/ros2/netns_ros2.py (about 20 s) measures; the tests below judge.
 
 Figures of one run (2-core machine): at 0.40 m/s and 0.40 rad/s as
 commanded; odom within 6.5 mm of the truth's path (its sigma 5.1 mm); a
-silent cmd_vel at rest 1.18 s after the last command (0.5 s timeout, 0.39 s
-of braking at 1 m/s^2, settling); ~/estop's zero torque 1 ms (one loop
+silent cmd_vel at rest 1.18 s after the last command (with a 0.5 s timeout;
+0.39 s of braking at 1 m/s^2, settling); ~/estop's zero torque 1 ms (one loop
 period) after the daemon got it; SIGKILLed bridge: at rest 0.79 s later."""
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ pytest.importorskip("rosbags")
 from firmware_io.netns import run_isolated, unshare_available  # noqa: E402
 
 SCRIPT = Path(__file__).with_name("netns_ros2.py")
-TIMEOUT_S = 0.5
 SETTLE_S = 0.5  # from the reference at rest to the body below 0.01 m/s
 
 
@@ -63,7 +62,7 @@ def test_tf_joint_states_and_initialpose(run):
 
 
 def _braking_bound_s(run, v0: float) -> float:
-    return TIMEOUT_S + abs(v0) / run["decel_mps2"] + SETTLE_S
+    return run["cmd_timeout_s"] + abs(v0) / run["decel_mps2"] + SETTLE_S
 
 
 def test_a_silent_cmd_vel_stops_the_robot_unlatched(run):
