@@ -96,8 +96,8 @@ class TorqueTap:
     def _run(self) -> None:
         while not self._stop.is_set():
             m = self.bus.recv(0.1)
-            if m is not None and (m.arbitration_id & 0x1F) == SET_INPUT_TORQUE \
-                    and len(m.data) >= 4:
+            if m is not None and m.arbitration_id == SET_INPUT_TORQUE \
+                    and len(m.data) >= 4:  # node 0's (the left wheel's) torque
                 self.frames.append((time.monotonic(), struct.unpack("<f", bytes(m.data[:4]))[0]))
 
     def close(self) -> None:
@@ -247,6 +247,7 @@ domain_id = {DOMAIN}
         time.sleep(2.0)
         tap = TorqueTap()
         lat: list[float] = []
+        debug: list[dict[str, Any]] = []
         for _ in range(steps):
             c.call("velocity", v_mps=0.0, w_radps=0.0, timeout_s=0.0)  # armed, at rest
             deadline = time.monotonic() + 10
@@ -257,12 +258,23 @@ domain_id = {DOMAIN}
             time.sleep(0.4)
             t_rest = time.monotonic()
             time.sleep(0.3)
-            rest = [abs(tq) for t, tq in tap.frames if t >= t_rest]
-            band = 3.0 * max(rest) + 0.02
+            rest = [tq for t, tq in tap.frames if t >= t_rest]
+            mu = sum(rest) / len(rest)
+            sd = math.sqrt(sum((x - mu) ** 2 for x in rest) / len(rest))
             t_pub = time.monotonic()
             send(0.4, 0.0)
             time.sleep(0.3)
-            hit = next((t for t, tq in tap.frames if t >= t_pub and abs(tq) > band), None)
+            # the step's feed-forward is sustained (the reference accelerates
+            # for 0.4 s): the first frame from which the median of six
+            # frames leaves the rest's mean by 3 standard deviations
+            after = [(t, tq) for t, tq in tap.frames if t >= t_pub]
+            dev = [abs(tq - mu) for _, tq in after]
+            hit = next((after[i][0] for i in range(len(after) - 6)
+                        if sorted(dev[i:i + 6])[3] > 3 * sd + 1e-3), None)
+            if len(debug) < 3:
+                debug.append({"rest_mean_nm": mu, "rest_sd_nm": sd, "rest_frames": len(rest),
+                              "after_frames": len(after),
+                              "after_max_dev_nm": max(dev, default=None)})
             if hit is not None:
                 lat.append((hit - t_pub) * 1e3)
             c.call("stop")
@@ -276,7 +288,7 @@ domain_id = {DOMAIN}
             "cmd_to_torque_ms_p50": _pct(lat, 0.5), "cmd_to_torque_ms_p99": _pct(lat, 0.99),
             "cmd_to_torque_ms_max": max(lat) if lat else math.nan,
             "cmd_to_torque_bound_ms": 10.0 + 1e3 / rate, "steps": steps,
-            "steps_seen": len(lat),
+            "steps_seen": len(lat), "step_detail": debug,
             "publish_rate_hz": pub_hz, "odom_rate_hz": n_odom[0] / odom_wall,
             "loop_miss_rate_without": base["miss_rate"], "loop_miss_rate_with": load["miss_rate"],
             "loop_cpu_share_without": base["cpu_share"], "loop_cpu_share_with": load["cpu_share"],

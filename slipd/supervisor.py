@@ -1448,6 +1448,31 @@ class Supervisor:
         }
         return out
 
+    def odometry(self) -> dict[str, Any]:
+        """The part of :meth:`status` a base controller publishes at tens of
+        hertz (slipd ros2-bridge's odom, tf, joint_states), at a fraction of
+        its cost: state, the loop's clock, pose, velocity, rim speeds, the
+        drives' wheel angles, torques."""
+        loop = self._require_open()
+        tel = loop.telemetry
+        est = self.estimator
+        assert est is not None
+        angles = []
+        for d in self.drivers or ():
+            try:
+                angles.append(_finite_or_none(d.snapshot().wheel_angle_rad))
+            except Exception:  # noqa: BLE001 - a drive that cannot say has no angle
+                angles.append(None)
+        return {
+            "state": loop.state.value, "t_s": tel.t_s,
+            "pose": {"x_m": est.x_m, "y_m": est.y_m, "theta_rad": est.theta_rad,
+                     "sigma_m": est.position_sigma_m},
+            "velocity": {"v_mps": est.v_mps, "w_radps": est.w_radps},
+            "wheels": {"nu_mps": [tel.nu_l_mps, tel.nu_r_mps]},
+            "drives": [{"wheel_angle_rad": a} for a in angles],
+            "torque": {"tau_nm": [tel.tau_l_nm, tel.tau_r_nm]},
+        }
+
     def _traction_status(self, loop: ControlLoop) -> dict[str, Any]:
         """mu_hat per wheel with its confidence (slipd.traction), and the
         reference governor's time scaling and lead (slipd.governor)."""

@@ -11,6 +11,7 @@ from slipd.control.server import HandlerRejection
 
 class SupervisorAPI(Protocol):
     def status(self) -> dict[str, Any]: ...
+    def odometry(self) -> dict[str, Any]: ...
     def start(self, spec: dict[str, Any],
               commit: Callable[[], bool] | None = None) -> dict[str, Any]: ...
     def set_velocity(self, v_mps: float, w_radps: float,
@@ -46,6 +47,8 @@ class CommandHandler:
                 return {"pong": True}
             if req.cmd == "status":
                 return s.status()
+            if req.cmd == "odometry":
+                return s.odometry()
             if req.cmd == "start":
                 return s.start(a["trajectory"], commit=req.commit)
             if req.cmd == "velocity":

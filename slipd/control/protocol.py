@@ -41,6 +41,7 @@ _NUM = (int, float)
 COMMANDS: dict[str, tuple[bool, dict[str, tuple[tuple[type, ...], bool]]]] = {
     "status": (False, {}),
     "ping": (False, {}),
+    "odometry": (False, {}),  # the few status fields a base controller publishes often
     "start": (True, {"trajectory": ((dict,), True)}),
     "velocity": (True, {"v_mps": (_NUM, True), "w_radps": (_NUM, True),
                         "timeout_s": (_NUM, False)}),

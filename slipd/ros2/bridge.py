@@ -230,11 +230,12 @@ class Bridge:
                 log.info("daemon back at %s (reconnect %d)", self.socket_path, st.reconnects)
             st.connected = True
 
-    def poll_status(self) -> dict[str, Any] | None:
-        """One status from the daemon (None when it is unreachable)."""
+    def poll_status(self, full: bool = True) -> dict[str, Any] | None:
+        """One status from the daemon (``full``: ``status``, else the few
+        fields of ``odometry``); None when it is unreachable."""
         t0 = self.ros_clock()
         try:
-            s = self._call(self._status, "status")
+            s = self._call(self._status, "status" if full else "odometry")
         except DaemonUnreachable:
             return None
         except ControlError as exc:
@@ -352,15 +353,18 @@ class Bridge:
         while not self._stop_evt.is_set():
             now = time.monotonic()
             s = None
+            diag_due = now >= next_diag
             if self.stats.connected or now >= next_try:
-                s = self.poll_status()
+                # the whole status only when diagnostics are due: it costs
+                # the daemon's socket server several times odometry's share
+                s = self.poll_status(full=diag_due)
                 if s is None:
                     next_try = now + r.reconnect_s
             try:
                 if s is not None:
                     self.publish_state(s)
-                if now >= next_diag:
-                    self.publish_diagnostics(s if s is not None else None)
+                if diag_due:
+                    self.publish_diagnostics(s)
                     next_diag += diag_period
                     if next_diag < now:
                         next_diag = now + diag_period
