@@ -24,6 +24,7 @@ so (level ERROR), retries every ``reconnect_s`` and says when it is back.
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
 import threading
@@ -60,6 +61,12 @@ class BridgeStats:
     services_served: dict[str, int] = field(default_factory=lambda: dict.fromkeys(SERVICES, 0))
     odom_published: int = 0
     diagnostics_published: int = 0
+    # the last 200 stamped cmd_vel: the stamp's age when taken (DDS and the
+    # wake-up) and the daemon's answer time [ms]
+    cmd_vel_age_ms: collections.deque = field(
+        default_factory=lambda: collections.deque(maxlen=200))
+    cmd_vel_call_ms: collections.deque = field(
+        default_factory=lambda: collections.deque(maxlen=200))
 
 
 def stamp_s(stamp: Any) -> float:
@@ -277,6 +284,9 @@ class Bridge:
         r = self.cfg.ros2
         self.stats.cmd_vel_received += len(samples)
         msg = self.types.from_dds(samples[-1], self.cmd_type)  # the newest counts
+        taken = self.ros_clock()
+        if r.cmd_vel_stamped and (msg.header.stamp.sec or msg.header.stamp.nanosec):
+            self.stats.cmd_vel_age_ms.append((taken - stamp_s(msg.header.stamp)) * 1e3)
         try:
             vw = command_of(msg, r.cmd_vel_stamped, self.ros_clock(), r.cmd_vel_timeout_s,
                             self.cfg.limits.v_max_mps, self.cfg.limits.w_max_radps)
@@ -302,6 +312,7 @@ class Bridge:
             return
         self._link_up()
         self.stats.cmd_vel_sent += 1
+        self.stats.cmd_vel_call_ms.append((self.ros_clock() - taken) * 1e3)
 
     def _take_initialpose(self) -> None:
         ros_type = "geometry_msgs/msg/PoseWithCovarianceStamped"

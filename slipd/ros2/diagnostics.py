@@ -8,6 +8,7 @@ confidence per wheel, slip), and the bridge's own link to the daemon.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -34,13 +35,23 @@ def _bridge_status(types: Any, stats: Any, socket_path: str) -> Any:
               "cmd_vel_sent": stats.cmd_vel_sent, "cmd_vel_stale": stats.cmd_vel_stale,
               "cmd_vel_rejected": stats.cmd_vel_rejected,
               "last_rejection": stats.last_rejection, "fixes_sent": stats.fixes_sent,
-              **{f"{k}_served": v for k, v in stats.services_served.items()}}
+              **{f"{k}_served": v for k, v in stats.services_served.items()},
+              "cmd_vel_age_ms_p50": _pct(stats.cmd_vel_age_ms, 0.5),
+              "cmd_vel_age_ms_p99": _pct(stats.cmd_vel_age_ms, 0.99),
+              "cmd_vel_call_ms_p50": _pct(stats.cmd_vel_call_ms, 0.5),
+              "cmd_vel_call_ms_p99": _pct(stats.cmd_vel_call_ms, 0.99)}
     if stats.connected:
         link = (f"connected to the daemon (reconnected {stats.reconnects} times)"
                 if stats.reconnects else "connected to the daemon")
     else:
         link = f"no daemon at {socket_path}: {stats.last_error or 'not reached yet'}"
     return _status(types, OK if stats.connected else ERROR, "bridge", link, bridge)
+
+
+def _pct(xs: Any, q: float) -> float | None:
+    """The ``q`` quantile of ``xs`` (None when empty)."""
+    s = sorted(xs)
+    return s[min(len(s) - 1, max(0, math.ceil(q * len(s)) - 1))] if s else None
 
 
 def _status(types: Any, level: int, name: str, message: str, values: dict[str, Any]) -> Any:

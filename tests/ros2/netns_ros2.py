@@ -222,7 +222,12 @@ def main(work: Path) -> dict[str, Any]:
             tfs = peer.tf.take(N=100)
             out["tf_frames"] = sorted({(t.header.frame_id, t.child_frame_id)
                                        for m in tfs for t in m.transforms})
-            out["fixes_sent"] = peer.diagnostics().get("slipd: bridge", {}).get("fixes_sent")
+            time.sleep(0.3)  # a diagnostics period (10 Hz here)
+            bd = peer.diagnostics().get("slipd: bridge", {})
+            out["fixes_sent"] = bd.get("fixes_sent")
+            out["cmd_vel_split_ms"] = {k: bd.get(k) for k in (
+                "cmd_vel_age_ms_p50", "cmd_vel_age_ms_p99", "cmd_vel_call_ms_p50",
+                "cmd_vel_call_ms_p99")}
 
             # 2. cmd_vel falls silent: brakes to rest, not latched
             v0 = robot.truth()["v_mps"]

@@ -4,11 +4,12 @@ its control socket, the bridge as a process of its own, and a ROS 2 peer
 that knows only ROS 2's conventions (tests/ros2/ros_peer.py). One run of
 tests/ros2/netns_ros2.py (about 20 s) measures; the tests below judge.
 
-Figures of one run (2-core machine): at 0.40 m/s and 0.40 rad/s as
-commanded; odom within 6.5 mm of the truth's path (its sigma 5.1 mm); a
-silent cmd_vel at rest 1.18 s after the last command (with a 0.5 s timeout;
-0.39 s of braking at 1 m/s^2, settling); ~/estop's zero torque 1 ms (one loop
-period) after the daemon got it; SIGKILLed bridge: at rest 0.79 s later."""
+Figures of one run (2-core machine, load average 11): at 0.40 m/s and
+0.40 rad/s as commanded; odom within 5.7 mm of the truth's path (its sigma
+5.1 mm); a silent cmd_vel at rest 1.80 s after the daemon took the last
+command (1.0 s timeout here, 0.41 s of braking at 1 m/s^2, settling);
+~/estop's zero torque 1 ms (one loop period) after the daemon got it; a
+SIGKILLed bridge: at rest 1.30 s after the last command (0.27 m/s)."""
 
 from __future__ import annotations
 
@@ -59,6 +60,14 @@ def test_tf_joint_states_and_initialpose(run):
     for got, truth in zip(run["joint_angle_rad"], run["truth_wheel_angle_rad"], strict=True):
         assert got == pytest.approx(truth, rel=0.02, abs=0.05)  # at rest
     assert run["fixes_sent"] == "1"  # the initialpose reached the daemon as a fix
+
+
+def test_diagnostics_time_the_cmd_vel_path(run):
+    """The bridge says how old a stamped cmd_vel was when it took it (DDS,
+    the wake-up) and how long the daemon took to answer it."""
+    split = {k: float(v) for k, v in run["cmd_vel_split_ms"].items()}
+    assert 0 <= split["cmd_vel_age_ms_p50"] <= split["cmd_vel_age_ms_p99"]
+    assert 0 < split["cmd_vel_call_ms_p50"] <= split["cmd_vel_call_ms_p99"]
 
 
 def _braking_bound_s(run, v0: float) -> float:
