@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import ros_peer as R  # noqa: E402
 from cyclonedds.core import Qos  # noqa: E402
+from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.qos import Policy  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
@@ -289,6 +290,27 @@ def main(work: Path) -> dict[str, Any]:
             d = peer.diagnostics()
             out["diag_names"] = sorted(d)
             out["estimator_fixes_used"] = sup.status()["estimation"]["fixes_used"]
+
+            # 6. Humble's cmd_vel (Twist, not stamped) from a participant of its own
+            bridge.send_signal(signal.SIGTERM)
+            bridge.wait(10)
+            humble = work / "humble.toml"
+            humble.write_text(cfg_path.read_text().replace(
+                "[ros2]\n", '[ros2]\ndistro = "humble"\ncmd_vel_stamped = false\n'))
+            bridge = start_bridge(humble)
+            dp2 = DomainParticipant(DOMAIN)
+            tw = DataWriter(dp2, Topic(dp2, "rt/cmd_vel", R.Twist, qos=qos()), qos=qos())
+            wait(lambda: tw.get_publication_matched_status().current_count > 0, 20,
+                 "Twist cmd_vel matched")
+            t_end = ls.clock() + 1.5
+            while ls.clock() < t_end:
+                tw.write(R.Twist(linear=R.Vector3(x=0.25), angular=R.Vector3(z=0.0)))
+                time.sleep(0.05)
+            out["v_humble_twist_mps"] = robot.truth()["v_mps"]
+            out["humble_bridge_matched_stamped"] = \
+                peer.cmd.get_publication_matched_status().current_count
+            tw = None
+            del dp2
         finally:
             if bridge is not None and bridge.poll() is None:
                 bridge.send_signal(signal.SIGTERM)

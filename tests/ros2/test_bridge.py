@@ -104,3 +104,10 @@ def test_the_bridge_survives_the_daemon_going_away(run):
     assert run["v_after_reconnect_mps"] > 0.2
     assert run["diag_names"] == ["slipd: bridge", "slipd: drives", "slipd: imu",
                                  "slipd: loop", "slipd: state", "slipd: traction"]
+
+
+def test_humbles_unstamped_twist(run):
+    """cmd_vel_stamped = false, distro humble: a Twist drives it, and the
+    Jazzy peer's TwistStamped writer does not match it (another type)."""
+    assert run["v_humble_twist_mps"] == pytest.approx(0.25, abs=0.03)
+    assert run["humble_bridge_matched_stamped"] == 0
