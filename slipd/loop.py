@@ -506,6 +506,17 @@ class ControlLoop:
         # _rest_since, and their count (the at-rest test's mean).
         self._rest_body_sum = 0.0
         self._rest_n = 0
+        # The at-rest test's verdict outside a stop: since when it has seen
+        # the robot move (None: at rest, or never seen moving), and the
+        # speeds it saw last; a category 0 stop's start (its robot coasts).
+        self._moving_since: float | None = None
+        self._motion = (math.nan, math.nan, math.nan)
+        self._coast_t0: float | None = None
+        # Torque cut while driving, seen by transition() in any thread:
+        # (kind, when, fault), taken by the next cycle (_begin_coast).
+        self._coast_pending: tuple[str, float, Fault | None] | None = None
+        # RUNNING -> STOPPING because the path has ended (not a stop asked for).
+        self._path_end = False
         self._ref = [0.0] * 7
         self._vref = [0.0, 0.0]     # velocity-mode generator (v, w)
         self._send_streak = 0
@@ -589,6 +600,12 @@ class ControlLoop:
                 self._fault = None
         if dst is State.FAULT:
             self._zero_and_idle()
+        if dst in (State.FAULT, State.ESTOP) and src in (State.RUNNING, State.STOPPING) or \
+                (src is State.FAULT_STOP and dst is State.ESTOP):
+            # category 0: torque cut while driven (FAULT_STOP -> FAULT is the
+            # end of a controlled stop, or an escalation, not a new stop)
+            self._coast_pending = ("estop" if dst is State.ESTOP else "fault", self._clock(),
+                                   fault if dst is State.FAULT else None)
         if latched:
             self.on_event("fault", fault)
         self.on_event("state", (src, dst))
@@ -844,14 +861,19 @@ class ControlLoop:
         if braking:
             if self._brake_t0 is None:
                 self._begin_brake(state, now)
-                if state is State.STOPPING and cfg.stop.operator == 0:
-                    self.last_stop["category"] = int(StopCategory.IMMEDIATE)  # type: ignore[index]
+                if state is State.STOPPING and cfg.stop.operator == 0 and \
+                        self.last_stop["kind"] == "operator":  # type: ignore[index]
                     self._finish_stop("stop.operator = 0: drives idled at once")
+                    self._begin_coast("operator", now, None)
                     return
             if state is State.FAULT_STOP and not self._fstop_ready:
                 self._begin_fault_stop()
         elif self._brake_t0 is not None:  # left braking otherwise (estop, a new command)
             self._end_brake(f"ended by {state.value}")
+        if self._coast_pending is not None and not driving:
+            kind, at, fault = self._coast_pending
+            self._coast_pending = None
+            self._begin_coast(kind, at, fault)
         imu_fresh = imu_age <= cfg.imu.stale_timeout_s
         if imu_fresh and not (math.isfinite(yaw) and math.isfinite(rate)):
             imu_fresh = False  # outside DRIVING a bad IMU value is only ignored
@@ -912,6 +934,10 @@ class ControlLoop:
                              f"speeds {L.rim_mps!r}, {R.rim_mps!r} m/s, IMU yaw {yaw!r} rad, "
                              f"yaw rate {rate!r} rad/s, dt {dt!r} s")
             return
+        if not running:
+            # unpowered the traction observer does not run (it needs the
+            # torque): the body speed is the pose estimator's
+            self._idle_sample(now, nu_l, nu_r, tel.v_mps)
         if state is State.ARMING:
             self._arming(now)
         elif running:
@@ -947,7 +973,9 @@ class ControlLoop:
                 own = r.fault()
                 if own is not None:
                     return fail(FaultCode(own[0]), f"{r.name} drive: {own[1]}")
-            if r.errors:
+            # Arming cleared the drives' errors: a report from before that
+            # is old (the arming waits for a fresh heartbeat, arm_timeout_s).
+            if r.errors and not (state is State.ARMING and self._reported_before(r, self._t_arm)):
                 names = "|".join(error_names(r.errors)) or hex(r.errors)
                 return fail(FaultCode.DRIVE_ERROR,
                             f"{r.describe()} reports error {names} (0x{r.errors:08X})")
@@ -993,6 +1021,13 @@ class ControlLoop:
                         f"{self.rate_hz:g} Hz"):
                 return False
         return True
+
+    @staticmethod
+    def _reported_before(r: DriveReader, t: float) -> bool:
+        """The frames ``r``'s errors came in (heartbeat, Get_Error) all
+        arrived at or before ``t``."""
+        reports = [a for a in (r.hb_at, r.err_at) if a is not None]
+        return bool(reports) and max(reports) <= t
 
     def _judge_health(self) -> bool:
         """Derate the torque limit by the drives' temperatures; fault on
@@ -1222,6 +1257,7 @@ class ControlLoop:
             if final and self._plan is not None:
                 # end of the path: STOPPING holds the final pose until at rest
                 self._rest_since = self._final_since = None
+                self._path_end = True
                 self.transition(State.STOPPING)
             return
         # Braking (STOPPING, FAULT_STOP): a fault stop whose pose error grows
@@ -1247,22 +1283,9 @@ class ControlLoop:
         # starts another.
         if final:
             body = row[_BODY_SPEED_COL]
-            if abs(nu_l) < _AT_REST_MPS and abs(nu_r) < _AT_REST_MPS:
-                if self._rest_since is None:
-                    self._rest_since = now
-                    self._rest_body_sum, self._rest_n = 0.0, 0
-                self._rest_body_sum += body
-                self._rest_n += 1
-            else:
-                self._rest_since = None
+            settled = self._at_rest(now, nu_l, nu_r, body)
             if self._final_since is None:
                 self._final_since = now
-            settled = self._rest_since is not None and \
-                now - self._rest_since >= lim.stop_settle_s
-            if settled and self._body_moving(now):
-                settled = False
-                self._rest_since = now
-                self._rest_body_sum, self._rest_n = 0.0, 0
             if settled:
                 self._finish_stop("at rest")
             elif now - self._final_since > lim.stop_settle_s + _MAX_SETTLE_S:
@@ -1270,6 +1293,83 @@ class ControlLoop:
                                   f"{lim.stop_settle_s + _MAX_SETTLE_S:g} s (wheels "
                                   f"{nu_l:+.3f} / {nu_r:+.3f} m/s, body now {body:+.3f} m/s); "
                                   "drives idled")
+
+    def _at_rest(self, now: float, nu_l: float, nu_r: float, body_mps: float) -> bool:
+        """The at-rest test, one cycle's sample: both wheels below
+        _AT_REST_MPS for limits.stop_settle_s and the body not moving over
+        that window (_body_moving); True once settled. A stop disarms on it;
+        outside driving every cycle feeds it, and reset and start are
+        refused while it says the robot moves (moving_s)."""
+        if abs(nu_l) < _AT_REST_MPS and abs(nu_r) < _AT_REST_MPS:
+            if self._rest_since is None:
+                self._rest_since = now
+                self._rest_body_sum, self._rest_n = 0.0, 0
+            self._rest_body_sum += body_mps
+            self._rest_n += 1
+        else:
+            self._rest_since = None
+            if self._moving_since is None and math.isfinite(nu_l) and math.isfinite(nu_r):
+                self._moving_since = now
+        settled = self._rest_since is not None and \
+            now - self._rest_since >= self.cfg.limits.stop_settle_s
+        if settled and self._body_moving(now):
+            settled = False
+            if self._moving_since is None:
+                self._moving_since = self._rest_since
+            self._rest_since = now
+            self._rest_body_sum, self._rest_n = 0.0, 0
+        if settled:
+            self._moving_since = None
+        self._motion = (nu_l, nu_r, body_mps)
+        return settled
+
+    def moving_s(self) -> float | None:
+        """How long the at-rest test has said the robot moves [s] (since the
+        first cycle it saw motion, or since torque was cut while driving),
+        or None while it is at rest or was never seen moving."""
+        pending = self._coast_pending  # torque cut, the next cycle has not seen it yet
+        since = self._moving_since if pending is None else pending[1]
+        return None if since is None else max(0.0, self._clock() - since)
+
+    def motion_text(self) -> str:
+        """The speeds the at-rest test saw last, for a message."""
+        nu_l, nu_r, body = self._motion
+        return f"wheels {nu_l:+.2f} / {nu_r:+.2f} m/s, body {body:+.2f} m/s"
+
+    def _idle_sample(self, now: float, nu_l: float, nu_r: float, body_mps: float) -> None:
+        """Outside driving, every cycle: the at-rest test (the same one a
+        stop ends on) and the figures of a category 0 stop, whose robot
+        coasts until that test says it stands."""
+        n = int(self._row[_FIXES_COL])
+        if n != self._fixes_seen:
+            self._fixes_seen, self._fix_at = n, now
+        settled = self._at_rest(now, nu_l, nu_r, body_mps)
+        ls, t0 = self.last_stop, self._coast_t0
+        if t0 is None or ls is None:
+            return
+        est = self.estimator
+        ls.update(duration_s=now - t0,
+                  distance_m=math.hypot(est.x_m - ls["x0_m"], est.y_m - ls["y0_m"]))
+        if settled:
+            ls["outcome"] = "at rest (coasted)"
+            self._coast_t0 = None
+
+    def _begin_coast(self, kind: str, now: float, fault: Fault | None) -> None:
+        """Torque was cut while the robot was driven (category 0: a fault,
+        an estop, an operator stop with stop.operator = 0): a stop of its
+        own in last_stop, measured while the robot coasts."""
+        est = self.estimator
+        self.last_stop = {
+            "kind": kind, "category": int(StopCategory.IMMEDIATE), "started_s": now,
+            "x0_m": est.x_m, "y0_m": est.y_m, "v0_mps": est.v_mps,
+            "decel_mps2": None, "reference": "none (drives idle: the robot coasts)",
+            "outcome": None, "duration_s": 0.0, "distance_m": 0.0,
+            "fault": None if fault is None else int(fault.code),
+        }
+        self._coast_t0 = now
+        self._rest_since = None
+        if self._moving_since is None:
+            self._moving_since = now
 
     def _body_moving(self, now: float) -> bool:
         """The body's mean speed over the settle window says it moves
@@ -1306,9 +1406,12 @@ class ControlLoop:
         brakes at d_max_mps2 or what the floor allows, whichever is less."""
         self._brake_t0 = now
         est = self.estimator
+        # The end of a path is no stop category: the plan ends at rest.
+        path_end, self._path_end = self._path_end and state is State.STOPPING, False
         self.last_stop = {
-            "kind": "operator" if state is State.STOPPING else "fault",
-            "category": int(StopCategory.CONTROLLED), "started_s": now,
+            "kind": "end of path" if path_end else
+                    "operator" if state is State.STOPPING else "fault",
+            "category": None if path_end else int(StopCategory.CONTROLLED), "started_s": now,
             "x0_m": est.x_m, "y0_m": est.y_m, "v0_mps": est.v_mps,
             "decel_mps2": None, "reference": None, "outcome": None,
             "duration_s": None, "distance_m": None, "fault": None,

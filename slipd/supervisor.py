@@ -212,6 +212,8 @@ class Supervisor:
         self._recordings: dict[str, Any] = {"fault_dumps": 0, "last_fault_dump": None,
                                             "last_record": None, "error": ""}
         self._arm_check: Any | None = None  # slipd.arm_check.ArmCheck (drives.require_watchdog)
+        # When reset or clear-errors last told the drives to clear their errors.
+        self._cleared_at: float | None = None
         # Recordings are encoded and written on a worker thread (inline in
         # lockstep); the live view and the metrics endpoint (issue 15) read
         # the recorder's ring buffer from their own threads.
@@ -768,6 +770,7 @@ class Supervisor:
         if not loop.alive:
             raise CommandError(f"the control loop is not running ({loop.died or 'stopped'}); "
                                "reset first")
+        self._refuse_while_moving(loop, "arm")
         d = self.cfg.drives
         if self._cia402 is not None:
             # a start-up configuration that failed is tried again (SDO, here
@@ -783,7 +786,7 @@ class Supervisor:
                                    f"(no heartbeat within {d.heartbeat_timeout_s:g} s)")
             if reader.enc_age_s > d.encoder_timeout_s:
                 raise CommandError(f"cannot arm: {reader.describe()} sends no encoder estimates")
-            if reader.errors:
+            if reader.errors and not self._reported_before_clear(reader):
                 from firmware_io.odrive.codec import error_names
 
                 names = "|".join(error_names(reader.errors)) or hex(reader.errors)
@@ -802,6 +805,15 @@ class Supervisor:
             finally:  # fresh answers for the next check, from every drive
                 for axis in self._odrives():
                     self._arm_check.request(axis)
+
+    def _reported_before_clear(self, reader: Any) -> bool:
+        """The errors ``reader`` holds came in frames older than the last
+        reset or clear-errors: the drive has not reported since it was told
+        to clear them. A start then arms (arming clears them again) and the
+        arming waits for a heartbeat that says so, within drives.arm_timeout_s."""
+        at = self._cleared_at
+        reports = [t for t in (reader.hb_at, getattr(reader, "err_at", None)) if t is not None]
+        return at is not None and bool(reports) and max(reports) <= at
 
     def _arm(self, loop: ControlLoop) -> None:
         c = self.controller
@@ -889,6 +901,7 @@ class Supervisor:
             grid = np.ascontiguousarray(traj.sample_array(times))
             s_m = np.asarray(traj.profile.evaluate(times).s_m, dtype=float)
         self._check_followable(kind, grid, s_m, traj.path.length_m, limits)
+        self._check_start_pose(kind, grid[0], pose)
         governor = None
         if self.cfg.governor.enabled:  # issue 6: time-scaled to the grip, online
             # The governor's law (slipd.governor), run in the C++ core.
@@ -928,6 +941,28 @@ class Supervisor:
                 np.max(dv) > slack * limits.a_max or -np.min(dv) > slack * limits.d_max:
             raise CommandError(f"the {kind} cannot be followed within the speed and "
                                "acceleration limits")
+
+    def _check_start_pose(self, kind: str, first: np.ndarray,
+                          pose: tuple[float, float, float]) -> None:
+        """The plan's first reference pose is one the robot can follow from
+        where it stands: within half the tracking and heading error limits
+        of its pose (at the limit the loop faults in its first cycle; the
+        other half is room for following). A path heading elsewhere needs a
+        turn first (or waypoints that start along the robot's heading)."""
+        lim = self.cfg.limits
+        x, y, th = pose
+        off_m = math.hypot(float(first[0]) - x, float(first[1]) - y)
+        dth = math.remainder(float(first[2]) - th, math.tau)
+        if abs(dth) > 0.5 * lim.heading_error_max_rad:
+            raise CommandError(
+                f"the {kind} starts heading {dth:+.2f} rad from the robot's heading; at most "
+                f"{0.5 * lim.heading_error_max_rad:.2f} rad (half limits.heading_error_max_rad) "
+                "can be followed: turn the robot first")
+        if off_m > 0.5 * lim.tracking_error_max_m:
+            raise CommandError(
+                f"the {kind} starts {off_m:.2f} m from the robot; at most "
+                f"{0.5 * lim.tracking_error_max_m:.2f} m (half limits.tracking_error_max_m) "
+                "can be followed: plan it relative to the robot or from where it stands")
 
     def stop_plan(self, plan: TrajectoryPlan, start_index: int,
                   decel_mps2: float | None = None) -> StopPlan:
@@ -978,6 +1013,15 @@ class Supervisor:
             self._arm(loop)
             return {"state": loop.state.value, "duration_s": plan.duration_s,
                     "type": spec["type"], "points": int(plan.grid.shape[0])}
+
+    @staticmethod
+    def _refuse_while_moving(loop: ControlLoop, what: str) -> None:
+        """``what`` is refused while the at-rest test a stop ends on says the
+        robot moves (rolling on after a category 0 stop, pushed, sliding)."""
+        moving = loop.moving_s()
+        if moving is not None:
+            raise CommandError(f"cannot {what}: the robot has been moving for {moving:.1f} s "
+                               f"({loop.motion_text()}); wait until it stands")
 
     @staticmethod
     def _refuse_start(loop: ControlLoop) -> None:
@@ -1086,7 +1130,9 @@ class Supervisor:
             st = loop.state
             if st not in (State.FAULT, State.ESTOP, State.IDLE):
                 return {"state": st.value, "cleared": []}
+            self._refuse_while_moving(loop, "reset")
             cleared = [r.name for r in (loop.left, loop.right) if r.errors]
+            self._cleared_at = self._clock()
             for d in self.drivers or ():
                 try:
                     d.clear_faults()
@@ -1116,6 +1162,7 @@ class Supervisor:
                 raise CommandError(f"cannot clear drive errors while {loop.state.value}; "
                                    "stop first")
             before = {r.name: r.errors for r in (loop.left, loop.right)}
+            self._cleared_at = self._clock()
             for d in self.drivers or ():
                 try:
                     d.clear_faults()
@@ -1384,12 +1431,13 @@ class Supervisor:
         fault = loop.fault
         stats = loop.timer_stats()
         plan = loop.plan
+        now = self._clock()
         out: dict[str, Any] = {
             "state": st.value,
             "mode": tel.mode,
             "fault": _clipped_fault(fault) if fault is not None else None,
             "faults_recent": list(self._faults),
-            "warnings": list(self._warnings),
+            "warnings": [{**w, "age_s": now - w["t_s"]} for w in self._warnings],
             "warnings_dropped": self._warnings_dropped,
             "trajectory": None if plan is None else {
                 "spec": plan.spec, "duration_s": plan.duration_s,
@@ -1488,8 +1536,14 @@ class Supervisor:
             return {"name": r.name, "error": str(exc)}
         # CiA 402: axis_state is the statusword, named by its 402 state
         named = getattr(d, "state_name", None)
+        hb_age = s.ages.get("heartbeat", math.inf)
+        # No heartbeat within the timeout: what the last one said is old news.
+        silent = not hb_age <= self.cfg.drives.heartbeat_timeout_s
         return {
-            "name": r.name, "node_id": r.node, "status": s.status.value,
+            "name": r.name, "node_id": r.node,
+            "status": "silent" if silent else s.status.value,
+            "silent": silent,
+            "silent_for_s": _finite_or_none(hb_age) if silent else None,
             "axis_state": s.axis_state,
             "axis_state_name": named() if named is not None else axis_state_name(s.axis_state),
             "errors": s.errors, "error_names": list(s.error_names),
