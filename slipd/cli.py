@@ -24,8 +24,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    from slipd.pipes import quiet_on_broken_pipe
+
+    def run() -> int:
+        args = build_parser().parse_args(argv)
+        return int(args.func(args))
+
+    return quiet_on_broken_pipe(run)
 
 
 if __name__ == "__main__":

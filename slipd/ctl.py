@@ -42,6 +42,15 @@ def _fmt(v: Any, unit: str = "", prec: int = 3) -> str:
     return f"{v}{(' ' + unit) if unit else ''}"
 
 
+def _age_text(age_s: float) -> str:
+    """An age as a person reads it: 4.2 s, 12 min, 3.1 h."""
+    if age_s < 60:
+        return f"{max(age_s, 0.0):.1f} s"
+    if age_s < 3600:
+        return f"{age_s / 60:.0f} min"
+    return f"{age_s / 3600:.1f} h"
+
+
 def status_lines(s: dict[str, Any]) -> list[str]:
     """A readable table of a status reply (used by `status` and `watch`)."""
     pose, vel, wheels = s.get("pose", {}), s.get("velocity", {}), s.get("wheels", {})
@@ -74,12 +83,24 @@ def status_lines(s: dict[str, Any]) -> list[str]:
     ]
     stop = s.get("stop")
     if stop:
-        rows.append(("last stop", f"{stop.get('kind', '?')} category {stop.get('category', '?')}"
-                                  f"  {stop.get('outcome') or 'braking'}  at "
-                                  f"{_fmt(stop.get('decel_mps2'), 'm/s^2', 2)}  "
+        cat = stop.get("category")
+        coast = cat == 0  # the drives idle: the robot rolls until it stands
+        outcome = stop.get("outcome") or ("rolling" if coast else "braking")
+        how = "" if coast and stop.get("outcome") else \
+            "  coasting (drives idle)" if coast else \
+            f"  at {_fmt(stop.get('decel_mps2'), 'm/s^2', 2)}"
+        rows.append(("last stop", f"{stop.get('kind', '?')}"
+                                  + ("" if cat is None else f" category {cat}")
+                                  + f"  {outcome}{how}  "
                                   f"{_fmt(stop.get('distance_m'), 'm', 2)} in "
                                   f"{_fmt(stop.get('duration_s'), 's', 2)}"))
     for d in s.get("drives", []):
+        if d.get("silent"):
+            since = d.get("silent_for_s")
+            rows.append((f"drive {d.get('name', '?')}",
+                         "SILENT " + ("(never heard from)" if since is None else
+                                      f"for {_fmt(since, 's', 1)} (no heartbeat since)")))
+            continue
         rows.append((f"drive {d.get('name', '?')}",
                      f"{d.get('status', '?')}  axis "
                      f"{d.get('axis_state_name') or d.get('axis_state', '?')}  errors "
@@ -101,7 +122,8 @@ def status_lines(s: dict[str, Any]) -> list[str]:
     if imu.get("present"):
         rows.append(("imu", f"{'connected' if imu.get('connected') else 'DISCONNECTED'}  "
                             f"age {_fmt(imu.get('age_s'), 's')}  bad checksums "
-                            f"{imu.get('bad_checksums', 0)}  disconnects "
+                            f"{imu.get('bad_checksums', 0)}  dropped bytes "
+                            f"{imu.get('dropped_bytes', 0)}  disconnects "
                             f"{imu.get('disconnects', 0)}"))
     can_rx = s.get("can", {})
     if can_rx.get("receive") == "loop":
@@ -144,7 +166,9 @@ def status_lines(s: dict[str, Any]) -> list[str]:
     dropped = s.get("warnings_dropped") or 0
     for i, wr in enumerate(warnings[-3:]):
         label = "warnings" if i == 0 else ""
-        rows.append((label, str(wr.get("message", ""))[:160]))
+        age = wr.get("age_s")
+        ago = f"{_age_text(age)} ago: " if isinstance(age, (int, float)) else ""
+        rows.append((label, ago + str(wr.get("message", ""))[:160]))
     more = max(0, len(warnings) - 3) + dropped
     if more:
         rows.append(("", f"... {more} more (status --json)"))
@@ -458,7 +482,12 @@ _CODE_EXIT = {P.FORBIDDEN: EXIT_FORBIDDEN, P.INTERNAL: EXIT_INTERNAL,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    from slipd.pipes import quiet_on_broken_pipe
+
+    return quiet_on_broken_pipe(lambda: _run(build_parser().parse_args(argv)))
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args))
     except DaemonUnreachable as exc:

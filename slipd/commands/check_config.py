@@ -98,6 +98,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     from slipd.config import DEFAULT_CONFIG_PATH
 
     p = sub.add_parser("check-config", help="validate a configuration file (no hardware)")
-    p.add_argument("path", nargs="?", default=DEFAULT_CONFIG_PATH, metavar="PATH")
+    p.add_argument("path", nargs="?", default=DEFAULT_CONFIG_PATH, metavar="PATH",
+                   help="the configuration file (TOML; default %(default)s)")
     p.add_argument("--dump", action="store_true", help="print the full configuration as JSON")
     p.set_defaults(func=run)

@@ -259,7 +259,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     from slipd.config import DEFAULT_CONFIG_PATH
 
     p = sub.add_parser("run", help="run the control daemon")
-    p.add_argument("--config", default=DEFAULT_CONFIG_PATH, metavar="PATH")
+    p.add_argument("--config", default=DEFAULT_CONFIG_PATH, metavar="PATH",
+                   help="the configuration file (TOML; default %(default)s; "
+                        "etc/virtual.toml runs against the virtual robot)")
     p.add_argument("--start", metavar="JSON", help="drive this trajectory spec at start-up")
     p.add_argument("--velocity", metavar="V,W", help="velocity command at start-up [m/s, rad/s]")
     p.add_argument("--exit-when-idle", action="store_true",

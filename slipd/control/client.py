@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import os
 import socket
+import stat
 import struct
 from collections.abc import Mapping
 from typing import Any
@@ -42,6 +43,27 @@ def connect_unix(s: socket.socket, path: str, timeout_s: float) -> None:
                  struct.pack("ll", sec, int((timeout_s - sec) * 1e6)))
     s.connect(path)
     s.settimeout(timeout_s)
+
+
+def _is_socket(path: str) -> bool:
+    try:
+        return stat.S_ISSOCK(os.stat(path).st_mode)
+    except OSError:
+        return False
+
+
+def _file_kind(path: str) -> str:
+    """What ``path`` is, for a message: "a regular file", "a directory", ..."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        return exc.strerror or "not readable"
+    for test, name in ((stat.S_ISREG, "a regular file"), (stat.S_ISDIR, "a directory"),
+                       (stat.S_ISFIFO, "a named pipe"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device")):
+        if test(mode):
+            return name
+    return "not a socket"
 
 
 class ControlError(RuntimeError):
@@ -111,6 +133,9 @@ class ControlClient:
                                     "running, and not stuck?)") from None
         except ConnectionRefusedError:
             s.close()
+            if not _is_socket(self.path):
+                raise DaemonUnreachable(f"{self.path} is not a socket ({_file_kind(self.path)}): "
+                                        f"--socket or ${SOCKET_ENV} point elsewhere") from None
             raise DaemonUnreachable(f"nothing listens on {self.path}: a stale socket "
                                     "(is slipd running?)") from None
         except OSError as exc:
