@@ -28,8 +28,8 @@ FAULT_HELP: dict[str, CodeHelp] = {
         "timeout"),
     "DRIVE_ENCODER_STALE": CodeHelp(
         "no encoder estimate from a drive within drives.encoder_timeout_s",
-        "set the drive's encoder_msg_rate_ms (2-10 ms); check the bus load in slipctl status "
-        "(a saturated bus delays frames)"),
+        "set the drive's encoder_msg_rate_ms (1-2 ms: at most two loop periods); check the "
+        "bus load in slipctl status (a saturated bus delays frames)"),
     "DRIVE_ERROR": CodeHelp(
         "a drive reports an active error (named in the reason)",
         "read the named error (odrivetool: dump_errors(odrv0)); fix its cause; slipctl reset "
@@ -115,7 +115,7 @@ FAULT_HELP: dict[str, CodeHelp] = {
         "drives.*_direction and the IMU mounting"),
     "WEIGHT_NORM": CodeHelp(
         "the network's weight norm ||W||_F exceeded limits.weight_norm_max",
-        "adaptation ran away: lower the learning rate (gains eta), check the robot "
+        "adaptation ran away: lower the learning rate (gains adapt_gain), check the robot "
         "parameters (mass, inertia) in the configuration, then slipctl reset (weights kept) "
         "or load a known-good weights file"),
     "CONTROLLER_REJECTED_INPUT": CodeHelp(

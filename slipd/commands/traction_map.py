@@ -1,5 +1,5 @@
 """`slipd traction-map [--config FILE | --file MAP] [--plot OUT.png]`: the
-traction map the daemon keeps in its state directory (issue 13): each cell's
+traction map the daemon keeps in its state directory: each cell's
 remembered peak mu and the confidence left, as a table and, with --plot, a
 picture of the floor."""
 
