@@ -11,6 +11,7 @@ import json
 import struct
 import time
 import urllib.request
+from pathlib import Path
 
 import pytest
 
@@ -199,3 +200,33 @@ def test_shipped_layout_is_the_built_one_and_names_real_fields():
     for panel in ("speed", "torque", "slip", "mu_hat", "path (y against x)", "/slipd/pose",
                   "/slipd/reference/pose"):
         assert panel in titles, panel
+
+
+# What Foxglove apps offer in their handshake: a current app (2.x, the
+# desktop app and app.foxglove.dev) the SDK's subprotocol names, newest
+# first, and the old ws-protocol name last for servers that speak only it.
+# A client that offers only foxglove.websocket.v1 (Foxglove Studio 1.x,
+# Lichtblick before its foxglove.sdk.v1 support) is refused by the SDK's
+# server with HTTP 400.
+@pytest.mark.parametrize(("offer", "chosen"), [
+    (["foxglove.sdk.v1.1", "foxglove.sdk.v1", "foxglove.websocket.v1"], "foxglove.sdk.v1.1"),
+    (["foxglove.sdk.v1", "foxglove.websocket.v1"], "foxglove.sdk.v1"),
+])
+def test_the_handshake_foxglove_apps_make(offer, chosen):
+    from websockets.exceptions import InvalidStatus
+
+    with lockstep_rig("floor-a", sections=SECTIONS) as ls:
+        url = ls.sup.live.url
+        with connect(url, subprotocols=offer, proxy=None, open_timeout=10,
+                     close_timeout=0.5) as ws:
+            assert ws.subprotocol == chosen
+            got = _json_frames(ws, {"serverInfo", "advertise"})
+            assert got["serverInfo"]["name"]
+            assert "/slipd/pose" in {c["topic"] for c in got["advertise"]["channels"]}
+        with pytest.raises(InvalidStatus) as refused:
+            connect(url, subprotocols=["foxglove.websocket.v1"], proxy=None, open_timeout=10,
+                    close_timeout=0.5)
+        assert refused.value.response.status_code == 400
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    # the README says which apps connect and which are refused
+    assert "offers `foxglove.sdk.v1`" in readme and "only `foxglove.websocket.v1`" in readme
