@@ -1343,6 +1343,17 @@ class ControlLoop:
         n = int(self._row[_FIXES_COL])
         if n != self._fixes_seen:
             self._fixes_seen, self._fix_at = n, now
+        # A drive that sends no encoder estimate leaves its last speed
+        # frozen: that wheel is judged by the other one; with both silent
+        # nothing is known, and nothing is refused for motion (a start is
+        # refused for the silent drives anyway).
+        to = self.cfg.drives.encoder_timeout_s
+        stale_l, stale_r = self.left.enc_age_s > to, self.right.enc_age_s > to
+        if stale_l and stale_r:
+            self._moving_since = self._rest_since = None
+            return
+        if stale_l or stale_r:
+            nu_l = nu_r = body_mps = nu_r if stale_l else nu_l
         settled = self._at_rest(now, nu_l, nu_r, body_mps)
         ls, t0 = self.last_stop, self._coast_t0
         if t0 is None or ls is None:

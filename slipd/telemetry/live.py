@@ -1,7 +1,9 @@
 """The live view (``[telemetry] live``; needs foxglove-sdk, the
-``[telemetry]`` extra): a Foxglove WebSocket server (protocol
-``foxglove.sdk.v1``, the successor of ``foxglove.websocket.v1``, which
-foxglove-sdk 0.30 no longer accepts) on 127.0.0.1:8765 by default, publishing the
+``[telemetry]`` extra): a Foxglove WebSocket server (subprotocol
+``foxglove.sdk.v1.1`` or ``foxglove.sdk.v1``, the successors of
+``foxglove.websocket.v1``, which foxglove-sdk 0.30 no longer accepts: a
+current Foxglove app offers them, a client offering only the old name gets
+HTTP 400) on 127.0.0.1:8765 by default, publishing the
 recordings' topics (slipd.telemetry.channels) at every
 ``live_decimation``-th loop cycle.
 

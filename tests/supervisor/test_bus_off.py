@@ -48,6 +48,9 @@ def test_bus_off_faults_in_the_cycle_that_reads_it_and_recovers() -> None:
         ls.run_for(0.15)
         assert all(d.state().axis_state == AxisState.IDLE for d in ls.robot.drives)
         assert all(d.torque_command() == 0.0 for d in ls.robot.drives)
+        with pytest.raises(Exception, match="the robot has been moving"):
+            sup.reset()  # the robot coasts on (category 0)
+        ls.run_until(lambda: sup.loop.moving_s() is None, 20.0, what="at rest")
         with pytest.raises(Exception, match="bus|drive|send"):
             sup.reset()  # the bus is still off: reset cannot reach the drives
         # The kernel restarts the controller (restart-ms) and says so.

@@ -42,6 +42,16 @@ def _assert_safe(rig, wait_until, code):
     return f
 
 
+def _reset_once_at_rest(rig):
+    """A category 0 fault leaves the robot coasting: reset is refused while
+    it moves, and goes through once it stands."""
+    if rig.sup.loop.moving_s() is not None:
+        with pytest.raises(CommandError, match="cannot reset: the robot has been moving"):
+            rig.sup.reset()
+    rig.wait_until(lambda: rig.sup.loop.moving_s() is None, 20.0, what="at rest")
+    return rig.sup.reset()
+
+
 # A silent drive: no encoder estimate (ODrive), no TPDO answer to the SYNCs (CiA 402).
 SILENT_CODE = {"odrive": FaultCode.DRIVE_ENCODER_STALE,
                "cia402": FaultCode.DRIVE_SYNC_RESPONSE_MISSED}
@@ -53,8 +63,9 @@ def test_driver_silent(make_rig, wait_until, protocol):
     rig.robot.silence_drive(1)
     f = _assert_safe(rig, wait_until, SILENT_CODE[protocol])
     assert "right" in f.reason
-    # still silent: reset is possible but a start is refused with a reason
-    rig.sup.reset()
+    # still silent: reset is possible (the robot judged by the wheel still
+    # heard) but a start is refused with a reason
+    _reset_once_at_rest(rig)
     assert rig.sup.state is State.IDLE
     with pytest.raises(CommandError, match="right drive"):
         rig.sup.start(LONG_LINE)
@@ -73,7 +84,7 @@ def test_drive_error(make_rig, wait_until, protocol):
         f = _assert_safe(rig, wait_until, FaultCode.DRIVE_ERROR)
         assert "EMCY 0x2310 (current: continuous over-current)" in f.reason, f.reason
         assert "left" in f.reason
-        assert rig.sup.reset()["state"] == "idle"
+        assert _reset_once_at_rest(rig)["state"] == "idle"
         wait_until(lambda: rig.robot.drives[0].state().drive_state.value == "switch on disabled",
                    2.0, what="fault reset (controlword bit 7 rising) reached the drive")
         rig.sup.start({"type": "line", "length_m": 0.3})
@@ -82,7 +93,7 @@ def test_drive_error(make_rig, wait_until, protocol):
     rig.robot.force_drive_error(0, "DRV_FAULT")
     f = _assert_safe(rig, wait_until, FaultCode.DRIVE_ERROR)
     assert "DRV_FAULT" in f.reason and "left" in f.reason
-    assert rig.sup.reset()["state"] == "idle"
+    assert _reset_once_at_rest(rig)["state"] == "idle"
     wait_until(lambda: rig.robot.drives[0].state().active_errors == ODriveError.NONE, 2.0,
                what="Clear_Errors reached the drive")
 
@@ -286,7 +297,7 @@ def test_estop_and_reset(make_rig, wait_until, protocol):
     assert all(d.torque_command() == 0.0 for d in rig.robot.drives)
     with pytest.raises(CommandError, match="reset"):
         rig.sup.start(LONG_LINE)
-    rig.sup.reset()
+    _reset_once_at_rest(rig)
     assert rig.sup.state is State.IDLE
     wait_until(lambda: rig.ready() and not rig.sup.loop.left.errors, 3.0)
     rig.sup.start({"type": "line", "length_m": 0.3})
