@@ -93,6 +93,13 @@ from slipd.safety import (
 _TWO_PI = 2.0 * math.pi
 _CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
 _AT_REST_MPS = 0.02
+# A robot that stands moves again once it has left its place by this much
+# (odometry): a standing robot is rocked and nudged (the virtual robot's
+# 0.2 N m wheel disturbance rocks it by +-2 cm at up to 0.04 m/s) without
+# going anywhere; a robot that rolls on leaves 5 cm within a fraction of a
+# second.
+_LEAVE_PLACE_M = 0.05
+_LEAVE_PLACE_RAD = 0.1
 _MAX_SETTLE_S = 3.0
 _FULL_GC_PERIOD_S = 60.0
 _GRAVITY_MPS2 = 9.80665
@@ -510,6 +517,8 @@ class ControlLoop:
         # the robot move (None: at rest, or never seen moving), and the
         # speeds it saw last; a category 0 stop's start (its robot coasts).
         self._moving_since: float | None = None
+        # Since it last stood: how far its wheels have taken it [m, rad].
+        self._place_offset_m = self._place_turn_rad = 0.0
         self._motion = (math.nan, math.nan, math.nan)
         self._coast_t0: float | None = None
         # Torque cut while driving, seen by transition() in any thread:
@@ -604,8 +613,9 @@ class ControlLoop:
                 (src is State.FAULT_STOP and dst is State.ESTOP):
             # category 0: torque cut while driven (FAULT_STOP -> FAULT is the
             # end of a controlled stop, or an escalation, not a new stop)
-            self._coast_pending = ("estop" if dst is State.ESTOP else "fault", self._clock(),
-                                   fault if dst is State.FAULT else None)
+            with self._lock:
+                self._coast_pending = ("estop" if dst is State.ESTOP else "fault",
+                                       self._clock(), fault if dst is State.FAULT else None)
         if latched:
             self.on_event("fault", fault)
         self.on_event("state", (src, dst))
@@ -871,8 +881,9 @@ class ControlLoop:
         elif self._brake_t0 is not None:  # left braking otherwise (estop, a new command)
             self._end_brake(f"ended by {state.value}")
         if self._coast_pending is not None and not driving:
-            kind, at, fault = self._coast_pending
-            self._coast_pending = None
+            with self._lock:  # transition() sets it from any thread
+                kind, at, fault = self._coast_pending
+                self._coast_pending = None
             self._begin_coast(kind, at, fault)
         imu_fresh = imu_age <= cfg.imu.stale_timeout_s
         if imu_fresh and not (math.isfinite(yaw) and math.isfinite(rate)):
@@ -937,7 +948,7 @@ class ControlLoop:
         if not running:
             # unpowered the traction observer does not run (it needs the
             # torque): the body speed is the pose estimator's
-            self._idle_sample(now, nu_l, nu_r, tel.v_mps)
+            self._idle_sample(now, dt, nu_l, nu_r, tel.v_mps)
         if state is State.ARMING:
             self._arming(now)
         elif running:
@@ -1105,6 +1116,7 @@ class ControlLoop:
         limits, torque mode, zero torque, closed loop."""
         d = self.cfg.drives
         self._t_arm = self._clock()
+        self._place_offset_m = self._place_turn_rad = 0.0
         # Limiter, traction estimator and the torque sent back to zero (the
         # Cycle's lock: lands between two cycles).
         self.cycle.arm()
@@ -1308,25 +1320,23 @@ class ControlLoop:
             self._rest_n += 1
         else:
             self._rest_since = None
-            if self._moving_since is None and math.isfinite(nu_l) and math.isfinite(nu_r):
-                self._moving_since = now
         settled = self._rest_since is not None and \
             now - self._rest_since >= self.cfg.limits.stop_settle_s
         if settled and self._body_moving(now):
             settled = False
-            if self._moving_since is None:
-                self._moving_since = self._rest_since
             self._rest_since = now
             self._rest_body_sum, self._rest_n = 0.0, 0
-        if settled:
+        if settled:  # standing: from here on it moves again once it leaves its place
             self._moving_since = None
+            self._place_offset_m = self._place_turn_rad = 0.0
         self._motion = (nu_l, nu_r, body_mps)
         return settled
 
     def moving_s(self) -> float | None:
-        """How long the at-rest test has said the robot moves [s] (since the
-        first cycle it saw motion, or since torque was cut while driving),
-        or None while it is at rest or was never seen moving."""
+        """How long the robot has been moving [s]: since torque was cut while
+        it was driven, a stop idled it before it stood, or it left the place
+        it stood on (_idle_sample); None once the at-rest test says it
+        stands (or it was never seen moving)."""
         pending = self._coast_pending  # torque cut, the next cycle has not seen it yet
         since = self._moving_since if pending is None else pending[1]
         return None if since is None else max(0.0, self._clock() - since)
@@ -1336,10 +1346,14 @@ class ControlLoop:
         nu_l, nu_r, body = self._motion
         return f"wheels {nu_l:+.2f} / {nu_r:+.2f} m/s, body {body:+.2f} m/s"
 
-    def _idle_sample(self, now: float, nu_l: float, nu_r: float, body_mps: float) -> None:
+    def _idle_sample(self, now: float, dt: float, nu_l: float, nu_r: float,
+                     body_mps: float) -> None:
         """Outside driving, every cycle: the at-rest test (the same one a
         stop ends on) and the figures of a category 0 stop, whose robot
-        coasts until that test says it stands."""
+        coasts until that test says it stands. A robot that stands moves
+        again once its wheels have taken it _LEAVE_PLACE_M or
+        _LEAVE_PLACE_RAD from where it stood (odometry, which position
+        fixes do not jump): rocked or nudged in place it still stands."""
         n = int(self._row[_FIXES_COL])
         if n != self._fixes_seen:
             self._fixes_seen, self._fix_at = n, now
@@ -1355,6 +1369,12 @@ class ControlLoop:
         if stale_l or stale_r:
             nu_l = nu_r = body_mps = nu_r if stale_l else nu_l
         settled = self._at_rest(now, nu_l, nu_r, body_mps)
+        if self._moving_since is None and math.isfinite(nu_l) and math.isfinite(nu_r):
+            self._place_offset_m += 0.5 * (nu_l + nu_r) * dt
+            self._place_turn_rad += (nu_r - nu_l) / self.cfg.robot.track_m * dt
+            if abs(self._place_offset_m) > _LEAVE_PLACE_M or \
+                    abs(self._place_turn_rad) > _LEAVE_PLACE_RAD:
+                self._moving_since = now
         ls, t0 = self.last_stop, self._coast_t0
         if t0 is None or ls is None:
             return
@@ -1504,6 +1524,8 @@ class ControlLoop:
         self.telemetry.mode = "none"
         self._zero_and_idle()
         self._end_brake(outcome)
+        if outcome != "at rest" and self._moving_since is None:
+            self._moving_since = self._clock()  # idled anyway: it may roll on
         if st is State.FAULT_STOP:
             ls = self.last_stop or {}
             self._amend_fault(f"controlled stop: {outcome} after {ls.get('duration_s', 0):.2f} s, "

@@ -179,3 +179,20 @@ def test_warnings_in_status_carry_their_age(make_rig, wait_until):
     assert w["message"] == "something happened"
     assert w["age_s"] == pytest.approx(1.5, abs=0.01)
     assert math.isfinite(w["t_s"])
+
+
+def test_a_robot_rocked_in_place_still_stands(make_rig, wait_until):
+    """The virtual robot's wheel disturbance (0.2 N m at 2 rad/s) rocks a
+    standing robot by about 2 cm at up to 0.04 m/s, above the at-rest
+    test's 0.02 m/s: it has not left its place, so reset and start are
+    not refused for it."""
+    rig = make_rig("floor-a")
+    peak = 0.0
+    for _ in range(80):  # 4 s, more than a period of the disturbance
+        rig.run_for(0.05)
+        peak = max(peak, abs(rig.robot.truth()["v_mps"]))
+        assert rig.sup.loop.moving_s() is None
+    assert peak > 0.03  # it did rock faster than the at-rest threshold
+    assert rig.sup.reset()["state"] == "idle"
+    rig.sup.start({"type": "line", "length_m": 0.3})
+    assert rig.wait_state(State.IDLE, 10.0) is State.IDLE and rig.sup.fault is None
