@@ -654,6 +654,8 @@ class ControlLoop:
                     f"{cause}")
         self._zero_and_idle()
         self._end_brake(f"escalated: {cause}")
+        with self._lock:  # the robot coasts from here: last stop goes on as category 0
+            self._coast_pending = ("fault", self._clock(), cause)
         self.on_event("fault", cause)
         self.on_event("state", (State.FAULT_STOP, State.FAULT))
 
@@ -1387,9 +1389,14 @@ class ControlLoop:
 
     def _begin_coast(self, kind: str, now: float, fault: Fault | None) -> None:
         """Torque was cut while the robot was driven (category 0: a fault,
-        an estop, an operator stop with stop.operator = 0): a stop of its
-        own in last_stop, measured while the robot coasts."""
+        an estop, an operator stop with stop.operator = 0, a controlled stop
+        escalated): a stop in last_stop, measured while the robot coasts."""
         est = self.estimator
+        prev = self.last_stop
+        # A controlled stop escalated to category 0 goes on as one stop: its
+        # start, the robot coasting from the escalation.
+        escalated = prev is not None and prev.get("category") == int(StopCategory.CONTROLLED) \
+            and str(prev.get("outcome") or "").startswith("escalated")
         self.last_stop = {
             "kind": kind, "category": int(StopCategory.IMMEDIATE), "started_s": now,
             "x0_m": est.x_m, "y0_m": est.y_m, "v0_mps": est.v_mps,
@@ -1397,6 +1404,11 @@ class ControlLoop:
             "outcome": None, "duration_s": 0.0, "distance_m": 0.0,
             "fault": None if fault is None else int(fault.code),
         }
+        if escalated:
+            assert prev is not None
+            self.last_stop.update({k: prev[k] for k in ("started_s", "x0_m", "y0_m", "v0_mps")})
+            self.last_stop.update(escalated_from=dict(prev), fault=prev.get("fault"))
+            now = prev["started_s"]
         self._coast_t0 = now
         self._rest_since = None
         if self._moving_since is None:

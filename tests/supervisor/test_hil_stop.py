@@ -209,7 +209,12 @@ def test_drive_fault_during_a_controlled_stop_escalates(make_rig, wait_until):
     f = rig.sup.fault
     assert f.code is FaultCode.IMU_STALE  # the fault the stop began with stays latched
     assert "escalated to category 0" in f.reason and "DRV_FAULT" in f.reason
-    assert rig.sup.status()["stop"]["outcome"].startswith("escalated")
+    # one stop, category 0 from the escalation on: the robot coasts
+    stop = rig.sup.status()["stop"]
+    assert stop["category"] == 0 and stop["kind"] == "fault" and stop["outcome"] is None
+    assert stop["escalated_from"]["category"] == 1
+    assert stop["escalated_from"]["outcome"].startswith("escalated")
+    assert stop["duration_s"] > 0.1 and stop["fault"] == int(FaultCode.IMU_STALE)
     rig.run_for(0.1)  # housekeeping logs the events
     codes = [x["code"] for x in rig.sup.status()["faults_recent"]]
     assert codes[-2:] == [30, 22]
