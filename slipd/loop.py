@@ -93,6 +93,13 @@ from slipd.safety import (
 _TWO_PI = 2.0 * math.pi
 _CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
 _AT_REST_MPS = 0.02
+# A robot that stands moves again once it has left its place by this much
+# (odometry): a standing robot is rocked and nudged (the virtual robot's
+# 0.2 N m wheel disturbance rocks it by +-2 cm at up to 0.04 m/s) without
+# going anywhere; a robot that rolls on leaves 5 cm within a fraction of a
+# second.
+_LEAVE_PLACE_M = 0.05
+_LEAVE_PLACE_RAD = 0.1
 _MAX_SETTLE_S = 3.0
 _FULL_GC_PERIOD_S = 60.0
 _GRAVITY_MPS2 = 9.80665
@@ -506,6 +513,19 @@ class ControlLoop:
         # _rest_since, and their count (the at-rest test's mean).
         self._rest_body_sum = 0.0
         self._rest_n = 0
+        # The at-rest test's verdict outside a stop: since when it has seen
+        # the robot move (None: at rest, or never seen moving), and the
+        # speeds it saw last; a category 0 stop's start (its robot coasts).
+        self._moving_since: float | None = None
+        # Since it last stood: how far its wheels have taken it [m, rad].
+        self._place_offset_m = self._place_turn_rad = 0.0
+        self._motion = (math.nan, math.nan, math.nan)
+        self._coast_t0: float | None = None
+        # Torque cut while driving, seen by transition() in any thread:
+        # (kind, when, fault), taken by the next cycle (_begin_coast).
+        self._coast_pending: tuple[str, float, Fault | None] | None = None
+        # RUNNING -> STOPPING because the path has ended (not a stop asked for).
+        self._path_end = False
         self._ref = [0.0] * 7
         self._vref = [0.0, 0.0]     # velocity-mode generator (v, w)
         self._send_streak = 0
@@ -590,6 +610,13 @@ class ControlLoop:
         if dst is State.FAULT:
             # (after a controlled stop the drives were idled where it ended)
             self._zero_and_idle(fault_stop=src is not State.FAULT_STOP)
+        if dst in (State.FAULT, State.ESTOP) and src in (State.RUNNING, State.STOPPING) or \
+                (src is State.FAULT_STOP and dst is State.ESTOP):
+            # category 0: torque cut while driven (FAULT_STOP -> FAULT is the
+            # end of a controlled stop, or an escalation, not a new stop)
+            with self._lock:
+                self._coast_pending = ("estop" if dst is State.ESTOP else "fault",
+                                       self._clock(), fault if dst is State.FAULT else None)
         if latched:
             self.on_event("fault", fault)
         self.on_event("state", (src, dst))
@@ -628,6 +655,8 @@ class ControlLoop:
                     f"{cause}")
         self._zero_and_idle(fault_stop=True)
         self._end_brake(f"escalated: {cause}")
+        with self._lock:  # the robot coasts from here: last stop goes on as category 0
+            self._coast_pending = ("fault", self._clock(), cause)
         self.on_event("fault", cause)
         self.on_event("state", (State.FAULT_STOP, State.FAULT))
 
@@ -850,14 +879,20 @@ class ControlLoop:
         if braking:
             if self._brake_t0 is None:
                 self._begin_brake(state, now)
-                if state is State.STOPPING and cfg.stop.operator == 0:
-                    self.last_stop["category"] = int(StopCategory.IMMEDIATE)  # type: ignore[index]
+                if state is State.STOPPING and cfg.stop.operator == 0 and \
+                        self.last_stop["kind"] == "operator":  # type: ignore[index]
                     self._finish_stop("stop.operator = 0: drives idled at once")
+                    self._begin_coast("operator", now, None)
                     return
             if state is State.FAULT_STOP and not self._fstop_ready:
                 self._begin_fault_stop()
         elif self._brake_t0 is not None:  # left braking otherwise (estop, a new command)
             self._end_brake(f"ended by {state.value}")
+        if self._coast_pending is not None and not driving:
+            with self._lock:  # transition() sets it from any thread
+                kind, at, fault = self._coast_pending
+                self._coast_pending = None
+            self._begin_coast(kind, at, fault)
         imu_fresh = imu_age <= cfg.imu.stale_timeout_s
         if imu_fresh and not (math.isfinite(yaw) and math.isfinite(rate)):
             imu_fresh = False  # outside DRIVING a bad IMU value is only ignored
@@ -918,6 +953,10 @@ class ControlLoop:
                              f"speeds {L.rim_mps!r}, {R.rim_mps!r} m/s, IMU yaw {yaw!r} rad, "
                              f"yaw rate {rate!r} rad/s, dt {dt!r} s")
             return
+        if not running:
+            # unpowered the traction observer does not run (it needs the
+            # torque): the body speed is the pose estimator's
+            self._idle_sample(now, dt, nu_l, nu_r, tel.v_mps)
         if state is State.ARMING:
             self._arming(now)
         elif running:
@@ -953,7 +992,9 @@ class ControlLoop:
                 own = r.fault()
                 if own is not None:
                     return fail(FaultCode(own[0]), f"{r.name} drive: {own[1]}")
-            if r.errors:
+            # Arming cleared the drives' errors: a report from before that
+            # is old (the arming waits for a fresh heartbeat, arm_timeout_s).
+            if r.errors and not (state is State.ARMING and self._reported_before(r, self._t_arm)):
                 names = "|".join(error_names(r.errors)) or hex(r.errors)
                 return fail(FaultCode.DRIVE_ERROR,
                             f"{r.describe()} reports error {names} (0x{r.errors:08X})")
@@ -999,6 +1040,13 @@ class ControlLoop:
                         f"{self.rate_hz:g} Hz"):
                 return False
         return True
+
+    @staticmethod
+    def _reported_before(r: DriveReader, t: float) -> bool:
+        """The frames ``r``'s errors came in (heartbeat, Get_Error) all
+        arrived at or before ``t``."""
+        reports = [a for a in (r.hb_at, r.err_at) if a is not None]
+        return bool(reports) and max(reports) <= t
 
     def _judge_health(self) -> bool:
         """Derate the torque limit by the drives' temperatures; fault on
@@ -1076,6 +1124,7 @@ class ControlLoop:
         limits, torque mode, zero torque, closed loop."""
         d = self.cfg.drives
         self._t_arm = self._clock()
+        self._place_offset_m = self._place_turn_rad = 0.0
         # Limiter, traction estimator and the torque sent back to zero (the
         # Cycle's lock: lands between two cycles).
         self.cycle.arm()
@@ -1233,6 +1282,7 @@ class ControlLoop:
             if final and self._plan is not None:
                 # end of the path: STOPPING holds the final pose until at rest
                 self._rest_since = self._final_since = None
+                self._path_end = True
                 self.transition(State.STOPPING)
             return
         # Braking (STOPPING, FAULT_STOP): a fault stop whose pose error grows
@@ -1258,22 +1308,9 @@ class ControlLoop:
         # starts another.
         if final:
             body = row[_BODY_SPEED_COL]
-            if abs(nu_l) < _AT_REST_MPS and abs(nu_r) < _AT_REST_MPS:
-                if self._rest_since is None:
-                    self._rest_since = now
-                    self._rest_body_sum, self._rest_n = 0.0, 0
-                self._rest_body_sum += body
-                self._rest_n += 1
-            else:
-                self._rest_since = None
+            settled = self._at_rest(now, nu_l, nu_r, body)
             if self._final_since is None:
                 self._final_since = now
-            settled = self._rest_since is not None and \
-                now - self._rest_since >= lim.stop_settle_s
-            if settled and self._body_moving(now):
-                settled = False
-                self._rest_since = now
-                self._rest_body_sum, self._rest_n = 0.0, 0
             if settled:
                 self._finish_stop("at rest")
             elif now - self._final_since > lim.stop_settle_s + _MAX_SETTLE_S:
@@ -1281,6 +1318,112 @@ class ControlLoop:
                                   f"{lim.stop_settle_s + _MAX_SETTLE_S:g} s (wheels "
                                   f"{nu_l:+.3f} / {nu_r:+.3f} m/s, body now {body:+.3f} m/s); "
                                   "drives idled")
+
+    def _at_rest(self, now: float, nu_l: float, nu_r: float, body_mps: float) -> bool:
+        """The at-rest test, one cycle's sample: both wheels below
+        _AT_REST_MPS for limits.stop_settle_s and the body not moving over
+        that window (_body_moving); True once settled. A stop disarms on it;
+        outside driving every cycle feeds it, and reset and start are
+        refused while it says the robot moves (moving_s)."""
+        if abs(nu_l) < _AT_REST_MPS and abs(nu_r) < _AT_REST_MPS:
+            if self._rest_since is None:
+                self._rest_since = now
+                self._rest_body_sum, self._rest_n = 0.0, 0
+            self._rest_body_sum += body_mps
+            self._rest_n += 1
+        else:
+            self._rest_since = None
+        settled = self._rest_since is not None and \
+            now - self._rest_since >= self.cfg.limits.stop_settle_s
+        if settled and self._body_moving(now):
+            settled = False
+            self._rest_since = now
+            self._rest_body_sum, self._rest_n = 0.0, 0
+        if settled:  # standing: from here on it moves again once it leaves its place
+            self._moving_since = None
+            self._place_offset_m = self._place_turn_rad = 0.0
+        self._motion = (nu_l, nu_r, body_mps)
+        return settled
+
+    def moving_s(self) -> float | None:
+        """How long the robot has been moving [s]: since torque was cut while
+        it was driven, a stop idled it before it stood, or it left the place
+        it stood on (_idle_sample); None once the at-rest test says it
+        stands (or it was never seen moving)."""
+        pending = self._coast_pending  # torque cut, the next cycle has not seen it yet
+        since = self._moving_since if pending is None else pending[1]
+        return None if since is None else max(0.0, self._clock() - since)
+
+    def motion_text(self) -> str:
+        """The speeds the at-rest test saw last, for a message."""
+        nu_l, nu_r, body = self._motion
+        return f"wheels {nu_l:+.2f} / {nu_r:+.2f} m/s, body {body:+.2f} m/s"
+
+    def _idle_sample(self, now: float, dt: float, nu_l: float, nu_r: float,
+                     body_mps: float) -> None:
+        """Outside driving, every cycle: the at-rest test (the same one a
+        stop ends on) and the figures of a category 0 stop, whose robot
+        coasts until that test says it stands. A robot that stands moves
+        again once its wheels have taken it _LEAVE_PLACE_M or
+        _LEAVE_PLACE_RAD from where it stood (odometry, which position
+        fixes do not jump): rocked or nudged in place it still stands."""
+        n = int(self._row[_FIXES_COL])
+        if n != self._fixes_seen:
+            self._fixes_seen, self._fix_at = n, now
+        # A drive that sends no encoder estimate leaves its last speed
+        # frozen: that wheel is judged by the other one; with both silent
+        # nothing is known, and nothing is refused for motion (a start is
+        # refused for the silent drives anyway).
+        to = self.cfg.drives.encoder_timeout_s
+        stale_l, stale_r = self.left.enc_age_s > to, self.right.enc_age_s > to
+        if stale_l and stale_r:
+            self._moving_since = self._rest_since = None
+            return
+        if stale_l or stale_r:
+            nu_l = nu_r = body_mps = nu_r if stale_l else nu_l
+        settled = self._at_rest(now, nu_l, nu_r, body_mps)
+        if self._moving_since is None and math.isfinite(nu_l) and math.isfinite(nu_r):
+            self._place_offset_m += 0.5 * (nu_l + nu_r) * dt
+            self._place_turn_rad += (nu_r - nu_l) / self.cfg.robot.track_m * dt
+            if abs(self._place_offset_m) > _LEAVE_PLACE_M or \
+                    abs(self._place_turn_rad) > _LEAVE_PLACE_RAD:
+                self._moving_since = now
+        ls, t0 = self.last_stop, self._coast_t0
+        if t0 is None or ls is None:
+            return
+        est = self.estimator
+        ls.update(duration_s=now - t0,
+                  distance_m=math.hypot(est.x_m - ls["x0_m"], est.y_m - ls["y0_m"]))
+        if settled:
+            ls["outcome"] = "at rest (coasted)"
+            self._coast_t0 = None
+
+    def _begin_coast(self, kind: str, now: float, fault: Fault | None) -> None:
+        """Torque was cut while the robot was driven (category 0: a fault,
+        an estop, an operator stop with stop.operator = 0, a controlled stop
+        escalated): a stop in last_stop, measured while the robot coasts."""
+        est = self.estimator
+        prev = self.last_stop
+        # A controlled stop escalated to category 0 goes on as one stop: its
+        # start, the robot coasting from the escalation.
+        escalated = prev is not None and prev.get("category") == int(StopCategory.CONTROLLED) \
+            and str(prev.get("outcome") or "").startswith("escalated")
+        self.last_stop = {
+            "kind": kind, "category": int(StopCategory.IMMEDIATE), "started_s": now,
+            "x0_m": est.x_m, "y0_m": est.y_m, "v0_mps": est.v_mps,
+            "decel_mps2": None, "reference": "none (drives idle: the robot coasts)",
+            "outcome": None, "duration_s": 0.0, "distance_m": 0.0,
+            "fault": None if fault is None else int(fault.code),
+        }
+        if escalated:
+            assert prev is not None
+            self.last_stop.update({k: prev[k] for k in ("started_s", "x0_m", "y0_m", "v0_mps")})
+            self.last_stop.update(escalated_from=dict(prev), fault=prev.get("fault"))
+            now = prev["started_s"]
+        self._coast_t0 = now
+        self._rest_since = None
+        if self._moving_since is None:
+            self._moving_since = now
 
     def _body_moving(self, now: float) -> bool:
         """The body's mean speed over the settle window says it moves
@@ -1317,9 +1460,12 @@ class ControlLoop:
         brakes at d_max_mps2 or what the floor allows, whichever is less."""
         self._brake_t0 = now
         est = self.estimator
+        # The end of a path is no stop category: the plan ends at rest.
+        path_end, self._path_end = self._path_end and state is State.STOPPING, False
         self.last_stop = {
-            "kind": "operator" if state is State.STOPPING else "fault",
-            "category": int(StopCategory.CONTROLLED), "started_s": now,
+            "kind": "end of path" if path_end else
+                    "operator" if state is State.STOPPING else "fault",
+            "category": None if path_end else int(StopCategory.CONTROLLED), "started_s": now,
             "x0_m": est.x_m, "y0_m": est.y_m, "v0_mps": est.v_mps,
             "decel_mps2": None, "reference": None, "outcome": None,
             "duration_s": None, "distance_m": None, "fault": None,
@@ -1401,6 +1547,8 @@ class ControlLoop:
         self.telemetry.mode = "none"
         self._zero_and_idle()
         self._end_brake(outcome)
+        if outcome != "at rest" and self._moving_since is None:
+            self._moving_since = self._clock()  # idled anyway: it may roll on
         if st is State.FAULT_STOP:
             ls = self.last_stop or {}
             self._amend_fault(f"controlled stop: {outcome} after {ls.get('duration_s', 0):.2f} s, "
