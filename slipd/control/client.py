@@ -67,6 +67,50 @@ def control_socket_path(path: str | os.PathLike[str]) -> str:
     return os.path.join(head, name)
 
 
+def stop_socket_path(path: str | os.PathLike[str]) -> str:
+    """The daemon's stop socket (datagrams: stop and estop only) beside the
+    public socket ``path``: ``slipd.sock`` -> ``slipd-stop.sock``."""
+    from slipd.control.server import stop_socket_path as beside_control
+
+    return beside_control(control_socket_path(path))
+
+
+def send_stop_datagram(path: str | os.PathLike[str], cmd: str,
+                       timeout_s: float = 1.0) -> Any:
+    """Send ``cmd`` (stop or estop) as one datagram to the stop socket beside
+    the public socket ``path`` and return its result: the way through when
+    every connection slot is taken. ControlError on an error reply,
+    DaemonUnreachable if nothing answers."""
+    import msgpack
+
+    if cmd not in P.URGENT_COMMANDS:
+        raise ValueError(f"the stop socket takes only stop and estop, not {cmd!r}")
+    target = stop_socket_path(path)
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    try:
+        # An abstract address of our own (Linux autobind), for the reply;
+        # SO_PASSCRED makes the kernel attach our credentials.
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_PASSCRED, 1)
+        s.bind("")
+        s.settimeout(timeout_s)
+        try:
+            s.sendto(P.request_frame(cmd, {}, 1), target)
+            data = s.recv(P.MAX_FRAME_BYTES + 4)
+        except TimeoutError:
+            raise DaemonUnreachable(f"slipd did not answer {cmd} on {target} within "
+                                    f"{timeout_s:g} s") from None
+        except OSError as exc:
+            raise DaemonUnreachable(f"cannot send {cmd} to {target}: {exc.strerror}") from None
+    finally:
+        s.close()
+    frames = P.FrameReader().feed(data)
+    reply = msgpack.unpackb(frames[0], raw=False) if frames else {}
+    if not isinstance(reply, dict) or not reply.get("ok"):
+        err = (reply.get("error") if isinstance(reply, dict) else None) or {}
+        raise ControlError(str(err.get("code", P.INTERNAL)), str(err.get("message", "")))
+    return reply.get("result")
+
+
 class ControlClient:
     """``control=True``: use the control socket when this user may open it,
     the public one otherwise (what slipctl does for mutating commands)."""

@@ -9,17 +9,30 @@ socket's mode (0660) and group limit to the service group.
 
 Why a stop always gets through:
 
-- connection slots: ``reserved_control_connections`` of the table are kept
-  for peers that may control, and a peer that may not holds at most
-  ``max_connections_per_uid``; a refused connection gets a one-line "busy"
-  reply and is closed at once, so the listen backlog never fills;
+- connection slots: the public socket's table (``max_connections``) and
+  the control socket's (``max_control_connections``) are separate, so no
+  connection on the public socket takes a slot of the control socket; of
+  the public table ``reserved_control_connections`` are kept for peers that
+  may control; every uid, control users too, holds at most
+  ``max_connections_per_uid`` on each socket; a refused connection gets a
+  one-line "busy" reply and is closed at once, so the listen backlog never
+  fills;
+- a stop or an estop that finds no slot still gets through: the stop
+  socket beside the control socket (``slipd-stop.sock``, a datagram
+  socket with the control socket's mode and group) takes one request
+  frame per datagram, stop and estop only, and holds no connection that
+  anyone could fill; the sender's uid and gid come from the kernel
+  (SCM_CREDENTIALS); slipctl stop/estop fall back to it when the stream
+  sockets refuse them;
 - idle connections are closed after ``idle_timeout_s``, a partial frame
   after ``read_timeout_s``, a client that does not read its replies past
   ``MAX_PENDING_OUT`` bytes;
 - stop and estop from a peer that may control are parsed as soon as they
   arrive and served before anything else: never throttled, never queued;
-- everything else is rate-limited (a token bucket) and duty-cycle-limited
-  (the server shares the interpreter with the control loop) by deferring:
+- everything else is rate-limited per uid (a token bucket each: one peer's
+  flood spends only its own tokens) and duty-cycle-limited (the server
+  shares the interpreter with the control loop), with one busy-time budget
+  for peers that may control and another for the rest, by deferring:
   requests wait in their connection's bounded inbox and the socket is not
   read while it is full, so a flood costs its sender, not the server; the
   thread never sleeps with work it has read;
@@ -43,6 +56,7 @@ import os
 import selectors
 import socket
 import stat
+import struct
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -87,10 +101,13 @@ class ServerLimits:
     idle_timeout_s: float = 60.0
     read_timeout_s: float = 5.0
     slow_timeout_s: float = 4.0  # below slipctl's 5 s default timeout
+    max_control_connections: int = 16
 
     def __post_init__(self) -> None:
         if not 0 <= self.reserved_control_connections < self.max_connections:
             raise ValueError("reserved_control_connections must be below max_connections")
+        if self.max_control_connections < 1 or self.max_connections_per_uid < 1:
+            raise ValueError("max_control_connections and max_connections_per_uid must be >= 1")
         for name in ("idle_timeout_s", "read_timeout_s", "slow_timeout_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0")
@@ -107,13 +124,34 @@ def resolve_group(group: str | int | None) -> int | None:
         raise ValueError(f"socket group {group!r} does not exist") from None
 
 
+def stop_socket_path(control_path: str | os.PathLike[str]) -> str:
+    """The stop socket (datagrams, stop and estop only) beside the control
+    socket: ``slipd-control.sock`` -> ``slipd-stop.sock``."""
+    p = os.fspath(control_path)
+    head, tail = os.path.split(p)
+    return os.path.join(head, tail.replace("-control", "-stop", 1) if "-control" in tail
+                        else f"{tail}-stop")
+
+
+class _Bucket:
+    """A token bucket: ``rate`` per second, at most a tenth of a second's
+    worth banked."""
+
+    __slots__ = ("tokens", "last_s")
+
+    def __init__(self, rate: float, now: float) -> None:
+        self.tokens = rate / 10.0
+        self.last_s = now
+
+
 class _Conn:
     __slots__ = ("key", "sock", "reader", "out", "peer", "control", "inbox", "closing",
-                 "last_active_s", "partial_since_s", "events")
+                 "last_active_s", "partial_since_s", "events", "via_control")
 
     def __init__(self, key: int, sock: socket.socket, peer: PeerCredentials, control: bool,
-                 now: float) -> None:
+                 now: float, via_control: bool = False) -> None:
         self.key = key
+        self.via_control = via_control
         self.sock = sock
         self.reader = P.FrameReader()
         self.out = bytearray()
@@ -171,21 +209,25 @@ class ControlServer:
         self.limits = limits or ServerLimits()
         self._clock = clock
         self.rate = max_requests_per_s
-        self._tokens = max_requests_per_s / 10.0
-        self._last_refill = clock()
-        # Busy-time bucket [s]: refills at max_busy_share seconds per second.
+        self._buckets: dict[int, _Bucket] = {}  # per uid
+        # Busy-time buckets [s], one for peers that may control and one for
+        # the rest: each refills at max_busy_share seconds per second.
         self.busy_share = max_busy_share
-        self._busy_budget = 0.02
-        self._busy_refill = clock()
+        self._busy_budget = {True: 0.02, False: 0.02}
+        self._busy_refill = {True: clock(), False: clock()}
         self._sel = selectors.DefaultSelector()
         self._listener: socket.socket | None = None
         self._control_listener: socket.socket | None = None
+        self._stop_sock: socket.socket | None = None
+        self.stop_path = (Path(stop_socket_path(self.control_path))
+                          if self.control_path is not None else None)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_w, False)
         self._conns: dict[int, _Conn] = {}
-        self._per_uid: collections.Counter[int] = collections.Counter()
+        # connections per (uid, via the control socket)
+        self._per_uid: collections.Counter[tuple[int, bool]] = collections.Counter()
         self._keys = itertools.count(1)
         self._jobs: dict[int, Job] = {}  # id(job) -> job awaiting its reply
         self._worker = SlowWorker(self._run_job, self._wake)
@@ -193,7 +235,7 @@ class ControlServer:
         self.counters: dict[str, float] = {
             "requests": 0, "errors": 0, "forbidden": 0, "connections": 0, "refused": 0,
             "idle_closed": 0, "read_timeouts": 0, "slow_jobs": 0, "slow_timeouts": 0,
-            "urgent": 0, "deferred_s": 0.0}
+            "urgent": 0, "deferred_s": 0.0, "stop_datagrams": 0, "stop_datagrams_refused": 0}
 
     # -- lifecycle ------------------------------------------------------------
     def start(self) -> ControlServer:
@@ -203,6 +245,10 @@ class ControlServer:
             self._control_listener = self._listen(self.control_path, self.control_mode,
                                                   self.control_gid)
             self._sel.register(self._control_listener, selectors.EVENT_READ, "control")
+            assert self.stop_path is not None
+            self._stop_sock = self._bind_datagram(self.stop_path, self.control_mode,
+                                                  self.control_gid)
+            self._sel.register(self._stop_sock, selectors.EVENT_READ, "stop")
         self._sel.register(self._wake_r, selectors.EVENT_READ, "wake")
         if self.switch_interval_s is not None:
             # The server thread gives the interpreter up at every system call;
@@ -236,14 +282,31 @@ class ControlServer:
         return ls
 
     @staticmethod
-    def _remove_stale(path: Path) -> None:
+    def _bind_datagram(path: Path, mode: int, gid: int | None) -> socket.socket:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        ControlServer._remove_stale(path, socket.SOCK_DGRAM)
+        ds = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        old = os.umask(0o777 & ~mode)
+        try:
+            ds.bind(str(path))
+        finally:
+            os.umask(old)
+        os.chmod(path, mode)
+        if gid is not None:
+            os.chown(path, -1, gid)
+        ds.setsockopt(socket.SOL_SOCKET, socket.SO_PASSCRED, 1)
+        ds.setblocking(False)
+        return ds
+
+    @staticmethod
+    def _remove_stale(path: Path, kind: int = socket.SOCK_STREAM) -> None:
         try:
             st = os.lstat(path)
         except FileNotFoundError:
             return
         if not stat.S_ISSOCK(st.st_mode):
             raise OSError(f"{path} exists and is not a socket; refusing to replace it")
-        probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        probe = socket.socket(socket.AF_UNIX, kind)
         try:
             probe.connect(str(path))
         except OSError:
@@ -263,7 +326,8 @@ class ControlServer:
             conn.sock.close()
         self._conns.clear()
         for ls, path in ((self._listener, self.path),
-                         (self._control_listener, self.control_path)):
+                         (self._control_listener, self.control_path),
+                         (self._stop_sock, self.stop_path)):
             if ls is not None and path is not None:
                 ls.close()
                 try:
@@ -298,7 +362,7 @@ class ControlServer:
     ROUND_BUDGET_S = 0.003  # public work per round before control gets another look
 
     def _priority(self, data: Any) -> bool:
-        return data in ("wake", "control") or (isinstance(data, _Conn) and data.control)
+        return data in ("wake", "control", "stop") or (isinstance(data, _Conn) and data.control)
 
     def _serve(self) -> None:
         timeout: float | None = 0.5
@@ -319,6 +383,8 @@ class ControlServer:
                         os.read(self._wake_r, 4096)
                     except BlockingIOError:
                         pass
+                elif data == "stop":
+                    self._serve_stop_datagrams()
                 elif data in ("public", "control"):
                     more |= self._accept(data == "control", t_end)
                 elif data.key in self._conns:
@@ -340,21 +406,29 @@ class ControlServer:
                 self._update_interest(conn)
 
     # -- connections ---------------------------------------------------------------
-    def _admit(self, peer: PeerCredentials, control: bool) -> str | None:
-        """None if the peer may have one more connection, else why not."""
+    def _admit(self, peer: PeerCredentials, control: bool, via_control: bool) -> str | None:
+        """None if the peer may have one more connection on that socket,
+        else why not. The two sockets have tables of their own."""
         lim = self.limits
-        total = len(self._conns)
-        if total >= lim.max_connections:
+        if self._per_uid[(peer.uid, via_control)] >= lim.max_connections_per_uid:
+            return (f"uid {peer.uid} already has {lim.max_connections_per_uid} connections "
+                    f"on this socket (socket.max_connections_per_uid)")
+        if via_control:
+            held = sum(1 for c in self._conns.values() if c.via_control)
+            if held >= lim.max_control_connections:
+                return (f"control socket table full ({lim.max_control_connections}); "
+                        "stop and estop still get through the stop socket")
+            return None
+        public = [c for c in self._conns.values() if not c.via_control]
+        if len(public) >= lim.max_connections:
             return f"connection table full ({lim.max_connections})"
         if control:
             return None
-        others = sum(1 for c in self._conns.values() if not c.control)
+        others = sum(1 for c in public if not c.control)
         if others >= lim.max_connections - lim.reserved_control_connections:
             return (f"connection table full for status-only peers "
                     f"({lim.max_connections - lim.reserved_control_connections}; "
                     f"{lim.reserved_control_connections} kept for control)")
-        if self._per_uid[peer.uid] >= lim.max_connections_per_uid:
-            return f"uid {peer.uid} already has {lim.max_connections_per_uid} connections"
         return None
 
     def _accept(self, via_control: bool, t_end: float) -> bool:
@@ -381,7 +455,7 @@ class ControlServer:
                 sock.close()
                 continue
             control = self.policy.may_control(peer)
-            why = self._admit(peer, control)
+            why = self._admit(peer, control, via_control)
             if via_control and not control:
                 why = f"uid {peer.uid} may not use the control socket"
             if why is not None:
@@ -392,9 +466,9 @@ class ControlServer:
                     pass
                 sock.close()
                 continue
-            conn = _Conn(next(self._keys), sock, peer, control, self._clock())
+            conn = _Conn(next(self._keys), sock, peer, control, self._clock(), via_control)
             self._conns[conn.key] = conn
-            self._per_uid[peer.uid] += 1
+            self._per_uid[(peer.uid, via_control)] += 1
             self.counters["connections"] += 1
             self._update_interest(conn)
             if via_control:
@@ -407,9 +481,12 @@ class ControlServer:
     def _close(self, conn: _Conn) -> None:
         if self._conns.pop(conn.key, None) is None:
             return
-        self._per_uid[conn.peer.uid] -= 1
-        if self._per_uid[conn.peer.uid] <= 0:
-            del self._per_uid[conn.peer.uid]
+        slot = (conn.peer.uid, conn.via_control)
+        self._per_uid[slot] -= 1
+        if self._per_uid[slot] <= 0:
+            del self._per_uid[slot]
+            if not any(u == conn.peer.uid for u, _ in self._per_uid):
+                self._buckets.pop(conn.peer.uid, None)
         if conn.events:
             try:
                 self._sel.unregister(conn.sock)
@@ -515,52 +592,126 @@ class ControlServer:
             conn.inbox = keep
 
     def _serve_inboxes(self, t_end: float) -> float | None:
-        """Round-robin over the inboxes within the rate and duty-cycle
-        budgets and the round's time. Returns the seconds until the budget
-        allows more (0: the round's time ran out), if work is left; None
-        otherwise."""
+        """Round-robin over the inboxes, control peers' first, each within
+        its uid's rate, its class's duty cycle and the round's time. Returns
+        the seconds until a budget allows more (0: the round's time ran
+        out), if work is left; None otherwise."""
+        wait_min: float | None = None
+        deferred: set[int] = set()
         while True:
             served = False
-            for conn in list(self._conns.values()):
+            conns = sorted(self._conns.values(), key=lambda c: not c.control)
+            for conn in conns:
+                if conn.key in deferred:
+                    continue
                 for _ in range(self.PER_CONN_BATCH):
                     if not conn.inbox or conn.key not in self._conns:
                         break
                     if self._clock() > t_end:
                         return 0.0
-                    wait = self._budget_wait()
-                    if wait > 0:
+                    wait = self._budget_wait(conn)
+                    if wait > 0:  # this peer waits; the others go on
                         self.counters["deferred_s"] += wait
-                        return wait
+                        deferred.add(conn.key)
+                        wait_min = wait if wait_min is None else min(wait_min, wait)
+                        break
                     item = conn.inbox.popleft()
                     t0 = self._clock()
                     self._serve_one(conn, item)
-                    self._charge(self._clock() - t0)
+                    self._charge(conn, self._clock() - t0)
                     served = True
                 if conn.key in self._conns and conn.reader.buffered_bytes and \
                         len(conn.inbox) < self.MAX_INBOX:
                     self._parse(conn)  # frames that were held back for lack of room
             if not served:
-                return None
+                return wait_min
 
-    def _budget_wait(self) -> float:
-        """0 if a request may be served now, else the seconds until one may."""
+    def _budget_wait(self, conn: _Conn) -> float:
+        """0 if a request of ``conn`` may be served now (and its token is
+        taken), else the seconds until one may: its uid's token bucket and
+        its class's (control or not) busy-time budget."""
         now = self._clock()
-        self._tokens = min(self.rate / 10.0, self._tokens + (now - self._last_refill) * self.rate)
-        self._last_refill = now
-        self._busy_budget = min(0.02, self._busy_budget
-                                + (now - self._busy_refill) * self.busy_share)
-        self._busy_refill = now
+        b = self._buckets.get(conn.peer.uid)
+        if b is None:
+            b = self._buckets[conn.peer.uid] = _Bucket(self.rate, now)
+        b.tokens = min(self.rate / 10.0, b.tokens + (now - b.last_s) * self.rate)
+        b.last_s = now
+        cls = conn.control
+        self._busy_budget[cls] = min(0.02, self._busy_budget[cls]
+                                     + (now - self._busy_refill[cls]) * self.busy_share)
+        self._busy_refill[cls] = now
         wait = 0.0
-        if self._tokens < 1.0:
-            wait = (1.0 - self._tokens) / self.rate
-        if self._busy_budget < 0.0:
-            wait = max(wait, -self._busy_budget / self.busy_share)
+        if b.tokens < 1.0:
+            wait = (1.0 - b.tokens) / self.rate
+        if self._busy_budget[cls] < 0.0:
+            wait = max(wait, -self._busy_budget[cls] / self.busy_share)
         if wait <= 0.0:
-            self._tokens -= 1.0
+            b.tokens -= 1.0
         return wait
 
-    def _charge(self, busy_s: float) -> None:
-        self._busy_budget -= busy_s
+    def _charge(self, conn: _Conn, busy_s: float) -> None:
+        self._busy_budget[conn.control] -= busy_s
+
+    # -- the stop socket ---------------------------------------------------------------
+    STOP_DATAGRAM_BATCH = 64
+
+    def _serve_stop_datagrams(self) -> None:
+        """Stop and estop, one request frame per datagram, from peers that may
+        control; the reply goes back to the sender if it has an address."""
+        ds = self._stop_sock
+        assert ds is not None
+        cred_size = socket.CMSG_SPACE(struct.calcsize("3i"))
+        for _ in range(self.STOP_DATAGRAM_BATCH):
+            try:
+                data, anc, _flags, addr = ds.recvmsg(P.MAX_FRAME_BYTES + 4, cred_size)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            peer = None
+            for level, kind, cdata in anc:
+                if level == socket.SOL_SOCKET and kind == socket.SCM_CREDENTIALS:
+                    pid, uid, gid = struct.unpack("3i", cdata[:struct.calcsize("3i")])
+                    peer = PeerCredentials(pid, uid, gid, frozenset({gid}))
+            reply = self._stop_datagram_reply(peer, data)
+            if addr:
+                try:
+                    ds.sendto(P.pack(reply), addr)
+                except OSError:
+                    pass  # the sender is gone or not reading: the stop was done
+
+    def _stop_datagram_reply(self, peer: PeerCredentials | None,
+                             data: bytes) -> dict[str, Any]:
+        why = None
+        req = None
+        try:
+            frames = P.FrameReader().feed(data)
+            if len(frames) != 1:
+                raise P.ProtocolError(P.BAD_FRAME, "one request frame per datagram")
+            req = P.parse_request(frames[0])
+        except P.ProtocolError as exc:
+            why = (exc.code, str(exc))
+        if why is None and peer is None:
+            why = (P.FORBIDDEN, "no credentials came with the datagram")
+        if why is None and req is not None and req.cmd not in P.URGENT_COMMANDS:
+            why = (P.FORBIDDEN, f"the stop socket takes only "
+                   f"{', '.join(sorted(P.URGENT_COMMANDS))}, not {req.cmd}")
+        if why is None and peer is not None and not self._may_stop(peer):
+            why = (P.FORBIDDEN, f"uid {peer.uid} may not send stop or estop")
+        if why is not None or req is None:
+            self.counters["stop_datagrams_refused"] += 1
+            code, message = why or (P.BAD_FRAME, "no request")
+            return P.error_reply(req.id if req is not None else None, code, message)
+        self.counters["stop_datagrams"] += 1
+        self.counters["urgent"] += 1
+        return self._call(None, req)
+
+    def _may_stop(self, peer: PeerCredentials) -> bool:
+        """Datagrams carry the sender's uid and primary gid, not its other
+        groups: a peer that may control by uid or primary gid may stop, and
+        when the stop socket's group is set (socket.control_group), the
+        kernel let only that group's members write it at all."""
+        return self.policy.may_control(peer) or self.control_gid is not None
 
     def _serve_one(self, conn: _Conn, item: P.Request | P.ProtocolError) -> None:
         if isinstance(item, P.ProtocolError):
@@ -661,4 +812,5 @@ def policy_from(uids: Iterable[int | str], gids: Iterable[int | str]) -> AccessP
 
 
 __all__ = ["AccessPolicy", "ControlServer", "HandlerRejection", "PeerCredentials",
-           "ServerLimits", "peer_credentials", "policy_from", "resolve_group"]
+           "ServerLimits", "peer_credentials", "policy_from", "resolve_group",
+           "stop_socket_path"]

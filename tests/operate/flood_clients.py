@@ -6,6 +6,8 @@ with the daemon for the CPU, not for its interpreter.
 hold N        keep N connections open; every 0.2 s re-open those the server closed
 zeros         one connection sending zero-length frames (64 KiB at a time) and
               reading whatever replies come back
+pings         one connection sending pings pipelined (256 per write) and reading
+              whatever replies come back
 estops N      N rounds of: reset, a long plan (start a 290 m line) on one
               connection, then (0-150 ms later, while it plans) an estop on a
               fresh connection to the control socket (as slipctl estop does),
@@ -101,6 +103,26 @@ def zeros(path: str) -> None:
             time.sleep(0.01)
 
 
+def pings(path: str) -> None:
+    chunk = frame("ping") * 256
+    while True:
+        try:
+            s = connect(path, 0.5)
+            s.setblocking(False)
+            while True:
+                try:
+                    s.send(chunk)
+                except BlockingIOError:
+                    time.sleep(0.001)
+                try:
+                    if s.recv(1 << 20) == b"":
+                        break
+                except BlockingIOError:
+                    pass
+        except OSError:
+            time.sleep(0.01)
+
+
 def estops(path: str, n: int) -> None:
     latencies = []
     outcomes: dict[str, int] = {}
@@ -140,6 +162,8 @@ if __name__ == "__main__":
         hold(sock_path, int(argv[2]))
     elif mode == "zeros":
         zeros(sock_path)
+    elif mode == "pings":
+        pings(sock_path)
     elif mode == "estops":
         estops(sock_path, int(argv[2]))
     else:

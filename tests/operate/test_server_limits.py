@@ -212,3 +212,159 @@ def test_slipd_run_serves_both_sockets(tmp_path):
         assert oct(os.stat(tmp_path / "slipd-control.sock").st_mode & 0o777) == "0o600"
     finally:
         server.stop()
+
+
+def _hold(path: Path, n: int) -> tuple[list[socket.socket], int]:
+    """Open ``n`` connections as this process; (those kept, how many were
+    refused busy)."""
+    held, refused = [], 0
+    for _ in range(n):
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.connect(str(path))
+        try:
+            s.sendall(P.request_frame("ping"))
+        except BrokenPipeError:
+            pass
+        reply = _read_one(s)
+        if reply["ok"]:
+            held.append(s)
+        else:
+            refused += reply["error"]["code"] == P.BUSY
+            s.close()
+    return held, refused
+
+
+def test_control_users_have_a_cap_and_the_control_socket_its_own_slots(tmp_path):
+    """A user who may control (here root) filling the public socket takes
+    no slot of the control socket: it is capped per uid like anyone, and the
+    control socket's table is its own."""
+    path = tmp_path / "slipd.sock"
+    limits = ServerLimits(max_connections=6, reserved_control_connections=2,
+                          max_connections_per_uid=4, max_control_connections=3)
+    with ControlServer(path, Slow(), limits=limits,
+                       control_path=control_socket_path(path)) as srv:
+        held, refused = _hold(path, 10)
+        assert (len(held), refused) == (4, 6)
+        # The control socket: its own 3 slots, capped per uid as well.
+        c_held, c_refused = _hold(Path(control_socket_path(path)), 5)
+        assert (len(c_held), c_refused) == (3, 2)
+        for s in c_held[:1]:
+            s.close()
+        wait_until(lambda: srv.connection_count == 4 + 2, 5.0, what="closed")
+        with ControlClient(str(path), control=True) as c:
+            assert c.call("estop") == {"cmd": "estop"}
+            assert c.path == control_socket_path(path)
+        for s in held + c_held[1:]:
+            s.close()
+
+
+def test_an_estop_that_finds_no_slot_goes_through_the_stop_socket(tmp_path, capsys):
+    from slipd import ctl
+    from slipd.control.client import send_stop_datagram, stop_socket_path
+
+    path = tmp_path / "slipd.sock"
+    limits = ServerLimits(max_connections=4, reserved_control_connections=1,
+                          max_connections_per_uid=2, max_control_connections=2)
+    with ControlServer(path, Slow(), limits=limits,
+                       control_path=control_socket_path(path)) as srv:
+        assert oct(os.stat(stop_socket_path(path)).st_mode & 0o777) == "0o600"
+        held, _ = _hold(path, 2)
+        c_held, _ = _hold(Path(control_socket_path(path)), 2)
+        with pytest.raises(ControlError) as e:
+            with ControlClient(str(path), control=True) as c:
+                c.call("estop")
+        assert e.value.code == P.BUSY
+        assert send_stop_datagram(path, "estop") == {"cmd": "estop"}
+        # slipctl falls back to it by itself
+        assert ctl.main(["--socket", str(path), "estop"]) == 0
+        assert "through the stop socket" in capsys.readouterr().out
+        assert ctl.main(["--socket", str(path), "stop"]) == 0
+        assert srv.counters["stop_datagrams"] == 3
+        # only stop and estop: anything else is refused and changes nothing
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_PASSCRED, 1)
+        s.bind("")
+        s.settimeout(5)
+        s.sendto(P.request_frame("start", {"trajectory": {}}, 4), stop_socket_path(path))
+        reply = msgpack.unpackb(P.FrameReader().feed(s.recv(70000))[0], raw=False)
+        s.close()
+        assert reply["error"]["code"] == P.FORBIDDEN and "only estop, stop" in \
+            reply["error"]["message"]
+        assert srv.counters["stop_datagrams_refused"] == 1
+        for x in held + c_held:
+            x.close()
+    assert not Path(stop_socket_path(path)).exists()
+
+
+def test_the_stop_socket_refuses_a_uid_that_may_not_control(tmp_path):
+    if os.getuid() != 0:
+        pytest.skip("needs root to send as another uid")
+    from slipd.control.client import send_stop_datagram
+
+    d = Path(tempfile.mkdtemp(prefix="slipd-stopsock-"))
+    os.chmod(d, 0o755)
+    path = d / "slipd.sock"
+    # mode 0666: the file lets anyone write; the server's own check refuses
+    with ControlServer(path, Slow(), control_path=control_socket_path(path),
+                       control_mode=0o666) as srv:
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:
+            os.close(r)
+            try:
+                os.setgroups([])
+                os.setgid(65534)
+                os.setuid(65534)
+                try:
+                    send_stop_datagram(path, "estop")
+                    os.write(w, b"ok")
+                except ControlError as exc:
+                    os.write(w, exc.code.encode())
+            finally:
+                os._exit(0)
+        os.close(w)
+        got = os.read(r, 64).decode()
+        os.close(r)
+        os.waitpid(pid, 0)
+        assert got == P.FORBIDDEN and srv.counters["stop_datagrams_refused"] == 1
+
+
+@pytest.mark.parametrize("flood", ["zeros", "pings"])
+def test_a_status_peer_flood_does_not_hold_a_control_peer(tmp_path, flood):
+    """Rate limits are per uid and the busy-time budget is split: while a
+    status-only uid floods (64 KiB of zero-length frames at a time, or
+    pipelined pings), a control peer's ordinary requests on the control
+    socket are served within 100 ms."""
+    if os.getuid() != 0:
+        pytest.skip("needs root to run the flood as another uid")
+    import subprocess
+    import sys
+
+    clients = Path(__file__).with_name("flood_clients.py")
+    d = Path(tempfile.mkdtemp(prefix="slipd-rate-"))
+    os.chmod(d, 0o755)
+    path = d / "slipd.sock"
+    # the daemon's default rate (socket.max_requests_per_s)
+    with ControlServer(path, Slow(), mode=0o666, max_requests_per_s=500.0,
+                       control_path=control_socket_path(path)) as srv:
+        p = subprocess.Popen([sys.executable, str(clients), "--as", "65534:65534", flood,
+                              str(path)], stderr=subprocess.PIPE)
+        try:
+            counter = "errors" if flood == "zeros" else "requests"
+            wait_until(lambda: srv.counters[counter] >= 2000, 30.0, what="flood running")
+            lat = []
+            with ControlClient(str(path), control=True) as c:
+                assert c.path == control_socket_path(path)
+                for _ in range(50):
+                    t0 = time.monotonic()
+                    assert c.call("status") == {"cmd": "status"}
+                    lat.append(time.monotonic() - t0)
+                    time.sleep(0.01)
+            flooded = srv.counters[counter]
+        finally:
+            p.kill()
+            p.wait()
+    print(f"{flood}: control status latency max {max(lat) * 1e3:.1f} ms, "
+          f"p50 {sorted(lat)[25] * 1e3:.1f} ms; flood {flooded:.0f} {counter}")
+    assert flooded > 2000
+    assert max(lat) < 0.100, lat
