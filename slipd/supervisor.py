@@ -69,9 +69,18 @@ from slipd.safety import DRIVING, Fault, State, WarningCode
 from slipd.steady_slip import SteadySlip, SteadySlipError, read_steady_slip, save_steady_slip
 from slipd.telemetry.worker import RecordingWorker
 from slipd.traction_map import TractionMap, TractionMapError
-from slipd.weights import WeightsFileError, read_weights, save_weights, set_aside
+from slipd.weights import (
+    LegacyWeightsError,
+    WeightsFileError,
+    read_weights,
+    save_weights,
+    set_aside,
+)
 
 log = logging.getLogger("slipd.supervisor")
+# A fix stamped later than now by more than this is refused: a clock that
+# runs ahead, not a measurement.
+FIX_FUTURE_TOLERANCE_S = 0.05
 
 MAX_TRAJECTORY_S = 600.0
 MAX_WAYPOINTS = 1000
@@ -497,6 +506,12 @@ class Supervisor:
         assert c is not None
         try:
             w = read_weights(path, c)
+        except LegacyWeightsError as exc:
+            # left where it is for the migration; no checkpoint overwrites it
+            self._refused_checkpoint = True
+            self.weights_note = "weights not restored: " + str(exc)
+            self._warn(self.weights_note)
+            return
         except WeightsFileError as exc:
             self._refused_checkpoint = True
             self.weights_note = "weights not restored: " + self._refuse_file(path, str(exc))
@@ -1135,7 +1150,8 @@ class Supervisor:
             c = self.controller
             assert c is not None and self.loop is not None
             try:
-                g = gains_from_dict(values, base=c.gains)
+                g = gains_from_dict(values, base=c.gains, numbers_only=True,
+                                    ranges=self.cfg.gain_ranges())
                 self._check_gain_limits(g)
                 c.set_gains(g)
             except ValueError as exc:
@@ -1330,8 +1346,18 @@ class Supervisor:
             if abs(v) > ws:
                 raise CommandError(f"position fix {name}={v!r} is outside the workspace "
                                    f"|x|, |y| <= {ws:g} m (limits.workspace_half_width_m)")
+        now = self._clock()
+        if t_s is not None:
+            age = now - float(t_s)
+            max_age = self.cfg.estimation.fix_max_age_s
+            if not -FIX_FUTURE_TOLERANCE_S <= age <= max_age:
+                raise CommandError(
+                    f"position fix t_s={t_s!r} is {abs(age):.3g} s "
+                    f"{'in the future' if age < 0 else 'old'}; a fix's time stamp must be "
+                    f"within {max_age:g} s (estimation.fix_max_age_s) before now and "
+                    f"{FIX_FUTURE_TOLERANCE_S:g} s after it, on the daemon's monotonic clock")
         try:  # the core bounds sigma_m to [0.001, 100] m
-            est.add_fix(float(x_m), float(y_m), self._clock() if t_s is None else float(t_s),
+            est.add_fix(float(x_m), float(y_m), now if t_s is None else float(t_s),
                         sigma_m)
         except (TypeError, ValueError) as exc:
             raise CommandError(str(exc)) from None

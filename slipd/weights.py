@@ -7,8 +7,11 @@ Version 2 (written): ``{"format": "slipd-weights", "version": 2, "payload":
 the fields (weights, shape, network signature, kind, time) and ``sha256`` its
 SHA-256, over the stored bytes as they are: any changed bit of the payload or
 the digest fails the check, one of the envelope breaks the format. Version 1
-(the fields at the top level, no checksum) is still read, so an upgrade keeps
-what the robot learned; the next checkpoint rewrites it as version 2.
+(the fields at the top level, no checksum) is refused (LegacyWeightsError):
+nothing could tell a damaged one from an intact one. ``slipd
+migrate-weights`` rewrites one as version 2 once, at an operator's word,
+after checking its norm against the controller's projection bound
+(:func:`migrate_weights`).
 
 Reads are bounded (MAX_BYTES), non-blocking and of regular files only, never
 through a symbolic link (slipd.safeio).
@@ -31,13 +34,20 @@ from slipd.safeio import UnsafeFileError, read_bounded
 
 FORMAT = "slipd-weights"
 VERSION = 2
-READS = (1, 2)
+READS = (2,)
+MIGRATE_HINT = ("check it and rewrite it as version 2 with `slipd migrate-weights --config "
+                "<slipd.toml> <file>` (its norm is checked), or delete it to start from zero "
+                "weights")
 # 128 nodes x 2 weights and the signature are ~20 kB; anything far larger is not ours.
 MAX_BYTES = 1 << 20
 
 
 class WeightsFileError(ValueError):
     """A weights file that cannot be used with this controller."""
+
+
+class LegacyWeightsError(WeightsFileError):
+    """A version 1 weights file: no checksum, so never loaded as it is."""
 
 
 def _network_signature(c: Controller) -> dict[str, object]:
@@ -69,7 +79,7 @@ def save_weights(path: str | os.PathLike[str], controller: Controller,
     atomic_write(path, encode_weights(controller, weights))
 
 
-def _fields(path: Path, raw: bytes) -> dict[str, Any]:
+def _fields(path: Path, raw: bytes, allow_v1: bool = False) -> dict[str, Any]:
     try:
         doc = msgpack.unpackb(raw, raw=False)
     except Exception as exc:  # msgpack raises several unrelated types
@@ -78,11 +88,14 @@ def _fields(path: Path, raw: bytes) -> dict[str, Any]:
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise WeightsFileError(f"{path} is not a slipd weights file")
     version = doc.get("version")
+    if version == 1 and not isinstance(version, bool):
+        if allow_v1:
+            return doc
+        raise LegacyWeightsError(f"{path} is a version 1 weights file (no checksum) and is "
+                                 f"not loaded: {MIGRATE_HINT}")
     if version not in READS or isinstance(version, bool):
         raise WeightsFileError(f"{path} has weights file format version {version!r}; "
                                f"this slipd reads {', '.join(map(str, READS))}")
-    if version == 1:
-        return doc
     payload, digest = doc.get("payload"), doc.get("sha256")
     if set(doc) != {"format", "version", "payload", "sha256"} or \
             not isinstance(payload, bytes) or not isinstance(digest, bytes):
@@ -98,16 +111,18 @@ def _fields(path: Path, raw: bytes) -> dict[str, Any]:
     return fields
 
 
-def read_weights(path: str | os.PathLike[str], controller: Controller) -> np.ndarray:
+def read_weights(path: str | os.PathLike[str], controller: Controller,
+                 *, allow_v1: bool = False) -> np.ndarray:
     """The weights in ``path`` if the file is intact and was learned by a
     network like ``controller``'s; WeightsFileError (one line) otherwise.
-    Changes nothing."""
+    A version 1 file raises LegacyWeightsError unless ``allow_v1`` (the
+    migration, which checks the norm itself). Changes nothing."""
     p = Path(path)
     try:
         raw = read_bounded(p, MAX_BYTES, "weights file", follow_symlinks=False)
     except UnsafeFileError as exc:
         raise WeightsFileError(str(exc)) from None
-    doc = _fields(p, raw)
+    doc = _fields(p, raw, allow_v1)
     sig = _network_signature(controller)
     if doc.get("n_nodes") != sig["n_nodes"] or doc.get("input_dim") != sig["input_dim"]:
         raise WeightsFileError(
@@ -144,6 +159,34 @@ def load_weights(path: str | os.PathLike[str], controller: Controller) -> None:
         raise WeightsFileError(f"{path}: {exc}") from None
 
 
+def migrate_weights(path: str | os.PathLike[str], controller: Controller,
+                    norm_bound: float) -> tuple[Path, float]:
+    """Rewrite the version 1 file ``path`` as version 2, once: its weights
+    must fit ``controller``'s network, be finite and have a Frobenius norm
+    of at most ``norm_bound`` (the projection bound the loop keeps them
+    within); the original is kept beside it as ``<name>.v1``. Returns (the
+    kept original, the norm). WeightsFileError, changing nothing, otherwise."""
+    p = Path(path)
+    try:
+        raw = read_bounded(p, MAX_BYTES, "weights file", follow_symlinks=False)
+    except UnsafeFileError as exc:
+        raise WeightsFileError(str(exc)) from None
+    doc = _fields(p, raw, allow_v1=True)
+    if doc.get("version") != 1:
+        raise WeightsFileError(f"{p} is not a version 1 weights file; nothing to migrate")
+    w = read_weights(p, controller, allow_v1=True)
+    norm = float(np.linalg.norm(w))
+    if not norm <= norm_bound:
+        raise WeightsFileError(f"{p} holds weights of norm {norm:.4g}, above the bound "
+                               f"{norm_bound:.6g}: damaged or not this robot's; not migrated")
+    kept = p.with_name(p.name + ".v1")
+    if kept.exists() or kept.is_symlink():
+        raise WeightsFileError(f"{kept} exists already; move it away first")
+    os.link(p, kept)
+    atomic_write(p, encode_weights(controller, w))
+    return kept, norm
+
+
 def set_aside(path: str | os.PathLike[str], now_unix_s: float | None = None) -> Path:
     """Rename a refused weights file to ``<name>.rejected-<UTC time>`` beside
     it, so that no checkpoint overwrites what it holds; returns the new path."""
@@ -159,5 +202,6 @@ def set_aside(path: str | os.PathLike[str], now_unix_s: float | None = None) -> 
     return target
 
 
-__all__ = ["FORMAT", "MAX_BYTES", "VERSION", "WeightsFileError", "encode_weights",
-           "load_weights", "read_weights", "save_weights", "set_aside"]
+__all__ = ["FORMAT", "MAX_BYTES", "VERSION", "LegacyWeightsError", "WeightsFileError",
+           "encode_weights", "load_weights", "migrate_weights", "read_weights", "save_weights",
+           "set_aside"]

@@ -1,6 +1,7 @@
 """Weight files that survive (issue 12, item 4): every single-bit flip of a
 stored file is detected (exhaustively, over every bit), reads are bounded and
-of regular files only, and version 1 files (no checksum) still load."""
+of regular files only, and version 1 files (no checksum) are refused unless
+migrated once, their norm checked."""
 
 import os
 import time
@@ -12,9 +13,11 @@ import pytest
 from slipd import scenarios, simulation
 from slipd.weights import (
     MAX_BYTES,
+    LegacyWeightsError,
     WeightsFileError,
     encode_weights,
     load_weights,
+    migrate_weights,
     read_weights,
     save_weights,
     set_aside,
@@ -59,15 +62,71 @@ def test_every_single_bit_flip_is_detected(trained, tmp_path):
     assert np.all(fresh.get_weights() == 0)  # read_weights changes nothing
 
 
-def test_version_1_files_still_load(trained, tmp_path):
+def _v1(c, path, scale: float = 1.0):
+    doc = msgpack.unpackb(msgpack.unpackb(encode_weights(c))["payload"])
+    doc["weights"] = [x * scale for x in doc["weights"]]
+    path.write_bytes(msgpack.packb({"format": "slipd-weights", "version": 1, **doc}))
+
+
+def test_version_1_files_are_refused_with_how_to_migrate(trained, tmp_path):
+    sc, c = trained
+    path = tmp_path / "v1.msgpack"
+    _v1(c, path)
+    raw = path.read_bytes()
+    fresh = simulation.make_controller("nn", sc)
+    with pytest.raises(LegacyWeightsError) as e:
+        load_weights(path, fresh)
+    msg = str(e.value)
+    assert "\n" not in msg and "slipd migrate-weights" in msg and "version 1" in msg
+    assert np.all(fresh.get_weights() == 0) and path.read_bytes() == raw
+
+
+def test_migration_checks_the_norm_and_keeps_the_original(trained, tmp_path):
     sc, c = trained
     w = np.asarray(c.get_weights(), float)
-    doc = msgpack.unpackb(msgpack.unpackb(encode_weights(c))["payload"])
+    norm = float(np.linalg.norm(w))
     path = tmp_path / "v1.msgpack"
-    path.write_bytes(msgpack.packb({"format": "slipd-weights", "version": 1, **doc}))
+    _v1(c, path)
+    raw = path.read_bytes()
     fresh = simulation.make_controller("nn", sc)
-    load_weights(path, fresh)
-    np.testing.assert_array_equal(fresh.get_weights(), w)
+    kept, got = migrate_weights(path, fresh, norm_bound=norm * 2)
+    assert got == pytest.approx(norm) and kept.read_bytes() == raw
+    np.testing.assert_array_equal(read_weights(path, fresh), w)  # version 2 now
+    assert np.all(fresh.get_weights() == 0)
+    with pytest.raises(WeightsFileError, match="not a version 1"):
+        migrate_weights(path, fresh, norm_bound=norm * 2)
+    # a damaged file (a bit flip blowing one weight up) is not migrated
+    bad = tmp_path / "bad.msgpack"
+    _v1(c, bad, scale=100.0)
+    raw = bad.read_bytes()
+    with pytest.raises(WeightsFileError, match="norm"):
+        migrate_weights(bad, fresh, norm_bound=norm * 2)
+    assert bad.read_bytes() == raw and not (tmp_path / "bad.msgpack.v1").exists()
+
+
+def test_migrate_weights_command(trained, tmp_path, capsys):
+    from slipd import config
+    from slipd.cli import main
+
+    sc, c = trained
+    cfgfile = tmp_path / "slipd.toml"
+    cfgfile.write_text(f'[state]\ndirectory = "{tmp_path}"\n')
+    cfg = config.load(cfgfile)
+    ctrl = simulation.make_controller("nn", sc)
+    # the configured network: what the daemon would load into
+    from slipd._core import Controller
+    layout = cfg.rbf_layout()
+    ctrl = Controller(cfg.controller.kind, cfg.robot_params(), cfg.gains(), layout.centres,
+                      layout.widths, layout.input_scale)
+    ctrl.set_weights(np.full((ctrl.n_nodes, 2), 0.1))
+    _v1(ctrl, cfg.weights_path)
+    assert main(["migrate-weights", "--config", str(cfgfile)]) == 0
+    out = capsys.readouterr().out
+    assert "rewritten as version 2" in out
+    fresh = Controller(cfg.controller.kind, cfg.robot_params(), cfg.gains(), layout.centres,
+                       layout.widths, layout.input_scale)
+    np.testing.assert_allclose(read_weights(cfg.weights_path, fresh), 0.1)
+    assert main(["migrate-weights", "--config", str(cfgfile)]) == 1  # once only
 
 
 @pytest.mark.parametrize("kind", ["fifo", "dev-zero", "symlink", "directory", "huge"])

@@ -41,6 +41,29 @@ def test_a_damaged_checkpoint_is_kept_aside_and_not_overwritten(make_rig, tmp_pa
     read_weights(state / "weights.msgpack", rig.sup.controller)
 
 
+def test_a_version_1_checkpoint_is_not_loaded_and_says_how_to_migrate(make_rig, tmp_path):
+    import msgpack
+
+    from slipd.weights import encode_weights
+
+    rig = make_rig()
+    c = rig.sup.controller
+    c.set_weights(np.full_like(np.asarray(c.get_weights()), 0.01))
+    doc = msgpack.unpackb(msgpack.unpackb(encode_weights(c))["payload"])
+    rig.sup.close()
+    path = _state(tmp_path) / "weights.msgpack"
+    path.write_bytes(msgpack.packb({"format": "slipd-weights", "version": 1, **doc}))
+    raw = path.read_bytes()
+    rig2 = make_rig()
+    note = rig2.sup.weights_note
+    assert not rig2.sup.weights_restored and "\n" not in note
+    assert "version 1" in note and "slipd migrate-weights" in note
+    assert np.linalg.norm(rig2.sup.controller.get_weights()) == 0
+    assert any("migrate-weights" in w["message"] for w in rig2.sup.status()["warnings"])
+    assert path.read_bytes() == raw  # left in place for the migration
+    assert rig2.sup._checkpoint("test") is None and path.read_bytes() == raw
+
+
 def test_restore_accepts_only_norms_within_w_max(make_rig, tmp_path):
     rig = make_rig()
     c = rig.sup.controller
