@@ -316,7 +316,12 @@ class ControllerConfig:
     kind: str = _choice("nn", ("nn", "pd", "nn-norobust", "ct", "nn-residual"),
                         "nn: the paper's law; nn-residual: ct's nominal model plus the "
                         "network learning only the residual")
-    gains: dict[str, Any] = _plain({}, "slipd.gains names; missing ones take defaults")
+    gains: dict[str, Any] = _plain({}, "slipd.gains names; missing ones take defaults; "
+                                   "numbers only, each within gain_ranges")
+    gain_ranges: dict[str, Any] = _plain({}, "[lo, hi] per gain name: the range the "
+                                         "configured gains and `slipctl gains set` must keep "
+                                         "to; a gain left out has slipd.gains.GAIN_RANGES' "
+                                         "(which these may only narrow)")
 
 
 @dataclass(frozen=True)
@@ -445,8 +450,12 @@ class SocketConfig:
     max_connections: int = _num(64, 2, 4096, "", "open connections at most")
     reserved_control_connections: int = _num(8, 1, 4095, "", "of max_connections, kept for "
                                              "peers that may control (a stop always finds one)")
-    max_connections_per_uid: int = _num(16, 1, 4096, "", "connections one status-only uid "
-                                        "may hold")
+    max_connections_per_uid: int = _num(16, 1, 4096, "", "connections one uid (control "
+                                        "users too) may hold on each socket")
+    max_control_connections: int = _num(16, 1, 4096, "", "the control socket's own table "
+                                        "(the public socket's connections never take these); "
+                                        "stop and estop that find it full go through the stop "
+                                        "socket")
     idle_timeout_s: float = _num(60.0, 0.1, 86400.0, "s", "a connection silent this long is "
                                  "closed", lo_open=False)
     read_timeout_s: float = _num(5.0, 0.1, 600.0, "s", "a frame must arrive whole within this")
@@ -639,7 +648,15 @@ class Config:
     def gains(self) -> Any:
         from slipd.gains import gains_from_dict
 
-        return gains_from_dict(self.controller.gains, base=_default_gains())
+        return gains_from_dict(self.controller.gains, base=_default_gains(),
+                               numbers_only=True, ranges=self.gain_ranges())
+
+    def gain_ranges(self) -> dict[str, tuple[float, float, bool]]:
+        """The range of every gain (slipd.gains.GAIN_RANGES, narrowed by
+        controller.gain_ranges)."""
+        from slipd.gains import narrowed_ranges
+
+        return narrowed_ranges(self.controller.gain_ranges)
 
     def rbf_layout(self) -> Any:
         from slipd.rbf import InputScale, grid_layout
@@ -926,6 +943,10 @@ def _cross_checks(cfg: Config) -> None:
     if cfg.rbf.levels ** len(dims) > 128:
         raise ConfigError("rbf.levels", f"{cfg.rbf.levels}^{len(dims)} nodes exceed the 128 "
                           "the core holds; fewer levels or dims")
+    try:
+        cfg.gain_ranges()
+    except ValueError as exc:
+        raise ConfigError("controller.gain_ranges", str(exc)) from None
     try:
         g = cfg.gains()
     except ValueError as exc:

@@ -255,15 +255,31 @@ def cmd_velocity(args: argparse.Namespace) -> int:
 
 def _simple(name: str) -> Any:
     def run(args: argparse.Namespace) -> int:
-        with _client(args, control=True) as c:
-            r = c.call(name)
+        try:
+            with _client(args, control=True) as c:
+                r = c.call(name)
+        except (ControlError, DaemonUnreachable) as exc:
+            busy = isinstance(exc, DaemonUnreachable) or exc.code == P.BUSY
+            if name not in P.URGENT_COMMANDS or not busy:
+                raise
+            # Every connection slot taken (or the sockets unreachable): the
+            # stop socket holds no connections, so a stop still gets through.
+            from slipd.control.client import send_stop_datagram
+
+            try:
+                r = send_stop_datagram(args.socket or default_socket_path(), name,
+                                       min(args.timeout, 2.0))
+            except DaemonUnreachable:
+                raise exc from None
+            print(f"{name} (through the stop socket): state {r.get('state', '?')}")
+            return EXIT_OK
         print(f"{name}: state {r.get('state', '?')}")
         return EXIT_OK
     return run
 
 
 def cmd_gains(args: argparse.Namespace) -> int:
-    from slipd.gains import parse_assignments
+    from slipd.gains import parse_values
 
     if args.action == "set" and not args.assignments:
         print("slipctl: gains set needs at least one name=value, e.g. kv=60", file=sys.stderr)
@@ -278,7 +294,7 @@ def cmd_gains(args: argparse.Namespace) -> int:
                     print(f"{k:<18} {_fmt(v, '', 6)}")
             return EXIT_OK
         try:
-            values = parse_assignments(args.assignments)
+            values = parse_values(args.assignments)
         except ValueError as exc:
             print(f"slipctl: {exc}", file=sys.stderr)
             return EXIT_USAGE

@@ -75,6 +75,14 @@ def test_example_config_names_every_key():
     ({"loop": {"bogus": 1}}, "loop.bogus", ["unknown key", "rate_hz"]),
     ({"nonsense": {}}, "nonsense", ["unknown section"]),
     ({"controller": {"gains": {"kv": -1}}}, "controller.gains", ["kv", "-1"]),
+    ({"controller": {"gains": {"kv": 1e6}}}, "controller.gains", ["kv", "(0, 1000]"]),
+    ({"controller": {"gains": {"phi": 0}}}, "controller.gains", ["phi", "[0.0001, 10]"]),
+    ({"controller": {"gains": {"kv": 150}, "gain_ranges": {"kv": [20, 120]}}},
+     "controller.gains", ["kv=150", "[20, 120]", "controller.gain_ranges"]),
+    ({"controller": {"gain_ranges": {"kv": [0, 2000]}}}, "controller.gain_ranges",
+     ["kv", "within (0, 1000]"]),
+    ({"controller": {"gain_ranges": {"kv": [50, 20]}}}, "controller.gain_ranges", ["lo <= hi"]),
+    ({"controller": {"gain_ranges": {"kv": "20-50"}}}, "controller.gain_ranges", ["[lo, hi]"]),
     ({"controller": {"kind": "magic"}}, "controller.kind", ["'magic'", "'nn'"]),
     ({"limits": {"weight_norm_max": 50}}, "limits.weight_norm_max", ["50", "w_max"]),
     ({"rbf": {"levels": 5}}, "rbf.levels", ["128"]),
@@ -102,6 +110,41 @@ def test_errors_name_key_value_and_range(doc, key, words):
     assert msg.startswith(key) and "\n" not in msg
     for w in words:
         assert w in msg, msg
+
+
+def test_one_rule_for_every_numeric_key():
+    """A number written as a string is refused under every key that takes a
+    number, the gains included (``kv = "50"`` as ``heartbeat_timeout_s =
+    "0.5"``)."""
+    import dataclasses
+
+    from slipd.gains import GAIN_DOCS
+
+    defaults = config.Config()
+    accepted = []
+    for section in dataclasses.fields(defaults):
+        value = getattr(defaults, section.name)
+        if not dataclasses.is_dataclass(value):
+            continue
+        for f in dataclasses.fields(value):
+            if f.metadata.get("lo") is None or f.metadata.get("choices") is not None:
+                continue
+            default = getattr(value, f.name)
+            try:
+                config.from_dict({section.name: {f.name: str(default if default is not None
+                                                             else f.metadata["lo"])}})
+            except config.ConfigError as exc:
+                assert exc.key == f"{section.name}.{f.name}"
+            else:
+                accepted.append(f"{section.name}.{f.name}")
+    for name in GAIN_DOCS:
+        try:
+            config.from_dict({"controller": {"gains": {name: "1"}}})
+        except config.ConfigError as exc:
+            assert exc.key == "controller.gains" and "not a str" in str(exc)
+        else:
+            accepted.append(f"controller.gains.{name}")
+    assert accepted == []
 
 
 def test_bad_toml_and_missing_file(tmp_path):

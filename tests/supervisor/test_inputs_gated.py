@@ -17,7 +17,7 @@ def test_tau_max_never_above_the_configured_and_booleans_are_not_numbers(make_ri
     sup = rig.sup
     configured = sup.cfg.gains().tau_max
     before = sup.get_gains()
-    for values, msg in (({"tau_max": 1e6}, "at most the configured"),
+    for values, msg in (({"tau_max": 1e6}, "must be in"),
                         ({"tau_max": configured * 1.001}, "at most the configured"),
                         ({"kv": True}, "boolean"), ({"w_max": 0}, "projection"),
                         ({"w_max": sup.cfg.limits.weight_norm_max}, "projection")):
@@ -26,6 +26,46 @@ def test_tau_max_never_above_the_configured_and_booleans_are_not_numbers(make_ri
         assert sup.get_gains() == before  # nothing changed
     assert sup.set_gains({"tau_max": configured / 2})["tau_max"] == configured / 2
     assert sup.loop.limiter.tau_max_nm == configured / 2
+
+
+@pytest.mark.parametrize("values,msg", [
+    ({"kv": "60"}, "must be a number, not a str"), ({"kv": ["60", 60]}, "not a str"),
+    ({"e_max": 1e-300}, "e_max=1e-300: must be in [0.001, 100] m"),
+    ({"phi": 0}, "phi=0: must be in [0.0001, 10] m/s"),
+    ({"kv": 1e6}, "kv=1000000.0: must be in (0, 1000]"),
+    ({"lambda": 1e6}, "must be in (0, 100] 1/s"),
+    ({"kv": [50, 1e6]}, "must be in (0, 1000]"),
+])
+def test_runtime_gains_keep_to_their_ranges(make_rig, values, msg):
+    rig = make_rig()
+    before = rig.sup.get_gains()
+    with pytest.raises(CommandError, match=re.escape(msg)) as e:
+        rig.sup.set_gains(values)
+    assert "\n" not in str(e.value) and rig.sup.get_gains() == before
+
+
+def test_the_configuration_narrows_the_runtime_ranges(make_rig):
+    rig = make_rig(sections={"controller": {"gain_ranges": {"kv": [20, 120]}}})
+    before = rig.sup.get_gains()
+    with pytest.raises(CommandError, match=re.escape("kv=150: must be in [20, 120] N m s/m "
+                                                     "(controller.gain_ranges)")):
+        rig.sup.set_gains({"kv": 150})
+    assert rig.sup.get_gains() == before
+    assert rig.sup.set_gains({"kv": 120})["kv"] == [120.0, 120.0]
+
+
+@pytest.mark.parametrize("age_s,msg", [(1e308, "old"), (-1e308, "in the future"),
+                                       (0.6, "old"), (-0.1, "in the future")])
+def test_a_fix_time_stamp_must_be_near_now(make_rig, age_s, msg):
+    rig = make_rig(fixes=False)
+    est = rig.sup.estimator
+    rig.run_for(0.1)
+    before = (est.fixes_used, est.fixes_dropped, est.fixes_gated)
+    with pytest.raises(CommandError, match=msg):
+        rig.sup.position_fix(0.0, 0.0, rig.sup._clock() - age_s)
+    rig.run_for(0.1)
+    assert (est.fixes_used, est.fixes_dropped, est.fixes_gated) == before
+    rig.sup.position_fix(0.0, 0.0, rig.sup._clock() - 0.01)  # recent: taken
 
 
 @pytest.mark.parametrize("spec,msg", [
@@ -96,8 +136,9 @@ def test_outlier_fixes_are_gated_counted_and_warned(make_rig):
 
 def test_no_finite_fix_in_bounds_makes_the_pose_nan(make_rig):
     """Extreme but admissible fixes (sigma at both ends, coordinates at the
-    workspace's edge, time stamps far off) never make the estimate
-    non-finite; the robot can still start afterwards."""
+    workspace's edge, time stamps at the ends of what is taken: far-off ones
+    are refused, test_a_fix_time_stamp_must_be_near_now) never make the
+    estimate non-finite; the robot can still start afterwards."""
     rig = make_rig(fixes=False)
     sup, est = rig.sup, rig.sup.estimator
     rig.wait_until(rig.ready, 5.0, what="ready")
@@ -106,7 +147,7 @@ def test_no_finite_fix_in_bounds_makes_the_pose_nan(make_rig):
     for _ in range(300):
         x, y = rng.uniform(-ws, ws, 2)
         sigma = float(rng.choice([1e-3, 100.0, rng.uniform(1e-3, 100.0)]))
-        t = sup._clock() + float(rng.choice([0.0, -1e9, 1e9, -0.01]))
+        t = sup._clock() + float(rng.choice([0.0, -0.49, 0.049, -0.01]))
         sup.position_fix(float(x), float(y), t, sigma)
         rig.run_for(0.002)
     assert all(math.isfinite(v) for v in (est.x_m, est.y_m, est.theta_rad,
