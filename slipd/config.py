@@ -16,6 +16,7 @@ Layout (see etc/slipd.toml for a documented example)::
     [governor]     traction-aware references: mu_hat estimate, reference governor
     [stop]         fault reaction: stop category per fault group, controlled-stop bounds
     [log]          log level
+    [recorder]     retention of the recordings directory
 
 An error names the key, the value and what is allowed, e.g.
 ``loop.rate_hz = 5000: must be a number in [100, 2000] Hz``. Unknown keys are
@@ -495,6 +496,16 @@ class TelemetryConfig:
 
 
 @dataclass(frozen=True)
+class RecorderConfig:
+    """Retention of the recordings directory (slipd.retention)."""
+
+    keep_files: int = _num(20, 0, 100_000, "files", "recordings kept at most, the oldest "
+                           "removed first (never the one being written); 0 = no limit")
+    keep_bytes: int = _num(500_000_000, 0, 1 << 50, "bytes", "their total size at most "
+                           "(a fault dump is 16-21 MB); 0 = no limit")
+
+
+@dataclass(frozen=True)
 class GovernorConfig:
     """Traction-aware references (issue 6; slipd.traction, slipd.governor)."""
 
@@ -611,6 +622,7 @@ class Config:
     log: LogConfig = field(default_factory=LogConfig)
     socket: SocketConfig = field(default_factory=SocketConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    recorder: RecorderConfig = field(default_factory=RecorderConfig)
     governor: GovernorConfig = field(default_factory=GovernorConfig)
     stop: StopConfig = field(default_factory=StopConfig)
     source: str = "<defaults>"
@@ -785,6 +797,7 @@ def _section_types() -> dict[str, type]:
         "compensation": CompensationConfig, "rbf": RbfConfig,
         "limits": LimitsConfig, "estimation": EstimationConfig, "state": StateConfig,
         "log": LogConfig, "socket": SocketConfig, "telemetry": TelemetryConfig,
+        "recorder": RecorderConfig,
         "governor": GovernorConfig, "stop": StopConfig,
     }
 

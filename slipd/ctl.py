@@ -117,6 +117,14 @@ def status_lines(s: dict[str, Any]) -> list[str]:
                                     f"{bus.get('restarts', 0)}"
                                     + (f"  last: {bus['last_error']}" if bus.get("last_error")
                                        else "")))
+    rec = s.get("recording") or {}
+    if rec.get("directory"):
+        kf, kb = rec.get("keep_files", 0), rec.get("keep_bytes", 0)
+        rows.append(("recordings", f"{rec.get('directory_files', 0)} files "
+                                   f"{rec.get('directory_bytes', 0) / 1e6:.1f} MB in "
+                                   f"{rec['directory']} (keeps {kf or 'any number of'} files, "
+                                   f"{f'{kb / 1e6:g} MB' if kb else 'any size'})  removed "
+                                   f"{rec.get('removed', 0)}"))
     tele = s.get("telemetry") or {}
     if tele.get("live") or tele.get("metrics"):
         rows.append(("telemetry", "  ".join(

@@ -219,7 +219,9 @@ class Supervisor:
         self._record_lock = threading.Lock()
         self._pending_record: tuple[float, float, Path] | None = None  # (due, seconds, path)
         self._recordings: dict[str, Any] = {"fault_dumps": 0, "last_fault_dump": None,
-                                            "last_record": None, "error": ""}
+                                            "last_record": None, "error": "",
+                                            "directory_files": 0, "directory_bytes": 0,
+                                            "removed": 0}
         self._arm_check: Any | None = None  # slipd.arm_check.ArmCheck (drives.require_watchdog)
         # Recordings are encoded and written on a worker thread (inline in
         # lockstep); the live view and the metrics endpoint (issue 15) read
@@ -243,6 +245,7 @@ class Supervisor:
         self.controller = Controller(cfg.controller.kind, cfg.robot_params(), cfg.gains(),
                                      layout.centres, layout.widths, layout.input_scale)
         self._remove_stale_temporaries()
+        self._prune_recordings()
         self._restore_weights()
         self._restore_traction_map()
         self.estimator = CoreEstimator(cfg.estimation, cfg.robot.wheel_radius_m,
@@ -1262,9 +1265,24 @@ class Supervisor:
                 self._recordings["error"] = f"cannot write {path}: {exc.strerror or exc}"
                 self._warn(self._recordings["error"])
                 return
+            self._prune_recordings(protect=path)
             done()
 
         self._rec_worker.submit(job)
+
+    def _prune_recordings(self, protect: Path | None = None) -> None:
+        """Keep the recordings directory within recorder.keep_files and
+        keep_bytes (slipd.retention), the oldest going first, never
+        ``protect`` (the file just written)."""
+        from slipd.retention import prune
+
+        rc = self.cfg.recorder
+        removed, left = prune(self.cfg.recordings_dir, rc.keep_files, rc.keep_bytes, protect)
+        for p in removed:
+            log.info("recordings over budget: removed %s", p.name)
+        self._recordings["removed"] += len(removed)
+        self._recordings["directory_files"] = left.files
+        self._recordings["directory_bytes"] = left.bytes
 
     def _config_doc(self) -> Any:
         """The configuration as recordings keep it (JSON-able)."""
@@ -1466,7 +1484,9 @@ class Supervisor:
             "recording": {**self._recordings,
                           "pending": None if self._pending_record is None
                           else str(self._pending_record[2]),
-                          "directory": str(self.cfg.recordings_dir), "format": "mcap"},
+                          "directory": str(self.cfg.recordings_dir), "format": "mcap",
+                          "keep_files": self.cfg.recorder.keep_files,
+                          "keep_bytes": self.cfg.recorder.keep_bytes},
             "telemetry": {"live": None if self.live is None else self.live.url,
                           "metrics": None if self.metrics is None else self.metrics.url},
         }

@@ -49,3 +49,29 @@ def test_one_field_recorder():
         t.t_s = float(k)
         r.record(t)
     np.testing.assert_array_equal(r.snapshot()["t_s"], np.arange(2, 12))
+
+
+def test_retention_removes_the_oldest_first_and_never_the_protected(tmp_path):
+    import os
+
+    from slipd.retention import prune, usage
+
+    for i in range(5):
+        p = tmp_path / f"fault-{i}.mcap"
+        p.write_bytes(b"x" * 1000)
+        os.utime(p, (1000 + i, 1000 + i))
+    (tmp_path / ".fault-5.mcap.abc.tmp").write_bytes(b"x" * 5000)  # being written
+    (tmp_path / "notes.txt").write_bytes(b"x" * 5000)              # not ours
+    removed, left = prune(tmp_path, keep_files=3, keep_bytes=0)
+    assert [p.name for p in removed] == ["fault-0.mcap", "fault-1.mcap"]
+    assert (left.files, left.bytes) == (3, 3000) and usage(tmp_path) == left
+    # by size, and the newest one is protected even when it is the oldest by mtime
+    os.utime(tmp_path / "fault-2.mcap", (10, 10))
+    removed, left = prune(tmp_path, keep_files=0, keep_bytes=2000,
+                          protect=tmp_path / "fault-2.mcap")
+    assert [p.name for p in removed] == ["fault-3.mcap"]
+    assert (left.files, left.bytes) == (2, 2000)  # fault-2 (protected) and fault-4 remain
+    removed, left = prune(tmp_path, keep_files=1, keep_bytes=0,
+                          protect=tmp_path / "fault-2.mcap")
+    assert [p.name for p in removed] == ["fault-4.mcap"] and left.files == 1
+    assert (tmp_path / ".fault-5.mcap.abc.tmp").exists() and (tmp_path / "notes.txt").exists()

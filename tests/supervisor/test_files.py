@@ -140,3 +140,25 @@ def test_check_config_catches_what_operators_get_wrong(tmp_path, extra, key):
     p = subprocess.run([str(slipd), "check-config", str(path)], capture_output=True, text=True,
                        timeout=60)
     assert p.returncode == 2 and f"check-config: {key}:" in p.stderr, p.stderr
+
+
+def test_recordings_stay_within_keep_files_and_status_shows_the_use(make_rig, tmp_path):
+    rig = make_rig(sections={"recorder": {"keep_files": 2},
+                             "telemetry": {"recorder_s": 1.0}})
+    sup = rig.sup
+    rig.run_for(0.2)
+    paths = []
+    for i in range(4):
+        paths.append(Path(sup.record(0.1, f"r{i}.mcap")["path"]))
+        rig.run_for(0.2)
+        sup.flush_recordings()
+        assert paths[-1].exists()  # the newest is never the one removed
+    d = sup.cfg.recordings_dir
+    assert sorted(p.name for p in d.glob("*.mcap")) == ["r2.mcap", "r3.mcap"]
+    rec = sup.status()["recording"]
+    assert rec["directory_files"] == 2 and rec["removed"] == 2
+    assert rec["directory_bytes"] == sum(p.stat().st_size for p in d.glob("*.mcap"))
+    from slipd.ctl import status_lines
+
+    line = [x for x in status_lines(sup.status()) if "recordings" in x]
+    assert line and "2 files" in line[0] and "keeps 2 files" in line[0]
