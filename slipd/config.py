@@ -17,6 +17,7 @@ Layout (see etc/slipd.toml for a documented example)::
     [stop]         fault reaction: stop category per fault group, controlled-stop bounds
     [log]          log level
     [recorder]     retention of the recordings directory
+    [position]     position fixes over UDP
 
 An error names the key, the value and what is allowed, e.g.
 ``loop.rate_hz = 5000: must be a number in [100, 2000] Hz``. Unknown keys are
@@ -496,6 +497,21 @@ class TelemetryConfig:
 
 
 @dataclass(frozen=True)
+class PositionConfig:
+    """Absolute position fixes over UDP (slipd.position_udp: the datagram
+    format and its time bases)."""
+
+    udp: str | None = _plain(None, "HOST:PORT to take fixes on (msgpack datagrams); unset "
+                             "= none (slipctl fix and the socket still take them)")
+    allow_remote: bool = _plain(False, "let udp be other than a loopback address (a localiser "
+                                "on another computer; the unit's IPAddressAllow= must "
+                                "admit it too)")
+    max_clock_offset_s: float = _num(0.05, 0.0, 10.0, "s", "a fix stamped later than now by "
+                                     "more than this is refused (t_realtime_s: the clocks' "
+                                     "synchronisation, chrony or PTP, must be better)")
+
+
+@dataclass(frozen=True)
 class RecorderConfig:
     """Retention of the recordings directory (slipd.retention)."""
 
@@ -623,6 +639,7 @@ class Config:
     socket: SocketConfig = field(default_factory=SocketConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     recorder: RecorderConfig = field(default_factory=RecorderConfig)
+    position: PositionConfig = field(default_factory=PositionConfig)
     governor: GovernorConfig = field(default_factory=GovernorConfig)
     stop: StopConfig = field(default_factory=StopConfig)
     source: str = "<defaults>"
@@ -797,7 +814,7 @@ def _section_types() -> dict[str, type]:
         "compensation": CompensationConfig, "rbf": RbfConfig,
         "limits": LimitsConfig, "estimation": EstimationConfig, "state": StateConfig,
         "log": LogConfig, "socket": SocketConfig, "telemetry": TelemetryConfig,
-        "recorder": RecorderConfig,
+        "recorder": RecorderConfig, "position": PositionConfig,
         "governor": GovernorConfig, "stop": StopConfig,
     }
 
@@ -881,6 +898,13 @@ def _cross_checks(cfg: Config) -> None:
         raise ConfigError("socket.reserved_control_connections",
                           f"{sc.reserved_control_connections} must be below "
                           f"socket.max_connections = {sc.max_connections}")
+    if cfg.position.udp is not None:
+        from slipd.position_udp import parse_address
+
+        try:
+            parse_address(cfg.position.udp, cfg.position.allow_remote)
+        except ValueError as exc:
+            raise ConfigError("position.udp", str(exc)) from None
     from slipd.telemetry import is_loopback
 
     tm = cfg.telemetry

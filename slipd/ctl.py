@@ -117,6 +117,14 @@ def status_lines(s: dict[str, Any]) -> list[str]:
                                     f"{bus.get('restarts', 0)}"
                                     + (f"  last: {bus['last_error']}" if bus.get("last_error")
                                        else "")))
+    pu = s.get("position_udp")
+    if pu:
+        rows.append(("position udp", f"{pu.get('address')}  used {pu.get('used', 0)} of "
+                                     f"{pu.get('received', 0)}  stale {pu.get('stale', 0)}  "
+                                     f"future {pu.get('future', 0)}  malformed "
+                                     f"{pu.get('malformed', 0)}  refused {pu.get('refused', 0)}"
+                                     + (f"  last: {pu['last_refusal']}"
+                                        if pu.get("last_refusal") else "")))
     rec = s.get("recording") or {}
     if rec.get("directory"):
         kf, kb = rec.get("keep_files", 0), rec.get("keep_bytes", 0)

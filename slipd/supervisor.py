@@ -216,6 +216,7 @@ class Supervisor:
         self._cpu_share = 0.0
         self._opened_at = self._clock()
         self.recorder: FlightRecorder | None = None
+        self.position_udp: Any | None = None  # slipd.position_udp.FixListener
         self._record_lock = threading.Lock()
         self._pending_record: tuple[float, float, Path] | None = None  # (due, seconds, path)
         self._recordings: dict[str, Any] = {"fault_dumps": 0, "last_fault_dump": None,
@@ -271,6 +272,7 @@ class Supervisor:
         # binding the servers hold the GIL for tens of milliseconds.
         try:
             self._start_telemetry()
+            self._start_position_udp()
         except BaseException:
             self._stop_telemetry()  # the live view, if the metrics endpoint failed
             self._close_devices()
@@ -313,7 +315,26 @@ class Supervisor:
             if srv is not None:
                 log.info("%s on %s", what, srv.url)
 
+    def _start_position_udp(self) -> None:
+        """Fixes over UDP ([position] udp; slipd.position_udp)."""
+        pc = self.cfg.position
+        if pc.udp is None:
+            return
+        from slipd.position_udp import FixListener, parse_address
+
+        addr, port = parse_address(pc.udp, pc.allow_remote)
+        try:
+            self.position_udp = FixListener(addr, port, self.position_fix, self._clock,
+                                            self.cfg.estimation.fix_max_age_s,
+                                            pc.max_clock_offset_s)
+        except OSError as exc:
+            raise OSError(f"position.udp {pc.udp}: cannot bind: {exc.strerror}") from None
+        log.info("position fixes on udp %s", self.position_udp.address)
+
     def _stop_telemetry(self) -> None:
+        if self.position_udp is not None:
+            self.position_udp.close()
+            self.position_udp = None
         for srv in (self.live, self.metrics):
             if srv is not None:
                 srv.stop()
@@ -1487,6 +1508,7 @@ class Supervisor:
                           "directory": str(self.cfg.recordings_dir), "format": "mcap",
                           "keep_files": self.cfg.recorder.keep_files,
                           "keep_bytes": self.cfg.recorder.keep_bytes},
+            "position_udp": None if self.position_udp is None else self.position_udp.status(),
             "telemetry": {"live": None if self.live is None else self.live.url,
                           "metrics": None if self.metrics is None else self.metrics.url},
         }

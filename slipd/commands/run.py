@@ -12,9 +12,8 @@ or ``--velocity V,W``; with ``--exit-when-idle`` the daemon exits when that
 motion has ended (0 if it ended in IDLE, 3 in FAULT).
 ``--status-json FILE`` rewrites the status (atomically) every
 ``--status-period`` seconds and at exit. ``--position-fix-udp HOST:PORT``
-takes absolute position fixes as msgpack datagrams ``{"t_monotonic_s",
-"x_m", "y_m"}`` on a loopback address (what ``slipd virtual-robot
---position-fix-udp`` sends).
+is ``[position] udp``: absolute position fixes as msgpack datagrams (the
+format and its time bases: slipd.position_udp, README "Position fixes").
 """
 
 from __future__ import annotations
@@ -24,7 +23,6 @@ import json
 import logging
 import math
 import signal
-import socket
 import sys
 import threading
 import time
@@ -49,45 +47,6 @@ def write_status(path: str, status: dict[str, Any]) -> None:
     from slipd.docfile import atomic_write
 
     atomic_write(path, json.dumps(_jsonable(status), indent=1).encode())
-
-
-class _FixListener:
-    """Position fixes from UDP (msgpack maps) on a loopback address."""
-
-    def __init__(self, addr: str, port: int, sink: Any) -> None:
-        import msgpack
-
-        self._unpack = msgpack.unpackb
-        family = socket.AF_INET6 if ":" in addr else socket.AF_INET
-        self.sock = socket.socket(family, socket.SOCK_DGRAM)
-        self.sock.bind((addr, port))
-        self.sock.settimeout(0.2)
-        self.sink = sink
-        self.received = 0
-        self.rejected = 0
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, name="slipd-fix-udp", daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data = self.sock.recv(512)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            try:
-                doc = self._unpack(data, raw=False)
-                self.sink(float(doc["x_m"]), float(doc["y_m"]), float(doc["t_monotonic_s"]))
-                self.received += 1
-            except Exception:  # noqa: BLE001 - a bad datagram is dropped and counted
-                self.rejected += 1
-
-    def close(self) -> None:
-        self._stop.set()
-        self.sock.close()
-        self.thread.join(1.0)
 
 
 def _start_socket(cfg: Any, sup: Any, args: argparse.Namespace) -> Any:
@@ -163,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         cfg = config_mod.load(args.config)
+        if args.position_fix_udp:
+            cfg = config_mod.replace(cfg, position={"udp": args.position_fix_udp})
     except config_mod.ConfigError as exc:
         print(f"slipd run: {exc}", file=sys.stderr)
         return EXIT_CONFIG
@@ -193,7 +154,6 @@ def run(args: argparse.Namespace) -> int:
     except Exception as exc:  # noqa: BLE001 - device open errors are one-line messages
         print(f"slipd run: {' '.join(str(exc).split())}", file=sys.stderr)
         return 1
-    fixes = None
     server = None
     code = 0
     try:
@@ -204,11 +164,6 @@ def run(args: argparse.Namespace) -> int:
         return 1
     health = _Health(sup)
     try:
-        if args.position_fix_udp:
-            from slipd.commands.virtual_robot import parse_loopback_udp
-
-            host, port = parse_loopback_udp(args.position_fix_udp)
-            fixes = _FixListener(host, port, sup.position_fix)
         if motion is not None:
             deadline = time.monotonic() + _READY_TIMEOUT_S
             while True:
@@ -246,8 +201,6 @@ def run(args: argparse.Namespace) -> int:
         health.notifier.stopping()
         if server is not None:
             server.stop()
-        if fixes is not None:
-            fixes.close()
         final = sup.status()
         sup.close()
         if args.status_json:
@@ -267,7 +220,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--status-json", metavar="FILE", help="keep the status in this JSON file")
     p.add_argument("--status-period", type=float, default=0.5, metavar="S")
     p.add_argument("--position-fix-udp", metavar="HOST:PORT",
-                   help="take position fixes (msgpack datagrams) on this loopback address")
+                   help="take position fixes (msgpack datagrams) on this address: "
+                        "[position] udp (README, \"Position fixes\")")
     p.add_argument("--socket", metavar="PATH",
                    help="control socket path (overrides socket.path; enables it)")
     p.add_argument("--no-socket", action="store_true", help="do not serve the control socket")
