@@ -11,7 +11,7 @@ from slipd import __version__
 
 # Subcommand modules under slipd.commands, in help order.
 COMMANDS = ("demo", "sim", "run", "check_config", "drives", "virtual_robot", "plot",
-            "traction_map", "migrate_weights", "fault_codes")
+            "traction_map", "migrate_weights", "systemd_dropin", "fault_codes")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -93,6 +93,11 @@ def _plain(default: Any, doc: str = "") -> Any:
     return field(default=default, metadata=_spec(doc=doc))
 
 
+def _ids(doc: str = "") -> Any:
+    """A list of numeric ids or names (users, groups), resolved at start."""
+    return field(default_factory=list, metadata={**_spec(doc=doc), "ids": True})
+
+
 def _path(default: str | None, doc: str = "") -> Any:
     """A filesystem path: ``${SLIPD_RUNTIME_DIR}`` in it is expanded at load."""
     return field(default=default, metadata={**_spec(doc=doc), "path": True})
@@ -436,9 +441,11 @@ class SocketConfig:
     path: str = _path("/run/slipd/slipd.sock", "Unix socket path")
     mode: int = _num(0o660, 0, 0o777, "", "file mode; TOML takes octal, e.g. 0o660")
     group: str | None = _plain(None, "group owning the socket (default: the daemon's)")
-    control_uids: list[int] = _plain([], "uids that may send mutating commands "
+    control_uids: list[int | str] = _ids("uids or user names that may send mutating commands "
                                      "(root and the daemon's own user always may)")
-    control_gids: list[int] = _plain([], "gids likewise; the peer's supplementary groups count")
+    control_gids: list[int | str] = _ids("gids or group names likewise (e.g. "
+                                         "\"slipd-operators\", systemd/slipd.sysusers.conf); "
+                                         "the peer's supplementary groups count")
     max_requests_per_s: float = _num(500.0, 10.0, 100000.0, "1/s",
                                      "requests beyond this are delayed, not served at once")
     max_busy_share: float = _num(0.1, 0.01, 1.0, "", "at most this share of one core goes to "
@@ -855,6 +862,12 @@ def _check_value(key: str, f: dataclasses.Field, value: Any) -> Any:
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise ConfigError(key, f"{shown} must be true or false")
+    elif meta.get("ids"):
+        if not isinstance(value, list) or not all(
+            (isinstance(x, int) and not isinstance(x, bool) and x >= 0)
+            or (isinstance(x, str) and x) for x in value
+        ):
+            raise ConfigError(key, f"{shown} must be a list of ids >= 0 or names")
     elif isinstance(default, list):
         if not isinstance(value, list) or not all(
             isinstance(x, int) and not isinstance(x, bool) for x in value
@@ -890,10 +903,6 @@ def _cross_checks(cfg: Config) -> None:
         raise ConfigError("socket.mode", f"{sc.mode:#o} must let the daemon's group in and "
                           "nobody else write (e.g. 0o660); 0 locks everyone out, o+w lets "
                           "anyone send")
-    for key, ids in (("socket.control_uids", sc.control_uids),
-                     ("socket.control_gids", sc.control_gids)):
-        if any(i < 0 for i in ids):
-            raise ConfigError(key, f"{ids!r} must be ids >= 0")
     if sc.reserved_control_connections >= sc.max_connections:
         raise ConfigError("socket.reserved_control_connections",
                           f"{sc.reserved_control_connections} must be below "

@@ -59,14 +59,26 @@ def _check_host(cfg: Any) -> None:
 
     from slipd.config import ConfigError
 
-    for key, group in (("socket.group", cfg.socket.group),
-                       ("socket.control_group", cfg.socket.control_group)):
+    hint = ("; systemd/slipd.sysusers.conf creates slipd-operators (README, \"Running on a "
+            "real robot\", step 4)")
+    named = [("socket.group", cfg.socket.group), ("socket.control_group", cfg.socket.control_group)]
+    named += [("socket.control_gids", g) for g in cfg.socket.control_gids if isinstance(g, str)]
+    for key, group in named:
         if group is not None:
             try:
                 grp.getgrnam(group) if isinstance(group, str) else grp.getgrgid(group)
             except KeyError:
-                raise ConfigError(key, f"group {group!r} does not exist on this machine") \
-                    from None
+                raise ConfigError(key, f"group {group!r} does not exist on this machine"
+                                  + (hint if group == "slipd-operators" else "")) from None
+    import pwd
+
+    for user in cfg.socket.control_uids:
+        if isinstance(user, str):
+            try:
+                pwd.getpwnam(user)
+            except KeyError:
+                raise ConfigError("socket.control_uids",
+                                  f"user {user!r} does not exist on this machine") from None
     ring = recorder_bytes(cfg)
     if ring > MAX_RECORDER_BYTES:
         raise ConfigError("telemetry.recorder_s",

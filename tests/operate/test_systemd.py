@@ -96,3 +96,97 @@ def test_unit_has_what_a_robot_needs():
         assert line in text, line
     # No capability: the rlimits grant SCHED_FIFO and mlockall (see the unit's comment).
     assert "CapabilityBoundingSet=\n" in text and "RestrictRealtime=yes" not in text
+
+
+def test_documentation_and_comments_point_at_what_exists():
+    """Documentation= names files the README's install step puts there, and
+    every README section a file under systemd/ cites is a README heading."""
+    readme = (ROOT / "README.md").read_text()
+    text = UNIT.read_text()
+    docs = [u for line in text.splitlines() if line.startswith("Documentation=")
+            for u in line.split("=", 1)[1].split()]
+    assert docs
+    install = re.search(r"install -Dm644 (.*?) -t /usr/share/doc/slipd/", readme)
+    assert install, "the README's install step does not install the documentation"
+    installed = {Path(p).name: p for p in install.group(1).split()}
+    for url in docs:
+        assert url.startswith("file:///usr/share/doc/slipd/"), url
+        name = url.rsplit("/", 1)[1]
+        assert name in installed and (ROOT / installed[name]).is_file(), url
+    headings = set(re.findall(r"^## (.+)$", readme, re.M))
+    cited = []
+    for f in (ROOT / "systemd").iterdir():
+        cited += re.findall(r'README, "([^"]+)"', f.read_text())
+    assert cited and set(cited) <= headings, set(cited) - headings
+
+
+def test_the_install_ships_an_operators_group_and_says_a_new_login_is_needed():
+    import tomllib
+
+    readme = (ROOT / "README.md").read_text()
+    sysusers = (ROOT / "systemd" / "slipd.sysusers.conf").read_text()
+    lines = [x.split() for x in sysusers.splitlines() if x and not x.startswith("#")]
+    assert ["g", "slipd-operators", "-"] in lines and any(x[:2] == ["u", "slipd"] for x in lines)
+    sup = [x for x in UNIT.read_text().splitlines() if x.startswith("SupplementaryGroups=")]
+    assert "slipd-operators" in sup[0].split("=", 1)[1].split()
+    example = tomllib.loads((ROOT / "etc" / "slipd.toml").read_text())["socket"]
+    assert "slipd-operators" in example["control_gids"]
+    assert example["control_group"] == "slipd-operators"
+    assert "slipd.sysusers.conf" in readme and "usermod -aG slipd,slipd-operators" in readme
+    assert "control_gids" in readme and "new logins only" in readme
+    doc = (ROOT / "docs" / "real-robot.md").read_text()
+    assert "control_gids" in doc and "new logins only" in doc
+
+
+@pytest.mark.skipif(shutil.which("systemd-sysusers") is None, reason="no systemd-sysusers")
+def test_sysusers_file_creates_the_user_and_groups(tmp_path):
+    (tmp_path / "etc").mkdir()
+    p = subprocess.run(["systemd-sysusers", f"--root={tmp_path}",
+                        str(ROOT / "systemd" / "slipd.sysusers.conf")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    groups = (tmp_path / "etc" / "group").read_text()
+    assert re.search(r"^slipd:", groups, re.M) and re.search(r"^slipd-operators:", groups, re.M)
+    assert re.search(r"^slipd:", (tmp_path / "etc" / "passwd").read_text(), re.M)
+
+
+@pytest.mark.parametrize("channel", ["can0", "can-left", "vcan.1", "can_2"])
+def test_the_dropin_binds_to_the_configured_channels_device(tmp_path, channel):
+    from slipd.cli import main
+    from slipd.commands.systemd_dropin import DROPIN_NAME, device_unit
+
+    if shutil.which("systemd-escape"):
+        esc = subprocess.run(["systemd-escape", channel], capture_output=True, text=True)
+        assert device_unit(channel) == f"sys-subsystem-net-devices-{esc.stdout.strip()}.device"
+    cfg = tmp_path / "slipd.toml"
+    cfg.write_text(f'[can]\ninterface = "socketcan"\nchannel = "{channel}"\n')
+    out = tmp_path / "slipd.service.d"
+    assert main(["systemd-dropin", "--config", str(cfg), "--directory", str(out)]) == 0
+    text = (out / DROPIN_NAME).read_text()
+    assert f"BindsTo={device_unit(channel)}\n" in text
+    assert f"After={device_unit(channel)}\n" in text
+
+
+def test_no_dropin_for_a_bus_that_is_not_a_network_interface(tmp_path, capsys):
+    from slipd.cli import main
+
+    cfg = tmp_path / "slipd.toml"
+    cfg.write_text('[can]\ninterface = "virtual"\nchannel = "x"\n')
+    assert main(["systemd-dropin", "--config", str(cfg), "--directory",
+                 str(tmp_path / "d")]) == 0
+    assert "not a SocketCAN" in capsys.readouterr().out and not (tmp_path / "d").exists()
+
+
+@needs_systemd
+def test_unit_with_its_dropin_verifies(tmp_path):
+    from slipd.commands.systemd_dropin import DROPIN_NAME, dropin_text
+
+    prefix = Path(sys.executable).parent.parent
+    unit = tmp_path / "slipd.service"
+    unit.write_text(UNIT.read_text().replace(f"{INSTALL_PREFIX}/bin/", f"{prefix}/bin/"))
+    d = tmp_path / "slipd.service.d"
+    d.mkdir()
+    (d / DROPIN_NAME).write_text(dropin_text("can0", "/etc/slipd/slipd.toml"))
+    p = _analyze("verify", str(unit))
+    assert p.returncode == 0, p.stderr
+    assert "slipd.service" not in p.stderr, p.stderr

@@ -185,9 +185,24 @@ def test_replace_revalidates():
 
 
 def test_check_config_cli(tmp_path, capsys):
-    assert main(["check-config", str(EXAMPLE)]) == 0
+    import grp
+
+    # The example names the install's group (systemd/slipd.sysusers.conf);
+    # where it does not exist, check-config says so and how to make it.
+    try:
+        grp.getgrnam("slipd-operators")
+    except KeyError:
+        assert main(["check-config", str(EXAMPLE)]) == 2
+        err = capsys.readouterr().err
+        assert "'slipd-operators' does not exist" in err and "sysusers" in err
+        example = tmp_path / "slipd.toml"
+        example.write_text(EXAMPLE.read_text().replace('"slipd-operators"',
+                                                       repr(grp.getgrgid(0).gr_name)))
+    else:
+        example = EXAMPLE
+    assert main(["check-config", str(example)]) == 0
     out = capsys.readouterr().out
-    assert out.startswith(f"ok: {EXAMPLE}") and "socketcan can0" in out
+    assert out.startswith(f"ok: {example}") and "socketcan can0" in out
     bad = tmp_path / "bad.toml"
     bad.write_text("[loop]\nrate_hz = 5000\n")
     assert main(["check-config", str(bad)]) == 2
@@ -245,3 +260,25 @@ def test_governor_probing_keys_reach_the_governor():
     assert got == (False, 0.03, 2.0, 8.0)
     assert config.from_dict({"can": {"interface": "virtual", "channel": "x"}}
                             ).governor_params().probing is True
+
+
+def test_control_ids_may_be_names():
+    """socket.control_gids = ["slipd-operators"] (the install's group) is a
+    configuration; the names become ids when the daemon starts."""
+    import grp
+    import pwd
+
+    from slipd.control.server import policy_from
+
+    cfg = config.from_dict({"socket": {"control_gids": ["slipd-operators", 5],
+                                       "control_uids": ["root", 7]}})
+    assert cfg.socket.control_gids == ["slipd-operators", 5]
+    for bad in ([-1], [True], [""], "slipd-operators", [1.5]):
+        with pytest.raises(config.ConfigError) as e:
+            config.from_dict({"socket": {"control_gids": bad}})
+        assert e.value.key == "socket.control_gids" and "ids >= 0 or names" in str(e.value)
+    root_group = grp.getgrgid(0).gr_name
+    p = policy_from([pwd.getpwuid(0).pw_name], [root_group, 5])
+    assert p.control_uids == frozenset({0}) and p.control_gids == frozenset({0, 5})
+    with pytest.raises(ValueError, match="does not exist"):
+        policy_from([], ["no-such-group-slipd"])
