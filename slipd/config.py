@@ -400,6 +400,9 @@ class LimitsConfig:
                                           "0 = the wheels alone")
     workspace_half_width_m: float = _num(1000.0, 0.0, 1e6, "m", "plans and position fixes "
                                          "stay within |x|, |y| <= this", lo_open=True)
+    plan_max_mb: float = _num(32.0, 1.0, 256.0, "MB", "a plan's reference tables at most "
+                              "(64 bytes per loop period, 128 governed: 32 MB is 250 s at "
+                              "1 kHz governed); a longer plan is refused: split it")
 
 
 @dataclass(frozen=True)

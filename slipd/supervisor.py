@@ -63,6 +63,7 @@ from slipd.loop import (
     VelocityCommand,
     axis_state_name,
 )
+from slipd.memory import return_freed_memory
 from slipd.recorder import FlightRecorder
 from slipd.safeio import file_in
 from slipd.safety import DRIVING, Fault, State, WarningCode
@@ -83,6 +84,10 @@ log = logging.getLogger("slipd.supervisor")
 FIX_FUTURE_TOLERANCE_S = 0.05
 
 MAX_TRAJECTORY_S = 600.0
+# Bytes per loop period of a plan: the grid (7 float64) and the arc length;
+# governed, the core's copy of the profile and the path (8 float64).
+PLAN_ROW_BYTES = 8 * 8
+GOVERNED_ROW_BYTES = 8 * 8
 MAX_WAYPOINTS = 1000
 MAX_HEADING_RAD = 20 * math.pi  # ten turns: beyond that an angle is a mistake
 MIN_SIZE_M = 1e-3               # lengths, radii, sizes
@@ -237,6 +242,7 @@ class Supervisor:
         if self._opened:
             return self
         cfg = self.cfg
+        return_freed_memory()  # plans and recordings give their memory back (slipd.memory)
         table = None
         if cfg.drives.require_watchdog and cfg.drives.protocol != "cia402":
             from firmware_io.odrive.endpoints import load_table
@@ -923,6 +929,7 @@ class Supervisor:
         if traj.duration_s > MAX_TRAJECTORY_S:
             raise CommandError(f"trajectory lasts {traj.duration_s:.0f} s; at most "
                                f"{MAX_TRAJECTORY_S:g} s per command")
+        self._check_plan_size(kind, traj.duration_s)
         times = traj.grid_times_s(dt, traj.duration_s)
         with np.errstate(all="ignore"):  # non-finite output is refused just below
             grid = np.ascontiguousarray(traj.sample_array(times))
@@ -946,6 +953,24 @@ class Supervisor:
         return TrajectoryPlan(grid=grid, s_m=s_m, path=traj.path, decel_mps2=limits.d_max,
                               spec=dict(spec), duration_s=float(traj.duration_s),
                               governor=governor)
+
+    def plan_bytes(self, duration_s: float) -> int:
+        """The reference tables of a plan lasting ``duration_s``: the grid and
+        the arc length per loop period, and the governor's eight tables."""
+        rows = int(math.ceil(duration_s * self.cfg.loop.rate_hz)) + 2
+        return rows * (PLAN_ROW_BYTES + (GOVERNED_ROW_BYTES if self.cfg.governor.enabled
+                                         else 0))
+
+    def _check_plan_size(self, kind: str, duration_s: float) -> None:
+        need = self.plan_bytes(duration_s)
+        cap = self.cfg.limits.plan_max_mb * 1e6
+        if need > cap:
+            per_s = self.plan_bytes(1.0) - self.plan_bytes(0.0)
+            raise CommandError(
+                f"the {kind} lasts {duration_s:.0f} s: {need / 1e6:.1f} MB of plan, more than "
+                f"limits.plan_max_mb = {self.cfg.limits.plan_max_mb:g} MB (at most "
+                f"{cap / per_s:.0f} s at {self.cfg.loop.rate_hz:g} Hz); split it into "
+                "shorter plans")
 
     def _check_followable(self, kind: str, grid: np.ndarray, s_m: np.ndarray,
                           length_m: float, limits: trajectory.MotionLimits) -> None:

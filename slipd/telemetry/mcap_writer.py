@@ -6,18 +6,24 @@ software version as metadata.
 
 Writing is done by whichever thread calls it -- the supervisor's recording
 worker or housekeeping, the demo between runs -- from a snapshot of the
-ring buffer; never by the loop thread. A file appears atomically (written in
-memory, then slipd.docfile.atomic_write) and its content depends only on the
+ring buffer; never by the loop thread. A file appears atomically (written to
+a temporary ``.<name>.<random>.tmp`` beside it, fsynced, then renamed, as
+slipd.docfile.atomic_write does) and its content depends only on the
 columns given: log times are the loop's clock plus ``time_offset_s`` (0 for
 lockstep runs, so two runs of one scenario give the same bytes).
+
+Memory stays bounded whatever the length of the run: messages are encoded
+ENCODE_BLOCK rows at a time and go straight into the file's chunks (a 30 s
+fault dump of every topic encoded at once held ~100 MB of message objects,
+and the whole file once more in memory).
 """
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import os
+import tempfile
 import time
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -26,7 +32,6 @@ from typing import Any
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from slipd.docfile import atomic_write
 from slipd.telemetry import channels as ch
 
 COMPRESSIONS: dict[str, CompressionType] = {
@@ -36,6 +41,7 @@ COMPRESSIONS: dict[str, CompressionType] = {
 RECORDING_MODE = 0o640
 METADATA_NAME = "slipd"
 FORMAT_VERSION = "1"  # of the topic set; a reader refuses another
+ENCODE_BLOCK = 1000   # rows encoded at a time
 
 
 def _software_version() -> str:
@@ -54,8 +60,12 @@ class McapRecording:
             raise ValueError(f"compression {compression!r} is not one of "
                              f"{', '.join(COMPRESSIONS)}")
         self.path = Path(path)
-        self._buf = io.BytesIO()
-        self._writer = Writer(self._buf, compression=COMPRESSIONS[compression])
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.",
+                                   suffix=".tmp")
+        self._tmp = Path(tmp)
+        self._file = os.fdopen(fd, "wb")
+        self._writer = Writer(self._file, compression=COMPRESSIONS[compression])
         self._writer.start(profile="", library=f"slipd {_software_version()}")
         self._schemas: dict[str, int] = {}
         self._topics: set[str] = set()
@@ -88,33 +98,43 @@ class McapRecording:
         n = int(t_s.shape[0])
         ns = ch.stamps_ns(t_s, time_offset_s)
         fields = [f for f in columns if f != "t_s"]
-        streams: list[tuple[int, str, list[bytes]]] = []
+        # (channel, topic, encoder of rows [i0, i1))
+        streams: list[tuple[int, str, Any]] = []
         for topic in ch.topics_for(fields):
             cid = self._channel(prefix + topic.name, topic.schema_name, ch.topic_schema(topic))
-            streams.append((cid, prefix + topic.name, ch.encode_topic(topic, columns)))
+            cols = {f: columns[f] for f in ("t_s", *topic.fields)}
+            streams.append((cid, prefix + topic.name,
+                            lambda i0, i1, topic=topic, cols=cols: ch.encode_topic(
+                                topic, {k: v[i0:i1] for k, v in cols.items()})))
         for topic_name, schema_name, src in ch.FOXGLOVE_TOPICS:
             if all(f in columns for f in src):
                 cid = self._channel(prefix + topic_name, schema_name,
                                     ch.FOXGLOVE_SCHEMAS[schema_name])
+                cols = {f: columns[f] for f in src}
                 streams.append((cid, prefix + topic_name,
-                                ch.encode_foxglove(schema_name, columns, src, ns)))  # type: ignore[arg-type]
+                                lambda i0, i1, sn=schema_name, cols=cols, src=src:
+                                ch.encode_foxglove(sn, {k: v[i0:i1] for k, v in cols.items()},
+                                                   src, ns[i0:i1])))
         events = self._events(columns, t_s, ns, faults)
         ev_cid = self._channel(prefix + ch.EVENTS_TOPIC, "foxglove.Log",
                                ch.FOXGLOVE_SCHEMAS["foxglove.Log"])
         add = self._writer.add_message
         # Interleaved in time, so that a chunk holds every topic of its span.
         ev = 0
-        for i in range(n):
-            t = int(ns[i])
-            while ev < len(events) and events[ev][0] <= i:
-                add(ev_cid, log_time=int(events[ev][1]), data=events[ev][2],
-                    publish_time=int(events[ev][1]), sequence=ev)
-                ev += 1
-            for cid, _, msgs in streams:
-                add(cid, log_time=t, data=msgs[i], publish_time=t, sequence=i)
-            # A running loop waiting for the GIL gets it now, not at the end
-            # of the switch interval (a recording takes seconds of Python).
-            time.sleep(0)
+        for i0 in range(0, n, ENCODE_BLOCK):
+            i1 = min(n, i0 + ENCODE_BLOCK)
+            block = [(cid, enc(i0, i1)) for cid, _, enc in streams]
+            for i in range(i0, i1):
+                t = int(ns[i])
+                while ev < len(events) and events[ev][0] <= i:
+                    add(ev_cid, log_time=int(events[ev][1]), data=events[ev][2],
+                        publish_time=int(events[ev][1]), sequence=ev)
+                    ev += 1
+                for cid, msgs in block:
+                    add(cid, log_time=t, data=msgs[i - i0], publish_time=t, sequence=i)
+                # A running loop waiting for the GIL gets it now, not at the end
+                # of the switch interval (a recording takes seconds of Python).
+                time.sleep(0)
         for _, t_ev, data in events[ev:]:
             add(ev_cid, log_time=int(t_ev), data=data, publish_time=int(t_ev), sequence=ev)
             ev += 1
@@ -158,10 +178,30 @@ class McapRecording:
 
     def close(self) -> Path:
         """Finish the file and put it in place (atomically, RECORDING_MODE)."""
-        self._writer.finish()
-        atomic_write(self.path, self._buf.getvalue(), mode=RECORDING_MODE)
-        self._buf = io.BytesIO()
+        try:
+            self._writer.finish()
+            os.fchmod(self._file.fileno(), RECORDING_MODE)
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+            os.replace(self._tmp, self.path)
+            dir_fd = os.open(self.path.parent, os.O_RDONLY)
+            try:
+                os.fsync(dir_fd)
+            finally:
+                os.close(dir_fd)
+        except BaseException:
+            self.abort()
+            raise
         return self.path
+
+    def abort(self) -> None:
+        """Drop the file under construction (nothing appears)."""
+        self._file.close()
+        try:
+            self._tmp.unlink()
+        except FileNotFoundError:
+            pass
 
     def __enter__(self) -> McapRecording:
         return self
@@ -169,6 +209,8 @@ class McapRecording:
     def __exit__(self, exc_type: object, *exc: object) -> None:
         if exc_type is None:
             self.close()
+        else:
+            self.abort()
 
 
 def write_mcap(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray],
@@ -176,11 +218,9 @@ def write_mcap(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray],
                compression: str = "zstd", faults: Iterable[Mapping[str, Any]] = (),
                time_offset_s: float = 0.0) -> dict[str, int]:
     """One run to one file; returns its message count by topic."""
-    rec = McapRecording(path, compression)
-    counts = rec.add_run(columns, rate_hz, reason=reason, meta=meta, faults=faults,
-                         time_offset_s=time_offset_s)
-    rec.close()
-    return counts
+    with McapRecording(path, compression) as rec:
+        return rec.add_run(columns, rate_hz, reason=reason, meta=meta, faults=faults,
+                           time_offset_s=time_offset_s)
 
 
 __all__ = ["COMPRESSIONS", "METADATA_NAME", "McapRecording", "RECORDING_MODE", "write_mcap"]

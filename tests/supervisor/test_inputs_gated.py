@@ -76,6 +76,7 @@ def test_a_fix_time_stamp_must_be_near_now(make_rig, age_s, msg):
     ({"type": "waypoints", "points": [[0, 0], [True, 1]]}, "pairs of numbers"),
     ({"type": "waypoints", "points": [[0, 0], [1, 0]] * 600}, "2 to 1000"),
     ({"type": "line", "length_m": 1e300}, "length_m=1e+300 must be in"),
+    ({"type": "line", "length_m": 290.0}, "37.3 MB of plan, more than limits.plan_max_mb"),
     ({"type": "circle", "radius_m": 1e-300}, "radius_m=1e-300 must be in"),
     ({"type": "circle", "radius_m": 1.0, "turns": True}, "turns=True must be a finite"),
     ({"type": "circle", "radius_m": 1.0, "direction": True}, "direction=True must be 1 or -1"),
