@@ -8,7 +8,7 @@ zeros         one connection sending zero-length frames (64 KiB at a time) and
               reading whatever replies come back
 pings         one connection sending pings pipelined (256 per write) and reading
               whatever replies come back
-estops N      N rounds of: reset, a long plan (start a 290 m line) on one
+estops N      N rounds of: reset, a long plan (start a 240 m line, near limits.plan_max_mb) on one
               connection, then (0-150 ms later, while it plans) an estop on a
               fresh connection to the control socket (as slipctl estop does),
               timed from connect to reply; prints the
@@ -132,7 +132,7 @@ def estops(path: str, n: int) -> None:
             c.sendall(frame("reset", rid=1))
             read_reply(c, 1)
         planner = connect(path, 10.0)
-        planner.sendall(frame("start", {"trajectory": {"type": "line", "length_m": 290.0}},
+        planner.sendall(frame("start", {"trajectory": {"type": "line", "length_m": 240.0}},
                               rid=2))
         time.sleep(rng.uniform(0.0, 0.15))
         t0 = time.monotonic()

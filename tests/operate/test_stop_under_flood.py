@@ -1,6 +1,7 @@
 """A stop always gets through (issue 12, item 1): root's estop is answered
 within p99 < 50 ms and max < 100 ms while a status-only user holds 500
-connections, floods zero-length frames, and a 290 m line is being planned.
+connections, floods zero-length frames, and a 240 m line (near
+limits.plan_max_mb) is being planned.
 
 A real-time test: the daemon (a lockstep rig stepped at real time, with the
 control server) runs in this process, every client in a process of its own.
