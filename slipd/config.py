@@ -276,8 +276,12 @@ class DrivesConfig:
     emcy_storm_per_s: int = _num(20, 1, 100_000, "1/s", "CiA 402: EMCY frames within one "
                                  "second that are a storm (fault 60)")
     undervoltage_fault_v: float = _num(0.0, 0.0, 100.0, "V",
-                                       "bus voltage under this faults while driving; 0 = only "
-                                       "the drive's own trip level")
+                                       "bus voltage under this faults while driving; 0 = "
+                                       "derived: 80 % of the first voltage the drives report "
+                                       "(19.2 V on a 24 V bus)")
+    undervoltage_check: bool = _plain(True, "false: no undervoltage fault, only the drive's "
+                                      "own trip level (needed to run without a bus voltage "
+                                      "reading, health_poll_period_s = 0)")
 
 
 @dataclass(frozen=True)
@@ -939,6 +943,11 @@ def _cross_checks(cfg: Config) -> None:
     except ValueError as exc:
         raise ConfigError("governor", str(exc)) from None
     d = cfg.drives
+    if d.undervoltage_check and d.health_poll_period_s == 0:
+        raise ConfigError("drives.undervoltage_check",
+                          "the undervoltage check needs the drives' bus voltage, which "
+                          "drives.health_poll_period_s = 0 never reads: poll it, or set "
+                          "drives.undervoltage_check = false to run without the check")
     if d.temperature_derate_c >= d.temperature_fault_c:
         raise ConfigError("drives.temperature_derate_c",
                           f"{d.temperature_derate_c:g} C must be below drives.temperature_fault_c"

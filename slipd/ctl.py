@@ -96,6 +96,10 @@ def status_lines(s: dict[str, Any]) -> list[str]:
                      f"{_fmt(d.get('motor_temperature_c'), 'C', 1)}  Iq "
                      f"{_fmt(d.get('iq_measured_a'), 'A')}"
                      + (f"  ({d['source']})" if d.get("source") else "")))
+    if health.get("enabled") and health.get("undervoltage_source"):
+        uv = health.get("undervoltage_v")
+        rows.append(("undervoltage", f"{_fmt(uv, 'V') if uv else 'not yet'}  "
+                                     f"({health['undervoltage_source']})"))
     if health.get("enabled") and health.get("torque_derate", 1.0) < 1.0:
         rows.append(("torque derate", f"{_fmt(health.get('torque_derate'))} (hot drive)"))
     if imu.get("present"):

@@ -55,7 +55,7 @@ FAULT_HELP: dict[str, CodeHelp] = {
         "or limits.a_max_mps2"),
     "DRIVE_UNDERVOLTAGE": CodeHelp(
         "a drive's bus voltage (CiA 402: its DC link circuit voltage 0x6079) fell under "
-        "drives.undervoltage_fault_v",
+        "drives.undervoltage_fault_v (0: 80 % of the first voltage the drives reported)",
         "charge or replace the battery; check the supply wiring and connectors for voltage "
         "drop under load (slipctl status shows the bus voltage and current)"),
     "CAN_BUS_OFF": CodeHelp(

@@ -12,9 +12,12 @@ the drive's other frames (the loop drains the bus) and are judged here:
   ``drives.temperature_derate_c`` scales the torque limit down linearly, to
   0 at ``drives.temperature_fault_c``; at or above that the loop faults
   (DRIVE_OVER_TEMPERATURE) before the drive's own limit trips;
-* a bus voltage under ``drives.undervoltage_fault_v`` (0: not checked; the
-  drive's own trip level still disarms it, seen as DRIVE_ERROR) faults
-  (DRIVE_UNDERVOLTAGE).
+* a bus voltage under ``drives.undervoltage_fault_v`` faults
+  (DRIVE_UNDERVOLTAGE); 0 (the default) derives it from the first voltage
+  a drive reports: DERIVED_SHARE (80 %) of it (24 V read: 19.2 V), so a
+  sagging 24 V bus faults long before the drive's own trip level (ODrive:
+  about 10.5 V) would disarm it; ``drives.undervoltage_check = false``
+  turns the check off.
 * a kind a drive has not answered for ``STALE_ROUNDS`` rounds (a drive or
   filter that drops RTRs) is a warning, once per drive and kind until it
   answers again: the protection it feeds is blind meanwhile.
@@ -48,6 +51,17 @@ KINDS: tuple[str, ...] = ("bus", "temperature", "iq")
 STALE_ROUNDS = 5  # answers missing for this many polling rounds: warn
 NAMES = ("left", "right")
 CIA402_JUDGED_PER_PERIOD = 10  # CiA 402 voltages judged this often per poll period
+# The derived threshold: this share of the first bus voltage the drives
+# report (at rest, before any torque): 19.2 V on a 24 V supply; a full
+# lithium pack (4.2 V a cell) faults at 3.36 V a cell, a full 24 V lead-acid
+# one (25.5 V) at 20.4 V, under its empty 21 V.
+DERIVED_SHARE = 0.8
+MIN_READING_V = 5.0  # under this a drive is not powered: nothing to derive from
+
+
+def derived_undervoltage(reading_v: float) -> float:
+    """The undervoltage threshold [V] for a bus first read at ``reading_v``."""
+    return DERIVED_SHARE * reading_v
 
 
 class HealthMonitor:
@@ -55,7 +69,13 @@ class HealthMonitor:
         d = cfg.drives
         self.derate_c = d.temperature_derate_c
         self.fault_c = d.temperature_fault_c
-        self.undervoltage_v = d.undervoltage_fault_v
+        self.undervoltage_v = d.undervoltage_fault_v if d.undervoltage_check else 0.0
+        self._derive = d.undervoltage_check and d.undervoltage_fault_v == 0
+        self.undervoltage_source = ("off (drives.undervoltage_check = false)"
+                                    if not d.undervoltage_check else
+                                    "drives.undervoltage_fault_v" if not self._derive else
+                                    "derived at the first bus voltage reading (none yet)")
+        self._threshold_label = "drives.undervoltage_fault_v"
         self.axes: list[tuple[str, ODriveAxis]] = [
             (NAMES[i], a) for i, a in enumerate(drivers) if isinstance(a, ODriveAxis)]
         self._slots = [(axis, kind) for kind in KINDS for _n, axis in self.axes]
@@ -152,7 +172,7 @@ class HealthMonitor:
                 if v < self.undervoltage_v:
                     fault = (FaultCode.DRIVE_UNDERVOLTAGE,
                              f"{name} drive (node {axis.node_id}) bus at {v:.2f} V, under "
-                             f"drives.undervoltage_fault_v = {self.undervoltage_v:g} V")
+                             f"{self._threshold_name()} = {self.undervoltage_v:g} V")
         for name, cax in self.cia:
             side = NAMES.index(name)
             got = cax.node.dc_link
@@ -162,12 +182,24 @@ class HealthMonitor:
             if self.undervoltage_v > 0 and fault is None and v < self.undervoltage_v:
                 fault = (FaultCode.DRIVE_UNDERVOLTAGE,
                          f"{name} drive (CiA 402 node {cax.node_id}) DC link at {v:.2f} V "
-                         f"(0x6079), under drives.undervoltage_fault_v = "
+                         f"(0x6079), under {self._threshold_name()} = "
                          f"{self.undervoltage_v:g} V")
+        if self._derive:
+            got = [v for v in volts if math.isfinite(v) and MIN_READING_V <= v < 1000.0]
+            if got:
+                self.undervoltage_v = derived_undervoltage(got[0])
+                self._derive = False
+                self.undervoltage_source = (f"derived: {DERIVED_SHARE:.0%} of the first "
+                                            f"reading, {got[0]:.2f} V")
+                self._threshold_label = (f"the derived threshold ({DERIVED_SHARE:.0%} of "
+                                         f"the first reading, {got[0]:.2f} V)")
         self.factor = factor
         self.bus_voltage_v = (volts[0], volts[1])
         self.hottest_c = (hottest[0], hottest[1])
         return fault
+
+    def _threshold_name(self) -> str:
+        return self._threshold_label
 
     def stale(self, now: float) -> list[str]:
         """Warnings, once each, for a kind a drive has stopped answering."""
@@ -238,9 +270,11 @@ class HealthMonitor:
                 "source": n.dc_link_source(), "rejected": n.dc_link_rejected,
                 "error": n.dc_link_error or None})
         return {"enabled": self.enabled, "poll_every_cycles": self.every,
+                "undervoltage_v": self.undervoltage_v or None,
+                "undervoltage_source": self.undervoltage_source,
                 "requests": self.requests, "send_errors": self.send_errors,
                 "torque_derate": self.factor,
                 "bus_load_bits_per_s": self.bus_load_bits_per_s(), "drives": drives}
 
 
-__all__ = ["HealthMonitor", "KINDS"]
+__all__ = ["HealthMonitor", "KINDS", "derived_undervoltage"]

@@ -87,10 +87,40 @@ def test_undervoltage_is_a_fault(make_rig):
 
 
 def test_off_sends_no_request(make_rig):
-    rig = make_rig(sections={"drives": {"health_poll_period_s": 0.0}})
+    rig = make_rig(sections={"drives": {"health_poll_period_s": 0.0,
+                                        "undervoltage_check": False}})
     rig.run_for(0.5)
     h = rig.sup.status()["health"]
     assert not h["enabled"] and h["requests"] == 0 and h["bus_load_bits_per_s"] == 0.0
+
+
+@pytest.mark.parametrize("protocol", ["odrive", "cia402"])
+def test_undervoltage_threshold_is_derived_from_the_drives_voltage(make_rig, protocol):
+    """undervoltage_fault_v = 0 (the default): 80 % of the first reading
+    (24 V: 19.2 V), so 18 V on a 24 V bus faults while driving, above the
+    drives' own trip levels."""
+    rig = make_rig(protocol=protocol)
+    running(rig)
+    h = rig.sup.status()["health"]
+    assert h["undervoltage_v"] == pytest.approx(19.2)
+    assert h["undervoltage_source"] == "derived: 80% of the first reading, 24.00 V"
+    from slipd.ctl import status_lines
+
+    assert any("undervoltage" in x and "19.2" in x for x in status_lines(rig.sup.status()))
+    rig.robot.drives[0].set_bus_voltage(18.0)
+    rig.run_for(0.15)
+    f = rig.sup.fault
+    assert rig.sup.state is State.FAULT and f.code is FaultCode.DRIVE_UNDERVOLTAGE, f
+    assert "18.00 V" in f.reason and \
+        "the derived threshold (80% of the first reading, 24.00 V) = 19.2 V" in f.reason
+    assert all(d.torque_command() == 0.0 for d in rig.robot.drives)
+
+
+def test_no_undervoltage_check_without_bus_voltage_unless_configured():
+    with pytest.raises(config.ConfigError) as e:
+        config.from_dict({"drives": {"health_poll_period_s": 0.0}})
+    assert e.value.key == "drives.undervoltage_check" and "\n" not in str(e.value)
+    config.from_dict({"drives": {"health_poll_period_s": 0.0, "undervoltage_check": False}})
 
 
 def test_derate_must_be_below_fault():
@@ -269,7 +299,8 @@ def test_cia402_absurd_dc_link_reading_is_said_once_and_changes_nothing(make_rig
 
 
 def test_cia402_drive_trips_by_itself_below_its_own_level(make_rig):
-    rig = make_rig(protocol="cia402")  # undervoltage_fault_v = 0: the drive's own trip
+    # the check off: the drive's own trip
+    rig = make_rig(protocol="cia402", sections={"drives": {"undervoltage_check": False}})
     running(rig)
     rig.robot.drives[0].set_bus_voltage(9.0)
     rig.wait_state(State.FAULT, 0.05)

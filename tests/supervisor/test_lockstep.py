@@ -65,7 +65,8 @@ def test_two_runs_are_bit_identical_even_under_load():
 
 def test_simulated_time_is_what_the_components_see():
     # (health polling off: its requests and answers are counted in test_health)
-    with lockstep_rig("floor-a", sections={"drives": {"health_poll_period_s": 0.0}}) as ls:
+    with lockstep_rig("floor-a", sections={"drives": {"health_poll_period_s": 0.0,
+                                                      "undervoltage_check": False}}) as ls:
         t0 = ls.clock()
         ls.step(250)
         assert ls.t_s == pytest.approx(0.25, abs=1e-12)
