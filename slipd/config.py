@@ -484,7 +484,8 @@ class SocketConfig:
 
         return ServerLimits(self.max_connections, self.reserved_control_connections,
                             self.max_connections_per_uid, self.idle_timeout_s,
-                            self.read_timeout_s, self.slow_timeout_s)
+                            self.read_timeout_s, self.slow_timeout_s,
+                            self.max_control_connections)
 
 
 @dataclass(frozen=True)

@@ -204,12 +204,15 @@ def test_slipd_run_serves_both_sockets(tmp_path):
     from slipd.commands.run import _start_socket
 
     cfg = config.from_dict({"socket": {"path": str(tmp_path / "slipd.sock"),
-                                       "max_connections": 10, "idle_timeout_s": 7.0}})
+                                       "max_connections": 10, "idle_timeout_s": 7.0,
+                                       "max_control_connections": 5}})
     server = _start_socket(cfg, object(), argparse.Namespace(no_socket=False, socket=None))
     try:
         assert server.limits.max_connections == 10 and server.limits.idle_timeout_s == 7.0
+        assert server.limits.max_control_connections == 5
         assert oct(os.stat(tmp_path / "slipd.sock").st_mode & 0o777) == "0o660"
         assert oct(os.stat(tmp_path / "slipd-control.sock").st_mode & 0o777) == "0o600"
+        assert oct(os.stat(tmp_path / "slipd-stop.sock").st_mode & 0o777) == "0o600"
     finally:
         server.stop()
 
