@@ -76,7 +76,7 @@ def stop_socket_path(path: str | os.PathLike[str]) -> str:
 
 
 def send_stop_datagram(path: str | os.PathLike[str], cmd: str,
-                       timeout_s: float = 1.0) -> Any:
+                       timeout_s: float = 2.0) -> Any:
     """Send ``cmd`` (stop or estop) as one datagram to the stop socket beside
     the public socket ``path`` and return its result: the way through when
     every connection slot is taken. ControlError on an error reply,
@@ -181,7 +181,10 @@ class ControlClient:
         assert self._sock is not None
         rid = next(self._ids)
         try:
-            self._sock.sendall(P.request_frame(cmd, args, rid))
+            try:
+                self._sock.sendall(P.request_frame(cmd, args, rid))
+            except (BrokenPipeError, ConnectionResetError):
+                pass  # refused before we sent: its one-line reason waits to be read
             reply = self._receive(rid)
         except TimeoutError:
             raise DaemonUnreachable(f"slipd did not answer {cmd!r} within "
