@@ -11,7 +11,8 @@ from slipd import __version__
 
 # Subcommand modules under slipd.commands, in help order.
 COMMANDS = ("demo", "sim", "run", "check_config", "drives", "virtual_robot", "plot",
-            "traction_map", "fault_codes", "ros2_bridge")
+            "traction_map", "migrate_weights", "systemd_dropin", "fault_codes",
+            "ros2_bridge")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -16,6 +16,8 @@ Layout (see etc/slipd.toml for a documented example)::
     [governor]     traction-aware references: mu_hat estimate, reference governor
     [stop]         fault reaction: stop category per fault group, controlled-stop bounds
     [log]          log level
+    [recorder]     retention of the recordings directory
+    [position]     position fixes over UDP
 
 An error names the key, the value and what is allowed, e.g.
 ``loop.rate_hz = 5000: must be a number in [100, 2000] Hz``. Unknown keys are
@@ -89,6 +91,11 @@ def _plain(default: Any, doc: str = "") -> Any:
     if isinstance(default, (list, dict)):
         return field(default_factory=lambda: type(default)(default), metadata=_spec(doc=doc))
     return field(default=default, metadata=_spec(doc=doc))
+
+
+def _ids(doc: str = "") -> Any:
+    """A list of numeric ids or names (users, groups), resolved at start."""
+    return field(default_factory=list, metadata={**_spec(doc=doc), "ids": True})
 
 
 def _path(default: str | None, doc: str = "") -> Any:
@@ -272,8 +279,12 @@ class DrivesConfig:
     emcy_storm_per_s: int = _num(20, 1, 100_000, "1/s", "CiA 402: EMCY frames within one "
                                  "second that are a storm (fault 60)")
     undervoltage_fault_v: float = _num(0.0, 0.0, 100.0, "V",
-                                       "bus voltage under this faults while driving; 0 = only "
-                                       "the drive's own trip level")
+                                       "bus voltage under this faults while driving; 0 = "
+                                       "derived: 80 % of the first voltage the drives report "
+                                       "(19.2 V on a 24 V bus)")
+    undervoltage_check: bool = _plain(True, "false: no undervoltage fault, only the drive's "
+                                      "own trip level (needed to run without a bus voltage "
+                                      "reading, health_poll_period_s = 0)")
 
 
 @dataclass(frozen=True)
@@ -319,7 +330,12 @@ class ControllerConfig:
     kind: str = _choice("nn", ("nn", "pd", "nn-norobust", "ct", "nn-residual"),
                         "nn: the paper's law; nn-residual: ct's nominal model plus the "
                         "network learning only the residual")
-    gains: dict[str, Any] = _plain({}, "slipd.gains names; missing ones take defaults")
+    gains: dict[str, Any] = _plain({}, "slipd.gains names; missing ones take defaults; "
+                                   "numbers only, each within gain_ranges")
+    gain_ranges: dict[str, Any] = _plain({}, "[lo, hi] per gain name: the range the "
+                                         "configured gains and `slipctl gains set` must keep "
+                                         "to; a gain left out has slipd.gains.GAIN_RANGES' "
+                                         "(which these may only narrow)")
 
 
 @dataclass(frozen=True)
@@ -391,6 +407,9 @@ class LimitsConfig:
                                           "0 = the wheels alone")
     workspace_half_width_m: float = _num(1000.0, 0.0, 1e6, "m", "plans and position fixes "
                                          "stay within |x|, |y| <= this", lo_open=True)
+    plan_max_mb: float = _num(32.0, 1.0, 256.0, "MB", "a plan's reference tables at most "
+                              "(64 bytes per loop period, 128 governed: 32 MB is 250 s at "
+                              "1 kHz governed); a longer plan is refused: split it")
 
 
 @dataclass(frozen=True)
@@ -432,9 +451,11 @@ class SocketConfig:
     path: str = _path("/run/slipd/slipd.sock", "Unix socket path")
     mode: int = _num(0o660, 0, 0o777, "", "file mode; TOML takes octal, e.g. 0o660")
     group: str | None = _plain(None, "group owning the socket (default: the daemon's)")
-    control_uids: list[int] = _plain([], "uids that may send mutating commands "
+    control_uids: list[int | str] = _ids("uids or user names that may send mutating commands "
                                      "(root and the daemon's own user always may)")
-    control_gids: list[int] = _plain([], "gids likewise; the peer's supplementary groups count")
+    control_gids: list[int | str] = _ids("gids or group names likewise (e.g. "
+                                         "\"slipd-operators\", systemd/slipd.sysusers.conf); "
+                                         "the peer's supplementary groups count")
     max_requests_per_s: float = _num(500.0, 10.0, 100000.0, "1/s",
                                      "requests beyond this are delayed, not served at once")
     max_busy_share: float = _num(0.1, 0.01, 1.0, "", "at most this share of one core goes to "
@@ -448,8 +469,12 @@ class SocketConfig:
     max_connections: int = _num(64, 2, 4096, "", "open connections at most")
     reserved_control_connections: int = _num(8, 1, 4095, "", "of max_connections, kept for "
                                              "peers that may control (a stop always finds one)")
-    max_connections_per_uid: int = _num(16, 1, 4096, "", "connections one status-only uid "
-                                        "may hold")
+    max_connections_per_uid: int = _num(16, 1, 4096, "", "connections one uid (control "
+                                        "users too) may hold on each socket")
+    max_control_connections: int = _num(16, 1, 4096, "", "the control socket's own table "
+                                        "(the public socket's connections never take these); "
+                                        "stop and estop that find it full go through the stop "
+                                        "socket")
     idle_timeout_s: float = _num(60.0, 0.1, 86400.0, "s", "a connection silent this long is "
                                  "closed", lo_open=False)
     read_timeout_s: float = _num(5.0, 0.1, 600.0, "s", "a frame must arrive whole within this")
@@ -462,7 +487,8 @@ class SocketConfig:
 
         return ServerLimits(self.max_connections, self.reserved_control_connections,
                             self.max_connections_per_uid, self.idle_timeout_s,
-                            self.read_timeout_s, self.slow_timeout_s)
+                            self.read_timeout_s, self.slow_timeout_s,
+                            self.max_control_connections)
 
 
 @dataclass(frozen=True)
@@ -486,6 +512,31 @@ class TelemetryConfig:
                              "free one)")
     allow_remote: bool = _plain(False, "let live_address and metrics_address be other than "
                                 "loopback (a warning is printed; nothing is authenticated)")
+
+
+@dataclass(frozen=True)
+class PositionConfig:
+    """Absolute position fixes over UDP (slipd.position_udp: the datagram
+    format and its time bases)."""
+
+    udp: str | None = _plain(None, "HOST:PORT to take fixes on (msgpack datagrams); unset "
+                             "= none (slipctl fix and the socket still take them)")
+    allow_remote: bool = _plain(False, "let udp be other than a loopback address (a localiser "
+                                "on another computer; the unit's IPAddressAllow= must "
+                                "admit it too)")
+    max_clock_offset_s: float = _num(0.05, 0.0, 10.0, "s", "a fix stamped later than now by "
+                                     "more than this is refused (t_realtime_s: the clocks' "
+                                     "synchronisation, chrony or PTP, must be better)")
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """Retention of the recordings directory (slipd.retention)."""
+
+    keep_files: int = _num(20, 0, 100_000, "files", "recordings kept at most, the oldest "
+                           "removed first (never the one being written); 0 = no limit")
+    keep_bytes: int = _num(500_000_000, 0, 1 << 50, "bytes", "their total size at most "
+                           "(a fault dump is 16-21 MB); 0 = no limit")
 
 
 @dataclass(frozen=True)
@@ -645,6 +696,8 @@ class Config:
     log: LogConfig = field(default_factory=LogConfig)
     socket: SocketConfig = field(default_factory=SocketConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    recorder: RecorderConfig = field(default_factory=RecorderConfig)
+    position: PositionConfig = field(default_factory=PositionConfig)
     governor: GovernorConfig = field(default_factory=GovernorConfig)
     stop: StopConfig = field(default_factory=StopConfig)
     ros2: Ros2Config = field(default_factory=Ros2Config)
@@ -683,7 +736,15 @@ class Config:
     def gains(self) -> Any:
         from slipd.gains import gains_from_dict
 
-        return gains_from_dict(self.controller.gains, base=_default_gains())
+        return gains_from_dict(self.controller.gains, base=_default_gains(),
+                               numbers_only=True, ranges=self.gain_ranges())
+
+    def gain_ranges(self) -> dict[str, tuple[float, float, bool]]:
+        """The range of every gain (slipd.gains.GAIN_RANGES, narrowed by
+        controller.gain_ranges)."""
+        from slipd.gains import narrowed_ranges
+
+        return narrowed_ranges(self.controller.gain_ranges)
 
     def rbf_layout(self) -> Any:
         from slipd.rbf import InputScale, grid_layout
@@ -812,6 +873,7 @@ def _section_types() -> dict[str, type]:
         "compensation": CompensationConfig, "rbf": RbfConfig,
         "limits": LimitsConfig, "estimation": EstimationConfig, "state": StateConfig,
         "log": LogConfig, "socket": SocketConfig, "telemetry": TelemetryConfig,
+        "recorder": RecorderConfig, "position": PositionConfig,
         "governor": GovernorConfig, "stop": StopConfig, "ros2": Ros2Config,
     }
 
@@ -852,6 +914,12 @@ def _check_value(key: str, f: dataclasses.Field, value: Any) -> Any:
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise ConfigError(key, f"{shown} must be true or false")
+    elif meta.get("ids"):
+        if not isinstance(value, list) or not all(
+            (isinstance(x, int) and not isinstance(x, bool) and x >= 0)
+            or (isinstance(x, str) and x) for x in value
+        ):
+            raise ConfigError(key, f"{shown} must be a list of ids >= 0 or names")
     elif isinstance(default, list):
         if not isinstance(value, list) or not all(
             isinstance(x, int) and not isinstance(x, bool) for x in value
@@ -887,14 +955,17 @@ def _cross_checks(cfg: Config) -> None:
         raise ConfigError("socket.mode", f"{sc.mode:#o} must let the daemon's group in and "
                           "nobody else write (e.g. 0o660); 0 locks everyone out, o+w lets "
                           "anyone send")
-    for key, ids in (("socket.control_uids", sc.control_uids),
-                     ("socket.control_gids", sc.control_gids)):
-        if any(i < 0 for i in ids):
-            raise ConfigError(key, f"{ids!r} must be ids >= 0")
     if sc.reserved_control_connections >= sc.max_connections:
         raise ConfigError("socket.reserved_control_connections",
                           f"{sc.reserved_control_connections} must be below "
                           f"socket.max_connections = {sc.max_connections}")
+    if cfg.position.udp is not None:
+        from slipd.position_udp import parse_address
+
+        try:
+            parse_address(cfg.position.udp, cfg.position.allow_remote)
+        except ValueError as exc:
+            raise ConfigError("position.udp", str(exc)) from None
     from slipd.telemetry import is_loopback
 
     tm = cfg.telemetry
@@ -917,6 +988,11 @@ def _cross_checks(cfg: Config) -> None:
     except ValueError as exc:
         raise ConfigError("governor", str(exc)) from None
     d = cfg.drives
+    if d.undervoltage_check and d.health_poll_period_s == 0:
+        raise ConfigError("drives.undervoltage_check",
+                          "the undervoltage check needs the drives' bus voltage, which "
+                          "drives.health_poll_period_s = 0 never reads: poll it, or set "
+                          "drives.undervoltage_check = false to run without the check")
     if d.temperature_derate_c >= d.temperature_fault_c:
         raise ConfigError("drives.temperature_derate_c",
                           f"{d.temperature_derate_c:g} C must be below drives.temperature_fault_c"
@@ -970,6 +1046,10 @@ def _cross_checks(cfg: Config) -> None:
     if cfg.rbf.levels ** len(dims) > 128:
         raise ConfigError("rbf.levels", f"{cfg.rbf.levels}^{len(dims)} nodes exceed the 128 "
                           "the core holds; fewer levels or dims")
+    try:
+        cfg.gain_ranges()
+    except ValueError as exc:
+        raise ConfigError("controller.gain_ranges", str(exc)) from None
     try:
         g = cfg.gains()
     except ValueError as exc:

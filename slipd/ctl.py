@@ -117,6 +117,10 @@ def status_lines(s: dict[str, Any]) -> list[str]:
                      f"{_fmt(d.get('motor_temperature_c'), 'C', 1)}  Iq "
                      f"{_fmt(d.get('iq_measured_a'), 'A')}"
                      + (f"  ({d['source']})" if d.get("source") else "")))
+    if health.get("enabled") and health.get("undervoltage_source"):
+        uv = health.get("undervoltage_v")
+        rows.append(("undervoltage", f"{_fmt(uv, 'V') if uv else 'not yet'}  "
+                                     f"({health['undervoltage_source']})"))
     if health.get("enabled") and health.get("torque_derate", 1.0) < 1.0:
         rows.append(("torque derate", f"{_fmt(health.get('torque_derate'))} (hot drive)"))
     if imu.get("present"):
@@ -139,6 +143,22 @@ def status_lines(s: dict[str, Any]) -> list[str]:
                                     f"{bus.get('restarts', 0)}"
                                     + (f"  last: {bus['last_error']}" if bus.get("last_error")
                                        else "")))
+    pu = s.get("position_udp")
+    if pu:
+        rows.append(("position udp", f"{pu.get('address')}  used {pu.get('used', 0)} of "
+                                     f"{pu.get('received', 0)}  stale {pu.get('stale', 0)}  "
+                                     f"future {pu.get('future', 0)}  malformed "
+                                     f"{pu.get('malformed', 0)}  refused {pu.get('refused', 0)}"
+                                     + (f"  last: {pu['last_refusal']}"
+                                        if pu.get("last_refusal") else "")))
+    rec = s.get("recording") or {}
+    if rec.get("directory"):
+        kf, kb = rec.get("keep_files", 0), rec.get("keep_bytes", 0)
+        rows.append(("recordings", f"{rec.get('directory_files', 0)} files "
+                                   f"{rec.get('directory_bytes', 0) / 1e6:.1f} MB in "
+                                   f"{rec['directory']} (keeps {kf or 'any number of'} files, "
+                                   f"{f'{kb / 1e6:g} MB' if kb else 'any size'})  removed "
+                                   f"{rec.get('removed', 0)}"))
     tele = s.get("telemetry") or {}
     if tele.get("live") or tele.get("metrics"):
         rows.append(("telemetry", "  ".join(
@@ -279,15 +299,31 @@ def cmd_velocity(args: argparse.Namespace) -> int:
 
 def _simple(name: str) -> Any:
     def run(args: argparse.Namespace) -> int:
-        with _client(args, control=True) as c:
-            r = c.call(name)
+        try:
+            with _client(args, control=True) as c:
+                r = c.call(name)
+        except (ControlError, DaemonUnreachable) as exc:
+            busy = isinstance(exc, DaemonUnreachable) or exc.code == P.BUSY
+            if name not in P.URGENT_COMMANDS or not busy:
+                raise
+            # Every connection slot taken (or the sockets unreachable): the
+            # stop socket holds no connections, so a stop still gets through.
+            from slipd.control.client import send_stop_datagram
+
+            try:
+                r = send_stop_datagram(args.socket or default_socket_path(), name,
+                                       min(args.timeout, 2.0))
+            except DaemonUnreachable:
+                raise exc from None
+            print(f"{name} (through the stop socket): state {r.get('state', '?')}")
+            return EXIT_OK
         print(f"{name}: state {r.get('state', '?')}")
         return EXIT_OK
     return run
 
 
 def cmd_gains(args: argparse.Namespace) -> int:
-    from slipd.gains import parse_assignments
+    from slipd.gains import parse_values
 
     if args.action == "set" and not args.assignments:
         print("slipctl: gains set needs at least one name=value, e.g. kv=60", file=sys.stderr)
@@ -302,7 +338,7 @@ def cmd_gains(args: argparse.Namespace) -> int:
                     print(f"{k:<18} {_fmt(v, '', 6)}")
             return EXIT_OK
         try:
-            values = parse_assignments(args.assignments)
+            values = parse_values(args.assignments)
         except ValueError as exc:
             print(f"slipctl: {exc}", file=sys.stderr)
             return EXIT_USAGE

@@ -63,17 +63,31 @@ from slipd.loop import (
     VelocityCommand,
     axis_state_name,
 )
+from slipd.memory import return_freed_memory
 from slipd.recorder import FlightRecorder
 from slipd.safeio import file_in
 from slipd.safety import DRIVING, Fault, State, WarningCode
 from slipd.steady_slip import SteadySlip, SteadySlipError, read_steady_slip, save_steady_slip
 from slipd.telemetry.worker import RecordingWorker
 from slipd.traction_map import TractionMap, TractionMapError
-from slipd.weights import WeightsFileError, read_weights, save_weights, set_aside
+from slipd.weights import (
+    LegacyWeightsError,
+    WeightsFileError,
+    read_weights,
+    save_weights,
+    set_aside,
+)
 
 log = logging.getLogger("slipd.supervisor")
+# A fix stamped later than now by more than this is refused: a clock that
+# runs ahead, not a measurement.
+FIX_FUTURE_TOLERANCE_S = 0.05
 
 MAX_TRAJECTORY_S = 600.0
+# Bytes per loop period of a plan: the grid (7 float64) and the arc length;
+# governed, the core's copy of the profile and the path (8 float64).
+PLAN_ROW_BYTES = 8 * 8
+GOVERNED_ROW_BYTES = 8 * 8
 MAX_WAYPOINTS = 1000
 MAX_HEADING_RAD = 20 * math.pi  # ten turns: beyond that an angle is a mistake
 MIN_SIZE_M = 1e-3               # lengths, radii, sizes
@@ -207,10 +221,13 @@ class Supervisor:
         self._cpu_share = 0.0
         self._opened_at = self._clock()
         self.recorder: FlightRecorder | None = None
+        self.position_udp: Any | None = None  # slipd.position_udp.FixListener
         self._record_lock = threading.Lock()
         self._pending_record: tuple[float, float, Path] | None = None  # (due, seconds, path)
         self._recordings: dict[str, Any] = {"fault_dumps": 0, "last_fault_dump": None,
-                                            "last_record": None, "error": ""}
+                                            "last_record": None, "error": "",
+                                            "directory_files": 0, "directory_bytes": 0,
+                                            "removed": 0}
         self._arm_check: Any | None = None  # slipd.arm_check.ArmCheck (drives.require_watchdog)
         # When reset or clear-errors last told the drives to clear their errors.
         self._cleared_at: float | None = None
@@ -227,6 +244,7 @@ class Supervisor:
         if self._opened:
             return self
         cfg = self.cfg
+        return_freed_memory()  # plans and recordings give their memory back (slipd.memory)
         table = None
         if cfg.drives.require_watchdog and cfg.drives.protocol != "cia402":
             from firmware_io.odrive.endpoints import load_table
@@ -236,6 +254,7 @@ class Supervisor:
         self.controller = Controller(cfg.controller.kind, cfg.robot_params(), cfg.gains(),
                                      layout.centres, layout.widths, layout.input_scale)
         self._remove_stale_temporaries()
+        self._prune_recordings()
         self._restore_weights()
         self._restore_traction_map()
         self.estimator = CoreEstimator(cfg.estimation, cfg.robot.wheel_radius_m,
@@ -261,6 +280,7 @@ class Supervisor:
         # binding the servers hold the GIL for tens of milliseconds.
         try:
             self._start_telemetry()
+            self._start_position_udp()
         except BaseException:
             self._stop_telemetry()  # the live view, if the metrics endpoint failed
             self._close_devices()
@@ -303,7 +323,26 @@ class Supervisor:
             if srv is not None:
                 log.info("%s on %s", what, srv.url)
 
+    def _start_position_udp(self) -> None:
+        """Fixes over UDP ([position] udp; slipd.position_udp)."""
+        pc = self.cfg.position
+        if pc.udp is None:
+            return
+        from slipd.position_udp import FixListener, parse_address
+
+        addr, port = parse_address(pc.udp, pc.allow_remote)
+        try:
+            self.position_udp = FixListener(addr, port, self.position_fix, self._clock,
+                                            self.cfg.estimation.fix_max_age_s,
+                                            pc.max_clock_offset_s)
+        except OSError as exc:
+            raise OSError(f"position.udp {pc.udp}: cannot bind: {exc.strerror}") from None
+        log.info("position fixes on udp %s", self.position_udp.address)
+
     def _stop_telemetry(self) -> None:
+        if self.position_udp is not None:
+            self.position_udp.close()
+            self.position_udp = None
         for srv in (self.live, self.metrics):
             if srv is not None:
                 srv.stop()
@@ -499,6 +538,12 @@ class Supervisor:
         assert c is not None
         try:
             w = read_weights(path, c)
+        except LegacyWeightsError as exc:
+            # left where it is for the migration; no checkpoint overwrites it
+            self._refused_checkpoint = True
+            self.weights_note = "weights not restored: " + str(exc)
+            self._warn(self.weights_note)
+            return
         except WeightsFileError as exc:
             self._refused_checkpoint = True
             self.weights_note = "weights not restored: " + self._refuse_file(path, str(exc))
@@ -896,6 +941,7 @@ class Supervisor:
         if traj.duration_s > MAX_TRAJECTORY_S:
             raise CommandError(f"trajectory lasts {traj.duration_s:.0f} s; at most "
                                f"{MAX_TRAJECTORY_S:g} s per command")
+        self._check_plan_size(kind, traj.duration_s)
         times = traj.grid_times_s(dt, traj.duration_s)
         with np.errstate(all="ignore"):  # non-finite output is refused just below
             grid = np.ascontiguousarray(traj.sample_array(times))
@@ -920,6 +966,24 @@ class Supervisor:
         return TrajectoryPlan(grid=grid, s_m=s_m, path=traj.path, decel_mps2=limits.d_max,
                               spec=dict(spec), duration_s=float(traj.duration_s),
                               governor=governor)
+
+    def plan_bytes(self, duration_s: float) -> int:
+        """The reference tables of a plan lasting ``duration_s``: the grid and
+        the arc length per loop period, and the governor's eight tables."""
+        rows = int(math.ceil(duration_s * self.cfg.loop.rate_hz)) + 2
+        return rows * (PLAN_ROW_BYTES + (GOVERNED_ROW_BYTES if self.cfg.governor.enabled
+                                         else 0))
+
+    def _check_plan_size(self, kind: str, duration_s: float) -> None:
+        need = self.plan_bytes(duration_s)
+        cap = self.cfg.limits.plan_max_mb * 1e6
+        if need > cap:
+            per_s = self.plan_bytes(1.0) - self.plan_bytes(0.0)
+            raise CommandError(
+                f"the {kind} lasts {duration_s:.0f} s: {need / 1e6:.1f} MB of plan, more than "
+                f"limits.plan_max_mb = {self.cfg.limits.plan_max_mb:g} MB (at most "
+                f"{cap / per_s:.0f} s at {self.cfg.loop.rate_hz:g} Hz); split it into "
+                "shorter plans")
 
     def _check_followable(self, kind: str, grid: np.ndarray, s_m: np.ndarray,
                           length_m: float, limits: trajectory.MotionLimits) -> None:
@@ -1182,7 +1246,8 @@ class Supervisor:
             c = self.controller
             assert c is not None and self.loop is not None
             try:
-                g = gains_from_dict(values, base=c.gains)
+                g = gains_from_dict(values, base=c.gains, numbers_only=True,
+                                    ranges=self.cfg.gain_ranges())
                 self._check_gain_limits(g)
                 c.set_gains(g)
             except ValueError as exc:
@@ -1293,9 +1358,24 @@ class Supervisor:
                 self._recordings["error"] = f"cannot write {path}: {exc.strerror or exc}"
                 self._warn(self._recordings["error"])
                 return
+            self._prune_recordings(protect=path)
             done()
 
         self._rec_worker.submit(job)
+
+    def _prune_recordings(self, protect: Path | None = None) -> None:
+        """Keep the recordings directory within recorder.keep_files and
+        keep_bytes (slipd.retention), the oldest going first, never
+        ``protect`` (the file just written)."""
+        from slipd.retention import prune
+
+        rc = self.cfg.recorder
+        removed, left = prune(self.cfg.recordings_dir, rc.keep_files, rc.keep_bytes, protect)
+        for p in removed:
+            log.info("recordings over budget: removed %s", p.name)
+        self._recordings["removed"] += len(removed)
+        self._recordings["directory_files"] = left.files
+        self._recordings["directory_bytes"] = left.bytes
 
     def _config_doc(self) -> Any:
         """The configuration as recordings keep it (JSON-able)."""
@@ -1377,8 +1457,18 @@ class Supervisor:
             if abs(v) > ws:
                 raise CommandError(f"position fix {name}={v!r} is outside the workspace "
                                    f"|x|, |y| <= {ws:g} m (limits.workspace_half_width_m)")
+        now = self._clock()
+        if t_s is not None:
+            age = now - float(t_s)
+            max_age = self.cfg.estimation.fix_max_age_s
+            if not -FIX_FUTURE_TOLERANCE_S <= age <= max_age:
+                raise CommandError(
+                    f"position fix t_s={t_s!r} is {abs(age):.3g} s "
+                    f"{'in the future' if age < 0 else 'old'}; a fix's time stamp must be "
+                    f"within {max_age:g} s (estimation.fix_max_age_s) before now and "
+                    f"{FIX_FUTURE_TOLERANCE_S:g} s after it, on the daemon's monotonic clock")
         try:  # the core bounds sigma_m to [0.001, 100] m
-            est.add_fix(float(x_m), float(y_m), self._clock() if t_s is None else float(t_s),
+            est.add_fix(float(x_m), float(y_m), now if t_s is None else float(t_s),
                         sigma_m)
         except (TypeError, ValueError) as exc:
             raise CommandError(str(exc)) from None
@@ -1490,7 +1580,10 @@ class Supervisor:
             "recording": {**self._recordings,
                           "pending": None if self._pending_record is None
                           else str(self._pending_record[2]),
-                          "directory": str(self.cfg.recordings_dir), "format": "mcap"},
+                          "directory": str(self.cfg.recordings_dir), "format": "mcap",
+                          "keep_files": self.cfg.recorder.keep_files,
+                          "keep_bytes": self.cfg.recorder.keep_bytes},
+            "position_udp": None if self.position_udp is None else self.position_udp.status(),
             "telemetry": {"live": None if self.live is None else self.live.url,
                           "metrics": None if self.metrics is None else self.metrics.url},
         }

@@ -75,6 +75,14 @@ def test_example_config_names_every_key():
     ({"loop": {"bogus": 1}}, "loop.bogus", ["unknown key", "rate_hz"]),
     ({"nonsense": {}}, "nonsense", ["unknown section"]),
     ({"controller": {"gains": {"kv": -1}}}, "controller.gains", ["kv", "-1"]),
+    ({"controller": {"gains": {"kv": 1e6}}}, "controller.gains", ["kv", "(0, 1000]"]),
+    ({"controller": {"gains": {"phi": 0}}}, "controller.gains", ["phi", "[0.0001, 10]"]),
+    ({"controller": {"gains": {"kv": 150}, "gain_ranges": {"kv": [20, 120]}}},
+     "controller.gains", ["kv=150", "[20, 120]", "controller.gain_ranges"]),
+    ({"controller": {"gain_ranges": {"kv": [0, 2000]}}}, "controller.gain_ranges",
+     ["kv", "within (0, 1000]"]),
+    ({"controller": {"gain_ranges": {"kv": [50, 20]}}}, "controller.gain_ranges", ["lo <= hi"]),
+    ({"controller": {"gain_ranges": {"kv": "20-50"}}}, "controller.gain_ranges", ["[lo, hi]"]),
     ({"controller": {"kind": "magic"}}, "controller.kind", ["'magic'", "'nn'"]),
     ({"limits": {"weight_norm_max": 50}}, "limits.weight_norm_max", ["50", "w_max"]),
     ({"rbf": {"levels": 5}}, "rbf.levels", ["128"]),
@@ -102,6 +110,41 @@ def test_errors_name_key_value_and_range(doc, key, words):
     assert msg.startswith(key) and "\n" not in msg
     for w in words:
         assert w in msg, msg
+
+
+def test_one_rule_for_every_numeric_key():
+    """A number written as a string is refused under every key that takes a
+    number, the gains included (``kv = "50"`` as ``heartbeat_timeout_s =
+    "0.5"``)."""
+    import dataclasses
+
+    from slipd.gains import GAIN_DOCS
+
+    defaults = config.Config()
+    accepted = []
+    for section in dataclasses.fields(defaults):
+        value = getattr(defaults, section.name)
+        if not dataclasses.is_dataclass(value):
+            continue
+        for f in dataclasses.fields(value):
+            if f.metadata.get("lo") is None or f.metadata.get("choices") is not None:
+                continue
+            default = getattr(value, f.name)
+            try:
+                config.from_dict({section.name: {f.name: str(default if default is not None
+                                                             else f.metadata["lo"])}})
+            except config.ConfigError as exc:
+                assert exc.key == f"{section.name}.{f.name}"
+            else:
+                accepted.append(f"{section.name}.{f.name}")
+    for name in GAIN_DOCS:
+        try:
+            config.from_dict({"controller": {"gains": {name: "1"}}})
+        except config.ConfigError as exc:
+            assert exc.key == "controller.gains" and "not a str" in str(exc)
+        else:
+            accepted.append(f"controller.gains.{name}")
+    assert accepted == []
 
 
 def test_bad_toml_and_missing_file(tmp_path):
@@ -142,9 +185,24 @@ def test_replace_revalidates():
 
 
 def test_check_config_cli(tmp_path, capsys):
-    assert main(["check-config", str(EXAMPLE)]) == 0
+    import grp
+
+    # The example names the install's group (systemd/slipd.sysusers.conf);
+    # where it does not exist, check-config says so and how to make it.
+    try:
+        grp.getgrnam("slipd-operators")
+    except KeyError:
+        assert main(["check-config", str(EXAMPLE)]) == 2
+        err = capsys.readouterr().err
+        assert "'slipd-operators' does not exist" in err and "sysusers" in err
+        example = tmp_path / "slipd.toml"
+        example.write_text(EXAMPLE.read_text().replace('"slipd-operators"',
+                                                       repr(grp.getgrgid(0).gr_name)))
+    else:
+        example = EXAMPLE
+    assert main(["check-config", str(example)]) == 0
     out = capsys.readouterr().out
-    assert out.startswith(f"ok: {EXAMPLE}") and "socketcan can0" in out
+    assert out.startswith(f"ok: {example}") and "socketcan can0" in out
     bad = tmp_path / "bad.toml"
     bad.write_text("[loop]\nrate_hz = 5000\n")
     assert main(["check-config", str(bad)]) == 2
@@ -202,3 +260,25 @@ def test_governor_probing_keys_reach_the_governor():
     assert got == (False, 0.03, 2.0, 8.0)
     assert config.from_dict({"can": {"interface": "virtual", "channel": "x"}}
                             ).governor_params().probing is True
+
+
+def test_control_ids_may_be_names():
+    """socket.control_gids = ["slipd-operators"] (the install's group) is a
+    configuration; the names become ids when the daemon starts."""
+    import grp
+    import pwd
+
+    from slipd.control.server import policy_from
+
+    cfg = config.from_dict({"socket": {"control_gids": ["slipd-operators", 5],
+                                       "control_uids": ["root", 7]}})
+    assert cfg.socket.control_gids == ["slipd-operators", 5]
+    for bad in ([-1], [True], [""], "slipd-operators", [1.5]):
+        with pytest.raises(config.ConfigError) as e:
+            config.from_dict({"socket": {"control_gids": bad}})
+        assert e.value.key == "socket.control_gids" and "ids >= 0 or names" in str(e.value)
+    root_group = grp.getgrgid(0).gr_name
+    p = policy_from([pwd.getpwuid(0).pw_name], [root_group, 5])
+    assert p.control_uids == frozenset({0}) and p.control_gids == frozenset({0, 5})
+    with pytest.raises(ValueError, match="does not exist"):
+        policy_from([], ["no-such-group-slipd"])

@@ -41,6 +41,29 @@ def test_a_damaged_checkpoint_is_kept_aside_and_not_overwritten(make_rig, tmp_pa
     read_weights(state / "weights.msgpack", rig.sup.controller)
 
 
+def test_a_version_1_checkpoint_is_not_loaded_and_says_how_to_migrate(make_rig, tmp_path):
+    import msgpack
+
+    from slipd.weights import encode_weights
+
+    rig = make_rig()
+    c = rig.sup.controller
+    c.set_weights(np.full_like(np.asarray(c.get_weights()), 0.01))
+    doc = msgpack.unpackb(msgpack.unpackb(encode_weights(c))["payload"])
+    rig.sup.close()
+    path = _state(tmp_path) / "weights.msgpack"
+    path.write_bytes(msgpack.packb({"format": "slipd-weights", "version": 1, **doc}))
+    raw = path.read_bytes()
+    rig2 = make_rig()
+    note = rig2.sup.weights_note
+    assert not rig2.sup.weights_restored and "\n" not in note
+    assert "version 1" in note and "slipd migrate-weights" in note
+    assert np.linalg.norm(rig2.sup.controller.get_weights()) == 0
+    assert any("migrate-weights" in w["message"] for w in rig2.sup.status()["warnings"])
+    assert path.read_bytes() == raw  # left in place for the migration
+    assert rig2.sup._checkpoint("test") is None and path.read_bytes() == raw
+
+
 def test_restore_accepts_only_norms_within_w_max(make_rig, tmp_path):
     rig = make_rig()
     c = rig.sup.controller
@@ -117,3 +140,25 @@ def test_check_config_catches_what_operators_get_wrong(tmp_path, extra, key):
     p = subprocess.run([str(slipd), "check-config", str(path)], capture_output=True, text=True,
                        timeout=60)
     assert p.returncode == 2 and f"check-config: {key}:" in p.stderr, p.stderr
+
+
+def test_recordings_stay_within_keep_files_and_status_shows_the_use(make_rig, tmp_path):
+    rig = make_rig(sections={"recorder": {"keep_files": 2},
+                             "telemetry": {"recorder_s": 1.0}})
+    sup = rig.sup
+    rig.run_for(0.2)
+    paths = []
+    for i in range(4):
+        paths.append(Path(sup.record(0.1, f"r{i}.mcap")["path"]))
+        rig.run_for(0.2)
+        sup.flush_recordings()
+        assert paths[-1].exists()  # the newest is never the one removed
+    d = sup.cfg.recordings_dir
+    assert sorted(p.name for p in d.glob("*.mcap")) == ["r2.mcap", "r3.mcap"]
+    rec = sup.status()["recording"]
+    assert rec["directory_files"] == 2 and rec["removed"] == 2
+    assert rec["directory_bytes"] == sum(p.stat().st_size for p in d.glob("*.mcap"))
+    from slipd.ctl import status_lines
+
+    line = [x for x in status_lines(sup.status()) if "recordings" in x]
+    assert line and "2 files" in line[0] and "keeps 2 files" in line[0]
