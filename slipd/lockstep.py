@@ -33,12 +33,13 @@ import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
 
 from firmware_io.clock import SimClock
 from slipd import config
+from slipd.plant_overrides import PlantOverrides, parse_plant_overrides
 from slipd.safety import State
 from slipd.supervisor import HOUSEKEEPING_PERIOD_S, Supervisor
 
@@ -238,6 +239,7 @@ def lockstep_rig(floor: str = "floor-a", *, seed: int = 1,
                  drivers: Callable[[config.Config, Any], Any] | None = None,
                  daemon_bus: Callable[[Any], Any] | None = None,
                  protocol: str = "odrive",
+                 plant: PlantOverrides | Iterable[str] | None = None,
                  ) -> Iterator[Lockstep]:
     """A lockstep VirtualRobot on ``floor`` and a Supervisor for it, open
     and wired (position fixes to the supervisor unless ``fixes=False``);
@@ -246,13 +248,17 @@ def lockstep_rig(floor: str = "floor-a", *, seed: int = 1,
     (firmware_io.virtual.faulty_bus.FaultyBus: injected send failures), then
     ``Lockstep.daemon_bus`` is the wrapper. ``protocol="cia402"``: the robot's
     drives are virtual CiA 402 nodes (1 and 2) and the daemon speaks CANopen
-    to them (:func:`protocol_sections`)."""
+    to them (:func:`protocol_sections`). ``plant``: overrides of the virtual
+    robot's plant (:mod:`slipd.plant_overrides`, e.g. ``["mass=x1.3"]``),
+    independent of the daemon's configuration; ``robot_kwargs`` win over it."""
     from firmware_io.virtual.robot import VirtualRobot
+
+    over = plant if isinstance(plant, PlantOverrides) else parse_plant_overrides(plant)
 
     clock = SimClock()
     channel = f"ls-{uuid.uuid4().hex[:12]}"
     with tempfile.TemporaryDirectory(prefix="slipd-lockstep-") as tmp:
-        rk = {"drives": protocol, **(robot_kwargs or {})}
+        rk = {"drives": protocol, **over.robot_kwargs(floor), **(robot_kwargs or {})}
         robot = VirtualRobot(floor=floor, can_interface="virtual", can_channel=channel,
                              seed=seed, clock=clock, lockstep=True, **rk)
         try:

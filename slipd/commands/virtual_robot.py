@@ -316,6 +316,15 @@ def run(args: argparse.Namespace) -> int:
             sender = _FixSender(*parse_loopback_udp(args.position_fix_udp))
         except ValueError as exc:
             return fail(f"--position-fix-udp: {exc}")
+    from slipd.plant_overrides import parse_plant_overrides
+
+    try:
+        plant = parse_plant_overrides(args.plant)
+        plant_kwargs = plant.robot_kwargs(args.floor, args.rate_hz)
+    except ValueError as exc:
+        if sender is not None:
+            sender.close()
+        return fail(str(exc))
     # A dedicated process: a shorter GIL switch interval keeps the 1 kHz
     # physics thread's wake-up latency low against the CAN receive threads.
     sys.setswitchinterval(0.0005)
@@ -337,6 +346,7 @@ def run(args: argparse.Namespace) -> int:
             drives=args.drives,
             cia402_nodes=args.cia402_nodes,
             cia402_velocity_unit=args.cia402_velocity_unit,
+            **plant_kwargs,
         )
     except (BusOpenError, MulticastIsolationError, ValueError, OSError) as exc:
         if sender is not None:
@@ -366,6 +376,8 @@ def run(args: argparse.Namespace) -> int:
             f"wheel-radius {robot.wheel_radius_m:g} m")
         say(f"drives: {robot.protocol}")
         say(f"floor: {args.floor}")
+        if plant:
+            say(f"plant: {plant.describe()}")
         if args.position_fix_udp:
             say(f"position-fix-udp: {args.position_fix_udp}")
         say("ready")
@@ -427,6 +439,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    choices=("increments_per_s", "rpm", "0.1rpm", "0.01rpm", "0.001rpm"),
                    help="CiA 402: the unit the nodes report velocity 0x606C in (their SI unit "
                         "velocity 0x60A9; match it with [drives] velocity_unit, or from_drive)")
+    p.add_argument("--plant", action="append", default=[], metavar="NAME=VALUE",
+                   help="plant parameter unlike the daemon's configuration, e.g. "
+                        "wheel_inertia=0.02, mass=x1.3 (x: times the default); repeatable "
+                        "(names: slipd.plant_overrides)")
     p.add_argument("--can-interface", required=True,
                    help="python-can interface (virtual, socketcan, udp_multicast in a netns)")
     p.add_argument("--can-channel", required=True, help="python-can channel (vcan0, 239.x.y.z)")
