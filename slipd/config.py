@@ -174,6 +174,13 @@ class RobotConfig:
                                       "per wheel, rotor and gear reflected")
     gear_ratio: float = _num(20.0, 0.0, 1000.0, "", "motor revolutions per wheel revolution",
                              lo_open=True)
+    # Losses (slipd identify measures them; the traction estimator's force
+    # balance and the governor's coasting model use them).
+    wheel_viscous_nms: float = _num(0.01, 0.0, 100.0, "N m s/rad",
+                                    "per wheel, viscous friction torque per wheel speed")
+    wheel_coulomb_nm: float = _num(0.05, 0.0, 100.0, "N m", "per wheel, Coulomb friction torque")
+    body_drag_ns_per_m: float = _num(2.0, 0.0, 1e4, "N s/m", "drag force per body speed")
+    yaw_drag_nms: float = _num(0.5, 0.0, 1e4, "N m s/rad", "drag torque per yaw rate")
 
 
 @dataclass(frozen=True)
@@ -667,6 +674,8 @@ class Config:
         r, g = self.robot, self.governor
         p.wheel_radius_m, p.track_m, p.mass_kg = r.wheel_radius_m, r.track_m, r.mass_kg
         p.yaw_inertia_kg_m2, p.wheel_inertia_kg_m2 = r.yaw_inertia_kg_m2, r.wheel_inertia_kg_m2
+        p.wheel_viscous_nms, p.wheel_coulomb_nm = r.wheel_viscous_nms, r.wheel_coulomb_nm
+        p.body_drag_ns_per_m, p.yaw_drag_nms = r.body_drag_ns_per_m, r.yaw_drag_nms
         p.driven_load_share, p.mu_prior = g.driven_load_share, g.mu_prior
         p.slip_threshold, p.slip_speed_threshold_mps = g.slip_threshold, g.slip_speed_threshold_mps
         validate_traction_params(p)
@@ -698,7 +707,7 @@ class Config:
             lead_target_m=g.lead_target_m, lead_gain_1ps=g.lead_gain_1ps,
             lead_max_m=g.lead_max_m, wait_decel_mps2=g.wait_decel_mps2,
             driven_load_share=g.driven_load_share,
-            drag_per_mass_1ps=2.0 / self.robot.mass_kg,
+            drag_per_mass_1ps=self.robot.body_drag_ns_per_m / self.robot.mass_kg,
             probing=g.probing, mu_assured=g.mu_assured, grip_hold_m=g.grip_hold_m,
             grip_fade_m=g.grip_fade_m, probe_accept=g.probe_accept, probe_lead_s=g.probe_lead_s,
             probe_duration_s=g.probe_duration_s, probe_jerk_mps3=g.probe_jerk_mps3,
