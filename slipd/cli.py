@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from slipd import __version__
 
 # Subcommand modules under slipd.commands, in help order.
-COMMANDS = ("demo", "sim", "run", "check_config", "drives", "virtual_robot", "plot",
+COMMANDS = ("demo", "sim", "run", "check_config", "drives", "virtual_robot", "identify", "plot",
             "traction_map", "fault_codes")
 
 

@@ -77,6 +77,7 @@ from slipd._core import CycleParams as _CycleParams
 from slipd._core import Estimator as _CoreEstimatorBase
 from slipd.config import Config
 from slipd.estimation import CoreEstimator
+from slipd.excitation import Excitation
 from slipd.health import HealthMonitor
 from slipd.safety import (
     BRAKING,
@@ -494,6 +495,8 @@ class ControlLoop:
         self._plan: TrajectoryPlan | None = None
         self._stop_plan: StopPlan | None = None
         self._vel: VelocityCommand | None = None
+        # slipd identify's excitation: the torque comes from it, not the controller
+        self._excite: Excitation | None = None
         self._t0 = 0.0
         self._t_arm = 0.0
         # Position fixes the estimator has used (the row's count) and when
@@ -781,6 +784,12 @@ class ControlLoop:
         with self._lock:
             items, self._mailbox = self._mailbox, []
         for item in items:
+            if isinstance(item, Excitation):
+                self._excite, self._plan, self._stop_plan, self._vel = item, None, None, None
+                self.telemetry.mode = "identify"
+                continue
+            if isinstance(item, TrajectoryPlan | VelocityCommand):
+                self._excite = None
             if isinstance(item, TrajectoryPlan):
                 self._plan, self._stop_plan, self._vel = item, None, None
                 self.telemetry.mode = "trajectory"
@@ -866,7 +875,8 @@ class ControlLoop:
         running = state is State.RUNNING or braking
         ref: list[float] | None = None
         final = governed = False
-        if running:
+        excite = self._excite if running else None
+        if running and excite is None:
             plan = self._plan
             governed = plan is not None and plan.governor is not None
             if governed:
@@ -885,7 +895,7 @@ class ControlLoop:
         # stopping, imu_fresh): keywords cost pybind11 about 1.5 us a call.
         tl, tr, status, final = self._cycle_step(
             now, dt, L.rim_mps, R.rim_mps, yaw, rate, ref, self._row, final, governed, driving,
-            running, braking, imu_fresh)
+            running and excite is None, braking, imu_fresh)
         row = self._row.tolist()
         o = _COL["pose_est"]
         tel.x_m, tel.y_m, tel.theta_rad, tel.v_mps, tel.w_radps = row[o:o + 5]
@@ -914,6 +924,8 @@ class ControlLoop:
             return
         if state is State.ARMING:
             self._arming(now)
+        elif excite is not None:
+            self._excite_drive(excite, state, now, dt, rate)
         elif running:
             if governed:
                 tel.index = int(row[_COL["virtual_time"]] * self.rate_hz + 0.5)
@@ -969,6 +981,8 @@ class ControlLoop:
         if n != self._fixes_seen:
             self._fixes_seen, self._fix_at = n, now
         fix_to = self.cfg.estimation.fix_timeout_s
+        if self._excite is not None and self._excite.lifted:
+            fix_to = 0.0  # on blocks the fixes stand still while the wheels turn
         if fix_to > 0 and now - max(self._fix_at, self._t_arm) > fix_to:
             seen = "none since arming" if self._fix_at < self._t_arm else \
                 f"the last {_age(now - self._fix_at)} ago"
@@ -1271,6 +1285,29 @@ class ControlLoop:
                                   f"{nu_l:+.3f} / {nu_r:+.3f} m/s, body now {body:+.3f} m/s); "
                                   "drives idled")
 
+    def _excite_drive(self, ex: Excitation, state: State, now: float, dt: float,
+                      rate: float) -> None:
+        """A cycle of slipd identify's excitation: its torque instead of the
+        controller's; at its end, or on a bound it breached, brake to rest
+        with it and idle the drives (any stop does the same)."""
+        L, R, tel = self.left, self.right, self.telemetry
+        if state is State.RUNNING:
+            tl, tr = ex.step(now, dt, L.rim_mps, R.rim_mps, rate, tel.x_m, tel.y_m)
+            if ex.done:
+                if ex.reason:
+                    self.on_event("warning", f"identification excitation stopped: {ex.reason}")
+                self.transition(State.STOPPING)
+        else:
+            tl, tr, rest = ex.brake(L.rim_mps, R.rim_mps)
+            if rest:
+                self._finish_stop("identification excitation over")
+                return
+        if self._state is not state and self._state not in BRAKING:
+            return
+        self._send(tl, tr)
+        self.cycle.set_torque_sent(tl, tr)
+        tel.tau_l_nm, tel.tau_r_nm = tl, tr
+
     def _body_moving(self, now: float) -> bool:
         """The body's mean speed over the settle window says it moves
         (limits.stop_body_speed_max_mps; never without a position fix used
@@ -1385,7 +1422,7 @@ class ControlLoop:
                 d.disarm()
             except Exception:  # noqa: BLE001
                 pass
-        self._plan = self._stop_plan = self._vel = None
+        self._plan = self._stop_plan = self._vel = self._excite = None
         self._rest_since = self._final_since = None
         self.telemetry.mode = "none"
         self._zero_and_idle()

@@ -979,6 +979,20 @@ class Supervisor:
             return {"state": loop.state.value, "duration_s": plan.duration_s,
                     "type": spec["type"], "points": int(plan.grid.shape[0])}
 
+    def excite(self, excitation: Any) -> dict[str, Any]:
+        """Drive ``excitation`` (a slipd.excitation.Excitation: slipd
+        identify's scripted torque) from IDLE, with every check of a start:
+        refused unless IDLE and the drives can arm. The loop records it and
+        brakes to rest at its end (or at any stop)."""
+        with self._cmd_lock:
+            loop = self._require_open()
+            self._refuse_start(loop)
+            self._check_ready()
+            loop.post(excitation)
+            self._arm(loop)
+            return {"state": loop.state.value, "stage": excitation.stage,
+                    "duration_s": excitation.duration_s}
+
     @staticmethod
     def _refuse_start(loop: ControlLoop) -> None:
         if loop.state is not State.IDLE:
