@@ -205,11 +205,20 @@ def _need_positive(what: str, name: str, value: float, ci: float) -> None:
                               f"{ci / value:.0%}, more than {MAX_REL_CI:.0%})")
 
 
-def _shift(x: np.ndarray, d: int) -> np.ndarray:
-    """x delayed by d samples (the first d repeat the first value)."""
+def _shift(x: np.ndarray, d: float) -> np.ndarray:
+    """x delayed by d samples, d >= 0 and fractional (linear interpolation;
+    the first samples repeat the first value)."""
     if d == 0:
         return x
-    return np.concatenate([np.repeat(x[:1], d, axis=0), x[:-d]])
+    k = np.arange(x.shape[0], dtype=float) - d
+    return np.interp(k, np.arange(x.shape[0], dtype=float), x)
+
+
+def _delays() -> list[float]:
+    """The dead times tried, in samples: a fraction of a period matters (a
+    tenth of a millisecond of delay error moves inertia torque into the
+    viscous term)."""
+    return [i / 10.0 for i in range(10 * _MAX_DELAY_STEPS + 1)]
 
 
 def _rows(samples: np.ndarray, rate_hz: float, what: str) -> np.ndarray:
@@ -245,8 +254,11 @@ def fit_wheels(samples: np.ndarray, wheel_radius_m: float, rate_hz: float
         fo = band_pass(np.column_stack([omega, _smooth_sign(omega)]), dt, high_pass_tau_s=hp)
         X = np.column_stack([np.gradient(fo[:, 0], dt), fo[:, 0], fo[:, 1]])
         best = None
-        for d in range(_MAX_DELAY_STEPS + 1):
-            y = band_pass(_shift(s[:, _C[tcol]], d), dt, high_pass_tau_s=hp)
+        # Shifting and filtering commute (both linear, time-invariant):
+        # the torque is filtered once.
+        tau_f = band_pass(s[:, _C[tcol]], dt, high_pass_tau_s=hp)
+        for d in _delays():
+            y = _shift(tau_f, d)
             fit = _lstsq(X, y, dec, f"{what}, {side} wheel")
             if best is None or fit[3] < best[1][3]:
                 best = (d, fit)
@@ -281,18 +293,19 @@ def fit_body(samples: np.ndarray, wheels: Mapping[str, np.ndarray], wheel_radius
     if not np.all(np.isfinite(rate)):
         raise IdentifyRefused(f"{what}: the IMU's yaw rate was missing during the excitation")
     best = None
-    for d in range(_MAX_DELAY_STEPS + 1):
-        tau = band_pass(np.column_stack([_shift(s[:, _C["tau_l_nm"]], d),
-                                         _shift(s[:, _C["tau_r_nm"]], d)]), dt)
-        forces = []
-        for i, om in enumerate((om_l, om_r)):
-            th = wheels["left" if i == 0 else "right"]
-            fo = band_pass(np.column_stack([om, _smooth_sign(om)]), dt)
-            loss = th[0] * np.gradient(fo[:, 0], dt) + th[1] * fo[:, 0] + th[2] * fo[:, 1]
-            forces.append((tau[:, i] - loss) / r)
-        f_l, f_r = forces
-        v = band_pass(0.5 * r * (om_l + om_r), dt)
-        Xl = np.column_stack([np.gradient(v, dt), v])
+    # The wheels' terms do not depend on the torque's delay: filtered once.
+    losses = []
+    for i, om in enumerate((om_l, om_r)):
+        th = wheels["left" if i == 0 else "right"]
+        fo = band_pass(np.column_stack([om, _smooth_sign(om)]), dt)
+        losses.append(th[0] * np.gradient(fo[:, 0], dt) + th[1] * fo[:, 0] + th[2] * fo[:, 1])
+    v = band_pass(0.5 * r * (om_l + om_r), dt)
+    Xl = np.column_stack([np.gradient(v, dt), v])
+    tau_f = band_pass(s[:, [_C["tau_l_nm"], _C["tau_r_nm"]]], dt)
+    for d in _delays():
+        tau = np.column_stack([_shift(tau_f[:, 0], d), _shift(tau_f[:, 1], d)])
+        f_l = (tau[:, 0] - losses[0]) / r
+        f_r = (tau[:, 1] - losses[1]) / r
         lin = _lstsq(Xl, f_l + f_r, dec, f"{what}, mass")
         if best is None or lin[3] < best[1][3]:
             best = (d, lin, f_l, f_r)
@@ -304,9 +317,9 @@ def fit_body(samples: np.ndarray, wheels: Mapping[str, np.ndarray], wheel_radius
     y_yaw = 0.5 * track_m * (f_r - f_l)
     w_wheels = band_pass((om_r - om_l) * r / track_m, dt)
     best_y = None
-    for dy in range(_MAX_DELAY_STEPS + 1):
-        ahead = rate if dy == 0 else np.concatenate([rate[dy:], np.repeat(rate[-1:], dy)])
-        w = band_pass(ahead, dt)
+    rate_f = band_pass(rate, dt)
+    for dy in _delays():
+        w = _shift(rate_f[::-1], dy)[::-1]  # the IMU's own latency taken out
         Xy = np.column_stack([np.gradient(w, dt), w])
         fit = _lstsq(Xy, y_yaw, dec, f"{what}, yaw inertia")
         if best_y is None or fit[3] < best_y[1][3]:
