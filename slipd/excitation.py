@@ -135,7 +135,7 @@ class Excitation:
             # Short periods: the friction terms then vary much faster than a
             # slow load torque does, and the fit's band-pass keeps them apart.
             self._v = _Profile(_square_waves([0.3 * v, 0.6 * v, v], [0.2, 0.4, 0.6],
-                                             2 * repeats, ramp))
+                                             3 * repeats, ramp))
             self._w = _Profile([])
             self.dither_nm = 0.1 * j / self.r_m * lim.a_max_mps2 * 4.0
         else:

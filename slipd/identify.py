@@ -57,7 +57,7 @@ LOW_PASS_TAU_S = 0.01     # ~16 Hz
 # The wheels' friction torques are small beside a slow load torque: a
 # higher corner there; the body's inertial forces are large.
 WHEELS_HIGH_PASS_TAU_S = 0.03  # ~5 Hz
-HIGH_PASS_TAU_S = 0.25    # ~0.6 Hz
+HIGH_PASS_TAU_S = 0.1     # ~1.6 Hz: a load torque at 0.3 Hz falls out
 _SIGN_SMOOTHING_RADPS = 0.05
 _MAX_DELAY_STEPS = 8
 _MIN_SAMPLES_S = 2.0
