@@ -37,6 +37,9 @@ identified wheel inertia, friction, mass or yaw inertia over the cases;
 ``identify_rel_errors`` has it per group: ``inertia_mass`` and
 ``friction``).
 
+``--compensation on|off`` runs every row with ``[compensation] enabled``
+set so (default: the configuration's, off).
+
 Cost: a lockstep run takes about its simulated time on one loaded core
 (5-16 s each); the full matrix is 10 cases x (5 + 1) scenarios x 3
 controllers x 2 models = 360 runs plus 10 identifications (~35 s each):
@@ -94,7 +97,8 @@ def _limits_section(lim: Any) -> dict[str, float]:
 
 
 def run_one(case: str, scenario: str, controller: str, model: str, governed: bool,
-            robot: dict[str, float] | None) -> dict[str, Any]:
+            robot: dict[str, float] | None, compensation: bool | None = None
+            ) -> dict[str, Any]:
     """One lockstep run: the row of the matrix (see the module docstring)."""
     from slipd import scenarios
     from slipd.lockstep import lockstep_rig
@@ -112,6 +116,8 @@ def run_one(case: str, scenario: str, controller: str, model: str, governed: boo
     }
     if robot:
         sections["robot"] = dict(robot)
+    if compensation is not None:
+        sections["compensation"] = {"enabled": compensation}
     row: dict[str, Any] = {"case": case, "scenario": scenario, "controller": controller,
                            "model": model, "governed": governed}
     with lockstep_rig(floor, seed=sc.sensors.seed, sections=sections,
@@ -268,6 +274,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--controllers", help="comma-separated controller kinds")
     p.add_argument("--no-identify", action="store_true",
                    help="the configured model only (no identification, no identified rows)")
+    p.add_argument("--compensation", choices=("default", "on", "off"), default="default",
+                   help="[compensation] enabled for every run (default: the configuration's)")
     p.add_argument("--identify-repeats", type=int, default=None,
                    help="the identification's excitation length (slipd.excitation repeats; "
                         "default 2, --quick 1)")
@@ -289,6 +297,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cases = ["matched", *cases]  # time_vs_matched needs it
     t_start = time.monotonic()
     jobs = max(1, args.jobs)
+    comp = None if args.compensation == "default" else args.compensation == "on"
     idents: list[dict[str, Any]] = []
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         if not args.no_identify:
@@ -306,14 +315,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                             robot = robots.get(case)
                             if robot is None:
                                 continue  # refused: no identified model for this case
-                        work.append((case, s, c, model, True, robot))
+                        work.append((case, s, c, model, True, robot, comp))
                         if s == "dry-trapezoid":
-                            work.append((case, s, c, model, False, robot))
+                            work.append((case, s, c, model, False, robot, comp))
         rows = list(pool.map(_star, work))
     summary = summarise(rows, idents)
     doc = {"cases": rows, **summary, "identifications": idents,
            "selection": {"cases": cases, "scenarios": scen, "controllers": ctrls,
-                         "quick": args.quick, "jobs": jobs},
+                         "quick": args.quick, "jobs": jobs,
+                         "compensation": args.compensation},
            "wall_s": round(time.monotonic() - t_start, 1)}
     with open(args.json, "w") as f:
         json.dump(_finite(doc), f, indent=2)
