@@ -166,9 +166,10 @@ def register(sub: argparse._SubParsersAction) -> None:
              "[robot] section",
         description="A scripted, bounded torque excitation through the drives (speed, "
                     "distance and torque limits from the configuration; refused unless the "
-                    "daemon is IDLE and can arm), then a least-squares fit with 95 %% "
-                    "intervals. Refused, with the reason, when the excitation was too small "
-                    "or the fit inconsistent.")
+                    "control loop is IDLE and the drives can arm), then a least-squares fit "
+                    "with 95 % intervals. Refused, with the reason, when the excitation was "
+                    "too small or the fit inconsistent. On a robot stop the daemon first: "
+                    "identify opens the drives itself.")
     p.add_argument("--config", default=None, metavar="PATH",
                    help=f"configuration (default {DEFAULT_CONFIG_PATH}; with --lockstep the "
                         "built-in one unless given)")
