@@ -42,10 +42,12 @@ decelerates at that level over ``probe_accept`` for up to
 ``probe_duration_s`` (a *probe*, jerk-limited in and out by the larger of
 ``probe_jerk_mps3`` and 10 a_need / ``probe_duration_s``; the waiting
 deceleration ``wait_decel_mps2`` does not hold it back). If the wheels
-transmit it, the shown grip covers the stop and the speed is restored along
-an S-curve at no more than the probe's rate; if a wheel slides, mu_hat
-learns the floor as it always did, the speed is not restored and the braking
-curve, already planned from the bound, takes over. A stop
+transmit it, the shown grip covers the stop; if a wheel slides, mu_hat
+learns the floor as it always did and the slide caps the bound. Either way
+the probe ends and the speed is restored along an S-curve at no more than
+the probe's rate, up to what the braking curve (planned from the bound) and
+the acceleration budget allow: a slide during a probe never holds the
+reference at the probe's speed. A stop
 (:meth:`CoreGovernor.stop`) brakes on the point estimate as before.
 
 When no limit binds, ``lambda = 1`` and the output is the planned reference

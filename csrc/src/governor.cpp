@@ -416,12 +416,12 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
   const double v_orig_next = rn.f == 0.0 ? v_[rn.i] : lerp(v_, rn);
   if (p.probing) {
     if (probe_left_ > 0.0) {
-      if (slid) {  // a slide was learned: no speed back, the bound brakes
-        probe_left_ = 0.0;
-        probe_decel_ = 0.0;
-      } else if (lcb >= p.probe_accept * mu_need) {  // the floor showed the grip
-        probe_left_ = 0.0;
-      }
+      // A slide has measured the floor (and capped the bound), or the floor
+      // showed the grip: either way the probe has its answer. The speed comes
+      // back as after any probe (the restore below), up to what the bound's
+      // braking curve and the acceleration budget allow: a slide must not
+      // hold the probe's speed.
+      if (slid || lcb >= p.probe_accept * mu_need) probe_left_ = 0.0;
     }
     // No probe while a recent slide has measured the floor (the traction
     // estimate is confident): mu_hat is then its peak.

@@ -434,3 +434,58 @@ def test_map_prior_bad_values_refused():
     traj = TRAJECTORIES["line"]()
     with pytest.raises(ValueError, match="grid_mu_prior"):
         CoreGovernor(traj, DT, None, lambda x, y: np.full(np.shape(x), np.nan))
+
+
+def _trapezoid_with_one_slide(slide_at_ms: int | None) -> tuple[Pair, list, float | None]:
+    """Both governors on a 5 m line at 1 m/s planned at 3 m/s^2 without a jerk
+    limit, fed an ideal robot (on the reference) on a floor that shows at
+    most 0.3 of grip (the 3 m/s^2 stop needs 0.38): the probe never sees the
+    grip it needs. With ``slide_at_ms`` one slide flag arrives at that
+    millisecond of the first probe. Returns the pair, per step (t, v_ref,
+    v allowed) and the slide's time; v allowed is what the bound's braking
+    curve and the plan allow: min(planned speed, sqrt(2 decel_limit
+    remaining))."""
+    traj = trajectory.line(5.0, trajectory.MotionLimits(1.0, 3.0, 3.0))
+    pair = Pair(traj)
+    plan_v = traj.sample_grid(DT, traj.duration_s + 1.0)[:, 3]
+    probe_ms, t_slide = 0, None
+    rows = []
+    for k in range(int(12.0 / DT)):
+        o = pair.py.output
+        slide = False
+        if o.probing and t_slide is None:
+            probe_ms += 1
+            slide = probe_ms == slide_at_ms
+            if slide:
+                t_slide = k * DT
+        mu_used = min(abs(o.ref[5]) / G_SHARE, 0.3)
+        o = pair.update(DT, o.ref[0], o.ref[1], o.ref[3], 1.2, 0.0, mu_used, slide)
+        remaining = traj.path.length_m - o.s_ref_m
+        planned = float(plan_v[min(int(round(o.virtual_time_s / DT)) + 1, len(plan_v) - 1)])
+        allowed = min(planned, math.sqrt(2.0 * o.decel_limit_mps2 * max(remaining, 0.0)))
+        rows.append((k * DT, o.ref[3], allowed))
+        if o.done and o.ref[3] <= 1e-9:
+            break
+    return pair, rows, t_slide
+
+
+G_SHARE = 9.80665 * 0.8
+
+
+def test_a_slide_during_a_probe_does_not_hold_the_speed(worst):
+    """A slide ends the probe; the reference then comes back, within the
+    probe's duration, to what the bound (capped by the slide) allows. It
+    used to stay at the probe's speed (0.37 m/s from 3.6 s to 7.5 s, the
+    plan ending at 8.58 s against 6.35 s without the flag)."""
+    _, rows_clean, _ = _trapezoid_with_one_slide(None)
+    pair, rows, t_slide = _trapezoid_with_one_slide(200)
+    assert t_slide is not None
+    p = GovernorParams()
+    k = int(round((t_slide + p.probe_duration_s) / DT))
+    t, v, allowed = rows[k]
+    assert v >= 0.95 * allowed, (t, v, allowed)
+    # ... and stays there (but for later probes and the final stop, which
+    # brake on purpose): the plan ends no later than without the flag.
+    assert rows[-1][0] <= rows_clean[-1][0] + 0.05, (rows[-1][0], rows_clean[-1][0])
+    assert pair.py.output.done
+    worst[0] = max(worst[0], pair.worst)

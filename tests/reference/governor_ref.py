@@ -365,10 +365,12 @@ class ReferenceGovernor:
         v_orig_next = tab_v[j] if g == 0.0 else lerp(tab_v, j, g)
         if p.probing:
             if self._probe_left > 0.0:
-                if slid:  # a slide was learned: no speed back, the bound brakes
-                    self._probe_left = 0.0
-                    self._probe_decel = 0.0
-                elif lcb >= p.probe_accept * mu_need:  # the floor showed the grip
+                # A slide has measured the floor (and capped the bound), or the
+                # floor showed the grip: either way the probe has its answer.
+                # The speed comes back as after any probe (the restore below),
+                # up to what the bound's braking curve and the acceleration
+                # budget allow: a slide must not hold the probe's speed.
+                if slid or lcb >= p.probe_accept * mu_need:
                     self._probe_left = 0.0
             # No probe while a recent slide has measured the floor (the
             # traction estimate is confident): mu_hat is then its peak.
