@@ -516,6 +516,12 @@ class GovernorConfig:
                                  lo_open=True)
     slip_speed_threshold_mps: float = _num(0.12, 0.0, 10.0, "m/s", "slip speed of a sliding "
                                            "wheel", lo_open=True)
+    # ... beyond what a model off by these shares can make of the body speed
+    # (the real wheel inertia and mass as low as 1 - share of [robot]'s).
+    slide_inertia_error: float = _num(0.6, 0.0, 1.0, "", "share of [robot] wheel_inertia_kg_m2 "
+                                      "the real wheel may lack without a false slide")
+    slide_mass_error: float = _num(0.3, 0.0, 0.9, "", "share of [robot] mass_kg the real robot "
+                                   "may lack without a false slide")
     # Grip before slip (issue 13; slipd.governor): braking planned from a
     # lower confidence bound on mu, and short deceleration probes before the
     # bound's braking curve binds.
@@ -669,6 +675,7 @@ class Config:
         p.yaw_inertia_kg_m2, p.wheel_inertia_kg_m2 = r.yaw_inertia_kg_m2, r.wheel_inertia_kg_m2
         p.driven_load_share, p.mu_prior = g.driven_load_share, g.mu_prior
         p.slip_threshold, p.slip_speed_threshold_mps = g.slip_threshold, g.slip_speed_threshold_mps
+        p.slide_inertia_error, p.slide_mass_error = g.slide_inertia_error, g.slide_mass_error
         validate_traction_params(p)
         return p
 

@@ -29,6 +29,24 @@ the wheel-side load observer lags a torque step by ~50 ms, and a body
 observer driven by it trailed a 3 m/s^2 trapezoid by 0.1-0.2 m/s, which
 read as a slide on a dry floor (issue 13, item 5).
 
+The model need not be exact. A reflected wheel inertia or a mass below the
+configured one puts force into the body side that is not there: the speed
+estimate trails the robot while it accelerates and leads it while it brakes,
+and the difference reads as a pushing slip (0.02 kg m^2 against a configured
+0.05 trailed a 3 m/s^2 trapezoid by 0.12 m/s: a slide on a dry floor, mu_hat
+0.35-0.6 on a floor whose peak is 1.17). Both errors are linear in the force, so the
+estimator runs the along-track observer a second time on each of them alone
+(input ``I_w (dOmega_l + dOmega_r)/dt / r`` and ``m a``, the same gains, the
+fixes seeing only its distance). ``slide_inertia_error`` and
+``slide_mass_error / (1 - slide_mass_error)`` times those responses, as root
+sum of squares, are the speed error the model's tolerance can make
+(``TractionEstimate.model_speed_error_mps``); the slip speed threshold is the
+root sum of squares of it and the thresholds above (each error alone is
+covered, both at their extremes at once are not). The bound
+is what the model's tolerance can explain, not a fixed margin: it is zero at
+constant speed and falls as the fixes correct the estimate, so a wheel that
+spins up on ice (whose rim speed runs away from that bound) is still caught.
+
 Peak logic: a rolling wheel's ``mu_obs`` is only a lower bound of the peak. A
 wheel counts as *sliding* when its slip ``s = (r Omega - u) / max(|r Omega|,
 |u|, eps)`` (``u`` its ground-contact speed from the body observer) exceeds
@@ -36,7 +54,8 @@ wheel counts as *sliding* when its slip ``s = (r Omega - u) / max(|r Omega|,
 ``slip_speed_threshold_mps`` and ``slide_noise_sigmas`` standard deviations of
 the speed estimate's noise (learnt from the RMS of the fixes' innovations over
 ``fix_noise_tau_s``: 10 Hz and 50 Hz fixes, 2 mm and 10 mm of noise, one
-setting), *and* it pushes (force and slip speed of one sign, ``mu_obs`` at
+setting) plus the speed error the model's own error can make (below), *and*
+it pushes (force and slip speed of one sign, ``mu_obs`` at
 least ``slide_min_mu``), all for ``slide_confirm_s``; it then works at (or
 past) the peak of its friction curve, so ``mu_hat`` tracks quickly the *held
 peak* of ``mu_obs`` (its maximum, decaying with ``peak_hold_tau_s``: past the
@@ -122,6 +141,13 @@ class TractionEstimatorParams:
     slide_min_mu: float = 0.02
     slide_confirm_s: float = 0.04
     slide_noise_sigmas: float = 4.0     # ... and clear this many sigma of the speed noise
+    # ... and the body speed error a model off by these shares can make: the
+    # real wheel inertia (reflected) as low as (1 - slide_inertia_error) and
+    # the real mass as low as (1 - slide_mass_error) of the configured ones
+    # (a heavier real robot or wheel moves the speed estimate the other way,
+    # which never reads as a pushing slide).
+    slide_inertia_error: float = 0.6
+    slide_mass_error: float = 0.3
     fix_noise_tau_s: float = 2.0        # RMS of the fix innovations over this time
     # The body observers use tau - losses - I_w dOmega/dt (dOmega/dt measured,
     # low-passed with this time constant), not the lagging load observer.
@@ -156,11 +182,15 @@ class TractionEstimatorParams:
                                  f"got {v!r}")
         for name in ("wheel_inertia_kg_m2", "body_drag_ns_per_m", "yaw_drag_nms",
                      "wheel_viscous_nms", "wheel_coulomb_nm", "slide_min_mu", "slide_confirm_s",
-                     "slide_noise_sigmas"):
+                     "slide_noise_sigmas", "slide_inertia_error", "slide_mass_error"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"TractionEstimatorParams.{name} must be finite and >= 0, "
                                  f"got {v!r}")
+        if not self.slide_inertia_error <= 1.0:
+            raise ValueError("TractionEstimatorParams.slide_inertia_error must be <= 1")
+        if not self.slide_mass_error < 1.0:
+            raise ValueError("TractionEstimatorParams.slide_mass_error must be < 1")
         if not 0.0 <= self.body_force_weight <= 1.0:
             raise ValueError("TractionEstimatorParams.body_force_weight must be in [0, 1]")
         if not self.driven_load_share <= 1.0:
@@ -195,6 +225,9 @@ class TractionEstimate:
     body_speed_mps: float = 0.0
     body_accel_mps2: float = 0.0
     speed_noise_mps: float = 0.0   # 1-sigma of body_speed_mps from the fixes' noise
+    # The error of body_speed_mps the model's tolerated error can make [m/s]
+    # (added to the slide test's slip speed threshold).
+    model_speed_error_mps: float = 0.0
     rejected: int = 0              # updates refused for bad input
 
     @property
@@ -338,5 +371,6 @@ class CoreTractionEstimator:
         e.body_speed_mps = c.body_speed_mps
         e.body_accel_mps2 = c.body_accel_mps2
         e.speed_noise_mps = c.speed_noise_mps
+        e.model_speed_error_mps = c.model_speed_error_mps
         e.rejected = c.rejected
         return e

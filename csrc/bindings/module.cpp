@@ -788,6 +788,8 @@ PYBIND11_MODULE(_core, m) {
       .def_readwrite("slide_min_mu", &TractionEstimatorParams::slide_min_mu)
       .def_readwrite("slide_confirm_s", &TractionEstimatorParams::slide_confirm_s)
       .def_readwrite("slide_noise_sigmas", &TractionEstimatorParams::slide_noise_sigmas)
+      .def_readwrite("slide_inertia_error", &TractionEstimatorParams::slide_inertia_error)
+      .def_readwrite("slide_mass_error", &TractionEstimatorParams::slide_mass_error)
       .def_readwrite("fix_noise_tau_s", &TractionEstimatorParams::fix_noise_tau_s)
       .def_readwrite("wheel_accel_filter_tau_s", &TractionEstimatorParams::wheel_accel_filter_tau_s)
       .def_readwrite("grip_filter_tau_s", &TractionEstimatorParams::grip_filter_tau_s)
@@ -820,6 +822,7 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("body_speed_mps", &TractionEstimate::body_speed_mps)
       .def_readonly("body_accel_mps2", &TractionEstimate::body_accel_mps2)
       .def_readonly("speed_noise_mps", &TractionEstimate::speed_noise_mps)
+      .def_readonly("model_speed_error_mps", &TractionEstimate::model_speed_error_mps)
       .def_property_readonly("mu_shown", [](const TractionEstimate& e) { return pair_out(e.mu_shown); })
       .def_readonly("rejected", &TractionEstimate::rejected);
 

@@ -71,9 +71,15 @@ Check validate_traction_params(const TractionEstimatorParams& p) {
   }
   for (auto [name, v] : {std::pair{"slide_min_mu", p.slide_min_mu},
                          {"slide_confirm_s", p.slide_confirm_s},
-                         {"slide_noise_sigmas", p.slide_noise_sigmas}}) {
+                         {"slide_noise_sigmas", p.slide_noise_sigmas},
+                         {"slide_inertia_error", p.slide_inertia_error},
+                         {"slide_mass_error", p.slide_mass_error}}) {
     if (!(std::isfinite(v) && v >= 0.0)) return fail(name, "must be finite and >= 0", v);
   }
+  if (!(p.slide_inertia_error <= 1.0))
+    return fail("slide_inertia_error", "must be <= 1", p.slide_inertia_error);
+  if (!(p.slide_mass_error < 1.0))
+    return fail("slide_mass_error", "must be < 1", p.slide_mass_error);
   // Written as in Python so that NaN fails each of these.
   if (!(0.0 <= p.body_force_weight && p.body_force_weight <= 1.0))
     return fail("body_force_weight", "must be in [0, 1]", p.body_force_weight);
@@ -98,6 +104,10 @@ void TractionEstimator::reset(std::optional<double> x_m, std::optional<double> y
   y_last_ = y_m.value_or(0.0);
   track_ = sig_ = v_ = bias_sum_ = 0.0;
   fix_gap_ = 0.0;
+  sens_s_ = {{0.0, 0.0}};
+  sens_v_ = {{0.0, 0.0}};
+  sens_b_ = {{0.0, 0.0}};
+  model_err_ = 0.0;
   k_dt_ = -1.0;
   k_f_ = k_sl_ = k_pk_ = k_up_ = k_rec_ = k_cd_ = k_cr_ = 0.0;
   w_ = bias_diff_ = 0.0;
@@ -123,6 +133,7 @@ void TractionEstimator::reset(std::optional<double> x_m, std::optional<double> y
   e.body_speed_mps = 0.0;
   e.body_accel_mps2 = 0.0;
   e.speed_noise_mps = 0.0;
+  e.model_speed_error_mps = 0.0;
   e.rejected = 0;
 }
 
@@ -195,6 +206,14 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
   double sig = sig_ + v_ * dt + 0.5 * a_in * dt * dt;
   double v = v_ + a_in * dt;
   double gap = fix_gap_ + dt;
+  // The same observer's error when the model is off, per unit of relative
+  // error (traction_ref.py: force into the body side that is not there).
+  const double sens_in[2] = {inertia * (alpha_[0] + alpha_[1]) / r, m * a_in};
+  for (int j = 0; j < 2; ++j) {
+    const double a_j = (sens_in[j] + sens_b_[j] - p.body_drag_ns_per_m * sens_v_[j]) / m;
+    sens_s_[j] = sens_s_[j] + sens_v_[j] * dt + 0.5 * a_j * dt * dt;
+    sens_v_[j] = sens_v_[j] + a_j * dt;
+  }
   if (fix_fresh) {
     const double c = std::cos(yaw_rad), s = std::sin(yaw_rad);
     track_ += (x_m - x_last_) * c + (y_m - y_last_) * s;
@@ -212,6 +231,12 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
     sig += 3.0 * wp * gap * r_s;
     v += 3.0 * wp * wp * gap * r_s;
     bias_sum_ += wb * m * wp * wp * wp * gap * r_s;
+    for (int j = 0; j < 2; ++j) {  // a fix sees the sensitivity's distance as error
+      const double r_j = -sens_s_[j];
+      sens_s_[j] += 3.0 * wp * gap * r_j;
+      sens_v_[j] += 3.0 * wp * wp * gap * r_j;
+      sens_b_[j] += wb * m * wp * wp * wp * gap * r_j;
+    }
     gap = 0.0;
   }
   fix_gap_ = gap;
@@ -244,6 +269,13 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
   const double k_g = dt / (p.grip_filter_tau_s + dt);
   double speed_th = p.slide_noise_sigmas * speed_noise_;
   if (p.slip_speed_threshold_mps > speed_th) speed_th = p.slip_speed_threshold_mps;
+  // ... and what the model's tolerated error can make of the body speed.
+  // The two errors, and this bound with the thresholds above, combine as
+  // independent errors (root sum of squares; traction_ref.py says why).
+  const double err_i = p.slide_inertia_error * sens_v_[0];
+  const double err_m = p.slide_mass_error / (1.0 - p.slide_mass_error) * sens_v_[1];
+  model_err_ = std::sqrt(err_i * err_i + err_m * err_m);
+  speed_th = std::sqrt(speed_th * speed_th + model_err_ * model_err_);
   for (int i = 0; i < 2; ++i) {
     const double f = f_wheel[i] + bias[i];
     const double mu_raw = std::abs(f) / normal_n_;
@@ -295,6 +327,7 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
   e.body_accel_mps2 = a_in;
   e.body_speed_mps = v;
   e.speed_noise_mps = speed_noise_;
+  e.model_speed_error_mps = model_err_;
   return true;
 }
 

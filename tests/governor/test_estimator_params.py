@@ -8,7 +8,7 @@ The survey (100 cases: dry, wet, snow, ice x jerk-limited and trapezoid
 profiles at 0.5-3 m/s^2 x fixes at 10, 20 and 50 Hz with 5 mm noise, plus
 10 mm fixes at 20 Hz), governor off, measured: no false slide on a dry or
 wet floor (mu_hat never below the true peak there); after 1 s of sliding
-(37 cases, snow and ice) mu_hat within 0.91-1.19 of the true peak; at
+(37 cases, snow and ice) mu_hat within 0.90-1.19 of the true peak; at
 standstill never below 0.54 of it. The daemon's former set (the same slip
 thresholds, no slide confirmation, no noise-scaled threshold, the load
 observer driving the body observer) read dry floors as 0.03-0.53 of their

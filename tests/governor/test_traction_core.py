@@ -27,7 +27,7 @@ from slipd.traction import (
 # bit-exact; this is the promise made to callers.
 TOL = 1e-9
 _PAIRS = ("mu_hat", "confidence", "mu_obs", "mu_shown", "slip", "force_n")
-_SCALARS = ("body_speed_mps", "body_accel_mps2")
+_SCALARS = ("body_speed_mps", "body_accel_mps2", "speed_noise_mps", "model_speed_error_mps")
 
 
 def _err(a: float, b: float) -> float:
@@ -218,6 +218,8 @@ _PARAM_SETS = {
     "daemon-like": TractionEstimatorParams(mu_prior=1.0, slip_threshold=0.08,
                                            slip_speed_threshold_mps=0.05,
                                            driven_load_share=1.0),
+    "no-model-tolerance": TractionEstimatorParams(slide_inertia_error=0.0, slide_mass_error=0.0),
+    "wide-model-tolerance": TractionEstimatorParams(slide_inertia_error=1.0, slide_mass_error=0.8),
     "half-blend-no-drag": TractionEstimatorParams(body_force_weight=0.5, body_drag_ns_per_m=0.0,
                                                   yaw_drag_nms=0.0, wheel_coulomb_nm=0.0,
                                                   wheel_viscous_nms=0.0),
@@ -341,6 +343,9 @@ def _variants():
     for name in ("wheel_inertia_kg_m2", "body_drag_ns_per_m", "yaw_drag_nms",
                  "wheel_viscous_nms", "wheel_coulomb_nm"):
         for v in (0.0, -1e-9, math.nan, math.inf, -math.inf, 3.0):
+            out.append({name: v})
+    for name in ("slide_inertia_error", "slide_mass_error"):
+        for v in (-0.1, 0.0, 0.5, 0.999, 1.0, 1.5, math.nan, math.inf):
             out.append({name: v})
     for v in (-0.1, 0.0, 0.5, 1.0, 1.1, math.nan):
         out.append({"body_force_weight": v})

@@ -57,6 +57,12 @@ class TractionEstimator:
         self._y_last = y_m if y_m is not None else 0.0
         self._track = self._sig = self._v = self._bias_sum = 0.0
         self._fix_gap = 0.0  # time since the last fresh fix [s]
+        # The along-track observer's error per unit of model error (wheel
+        # inertia, mass): distance, speed and force bias of each sensitivity.
+        self._sens_s = [0.0, 0.0]
+        self._sens_v = [0.0, 0.0]
+        self._sens_b = [0.0, 0.0]
+        self._model_err = 0.0  # body speed error the model's uncertainty allows [m/s]
         self._innov_var = 0.0    # mean square fix innovation [m^2]
         self._speed_noise = 0.0  # 1-sigma of the speed estimate from fix noise [m/s]
         self._slide_t = [0.0, 0.0]  # time each wheel's slide condition has held [s]
@@ -85,6 +91,7 @@ class TractionEstimator:
         e.body_speed_mps = 0.0
         e.body_accel_mps2 = 0.0
         e.speed_noise_mps = 0.0
+        e.model_speed_error_mps = 0.0
         e.rejected = 0
 
     # ------------------------------------------------------------------ step
@@ -162,6 +169,18 @@ class TractionEstimator:
         sig = self._sig + self._v * dt + 0.5 * a_in * dt * dt
         v = self._v + a_in * dt
         gap = self._fix_gap + dt
+        # The same observer's error when the model is off, per unit of
+        # relative error: a wheel inertia short of the configured one by a
+        # share e puts e I_w (dOmega_l + dOmega_r)/dt / r of force into the
+        # body side that is not there, a mass short by e reads e m a_in of
+        # it. Both are linear in e, so the observer's response to them is the
+        # speed error any e within the tolerance can make (times e).
+        sens_in = (inertia * (self._alpha[0] + self._alpha[1]) / r, m * a_in)
+        sens_s, sens_v, sens_b = self._sens_s, self._sens_v, self._sens_b
+        for j in (0, 1):
+            a_j = (sens_in[j] + sens_b[j] - p.body_drag_ns_per_m * sens_v[j]) / m
+            sens_s[j] = sens_s[j] + sens_v[j] * dt + 0.5 * a_j * dt * dt
+            sens_v[j] = sens_v[j] + a_j * dt
         if fix_fresh:
             c, s = math.cos(yaw_rad), math.sin(yaw_rad)
             self._track += (x_m - self._x_last) * c + (y_m - self._y_last) * s
@@ -180,6 +199,11 @@ class TractionEstimator:
             sig += 3.0 * wp * gap * r_s
             v += 3.0 * wp * wp * gap * r_s
             self._bias_sum += wb * m * wp * wp * wp * gap * r_s
+            for j in (0, 1):  # a fix sees the sensitivity's distance as error
+                r_j = -sens_s[j]
+                sens_s[j] += 3.0 * wp * gap * r_j
+                sens_v[j] += 3.0 * wp * wp * gap * r_j
+                sens_b[j] += wb * m * wp * wp * wp * gap * r_j
             gap = 0.0
         self._fix_gap = gap
         self._sig = sig
@@ -214,6 +238,16 @@ class TractionEstimator:
         speed_th = p.slide_noise_sigmas * self._speed_noise
         if p.slip_speed_threshold_mps > speed_th:
             speed_th = p.slip_speed_threshold_mps
+        # ... and what the model's error can make of the body speed: a wheel
+        # or a robot lighter than configured leaves u behind the ground while
+        # the robot accelerates (ahead while it brakes), which reads as a
+        # pushing slip. The two errors, and this bound with the thresholds
+        # above, combine as independent errors (root sum of squares): each
+        # alone is covered, both at their extremes at once are not.
+        err_i = p.slide_inertia_error * sens_v[0]
+        err_m = p.slide_mass_error / (1.0 - p.slide_mass_error) * sens_v[1]
+        self._model_err = math.sqrt(err_i * err_i + err_m * err_m)
+        speed_th = math.sqrt(speed_th * speed_th + self._model_err * self._model_err)
         raise_ratio, recover_ratio = p.raise_ratio, p.recover_ratio
         mu_floor, mu_prior = p.mu_floor, p.mu_prior
         mu_obs_s, peak_s, mu_s, conf_s = self._mu_obs, self._peak, self._mu, self._conf
@@ -269,6 +303,7 @@ class TractionEstimator:
         e.body_accel_mps2 = a_in
         e.body_speed_mps = v
         e.speed_noise_mps = self._speed_noise
+        e.model_speed_error_mps = self._model_err
         return e
 
 

@@ -57,6 +57,14 @@ struct TractionEstimatorParams {
   // along-track speed estimate's noise, learnt from the fixes' innovations
   // (RMS over fix_noise_tau_s): one threshold for 10-50 Hz fixes of any noise.
   double slide_noise_sigmas = 4.0;
+  // ... and the body speed error a model off by these shares can make: the
+  // real (reflected) wheel inertia as low as (1 - slide_inertia_error), the
+  // real mass as low as (1 - slide_mass_error) of the configured ones. Both
+  // errors are linear in the force, so the along-track observer's response
+  // to each alone, times its share, bounds what it makes of the speed (a
+  // heavier real robot moves the estimate the other way: never a pushing slip).
+  double slide_inertia_error = 0.6;
+  double slide_mass_error = 0.3;
   // The body observers are driven by the torque balance with a measured
   // wheel acceleration (low-passed with this time constant), not by the load
   // observer, whose lag after a torque step made the speed estimate trail a
@@ -97,6 +105,7 @@ struct TractionEstimate {
   double body_speed_mps = 0.0;
   double body_accel_mps2 = 0.0;
   double speed_noise_mps = 0.0;                  // 1-sigma of body_speed_mps from fix noise
+  double model_speed_error_mps = 0.0;            // body speed error the model's tolerance allows
   std::int64_t rejected = 0;                     // updates refused for bad input
 };
 
@@ -133,6 +142,12 @@ class TractionEstimator {
   // the force bias (sum of both wheels).
   double track_ = 0.0, sig_ = 0.0, v_ = 0.0, bias_sum_ = 0.0;
   double fix_gap_ = 0.0;     // time since the last fresh fix [s]
+  // The along-track observer's error per unit of model error (0: wheel
+  // inertia, 1: mass): distance, speed, force bias.
+  std::array<double, 2> sens_s_{{0.0, 0.0}};
+  std::array<double, 2> sens_v_{{0.0, 0.0}};
+  std::array<double, 2> sens_b_{{0.0, 0.0}};
+  double model_err_ = 0.0;   // body speed error the model's tolerance allows [m/s]
   // Filter coefficients cached for the period k_dt_ (usually constant).
   double k_dt_ = -1.0;
   double k_f_ = 0.0, k_sl_ = 0.0, k_pk_ = 0.0, k_up_ = 0.0, k_rec_ = 0.0, k_cd_ = 0.0,
