@@ -288,6 +288,11 @@ class Telemetry:
         "gc_collections", "busy_max_us", "busy_sum_s", "command_timed_out", "max_pose_error_m",
         "nu_c_l_mps", "nu_c_r_mps", "state_code",
         "mu_hat_l", "mu_hat_r", "mu_conf_l", "mu_conf_r", "time_scale", "lead_m",
+        # The friction the wheels transmit (|F|/N, filtered) and the cycles a
+        # wheel was judged sliding since start (counted, so that a reader
+        # sampling more slowly than the loop sees every slide): what the
+        # traction map is written from.
+        "mu_obs_l", "mu_obs_r", "slide_cycles",
         # The drives' health as last polled (slipd.health; NaN: not known).
         "bus_voltage_l_v", "bus_voltage_r_v", "drive_temp_l_c", "drive_temp_r_c",
     )
@@ -905,6 +910,11 @@ class ControlLoop:
         tel.heading_source = "imu" if row[_COL["heading_imu"]] else "odometry"
         o = _COL["mu_hat"]
         tel.mu_hat_l, tel.mu_hat_r, tel.mu_conf_l, tel.mu_conf_r = row[o:o + 4]
+        o = _COL["mu_obs"]
+        tel.mu_obs_l, tel.mu_obs_r = row[o], row[o + 1]
+        o = _COL["sliding"]
+        if row[o] or row[o + 1]:
+            tel.slide_cycles += 1
         if status != _ST_OK and status < _ST_REJECTED:
             # The numeric input checks (_check_inputs has normally faulted first).
             self.raise_fault(FaultCode.NONFINITE_MEASUREMENT,

@@ -131,18 +131,35 @@ def plot_demo(results: Mapping[str, Sequence[Any]], path: str,
     plt.close(fig)
 
 
+def traction_map_colour_range(cells: Sequence[tuple[float, float, float, float]]
+                              ) -> tuple[float, float]:
+    """The colour scale of :func:`plot_traction_map`: the cells' own range of
+    mu (a fixed 0-1.2 drew ice at 0.04 and at 0.09 in one colour), widened to
+    at least 0.02 around a single value; (0, 1.2) without cells."""
+    mus = [c[2] for c in cells]
+    if not mus:
+        return 0.0, 1.2
+    lo, hi = min(mus), max(mus)
+    if hi - lo < 0.02:
+        mid = 0.5 * (lo + hi)
+        lo, hi = max(0.0, mid - 0.01), mid + 0.01
+    return lo, hi
+
+
 def plot_traction_map(cells: Sequence[tuple[float, float, float, float]], cell_m: float,
                       path: str, title: str = "") -> None:
     """The traction map (slipd.traction_map): one square per remembered cell
     of ``cell_m`` [m], its colour the remembered peak mu, its opacity the
-    confidence left (floors change, so memory fades)."""
+    confidence left (floors change, so memory fades). The colour scale spans
+    the cells' own range, so that ice and a wet patch differ in colour."""
     plt = _pyplot()
     from matplotlib.colors import Normalize
     from matplotlib.patches import Rectangle
 
     fig, ax = plt.subplots(figsize=(8, 6))
     cmap = plt.get_cmap("viridis")
-    norm = Normalize(vmin=0.0, vmax=1.2)  # ice ~0.05 to the prior 1.2
+    lo, hi = traction_map_colour_range(cells)
+    norm = Normalize(vmin=lo, vmax=hi)
     for x0, y0, mu, conf in cells:
         ax.add_patch(Rectangle((x0, y0), cell_m, cell_m, facecolor=cmap(norm(mu)),
                                alpha=max(0.15, conf), edgecolor="0.3", lw=0.3))

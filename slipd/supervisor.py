@@ -82,6 +82,12 @@ MIN_LIMIT_SHARE = 1e-3          # a plan's limit is at least this share of the c
 # faults of at most this many characters each, plus the fixed fields.
 MAX_MESSAGE_CHARS = 400
 HOUSEKEEPING_PERIOD_S = 0.05
+# Grip the wheels show counts for the traction map only this long after the
+# last slide: the force reads high as a slide ends.
+MAP_GRIP_SETTLE_S = 0.5
+# A slide writes the map once the estimate is this confident: mu_hat has then
+# nearly reached the peak it tracks (at 0.5 it was still ~3x the ice's).
+MAP_SLIDE_CONFIDENCE = 0.9
 _CAN_ERROR_LOG_PERIOD_S = 1.0
 # Every numeric telemetry field goes into the flight recorder, once per cycle.
 RECORDED_FIELDS = tuple(f for f in Telemetry.__slots__ if f not in ("mode", "heading_source"))
@@ -197,6 +203,8 @@ class Supervisor:
                              if gcfg.traction_map else None)
         self._map_lock = threading.Lock()
         self.traction_map_note = ""
+        self._map_slide_cycles = 0.0  # the loop's slide count at the last map write
+        self._map_slide_t = -math.inf  # when the map last saw a slide [s, the clock]
         self.steady_slip_note = ""
         self._checkpoint_error = ""
         self._refused_checkpoint = False
@@ -576,16 +584,30 @@ class Supervisor:
                        f"{exc.strerror or exc}")
 
     def _record_traction(self, now: float) -> None:
-        """Remember mu_hat where the robot is while a slide has measured it
-        (confidence >= the map's min_confidence: not the prior)."""
+        """Write the traction map from evidence only: mu_hat where the robot
+        is when a wheel has slid since the last call (and the estimate is
+        confident: a measured peak, not the prior); else the grip the wheels
+        show there, which raises or forgets a cell remembering less. (The
+        estimate's confidence fades over seconds after a slide: written from
+        it alone, the ice's mu_hat spread over metres of dry floor where the
+        robot merely cruised.)"""
         m, loop = self.traction_map, self.loop
-        if m is None or loop is None or loop.state not in DRIVING:
+        if m is None or loop is None:
             return
         tel = loop.telemetry
-        conf = min(tel.mu_conf_l, tel.mu_conf_r)
-        if conf >= m.min_confidence:
-            with self._map_lock:
-                m.observe(tel.x_m, tel.y_m, min(tel.mu_hat_l, tel.mu_hat_r), now)
+        slides = tel.slide_cycles
+        slid = slides != self._map_slide_cycles
+        self._map_slide_cycles = slides
+        if slid:
+            self._map_slide_t = now
+        if loop.state not in DRIVING:
+            return
+        with self._map_lock:
+            if slid:
+                if min(tel.mu_conf_l, tel.mu_conf_r) >= MAP_SLIDE_CONFIDENCE:
+                    m.observe(tel.x_m, tel.y_m, min(tel.mu_hat_l, tel.mu_hat_r), now)
+            elif now - self._map_slide_t >= MAP_GRIP_SETTLE_S:
+                m.show_grip(tel.x_m, tel.y_m, min(tel.mu_obs_l, tel.mu_obs_r), now)
 
     def _checkpoint(self, why: str, path: Path | None = None) -> Path | None:
         if path is None:
@@ -898,10 +920,11 @@ class Supervisor:
             prior = None
             if tmap is not None:
                 now = self._clock()
+                carry = self.cfg.governor.grip_hold_m
 
                 def prior(x: np.ndarray, y: np.ndarray) -> np.ndarray:
                     with self._map_lock:
-                        return tmap.prior_along(x, y, now)
+                        return tmap.prior_along(x, y, now, carry)
 
             governor = CoreGovernor(traj, dt, self.cfg.governor_params(), mu_prior=prior)
         return TrajectoryPlan(grid=grid, s_m=s_m, path=traj.path, decel_mps2=limits.d_max,

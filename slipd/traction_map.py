@@ -2,11 +2,16 @@
 position, so the next pass over a floor plans its braking from what the last
 one measured instead of finding the ice again.
 
-The floor is cut into square cells of ``cell_m``. A cell holds the smallest
-mu_hat the traction estimator reported there while confident (a wheel slid:
-mu_hat is then a measured peak, not the prior) and when; its confidence
-decays as ``exp(-age / memory_s)`` (floors change: wet patches dry, ice
-melts). :meth:`TractionMap.prior_along` gives the governor the remembered
+The floor is cut into square cells of ``cell_m``. A cell is written only
+from evidence: the smallest mu_hat the traction estimator reported there
+while a wheel slid (:meth:`TractionMap.observe`: mu_hat is then a measured
+peak, not the prior, nor the fading memory of a slide some metres back), or
+the grip the wheels showed there without sliding
+(:meth:`TractionMap.show_grip`: the floor gives at least that, so a cell
+remembering less is raised to it, and one remembering less than
+1 / :data:`FORGET_RATIO` of it is forgotten: that is not the floor the slide
+measured). Its confidence decays as ``exp(-age / memory_s)`` (floors change:
+wet patches dry, ice melts). :meth:`TractionMap.prior_along` gives the governor the remembered
 grip at points of a path (``inf`` where nothing is remembered or the memory
 has faded below ``min_confidence``); ``slipd.governor`` plans its braking on
 the least of it between the robot and the goal.
@@ -28,12 +33,17 @@ import numpy as np
 
 from slipd.docfile import read_sealed_doc, write_sealed_doc
 
-__all__ = ["MAX_FILE_BYTES", "TractionMap", "TractionMapError"]
+__all__ = ["FORGET_RATIO", "MAX_FILE_BYTES", "TractionMap", "TractionMapError"]
 
 FORMAT = "slipd-traction-map"
 VERSION = 1
 MAX_FILE_BYTES = 1 << 20  # 1 MiB: ~20,000 cells
 MAX_CELLS = 20_000
+# Grip shown this many times what a cell remembers: the cell is forgotten.
+# (Raised, it would still hold the next pass's braking to a fraction of a
+# floor that has shown more; a rolling wheel's friction reads up to ~20 %
+# high on ice, so a smaller ratio would forget real ice.)
+FORGET_RATIO = 2.0
 
 
 class TractionMapError(ValueError):
@@ -89,6 +99,26 @@ class TractionMap:
             c.t_s = t_s  # seen again, still the smaller value
         return True
 
+    def show_grip(self, x_m: float, y_m: float, mu: float, t_s: float) -> bool:
+        """The wheels transmitted friction ``mu`` at (x_m, y_m) [m] at t_s [s]
+        without sliding: the floor there gives at least that. A cell
+        remembering less is raised to ``mu`` (and refreshed), or forgotten when
+        ``mu`` is :data:`FORGET_RATIO` times its value or more; nothing else
+        changes (grip shown where no slide measured the floor writes no cell).
+        True if a cell changed."""
+        if not (math.isfinite(x_m) and math.isfinite(y_m) and math.isfinite(t_s)
+                and math.isfinite(mu) and mu > 0.0):
+            return False
+        k = self._key(x_m, y_m)
+        c = self._cells.get(k)
+        if c is None or mu <= c.mu:
+            return False
+        if mu >= FORGET_RATIO * c.mu:
+            del self._cells[k]
+        else:
+            c.mu, c.t_s = mu, t_s
+        return True
+
     def confidence(self, c: _Cell, t_s: float) -> float:
         return math.exp(-max(0.0, t_s - c.t_s) / self.memory_s)
 
@@ -100,15 +130,29 @@ class TractionMap:
             return math.inf, 0.0
         return c.mu, self.confidence(c, t_s)
 
-    def prior_along(self, x_m: np.ndarray, y_m: np.ndarray, t_s: float) -> np.ndarray:
+    def prior_along(self, x_m: np.ndarray, y_m: np.ndarray, t_s: float,
+                    carry_m: float = 0.0) -> np.ndarray:
         """The remembered mu at each point, inf where unknown or faded below
         ``min_confidence`` (what ``slipd.governor.CoreGovernor`` takes as
-        ``mu_prior``)."""
+        ``mu_prior``). With ``carry_m`` > 0 the points are a path in order and
+        a remembered value also holds for the next ``carry_m`` [m] along it
+        (the least of those in reach): the map holds only what was measured,
+        but a floor that slid is planned on as continuing a little beyond the
+        last place it slid, until the path has left it behind."""
         out = np.full(np.shape(x_m), np.inf)
         for i, (x, y) in enumerate(zip(np.ravel(x_m), np.ravel(y_m), strict=True)):
             mu, conf = self.prior(float(x), float(y), t_s)
             if conf >= self.min_confidence:
                 out.flat[i] = mu
+        if carry_m > 0.0 and out.size > 1:
+            flat = out.ravel()
+            xy = np.stack([np.ravel(x_m), np.ravel(y_m)], axis=1).astype(float)
+            s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+            carried = flat.copy()
+            for k in np.flatnonzero(np.isfinite(flat)):
+                reach = (s > s[k]) & (s <= s[k] + carry_m)
+                np.minimum(carried, np.where(reach, flat[k], np.inf), out=carried)
+            out = carried.reshape(np.shape(x_m))
         return out
 
     def cells(self, t_s: float) -> list[tuple[float, float, float, float]]:

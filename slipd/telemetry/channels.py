@@ -62,8 +62,10 @@ TOPICS: tuple[Topic, ...] = (
     Topic("/slipd/torque", ("tau_law_l_nm", "tau_law_r_nm", "tau_l_nm", "tau_r_nm",
                             "saturated", "torque_limited"),
           "torques commanded by the law and sent after the limiter [N m]; limit flags"),
-    Topic("/slipd/traction", ("mu_hat_l", "mu_hat_r", "mu_conf_l", "mu_conf_r"),
-          "estimated peak friction coefficient per wheel and its confidence [0, 1]"),
+    Topic("/slipd/traction", ("mu_hat_l", "mu_hat_r", "mu_conf_l", "mu_conf_r", "mu_obs_l",
+                              "mu_obs_r", "slide_cycles"),
+          "estimated peak friction coefficient per wheel and its confidence [0, 1]; the "
+          "friction in use per wheel; cycles a wheel was judged sliding since start"),
     Topic("/slipd/governor", ("time_scale", "lead_m"),
           "the reference governor's time scale and the reference's lead along the path [m]"),
     Topic("/slipd/network", ("weight_norm", "g_hat_l_nm", "g_hat_r_nm"),

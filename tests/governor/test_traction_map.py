@@ -154,3 +154,55 @@ def test_read_takes_the_files_own_cell_size(tmp_path):
     assert got.cell_m == 0.5 and got.cells(7.0) == [(1.0, 0.0, 0.2, got.cells(7.0)[0][3])]
     with pytest.raises(TractionMapError, match="0.5 m cells"):
         TractionMap(cell_m=0.25).load(tmp_path / "m.msgpack", t_s=7.0)
+
+
+def test_grip_shown_raises_or_forgets_a_cell_and_writes_none():
+    from slipd.traction_map import FORGET_RATIO
+
+    m = _ice_map()                                   # 0.055 over x in [3, 5)
+    n = len(m)
+    # Grip shown where nothing was measured: no cell (only slides write one).
+    assert not m.show_grip(1.0, 0.0, 0.5, 11.0) and len(m) == n
+    # Less than remembered: the wheels did not ask for more; nothing changes.
+    assert not m.show_grip(4.0, 0.0, 0.03, 11.0)
+    assert m.prior(4.0, 0.0, 11.0)[0] == 0.055
+    # More: the floor there gives at least that (a rolling wheel on ice reads
+    # up to ~20 % high, so the cell is raised, not yet forgotten) ...
+    assert m.show_grip(4.0, 0.0, 0.066, 11.0)
+    assert m.prior(4.0, 0.0, 11.0) == (0.066, 1.0)
+    # ... and FORGET_RATIO times the remembered value: not the floor the slide
+    # measured (dry floor where a misplaced slide wrote ice): forgotten.
+    assert m.show_grip(4.6, 0.0, FORGET_RATIO * 0.055, 11.0)
+    assert m.prior(4.6, 0.0, 11.0) == (math.inf, 0.0) and len(m) == n - 1
+    assert not m.show_grip(math.nan, 0.0, 0.5, 11.0) and not m.show_grip(4.0, 0.0, 0.0, 11.0)
+
+
+def test_prior_along_a_path_carries_a_remembered_value_forward():
+    m = TractionMap(cell_m=0.25)
+    m.observe(2.1, 0.0, 0.05, t_s=0.0)               # one cell: x in [2.0, 2.25)
+    x = np.arange(0.0, 5.0, 0.01)
+    y = np.zeros_like(x)
+    plain = m.prior_along(x, y, 0.0)
+    assert np.isfinite(plain).sum() == 25            # the cell alone
+    carried = m.prior_along(x, y, 0.0, carry_m=1.5)
+    known = x[np.isfinite(carried)]
+    assert known.min() == pytest.approx(2.0) and known.max() == pytest.approx(3.74, abs=0.011)
+    assert np.all(carried[np.isfinite(carried)] == 0.05)
+    # Backwards along the same points: the carry follows the path's order.
+    back = m.prior_along(x[::-1], y, 0.0, carry_m=1.5)[::-1]
+    assert x[np.isfinite(back)].min() == pytest.approx(0.5, abs=0.011)
+    # The least value in reach wins; the map itself is unchanged.
+    m.observe(2.6, 0.0, 0.03, t_s=0.0)
+    c2 = m.prior_along(x, y, 0.0, carry_m=1.5)
+    assert c2[np.searchsorted(x, 2.4)] == 0.05 and c2[np.searchsorted(x, 3.0)] == 0.03
+    assert len(m) == 2
+
+
+def test_plot_colour_scale_follows_the_map():
+    from slipd.plotting import traction_map_colour_range
+
+    ice = [(2.0, 0.0, 0.044, 1.0), (2.5, 0.0, 0.051, 1.0), (3.0, 0.0, 0.089, 0.9)]
+    assert traction_map_colour_range(ice) == (0.044, 0.089)
+    lo, hi = traction_map_colour_range(ice[:1])
+    assert lo < 0.044 < hi and hi - lo == pytest.approx(0.02)
+    assert traction_map_colour_range([]) == (0.0, 1.2)

@@ -80,15 +80,16 @@ def test_ice_tail_without_probing_overshoots(make_rig, wait_until, record_proper
 
 
 def test_second_pass_brakes_on_the_remembered_ice(make_rig, wait_until, record_property):
-    """The traction map: the first pass measures the ice (one probe, then the
-    slides of the stop) and the supervisor keeps it in the state directory;
-    a second daemon on the same state directory plans its stop from it, so it
-    needs no probe and still stops at the goal."""
+    """The traction map: the first pass measures the ice (the probe's slide:
+    the map keeps only the cells where a wheel slid) and the supervisor keeps
+    it in the state directory; a second daemon on the same state directory
+    plans its stop from it (a remembered cell holds grip_hold_m further along
+    the path), so it needs no probe and still stops at the goal."""
     first = make_rig("ice-tail", sections=_sections(True), robot_kwargs=ROBOT)
     _, _, probes_1, tr_1 = _drive(first, wait_until)
     first.sup.close()  # checkpoint: the map goes to <state.directory>
     assert first.sup.cfg.traction_map_path.exists()
-    assert tr_1["traction_map"]["trusted_cells"] >= 4
+    assert tr_1["traction_map"]["trusted_cells"] >= 2
     second = make_rig("ice-tail", sections=_sections(True), robot_kwargs=ROBOT)
     assert "restored traction map" in second.sup.traction_map_note
     x_max, final, probes_2, tr_2 = _drive(second, wait_until)
