@@ -259,6 +259,11 @@ def main(work: Path) -> dict[str, Any]:
             out["estop_to_zero_torque_s"] = None if zero is None else zero - t_e
             out["loop_period_s"] = period
             out["estop_state"] = sup.state.value
+            # An estop is category 0: an ODrive robot coasts, and reset is
+            # refused until it stands.
+            rep = peer.call("reset")
+            out["reset_while_moving_reply"] = [bool(rep.success), rep.message]
+            wait(lambda: sup.loop.moving_s() is None, 40, "at rest after the estop")
             rep = peer.call("reset")
             out["reset_reply"] = [bool(rep.success), rep.message]
             wait(lambda: sup.state.value == "idle", 10, "idle after reset")

@@ -85,6 +85,8 @@ def test_estop_service_stops_within_one_loop_period(run):
     assert run["estop_state"] == "estop"
     assert run["estop_to_zero_torque_s"] is not None
     assert run["estop_to_zero_torque_s"] <= run["loop_period_s"] + 1e-9
+    assert run["reset_while_moving_reply"][0] is False
+    assert "moving" in run["reset_while_moving_reply"][1]
     assert run["reset_reply"] == [True, "reset: state idle"]
     assert run["v_after_reset_mps"] > 0.2  # cmd_vel arms and drives again
 
