@@ -838,7 +838,11 @@ class ControlLoop:
                 self._t0 = -1.0  # set on the first RUNNING cycle
                 self._rest_since = self._final_since = None
             elif isinstance(item, VelocityCommand):
-                if self._vel is None and self._plan is None:
+                # A command that arms a new run starts the generator where
+                # the robot is, not where the last run's reference was left
+                # (an estop or a fault keeps the old command).
+                if (self._vel is None and self._plan is None) or \
+                        self._state in (State.IDLE, State.ARMING):
                     self._vref[0] = self._vref[1] = 0.0
                     self._t0 = -1.0
                 self._vel = item

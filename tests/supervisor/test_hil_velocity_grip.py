@@ -85,3 +85,25 @@ def test_a_silent_command_brakes_at_the_floors_grip_unlatched(make_rig, wait_unt
     sup.set_velocity(0.2, 0.0, 0.5)  # not latched: a new command moves it again
     rig.run_for(0.4)
     assert rig.robot.truth()["v_mps"] > 0.1
+
+
+def test_a_velocity_run_after_an_estop_starts_where_the_robot_rolled_to(make_rig, wait_until):
+    """Estop at 0.4 m/s (category 0: the robot coasts on), reset once it
+    stands, command again: the generator starts at the robot's pose, not at
+    the reference the estop left behind (it dragged the robot back at
+    -1.8 m/s into TRACKING_ERROR)."""
+    rig = make_rig("floor-a", sections={"state": {"restore_weights": False}},
+                   robot_kwargs=ROBOT)
+    wait_until(rig.ready, 5.0)
+    sup = rig.sup
+    _ramp(rig, 2.0, v=0.4)
+    sup.estop()
+    ref_x_at_estop = sup.loop.telemetry.ref_x_m
+    rig.wait_until(lambda: sup.loop.moving_s() is None, 30.0, "at rest after the estop")
+    rolled_m = rig.robot.truth()["x_m"] - ref_x_at_estop
+    assert rolled_m > 0.2  # far enough that a stale reference would show
+    sup.reset()
+    rows = _ramp(rig, 1.5, v=0.3)
+    assert sup.state is State.RUNNING and sup.fault is None
+    assert max(abs(r[2]) for r in rows[100:]) <= 0.35  # the truth, once armed
+    assert abs(sup.loop.telemetry.x_e_m) < 0.05
