@@ -299,6 +299,11 @@ def main(work: Path) -> dict[str, Any]:
             # 6. Humble's cmd_vel (Twist, not stamped) from a participant of its own
             bridge.send_signal(signal.SIGTERM)
             bridge.wait(10)
+            # The Jazzy bridge's reader leaves discovery (at once when it
+            # deleted its participant, at the lease's end otherwise) before
+            # the Humble one is asked not to match the stamped writer.
+            wait(lambda: peer.cmd.get_publication_matched_status().current_count == 0, 30,
+                 "the Jazzy bridge gone from discovery")
             humble = work / "humble.toml"
             humble.write_text(cfg_path.read_text().replace(
                 "[ros2]\n", '[ros2]\ndistro = "humble"\ncmd_vel_stamped = false\n'))
