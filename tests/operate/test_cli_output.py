@@ -32,14 +32,31 @@ def test_slipctl_status_into_a_closed_pipe(daemon):
     assert p.returncode == 141  # what a shell reports for SIGPIPE
 
 
+def _example_config(tmp_path) -> str:
+    """etc/slipd.toml, its operators' group replaced by one this machine has
+    where the install's group (systemd/slipd.sysusers.conf) does not exist."""
+    import grp
+
+    example = ROOT / "etc" / "slipd.toml"
+    try:
+        grp.getgrnam("slipd-operators")
+        return str(example)
+    except KeyError:
+        out = tmp_path / "slipd.toml"
+        out.write_text(example.read_text().replace('"slipd-operators"',
+                                                   repr(grp.getgrgid(0).gr_name)))
+        return str(out)
+
+
 @pytest.mark.parametrize(("cmd", "code"), [
-    ([SLIPD, "check-config", str(ROOT / "etc" / "slipd.toml")], 141),
-    ([SLIPD, "check-config", "--dump", str(ROOT / "etc" / "slipd.toml")], 141),
+    ([SLIPD, "check-config", "EXAMPLE"], 141),
+    ([SLIPD, "check-config", "--dump", "EXAMPLE"], 141),
     ([SLIPD, "fault-codes"], 141),
     ([SLIPD, "--help"], 0),  # argparse drops a failed help write itself
     ([SLIPCTL, "--help"], 0),
 ])
-def test_slipd_output_into_a_closed_pipe(cmd, code):
+def test_slipd_output_into_a_closed_pipe(cmd, code, tmp_path):
+    cmd = [_example_config(tmp_path) if a == "EXAMPLE" else a for a in cmd]
     p = _into_a_closed_pipe(cmd)
     assert "Traceback" not in p.stderr and "BrokenPipeError" not in p.stderr, p.stderr
     assert p.returncode == code

@@ -368,7 +368,9 @@ def test_a_category_0_fault_brakes_on_the_drives_quick_stop():
         assert all(d.state().drive_state is DriveState.SWITCH_ON_DISABLED for d in ls.robot.drives)
         ls.run_for(0.2)
         assert _zero_torque(ls)  # and it stays off
-        # reset and a new start: the latched quick stop does not hold the drives
+        # reset (once the at-rest test says the robot stands) and a new start:
+        # the latched quick stop does not hold the drives
+        ls.run_until(lambda: ls.sup.loop.moving_s() is None, 5.0, "standing")
         assert ls.sup.reset()["state"] == "idle"
         _track(ls, {"type": "line", "length_m": 0.3})
         assert ls.sup.fault is None
