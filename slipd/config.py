@@ -401,6 +401,9 @@ class EstimationConfig:
     fix_gate_sigma: float = _num(6.0, 0.0, 1000.0, "", "fixes farther than this many sigma "
                                  "(Mahalanobis, against the estimate) are not fused, only "
                                  "counted and warned about; 0 = no gate")
+    relocalise_fixes: int = _num(5, 0, 1000, "fixes", "this many gated fixes in a row that "
+                                 "agree with each other move the pose to them (a "
+                                 "re-localisation, warned about); 0 = never")
     odometry_noise_m_per_sqrt_m: float = _num(0.01, 0.0, 10.0, "m/sqrt(m)", lo_open=True)
     slip_process_noise_per_sqrt_s: float = _num(0.5, 0.0, 100.0, "1/sqrt(s)", lo_open=True)
     slip_filter_tau_s: float = _num(0.05, 0.0, 10.0, "s", lo_open=True)

@@ -136,6 +136,10 @@ def status_lines(s: dict[str, Any]) -> list[str]:
         rows.append(("position fixes", f"used {est.get('fixes_used', 0)}  dropped "
                                        f"{est.get('fixes_dropped', 0)}  gated "
                                        f"{est.get('fixes_gated', 0)}"))
+    loc = est.get("localisation") or {}
+    if loc and loc.get("state") != "consistent":
+        rows.append(("localisation", f"{loc.get('message', loc.get('state'))}  re-localised "
+                                     f"{loc.get('relocalisations', 0)} times"))
     faults = s.get("faults_recent") or []
     if faults:
         rows.append(("recent faults", f"{len(faults)} (slipctl faults); last: "
@@ -357,8 +361,34 @@ def _version() -> str:
 
 def cmd_fix(args: argparse.Namespace) -> int:
     with _client(args, control=True) as c:
-        c.call("position_fix", x_m=args.x, y_m=args.y)
-    print(f"position fix ({args.x}, {args.y}) m sent")
+        r = c.call("fix", x_m=args.x, y_m=args.y)
+    pose = r.get("pose") or {}
+    where = (f"pose now ({_fmt(pose.get('x_m'))}, {_fmt(pose.get('y_m'))}) m, sigma "
+             f"{_fmt(pose.get('sigma_m'))} m")
+    outcome = r.get("outcome")
+    if outcome in ("used", "relocalised"):
+        how = "fused" if outcome == "used" else "taken as the pose"
+        print(f"position fix ({args.x}, {args.y}) m {how}; {where}")
+        return EXIT_OK
+    print(f"position fix ({args.x}, {args.y}) m {outcome}: {r.get('reason', '')}; {where}",
+          file=sys.stderr)
+    return EXIT_REFUSED
+
+
+def cmd_pose_set(args: argparse.Namespace) -> int:
+    with _client(args, control=True) as c:
+        r = c.call("pose_set", **{"x_m": args.x, "y_m": args.y,
+                                  **({} if args.theta is None else {"theta_rad": args.theta})})
+    pose = r.get("pose") or {}
+    print(f"pose set to ({_fmt(pose.get('x_m'))}, {_fmt(pose.get('y_m'))}) m, heading "
+          f"{_fmt(pose.get('theta_rad'))} rad (moved {_fmt(r.get('jump_m'))} m)")
+    return EXIT_OK
+
+
+def cmd_relocalise(args: argparse.Namespace) -> int:
+    with _client(args, control=True) as c:
+        c.call("relocalise")
+    print("the next position fix will be taken as the pose")
     return EXIT_OK
 
 
@@ -446,10 +476,20 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("faults", help="the recent fault history").set_defaults(func=cmd_faults)
     sub.add_parser("clear-errors", help="clear the drives' latched errors (not while "
                    "driving)").set_defaults(func=cmd_clear_errors)
-    f = sub.add_parser("fix", help="send an absolute position fix")
+    f = sub.add_parser("fix", help="send an absolute position fix and say what it did "
+                       "(exit 1 when gated)")
     f.add_argument("x", type=float, help="[m]")
     f.add_argument("y", type=float, help="[m]")
     f.set_defaults(func=cmd_fix)
+    ps = sub.add_parser("pose", help="set the pose (IDLE only): slipctl pose set X Y [THETA]")
+    ps.add_argument("action", choices=("set",))
+    ps.add_argument("x", type=float, help="[m]")
+    ps.add_argument("y", type=float, help="[m]")
+    ps.add_argument("theta", type=float, nargs="?", default=None,
+                    help="heading [rad] (default: the next IMU yaw)")
+    ps.set_defaults(func=cmd_pose_set)
+    sub.add_parser("relocalise", help="take the next position fix as the pose, whatever the "
+                   "gate says").set_defaults(func=cmd_relocalise)
     return p
 
 

@@ -42,7 +42,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from slipd.metrics import GOAL_SPEED_MPS, GOAL_TOLERANCE_M
+from slipd.metrics import GOAL_SPEED_MPS, GOAL_TOLERANCE_M, max_slip
 
 ICE_STRIP_FLOOR = "ice-patch"
 ICE_STRIP_X_M = (2.0, 3.0)  # where the ice-patch floor is icy (slipd.scenarios)
@@ -54,11 +54,18 @@ ICE_RUSH_LINE = {"type": "line", "length_m": 3.0, "v_max_mps": 1.0, "a_max_mps2"
 
 TABLE_METRICS = (
     ("rms_position_error", "m"), ("max_position_error", "m"), ("final_position_error", "m"),
-    ("overshoot", "m"), ("rms_estimate_error", "m"), ("max_slip", "-"), ("rms_torque", "N m"),
-    ("torque_total_variation", "N m"), ("final_weight_norm", "-"), ("mu_hat_final", "-"),
-    ("time_to_goal", "s"),
+    ("overshoot", "m"), ("rms_estimate_error", "m"), ("final_estimate_error", "m"),
+    ("final_true_speed", "m/s"), ("max_slip", "-"), ("rms_torque", "N m"),
+    ("torque_total_variation", "N m"), ("final_weight_norm", "-"), ("mu_hat_min", "-"),
+    ("mu_hat_final", "-"), ("time_to_goal", "s"),
 )
 _TIMEOUT_S = 40.0
+# After the daemon's stop the run goes on until the true robot is at rest:
+# body speed below REST_SPEED_MPS (and its wheels' rims too) for REST_HOLD_S,
+# within REST_TIMEOUT_S of simulated time.
+REST_SPEED_MPS = 0.03
+REST_HOLD_S = 0.2
+REST_TIMEOUT_S = 15.0
 _REALTIME_SAMPLE_S = 0.02
 _LOCKSTEP_SAMPLE_STEPS = 2  # true pose sampled every 2 ms
 # Encoder estimates at 500 Hz per drive, as in bench/loop.py and the
@@ -69,11 +76,16 @@ _ROBOT = {"encoder_period_s": 0.002}
 @dataclass
 class DemoRun:
     """One run: its label, figures and the sampled traces (true pose, the
-    loop's reference, wheel slips, torques; one row per sample)."""
+    loop's reference, wheel slips, torques; one row per sample), how the
+    daemon's stop ended (``stop_outcome``, its fault if any) and the true
+    speed when it said so (``speed_at_stop_end_mps``)."""
 
     label: str
     metrics: dict[str, float]
     trace: dict[str, np.ndarray] = field(default_factory=dict)
+    stop_outcome: str = ""
+    fault: str = ""
+    speed_at_stop_end_mps: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -92,13 +104,13 @@ def experiments(kinds: tuple[str, ...] = ("nn", "pd")) -> tuple[Experiment, ...]
         f"'{ICE_STRIP_FLOOR}' (dry, ice at x in [{ICE_STRIP_X_M[0]:g}, {ICE_STRIP_X_M[1]:g}] m),"
         f" {ICE_STRIP_LINE['length_m']:g} m line at {ICE_STRIP_LINE['v_max_mps']:g} m/s: "
         + " vs ".join(kinds))
-    # A robot left behind by an ungoverned reference on ice is metres off it:
-    # the tracking fault would end that run before its overshoot shows.
-    loose = {"tracking_error_max_m": 5.0, "heading_error_max_rad": 1.5}
+    # Both with the daemon's own limits: the ungoverned reference runs away
+    # from a robot the ice holds back, and the tracking fault that follows is
+    # part of what the experiment shows.
     rush = Experiment(
         "ice-rush", ICE_RUSH_FLOOR, ICE_RUSH_LINE,
-        (("governor off", {"governor": {"enabled": False}, "limits": loose}),
-         ("governor on", {"governor": {"enabled": True}, "limits": loose})),
+        (("governor off", {"governor": {"enabled": False}}),
+         ("governor on", {"governor": {"enabled": True}})),
         f"'{ICE_RUSH_FLOOR}' (ice, peak mu 0.05), {ICE_RUSH_LINE['length_m']:g} m line planned "
         f"at {ICE_RUSH_LINE['a_max_mps2']:g} m/s^2 (the floor gives ~0.4): governor off vs on")
     return strip, rush
@@ -239,57 +251,96 @@ def drive_once(floor: str, spec: Mapping[str, Any], label: str,
     from slipd.safety import State
 
     goal = float(spec["length_m"])
-    with _rig(floor, _sections(sections, timeout_s + 5.0), seed, realtime, drives) as rig:
+    with _rig(floor, _sections(sections, timeout_s + REST_TIMEOUT_S + 5.0), seed, realtime,
+              drives) as rig:
         sup, robot = rig.sup, rig.robot
+        r_w, half_track = robot.wheel_radius_m, 0.5 * robot.track_m
         plan = _start(rig, spec)
         t0 = rig.clock()
         bar = _Progress(out, label)
         rows: list[tuple[float, ...]] = []
         reached: float | None = None
-        while rig.clock() - t0 < timeout_s:
+        ended_at: float | None = None   # when the daemon's stop ended
+        rest_since: float | None = None
+        outcome, speed_at_end = "", math.nan
+        while True:
             rig.advance()
             st = sup.state
             tr = robot.truth()
             tel = sup.loop.telemetry
             now = rig.clock() - t0
             slip_l, slip_r = float(tr["slip"][0]), float(tr["slip"][1])
-            rows.append((now, tr["x_m"], tr["y_m"], tr["v_mps"], tel.ref_x_m, tel.ref_y_m,
-                         tel.x_m, tel.y_m, slip_l, slip_r, tel.tau_l_nm, tel.tau_r_nm))
+            om = tr["wheel_omega_radps"]
+            v, w = float(tr["v_mps"]), float(tr["w_radps"])
+            rows.append((now, tr["x_m"], tr["y_m"], v, tel.ref_x_m, tel.ref_y_m,
+                         tel.x_m, tel.y_m, slip_l, slip_r, tel.tau_l_nm, tel.tau_r_nm,
+                         float(om[0]) * r_w, float(om[1]) * r_w, v - w * half_track,
+                         v + w * half_track, min(tel.mu_hat_l, tel.mu_hat_r)))
             if reached is None and math.hypot(tr["x_m"] - goal, tr["y_m"]) < GOAL_TOLERANCE_M \
-                    and abs(tr["v_mps"]) < GOAL_SPEED_MPS:
+                    and abs(v) < GOAL_SPEED_MPS:
                 reached = now
             bar.update(tr["x_m"] / goal, f"x {tr['x_m']:5.2f} m  slip "
                                          f"{max(abs(slip_l), abs(slip_r)):4.2f}  {st.value:<8}")
-            if st in (State.IDLE, State.FAULT, State.ESTOP) and now > 0.5:
-                break
+            if ended_at is None:
+                if st in (State.IDLE, State.FAULT, State.ESTOP) and now > 0.5:
+                    ended_at = now
+                    stop = sup.status()["stop"] or {}
+                    outcome = str(stop.get("outcome") or st.value)
+                    speed_at_end = abs(v)
+                elif now > timeout_s:
+                    break
+            if ended_at is not None:
+                # the truth at rest: body and both rims below REST_SPEED_MPS
+                still = max(abs(v), abs(float(om[0]) * r_w), abs(float(om[1]) * r_w)) \
+                    < REST_SPEED_MPS
+                rest_since = (rest_since if rest_since is not None else now) if still else None
+                if rest_since is not None and now - rest_since >= REST_HOLD_S:
+                    break
+                if now - ended_at > REST_TIMEOUT_S:
+                    break
         bar.done()
         fault = sup.fault
         final = robot.truth()
         status = sup.status()
+        est = (sup.estimator.x_m, sup.estimator.y_m)
         record = sup.recorder.snapshot() if mcap is not None else None
     a = np.asarray(rows)
     names = ("t_s", "x_m", "y_m", "v_mps", "ref_x_m", "ref_y_m", "est_x_m", "est_y_m",
-             "slip_l", "slip_r", "tau_l_nm", "tau_r_nm")
+             "slip_l", "slip_r", "tau_l_nm", "tau_r_nm", "nu_l_mps", "nu_r_mps", "u_l_mps",
+             "u_r_mps", "mu_hat")
     trace = {n: a[:, i].copy() for i, n in enumerate(names)}
     pos_err = np.hypot(trace["x_m"] - trace["ref_x_m"], trace["y_m"] - trace["ref_y_m"])
     est_err = np.hypot(trace["x_m"] - trace["est_x_m"], trace["y_m"] - trace["est_y_m"])
     tau = np.stack([trace["tau_l_nm"], trace["tau_r_nm"]], axis=1)
     mu_hat = status["traction"]["mu_hat"]
+    came_to_rest = rest_since is not None and rows[-1][0] - rest_since >= REST_HOLD_S
     metrics = {
         "rms_position_error": float(np.sqrt(np.mean(pos_err**2))),
         "max_position_error": float(pos_err.max()),
         "final_position_error": float(math.hypot(final["x_m"] - goal, final["y_m"])),
         "overshoot": float(max(0.0, float(trace["x_m"].max()) - goal)),
         "rms_estimate_error": float(np.sqrt(np.mean(est_err**2))),
-        "max_slip": float(np.max(np.abs(np.stack([trace["slip_l"], trace["slip_r"]])))),
+        "final_estimate_error": float(math.hypot(final["x_m"] - est[0], final["y_m"] - est[1])),
+        "final_true_speed": float(abs(final["v_mps"])),
+        "came_to_rest": float(came_to_rest),
+        "max_slip": max_slip(np.stack([trace["slip_l"], trace["slip_r"]]),
+                             np.stack([trace["nu_l_mps"], trace["nu_r_mps"]]),
+                             np.stack([trace["u_l_mps"], trace["u_r_mps"]])),
         "rms_torque": float(np.sqrt(np.mean(tau**2))),
         "torque_total_variation": float(np.sum(np.abs(np.diff(tau, axis=0)))),
         "final_weight_norm": float(status["network"]["weight_norm"]),
+        "mu_hat_min": float(np.min(trace["mu_hat"])),
         "mu_hat_final": float(min(mu_hat)),
         "time_to_goal": float(reached) if reached is not None else math.nan,
         "plan_duration_s": float(plan["duration_s"]),
         "faulted": float(fault is not None),
+        "relocalisations": float(status["estimation"]["localisation"]["relocalisations"]),
     }
+    if ended_at is None:
+        out.write(f"  {label}: the daemon's stop did not end within {timeout_s:g} s\n")
+    elif not came_to_rest:
+        out.write(f"  {label}: the robot never came to rest within {REST_TIMEOUT_S:g} s of the "
+                  f"stop's end (still at {abs(final['v_mps']):.3f} m/s)\n")
     if fault is not None:
         out.write(f"  {label}: ended in FAULT {int(fault.code)}: {fault.reason}\n")
     if mcap is not None and record is not None:
@@ -301,13 +352,83 @@ def drive_once(floor: str, spec: Mapping[str, Any], label: str,
                            "config": _config_meta(sup.cfg, realtime)},
                      faults=status["faults_recent"],
                      time_offset_s=time.time() - time.monotonic() if realtime else 0.0)
-    return DemoRun(label, metrics, trace)
+    return DemoRun(label, metrics, trace, stop_outcome=outcome,
+                   fault="" if fault is None else f"{int(fault.code)} {fault.code.name}",
+                   speed_at_stop_end_mps=speed_at_end)
+
+
+def changed_settings(sections: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """Every configuration value a run sets, with the daemon's default beside
+    it: ``[limits] tracking_error_max_m = 5 (default 0.5)``."""
+    from slipd import config
+
+    defaults = config.from_dict({}, source="<defaults>")
+    lines = []
+    for section, values in sections.items():
+        for key, value in values.items():
+            default = getattr(getattr(defaults, section), key)
+            if value != default:
+                lines.append(f"[{section}] {key} = {value!r} (default {default!r})")
+    return lines
+
+
+def describe_limits(exp: Experiment) -> list[str]:
+    """What the demo changes of the daemon's configuration, run by run, and
+    the plan's own limits (each within the configured [limits])."""
+    lines = []
+    for label, sections in exp.runs:
+        changed = changed_settings(sections)
+        limits = [c for c in changed if c.startswith("[limits]")]
+        lines.append(f"  {label}: " + ("; ".join(changed) if changed else "the defaults")
+                     + ("" if limits else "; limits: the daemon's defaults, none changed"))
+    plan = {k: v for k, v in exp.spec.items() if k.endswith(("_mps", "_mps2"))}
+    lines.append("  plan limits: " + ", ".join(f"{k} {v:g}" for k, v in plan.items()))
+    return lines
+
+
+def verdict(exp: Experiment, runs: list[DemoRun]) -> list[str]:
+    """One line per comparison of the experiment's first run with each of
+    the others: the one without a fault and with the robot at rest, then the
+    one that tracked better (rms position error, then final), with the
+    figures that decide it; and what mu_hat showed of the floor."""
+    lines = []
+    base = runs[0]
+
+    def score(r: DemoRun) -> tuple[float, float, float]:
+        m = r.metrics
+        return (m["faulted"] + (1.0 - m["came_to_rest"]), m["rms_position_error"],
+                m["final_position_error"])
+
+    def said(r: DemoRun) -> str:
+        m = r.metrics
+        bits = [f"final position error {m['final_position_error']:.3f} m",
+                f"rms {m['rms_position_error']:.3f} m", f"overshoot {m['overshoot']:.3f} m"]
+        if r.fault:
+            bits.append(f"FAULT {r.fault}")
+        if not m["came_to_rest"]:
+            bits.append(f"never at rest ({m['final_true_speed']:.3f} m/s)")
+        return f"{r.label}: " + ", ".join(bits)
+
+    for other in runs[1:]:
+        a, b = score(base), score(other)
+        best, worse = (base, other) if a <= b else (other, base)
+        lines.append(f"verdict {exp.name}: {best.label} better than {worse.label} ("
+                     f"{said(best)}; {said(worse)})")
+    mu_min = min(r.metrics["mu_hat_min"] for r in runs)
+    mu_end = min(r.metrics["mu_hat_final"] for r in runs)
+    found = mu_min < 0.5
+    lines.append(f"verdict {exp.name}: mu_hat " + (
+        f"fell to {mu_min:.3f} (final {mu_end:.3f}): the slippery floor was found"
+        if found else f"never fell below {mu_min:.3f}: no slide showed the floor's grip, so the "
+        "estimator kept its prior"))
+    return lines
 
 
 def run_experiment(exp: Experiment, out: TextIO = sys.stdout, realtime: bool = False,
                    seed: int = 1, mcap: Any | None = None,
                    drives: str = "odrive") -> list[DemoRun]:
     out.write(f"\n{exp.name}: {exp.summary}\n")
+    out.write("\n".join(describe_limits(exp)) + "\n")
     return [drive_once(exp.floor, exp.spec, label, sections, out, seed=seed, realtime=realtime,
                        mcap=mcap, experiment=exp.name, drives=drives)
             for label, sections in exp.runs]
@@ -346,6 +467,13 @@ def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
         runs = run_experiment(exp, out, realtime, mcap=mcap, drives=drives)
         results[exp.name] = runs
         out.write("\n" + format_table({r.label: r.metrics for r in runs}, names) + "\n")
+        for r in runs:
+            m = r.metrics
+            out.write(f"  {r.label}: the daemon's stop ended '{r.stop_outcome}' with the robot "
+                      f"at {r.speed_at_stop_end_mps:.3f} m/s; at the end "
+                      f"{m['final_true_speed']:.3f} m/s, the estimate "
+                      f"{m['final_estimate_error']:.3f} m off\n")
+        out.write("\n".join(verdict(exp, runs)) + "\n")
     if mcap is not None:
         mcap.close()
         out.write(f"wrote {mcap.path} ({len(mcap.counts)} channels, "
@@ -367,4 +495,6 @@ def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
 def results_json(results: Mapping[str, list[DemoRun]], realtime: bool) -> dict[str, Any]:
     """What ``slipd demo --json`` writes: figures by experiment and run."""
     return {"clock": "realtime" if realtime else "lockstep",
-            **{name: {r.label: r.metrics for r in runs} for name, runs in results.items()}}
+            **{name: {r.label: {**r.metrics, "stop_outcome": r.stop_outcome, "fault": r.fault,
+                                "speed_at_stop_end": r.speed_at_stop_end_mps}
+                      for r in runs} for name, runs in results.items()}}

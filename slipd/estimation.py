@@ -62,6 +62,7 @@ class CoreEstimator(_core.Estimator):  # type: ignore[misc]
             track_m=float(track_m),
             fix_gate_sigma=cfg.fix_gate_sigma,
             steady_slip_process_noise_per_sqrt_s=cfg.steady_slip_process_noise_per_sqrt_s,
+            relocalise_fixes=cfg.relocalise_fixes,
         )
         self.cfg = cfg
 

@@ -94,6 +94,9 @@ _TWO_PI = 2.0 * math.pi
 _CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)
 _AT_REST_MPS = 0.02
 _MAX_SETTLE_S = 3.0
+# This many position fixes gated in a row: localisation is lost (at 6 sigma
+# two in a row are not noise), and no stop ends "at rest" while it is.
+LOST_GATED_IN_ROW = 2
 _FULL_GC_PERIOD_S = 60.0
 _GRAVITY_MPS2 = 9.80665
 # How long a Get_Error answer is waited for after an unexpected axis state
@@ -290,6 +293,8 @@ class Telemetry:
         "mu_hat_l", "mu_hat_r", "mu_conf_l", "mu_conf_r", "time_scale", "lead_m",
         # The drives' health as last polled (slipd.health; NaN: not known).
         "bus_voltage_l_v", "bus_voltage_r_v", "drive_temp_l_c", "drive_temp_r_c",
+        # Localisation: fixes gated in a row, jumps of the pose to the fixes.
+        "fixes_gated_in_row", "relocalisations",
     )
 
     def __init__(self) -> None:
@@ -500,6 +505,7 @@ class ControlLoop:
         # the count last grew: estimation.fix_timeout_s.
         self._fixes_seen = 0
         self._fix_at = -math.inf
+        self._relocs_seen = estimator.relocalisations
         self._rest_since: float | None = None
         self._final_since: float | None = None
         # The traction observer's body speed summed over the cycles since
@@ -898,6 +904,11 @@ class ControlLoop:
                                  f"the pose estimate is not finite (x {tel.x_m!r} m, y "
                                  f"{tel.y_m!r} m, theta {tel.theta_rad!r} rad); reset")
             return
+        est = self.estimator
+        if est.relocalisations != self._relocs_seen:
+            self._relocalised(state, est)
+        tel.relocalisations = self._relocs_seen
+        tel.fixes_gated_in_row = est.gated_in_row
         o = _COL["slip_est"]
         tel.slip_l, tel.slip_r, tel.slip_mean = row[o:o + 3]
         o = _COL["nu_meas"]
@@ -920,6 +931,29 @@ class ControlLoop:
                 tel.time_scale = row[_COL["time_scale"]]
                 tel.lead_m = row[_COL["lead"]]
             self._drive(state, now, tl, tr, status, final, nu_l, nu_r, row)
+
+    def _relocalised(self, state: State, est: CoreEstimator) -> None:
+        """The pose jumped to the fixes: said (the supervisor warns, counts,
+        records and drops a traction map the jump invalidates) and, while
+        driving, judged like a tracking error: a jump beyond
+        limits.tracking_error_max_m is a category 1 fault."""
+        self._relocs_seen = est.relocalisations
+        jump = float(est.last_relocalise_jump_m)
+        kind = str(est.last_relocalise_kind)
+        self.on_event("relocalised", {"kind": kind, "jump_m": jump, "state": state.value,
+                                      "x_m": est.x_m, "y_m": est.y_m})
+        lim = self.cfg.limits.tracking_error_max_m
+        if state in DRIVING and state is not State.ARMING and jump > lim:
+            self.raise_fault(FaultCode.TRACKING_ERROR,
+                             f"re-localised ({kind}): the pose jumped {jump:.3f} m to the "
+                             f"position fixes while driving, beyond limits.tracking_error_max_m "
+                             f"= {lim:g} m")
+
+    def localisation_lost(self) -> int:
+        """Fixes gated in a row when that many say localisation is lost
+        (LOST_GATED_IN_ROW), else 0."""
+        n = int(self.estimator.gated_in_row)
+        return n if n >= LOST_GATED_IN_ROW else 0
 
     def _read_imu(self) -> tuple[float, float, float]:
         imu = self.imu
@@ -1251,7 +1285,8 @@ class ControlLoop:
                 if self._rest_since is None:
                     self._rest_since = now
                     self._rest_body_sum, self._rest_n = 0.0, 0
-                self._rest_body_sum += body
+                # the magnitude: a slide that reverses averages to nothing
+                self._rest_body_sum += abs(body)
                 self._rest_n += 1
             else:
                 self._rest_since = None
@@ -1263,8 +1298,20 @@ class ControlLoop:
                 settled = False
                 self._rest_since = now
                 self._rest_body_sum, self._rest_n = 0.0, 0
+            lost = self.localisation_lost()
+            if lost:
+                # The wheels may stand while the robot slides where the fixes
+                # say: not at rest until the estimate agrees with them again.
+                settled = False
             if settled:
                 self._finish_stop("at rest")
+            elif lost and now - self._final_since > lim.stop_settle_s + _MAX_SETTLE_S:
+                reason = f"localisation lost ({lost} fixes gated in a row)"
+                if state is State.FAULT_STOP:
+                    self._finish_stop(f"{reason}; drives idled")
+                else:
+                    self.raise_fault(FaultCode.POSITION_FIXES_LOST,
+                                     f"{reason} at the end of a stop")
             elif now - self._final_since > lim.stop_settle_s + _MAX_SETTLE_S:
                 self._finish_stop(f"reference at rest, robot not within "
                                   f"{lim.stop_settle_s + _MAX_SETTLE_S:g} s (wheels "
@@ -1272,14 +1319,14 @@ class ControlLoop:
                                   "drives idled")
 
     def _body_moving(self, now: float) -> bool:
-        """The body's mean speed over the settle window says it moves
+        """The body's mean speed magnitude over the settle window says it moves
         (limits.stop_body_speed_max_mps; never without a position fix used
         within estimation.fix_max_age_s, nor when the limit is 0)."""
         vb = self.cfg.limits.stop_body_speed_max_mps
         if vb <= 0.0 or now - self._fix_at > self.cfg.estimation.fix_max_age_s:
             return False
         body_mean_mps = self._rest_body_sum / self._rest_n if self._rest_n else 0.0
-        return not abs(body_mean_mps) < vb
+        return not body_mean_mps < vb
 
     # -- braking -------------------------------------------------------------------
     def floor_decel_mps2(self) -> float:

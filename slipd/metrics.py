@@ -33,6 +33,20 @@ METRIC_UNITS = {
 GOAL_METRIC_NAMES = ("overshoot", "max_path_error", "time_to_goal")
 GOAL_TOLERANCE_M = 0.05
 GOAL_SPEED_MPS = 0.05
+# Below this, in both the rim and the contact speed, a slip ratio is 0/0: the
+# plant's denominator floor, not the floor's grip.
+SLIP_SPEED_FLOOR_MPS = 0.05
+
+
+def max_slip(slip: np.ndarray, nu_mps: np.ndarray, u_mps: np.ndarray,
+             floor_mps: float = SLIP_SPEED_FLOOR_MPS) -> float:
+    """Largest |slip ratio| over the samples where the wheel's rim speed nu or
+    its contact speed u exceeds ``floor_mps`` (max(|nu|, |u|) > floor); 0 if
+    there are none. Arrays of one shape (samples, or samples x wheels)."""
+    s = np.abs(np.asarray(slip, dtype=float))
+    m = np.maximum(np.abs(np.asarray(nu_mps, dtype=float)), np.abs(np.asarray(u_mps, dtype=float)))
+    moving = m > floor_mps
+    return float(np.max(s[moving])) if np.any(moving) else 0.0
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:

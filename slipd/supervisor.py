@@ -18,6 +18,9 @@ Commands (each returns a JSON-serialisable dict or raises
 ``save_weights(path)``              atomic checkpoint now
 ``load_weights(path)``              restore (not while driving)
 ``position_fix(x, y, t_s, sigma)``  an absolute position fix
+``fix(x, y)``                       an operator's fix: waits for its outcome
+``pose_set(x, y, theta)``           the pose is this (IDLE only)
+``relocalise()``                    take the next fix as the pose
 ==================================  ===========================================
 
 Trajectory specs (SI units; ``relative`` (default true) places the path at
@@ -203,6 +206,7 @@ class Supervisor:
         self._warnings_dropped = 0
         self._gated_seen = 0
         self._gated_warned_at = -math.inf
+        self._relocalise_log: collections.deque[dict[str, Any]] = collections.deque(maxlen=10)
         self._cpu_prev: tuple[float, float] | None = None
         self._cpu_share = 0.0
         self._opened_at = self._clock()
@@ -579,7 +583,7 @@ class Supervisor:
         """Remember mu_hat where the robot is while a slide has measured it
         (confidence >= the map's min_confidence: not the prior)."""
         m, loop = self.traction_map, self.loop
-        if m is None or loop is None or loop.state not in DRIVING:
+        if m is None or loop is None or loop.state not in DRIVING or not self._frame_consistent():
             return
         tel = loop.telemetry
         conf = min(tel.mu_conf_l, tel.mu_conf_r)
@@ -664,6 +668,8 @@ class Supervisor:
             elif kind == "warning":
                 code = WarningCode.IMU_DEGRADED if str(payload).startswith("IMU") else 0
                 self._warn(str(payload), int(code))
+            elif kind == "relocalised":
+                self._on_relocalised(payload)
             elif kind == "imu":
                 log.info("%s", payload)
             elif kind == "log":
@@ -680,6 +686,24 @@ class Supervisor:
                 else:
                     self._can_errors_unlogged += 1
 
+    def _on_relocalised(self, r: Mapping[str, Any]) -> None:
+        """The pose jumped to the fixes (slipd.loop ControlLoop._relocalised):
+        warned, counted in status and the recording; a traction map drawn
+        in the frame before is dropped once the jump exceeds its cell."""
+        jump = float(r["jump_m"])
+        self._relocalise_log.append({"t_s": self._clock(), "kind": r["kind"], "jump_m": jump,
+                                     "state": r["state"], "x_m": r["x_m"], "y_m": r["y_m"]})
+        self._warn(f"re-localised ({r['kind']}): the pose jumped {jump:.3f} m to "
+                   f"({r['x_m']:.3f}, {r['y_m']:.3f}) m while {r['state']}")
+        m = self.traction_map
+        if m is not None and jump > m.cell_m and len(m):
+            with self._map_lock:
+                n = len(m)
+                self.traction_map = TractionMap(m.cell_m, m.memory_s, m.min_confidence)
+            self.traction_map_note = (f"traction map dropped ({n} cells): the pose jumped "
+                                      f"{jump:.3f} m, more than its {m.cell_m:g} m cell")
+            self._warn(self.traction_map_note)
+
     def _warn_gated_fixes(self, now: float) -> None:
         """One warning a second at most while fixes are gated as outliers."""
         est = self.estimator
@@ -691,7 +715,8 @@ class Supervisor:
         self._gated_warned_at = now
         self._warn(f"{new} position fix(es) gated: more than "
                    f"{self.cfg.estimation.fix_gate_sigma:g} sigma from the estimate "
-                   f"({est.fixes_gated} in all); if the robot was moved, reset its pose")
+                   f"({est.fixes_gated} in all, {est.gated_in_row} in a row); if the robot "
+                   "was moved: slipctl pose set X Y, or slipctl relocalise")
 
     def _housekeeping(self) -> None:
         while not self._hk_stop.wait(HOUSEKEEPING_PERIOD_S):
@@ -896,7 +921,7 @@ class Supervisor:
 
             tmap = self.traction_map
             prior = None
-            if tmap is not None:
+            if tmap is not None and self._frame_consistent():
                 now = self._clock()
 
                 def prior(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -1314,9 +1339,10 @@ class Supervisor:
         self._write_recording(path, "on demand", sec, {}, done)
 
     def position_fix(self, x_m: float, y_m: float, t_s: float | None = None,
-                     sigma_m: float | None = None) -> None:
+                     sigma_m: float | None = None) -> int:
         """An absolute position fix [m] taken at monotonic time ``t_s`` (default
-        now), 1-sigma ``sigma_m`` (default estimation.position_fix_noise_m)."""
+        now), 1-sigma ``sigma_m`` (default estimation.position_fix_noise_m);
+        returns its id (the estimator's fix_outcome)."""
         est = self.estimator
         if est is None:
             raise CommandError("the supervisor is not running")
@@ -1331,10 +1357,89 @@ class Supervisor:
                 raise CommandError(f"position fix {name}={v!r} is outside the workspace "
                                    f"|x|, |y| <= {ws:g} m (limits.workspace_half_width_m)")
         try:  # the core bounds sigma_m to [0.001, 100] m
-            est.add_fix(float(x_m), float(y_m), self._clock() if t_s is None else float(t_s),
-                        sigma_m)
+            return int(est.add_fix(float(x_m), float(y_m),
+                                   self._clock() if t_s is None else float(t_s), sigma_m))
         except (TypeError, ValueError) as exc:
             raise CommandError(str(exc)) from None
+
+    def _frame_consistent(self) -> bool:
+        """The pose is in the frame the fixes are in: a fix has placed it (or
+        an operator has) and localisation is not lost."""
+        est, loop = self.estimator, self.loop
+        if est is None or loop is None:
+            return False
+        return not est.relocalise_pending and not loop.localisation_lost()
+
+    def fix(self, x_m: float, y_m: float, sigma_m: float | None = None,
+            wait_s: float = 1.0) -> dict[str, Any]:
+        """An operator's position fix, true now: queued like any other, then
+        its outcome once the loop has applied it (``used``, ``relocalised``,
+        ``gated`` with how many sigma off, ``dropped``, or ``pending`` after
+        ``wait_s`` of the daemon's clock) and the pose after it."""
+        est = self.estimator
+        if est is None:
+            raise CommandError("the supervisor is not running")
+        fid = self.position_fix(x_m, y_m, None, sigma_m)
+        deadline = self._clock() + wait_s
+        outcome, d = est.fix_outcome(fid)
+        while outcome == "pending" and self._clock() < deadline:
+            time.sleep(0.002)
+            outcome, d = est.fix_outcome(fid)
+        out: dict[str, Any] = {"outcome": outcome, "distance_sigma": d,
+                               "pose": {"x_m": est.x_m, "y_m": est.y_m,
+                                        "sigma_m": est.position_sigma_m},
+                               "gated_in_row": est.gated_in_row}
+        if outcome == "gated":
+            out["reason"] = (f"{d:.1f} sigma from the estimate, beyond estimation.fix_gate_sigma"
+                             f" = {self.cfg.estimation.fix_gate_sigma:g}; {est.gated_in_row} "
+                             "gated in a row (slipctl pose set or slipctl relocalise to take it)")
+        elif outcome == "dropped":
+            out["reason"] = "older than estimation.fix_max_age_s or before the estimator's history"
+        elif outcome == "pending":
+            out["reason"] = f"not applied within {wait_s:g} s (is the loop running?)"
+        return out
+
+    def pose_set(self, x_m: float, y_m: float, theta_rad: float | None = None) -> dict[str, Any]:
+        """The robot is at (x_m, y_m), heading theta_rad (None: the next IMU
+        yaw sets it). IDLE only; the fixes after it go through the gate."""
+        with self._cmd_lock:
+            loop = self._require_open()
+            if loop.state is not State.IDLE:
+                raise CommandError(f"cannot set the pose while {loop.state.value}; stop first")
+            ws = self.cfg.limits.workspace_half_width_m
+            for name, v in (("x_m", x_m), ("y_m", y_m), ("theta_rad", theta_rad)):
+                if v is None and name == "theta_rad":
+                    continue
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+                        not math.isfinite(v):
+                    raise CommandError(f"pose {name}={v!r} must be a finite number")
+            for name, v in (("x_m", x_m), ("y_m", y_m)):
+                if abs(v) > ws:
+                    raise CommandError(f"pose {name}={v!r} is outside the workspace |x|, |y| <= "
+                                       f"{ws:g} m (limits.workspace_half_width_m)")
+            if theta_rad is not None and abs(theta_rad) > MAX_HEADING_RAD:
+                raise CommandError(f"pose theta_rad={theta_rad!r} is beyond "
+                                   f"{MAX_HEADING_RAD:.4g} rad")
+            est = self.estimator
+            assert est is not None
+            old = (est.x_m, est.y_m)
+            loop.cycle.reset_estimator(float(x_m), float(y_m),
+                                       None if theta_rad is None else float(theta_rad))
+            jump = math.hypot(x_m - old[0], y_m - old[1])
+            self._on_relocalised({"kind": "pose set", "jump_m": jump, "state": "idle",
+                                  "x_m": float(x_m), "y_m": float(y_m)})
+            return {"pose": {"x_m": est.x_m, "y_m": est.y_m, "theta_rad": est.theta_rad,
+                             "sigma_m": est.position_sigma_m}, "jump_m": jump}
+
+    def relocalise(self) -> dict[str, Any]:
+        """Take the next position fix as the pose, whatever the gate says
+        (while driving, a jump beyond limits.tracking_error_max_m faults)."""
+        with self._cmd_lock:
+            self._require_open()
+            est = self.estimator
+            assert est is not None
+            est.relocalise()
+            return {"relocalise_pending": True, "gated_in_row": est.gated_in_row}
 
     def wait_for_state(self, states: State | Iterable[State], timeout_s: float) -> State:
         """Block until the state is one of ``states`` (or timeout); returns the state."""
@@ -1357,6 +1462,17 @@ class Supervisor:
     def _weight_norm(self) -> float:
         c = self.controller
         return float(np.linalg.norm(c.get_weights())) if c is not None else 0.0
+
+    def _localisation_status(self, loop: ControlLoop, est: CoreEstimator) -> dict[str, Any]:
+        lost = loop.localisation_lost()
+        state = ("lost" if lost else "awaiting the first fix" if est.relocalise_pending and
+                 est.fixes_used == 0 else "relocalise pending" if est.relocalise_pending
+                 else "consistent")
+        return {"state": state,
+                "message": f"localisation lost ({lost} fixes gated in a row)" if lost else state,
+                "gated_in_row": est.gated_in_row, "relocalisations": est.relocalisations,
+                "last_distance_sigma": est.last_distance_sigma,
+                "recent": list(self._relocalise_log)}
 
     def thread_ids(self) -> list[int]:
         """Native ids of the daemon's threads (loop, housekeeping, IMU reader,
@@ -1421,6 +1537,7 @@ class Supervisor:
             "traction": self._traction_status(loop),
             "estimation": {"heading_source": est.heading_source, "fixes_used": est.fixes_used,
                            "fixes_dropped": est.fixes_dropped, "fixes_gated": est.fixes_gated,
+                           "localisation": self._localisation_status(loop, est),
                            "steady_slip": {"mean": est.steady_slip_mean,
                                            "sigma": est.steady_slip_sigma,
                                            "wheels": [est.steady_slip_l, est.steady_slip_r],

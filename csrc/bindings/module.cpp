@@ -918,8 +918,10 @@ PYBIND11_MODULE(_core, m) {
                        double position_fix_noise_m, double odometry_noise_m_per_sqrt_m,
                        double slip_process_noise_per_sqrt_s, double slip_filter_tau_s,
                        double fix_max_age_s, double wheel_radius_m, double track_m,
-                       double fix_gate_sigma, double steady_slip_process_noise_per_sqrt_s) {
+                       double fix_gate_sigma, double steady_slip_process_noise_per_sqrt_s,
+                       int relocalise_fixes) {
              EstimatorConfig c;
+             c.relocalise_fixes = relocalise_fixes;
              c.fix_gate_sigma = fix_gate_sigma;
              c.steady_slip_process_noise_per_sqrt_s = steady_slip_process_noise_per_sqrt_s;
              c.heading_gain_per_s = heading_gain_per_s;
@@ -941,7 +943,8 @@ PYBIND11_MODULE(_core, m) {
            py::arg("fix_max_age_s"), py::arg("wheel_radius_m"), py::arg("track_m"),
            py::arg("fix_gate_sigma") = 0.0,
            py::arg("steady_slip_process_noise_per_sqrt_s") =
-               EstimatorConfig{}.steady_slip_process_noise_per_sqrt_s)
+               EstimatorConfig{}.steady_slip_process_noise_per_sqrt_s,
+           py::arg("relocalise_fixes") = 0)
       .def("reset",
            [](Estimator& e, double x, double y, const py::object& theta) {
              const bool known = !theta.is_none();
@@ -956,7 +959,7 @@ PYBIND11_MODULE(_core, m) {
                                                       : sigma_obj.cast<double>();
              {
                std::lock_guard<std::mutex> lock(e.mutex());
-               if (e.add_fix(x, y, t, sigma)) return;
+               if (e.add_fix(x, y, t, sigma)) return e.last_fix_id();
              }
              const char* names[] = {"x_m", "y_m", "t_s", "sigma_m"};
              const double values[] = {x, y, t, sigma};
@@ -979,9 +982,60 @@ PYBIND11_MODULE(_core, m) {
                                    " must be in [0.001, 100] m");
            },
            py::arg("x_m"), py::arg("y_m"), py::arg("t_s"), py::arg("sigma_m") = py::none(),
-           "Queue an absolute position fix true at monotonic time t_s [s] (any thread).\n"
-           "Non-finite values, sigma_m outside [0.001, 100] m or a coordinate beyond 1e7 m\n"
-           "raise ValueError and queue nothing.")
+           "Queue an absolute position fix true at monotonic time t_s [s] (any thread);\n"
+           "returns its id (fix_outcome). Non-finite values, sigma_m outside [0.001, 100] m\n"
+           "or a coordinate beyond 1e7 m raise ValueError and queue nothing.")
+      .def("fix_outcome",
+           [](const Estimator& e, long id) {
+             std::lock_guard<std::mutex> lock(e.mutex());
+             double d = std::nan("");
+             const int code = e.fix_outcome(id, &d);
+             const char* name = code == Estimator::kFixPending ? "pending"
+                                : code == Estimator::kFixUsed ? "used"
+                                : code == Estimator::kFixGated ? "gated"
+                                : code == Estimator::kFixDropped ? "dropped"
+                                : code == Estimator::kFixRelocalised ? "relocalised"
+                                : "unknown";
+             return py::make_tuple(name, d);
+           },
+           py::arg("fix_id"),
+           "(outcome, distance_sigma) of the fix add_fix numbered fix_id: pending, used,\n"
+           "gated, dropped, relocalised (the pose jumped to it) or unknown (too old)")
+      .def("relocalise",
+           [](Estimator& e) {
+             std::lock_guard<std::mutex> lock(e.mutex());
+             e.relocalise();
+           },
+           "take the next fix as the pose, whatever the gate says")
+      .def("widen_for_slide",
+           [](Estimator& e, double body, bool sliding, double threshold, double dt) {
+             std::lock_guard<std::mutex> lock(e.mutex());
+             e.widen_for_slide(body, sliding, threshold, dt);
+           },
+           py::arg("body_speed_mps"), py::arg("sliding"), py::arg("threshold_mps"),
+           py::arg("dt_s"),
+           "grow the position sigma by |v_odo - body_speed| dt while sliding or while that\n"
+           "difference exceeds threshold_mps")
+      .def_property_readonly("relocalise_pending", locked(&Estimator::relocalise_pending))
+      .def_property_readonly("last_fix_id", locked(&Estimator::last_fix_id),
+                             "the id add_fix gave the fix it queued last (0: none yet)")
+      .def_property_readonly("gated_in_row", locked(&Estimator::gated_in_row),
+                             "fixes gated since the last one used")
+      .def_property_readonly("relocalisations", locked(&Estimator::relocalisations),
+                             "jumps of the pose to a fix (first fix, asked for, consistent)")
+      .def_property_readonly("last_relocalise_kind",
+                             [](const Estimator& e) {
+                               std::lock_guard<std::mutex> lock(e.mutex());
+                               const int k = e.last_relocalise_kind();
+                               return k == Estimator::kRelocaliseFirstFix ? "first fix"
+                                      : k == Estimator::kRelocaliseRequested ? "requested"
+                                      : k == Estimator::kRelocaliseConsistent
+                                          ? "consistent fixes" : "";
+                             })
+      .def_property_readonly("last_relocalise_jump_m",
+                             locked(&Estimator::last_relocalise_jump_m))
+      .def_property_readonly("last_distance_sigma", locked(&Estimator::last_distance_sigma),
+                             "the Mahalanobis distance of the last fix applied [sigma]")
       .def("update",
            [](Estimator& e, double t, double dt, double nu_l, double nu_r, double yaw,
               double rate) {

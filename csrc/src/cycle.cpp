@@ -236,6 +236,10 @@ CycleStatus Cycle::step(const CycleInput& in, CycleOutput& out, double* row) {
       tr_out_ = {e.mu_hat[0], e.mu_hat[1], e.confidence[0], e.confidence[1], e.body_speed_mps,
                  e.mu_shown[0] < e.mu_shown[1] ? e.mu_shown[0] : e.mu_shown[1],
                  e.sliding[0] || e.sliding[1] ? 1.0 : 0.0};
+      // A slide moves the robot where the odometry does not say: the pose's
+      // uncertainty grows by it, so that the fixes after it are fused.
+      estimator_.widen_for_slide(e.body_speed_mps, e.sliding[0] || e.sliding[1],
+                                 traction_.params().slip_speed_threshold_mps, span);
       tr_updated = true;
     }
   }

@@ -97,6 +97,9 @@ Check validate_estimator_config(const EstimatorConfig& c) {
   if (!(std::isfinite(c.fix_gate_sigma) && c.fix_gate_sigma >= 0.0)) {
     return bad("fix_gate_sigma", c.fix_gate_sigma, "must be finite and >= 0 (0 = no gate)");
   }
+  if (!(c.relocalise_fixes >= 0 && c.relocalise_fixes <= Estimator::kRelocaliseFixesMax)) {
+    return bad("relocalise_fixes", c.relocalise_fixes, "must be in [0, 1000]");
+  }
   if (!(c.position_fix_noise_m >= Estimator::kFixSigmaMinM &&
         c.position_fix_noise_m <= Estimator::kFixSigmaMaxM)) {
     return bad("position_fix_noise_m", c.position_fix_noise_m, "must be in [0.001, 100] m");
@@ -106,6 +109,7 @@ Check validate_estimator_config(const EstimatorConfig& c) {
 
 Estimator::Estimator(const EstimatorConfig& cfg) : cfg_(cfg) {
   reset(0.0, 0.0, 0.0, false);
+  take_next_fix_ = true;  // nobody said where the robot is: the first fix does
 }
 
 void Estimator::reset(double x_m, double y_m, double theta_rad, bool theta_known) {
@@ -129,6 +133,9 @@ void Estimator::reset(double x_m, double y_m, double theta_rad, bool theta_known
   cx_ = cy_ = 0.0;
   hi_ = hn_ = 0;
   t_ = -std::numeric_limits<double>::infinity();
+  take_next_fix_ = false;
+  gated_in_row_ = agree_run_ = 0;
+  agree_spread_m_ = 0.0;
 }
 
 bool Estimator::add_fix(double x_m, double y_m, double t_s, double sigma_m) {
@@ -142,9 +149,74 @@ bool Estimator::add_fix(double x_m, double y_m, double t_s, double sigma_m) {
     fix_head_ = (fix_head_ + 1) % kFixQueue;
     --fix_count_;
   }
-  fixes_[(fix_head_ + fix_count_) % kFixQueue] = Fix{x_m, y_m, t_s, sigma};
+  fixes_[(fix_head_ + fix_count_) % kFixQueue] = Fix{x_m, y_m, t_s, sigma, ++fix_ids_};
   ++fix_count_;
   return true;
+}
+
+int Estimator::fix_outcome(long id, double* distance_sigma) const {
+  if (id <= 0 || id > fix_ids_) return kFixUnknown;
+  const Outcome& o = outcomes_[id % kFixQueue];
+  if (o.id == id) {
+    if (distance_sigma != nullptr) *distance_sigma = o.d_sigma;
+    return o.code;
+  }
+  // Not applied yet (still queued) or overwritten by a newer one.
+  for (int k = 0; k < fix_count_; ++k) {
+    if (fixes_[(fix_head_ + k) % kFixQueue].id == id) return kFixPending;
+  }
+  return kFixUnknown;
+}
+
+void Estimator::record(const Fix& f, int code, double d_sigma) {
+  Outcome& o = outcomes_[f.id % kFixQueue];
+  o.id = f.id;
+  o.code = code;
+  o.d_sigma = d_sigma;
+}
+
+void Estimator::jump_to(const Fix& f, int j, double ix, double iy, double spread_m, int kind) {
+  const double r = f.sigma_m * f.sigma_m;
+  const double v = r + spread_m * spread_m;
+  x_ += ix;
+  y_ += iy;
+  cx_ += ix;
+  cy_ += iy;
+  p_ = {v, 0.0, 0.0, v, 0.0, p_[5]};
+  SlipEkf& st = steady_;
+  const double sx = f.x_m - (hist_sx_[j] + st.cx), sy = f.y_m - (hist_sy_[j] + st.cy);
+  st.x += sx;
+  st.y += sy;
+  st.cx += sx;
+  st.cy += sy;
+  st.p = {v, 0.0, 0.0, v, 0.0, st.p[5]};
+  fix_now_x_ = x_;
+  fix_now_y_ = y_;
+  ++relocalisations_;
+  last_reloc_kind_ = kind;
+  last_reloc_jump_m_ = std::sqrt(ix * ix + iy * iy);
+  take_next_fix_ = false;
+  gated_in_row_ = agree_run_ = 0;
+  agree_spread_m_ = 0.0;
+}
+
+void Estimator::widen_for_slide(double body_speed_mps, bool sliding, double threshold_mps,
+                                double dt_s) {
+  if (!(std::isfinite(body_speed_mps) && std::fabs(body_speed_mps) <= kWheelSpeedMaxMps &&
+        threshold_mps >= 0.0 && dt_s > 0.0 && dt_s <= kDtMaxS)) {
+    return;
+  }
+  const double dv = std::fabs(v_odo_ - body_speed_mps);
+  if (!(sliding || dv > threshold_mps)) return;
+  const double d = dv * dt_s;
+  const auto grow = [d](std::array<double, 6>& p) {
+    const double a = std::sqrt(std::max(0.0, p[0])) + d;
+    const double b = std::sqrt(std::max(0.0, p[3])) + d;
+    p[0] = a * a;
+    p[3] = b * b;
+  };
+  grow(p_);
+  grow(steady_.p);
 }
 
 int Estimator::history_index(double t_s) const {
@@ -164,6 +236,7 @@ void Estimator::apply_fix(const Fix& f) {
   const int j = history_index(f.t_s);
   if (j < 0 || t_ - f.t_s > cfg_.fix_max_age_s) {
     ++fixes_dropped_;
+    record(f, kFixDropped, 0.0);
     return;
   }
   const double ix = f.x_m - (hist_x_[j] + cx_), iy = f.y_m - (hist_y_[j] + cy_);
@@ -175,11 +248,46 @@ void Estimator::apply_fix(const Fix& f) {
   // Mahalanobis distance^2 of the innovation; an outlier changes nothing
   // (in either channel).
   const double d2 = ix * (i00 * ix + i01 * iy) + iy * (i01 * ix + i11 * iy);
+  const double d_sigma = std::sqrt(std::max(0.0, d2));
+  last_d_sigma_ = d_sigma;
+  if (take_next_fix_) {  // the first fix, or one asked for: the pose is where it says
+    jump_to(f, j, ix, iy, 0.0, relocalisations_ == 0 && fixes_used_ == 0
+                                   ? kRelocaliseFirstFix : kRelocaliseRequested);
+    ++fixes_used_;
+    record(f, kFixRelocalised, d_sigma);
+    return;
+  }
   const double gate = cfg_.fix_gate_sigma;
   if (gate > 0.0 && !(d2 <= gate * gate)) {
     ++fixes_gated_;
+    ++gated_in_row_;
+    // Does it agree with the gated fix before it (both off the estimate by
+    // the same innovation)? A run of cfg_.relocalise_fixes such fixes says
+    // the robot is there; one that disagrees starts a new run.
+    const double dx = ix - agree_ix_, dy = iy - agree_iy_;
+    const double dist = std::sqrt(dx * dx + dy * dy);
+    const double tol = kAgreeSigmas * std::sqrt(r + agree_sigma_ * agree_sigma_) + kAgreeMarginM;
+    if (agree_run_ > 0 && dist <= tol) {
+      ++agree_run_;
+      agree_spread_m_ = std::max(agree_spread_m_, dist);
+    } else {
+      agree_run_ = 1;
+      agree_spread_m_ = 0.0;
+    }
+    agree_ix_ = ix;
+    agree_iy_ = iy;
+    agree_sigma_ = f.sigma_m;
+    if (cfg_.relocalise_fixes > 0 && agree_run_ >= cfg_.relocalise_fixes) {
+      jump_to(f, j, ix, iy, agree_spread_m_, kRelocaliseConsistent);
+      ++fixes_used_;
+      record(f, kFixRelocalised, d_sigma);
+      return;
+    }
+    record(f, kFixGated, d_sigma);
     return;
   }
+  gated_in_row_ = agree_run_ = 0;
+  agree_spread_m_ = 0.0;
   // The fix carried to now by the dead reckoning since its time stamp.
   fix_now_x_ = x_ + ix;
   fix_now_y_ = y_ + iy;
@@ -188,6 +296,7 @@ void Estimator::apply_fix(const Fix& f) {
   ekf_correct(st.x, st.y, st.slip, st.cx, st.cy, st.p, f.x_m - (hist_sx_[j] + st.cx),
               f.y_m - (hist_sy_[j] + st.cy), r);
   ++fixes_used_;
+  record(f, kFixUsed, d_sigma);
 }
 
 void Estimator::update(double t_s, double dt_s, double nu_l_mps, double nu_r_mps,

@@ -26,6 +26,11 @@ class SupervisorAPI(Protocol):
                      commit: Callable[[], bool] | None = None) -> dict[str, Any]: ...
     def position_fix(self, x_m: float, y_m: float, t_s: float | None = None,
                      sigma_m: float | None = None) -> Any: ...
+    def fix(self, x_m: float, y_m: float, sigma_m: float | None = None,
+            wait_s: float = 1.0) -> dict[str, Any]: ...
+    def pose_set(self, x_m: float, y_m: float,
+                 theta_rad: float | None = None) -> dict[str, Any]: ...
+    def relocalise(self) -> dict[str, Any]: ...
     def record(self, seconds: float | None, name: str | None) -> dict[str, Any]: ...
     def record_stop(self) -> dict[str, Any]: ...
 
@@ -73,6 +78,14 @@ class CommandHandler:
             if req.cmd == "position_fix":
                 s.position_fix(a["x_m"], a["y_m"], a.get("t_s"), a.get("sigma_m"))
                 return {"accepted": True}
+            if req.cmd == "fix":
+                if req.commit is not None and not req.commit():
+                    raise HandlerRejection("fix: past its deadline; not sent")
+                return s.fix(a["x_m"], a["y_m"], a.get("sigma_m"))
+            if req.cmd == "pose_set":
+                return s.pose_set(a["x_m"], a["y_m"], a.get("theta_rad"))
+            if req.cmd == "relocalise":
+                return s.relocalise()
         except self.rejections as exc:
             raise HandlerRejection(str(exc)) from None
         raise HandlerRejection(f"{req.cmd} is not implemented by this daemon")

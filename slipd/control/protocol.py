@@ -58,6 +58,11 @@ COMMANDS: dict[str, tuple[bool, dict[str, tuple[tuple[type, ...], bool]]]] = {
     "record_stop": (True, {}),
     "position_fix": (True, {"x_m": (_NUM, True), "y_m": (_NUM, True),
                             "t_s": (_NUM, False), "sigma_m": (_NUM, False)}),
+    # An operator's fix, answered with what it did to the pose.
+    "fix": (True, {"x_m": (_NUM, True), "y_m": (_NUM, True), "sigma_m": (_NUM, False)}),
+    "pose_set": (True, {"x_m": (_NUM, True), "y_m": (_NUM, True),
+                        "theta_rad": (_NUM, False)}),
+    "relocalise": (True, {}),
 }
 
 
@@ -66,7 +71,7 @@ COMMANDS: dict[str, tuple[bool, dict[str, tuple[tuple[type, ...], bool]]]] = {
 URGENT_COMMANDS = frozenset({"stop", "estop"})
 # Run off the server thread (planning, weight files, writing a recording),
 # bounded in time; their reply comes later, matched by its id.
-SLOW_COMMANDS = frozenset({"start", "weights_save", "weights_load", "record_stop"})
+SLOW_COMMANDS = frozenset({"start", "weights_save", "weights_load", "record_stop", "fix"})
 
 
 class ProtocolError(ValueError):

@@ -62,6 +62,9 @@ TOPICS: tuple[Topic, ...] = (
     Topic("/slipd/torque", ("tau_law_l_nm", "tau_law_r_nm", "tau_l_nm", "tau_r_nm",
                             "saturated", "torque_limited"),
           "torques commanded by the law and sent after the limiter [N m]; limit flags"),
+    Topic("/slipd/localisation", ("fixes_gated_in_row", "relocalisations"),
+          "position fixes gated in a row (localisation lost from 2) and the pose's jumps "
+          "to the fixes so far (re-localisations)"),
     Topic("/slipd/traction", ("mu_hat_l", "mu_hat_r", "mu_conf_l", "mu_conf_r"),
           "estimated peak friction coefficient per wheel and its confidence [0, 1]"),
     Topic("/slipd/governor", ("time_scale", "lead_m"),

@@ -49,6 +49,7 @@ class LoopComposition:
         self.traction = _core.TractionEstimator(tp)
         self._tr_update = self.traction.update_scalars
         self._inv_radius = 1.0 / tp.wheel_radius_m
+        self._slip_speed_threshold_mps = tp.slip_speed_threshold_mps
         self.limiter = TorqueLimiter(TAU_MAX, RATE_MAX, DT)
         self.gov, self.decel = gov, decel
         self.arm()
@@ -95,6 +96,9 @@ class LoopComposition:
         self._tr_out = self._tr_update(span, tl, tr, nu_l * k, nu_r * k, est.fix_now_x_m,
                                        est.fix_now_y_m, est.theta_rad, est.w_radps, fresh)
         self._tr_shown = self._shown()
+        e = self.traction.estimate
+        est.widen_for_slide(e.body_speed_mps, e.sliding[0] or e.sliding[1],
+                            self._slip_speed_threshold_mps, span)
 
     def cycle(self, now, dt, raw_l, raw_r, yaw, rate, state, row=None, final_in=False):
         """state: 'idle', 'arming', 'running', 'stopping'. Returns (tl, tr, status, final)."""

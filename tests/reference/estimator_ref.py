@@ -30,6 +30,11 @@ IMU_RATE_MAX_RADPS = 100.0
 IMU_YAW_MAX_RAD = 1e6
 DT_MAX_S = 1.0
 _P_SLIP_MAX = 1.0
+# Two gated fixes agree when their innovations differ by at most AGREE_SIGMAS
+# times their combined sigma plus AGREE_MARGIN_M (the core's kAgree*).
+AGREE_SIGMAS = 4.0
+AGREE_MARGIN_M = 0.05
+_OUTCOMES = 64
 
 
 def wrap_pi(a: float) -> float:
@@ -44,6 +49,7 @@ class PositionFix:
     y_m: float
     t_s: float          # monotonic time the position was true
     sigma_m: float      # 1-sigma noise
+    id: int = 0         # add_fix's number for it
 
 
 class Estimator:
@@ -68,7 +74,15 @@ class Estimator:
         self.fixes_gated = 0
         self.fix_now_x_m = 0.0
         self.fix_now_y_m = 0.0
+        self.last_fix_id = 0
+        self._outcomes: list[tuple[int, str, float]] = [(0, "unknown", 0.0)] * _OUTCOMES
+        self.relocalisations = 0
+        self.last_relocalise_kind = ""
+        self.last_relocalise_jump_m = 0.0
+        self.last_distance_sigma = 0.0
         self.reset()
+        # nobody said where the robot is: the first fix does
+        self.relocalise_pending = True
 
     def reset(self, x_m: float = 0.0, y_m: float = 0.0, theta_rad: float | None = None) -> None:
         """Restart at a pose; ``theta_rad=None`` takes the next IMU yaw."""
@@ -99,11 +113,82 @@ class Estimator:
         self._hi = 0
         self._hn = 0
         self._t_s = -math.inf
+        # The pose is the caller's word: the next fix goes through the gate.
+        self.relocalise_pending = False
+        self.gated_in_row = 0      # gated fixes since the last one used
+        self._agree_run = 0        # of those, how many in a row agree
+        self._agree_spread_m = 0.0
+        self._agree = (0.0, 0.0, 0.0)  # the last gated fix's innovation and sigma
+
+    def relocalise(self) -> None:
+        """Take the next fix as the pose, whatever the gate says."""
+        self.relocalise_pending = True
+
+    def widen_for_slide(self, body_speed_mps: float, sliding: bool, threshold_mps: float,
+                        dt_s: float) -> None:
+        """What a slide can have moved the robot: while ``sliding`` or the
+        body speed and the odometry speed differ by more than
+        ``threshold_mps``, the position's 1-sigma (each axis, both channels)
+        grows by that difference times ``dt_s``."""
+        if not (math.isfinite(body_speed_mps) and abs(body_speed_mps) <= WHEEL_SPEED_MAX_MPS
+                and threshold_mps >= 0.0 and 0.0 < dt_s <= DT_MAX_S):
+            return
+        dv = abs(self.v_odo_mps - body_speed_mps)
+        if not (sliding or dv > threshold_mps):
+            return
+        d = dv * dt_s
+        for p in (self._p, self._steady.p):
+            a = math.sqrt(max(0.0, p[0])) + d
+            b = math.sqrt(max(0.0, p[3])) + d
+            p[0] = a * a
+            p[3] = b * b
+
+    def fix_outcome(self, fix_id: int) -> tuple[str, float]:
+        """(outcome, distance_sigma) of fix ``fix_id`` (as the core's)."""
+        if fix_id <= 0 or fix_id > self.last_fix_id:
+            return "unknown", math.nan
+        i, code, d = self._outcomes[fix_id % _OUTCOMES]
+        if i == fix_id:
+            return code, d
+        if any(f.id == fix_id for f in self._fixes):
+            return "pending", math.nan
+        return "unknown", math.nan
+
+    def _record(self, fix: PositionFix, code: str, d_sigma: float) -> None:
+        self._outcomes[fix.id % _OUTCOMES] = (fix.id, code, d_sigma)
+
+    def _jump_to(self, fix: PositionFix, j: int, ix: float, iy: float, spread_m: float,
+                 kind: str) -> None:
+        """Both channels moved by their innovations to the fix, the position
+        variance r + spread^2, uncorrelated with the slip."""
+        v = fix.sigma_m * fix.sigma_m + spread_m * spread_m
+        self.x_m += ix
+        self.y_m += iy
+        self._cx += ix
+        self._cy += iy
+        self._p = [v, 0.0, 0.0, v, 0.0, self._p[5]]
+        st = self._steady
+        sx = fix.x_m - (self._hist_sx[j] + st.cx)
+        sy = fix.y_m - (self._hist_sy[j] + st.cy)
+        st.x += sx
+        st.y += sy
+        st.cx += sx
+        st.cy += sy
+        st.p = [v, 0.0, 0.0, v, 0.0, st.p[5]]
+        self.fix_now_x_m = self.x_m
+        self.fix_now_y_m = self.y_m
+        self.relocalisations += 1
+        self.last_relocalise_kind = kind
+        self.last_relocalise_jump_m = math.sqrt(ix * ix + iy * iy)
+        self.relocalise_pending = False
+        self.gated_in_row = self._agree_run = 0
+        self._agree_spread_m = 0.0
 
     # -- position fixes ------------------------------------------------------
-    def add_fix(self, x_m: float, y_m: float, t_s: float, sigma_m: float | None = None) -> None:
-        """Queue an absolute position fix (thread-safe). Raises ValueError on
-        non-finite values so that a bad fix never reaches the filter."""
+    def add_fix(self, x_m: float, y_m: float, t_s: float, sigma_m: float | None = None) -> int:
+        """Queue an absolute position fix; returns its id (:meth:`fix_outcome`).
+        Raises ValueError on non-finite values so that a bad fix never
+        reaches the filter."""
         sigma = self.cfg.position_fix_noise_m if sigma_m is None else float(sigma_m)
         for name, v in (("x_m", x_m), ("y_m", y_m), ("t_s", t_s), ("sigma_m", sigma)):
             if not math.isfinite(v):
@@ -113,7 +198,10 @@ class Estimator:
                 raise ValueError(f"position fix {name}={v!r} is beyond 1e7 m")
         if not FIX_SIGMA_MIN_M <= sigma <= FIX_SIGMA_MAX_M:
             raise ValueError(f"position fix sigma_m={sigma!r} must be in [0.001, 100] m")
-        self._fixes.append(PositionFix(float(x_m), float(y_m), float(t_s), sigma))
+        self.last_fix_id += 1
+        self._fixes.append(PositionFix(float(x_m), float(y_m), float(t_s), sigma,
+                                       self.last_fix_id))
+        return self.last_fix_id
 
     def _history_index(self, t_s: float) -> int | None:
         """The newest history slot at or before t_s, or None if older than
@@ -136,6 +224,7 @@ class Estimator:
         j = self._history_index(fix.t_s)
         if j is None or self._t_s - fix.t_s > self.cfg.fix_max_age_s:
             self.fixes_dropped += 1
+            self._record(fix, "dropped", 0.0)
             return
         ix = fix.x_m - (self._hist_x[j] + self._cx)
         iy = fix.y_m - (self._hist_y[j] + self._cy)
@@ -147,10 +236,42 @@ class Estimator:
         # Mahalanobis distance^2 of the innovation; an outlier changes nothing
         # (in either channel).
         d2 = ix * (i00 * ix + i01 * iy) + iy * (i01 * ix + i11 * iy)
+        d_sigma = math.sqrt(max(0.0, d2))
+        self.last_distance_sigma = d_sigma
+        if self.relocalise_pending:  # the first fix, or one asked for
+            kind = ("first fix" if self.relocalisations == 0 and self.fixes_used == 0
+                    else "requested")
+            self._jump_to(fix, j, ix, iy, 0.0, kind)
+            self.fixes_used += 1
+            self._record(fix, "relocalised", d_sigma)
+            return
         gate = self.cfg.fix_gate_sigma
         if gate > 0.0 and not d2 <= gate * gate:
             self.fixes_gated += 1
+            self.gated_in_row += 1
+            # Does it agree with the gated fix before it? A run of
+            # relocalise_fixes such fixes says the robot is there.
+            aix, aiy, asig = self._agree
+            dx, dy = ix - aix, iy - aiy
+            dist = math.sqrt(dx * dx + dy * dy)
+            tol = AGREE_SIGMAS * math.sqrt(r + asig * asig) + AGREE_MARGIN_M
+            if self._agree_run > 0 and dist <= tol:
+                self._agree_run += 1
+                self._agree_spread_m = max(self._agree_spread_m, dist)
+            else:
+                self._agree_run = 1
+                self._agree_spread_m = 0.0
+            self._agree = (ix, iy, fix.sigma_m)
+            n = self.cfg.relocalise_fixes
+            if n > 0 and self._agree_run >= n:
+                self._jump_to(fix, j, ix, iy, self._agree_spread_m, "consistent fixes")
+                self.fixes_used += 1
+                self._record(fix, "relocalised", d_sigma)
+                return
+            self._record(fix, "gated", d_sigma)
             return
+        self.gated_in_row = self._agree_run = 0
+        self._agree_spread_m = 0.0
         # The fix carried to now by the dead reckoning since its time stamp
         # (for consumers that want the measured position without the filter).
         self.fix_now_x_m = self.x_m + ix
@@ -162,6 +283,7 @@ class Estimator:
             st.x, st.y, st.slip, st.cx, st.cy, st.p, fix.x_m - (self._hist_sx[j] + st.cx),
             fix.y_m - (self._hist_sy[j] + st.cy), r)
         self.fixes_used += 1
+        self._record(fix, "used", d_sigma)
 
     # -- the cycle -----------------------------------------------------------
     def update(

@@ -2,7 +2,10 @@
 CoreEstimator) against the Python reference (tests/reference/estimator_ref.py
 Estimator),
 step by step on the same inputs: turning, slipping, IMU dropouts, late,
-too-old and future position fixes, resets with and without a heading."""
+too-old and future position fixes, resets with and without a heading,
+slides that widen the covariance, a robot carried off (consistent gated
+fixes re-localise), inconsistent bursts (they do not) and requested
+re-localisations."""
 
 from __future__ import annotations
 
@@ -20,7 +23,9 @@ FIELDS = ("x_m", "y_m", "theta_rad", "v_mps", "w_radps", "v_odo_mps", "nu_l_mps"
           "slip_l", "slip_r", "slip_mean", "heading_initialised", "heading_source",
           "fixes_used", "fixes_dropped", "fixes_gated", "fix_now_x_m", "fix_now_y_m",
           "position_sigma_m", "slip_sigma", "steady_slip_l", "steady_slip_r",
-          "steady_slip_mean", "steady_slip_sigma")
+          "steady_slip_mean", "steady_slip_sigma", "gated_in_row", "relocalisations",
+          "last_relocalise_kind", "last_relocalise_jump_m", "last_distance_sigma",
+          "relocalise_pending", "last_fix_id")
 
 
 def _assert_same(py: Estimator, core: CoreEstimator, where: str) -> None:
@@ -44,6 +49,7 @@ def _scenario(seed: int, cfg: config.EstimationConfig) -> None:
     t, dt = 100.0, 1e-3
     v, w, slip = 0.5, 0.0, 0.1
     imu_gap_until = -1.0
+    burst = 0
     for k in range(6000):
         if k % 500 == 0:
             v, w, slip = rng.uniform(-1.0, 1.5), rng.uniform(-1.0, 1.0), rng.uniform(0.0, 0.4)
@@ -70,8 +76,27 @@ def _scenario(seed: int, cfg: config.EstimationConfig) -> None:
             fx, fy = x + rng.gauss(0.0, 0.003), y + rng.gauss(0.0, 0.003)
             if rng.random() < 0.1:  # an outlier: the Mahalanobis gate's case
                 fx += rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 50.0)
-            py.add_fix(fx, fy, t - lag, sigma)
-            core.add_fix(fx, fy, t - lag, sigma)
+            if burst > 0:  # a faulty localiser: wild and inconsistent
+                fx, fy = rng.uniform(-50, 50), rng.uniform(-50, 50)
+                burst -= 1
+            fid = py.add_fix(fx, fy, t - lag, sigma)
+            assert core.add_fix(fx, fy, t - lag, sigma) == fid
+            if rng.random() < 0.2:  # an earlier fix's outcome, pending or not
+                back = fid - rng.randint(0, 70)
+                assert py.fix_outcome(back)[0] == core.fix_outcome(back)[0], back
+        if k % 40 == 11:  # the traction estimator's view: sometimes a slide
+            body = v * (1 - slip) + rng.choice([0.0, 0.0, rng.uniform(-0.5, 0.5)])
+            args = (body, rng.random() < 0.2, 0.12, 0.002)
+            py.widen_for_slide(*args)
+            core.widen_for_slide(*args)
+        if k % 3000 == 1500:  # carried off: the fixes after it all agree, far away
+            x += rng.uniform(2.0, 5.0)
+            y -= rng.uniform(2.0, 5.0)
+        if k % 3000 == 2100:
+            burst = 10
+        if k % 3000 == 2700:
+            py.relocalise()
+            core.relocalise()
         if k % 2500 == 1200:  # a learnt steady slip read back (slipd.steady_slip)
             mean, sigma = restores.uniform(-0.1, 0.1), restores.uniform(0.001, 0.2)
             assert py.restore_steady_slip(mean, sigma) and core.restore_steady_slip(mean, sigma)
@@ -85,6 +110,7 @@ def _scenario(seed: int, cfg: config.EstimationConfig) -> None:
             _assert_same(py, core, f"seed {seed} reset at {k}")
     assert core.fixes_used > 100 and core.fixes_dropped > 5
     assert cfg.fix_gate_sigma == 0 or core.fixes_gated > 0
+    assert core.relocalisations >= 2  # the first fix, and what followed a carry-off
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])

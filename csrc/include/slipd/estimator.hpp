@@ -41,6 +41,10 @@ struct EstimatorConfig {
   // from the estimate (innovation covariance P_xy + sigma^2 I) is not fused,
   // only counted; 0 = no gate.
   double fix_gate_sigma = 0.0;
+  // Re-localisation: this many gated fixes in a row whose innovations agree
+  // with each other (the robot really is there, a localiser does not jump
+  // about) move the estimate to them; 0 = never.
+  int relocalise_fixes = 0;
   double wheel_radius_m = 0.0625;
   double track_m = 0.412;                     // wheel separation d [m]
 };
@@ -72,18 +76,49 @@ class Estimator {
   static constexpr double kImuRateMaxRadps = 100.0;  // a WIT gyro ends at 34.9 rad/s
   static constexpr double kImuYawMaxRad = 1e6;
   static constexpr double kDtMaxS = 1.0;  // |x|, |y| (the supervisor's workspace is tighter)
+  // Two gated fixes agree when their innovations differ by at most
+  // kAgreeSigmas times their combined sigma plus kAgreeMarginM (what the dead
+  // reckoning can drift between two fixes while the wheels slide).
+  static constexpr double kAgreeSigmas = 4.0;
+  static constexpr double kAgreeMarginM = 0.05;
+  static constexpr int kRelocaliseFixesMax = 1000;
+  // Why the pose last jumped to a fix (last_relocalise_kind()).
+  static constexpr int kRelocaliseNone = 0, kRelocaliseFirstFix = 1, kRelocaliseRequested = 2,
+                       kRelocaliseConsistent = 3;
+  // What became of a fix (fix_outcome()).
+  static constexpr int kFixPending = 0, kFixUsed = 1, kFixGated = 2, kFixDropped = 3,
+                       kFixRelocalised = 4, kFixUnknown = -1;
 
   // cfg must have passed validate_estimator_config.
   explicit Estimator(const EstimatorConfig& cfg);
 
-  // Restart at a pose; without theta the next IMU yaw sets the heading.
+  // Restart at a pose; without theta the next IMU yaw sets the heading. The
+  // pose is then the caller's word: the next fix goes through the gate. (A
+  // new estimator instead takes its first fix as the pose.)
   void reset(double x_m, double y_m, double theta_rad, bool theta_known);
+
+  // Take the next fix as the pose, whatever the gate says.
+  void relocalise() { take_next_fix_ = true; }
+  bool relocalise_pending() const { return take_next_fix_; }
+
+  // What a slide can have moved the robot: while the traction estimator
+  // flags a slide or its body speed and the wheels' odometry speed differ by
+  // more than threshold_mps, the position's 1-sigma (each axis, both
+  // channels) grows by that difference times dt_s, so that the fixes after
+  // the slide pass the gate. Non-finite or negative inputs change nothing.
+  void widen_for_slide(double body_speed_mps, bool sliding, double threshold_mps, double dt_s);
 
   // Queue an absolute position fix true at monotonic time t_s with 1-sigma
   // noise sigma_m. Returns false (and queues nothing) for a non-finite value,
   // sigma_m outside [kFixSigmaMinM, kFixSigmaMaxM] or a coordinate beyond
   // kFixCoordinateMaxM.
   bool add_fix(double x_m, double y_m, double t_s, double sigma_m);
+  // The number add_fix gave the fix it queued last (1, 2, ...; 0: none yet).
+  long last_fix_id() const { return fix_ids_; }
+  // What became of fix `id` (kFix*), its Mahalanobis distance [sigma] and
+  // the position it said (carried to now); kFixUnknown once 64 newer fixes
+  // have been applied, or for an id never given.
+  int fix_outcome(long id, double* distance_sigma = nullptr) const;
 
   // One cycle. imu_* NaN: the IMU is stale or absent (heading from
   // odometry). The other inputs must be finite (the loop checks first).
@@ -107,6 +142,11 @@ class Estimator {
   long fixes_used() const { return fixes_used_; }
   long fixes_dropped() const { return fixes_dropped_; }
   long fixes_gated() const { return fixes_gated_; }
+  long gated_in_row() const { return gated_in_row_; }
+  long relocalisations() const { return relocalisations_; }
+  int last_relocalise_kind() const { return last_reloc_kind_; }
+  double last_relocalise_jump_m() const { return last_reloc_jump_m_; }
+  double last_distance_sigma() const { return last_d_sigma_; }
   double fix_now_x_m() const { return fix_now_x_; }
   double fix_now_y_m() const { return fix_now_y_; }
   double position_sigma_m() const;
@@ -135,6 +175,12 @@ class Estimator {
  private:
   struct Fix {
     double x_m, y_m, t_s, sigma_m;
+    long id;
+  };
+  struct Outcome {
+    long id = 0;
+    int code = kFixUnknown;
+    double d_sigma = 0.0;
   };
   // The steady channel's EKF on X = (x, y, s_bar): position, covariance
   // (p00 p01 p02 p11 p12 p22) and the corrections applied so far (history
@@ -148,6 +194,10 @@ class Estimator {
   // Index of the newest history slot at or before t_s; -1: none.
   int history_index(double t_s) const;
   void apply_fix(const Fix& f);
+  void record(const Fix& f, int code, double d_sigma);
+  // Move both channels by their innovations to the fix (a jump), the
+  // position variance r + spread^2, uncorrelated with the slip.
+  void jump_to(const Fix& f, int j, double ix, double iy, double spread_m, int kind);
 
   mutable std::mutex mutex_;
   EstimatorConfig cfg_;
@@ -168,6 +218,17 @@ class Estimator {
   std::array<Fix, kFixQueue> fixes_{};
   int fix_head_ = 0, fix_count_ = 0;
   long fixes_used_ = 0, fixes_dropped_ = 0, fixes_gated_ = 0;
+  long fix_ids_ = 0;
+  std::array<Outcome, kFixQueue> outcomes_{};
+  bool take_next_fix_ = true;  // a new estimator takes its first fix as the pose
+  long gated_in_row_ = 0;      // gated fixes since the last one used
+  long agree_run_ = 0;         // of those, how many in a row agree
+  double agree_ix_ = 0.0, agree_iy_ = 0.0, agree_sigma_ = 0.0;  // the last gated one's
+  double agree_spread_m_ = 0.0;  // largest disagreement within the run
+  long relocalisations_ = 0;
+  int last_reloc_kind_ = kRelocaliseNone;
+  double last_reloc_jump_m_ = 0.0;
+  double last_d_sigma_ = 0.0;
   double fix_now_x_ = 0.0, fix_now_y_ = 0.0;
 };
 
