@@ -1375,14 +1375,16 @@ class Supervisor:
         """An operator's position fix, true now: queued like any other, then
         its outcome once the loop has applied it (``used``, ``relocalised``,
         ``gated`` with how many sigma off, ``dropped``, or ``pending`` after
-        ``wait_s`` of the daemon's clock) and the pose after it."""
+        ``wait_s`` seconds) and the pose after it."""
         est = self.estimator
         if est is None:
             raise CommandError("the supervisor is not running")
         fid = self.position_fix(x_m, y_m, None, sigma_m)
-        deadline = self._clock() + wait_s
+        # The wall clock bounds the wait: a lockstep clock stands still
+        # unless something steps the rig.
+        deadline = time.monotonic() + wait_s
         outcome, d = est.fix_outcome(fid)
-        while outcome == "pending" and self._clock() < deadline:
+        while outcome == "pending" and time.monotonic() < deadline:
             time.sleep(0.002)
             outcome, d = est.fix_outcome(fid)
         out: dict[str, Any] = {"outcome": outcome, "distance_sigma": d,

@@ -43,6 +43,35 @@ def _mcap_counts(path: Path) -> dict[str, dict[str, int]]:
     return runs
 
 
+def _rush_claims(stdout: str, rush: dict) -> None:
+    off, on = rush["governor off"], rush["governor on"]
+    assert off["faulted"] == 1.0 and off["fault"] == "40 TRACKING_ERROR", off
+    assert off["overshoot"] > 0.3, rush
+    assert on["faulted"] == 0.0 and on["stop_outcome"] == "at rest", on
+    assert on["overshoot"] < 0.02 and on["final_position_error"] < 0.03, rush
+    for m in (off, on):  # the run goes on until the truth is at rest
+        assert m["came_to_rest"] == 1.0 and m["final_true_speed"] <= 0.03, m
+        assert m["final_estimate_error"] <= 0.05, m
+    # nothing loosened, and said so; a verdict per comparison
+    assert stdout.count("limits: the daemon's defaults, none changed") == 4, stdout
+    assert "verdict ice-rush: governor on better than governor off" in stdout, stdout
+    assert "verdict ice-strip: nn better than pd" in stdout, stdout
+
+
+def test_max_slip_counts_only_while_a_wheel_or_its_contact_moves():
+    """A slip ratio of 1.47 at 1 cm/s (the plant's denominator floor) is not
+    a slip; one of 0.3 at 0.5 m/s is."""
+    import numpy as np
+
+    from slipd.metrics import max_slip
+
+    slip = np.array([0.1, 1.47, 0.3, 2.0])
+    nu = np.array([1.0, 0.01, 0.5, 0.0])
+    u = np.array([0.9, 0.004, 0.35, 0.049])
+    assert max_slip(slip, nu, u) == 0.3
+    assert max_slip(slip[[1, 3]], nu[[1, 3]], u[[1, 3]]) == 0.0
+
+
 def test_demo_figures_are_identical_on_an_idle_and_a_loaded_machine(tmp_path):
     p, doc = _demo(tmp_path, "first", "--mcap", str(tmp_path / "first.mcap"))
     assert "\r" not in p.stdout  # not a terminal: progress lines, not a redrawn bar
@@ -57,11 +86,10 @@ def test_demo_figures_are_identical_on_an_idle_and_a_loaded_machine(tmp_path):
     assert strip["nn"]["final_weight_norm"] > 0 and strip["pd"]["final_weight_norm"] == 0
     # The adaptive controller tracks better than pd across the strip.
     assert strip["nn"]["rms_position_error"] < strip["pd"]["rms_position_error"], strip
-    # On ice, the infeasible profile overshoots by metres without the
-    # governor and stops at the goal with it.
-    assert rush["governor off"]["overshoot"] > 0.5, rush
-    assert rush["governor on"]["overshoot"] < 0.02, rush
-    assert rush["governor on"]["final_position_error"] < 0.03, rush
+    # On ice, the infeasible profile runs away from the robot without the
+    # governor (a tracking fault, the robot sliding 0.3 m and more past the
+    # goal) and stops at the goal with it; the daemon's own limits both times.
+    _rush_claims(p.stdout, rush)
     png = tmp_path / "first" / "plots" / "slipd-demo.png"
     assert png.exists() or "no plot" in p.stdout
 
@@ -80,7 +108,7 @@ def test_demo_figures_are_identical_on_an_idle_and_a_loaded_machine(tmp_path):
     assert set(runs) == {"/ice-strip/nn", "/ice-strip/pd", "/ice-rush/governor-off",
                          "/ice-rush/governor-on"}
     for topics in runs.values():
-        assert len(topics) == 15 and topics["/slipd/wheels"] > 3000
+        assert len(topics) == 16 and topics["/slipd/wheels"] > 3000
     assert (tmp_path / "first.mcap").read_bytes() == (tmp_path / "again.mcap").read_bytes()
 
 
@@ -115,8 +143,6 @@ def test_demo_on_cia402_drives_prints_the_same_table(tmp_path):
     assert odrive_rows.count("rms_position_error [m]") == 2
     strip, rush = doc["ice-strip"], doc["ice-rush"]
     assert set(strip) == {"nn", "pd"} and set(rush) == {"governor off", "governor on"}
-    assert all(m["faulted"] == 0.0 for r in (strip, rush) for m in r.values()), p.stdout
+    assert all(m["faulted"] == 0.0 for m in strip.values()), p.stdout
     assert strip["nn"]["rms_position_error"] < strip["pd"]["rms_position_error"], strip
-    assert rush["governor off"]["overshoot"] > 0.5, rush
-    assert rush["governor on"]["overshoot"] < 0.02, rush
-    assert rush["governor on"]["final_position_error"] < 0.03, rush
+    _rush_claims(p.stdout, rush)
