@@ -97,9 +97,11 @@ FAULT_HELP: dict[str, CodeHelp] = {
         "a sensor or its link is broken (the reason names which); inspect the flight "
         "record (slipd plot) around the fault"),
     "POSITION_FIXES_LOST": CodeHelp(
-        "no position fix used within estimation.fix_timeout_s (only when that is > 0)",
+        "no position fix used within estimation.fix_timeout_s (only when that is > 0), or "
+        "localisation lost at the end of a stop (fixes gated in a row)",
         "check the localisation system that sends fixes and its link; a controlled stop "
-        "(stop category 1) has brought the robot to rest"),
+        "(stop category 1) has brought the robot to rest; if the robot was moved, slipctl "
+        "pose set X Y or slipctl relocalise"),
     "NONFINITE_ESTIMATE": CodeHelp(
         "the pose estimate became NaN or infinite (checked in every state)",
         "keep the flight record and report it; slipctl reset restarts the estimator at "

@@ -123,10 +123,28 @@ def test_record_writes_a_recording(daemon, tmp_path):
 
 
 def test_position_fix(daemon):
-    fixes = daemon.sup.estimator.fixes_used
+    """`slipctl fix` says what its fix did: fused (exit 0), or gated with how
+    far off and what to do (exit 1, the pose unchanged); `slipctl
+    relocalise` takes the next one; `slipctl pose set` moves the pose."""
+    est = daemon.sup.estimator
+    daemon.robot.on_position_fix = None  # only the operator's fixes from here
+    fixes = est.fixes_used
     p = ctl(daemon, "fix", "0.0", "0.0")
     assert p.returncode == 0, p.stderr
-    wait_until(lambda: daemon.sup.estimator.fixes_used > fixes, 2.0, what="fix used")
+    assert "fused" in p.stdout and "pose now" in p.stdout, p.stdout
+    assert est.fixes_used > fixes
+    p = ctl(daemon, "fix", "7.0", "-3.0")
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert "gated" in p.stderr and "sigma from the estimate" in p.stderr, p.stderr
+    assert abs(est.x_m) < 0.5
+    assert ctl(daemon, "relocalise").returncode == 0
+    p = ctl(daemon, "fix", "7.0", "-3.0")
+    assert p.returncode == 0 and "taken as the pose" in p.stdout, p.stdout + p.stderr
+    p = ctl(daemon, "pose", "set", "1.5", "2.5", "0.25")
+    assert p.returncode == 0 and "pose set to (1.500, 2.500) m" in p.stdout, p.stdout + p.stderr
+    assert abs(est.x_m - 1.5) < 0.01 and abs(est.y_m - 2.5) < 0.01
+    p = ctl(daemon, "pose", "set", "nan", "0")
+    assert p.returncode == 1 and "must be a finite number" in p.stderr, p.stderr
 
 
 def test_environment_variable_and_unreachable_socket(daemon, tmp_path):
