@@ -388,7 +388,7 @@ def cmd_pose_set(args: argparse.Namespace) -> int:
 def cmd_relocalise(args: argparse.Namespace) -> int:
     with _client(args, control=True) as c:
         c.call("relocalise")
-    print("the next position fix will be taken as the pose")
+    print("the next position fix will set the pose, whatever the gate says")
     return EXIT_OK
 
 
@@ -488,7 +488,7 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("theta", type=float, nargs="?", default=None,
                     help="heading [rad] (default: the next IMU yaw)")
     ps.set_defaults(func=cmd_pose_set)
-    sub.add_parser("relocalise", help="take the next position fix as the pose, whatever the "
+    sub.add_parser("relocalise", help="the next position fix sets the pose, whatever the "
                    "gate says").set_defaults(func=cmd_relocalise)
     return p
 

@@ -20,7 +20,7 @@ Commands (each returns a JSON-serialisable dict or raises
 ``position_fix(x, y, t_s, sigma)``  an absolute position fix
 ``fix(x, y)``                       an operator's fix: waits for its outcome
 ``pose_set(x, y, theta)``           the pose is this (IDLE only)
-``relocalise()``                    take the next fix as the pose
+``relocalise()``                    the next fix sets the pose, gate or not
 ==================================  ===========================================
 
 Trajectory specs (SI units; ``relative`` (default true) places the path at
@@ -1122,8 +1122,9 @@ class Supervisor:
             if est is not None and not all(math.isfinite(v) for v in
                                            (est.x_m, est.y_m, est.theta_rad)):
                 est.reset(0.0, 0.0, None)  # heading from the next IMU yaw
-                self._warn("the pose estimate was not finite: restarted at (0, 0) m; send a "
-                           "position fix")
+                est.relocalise()  # and the position from the next fix
+                self._warn("the pose estimate was not finite: restarted at (0, 0) m until the "
+                           "next position fix (or slipctl pose set X Y)")
             if st is not State.IDLE:
                 loop.transition(State.IDLE)
             if not loop.alive:
@@ -1434,8 +1435,9 @@ class Supervisor:
                              "sigma_m": est.position_sigma_m}, "jump_m": jump}
 
     def relocalise(self) -> dict[str, Any]:
-        """Take the next position fix as the pose, whatever the gate says
-        (while driving, a jump beyond limits.tracking_error_max_m faults)."""
+        """The next position fix sets the pose whatever the gate says (fused
+        if it agrees with the estimate, jumped to if not; while driving, a
+        jump beyond limits.tracking_error_max_m faults)."""
         with self._cmd_lock:
             self._require_open()
             est = self.estimator

@@ -1006,7 +1006,8 @@ PYBIND11_MODULE(_core, m) {
              std::lock_guard<std::mutex> lock(e.mutex());
              e.relocalise();
            },
-           "take the next fix as the pose, whatever the gate says")
+           "the next fix sets the pose whatever the gate says (fused if it agrees with the\n"
+           "estimate, jumped to if the gate refuses it)")
       .def("widen_for_slide",
            [](Estimator& e, double body, bool sliding, double threshold, double dt) {
              std::lock_guard<std::mutex> lock(e.mutex());

@@ -250,15 +250,16 @@ void Estimator::apply_fix(const Fix& f) {
   const double d2 = ix * (i00 * ix + i01 * iy) + iy * (i01 * ix + i11 * iy);
   const double d_sigma = std::sqrt(std::max(0.0, d2));
   last_d_sigma_ = d_sigma;
-  if (take_next_fix_) {  // the first fix, or one asked for: the pose is where it says
+  const double gate = cfg_.fix_gate_sigma;
+  const bool passes = !(gate > 0.0) || d2 <= gate * gate;
+  if (take_next_fix_ && !passes) {  // the first fix, or one asked for: the pose is there
     jump_to(f, j, ix, iy, 0.0, relocalisations_ == 0 && fixes_used_ == 0
                                    ? kRelocaliseFirstFix : kRelocaliseRequested);
     ++fixes_used_;
     record(f, kFixRelocalised, d_sigma);
     return;
   }
-  const double gate = cfg_.fix_gate_sigma;
-  if (gate > 0.0 && !(d2 <= gate * gate)) {
+  if (!passes) {
     ++fixes_gated_;
     ++gated_in_row_;
     // Does it agree with the gated fix before it (both off the estimate by
@@ -286,6 +287,9 @@ void Estimator::apply_fix(const Fix& f) {
     record(f, kFixGated, d_sigma);
     return;
   }
+  // A fix that agrees with the estimate is fused, the first one too (a jump
+  // to it would throw away the start pose's information).
+  take_next_fix_ = false;
   gated_in_row_ = agree_run_ = 0;
   agree_spread_m_ = 0.0;
   // The fix carried to now by the dead reckoning since its time stamp.

@@ -121,7 +121,8 @@ class Estimator:
         self._agree = (0.0, 0.0, 0.0)  # the last gated fix's innovation and sigma
 
     def relocalise(self) -> None:
-        """Take the next fix as the pose, whatever the gate says."""
+        """The next fix sets the pose whatever the gate says: fused if it
+        agrees with the estimate, jumped to if the gate refuses it."""
         self.relocalise_pending = True
 
     def widen_for_slide(self, body_speed_mps: float, sliding: bool, threshold_mps: float,
@@ -238,15 +239,16 @@ class Estimator:
         d2 = ix * (i00 * ix + i01 * iy) + iy * (i01 * ix + i11 * iy)
         d_sigma = math.sqrt(max(0.0, d2))
         self.last_distance_sigma = d_sigma
-        if self.relocalise_pending:  # the first fix, or one asked for
+        gate = self.cfg.fix_gate_sigma
+        passes = not gate > 0.0 or d2 <= gate * gate
+        if self.relocalise_pending and not passes:  # the first fix, or one asked for
             kind = ("first fix" if self.relocalisations == 0 and self.fixes_used == 0
                     else "requested")
             self._jump_to(fix, j, ix, iy, 0.0, kind)
             self.fixes_used += 1
             self._record(fix, "relocalised", d_sigma)
             return
-        gate = self.cfg.fix_gate_sigma
-        if gate > 0.0 and not d2 <= gate * gate:
+        if not passes:
             self.fixes_gated += 1
             self.gated_in_row += 1
             # Does it agree with the gated fix before it? A run of
@@ -270,6 +272,8 @@ class Estimator:
                 return
             self._record(fix, "gated", d_sigma)
             return
+        # A fix that agrees with the estimate is fused, the first one too.
+        self.relocalise_pending = False
         self.gated_in_row = self._agree_run = 0
         self._agree_spread_m = 0.0
         # The fix carried to now by the dead reckoning since its time stamp

@@ -110,7 +110,8 @@ def _scenario(seed: int, cfg: config.EstimationConfig) -> None:
             _assert_same(py, core, f"seed {seed} reset at {k}")
     assert core.fixes_used > 100 and core.fixes_dropped > 5
     assert cfg.fix_gate_sigma == 0 or core.fixes_gated > 0
-    assert core.relocalisations >= 2  # the first fix, and what followed a carry-off
+    # the carry-offs re-localised (without a gate every fix is fused instead)
+    assert cfg.fix_gate_sigma == 0 or core.relocalisations >= 1
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])

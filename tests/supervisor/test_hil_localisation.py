@@ -126,10 +126,10 @@ def test_a_robot_carried_off_is_found_again_by_fixes_that_agree():
         ls.run_for(0.1)  # the housekeeping's warning
         st = ls.sup.status()
         loc = st["estimation"]["localisation"]
-        assert loc["relocalisations"] == 2 and loc["recent"][-1]["kind"] == "consistent fixes"
+        assert loc["relocalisations"] == 1 and loc["recent"][-1]["kind"] == "consistent fixes"
         assert loc["recent"][-1]["jump_m"] == pytest.approx(50.0, abs=0.05)
         assert any("re-localised (consistent fixes)" in w["message"] for w in st["warnings"])
-        assert ls.sup.loop.telemetry.relocalisations == 2
+        assert ls.sup.loop.telemetry.relocalisations == 1
 
 
 def test_ten_wild_inconsistent_fixes_in_a_row_are_all_rejected():
@@ -142,7 +142,7 @@ def test_ten_wild_inconsistent_fixes_in_a_row_are_all_rejected():
         ls.run_for(0.05)
         sup.position_fix(0.0, 0.0)
         ls.run_for(0.1)
-        assert est.relocalisations == 1  # the first fix set the pose
+        assert est.fixes_used == 1  # the first fix, near the start pose: fused
         pose = (est.x_m, est.y_m)
         gated0, relocs0 = est.fixes_gated, est.relocalisations
         for _ in range(10):
@@ -171,7 +171,7 @@ def test_fix_pose_set_and_relocalise_say_what_they_did():
         ls.start_background(speed=50.0)
         try:
             first = sup.fix(0.002, 0.0)
-            assert first["outcome"] == "relocalised"  # the first fix sets the pose
+            assert first["outcome"] == "used"  # near the start pose: fused
             far = sup.fix(5.0, 5.0)
             assert far["outcome"] == "gated" and far["distance_sigma"] > 6.0
             assert "slipctl pose set" in far["reason"]
@@ -241,7 +241,7 @@ def test_the_traction_map_is_dropped_after_a_jump_beyond_its_cell():
         m.observe(0.1, 0.0, 0.3, ls.clock())
         assert len(sup.traction_map) == 1
         ls.robot.reset(3.0, 0.0, 0.0)
-        ls.run_until(lambda: est.relocalisations == 2, 2.0, "a re-localisation")
+        ls.run_until(lambda: est.relocalisations == 1, 2.0, "a re-localisation")
         ls.run_for(0.1)
         assert len(sup.traction_map) == 0
         assert any("traction map dropped (1 cells)" in w["message"]

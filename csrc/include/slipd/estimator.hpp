@@ -94,10 +94,11 @@ class Estimator {
 
   // Restart at a pose; without theta the next IMU yaw sets the heading. The
   // pose is then the caller's word: the next fix goes through the gate. (A
-  // new estimator instead takes its first fix as the pose.)
+  // new estimator's first fix instead sets the pose: see relocalise().)
   void reset(double x_m, double y_m, double theta_rad, bool theta_known);
 
-  // Take the next fix as the pose, whatever the gate says.
+  // The next fix sets the pose whatever the gate says: fused if it agrees
+  // with the estimate, jumped to (variance sigma^2) if the gate refuses it.
   void relocalise() { take_next_fix_ = true; }
   bool relocalise_pending() const { return take_next_fix_; }
 
@@ -220,7 +221,7 @@ class Estimator {
   long fixes_used_ = 0, fixes_dropped_ = 0, fixes_gated_ = 0;
   long fix_ids_ = 0;
   std::array<Outcome, kFixQueue> outcomes_{};
-  bool take_next_fix_ = true;  // a new estimator takes its first fix as the pose
+  bool take_next_fix_ = true;  // a new estimator's first fix sets the pose
   long gated_in_row_ = 0;      // gated fixes since the last one used
   long agree_run_ = 0;         // of those, how many in a row agree
   double agree_ix_ = 0.0, agree_iy_ = 0.0, agree_sigma_ = 0.0;  // the last gated one's
