@@ -95,6 +95,9 @@ class Experiment:
     spec: Mapping[str, Any]
     runs: tuple[tuple[str, Mapping[str, Mapping[str, Any]]], ...]  # (label, config sections)
     summary: str
+    # Runs whose fault is the point of the experiment (the demo exits 0 when
+    # they fault, 1 when any other run does).
+    expected_faults: frozenset[str] = frozenset()
 
 
 def experiments(kinds: tuple[str, ...] = ("nn", "pd")) -> tuple[Experiment, ...]:
@@ -112,8 +115,17 @@ def experiments(kinds: tuple[str, ...] = ("nn", "pd")) -> tuple[Experiment, ...]
         (("governor off", {"governor": {"enabled": False}}),
          ("governor on", {"governor": {"enabled": True}})),
         f"'{ICE_RUSH_FLOOR}' (ice, peak mu 0.05), {ICE_RUSH_LINE['length_m']:g} m line planned "
-        f"at {ICE_RUSH_LINE['a_max_mps2']:g} m/s^2 (the floor gives ~0.4): governor off vs on")
+        f"at {ICE_RUSH_LINE['a_max_mps2']:g} m/s^2 (the floor gives ~0.4): governor off vs on",
+        expected_faults=frozenset({"governor off"}))
     return strip, rush
+
+
+def unexpected_faults(results: Mapping[str, list[DemoRun]]) -> list[str]:
+    """``experiment/label`` of every run that faulted where its experiment
+    does not expect it to."""
+    expected = {e.name: e.expected_faults for e in experiments()}
+    return [f"{name}/{r.label}" for name, runs in results.items() for r in runs
+            if r.metrics["faulted"] and r.label not in expected.get(name, frozenset())]
 
 
 def _sections(extra: Mapping[str, Mapping[str, Any]], seconds: float) -> dict[str, Any]:

@@ -37,7 +37,7 @@ def check_outputs(output_dir: str, json_path: str | None, plot: bool,
 
 
 def run(args: argparse.Namespace) -> int:
-    from slipd.demo import results_json, run_demo
+    from slipd.demo import results_json, run_demo, unexpected_faults
 
     error = check_outputs(args.output_dir, args.json, plot=not args.no_plot,
                           mcap_path=args.mcap)
@@ -52,8 +52,8 @@ def run(args: argparse.Namespace) -> int:
             json.dump(results_json(results, args.realtime), f, indent=2, sort_keys=True)
             f.write("\n")
         print(f"wrote {args.json}")
-    faulted = [r.label for runs in results.values() for r in runs if r.metrics["faulted"]]
-    return 1 if faulted else 0
+    # The ungoverned ice rush faults by design; any other fault fails the demo.
+    return 1 if unexpected_faults(results) else 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
