@@ -51,10 +51,13 @@ def test_demo_ice_rush_governor_off_ends_at_true_rest_on_the_estimate(seed, prot
         while not (sup.state in (State.IDLE, State.FAULT) and ls.t_s - t0 > 0.5):
             assert ls.t_s - t0 < 20.0, sup.state
             ls.step(2)
-        outcome = sup.status()["stop"]["outcome"]
+        # None: a category 0 stop still measured while the robot rolls on
+        outcome = sup.status()["stop"]["outcome"] or ""
         if outcome.startswith("at rest"):
             assert abs(ls.robot.truth()["v_mps"]) <= REST_MPS, outcome
-        ls.run_until(lambda: abs(ls.robot.truth()["v_mps"]) < REST_MPS, 5.0, "true rest",
+        # On a CiA 402 node a category 0 stop is its quick stop: on ice it
+        # stops the wheels, not the robot, which then slides for seconds.
+        ls.run_until(lambda: abs(ls.robot.truth()["v_mps"]) < REST_MPS, 15.0, "true rest",
                      every_s=0.01)
         assert _est_error(ls) <= 0.05, (outcome, ls.robot.truth())
 
@@ -179,7 +182,8 @@ def test_fix_pose_set_and_relocalise_say_what_they_did():
             sup.relocalise()
             took = sup.fix(5.0, 5.0)
             assert took["outcome"] == "relocalised"
-            assert took["pose"]["x_m"] == pytest.approx(5.0, abs=1e-6)
+            # (the background clock runs on: the robot rocks in place meanwhile)
+            assert took["pose"]["x_m"] == pytest.approx(5.0, abs=1e-3)
             out = sup.pose_set(1.0, 2.0, 0.5)
             assert out["pose"]["x_m"] == 1.0 and out["pose"]["theta_rad"] == 0.5
             with pytest.raises(CommandError, match="pose x_m=nan must be a finite number"):
