@@ -88,7 +88,7 @@ class FlightRecorder:
         if seconds is not None:
             count = min(count, int(round(seconds * self.rate_hz)))
         idx = np.arange(n_end - count, n_end) % self.capacity
-        data = self._buf[idx].copy()
+        data = self._buf[idx]  # fancy indexing copies: the one copy a dump takes
         return {f: data[:, i] for i, f in enumerate(self.fields)}
 
     def dump(self, path: str | os.PathLike[str], reason: str,

@@ -216,6 +216,9 @@ class Supervisor:
         # lockstep); the live view and the metrics endpoint (issue 15) read
         # the recorder's ring buffer from their own threads.
         self._rec_worker = RecordingWorker(inline=self.lockstep)
+        # Off the loop's process (slipd.telemetry.dump_writer) when running;
+        # in lockstep in this thread, the same bytes, before housekeeping returns.
+        self.recordings_in_child = not self.lockstep
         self.fault_counts: collections.Counter[tuple[int, str]] = collections.Counter()
         self.live: Any | None = None     # slipd.telemetry.live.LiveServer
         self.metrics: Any | None = None  # slipd.telemetry.metrics_server.MetricsServer
@@ -1226,9 +1229,12 @@ class Supervisor:
 
     def _write_recording(self, path: Path, reason: str, seconds: float | None,
                          meta: Mapping[str, Any], done: Callable[[], None]) -> None:
-        """Snapshot the ring buffer now (cheap); encode and write the MCAP
-        file on the recording worker, then call ``done`` there."""
+        """Snapshot the ring buffer now (one copy); encode and write the MCAP
+        file from the recording worker (by a child process unless in
+        lockstep), then call ``done`` there."""
+        from slipd.telemetry.dump_writer import write_in_child
         from slipd.telemetry.mcap_writer import write_mcap
+        from slipd.telemetry.worker import WorkerBusy
 
         assert self.recorder is not None
         cols = self.recorder.snapshot(seconds)
@@ -1237,18 +1243,23 @@ class Supervisor:
         offset = self._unix_offset_s()
         rate = self.recorder.rate_hz
         compression = self.cfg.telemetry.compression
+        write = write_in_child if self.recordings_in_child else write_mcap
 
         def job() -> None:
             try:
-                write_mcap(path, cols, rate, reason, meta, compression=compression,
-                           faults=faults, time_offset_s=offset)
+                write(path, cols, rate, reason, meta, compression=compression,
+                      faults=faults, time_offset_s=offset)
             except OSError as exc:
                 self._recordings["error"] = f"cannot write {path}: {exc.strerror or exc}"
                 self._warn(self._recordings["error"])
                 return
             done()
 
-        self._rec_worker.submit(job)
+        try:
+            self._rec_worker.submit(job)
+        except WorkerBusy as exc:
+            self._recordings["error"] = f"{path.name} not written: {exc}"
+            self._warn(self._recordings["error"])
 
     def _config_doc(self) -> Any:
         """The configuration as recordings keep it (JSON-able)."""

@@ -38,6 +38,12 @@ METADATA_NAME = "slipd"
 FORMAT_VERSION = "1"  # of the topic set; a reader refuses another
 
 
+def metadata_value(v: Any) -> str:
+    """A metadata value as a recording stores it: a str as it is, anything
+    else as JSON."""
+    return v if isinstance(v, str) else json.dumps(v, sort_keys=True, default=str)
+
+
 def _software_version() -> str:
     from slipd import __version__
 
@@ -153,7 +159,7 @@ class McapRecording:
                "prefix": prefix, "fields": json.dumps(["t_s", *fields]),
                "time_offset_s": repr(float(time_offset_s))}
         for k, v in (meta or {}).items():
-            out[str(k)] = v if isinstance(v, str) else json.dumps(v, sort_keys=True, default=str)
+            out[str(k)] = metadata_value(v)
         return out
 
     def close(self) -> Path:
@@ -183,4 +189,5 @@ def write_mcap(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray],
     return counts
 
 
-__all__ = ["COMPRESSIONS", "METADATA_NAME", "McapRecording", "RECORDING_MODE", "write_mcap"]
+__all__ = ["COMPRESSIONS", "METADATA_NAME", "McapRecording", "RECORDING_MODE", "metadata_value",
+           "write_mcap"]
