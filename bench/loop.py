@@ -73,6 +73,27 @@ target: on adds < 2 % of a core). Measured (``--seconds 10 --telemetry-ab
 Before the live thread yielded the GIL
 after each message the loop missed 4.2-4.4 % of its deadlines with it on.
 
+``--phase-s S`` (15 by default; 0 skips them) adds, on the same daemon after
+that, the conditions of the control loop's real-time targets, each measured
+on the loop's own timer and stated against the daemon's plain figures and
+the bare timer's of the same run (``ratios``; targets <= 1.2x the daemon's
+``miss_rate`` and <= 1.5x ``miss_rate_bare_timer``, p99 jitter with the GIL
+hog <= 1.5x the bare timer's):
+
+* ``miss_rate_dump``: from asking for a fault dump of the whole ring
+  (``telemetry.recorder_s``, 30 s) until the file is in place, written by the
+  child writer (slipd.telemetry.dump_writer); ``miss_rate_dump_in_thread``:
+  the same dump written by the recording worker thread in the daemon's
+  process, as slipd did before (the comparison, same run);
+* ``miss_rate_telemetry``: S seconds with the live view's every channel
+  subscribed by a client in another process and the metrics scraped at 5 Hz;
+* ``miss_rate_gil_hog``, ``p99_jitter_us_gil_hog``: S seconds with a thread
+  of the daemon's process holding the GIL in one C call for 50 ms every
+  100 ms and running a pure-Python busy loop between: the Python loop's
+  limit (every other period of it waits on the GIL);
+* ``cycle_us``: the whole period, wake-up to the torques sent, mean over the
+  main measurement.
+
 Targets on a 2-core machine: miss rate < 0.1 %, p99 jitter at least 3x better
 than the sleep loop, CPU share < 25 % of one core. Read the figures against
 the bare timer's of the same run: the host's preemption moves both, and the
@@ -226,11 +247,12 @@ _TELEMETRY_CLIENT = r"""
 import json, sys, threading, time, urllib.request
 from websockets.sync.client import connect
 ws_url, metrics_url, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+scrape_period_s = float(sys.argv[4]) if len(sys.argv) > 4 else 1.0
 counts = {"messages": 0, "bytes": 0, "scrapes": 0}
 stop = threading.Event()
 def scrape():
     opener = urllib.request.build_opener(urllib.request.ProxyHandler({}))
-    while not stop.wait(1.0):
+    while not stop.wait(scrape_period_s):
         with opener.open(metrics_url, timeout=5) as r:
             r.read()
         counts["scrapes"] += 1
@@ -317,6 +339,127 @@ def _telemetry_ab(sup: Any, phase_s: float) -> dict[str, Any]:
             "process_cpu_share_added":
                 sum(p["process_cpu_share"] for p in phases if p["telemetry"]) / 2
                 - sum(p["process_cpu_share"] for p in phases if not p["telemetry"]) / 2}
+
+
+def _window(sup: Any) -> tuple[Any, float, int, float]:
+    """Start a measurement window on the running daemon: (timer, wall,
+    cycles, busy seconds) at its start."""
+    timer = sup.loop._timer
+    timer.reset_stats()
+    tel = sup.loop.telemetry
+    return timer, time.monotonic(), tel.cycles, tel.busy_sum_s
+
+
+def _window_end(sup: Any, start: tuple[Any, float, int, float]) -> dict[str, Any]:
+    timer, w0, c0, b0 = start
+    st = timer.stats()
+    tel = sup.loop.telemetry
+    cycles = tel.cycles - c0
+    return {"seconds": time.monotonic() - w0, "state": sup.state.value,
+            "miss_rate": st.overruns / max(1, st.cycles), "overruns": int(st.overruns),
+            "cycles": int(st.cycles), "skipped_periods": int(st.skipped_periods),
+            "p99_jitter_us": st.period_jitter_p99_us, "max_jitter_us": st.period_jitter_max_us,
+            "cycle_us": (tel.busy_sum_s - b0) / cycles * 1e6 if cycles else None}
+
+
+def _dump_phase(sup: Any, in_child: bool) -> dict[str, Any]:
+    """A fault dump of the whole ring (``telemetry.recorder_s``, 30 s by
+    default) through the daemon's own path, the loop measured from the
+    request until the file is in place; ``in_child`` False: written by the
+    recording worker thread in the daemon's process, as before the child
+    writer (the comparison)."""
+    from slipd.safety import FaultCode, make_fault
+
+    sup.recordings_in_child = in_child
+    before = sup.status()["recording"]["fault_dumps"]
+    rows = len(sup.recorder)
+    start = _window(sup)
+    sup._dump_fault_recording(make_fault(FaultCode.IMU_STALE, "bench/loop.py: a fault "
+                                         "dump's size, no fault"))
+    sup.flush_recordings()
+    row = _window_end(sup, start)
+    rec = sup.status()["recording"]
+    row.update(writer="child process" if in_child else "worker thread in the daemon",
+               rows=rows, written=rec["fault_dumps"] == before + 1, error=rec["error"])
+    if rec["last_fault_dump"]:
+        row["bytes"] = os.path.getsize(rec["last_fault_dump"])
+        os.unlink(rec["last_fault_dump"])
+    sup.recordings_in_child = True
+    return row
+
+
+def _telemetry_phase(sup: Any, phase_s: float) -> dict[str, Any]:
+    """The live view with a client subscribed to every channel and the
+    metrics endpoint scraped at 5 Hz, for ``phase_s``."""
+    from slipd.telemetry.live import LiveServer
+    from slipd.telemetry.metrics_server import MetricsServer
+
+    live = LiveServer(sup, "127.0.0.1", 0, sup.cfg.telemetry.live_decimation).start()
+    metrics = MetricsServer(sup, "127.0.0.1", 0).start()
+    try:
+        client = subprocess.Popen([sys.executable, "-c", _TELEMETRY_CLIENT, live.url,
+                                   metrics.url, repr(phase_s + 1.0), "0.2"],
+                                  stdout=subprocess.PIPE, text=True,
+                                  cwd=Path(__file__).resolve().parent)
+        time.sleep(1.0)  # connected and subscribed before measuring
+        start = _window(sup)
+        time.sleep(phase_s)
+        row = _window_end(sup, start)
+        out = client.communicate(timeout=phase_s + 30)[0]
+        row["client"] = json.loads(out) if out.strip() else None
+        row["live_rows_published"] = live.published
+    finally:
+        live.stop()
+        metrics.stop()
+    return row
+
+
+def _gil_hog_phase(sup: Any, phase_s: float) -> dict[str, Any]:
+    """A thread of the daemon's process that, every 100 ms, holds the GIL
+    for 50 ms in one C call (libc usleep through ctypes.PyDLL, which keeps
+    the GIL) and spends the rest in a pure-Python busy loop."""
+    import ctypes
+    import threading
+
+    usleep = ctypes.PyDLL(None).usleep
+    usleep.argtypes = [ctypes.c_uint]
+    stop = threading.Event()
+    holds = [0]
+
+    def hog() -> None:
+        x = 0
+        while not stop.is_set():
+            t0 = time.perf_counter()
+            usleep(50_000)
+            holds[0] += 1
+            while time.perf_counter() < t0 + 0.1:
+                x += 1
+
+    t = threading.Thread(target=hog, name="bench-gil-hog", daemon=True)
+    start = _window(sup)
+    t.start()
+    time.sleep(phase_s)
+    stop.set()
+    t.join()
+    row = _window_end(sup, start)
+    row["gil_holds_50ms"] = holds[0]
+    return row
+
+
+def _phases(sup: Any, phase_s: float) -> dict[str, Any]:
+    """The issue's conditions, one after the other on the running daemon."""
+    out: dict[str, Any] = {"dump_in_thread": _dump_phase(sup, in_child=False),
+                           "dump": _dump_phase(sup, in_child=True)}
+    try:
+        import foxglove  # noqa: F401 - imported (a native library) before measuring
+        import prometheus_client  # noqa: F401
+        import websockets  # noqa: F401
+    except ImportError as exc:
+        out["telemetry"] = {"skipped": f"needs the [telemetry] extra and websockets: {exc}"}
+    else:
+        out["telemetry"] = _telemetry_phase(sup, phase_s)
+    out["gil_hog"] = _gil_hog_phase(sup, phase_s)
+    return out
 
 
 def _transport_floor(args: argparse.Namespace) -> dict[str, Any]:
@@ -456,7 +599,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         deadline = time.monotonic() + 10
         while True:
             try:
-                turns = (args.seconds + 4 * args.telemetry_ab + 10) * 0.5 / (2 * math.pi)
+                extra_s = 4 * args.telemetry_ab + (2 * args.phase_s + 60 if args.phase_s else 0)
+                turns = (args.seconds + extra_s + 10) * 0.5 / (2 * math.pi)
                 sup.start({"type": "circle", "radius_m": 1.0, "turns": turns, "v_max_mps": 0.5})
                 break
             except Exception:
@@ -472,18 +616,20 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
                                     str(args.seconds)], stdout=subprocess.PIPE, text=True)
         each0 = _thread_cpu_each(tids)
         cpu0, pcpu0, w0 = _thread_cpu_s(tids), _process_cpu_s(), time.monotonic()
-        cyc0 = sup.loop.telemetry.cycles
+        cyc0, busy0 = sup.loop.telemetry.cycles, sup.loop.telemetry.busy_sum_s
         time.sleep(args.seconds)
         cpu1, pcpu1, w1 = _thread_cpu_s(tids), _process_cpu_s(), time.monotonic()
         each1 = _thread_cpu_each(tids)
         names = _thread_names(tids)
         stats = sup.loop._timer.stats()
         cycles = sup.loop.telemetry.cycles - cyc0
+        cycle_us = (sup.loop.telemetry.busy_sum_s - busy0) / max(1, cycles) * 1e6
         status = sup.status()
         sleep_out = json.loads(sleeper.communicate(timeout=args.seconds + 30)[0])
         ab = _telemetry_ab(sup, args.telemetry_ab) if args.telemetry_ab > 0 else None
-        if ab is not None and sup.fault is not None:
-            status = sup.status()  # a fault during the A/B invalidates the run too
+        phases = _phases(sup, args.phase_s) if args.phase_s > 0 else None
+        if (ab is not None or phases is not None) and sup.fault is not None:
+            status = sup.status()  # a fault in a later phase invalidates the run too
         sup.stop()
         sup.wait_for_state({State.IDLE, State.FAULT}, 10.0)
     finally:
@@ -512,6 +658,26 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         for tid in tids if tid in each0 and tid in each1
     }
     miss_rate = stats.overruns / max(1, stats.cycles)
+
+    def phase(name: str, key: str) -> float | None:
+        row = (phases or {}).get(name) or {}
+        return row.get(key)
+
+    issue_keys = {
+        "miss_rate_dump": phase("dump", "miss_rate"),
+        "miss_rate_dump_in_thread": phase("dump_in_thread", "miss_rate"),
+        "miss_rate_telemetry": phase("telemetry", "miss_rate"),
+        "miss_rate_gil_hog": phase("gil_hog", "miss_rate"),
+        "p99_jitter_us_gil_hog": phase("gil_hog", "p99_jitter_us"),
+    }
+    # Each condition against the daemon's plain figure and the machine's
+    # floor, same run (targets: <= 1.2x and <= 1.5x; p99 jitter <= 1.5x).
+    def against(key: str, v: float) -> dict[str, float | None]:
+        plain, floor = ((stats.period_jitter_p99_us, bare["p99"]) if key.startswith("p99")
+                        else (miss_rate, bare["miss_rate"]))
+        return {"over_daemon": _over(v, plain), "over_bare_timer": _over(v, floor)}
+
+    ratios = {k: None if v is None else against(k, v) for k, v in issue_keys.items()}
     return {
         "p99_jitter_us": stats.period_jitter_p99_us,
         "miss_rate": miss_rate,
@@ -528,7 +694,12 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "miss_rate_over_bare_timer": _over(miss_rate, bare["miss_rate"]),
         # issue 15: the loop thread's CPU share, telemetry off vs on (null: not run)
         "telemetry_ab": ab,
+        # the whole period, wake-up to the torques sent, mean [us]
+        "cycle_us": cycle_us,
+        **issue_keys,
+        "ratios": ratios,
         "details": {
+            "phases": phases,
             "seconds": wall, "rate_hz": args.rate, "cycles": cycles,
             "encoder_period_s": args.encoder_period_s,
             "governor": not args.no_governor, "spin_us": args.spin_us,
@@ -578,6 +749,12 @@ def main() -> int:
                         "/ off / on for S seconds each (on: live view with a client "
                         "subscribed to every channel, metrics scraped at 1 Hz); needs the "
                         "[telemetry] extra and websockets")
+    p.add_argument("--phase-s", type=float, default=15.0, metavar="S",
+                   help="after the main measurement, on the same daemon: a 30 s fault dump "
+                        "written by the recording worker thread, then by the child writer "
+                        "(each measured until written), every live channel subscribed with "
+                        "metrics scraped at 5 Hz for S seconds, a GIL hog for S seconds "
+                        "(0 = skip; the keys are then null)")
     p.add_argument("--in-process", action="store_true",
                    help="robot in this process on the virtual bus (no netns)")
     p.add_argument("--no-netns", action="store_true", help=argparse.SUPPRESS)
@@ -649,6 +826,24 @@ def main() -> int:
                   f"{ph['process_cpu_share'] * 100:.2f} %; jitter p99 "
                   f"{ph['p99_jitter_us']:.0f} us, max {ph['max_jitter_us']:.0f} us, misses "
                   f"{ph['miss_rate'] * 100:.3f} %; {ph['state']}{extra}")
+    print(f"  cycle (wake-up to torques sent): {res['cycle_us']:.0f} us mean")
+    for name, ph in (d["phases"] or {}).items():
+        if "skipped" in ph:
+            print(f"  {name:15s}: skipped ({ph['skipped']})")
+            continue
+        extra = ""
+        if name.startswith("dump"):
+            extra = (f"; {ph['rows']} rows by the {ph['writer']}, written "
+                     f"{'yes' if ph['written'] else 'NO ' + ph['error']}")
+        elif name == "gil_hog":
+            extra = f"; {ph['gil_holds_50ms']} GIL holds of 50 ms"
+        print(f"  {name:15s}: {ph['seconds']:.1f} s, misses {ph['miss_rate'] * 100:.3f} % "
+              f"({ph['overruns']} of {ph['cycles']}), jitter p99 {ph['p99_jitter_us']:.0f} us, "
+              f"max {ph['max_jitter_us']:.0f} us; {ph['state']}{extra}")
+    for k, r in res["ratios"].items():
+        if r is not None:
+            print(f"    {k}: {times(r['over_daemon'])} the daemon's plain figure, "
+                  f"{times(r['over_bare_timer'])} the bare timer's")
     if d["realtime_denied"]:
         print(f"  not granted: {'; '.join(d['realtime_denied'])}")
     if args.json:

@@ -1,5 +1,7 @@
 """bench/loop.py --json: the daemon's figures beside the machine's floor (the
-bare RateTimer, same rate and duration) and their ratios; a short run."""
+bare RateTimer, same rate and duration) and their ratios, and the figures
+under a fault dump, the live view and a GIL hog; a short run (shape, not
+timing)."""
 
 from __future__ import annotations
 
@@ -14,8 +16,8 @@ BENCH = Path(__file__).resolve().parents[2] / "bench" / "loop.py"
 def test_loop_bench_json_has_the_bare_timer_floor_and_ratios(tmp_path):
     out = tmp_path / "loop.json"
     p = subprocess.run([sys.executable, str(BENCH), "--seconds", "1", "--in-process",
-                        "--realtime-priority", "0", "--json", str(out)],
-                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+                        "--realtime-priority", "0", "--phase-s", "0.5", "--json", str(out)],
+                       capture_output=True, text=True, timeout=180, cwd=tmp_path)
     # 1: the daemon faulted during the run (a loaded machine); the figures are still written
     assert p.returncode in (0, 1), p.stdout + p.stderr
     doc = json.loads(out.read_text())
@@ -36,3 +38,18 @@ def test_loop_bench_json_has_the_bare_timer_floor_and_ratios(tmp_path):
         else:
             assert doc[ratio] == (1.0 if doc[a] == 0 else None)
     assert "bare timer" in p.stdout
+    # the issue's conditions, each with its ratios to the plain figures of the run
+    assert isinstance(doc["cycle_us"], float) and doc["cycle_us"] > 0
+    for key in ("miss_rate_dump", "miss_rate_dump_in_thread", "miss_rate_telemetry",
+                "miss_rate_gil_hog", "p99_jitter_us_gil_hog"):
+        assert isinstance(doc[key], float) and doc[key] >= 0, key
+        plain = doc["p99_jitter_us" if key.startswith("p99") else "miss_rate"]
+        if plain > 0:
+            assert abs(doc["ratios"][key]["over_daemon"] - doc[key] / plain) < 1e-9, key
+    phases = doc["details"]["phases"]
+    for which, writer in (("dump", "child process"),
+                          ("dump_in_thread", "worker thread in the daemon")):
+        assert phases[which]["written"] and phases[which]["writer"] == writer, phases[which]
+        assert phases[which]["rows"] > 500 and phases[which]["bytes"] > 0
+    assert phases["gil_hog"]["gil_holds_50ms"] >= 1
+    assert phases["telemetry"]["client"]["scrapes"] >= 1
