@@ -84,7 +84,9 @@ hog <= 1.5x the bare timer's):
   (``telemetry.recorder_s``, 30 s) until the file is in place, written by the
   child writer (slipd.telemetry.dump_writer); ``miss_rate_dump_in_thread``:
   the same dump written by the recording worker thread in the daemon's
-  process, as slipd did before (the comparison, same run);
+  process, as slipd did before (the comparison, same run; last, as it can
+  starve the loop into a fault: its row names it, and the run's validity is
+  judged before it);
 * ``miss_rate_telemetry``: S seconds with the live view's every channel
   subscribed by a client in another process and the metrics scraped at 5 Hz;
 * ``miss_rate_gil_hog``, ``p99_jitter_us_gil_hog``: S seconds with a thread
@@ -341,6 +343,21 @@ def _telemetry_ab(sup: Any, phase_s: float) -> dict[str, Any]:
                 - sum(p["process_cpu_share"] for p in phases if not p["telemetry"]) / 2}
 
 
+CIRCLE = {"type": "circle", "radius_m": 1.0, "v_max_mps": 0.5}
+
+
+def _keep_driving(sup: Any) -> str:
+    """Start another circle if the last one ended (a phase measures the
+    loop driving); returns the state before."""
+    from slipd.safety import State
+
+    state = sup.state
+    if state is State.IDLE:
+        sup.start({**CIRCLE, "turns": 10.0})
+        sup.wait_for_state(State.RUNNING, 5.0)
+    return state.value
+
+
 def _window(sup: Any) -> tuple[Any, float, int, float]:
     """Start a measurement window on the running daemon: (timer, wall,
     cycles, busy seconds) at its start."""
@@ -351,6 +368,7 @@ def _window(sup: Any) -> tuple[Any, float, int, float]:
 
 
 def _window_end(sup: Any, start: tuple[Any, float, int, float]) -> dict[str, Any]:
+    """The window's figures; ``state``: the daemon's at its end."""
     timer, w0, c0, b0 = start
     st = timer.stats()
     tel = sup.loop.telemetry
@@ -371,6 +389,7 @@ def _dump_phase(sup: Any, in_child: bool) -> dict[str, Any]:
     from slipd.safety import FaultCode, make_fault
 
     sup.recordings_in_child = in_child
+    state_before = _keep_driving(sup)
     before = sup.status()["recording"]["fault_dumps"]
     rows = len(sup.recorder)
     start = _window(sup)
@@ -379,8 +398,11 @@ def _dump_phase(sup: Any, in_child: bool) -> dict[str, Any]:
     sup.flush_recordings()
     row = _window_end(sup, start)
     rec = sup.status()["recording"]
+    # A fault during the phase dumps too: more than one file may be written.
     row.update(writer="child process" if in_child else "worker thread in the daemon",
-               rows=rows, written=rec["fault_dumps"] == before + 1, error=rec["error"])
+               rows=rows, state_before=state_before, written=rec["fault_dumps"] > before,
+               dumps_written=rec["fault_dumps"] - before, error=rec["error"],
+               fault=None if sup.fault is None else str(sup.fault))
     if rec["last_fault_dump"]:
         row["bytes"] = os.path.getsize(rec["last_fault_dump"])
         os.unlink(rec["last_fault_dump"])
@@ -394,6 +416,7 @@ def _telemetry_phase(sup: Any, phase_s: float) -> dict[str, Any]:
     from slipd.telemetry.live import LiveServer
     from slipd.telemetry.metrics_server import MetricsServer
 
+    state_before = _keep_driving(sup)
     live = LiveServer(sup, "127.0.0.1", 0, sup.cfg.telemetry.live_decimation).start()
     metrics = MetricsServer(sup, "127.0.0.1", 0).start()
     try:
@@ -408,6 +431,7 @@ def _telemetry_phase(sup: Any, phase_s: float) -> dict[str, Any]:
         out = client.communicate(timeout=phase_s + 30)[0]
         row["client"] = json.loads(out) if out.strip() else None
         row["live_rows_published"] = live.published
+        row["state_before"] = state_before
     finally:
         live.stop()
         metrics.stop()
@@ -436,6 +460,7 @@ def _gil_hog_phase(sup: Any, phase_s: float) -> dict[str, Any]:
                 x += 1
 
     t = threading.Thread(target=hog, name="bench-gil-hog", daemon=True)
+    state_before = _keep_driving(sup)
     start = _window(sup)
     t.start()
     time.sleep(phase_s)
@@ -443,13 +468,16 @@ def _gil_hog_phase(sup: Any, phase_s: float) -> dict[str, Any]:
     t.join()
     row = _window_end(sup, start)
     row["gil_holds_50ms"] = holds[0]
+    row["state_before"] = state_before
     return row
 
 
 def _phases(sup: Any, phase_s: float) -> dict[str, Any]:
-    """The issue's conditions, one after the other on the running daemon."""
-    out: dict[str, Any] = {"dump_in_thread": _dump_phase(sup, in_child=False),
-                           "dump": _dump_phase(sup, in_child=True)}
+    """The issue's conditions, one after the other on the running daemon;
+    last, the dump written in the daemon's process, which may starve the
+    loop into a fault (its row says so; the run's validity is judged
+    before it)."""
+    out: dict[str, Any] = {"dump": _dump_phase(sup, in_child=True)}
     try:
         import foxglove  # noqa: F401 - imported (a native library) before measuring
         import prometheus_client  # noqa: F401
@@ -459,6 +487,9 @@ def _phases(sup: Any, phase_s: float) -> dict[str, Any]:
     else:
         out["telemetry"] = _telemetry_phase(sup, phase_s)
     out["gil_hog"] = _gil_hog_phase(sup, phase_s)
+    out["fault_before_dump_in_thread"] = None if sup.fault is None else str(sup.fault)
+    out["status_before_dump_in_thread"] = sup.status()
+    out["dump_in_thread"] = _dump_phase(sup, in_child=False)
     return out
 
 
@@ -599,9 +630,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         deadline = time.monotonic() + 10
         while True:
             try:
-                extra_s = 4 * args.telemetry_ab + (2 * args.phase_s + 60 if args.phase_s else 0)
-                turns = (args.seconds + extra_s + 10) * 0.5 / (2 * math.pi)
-                sup.start({"type": "circle", "radius_m": 1.0, "turns": turns, "v_max_mps": 0.5})
+                turns = (args.seconds + 4 * args.telemetry_ab + 10) * 0.5 / (2 * math.pi)
+                sup.start({**CIRCLE, "turns": turns})
                 break
             except Exception:
                 if time.monotonic() > deadline:
@@ -628,8 +658,12 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         sleep_out = json.loads(sleeper.communicate(timeout=args.seconds + 30)[0])
         ab = _telemetry_ab(sup, args.telemetry_ab) if args.telemetry_ab > 0 else None
         phases = _phases(sup, args.phase_s) if args.phase_s > 0 else None
-        if (ab is not None or phases is not None) and sup.fault is not None:
-            status = sup.status()  # a fault in a later phase invalidates the run too
+        if phases is not None:
+            # a fault in a later phase invalidates the run too (up to the
+            # in-process dump, the comparison that may fault it)
+            status = phases.pop("status_before_dump_in_thread")
+        elif ab is not None and sup.fault is not None:
+            status = sup.status()
         sup.stop()
         sup.wait_for_state({State.IDLE, State.FAULT}, 10.0)
     finally:
@@ -828,18 +862,21 @@ def main() -> int:
                   f"{ph['miss_rate'] * 100:.3f} %; {ph['state']}{extra}")
     print(f"  cycle (wake-up to torques sent): {res['cycle_us']:.0f} us mean")
     for name, ph in (d["phases"] or {}).items():
-        if "skipped" in ph:
+        if isinstance(ph, dict) and "skipped" in ph:
             print(f"  {name:15s}: skipped ({ph['skipped']})")
             continue
         extra = ""
+        if not isinstance(ph, dict):
+            continue
         if name.startswith("dump"):
             extra = (f"; {ph['rows']} rows by the {ph['writer']}, written "
-                     f"{'yes' if ph['written'] else 'NO ' + ph['error']}")
+                     f"{'yes' if ph['written'] else 'NO ' + ph['error']}"
+                     + (f"; {ph['fault']}" if ph["fault"] else ""))
         elif name == "gil_hog":
             extra = f"; {ph['gil_holds_50ms']} GIL holds of 50 ms"
         print(f"  {name:15s}: {ph['seconds']:.1f} s, misses {ph['miss_rate'] * 100:.3f} % "
               f"({ph['overruns']} of {ph['cycles']}), jitter p99 {ph['p99_jitter_us']:.0f} us, "
-              f"max {ph['max_jitter_us']:.0f} us; {ph['state']}{extra}")
+              f"max {ph['max_jitter_us']:.0f} us; {ph['state_before']} -> {ph['state']}{extra}")
     for k, r in res["ratios"].items():
         if r is not None:
             print(f"    {k}: {times(r['over_daemon'])} the daemon's plain figure, "

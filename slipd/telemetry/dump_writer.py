@@ -41,8 +41,10 @@ from slipd.telemetry.mcap_writer import metadata_value
 # Generous: a 30 s dump at 1 kHz takes ~5 s of one core; a child still
 # running after this is stuck, and is killed.
 WRITE_TIMEOUT_S = 300.0
-# The child yields the CPU to the daemon's threads (2-core machines).
-CHILD_NICE = 10
+# The child gives way to the daemon's other threads for the CPU (the loop
+# itself runs SCHED_FIFO where allowed); at 10 a loaded host's other work
+# stretched a 30 s dump to two minutes.
+CHILD_NICE = 5
 _CHUNK_BYTES = 1 << 20
 _PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 
