@@ -41,10 +41,10 @@ from slipd.telemetry.mcap_writer import metadata_value
 # Generous: a 30 s dump at 1 kHz takes ~5 s of one core; a child still
 # running after this is stuck, and is killed.
 WRITE_TIMEOUT_S = 300.0
-# The child gives way to the daemon's other threads for the CPU (the loop
-# itself runs SCHED_FIFO where allowed); at 10 a loaded host's other work
-# stretched a 30 s dump to two minutes.
-CHILD_NICE = 5
+# Not niced: what protects the loop is that the child does not share its
+# GIL (and SCHED_FIFO where allowed). At nice 10 a loaded 2-core host's other
+# work stretched a 30 s dump to two minutes and fault dumps queued up.
+CHILD_NICE = 0
 _CHUNK_BYTES = 1 << 20
 _PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 
@@ -210,10 +210,11 @@ def _serve(stdin: Any) -> dict[str, int]:
 
 
 def main() -> int:
-    try:
-        os.nice(CHILD_NICE)
-    except OSError:
-        pass
+    if CHILD_NICE:
+        try:
+            os.nice(CHILD_NICE)
+        except OSError:
+            pass
     try:
         counts = _serve(sys.stdin.buffer)
     except (OSError, ValueError, KeyError, TypeError) as exc:

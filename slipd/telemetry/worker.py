@@ -47,7 +47,7 @@ class RecordingWorker:
         busy = self._q.unfinished_tasks
         if busy > self.max_waiting:
             raise WorkerBusy(f"{busy} recordings are being written or waiting "
-                             f"(at most 1 + {self.max_waiting}); this one is not written")
+                             f"(at most 1 + {self.max_waiting})")
         if self._thread is None:
             self._thread = threading.Thread(target=self._serve, name=self._name, daemon=True)
             self._thread.start()

@@ -112,7 +112,7 @@ def test_the_worker_runs_one_job_and_refuses_beyond_its_queue():
     w.submit(job(1))
     w.submit(job(2))
     with pytest.raises(WorkerBusy, match=r"^3 recordings are being written or waiting "
-                       r"\(at most 1 \+ 2\); this one is not written$"):
+                       r"\(at most 1 \+ 2\)$"):
         w.submit(job(3))
     release.set()
     w.flush()
