@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import loop as loop_bench  # noqa: E402 - bench/loop.py: the robot process and the netns
 
 WINDOW_S = 15.0
+CIRCLE = {"type": "circle", "radius_m": 1.0, "turns": 40.0, "v_max_mps": 0.5}
 
 
 class _Robot:
@@ -97,7 +98,7 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
     from firmware_io.netns import loopback_only
     from slipd.lockstep import heard_from
     from slipd.safety import State
-    from slipd.supervisor import Supervisor
+    from slipd.supervisor import CommandError, Supervisor
 
     separate = loopback_only() and not args.in_process
     state_dir = tempfile.mkdtemp(prefix="slipd-soak-")
@@ -132,8 +133,12 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
             if sup.state is not State.RUNNING:
                 if not _wait(lambda: heard_from(sup), 10.0):
                     raise RuntimeError("drives and IMU not heard from within 10 s")
-                sup.start({"type": "circle", "radius_m": 1.0, "turns": 40.0,
-                           "v_max_mps": 0.5})
+                try:
+                    sup.start(CIRCLE)
+                except CommandError as exc:  # a fault since the reset
+                    lost.append(f"start refused: {exc}")
+                    _wait(lambda: sup.state in (State.FAULT, State.ESTOP, State.IDLE), 10.0)
+                    continue
                 if sup.wait_for_state(State.RUNNING, 5.0) is not State.RUNNING:
                     lost.append(f"did not start: {sup.fault}")
                     continue
@@ -165,8 +170,10 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
             time.sleep(0.2)  # the IMU's port reopened
             sup.reset()
             if _wait(lambda: heard_from(sup), 10.0):
-                sup.start({"type": "circle", "radius_m": 1.0, "turns": 40.0,
-                           "v_max_mps": 0.5})
+                try:
+                    sup.start(CIRCLE)
+                except CommandError as exc:
+                    lost.append(f"start refused: {exc}")
             time.sleep(max(0.0, WINDOW_S - (time.monotonic() - t_inj)))
             after = timer.stats()
             row["window_overruns"] = int(after.overruns - before.overruns)
