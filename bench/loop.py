@@ -76,7 +76,9 @@ after each message the loop missed 4.2-4.4 % of its deadlines with it on.
 ``--phase-s S`` (15 by default; 0 skips them) adds, on the same daemon after
 that, the conditions of the control loop's real-time targets, each measured
 on the loop's own timer and stated against the daemon's plain figures and
-the bare timer's of the same run (``ratios``; targets <= 1.2x the daemon's
+the bare timer's of the same run (each phase drives, reset and started again
+if an earlier one faulted; a phase that faults the daemon says so in its
+row, ``fault``; ``ratios``: targets <= 1.2x the daemon's
 ``miss_rate`` and <= 1.5x ``miss_rate_bare_timer``, p99 jitter with the GIL
 hog <= 1.5x the bare timer's):
 
@@ -85,8 +87,7 @@ hog <= 1.5x the bare timer's):
   child writer (slipd.telemetry.dump_writer); ``miss_rate_dump_in_thread``:
   the same dump written by the recording worker thread in the daemon's
   process, as slipd did before (the comparison, same run; last, as it can
-  starve the loop into a fault: its row names it, and the run's validity is
-  judged before it);
+  starve the loop into a fault);
 * ``miss_rate_telemetry``: S seconds with the live view's every channel
   subscribed by a client in another process and the metrics scraped at 5 Hz;
 * ``miss_rate_gil_hog``, ``p99_jitter_us_gil_hog``: S seconds with a thread
@@ -347,33 +348,49 @@ CIRCLE = {"type": "circle", "radius_m": 1.0, "v_max_mps": 0.5}
 
 
 def _keep_driving(sup: Any) -> str:
-    """Start another circle if the last one ended (a phase measures the
-    loop driving); returns the state before."""
+    """Start another circle if the last one ended, after a reset if an
+    earlier phase faulted (a phase measures the loop driving); returns the
+    state before."""
+    from slipd.lockstep import heard_from
     from slipd.safety import State
 
     state = sup.state
-    if state is State.IDLE:
-        sup.start({**CIRCLE, "turns": 10.0})
-        sup.wait_for_state(State.RUNNING, 5.0)
+    if state is State.FAULT_STOP:
+        sup.wait_for_state(State.FAULT, 10.0)
+    if sup.state is State.FAULT:
+        sup.reset()
+        end = time.monotonic() + 10.0
+        while not heard_from(sup) and time.monotonic() < end:
+            time.sleep(0.05)
+    if sup.state is State.IDLE:
+        try:
+            sup.start({**CIRCLE, "turns": 10.0})
+            sup.wait_for_state(State.RUNNING, 5.0)
+        except Exception:  # noqa: BLE001 - the phase is then measured as it is
+            pass
     return state.value
 
 
-def _window(sup: Any) -> tuple[Any, float, int, float]:
+def _window(sup: Any) -> tuple[Any, float, int, float, int]:
     """Start a measurement window on the running daemon: (timer, wall,
-    cycles, busy seconds) at its start."""
+    cycles, busy seconds, faults so far) at its start."""
     timer = sup.loop._timer
     timer.reset_stats()
     tel = sup.loop.telemetry
-    return timer, time.monotonic(), tel.cycles, tel.busy_sum_s
+    return (timer, time.monotonic(), tel.cycles, tel.busy_sum_s,
+            sum(sup.fault_counts.values()))
 
 
-def _window_end(sup: Any, start: tuple[Any, float, int, float]) -> dict[str, Any]:
-    """The window's figures; ``state``: the daemon's at its end."""
-    timer, w0, c0, b0 = start
+def _window_end(sup: Any, start: tuple[Any, float, int, float, int]) -> dict[str, Any]:
+    """The window's figures; ``state``: the daemon's at its end; ``fault``:
+    one raised during the window."""
+    timer, w0, c0, b0, f0 = start
     st = timer.stats()
     tel = sup.loop.telemetry
     cycles = tel.cycles - c0
+    raised = sum(sup.fault_counts.values()) > f0
     return {"seconds": time.monotonic() - w0, "state": sup.state.value,
+            "fault": str(sup.fault) if raised and sup.fault is not None else None,
             "miss_rate": st.overruns / max(1, st.cycles), "overruns": int(st.overruns),
             "cycles": int(st.cycles), "skipped_periods": int(st.skipped_periods),
             "p99_jitter_us": st.period_jitter_p99_us, "max_jitter_us": st.period_jitter_max_us,
@@ -401,8 +418,7 @@ def _dump_phase(sup: Any, in_child: bool) -> dict[str, Any]:
     # A fault during the phase dumps too: more than one file may be written.
     row.update(writer="child process" if in_child else "worker thread in the daemon",
                rows=rows, state_before=state_before, written=rec["fault_dumps"] > before,
-               dumps_written=rec["fault_dumps"] - before, error=rec["error"],
-               fault=None if sup.fault is None else str(sup.fault))
+               dumps_written=rec["fault_dumps"] - before, error=rec["error"])
     if rec["last_fault_dump"]:
         row["bytes"] = os.path.getsize(rec["last_fault_dump"])
         os.unlink(rec["last_fault_dump"])
@@ -487,8 +503,6 @@ def _phases(sup: Any, phase_s: float) -> dict[str, Any]:
     else:
         out["telemetry"] = _telemetry_phase(sup, phase_s)
     out["gil_hog"] = _gil_hog_phase(sup, phase_s)
-    out["fault_before_dump_in_thread"] = None if sup.fault is None else str(sup.fault)
-    out["status_before_dump_in_thread"] = sup.status()
     out["dump_in_thread"] = _dump_phase(sup, in_child=False)
     return out
 
@@ -657,13 +671,11 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         status = sup.status()
         sleep_out = json.loads(sleeper.communicate(timeout=args.seconds + 30)[0])
         ab = _telemetry_ab(sup, args.telemetry_ab) if args.telemetry_ab > 0 else None
+        if ab is not None and sup.fault is not None:
+            status = sup.status()  # a fault during the A/B invalidates the run too
+        # Each phase says whether it faulted the daemon (a finding, not an
+        # invalid run: the next phase resets and drives again).
         phases = _phases(sup, args.phase_s) if args.phase_s > 0 else None
-        if phases is not None:
-            # a fault in a later phase invalidates the run too (up to the
-            # in-process dump, the comparison that may fault it)
-            status = phases.pop("status_before_dump_in_thread")
-        elif ab is not None and sup.fault is not None:
-            status = sup.status()
         sup.stop()
         sup.wait_for_state({State.IDLE, State.FAULT}, 10.0)
     finally:
@@ -870,13 +882,13 @@ def main() -> int:
             continue
         if name.startswith("dump"):
             extra = (f"; {ph['rows']} rows by the {ph['writer']}, written "
-                     f"{'yes' if ph['written'] else 'NO ' + ph['error']}"
-                     + (f"; {ph['fault']}" if ph["fault"] else ""))
+                     f"{'yes' if ph['written'] else 'NO ' + ph['error']}")
         elif name == "gil_hog":
             extra = f"; {ph['gil_holds_50ms']} GIL holds of 50 ms"
         print(f"  {name:15s}: {ph['seconds']:.1f} s, misses {ph['miss_rate'] * 100:.3f} % "
               f"({ph['overruns']} of {ph['cycles']}), jitter p99 {ph['p99_jitter_us']:.0f} us, "
-              f"max {ph['max_jitter_us']:.0f} us; {ph['state_before']} -> {ph['state']}{extra}")
+              f"max {ph['max_jitter_us']:.0f} us; {ph['state_before']} -> {ph['state']}{extra}"
+              + (f"; FAULTED: {ph['fault']}" if ph["fault"] else ""))
     for k, r in res["ratios"].items():
         if r is not None:
             print(f"    {k}: {times(r['over_daemon'])} the daemon's plain figure, "
