@@ -644,7 +644,10 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         deadline = time.monotonic() + 10
         while True:
             try:
-                turns = (args.seconds + 4 * args.telemetry_ab + 10) * 0.5 / (2 * math.pi)
+                # the main measurement and the A/B; the phases start more
+                # circles if they need them (plans stay under 240 s)
+                drive_s = args.seconds + 4 * args.telemetry_ab + 10 + 2 * args.phase_s
+                turns = min(drive_s, 240.0) * 0.5 / (2 * math.pi)
                 sup.start({**CIRCLE, "turns": turns})
                 break
             except Exception:
