@@ -97,6 +97,16 @@ hog <= 1.5x the bare timer's):
 * ``cycle_us``: the whole period, wake-up to the torques sent, mean over the
   main measurement.
 
+Measured (``--seconds 40 --phase-s 15``, robot in its own process, 2-core
+host shared with other work), two runs: plain misses 0.118 / 0.483 %, bare
+timer 0.057 / 0.040 %; ``miss_rate_dump`` 0.192 / 0.460 % (1.63x / 0.95x
+plain; the dump took 9.4 / 28.0 s) against ``miss_rate_dump_in_thread``
+16.1 / 3.29 % (137x / 6.8x; 10.1 / 14.3 s, max period 31 / 50 ms);
+``miss_rate_telemetry`` 0.574 / 1.275 % (4.9x / 2.6x); ``miss_rate_gil_hog``
+27.1 / 5.9 % with ``p99_jitter_us_gil_hog`` at the timer histogram's ceiling
+(20 ms; max 54 / 52 ms): the Python loop cannot hold its period against its
+own process's GIL; ``cycle_us`` 117 / 131 us.
+
 Targets on a 2-core machine: miss rate < 0.1 %, p99 jitter at least 3x better
 than the sleep loop, CPU share < 25 % of one core. Read the figures against
 the bare timer's of the same run: the host's preemption moves both, and the
