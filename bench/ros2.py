@@ -106,7 +106,7 @@ class TorqueTap:
         self.bus.shutdown()
 
 
-def run(seconds: float, steps: int) -> dict[str, Any]:
+def run(seconds: float, steps: int, realtime_priority: int = 50) -> dict[str, Any]:
     import ros_peer as R
     from cyclonedds.core import Qos
     from cyclonedds.pub import DataWriter
@@ -120,7 +120,7 @@ def run(seconds: float, steps: int) -> dict[str, Any]:
 
     work = Path(tempfile.mkdtemp(prefix="slipd-bench-ros2-"))
     procs: list[subprocess.Popen] = []
-    out: dict[str, Any] = {"seconds": seconds}
+    out: dict[str, Any] = {"seconds": seconds, "realtime_priority": realtime_priority}
     tap = None
     dom = dp = cmd = odom = None
     try:
@@ -142,7 +142,7 @@ channel = "{GROUP}"
 port = "{imu}"
 stale_timeout_s = 1.0
 [loop]
-realtime_priority = 0
+realtime_priority = {realtime_priority}
 lock_memory = false
 overrun_streak_limit = 100000
 stall_fault_s = 0.0
@@ -320,6 +320,9 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--realtime-priority", type=int, default=50, metavar="N",
+                    help="the daemon's [loop] realtime_priority (SCHED_FIFO; 50, as deployed; "
+                    "0: the normal class, where the bridge's process competes with the loop)")
     args = ap.parse_args()
     from firmware_io.netns import isolated_command, loopback_only, unshare_available
 
@@ -329,7 +332,7 @@ def main() -> int:
             print(f"bench/ros2.py: needs a private network namespace: {why}", file=sys.stderr)
             return 2
         return subprocess.call(isolated_command([sys.executable, *sys.argv]))
-    res = run(args.seconds, args.steps)
+    res = run(args.seconds, args.steps, args.realtime_priority)
     print(json.dumps(res, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
