@@ -52,7 +52,9 @@ add_library(slipd_core STATIC
   csrc/src/governor.cpp
   csrc/src/compensation.cpp
   csrc/src/cycle.cpp
-  csrc/src/frame_io.cpp)
+  csrc/src/frame_io.cpp
+  csrc/src/drive_link.cpp
+  csrc/src/wit.cpp)
 target_include_directories(slipd_core PUBLIC csrc/include)
 target_link_libraries(slipd_core PUBLIC Eigen3::Eigen)
 # -fno-math-errno lets sqrt inline; it changes no result.

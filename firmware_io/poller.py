@@ -79,6 +79,10 @@ class BusPoller:
         # one recvmmsg() per poll instead of a recv per frame. None: python-can.
         self._batch = batch_io(bus) if use_batch else None
         self._batch_bad = 0
+        # slipd._core's drive link (firmware_io.odrive.link): the cyclic drive
+        # frames it keeps are taken before any listener sees them; None: none.
+        self._link: Any | None = None
+        self._clock: Callable[[], float] | None = None
         for listener in listeners or ():
             self.add_listener(listener)
 
@@ -86,6 +90,16 @@ class BusPoller:
     def batched(self) -> bool:
         """Frames come through the core's batch receive (firmware_io.frame_batch)."""
         return self._batch is not None
+
+    def attach_link(self, link: Any, clock: Callable[[], float]) -> None:
+        """Hand every received frame to ``link`` (slipd._core.OdriveLink)
+        first, stamped with ``clock``: the cyclic frames of its drives stay in
+        C++ (on a batch bus with no Python per frame); the rest reach the
+        listeners as before."""
+        self._link, self._clock = link, clock
+
+    def detach_link(self) -> None:
+        self._link = None
 
     # -- the Notifier interface ListenerAttachment uses ------------------------
     @property
@@ -158,6 +172,8 @@ class BusPoller:
         recv = self._recv_raw if raw else self._recv
         assert recv is not None
         routes, unrouted = self._routes, self._unrouted
+        link = self._link
+        now = self._clock() if link is not None and self._clock is not None else 0.0
         n = 0
         failed = 0
         while n < self.max_frames:
@@ -172,6 +188,11 @@ class BusPoller:
             if item is None:
                 break
             n += 1
+            if link is not None:
+                f = (item.arbitration_id, bytes(item.data), item.is_extended_id,
+                     item.is_remote_frame, item.is_error_frame) if not raw else item
+                if link.consume(*f, now):
+                    continue
             if not raw:  # a can.Message: every listener takes it as from a Notifier
                 for listener in self._listeners:
                     listener(item)
@@ -212,13 +233,22 @@ class BusPoller:
                 listener(msg)
 
     def _poll_batch(self, batch: Any) -> int:
-        # As poll()'s raw path, with the frames taken by the core in batches.
+        # As poll()'s raw path, with the frames taken by the core in batches;
+        # with a drive link, drained into it (cyclic frames kept in C++, the
+        # rest queued there and dispatched here).
         routes, unrouted = self._routes, self._unrouted
+        link = self._link
+        now = self._clock() if link is not None and self._clock is not None else 0.0
         n = 0
         while n < self.max_frames:
             want = min(self.max_frames - n, 64)
             try:
-                items = batch.drain(want)
+                if link is not None:
+                    got = link.drain(batch, now, want)
+                    items = link.take_frames() if link.queued else ()
+                else:
+                    items = batch.drain(want)
+                    got = len(items)
             except OSError as exc:  # the socket itself failed: report, end this poll
                 self._report(can.CanOperationError(f"Failed to receive from socket: {exc}"))
                 break
@@ -229,9 +259,9 @@ class BusPoller:
                 self._report(can.CanOperationError(
                     f"could not unpack received message: {batch.last_error}"))
             for item in items:
-                self._dispatch_raw(item, routes, unrouted)
-            n += len(items)
-            if len(items) < want:
+                self._dispatch_raw(item[:5], routes, unrouted)
+            n += got
+            if got < want:
                 break
         else:
             self.backlog_polls += 1

@@ -72,6 +72,8 @@ from firmware_io.clock import Clock
 from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.odrive.codec import AxisState, ProcedureResult, error_names
+from firmware_io.odrive.link import COL as _FB
+from firmware_io.odrive.link import FEEDBACK_WIDTH, OdriveWheelLink, link_for
 from slipd._core import CYCLE_COLUMNS, CYCLE_STATUS, CYCLE_WIDTH, Controller, Cycle, RateTimer
 from slipd._core import CycleParams as _CycleParams
 from slipd._core import Estimator as _CoreEstimatorBase
@@ -121,6 +123,12 @@ _ST_HEADING = CYCLE_STATUS["HEADING_ERROR"]
 _ST_WEIGHT = CYCLE_STATUS["WEIGHT_NORM"]
 _ST_NAMES = {code: name for name, code in CYCLE_STATUS.items()}
 _FIXES_COL = _COL["fixes_used"]
+# The drive link's feedback row (slipd._core.FEEDBACK_COLUMNS).
+_FB_RIM, _FB_STATE, _FB_ERROR = _FB["rim_mps"], _FB["axis_state"], _FB["axis_error"]
+_FB_PROCEDURE, _FB_ACTIVE, _FB_DISARM = (_FB["procedure_result"], _FB["active_errors"],
+                                         _FB["disarm_reason"])
+_FB_HB_AT, _FB_ENC_AT, _FB_ERR_AT = _FB["hb_at_s"], _FB["enc_at_s"], _FB["err_at_s"]
+_FB_HB_AGE, _FB_ENC_AGE = _FB["hb_age_s"], _FB["enc_age_s"]
 _BODY_SPEED_COL = _COL["body_speed_tr"]
 # The controller's StepStatus, as the bindings word it (Controller.step_scalars).
 _STEP_REASONS = {
@@ -269,6 +277,26 @@ class DriveReader:
             if hb_at is None or err_at > hb_at:
                 self.errors = self.active_errors
 
+    def store_link(self, r: list[float]) -> None:
+        """This wheel's row of the drive link's feedback (firmware_io.odrive.link.COL)."""
+        hb_at, enc_at, err_at = r[_FB_HB_AT], r[_FB_ENC_AT], r[_FB_ERR_AT]
+        self.hb_at = None if hb_at != hb_at else hb_at
+        self.enc_at = None if enc_at != enc_at else enc_at
+        self.hb_age_s = r[_FB_HB_AGE]
+        self.enc_age_s = r[_FB_ENC_AGE]
+        self.rim_mps = r[_FB_RIM]
+        if hb_at == hb_at:
+            self.axis_state = int(r[_FB_STATE])
+            self.errors = int(r[_FB_ERROR])
+            self.procedure_result = int(r[_FB_PROCEDURE])
+        if err_at == err_at:
+            if err_at != self.err_at:
+                self.err_at = err_at
+                self.active_errors = int(r[_FB_ACTIVE])
+                self.disarm_reason = int(r[_FB_DISARM])
+            if hb_at != hb_at or err_at > hb_at:
+                self.errors = self.active_errors
+
     def _read_generic(self) -> None:
         s: DriverState = self.driver.snapshot()
         self.rim_mps = s.rim_speed_m_s
@@ -281,6 +309,23 @@ class DriveReader:
 
     def describe(self) -> str:
         return f"{self.name} drive (node {self.node})"
+
+
+class LinkFeedback:
+    """Both wheels' feedback from the core's drive link: one call into the
+    core and one list per period (a caller-owned row, no allocation in C++)."""
+
+    __slots__ = ("_buf", "_read")
+
+    def __init__(self, link: OdriveWheelLink) -> None:
+        self._buf = np.zeros((2, FEEDBACK_WIDTH))
+        self._read = link.core.read
+
+    def read(self, now: float, left: DriveReader, right: DriveReader) -> None:
+        self._read(now, self._buf)
+        rows = self._buf.tolist()
+        left.store_link(rows[0])
+        right.store_link(rows[1])
 
 
 # -- telemetry ------------------------------------------------------------------
@@ -453,13 +498,15 @@ class ControlLoop:
         self.left = DriveReader(left, "left")
         self.right = DriveReader(right, "right")
         self.drivers = (left, right)
-        # Both torque frames in one system call where the bus allows it
-        # (firmware_io.odrive.torque_pair); else each drive sends its own.
-        self._pair = None
-        if cfg.can.batch_io:
-            from firmware_io.odrive.torque_pair import TorquePairSender
-
-            self._pair = TorquePairSender.for_axes(left, right)
+        # Two ODrive axes: the core's drive link (firmware_io.odrive.link)
+        # holds their cyclic feedback, read for both wheels in one call per
+        # period, and encodes both torques, sent in one system call where
+        # the bus allows it ([can] batch_io). Other drives are read and
+        # commanded one by one.
+        self.link: OdriveWheelLink | None = link_for(left, right)
+        if self.link is not None and not cfg.can.batch_io:
+            self.link.io = None
+        self._feedback = None if self.link is None else LinkFeedback(self.link)
         self.imu = imu
         self._imu_fast = callable(getattr(imu, "latest_yaw", None))
         self.estimator = estimator
@@ -683,9 +730,11 @@ class ControlLoop:
             self._plan = self._stop_plan = self._vel = None
 
     def release_io(self) -> None:
-        """Drop the batch torque sender (and its duplicated bus descriptors)
-        before the bus closes; later sends go through the drives."""
-        self._pair = None
+        """Drop the drive link (and its duplicated bus descriptors) before
+        the bus closes; later reads and sends go through the drives."""
+        link, self.link, self._feedback = self.link, None, None
+        if link is not None:
+            link.close()
 
     def post(self, item: Any) -> None:
         """Hand a plan or command to the loop (taken at the next cycle)."""
@@ -702,11 +751,18 @@ class ControlLoop:
         # What status shows: the drives get 0 from now on.
         tel = self.telemetry
         tel.tau_l_nm = tel.tau_r_nm = tel.tau_law_l_nm = tel.tau_law_r_nm = 0.0
-        for d in self.drivers:
+        link = self.link
+        if link is not None:
             try:
-                d.set_wheel_torque(0.0)
-            except Exception:  # noqa: BLE001 - a dead bus must not stop the others
+                link.write(0.0, 0.0)
+            except Exception:  # noqa: BLE001 - each drive's own send below says nothing more
                 pass
+        for d in self.drivers:
+            if link is None:
+                try:
+                    d.set_wheel_torque(0.0)
+                except Exception:  # noqa: BLE001 - a dead bus must not stop the others
+                    pass
             try:
                 stop = getattr(d, "fault_stop", None) if fault_stop else None
                 (stop or d.disarm)()
@@ -882,8 +938,12 @@ class ControlLoop:
         tel.t_s = now
         tel.cycles += 1
         L, R = self.left, self.right
-        L.read()
-        R.read()
+        fb = self._feedback
+        if fb is not None:
+            fb.read(now, L, R)
+        else:
+            L.read()
+            R.read()
         if self.health.poll(tel.cycles) and not self._judge_health():
             return
         tel.hb_age_l_s, tel.hb_age_r_s = L.hb_age_s, R.hb_age_s
@@ -1657,9 +1717,9 @@ class ControlLoop:
 
     def _send(self, tl: float, tr: float) -> None:
         try:
-            pair = self._pair
-            if pair is not None:
-                pair.send(tl, tr)
+            link = self.link
+            if link is not None:
+                link.write(tl, tr)
             else:
                 self.drivers[0].set_wheel_torque(tl)
                 self.drivers[1].set_wheel_torque(tr)

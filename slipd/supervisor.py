@@ -291,6 +291,9 @@ class Supervisor:
         self.recorder = FlightRecorder(RECORDED_FIELDS, cfg.loop.rate_hz, cfg.telemetry.recorder_s)
         self.loop.recorder = self.recorder
         self.loop.bus_health = self.bus_health if self._poller is not None else None
+        if self._poller is not None and self.loop.link is not None:
+            # the drives' cyclic frames into the core's link, no Python per frame
+            self._poller.attach_link(self.loop.link.core, self._clock)
         # Before the loop starts: importing foxglove-sdk's native library and
         # binding the servers hold the GIL for tens of milliseconds.
         try:
@@ -483,6 +486,8 @@ class Supervisor:
         self._opened = False
 
     def _close_devices(self) -> None:
+        if self._poller is not None:
+            self._poller.detach_link()
         if self.loop is not None:
             self.loop.release_io()
         if self._given_imu is None and self.imu is not None:

@@ -2,9 +2,12 @@
 
 ``WitImuClient(port_path, baudrate).open()`` opens the port (a missing port
 raises :class:`ImuOpenError` at once) and starts a daemon reader thread that
-feeds a :class:`~firmware_io.imu.wit.WitParser` and keeps the latest yaw,
-yaw rate, attitude, acceleration and quaternion with their receive times
-on its clock (``time.monotonic()`` unless given one).
+feeds the core's WIT stream parser (``slipd._core.WitStream``: the rules
+and counters of :class:`~firmware_io.imu.wit.WitParser`, held to it by
+tests/firmware_io/test_wit_stream.py, without a Python object per packet),
+which keeps the latest yaw, yaw rate, attitude, acceleration and quaternion
+with their receive times on the client's clock (``time.monotonic()`` unless
+given one).
 
 Disconnects: when a read fails (``SerialException``/``OSError``, including
 the "ready to read but no data" EOF of a hung-up pty or unplugged USB
@@ -35,10 +38,15 @@ from collections.abc import Callable
 from types import MappingProxyType
 
 import serial
+from slipd._core import WitStream
 
 from firmware_io.clock import Clock
 from firmware_io.imu.base import IMU_KINDS, Imu, ImuOpenError, ImuState
-from firmware_io.imu.wit import WitAccel, WitAngle, WitGyro, WitParser, WitQuaternion
+from firmware_io.imu.wit import WitAccel, WitAngle, WitGyro, WitParserStats, WitQuaternion
+
+# WitStream's kinds: (index, client kind, packet class)
+_STREAM_KINDS = ((0, "accel", WitAccel), (1, "gyro", WitGyro), (2, "angle", WitAngle),
+                 (3, "quaternion", WitQuaternion))
 
 log = logging.getLogger("firmware_io.imu")
 
@@ -98,7 +106,7 @@ class WitImuClient(Imu):
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._serial: serial.Serial | None = None
-        self._parser = WitParser()
+        self._stream = WitStream()
         self._connected = False
         self._device_path: str | None = None
         self._disconnects = 0
@@ -332,24 +340,36 @@ class WitImuClient(Imu):
         return data
 
     def _ingest(self, data: bytes, now: float) -> None:
-        packets = self._parser.feed(data)
-        if not packets:
-            return
-        with self._cond:
-            for p in packets:
-                if isinstance(p, WitAngle):
-                    self._angle = p
-                    self._received_at["angle"] = now
-                elif isinstance(p, WitGyro):
-                    self._gyro = p
-                    self._received_at["gyro"] = now
-                elif isinstance(p, WitAccel):
+        # The stream keeps the packets (one call, the GIL held: readers in
+        # other threads see whole packets); waiters are woken if any came.
+        if self._stream.feed(data, now):
+            with self._cond:
+                self._cond.notify_all()
+
+    def _sync_locked(self) -> None:
+        # The stream's latest packets as packet objects (built only when one
+        # is newer than what is held). Called with self._lock held.
+        stream, at = self._stream, self._received_at
+        for k, kind, cls in _STREAM_KINDS:
+            t = stream.received_at(k)
+            if t is not None and t != at[kind]:
+                at[kind] = t
+                p = cls.from_raw(stream.words(k))
+                if kind == "accel":
                     self._accel = p
-                    self._received_at["accel"] = now
-                elif isinstance(p, WitQuaternion):
+                elif kind == "gyro":
+                    self._gyro = p
+                elif kind == "angle":
+                    self._angle = p
+                else:
                     self._quat = p
-                    self._received_at["quaternion"] = now
-            self._cond.notify_all()
+
+    def parser_stats(self) -> WitParserStats:
+        """The stream's counters (packets, bad checksums, dropped bytes,
+        unknown types, bytes fed)."""
+        s = self._stream
+        return WitParserStats(int(s.packets), int(s.bad_checksums), int(s.dropped_bytes),
+                              int(s.unknown_types), int(s.bytes_fed))
 
     def _disconnected(self, reason: str) -> None:
         with self._io_lock:
@@ -358,7 +378,7 @@ class WitImuClient(Imu):
                 self._connected = False
                 self._disconnects += 1
                 self._last_error = reason
-            self._parser.reset()
+            self._stream.reset()
             if port is not None:
                 try:
                     port.close()
@@ -402,6 +422,7 @@ class WitImuClient(Imu):
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while True:
+                self._sync_locked()
                 at = self._received_at[kind]
                 if at is not None and (newer_than is None or at > newer_than):
                     return True
@@ -417,18 +438,16 @@ class WitImuClient(Imu):
         have arrived. One lock, no snapshot object (``snapshot()`` also copies
         the parser statistics)."""
         with self._lock:
-            angle, gyro = self._angle, self._gyro
-            at_a = self._received_at["angle"]
-            at_g = self._received_at["gyro"]
             connected = self._connected
-        if angle is None or gyro is None or at_a is None or at_g is None or not connected:
+        if not connected:
             return math.nan, math.nan, math.inf
-        return angle.yaw_rad, gyro.rate_rad_s[2], self._clock() - min(at_a, at_g)
+        return self._stream.latest_yaw(self._clock())  # type: ignore[no-any-return]
 
     def snapshot(self) -> ImuState:
         with self._lock:
+            self._sync_locked()
             angle, gyro, accel, quat = self._angle, self._gyro, self._accel, self._quat
-            stats = self._parser.stats()
+            stats = self.parser_stats()
             temperature = (
                 gyro.temperature_c
                 if gyro is not None

@@ -60,6 +60,7 @@ import weakref
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
+from typing import Any
 
 import can
 
@@ -130,8 +131,11 @@ _KIND_OF: dict[type, str] = {
 _TYPE_OF: dict[str, type[_Frame]] = {v: k for k, v in _KIND_OF.items()}
 _TWO_PI = 2.0 * math.pi
 _TORQUE_STRUCT = SetInputTorque.struct()
-_ENCODER_STRUCT = EncoderEstimates.struct()
-_ENCODER_CMD = EncoderEstimates.CMD_ID
+try:
+    from slipd._core import FEEDBACK_COLUMNS as _FEEDBACK_COLUMNS
+except ImportError:  # firmware_io without the core built: no link
+    _FEEDBACK_COLUMNS = ()
+_LINK_COL = {name: i for i, name in enumerate(_FEEDBACK_COLUMNS)}
 # _last_input value meaning "Set_Input_Torque with _last_motor_torque" (the
 # frame object is built only when feed_watchdog() needs it).
 _TORQUE_INPUT = object()
@@ -261,12 +265,70 @@ class ODriveAxis(WheelDriver):
         self._torque_sender: Callable[[bytes], None] | None = (
             make_sender(self._torque_arb_id, _TORQUE_STRUCT.size, send_timeout_s)
             if make_sender is not None else None)
+        # slipd._core.OdriveLink holding this axis's cyclic feedback (heartbeat,
+        # encoder estimates, Get_Error, Get_Torques) and its wheel index; None:
+        # every frame is decoded here.
+        self._link: Any | None = None
+        self._link_wheel = 0
+        self._link_buf: Any | None = None
         self._listener = _AxisListener(self)
         self._attachment = ListenerAttachment(bus, self._listener, notifier)
 
     def close(self) -> None:
         """Detach from the bus. The drive keeps its state (call disarm() first)."""
         self._attachment.detach()
+
+    # -- the core's drive link -------------------------------------------------
+    def attach_link(self, link: Any, wheel: int) -> None:
+        """Take the cyclic feedback from ``link`` (slipd._core.OdriveLink,
+        wheel 0 left / 1 right) from now on: the frames it keeps never reach
+        this object, which reads them from the link when asked."""
+        import numpy as np
+        from slipd._core import FEEDBACK_WIDTH
+
+        if link.nodes[wheel] != self.node_id:
+            raise ValueError(f"link wheel {wheel} is node {link.nodes[wheel]}, not {self.node_id}")
+        with self._lock:
+            self._link, self._link_wheel = link, wheel
+            self._link_buf = np.zeros((2, FEEDBACK_WIDTH))
+
+    def detach_link(self) -> None:
+        """Back to decoding every frame here (the link's last feedback kept)."""
+        with self._lock:
+            self._sync_link_locked()
+            self._link = None
+
+    def _sync_link_locked(self) -> None:
+        # The link's latest cyclic frames as this object's frames (built only
+        # when one is newer than what is held). Called with self._lock held.
+        link = self._link
+        if link is None:
+            return
+        buf = self._link_buf
+        link.read(self._clock(), buf)
+        r = buf[self._link_wheel].tolist()
+        at = self._received_at
+        c = _LINK_COL
+        n = self.node_id
+        hb_at, enc_at, err_at, tq_at = (None if math.isnan(r[c[k]]) else r[c[k]]
+                                        for k in ("hb_at_s", "enc_at_s", "err_at_s",
+                                                  "torques_at_s"))
+        if hb_at is not None and hb_at != at["heartbeat"]:
+            self._latest["heartbeat"] = Heartbeat(
+                n, ODriveError(int(r[c["axis_error"]])), int(r[c["axis_state"]]),
+                int(r[c["procedure_result"]]), bool(r[c["trajectory_done"]]))
+            at["heartbeat"] = hb_at
+        if enc_at is not None and enc_at != at["encoder"]:
+            self._latest["encoder"] = EncoderEstimates(n, r[c["pos_rev"]], r[c["vel_rev_s"]])
+            at["encoder"] = enc_at
+        if err_at is not None and err_at != at["error"]:
+            self._latest["error"] = GetError(n, ODriveError(int(r[c["active_errors"]])),
+                                             ODriveError(int(r[c["disarm_reason"]])))
+            at["error"] = err_at
+        if tq_at is not None and tq_at != at["torques"]:
+            self._latest["torques"] = Torques(n, r[c["torque_target_motor_nm"]],
+                                              r[c["torque_estimate_motor_nm"]])
+            at["torques"] = tq_at
 
     # -- receive -----------------------------------------------------------
     def _on_message(self, msg: can.Message) -> None:
@@ -287,28 +349,10 @@ class ODriveAxis(WheelDriver):
         here directly by firmware_io.poller). Must never raise."""
         try:
             now = self._clock()
-            if arbitration_id & 0x1F == _ENCODER_CMD and not is_remote and len(data) == 8:
-                # The frame every drive sends every few milliseconds: decoded
-                # here as decode() would (tests/firmware_io/test_odrive_fast_path.py);
-                # this whole path with the store takes 2.8 us on the bench
-                # machine, decode() alone 3.8 us. A non-finite value takes
-                # decode()'s path and its error.
-                pos, vel = _ENCODER_STRUCT.unpack(data)
-                if pos - pos == 0.0 and vel - vel == 0.0:
-                    enc = object.__new__(EncoderEstimates)
-                    fields = enc.__dict__
-                    fields["node_id"] = self.node_id
-                    fields["pos_rev"] = pos
-                    fields["vel_rev_s"] = vel
-                    # The condition's own lock (a plain Lock, C-level enter and
-                    # exit; notify_all() only needs it held).
-                    with self._lock:
-                        self._frames += 1
-                        self._latest["encoder"] = enc
-                        self._received_at["encoder"] = now
-                        if self._waiters:
-                            self._cond.notify_all()
-                    return
+            link = self._link
+            if link is not None and link.consume(arbitration_id, bytes(data), False,
+                                                 bool(is_remote), False, now):
+                return  # cyclic feedback: the link keeps it
             try:
                 frame = decode(arbitration_id, data, is_remote, is_extended_id=False)
             except UnknownCommandError:
@@ -418,6 +462,37 @@ class ODriveAxis(WheelDriver):
             self._last_input = _TORQUE_INPUT
             self._last_input_at = self._clock()
             self._last_motor_torque = torque_nm
+
+    def note_link_torque(self) -> None:
+        """The link sent this axis's Set_Input_Torque (firmware_io.odrive.link):
+        the watchdog-feed bookkeeping of set_motor_torque(), with the
+        motor-side torque the link encoded."""
+        link = self._link
+        assert link is not None
+        t = link.last_motor_torque_nm[self._link_wheel]
+        with self._lock:
+            self._last_input = _TORQUE_INPUT
+            self._last_input_at = self._clock()
+            self._last_motor_torque = t
+
+    def send_torque_frame(self, data: bytes) -> None:
+        """Send a Set_Input_Torque payload the link encoded (a bus without
+        a batch path, or a full socket buffer); feeds the watchdog."""
+        sender = self._torque_sender
+        if sender is not None:
+            try:
+                sender(data)
+            except can.CanError as exc:
+                raise self._send_failed(SetInputTorque.NAME, exc) from exc
+        else:
+            self._send_message(
+                can.Message(arbitration_id=self._torque_arb_id, is_extended_id=False,
+                            data=data),
+                SetInputTorque.NAME)
+        with self._lock:
+            self._last_input = _TORQUE_INPUT
+            self._last_input_at = self._clock()
+            self._last_motor_torque = _TORQUE_STRUCT.unpack_from(data)[0]
 
     def wheel_to_motor_torque(self, wheel_torque_nm: float) -> float:
         return self.direction * wheel_torque_nm / self.gear_ratio
@@ -567,6 +642,7 @@ class ODriveAxis(WheelDriver):
         if never)."""
         _check_kind(kind)
         with self._lock:
+            self._sync_link_locked()
             return self._latest[kind], self._received_at[kind]
 
     def request_encoder_estimates(self) -> None:
@@ -601,6 +677,7 @@ class ODriveAxis(WheelDriver):
         """Seconds since the last ``kind`` frame arrived (inf if never)."""
         _check_kind(kind)
         with self._lock:
+            self._sync_link_locked()
             at = self._received_at[kind]
         return math.inf if at is None else self._clock() - at
 
@@ -616,12 +693,15 @@ class ODriveAxis(WheelDriver):
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while True:
+                self._sync_link_locked()
                 at = self._received_at[kind]
                 if at is not None and (newer_than is None or at > newer_than):
                     return True
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     return False
+                if self._link is not None:  # the link's frames notify nobody: look again soon
+                    remaining = min(remaining, 0.002)
                 self._waiters += 1
                 try:
                     self._cond.wait(remaining)
@@ -638,6 +718,7 @@ class ODriveAxis(WheelDriver):
         (``raw_snapshot()`` copies everything, ``snapshot()`` also decodes).
         """
         with self._lock:
+            self._sync_link_locked()
             latest = self._latest
             at = self._received_at
             return (self._clock(), latest["heartbeat"], latest["encoder"],  # type: ignore[return-value]
@@ -646,6 +727,8 @@ class ODriveAxis(WheelDriver):
 
     def raw_snapshot(self) -> ODriveSnapshot:
         with self._lock:
+            self._sync_link_locked()
+            link = self._link
             return ODriveSnapshot(
                 node_id=self.node_id,
                 stamp=self._clock(),
@@ -658,7 +741,8 @@ class ODriveAxis(WheelDriver):
                 last_input_at=self._last_input_at,
                 last_motor_torque_nm=self._last_motor_torque,
                 frames_received=self._frames,
-                malformed_frames=self._malformed,
+                malformed_frames=self._malformed + (0 if link is None else
+                                                    int(link.malformed_frames)),
                 unknown_frames=self._unknown,
                 error_frames=self._error_frames,
                 send_errors=self._send_errors,

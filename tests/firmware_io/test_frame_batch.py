@@ -7,6 +7,7 @@ network namespace, checked against ODrive's DBC)."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import random
 import socket
@@ -197,7 +198,8 @@ import json, struct, time, can, cantools
 from firmware_io.bus import open_bus
 from firmware_io.poller import BusPoller
 from firmware_io.odrive.client import ODriveAxis
-from firmware_io.odrive.torque_pair import TorquePairSender
+from firmware_io.odrive.link import COL, OdriveWheelLink
+import numpy as np
 group = "239.74.163.10"
 daemon = open_bus("udp_multicast", group)
 drive = open_bus("udp_multicast", group)
@@ -238,14 +240,15 @@ while batched.poll():  # daemon's copy of the second round
     pass
 out["same"] = seen[True][:len(seen[False])] == seen[False]
 out["n_batched"], out["n_plain"] = len(seen[True]), len(seen[False])
-# the torque pair: both frames in one call, as ODriveAxis sends them, per ODrive's DBC
-left = ODriveAxis(daemon, 0, 20.0, 0.0625, direction=1, notifier=BusPoller(daemon))
-right = ODriveAxis(daemon, 1, 20.0, 0.0625, direction=-1, notifier=BusPoller(daemon))
-pair = TorquePairSender.for_axes(left, right)
-out["pair"] = pair is not None
+# the drive link: both torque frames in one call, as ODriveAxis sends them, per ODrive's DBC
+poller = BusPoller(daemon)
+left = ODriveAxis(daemon, 0, 20.0, 0.0625, direction=1, notifier=poller)
+right = ODriveAxis(daemon, 1, 20.0, 0.0625, direction=-1, notifier=poller)
+link = OdriveWheelLink(left, right)
+out["pair"] = link.io is not None
 while drive.recv(0.05) is not None:
     pass
-pair.send(3.0, 5.0)
+link.write(3.0, 5.0)
 a, b = drive.recv(0.5), drive.recv(0.5)
 db = cantools.database.load_file(DBC, strict=True)
 decoded = []
@@ -260,6 +263,21 @@ c, d = drive.recv(0.5), drive.recv(0.5)
 out["same_bytes"] = [bytes(a.data), bytes(b.data)] == [bytes(c.data), bytes(d.data)]
 out["fed"] = left.since_last_input() < 0.5 and right.since_last_input() < 0.5
 out["only_two"] = drive.recv(0.1) is None
+# the link drained through the poller: cyclic frames kept in C++, the rest to the axes
+poller.attach_link(link.core, time.monotonic)
+while poller.poll():
+    pass
+for arb, data in ((0x09, struct.pack("<ff", 2.0, 4.0)), (0x21, struct.pack("<IBBBx", 0, 8, 0, 1)),
+                  (0x05, struct.pack("<BHBI", 0, 7, 0, 42))):
+    drive.send(can.Message(arbitration_id=arb, is_extended_id=False, data=data))
+time.sleep(0.2)
+out["link_polled"] = poller.poll()
+fb = np.zeros((2, len(COL)))
+link.core.read(time.monotonic(), fb)
+out["link_rim"] = [fb[0, COL["rim_mps"]], fb[1, COL["axis_state"]]]
+out["link_cyclic"] = link.core.cyclic_frames
+out["sdo_to_axis"] = left.sdo_answer(7) is not None and left.sdo_answer(7)[0] == 42
+out["axis_sees_link"] = left.latest("encoder")[0].vel_rev_s == 4.0
 print(json.dumps(out))
 """
 
@@ -286,3 +304,7 @@ def test_batch_poll_and_torque_pair_over_udp_multicast(tmp_path: Path) -> None:
     assert sig_l["Input_Torque"] == pytest.approx(3.0 / 20.0)
     assert sig_r["Input_Torque"] == pytest.approx(-5.0 / 20.0)
     assert out["same_bytes"] and out["fed"] and out["only_two"]
+    assert out["link_polled"] == 3 and out["link_cyclic"] == 2
+    assert out["link_rim"][0] == pytest.approx(4.0 * 2 * math.pi / 20.0 * 0.0625, rel=1e-15)
+    assert out["link_rim"][1] == 8.0  # right axis (node 1) in closed loop
+    assert out["sdo_to_axis"] and out["axis_sees_link"]

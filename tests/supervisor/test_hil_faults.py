@@ -13,6 +13,7 @@ import pytest
 
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.odrive.codec import AxisState, ODriveError
+from firmware_io.odrive.link import COL
 from slipd.safety import FaultCode, State
 from slipd.supervisor import CommandError
 
@@ -203,26 +204,21 @@ def test_unknown_axis_state_delivers_the_error_word(make_rig, wait_until, state)
     assert "right drive (node 1)" in f.reason and "DRV_FAULT" in f.reason
 
 
-class _NanEncoder:
-    def __init__(self, pos_rev):
-        self.pos_rev = pos_rev
-        self.vel_rev_s = math.nan
-
-
 def test_nan_in_feedback(make_rig, wait_until):
-    """A NaN wheel speed reaching the loop (the codec refuses NaN frames, so
-    the client's latest feedback is patched to carry one)."""
+    """A NaN wheel speed reaching the loop (the drive link refuses NaN
+    frames, so the link's feedback row is patched to carry one)."""
     rig = make_rig()
     _running(rig, wait_until)
-    axis = rig.sup.drivers[0]
-    assert isinstance(axis, ODriveAxis)
-    real = axis.latest_feedback
+    assert isinstance(rig.sup.drivers[0], ODriveAxis)
+    fb = rig.sup.loop._feedback
+    assert fb is not None
+    real = fb._read
 
-    def nan_feedback():
-        stamp, hb, enc, err, hb_at, enc_at, err_at = real()
-        return stamp, hb, _NanEncoder(enc.pos_rev), err, hb_at, enc_at, err_at
+    def nan_read(now, out):
+        real(now, out)
+        out[0, COL["rim_mps"]] = math.nan
 
-    axis.latest_feedback = nan_feedback
+    fb._read = nan_read
     f = _assert_safe(rig, wait_until, FaultCode.NONFINITE_MEASUREMENT)
     assert "left" in f.reason and "nan" in f.reason
 
