@@ -54,9 +54,11 @@ add_library(slipd_core STATIC
   csrc/src/cycle.cpp
   csrc/src/frame_io.cpp
   csrc/src/drive_link.cpp
-  csrc/src/wit.cpp)
+  csrc/src/wit.cpp
+  csrc/src/rt_loop.cpp)
 target_include_directories(slipd_core PUBLIC csrc/include)
-target_link_libraries(slipd_core PUBLIC Eigen3::Eigen)
+find_package(Threads REQUIRED)
+target_link_libraries(slipd_core PUBLIC Eigen3::Eigen Threads::Threads)
 # -fno-math-errno lets sqrt inline; it changes no result.
 target_compile_options(slipd_core PRIVATE -Wall -Wextra -Wpedantic -fno-math-errno)
 target_compile_definitions(slipd_core PUBLIC EIGEN_MPL2_ONLY)

@@ -1,0 +1,199 @@
+"""slipd._core.RtLoop, the control period in a C++ thread of its own, on its
+own (it is not yet the daemon's loop): stepped in lockstep against a small
+wheel model it is deterministic to the bit, a failed input check is a
+category 0 stop in the cycle that sees it, a silent supervisor brings a
+category 1 stop that brakes to rest, and the thread runs and stops."""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+
+import numpy as np
+import pytest
+
+from slipd import _core, scenarios
+from slipd.config import EstimationConfig
+from slipd.estimation import CoreEstimator
+from slipd.simulation import make_controller
+from slipd.traction import TractionEstimatorParams, core_params
+
+DT = 1e-3
+ENC = struct.Struct("<ff")
+HB = struct.Struct("<IBBBx")
+EV = _core.RT_EVENTS
+STATE_COL = _core.CYCLE_WIDTH  # the ring row's first extra column
+TAU = dict((n, o) for n, o, _ in _core.CYCLE_COLUMNS)["tau"]
+IDLE, RUNNING, STOPPING, FAULT = range(4)
+
+
+def _params(**kw: float) -> _core.RtLoopParams:
+    p = _core.RtLoopParams()
+    p.period_s = DT
+    p.supervisor_timeout_s = 0.1
+    p.encoder_timeout_s = 0.02
+    p.heartbeat_timeout_s = 0.1
+    p.brake_decel_mps2 = 1.0
+    for k, v in kw.items():
+        setattr(p, k, v)
+    return p
+
+
+class Rig:
+    """An RtLoop, its link and two wheels that answer the torque (rim speed
+    v: m_eq dv/dt = tau / r - c v), stepped one period at a time."""
+
+    def __init__(self, **kw: float) -> None:
+        sc = scenarios.build("floor-a")
+        r = sc.robot
+        self.radius = r.wheel_radius_m
+        self.m_eq = 0.5 * r.mass_kg + r.wheel_inertia_kg_m2 / r.wheel_radius_m ** 2
+        cp = _core.CycleParams()
+        cp.nominal_dt_s = DT
+        cp.dt_max_s = 10 * DT
+        cp.tau_max_nm = 5.0
+        cp.torque_rate_max_nm_per_s = 500.0
+        cp.tracking_error_max_m = 0.5
+        est = CoreEstimator(EstimationConfig(), r.wheel_radius_m, r.track_m)
+        tp = core_params(TractionEstimatorParams(
+            wheel_radius_m=r.wheel_radius_m, track_m=r.track_m, mass_kg=r.mass_kg,
+            yaw_inertia_kg_m2=r.yaw_inertia_kg_m2, wheel_inertia_kg_m2=r.wheel_inertia_kg_m2))
+        self.cycle = _core.Cycle(make_controller("nn", sc), est, tp, cp)
+        self.link = _core.OdriveLink(1, 2, (1, 1.0, self.radius), (1, 1.0, self.radius))
+        self.rt = _core.RtLoop(self.cycle, self.link, params=_params(**kw), ring_rows=8192)
+        self.v = [0.0, 0.0]
+        self.t = 10.0
+        self.k = 0
+        self.encoders = [True, True]
+        self.beat = True
+        self.cursor = 0
+
+    def step(self) -> None:
+        t = self.t
+        for w, node in ((0, 1), (1, 2)):
+            if self.k % 10 == 0:
+                self.link.feed(node << 5 | 0x01, HB.pack(0, 8, 0, 0), False, False, False, t)
+            if self.encoders[w]:
+                rev_s = self.v[w] / (2 * math.pi * self.radius)
+                self.link.feed(node << 5 | 0x09, ENC.pack(0.0, rev_s), False, False, False, t)
+        if self.beat:
+            self.rt.beat(t)
+        self.rt.step_once(t)
+        tau = [0.0, 0.0]
+        for arb, data in self.rt.sent_frames():
+            tau[(arb >> 5) - 1] = ENC.unpack(data)[0]  # motor = wheel torque (gear 1)
+        for w in range(2):
+            a = (tau[w] / self.radius - 2.0 * self.v[w]) / self.m_eq
+            self.v[w] += a * DT
+        self.t = round(t + DT, 9)
+        self.k += 1
+
+    def run(self, n: int) -> None:
+        for _ in range(n):
+            self.step()
+
+    def rows(self) -> np.ndarray:
+        rows, self.cursor = self.rt.rows_since(self.cursor, 8192)
+        return rows
+
+
+def _drive(rig: Rig) -> None:
+    rig.run(5)
+    assert rig.rt.command("run")
+    rig.run(5)
+    assert rig.rt.command("velocity", 0.3, 0.0)
+    rig.run(600)
+
+
+def test_lockstep_runs_are_bit_identical() -> None:
+    runs = []
+    for _ in range(2):
+        rig = Rig()
+        _drive(rig)
+        runs.append(rig.rows())
+    a, b = runs
+    assert a.shape == (610, _core.RT_ROW_WIDTH)
+    assert a.tobytes() == b.tobytes()
+    assert set(a[:, STATE_COL]) == {IDLE, RUNNING}
+    assert abs(a[-1, TAU]) > 0.0  # it drives
+
+
+def test_a_stale_encoder_is_a_category_0_stop_in_that_cycle() -> None:
+    rig = Rig()
+    _drive(rig)
+    before = rig.rows()
+    assert before[-1, STATE_COL] == RUNNING and rig.v[0] > 0.1
+    rig.encoders[0] = False
+    rig.run(40)
+    rows = rig.rows()
+    k = int(np.argmax(rows[:, STATE_COL] == FAULT))
+    assert k > 0 and (rows[:k, STATE_COL] == RUNNING).all()
+    # the cycle that sees the age past 20 ms sends zero torque itself
+    assert rows[k, TAU] == 0.0 and rows[k, TAU + 1] == 0.0 and rows[k - 1, TAU] != 0.0
+    assert 18 <= k <= 22
+    events = rig.rt.events()
+    assert events[-1][1] == EV["ENCODER_STALE"] and events[-1][2] == 0
+    assert events[-1][3] > 0.02
+    assert rig.rt.snapshot()["state"] == FAULT
+    # FAULT holds until reset; reset idles, and run needs a new command
+    assert rig.rt.command("reset")
+    rig.run(1)
+    assert rig.rt.snapshot()["state"] == IDLE
+
+
+def test_a_silent_supervisor_brings_a_category_1_stop_to_rest() -> None:
+    rig = Rig()
+    _drive(rig)
+    rig.rows()
+    v0 = rig.v[0]
+    assert v0 > 0.25
+    rig.beat = False
+    rig.run(1500)
+    rows = rig.rows()
+    states = rows[:, STATE_COL]
+    k = int(np.argmax(states == STOPPING))
+    assert 99 <= k <= 101  # supervisor_timeout_s = 0.1 s
+    end = int(np.argmax(states[k:] == IDLE)) + k
+    assert end > k and (states[k:end] == STOPPING).all()
+    # braked through the controller along the ramp: about v0 / 1 m/s^2
+    assert 0.2 <= (end - k) * DT <= 0.5
+    assert (rows[k:end, TAU] < 0).any()
+    assert abs(rig.v[0]) < 0.02 and abs(rig.v[1]) < 0.02
+    codes = [e[1] for e in rig.rt.events()]
+    assert codes[-2:] == [EV["SUPERVISOR_LOST"], EV["STOPPED"]]
+
+
+def test_the_thread_runs_its_own_period_and_faults_without_drives() -> None:
+    rig = Rig(supervisor_timeout_s=0.0)
+    rt = rig.rt
+    rt.start()
+    try:
+        assert rt.running
+        deadline = time.monotonic() + 10.0
+        while rt.snapshot()["cycles"] < 50 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert rt.snapshot()["cycles"] >= 50
+        with pytest.raises(ValueError, match="while the thread runs"):
+            rt.step_once(0.0)
+        rt.command("run")  # no drive ever heard: category 0 at once
+        while rt.snapshot()["state"] != FAULT and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert rt.snapshot()["state"] == FAULT
+        assert EV["HEARTBEAT_STALE"] in [e[1] for e in rt.events()]
+    finally:
+        rt.stop()
+    assert not rt.running
+
+
+def test_bad_settings_are_refused_in_one_line() -> None:
+    rig = Rig()
+    with pytest.raises(ValueError, match="period_s") as exc:
+        _core.RtLoop(rig.cycle, rig.link, params=_params(period_s=0.0))
+    assert "\n" not in str(exc.value)
+    with pytest.raises(ValueError, match="nominal_dt_s"):
+        _core.RtLoop(rig.cycle, rig.link, params=_params(period_s=2e-3))
+    with pytest.raises(ValueError, match="command is"):
+        rig.rt.command("fly")
+    with pytest.raises(ValueError, match="finite"):
+        rig.rt.command("velocity", math.nan, 0.0)
