@@ -86,9 +86,10 @@ if(SLIPD_BUILD_TESTS)
     csrc/src/kinematics.cpp csrc/src/controller.cpp csrc/src/friction.cpp
     csrc/src/paper_plant.cpp csrc/src/traction_plant.cpp csrc/src/sensors.cpp
     csrc/src/sim.cpp csrc/src/timer.cpp csrc/src/estimator.cpp csrc/src/governor.cpp
-    csrc/src/traction.cpp csrc/src/compensation.cpp csrc/src/cycle.cpp)
+    csrc/src/traction.cpp csrc/src/compensation.cpp csrc/src/cycle.cpp
+    csrc/src/frame_io.cpp csrc/src/drive_link.cpp csrc/src/wit.cpp csrc/src/rt_loop.cpp)
   target_include_directories(slipd_alloc_check PRIVATE csrc/include)
-  target_link_libraries(slipd_alloc_check PRIVATE Eigen3::Eigen)
+  target_link_libraries(slipd_alloc_check PRIVATE Eigen3::Eigen Threads::Threads)
   target_compile_definitions(slipd_alloc_check PRIVATE EIGEN_RUNTIME_NO_MALLOC)
   # Keep eigen_assert live in this build so the no-malloc guard can fire.
   target_compile_options(slipd_alloc_check PRIVATE -UNDEBUG -O2)

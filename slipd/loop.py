@@ -72,9 +72,17 @@ from firmware_io.clock import Clock
 from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.odrive.codec import AxisState, ProcedureResult, error_names
-from firmware_io.odrive.link import COL as _FB
-from firmware_io.odrive.link import FEEDBACK_WIDTH, OdriveWheelLink, link_for
-from slipd._core import CYCLE_COLUMNS, CYCLE_STATUS, CYCLE_WIDTH, Controller, Cycle, RateTimer
+from firmware_io.odrive.link import OdriveWheelLink, link_for
+from slipd._core import (
+    CYCLE_COLUMNS,
+    CYCLE_STATUS,
+    CYCLE_WIDTH,
+    FEEDBACK_COLUMNS,
+    FEEDBACK_WIDTH,
+    Controller,
+    Cycle,
+    RateTimer,
+)
 from slipd._core import CycleParams as _CycleParams
 from slipd._core import Estimator as _CoreEstimatorBase
 from slipd.config import Config
@@ -124,6 +132,7 @@ _ST_WEIGHT = CYCLE_STATUS["WEIGHT_NORM"]
 _ST_NAMES = {code: name for name, code in CYCLE_STATUS.items()}
 _FIXES_COL = _COL["fixes_used"]
 # The drive link's feedback row (slipd._core.FEEDBACK_COLUMNS).
+_FB = {name: i for i, name in enumerate(FEEDBACK_COLUMNS)}
 _FB_RIM, _FB_STATE, _FB_ERROR = _FB["rim_mps"], _FB["axis_state"], _FB["axis_error"]
 _FB_PROCEDURE, _FB_ACTIVE, _FB_DISARM = (_FB["procedure_result"], _FB["active_errors"],
                                          _FB["disarm_reason"])

@@ -52,7 +52,10 @@ extern "C" void* aligned_alloc(std::size_t align, std::size_t n) noexcept {
 #include "slipd/plant.hpp"
 #include "slipd/sensors.hpp"
 #include "slipd/sim.hpp"
+#include "slipd/drive_link.hpp"
+#include "slipd/rt_loop.hpp"
 #include "slipd/timer.hpp"
+#include "slipd/wit.hpp"
 #include "slipd/traction.hpp"
 
 using namespace slipd;
@@ -342,6 +345,62 @@ int main() {
   }
   std::free(prows);
   std::free(crows);
+
+  // The hardware boundary, the IMU stream and the real-time loop's period
+  // (lockstep: frames fed, torques encoded for the caller).
+  {
+    static OdriveLink link(1, 2, WheelScale{1, 20.0, 0.0625}, WheelScale{-1, 20.0, 0.0625});
+    static WitStream wit;
+    RtLoopParams rp;
+    rp.supervisor_timeout_s = 0.05;
+    static Estimator rt_est{EstimatorConfig{}};
+    static Cycle rt_cycle(cyc_ctrl, rt_est, TractionEstimatorParams{}, cp);
+    static RtLoop rt(rt_cycle, link, nullptr, -1, rp, 1024);
+    std::uint8_t pkt[11] = {0x55, 0x53, 1, 0, 2, 0, 3, 0, 0, 0, 0};
+    for (int i = 0; i < 10; ++i) pkt[10] = static_cast<std::uint8_t>(pkt[10] + pkt[i]);
+    Guard g("OdriveLink/WitStream/RtLoop::step_once");
+    RtCommand run;
+    run.kind = RtCommandKind::kRun;
+    RtCommand vel;
+    vel.v_mps = 0.3;
+    for (int i = 0; i < 3000; ++i) {
+      const double t = 1.0 + 1e-3 * i;
+      for (int node = 1; node <= 2; ++node) {
+        CanFrame f;
+        f.id = static_cast<std::uint32_t>(node << 5 | 0x09);
+        f.dlc = 8;
+        const float pos = 0.001f * i, vel_rev = 0.5f;
+        std::memcpy(f.data, &pos, 4);
+        std::memcpy(f.data + 4, &vel_rev, 4);
+        link.feed(f, t);
+        CanFrame hb;
+        hb.id = static_cast<std::uint32_t>(node << 5 | 0x01);
+        hb.dlc = 8;
+        hb.data[4] = 8;
+        link.feed(hb, t);
+        CanFrame sdo;
+        sdo.id = static_cast<std::uint32_t>(node << 5 | 0x05);
+        sdo.dlc = 8;
+        link.feed(sdo, t);  // queued for the supervisor (full: counted)
+      }
+      wit.feed(pkt, i % 2 ? 11 : 5, t);
+      if (i % 500 == 0) rt.command(run);
+      if (i % 500 == 10) rt.command(vel);
+      if (i < 2000) rt.beat(t);
+      rt.step_once(t);
+      RtEvent e;
+      while (rt.pop_event(e)) {
+      }
+      TimedFrame tf;
+      if (i % 3 == 0)
+        while (link.queue().pop(tf)) {
+        }
+    }
+    double rows[4 * kRtRowWidth];
+    std::uint64_t next = 0;
+    rt.rows_since(0, rows, 4, next);
+    rt.snapshot();
+  }
 
   RateTimer timer(200000);  // 200 us
   {

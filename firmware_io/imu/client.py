@@ -36,17 +36,76 @@ import threading
 import time
 from collections.abc import Callable
 from types import MappingProxyType
+from typing import Any
 
 import serial
-from slipd._core import WitStream
 
 from firmware_io.clock import Clock
 from firmware_io.imu.base import IMU_KINDS, Imu, ImuOpenError, ImuState
-from firmware_io.imu.wit import WitAccel, WitAngle, WitGyro, WitParserStats, WitQuaternion
+from firmware_io.imu.wit import (
+    WitAccel,
+    WitAngle,
+    WitGyro,
+    WitParser,
+    WitParserStats,
+    WitQuaternion,
+)
 
-# WitStream's kinds: (index, client kind, packet class)
+# The stream's kinds: (index, client kind, packet class)
 _STREAM_KINDS = ((0, "accel", WitAccel), (1, "gyro", WitGyro), (2, "angle", WitAngle),
                  (3, "quaternion", WitQuaternion))
+_INDEX_OF = {cls: k for k, _kind, cls in _STREAM_KINDS}
+
+
+class _PythonStream:
+    """slipd._core.WitStream's interface on the Python parser, for
+    firmware_io without slipd's core built."""
+
+    def __init__(self) -> None:
+        self._parser = WitParser()
+        self._raw: list[tuple[int, int, int, int] | None] = [None] * 4
+        self._at: list[float | None] = [None] * 4
+
+    def feed(self, data: bytes, now_s: float) -> int:
+        packets = self._parser.feed(data)
+        for p in packets:
+            k = _INDEX_OF[type(p)]
+            self._raw[k], self._at[k] = p.raw, now_s
+        return len(packets)
+
+    def reset(self) -> None:
+        self._parser.reset()
+
+    def words(self, kind: int) -> tuple[int, int, int, int] | None:
+        return self._raw[kind]
+
+    def received_at(self, kind: int) -> float | None:
+        return self._at[kind]
+
+    def latest_yaw(self, now_s: float) -> tuple[float, float, float]:
+        a, g = self._raw[2], self._raw[1]
+        at_a, at_g = self._at[2], self._at[1]
+        if a is None or g is None or at_a is None or at_g is None:
+            return math.nan, math.nan, math.inf
+        return (WitAngle.from_raw(a).yaw_rad, WitGyro.from_raw(g).rate_rad_s[2],
+                now_s - min(at_a, at_g))
+
+    def __getattr__(self, name: str) -> int:
+        if name in ("packets", "bad_checksums", "dropped_bytes", "unknown_types",
+                    "bytes_fed"):
+            return int(getattr(self._parser, name))
+        raise AttributeError(name)
+
+
+def _new_stream() -> Any:
+    # slipd's WIT stream parser (C++), imported when a client is built
+    # (firmware_io imports nothing of slipd until then); the Python parser
+    # behind the same interface without it.
+    try:
+        from slipd._core import WitStream
+    except ImportError:
+        return _PythonStream()
+    return WitStream()
 
 log = logging.getLogger("firmware_io.imu")
 
@@ -106,7 +165,7 @@ class WitImuClient(Imu):
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._serial: serial.Serial | None = None
-        self._stream = WitStream()
+        self._stream = _new_stream()
         self._connected = False
         self._device_path: str | None = None
         self._disconnects = 0

@@ -131,11 +131,9 @@ _KIND_OF: dict[type, str] = {
 _TYPE_OF: dict[str, type[_Frame]] = {v: k for k, v in _KIND_OF.items()}
 _TWO_PI = 2.0 * math.pi
 _TORQUE_STRUCT = SetInputTorque.struct()
-try:
-    from slipd._core import FEEDBACK_COLUMNS as _FEEDBACK_COLUMNS
-except ImportError:  # firmware_io without the core built: no link
-    _FEEDBACK_COLUMNS = ()
-_LINK_COL = {name: i for i, name in enumerate(_FEEDBACK_COLUMNS)}
+# OdriveLink.read's columns by name, filled when a link is first attached
+# (firmware_io imports nothing of slipd until then).
+_LINK_COL: dict[str, int] = {}
 # _last_input value meaning "Set_Input_Torque with _last_motor_torque" (the
 # frame object is built only when feed_watchdog() needs it).
 _TORQUE_INPUT = object()
@@ -284,13 +282,15 @@ class ODriveAxis(WheelDriver):
         wheel 0 left / 1 right) from now on: the frames it keeps never reach
         this object, which reads them from the link when asked."""
         import numpy as np
-        from slipd._core import FEEDBACK_WIDTH
+        from slipd._core import FEEDBACK_COLUMNS
 
+        if not _LINK_COL:
+            _LINK_COL.update({name: i for i, name in enumerate(FEEDBACK_COLUMNS)})
         if link.nodes[wheel] != self.node_id:
             raise ValueError(f"link wheel {wheel} is node {link.nodes[wheel]}, not {self.node_id}")
         with self._lock:
             self._link, self._link_wheel = link, wheel
-            self._link_buf = np.zeros((2, FEEDBACK_WIDTH))
+            self._link_buf = np.zeros((2, len(FEEDBACK_COLUMNS)))
 
     def detach_link(self) -> None:
         """Back to decoding every frame here (the link's last feedback kept)."""

@@ -30,15 +30,21 @@ import can
 from firmware_io.frame_batch import batch_io
 from firmware_io.odrive.client import ODriveAxis
 
-try:
-    from slipd._core import FEEDBACK_COLUMNS, FEEDBACK_WIDTH, OdriveLink
-except ImportError:  # firmware_io without the core built: no link
-    OdriveLink = None  # type: ignore[assignment,misc]
-    FEEDBACK_COLUMNS: tuple[str, ...] = ()  # type: ignore[no-redef]
-    FEEDBACK_WIDTH = 0
 
-# Column offsets of OdriveLink.read's rows.
-COL = {name: i for i, name in enumerate(FEEDBACK_COLUMNS)}
+def _core() -> Any | None:
+    # slipd's compiled core, imported when a link is built (firmware_io itself
+    # imports nothing of slipd); None without it.
+    try:
+        from slipd import _core as core
+    except ImportError:
+        return None
+    return core
+
+
+def feedback_columns() -> dict[str, int]:
+    """Column offsets of ``OdriveLink.read``'s rows by name (empty without the core)."""
+    core = _core()
+    return {} if core is None else {n: i for i, n in enumerate(core.FEEDBACK_COLUMNS)}
 
 
 class DriveSendFailed(RuntimeError):
@@ -50,13 +56,14 @@ class OdriveWheelLink:
     the bus's batch I/O where it has one."""
 
     def __init__(self, left: ODriveAxis, right: ODriveAxis) -> None:
-        if OdriveLink is None:
+        core = _core()
+        if core is None:
             raise RuntimeError("slipd's compiled core is not installed: no drive link")
         if left.bus is not right.bus:
             raise ValueError("both wheels' ODrive axes must be on one bus")
         self.left, self.right = left, right
         self.bus = left.bus
-        self.core = OdriveLink(left.node_id, right.node_id,
+        self.core = core.OdriveLink(left.node_id, right.node_id,
                                (left.direction, left.gear_ratio, left.wheel_radius_m),
                                (right.direction, right.gear_ratio, right.wheel_radius_m))
         # The bus's batch path (None: python-can sends frame by frame).
@@ -101,7 +108,7 @@ class OdriveWheelLink:
 def link_for(left: Any, right: Any) -> OdriveWheelLink | None:
     """The link of two ODrive axes on one bus (None for other drives, two
     buses, one node twice, or no core)."""
-    if OdriveLink is None:
+    if _core() is None:
         return None
     if not (isinstance(left, ODriveAxis) and isinstance(right, ODriveAxis)):
         return None
@@ -117,5 +124,4 @@ def message_of(frame: tuple[int, bytes, bool, bool, bool, float]) -> can.Message
                        dlc=len(data) if not remote else 0, check=False)
 
 
-__all__ = ["COL", "FEEDBACK_COLUMNS", "FEEDBACK_WIDTH", "OdriveWheelLink", "link_for",
-           "message_of"]
+__all__ = ["OdriveWheelLink", "feedback_columns", "link_for", "message_of"]

@@ -25,11 +25,13 @@ from firmware_io.odrive.codec import (
     Torques,
     decode,
 )
-from firmware_io.odrive.link import COL, FEEDBACK_WIDTH, OdriveWheelLink
+from firmware_io.odrive.link import OdriveWheelLink, feedback_columns
 from firmware_io.poller import BusPoller
 
 ENC = struct.Struct("<ff")
 GEAR, RADIUS = 20.0, 0.0625
+COL = feedback_columns()
+FEEDBACK_WIDTH = len(COL)
 CYCLIC = (EncoderEstimates, Heartbeat, GetError, Torques)
 
 

@@ -198,7 +198,8 @@ import json, struct, time, can, cantools
 from firmware_io.bus import open_bus
 from firmware_io.poller import BusPoller
 from firmware_io.odrive.client import ODriveAxis
-from firmware_io.odrive.link import COL, OdriveWheelLink
+from firmware_io.odrive.link import OdriveWheelLink, feedback_columns
+COL = feedback_columns()
 import numpy as np
 group = "239.74.163.10"
 daemon = open_bus("udp_multicast", group)

@@ -17,6 +17,8 @@ MODULES = [
     "firmware_io.odrive",
     "firmware_io.odrive.codec",
     "firmware_io.odrive.client",
+    "firmware_io.odrive.link",
+    "firmware_io.poller",
     "firmware_io.imu",
     "firmware_io.imu.base",
     "firmware_io.imu.wit",

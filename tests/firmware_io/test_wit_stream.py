@@ -1,5 +1,6 @@
 """The core's WIT stream parser (slipd._core.WitStream) against the Python
-parser (firmware_io.imu.wit.WitParser) and the protocol text of the BRIEF:
+parser (firmware_io.imu.wit.WitParser; and the client's fallback on it,
+for firmware_io without the core) and the protocol text of the BRIEF:
 same packets, same counters, same held-back bytes, for streams of good
 packets, torn packets, garbage and bad checksums cut at random points."""
 
@@ -8,8 +9,10 @@ from __future__ import annotations
 import math
 import random
 
+import numpy as np
 from slipd._core import WitStream
 
+from firmware_io.imu.client import _PythonStream
 from firmware_io.imu.wit import (
     PACKET_TYPES,
     WitAngle,
@@ -47,7 +50,7 @@ def test_stream_agrees_with_python_parser() -> None:
     rng = random.Random(23)
     for trial in range(40):
         data = _stream(rng, 200)
-        py, core = WitParser(), WitStream()
+        py, core, fallback = WitParser(), WitStream(), _PythonStream()
         latest: dict[int, tuple[tuple[int, ...], float]] = {}
         pos, t = 0, 0.0
         while pos < len(data):
@@ -58,7 +61,8 @@ def test_stream_agrees_with_python_parser() -> None:
             packets = py.feed(chunk)
             for p in packets:
                 latest[KINDS[p.TYPE]] = (p.raw, t)
-            assert core.feed(chunk, t) == len(packets)
+            assert core.feed(chunk, t) == len(packets) == fallback.feed(chunk, t)
+            assert np.array_equal(core.latest_yaw(t), fallback.latest_yaw(t), equal_nan=True)
             assert (core.packets, core.bad_checksums, core.dropped_bytes, core.unknown_types,
                     core.bytes_fed) == (py.packets, py.bad_checksums, py.dropped_bytes,
                                         py.unknown_types, py.bytes_fed), trial
@@ -67,10 +71,13 @@ def test_stream_agrees_with_python_parser() -> None:
                 got = latest.get(k)
                 assert core.words(k) == (None if got is None else got[0])
                 assert core.received_at(k) == (None if got is None else got[1])
+                assert fallback.words(k) == core.words(k)
+                assert fallback.received_at(k) == core.received_at(k)
         assert py.bad_checksums > 0 and py.unknown_types > 0 and py.packets > 50
         py.reset()
         core.reset()
         assert core.dropped_bytes == py.dropped_bytes and core.pending == 0
+        assert fallback.packets == core.packets and fallback.bytes_fed == core.bytes_fed
 
 
 def test_yaw_and_rate_in_si_as_the_python_packets() -> None:

@@ -13,7 +13,7 @@ import pytest
 
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.odrive.codec import AxisState, ODriveError
-from firmware_io.odrive.link import COL
+from firmware_io.odrive.link import feedback_columns
 from slipd.safety import FaultCode, State
 from slipd.supervisor import CommandError
 
@@ -216,7 +216,7 @@ def test_nan_in_feedback(make_rig, wait_until):
 
     def nan_read(now, out):
         real(now, out)
-        out[0, COL["rim_mps"]] = math.nan
+        out[0, feedback_columns()["rim_mps"]] = math.nan
 
     fb._read = nan_read
     f = _assert_safe(rig, wait_until, FaultCode.NONFINITE_MEASUREMENT)
