@@ -646,9 +646,10 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     sup = Supervisor(cfg).open()
     try:
         if separate:
-            from slipd.commands.run import _FixListener
+            from slipd.position_udp import FixListener
 
-            fixes = _FixListener("127.0.0.1", FIX_PORT, sup.position_fix)
+            fixes = FixListener("127.0.0.1", FIX_PORT, sup.position_fix, time.monotonic,
+                                cfg.estimation.fix_max_age_s, cfg.position.max_clock_offset_s)
         else:
             robot.on_position_fix = lambda t, x, y: sup.position_fix(x, y, t)
         deadline = time.monotonic() + 10

@@ -115,9 +115,11 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
     lost: list[str] = []
     try:
         if separate:
-            from slipd.commands.run import _FixListener
+            from slipd.position_udp import FixListener
 
-            fixes = _FixListener("127.0.0.1", loop_bench.FIX_PORT, sup.position_fix)
+            fixes = FixListener("127.0.0.1", loop_bench.FIX_PORT, sup.position_fix,
+                                time.monotonic, cfg.estimation.fix_max_age_s,
+                                cfg.position.max_clock_offset_s)
         else:
             robot.robot.on_position_fix = lambda t, x, y: sup.position_fix(x, y, t)
         timer = sup.loop._timer
