@@ -134,6 +134,8 @@ _TORQUE_STRUCT = SetInputTorque.struct()
 # OdriveLink.read's columns by name, filled when a link is first attached
 # (firmware_io imports nothing of slipd until then).
 _LINK_COL: dict[str, int] = {}
+# The kinds a link keeps (the rest are decoded here either way).
+_LINK_KINDS = frozenset(("heartbeat", "encoder", "error", "torques"))
 # _last_input value meaning "Set_Input_Torque with _last_motor_torque" (the
 # frame object is built only when feed_watchdog() needs it).
 _TORQUE_INPUT = object()
@@ -642,7 +644,8 @@ class ODriveAxis(WheelDriver):
         if never)."""
         _check_kind(kind)
         with self._lock:
-            self._sync_link_locked()
+            if kind in _LINK_KINDS:
+                self._sync_link_locked()
             return self._latest[kind], self._received_at[kind]
 
     def request_encoder_estimates(self) -> None:
@@ -677,7 +680,8 @@ class ODriveAxis(WheelDriver):
         """Seconds since the last ``kind`` frame arrived (inf if never)."""
         _check_kind(kind)
         with self._lock:
-            self._sync_link_locked()
+            if kind in _LINK_KINDS:
+                self._sync_link_locked()
             at = self._received_at[kind]
         return math.inf if at is None else self._clock() - at
 
