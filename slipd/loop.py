@@ -9,9 +9,9 @@ cycle:
    receive = "loop"``: what arrived since the last cycle, non-blocking,
    through firmware_io.poller.BusPoller and WitImuClient.poll; with
    ``"thread"`` a Notifier and a reader thread have done it), then read the latest drive
-   feedback and IMU state (``ODriveAxis.latest_feedback`` and
-   ``WitImuClient.latest_yaw``: one lock and one tuple each; never blocks on
-   a device);
+   feedback and IMU state (two ODrive axes: the core's drive link,
+   firmware_io.odrive.link, both wheels in SI units in one call; other
+   drives one by one; ``WitImuClient.latest_yaw``); never blocks on a device;
 2. check freshness, drive errors and finiteness (faults, see slipd.safety);
 3. one call into the C++ core, ``slipd._core.Cycle.step`` (GIL released):
    estimate pose, velocity and slip (the supervisor's
@@ -221,9 +221,10 @@ class PathBrake:
 class DriveReader:
     """Latest feedback of one wheel drive, in the loop's terms.
 
-    ODrive axes are read through ``latest_feedback()`` (one lock, one tuple:
-    the three frames the loop needs and their receive times, ~1 us); other
-    :class:`WheelDriver` implementations through ``snapshot()``.
+    Two ODrive axes are read through the core's drive link (LinkFeedback:
+    one call for both wheels, store_link); an ODrive axis on its own through
+    ``latest_feedback()``; other :class:`WheelDriver` implementations
+    (CiA 402) through ``snapshot()``.
     """
 
     __slots__ = ("driver", "name", "node", "_fast", "_scale", "rim_mps", "hb_age_s",
