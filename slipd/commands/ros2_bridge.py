@@ -14,6 +14,7 @@ from typing import Any
 
 def run(args: argparse.Namespace) -> int:
     from slipd import config as config_mod
+    from slipd.sdnotify import Notifier
 
     try:
         cfg = config_mod.load(args.config)
@@ -46,6 +47,8 @@ def run(args: argparse.Namespace) -> int:
           f"{bridge.names['odom']} at {r.publish_rate_hz:g} Hz out, DDS domain {r.domain_id} "
           f"on {r.interface}, daemon at {bridge.socket_path}", flush=True)
     print("ready", flush=True)
+    # Type=notify (systemd/slipd-ros2-bridge.service); a no-op outside systemd
+    Notifier().ready(f"DDS domain {r.domain_id} on {r.interface}")
     while not done.wait(0.5):
         pass
     bridge.close()

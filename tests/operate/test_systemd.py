@@ -190,3 +190,63 @@ def test_unit_with_its_dropin_verifies(tmp_path):
     p = _analyze("verify", str(unit))
     assert p.returncode == 0, p.stderr
     assert "slipd.service" not in p.stderr, p.stderr
+
+
+BRIDGE_UNIT = ROOT / "systemd" / "slipd-ros2-bridge.service"
+
+
+@needs_systemd
+def test_bridge_unit_verifies_beside_the_daemons(tmp_path):
+    prefix = Path(sys.executable).parent.parent
+    for unit in (UNIT, BRIDGE_UNIT):  # BindsTo= / After= resolve to the daemon's unit
+        (tmp_path / unit.name).write_text(
+            unit.read_text().replace(f"{INSTALL_PREFIX}/bin/", f"{prefix}/bin/"))
+    p = _analyze("verify", str(tmp_path / BRIDGE_UNIT.name))
+    assert p.returncode == 0, p.stderr
+    assert "slipd-ros2-bridge.service" not in p.stderr, p.stderr
+
+
+@needs_systemd
+def test_bridge_unit_exposure_is_at_most_2():
+    p = _analyze("security", "--offline=true", str(BRIDGE_UNIT))
+    m = re.search(r"Overall exposure level for slipd-ros2-bridge\.service: (\d+\.\d+)",
+                  p.stdout)
+    assert m, p.stdout + p.stderr
+    print(f"systemd-analyze security --offline=true: exposure {m.group(1)}")
+    assert float(m.group(1)) <= 2.0, p.stdout
+
+
+def _unit_settings(path: Path) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for line in path.read_text().splitlines():
+        if "=" in line and not line.startswith(("#", "[")):
+            k, v = line.split("=", 1)
+            out.setdefault(k, []).append(v)
+    return out
+
+
+def test_bridge_unit_is_bound_to_the_daemon_and_hardened_as_it_is():
+    bridge, daemon = _unit_settings(BRIDGE_UNIT), _unit_settings(UNIT)
+    assert bridge["BindsTo"] == ["slipd.service"] and bridge["After"] == ["slipd.service"]
+    assert bridge["WantedBy"] == ["slipd.service"]
+    assert bridge["ExecStart"][0].split()[:2] == [f"{INSTALL_PREFIX}/bin/slipd", "ros2-bridge"]
+    # the daemon's sandbox where it applies (not its real-time rlimits, its
+    # CAN and serial devices, nor its state directories)
+    skip = {"Description", "Documentation", "After", "Type", "NotifyAccess", "ExecStart",
+            "ExecStartPre", "WatchdogSec", "TimeoutStartSec", "User", "Group",
+            "SupplementaryGroups", "RuntimeDirectory", "RuntimeDirectoryMode",
+            "StateDirectory", "StateDirectoryMode", "ConfigurationDirectory",
+            "ConfigurationDirectoryMode", "LimitRTPRIO", "LimitMEMLOCK", "MemoryMax",
+            "DeviceAllow", "RestrictAddressFamilies", "SystemCallFilter", "WantedBy"}
+    for key, values in daemon.items():
+        if key not in skip:
+            assert bridge.get(key) == values, key
+    # DDS on loopback: UDP over IPv4, interface enumeration; no CAN, no IPv6
+    families = bridge["RestrictAddressFamilies"][0].split()
+    assert set(families) == {"AF_UNIX", "AF_INET", "AF_NETLINK"}
+    assert bridge["IPAddressAllow"] == ["localhost"] and bridge["IPAddressDeny"] == ["any"]
+    assert bridge["RestrictRealtime"] == ["yes"] and "LimitRTPRIO" not in bridge
+    assert bridge["User"] == ["slipd-ros2"]
+    assert set(bridge["SupplementaryGroups"][0].split()) == {"slipd", "slipd-operators"}
+    sysusers = (ROOT / "systemd" / "slipd.sysusers.conf").read_text()
+    assert any(x.split()[:2] == ["u", "slipd-ros2"] for x in sysusers.splitlines())
