@@ -1769,8 +1769,12 @@ class Supervisor:
         assert est is not None
         angles = []
         for d in self.drivers or ():
+            # a drive's own cheap accessor where it has one (ODrive): the
+            # whole snapshot decodes its error words, most of this request's cost
+            angle = getattr(d, "wheel_angle_rad", None)
             try:
-                angles.append(_finite_or_none(d.snapshot().wheel_angle_rad))
+                angles.append(_finite_or_none(angle() if callable(angle)
+                                              else d.snapshot().wheel_angle_rad))
             except Exception:  # noqa: BLE001 - a drive that cannot say has no angle
                 angles.append(None)
         return {

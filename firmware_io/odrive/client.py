@@ -644,6 +644,17 @@ class ODriveAxis(WheelDriver):
                     latest["error"], at["heartbeat"], at["encoder"],
                     at["error"])
 
+    def wheel_angle_rad(self) -> float:
+        """The wheel's angle [rad] from the latest encoder estimate (NaN before
+        one), as :meth:`snapshot` gives it, without decoding the rest: what a
+        50 Hz odometry request needs, at a small part of the cost (it runs
+        under the interpreter lock the control loop waits for)."""
+        with self._lock:
+            enc = self._latest["encoder"]
+        if enc is None:
+            return math.nan
+        return enc.pos_rev * (self.direction * _TWO_PI / self.gear_ratio)
+
     def raw_snapshot(self) -> ODriveSnapshot:
         with self._lock:
             return ODriveSnapshot(

@@ -100,3 +100,20 @@ def test_poller_routes_raw_frames_by_node():
     a1.close()
     a2.close()
     assert poller.listeners == [got.append]
+
+
+@pytest.mark.parametrize(("direction", "gear_ratio"), [(1, 1.0), (-1, 1.0), (1, 9.0), (-1, 3.5)])
+def test_wheel_angle_accessor_equals_the_snapshot(make_bus, direction, gear_ratio):
+    """The odometry request's cheap accessor gives snapshot()'s angle to the
+    bit, and NaN before the first encoder estimate."""
+    bus = make_bus()
+    axis = ODriveAxis(bus, 5, notifier=BusPoller(bus), direction=direction,
+                      gear_ratio=gear_ratio)
+    try:
+        assert math.isnan(axis.wheel_angle_rad()) and math.isnan(axis.snapshot().wheel_angle_rad)
+        arb = 5 << 5 | EncoderEstimates.CMD_ID
+        for pos in (0.0, 1.25, -3.7, 1234.5678):
+            axis._on_frame(arb, ENC.pack(pos, 0.5), False)
+            assert axis.wheel_angle_rad() == axis.snapshot().wheel_angle_rad
+    finally:
+        axis.close()

@@ -18,6 +18,8 @@ def test_odometry_agrees_with_status(tmp_path):
         ls.run_until(lambda: heard_from(sup), 5.0, "drives heard from")
         sup.set_velocity(0.3, 0.2, timeout_s=0)
         ls.run_for(1.0)
+        # the ODrives' own accessor answers odometry, not their whole snapshot
+        assert all(callable(getattr(d, "wheel_angle_rad", None)) for d in sup.drivers)
         path = tmp_path / "slipd.sock"
         server = ControlServer(path, CommandHandler(sup, (CommandError,))).start()
         try:
@@ -32,6 +34,7 @@ def test_odometry_agrees_with_status(tmp_path):
     assert o["pose"] == s["pose"]
     assert o["velocity"]["v_mps"] == s["velocity"]["v_mps"] == pytest.approx(0.3, abs=0.05)
     assert o["wheels"]["nu_mps"] == s["wheels"]["nu_mps"]
+    # the accessor's angle is the snapshot's (status), to the bit
     assert [d["wheel_angle_rad"] for d in o["drives"]] == \
         [d["wheel_angle_rad"] for d in s["drives"]]
     assert all(a > 0 for a in (d["wheel_angle_rad"] for d in o["drives"]))
