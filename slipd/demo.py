@@ -236,6 +236,11 @@ def _topic_prefix(experiment: str, label: str) -> str:
     return f"/{slug(experiment)}/{slug(label)}"
 
 
+def rosbag_name(experiment: str, label: str) -> str:
+    """``ice-rush_governor-off``: a run's rosbag2 directory under ``--rosbag``."""
+    return "_".join(_topic_prefix(experiment, label).strip("/").split("/"))
+
+
 # The rig's throwaway names (a random CAN channel, pty and state directory):
 # left out of a lockstep run's metadata so that two runs write the same file.
 _RIG_KEYS = (("can", "channel"), ("imu", "port"), ("state", "directory"))
@@ -254,12 +259,14 @@ def drive_once(floor: str, spec: Mapping[str, Any], label: str,
                sections: Mapping[str, Any], out: TextIO = sys.stdout, seed: int = 1,
                realtime: bool = False, timeout_s: float = _TIMEOUT_S,
                mcap: Any | None = None, experiment: str = "",
-               drives: str = "odrive") -> DemoRun:
+               drives: str = "odrive", rosbag_dir: Path | None = None) -> DemoRun:
     """Drive ``spec`` on ``floor`` to rest; the figures of :data:`TABLE_METRICS`.
     ``drives``: the virtual robot's drives (``odrive`` or ``cia402``). With
     ``mcap`` (a slipd.telemetry.mcap_writer.McapRecording) the run's flight
     record, from the rig's start to rest, is added to it as channels of their
-    own (``/<experiment>/<label>/...``)."""
+    own (``/<experiment>/<label>/...``). With ``rosbag_dir`` the same record
+    is also written as the rosbag2 directory ``rosbag_dir/<experiment>_<label>``
+    (slipd.ros2.rosbag: odom, tf, joint_states, diagnostics)."""
     from slipd.safety import State
 
     goal = float(spec["length_m"])
@@ -315,7 +322,8 @@ def drive_once(floor: str, spec: Mapping[str, Any], label: str,
         final = robot.truth()
         status = sup.status()
         est = (sup.estimator.x_m, sup.estimator.y_m)
-        record = sup.recorder.snapshot() if mcap is not None else None
+        record = sup.recorder.snapshot() \
+            if mcap is not None or rosbag_dir is not None else None
     a = np.asarray(rows)
     names = ("t_s", "x_m", "y_m", "v_mps", "ref_x_m", "ref_y_m", "est_x_m", "est_y_m",
              "slip_l", "slip_r", "tau_l_nm", "tau_r_nm", "nu_l_mps", "nu_r_mps", "u_l_mps",
@@ -364,6 +372,13 @@ def drive_once(floor: str, spec: Mapping[str, Any], label: str,
                            "config": _config_meta(sup.cfg, realtime)},
                      faults=status["faults_recent"],
                      time_offset_s=time.time() - time.monotonic() if realtime else 0.0)
+    if rosbag_dir is not None and record is not None:
+        from slipd.ros2.rosbag import write_rosbag_columns
+
+        # stamped so that the run's last row falls now, when it is written
+        write_rosbag_columns(record, float(sup.cfg.loop.rate_hz),
+                             rosbag_dir / rosbag_name(experiment, label), sup.cfg,
+                             time.time() - float(record["t_s"][-1]))
     return DemoRun(label, metrics, trace, stop_outcome=outcome,
                    fault="" if fault is None else f"{int(fault.code)} {fault.code.name}",
                    speed_at_stop_end_mps=speed_at_end)
@@ -438,22 +453,24 @@ def verdict(exp: Experiment, runs: list[DemoRun]) -> list[str]:
 
 def run_experiment(exp: Experiment, out: TextIO = sys.stdout, realtime: bool = False,
                    seed: int = 1, mcap: Any | None = None,
-                   drives: str = "odrive") -> list[DemoRun]:
+                   drives: str = "odrive", rosbag_dir: Path | None = None) -> list[DemoRun]:
     out.write(f"\n{exp.name}: {exp.summary}\n")
     out.write("\n".join(describe_limits(exp)) + "\n")
     return [drive_once(exp.floor, exp.spec, label, sections, out, seed=seed, realtime=realtime,
-                       mcap=mcap, experiment=exp.name, drives=drives)
+                       mcap=mcap, experiment=exp.name, drives=drives, rosbag_dir=rosbag_dir)
             for label, sections in exp.runs]
 
 
 def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
              out: TextIO = sys.stdout, plot: bool = True, realtime: bool = False,
              mcap_path: str | Path | None = None, compression: str = "zstd",
-             drives: str = "odrive") -> dict[str, list[DemoRun]]:
+             drives: str = "odrive",
+             rosbag_dir: str | Path | None = None) -> dict[str, list[DemoRun]]:
     """Both experiments; prints their tables and writes slipd-demo.png to
     ``out_dir`` (checked before anything runs). With ``mcap_path`` every run
-    goes into one MCAP file, each with its own channels and metadata record.
-    Returns runs by experiment."""
+    goes into one MCAP file, each with its own channels and metadata record;
+    with ``rosbag_dir`` (created if missing) every run is also a rosbag2
+    directory in it. Returns runs by experiment."""
     from slipd import metrics as metrics_mod
     from slipd.report import format_table
 
@@ -475,8 +492,12 @@ def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
         from slipd.telemetry.mcap_writer import McapRecording
 
         mcap = McapRecording(mcap_path, compression)
+    bags = None
+    if rosbag_dir is not None:
+        bags = Path(rosbag_dir)
+        bags.mkdir(parents=True, exist_ok=True)
     for exp in experiments(kinds):
-        runs = run_experiment(exp, out, realtime, mcap=mcap, drives=drives)
+        runs = run_experiment(exp, out, realtime, mcap=mcap, drives=drives, rosbag_dir=bags)
         results[exp.name] = runs
         out.write("\n" + format_table({r.label: r.metrics for r in runs}, names) + "\n")
         for r in runs:
@@ -490,6 +511,10 @@ def run_demo(out_dir: str | Path = ".", kinds: tuple[str, ...] = ("nn", "pd"),
         mcap.close()
         out.write(f"wrote {mcap.path} ({len(mcap.counts)} channels, "
                   f"{sum(mcap.counts.values())} messages)\n")
+    if bags is not None:
+        n_bags = sum(len(runs) for runs in results.values())
+        out.write(f"wrote {n_bags} rosbag2 directories in {bags} (MCAP, CDR; /odom, /tf, "
+                  "/joint_states, /diagnostics)\n")
     if plot:
         from slipd.plotting import PlotUnavailable, plot_demo
 

@@ -36,17 +36,46 @@ def check_outputs(output_dir: str, json_path: str | None, plot: bool,
     return None
 
 
+def check_rosbag_dir(rosbag_dir: str, kinds: tuple[str, ...]) -> str | None:
+    """Before the run: rosbags is installed, ``rosbag_dir`` is (or can be) a
+    writable directory and none of the runs' rosbag2 directories is in it
+    yet (rosbag2 writes a new directory). Returns a one-line error, or None."""
+    import importlib.util
+
+    from slipd.demo import experiments, rosbag_name
+
+    if importlib.util.find_spec("rosbags") is None:
+        return "--rosbag needs rosbags: pip install 'slipd[ros2]'"
+    d = Path(rosbag_dir)
+    if d.exists() and not d.is_dir():
+        return f"--rosbag {rosbag_dir}: not a directory"
+    probe = d if d.is_dir() else d.parent
+    if not probe.is_dir():
+        return f"--rosbag {rosbag_dir}: directory {probe} does not exist"
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return f"--rosbag {rosbag_dir}: {probe} is not writable"
+    for exp in experiments(kinds):
+        for label, _ in exp.runs:
+            if (d / rosbag_name(exp.name, label)).exists():
+                return (f"--rosbag {rosbag_dir}: {rosbag_name(exp.name, label)} exists "
+                        "(rosbag2 writes a new directory)")
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     from slipd.demo import results_json, run_demo, unexpected_faults
 
+    kinds = tuple(args.controllers.split(","))
     error = check_outputs(args.output_dir, args.json, plot=not args.no_plot,
                           mcap_path=args.mcap)
+    if error is None and args.rosbag:
+        error = check_rosbag_dir(args.rosbag, kinds)
     if error is not None:
         print(f"slipd demo: {error}", file=sys.stderr)
         return 2
-    results = run_demo(Path(args.output_dir), tuple(args.controllers.split(",")),
+    results = run_demo(Path(args.output_dir), kinds,
                        plot=not args.no_plot, realtime=args.realtime, mcap_path=args.mcap,
-                       drives=args.drives)
+                       drives=args.drives, rosbag_dir=args.rosbag)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results_json(results, args.realtime), f, indent=2, sort_keys=True)
@@ -68,6 +97,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mcap", metavar="FILE.mcap",
                    help="write every run's flight record into one MCAP file (each run its "
                         "own channels, /<experiment>/<run>/...; open it in Foxglove)")
+    p.add_argument("--rosbag", metavar="DIR",
+                   help="also write every run as a rosbag2 directory DIR/<experiment>_<run> "
+                        "(MCAP storage, CDR: /odom, /tf, /joint_states, /diagnostics; "
+                        "ros2 bag, rosbags, Foxglove open it); needs slipd[ros2]")
     p.add_argument("--drives", default="odrive", choices=("odrive", "cia402"),
                    help="the virtual robot's drives: ODrives (CAN Simple) or CiA 402 nodes "
                         "(CANopen)")

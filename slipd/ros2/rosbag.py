@@ -6,7 +6,9 @@ From the recording's per-cycle rows: ``/odom`` (nav_msgs/msg/Odometry),
 publish_rate_hz``, ``/diagnostics`` at ``diagnostics_rate_hz``, with the
 names, frames and covariances the bridge uses. Time stamps: the daemon's
 clock shifted so that the last row falls at the recording file's
-modification time (the recorder writes the file when its window ends). The
+modification time (the recorder writes the file when its window ends; for
+columns taken straight from the recorder, as ``slipd demo --rosbag`` does,
+the caller says the shift). The
 recorder keeps no position sigma; odom's x, y variance is the configured
 fix noise ``[estimation] position_fix_noise_m`` squared. Wheel angles are
 the rim speeds integrated over every row.
@@ -71,23 +73,36 @@ def write_rosbag(recording: str | os.PathLike[str], out_dir: str | os.PathLike[s
                  cfg: Config) -> dict[str, int]:
     """Write ``recording`` (a slipd MCAP recording) as the rosbag2 directory
     ``out_dir`` (which must not exist). Returns the message count per topic."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.rosbag2.errors import WriterError
-
     from slipd.recorder import read_recording
 
     doc = read_recording(recording)
-    cols, rate = doc["columns"], float(doc["rate_hz"])
+    t = np.asarray(doc["columns"]["t_s"], dtype=float)
+    if len(t) == 0:
+        raise RosbagError(f"{recording} has no rows")
+    return write_rosbag_columns(doc["columns"], float(doc["rate_hz"]), out_dir, cfg,
+                                os.path.getmtime(recording) - float(t[-1]))
+
+
+def write_rosbag_columns(cols: dict[str, np.ndarray], rate: float,
+                         out_dir: str | os.PathLike[str], cfg: Config,
+                         shift_s: float) -> dict[str, int]:
+    """The flight-record columns ``cols`` (one row per loop cycle at ``rate``
+    [Hz], as slipd.recorder keeps them) as the rosbag2 directory ``out_dir``
+    (which must not exist); a row at daemon time ``t_s`` is stamped ``t_s +
+    shift_s`` [s since the epoch]. Returns the message count per topic."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.errors import WriterError
+
     t = np.asarray(cols["t_s"], dtype=float)
     n = len(t)
     if n == 0:
-        raise RosbagError(f"{recording} has no rows")
+        raise RosbagError("the recording has no rows")
     out = Path(out_dir)
     if out.exists():
         raise RosbagError(f"{out} exists; rosbag2 writes a new directory")
     r = cfg.ros2
     types = RosTypes(r.distro)
-    shift = os.path.getmtime(recording) - float(t[-1])
+    shift = shift_s
     radius = cfg.robot.wheel_radius_m
     nu_l, nu_r = _col(cols, "nu_l_mps", n), _col(cols, "nu_r_mps", n)
     dt = np.diff(t, prepend=t[0])
@@ -155,4 +170,4 @@ def write_rosbag(recording: str | os.PathLike[str], out_dir: str | os.PathLike[s
     return counts
 
 
-__all__ = ["RosbagError", "write_rosbag"]
+__all__ = ["RosbagError", "write_rosbag", "write_rosbag_columns"]

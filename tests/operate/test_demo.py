@@ -1,7 +1,9 @@
 """`slipd demo` as the README's first command runs it: lockstep, so the same
 figures every run, on an idle or a loaded machine."""
 
+import importlib.util
 import json
+import math
 import os
 import subprocess
 import sys
@@ -72,8 +74,55 @@ def test_max_slip_counts_only_while_a_wheel_or_its_contact_moves():
     assert max_slip(slip[[1, 3]], nu[[1, 3]], u[[1, 3]]) == 0.0
 
 
+def _check_rosbags(bags: Path, doc: dict) -> None:
+    """Every run a rosbag2 directory rosbags' own Reader and typestore read:
+    odom at 50 Hz ending where the run's estimate ended, tf, joint_states,
+    diagnostics."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    from slipd.demo import ICE_RUSH_LINE, ICE_STRIP_LINE
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    names = sorted(p.name for p in bags.iterdir())
+    assert names == ["ice-rush_governor-off", "ice-rush_governor-on", "ice-strip_nn",
+                     "ice-strip_pd"], names
+    for name in names:
+        assert "storage_identifier: mcap" in (bags / name / "metadata.yaml").read_text()
+        with Reader(bags / name) as reader:
+            types = {c.topic: c.msgtype for c in reader.connections}
+            assert types == {"/odom": "nav_msgs/msg/Odometry", "/tf": "tf2_msgs/msg/TFMessage",
+                             "/joint_states": "sensor_msgs/msg/JointState",
+                             "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
+            assert all(c.ext.serialization_format == "cdr" for c in reader.connections)
+            counts = {c.topic: c.msgcount for c in reader.connections}
+            duration_s = reader.duration * 1e-9
+            last = None
+            for conn, _, raw in reader.messages(
+                    connections=[c for c in reader.connections if c.topic == "/odom"]):
+                last = ts.deserialize_cdr(raw, conn.msgtype)
+        assert counts["/odom"] == counts["/tf"] == counts["/joint_states"]
+        assert abs(counts["/odom"] - 50 * duration_s) <= 2, (name, counts, duration_s)
+        assert counts["/diagnostics"] >= duration_s  # diagnostics_rate_hz 1
+        experiment, run = name.split("_")
+        m = doc[experiment][{"governor-off": "governor off",
+                             "governor-on": "governor on"}.get(run, run)]
+        # the last odom is the run's final estimate: off the goal by at most
+        # the truth's distance to it plus the estimate's to the truth
+        goal = (ICE_STRIP_LINE if experiment == "ice-strip" else ICE_RUSH_LINE)["length_m"]
+        pos = last.pose.pose.position
+        assert math.hypot(pos.x - goal, pos.y) <= \
+            m["final_position_error"] + m["final_estimate_error"] + 0.01, (name, pos, m)
+        assert last.header.frame_id == "odom" and last.child_frame_id == "base_link"
+
+
 def test_demo_figures_are_identical_on_an_idle_and_a_loaded_machine(tmp_path):
-    p, doc = _demo(tmp_path, "first", "--mcap", str(tmp_path / "first.mcap"))
+    # rosbag2 directories of the same runs, when the [ros2] extra is installed
+    bags = ["--rosbag", str(tmp_path / "bags")] if importlib.util.find_spec("rosbags") else []
+    p, doc = _demo(tmp_path, "first", "--mcap", str(tmp_path / "first.mcap"), *bags)
+    if bags:
+        assert f"wrote 4 rosbag2 directories in {tmp_path / 'bags'}" in p.stdout
+        _check_rosbags(tmp_path / "bags", doc)
     assert "\r" not in p.stdout  # not a terminal: progress lines, not a redrawn bar
     assert "lockstep" in p.stdout and "true" in p.stdout
     assert doc["clock"] == "lockstep"
@@ -146,3 +195,25 @@ def test_demo_on_cia402_drives_prints_the_same_table(tmp_path):
     assert all(m["faulted"] == 0.0 for m in strip.values()), p.stdout
     assert strip["nn"]["rms_position_error"] < strip["pd"]["rms_position_error"], strip
     _rush_claims(p.stdout, rush)
+
+
+def test_unusable_rosbag_directories_are_refused_before_the_run(tmp_path):
+    """--rosbag DIR: DIR may exist (the runs' directories go in it), but not
+    a run's own directory (rosbag2 writes a new one), nor DIR as a file."""
+    if importlib.util.find_spec("rosbags") is None:
+        return  # the [ros2] extra's; its absence is refused in one line too
+    from slipd.commands.demo import check_rosbag_dir
+
+    kinds = ("nn", "pd")
+    assert check_rosbag_dir(str(tmp_path / "bags"), kinds) is None
+    assert not (tmp_path / "bags").exists()  # created by the run, not the check
+    (tmp_path / "bags" / "ice-rush_governor-on").mkdir(parents=True)
+    err = check_rosbag_dir(str(tmp_path / "bags"), kinds)
+    assert err is not None and "ice-rush_governor-on exists" in err and "\n" not in err
+    (tmp_path / "file").write_text("")
+    assert "not a directory" in check_rosbag_dir(str(tmp_path / "file"), kinds)
+    assert "does not exist" in check_rosbag_dir(str(tmp_path / "no" / "bags"), kinds)
+    p = subprocess.run([SLIPD, "demo", "--no-plot", "--rosbag", str(tmp_path / "bags")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and p.stdout == "", p.stdout + p.stderr
+    assert p.stderr.strip().startswith("slipd demo: --rosbag "), p.stderr
