@@ -490,6 +490,14 @@ class SocketConfig:
     read_timeout_s: float = _num(5.0, 0.1, 600.0, "s", "a frame must arrive whole within this")
     slow_timeout_s: float = _num(4.0, 0.1, 600.0, "s", "planning, weight files and "
                                  "recordings answer within this or change nothing")
+    realtime: bool = _plain(True, "serve requests at SCHED_FIFO one below [loop] "
+                            "realtime_priority (when that is above 1): a request holding the "
+                            "interpreter lock the loop waits for is then not preempted by the "
+                            "machine's other work; max_busy_share still bounds its CPU")
+
+    def realtime_priority(self, loop_priority: int) -> int:
+        """The socket thread's SCHED_FIFO priority (0: the normal class)."""
+        return loop_priority - 1 if self.realtime and loop_priority > 1 else 0
 
     def server_limits(self) -> Any:
         """The control server's limits (slipd.control.server.ServerLimits)."""

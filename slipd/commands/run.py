@@ -68,7 +68,8 @@ def _start_socket(cfg: Any, sup: Any, args: argparse.Namespace) -> Any:
                            control_path=control_socket_path(path) if sc.control_socket
                            else None,
                            control_mode=0o660 if sc.control_group else 0o600,
-                           control_group=sc.control_group)
+                           control_group=sc.control_group,
+                           realtime_priority=sc.realtime_priority(cfg.loop.realtime_priority))
     server.start()
     logging.getLogger("slipd.run").info("control socket on %s", path)
     return server

@@ -190,6 +190,7 @@ class ControlServer:
         control_mode: int = 0o600,
         control_group: str | int | None = None,
         switch_interval_s: float | None = 0.0005,
+        realtime_priority: int = 0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.path = Path(path)
@@ -202,6 +203,10 @@ class ControlServer:
         self.control_gid = resolve_group(control_group)
         self.switch_interval_s = switch_interval_s
         self._old_switch_interval: float | None = None
+        # SCHED_FIFO for the serving thread (0: the normal class); what the
+        # kernel refused, if anything, once the thread runs
+        self.realtime_priority = realtime_priority
+        self.realtime_denied: str | None = None
         self.handler = handler
         self.mode = mode
         self.gid = resolve_group(group)
@@ -365,6 +370,21 @@ class ControlServer:
         return data in ("wake", "control", "stop") or (isinstance(data, _Conn) and data.control)
 
     def _serve(self) -> None:
+        if self.realtime_priority > 0:
+            # A request holds the interpreter lock while it is served; in the
+            # normal class the kernel may preempt this thread for any other
+            # process meanwhile, and the real-time loop then waits for the
+            # lock until this thread runs again. At SCHED_FIFO (below the
+            # loop) it finishes what it holds; the busy-share budget bounds
+            # what it takes.
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO,
+                                      os.sched_param(self.realtime_priority))
+            except OSError as exc:
+                self.realtime_denied = (f"SCHED_FIFO priority {self.realtime_priority} "
+                                        f"({exc.strerror or exc})")
+                log.warning("control socket: %s not granted; serving in the normal class",
+                            self.realtime_denied)
         timeout: float | None = 0.5
         while not self._stop.is_set():
             ready = self._sel.select(timeout=timeout)

@@ -371,3 +371,38 @@ def test_a_status_peer_flood_does_not_hold_a_control_peer(tmp_path, flood):
           f"p50 {sorted(lat)[25] * 1e3:.1f} ms; flood {flooded:.0f} {counter}")
     assert flooded > 2000
     assert max(lat) < 0.100, lat
+
+
+def test_the_serving_thread_runs_at_sched_fifo_below_the_loop(tmp_path):
+    """[socket] realtime: the serving thread at SCHED_FIFO one below the loop
+    (a request holding the interpreter lock is not preempted by other work
+    while the loop waits for it); the slow worker stays in the normal class;
+    a priority the kernel refuses leaves it serving, with the reason."""
+    from slipd.config import SocketConfig
+
+    assert SocketConfig().realtime_priority(50) == 49
+    assert SocketConfig().realtime_priority(1) == 0  # nothing below the loop
+    assert SocketConfig().realtime_priority(0) == 0  # the loop is not real-time either
+    assert SocketConfig(realtime=False).realtime_priority(50) == 0
+    server = ControlServer(tmp_path / "s.sock", Slow(), realtime_priority=5).start()
+    try:
+        with ControlClient(str(tmp_path / "s.sock"), timeout_s=5.0) as c:
+            assert c.call("ping") == {"cmd": "ping"}  # served either way
+        tid = server._thread.native_id
+        if server.realtime_denied is None:
+            assert os.sched_getscheduler(tid) == os.SCHED_FIFO
+            assert os.sched_getparam(tid).sched_priority == 5
+        else:
+            assert server.realtime_denied.startswith("SCHED_FIFO priority 5 (")
+            assert os.sched_getscheduler(tid) == os.SCHED_OTHER
+        assert os.sched_getscheduler(server._worker._thread.native_id) == os.SCHED_OTHER
+    finally:
+        server.stop()
+    normal = ControlServer(tmp_path / "n.sock", Slow()).start()
+    try:
+        with ControlClient(str(tmp_path / "n.sock"), timeout_s=5.0) as c:
+            c.call("ping")
+        assert os.sched_getscheduler(normal._thread.native_id) == os.SCHED_OTHER
+        assert normal.realtime_denied is None
+    finally:
+        normal.stop()
