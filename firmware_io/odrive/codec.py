@@ -206,14 +206,23 @@ class ODriveError(enum.IntFlag):
     CALIBRATION_ERROR = 0x40000000
 
 
+# (bit, name) of ODriveError's members in iteration order, taken once: a
+# status request decodes both drives' words, and iterating the Flag itself
+# costs ~90 enum attribute lookups a word (under the interpreter lock the
+# control loop waits for)
+_ERROR_BITS = tuple((m.value, m.name or hex(m.value)) for m in ODriveError if m.value)
+
+
 def error_names(value: int) -> tuple[str, ...]:
     """Names of the set bits of an ODrive error word; unknown bits as hex."""
-    names: list[str] = []
     rest = int(value)
-    for member in ODriveError:
-        if member.value and rest & member.value:
-            names.append(member.name or hex(member.value))
-            rest &= ~member.value
+    if not rest:
+        return ()
+    names: list[str] = []
+    for bit_value, name in _ERROR_BITS:
+        if rest & bit_value:
+            names.append(name)
+            rest &= ~bit_value
     bit = 1
     while rest:
         if rest & bit:

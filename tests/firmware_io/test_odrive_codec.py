@@ -348,3 +348,21 @@ def test_frame_errors_are_value_errors_and_pickle():
     e = errors.FrameLengthError("a\nb")
     assert isinstance(e, ValueError) and str(e) == "a b"
     assert str(pickle.loads(pickle.dumps(e))) == "a b"
+
+
+def test_error_names_equal_the_flags_own_decoding():
+    """The precomputed bit table decodes as iterating ODriveError does."""
+    import random
+
+    def by_the_enum(value: int) -> tuple[str, ...]:
+        names, rest = [], value
+        for member in codec.ODriveError:
+            if member.value and rest & member.value:
+                names.append(member.name)
+                rest &= ~member.value
+        return tuple(names) + tuple(f"0x{1 << b:08x}" for b in range(32) if rest >> b & 1)
+
+    rng = random.Random(3)
+    values = [0, 1, 0xFFFFFFFF, 0x80000020] + [rng.getrandbits(32) for _ in range(500)]
+    for v in values:
+        assert codec.error_names(v) == by_the_enum(v), hex(v)
