@@ -127,13 +127,20 @@ reconnect_s = {RECONNECT_S}
         daemon.wait(5)
         t_kill = time.monotonic()
         wait(lambda: link().get("connected") == "False", 10, "bridge says the daemon is gone")
+        t_gone_ros = time.time()
         out["gone_reported_after_s"] = time.monotonic() - t_kill
         out["gone_diag"] = link()
-        # what the bridge publishes while there is no daemon: nothing (an
-        # odom in flight at the kill is taken here, before the count)
+        # what the bridge publishes while there is no daemon: nothing. The
+        # odom of the last status it got before its first failed poll may
+        # still be on its way (DDS on a loaded machine, another topic than
+        # the diagnostics); its stamp (when the bridge took that status) is
+        # before the failure was reported. One stamped later would be made up.
         peer.odom.take(N=1000)
         time.sleep(1.0)
-        out["odom_while_gone"] = len(peer.odom.take(N=1000))
+        late = peer.odom.take(N=1000)
+        out["odom_while_gone"] = len(late)
+        out["odom_while_gone_stamped_after_report"] = sum(
+            1 for o in late if o.header.stamp.sec + 1e-9 * o.header.stamp.nanosec > t_gone_ros)
         rep = peer.call("stop")
         out["stop_while_gone"] = [bool(rep.success), rep.message]
         rep = peer.call("estop")
