@@ -120,3 +120,29 @@ def test_the_command_refuses_a_bad_configuration_in_one_line(tmp_path):
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "ros2.namespace" in lines[0]
+
+
+def test_the_bridge_runs_with_writable_executable_memory_refused(tmp_path):
+    """systemd/slipd-ros2-bridge.service sets MemoryDenyWriteExecute=yes:
+    the bridge (cyclonedds, its ctypes) opens DDS and runs under the kernel's
+    PR_SET_MDWE, which refuses the same mappings."""
+    import json
+    import sys
+    from pathlib import Path
+
+    from firmware_io.netns import run_isolated, unshare_available
+
+    ok, why = unshare_available()
+    if not ok:
+        pytest.skip(why)
+    script = Path(__file__).with_name("mdwe_bridge.py")
+    proc = run_isolated([sys.executable, str(script), str(tmp_path / "run")], timeout_s=60,
+                        cwd=str(tmp_path))
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    assert lines, proc.stderr[-2000:]
+    res = json.loads(lines[-1])
+    if "skip" in res:
+        pytest.skip(res["skip"])
+    assert res["wx_refused"] is True  # the restriction is on
+    assert res["rc"] == 0, proc.stderr[-2000:]
+    assert "ready" in proc.stdout.splitlines()
