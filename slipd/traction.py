@@ -153,6 +153,13 @@ class TractionEstimatorParams:
     # low-passed with this time constant), not the lagging load observer.
     wheel_accel_filter_tau_s: float = 0.01
     grip_filter_tau_s: float = 0.02     # low-pass of mu_shown (the governor's shown grip)
+    # The force balance's gain error learnt from the fixes while grip holds,
+    # applied to mu_shown only: forgotten over grip_gain_tau_s, shrunk to 0
+    # until the model's effect on the track clears grip_gain_noise_m, and
+    # bounded by +-grip_gain_max.
+    grip_gain_tau_s: float = 30.0
+    grip_gain_noise_m: float = 0.01
+    grip_gain_max: float = 0.5
     # Peak tracking.
     sliding_tau_s: float = 0.03        # mu_hat -> mu_obs while sliding
     peak_hold_tau_s: float = 0.15      # decay of the held peak of mu_obs
@@ -173,7 +180,7 @@ class TractionEstimatorParams:
             "slip_speed_floor_mps", "sliding_tau_s", "raise_tau_s", "recover_tau_s",
             "confidence_tau_s", "confidence_rise_tau_s", "coulomb_smoothing_radps",
             "recover_slip", "peak_hold_tau_s", "fix_noise_tau_s", "wheel_accel_filter_tau_s",
-            "grip_filter_tau_s",
+            "grip_filter_tau_s", "grip_gain_tau_s", "grip_gain_noise_m",
         )
         for name in positive:
             v = getattr(self, name)
@@ -182,7 +189,8 @@ class TractionEstimatorParams:
                                  f"got {v!r}")
         for name in ("wheel_inertia_kg_m2", "body_drag_ns_per_m", "yaw_drag_nms",
                      "wheel_viscous_nms", "wheel_coulomb_nm", "slide_min_mu", "slide_confirm_s",
-                     "slide_noise_sigmas", "slide_inertia_error", "slide_mass_error"):
+                     "slide_noise_sigmas", "slide_inertia_error", "slide_mass_error",
+                     "grip_gain_max"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"TractionEstimatorParams.{name} must be finite and >= 0, "
@@ -228,6 +236,9 @@ class TractionEstimate:
     # The error of body_speed_mps the model's tolerated error can make [m/s]
     # (added to the slide test's slip speed threshold).
     model_speed_error_mps: float = 0.0
+    # The force balance's learnt gain error k (its force reads 1 + k of the
+    # floor's, relative to the configured normal load): applied to mu_shown.
+    grip_gain: float = 0.0
     rejected: int = 0              # updates refused for bad input
 
     @property
@@ -372,5 +383,6 @@ class CoreTractionEstimator:
         e.body_accel_mps2 = c.body_accel_mps2
         e.speed_noise_mps = c.speed_noise_mps
         e.model_speed_error_mps = c.model_speed_error_mps
+        e.grip_gain = c.grip_gain
         e.rejected = c.rejected
         return e

@@ -793,6 +793,9 @@ PYBIND11_MODULE(_core, m) {
       .def_readwrite("fix_noise_tau_s", &TractionEstimatorParams::fix_noise_tau_s)
       .def_readwrite("wheel_accel_filter_tau_s", &TractionEstimatorParams::wheel_accel_filter_tau_s)
       .def_readwrite("grip_filter_tau_s", &TractionEstimatorParams::grip_filter_tau_s)
+      .def_readwrite("grip_gain_tau_s", &TractionEstimatorParams::grip_gain_tau_s)
+      .def_readwrite("grip_gain_noise_m", &TractionEstimatorParams::grip_gain_noise_m)
+      .def_readwrite("grip_gain_max", &TractionEstimatorParams::grip_gain_max)
       .def_readwrite("sliding_tau_s", &TractionEstimatorParams::sliding_tau_s)
       .def_readwrite("peak_hold_tau_s", &TractionEstimatorParams::peak_hold_tau_s)
       .def_readwrite("raise_tau_s", &TractionEstimatorParams::raise_tau_s)
@@ -823,6 +826,7 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("body_accel_mps2", &TractionEstimate::body_accel_mps2)
       .def_readonly("speed_noise_mps", &TractionEstimate::speed_noise_mps)
       .def_readonly("model_speed_error_mps", &TractionEstimate::model_speed_error_mps)
+      .def_readonly("grip_gain", &TractionEstimate::grip_gain)
       .def_property_readonly("mu_shown", [](const TractionEstimate& e) { return pair_out(e.mu_shown); })
       .def_readonly("rejected", &TractionEstimate::rejected);
 

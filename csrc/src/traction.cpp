@@ -23,6 +23,9 @@ constexpr double kSpeedNoisePerInnovation = 1.36;
 // An innovation counts at most this much into the noise estimate [m]: a
 // slide's own innovations must not raise the bar for detecting it.
 constexpr double kInnovationClipM = 0.05;
+// The gain is learnt only this long after either wheel last met the slide
+// condition [s]: the observer's catching up after a slide is not model error.
+constexpr double kGainQuietS = 0.5;
 
 double smooth_sign(double x) { return x / std::sqrt(1.0 + x * x); }
 
@@ -59,7 +62,9 @@ Check validate_traction_params(const TractionEstimatorParams& p) {
                          {"peak_hold_tau_s", p.peak_hold_tau_s},
                          {"fix_noise_tau_s", p.fix_noise_tau_s},
                          {"wheel_accel_filter_tau_s", p.wheel_accel_filter_tau_s},
-                         {"grip_filter_tau_s", p.grip_filter_tau_s}}) {
+                         {"grip_filter_tau_s", p.grip_filter_tau_s},
+                         {"grip_gain_tau_s", p.grip_gain_tau_s},
+                         {"grip_gain_noise_m", p.grip_gain_noise_m}}) {
     if (!(std::isfinite(v) && v > 0.0)) return fail(name, "must be finite and > 0", v);
   }
   for (auto [name, v] : {std::pair{"wheel_inertia_kg_m2", p.wheel_inertia_kg_m2},
@@ -73,7 +78,8 @@ Check validate_traction_params(const TractionEstimatorParams& p) {
                          {"slide_confirm_s", p.slide_confirm_s},
                          {"slide_noise_sigmas", p.slide_noise_sigmas},
                          {"slide_inertia_error", p.slide_inertia_error},
-                         {"slide_mass_error", p.slide_mass_error}}) {
+                         {"slide_mass_error", p.slide_mass_error},
+                         {"grip_gain_max", p.grip_gain_max}}) {
     if (!(std::isfinite(v) && v >= 0.0)) return fail(name, "must be finite and >= 0", v);
   }
   if (!(p.slide_inertia_error <= 1.0))
@@ -108,6 +114,9 @@ void TractionEstimator::reset(std::optional<double> x_m, std::optional<double> y
   sens_v_ = {{0.0, 0.0}};
   sens_b_ = {{0.0, 0.0}};
   model_err_ = 0.0;
+  gain_p_ = gain_q_ = gain_ = 0.0;
+  gsens_s_ = gsens_v_ = gsens_b_ = 0.0;
+  quiet_s_ = kGainQuietS;  // no slide yet: learning may start with the first motion
   k_dt_ = -1.0;
   k_f_ = k_sl_ = k_pk_ = k_up_ = k_rec_ = k_cd_ = k_cr_ = 0.0;
   w_ = bias_diff_ = 0.0;
@@ -134,6 +143,7 @@ void TractionEstimator::reset(std::optional<double> x_m, std::optional<double> y
   e.body_accel_mps2 = 0.0;
   e.speed_noise_mps = 0.0;
   e.model_speed_error_mps = 0.0;
+  e.grip_gain = 0.0;
   e.rejected = 0;
 }
 
@@ -214,6 +224,13 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
     sens_s_[j] = sens_s_[j] + sens_v_[j] * dt + 0.5 * a_j * dt * dt;
     sens_v_[j] = sens_v_[j] + a_j * dt;
   }
+  // ... and per unit gain error of the torque balance's force (1 + k times
+  // f_body is the floor's force, relative to the configured mass): the learnt
+  // gain's regressor.
+  const double g_in = f_body[0] + f_body[1];
+  const double a_g = (g_in + gsens_b_ - p.body_drag_ns_per_m * gsens_v_) / m;
+  gsens_s_ = gsens_s_ + gsens_v_ * dt + 0.5 * a_g * dt * dt;
+  gsens_v_ = gsens_v_ + a_g * dt;
   if (fix_fresh) {
     const double c = std::cos(yaw_rad), s = std::sin(yaw_rad);
     track_ += (x_m - x_last_) * c + (y_m - y_last_) * s;
@@ -228,6 +245,20 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
                                               : (r_s < -kInnovationClipM ? -kInnovationClipM : r_s);
     innov_var_ += gap / (p.fix_noise_tau_s + gap) * (r_c * r_c - innov_var_);
     speed_noise_ = kSpeedNoisePerInnovation * std::sqrt(innov_var_) * wp * std::sqrt(wp * gap);
+    if (quiet_s_ >= kGainQuietS) {
+      // The innovation is what the model missed: r_s = k gsens_s + noise for a
+      // force balance off by a gain (1 + k), whatever mix of wheel inertia,
+      // mass or radius error makes it (on a line all scale with the
+      // acceleration).
+      const double s_m = gsens_s_;
+      const double k_gain = gap / (p.grip_gain_tau_s + gap);
+      gain_p_ += s_m * s_m - k_gain * gain_p_;
+      gain_q_ += s_m * r_s - k_gain * gain_q_;
+      const double noise = p.grip_gain_noise_m;
+      const double g = gain_q_ / (gain_p_ + noise * noise);
+      const double lim = p.grip_gain_max;
+      gain_ = g > lim ? lim : (g < -lim ? -lim : g);
+    }
     sig += 3.0 * wp * gap * r_s;
     v += 3.0 * wp * wp * gap * r_s;
     bias_sum_ += wb * m * wp * wp * wp * gap * r_s;
@@ -237,6 +268,10 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
       sens_v_[j] += 3.0 * wp * wp * gap * r_j;
       sens_b_[j] += wb * m * wp * wp * wp * gap * r_j;
     }
+    const double r_g = -gsens_s_;
+    gsens_s_ += 3.0 * wp * gap * r_g;
+    gsens_v_ += 3.0 * wp * wp * gap * r_g;
+    gsens_b_ += wb * m * wp * wp * wp * gap * r_g;
     gap = 0.0;
   }
   fix_gap_ = gap;
@@ -276,10 +311,15 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
   const double err_m = p.slide_mass_error / (1.0 - p.slide_mass_error) * sens_v_[1];
   model_err_ = std::sqrt(err_i * err_i + err_m * err_m);
   speed_th = std::sqrt(speed_th * speed_th + model_err_ * model_err_);
+  // The grip shown: the learnt gain on the part of the model's force the bias
+  // has not absorbed yet (sens_b is minus the absorbed share), read from the
+  // body's acceleration (a locked wheel on ice decelerates its rim, not the
+  // body, so ice stays ice).
+  const double shown_corr = 0.5 * gain_ * (g_in + gsens_b_);
+  bool quiet = true;
   for (int i = 0; i < 2; ++i) {
     const double f = f_wheel[i] + bias[i];
     const double mu_raw = std::abs(f) / normal_n_;
-    e.mu_shown[i] += k_g * (mu_raw - e.mu_shown[i]);
     const double mu_obs = mu_obs_[i] + k_f_ * (mu_raw - mu_obs_[i]);
     mu_obs_[i] = mu_obs;
     // Held peak: a wheel that slides has just passed the top of its curve.
@@ -299,6 +339,11 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
                            slip_speed * f > 0.0 && mu_obs >= p.slide_min_mu;
     const double held = slide_now ? slide_t_[i] + dt : 0.0;
     slide_t_[i] = held;
+    // A wheel whose slip the model does not explain shows its force as it
+    // reads it.
+    const double f_shown = slide_now ? f : f_body[i] + bias[i] + shown_corr;
+    e.mu_shown[i] += k_g * (std::abs(f_shown) / normal_n_ - e.mu_shown[i]);
+    if (slide_now) quiet = false;
     const bool sliding = slide_now && held >= p.slide_confirm_s;
     double mu = mu_[i];
     double conf = conf_[i];
@@ -324,6 +369,8 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
     e.sliding[i] = sliding;
     e.force_n[i] = f;
   }
+  quiet_s_ = quiet ? quiet_s_ + dt : 0.0;
+  e.grip_gain = gain_;
   e.body_accel_mps2 = a_in;
   e.body_speed_mps = v;
   e.speed_noise_mps = speed_noise_;

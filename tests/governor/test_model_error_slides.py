@@ -76,6 +76,23 @@ def test_dry_trapezoid_shows_no_slide_with_the_model_off(plant):
     assert np.asarray(res.history["mu_hat"]).min() / DRY_PEAK >= 0.8
 
 
+@pytest.mark.parametrize("plant", [*PLANTS, "matched"])
+def test_the_probe_costs_little_with_the_model_off(plant):
+    # The governor's probe reads the grip the floor shows; a model whose force
+    # balance is off by a gain (here a lighter or heavier plant) read it short
+    # (the governor held back: +17 % time with the mass x0.7) or long. The
+    # estimator learns that gain from the fixes while grip holds and applies
+    # it to the grip shown, so the probe costs what it costs when matched.
+    factors = PLANTS.get(plant, (1.0, 1.0))
+    sc = _with_plant(scenarios.build("dry-trapezoid"), "floor-a", factors)
+    duration_s = sc.reference.shape[0] * sc.dt_s + 3.0
+    governed = run_cycle(sc, "nn", governor=True, duration_s=duration_s)
+    ungoverned = run_cycle(sc, "nn", governor=False, duration_s=duration_s)
+    cost = governed.metrics["time_to_goal"] / ungoverned.metrics["time_to_goal"]
+    assert cost <= 1.03, (plant, cost)
+    assert _flags(governed.history) == 0, plant
+
+
 @pytest.mark.parametrize("plant", list(PLANTS))
 def test_slow_fixes_and_a_steep_trapezoid_show_no_slide(plant):
     # The virtual robot's sensors with 5 mm fixes at 10 Hz: the along-track

@@ -27,7 +27,8 @@ from slipd.traction import (
 # bit-exact; this is the promise made to callers.
 TOL = 1e-9
 _PAIRS = ("mu_hat", "confidence", "mu_obs", "mu_shown", "slip", "force_n")
-_SCALARS = ("body_speed_mps", "body_accel_mps2", "speed_noise_mps", "model_speed_error_mps")
+_SCALARS = ("body_speed_mps", "body_accel_mps2", "speed_noise_mps", "model_speed_error_mps",
+            "grip_gain")
 
 
 def _err(a: float, b: float) -> float:
@@ -134,6 +135,33 @@ def test_closed_loop_run_agrees_step_by_step(monkeypatch, name, governor):
     if name == "floor-c-rush":
         assert res.history["sliding"].any() and res.history["mu_hat"].min() < 0.2
         assert mu.min() < 0.2
+
+
+@pytest.mark.parametrize("mass_factor,gain_range", [(0.7, (0.3, 0.5)), (1.3, (-0.3, -0.15))])
+def test_a_mismatched_plant_learns_its_gain_alike(monkeypatch, mass_factor, gain_range):
+    # The plant's mass (and yaw inertia) off the configured one: the force
+    # balance's gain error is learnt from the fixes (1/0.7 - 1 = 0.43,
+    # 1/1.3 - 1 = -0.23) and shifts mu_shown, in the reference and the core.
+    from slipd import TractionPlant
+
+    robot = scenarios.paper_robot(scenarios.WHEEL_INERTIA_KG_M2)
+    robot.mass_kg *= mass_factor
+    robot.yaw_inertia_kg_m2 *= mass_factor
+
+    def make_plant():
+        p = scenarios.traction_plant_params(scenarios.floor_by_name("floor-a"))
+        p.robot = robot
+        return TractionPlant(p)
+
+    _GovernedTrio.runs.clear()
+    monkeypatch.setattr(governed, "CoreTractionEstimator", _GovernedTrio)
+    sc = dataclasses.replace(scenarios.build("dry-trapezoid"), make_plant=make_plant)
+    res = governed.run(sc, governor=True, duration_s=4.0)
+    governed.replay_estimator(res.history, sc.dt_s, governed.estimator_params_for(sc))
+    (trio,) = _GovernedTrio.runs
+    assert trio.steps == 4000
+    lo, hi = gain_range
+    assert lo <= trio.py.estimate.grip_gain <= hi
 
 
 def test_replay_of_a_core_simulation_agrees(monkeypatch):

@@ -27,6 +27,9 @@ _FIX_GAP_BANDWIDTH = 0.25
 _SPEED_NOISE_PER_INNOVATION = 1.36
 # An innovation counts at most this much into the noise estimate [m].
 _INNOVATION_CLIP_M = 0.05
+# The gain is learnt only this long after either wheel last met the slide
+# condition [s]: the observer's catching up after a slide is not model error.
+_GAIN_QUIET_S = 0.5
 
 
 class TractionEstimator:
@@ -63,6 +66,16 @@ class TractionEstimator:
         self._sens_v = [0.0, 0.0]
         self._sens_b = [0.0, 0.0]
         self._model_err = 0.0  # body speed error the model's uncertainty allows [m/s]
+        # The force balance's gain error learnt from the fixes while grip holds
+        # (least squares of the innovations on the mass sensitivity's distance,
+        # exponentially forgotten): its sums and the clipped estimate.
+        self._gain_p = self._gain_q = self._gain = 0.0
+        # ... whose regressor is the observer's error per unit gain error of
+        # the torque balance's force (distance, speed, force bias).
+        self._gsens_s = self._gsens_v = self._gsens_b = 0.0
+        # Time since either wheel last met the slide condition [s] (none yet:
+        # learning may start with the first motion).
+        self._quiet_s = _GAIN_QUIET_S
         self._innov_var = 0.0    # mean square fix innovation [m^2]
         self._speed_noise = 0.0  # 1-sigma of the speed estimate from fix noise [m/s]
         self._slide_t = [0.0, 0.0]  # time each wheel's slide condition has held [s]
@@ -92,6 +105,7 @@ class TractionEstimator:
         e.body_accel_mps2 = 0.0
         e.speed_noise_mps = 0.0
         e.model_speed_error_mps = 0.0
+        e.grip_gain = 0.0
         e.rejected = 0
 
     # ------------------------------------------------------------------ step
@@ -181,6 +195,13 @@ class TractionEstimator:
             a_j = (sens_in[j] + sens_b[j] - p.body_drag_ns_per_m * sens_v[j]) / m
             sens_s[j] = sens_s[j] + sens_v[j] * dt + 0.5 * a_j * dt * dt
             sens_v[j] = sens_v[j] + a_j * dt
+        # ... and per unit gain error of the torque balance's force (1 + k
+        # times f_body is the floor's force, relative to the configured mass):
+        # the learnt gain's regressor.
+        g_in = f_body[0] + f_body[1]
+        a_g = (g_in + self._gsens_b - p.body_drag_ns_per_m * self._gsens_v) / m
+        self._gsens_s = self._gsens_s + self._gsens_v * dt + 0.5 * a_g * dt * dt
+        self._gsens_v = self._gsens_v + a_g * dt
         if fix_fresh:
             c, s = math.cos(yaw_rad), math.sin(yaw_rad)
             self._track += (x_m - self._x_last) * c + (y_m - self._y_last) * s
@@ -196,6 +217,19 @@ class TractionEstimator:
             self._innov_var += gap / (p.fix_noise_tau_s + gap) * (r_c * r_c - self._innov_var)
             self._speed_noise = (_SPEED_NOISE_PER_INNOVATION * math.sqrt(self._innov_var) * wp
                                  * math.sqrt(wp * gap))
+            if self._quiet_s >= _GAIN_QUIET_S:
+                # The innovation is what the model missed: r_s = k gsens_s +
+                # noise for a force balance off by a gain (1 + k), whatever mix
+                # of wheel inertia, mass or radius error makes it (on a line
+                # all of them scale with the acceleration).
+                s_m = self._gsens_s
+                k_gain = gap / (p.grip_gain_tau_s + gap)
+                self._gain_p += s_m * s_m - k_gain * self._gain_p
+                self._gain_q += s_m * r_s - k_gain * self._gain_q
+                noise = p.grip_gain_noise_m
+                g = self._gain_q / (self._gain_p + noise * noise)
+                lim = p.grip_gain_max
+                self._gain = lim if g > lim else (-lim if g < -lim else g)
             sig += 3.0 * wp * gap * r_s
             v += 3.0 * wp * wp * gap * r_s
             self._bias_sum += wb * m * wp * wp * wp * gap * r_s
@@ -204,6 +238,10 @@ class TractionEstimator:
                 sens_s[j] += 3.0 * wp * gap * r_j
                 sens_v[j] += 3.0 * wp * wp * gap * r_j
                 sens_b[j] += wb * m * wp * wp * wp * gap * r_j
+            r_g = -self._gsens_s
+            self._gsens_s += 3.0 * wp * gap * r_g
+            self._gsens_v += 3.0 * wp * wp * gap * r_g
+            self._gsens_b += wb * m * wp * wp * wp * gap * r_g
             gap = 0.0
         self._fix_gap = gap
         self._sig = sig
@@ -251,10 +289,15 @@ class TractionEstimator:
         raise_ratio, recover_ratio = p.raise_ratio, p.recover_ratio
         mu_floor, mu_prior = p.mu_floor, p.mu_prior
         mu_obs_s, peak_s, mu_s, conf_s = self._mu_obs, self._peak, self._mu, self._conf
+        # The grip shown: the learnt gain on the part of the model's force the
+        # bias has not absorbed yet (sens_b is minus the absorbed share), read
+        # from the body's acceleration (a locked wheel on ice decelerates its
+        # rim, not the body, so ice stays ice).
+        shown_corr = 0.5 * self._gain * (g_in + self._gsens_b)
+        quiet = True
         for i in (0, 1):
             f = f_wheel[i] + bias[i]
             mu_raw = abs(f) / n_force
-            e.mu_shown[i] += k_g * (mu_raw - e.mu_shown[i])
             mu_obs = mu_obs_s[i] + k_f * (mu_raw - mu_obs_s[i])
             mu_obs_s[i] = mu_obs
             # Held peak: a wheel that slides has just passed the top of its curve.
@@ -278,6 +321,12 @@ class TractionEstimator:
                          and slip_speed * f > 0.0 and mu_obs >= p.slide_min_mu)
             held = self._slide_t[i] + dt if slide_now else 0.0
             self._slide_t[i] = held
+            # A wheel whose slip the model does not explain shows its force
+            # as it reads it.
+            f_shown = f if slide_now else f_body[i] + bias[i] + shown_corr
+            e.mu_shown[i] += k_g * (abs(f_shown) / n_force - e.mu_shown[i])
+            if slide_now:
+                quiet = False
             sliding = slide_now and held >= p.slide_confirm_s
             mu = mu_s[i]
             conf = conf_s[i]
@@ -300,6 +349,8 @@ class TractionEstimator:
             e.slip[i] = slip
             e.sliding[i] = sliding
             e.force_n[i] = f
+        self._quiet_s = self._quiet_s + dt if quiet else 0.0
+        e.grip_gain = self._gain
         e.body_accel_mps2 = a_in
         e.body_speed_mps = v
         e.speed_noise_mps = self._speed_noise

@@ -71,6 +71,11 @@ struct TractionEstimatorParams {
   // trapezoid's acceleration by 0.1-0.2 m/s (false slides on a dry floor).
   double wheel_accel_filter_tau_s = 0.01;
   double grip_filter_tau_s = 0.02;  // low-pass of mu_shown
+  // The force balance's gain error learnt from the fixes while grip holds,
+  // applied to mu_shown only (forgetting time, ridge noise, bound).
+  double grip_gain_tau_s = 30.0;
+  double grip_gain_noise_m = 0.01;
+  double grip_gain_max = 0.5;
   double fix_noise_tau_s = 2.0;
   // Peak tracking.
   double sliding_tau_s = 0.03;             // mu_hat -> held peak while sliding
@@ -106,6 +111,7 @@ struct TractionEstimate {
   double body_accel_mps2 = 0.0;
   double speed_noise_mps = 0.0;                  // 1-sigma of body_speed_mps from fix noise
   double model_speed_error_mps = 0.0;            // body speed error the model's tolerance allows
+  double grip_gain = 0.0;                        // learnt force-balance gain error (mu_shown)
   std::int64_t rejected = 0;                     // updates refused for bad input
 };
 
@@ -148,6 +154,9 @@ class TractionEstimator {
   std::array<double, 2> sens_v_{{0.0, 0.0}};
   std::array<double, 2> sens_b_{{0.0, 0.0}};
   double model_err_ = 0.0;   // body speed error the model's tolerance allows [m/s]
+  double gain_p_ = 0.0, gain_q_ = 0.0, gain_ = 0.0;  // learnt gain: its sums, the estimate
+  double gsens_s_ = 0.0, gsens_v_ = 0.0, gsens_b_ = 0.0;  // its regressor (per unit gain)
+  double quiet_s_ = 0.0;     // time since either wheel last met the slide condition [s]
   // Filter coefficients cached for the period k_dt_ (usually constant).
   double k_dt_ = -1.0;
   double k_f_ = 0.0, k_sl_ = 0.0, k_pk_ = 0.0, k_up_ = 0.0, k_rec_ = 0.0, k_cd_ = 0.0,
