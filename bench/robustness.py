@@ -35,7 +35,10 @@ on dry-trapezoid, worst case, configured model), ``worst_dry_mu_hat_ratio``
 should finish), ``identify_worst_rel_error`` (worst relative error of an
 identified wheel inertia, friction, mass or yaw inertia over the cases;
 ``identify_rel_errors`` has it per group: ``inertia_mass`` and
-``friction``).
+``friction``), ``identified_hil_bounds_hold`` (every governed row with the
+identified model within its scenario's HIL bound, ``HIL_BOUNDS``: overshoot
+and final error, no fault; None without identified rows) with the rows that
+miss it in ``identified_hil_failures``.
 
 ``--compensation on|off`` runs every row with ``[compensation] enabled``
 set so (default: the configuration's, off).
@@ -88,6 +91,18 @@ MODELS = ("configured", "identified")
 QUICK = {"cases": ["matched", "wheel_inertia x0.4"], "scenarios": ["dry-trapezoid"],
          "controllers": ["nn"], "identify_repeats": 1}
 SAMPLE_PERIOD_S = 0.01
+# Each scenario's HIL bound (overshoot past the goal, final true error from
+# it, both [m]; and no fault), as the lockstep tests hold the matched robot
+# to: ice-tail tests/supervisor/test_hil_ice_tail.py, floor-c rush
+# test_hil_governor.py, ice-patch's final error test_hil_tracking.py; the
+# dry lines the governed-goal bound of test_hil_governor.py.
+HIL_BOUNDS: dict[str, tuple[float, float]] = {
+    "floor-a": (0.03, 0.03),
+    "ice-patch": (0.03, 0.010),
+    "ice-tail": (0.02, 0.03),
+    "floor-c-rush": (0.03, 0.03),
+    "dry-trapezoid": (0.03, 0.03),
+}
 _END_MARGIN_S = 10.0
 
 
@@ -242,6 +257,11 @@ def summarise(rows: list[dict[str, Any]], idents: list[dict[str, Any]]) -> dict[
     def worst(xs: list[float], pick: Any = max) -> float | None:
         return float(pick(xs)) if xs else None
 
+    failures = [f"{r['case']} / {r['scenario']} / {r['controller']}: {why}"
+                for r in rows if r["model"] == "identified" and r["governed"]
+                for why in hil_bound_misses(r)]
+    identified = any(r["model"] == "identified" for r in rows)
+
     return {
         "worst_dry_probe_cost": worst(probe),
         "worst_dry_mu_hat_ratio": worst(dry, min),
@@ -250,7 +270,22 @@ def summarise(rows: list[dict[str, Any]], idents: list[dict[str, Any]]) -> dict[
         "identify_rel_errors": {"inertia_mass": worst(inertia_mass),
                                 "friction": worst(friction)},
         "identify_refused": [i["case"] for i in idents if i["refused"]],
+        "identified_hil_bounds_hold": (not failures) if identified else None,
+        "identified_hil_failures": failures,
     }
+
+
+def hil_bound_misses(row: dict[str, Any]) -> list[str]:
+    """What of its scenario's HIL bound (HIL_BOUNDS, and no fault) a row misses."""
+    overshoot_max, final_max = HIL_BOUNDS[row["scenario"]]
+    out = []
+    if row["fault"] is not None:
+        out.append(f"fault {row['fault']}")
+    if row["overshoot_m"] > overshoot_max:
+        out.append(f"overshoot {row['overshoot_m']:.3f} m > {overshoot_max} m")
+    if row["final_error_m"] > final_max:
+        out.append(f"final error {row['final_error_m']:.3f} m > {final_max} m")
+    return out
 
 
 def _finite(x: Any) -> Any:
@@ -329,7 +364,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         json.dump(_finite(doc), f, indent=2)
         f.write("\n")
     for k in ("worst_dry_probe_cost", "worst_dry_mu_hat_ratio", "false_faults",
-              "identify_worst_rel_error", "identify_rel_errors"):
+              "identify_worst_rel_error", "identify_rel_errors", "identified_hil_bounds_hold",
+              "identified_hil_failures"):
         print(f"{k}: {summary[k]}")
     print(f"{len(rows)} runs, {len(idents)} identifications in {doc['wall_s']} s")
     return 0

@@ -152,7 +152,7 @@ class TractionEstimatorParams:
     # The body observers use tau - losses - I_w dOmega/dt (dOmega/dt measured,
     # low-passed with this time constant), not the lagging load observer.
     wheel_accel_filter_tau_s: float = 0.01
-    grip_filter_tau_s: float = 0.02     # low-pass of mu_shown (the governor's shown grip)
+    grip_filter_tau_s: float = 0.04     # low-pass of mu_shown (the governor's shown grip)
     # The force balance's gain error learnt from the fixes while grip holds,
     # applied to mu_shown only: forgotten over grip_gain_tau_s, shrunk to 0
     # until the model's effect on the track clears grip_gain_noise_m, and

@@ -70,7 +70,7 @@ struct TractionEstimatorParams {
   // observer, whose lag after a torque step made the speed estimate trail a
   // trapezoid's acceleration by 0.1-0.2 m/s (false slides on a dry floor).
   double wheel_accel_filter_tau_s = 0.01;
-  double grip_filter_tau_s = 0.02;  // low-pass of mu_shown
+  double grip_filter_tau_s = 0.04;  // low-pass of mu_shown
   // The force balance's gain error learnt from the fixes while grip holds,
   // applied to mu_shown only (forgetting time, ridge noise, bound).
   double grip_gain_tau_s = 30.0;
