@@ -47,6 +47,25 @@ is what the model's tolerance can explain, not a fixed margin: it is zero at
 constant speed and falls as the fixes correct the estimate, so a wheel that
 spins up on ice (whose rim speed runs away from that bound) is still caught.
 
+The grip shown to the governor's probe (``mu_shown``) is read through the
+force balance's gain: a model whose force balance is off by a gain ``1 + k``
+(a plant lighter or heavier than configured, or its wheel; on a line every
+such error scales with the acceleration) reads the grip in use ``1 + k``
+short until the bias has absorbed it, and the probe would hold back. A third
+run of the along-track observer, on the torque balance's force alone, is the
+observer's error per unit ``k``; ``k`` is the least-squares fit of the fix
+innovations on it (forgotten over ``grip_gain_tau_s``, shrunk to 0 while
+that response stays under ``grip_gain_noise_m``, bounded by
+``grip_gain_max``), learnt only while no wheel has met the slide condition
+for 0.5 s. ``mu_shown`` is the torque balance's force (measured wheel
+acceleration: no observer lag) plus bias plus ``k`` times the part of the
+force the bias has not absorbed yet, over N, filtered with
+``grip_filter_tau_s``; a wheel meeting the slide condition shows its force
+as read, and a wheel slipping on ice shows the small force its torque
+balance leaves (the torque goes into the wheel's own deceleration), never
+its rim's deceleration as grip. ``mu_obs``, ``mu_hat`` and the slide test
+do not use ``k``.
+
 Peak logic: a rolling wheel's ``mu_obs`` is only a lower bound of the peak. A
 wheel counts as *sliding* when its slip ``s = (r Omega - u) / max(|r Omega|,
 |u|, eps)`` (``u`` its ground-contact speed from the body observer) exceeds

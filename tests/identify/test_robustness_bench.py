@@ -43,6 +43,35 @@ def test_quick_matrix_json_shape(tmp_path: Path) -> None:
         assert isinstance(doc[key], float) and doc[key] > 0
     assert doc["identify_rel_errors"]["inertia_mass"] <= doc["identify_worst_rel_error"]
     assert "worst_dry_probe_cost" in proc.stdout
+    # The identified row's verdict against the scenario's HIL bound.
+    assert isinstance(doc["identified_hil_bounds_hold"], bool)
+    assert doc["identified_hil_bounds_hold"] == (not doc["identified_hil_failures"])
+
+
+def test_hil_bound_verdict_names_each_miss() -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("robustness_bench", BENCH)
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    row = {"case": "mass x1.3", "scenario": "ice-tail", "controller": "nn",
+           "model": "identified", "governed": True, "fault": None, "overshoot_m": 0.01,
+           "final_error_m": 0.002, "time_to_goal_s": 7.0, "mu_hat_final": 0.05,
+           "mu_true_peak": 0.05}
+    assert bench.hil_bound_misses(row) == []
+    bad = {**row, "fault": "TRACKING_ERROR", "overshoot_m": 0.7, "final_error_m": 0.1}
+    assert bench.hil_bound_misses(bad) == ["fault TRACKING_ERROR",
+                                           "overshoot 0.700 m > 0.02 m",
+                                           "final error 0.100 m > 0.03 m"]
+    summary = bench.summarise([row, {**bad, "case": "wheel_inertia x2.5"}], [])
+    assert summary["identified_hil_bounds_hold"] is False
+    assert summary["identified_hil_failures"] == [
+        "wheel_inertia x2.5 / ice-tail / nn: fault TRACKING_ERROR",
+        "wheel_inertia x2.5 / ice-tail / nn: overshoot 0.700 m > 0.02 m",
+        "wheel_inertia x2.5 / ice-tail / nn: final error 0.100 m > 0.03 m"]
+    configured = {**row, "model": "configured"}
+    assert bench.summarise([configured], [])["identified_hil_bounds_hold"] is None
 
 
 def test_unknown_case_one_line(tmp_path: Path) -> None:
