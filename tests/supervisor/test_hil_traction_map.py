@@ -35,6 +35,13 @@ def _drive(rig, wait_until, spec, timeout=40.0):
         rig.run_for(0.01)
     rig.run_for(0.5)
     assert sup.fault is None, sup.fault
+    # The next line arms only once the robot stands (a stop on ice can end
+    # with the robot still creeping a few mm/s).
+    t1 = rig.clock()
+    while sup.loop.moving_s() is not None:
+        assert rig.clock() - t1 < 3.0, "the robot did not come to stand within 3 s"
+        rig.run_for(0.01)
+    print(f"stood {rig.clock() - t1:.2f} s after the stop's 0.5 s")
 
 
 def test_map_holds_the_ice_and_not_the_dry_floor_after_it(make_rig, wait_until):
