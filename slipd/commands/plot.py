@@ -34,7 +34,7 @@ def recording_history(columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def run(args: argparse.Namespace) -> int:
     from slipd.plotting import PlotUnavailable, plot_runs
-    from slipd.recorder import LEGACY_NOTE, RecordingError, read_recording
+    from slipd.telemetry.recordings import LEGACY_NOTE, RecordingError, read_recording
 
     try:
         doc = read_recording(args.file)

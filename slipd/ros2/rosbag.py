@@ -74,7 +74,7 @@ def write_rosbag(recording: str | os.PathLike[str], out_dir: str | os.PathLike[s
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.rosbag2.errors import WriterError
 
-    from slipd.recorder import read_recording
+    from slipd.telemetry.recordings import read_recording
 
     doc = read_recording(recording)
     cols, rate = doc["columns"], float(doc["rate_hz"])

@@ -1,4 +1,4 @@
-"""Telemetry where robot engineers already look (issue 15).
+"""Telemetry where robot engineers already look.
 
 Every module here reads the flight recorder's ring buffer
 (:class:`slipd.recorder.FlightRecorder`) from a thread of its own; the loop
@@ -9,6 +9,7 @@ thread only ever writes its one row per cycle, as before.
                             well-known schemas for poses, transforms, logs)
 ``mcap_writer``             recordings as MCAP files (Zstd chunks, metadata)
 ``mcap_reader``             MCAP recordings back into recorder columns
+``recordings``              read_recording: MCAP, or the older msgpack format
 ``ring``                    a reader's cursor over the ring buffer
 ``live``                    the Foxglove WebSocket live view (``[telemetry]``
                             extra: foxglove-sdk)

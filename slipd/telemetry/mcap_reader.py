@@ -1,6 +1,6 @@
 """MCAP recordings (slipd.telemetry.mcap_writer) back into the flight
 recorder's columns, run by run; any file that is not one is refused with
-:class:`slipd.recorder.RecordingError` and a one-line reason."""
+:class:`RecordingError` and a one-line reason."""
 
 from __future__ import annotations
 
@@ -17,6 +17,10 @@ from slipd.telemetry.mcap_writer import FORMAT_VERSION, METADATA_NAME
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
+class RecordingError(ValueError):
+    """A recording file that cannot be read."""
+
+
 def is_mcap(path: str | os.PathLike[str]) -> bool:
     """Whether the file starts with MCAP's magic (False if unreadable)."""
     try:
@@ -31,7 +35,6 @@ def read_mcap(path: str | os.PathLike[str]) -> dict[str, Any]:
     'meta', 'columns'}; a run is {'rate_hz', 'reason', 'meta', 'columns'}."""
     from mcap.reader import make_reader
 
-    from slipd.recorder import RecordingError
 
     p = Path(path)
     try:
@@ -68,7 +71,6 @@ def read_mcap(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def _read_run(reader: Any, p: Path, prefix: str, md: dict[str, str]) -> dict[str, Any]:
-    from slipd.recorder import RecordingError
 
     fields: list[str] = json.loads(md["fields"])
     n = int(md["rows"])
@@ -102,4 +104,4 @@ def _read_run(reader: Any, p: Path, prefix: str, md: dict[str, str]) -> dict[str
             "columns": cols, "prefix": prefix}
 
 
-__all__ = ["MCAP_MAGIC", "is_mcap", "read_mcap"]
+__all__ = ["MCAP_MAGIC", "RecordingError", "is_mcap", "read_mcap"]

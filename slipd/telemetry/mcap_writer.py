@@ -37,7 +37,7 @@ from slipd.telemetry import channels as ch
 COMPRESSIONS: dict[str, CompressionType] = {
     "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 # Readable by the daemon's group (slipctl record copies it out as the
-# operator), as the msgpack recordings were (slipd.recorder.RECORDING_MODE).
+# operator).
 RECORDING_MODE = 0o640
 METADATA_NAME = "slipd"
 FORMAT_VERSION = "1"  # of the topic set; a reader refuses another

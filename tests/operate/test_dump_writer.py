@@ -12,10 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slipd.recorder import FlightRecorder, read_recording
+from slipd.recorder import FlightRecorder
 from slipd.supervisor import RECORDED_FIELDS
 from slipd.telemetry.dump_writer import WriterError, write_in_child
 from slipd.telemetry.mcap_writer import write_mcap
+from slipd.telemetry.recordings import read_recording
 from slipd.telemetry.worker import RecordingWorker, WorkerBusy
 
 

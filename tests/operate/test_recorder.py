@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from slipd.recorder import FlightRecorder, RecordingError, read_recording, write_recording
+from slipd.recorder import FlightRecorder
+from slipd.telemetry.recordings import RecordingError, read_recording, write_msgpack_recording
 
 
 class Tel:
@@ -20,7 +21,8 @@ def test_ring_keeps_the_last_seconds_in_order(tmp_path):
     np.testing.assert_array_equal(snap["saturated"], (np.arange(150, 250) % 2 == 0) * 1.0)
     last = r.snapshot(0.2)
     np.testing.assert_allclose(last["tau_l_nm"], np.arange(230, 250))
-    path = r.dump(tmp_path / "f.msgpack", "fault 31", meta={"fault": 31})
+    path = tmp_path / "f.msgpack"
+    write_msgpack_recording(path, r.snapshot(), r.rate_hz, "fault 31", meta={"fault": 31})
     doc = read_recording(path)
     assert doc["reason"] == "fault 31" and doc["meta"] == {"fault": 31}
     np.testing.assert_array_equal(doc["columns"]["tau_l_nm"], snap["tau_l_nm"])
@@ -31,7 +33,7 @@ def test_bad_recordings_are_refused(tmp_path):
     p.write_bytes(b"nonsense")
     with pytest.raises(RecordingError, match="not a slipd recording"):
         read_recording(p)
-    write_recording(p, {"a": np.zeros(3)}, 10, "t")
+    write_msgpack_recording(p, {"a": np.zeros(3)}, 10, "t")
     import msgpack
     doc = msgpack.unpackb(p.read_bytes())
     doc["version"] = 7

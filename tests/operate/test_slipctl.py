@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 from polling import wait_until
 
-from slipd.recorder import read_recording
 from slipd.safety import State
+from slipd.telemetry.recordings import read_recording
 
 SLIPCTL = str(Path(sys.executable).parent / "slipctl")
 SLIPD = str(Path(sys.executable).parent / "slipd")

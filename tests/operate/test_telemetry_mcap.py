@@ -15,11 +15,12 @@ import pytest
 from mcap.reader import make_reader
 
 from slipd.lockstep import lockstep_rig
-from slipd.recorder import FlightRecorder, RecordingError, read_recording, write_recording
+from slipd.recorder import FlightRecorder
 from slipd.safety import State
 from slipd.supervisor import RECORDED_FIELDS
 from slipd.telemetry import channels as ch
 from slipd.telemetry.mcap_writer import McapRecording, write_mcap
+from slipd.telemetry.recordings import RecordingError, read_recording, write_msgpack_recording
 
 SLIPD = str(Path(sys.executable).parent / "slipd")
 
@@ -188,7 +189,7 @@ def test_plot_reads_the_old_msgpack_format_with_a_deprecation_note(tmp_path):
     cols = {f: np.zeros(n) for f in RECORDED_FIELDS}
     cols["t_s"] = np.arange(n) * 1e-3
     old = tmp_path / "old.msgpack"
-    write_recording(old, cols, 1000.0, "on demand")
+    write_msgpack_recording(old, cols, 1000.0, "on demand")
     doc = read_recording(old)
     assert doc["format"] == "msgpack" and len(doc["columns"]["t_s"]) == n
     r = _plot(old, tmp_path)

@@ -18,8 +18,8 @@ pytest.importorskip("rosbags")
 from slipd.control.handler import CommandHandler  # noqa: E402
 from slipd.control.server import ControlServer  # noqa: E402
 from slipd.lockstep import heard_from, lockstep_rig  # noqa: E402
-from slipd.recorder import read_recording  # noqa: E402
 from slipd.supervisor import CommandError  # noqa: E402
+from slipd.telemetry.recordings import read_recording  # noqa: E402
 
 SLIPCTL = str(Path(sys.executable).parent / "slipctl")
 

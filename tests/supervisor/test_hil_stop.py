@@ -15,8 +15,8 @@ import pytest
 
 from firmware_io.odrive.codec import AxisState, ODriveError
 from slipd.ctl import status_lines
-from slipd.recorder import read_recording
 from slipd.safety import FaultCode, State
+from slipd.telemetry.recordings import read_recording
 
 LINE = {"type": "line", "length_m": 40.0, "v_max_mps": 1.0}
 

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from slipd.recorder import read_recording
 from slipd.telemetry import mcap_writer
+from slipd.telemetry.recordings import read_recording
 
 
 def test_a_running_daemons_recording_is_written_by_a_child(make_rig, wait_until, monkeypatch):
