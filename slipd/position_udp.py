@@ -151,9 +151,15 @@ class FixListener:
         self.thread.join(1.0)
 
 
-def parse_address(text: str, allow_remote: bool) -> tuple[str, int]:
-    """``HOST:PORT`` (``[::1]:PORT``) -> (address, port); a loopback address
-    unless ``allow_remote``. ValueError (one line) otherwise."""
+def parse_address(text: str, allow_remote: bool = False, *, any_port: bool = True,
+                  remote_hint: str = "fixes from other machines need [position] "
+                                     "allow_remote = true") -> tuple[str, int]:
+    """``HOST:PORT`` (``[::1]:PORT``, ``localhost:PORT``) -> (address, port).
+
+    A loopback address unless ``allow_remote``; port 0 (the system picks a
+    free one, for a listener) only with ``any_port``; a sender passes
+    ``any_port=False``. ValueError with a one-line reason otherwise
+    (``remote_hint`` follows the refusal of a non-loopback address)."""
     import ipaddress
 
     host, sep, port_text = text.strip().rpartition(":")
@@ -167,14 +173,15 @@ def parse_address(text: str, allow_remote: bool) -> tuple[str, int]:
     except ValueError:
         raise ValueError(f"{host!r} is not an IP address (e.g. 127.0.0.1)") from None
     if not addr.is_loopback and not allow_remote:
-        raise ValueError(f"{host} is not a loopback address; fixes from other machines need "
-                         "[position] allow_remote = true")
+        raise ValueError(f"refusing non-loopback address {host}: {remote_hint}")
     try:
         port = int(port_text)
     except ValueError:
         raise ValueError(f"bad UDP port {port_text!r}") from None
-    if not 0 <= port < 65536:
-        raise ValueError(f"UDP port must be 0..65535 (0: any free one), got {port}")
+    lowest = 0 if any_port else 1
+    if not lowest <= port < 65536:
+        raise ValueError(f"UDP port must be {lowest}..65535"
+                         f"{' (0: any free one)' if any_port else ''}, got {port}")
     return str(addr), port
 
 

@@ -101,6 +101,8 @@ def _run_robot(args: argparse.Namespace) -> int:
         return _fail("on a robot give --stage wheels (on blocks) or --stage body (on the floor)")
     try:
         cfg = config_mod.load(args.config)
+        if args.position_fix_udp:
+            cfg = config_mod.replace(cfg, position={"udp": args.position_fix_udp})
         limits = ExcitationLimits.from_config(cfg, args.distance_max_m, args.speed_fraction)
     except (config_mod.ConfigError, ValueError) as exc:
         return _fail(str(exc))
@@ -112,13 +114,7 @@ def _run_robot(args: argparse.Namespace) -> int:
         sup = Supervisor(cfg).open()
     except Exception as exc:  # noqa: BLE001 - device open errors are one-line messages
         return _fail(str(exc), 1)
-    fixes = None
     try:
-        if args.position_fix_udp:
-            from slipd.commands.run import _FixListener
-            from slipd.commands.virtual_robot import parse_loopback_udp
-
-            fixes = _FixListener(*parse_loopback_udp(args.position_fix_udp), sup.position_fix)
         deadline = time.monotonic() + _READY_TIMEOUT_S
         while not heard_from(sup):
             if time.monotonic() > deadline:
@@ -136,8 +132,6 @@ def _run_robot(args: argparse.Namespace) -> int:
         except IdentifyRefused as exc:
             return _say_refused(str(exc))
     finally:
-        if fixes is not None:
-            fixes.close()
         sup.close()
     try:
         if args.stage == "wheels":
@@ -191,7 +185,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="excitation speeds as this fraction of limits.v_max_mps and "
                         "limits.w_max_radps")
     p.add_argument("--position-fix-udp", metavar="HOST:PORT",
-                   help="on a robot: take position fixes on this loopback address")
+                   help="on a robot: take position fixes on this address ([position] udp)")
     p.add_argument("--write", metavar="FILE", help="write the [robot] section (TOML) here")
     p.add_argument("--json", metavar="FILE", help="write the parameters as JSON")
     p.set_defaults(func=_with_default_config(DEFAULT_CONFIG_PATH))

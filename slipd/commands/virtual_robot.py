@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
-import ipaddress
 import json
 import logging
 import math
@@ -62,30 +61,6 @@ _HELP = (
     "hot I FET_C MOTOR_C, vbus I VOLTS, unplug-imu, replug-imu, garbage N, truth, stats, "
     "reset [X Y THETA], help, quit"
 )
-
-
-def parse_loopback_udp(text: str) -> tuple[str, int]:
-    """``HOST:PORT`` (``[::1]:PORT`` for IPv6) -> (address, port); loopback only."""
-    host, sep, port_text = text.strip().rpartition(":")
-    if not sep or not host:
-        raise ValueError(f"expected HOST:PORT, got {text!r}")
-    host = host.strip("[]")
-    if host == "localhost":
-        host = "127.0.0.1"
-    try:
-        addr = ipaddress.ip_address(host)
-    except ValueError:
-        raise ValueError(f"{host!r} is not an IP address (use 127.0.0.1)") from None
-    if not addr.is_loopback:
-        raise ValueError(f"refusing non-loopback address {host}: position fixes go to "
-                         "localhost only")
-    try:
-        port = int(port_text)
-    except ValueError:
-        raise ValueError(f"bad UDP port {port_text!r}") from None
-    if not 0 < port < 65536:
-        raise ValueError(f"UDP port must be 1..65535, got {port}")
-    return str(addr), port
 
 
 class _FixSender:
@@ -327,8 +302,11 @@ def run(args: argparse.Namespace) -> int:
         return fail(str(exc))
     sender: _FixSender | None = None
     if args.position_fix_udp:
+        from slipd.position_udp import parse_address
+
         try:
-            sender = _FixSender(*parse_loopback_udp(args.position_fix_udp))
+            sender = _FixSender(*parse_address(args.position_fix_udp, any_port=False,
+                                               remote_hint="position fixes go to localhost only"))
         except ValueError as exc:
             return fail(f"--position-fix-udp: {exc}")
     from slipd.plant_overrides import parse_plant_overrides

@@ -713,14 +713,8 @@ def test_inner_cross_process(tmp_path):
 
 def test_cli_command_parser_and_refusals(rig, capsys):
     from slipd.cli import main
-    from slipd.commands.virtual_robot import handle_command, parse_loopback_udp
+    from slipd.commands.virtual_robot import handle_command
 
-    assert parse_loopback_udp("127.0.0.1:9000") == ("127.0.0.1", 9000)
-    assert parse_loopback_udp("localhost:9000") == ("127.0.0.1", 9000)
-    assert parse_loopback_udp("[::1]:9000") == ("::1", 9000)
-    for bad in ("10.0.0.1:9000", "0.0.0.0:9000", "239.1.2.3:9000", "example.com:1", "127.0.0.1"):
-        with pytest.raises(ValueError):
-            parse_loopback_udp(bad)
     args = ["virtual-robot", "--can-interface", "virtual", "--can-channel", "x"]
     assert main(args + ["--position-fix-udp", "192.168.1.2:9000"]) == 2
     assert "non-loopback" in capsys.readouterr().err

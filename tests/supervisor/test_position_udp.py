@@ -55,6 +55,23 @@ def test_the_address_is_loopback_unless_remote_is_allowed():
     assert e.value.key == "position.udp"
 
 
+def test_one_address_parser_for_listeners_and_senders():
+    # A listener may ask for port 0 (any free one); a sender
+    # (slipd virtual-robot --position-fix-udp) needs a real port.
+    assert parse_address("127.0.0.1:0") == ("127.0.0.1", 0)
+    with pytest.raises(ValueError, match="1..65535"):
+        parse_address("127.0.0.1:0", any_port=False)
+    assert parse_address("localhost:9000", any_port=False) == ("127.0.0.1", 9000)
+    assert parse_address("[::1]:9000", any_port=False) == ("::1", 9000)
+    for bad in ("10.0.0.1:9000", "0.0.0.0:9000", "239.1.2.3:9000", "example.com:1", "127.0.0.1",
+                "127.0.0.1:65536", "127.0.0.1:x", ":9000"):
+        with pytest.raises(ValueError) as e:
+            parse_address(bad, any_port=False, remote_hint="localhost only")
+        assert "\n" not in str(e.value)
+    with pytest.raises(ValueError, match="non-loopback address 10.0.0.1: localhost only"):
+        parse_address("10.0.0.1:9000", remote_hint="localhost only")
+
+
 def test_the_supervisor_takes_fixes_from_the_configured_address(make_rig):
     rig = make_rig(fixes=False, sections={"position": {"udp": "127.0.0.1:0"}})
     sup = rig.sup
