@@ -207,8 +207,8 @@ class CanConfig:
 
 @dataclass(frozen=True)
 class DrivesConfig:
-    protocol: str = _choice("odrive", ("odrive", "odrive-can-simple", "cia402"),
-                            "odrive (CAN Simple 0.6; odrive-can-simple is the same), or cia402 "
+    protocol: str = _choice("odrive", ("odrive", "cia402"),
+                            "odrive (ODrive CAN Simple, firmware 0.6), or cia402 "
                             "(CANopen drive profile, cyclic synchronous or profile torque)")
     left_node_id: int = _num(0, 0, 127, "", "ODrive: 0-63; CANopen: 1-127")
     right_node_id: int = _num(1, 0, 127)
