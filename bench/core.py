@@ -124,7 +124,7 @@ def bench_sim(repeats: int) -> dict[str, float]:
 def bench_cycle(repeats: int) -> dict[str, float]:
     """The governed rush on ice (floor-c-rush, 14 s at 1 kHz) through
     simulate_cycle, and Cycle.step from Python on that run's measurements."""
-    from slipd import governed, simulation
+    from slipd import simulation
 
     sc = scenarios.build("floor-c-rush")
     n = sc.reference.shape[0]
@@ -133,7 +133,7 @@ def bench_cycle(repeats: int) -> dict[str, float]:
     walls = []
     for _ in range(repeats):
         ctrl = simulation.make_controller("nn", sc)
-        cyc = simulation.make_cycle(sc, ctrl, governed.estimator_params_for(sc))
+        cyc = simulation.make_cycle(sc, ctrl, simulation.estimator_params_for(sc))
         gov = CoreGovernor(sc.trajectory, sc.dt_s)
         cyc.set_governor(gov.core)
         plant, sensors = sc.make_plant(), slipd.SensorModel(sc.sensors)
@@ -153,7 +153,7 @@ def bench_cycle(repeats: int) -> dict[str, float]:
     per = []
     for _ in range(repeats):
         ctrl = simulation.make_controller("nn", sc)
-        cyc = simulation.make_cycle(sc, ctrl, governed.estimator_params_for(sc))
+        cyc = simulation.make_cycle(sc, ctrl, simulation.estimator_params_for(sc))
         gov = CoreGovernor(sc.trajectory, sc.dt_s)
         cyc.set_governor(gov.core)
         step = cyc.step

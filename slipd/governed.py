@@ -5,9 +5,8 @@
 governor or the planned rows, controller, torque limiter) between the sensor
 models and the plant, all in C++. With ``governor=False`` the planned
 reference is replayed unchanged (the estimators still run, so ``mu_hat`` is
-reported either way). Also here: the estimator model for a scenario, the
-path as a polyline, a causal replay of the traction estimator (the core's)
-over a recorded history, and the floor's minimum time to goal.
+reported either way). Also here: a causal replay of the traction estimator
+(the core's) over a recorded history, and the floor's minimum time to goal.
 """
 
 from __future__ import annotations
@@ -21,31 +20,7 @@ from slipd.scenarios import Scenario
 from slipd.simulation import SimResult, run_cycle
 from slipd.traction import CoreTractionEstimator, TractionEstimatorParams
 
-__all__ = ["estimator_params_for", "minimum_time_to_goal_s", "path_polyline", "replay_estimator",
-           "run"]
-
-def estimator_params_for(scenario: Scenario, **overrides: float) -> TractionEstimatorParams:
-    """Estimator model from what the controller is told about the robot."""
-    r = scenario.robot
-    kw: dict[str, float] = {
-        "wheel_radius_m": r.wheel_radius_m,
-        "track_m": r.track_m,
-        "mass_kg": r.mass_kg,
-        "yaw_inertia_kg_m2": r.yaw_inertia_kg_m2,
-        "wheel_inertia_kg_m2": r.wheel_inertia_kg_m2,
-    }
-    kw.update(overrides)
-    return TractionEstimatorParams(**kw)
-
-
-def path_polyline(scenario: Scenario, spacing_m: float = 0.01) -> np.ndarray | None:
-    """(M, 2) points of the scenario's path, or None without a trajectory."""
-    traj = scenario.trajectory
-    if traj is None:
-        return None
-    n = max(2, int(math.ceil(traj.path.length_m / spacing_m)) + 1)
-    x, y, _, _, _ = traj.path.evaluate(np.linspace(0.0, traj.path.length_m, n))
-    return np.stack([np.asarray(x), np.asarray(y)], axis=1)
+__all__ = ["minimum_time_to_goal_s", "replay_estimator", "run"]
 
 
 def run(

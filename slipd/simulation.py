@@ -16,10 +16,10 @@ from slipd import _core
 from slipd._core import HISTORY_COLUMNS, Controller, SensorModel, simulate
 from slipd.metrics import tracking_metrics
 from slipd.scenarios import Scenario
+from slipd.traction import TractionEstimatorParams
 
 if TYPE_CHECKING:
     from slipd.governor import GovernorParams
-    from slipd.traction import TractionEstimatorParams
 
 
 @dataclass
@@ -55,6 +55,30 @@ def run(scenario: Scenario, kind: str, controller: Controller | None = None) -> 
             hist["nu_c"], scenario.robot.track_m, scenario.dt_s)
     return SimResult(scenario.name, kind, hist,
                      tracking_metrics(hist, scenario.dt_s, scenario.goal_xy_m))
+
+
+def estimator_params_for(scenario: Scenario, **overrides: float) -> TractionEstimatorParams:
+    """Estimator model from what the controller is told about the robot."""
+    r = scenario.robot
+    kw: dict[str, float] = {
+        "wheel_radius_m": r.wheel_radius_m,
+        "track_m": r.track_m,
+        "mass_kg": r.mass_kg,
+        "yaw_inertia_kg_m2": r.yaw_inertia_kg_m2,
+        "wheel_inertia_kg_m2": r.wheel_inertia_kg_m2,
+    }
+    kw.update(overrides)
+    return TractionEstimatorParams(**kw)
+
+
+def path_polyline(scenario: Scenario, spacing_m: float = 0.01) -> np.ndarray | None:
+    """(M, 2) points of the scenario's path, or None without a trajectory."""
+    traj = scenario.trajectory
+    if traj is None:
+        return None
+    n = max(2, int(math.ceil(traj.path.length_m / spacing_m)) + 1)
+    x, y, _, _, _ = traj.path.evaluate(np.linspace(0.0, traj.path.length_m, n))
+    return np.stack([np.asarray(x), np.asarray(y)], axis=1)
 
 
 def integrate_wheel_reference(nu_c: np.ndarray, track_m: float, dt_s: float) -> np.ndarray:
@@ -148,7 +172,6 @@ def run_cycle(
     pose_est, nu_meas, ref, nu_c, tau, g_hat, mu_hat, mu_confidence, mu_obs,
     sliding, time_scale, lead, s_ref, s_robot, status, ...) and ref_pose,
     ref_v. Metrics: tracking and path figures, mu_hat_final."""
-    from slipd.governed import estimator_params_for, path_polyline
     from slipd.governor import CoreGovernor
 
     if scenario.mode != "pose" or scenario.trajectory is None:

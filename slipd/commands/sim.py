@@ -114,12 +114,12 @@ def _run_one(scenario: Scenario, kind: str, governed_on: bool, comp_on: bool = F
     if governed_on:
         return governed.run(scenario, kind, governor=True)
     res = simulation.run(scenario, kind)
-    path = governed.path_polyline(scenario)
+    path = simulation.path_polyline(scenario)
     h = res.history
     if path is not None:
         res.metrics.update(path_metrics(h["t"], h["pose"][:, :2], h["body"][:, 0], path))
     if scenario.mode == "pose":
-        mu = governed.replay_estimator(h, scenario.dt_s, governed.estimator_params_for(scenario))
+        mu = governed.replay_estimator(h, scenario.dt_s, simulation.estimator_params_for(scenario))
         res.metrics["mu_hat_final"] = float(mu[-1].min())
     return res
 

@@ -7,7 +7,7 @@ import pytest
 from reference.compensation_ref import RefCompensationParams, ReferenceCompensator
 
 import slipd
-from slipd import _core, config, governed, scenarios, simulation
+from slipd import _core, config, scenarios, simulation
 
 TOL = 1e-12
 TRACK = 0.412
@@ -133,7 +133,7 @@ def test_core_refuses_bad_params_naming_them():
     sc = scenarios.build("floor-a")
     with pytest.raises(ValueError, match="slip_max"):
         simulation.make_cycle(sc, simulation.make_controller("nn", sc),
-                              governed.estimator_params_for(sc), cp.compensation)
+                              simulation.estimator_params_for(sc), cp.compensation)
 
 
 def test_check_config_reports_and_refuses_the_section(tmp_path, capsys):

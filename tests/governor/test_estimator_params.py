@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from slipd import _core, config, governed, scenarios
+from slipd import _core, config, scenarios, simulation
 from slipd.traction import TractionEstimatorParams
 
 _BENCH = Path(__file__).resolve().parents[2] / "bench" / "estimator.py"
@@ -44,7 +44,7 @@ def test_simulation_core_and_daemon_share_one_parameter_set():
     lib = TractionEstimatorParams()
     core = _core.TractionEstimatorParams()
     daemon = config.Config().traction_params()
-    sim = governed.estimator_params_for(scenarios.build("floor-a"))
+    sim = simulation.estimator_params_for(scenarios.build("floor-a"))
     for f in dataclasses.fields(TractionEstimatorParams):
         want = getattr(lib, f.name)
         assert getattr(core, f.name) == pytest.approx(want, rel=0, abs=0), f.name

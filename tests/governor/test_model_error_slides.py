@@ -30,8 +30,7 @@ import numpy as np
 import pytest
 
 from slipd import SURFACES, Floor, TractionPlant, scenarios, trajectory
-from slipd.governed import estimator_params_for
-from slipd.simulation import run_cycle
+from slipd.simulation import estimator_params_for, run_cycle
 
 DRY_PEAK = SURFACES["dry"].peak_mu
 PLANTS = {  # (wheel inertia factor, mass and yaw inertia factor)

@@ -127,7 +127,7 @@ def test_closed_loop_run_agrees_step_by_step(monkeypatch, name, governor):
     sc = scenarios.build(name)
     res = governed.run(sc, governor=governor, duration_s=8.0)
     assert res.history["t"].shape[0] == 8000
-    mu = governed.replay_estimator(res.history, sc.dt_s, governed.estimator_params_for(sc))
+    mu = governed.replay_estimator(res.history, sc.dt_s, simulation.estimator_params_for(sc))
     (trio,) = _GovernedTrio.runs
     assert trio.steps == 8000
     assert trio.py.estimate.rejected == 0
@@ -144,7 +144,7 @@ def test_replay_of_a_core_simulation_agrees(monkeypatch):
     # runs (cruising across ice-patch's strip no longer reads as a slide).
     sc = scenarios.build("floor-c-rush")
     res = simulation.run(sc, "nn")
-    params = governed.estimator_params_for(sc)
+    params = simulation.estimator_params_for(sc)
     governed.replay_estimator(res.history, sc.dt_s, params)
     (trio,) = _GovernedTrio.runs
     assert trio.steps == res.history["t"].shape[0]
