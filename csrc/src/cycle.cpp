@@ -152,7 +152,7 @@ long Cycle::steps() const {
   return steps_;
 }
 
-// slipd.safety.TorqueLimiter.apply: clamp to +-tau_max, then the change to
+// The limiter (tests/reference/limiter_ref.py): clamp to +-tau_max, then the change to
 // +-rate * dt from the last output. Python's min(max(x, lo), hi) for finite
 // numbers is exactly these comparisons.
 void Cycle::apply_limiter(double law_l, double law_r) {

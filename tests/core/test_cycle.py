@@ -16,12 +16,12 @@ import time
 
 import numpy as np
 import pytest
+from reference.limiter_ref import TorqueLimiter
 
 from slipd import _core, scenarios
 from slipd.config import EstimationConfig
 from slipd.estimation import CoreEstimator
 from slipd.governor import CoreGovernor
-from slipd.safety import TorqueLimiter
 from slipd.simulation import make_controller
 from slipd.traction import TractionEstimatorParams, core_params
 

@@ -6,6 +6,7 @@ import math
 
 import pytest
 from reference.estimator_ref import Estimator
+from reference.limiter_ref import TorqueLimiter
 
 from slipd import config
 from slipd.config import StopConfig
@@ -18,7 +19,6 @@ from slipd.safety import (
     FaultCode,
     State,
     StopCategory,
-    TorqueLimiter,
     can_transition,
     stop_category,
 )

@@ -2,11 +2,11 @@
 // traction estimator (while the drives are powered, every traction_every
 // periods on the time-weighted mean torque sent) -> reference (an external row
 // or the governor) -> Controller::step (paper Eq. 8-20) -> torque and
-// torque-rate limiter -> the loop's numeric checks. What slipd/loop.py did in
-// _cycle/_traction/_governed/_drive with four core calls and a Python limiter,
-// in the same order and with the same arithmetic, so the two agree to the bit
-// (tests/core/test_cycle.py). simulate_cycle() (sim.hpp) runs the same Cycle
-// between the sensor models and the plant.
+// torque-rate limiter -> the loop's numeric checks. tests/core/test_cycle.py
+// composes the same steps from the core's parts and the Python limiter of
+// tests/reference/limiter_ref.py, in the same order and with the same
+// arithmetic, and checks the two agree to the bit. simulate_cycle() (sim.hpp)
+// runs the same Cycle between the sensor models and the plant.
 //
 // Real-time rules as Controller: fixed-size state, no allocation and no
 // exception in step(); errors come back as a CycleStatus. A step refused for
@@ -39,7 +39,7 @@ struct HistoryColumn {
 };
 
 // The limits of slipd.config [limits] the loop checks, the torque limiter's
-// (slipd.safety.TorqueLimiter) and the bounds past which an input is absurd.
+// (tests/reference/limiter_ref.py) and the bounds past which an input is absurd.
 struct CycleParams {
   double tau_max_nm = 20.0;                 // per wheel, |tau| <= tau_max
   double torque_rate_max_nm_per_s = 2000.0; // |d tau| <= rate * nominal_dt_s per period
@@ -191,7 +191,7 @@ class Cycle {
   double stop_decel_mps2_ = 0.0;
   double inv_radius_;
   double step_nm_;
-  // Torque limiter (slipd.safety.TorqueLimiter).
+  // Torque limiter (its Python reference: tests/reference/limiter_ref.py).
   double lim_l_ = 0.0, lim_r_ = 0.0;
   bool limited_ = false;
   // Torque sent last period (applied over the one that just ended).
