@@ -221,10 +221,10 @@ def bench_traction(repeats: int) -> dict[str, float]:
         plant.step((tau, tau), dt)
     py, core = TractionEstimator(), CoreTractionEstimator()
     t_py = time_updates(py.update, inputs, max(3, repeats // 2))
-    t_wrap = time_updates(core.update_scalars, inputs, repeats)
+    t_wrap = time_updates(core.update, inputs, repeats)
     t_core = time_updates(core.core.update_scalars, inputs, repeats)
     return {"traction_python_update_us": t_py * 1e6, "traction_core_scalars_us": t_core * 1e6,
-            "traction_wrapper_scalars_us": t_wrap * 1e6,
+            "traction_wrapper_update_us": t_wrap * 1e6,
             "traction_speedup_vs_python": t_py / t_core}
 
 
@@ -295,8 +295,8 @@ def main() -> int:
     print(f"  speed-up (update_scalars vs Python)  {gov['governor_speedup_vs_python']:7.1f} x")
     print("traction estimator update, median per update:")
     print(f"  C++ update_scalars {tr['traction_core_scalars_us']:9.2f} us   (bound, as the loop "
-          f"calls it; {tr['traction_wrapper_scalars_us']:.2f} us via "
-          "CoreTractionEstimator.update_scalars)")
+          f"calls it; {tr['traction_wrapper_update_us']:.2f} us via "
+          "CoreTractionEstimator.update, which fills the estimate)")
     print(f"  Python reference   {tr['traction_python_update_us']:9.2f} us")
     print(f"  speed-up           {tr['traction_speedup_vs_python']:9.1f} x")
     print("state estimator update (turning, slipping, a fix every 20 cycles), median per "

@@ -44,7 +44,7 @@ def replay_estimator(
     the core's) causally over a recorded C++ history (measured rim speeds,
     position fix and yaw, applied torque; the yaw rate is the recorded yaw
     differenced over 50 ms). Returns (N, 2) mu_hat."""
-    update = CoreTractionEstimator(params).update_scalars
+    update = CoreTractionEstimator(params).core.update_scalars
     r = params.wheel_radius_m
     om = hist["nu_meas"] / r
     pm = hist["pose_meas"]

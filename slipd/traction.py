@@ -259,10 +259,10 @@ class CoreTractionEstimator:
     Python reference (tests/reference/traction_ref.py ``TractionEstimator``).
 
     :meth:`update` and :meth:`reset` refresh the one :class:`TractionEstimate`
-    object (as the reference does); :meth:`update_scalars` is the
-    real-time call, which returns the five numbers a loop needs and leaves that
-    object alone. Reading :attr:`estimate` refreshes it from the core, so it is
-    current after either kind of update.
+    object (as the reference does). A real-time loop calls the bare core's
+    ``update_scalars`` instead (:attr:`core`), which returns the five numbers
+    a loop needs and fills no object; reading :attr:`estimate` refreshes it
+    from the core, so it is current after either.
     """
 
     def __init__(self, params: TractionEstimatorParams | None = None) -> None:
@@ -278,9 +278,13 @@ class CoreTractionEstimator:
 
     @property
     def core(self) -> _core.TractionEstimator:
-        """The core estimator itself. Its ``update_scalars`` is
-        :meth:`update_scalars` without this class's Python frame (which costs
-        about as much as the update): bind it once in a loop."""
+        """The core estimator itself. Its ``update_scalars(dt_s, tau_l_nm,
+        tau_r_nm, omega_l_radps, omega_r_radps, x_m, y_m, yaw_rad,
+        yaw_rate_radps, fix_fresh=True)`` is :meth:`update` for a real-time
+        loop (bind it once: one core call with the GIL held, about a
+        microsecond) and returns ``(mu_hat_l, mu_hat_r, confidence_l,
+        confidence_r, body_speed_mps)`` after the update (the previous values
+        when the input was rejected)."""
         return self._core
 
     @property
@@ -333,31 +337,6 @@ class CoreTractionEstimator:
         return self._fill(self._core.update(dt_s, tau_l_nm, tau_r_nm, omega_l_radps,
                                             omega_r_radps, x_m, y_m, yaw_rad, yaw_rate_radps,
                                             fix_fresh))
-
-    def update_scalars(
-        self,
-        dt_s: float,
-        tau_l_nm: float,
-        tau_r_nm: float,
-        omega_l_radps: float,
-        omega_r_radps: float,
-        x_m: float,
-        y_m: float,
-        yaw_rad: float,
-        yaw_rate_radps: float,
-        fix_fresh: bool = True,
-    ) -> tuple[float, float, float, float, float]:
-        """The same update as :meth:`update` for a real-time loop: one core
-        call with the GIL held (about a microsecond), no estimate object.
-
-        Returns ``(mu_hat_l, mu_hat_r, confidence_l, confidence_r,
-        body_speed_mps)``: peak-friction estimates [-], their confidences in
-        [0, 1] and the along-track body speed [m/s], after the update (the
-        previous values when the input was rejected).
-        """
-        return self._core.update_scalars(  # type: ignore[no-any-return]
-            dt_s, tau_l_nm, tau_r_nm, omega_l_radps, omega_r_radps, x_m, y_m, yaw_rad,
-            yaw_rate_radps, fix_fresh)
 
     def _fill(self, c: _core.TractionEstimate) -> TractionEstimate:
         e = self._estimate

@@ -2,7 +2,8 @@
 (slipd/loop.py _cycle, _traction, _governed, _drive: CoreEstimator, the
 traction core's update_scalars every second cycle on the time-weighted mean
 torque sent, CoreGovernor.update_scalars, Controller.step_scalars,
-slipd.safety.TorqueLimiter and the numeric checks), fed identical inputs:
+the reference torque limiter (tests/reference/limiter_ref.py) and the
+numeric checks), fed identical inputs:
 jittered periods, IMU gaps, late position fixes, ARMING -> RUNNING ->
 STOPPING, a governed plan and an external-reference plan. Then bad input:
 a status code and no change of state. Last, slipd.loop.ControlLoop._cycle

@@ -36,6 +36,7 @@ def test_the_product_never_imports_a_reference():
     ("slipd.estimation", "reference.estimator_ref", "Estimator"),
     ("slipd.traction", "reference.traction_ref", "TractionEstimator"),
     ("slipd.governor", "reference.governor_ref", "ReferenceGovernor"),
+    ("slipd.safety", "reference.limiter_ref", "TorqueLimiter"),
 ])
 def test_the_references_are_not_in_the_package(module, reference, name):
     assert not hasattr(importlib.import_module(module), name)

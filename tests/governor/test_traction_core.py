@@ -62,13 +62,14 @@ def _diff_scalars(ref: TractionEstimate, out: tuple) -> float:
 
 class Trio:
     """The Python reference, CoreTractionEstimator.update and the bare core's
-    update_scalars fed the same inputs; every step compared."""
+    update_scalars fed the same inputs; every step compared (``wrapper`` is
+    the CoreTractionEstimator)."""
 
     worst = 0.0  # largest difference seen by any instance
 
     def __init__(self, params: TractionEstimatorParams | None = None) -> None:
         self.py = TractionEstimator(params)
-        self.core = CoreTractionEstimator(params)
+        self.wrapper = CoreTractionEstimator(params)
         self.scalars = _core.TractionEstimator(core_params(self.py.params))
         self.steps = 0
         self.max_err = 0.0
@@ -80,7 +81,7 @@ class Trio:
         """One update of the three, compared; the reference's estimate and
         the bare core's scalars."""
         e = self.py.update(*args, **kw)
-        c = self.core.update(*args, **kw)
+        c = self.wrapper.update(*args, **kw)
         s = self.scalars.update_scalars(*args, **kw)
         d = max(_diff(e, c), _diff_scalars(e, s), _diff(e, self.scalars.estimate))
         assert d <= TOL, (self.steps, args, e, c, s)
@@ -91,10 +92,10 @@ class Trio:
 
     def reset(self, *args, **kw) -> None:
         self.py.reset(*args, **kw)
-        self.core.reset(*args, **kw)
+        self.wrapper.reset(*args, **kw)
         self.scalars.reset(*args, **kw)
         e = self.py.estimate
-        assert _diff(e, self.core.estimate) == 0.0
+        assert _diff(e, self.wrapper.estimate) == 0.0
         assert _diff(e, self.scalars.estimate) == 0.0
 
 
@@ -102,15 +103,19 @@ class Trio:
 
 class _GovernedTrio(Trio):
     """Stands in for CoreTractionEstimator inside
-    slipd.governed.replay_estimator: each update_scalars runs the three,
-    compared, and hands the replay the bare core's scalars (so it is the
-    core's run, as without the stand-in)."""
+    slipd.governed.replay_estimator: each ``core.update_scalars`` runs the
+    three, compared, and hands the replay the bare core's scalars (so it is
+    the core's run, as without the stand-in)."""
 
     runs: list["_GovernedTrio"] = []
 
     def __init__(self, params: TractionEstimatorParams | None = None) -> None:
         super().__init__(params)
         _GovernedTrio.runs.append(self)
+
+    @property
+    def core(self) -> "_GovernedTrio":
+        return self
 
     def update_scalars(self, *args, **kw) -> tuple:
         return self._step(*args, **kw)[1]
@@ -413,8 +418,9 @@ def test_wrapper_api_matches_the_reference():
     e = core.update(*args)
     assert e is held is core.estimate
     assert e == ref.update(*args)
-    # update_scalars returns the tuple; reading .estimate brings it up to date.
-    out = core.update_scalars(*args, fix_fresh=False)
+    # The bare core's update_scalars returns the tuple; reading .estimate
+    # brings the wrapper's estimate up to date.
+    out = core.core.update_scalars(*args, fix_fresh=False)
     ref.update(*args, fix_fresh=False)
     assert out == (ref.estimate.mu_hat[0], ref.estimate.mu_hat[1], ref.estimate.confidence[0],
                    ref.estimate.confidence[1], ref.estimate.body_speed_mps)
