@@ -696,6 +696,16 @@ class LogConfig:
     level: str = _choice("info", ("debug", "info", "warning", "error"))
 
 
+def _by_name(params_type: Any, *sections: Any, **derived: Any) -> Any:
+    """``params_type(...)`` with each of its fields that a section has (by
+    name) taken from that section, plus ``derived``; the rest at their
+    defaults."""
+    names = {f.name for f in dataclasses.fields(params_type)}
+    values = {f.name: getattr(sec, f.name) for sec in sections for f in dataclasses.fields(sec)
+              if f.name in names}
+    return params_type(**values, **derived)
+
+
 @dataclass(frozen=True)
 class Config:
     robot: RobotConfig = field(default_factory=RobotConfig)
@@ -780,21 +790,12 @@ class Config:
     def traction_params(self) -> Any:
         """The core's traction estimator parameters for this robot
         (``slipd._core.TractionEstimatorParams``, what the loop's Cycle takes):
-        the defaults with the robot's model and [governor]'s traction keys,
-        validated (ValueError names the parameter)."""
-        from slipd._core import TractionEstimatorParams, validate_traction_params
+        slipd.traction.TractionEstimatorParams with every field [robot] or
+        [governor] names taken from there, validated (ValueError names the
+        parameter)."""
+        from slipd.traction import TractionEstimatorParams, core_params
 
-        p = TractionEstimatorParams()
-        r, g = self.robot, self.governor
-        p.wheel_radius_m, p.track_m, p.mass_kg = r.wheel_radius_m, r.track_m, r.mass_kg
-        p.yaw_inertia_kg_m2, p.wheel_inertia_kg_m2 = r.yaw_inertia_kg_m2, r.wheel_inertia_kg_m2
-        p.wheel_viscous_nms, p.wheel_coulomb_nm = r.wheel_viscous_nms, r.wheel_coulomb_nm
-        p.body_drag_ns_per_m, p.yaw_drag_nms = r.body_drag_ns_per_m, r.yaw_drag_nms
-        p.driven_load_share, p.mu_prior = g.driven_load_share, g.mu_prior
-        p.slip_threshold, p.slip_speed_threshold_mps = g.slip_threshold, g.slip_speed_threshold_mps
-        p.slide_inertia_error, p.slide_mass_error = g.slide_inertia_error, g.slide_mass_error
-        validate_traction_params(p)
-        return p
+        return core_params(_by_name(TractionEstimatorParams, self.robot, self.governor))
 
     def compensation_params(self) -> Any:
         """The core's ``CompensationParams`` from [compensation] and
@@ -813,21 +814,13 @@ class Config:
         return p
 
     def governor_params(self) -> Any:
-        """slipd.governor.GovernorParams from [governor]."""
+        """slipd.governor.GovernorParams: every field [governor] names, and
+        the body drag per mass from [robot]."""
         from slipd.governor import GovernorParams
 
-        g = self.governor
-        return GovernorParams(
-            margin=g.margin, brake_margin=g.brake_margin, probe_gain=g.probe_gain,
-            lead_target_m=g.lead_target_m, lead_gain_1ps=g.lead_gain_1ps,
-            lead_max_m=g.lead_max_m, wait_decel_mps2=g.wait_decel_mps2,
-            driven_load_share=g.driven_load_share,
-            drag_per_mass_1ps=self.robot.body_drag_ns_per_m / self.robot.mass_kg,
-            probing=g.probing, mu_assured=g.mu_assured, grip_hold_m=g.grip_hold_m,
-            grip_fade_m=g.grip_fade_m, probe_accept=g.probe_accept, probe_lead_s=g.probe_lead_s,
-            probe_duration_s=g.probe_duration_s, probe_jerk_mps3=g.probe_jerk_mps3,
-            probe_min_speed_mps=g.probe_min_speed_mps,
-            probe_confidence_max=g.probe_confidence_max)
+        r = self.robot
+        return _by_name(GovernorParams, self.governor,
+                        drag_per_mass_1ps=r.body_drag_ns_per_m / r.mass_kg)
 
     def can_bus_config(self) -> dict[str, Any]:
         """interface/channel/bitrate merged with python-can's own configuration."""

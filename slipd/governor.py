@@ -68,11 +68,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from slipd import _core
+from slipd.params import to_core
 from slipd.trajectory import Trajectory
 
 __all__ = ["CoreGovernor", "GovernorOutput", "GovernorParams", "MuPrior"]
@@ -219,16 +220,6 @@ def _governor_tables(trajectory: Trajectory, dt_s: float,
         grid_spacing_m=length_m / (m - 1), length_m=length_m, duration_s=duration_s)
 
 
-def _core_params(p: GovernorParams) -> _core.GovernorParams:
-    """The same parameters as the core's plain struct (every field; a field
-    the core lacks raises AttributeError rather than being dropped)."""
-    cp = _core.GovernorParams()
-    for f in fields(p):
-        v = getattr(p, f.name)
-        setattr(cp, f.name, v if isinstance(v, bool) else float(v))
-    return cp
-
-
 class CoreGovernor:
     """The governor's law run by the C++ core (``slipd._core.Governor``,
     ``csrc/src/governor.cpp``). The reference implementation is
@@ -255,8 +246,8 @@ class CoreGovernor:
         self._core = _core.Governor(
             tb.s_m, tb.v_mps, tb.a_mps2, tb.x_m, tb.y_m, tb.theta_rad, tb.kappa_1pm,
             tb.dkappa_1pm2, tb.grid_x_m, tb.grid_y_m, tb.grid_cos, tb.grid_sin,
-            tb.grid_spacing_m, tb.length_m, tb.duration_s, self.dt_s, _core_params(self._params),
-            tb.grid_mu_prior)
+            tb.grid_spacing_m, tb.length_m, tb.duration_s, self.dt_s,
+            to_core(self._params, _core.GovernorParams), tb.grid_mu_prior)
         self._output = GovernorOutput()
         self._sync(self._core.output)
 

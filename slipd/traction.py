@@ -85,11 +85,11 @@ wrapper.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
 from slipd import _core
+from slipd.params import to_core
 
 __all__ = [
     "CoreTractionEstimator",
@@ -243,15 +243,12 @@ class TractionEstimate:
 def core_params(
     params: TractionEstimatorParams | _core.TractionEstimatorParams,
 ) -> _core.TractionEstimatorParams:
-    """The core's parameter struct with every field of ``params`` (a field the
-    core does not have raises AttributeError: the two definitions drifted).
-    A core struct (e.g. ``Config.traction_params()``) is returned as it is."""
+    """The core's parameter struct with every field of ``params``
+    (:func:`slipd.params.to_core`). A core struct (e.g.
+    ``Config.traction_params()``) is returned as it is."""
     if isinstance(params, _core.TractionEstimatorParams):
         return params
-    cp = _core.TractionEstimatorParams()
-    for f in dataclasses.fields(params):
-        setattr(cp, f.name, float(getattr(params, f.name)))
-    return cp
+    return to_core(params, _core.TractionEstimatorParams)
 
 
 class CoreTractionEstimator:
