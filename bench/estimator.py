@@ -1,5 +1,5 @@
 """The traction estimator on every floor and profile: the survey its one
-parameter set (issue 13, item 5) is chosen on.
+parameter set is chosen on.
 
 Each case is a straight line run through the daemon's period in C++
 (``slipd.simulation.run_cycle``) on a uniform floor (dry, wet, snow, ice),

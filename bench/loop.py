@@ -62,7 +62,7 @@ bare timer missed none and the daemon did) plus the details.
 four phases of S seconds: telemetry off, on, off, on (on: the Foxglove live
 view at decimation 10 with a client in another process subscribed to every
 channel, and the Prometheus endpoint scraped once a second), and reports the
-loop thread's CPU share off and on (``telemetry_ab`` in the JSON; issue 15's
+loop thread's CPU share off and on (``telemetry_ab`` in the JSON; the
 target: on adds < 2 % of a core). Measured (``--seconds 10 --telemetry-ab
 15``, load average ~3 on the 2 cores from other work): loop thread 18.9 /
 21.4 % off, 20.3 / 21.0 % on, +0.47 % of a core; the live thread itself
@@ -751,7 +751,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         # machine allows (null: the bare timer had none and the daemon some)
         "p99_jitter_over_bare_timer": _over(stats.period_jitter_p99_us, bare["p99"]),
         "miss_rate_over_bare_timer": _over(miss_rate, bare["miss_rate"]),
-        # issue 15: the loop thread's CPU share, telemetry off vs on (null: not run)
+        # the loop thread's CPU share, telemetry off vs on (null: not run)
         "telemetry_ab": ab,
         # the whole period, wake-up to the torques sent, mean [us]
         "cycle_us": cycle_us,

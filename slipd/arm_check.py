@@ -1,4 +1,4 @@
-"""``slipd drives``' checks, run by the daemon before it arms (issue 11 item 3).
+"""``slipd drives``' checks, run by the daemon before it arms.
 
 The loop thread owns the bus, so nothing here waits for an answer: when the
 supervisor opens, :meth:`ArmCheck.request` asks each ODrive for Get_Version

@@ -347,7 +347,7 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class CompensationConfig:
-    """Slip compensation in the kinematic loop (issue 13; the equations are in
+    """Slip compensation in the kinematic loop (the equations are in
     csrc/include/slipd/compensation.hpp and ARCHITECTURE.md): integral action
     on the along-track and cross-track errors, a velocity limit on the outer
     loop's command, wheel references divided by (1 - estimated slip)."""
@@ -506,7 +506,7 @@ class TelemetryConfig:
     recorder_s: float = _num(30.0, 1.0, 600.0, "s", "flight recorder length (per-cycle rows)")
     dump_on_fault: bool = _plain(True, "write the recorder to a file on every fault")
     directory: str | None = _path(None, "recordings (default: <state.directory>/recordings)")
-    # Recordings are MCAP files (slipd.telemetry); the rest is issue 15's
+    # Recordings are MCAP files (slipd.telemetry); the rest is the
     # optional live view and metrics, both off by default and on loopback.
     compression: str = _choice("zstd", ("zstd", "lz4", "none"),
                                "MCAP chunk compression of recordings")
@@ -551,7 +551,7 @@ class RecorderConfig:
 
 @dataclass(frozen=True)
 class GovernorConfig:
-    """Traction-aware references (issue 6; slipd.traction, slipd.governor)."""
+    """Traction-aware references (slipd.traction, slipd.governor)."""
 
     enabled: bool = _plain(True, "govern trajectories by the estimated grip (mu_hat is "
                            "estimated and reported either way)")
@@ -586,7 +586,7 @@ class GovernorConfig:
                                       "the real wheel may lack without a false slide")
     slide_mass_error: float = _num(0.3, 0.0, 0.9, "", "share of [robot] mass_kg the real robot "
                                    "may lack without a false slide")
-    # Grip before slip (issue 13; slipd.governor): braking planned from a
+    # Grip before slip (slipd.governor): braking planned from a
     # lower confidence bound on mu, and short deceleration probes before the
     # bound's braking curve binds.
     probing: bool = _plain(True, "plan braking from a lower confidence bound on mu and probe "
@@ -609,7 +609,7 @@ class GovernorConfig:
                                       "speed")
     probe_confidence_max: float = _num(0.25, 0.0, 1.0, "", "no probe while mu_hat's confidence "
                                        "is above this (a recent slide measured the floor)")
-    # The traction map (issue 13; slipd.traction_map): measured mu_hat by
+    # The traction map (slipd.traction_map): measured mu_hat by
     # floor position, the prior of the next pass, kept in the state directory.
     traction_map: bool = _plain(True, "remember mu_hat by floor position and plan the next "
                                 "pass's braking from it (<state.directory>/traction_map)")

@@ -18,7 +18,7 @@ reference speed ``v = lambda * ds/dtau``
   s_robot`` the arc-length lead over the robot's projection on the path, and
   ``v = 0`` once ``lead >= lead_max``.
 
-Grip before slip (issue 13; ``probing``, on by default). mu_hat falls only
+Grip before slip (``probing``, on by default). mu_hat falls only
 while a wheel slides, and a wheel cruising at constant speed never does, so
 the point estimate says nothing about the braking the stop at the goal will
 need. Braking is therefore planned from a lower confidence bound
@@ -99,7 +99,7 @@ class GovernorParams:
     wait_decel_mps2: float = 2.0      # how hard the reference may slow to wait for the robot
     mu_floor: float = 0.005           # mu_hat is clamped to [mu_floor, mu_cap]
     mu_cap: float = 2.0
-    # Grip before slip (issue 13): braking is planned from a lower confidence
+    # Grip before slip: braking is planned from a lower confidence
     # bound on mu, and a short deceleration probe finds out whether the floor
     # gives the braking the path ahead needs before it is needed.
     probing: bool = True              # plan braking from the bound and probe

@@ -1,5 +1,5 @@
 """Drive health in the loop: bus voltage and current, FET and motor
-temperatures and Iq, polled at a low rate (issue 11 item 4).
+temperatures and Iq, polled at a low rate.
 
 The drives send these only when asked (their ``*_msg_rate_ms`` are 0 by
 default and slipd leaves them so): the loop asks by RTR, one request in

@@ -5,11 +5,11 @@ controller set-up each one runs with.
 paper's experiment groups A (normal), B (damp) and C (icy) on the traction
 plant, a 1 m/s straight line with acceleration limits the floor can deliver;
 `ice-patch` crosses an icy strip at x in [2, 3] m on an otherwise dry floor.
-The model-error scenarios of issue 13 run the dry floor with a plant that
+The model-error scenarios run the dry floor with a plant that
 differs from what the controller is told: `radius-error` (true wheel radii
 3 % below the configured ones, the same as a steady 3 % slip), `payload`
 (mass and yaw inertia +30 %), and `dry-trapezoid` (no jerk limit, 3 m/s^2).
-`ice-tail` and `ice-tail-curve` (issue 13) meet ice while cruising, where only
+`ice-tail` and `ice-tail-curve` meet ice while cruising, where only
 the stop at the goal needs the grip: the last 2 m of a 5 m line, and the
 second half of a half circle.
 """
@@ -205,7 +205,7 @@ ICE_TAIL_CURVE_LIMITS = trajectory.MotionLimits(0.6, 1.0, 1.0, 4.0)
 ICE_TAIL_TAIL_S = 4.0
 
 FLOORS = ("floor-a", "floor-b", "floor-c", "ice-patch", "ice-tail", "ice-tail-curve")
-# The "rush" scenarios ask for more than the floor gives (issue 6); their
+# The "rush" scenarios ask for more than the floor gives; their
 # references run longer so a governed (slower) run still reaches the goal.
 RUSH_LIMITS = trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0)
 RUSH_TAIL_S = 8.0

@@ -27,7 +27,7 @@ The body observers themselves are driven by the torque balance with the
 (``dOmega/dt`` differenced and low-passed with ``wheel_accel_filter_tau_s``):
 the wheel-side load observer lags a torque step by ~50 ms, and a body
 observer driven by it trailed a 3 m/s^2 trapezoid by 0.1-0.2 m/s, which
-read as a slide on a dry floor (issue 13, item 5).
+read as a slide on a dry floor.
 
 The model need not be exact. A reflected wheel inertia or a mass below the
 configured one puts force into the body side that is not there: the speed
@@ -137,7 +137,7 @@ class TractionEstimatorParams:
     slip_speed_threshold_mps: float = 0.12
     slip_speed_floor_mps: float = 0.05  # eps in the slip denominator
     # A slide must push (force and slip speed of one sign), transmit at least
-    # slide_min_mu and hold for slide_confirm_s (issue 13, item 5).
+    # slide_min_mu and hold for slide_confirm_s.
     slide_min_mu: float = 0.02
     slide_confirm_s: float = 0.04
     slide_noise_sigmas: float = 4.0     # ... and clear this many sigma of the speed noise

@@ -1,4 +1,4 @@
-"""The traction map (issue 13): the floor's peak friction remembered by
+"""The traction map: the floor's peak friction remembered by
 position, so the next pass over a floor plans its braking from what the last
 one measured instead of finding the ice again.
 

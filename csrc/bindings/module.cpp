@@ -687,7 +687,7 @@ PYBIND11_MODULE(_core, m) {
                          ck = column(k, "kappa_1pm", n), cdk = column(dk, "dkappa_1pm2", n);
              const Array cgx = column(gx, "grid_x_m", m), cgy = column(gy, "grid_y_m", m),
                          cgc = column(gc, "grid_cos", m), cgs = column(gsn, "grid_sin", m);
-             // The traction map's grip on the grid (issue 13), optional.
+             // The traction map's grip on the grid, optional.
              Array cmu;
              if (!gmu.is_none()) cmu = column(gmu, "grid_mu_prior", m);
              const GovernorTables t{cs.data(), cv.data(), ca.data(), cx.data(), cy.data(),

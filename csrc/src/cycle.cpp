@@ -260,7 +260,7 @@ CycleStatus Cycle::step(const CycleInput& in, CycleOutput& out, double* row) {
     if (in.stopping && !g.stopping()) g.stop(stop_decel_mps2_);
     const double mu_l = tr_out_[0], mu_r = tr_out_[1], c_l = tr_out_[2], c_r = tr_out_[3];
     // The smaller wheel's grip and confidence; the grip in use (mu_shown) is
-    // what the floor has shown unless a wheel slides (issue 13's probing).
+    // what the floor has shown unless a wheel slides (the governor's probing).
     g.update(in.dt_s, estimator_.x_m(), estimator_.y_m(), tr_out_[4], mu_l < mu_r ? mu_l : mu_r,
              c_l < c_r ? c_l : c_r, tr_out_[5], tr_out_[6] != 0.0);
     const GovernorOutput& o = g.output();

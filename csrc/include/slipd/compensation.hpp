@@ -1,4 +1,4 @@
-// Slip compensation in the kinematic loop (issue 13 item 3), applied by the
+// Slip compensation in the kinematic loop, applied by the
 // Cycle between the paper's outer loop (Eq. 8-12) and its inner loop
 // (Eq. 13-20). The paper's Eq. 10 has proportional action only, so a steady
 // slip s (or a wheel radius off by the same ratio) leaves a steady lag

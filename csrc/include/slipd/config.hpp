@@ -39,8 +39,8 @@ enum class ControllerKind : std::uint8_t {
   kPD = 1,          // Kv*r only
   kNNNoRobust = 2,  // RBF network + Kv*r, no sliding term
   kCT = 3,          // computed torque with the nominal no-slip model + Kv*r
-  // kCT's nominal model + RBF network on the residual + Kv*r + sliding term
-  // (issue 13): the network learns only what the model lacks.
+  // kCT's nominal model + RBF network on the residual + Kv*r + sliding term:
+  // the network learns only what the model lacks.
   kNNResidual = 4,
 };
 

@@ -38,7 +38,7 @@ struct GovernorParams {
   double wait_decel_mps2 = 2.0;       // how hard the reference may slow to wait for the robot
   double mu_floor = 0.005;            // mu_hat is clamped to [mu_floor, mu_cap]
   double mu_cap = 2.0;
-  // Grip before slip (issue 13): braking planned from a lower confidence
+  // Grip before slip: braking planned from a lower confidence
   // bound on mu, deceleration probes before the bound's braking curve binds.
   bool probing = true;
   double mu_assured = 0.04;           // grip every floor is assumed to give (the bound's floor)
@@ -83,7 +83,7 @@ struct GovernorTables {
   double duration_s = 0.0;  // planned duration (tau stops there)
   double dt_s = 0.0;        // step of the per-tau grid
   // The traction map's remembered grip at each grid point (n_grid; inf:
-  // unknown); nullptr: no map (issue 13).
+  // unknown); nullptr: no map.
   const double* grid_mu_prior = nullptr;
 };
 

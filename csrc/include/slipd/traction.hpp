@@ -50,7 +50,7 @@ struct TractionEstimatorParams {
   double slip_speed_floor_mps = 0.05;      // eps in the slip denominator
   // A slide must push (force and slip speed of one sign), transmit at least
   // slide_min_mu and last slide_confirm_s: what the fixes' speed noise and a
-  // torque step's spin-up transient never do together (issue 13, item 5).
+  // torque step's spin-up transient never do together.
   double slide_min_mu = 0.02;
   double slide_confirm_s = 0.04;
   // ... and its slip speed must clear this many standard deviations of the
