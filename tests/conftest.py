@@ -1,7 +1,7 @@
 """The ``hil`` marker: tests that run a virtual robot or the daemon.
 
 A test is marked ``hil`` when it (its body, the fixtures it uses, or the
-helpers, helper modules and helper scripts they reach in tests/) builds a
+helpers, helper modules and scripts they reach in tests/ and bench/) builds a
 ``VirtualRobot``, a ``Supervisor``, a lockstep rig, or runs ``slipd
 virtual-robot`` / ``slipd demo`` / a ``--lockstep`` command. Found from the
 code at collection, so a new test needs no decorator; ``pytest -m "not hil"``
@@ -23,12 +23,13 @@ from typing import Any
 import pytest
 
 TESTS = Path(__file__).resolve().parent
+ROOT = TESTS.parent
 
 # Names whose use in a test's code means a virtual robot or the daemon runs.
 HIL_NAMES = frozenset({"VirtualRobot", "Supervisor", "Lockstep", "lockstep_rig"})
 # String constants that start one as a command (slipd's subcommands, options).
 HIL_STRINGS = frozenset({"virtual-robot", "demo", "--lockstep"})
-# The same, as text in a helper script a test runs (tests/**/*.py by path).
+# The same, as text in a script a test runs by path (tests/, bench/).
 HIL_TEXT = ("VirtualRobot(", "Supervisor(", "lockstep_rig", "\"virtual-robot\"")
 
 
@@ -65,7 +66,7 @@ class _Finder:
 
     def _obj(self, o: Any) -> bool:
         if isinstance(o, Path):
-            return (o.suffix == ".py" and o.resolve().is_relative_to(TESTS) and o.is_file()
+            return (o.suffix == ".py" and o.resolve().is_relative_to(ROOT) and o.is_file()
                     and any(t in o.read_text() for t in HIL_TEXT))
         if isinstance(o, types.ModuleType):
             if not _in_tests(o):
@@ -132,6 +133,11 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         # share a set-up run on one worker, so it is made once.
         if _shares_a_fixture(item):
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+    # Modules with hil tests (the long ones) first, each module's tests kept
+    # together and in order: the workers then finish on short tests, not on
+    # one long one started last.
+    slow = {i.nodeid.split("::")[0] for i in items if i.get_closest_marker("hil") is not None}
+    items.sort(key=lambda i: i.nodeid.split("::")[0] not in slow)
 
 
 def _refuse(what: str) -> Any:
