@@ -31,6 +31,7 @@ HIL_NAMES = frozenset({"VirtualRobot", "Supervisor", "Lockstep", "lockstep_rig"}
 HIL_STRINGS = frozenset({"virtual-robot", "demo", "--lockstep"})
 # The same, as text in a script a test runs by path (tests/, bench/).
 HIL_TEXT = ("VirtualRobot(", "Supervisor(", "lockstep_rig", "\"virtual-robot\"")
+LIBRARY = ("slipd.", "firmware_io.")
 
 
 def _in_tests(obj: Any) -> bool:
@@ -84,17 +85,29 @@ class _Finder:
             return any(self.obj(f) for f in (o.fget, o.fset) if f is not None)
         func = getattr(o, "__wrapped__", o)
         code = getattr(func, "__code__", None)
-        if code is None or not _in_tests(func):
+        if code is None:
+            return False
+        ours = _in_tests(func)
+        # slipd's and firmware_io's own functions are followed by name only
+        # (their strings are not commands): identify_lockstep runs a rig.
+        if not ours and not str(getattr(func, "__module__", "")).startswith(LIBRARY):
             return False
         glb = getattr(func, "__globals__", {})
         for c in _codes(code):
             names = set(c.co_names)
             if names & HIL_NAMES:
                 return True
-            if any(isinstance(k, str) and k in HIL_STRINGS for k in c.co_consts):
+            if ours and any(isinstance(k, str) and k in HIL_STRINGS for k in c.co_consts):
                 return True
             for n in names:
-                if n in glb and self.obj(glb[n]):
+                v = glb.get(n)
+                if v is None:
+                    continue
+                if isinstance(v, types.ModuleType):
+                    if ours and self.obj(v):
+                        return True
+                    continue
+                if (ours or isinstance(v, types.FunctionType)) and self.obj(v):
                     return True
         return False
 

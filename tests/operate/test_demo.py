@@ -93,7 +93,10 @@ def test_demo_figures_are_identical_on_an_idle_and_a_loaded_machine(tmp_path):
     png = tmp_path / "first" / "plots" / "slipd-demo.png"
     assert png.exists() or "no plot" in p.stdout
 
-    burners = _burn(os.cpu_count() or 2)
+    # Every core busy: a burner per core, less the other xdist workers' cores
+    # (they run tests meanwhile).
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    burners = _burn(max(1, (os.cpu_count() or 2) - (workers - 1)))
     try:
         _, again = _demo(tmp_path, "loaded", "--no-plot", "--mcap", str(tmp_path / "again.mcap"))
     finally:

@@ -20,7 +20,8 @@ def test_a_running_daemons_recording_is_written_by_a_child(make_rig, wait_until,
         raise AssertionError("the daemon's process wrote a recording itself")
 
     monkeypatch.setattr(mcap_writer, "write_mcap", not_here)
-    rig.run_for(0.5)
+    # Wait for the rows, not a time: a loaded machine runs fewer cycles in it.
+    wait_until(lambda: len(rig.sup.recorder) >= 300, 20.0, what="0.3 s of cycles recorded")
     rig.sup.record(seconds=0.3, name="child.mcap")
     wait_until(lambda: rig.sup.status()["recording"]["last_record"], 20.0,
                what="the recording")
