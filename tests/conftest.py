@@ -99,6 +99,11 @@ class _Finder:
                 return True
             if ours and any(isinstance(k, str) and k in HIL_STRINGS for k in c.co_consts):
                 return True
+            # A script loaded by file name ("rollout.py" under bench/ or tests/).
+            if ours and any(self.obj(d / k) for k in c.co_consts
+                            if isinstance(k, str) and k.endswith(".py") and "/" not in k
+                            for d in (ROOT / "bench", TESTS)):
+                return True
             for n in names:
                 v = glb.get(n)
                 if v is None:

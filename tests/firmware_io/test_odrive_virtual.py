@@ -425,7 +425,7 @@ def test_calibration_and_state_requests(wait_until, make_rig):
     assert rig.settle().axis_state is AxisState.CLOSED_LOOP_CONTROL
 
 
-def test_two_axes_share_one_host_bus(make_bus):
+def test_two_axes_share_one_host_bus(make_bus, wait_until):
     host = make_bus()
     drives = [VirtualODrive(make_bus(), n, heartbeat_period_s=0.02).start() for n in (0, 1)]
     left = ODriveAxis(host, 0, 10.0, 0.0625, direction=-1)
@@ -433,10 +433,10 @@ def test_two_axes_share_one_host_bus(make_bus):
     try:
         drives[0].set_feedback(1.0, 0.0)
         drives[1].set_feedback(2.0, 0.0)
-        t0 = time.monotonic()
-        for axis in (left, right):
-            assert axis.wait_for("encoder", 1.0, newer_than=t0)
-        assert left.snapshot().motor_pos_rev == 1.0 and right.snapshot().motor_pos_rev == 2.0
+        # An encoder frame composed before set_feedback may still arrive after
+        # it on a loaded machine: wait for the values, not for a frame.
+        wait_until(lambda: left.snapshot().motor_pos_rev == 1.0
+                   and right.snapshot().motor_pos_rev == 2.0, 2.0, what="both feedbacks")
         left.close()
         left.close()  # idempotent
         t1 = time.monotonic()
