@@ -124,7 +124,7 @@ def bench_sim(repeats: int) -> dict[str, float]:
 def bench_cycle(repeats: int) -> dict[str, float]:
     """The governed rush on ice (floor-c-rush, 14 s at 1 kHz) through
     simulate_cycle, and Cycle.step from Python on that run's measurements."""
-    from slipd import governed, simulation
+    from slipd import simulation
 
     sc = scenarios.build("floor-c-rush")
     n = sc.reference.shape[0]
@@ -133,7 +133,7 @@ def bench_cycle(repeats: int) -> dict[str, float]:
     walls = []
     for _ in range(repeats):
         ctrl = simulation.make_controller("nn", sc)
-        cyc = simulation.make_cycle(sc, ctrl, governed.estimator_params_for(sc))
+        cyc = simulation.make_cycle(sc, ctrl, simulation.estimator_params_for(sc))
         gov = CoreGovernor(sc.trajectory, sc.dt_s)
         cyc.set_governor(gov.core)
         plant, sensors = sc.make_plant(), slipd.SensorModel(sc.sensors)
@@ -153,7 +153,7 @@ def bench_cycle(repeats: int) -> dict[str, float]:
     per = []
     for _ in range(repeats):
         ctrl = simulation.make_controller("nn", sc)
-        cyc = simulation.make_cycle(sc, ctrl, governed.estimator_params_for(sc))
+        cyc = simulation.make_cycle(sc, ctrl, simulation.estimator_params_for(sc))
         gov = CoreGovernor(sc.trajectory, sc.dt_s)
         cyc.set_governor(gov.core)
         step = cyc.step
@@ -221,10 +221,10 @@ def bench_traction(repeats: int) -> dict[str, float]:
         plant.step((tau, tau), dt)
     py, core = TractionEstimator(), CoreTractionEstimator()
     t_py = time_updates(py.update, inputs, max(3, repeats // 2))
-    t_wrap = time_updates(core.update_scalars, inputs, repeats)
+    t_wrap = time_updates(core.update, inputs, repeats)
     t_core = time_updates(core.core.update_scalars, inputs, repeats)
     return {"traction_python_update_us": t_py * 1e6, "traction_core_scalars_us": t_core * 1e6,
-            "traction_wrapper_scalars_us": t_wrap * 1e6,
+            "traction_wrapper_update_us": t_wrap * 1e6,
             "traction_speedup_vs_python": t_py / t_core}
 
 
@@ -295,8 +295,8 @@ def main() -> int:
     print(f"  speed-up (update_scalars vs Python)  {gov['governor_speedup_vs_python']:7.1f} x")
     print("traction estimator update, median per update:")
     print(f"  C++ update_scalars {tr['traction_core_scalars_us']:9.2f} us   (bound, as the loop "
-          f"calls it; {tr['traction_wrapper_scalars_us']:.2f} us via "
-          "CoreTractionEstimator.update_scalars)")
+          f"calls it; {tr['traction_wrapper_update_us']:.2f} us via "
+          "CoreTractionEstimator.update, which fills the estimate)")
     print(f"  Python reference   {tr['traction_python_update_us']:9.2f} us")
     print(f"  speed-up           {tr['traction_speedup_vs_python']:9.1f} x")
     print("state estimator update (turning, slipping, a fix every 20 cycles), median per "

@@ -27,7 +27,7 @@ The body observers themselves are driven by the torque balance with the
 (``dOmega/dt`` differenced and low-passed with ``wheel_accel_filter_tau_s``):
 the wheel-side load observer lags a torque step by ~50 ms, and a body
 observer driven by it trailed a 3 m/s^2 trapezoid by 0.1-0.2 m/s, which
-read as a slide on a dry floor (issue 13, item 5).
+read as a slide on a dry floor.
 
 The model need not be exact. A reflected wheel inertia or a mass below the
 configured one puts force into the body side that is not there: the speed
@@ -104,11 +104,11 @@ wrapper.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
 from slipd import _core
+from slipd.params import to_core
 
 __all__ = [
     "CoreTractionEstimator",
@@ -156,7 +156,7 @@ class TractionEstimatorParams:
     slip_speed_threshold_mps: float = 0.12
     slip_speed_floor_mps: float = 0.05  # eps in the slip denominator
     # A slide must push (force and slip speed of one sign), transmit at least
-    # slide_min_mu and hold for slide_confirm_s (issue 13, item 5).
+    # slide_min_mu and hold for slide_confirm_s.
     slide_min_mu: float = 0.02
     slide_confirm_s: float = 0.04
     slide_noise_sigmas: float = 4.0     # ... and clear this many sigma of the speed noise
@@ -273,15 +273,12 @@ class TractionEstimate:
 def core_params(
     params: TractionEstimatorParams | _core.TractionEstimatorParams,
 ) -> _core.TractionEstimatorParams:
-    """The core's parameter struct with every field of ``params`` (a field the
-    core does not have raises AttributeError: the two definitions drifted).
-    A core struct (e.g. ``Config.traction_params()``) is returned as it is."""
+    """The core's parameter struct with every field of ``params``
+    (:func:`slipd.params.to_core`). A core struct (e.g.
+    ``Config.traction_params()``) is returned as it is."""
     if isinstance(params, _core.TractionEstimatorParams):
         return params
-    cp = _core.TractionEstimatorParams()
-    for f in dataclasses.fields(params):
-        setattr(cp, f.name, float(getattr(params, f.name)))
-    return cp
+    return to_core(params, _core.TractionEstimatorParams)
 
 
 class CoreTractionEstimator:
@@ -289,10 +286,10 @@ class CoreTractionEstimator:
     Python reference (tests/reference/traction_ref.py ``TractionEstimator``).
 
     :meth:`update` and :meth:`reset` refresh the one :class:`TractionEstimate`
-    object (as the reference does); :meth:`update_scalars` is the
-    real-time call, which returns the five numbers a loop needs and leaves that
-    object alone. Reading :attr:`estimate` refreshes it from the core, so it is
-    current after either kind of update.
+    object (as the reference does). A real-time loop calls the bare core's
+    ``update_scalars`` instead (:attr:`core`), which returns the five numbers
+    a loop needs and fills no object; reading :attr:`estimate` refreshes it
+    from the core, so it is current after either.
     """
 
     def __init__(self, params: TractionEstimatorParams | None = None) -> None:
@@ -308,9 +305,13 @@ class CoreTractionEstimator:
 
     @property
     def core(self) -> _core.TractionEstimator:
-        """The core estimator itself. Its ``update_scalars`` is
-        :meth:`update_scalars` without this class's Python frame (which costs
-        about as much as the update): bind it once in a loop."""
+        """The core estimator itself. Its ``update_scalars(dt_s, tau_l_nm,
+        tau_r_nm, omega_l_radps, omega_r_radps, x_m, y_m, yaw_rad,
+        yaw_rate_radps, fix_fresh=True)`` is :meth:`update` for a real-time
+        loop (bind it once: one core call with the GIL held, about a
+        microsecond) and returns ``(mu_hat_l, mu_hat_r, confidence_l,
+        confidence_r, body_speed_mps)`` after the update (the previous values
+        when the input was rejected)."""
         return self._core
 
     @property
@@ -363,31 +364,6 @@ class CoreTractionEstimator:
         return self._fill(self._core.update(dt_s, tau_l_nm, tau_r_nm, omega_l_radps,
                                             omega_r_radps, x_m, y_m, yaw_rad, yaw_rate_radps,
                                             fix_fresh))
-
-    def update_scalars(
-        self,
-        dt_s: float,
-        tau_l_nm: float,
-        tau_r_nm: float,
-        omega_l_radps: float,
-        omega_r_radps: float,
-        x_m: float,
-        y_m: float,
-        yaw_rad: float,
-        yaw_rate_radps: float,
-        fix_fresh: bool = True,
-    ) -> tuple[float, float, float, float, float]:
-        """The same update as :meth:`update` for a real-time loop: one core
-        call with the GIL held (about a microsecond), no estimate object.
-
-        Returns ``(mu_hat_l, mu_hat_r, confidence_l, confidence_r,
-        body_speed_mps)``: peak-friction estimates [-], their confidences in
-        [0, 1] and the along-track body speed [m/s], after the update (the
-        previous values when the input was rejected).
-        """
-        return self._core.update_scalars(  # type: ignore[no-any-return]
-            dt_s, tau_l_nm, tau_r_nm, omega_l_radps, omega_r_radps, x_m, y_m, yaw_rad,
-            yaw_rate_radps, fix_fresh)
 
     def _fill(self, c: _core.TractionEstimate) -> TractionEstimate:
         e = self._estimate

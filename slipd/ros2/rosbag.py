@@ -73,7 +73,7 @@ def write_rosbag(recording: str | os.PathLike[str], out_dir: str | os.PathLike[s
                  cfg: Config) -> dict[str, int]:
     """Write ``recording`` (a slipd MCAP recording) as the rosbag2 directory
     ``out_dir`` (which must not exist). Returns the message count per topic."""
-    from slipd.recorder import read_recording
+    from slipd.telemetry.recordings import read_recording
 
     doc = read_recording(recording)
     t = np.asarray(doc["columns"]["t_s"], dtype=float)

@@ -63,13 +63,14 @@ def _diff_scalars(ref: TractionEstimate, out: tuple) -> float:
 
 class Trio:
     """The Python reference, CoreTractionEstimator.update and the bare core's
-    update_scalars fed the same inputs; every step compared."""
+    update_scalars fed the same inputs; every step compared (``wrapper`` is
+    the CoreTractionEstimator)."""
 
     worst = 0.0  # largest difference seen by any instance
 
     def __init__(self, params: TractionEstimatorParams | None = None) -> None:
         self.py = TractionEstimator(params)
-        self.core = CoreTractionEstimator(params)
+        self.wrapper = CoreTractionEstimator(params)
         self.scalars = _core.TractionEstimator(core_params(self.py.params))
         self.steps = 0
         self.max_err = 0.0
@@ -81,7 +82,7 @@ class Trio:
         """One update of the three, compared; the reference's estimate and
         the bare core's scalars."""
         e = self.py.update(*args, **kw)
-        c = self.core.update(*args, **kw)
+        c = self.wrapper.update(*args, **kw)
         s = self.scalars.update_scalars(*args, **kw)
         d = max(_diff(e, c), _diff_scalars(e, s), _diff(e, self.scalars.estimate))
         assert d <= TOL, (self.steps, args, e, c, s)
@@ -92,10 +93,10 @@ class Trio:
 
     def reset(self, *args, **kw) -> None:
         self.py.reset(*args, **kw)
-        self.core.reset(*args, **kw)
+        self.wrapper.reset(*args, **kw)
         self.scalars.reset(*args, **kw)
         e = self.py.estimate
-        assert _diff(e, self.core.estimate) == 0.0
+        assert _diff(e, self.wrapper.estimate) == 0.0
         assert _diff(e, self.scalars.estimate) == 0.0
 
 
@@ -103,15 +104,19 @@ class Trio:
 
 class _GovernedTrio(Trio):
     """Stands in for CoreTractionEstimator inside
-    slipd.governed.replay_estimator: each update_scalars runs the three,
-    compared, and hands the replay the bare core's scalars (so it is the
-    core's run, as without the stand-in)."""
+    slipd.governed.replay_estimator: each ``core.update_scalars`` runs the
+    three, compared, and hands the replay the bare core's scalars (so it is
+    the core's run, as without the stand-in)."""
 
     runs: list["_GovernedTrio"] = []
 
     def __init__(self, params: TractionEstimatorParams | None = None) -> None:
         super().__init__(params)
         _GovernedTrio.runs.append(self)
+
+    @property
+    def core(self) -> "_GovernedTrio":
+        return self
 
     def update_scalars(self, *args, **kw) -> tuple:
         return self._step(*args, **kw)[1]
@@ -128,7 +133,7 @@ def test_closed_loop_run_agrees_step_by_step(monkeypatch, name, governor):
     sc = scenarios.build(name)
     res = governed.run(sc, governor=governor, duration_s=8.0)
     assert res.history["t"].shape[0] == 8000
-    mu = governed.replay_estimator(res.history, sc.dt_s, governed.estimator_params_for(sc))
+    mu = governed.replay_estimator(res.history, sc.dt_s, simulation.estimator_params_for(sc))
     (trio,) = _GovernedTrio.runs
     assert trio.steps == 8000
     assert trio.py.estimate.rejected == 0
@@ -157,7 +162,7 @@ def test_a_mismatched_plant_learns_its_gain_alike(monkeypatch, mass_factor, gain
     monkeypatch.setattr(governed, "CoreTractionEstimator", _GovernedTrio)
     sc = dataclasses.replace(scenarios.build("dry-trapezoid"), make_plant=make_plant)
     res = governed.run(sc, governor=True, duration_s=4.0)
-    governed.replay_estimator(res.history, sc.dt_s, governed.estimator_params_for(sc))
+    governed.replay_estimator(res.history, sc.dt_s, simulation.estimator_params_for(sc))
     (trio,) = _GovernedTrio.runs
     assert trio.steps == 4000
     lo, hi = gain_range
@@ -172,7 +177,7 @@ def test_replay_of_a_core_simulation_agrees(monkeypatch):
     # runs (cruising across ice-patch's strip no longer reads as a slide).
     sc = scenarios.build("floor-c-rush")
     res = simulation.run(sc, "nn")
-    params = governed.estimator_params_for(sc)
+    params = simulation.estimator_params_for(sc)
     governed.replay_estimator(res.history, sc.dt_s, params)
     (trio,) = _GovernedTrio.runs
     assert trio.steps == res.history["t"].shape[0]
@@ -441,8 +446,9 @@ def test_wrapper_api_matches_the_reference():
     e = core.update(*args)
     assert e is held is core.estimate
     assert e == ref.update(*args)
-    # update_scalars returns the tuple; reading .estimate brings it up to date.
-    out = core.update_scalars(*args, fix_fresh=False)
+    # The bare core's update_scalars returns the tuple; reading .estimate
+    # brings the wrapper's estimate up to date.
+    out = core.core.update_scalars(*args, fix_fresh=False)
     ref.update(*args, fix_fresh=False)
     assert out == (ref.estimate.mu_hat[0], ref.estimate.mu_hat[1], ref.estimate.confidence[0],
                    ref.estimate.confidence[1], ref.estimate.body_speed_mps)
