@@ -32,6 +32,7 @@ TUNING = {
     "fix_noise_tau_s", "wheel_accel_filter_tau_s", "grip_filter_tau_s", "sliding_tau_s",
     "peak_hold_tau_s", "raise_tau_s", "raise_ratio", "recover_ratio", "recover_slip",
     "recover_tau_s", "confidence_tau_s", "confidence_rise_tau_s", "coulomb_smoothing_radps",
+    "grip_gain_tau_s", "grip_gain_noise_m", "grip_gain_max",
 }
 
 CASES = [
