@@ -456,15 +456,6 @@ class ODriveAxis(WheelDriver):
 
     set_torque = set_motor_torque
 
-    def note_torque_sent(self, torque_nm: float) -> None:
-        """A Set_Input_Torque of this motor-side torque [N m] went out by
-        another path (firmware_io.odrive.torque_pair, both wheels in one
-        system call): the watchdog-feed bookkeeping of set_motor_torque()."""
-        with self._lock:
-            self._last_input = _TORQUE_INPUT
-            self._last_input_at = self._clock()
-            self._last_motor_torque = torque_nm
-
     def note_link_torque(self) -> None:
         """The link sent this axis's Set_Input_Torque (firmware_io.odrive.link):
         the watchdog-feed bookkeeping of set_motor_torque(), with the
