@@ -437,22 +437,7 @@ class ODriveAxis(WheelDriver):
         t = torque_nm
         if type(t) is not float or not -_F32_MAX <= t <= _F32_MAX:  # NaN fails too
             t = SetInputTorque(self.node_id, torque_nm).torque_nm
-        data = _TORQUE_STRUCT.pack(t)
-        sender = self._torque_sender
-        if sender is not None:
-            try:
-                sender(data)
-            except can.CanError as exc:
-                raise self._send_failed(SetInputTorque.NAME, exc) from exc
-        else:
-            self._send_message(
-                can.Message(arbitration_id=self._torque_arb_id, is_extended_id=False,
-                            data=data),
-                SetInputTorque.NAME)
-        with self._lock:
-            self._last_input = _TORQUE_INPUT
-            self._last_input_at = self._clock()
-            self._last_motor_torque = t
+        self._send_torque_payload(_TORQUE_STRUCT.pack(t), t)
 
     set_torque = set_motor_torque
 
@@ -471,6 +456,10 @@ class ODriveAxis(WheelDriver):
     def send_torque_frame(self, data: bytes) -> None:
         """Send a Set_Input_Torque payload the link encoded (a bus without
         a batch path, or a full socket buffer); feeds the watchdog."""
+        self._send_torque_payload(data, _TORQUE_STRUCT.unpack_from(data)[0])
+
+    def _send_torque_payload(self, data: bytes, motor_torque_nm: float) -> None:
+        # One send and one watchdog-feed bookkeeping for both torque paths.
         sender = self._torque_sender
         if sender is not None:
             try:
@@ -485,7 +474,7 @@ class ODriveAxis(WheelDriver):
         with self._lock:
             self._last_input = _TORQUE_INPUT
             self._last_input_at = self._clock()
-            self._last_motor_torque = _TORQUE_STRUCT.unpack_from(data)[0]
+            self._last_motor_torque = motor_torque_nm
 
     def wheel_to_motor_torque(self, wheel_torque_nm: float) -> float:
         return self.direction * wheel_torque_nm / self.gear_ratio
