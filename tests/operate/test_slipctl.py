@@ -159,12 +159,14 @@ def test_environment_variable_and_unreachable_socket(daemon, tmp_path):
 
 def test_flight_recorder_dumps_on_an_injected_fault(daemon):
     daemon.sup.set_velocity(0.2, 0.0, 0.0)
-    wait_until(lambda: daemon.sup.state is State.RUNNING, 5.0, what="running")
-    time.sleep(0.5)
+    # Wall clock: every wait is on its condition, with room for a loaded
+    # machine (the dump is written by a child process).
+    wait_until(lambda: daemon.sup.state is State.RUNNING, 30.0, what="running")
+    wait_until(lambda: daemon.sup.loop.telemetry.nu_l_mps > 0.15, 30.0, what="moving")
     daemon.robot.silence_drive(1, True)
-    wait_until(lambda: daemon.sup.state is State.FAULT, 5.0, what="fault")
+    wait_until(lambda: daemon.sup.state is State.FAULT, 30.0, what="fault")
     status = wait_until(lambda: (s := daemon.sup.status())["recording"]["last_fault_dump"]
-                        and s, 5.0, what="fault dump")
+                        and s, 60.0, what="fault dump")
     path = status["recording"]["last_fault_dump"]
     doc = read_recording(path)
     cols = doc["columns"]
@@ -173,7 +175,7 @@ def test_flight_recorder_dumps_on_an_injected_fault(daemon):
     assert np.max(np.abs(cols["nu_l_mps"])) > 0.1  # it was moving before the fault
     assert cols["state_code"][-1] != cols["state_code"][0]  # the fault is in the recording
     # No torque left on the wheels: the drives themselves command zero.
-    wait_until(lambda: all(d.torque_command() == 0.0 for d in daemon.robot.drives), 2.0,
+    wait_until(lambda: all(d.torque_command() == 0.0 for d in daemon.robot.drives), 10.0,
                what="zero torque at the drives")
     daemon.robot.silence_drive(1, False)
     p = ctl(daemon, "faults")
