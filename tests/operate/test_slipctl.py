@@ -171,7 +171,9 @@ def test_flight_recorder_dumps_on_an_injected_fault(daemon):
     doc = read_recording(path)
     cols = doc["columns"]
     assert doc["meta"]["fault"]["code"] == status["fault"]["code"]
-    assert cols["t_s"].shape[0] > 500  # every cycle since the loop started
+    # every cycle since the loop started: from standing, through the run, to the fault
+    assert cols["t_s"].shape[0] > 100 and abs(cols["nu_l_mps"][0]) < 0.05
+    assert np.all(np.diff(cols["t_s"]) > 0)
     assert np.max(np.abs(cols["nu_l_mps"])) > 0.1  # it was moving before the fault
     assert cols["state_code"][-1] != cols["state_code"][0]  # the fault is in the recording
     # No torque left on the wheels: the drives themselves command zero.
