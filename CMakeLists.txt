@@ -73,7 +73,15 @@ set_source_files_properties(csrc/src/governor.cpp csrc/src/estimator.cpp csrc/sr
 
 if(SKBUILD)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core MODULE csrc/bindings/module.cpp)
+  pybind11_add_module(_core MODULE
+    csrc/bindings/module.cpp
+    csrc/bindings/controller.cpp
+    csrc/bindings/estimation.cpp
+    csrc/bindings/governor.cpp
+    csrc/bindings/timer.cpp
+    csrc/bindings/cycle.cpp
+    csrc/bindings/sim.cpp
+    csrc/bindings/io.cpp)
   target_link_libraries(_core PRIVATE slipd_core)
   target_compile_definitions(_core PRIVATE SLIPD_VERSION="${PROJECT_VERSION}")
   install(TARGETS _core LIBRARY DESTINATION slipd)
