@@ -35,40 +35,56 @@ endif()
 find_package(Eigen3 3.4 CONFIG REQUIRED)
 message(STATUS "slipd: Eigen ${Eigen3_VERSION} from ${Eigen3_DIR}")
 
-# Core library: the controller, plants, sensors, simulator, timer, state and
-# traction estimators and reference governor. No Python in here, so it can be linked into a C++
-# daemon or test directly.
-add_library(slipd_core STATIC
-  csrc/src/kinematics.cpp
-  csrc/src/controller.cpp
-  csrc/src/friction.cpp
-  csrc/src/paper_plant.cpp
-  csrc/src/traction_plant.cpp
-  csrc/src/traction.cpp
-  csrc/src/sensors.cpp
-  csrc/src/sim.cpp
-  csrc/src/timer.cpp
-  csrc/src/estimator.cpp
-  csrc/src/governor.cpp
-  csrc/src/compensation.cpp
-  csrc/src/cycle.cpp
-  csrc/src/frame_io.cpp
-  csrc/src/drive_link.cpp
-  csrc/src/wit.cpp
-  csrc/src/rt_loop.cpp)
-target_include_directories(slipd_core PUBLIC csrc/include)
+# Two libraries, no Python in either, so each can be linked into a C++ daemon
+# or test directly. slipd_core is the real-time core: kinematics, controller,
+# state and traction estimators, governor, compensation, the Cycle, timer, CAN
+# frame I/O, the drive link, the WIT stream and the real-time loop. slipd_sim
+# is the simulation on top of it: friction surfaces, the plants, sensor models
+# and the closed loops. Each has its own include directory and the core's
+# targets see only the core's, so a core file that includes a simulation
+# header does not compile (tests/core/test_layers.py checks the sources too).
+set(SLIPD_CORE_SOURCES
+  csrc/src/core/kinematics.cpp
+  csrc/src/core/controller.cpp
+  csrc/src/core/traction.cpp
+  csrc/src/core/timer.cpp
+  csrc/src/core/estimator.cpp
+  csrc/src/core/governor.cpp
+  csrc/src/core/compensation.cpp
+  csrc/src/core/cycle.cpp
+  csrc/src/core/frame_io.cpp
+  csrc/src/core/drive_link.cpp
+  csrc/src/core/wit.cpp
+  csrc/src/core/rt_loop.cpp)
+set(SLIPD_SIM_SOURCES
+  csrc/src/sim/friction.cpp
+  csrc/src/sim/paper_plant.cpp
+  csrc/src/sim/traction_plant.cpp
+  csrc/src/sim/sensors.cpp
+  csrc/src/sim/sim.cpp)
 find_package(Threads REQUIRED)
-target_link_libraries(slipd_core PUBLIC Eigen3::Eigen Threads::Threads)
 # -fno-math-errno lets sqrt inline; it changes no result.
-target_compile_options(slipd_core PRIVATE -Wall -Wextra -Wpedantic -fno-math-errno)
+set(SLIPD_WARNINGS -Wall -Wextra -Wpedantic -fno-math-errno)
+
+add_library(slipd_core STATIC ${SLIPD_CORE_SOURCES})
+target_include_directories(slipd_core PUBLIC csrc/include/core)
+target_link_libraries(slipd_core PUBLIC Eigen3::Eigen Threads::Threads)
+target_compile_options(slipd_core PRIVATE ${SLIPD_WARNINGS})
 target_compile_definitions(slipd_core PUBLIC EIGEN_MPL2_ONLY)
-# The governor, the estimators and the cycle are ports of slipd/governor.py,
-# slipd/estimation.py, slipd/traction.py and slipd/loop.py that must agree with them to
-# rounding: no fused multiply-adds, so each operation rounds as in CPython
-# (matters once someone builds with -march supporting FMA).
-set_source_files_properties(csrc/src/governor.cpp csrc/src/estimator.cpp csrc/src/traction.cpp
-  csrc/src/compensation.cpp
-  csrc/src/cycle.cpp
+
+add_library(slipd_sim STATIC ${SLIPD_SIM_SOURCES})
+target_include_directories(slipd_sim PUBLIC csrc/include/sim)
+target_link_libraries(slipd_sim PUBLIC slipd_core)
+target_compile_options(slipd_sim PRIVATE ${SLIPD_WARNINGS})
+
+# The governor, the estimators and the cycle are ports of the Python references
+# (tests/reference/) that must agree with them to rounding: no fused
+# multiply-adds, so each operation rounds as in CPython (matters once someone
+# builds with -march supporting FMA).
+set_source_files_properties(csrc/src/core/governor.cpp csrc/src/core/estimator.cpp
+  csrc/src/core/traction.cpp
+  csrc/src/core/compensation.cpp
+  csrc/src/core/cycle.cpp
   PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 if(SKBUILD)
@@ -82,7 +98,7 @@ if(SKBUILD)
     csrc/bindings/cycle.cpp
     csrc/bindings/sim.cpp
     csrc/bindings/io.cpp)
-  target_link_libraries(_core PRIVATE slipd_core)
+  target_link_libraries(_core PRIVATE slipd_sim)
   target_compile_definitions(_core PRIVATE SLIPD_VERSION="${PROJECT_VERSION}")
   install(TARGETS _core LIBRARY DESTINATION slipd)
 endif()
@@ -90,13 +106,9 @@ endif()
 if(SLIPD_BUILD_TESTS)
   # The same sources built with Eigen's run-time malloc guard and a counting
   # global operator new: the hot paths must not allocate.
-  add_executable(slipd_alloc_check csrc/tests/alloc_check.cpp
-    csrc/src/kinematics.cpp csrc/src/controller.cpp csrc/src/friction.cpp
-    csrc/src/paper_plant.cpp csrc/src/traction_plant.cpp csrc/src/sensors.cpp
-    csrc/src/sim.cpp csrc/src/timer.cpp csrc/src/estimator.cpp csrc/src/governor.cpp
-    csrc/src/traction.cpp csrc/src/compensation.cpp csrc/src/cycle.cpp
-    csrc/src/frame_io.cpp csrc/src/drive_link.cpp csrc/src/wit.cpp csrc/src/rt_loop.cpp)
-  target_include_directories(slipd_alloc_check PRIVATE csrc/include)
+  add_executable(slipd_alloc_check csrc/tests/alloc_check.cpp ${SLIPD_CORE_SOURCES}
+    ${SLIPD_SIM_SOURCES})
+  target_include_directories(slipd_alloc_check PRIVATE csrc/include/core csrc/include/sim)
   target_link_libraries(slipd_alloc_check PRIVATE Eigen3::Eigen Threads::Threads)
   target_compile_definitions(slipd_alloc_check PRIVATE EIGEN_RUNTIME_NO_MALLOC)
   # Keep eigen_assert live in this build so the no-malloc guard can fire.

@@ -7,7 +7,7 @@ an exception; each sent frame is a system call of its own. On the 2-core
 bench machine that was 60 us a period to drain ~1.2 frames and 48 us for the
 two sends, a third of the loop's CPU. :class:`slipd._core.FrameIo` does a
 drain in one ``recvmmsg()`` and both sends in one ``sendmmsg()``, decoding
-and encoding in C++ (``csrc/src/frame_io.cpp``).
+and encoding in C++ (``csrc/src/core/frame_io.cpp``).
 
 It works on the descriptors of two kinds of bus:
 

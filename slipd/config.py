@@ -348,7 +348,7 @@ class ControllerConfig:
 @dataclass(frozen=True)
 class CompensationConfig:
     """Slip compensation in the kinematic loop (the equations are in
-    csrc/include/slipd/compensation.hpp and ARCHITECTURE.md): integral action
+    csrc/include/core/slipd/compensation.hpp and ARCHITECTURE.md): integral action
     on the along-track and cross-track errors, a velocity limit on the outer
     loop's command, wheel references divided by (1 - estimated slip)."""
 

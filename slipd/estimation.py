@@ -27,7 +27,7 @@ gyro rate, low-passed with ``slip_filter_tau_s``. Below 5 cm/s slip is
 undefined (0/0) and reported as 0.
 
 The daemon runs :class:`CoreEstimator`: these equations in the C++ core
-(csrc/src/estimator.cpp). Their readable Python form, the reference the core
+(csrc/src/core/estimator.cpp). Their readable Python form, the reference the core
 is tested against and benchmarked by, is ``tests/reference/estimator_ref.py``
 (``Estimator``, not part of the package), at ten times the cost per cycle.
 """

@@ -57,7 +57,7 @@ sample for sample (to rounding), so feasible references are left untouched
 backwards; bad inputs (NaN, negative or zero mu, NaN pose) fall back to safe
 values and every output is finite.
 
-:class:`CoreGovernor` runs the law in the C++ core (``csrc/src/governor.cpp``)
+:class:`CoreGovernor` runs the law in the C++ core (``csrc/src/core/governor.cpp``)
 for the daemon's 1 kHz loop and the simulations, on the tables
 :func:`_governor_tables` builds. Its reference implementation, a plain Python
 per-step object, is ``ReferenceGovernor`` in ``tests/reference/governor_ref.py``
@@ -222,7 +222,7 @@ def _governor_tables(trajectory: Trajectory, dt_s: float,
 
 class CoreGovernor:
     """The governor's law run by the C++ core (``slipd._core.Governor``,
-    ``csrc/src/governor.cpp``). The reference implementation is
+    ``csrc/src/core/governor.cpp``). The reference implementation is
     ``ReferenceGovernor`` in tests/reference/governor_ref.py (the same tables,
     branches and floating-point operations, so the two agree to rounding; the
     core costs a fraction of it per period).

@@ -105,7 +105,7 @@ def split_rows(raw: np.ndarray, columns: list[tuple[str, int, int]]) -> dict[str
 
 def compensation_for(scenario: Scenario, enabled: bool = True) -> _core.CompensationParams:
     """The daemon's default [compensation] (integral action, velocity limit,
-    slip correction; csrc/include/slipd/compensation.hpp) for ``scenario``:
+    slip correction; csrc/include/core/slipd/compensation.hpp) for ``scenario``:
     the velocity limit at its trajectory's v_max."""
     from slipd import config
 

@@ -1,7 +1,7 @@
 """The learnt steady slip, kept across restarts like the weights and the
 traction map.
 
-The estimator's steady-slip channel (csrc/include/slipd/estimator.hpp) learns
+The estimator's steady-slip channel (csrc/include/core/slipd/estimator.hpp) learns
 the slip that stays: a wheel radius that is not the configured one, a
 floor's constant creep. A daemon that forgot it at every restart would run
 its first line with the lag the kinematic compensation exists to remove

@@ -93,7 +93,7 @@ Bad inputs (NaN/inf, dt <= 0) leave the state unchanged and are counted in
 ``[mu_floor, mu_prior]``.
 
 :class:`CoreTractionEstimator` runs it in the C++ core
-(``csrc/src/traction.cpp``), for the daemon's loop and the simulations. The
+(``csrc/src/core/traction.cpp``), for the daemon's loop and the simulations. The
 reference implementation, in Python, is ``TractionEstimator`` in
 ``tests/reference/traction_ref.py`` (not part of the package; the same
 arithmetic in the same order, and the core agrees with it to rounding, see

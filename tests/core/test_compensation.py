@@ -1,4 +1,4 @@
-"""The kinematic loop's slip compensation (csrc/include/slipd/compensation.hpp):
+"""The kinematic loop's slip compensation (csrc/include/core/slipd/compensation.hpp):
 the core against its Python reference, what each term does, and the Cycle
 with it on and off."""
 

@@ -1,4 +1,4 @@
-"""CoreGovernor (the law in C++, csrc/src/governor.cpp) against the reference
+"""CoreGovernor (the law in C++, csrc/src/core/governor.cpp) against the reference
 implementation ReferenceGovernor (tests/reference/governor_ref.py), step by
 step on the same inputs: every output field agrees to 1e-9 (the port keeps
 Python's operation order, so in practice they agree bit for bit)."""

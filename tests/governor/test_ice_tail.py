@@ -1,7 +1,7 @@
 """Issue 13, grip before slip: ice met while cruising (`ice-tail`,
 `ice-tail-curve`), where only the stop at the goal needs the grip. Braking
 is planned from a lower confidence bound on mu and a deceleration probe finds
-the ice before the stop needs it (slipd.governor, csrc/src/governor.cpp).
+the ice before the stop needs it (slipd.governor, csrc/src/core/governor.cpp).
 
 Measured (nn, slipd sim, library estimator defaults):
 

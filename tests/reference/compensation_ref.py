@@ -1,4 +1,4 @@
-"""The kinematic loop's slip compensation (csrc/include/slipd/compensation.hpp)
+"""The kinematic loop's slip compensation (csrc/include/core/slipd/compensation.hpp)
 in plain Python: the same equations in the same order, for the differential
 test of the core's KinematicCompensator.
 

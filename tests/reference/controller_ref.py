@@ -1,7 +1,7 @@
 """The controller of Wang et al. (CJME 2019), written out in plain NumPy.
 
-Same equations and the same order of operations as csrc/src/kinematics.cpp and
-csrc/src/controller.cpp, with none of their machinery: this is what the C++ core
+Same equations and the same order of operations as csrc/src/core/kinematics.cpp and
+csrc/src/core/controller.cpp, with none of their machinery: this is what the C++ core
 is tested against, and the baseline it is benchmarked against.
 """
 

@@ -1,6 +1,6 @@
 """The Python reference of the daemon's state estimator (pose, body velocity,
 wheel slip): the readable form of the equations that ``slipd.estimation``
-describes and ``slipd.estimation.CoreEstimator`` (csrc/src/estimator.cpp)
+describes and ``slipd.estimation.CoreEstimator`` (csrc/src/core/estimator.cpp)
 computes for the daemon. The differential tests hold the core to it
 (tests/supervisor/test_estimator_core.py, to 1e-12), and bench/core.py uses it
 as the baseline. Not part of the runtime package: change both together.

@@ -1,6 +1,6 @@
 """The Python reference of the traction-aware reference governor: the readable
 form of the law that ``slipd.governor`` describes and
-``slipd.governor.CoreGovernor`` (csrc/src/governor.cpp: the same tables,
+``slipd.governor.CoreGovernor`` (csrc/src/core/governor.cpp: the same tables,
 branches and operation order) runs for the daemon. The differential tests
 hold the core to it (tests/governor/test_governor_core.py), and bench/core.py
 uses it as the baseline. Not part of the runtime package: change both

@@ -1,4 +1,4 @@
-"""The Cycle's torque limiter (csrc/src/cycle.cpp), written out in Python.
+"""The Cycle's torque limiter (csrc/src/core/cycle.cpp), written out in Python.
 
 The same clamps in the same order as the core's, to test it against
 (tests/core/test_cycle.py composes it with the other reference parts).

@@ -1,6 +1,6 @@
 """The Python reference of the per-wheel peak-friction estimator: the readable
 form of the law that ``slipd.traction`` describes and
-``slipd.traction.CoreTractionEstimator`` (csrc/src/traction.cpp, the same
+``slipd.traction.CoreTractionEstimator`` (csrc/src/core/traction.cpp, the same
 arithmetic in the same order) computes for the daemon. The differential tests
 hold the core to it (tests/governor/test_traction_core.py), and bench/core.py
 uses it as the baseline. Not part of the runtime package: change both
@@ -23,7 +23,7 @@ __all__ = ["TractionEstimator"]
 # are 3 w h, 3 w^2 h, w^3 h: at w h = 0.25 the first is 0.75, still < 1).
 _FIX_GAP_BANDWIDTH = 0.25
 # Along-track speed noise per (RMS innovation x w sqrt(w h)) of that observer
-# with white fix noise (csrc/src/traction.cpp kSpeedNoisePerInnovation).
+# with white fix noise (csrc/src/core/traction.cpp kSpeedNoisePerInnovation).
 _SPEED_NOISE_PER_INNOVATION = 1.36
 # An innovation counts at most this much into the noise estimate [m].
 _INNOVATION_CLIP_M = 0.05
