@@ -89,7 +89,9 @@ set_source_files_properties(csrc/src/core/governor.cpp csrc/src/core/estimator.c
 
 if(SKBUILD)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core MODULE
+  # The compiled core is a top-level module of its own, slipd_core: the bottom
+  # layer that slipd, firmware_io and hil import.
+  pybind11_add_module(slipd_core_ext MODULE
     csrc/bindings/module.cpp
     csrc/bindings/controller.cpp
     csrc/bindings/estimation.cpp
@@ -98,9 +100,10 @@ if(SKBUILD)
     csrc/bindings/cycle.cpp
     csrc/bindings/sim.cpp
     csrc/bindings/io.cpp)
-  target_link_libraries(_core PRIVATE slipd_sim)
-  target_compile_definitions(_core PRIVATE SLIPD_VERSION="${PROJECT_VERSION}")
-  install(TARGETS _core LIBRARY DESTINATION slipd)
+  set_target_properties(slipd_core_ext PROPERTIES OUTPUT_NAME slipd_core)
+  target_link_libraries(slipd_core_ext PRIVATE slipd_sim)
+  target_compile_definitions(slipd_core_ext PRIVATE SLIPD_VERSION="${PROJECT_VERSION}")
+  install(TARGETS slipd_core_ext LIBRARY DESTINATION .)
 endif()
 
 if(SLIPD_BUILD_TESTS)

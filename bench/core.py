@@ -14,7 +14,7 @@
    ReferenceGovernor.update (tests/reference) against
    CoreGovernor.update_scalars (the same law in C++, what the daemon's loop
    calls) on the same inputs.
-5. The daemon's whole period in the core (slipd._core.Cycle: state
+5. The daemon's whole period in the core (slipd_core.Cycle: state
    estimator, traction estimator, governor, controller, limiter): the
    governed closed loop simulate_cycle on the traction plant at 1 kHz
    (governed_sim_realtime_factor, target >= 1000) and one Cycle.step called
@@ -44,6 +44,7 @@ from reference.governor_ref import ReferenceGovernor  # noqa: E402
 from reference.traction_ref import TractionEstimator  # noqa: E402
 
 import slipd  # noqa: E402
+import slipd_core  # noqa: E402
 from slipd import scenarios, trajectory  # noqa: E402
 from slipd.governor import CoreGovernor  # noqa: E402
 from slipd.traction import CoreTractionEstimator  # noqa: E402
@@ -138,18 +139,18 @@ def bench_cycle(repeats: int) -> dict[str, float]:
         cyc.set_governor(gov.core)
         plant, sensors = sc.make_plant(), slipd.SensorModel(sc.sensors)
         t0 = time.perf_counter()
-        prow, crow, steps = slipd._core.simulate_cycle(cyc, plant, sensors, None, n, sc.dt_s,
-                                                       fix_sigma)
+        prow, crow, steps = slipd_core.simulate_cycle(cyc, plant, sensors, None, n, sc.dt_s,
+                                                      fix_sigma)
         walls.append(time.perf_counter() - t0)
         assert steps == n
     wall = statistics.median(walls)
 
     # One step from Python, as a loop would call it, on the recorded inputs.
-    cols = {name: (o, w) for name, o, w in slipd._core.CYCLE_COLUMNS}
+    cols = {name: (o, w) for name, o, w in slipd_core.CYCLE_COLUMNS}
     o_nu = cols["nu_meas"][0]
     inputs = [(float(prow[k, 0]), sc.dt_s, float(crow[k, o_nu]), float(crow[k, o_nu + 1]),
                float(prow[k, 6]), 0.0) for k in range(4000)]
-    row = np.empty(slipd._core.CYCLE_WIDTH)
+    row = np.empty(slipd_core.CYCLE_WIDTH)
     per = []
     for _ in range(repeats):
         ctrl = simulation.make_controller("nn", sc)

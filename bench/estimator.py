@@ -34,12 +34,12 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
-from slipd._core import SURFACES, Floor
 
 from slipd import scenarios, trajectory
 from slipd.simulation import run_cycle
+from slipd_core import SURFACES, Floor
 
-FLOORS = ("dry", "wet", "snow", "ice")  # keys of slipd._core.SURFACES
+FLOORS = ("dry", "wet", "snow", "ice")  # keys of slipd_core.SURFACES
 ACCELS_MPS2 = (0.5, 1.0, 2.0, 3.0)
 FIX_RATES_HZ = (10.0, 20.0, 50.0)
 LINE_M = 3.0
@@ -50,7 +50,7 @@ SLIDE_EVAL_S = 1.0
 
 @dataclass(frozen=True)
 class Case:
-    floor: str           # a key of slipd._core.SURFACES
+    floor: str           # a key of slipd_core.SURFACES
     accel_mps2: float
     jerk_limited: bool
     fix_rate_hz: float
@@ -97,7 +97,7 @@ def _slide_slip(surface: str, share: float = 0.95) -> float:
 
 def run_case(case: Case, estimator_params, governor_params=None) -> dict[str, float]:
     """One case's figures (see the module docstring)."""
-    from firmware_io.virtual.robot import default_sensor_params
+    from slipd.scenarios import virtual_robot_sensor_params
 
     limits = trajectory.MotionLimits(V_MAX_MPS, case.accel_mps2, case.accel_mps2,
                                      4.0 * case.accel_mps2 if case.jerk_limited else math.inf)
@@ -107,7 +107,7 @@ def run_case(case: Case, estimator_params, governor_params=None) -> dict[str, fl
     # Standstill first: the reference holds the start pose for REST_S.
     head = np.repeat(sc.reference[:1], int(round(REST_S / sc.dt_s)), axis=0)
     head[:, 3:] = 0.0
-    s = default_sensor_params()
+    s = virtual_robot_sensor_params()
     s.position_noise_m = case.fix_noise_m
     s.position_period_steps = max(1, round(1.0 / (case.fix_rate_hz * sc.dt_s)))
     s.delay_steps = 1

@@ -170,8 +170,8 @@ def cia402_bus_load(rate_hz: float, bitrate: int, seconds: float) -> dict:
     import can
 
     from firmware_io.cia402.busload import cyclic_load, dc_link_every, measured_load
+    from hil.lockstep import lockstep_rig
     from slipd.config import DrivesConfig
-    from slipd.lockstep import lockstep_rig
     from slipd.safety import State
 
     # with the two nodes' DC link TPDOs (one per [drives] health_poll_period_s)

@@ -177,7 +177,7 @@ print(json.dumps({"p50": jit[len(jit) // 2], "p99": jit[int(0.99 * len(jit))], "
 # rate, spin and scheduling as the daemon's loop, in a process of its own.
 _BARE_TIMER = r"""
 import json, os, sys, time
-from slipd._core import RateTimer
+from slipd_core import RateTimer
 from slipd.loop import apply_realtime
 rate, seconds, spin_us, prio = (float(a) for a in sys.argv[1:5])
 cpus = [int(c) for c in sys.argv[5].split(",") if c]
@@ -220,7 +220,7 @@ _TRANSPORT_FLOOR = r"""
 import json, subprocess, sys, time
 from firmware_io.bus import open_bus
 from firmware_io.frame_batch import batch_io
-from slipd._core import RateTimer
+from slipd_core import RateTimer
 from slipd.loop import apply_realtime
 rate, seconds, group, prio, echo_code = (float(sys.argv[1]), float(sys.argv[2]), sys.argv[3],
                                          int(sys.argv[4]), sys.argv[5])
@@ -361,7 +361,7 @@ def _keep_driving(sup: Any) -> str:
     """Start another circle if the last one ended, after a reset if an
     earlier phase faulted (a phase measures the loop driving); returns the
     state before."""
-    from slipd.lockstep import heard_from
+    from hil.lockstep import heard_from
     from slipd.safety import State
 
     state = sup.state
@@ -638,7 +638,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         robot = _RobotProcess(args.encoder_period_s, os.path.join(state_dir, "imu0"))
         cfg = _config(GROUP, "udp_multicast", robot.imu_path, state_dir, args)
     else:
-        from firmware_io.virtual.robot import VirtualRobot
+        from hil.robot import VirtualRobot
 
         robot = VirtualRobot(floor="floor-a", can_channel="bench-loop", seed=3,
                              encoder_period_s=args.encoder_period_s).start()

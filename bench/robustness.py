@@ -115,8 +115,8 @@ def run_one(case: str, scenario: str, controller: str, model: str, governed: boo
             robot: dict[str, float] | None, compensation: bool | None = None
             ) -> dict[str, Any]:
     """One lockstep run: the row of the matrix (see the module docstring)."""
+    from hil.lockstep import lockstep_rig
     from slipd import scenarios
-    from slipd.lockstep import lockstep_rig
     from slipd.metrics import GOAL_SPEED_MPS, GOAL_TOLERANCE_M
     from slipd.safety import State
 

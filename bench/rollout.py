@@ -3,7 +3,7 @@ nothing brakes the wheels, and the robot coasts until its rolling
 resistance has taken its speed.
 
 Each case runs the daemon in lockstep against the virtual robot
-(slipd.lockstep): a straight line at ``v0`` on the floor, an estop once the
+(hil.lockstep): a straight line at ``v0`` on the floor, an estop once the
 robot cruises (every category 0 fault ends the same way: torque zero, drives
 idle), then simulated time until the daemon's at-rest test says the robot
 stands (the one a controlled stop ends on, and reset and start wait for).
@@ -26,7 +26,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from slipd.lockstep import lockstep_rig
+from hil.lockstep import lockstep_rig
 
 LINE_M = 80.0
 MAX_ROLL_S = 120.0

@@ -51,7 +51,7 @@ class _Robot:
             self.proc = loop_bench._RobotProcess(0.002, os.path.join(state_dir, "imu0"))
             self.imu_path = self.proc.imu_path
         else:
-            from firmware_io.virtual.robot import VirtualRobot
+            from hil.robot import VirtualRobot
 
             self.robot = VirtualRobot(floor="floor-a", can_channel="bench-soak", seed=5,
                                       encoder_period_s=0.002).start()
@@ -96,7 +96,7 @@ def _wait(pred: Any, timeout_s: float) -> bool:
 
 def soak(args: argparse.Namespace) -> dict[str, Any]:
     from firmware_io.netns import loopback_only
-    from slipd.lockstep import heard_from
+    from hil.lockstep import heard_from
     from slipd.safety import State
     from slipd.supervisor import CommandError, Supervisor
 

@@ -70,7 +70,7 @@ def main() -> int:
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args()
 
-    from firmware_io.virtual.robot import VirtualRobot
+    from hil.robot import VirtualRobot
     from slipd import config
     from slipd.control.handler import CommandHandler
     from slipd.control.server import ControlServer

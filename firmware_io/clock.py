@@ -1,7 +1,7 @@
 """The clock every device, client and loop reads: wall time or simulated time.
 
 Production code reads ``time.monotonic`` (CLOCK_MONOTONIC). Lockstep
-hardware-in-the-loop runs (``slipd.lockstep``) give every component of the
+hardware-in-the-loop runs (``hil.lockstep``) give every component of the
 rig the same :class:`SimClock` instead: time then advances only when the
 lockstep driver says so, one control period at a time, so two runs of one
 scenario see the same instants and produce the same numbers whatever the

@@ -5,7 +5,7 @@ Through python-can each received frame is a system call, a message unpack and
 a handful of Python objects, and the read that finds the buffer empty raises
 an exception; each sent frame is a system call of its own. On the 2-core
 bench machine that was 60 us a period to drain ~1.2 frames and 48 us for the
-two sends, a third of the loop's CPU. :class:`slipd._core.FrameIo` does a
+two sends, a third of the loop's CPU. :class:`slipd_core.FrameIo` does a
 drain in one ``recvmmsg()`` and both sends in one ``sendmmsg()``, decoding
 and encoding in C++ (``csrc/src/core/frame_io.cpp``).
 
@@ -37,10 +37,10 @@ WIRE_PYTHON_CAN_UDP = "python-can-udp"
 
 
 def batch_io(bus: can.BusABC) -> Any | None:
-    """A :class:`slipd._core.FrameIo` on ``bus``'s descriptors, or None if
+    """A :class:`slipd_core.FrameIo` on ``bus``'s descriptors, or None if
     the bus has none that carries frames (see the module docstring)."""
     try:
-        from slipd._core import FrameIo
+        from slipd_core import FrameIo
     except ImportError:  # firmware_io without the core built: python-can it is
         return None
     from can.interfaces.socketcan import SocketcanBus

@@ -79,7 +79,7 @@ class BusPoller:
         # one recvmmsg() per poll instead of a recv per frame. None: python-can.
         self._batch = batch_io(bus) if use_batch else None
         self._batch_bad = 0
-        # slipd._core's drive link (firmware_io.odrive.link): the cyclic drive
+        # slipd_core's drive link (firmware_io.odrive.link): the cyclic drive
         # frames it keeps are taken before any listener sees them; None: none.
         self._link: Any | None = None
         self._clock: Callable[[], float] | None = None
@@ -92,7 +92,7 @@ class BusPoller:
         return self._batch is not None
 
     def attach_link(self, link: Any, clock: Callable[[], float]) -> None:
-        """Hand every received frame to ``link`` (slipd._core.OdriveLink)
+        """Hand every received frame to ``link`` (slipd_core.OdriveLink)
         first, stamped with ``clock``: the cyclic frames of its drives stay in
         C++ (on a batch bus with no Python per frame); the rest reach the
         listeners as before."""

@@ -1,6 +1,7 @@
 """slipd: slip-compensating motion control for differential-drive robots.
 
-The compiled core (`slipd._core`) is private; use the names re-exported here.
+The compiled core is the package beneath, `slipd_core` (shared with
+firmware_io); the names a user needs are re-exported here.
 """
 
 import os as _os
@@ -10,15 +11,15 @@ import os as _os
 _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 try:
-    from slipd import _core as _core_check  # noqa: F401
+    import slipd_core as _core_check  # noqa: F401
 except ImportError as _exc:  # the source tree has no compiled core
     raise ImportError(
-        f"slipd's compiled core is missing next to {__file__}: install the package"
+        "slipd's compiled core (slipd_core) is not installed: install the package"
         " (pip install .) and run it from the environment, e.g. .venv/bin/pytest rather"
         " than python -m pytest inside the source tree"
     ) from _exc
 
-from slipd._core import (  # noqa: E402
+from slipd_core import (  # noqa: E402
     HISTORY_COLUMNS,
     MAX_NODES,
     MAX_PATCHES,

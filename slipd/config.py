@@ -758,7 +758,7 @@ class Config:
         return Path(d) if d else Path(self.state.directory) / "recordings"
 
     def robot_params(self) -> Any:
-        from slipd._core import RobotParams
+        from slipd_core import RobotParams
 
         p = RobotParams()
         r = self.robot
@@ -797,7 +797,7 @@ class Config:
 
     def traction_params(self) -> Any:
         """The core's traction estimator parameters for this robot
-        (``slipd._core.TractionEstimatorParams``, what the loop's Cycle takes):
+        (``slipd_core.TractionEstimatorParams``, what the loop's Cycle takes):
         slipd.traction.TractionEstimatorParams with every field [robot] or
         [governor] names taken from there, validated (ValueError names the
         parameter)."""
@@ -808,7 +808,7 @@ class Config:
     def compensation_params(self) -> Any:
         """The core's ``CompensationParams`` from [compensation] and
         limits.v_max_mps, validated (ValueError names the parameter)."""
-        from slipd._core import CompensationParams, validate_compensation_params
+        from slipd_core import CompensationParams, validate_compensation_params
 
         c = self.compensation
         p = CompensationParams()

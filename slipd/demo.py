@@ -14,7 +14,7 @@ and two virtual ODrives on python-can's ``virtual`` bus, IMU bytes through a
 pseudo-terminal, the supervisor's loop, estimator, governor and safety,
 position fixes from the virtual ceiling-marker sensor.
 
-By default the daemon and the robot run in **lockstep** (slipd.lockstep):
+By default the daemon and the robot run in **lockstep** (hil.lockstep):
 one simulated clock, so every run prints the same numbers on any machine,
 busy or idle, in a few seconds of wall time. ``realtime=True`` runs the
 daemon's RateTimer loop against the robot's physics thread on the wall
@@ -182,13 +182,13 @@ class _Rig:
 def _rig(floor: str, sections: Mapping[str, Any], seed: int, realtime: bool,
          drives: str = "odrive") -> Iterator[_Rig]:
     if not realtime:
-        from slipd.lockstep import lockstep_rig
+        from hil.lockstep import lockstep_rig
 
         with lockstep_rig(floor, seed=seed, sections=sections, robot_kwargs=_ROBOT,
                           protocol=drives) as ls:
             yield _Rig(ls.robot, ls.sup, ls.clock, lambda: ls.step(_LOCKSTEP_SAMPLE_STEPS))
         return
-    from firmware_io.virtual.robot import VirtualRobot
+    from hil.robot import VirtualRobot
     from slipd import config
     from slipd.supervisor import Supervisor
 
@@ -203,7 +203,7 @@ def _rig(floor: str, sections: Mapping[str, Any], seed: int, realtime: bool,
         "loop": {"realtime_priority": 0, "lock_memory": False, "cpu_affinity": [],
                  "overrun_streak_limit": 1000, "stall_fault_s": 0.0},
     }
-    from slipd.lockstep import protocol_sections
+    from hil.lockstep import protocol_sections
 
     with tempfile.TemporaryDirectory(prefix="slipd-demo-") as state_dir, \
             VirtualRobot(floor=floor, can_interface="virtual", can_channel=channel,

@@ -34,12 +34,12 @@ is tested against and benchmarked by, is ``tests/reference/estimator_ref.py``
 
 from __future__ import annotations
 
-from slipd import _core
+import slipd_core as _core
 from slipd.config import EstimationConfig
 
 
 class CoreEstimator(_core.Estimator):  # type: ignore[misc]
-    """The same estimator in the C++ core (``slipd._core.Estimator``), for the
+    """The same estimator in the C++ core (``slipd_core.Estimator``), for the
     control loop: ``Estimator`` in tests/reference/estimator_ref.py is its
     reference, and the two agree to rounding
     (tests/supervisor/test_estimator_core.py). Same constructor,

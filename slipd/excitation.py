@@ -107,7 +107,7 @@ class _Profile:
 
 class Excitation:
     """A scripted excitation for ``stage`` (``wheels`` or ``body``) of a
-    robot whose configured model is ``robot`` (slipd._core.RobotParams: it
+    robot whose configured model is ``robot`` (slipd_core.RobotParams: it
     only sets the speed loop's gain), within ``limits``, at ``rate_hz``;
     ``repeats`` cycles of each wave (the record's length scales with it).
 

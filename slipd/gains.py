@@ -1,6 +1,6 @@
 """Controller gains by name: conversion to and from plain dicts, and parsing of
 `name=value` assignments from the command line. Validation of values is the
-core's (slipd._core.validate_gains) and this module's ranges (GAIN_RANGES:
+core's (slipd_core.validate_gains) and this module's ranges (GAIN_RANGES:
 what any configuration may allow; ``[controller] gain_ranges`` narrows them
 for the gains a running daemon accepts); this module adds names and units."""
 
@@ -11,7 +11,7 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
-from slipd._core import Gains, validate_gains
+from slipd_core import Gains, validate_gains
 
 # name -> (unit, meaning, paper equation)
 GAIN_DOCS: dict[str, tuple[str, str, str]] = {

@@ -1,7 +1,7 @@
 """Governed runs and the traction helpers around them.
 
 :func:`run` is :func:`slipd.simulation.run_cycle`: the daemon's period
-(``slipd._core.Cycle``: state estimator, traction estimator, the reference
+(``slipd_core.Cycle``: state estimator, traction estimator, the reference
 governor or the planned rows, controller, torque limiter) between the sensor
 models and the plant, all in C++. With ``governor=False`` the planned
 reference is replayed unchanged (the estimators still run, so ``mu_hat`` is

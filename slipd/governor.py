@@ -72,7 +72,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slipd import _core
+import slipd_core as _core
 from slipd.params import to_core
 from slipd.trajectory import Trajectory
 
@@ -221,7 +221,7 @@ def _governor_tables(trajectory: Trajectory, dt_s: float,
 
 
 class CoreGovernor:
-    """The governor's law run by the C++ core (``slipd._core.Governor``,
+    """The governor's law run by the C++ core (``slipd_core.Governor``,
     ``csrc/src/core/governor.cpp``). The reference implementation is
     ``ReferenceGovernor`` in tests/reference/governor_ref.py (the same tables,
     branches and floating-point operations, so the two agree to rounding; the
@@ -269,7 +269,7 @@ class CoreGovernor:
 
     @property
     def core(self) -> _core.Governor:
-        """The core governor itself (what ``slipd._core.Cycle.set_governor``
+        """The core governor itself (what ``slipd_core.Cycle.set_governor``
         takes)."""
         return self._core
 

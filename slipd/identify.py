@@ -397,7 +397,7 @@ def identify_lockstep(plant: Iterable[str] | Any = None, *, floor: str = "floor-
     lifted (a floor without grip), the body stage on ``floor``; ``repeats``
     as :class:`~slipd.excitation.Excitation`. Returns the result and the
     daemon's configuration."""
-    from slipd.lockstep import lockstep_rig
+    from hil.lockstep import lockstep_rig
     from slipd.plant_overrides import PlantOverrides, parse_plant_overrides
 
     over = plant if isinstance(plant, PlantOverrides) else parse_plant_overrides(plant)

@@ -73,18 +73,6 @@ from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.odrive.codec import AxisState, ProcedureResult, error_names
 from firmware_io.odrive.link import OdriveWheelLink, link_for
-from slipd._core import (
-    CYCLE_COLUMNS,
-    CYCLE_STATUS,
-    CYCLE_WIDTH,
-    FEEDBACK_COLUMNS,
-    FEEDBACK_WIDTH,
-    Controller,
-    Cycle,
-    RateTimer,
-)
-from slipd._core import CycleParams as _CycleParams
-from slipd._core import Estimator as _CoreEstimatorBase
 from slipd.config import Config
 from slipd.estimation import CoreEstimator
 from slipd.excitation import Excitation
@@ -100,6 +88,18 @@ from slipd.safety import (
     make_fault,
     stop_category,
 )
+from slipd_core import (
+    CYCLE_COLUMNS,
+    CYCLE_STATUS,
+    CYCLE_WIDTH,
+    FEEDBACK_COLUMNS,
+    FEEDBACK_WIDTH,
+    Controller,
+    Cycle,
+    RateTimer,
+)
+from slipd_core import CycleParams as _CycleParams
+from slipd_core import Estimator as _CoreEstimatorBase
 
 _TWO_PI = 2.0 * math.pi
 _CLOSED_LOOP = int(AxisState.CLOSED_LOOP_CONTROL)

@@ -3,7 +3,7 @@
 A section's parameters are declared once, as a frozen dataclass in Python
 (``slipd.governor.GovernorParams``, ``slipd.traction.TractionEstimatorParams``);
 :func:`to_core` copies every field by name into the matching pybind11 struct
-(``slipd._core.GovernorParams``, ...). The two must hold the same fields: a
+(``slipd_core.GovernorParams``, ...). The two must hold the same fields: a
 field either side lacks raises, so a parameter added to one and not the
 other is found at the first copy, not in a run.
 """

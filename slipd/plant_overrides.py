@@ -4,7 +4,7 @@ configuration.
 The daemon reads its robot model from ``[robot]``; the virtual robot's plant
 is ``slipd.scenarios.traction_plant_params``. ``--plant NAME=VALUE`` (``slipd
 virtual-robot``, ``slipd identify --lockstep``, ``slipd demo``,
-:func:`slipd.lockstep.lockstep_rig`'s ``plant=``) changes the plant only, so
+:func:`hil.lockstep.lockstep_rig`'s ``plant=``) changes the plant only, so
 that a run shows what the daemon does on a robot it does not know exactly.
 
 ``NAME`` is a ``TractionPlantParams`` field (``wheel_viscous_nms``), a
@@ -120,9 +120,9 @@ class PlantOverrides:
         out: dict[str, Any] = {"plant_params": self.plant_params(floor)}
         n = self.latency_steps(rate_hz)
         if n:
-            from firmware_io.virtual.robot import default_sensor_params
+            from slipd.scenarios import virtual_robot_sensor_params
 
-            sp = default_sensor_params()
+            sp = virtual_robot_sensor_params()
             sp.delay_steps = sp.delay_steps + n
             out["sensor_params"] = sp
         return out

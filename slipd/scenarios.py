@@ -22,7 +22,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from slipd import trajectory
-from slipd._core import (
+from slipd.gains import gains_from_dict
+from slipd.rbf import InputScale, RbfLayout, grid_layout
+from slipd_core import (
     SURFACES,
     Floor,
     Gains,
@@ -34,8 +36,6 @@ from slipd._core import (
     TractionPlant,
     TractionPlantParams,
 )
-from slipd.gains import gains_from_dict
-from slipd.rbf import InputScale, RbfLayout, grid_layout
 
 CONTROL_DT_S = 1e-3
 # 2 levels over (nu_c, dnu_c) = 16 nodes: within 12 % of the 3-level (81-node)
@@ -110,6 +110,22 @@ def _paper() -> Scenario:
         layout=grid_layout(scale, levels=DEFAULT_RBF_LEVELS),
         sensors=sensors,
     )
+
+
+def virtual_robot_sensor_params() -> SensorParams:
+    """Sensor models of the virtual robot (hil.robot.VirtualRobot's default;
+    as the traction scenarios' but without position noise or seed): 8192 CPR
+    encoder behind 20:1 (163840 counts per wheel rev), 2 ms speed filter, IMU
+    yaw noise 0.001 rad, yaw-rate noise 0.005 rad/s, no bias."""
+    s = SensorParams()
+    s.encoder_counts_per_rev = 8192 * 20
+    s.speed_filter_tau_s = 0.002
+    s.imu_yaw_noise_rad = 0.001
+    s.imu_yaw_bias_rad = 0.0
+    s.imu_rate_noise_radps = 0.005
+    s.imu_rate_bias_radps = 0.0
+    s.delay_steps = 0
+    return s
 
 
 def _traction_sensors(seed: int) -> SensorParams:
@@ -238,7 +254,7 @@ def traction_plant_params(floor: Floor) -> TractionPlantParams:
     return p
 
 
-# Issue 13: plant against model. A wheel radius 3 % under the configured one
+# Plant against model: a wheel radius 3 % under the configured one
 # makes the encoders report 3 % more rim speed than the ground sees: the
 # kinematic effect of a steady 3 % slip.
 RADIUS_ERROR = 0.03

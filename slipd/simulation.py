@@ -1,6 +1,6 @@
 """Run a scenario through the C++ closed-loop simulator and score it:
 :func:`run` (controller, plant and sensors: ``simulate``) and
-:func:`run_cycle` (the daemon's whole period, ``slipd._core.Cycle``: state
+:func:`run_cycle` (the daemon's whole period, ``slipd_core.Cycle``: state
 estimator, traction estimator, governor or the planned rows, controller,
 torque limiter; ``simulate_cycle``)."""
 
@@ -12,11 +12,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from slipd import _core
-from slipd._core import HISTORY_COLUMNS, Controller, SensorModel, simulate
+import slipd_core as _core
 from slipd.metrics import tracking_metrics
 from slipd.scenarios import Scenario
 from slipd.traction import TractionEstimatorParams
+from slipd_core import HISTORY_COLUMNS, Controller, SensorModel, simulate
 
 if TYPE_CHECKING:
     from slipd.governor import GovernorParams

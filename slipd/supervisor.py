@@ -53,7 +53,6 @@ import numpy as np
 from firmware_io.clock import Clock
 from firmware_io.drivers import WheelDriver
 from slipd import trajectory
-from slipd._core import Controller
 from slipd.bus_health import BusHealth
 from slipd.config import Config
 from slipd.estimation import CoreEstimator
@@ -80,6 +79,7 @@ from slipd.weights import (
     save_weights,
     set_aside,
 )
+from slipd_core import Controller
 
 log = logging.getLogger("slipd.supervisor")
 # A fix stamped later than now by more than this is refused: a clock that

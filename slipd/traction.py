@@ -107,7 +107,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from slipd import _core
+import slipd_core as _core
 from slipd.params import to_core
 
 __all__ = [

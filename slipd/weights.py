@@ -28,9 +28,9 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from slipd._core import Controller
 from slipd.docfile import atomic_write
 from slipd.safeio import UnsafeFileError, read_bounded
+from slipd_core import Controller
 
 FORMAT = "slipd-weights"
 VERSION = 2

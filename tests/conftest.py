@@ -172,7 +172,7 @@ def _hil_marker_holds(request: pytest.FixtureRequest) -> Iterator[None]:
     if request.node.get_closest_marker("hil") is not None:
         yield
         return
-    from firmware_io.virtual.robot import VirtualRobot
+    from hil.robot import VirtualRobot
     from slipd.supervisor import Supervisor
 
     mp = pytest.MonkeyPatch()

@@ -77,7 +77,7 @@ WheelScale scale_from(const py::tuple& t) {
 
 }  // namespace
 
-PYBIND11_MODULE(_core, m) {
+PYBIND11_MODULE(slipd_core, m) {
   m.doc() =
       "slipd control core (C++17/Eigen): controller, plants, sensors, simulator, timer, governor";
   m.attr("__version__") = SLIPD_VERSION;

@@ -2,7 +2,7 @@
 
 ``WitImuClient(port_path, baudrate).open()`` opens the port (a missing port
 raises :class:`ImuOpenError` at once) and starts a daemon reader thread that
-feeds the core's WIT stream parser (``slipd._core.WitStream``: the rules
+feeds the core's WIT stream parser (``slipd_core.WitStream``: the rules
 and counters of :class:`~firmware_io.imu.wit.WitParser`, held to it by
 tests/firmware_io/test_wit_stream.py, without a Python object per packet),
 which keeps the latest yaw, yaw rate, attitude, acceleration and quaternion
@@ -15,7 +15,7 @@ adapter), the client closes the port, counts a disconnect, logs a warning
 and calls ``on_disconnect(reason)``; it then retries ``port_path`` every
 ``reconnect_interval_s`` and calls ``on_connect(device_path)`` once it is
 back. Open a stable path (``/dev/serial/by-id/...`` or the symlink a
-:class:`~firmware_io.virtual.imu.VirtualWitImu` publishes): it is resolved
+:class:`~hil.imu.VirtualWitImu` publishes): it is resolved
 again on every reopen, so a device that comes back under a new ``/dev/tty*``
 or ``/dev/pts/N`` is followed.
 
@@ -58,7 +58,7 @@ _INDEX_OF = {cls: k for k, _kind, cls in _STREAM_KINDS}
 
 
 class _PythonStream:
-    """slipd._core.WitStream's interface on the Python parser, for
+    """slipd_core.WitStream's interface on the Python parser, for
     firmware_io without slipd's core built."""
 
     def __init__(self) -> None:
@@ -98,11 +98,10 @@ class _PythonStream:
 
 
 def _new_stream() -> Any:
-    # slipd's WIT stream parser (C++), imported when a client is built
-    # (firmware_io imports nothing of slipd until then); the Python parser
-    # behind the same interface without it.
+    # The compiled core's WIT stream parser (C++), imported when a client is
+    # built; the Python parser behind the same interface without it.
     try:
-        from slipd._core import WitStream
+        from slipd_core import WitStream
     except ImportError:
         return _PythonStream()
     return WitStream()

@@ -132,7 +132,7 @@ _TYPE_OF: dict[str, type[_Frame]] = {v: k for k, v in _KIND_OF.items()}
 _TWO_PI = 2.0 * math.pi
 _TORQUE_STRUCT = SetInputTorque.struct()
 # OdriveLink.read's columns by name, filled when a link is first attached
-# (firmware_io imports nothing of slipd until then).
+# (the compiled core is imported only then).
 _LINK_COL: dict[str, int] = {}
 # The kinds a link keeps (the rest are decoded here either way).
 _LINK_KINDS = frozenset(("heartbeat", "encoder", "error", "torques"))
@@ -265,7 +265,7 @@ class ODriveAxis(WheelDriver):
         self._torque_sender: Callable[[bytes], None] | None = (
             make_sender(self._torque_arb_id, _TORQUE_STRUCT.size, send_timeout_s)
             if make_sender is not None else None)
-        # slipd._core.OdriveLink holding this axis's cyclic feedback (heartbeat,
+        # slipd_core.OdriveLink holding this axis's cyclic feedback (heartbeat,
         # encoder estimates, Get_Error, Get_Torques) and its wheel index; None:
         # every frame is decoded here.
         self._link: Any | None = None
@@ -280,11 +280,12 @@ class ODriveAxis(WheelDriver):
 
     # -- the core's drive link -------------------------------------------------
     def attach_link(self, link: Any, wheel: int) -> None:
-        """Take the cyclic feedback from ``link`` (slipd._core.OdriveLink,
+        """Take the cyclic feedback from ``link`` (slipd_core.OdriveLink,
         wheel 0 left / 1 right) from now on: the frames it keeps never reach
         this object, which reads them from the link when asked."""
         import numpy as np
-        from slipd._core import FEEDBACK_COLUMNS
+
+        from slipd_core import FEEDBACK_COLUMNS
 
         if not _LINK_COL:
             _LINK_COL.update({name: i for i, name in enumerate(FEEDBACK_COLUMNS)})

@@ -1,4 +1,4 @@
-"""Two ODrive axes behind the core's hardware boundary (``slipd._core.OdriveLink``).
+"""Two ODrive axes behind the core's hardware boundary (``slipd_core.OdriveLink``).
 
 The cyclic frames both drives send (heartbeat, encoder estimates, and the
 Get_Error / Get_Torques answers) are decoded and kept in C++; the control
@@ -32,10 +32,10 @@ from firmware_io.odrive.client import ODriveAxis
 
 
 def _core() -> Any | None:
-    # slipd's compiled core, imported when a link is built (firmware_io itself
-    # imports nothing of slipd); None without it.
+    # The compiled core (slipd_core), imported when a link is built; None
+    # without it.
     try:
-        from slipd import _core as core
+        import slipd_core as core
     except ImportError:
         return None
     return core

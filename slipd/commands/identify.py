@@ -88,10 +88,10 @@ def _run_lockstep(args: argparse.Namespace) -> int:
 
 
 def _run_robot(args: argparse.Namespace) -> int:
+    from hil.lockstep import heard_from
     from slipd import config as config_mod
     from slipd.excitation import ExcitationLimits
     from slipd.identify import IdentifyRefused, IdentifyResult, fit_stages, fit_wheels, run_stage
-    from slipd.lockstep import heard_from
     from slipd.safety import State
     from slipd.supervisor import CommandError, Supervisor
 

@@ -14,8 +14,8 @@ from pathlib import Path
 
 def run(args: argparse.Namespace) -> int:
     from slipd import config as config_mod
-    from slipd._core import Controller
     from slipd.weights import WeightsFileError, migrate_weights
+    from slipd_core import Controller
 
     try:
         cfg = config_mod.load(args.config)

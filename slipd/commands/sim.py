@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-# Issue 6: goal figures and the traction estimate (null where undefined).
+# The goal figures and the traction estimate (null where undefined).
 EXTRA_JSON_METRICS = ("overshoot", "max_path_error", "time_to_goal", "mu_hat_final")
 
 
@@ -101,7 +101,7 @@ def _json_number(x: float | None) -> float | None:
 def _run_one(scenario: Scenario, kind: str, governed_on: bool, comp_on: bool = False
              ) -> SimResult:
     """Governed or compensated runs go through the daemon's period in C++
-    (slipd._core.Cycle via simulate_cycle: estimators, governor, kinematic
+    (slipd_core.Cycle via simulate_cycle: estimators, governor, kinematic
     compensation, controller, limiter); plain ones use simulate() and get the
     goal metrics from the history and mu_hat from a causal replay of the
     estimator over the recorded measurements."""

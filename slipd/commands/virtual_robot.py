@@ -285,7 +285,7 @@ def _serve_stdin(stop: threading.Event, answer: Callable[[str], None],
 def run(args: argparse.Namespace) -> int:
     from firmware_io.bus import BusOpenError
     from firmware_io.netns import MulticastIsolationError
-    from firmware_io.virtual.robot import VirtualRobot
+    from hil.robot import VirtualRobot
 
     def say(text: str) -> None:
         print(text, flush=True)

@@ -7,7 +7,8 @@ import pytest
 from reference.compensation_ref import RefCompensationParams, ReferenceCompensator
 
 import slipd
-from slipd import _core, config, scenarios, simulation
+import slipd_core as _core
+from slipd import config, scenarios, simulation
 
 TOL = 1e-12
 TRACK = 0.412

@@ -1,4 +1,4 @@
-"""slipd._core.Cycle against the Python composition the daemon's loop runs
+"""slipd_core.Cycle against the Python composition the daemon's loop runs
 (slipd/loop.py _cycle, _traction, _governed, _drive: CoreEstimator, the
 traction core's update_scalars every second cycle on the time-weighted mean
 torque sent, CoreGovernor.update_scalars, Controller.step_scalars,
@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 from reference.limiter_ref import TorqueLimiter
 
-from slipd import _core, scenarios
+import slipd_core as _core
+from slipd import scenarios
 from slipd.config import EstimationConfig
 from slipd.estimation import CoreEstimator
 from slipd.governor import CoreGovernor

@@ -1,4 +1,4 @@
-"""slipd._core.RtLoop, the control period in a C++ thread of its own, on its
+"""slipd_core.RtLoop, the control period in a C++ thread of its own, on its
 own (it is not yet the daemon's loop): stepped in lockstep against a small
 wheel model it is deterministic to the bit, a failed input check is a
 category 0 stop in the cycle that sees it, a silent supervisor brings a
@@ -13,7 +13,8 @@ import time
 import numpy as np
 import pytest
 
-from slipd import _core, scenarios
+import slipd_core as _core
+from slipd import scenarios
 from slipd.config import EstimationConfig
 from slipd.estimation import CoreEstimator
 from slipd.simulation import make_controller

@@ -114,7 +114,7 @@ def test_migrate_weights_command(trained, tmp_path, capsys):
     cfg = config.load(cfgfile)
     ctrl = simulation.make_controller("nn", sc)
     # the configured network: what the daemon would load into
-    from slipd._core import Controller
+    from slipd_core import Controller
     layout = cfg.rbf_layout()
     ctrl = Controller(cfg.controller.kind, cfg.robot_params(), cfg.gains(), layout.centres,
                       layout.widths, layout.input_scale)

@@ -13,7 +13,7 @@ from polling import wait_until
 from firmware_io.clock import SimClock
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.poller import BusPoller
-from firmware_io.virtual.odrive import VirtualODrive
+from hil.odrive import VirtualODrive
 
 # Faster cyclic messages than a VirtualODrive's defaults, for short tests.
 DRIVE_DEFAULTS = {"heartbeat_period_s": 0.02, "encoder_period_s": 0.005}

@@ -26,7 +26,7 @@ from firmware_io.cia402.network import Cia402Network
 from firmware_io.cia402.od import SHIPPED_EDS, EdsError
 from firmware_io.clock import SimClock
 from firmware_io.poller import BusPoller
-from firmware_io.virtual.cia402 import VirtualCia402Node
+from hil.cia402 import VirtualCia402Node
 
 # CiA 402-2 "state coding" (bits 0-3, 5, 6 of the statusword): (mask, value)
 SPEC_STATES = {

@@ -31,7 +31,7 @@ from polling import wait_until
 
 from firmware_io.cia402.codec import DriveState
 from firmware_io.cia402.od import SHIPPED_EDS
-from firmware_io.virtual.cia402 import VirtualCia402Node, error_register_bits
+from hil.cia402 import VirtualCia402Node, error_register_bits
 
 NODE = 3
 RATED_MNM = 500  # the virtual drive's motor rated torque 0x6076 [mN m]

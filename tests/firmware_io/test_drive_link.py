@@ -1,4 +1,4 @@
-"""The core's ODrive link (slipd._core.OdriveLink) against the Python codec
+"""The core's ODrive link (slipd_core.OdriveLink) against the Python codec
 and ODrive's CAN Simple definitions: the cyclic frames it keeps decode as
 firmware_io.odrive.codec.decode() decodes them (and it drops what decode()
 rejects, counted), feedback comes out in SI units at the wheel with the one
@@ -14,7 +14,6 @@ import struct
 import can
 import numpy as np
 import pytest
-from slipd._core import OdriveLink
 
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.odrive.codec import (
@@ -27,6 +26,7 @@ from firmware_io.odrive.codec import (
 )
 from firmware_io.odrive.link import OdriveWheelLink, feedback_columns
 from firmware_io.poller import BusPoller
+from slipd_core import OdriveLink
 
 ENC = struct.Struct("<ff")
 GEAR, RADIUS = 20.0, 0.0625

@@ -1,4 +1,4 @@
-"""The core's batch CAN frame I/O (slipd._core.FrameIo, firmware_io.frame_batch)
+"""The core's batch CAN frame I/O (slipd_core.FrameIo, firmware_io.frame_batch)
 against python-can's own packers (the outside reference for both wire
 formats), on real descriptors, and in the loop's two users: BusPoller's
 batch drain and the torque pair sender (over udp_multicast in a private
@@ -19,9 +19,9 @@ import pytest
 from can.interfaces.socketcan.socketcan import build_can_frame, dissect_can_frame
 from can.interfaces.udp_multicast.utils import pack_message
 
+import slipd_core as _core
 from firmware_io.bus import _classic_frame
 from firmware_io.netns import run_isolated, unshare_available
-from slipd import _core
 
 UDP, SCAN = "python-can-udp", "socketcan"
 

@@ -23,13 +23,11 @@ MODULES = [
     "firmware_io.imu.base",
     "firmware_io.imu.wit",
     "firmware_io.imu.client",
-    "firmware_io.virtual",
-    "firmware_io.virtual.odrive",
-    "firmware_io.virtual.imu",
+    "firmware_io.cia402",
+    "firmware_io.cia402.codec",
     "firmware_io.dbc",
     "firmware_io.dbc.generate",
     "firmware_io.netns",
-    "firmware_io.virtual.robot",  # imports slipd only when a robot is built
 ]
 
 

@@ -14,7 +14,7 @@ from firmware_io.imu import wit
 from firmware_io.imu.base import Imu, ImuOpenError
 from firmware_io.imu.client import WitImuClient
 from firmware_io.imu.wit import TYPE_QUATERNION, WitParser
-from firmware_io.virtual.imu import VirtualWitImu
+from hil.imu import VirtualWitImu
 
 ANGLE_LSB = math.radians(180.0 / 32768)
 RATE_LSB = math.radians(2000.0 / 32768)

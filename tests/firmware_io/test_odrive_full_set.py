@@ -25,7 +25,7 @@ from firmware_io.odrive.codec import (
     RemoteRequest,
     Version,
 )
-from firmware_io.virtual.odrive import BROADCAST_NODE_ID
+from hil.odrive import BROADCAST_NODE_ID
 
 ODRIVE = cantools.database.load_file(str(ODRIVE_DBC_PATH))
 CLOSED = AxisState.CLOSED_LOOP_CONTROL

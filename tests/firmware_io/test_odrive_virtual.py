@@ -19,7 +19,7 @@ from firmware_io.odrive.codec import (
     ProcedureResult,
     SetInputTorque,
 )
-from firmware_io.virtual.odrive import BAD_FRAME_KINDS, VirtualODrive
+from hil.odrive import BAD_FRAME_KINDS, VirtualODrive
 
 
 def test_odrive_axis_is_a_wheel_driver(make_rig):

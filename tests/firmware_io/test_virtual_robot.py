@@ -55,7 +55,7 @@ class LockstepHost:
         from firmware_io.clock import SimClock
         from firmware_io.odrive.client import ODriveAxis
         from firmware_io.poller import BusPoller
-        from firmware_io.virtual import VirtualRobot
+        from hil import VirtualRobot
 
         self.clock = SimClock()
         channel = f"vr-ls-{uuid.uuid4().hex}"
@@ -166,7 +166,7 @@ class Host:
 @pytest.fixture
 def rig() -> Iterator[Callable[..., tuple]]:
     """rig(**robot_kwargs) -> (robot, host) on a fresh virtual channel."""
-    from firmware_io.virtual import VirtualRobot
+    from hil import VirtualRobot
 
     made: list[tuple] = []
 
@@ -209,7 +209,7 @@ def imu_client() -> Iterator[Callable[[str], object]]:
 
 
 def test_api_and_defaults(rig):
-    from firmware_io.virtual import VirtualODrive, VirtualWitImu
+    from hil import VirtualODrive, VirtualWitImu
 
     robot, host = rig(floor="ice-patch")
     assert robot.node_ids == (0, 1)
@@ -246,7 +246,7 @@ def test_api_and_defaults(rig):
 
 def test_invalid_configuration():
     from firmware_io.netns import MulticastIsolationError
-    from firmware_io.virtual.robot import VirtualRobot
+    from hil.robot import VirtualRobot
 
     with pytest.raises(ValueError):
         VirtualRobot(floor="floor-z", can_channel=f"vr-{uuid.uuid4().hex}")
@@ -258,7 +258,7 @@ def test_invalid_configuration():
 
 
 def test_context_manager_cleans_up():
-    from firmware_io.virtual import VirtualRobot
+    from hil import VirtualRobot
 
     with VirtualRobot(floor="floor-b", can_channel=f"vr-{uuid.uuid4().hex}") as robot:
         link = robot.imu_path
@@ -443,7 +443,7 @@ def test_fault_silence_drop_and_bad_frames(ls_host):
     assert h.robot.drives[1].state().tx_dropped - dropped0 == got_l - got_r
     h.robot.drop_frames(1, 0.0)
 
-    from firmware_io.virtual.odrive import BAD_FRAME_KINDS
+    from hil.odrive import BAD_FRAME_KINDS
 
     for kind in BAD_FRAME_KINDS:
         before = right.raw_snapshot()
@@ -462,7 +462,7 @@ def test_fault_silence_drop_and_bad_frames(ls_host):
 
 def test_fault_delay_frames():
     """RTR round trip with the drive's cyclic encoder message off."""
-    from firmware_io.virtual import VirtualRobot
+    from hil import VirtualRobot
 
     channel = f"vr-{uuid.uuid4().hex}"
     with VirtualRobot(floor="floor-a", can_channel=channel, encoder_period_s=0.0) as robot:

@@ -1,4 +1,4 @@
-"""The core's WIT stream parser (slipd._core.WitStream) against the Python
+"""The core's WIT stream parser (slipd_core.WitStream) against the Python
 parser (firmware_io.imu.wit.WitParser; and the client's fallback on it,
 for firmware_io without the core) and the protocol text of the BRIEF:
 same packets, same counters, same held-back bytes, for streams of good
@@ -10,7 +10,6 @@ import math
 import random
 
 import numpy as np
-from slipd._core import WitStream
 
 from firmware_io.imu.client import _PythonStream
 from firmware_io.imu.wit import (
@@ -21,6 +20,7 @@ from firmware_io.imu.wit import (
     checksum,
     encode_words,
 )
+from slipd_core import WitStream
 
 KINDS = {0x51: 0, 0x52: 1, 0x53: 2, 0x59: 3}
 

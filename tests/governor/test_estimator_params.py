@@ -25,7 +25,8 @@ from pathlib import Path
 
 import pytest
 
-from slipd import _core, config, scenarios, simulation
+import slipd_core as _core
+from slipd import config, scenarios, simulation
 from slipd.traction import TractionEstimatorParams
 
 _BENCH = Path(__file__).resolve().parents[2] / "bench" / "estimator.py"

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from reference.governor_ref import ReferenceGovernor
 
-from slipd import _core, trajectory
+import slipd_core as _core
+from slipd import trajectory
 from slipd.governor import (
     CoreGovernor,
     GovernorOutput,

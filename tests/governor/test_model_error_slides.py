@@ -96,13 +96,13 @@ def test_the_probe_costs_little_with_the_model_off(plant):
 def test_slow_fixes_and_a_steep_trapezoid_show_no_slide(plant):
     # The virtual robot's sensors with 5 mm fixes at 10 Hz: the along-track
     # observer corrects slowest, so a model error moves its speed most.
-    from firmware_io.virtual.robot import default_sensor_params
+    from slipd.scenarios import virtual_robot_sensor_params
 
     limits = trajectory.MotionLimits(1.0, 3.0, 3.0, math.inf)
     sc = scenarios._traction("dry-10hz", "dry, 3 m at 1 m/s, 3 m/s^2, 10 Hz fixes",
                              Floor(SURFACES["dry"]), 3.0, limits, seed=3,
                              plant_robot=_plant_robot(*PLANTS[plant]))
-    s = default_sensor_params()
+    s = virtual_robot_sensor_params()
     s.position_noise_m = 0.005
     s.position_period_steps = 100
     s.delay_steps = 1

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from slipd import _core, config
+import slipd_core as _core
+from slipd import config
 from slipd.governor import GovernorParams
 from slipd.params import core_fields, to_core
 from slipd.traction import TractionEstimatorParams

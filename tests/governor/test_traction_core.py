@@ -13,7 +13,8 @@ import pytest
 from reference.estimator_ref import Estimator
 from reference.traction_ref import TractionEstimator
 
-from slipd import Controller, _core, config, governed, scenarios, simulation
+import slipd_core as _core
+from slipd import Controller, config, governed, scenarios, simulation
 from slipd.estimation import CoreEstimator
 from slipd.loop import ControlLoop
 from slipd.traction import (

@@ -15,9 +15,9 @@ import math
 import numpy as np
 import pytest
 
+from hil.lockstep import lockstep_rig
 from slipd.excitation import COLUMNS
 from slipd.identify import IdentifyRefused, fit_wheels, identify_lockstep
-from slipd.lockstep import lockstep_rig
 from slipd.supervisor import CommandError
 
 MASS = 69.263 * 1.3

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
+from hil.lockstep import lockstep_rig
 from slipd import scenarios
-from slipd.lockstep import lockstep_rig
 from slipd.plant_overrides import parse_plant_overrides
 
 

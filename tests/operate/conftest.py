@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 from polling import wait_until
 
+from hil.lockstep import heard_from, lockstep_rig
 from slipd.control.handler import CommandHandler
 from slipd.control.server import ControlServer
-from slipd.lockstep import heard_from, lockstep_rig
 from slipd.supervisor import CommandError
 
 

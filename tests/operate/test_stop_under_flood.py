@@ -24,10 +24,10 @@ import numpy as np
 import pytest
 from polling import wait_until
 
+from hil.lockstep import heard_from, lockstep_rig
 from slipd.control.client import control_socket_path
 from slipd.control.handler import CommandHandler
 from slipd.control.server import ControlServer
-from slipd.lockstep import heard_from, lockstep_rig
 from slipd.supervisor import CommandError
 
 CLIENTS = Path(__file__).with_name("flood_clients.py")

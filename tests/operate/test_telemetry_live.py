@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from slipd.lockstep import lockstep_rig
+from hil.lockstep import lockstep_rig
 from slipd.safety import State
 
 pytest.importorskip("foxglove")

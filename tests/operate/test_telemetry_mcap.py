@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from slipd.lockstep import lockstep_rig
+from hil.lockstep import lockstep_rig
 from slipd.recorder import FlightRecorder
 from slipd.safety import State
 from slipd.supervisor import RECORDED_FIELDS

@@ -33,9 +33,9 @@ from cyclonedds.topic import Topic  # noqa: E402
 from cyclonedds.util import duration  # noqa: E402
 
 from firmware_io.netns import loopback_only  # noqa: E402
+from hil.lockstep import heard_from, lockstep_rig  # noqa: E402
 from slipd.control.handler import CommandHandler  # noqa: E402
 from slipd.control.server import ControlServer  # noqa: E402
-from slipd.lockstep import heard_from, lockstep_rig  # noqa: E402
 from slipd.ros2.wire import open_domain  # noqa: E402
 from slipd.supervisor import CommandError  # noqa: E402
 

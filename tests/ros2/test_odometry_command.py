@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import pytest
 
+from hil.lockstep import heard_from, lockstep_rig
 from slipd.control.client import ControlClient
 from slipd.control.handler import CommandHandler
 from slipd.control.server import ControlServer
-from slipd.lockstep import heard_from, lockstep_rig
 from slipd.supervisor import CommandError
 
 

@@ -15,9 +15,9 @@ from polling import wait_until
 
 pytest.importorskip("rosbags")
 
+from hil.lockstep import heard_from, lockstep_rig  # noqa: E402
 from slipd.control.handler import CommandHandler  # noqa: E402
 from slipd.control.server import ControlServer  # noqa: E402
-from slipd.lockstep import heard_from, lockstep_rig  # noqa: E402
 from slipd.supervisor import CommandError  # noqa: E402
 from slipd.telemetry.recordings import read_recording  # noqa: E402
 

@@ -1,6 +1,6 @@
 """Fixtures for the supervisor tests: a virtual robot and a Supervisor for it.
 
-``make_rig(...)`` builds a **lockstep** rig by default (slipd.lockstep): one
+``make_rig(...)`` builds a **lockstep** rig by default (hil.lockstep): one
 simulated clock for the daemon and the robot, one period at a time, nothing
 sleeping. Every figure a test asserts (tracking errors, fault codes, stop
 distances, governor figures) is then the same on an idle or a loaded machine,
@@ -29,9 +29,9 @@ import pytest
 from polling import wait_until as poll_until
 
 from firmware_io.clock import SimClock
-from firmware_io.virtual.robot import VirtualRobot
+from hil.lockstep import Lockstep, heard_from, lockstep_config, protocol_sections
+from hil.robot import VirtualRobot
 from slipd import config
-from slipd.lockstep import Lockstep, heard_from, lockstep_config, protocol_sections
 from slipd.safety import State
 from slipd.supervisor import Supervisor
 

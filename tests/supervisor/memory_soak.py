@@ -11,7 +11,7 @@ import json
 import sys
 import tempfile
 
-from slipd.lockstep import lockstep_rig
+from hil.lockstep import lockstep_rig
 from slipd.memory import rss_bytes
 from slipd.safety import State
 from slipd.supervisor import CommandError

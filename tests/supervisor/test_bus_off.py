@@ -20,8 +20,8 @@ from firmware_io.can_errors import (
     CAN_ERR_RESTARTED,
 )
 from firmware_io.odrive.codec import AxisState
-from firmware_io.virtual.faulty_bus import FaultyBus
-from slipd.lockstep import lockstep_rig
+from hil.faulty_bus import FaultyBus
+from hil.lockstep import lockstep_rig
 from slipd.safety import FaultCode, State
 
 

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from firmware_io.cia402.codec import DriveState
+from hil.lockstep import lockstep_rig
 from slipd import config
-from slipd.lockstep import lockstep_rig
 from slipd.safety import FaultCode, State
 from slipd.supervisor import CommandError
 

@@ -9,9 +9,9 @@ import uuid
 from firmware_io.bus import open_bus
 from firmware_io.clock import SimClock
 from firmware_io.poller import BusPoller
-from firmware_io.virtual.robot import VirtualRobot
+from hil.lockstep import lockstep_config, protocol_sections
+from hil.robot import VirtualRobot
 from slipd.cia402_survey import render_cia402, survey_cia402
-from slipd.lockstep import lockstep_config, protocol_sections
 
 
 def _survey(robot_kwargs: dict | None = None, drives: dict | None = None) -> str:

@@ -19,7 +19,7 @@ import cantools
 
 from firmware_io.dbc import DBC_PATH, ODRIVE_DBC_PATH
 from firmware_io.odrive import codec
-from slipd.lockstep import lockstep_rig
+from hil.lockstep import lockstep_rig
 from slipd.safety import State
 
 ODRIVE = cantools.database.load_file(str(ODRIVE_DBC_PATH))

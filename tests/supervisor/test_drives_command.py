@@ -18,7 +18,7 @@ from firmware_io.clock import SimClock
 from firmware_io.odrive.codec import ControlMode
 from firmware_io.odrive.endpoints import EndpointTable
 from firmware_io.poller import BusPoller
-from firmware_io.virtual.odrive import VirtualODrive
+from hil.odrive import VirtualODrive
 from slipd import config
 from slipd import drive_checks as dc
 from slipd.cli import main

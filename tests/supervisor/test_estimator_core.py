@@ -15,7 +15,8 @@ import random
 import pytest
 from reference.estimator_ref import Estimator
 
-from slipd import _core, config
+import slipd_core as _core
+from slipd import config
 from slipd.estimation import CoreEstimator
 
 TOL = 1e-12

@@ -139,7 +139,7 @@ def test_a_drive_that_stops_answering_is_warned_about_once():
     from firmware_io.clock import SimClock
     from firmware_io.odrive.client import ODriveAxis
     from firmware_io.poller import BusPoller
-    from firmware_io.virtual.odrive import VirtualODrive
+    from hil.odrive import VirtualODrive
     from slipd.health import HealthMonitor
 
     ch = f"hl-{uuid.uuid4().hex[:10]}"

@@ -112,7 +112,7 @@ TRAPEZOID_LIMITS = {"a_max_mps2": 3.0, "d_max_mps2": 3.0, "j_max_mps3": 0.0}  # 
 def _time_to_goal(probing: bool) -> float:
     """dry-trapezoid in lockstep: slipd.metrics.path_metrics' time to goal
     [s] from RUNNING, on the true pose and speed sampled every 10 ms."""
-    from slipd.lockstep import lockstep_rig
+    from hil.lockstep import lockstep_rig
     from slipd.metrics import path_metrics
 
     sections = {"limits": TRAPEZOID_LIMITS, "governor": {"probing": probing}}

@@ -13,9 +13,9 @@ import random
 
 import pytest
 
+from hil.lockstep import lockstep_rig
 from slipd.demo import _ROBOT as DEMO_ROBOT
 from slipd.demo import ICE_RUSH_FLOOR, ICE_RUSH_LINE, experiments
-from slipd.lockstep import lockstep_rig
 from slipd.safety import FaultCode, State
 from slipd.supervisor import CommandError
 

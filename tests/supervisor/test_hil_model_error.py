@@ -40,8 +40,8 @@ import shutil
 
 import pytest
 
+from hil.lockstep import lockstep_rig
 from slipd import scenarios
-from slipd.lockstep import lockstep_rig
 from slipd.safety import State
 
 LINE = {"type": "line", "length_m": 3.0}

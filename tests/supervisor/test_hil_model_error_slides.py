@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import pytest
 
+from hil.lockstep import lockstep_rig
 from slipd import scenarios
-from slipd.lockstep import lockstep_rig
 from slipd.safety import State
 
 TRAPEZOID = {"type": "line", "length_m": 5.0, "v_max_mps": 1.0, "a_max_mps2": 3.0,

@@ -38,7 +38,7 @@ import can
 import pytest
 
 from firmware_io.odrive.codec import AxisState
-from slipd.lockstep import lockstep_rig
+from hil.lockstep import lockstep_rig
 from slipd.safety import State
 
 LINES = {

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from firmware_io.clock import SimClock
-from firmware_io.virtual.robot import VirtualRobot
-from slipd.lockstep import Lockstep, LockstepTimeout, lockstep_rig
+from hil.lockstep import Lockstep, LockstepTimeout, lockstep_rig
+from hil.robot import VirtualRobot
 from slipd.safety import State
 
 SPEC = {"type": "line", "length_m": 1.5, "v_max_mps": 1.0, "a_max_mps2": 1.0,

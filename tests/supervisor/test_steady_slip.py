@@ -9,9 +9,9 @@ import math
 
 import pytest
 
+from hil.lockstep import lockstep_rig
 from slipd.ctl import status_lines
 from slipd.docfile import write_doc, write_sealed_doc
-from slipd.lockstep import lockstep_rig
 from slipd.steady_slip import (
     FORMAT,
     MAX_FILE_BYTES,

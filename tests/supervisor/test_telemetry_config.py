@@ -60,7 +60,7 @@ def test_check_config_names_the_telemetry_key(tmp_path, capsys):
 
 
 def test_a_port_in_use_fails_the_start_in_one_line_and_leaves_nothing_running():
-    from slipd.lockstep import lockstep_rig
+    from hil.lockstep import lockstep_rig
 
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))

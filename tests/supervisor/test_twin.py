@@ -24,8 +24,8 @@ from pathlib import Path
 
 import pytest
 
+from hil.lockstep import lockstep_rig
 from slipd import config, scenarios, twin
-from slipd.lockstep import lockstep_rig
 from slipd.metrics import GOAL_SPEED_MPS, GOAL_TOLERANCE_M
 from slipd.safety import State
 

@@ -305,7 +305,7 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
   const double a_lat = std::fabs(kappa) * v_prev * v_prev;
   const double xx = a_mu * a_mu - a_lat * a_lat;
   const double a_tan = xx > 0.0 ? std::sqrt(xx) : 0.0;
-  // The traction map (issue 13): braking is planned on the least grip
+  // The traction map: braking is planned on the least grip
   // remembered from here to the goal, when it is below mu_hat.
   const double qm = s_robot_ / gs_;
   const std::size_t last_m = mu_map_.size() - 1;
@@ -338,7 +338,7 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
   // A stop (stop()) brakes on the point estimate as it always did: it must
   // happen now, and a slide during it is learned as usual.
   if (p.probing && !stopping_) {
-    // Grip the floor has shown (issue 13): held for grip_hold_m of travel,
+    // Grip the floor has shown: held for grip_hold_m of travel,
     // then fading; a slide caps it at what the floor gives.
     const double ds = (v_rob > 0.0 ? v_rob : -v_rob) * dt;
     double shown = shown_;

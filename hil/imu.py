@@ -47,7 +47,7 @@ from firmware_io.imu.wit import (
     WitQuaternion,
 )
 
-log = logging.getLogger("firmware_io.virtual.imu")
+log = logging.getLogger("hil.imu")
 
 YawSource = Callable[[], tuple[float, float]]
 

@@ -4,7 +4,7 @@ virtual robot, one period at a time.
 In production the daemon's loop runs on ``RateTimer`` against real drives.
 In lockstep the same :class:`~slipd.supervisor.Supervisor` (same loop, same
 safety code, same drive and IMU clients, same socket server if enabled) runs
-against an in-process :class:`~firmware_io.virtual.robot.VirtualRobot`, and
+against an in-process :class:`~hil.robot.VirtualRobot`, and
 both read one :class:`~firmware_io.clock.SimClock`. Each period:
 
 1. the clock advances one control period;
@@ -245,13 +245,13 @@ def lockstep_rig(floor: str = "floor-a", *, seed: int = 1,
     and wired (position fixes to the supervisor unless ``fixes=False``);
     closed on exit. ``drivers(cfg, clock)`` may build the supervisor's wheel
     drivers (tests wrap them); ``daemon_bus(bus)`` may wrap the daemon's bus
-    (firmware_io.virtual.faulty_bus.FaultyBus: injected send failures), then
+    (hil.faulty_bus.FaultyBus: injected send failures), then
     ``Lockstep.daemon_bus`` is the wrapper. ``protocol="cia402"``: the robot's
     drives are virtual CiA 402 nodes (1 and 2) and the daemon speaks CANopen
     to them (:func:`protocol_sections`). ``plant``: overrides of the virtual
     robot's plant (:mod:`slipd.plant_overrides`, e.g. ``["mass=x1.3"]``),
     independent of the daemon's configuration; ``robot_kwargs`` win over it."""
-    from firmware_io.virtual.robot import VirtualRobot
+    from hil.robot import VirtualRobot
 
     over = plant if isinstance(plant, PlantOverrides) else parse_plant_overrides(plant)
 

@@ -147,7 +147,7 @@ from firmware_io.odrive.codec import (
 )
 from firmware_io.odrive.endpoints import Endpoint, EndpointError, EndpointTable
 
-log = logging.getLogger("firmware_io.virtual.odrive")
+log = logging.getLogger("hil.odrive")
 
 _CALIBRATION_STATES = frozenset(
     {

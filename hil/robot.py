@@ -3,7 +3,7 @@ a WIT IMU on a pty, an absolute position sensor, and the traction plant from
 slipd's core.
 
 ``drives="cia402"`` puts virtual CiA 402 nodes
-(:mod:`firmware_io.virtual.cia402`) on the bus instead of the ODrives: by
+(:mod:`hil.cia402`) on the bus instead of the ODrives: by
 default nodes 1 and 2 with one axis each, ``cia402_nodes=((1, 0), (1, 1))``
 one dual-channel node; the same plant, sensors and scenarios.
 ``cia402_velocity_unit`` ("rpm", "0.001rpm", ...) makes the nodes report
@@ -13,12 +13,12 @@ does; the default is encoder increments/s.
 ``VirtualRobot`` is the hardware a slipd supervisor talks to in
 hardware-in-the-loop runs. It couples
 
-* two :class:`~firmware_io.virtual.odrive.VirtualODrive` axes (left node 0,
+* two :class:`~hil.odrive.VirtualODrive` axes (left node 0,
   right node 1), each on its own python-can bus object opened from
   ``(can_interface, can_channel)`` as each real drive has its own
   transceiver; both mounted with direction +1 (positive motor torque drives
   the wheel forward);
-* a :class:`~firmware_io.virtual.imu.VirtualWitImu` on a pty published at a
+* a :class:`~hil.imu.VirtualWitImu` on a pty published at a
   stable symlink (:attr:`VirtualRobot.imu_path`);
 * slipd's ``TractionPlant`` (``slipd.scenarios.traction_plant_params``) and
   ``SensorModel``, stepped in real time by one physics thread.
@@ -57,7 +57,7 @@ the torque-mode velocity limiter stays on but with ``velocity_limit_rev_s =
 the ~20 N m a dry floor can transmit). A host can change both with Set_Limits.
 
 This module imports slipd's compiled core only when a robot is constructed,
-so ``firmware_io.virtual`` stays importable without it.
+so ``hil`` stays importable without it.
 """
 
 from __future__ import annotations
@@ -78,13 +78,13 @@ from firmware_io.clock import Clock
 from firmware_io.netns import check_multicast_isolation
 from firmware_io.odrive.codec import ControlMode, ODriveError
 from firmware_io.poller import BusPoller
-from firmware_io.virtual.imu import VirtualWitImu
-from firmware_io.virtual.odrive import VirtualODrive
+from hil.imu import VirtualWitImu
+from hil.odrive import VirtualODrive
 
 if TYPE_CHECKING:  # the compiled core is imported lazily (see the module docstring)
     from slipd import Floor, SensorParams, TractionPlantParams
 
-log = logging.getLogger("firmware_io.virtual.robot")
+log = logging.getLogger("hil.robot")
 
 PositionFixCallback = Callable[[float, float, float], None]
 
@@ -98,23 +98,6 @@ _TWO_PI = 2.0 * math.pi
 _STANDARD_GRAVITY = 9.80665
 _ACCEL_CLAMP_M_S2 = 15.0 * _STANDARD_GRAVITY  # inside the WIT +-16 g range
 _RATE_CLAMP_RAD_S = math.radians(1990.0)  # inside the WIT +-2000 deg/s range
-
-
-def default_sensor_params() -> SensorParams:
-    """Sensor models of the virtual robot (same as slipd's traction scenarios):
-    8192 CPR encoder behind 20:1 (163840 counts per wheel rev), 2 ms speed
-    filter, IMU yaw noise 0.001 rad, yaw-rate noise 0.005 rad/s, no bias."""
-    from slipd import SensorParams
-
-    s = SensorParams()
-    s.encoder_counts_per_rev = 8192 * 20
-    s.speed_filter_tau_s = 0.002
-    s.imu_yaw_noise_rad = 0.001
-    s.imu_yaw_bias_rad = 0.0
-    s.imu_rate_noise_radps = 0.005
-    s.imu_rate_bias_radps = 0.0
-    s.delay_steps = 0
-    return s
 
 
 def _copy_sensor_params(src: SensorParams) -> SensorParams:
@@ -206,7 +189,11 @@ class VirtualRobot:
         cia402_velocity_unit: str | int = "increments_per_s",
     ) -> None:
         from slipd import RateTimer, SensorModel, TractionPlant
-        from slipd.scenarios import floor_by_name, traction_plant_params
+        from slipd.scenarios import (
+            floor_by_name,
+            traction_plant_params,
+            virtual_robot_sensor_params,
+        )
 
         self.rate_hz = _positive("rate_hz", rate_hz)
         self.dt_s = 1.0 / self.rate_hz
@@ -259,7 +246,7 @@ class VirtualRobot:
         self.track_m = float(params.robot.track_m)
         self.plant_params = params
         self._plant = TractionPlant(params)
-        sp = _copy_sensor_params(sensor_params or default_sensor_params())
+        sp = _copy_sensor_params(sensor_params or virtual_robot_sensor_params())
         self.position_period_steps = max(1, round(self.rate_hz / self.position_rate_hz))
         sp.position_noise_m = self.position_noise_m
         sp.position_period_steps = self.position_period_steps
@@ -361,7 +348,7 @@ class VirtualRobot:
         # the ODrives); lockstep: step() drains the bus into it.
         import canopen
 
-        from firmware_io.virtual.cia402 import VirtualCia402Axis, VirtualCia402Node
+        from hil.cia402 import VirtualCia402Axis, VirtualCia402Node
 
         net = canopen.Network(bus)
         self._cia_network = net
@@ -804,6 +791,5 @@ __all__ = [
     "NODE_IDS",
     "PositionFixCallback",
     "VirtualRobot",
-    "default_sensor_params",
     "parse_odrive_error",
 ]

@@ -85,7 +85,7 @@ from firmware_io.cia402 import codec
 from firmware_io.cia402.codec import DriveState, OpMode
 from firmware_io.cia402.od import SHIPPED_EDS
 
-log = logging.getLogger("firmware_io.virtual.cia402")
+log = logging.getLogger("hil.cia402")
 
 _TICK_S = 0.002            # threaded mode: heartbeat and monitoring resolution
 # SYNC lost after this many 0x1006 periods, and no sooner than the consumer
