@@ -111,7 +111,7 @@ void bind_cycle(py::module_& m) {
            }),
            py::arg("controller"), py::arg("estimator"), py::arg("traction_params"),
            py::arg("params"),
-           "controller and estimator (a _core.Estimator, e.g. slipd.estimation.CoreEstimator):\n"
+           "controller and estimator (a slipd_core.Estimator, e.g. slipd.estimation.CoreEstimator):\n"
            "referred to, not copied (gains and position fixes may come from other threads);\n"
            "the traction estimator is the Cycle's own, built from traction_params.")
       .def("step",
@@ -195,7 +195,7 @@ void bind_cycle(py::module_& m) {
              self.governor = gov;
            },
            py::arg("governor"), py::arg("stop_decel_mps2") = 0.0,
-           "The plan's governor (a _core.Governor, or None), braked at stop_decel_mps2 on\n"
+           "The plan's governor (a slipd_core.Governor, or None), braked at stop_decel_mps2 on\n"
            "STOPPING; the Cycle alone updates it from then on.")
       .def("reset_estimator",
            [](PyCycle& self, double x, double y, const py::object& theta) {
