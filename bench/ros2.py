@@ -63,6 +63,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests" / "ros2"))
 
+from hil.netns_rig import daemon_config, slipd_command, start_virtual_robot  # noqa: E402
+
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 DOMAIN = 9
 GROUP = "239.74.163.2"
@@ -78,10 +80,6 @@ def _cpu_s(pid: int) -> float:
 def _pct(xs: list[float], q: float) -> float:
     s = sorted(xs)
     return s[min(len(s) - 1, int(math.ceil(q * len(s))) - 1)] if s else math.nan
-
-
-def _slipd(*args: str) -> list[str]:
-    return [sys.executable, "-m", "slipd.cli", *args]
 
 
 def _ready(p: subprocess.Popen, what: str) -> list[str]:
@@ -221,42 +219,17 @@ def run(seconds: float, steps: int, realtime_priority: int = 50,
     tap = None
     dds: dict[str, Any] = {}
     try:
-        robot = subprocess.Popen(
-            _slipd("virtual-robot", "--floor", "floor-a", "--can-interface", "udp_multicast",
-                   "--can-channel", GROUP, "--position-fix-udp", f"127.0.0.1:{FIX_PORT}",
-                   "--imu-link", str(work / "imu0"), "--watchdog-timeout-s", "1.0"),
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1, cwd=work)
+        robot, imu = start_virtual_robot(work, GROUP, fix_port=FIX_PORT)
         procs.append(robot)
-        imu = next(ln.split(":", 1)[1].strip() for ln in _ready(robot, "virtual-robot")
-                   if ln.startswith("imu:"))
         sock = work / "slipd.sock"
-        cfg = work / "slipd.toml"
-        cfg.write_text(f"""
-[can]
-interface = "udp_multicast"
-channel = "{GROUP}"
-[imu]
-port = "{imu}"
-stale_timeout_s = 1.0
-[loop]
-realtime_priority = {realtime_priority}
-lock_memory = false
-overrun_streak_limit = 100000
-stall_fault_s = 0.0
-[drives]
-heartbeat_timeout_s = 1.5
-encoder_timeout_s = 1.0
-[limits]
+        cfg = daemon_config(work, GROUP, imu, realtime_priority=realtime_priority,
+                            extra=f"""[limits]
 tracking_error_max_m = 5.0
 heading_error_max_rad = 1.5
-[state]
-directory = "{work / 'state'}"
-[socket]
-path = "{sock}"
 [ros2]
 domain_id = {DOMAIN}
 """)
-        daemon = subprocess.Popen(_slipd("run", "--config", str(cfg), "--position-fix-udp",
+        daemon = subprocess.Popen(slipd_command("run", "--config", str(cfg), "--position-fix-udp",
                                          f"127.0.0.1:{FIX_PORT}"),
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=work)
         procs.append(daemon)
@@ -359,7 +332,7 @@ domain_id = {DOMAIN}
         odom_wall = [0.0]
 
         def start_bridge() -> subprocess.Popen:
-            bridge = subprocess.Popen(_slipd("ros2-bridge", "--config", str(cfg)),
+            bridge = subprocess.Popen(slipd_command("ros2-bridge", "--config", str(cfg)),
                                       stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                                       text=True, cwd=work)
             procs.append(bridge)

@@ -25,36 +25,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from netns_ros2 import Peer, start_bridge, wait  # noqa: E402
 
 from firmware_io.netns import loopback_only  # noqa: E402
+from hil.netns_rig import daemon_config, slipd_command, start_virtual_robot  # noqa: E402
 from slipd.control.client import ControlClient  # noqa: E402
 
 DOMAIN = 7  # netns_ros2.Peer's
 GROUP = "239.74.163.3"
 DIAG_RATE_HZ = 10.0
 RECONNECT_S = 0.5  # [ros2] reconnect_s's default
-
-
-def slipd(*args: str) -> list[str]:
-    return [sys.executable, "-m", "slipd.cli", *args]
-
-
-def start_robot(work: Path) -> tuple[subprocess.Popen, str]:
-    p = subprocess.Popen(slipd("virtual-robot", "--floor", "floor-a", "--can-interface",
-                               "udp_multicast", "--can-channel", GROUP, "--imu-link",
-                               str(work / "imu0"), "--watchdog-timeout-s", "1.0"),
-                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
-                         cwd=work)
-    imu = None
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        line = p.stdout.readline()
-        if not line:
-            raise RuntimeError("virtual-robot exited")
-        if line.startswith("imu:"):
-            imu = line.split(":", 1)[1].strip()
-        if line.strip() == "ready":
-            assert imu is not None
-            return p, imu
-    raise RuntimeError("virtual-robot not ready")
 
 
 def answers(sock: Path) -> bool:
@@ -72,38 +49,18 @@ def main(work: Path) -> dict[str, Any]:
     procs: list[subprocess.Popen] = []
     peer = None
     try:
-        robot, imu = start_robot(work)
+        robot, imu = start_virtual_robot(work, GROUP)
         procs.append(robot)
         sock = work / "slipd.sock"
-        cfg = work / "slipd.toml"
-        cfg.write_text(f"""
-[can]
-interface = "udp_multicast"
-channel = "{GROUP}"
-[imu]
-port = "{imu}"
-stale_timeout_s = 1.0
-[loop]
-realtime_priority = 0
-lock_memory = false
-overrun_streak_limit = 100000
-stall_fault_s = 0.0
-[drives]
-heartbeat_timeout_s = 1.5
-encoder_timeout_s = 1.0
-[state]
-directory = "{work / 'state'}"
-[socket]
-path = "{sock}"
-[ros2]
+        cfg = daemon_config(work, GROUP, imu, extra=f"""[ros2]
 domain_id = {DOMAIN}
 diagnostics_rate_hz = {DIAG_RATE_HZ}
 reconnect_s = {RECONNECT_S}
 """)
 
         def start_daemon() -> subprocess.Popen:
-            p = subprocess.Popen(slipd("run", "--config", str(cfg)), stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.DEVNULL, cwd=work)
+            p = subprocess.Popen(slipd_command("run", "--config", str(cfg)),
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=work)
             procs.append(p)
             wait(lambda: answers(sock), 30, "the daemon's socket answers")
             return p

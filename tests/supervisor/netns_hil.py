@@ -19,13 +19,10 @@ import time
 from pathlib import Path
 
 from firmware_io.netns import check_multicast_isolation
+from hil.netns_rig import daemon_config, slipd_command, start_virtual_robot
 
 GROUP = "239.74.163.2"
 FIX_PORT = 47801
-
-
-def slipd(*args: str) -> list[str]:
-    return [sys.executable, "-m", "slipd.cli", *args]
 
 
 WATCHDOG_TIMEOUT_S = 1.0
@@ -33,26 +30,11 @@ WATCHDOG_TIMEOUT_S = 1.0
 
 class Robot:
     def __init__(self, floor: str, work: Path, drives: str = "odrive") -> None:
-        self.p = subprocess.Popen(
-            slipd("virtual-robot", "--floor", floor, "--drives", drives,
-                  "--can-interface", "udp_multicast",
-                  "--can-channel", GROUP, "--position-fix-udp", f"127.0.0.1:{FIX_PORT}",
-                  "--imu-link", str(work / "imu0"),  # not the user's runtime directory
-                  # Two processes on a possibly loaded machine: a second of
-                  # room before the drives' watchdog idles them.
-                  "--watchdog-timeout-s", str(WATCHDOG_TIMEOUT_S)),
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
-        self.imu = None
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            line = self.p.stdout.readline()
-            if not line:
-                raise RuntimeError("virtual-robot exited during start-up")
-            if line.startswith("imu:"):
-                self.imu = line.split(":", 1)[1].strip()
-            if line.strip() == "ready":
-                return
-        raise RuntimeError("virtual-robot not ready")
+        # Two processes on a possibly loaded machine: a second of room
+        # before the drives' watchdog idles them.
+        self.p, self.imu = start_virtual_robot(work, GROUP, floor=floor, drives=drives,
+                                               fix_port=FIX_PORT,
+                                               watchdog_timeout_s=WATCHDOG_TIMEOUT_S)
 
     def ask(self, cmd: str) -> dict:
         self.p.stdin.write(cmd + "\n")
@@ -82,32 +64,7 @@ drive_consumer_timeout_s = 1.0
 
 
 def write_config(work: Path, imu: str, drives: str = "odrive") -> Path:
-    # Two processes on the wall clock of a possibly loaded machine: the
-    # staleness limits leave a second of room (these cases assert behaviour;
-    # timing figures are lockstep's), and the socket is the run's own.
-    cfg = work / "slipd.toml"
-    cfg.write_text(f"""
-[can]
-interface = "udp_multicast"
-channel = "{GROUP}"
-[imu]
-port = "{imu}"
-stale_timeout_s = 1.0
-[loop]
-realtime_priority = 0
-lock_memory = false
-overrun_streak_limit = 100000
-stall_fault_s = 0.0  # a loaded machine stalls; the drives' watchdog bounds it here
-[drives]
-heartbeat_timeout_s = 1.5
-encoder_timeout_s = 1.0
-{CIA402_DRIVES if drives == "cia402" else ""}
-[state]
-directory = "{work / 'state'}"
-[socket]
-path = "{work / 'slipd.sock'}"
-""")
-    return cfg
+    return daemon_config(work, GROUP, imu, drives=CIA402_DRIVES if drives == "cia402" else "")
 
 
 def read_status(path: Path) -> dict | None:
@@ -122,7 +79,7 @@ def case_track(work: Path, robot: Robot, drives: str) -> dict:
     status = work / "status.json"
     t0 = time.monotonic()
     proc = subprocess.run(
-        slipd("run", "--config", str(cfg), "--start", '{"type": "line", "length_m": 2.0}',
+        slipd_command("run", "--config", str(cfg), "--start", '{"type": "line", "length_m": 2.0}',
               "--exit-when-idle", "--status-json", str(status),
               "--position-fix-udp", f"127.0.0.1:{FIX_PORT}"),
         capture_output=True, text=True, timeout=60)
@@ -140,7 +97,7 @@ def case_kill(work: Path, robot: Robot, drives: str) -> dict:
     cfg = write_config(work, robot.imu, drives)
     status = work / "status.json"
     proc = subprocess.Popen(
-        slipd("run", "--config", str(cfg), "--start",
+        slipd_command("run", "--config", str(cfg), "--start",
               '{"type": "line", "length_m": 30.0, "v_max_mps": 0.5}',
               "--status-json", str(status), "--status-period", "0.1"),
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
