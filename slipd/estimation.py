@@ -27,19 +27,19 @@ gyro rate, low-passed with ``slip_filter_tau_s``. Below 5 cm/s slip is
 undefined (0/0) and reported as 0.
 
 The daemon runs :class:`CoreEstimator`: these equations in the C++ core
-(csrc/src/estimator.cpp). Their readable Python form, the reference the core
+(csrc/src/core/estimator.cpp). Their readable Python form, the reference the core
 is tested against and benchmarked by, is ``tests/reference/estimator_ref.py``
 (``Estimator``, not part of the package), at ten times the cost per cycle.
 """
 
 from __future__ import annotations
 
-from slipd import _core
+import slipd_core as _core
 from slipd.config import EstimationConfig
 
 
 class CoreEstimator(_core.Estimator):  # type: ignore[misc]
-    """The same estimator in the C++ core (``slipd._core.Estimator``), for the
+    """The same estimator in the C++ core (``slipd_core.Estimator``), for the
     control loop: ``Estimator`` in tests/reference/estimator_ref.py is its
     reference, and the two agree to rounding
     (tests/supervisor/test_estimator_core.py). Same constructor,

@@ -1,6 +1,6 @@
 """Run a scenario through the C++ closed-loop simulator and score it:
 :func:`run` (controller, plant and sensors: ``simulate``) and
-:func:`run_cycle` (the daemon's whole period, ``slipd._core.Cycle``: state
+:func:`run_cycle` (the daemon's whole period, ``slipd_core.Cycle``: state
 estimator, traction estimator, governor or the planned rows, controller,
 torque limiter; ``simulate_cycle``)."""
 
@@ -12,11 +12,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from slipd import _core
-from slipd._core import HISTORY_COLUMNS, Controller, SensorModel, simulate
+import slipd_core as _core
 from slipd.metrics import tracking_metrics
 from slipd.scenarios import Scenario
 from slipd.traction import TractionEstimatorParams
+from slipd_core import HISTORY_COLUMNS, Controller, SensorModel, simulate
 
 if TYPE_CHECKING:
     from slipd.governor import GovernorParams
@@ -105,7 +105,7 @@ def split_rows(raw: np.ndarray, columns: list[tuple[str, int, int]]) -> dict[str
 
 def compensation_for(scenario: Scenario, enabled: bool = True) -> _core.CompensationParams:
     """The daemon's default [compensation] (integral action, velocity limit,
-    slip correction; csrc/include/slipd/compensation.hpp) for ``scenario``:
+    slip correction; csrc/include/core/slipd/compensation.hpp) for ``scenario``:
     the velocity limit at its trajectory's v_max."""
     from slipd import config
 

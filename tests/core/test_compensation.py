@@ -1,4 +1,4 @@
-"""The kinematic loop's slip compensation (csrc/include/slipd/compensation.hpp):
+"""The kinematic loop's slip compensation (csrc/include/core/slipd/compensation.hpp):
 the core against its Python reference, what each term does, and the Cycle
 with it on and off."""
 
@@ -7,7 +7,8 @@ import pytest
 from reference.compensation_ref import RefCompensationParams, ReferenceCompensator
 
 import slipd
-from slipd import _core, config, scenarios, simulation
+import slipd_core as _core
+from slipd import config, scenarios, simulation
 
 TOL = 1e-12
 TRACK = 0.412
