@@ -368,7 +368,17 @@ def _keep_driving(sup: Any) -> str:
     if state is State.FAULT_STOP:
         sup.wait_for_state(State.FAULT, 10.0)
     if sup.state is State.FAULT:
-        sup.reset()
+        # A fault while driving leaves the robot coasting, and reset is
+        # refused until the at-rest test says it stands: retry until then.
+        end = time.monotonic() + 15.0
+        while True:
+            try:
+                sup.reset()
+                break
+            except Exception:  # noqa: BLE001 - CommandError: still moving
+                if time.monotonic() > end:
+                    return state.value
+                time.sleep(0.1)
         end = time.monotonic() + 10.0
         while not heard_from(sup) and time.monotonic() < end:
             time.sleep(0.05)
