@@ -54,6 +54,7 @@ add_library(slipd_core STATIC
   csrc/src/cycle.cpp
   csrc/src/frame_io.cpp
   csrc/src/drive_link.cpp
+  csrc/src/cia402_link.cpp
   csrc/src/wit.cpp
   csrc/src/rt_loop.cpp)
 target_include_directories(slipd_core PUBLIC csrc/include)
@@ -69,11 +70,12 @@ target_compile_definitions(slipd_core PUBLIC EIGEN_MPL2_ONLY)
 set_source_files_properties(csrc/src/governor.cpp csrc/src/estimator.cpp csrc/src/traction.cpp
   csrc/src/compensation.cpp
   csrc/src/cycle.cpp
+  csrc/src/cia402_link.cpp
   PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 if(SKBUILD)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core MODULE csrc/bindings/module.cpp)
+  pybind11_add_module(_core MODULE csrc/bindings/module.cpp csrc/bindings/drive_link.cpp)
   target_link_libraries(_core PRIVATE slipd_core)
   target_compile_definitions(_core PRIVATE SLIPD_VERSION="${PROJECT_VERSION}")
   install(TARGETS _core LIBRARY DESTINATION slipd)
@@ -87,7 +89,7 @@ if(SLIPD_BUILD_TESTS)
     csrc/src/paper_plant.cpp csrc/src/traction_plant.cpp csrc/src/sensors.cpp
     csrc/src/sim.cpp csrc/src/timer.cpp csrc/src/estimator.cpp csrc/src/governor.cpp
     csrc/src/traction.cpp csrc/src/compensation.cpp csrc/src/cycle.cpp
-    csrc/src/frame_io.cpp csrc/src/drive_link.cpp csrc/src/wit.cpp csrc/src/rt_loop.cpp)
+    csrc/src/frame_io.cpp csrc/src/drive_link.cpp csrc/src/cia402_link.cpp csrc/src/wit.cpp csrc/src/rt_loop.cpp)
   target_include_directories(slipd_alloc_check PRIVATE csrc/include)
   target_link_libraries(slipd_alloc_check PRIVATE Eigen3::Eigen Threads::Threads)
   target_compile_definitions(slipd_alloc_check PRIVATE EIGEN_RUNTIME_NO_MALLOC)

@@ -32,6 +32,8 @@
 namespace py = pybind11;
 using namespace slipd;
 
+void bind_drive_link(py::module_& m);  // drive_link.cpp
+
 namespace {
 
 using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
@@ -232,52 +234,6 @@ Wire parse_wire(const std::string& wire) {
   if (wire == "socketcan") return Wire::SocketCan;
   if (wire == "python-can-udp") return Wire::PythonCanUdp;
   throw py::value_error("wire must be 'socketcan' or 'python-can-udp', got '" + wire + "'");
-}
-
-// A frame tuple (arbitration_id, data, extended, remote, error) as a CanFrame.
-CanFrame frame_from(std::uint32_t id, const py::bytes& data, bool extended, bool remote,
-                    bool error) {
-  CanFrame f;
-  char* p = nullptr;
-  Py_ssize_t len = 0;
-  PyBytes_AsStringAndSize(data.ptr(), &p, &len);
-  if (len < 0 || len > 8) throw py::value_error("frame data is 0-8 bytes");
-  f.id = id;
-  f.extended = extended;
-  f.remote = remote;
-  f.error = error;
-  f.dlc = static_cast<std::uint8_t>(len);
-  if (p != nullptr) std::memcpy(f.data, p, static_cast<std::size_t>(len));
-  return f;
-}
-
-// The columns of OdriveLink.read's (2, FEEDBACK_WIDTH) row, in order.
-const char* const kFeedbackColumns[] = {
-    "position_m", "rim_mps", "torque_estimate_nm", "axis_state", "axis_error",
-    "procedure_result", "trajectory_done", "active_errors", "disarm_reason", "hb_at_s",
-    "enc_at_s", "err_at_s", "torques_at_s", "hb_age_s", "enc_age_s", "pos_rev", "vel_rev_s",
-    "torque_target_motor_nm", "torque_estimate_motor_nm"};
-constexpr int kFeedbackWidth = sizeof kFeedbackColumns / sizeof kFeedbackColumns[0];
-
-void feedback_row(const WheelFeedback& f, double* r) {
-  const double v[kFeedbackWidth] = {
-      f.position_m, f.rim_mps, f.torque_estimate_nm, double(f.axis_state), double(f.axis_error),
-      double(f.procedure_result), f.trajectory_done ? 1.0 : 0.0, double(f.active_errors),
-      double(f.disarm_reason), f.hb_at_s, f.enc_at_s, f.err_at_s, f.torques_at_s, f.hb_age_s,
-      f.enc_age_s, f.pos_rev, f.vel_rev_s, f.torque_target_motor_nm, f.torque_estimate_motor_nm};
-  std::memcpy(r, v, sizeof v);
-}
-
-WheelScale scale_from(const py::tuple& t) {
-  if (t.size() != 3) throw py::value_error("a wheel scale is (direction, gear_ratio, wheel_radius_m)");
-  WheelScale s;
-  s.direction = t[0].cast<int>();
-  s.gear_ratio = t[1].cast<double>();
-  s.wheel_radius_m = t[2].cast<double>();
-  if (!s.valid())
-    throw py::value_error("wheel scale needs direction +1/-1, finite gear_ratio > 0 and "
-                          "wheel_radius_m > 0");
-  return s;
 }
 
 }  // namespace
@@ -1567,145 +1523,7 @@ PYBIND11_MODULE(_core, m) {
       });
 
   // -- the drives' hardware boundary and the IMU stream ------------------------
-  {
-    py::list cols;
-    for (const char* c : kFeedbackColumns) cols.append(c);
-    m.attr("FEEDBACK_COLUMNS") = py::tuple(cols);
-    m.attr("FEEDBACK_WIDTH") = kFeedbackWidth;
-  }
-  py::class_<OdriveLink>(m, "OdriveLink",
-                         "Two ODrive axes (CAN Simple 0.6) as one hardware boundary: cyclic\n"
-                         "frames (heartbeat, encoder estimates, Get_Error, Get_Torques) kept in\n"
-                         "C++, feedback in SI units at the wheel, wheel torques encoded as\n"
-                         "Set_Input_Torque; every other frame queued for the supervisor")
-      .def(py::init([](int left_node, int right_node, py::tuple left, py::tuple right) {
-             if (left_node < 0 || left_node > 0x3F || right_node < 0 || right_node > 0x3F)
-               throw py::value_error("node ids are 0-63");
-             if (left_node == right_node)
-               throw py::value_error("the two wheels need two ODrive nodes");
-             return new OdriveLink(left_node, right_node, scale_from(left), scale_from(right));
-           }),
-           py::arg("left_node"), py::arg("right_node"), py::arg("left_scale"),
-           py::arg("right_scale"),
-           "Scales are (direction, gear_ratio, wheel_radius_m) per wheel.")
-      .def("drain",
-           [](OdriveLink& link, FrameIo& io, double now_s, int max_frames) {
-             if (max_frames < 1 || max_frames > FrameIo::kMaxBatch)
-               throw py::value_error("max_frames is 1-64");
-             int n;
-             {
-               py::gil_scoped_release nogil;
-               n = io.drain(max_frames);
-             }
-             if (n < 0) {
-               errno = -n;
-               PyErr_SetFromErrno(PyExc_OSError);
-               throw py::error_already_set();
-             }
-             // with the GIL held: a Python reader of the link sees whole updates
-             const CanFrame* f = io.frames();
-             for (int k = 0; k < n; ++k) link.feed(f[k], now_s);
-             return n;
-           },
-           py::arg("io"), py::arg("now_s"), py::arg("max_frames") = FrameIo::kMaxBatch,
-           "Receive what io holds now (one recvmmsg): cyclic frames kept, the rest\n"
-           "queued (take_frames). Returns frames received; OSError if the receive failed.")
-      .def("consume",
-           [](OdriveLink& link, std::uint32_t id, py::bytes data, bool extended, bool remote,
-              bool error, double now_s) {
-             return link.consume(frame_from(id, data, extended, remote, error), now_s);
-           },
-           py::arg("arbitration_id"), py::arg("data"), py::arg("extended"), py::arg("remote"),
-           py::arg("error"), py::arg("now_s"),
-           "One frame received elsewhere (a bus without a descriptor): True if it was\n"
-           "cyclic feedback of these axes (kept, or counted as malformed and dropped).")
-      .def("feed",
-           [](OdriveLink& link, std::uint32_t id, py::bytes data, bool extended, bool remote,
-              bool error, double now_s) {
-             link.feed(frame_from(id, data, extended, remote, error), now_s);
-           },
-           py::arg("arbitration_id"), py::arg("data"), py::arg("extended"), py::arg("remote"),
-           py::arg("error"), py::arg("now_s"),
-           "As drain() does with each frame: cyclic feedback kept, the rest queued.")
-      .def("read",
-           [](const OdriveLink& link, double now_s, py::array_t<double> out) {
-             if (out.ndim() != 2 || out.shape(0) != 2 || out.shape(1) != kFeedbackWidth ||
-                 !(out.flags() & py::array::c_style))
-               throw py::value_error("out must be a C-contiguous (2, FEEDBACK_WIDTH) float64 array");
-             WheelFeedback fb[2];
-             link.read(now_s, fb);
-             double* r = out.mutable_data();
-             feedback_row(fb[0], r);
-             feedback_row(fb[1], r + kFeedbackWidth);
-           },
-           py::arg("now_s"), py::arg("out"),
-           "Both wheels' feedback as of now_s into out (FEEDBACK_COLUMNS).")
-      .def("write",
-           [](OdriveLink& link, FrameIo& io, double left_nm, double right_nm, double ts) {
-             int n;
-             {
-               py::gil_scoped_release nogil;
-               n = link.write(io, left_nm, right_nm, ts);
-             }
-             if (n == -1)
-               throw py::value_error("wheel torque not sendable (not finite or beyond float32)");
-             if (n < -1) {
-               errno = -(n + 1);
-               PyErr_SetFromErrno(PyExc_OSError);
-               throw py::error_already_set();
-             }
-             return n;
-           },
-           py::arg("io"), py::arg("left_wheel_nm"), py::arg("right_wheel_nm"),
-           py::arg("timestamp_s") = 0.0,
-           "Both wheels' Set_Input_Torque in one sendmmsg; returns frames sent (fewer: the\n"
-           "socket buffer is full). ValueError for a torque no frame can carry.")
-      .def("torque_frames",
-           [](OdriveLink& link, double left_nm, double right_nm) {
-             CanFrame out[2];
-             if (link.encode_torque(left_nm, right_nm, out, 2) != 2)
-               throw py::value_error("wheel torque not sendable (not finite or beyond float32)");
-             py::list l;
-             for (const CanFrame& f : out)
-               l.append(py::make_tuple(f.id, py::bytes(reinterpret_cast<const char*>(f.data), f.dlc)));
-             return l;
-           },
-           py::arg("left_wheel_nm"), py::arg("right_wheel_nm"),
-           "The two Set_Input_Torque frames (arbitration_id, data) for these wheel torques\n"
-           "(for a bus without a descriptor).")
-      .def("take_frames",
-           [](OdriveLink& link, int max_frames) {
-             py::list out;
-             TimedFrame t;
-             for (int k = 0; k < max_frames && link.queue().pop(t); ++k) {
-               const CanFrame& f = t.frame;
-               out.append(py::make_tuple(
-                   f.id, py::bytes(reinterpret_cast<const char*>(f.data), f.remote ? 0 : f.dlc),
-                   f.extended, f.remote, f.error, t.at_s));
-             }
-             return out;
-           },
-           py::arg("max_frames") = FrameQueue::kCapacity,
-           "The queued non-cyclic frames, oldest first, as (arbitration_id, data, extended,\n"
-           "remote, error, received_at_s).")
-      .def("reset", &OdriveLink::reset, "Forget every frame received.")
-      .def("scale",
-           [](const OdriveLink& link, int wheel) {
-             if (wheel != 0 && wheel != 1) throw py::value_error("wheel is 0 (left) or 1 (right)");
-             const WheelScale& s = link.scale(wheel);
-             return py::make_tuple(s.direction, s.gear_ratio, s.wheel_radius_m);
-           },
-           py::arg("wheel"))
-      .def_property_readonly("nodes", [](const OdriveLink& l) { return py::make_tuple(l.node(0), l.node(1)); })
-      .def_property_readonly("queued", [](OdriveLink& l) { return l.queue().size(); })
-      .def_property_readonly("queue_dropped", [](OdriveLink& l) { return l.queue().dropped(); })
-      .def_property_readonly("last_motor_torque_nm",
-                             [](const OdriveLink& l) {
-                               return py::make_tuple(l.last_motor_torque_nm(0), l.last_motor_torque_nm(1));
-                             })
-      .def_property_readonly("cyclic_frames", &OdriveLink::cyclic_frames)
-      .def_property_readonly("malformed_frames", &OdriveLink::malformed_frames)
-      .def_property_readonly("last_malformed_cmd", &OdriveLink::last_malformed_cmd);
+  bind_drive_link(m);
 
   py::class_<WitStream>(m, "WitStream",
                         "The WIT serial stream parsed in C++ (firmware_io.imu.wit's rules and\n"

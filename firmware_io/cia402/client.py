@@ -144,7 +144,7 @@ class Cia402Node:
         self._clock = clock
         self.node = net.node(self.node_id, self.od)
         # DC link voltage (plan_dc_link; off until planned)
-        self.dc_link: tuple[float, float] | None = None  # (V, when) last taken
+        self._dc_link: tuple[float, float] | None = None  # (V, when) last taken
         self.dc_link_every = 0
         self.dc_link_poll_s = 0.0
         self.dc_link_required = False
@@ -158,14 +158,21 @@ class Cia402Node:
         self.dc_link_rejected_mv = 0
         self.dc_link_malformed = 0
         self.dc_link_error = ""         # the last SDO read's failure ("" when it answers)
-        self.hb_at: float | None = None
-        self.nmt_state = -1
-        self.emcy: tuple[float, int, int] | None = None   # (at, code, register), latched
-        self.emcy_count = 0
+        # Heartbeat and EMCY as received here (a node on no drive link); on a
+        # link (attach_link) they are the link's and read from it.
+        self._hb_at: float | None = None
+        self._nmt_state = -1
+        self._emcy: tuple[float, int, int] | None = None   # (at, code, register), latched
+        self._emcy_count = 0
         self._emcy_times: collections.deque[float] = collections.deque(maxlen=256)
         self.emcy_storm_at: float | None = None
-        self.configured = False
-        self.reboots = 0
+        self._configured = False
+        self._reboots = 0
+        # the link's boot-up count this node has judged, the DC link reading taken
+        self._link: Any | None = None
+        self._link_wheels: tuple[int, ...] = ()
+        self._boot_ups_seen = 0
+        self._dc_taken_at: float | None = None
         # When slipd last commanded NMT operational: a heartbeat older than
         # that says nothing about the state now (NMT has no confirmation;
         # the next heartbeat is the confirmation).
@@ -173,35 +180,147 @@ class Cia402Node:
         net.network.subscribe(codec.COB_HEARTBEAT + self.node_id, self._on_heartbeat)
         self.node.emcy.add_callback(self._on_emcy)
 
+    # -- the drive link ---------------------------------------------------------------
+    def attach_link(self, link: Any, wheel: int) -> None:
+        """Take this node's heartbeat, EMCY and DC link TPDO from ``link``
+        (slipd._core.Cia402Link, whose wheel ``wheel`` is one of its axes):
+        the link keeps those frames, this object reads them when asked."""
+        if link.nodes[wheel] != self.node_id:
+            raise ValueError(f"link wheel {wheel} is node {link.nodes[wheel]}, not {self.node_id}")
+        if self._link is not link:
+            self._link, self._link_wheels = link, ()
+            self._boot_ups_seen = link.raw(wheel)["boot_ups"]
+            net = self.net.network
+            with contextlib.suppress(KeyError, ValueError):
+                net.unsubscribe(codec.COB_HEARTBEAT + self.node_id, self._on_heartbeat)
+            with contextlib.suppress(ValueError):
+                self.node.emcy.callbacks.remove(self._on_emcy)
+            if self.dc_link_cob is not None:
+                with contextlib.suppress(KeyError, ValueError):
+                    net.unsubscribe(self.dc_link_cob, self._on_dc_link_tpdo)
+        self._link_wheels = tuple(sorted({*self._link_wheels, wheel}))
+
+    def detach_link(self) -> None:
+        """Back to receiving here (what the link held is kept)."""
+        link = self._link
+        if link is None:
+            return
+        raw = link.raw(self._link_wheels[0])
+        self._judge_boot_ups()
+        self._take_link_dc()
+        self._hb_at, self._nmt_state = raw["hb_at"], raw["nmt_state"]
+        self._emcy = None if raw["emcy_at"] is None else \
+            (raw["emcy_at"], raw["emcy_code"], raw["emcy_register"])
+        self._emcy_count = raw["emcy_count"]
+        self._link, self._link_wheels = None, ()
+        self.net.network.subscribe(codec.COB_HEARTBEAT + self.node_id, self._on_heartbeat)
+        self.node.emcy.add_callback(self._on_emcy)
+        if self.dc_link_cob is not None:
+            self.net.network.subscribe(self.dc_link_cob, self._on_dc_link_tpdo)
+
+    def _raw(self) -> dict[str, Any]:
+        assert self._link is not None
+        return self._link.raw(self._link_wheels[0])
+
+    def _judge_boot_ups(self) -> None:
+        # A boot-up heartbeat while configured: the node reset and lost what
+        # slipd configured (unless it stored it).
+        if self._link is None:
+            return
+        boots = self._raw()["boot_ups"]
+        if boots != self._boot_ups_seen:
+            self._boot_ups_seen = boots
+            if self._configured:
+                self._configured = False
+                self._reboots += 1
+
+    def _take_link_dc(self) -> None:
+        if self._link is None or self.dc_link_cob is None:
+            return
+        raw = self._link.raw(self.dc_link_owner_wheel)
+        at = raw["dc_at"]
+        if at is not None and at != self._dc_taken_at:
+            self._dc_taken_at = at
+            self.take_dc_link_mv(raw["dc_link_mv"], at)
+
+    @property
+    def dc_link_owner_wheel(self) -> int:
+        """The link's wheel of the axis that carries the DC link TPDO."""
+        link = self._link
+        for w in self._link_wheels:
+            if link is not None and link.axes[w] == self.dc_link_owner:
+                return w
+        return self._link_wheels[0]
+
+    @property
+    def hb_at(self) -> float | None:
+        return self._hb_at if self._link is None else self._raw()["hb_at"]
+
+    @property
+    def nmt_state(self) -> int:
+        return self._nmt_state if self._link is None else self._raw()["nmt_state"]
+
+    @property
+    def emcy(self) -> tuple[float, int, int] | None:
+        if self._link is None:
+            return self._emcy
+        raw = self._raw()
+        at = raw["emcy_at"]
+        return None if at is None else (at, raw["emcy_code"], raw["emcy_register"])
+
+    @property
+    def emcy_count(self) -> int:
+        return self._emcy_count if self._link is None else self._raw()["emcy_count"]
+
+    @property
+    def configured(self) -> bool:
+        self._judge_boot_ups()
+        return self._configured
+
+    @configured.setter
+    def configured(self, value: bool) -> None:
+        self._judge_boot_ups()
+        self._configured = bool(value)
+
+    @property
+    def reboots(self) -> int:
+        self._judge_boot_ups()
+        return self._reboots
+
     def _on_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
         if len(data) >= 1:
-            self.hb_at = self._clock()
-            self.nmt_state = data[0] & 0x7F
-            if self.nmt_state == 0 and self.configured:
+            self._hb_at = self._clock()
+            self._nmt_state = data[0] & 0x7F
+            if self._nmt_state == 0 and self._configured:
                 # boot-up: the node reset and lost what slipd configured
                 # (unless it stored it); configured again before the next start
-                self.configured = False
-                self.reboots += 1
+                self._configured = False
+                self._reboots += 1
 
     def _on_emcy(self, err: Any) -> None:
         now = self._clock()
-        self.emcy_count += 1
+        self._emcy_count += 1
         times = self._emcy_times
         times.append(now)
         while times and now - times[0] > 1.0:
             times.popleft()
         if err.code == 0:  # "error reset or no error": the drive cleared its errors
             return
-        self.emcy = (now, int(err.code), int(err.register))
+        self._emcy = (now, int(err.code), int(err.register))
 
     def emcy_rate(self) -> int:
         """EMCY frames within the last second."""
+        if self._link is not None:
+            return int(self._link.emcy_rate(self._link_wheels[0], self._clock()))
         return len(self._emcy_times)
 
     def clear(self) -> None:
-        self.emcy = None
+        self._emcy = None
         self.emcy_storm_at = None
         self._emcy_times.clear()
+        if self._link is not None:
+            for w in self._link_wheels:
+                self._link.clear_emcy(w)
 
     # -- DC link circuit voltage 0x6079 ---------------------------------------------
     # CiA 402-2: UNSIGNED32 in mV, read only, TPDO-mappable; a device object
@@ -244,7 +363,14 @@ class Cia402Node:
         if free and getattr(od[self.dc_link_index], "pdo_mappable", False):
             self.dc_link_tpdo = free[0]
             self.dc_link_cob = codec.COB_TPDO[free[0] - 1] + self.node_id
-            self.net.network.subscribe(self.dc_link_cob, self._on_dc_link_tpdo)
+            if self._link is None:  # on a link, the link decodes it
+                self.net.network.subscribe(self.dc_link_cob, self._on_dc_link_tpdo)
+
+    @property
+    def dc_link(self) -> tuple[float, float] | None:
+        """The last DC link voltage taken: (V, when) or None."""
+        self._take_link_dc()
+        return self._dc_link
 
     @property
     def dc_link_by_sdo(self) -> bool:
@@ -264,15 +390,16 @@ class Cia402Node:
                     f"{self.dc_link_every} SYNCs")
         return f"SDO every {self.dc_link_poll_s:g} s (no free TPDO)"
 
-    def take_dc_link_mv(self, mv: int) -> bool:
-        """A 0x6079 reading: stored (volts, when) unless absurd (counted)."""
+    def take_dc_link_mv(self, mv: int, at: float | None = None) -> bool:
+        """A 0x6079 reading: stored (volts, when: ``at``, else now) unless
+        absurd (counted)."""
         if not 0 <= mv <= DC_LINK_MAX_MV:
             self.dc_link_rejected += 1
             self.dc_link_rejected_streak += 1
             self.dc_link_rejected_mv = int(mv)
             return False
         self.dc_link_rejected_streak = 0
-        self.dc_link = (mv * 1e-3, self._clock())
+        self._dc_link = (mv * 1e-3, self._clock() if at is None else at)
         return True
 
     def close(self) -> None:
@@ -333,18 +460,21 @@ class Cia402Axis(WheelDriver):
         self.config_error = ""
         self.warnings: list[str] = []
         self.reboots_handled = 0  # node reboots the supervisor reconfigured after
-        # received (the loop's thread writes, others read plain attributes)
-        self.statusword = 0
-        self.sw_at: float | None = None
-        self.vel_raw = 0  # 0x606C as sent, in velocity_unit
-        self.pos_counts = 0
-        self.torque_permille = 0
-        self.mode_display = 0
-        self.fb_at: float | None = None
-        self.pos_at: float | None = None
-        self.malformed = 0
-        self.syncs_unanswered = 0
-        self._not_following = 0
+        # received here by an axis on no drive link (the loop's thread writes,
+        # others read plain attributes); on a link (attach_link) the link's
+        self._statusword = 0
+        self._sw_at: float | None = None
+        self._vel_raw = 0  # 0x606C as sent, in velocity_unit
+        self._pos_counts = 0
+        self._torque_permille = 0
+        self._mode_display = 0
+        self._fb_at: float | None = None
+        self._pos_at: float | None = None
+        self._malformed = 0
+        self._syncs_unanswered = 0
+        self._not_following_n = 0
+        self._link: Any | None = None
+        self._wheel = 0
         # commanded
         self._want_enabled = False
         self._estop = False
@@ -490,7 +620,11 @@ class Cia402Axis(WheelDriver):
         n.net.nmt(self.node_id, "OPERATIONAL")
         n.started_at = self._clock()
         n.configured = True
-        self.syncs_unanswered = 0  # SYNCs before operational were not missed answers
+        # SYNCs before operational were not missed answers
+        self._syncs_unanswered = 0
+        if self._link is not None:
+            self._link.clear_sync_count(self._wheel)
+            self.hand_over()
 
     def _velocity_unit(self) -> str:
         """The unit of 0x606C: the configured one, checked against the drive's
@@ -580,10 +714,11 @@ class Cia402Axis(WheelDriver):
             raise Cia402ConfigError(f"{self._where()}: {_absurd_dc_link(idx, mv)}")
         return mv * 1e-3
 
-    def _map_pdos(self) -> None:
+    def _pdo_plan(self) -> list[tuple[int, int, list[int], int, str]]:
+        """(number, COB-ID, objects, transmission type, "RPDO"/"TPDO") of
+        the PDOs this axis maps."""
         s = self.settings
         ax = self.axis
-        node = self.node.node
         rpdo = [axis_index(0x6040, ax), axis_index(0x6071, ax)]
         if s.torque_offset:
             rpdo.append(axis_index(0x60B2, ax))
@@ -599,7 +734,11 @@ class Cia402Axis(WheelDriver):
             # the node's DC link voltage, at a low rate (see Cia402Node.plan_dc_link)
             plan.append((n.dc_link_tpdo, n.dc_link_cob, [n.dc_link_index], n.dc_link_every,
                          "TPDO"))
-        for no, cob, objects, trans, kind in plan:
+        return plan
+
+    def _map_pdos(self) -> None:
+        node = self.node.node
+        for no, cob, objects, trans, kind in self._pdo_plan():
             m = node.rpdo[no] if kind == "RPDO" else node.tpdo[no]
             m.clear()
             for index in objects:
@@ -633,27 +772,165 @@ class Cia402Axis(WheelDriver):
     # -- receive (the loop's thread) ---------------------------------------------------
     def _on_tpdo_a(self, can_id: int, data: bytes, timestamp: float) -> None:
         if len(data) != _TPDO_A.size:
-            self.malformed += 1
+            self._malformed += 1
             return
         sw, vel, tq = _TPDO_A.unpack(data)
-        self.statusword, self.vel_raw, self.torque_permille = sw, vel, tq
-        self.sw_at = self.fb_at = self._clock()
-        self.syncs_unanswered = 0
-        if (self.mode is OpMode.CYCLIC_SYNC_TORQUE and self._want_enabled
-                and codec.drive_state(sw) is DriveState.OPERATION_ENABLED):
-            self._not_following = 0 if sw & codec.SW_FOLLOWING else self._not_following + 1
+        self._statusword, self._vel_raw, self._torque_permille = sw, vel, tq
+        self._sw_at = self._fb_at = self._clock()
+        self._syncs_unanswered = 0
+        if self._follow_watch() and codec.drive_state(sw) is DriveState.OPERATION_ENABLED:
+            self._not_following_n = 0 if sw & codec.SW_FOLLOWING else self._not_following_n + 1
         else:
-            self._not_following = 0
+            self._not_following_n = 0
 
     def _on_tpdo_b(self, can_id: int, data: bytes, timestamp: float) -> None:
         if len(data) != _TPDO_B.size:
-            self.malformed += 1
+            self._malformed += 1
             return
-        self.pos_counts, self.mode_display = _TPDO_B.unpack(data)
-        self.pos_at = self._clock()
+        self._pos_counts, self._mode_display = _TPDO_B.unpack(data)
+        self._pos_at = self._clock()
 
     def _on_sync_sent(self) -> None:
-        self.syncs_unanswered += 1
+        self._syncs_unanswered += 1
+
+    def _follow_watch(self) -> bool:
+        # statuswords with bit 12 clear count only in CST while enabled
+        return self.mode is OpMode.CYCLIC_SYNC_TORQUE and self._want_enabled
+
+    def _update_follow_watch(self) -> None:
+        if self._link is not None:
+            self._link.set_follow_watch(self._wheel, self._follow_watch())
+
+    # -- the drive link ---------------------------------------------------------------
+    def attach_link(self, link: Any, wheel: int) -> None:
+        """Take the cyclic feedback from ``link`` (slipd._core.Cia402Link,
+        wheel 0 left / 1 right) from now on: its TPDOs, the node's heartbeat
+        and EMCY are kept by the link and read from it when asked; the
+        mapping and units are handed over now and after each configuration."""
+        if link.nodes[wheel] != self.node_id or link.axes[wheel] != self.axis:
+            raise ValueError(f"link wheel {wheel} is node {link.nodes[wheel]} axis "
+                             f"{link.axes[wheel]}, not {self.node_id} axis {self.axis}")
+        net = self.node.net
+        for cob, cb in ((self.tpdo_cobs[0], self._on_tpdo_a), (self.tpdo_cobs[1], self._on_tpdo_b)):
+            with contextlib.suppress(KeyError, ValueError):
+                net.network.unsubscribe(cob, cb)
+        if self._on_sync_sent in net.sync_listeners:
+            net.sync_listeners.remove(self._on_sync_sent)
+        self._link, self._wheel = link, int(wheel)
+        self.node.attach_link(link, wheel)
+        self.hand_over()
+
+    def detach_link(self) -> None:
+        """Back to decoding the TPDOs here (the link's last values kept)."""
+        link = self._link
+        if link is None:
+            return
+        r = link.raw(self._wheel)
+        self._statusword, self._sw_at = r["statusword"], r["sw_at"]
+        self._vel_raw, self._torque_permille, self._fb_at = r["velocity"], \
+            r["torque_permille"], r["vel_at"]
+        self._pos_counts, self._mode_display, self._pos_at = r["position_counts"], \
+            r["mode_display"], r["pos_at"]
+        self._malformed, self._syncs_unanswered = r["malformed"], r["syncs_unanswered"]
+        self._not_following_n = r["not_following"]
+        self._link = None
+        self.node.detach_link()
+        net = self.node.net
+        net.network.subscribe(self.tpdo_cobs[0], self._on_tpdo_a)
+        net.network.subscribe(self.tpdo_cobs[1], self._on_tpdo_b)
+        net.sync_listeners.append(self._on_sync_sent)
+
+    def hand_over(self) -> None:
+        """Give the link this axis's units and PDO mapping: as canopen holds
+        it once configured (what was written and read back), else the one
+        configuration will write."""
+        from firmware_io.cia402.link import od_entries, pdo_entries
+
+        link, w = self._link, self._wheel
+        if link is None:
+            return
+        s = self.settings
+        link.set_units(w, float(s.counts_per_rev), self._rev_s_per_vel, self.rated_torque_nm)
+        remote = self.node.node
+        configured = self.mode is not None
+        link.clear_tpdos(w)
+        for no, cob, objects, _trans, kind in self._pdo_plan():
+            if kind == "RPDO":
+                m = remote.rpdo[no]
+                link.set_rpdo(w, cob, pdo_entries(m) if configured and m.map else
+                              od_entries(self.node.od, objects))
+            else:
+                m = remote.tpdo[no]
+                link.add_tpdo(w, cob, pdo_entries(m) if configured and m.map else
+                              od_entries(self.node.od, objects))
+        self._update_follow_watch()
+
+    def link_command(self, wheel_nm: float) -> tuple[int, bool]:
+        """This period's controlword and whether the RPDO carries the torque
+        (the link encodes it); the state machine's bookkeeping as a send."""
+        cw, enabled = self._next_command(float(wheel_nm))
+        self._sent_this_cycle = True
+        self.controlword = cw
+        self.last_command_at = self._clock()
+        return cw, enabled
+
+    def note_link_sent(self) -> None:
+        """The link sent this axis's RPDO: the torque it carries, at the wheel."""
+        link = self._link
+        assert link is not None
+        self.torque_command_nm = link.last_motor_torque_nm[self._wheel] * self.gear_ratio * \
+            self.direction
+
+    # -- received (from the link, or from this axis's own TPDO callbacks) ----------------
+    @property
+    def statusword(self) -> int:
+        link = self._link
+        return self._statusword if link is None else int(link.statusword(self._wheel)[0])
+
+    @property
+    def sw_at(self) -> float | None:
+        link = self._link
+        return self._sw_at if link is None else link.statusword(self._wheel)[1]
+
+    def _rx(self, key: str, own: Any) -> Any:
+        link = self._link
+        return own if link is None else link.raw(self._wheel)[key]
+
+    @property
+    def vel_raw(self) -> int:
+        return int(self._rx("velocity", self._vel_raw))
+
+    @property
+    def pos_counts(self) -> int:
+        return int(self._rx("position_counts", self._pos_counts))
+
+    @property
+    def torque_permille(self) -> int:
+        return int(self._rx("torque_permille", self._torque_permille))
+
+    @property
+    def mode_display(self) -> int:
+        return int(self._rx("mode_display", self._mode_display))
+
+    @property
+    def fb_at(self) -> float | None:
+        return self._rx("vel_at", self._fb_at)  # type: ignore[no-any-return]
+
+    @property
+    def pos_at(self) -> float | None:
+        return self._rx("pos_at", self._pos_at)  # type: ignore[no-any-return]
+
+    @property
+    def malformed(self) -> int:
+        return int(self._rx("malformed", self._malformed))
+
+    @property
+    def syncs_unanswered(self) -> int:
+        return int(self._rx("syncs_unanswered", self._syncs_unanswered))
+
+    @property
+    def _not_following(self) -> int:
+        return int(self._rx("not_following", self._not_following_n))
 
     def _before_sync(self) -> None:
         # A synchronous RPDO acts at the SYNC: a fault reset needs bit 7 low
@@ -683,9 +960,11 @@ class Cia402Axis(WheelDriver):
         self._estop = False
         self._enabled_seen = False
         self._armed_at = self._clock()
+        self._update_follow_watch()
 
     def disarm(self) -> None:
         self._want_enabled = False
+        self._update_follow_watch()
         self._send_command(0.0)
 
     def estop(self) -> None:
@@ -695,6 +974,7 @@ class Cia402Axis(WheelDriver):
         voltage follows once the motor is at rest, or after
         ``quick_stop_max_s``: a stop never ends with torque on."""
         self._want_enabled = False
+        self._update_follow_watch()
         if not self._estop:
             self._estop_at = self._clock()
         self._estop = True
@@ -718,7 +998,10 @@ class Cia402Axis(WheelDriver):
     def set_wheel_torque(self, torque_nm: float) -> None:
         self._send_command(float(torque_nm))
 
-    def _send_command(self, wheel_nm: float) -> None:
+    def _next_command(self, wheel_nm: float) -> tuple[int, bool]:
+        """The controlword of the next RPDO and whether it carries the torque
+        (the 402 state machine one step; a quick stop and a fault reset as
+        latched). ValueError for a torque that is not finite while enabled."""
         state = self.state
         if self._estop:
             cw = codec.CW_DISABLE_VOLTAGE if self.controlword == codec.CW_DISABLE_VOLTAGE or \
@@ -734,20 +1017,32 @@ class Cia402Axis(WheelDriver):
         enabled = self._want_enabled and state is DriveState.OPERATION_ENABLED and not self._estop
         if enabled:
             self._enabled_seen = True
-        motor = self.direction * wheel_nm / self.gear_ratio if enabled else 0.0
+            if not math.isfinite(wheel_nm):
+                raise ValueError(f"{self._where()}: torque {wheel_nm!r} N m is not finite")
+        return cw, enabled
+
+    def _send_command(self, wheel_nm: float) -> None:
+        cw, enabled = self._next_command(wheel_nm)
+        link = self._link
         rated = self.rated_torque_nm
-        permille = 0
-        if enabled and math.isfinite(motor) and rated > 0:
-            permille = max(-32768, min(32767, round(motor / rated * 1000.0)))
-        elif enabled and not math.isfinite(motor):
-            raise ValueError(f"{self._where()}: torque {wheel_nm!r} N m is not finite")
-        data = self._pack(cw, permille, 0) if self.settings.torque_offset \
-            else self._pack(cw, permille)
-        self.node.net.send(self.rpdo_cob, data)
+        if link is not None:
+            # one RPDO encoder: the link's, with this axis's mapping
+            link.set_command(self._wheel, cw, enabled)
+            cob, data = link.rpdo_frame(self._wheel, wheel_nm if enabled else 0.0)
+            self.node.net.send(cob, data)
+            motor = link.last_motor_torque_nm[self._wheel]
+        else:
+            motor = self.direction * wheel_nm / self.gear_ratio if enabled else 0.0
+            permille = 0
+            if enabled and math.isfinite(motor) and rated > 0:
+                permille = max(-32768, min(32767, round(motor / rated * 1000.0)))
+            data = self._pack(cw, permille, 0) if self.settings.torque_offset \
+                else self._pack(cw, permille)
+            self.node.net.send(self.rpdo_cob, data)
+            motor = permille * 1e-3 * rated
         self._sent_this_cycle = True
         self.controlword = cw
-        self.torque_command_nm = permille * 1e-3 * rated * self.gear_ratio * self.direction \
-            if enabled else 0.0
+        self.torque_command_nm = motor * self.gear_ratio * self.direction if enabled else 0.0
         self.last_command_at = self._clock()
 
     # -- judgement -----------------------------------------------------------------
