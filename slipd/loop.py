@@ -9,8 +9,8 @@ cycle:
    receive = "loop"``: what arrived since the last cycle, non-blocking,
    through firmware_io.poller.BusPoller and WitImuClient.poll; with
    ``"thread"`` a Notifier and a reader thread have done it), then read the latest drive
-   feedback and IMU state (two ODrive axes: the core's drive link,
-   firmware_io.odrive.link, both wheels in SI units in one call; other
+   feedback and IMU state (two ODrive or two CiA 402 axes: the core's drive
+   link, firmware_io.link, both wheels in SI units in one call; other
    drives one by one; ``WitImuClient.latest_yaw``); never blocks on a device;
 2. check freshness, drive errors and finiteness (faults, see slipd.safety);
 3. one call into the C++ core, ``slipd._core.Cycle.step`` (GIL released):
@@ -68,11 +68,12 @@ from typing import Any
 
 import numpy as np
 
+from firmware_io.cia402.client import Cia402Axis
 from firmware_io.clock import Clock
 from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
+from firmware_io.link import WheelLink, link_for
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.odrive.codec import AxisState, ProcedureResult, error_names
-from firmware_io.odrive.link import OdriveWheelLink, link_for
 from slipd._core import (
     CYCLE_COLUMNS,
     CYCLE_STATUS,
@@ -138,6 +139,8 @@ _FB_PROCEDURE, _FB_ACTIVE, _FB_DISARM = (_FB["procedure_result"], _FB["active_er
                                          _FB["disarm_reason"])
 _FB_HB_AT, _FB_ENC_AT, _FB_ERR_AT = _FB["hb_at_s"], _FB["enc_at_s"], _FB["err_at_s"]
 _FB_HB_AGE, _FB_ENC_AGE = _FB["hb_age_s"], _FB["enc_age_s"]
+# CiA 402 statusword: bits 0-3, 5, 6 code the state; operation enabled
+_SW_STATE_MASK, _SW_OPERATION_ENABLED = 0x006F, 0x0027
 _BODY_SPEED_COL = _COL["body_speed_tr"]
 # The controller's StepStatus, as the bindings word it (Controller.step_scalars).
 _STEP_REASONS = {
@@ -221,13 +224,13 @@ class PathBrake:
 class DriveReader:
     """Latest feedback of one wheel drive, in the loop's terms.
 
-    Two ODrive axes are read through the core's drive link (LinkFeedback:
-    one call for both wheels, store_link); an ODrive axis on its own through
-    ``latest_feedback()``; other :class:`WheelDriver` implementations
-    (CiA 402) through ``snapshot()``.
+    Two ODrive or two CiA 402 axes are read through the core's drive link
+    (LinkFeedback: one call for both wheels, store_link); an ODrive axis on
+    its own through ``latest_feedback()``; other :class:`WheelDriver`
+    implementations through ``snapshot()``.
     """
 
-    __slots__ = ("driver", "name", "node", "_fast", "_scale", "rim_mps", "hb_age_s",
+    __slots__ = ("driver", "name", "node", "_fast", "_cia402", "_scale", "rim_mps", "hb_age_s",
                  "enc_age_s", "axis_state", "errors", "hb_at", "enc_at", "procedure_result",
                  "err_at", "active_errors", "disarm_reason", "fault")
 
@@ -236,6 +239,7 @@ class DriveReader:
         self.name = name
         self.node = getattr(driver, "node_id", -1)
         self._fast = isinstance(driver, ODriveAxis)
+        self._cia402 = isinstance(driver, Cia402Axis)
         if self._fast:
             d: ODriveAxis = driver  # type: ignore[assignment]
             self._scale = d.direction * _TWO_PI / d.gear_ratio * d.wheel_radius_m
@@ -288,7 +292,10 @@ class DriveReader:
                 self.errors = self.active_errors
 
     def store_link(self, r: list[float]) -> None:
-        """This wheel's row of the drive link's feedback (firmware_io.odrive.link.COL)."""
+        """This wheel's row of the drive link's feedback (slipd._core.FEEDBACK_COLUMNS)."""
+        if self._cia402:
+            self._store_cia402(r)
+            return
         hb_at, enc_at, err_at = r[_FB_HB_AT], r[_FB_ENC_AT], r[_FB_ERR_AT]
         self.hb_at = None if hb_at != hb_at else hb_at
         self.enc_at = None if enc_at != enc_at else enc_at
@@ -306,6 +313,22 @@ class DriveReader:
                 self.disarm_reason = int(r[_FB_DISARM])
             if hb_at != hb_at or err_at > hb_at:
                 self.errors = self.active_errors
+
+    def _store_cia402(self, r: list[float]) -> None:
+        # A CiA 402 row: the statusword's TPDO is the sign of life, the
+        # velocity's the encoder; armed (operation enabled and wanted) reads
+        # as an ODrive's closed loop; the latched EMCY code is the error.
+        hb_at, enc_at = r[_FB_HB_AT], r[_FB_ENC_AT]
+        self.hb_at = None if hb_at != hb_at else hb_at
+        self.enc_at = None if enc_at != enc_at else enc_at
+        self.hb_age_s = r[_FB_HB_AGE]
+        self.enc_age_s = r[_FB_ENC_AGE]
+        self.rim_mps = r[_FB_RIM]
+        sw = int(r[_FB_STATE])
+        armed = hb_at == hb_at and sw & _SW_STATE_MASK == _SW_OPERATION_ENABLED and \
+            self.driver._want_enabled  # type: ignore[attr-defined]
+        self.axis_state = _CLOSED_LOOP if armed else sw
+        self.errors = int(r[_FB_ERROR])
 
     def _read_generic(self) -> None:
         s: DriverState = self.driver.snapshot()
@@ -327,7 +350,7 @@ class LinkFeedback:
 
     __slots__ = ("_buf", "_read")
 
-    def __init__(self, link: OdriveWheelLink) -> None:
+    def __init__(self, link: WheelLink) -> None:
         self._buf = np.zeros((2, FEEDBACK_WIDTH))
         self._read = link.core.read
 
@@ -508,12 +531,12 @@ class ControlLoop:
         self.left = DriveReader(left, "left")
         self.right = DriveReader(right, "right")
         self.drivers = (left, right)
-        # Two ODrive axes: the core's drive link (firmware_io.odrive.link)
-        # holds their cyclic feedback, read for both wheels in one call per
-        # period, and encodes both torques, sent in one system call where
-        # the bus allows it ([can] batch_io). Other drives are read and
-        # commanded one by one.
-        self.link: OdriveWheelLink | None = link_for(left, right)
+        # Two ODrive or two CiA 402 axes: the core's drive link
+        # (firmware_io.link) holds their cyclic feedback, read for both
+        # wheels in one call per period, and encodes both torques, sent in
+        # one system call where the bus allows it ([can] batch_io). Other
+        # drives are read and commanded one by one.
+        self.link: WheelLink | None = link_for(left, right)
         if self.link is not None and not cfg.can.batch_io:
             self.link.io = None
         self._feedback = None if self.link is None else LinkFeedback(self.link)
