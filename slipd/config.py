@@ -197,9 +197,6 @@ class CanConfig:
     channel: str | None = _plain(None, "channel (can0, PCAN_USBBUS1, ...)")
     bitrate: int | None = _num(None, 10_000, 1_000_000, "bit/s")  # type: ignore[arg-type]
     options: dict[str, Any] = _plain({}, "extra keyword arguments for can.Bus")
-    receive: str = _choice("loop", ("loop", "thread"),
-                           "loop: the control loop drains the bus at the start of each cycle; "
-                           "thread: a python-can Notifier thread receives")
     batch_io: bool = _plain(True, "on socketcan and the udp_multicast HIL bus: drain the bus "
                             "and send both torque frames through the core (recvmmsg / "
                             "sendmmsg), not frame by frame through python-can")
@@ -307,9 +304,6 @@ class ImuConfig:
     open_timeout_s: float = _num(5.0, 0.0, 600.0, "s",
                                  "at start, wait this long for the port to appear and open "
                                  "(a device or virtual robot still coming up); 0 = at once")
-    receive: str = _choice("loop", ("loop", "thread"),
-                           "loop: the control loop reads the port at the start of each "
-                           "cycle (a thread only reconnects); thread: a reader thread")
 
 
 @dataclass(frozen=True)
@@ -956,6 +950,16 @@ def _check_value(key: str, f: dataclasses.Field, value: Any) -> Any:
     return value
 
 
+# Keys slipd no longer has, with what to do instead: refused rather than
+# ignored, so that a file that asks for something gone does not seem to get it.
+REMOVED_KEYS = {
+    "can.receive": "removed: the control loop is the bus's one receiver (what \"loop\" did); "
+                   "delete this line",
+    "imu.receive": "removed: the control loop reads the IMU's port (what \"loop\" did); "
+                   "delete this line",
+}
+
+
 def _build_section(name: str, cls: type, table: Any) -> Any:
     if not isinstance(table, dict):
         raise ConfigError(name, f"{table!r} must be a table ([{name}])")
@@ -963,6 +967,8 @@ def _build_section(name: str, cls: type, table: Any) -> Any:
     values: dict[str, Any] = {}
     for key, value in table.items():
         dotted = f"{name}.{key}"
+        if dotted in REMOVED_KEYS:
+            raise ConfigError(dotted, REMOVED_KEYS[dotted])
         if key not in fields:
             raise ConfigError(dotted, f"unknown key; known keys of [{name}]: {', '.join(fields)}")
         values[key] = _check_value(dotted, fields[key], value)

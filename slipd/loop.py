@@ -5,10 +5,9 @@ One thread, timed by the core's absolute-deadline :class:`slipd.RateTimer`
 then a busy-wait on the clock to it; GIL released throughout). Each
 cycle:
 
-1. drain the CAN bus and the IMU's port (``[can] receive`` and ``[imu]
-   receive = "loop"``: what arrived since the last cycle, non-blocking,
-   through firmware_io.poller.BusPoller and WitImuClient.poll; with
-   ``"thread"`` a Notifier and a reader thread have done it), then read the latest drive
+1. drain the CAN bus and the IMU's port (what arrived since the last
+   cycle, non-blocking, through firmware_io.poller.BusPoller and
+   WitImuClient.poll: the one receiver of each), then read the latest drive
    feedback and IMU state (two ODrive or two CiA 402 axes: the core's drive
    link, firmware_io.link, both wheels in SI units in one call; other
    drives one by one; ``WitImuClient.latest_yaw``); never blocks on a device;
@@ -521,7 +520,6 @@ class ControlLoop:
         # Called at the start of each cycle: drain the CAN bus into the
         # drives' latest feedback (firmware_io.poller.BusPoller.poll), read
         # the IMU's port (WitImuClient.poll); each returns what it took.
-        # Without them a Notifier and a reader thread receive.
         self._polls = tuple(polls)
         # Called at the end of each cycle, after the torques went out: the
         # CiA 402 network's SYNC and heartbeat (firmware_io.cia402.network),

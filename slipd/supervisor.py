@@ -181,12 +181,11 @@ class Supervisor:
         # start-up is answered without the loop or the wall clock.
         self._bus_pump = bus_pump
         self._cia402: Any | None = None  # slipd.cia402_drives.Cia402Drives
-        self._cia_notifier: Any | None = None  # can.Notifier ([can] receive = "thread")
         self._given_imu = imu
         self._bus = bus
         self._own_bus = False
-        self._poller: Any | None = None  # firmware_io.poller.BusPoller (can.receive = loop)
-        # Error frames and the controller's state (needs can.receive = loop).
+        self._poller: Any | None = None  # firmware_io.poller.BusPoller, the bus's one receiver
+        # Error frames and the controller's state.
         self.bus_health = BusHealth()
         self._bus_off_count_seen = 0
         self._bus_off_seen_at = -math.inf
@@ -385,15 +384,16 @@ class Supervisor:
                                  **can_cfg["options"])
             self._own_bus = True
         d, r = cfg.drives, cfg.robot
-        notifier = None
-        # Polled by the loop unless a Notifier already receives on this bus
-        # (two receivers would split its frames between them).
-        if cfg.can.receive == "loop" and not _has_active_notifier(self._bus):
-            from firmware_io.poller import BusPoller
+        # The loop is the bus's one receiver: a Notifier beside it would
+        # split the frames between the two.
+        if _has_active_notifier(self._bus):
+            raise RuntimeError("a python-can Notifier already receives on this CAN bus; the "
+                               "control loop must be its only receiver: stop the Notifier")
+        from firmware_io.poller import BusPoller
 
-            notifier = self._poller = BusPoller(self._bus, on_error=self._on_can_error,
-                                                use_batch=cfg.can.batch_io)
-            notifier.add_error_listener(self.bus_health.on_error_frame)
+        notifier = self._poller = BusPoller(self._bus, on_error=self._on_can_error,
+                                            use_batch=cfg.can.batch_io)
+        notifier.add_error_listener(self.bus_health.on_error_frame)
         if d.protocol == "cia402":
             return self._open_cia402(notifier)
         left = ODriveAxis(self._bus, d.left_node_id, r.gear_ratio, r.wheel_radius_m,
@@ -402,13 +402,11 @@ class Supervisor:
                            direction=d.right_direction, notifier=notifier, clock=self._clock)
         return left, right
 
-    def _open_cia402(self, poller: Any | None) -> tuple[WheelDriver, WheelDriver]:
-        import can
-
+    def _open_cia402(self, poller: Any) -> tuple[WheelDriver, WheelDriver]:
         from slipd.cia402_drives import Cia402Drives
 
         deliver = None
-        if poller is not None and self._bus_pump is not None:
+        if self._bus_pump is not None:
             pump = self._bus_pump
 
             def deliver() -> None:
@@ -417,10 +415,7 @@ class Supervisor:
 
         drives = self._cia402 = Cia402Drives(self.cfg, self._bus, clock=self._clock,
                                              deliver=deliver)
-        if poller is not None:
-            poller.add_listener(drives.listener)
-        else:  # [can] receive = "thread": canopen's listener on a Notifier
-            self._cia_notifier = can.Notifier(self._bus, [drives.listener], 0.1)
+        poller.add_listener(drives.listener)
         return drives.left, drives.right
 
     def _odrives(self) -> list[Any]:
@@ -438,8 +433,8 @@ class Supervisor:
 
     def _can_status(self) -> dict[str, Any]:
         p = self._poller
-        if p is None:
-            return {"receive": "thread"}
+        if p is None:  # drivers given by the caller, which receive for them
+            return {}
         loop = self.loop
         return {"receive": "loop", "batch_io": p.batched, "frames": p.frames,
                 "errors": p.errors, "last_error": p.last_error,
@@ -455,7 +450,7 @@ class Supervisor:
 
         i = self.cfg.imu
         client = WitImuClient(
-            i.port, i.baudrate, reconnect=True, polled=i.receive == "loop",
+            i.port, i.baudrate, reconnect=True, polled=True,
             on_disconnect=lambda why: self._events.append(("imu", f"IMU disconnected: {why}")),
             on_connect=lambda dev: self._events.append(("imu", f"IMU connected ({dev})")),
             clock=self._clock,
@@ -495,9 +490,6 @@ class Supervisor:
         if self._given_drivers is None and self.drivers is not None:
             for d in self.drivers:
                 d.close()
-        if self._cia_notifier is not None:
-            self._cia_notifier.stop(1.0)
-            self._cia_notifier = None
         if self._cia402 is not None:
             self._cia402.close()
             self._cia402 = None

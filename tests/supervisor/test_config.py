@@ -88,6 +88,11 @@ def test_example_config_names_every_key():
     ({"rbf": {"levels": 5}}, "rbf.levels", ["128"]),
     ({"drives": {"watchdog_timeout_s": 0.002}}, "drives.watchdog_timeout_s", ["5 loop periods"]),
     ({"can": {"bitrate": 5}}, "can.bitrate", ["5", "bit/s"]),
+    # the receive modes went: the loop is the one receiver; the key says so
+    ({"can": {"interface": "virtual", "receive": "thread"}}, "can.receive",
+     ["removed", "one receiver", "delete this line"]),
+    ({"can": {"interface": "virtual", "receive": "loop"}}, "can.receive", ["delete this line"]),
+    ({"imu": {"receive": "thread"}}, "imu.receive", ["removed", "delete this line"]),
     ({"stop": {"imu": 2}}, "stop.imu", ["2", "0, 1"]),
     ({"stop": {"drive": 1}}, "stop.drive", ["unknown key", "imu", "tracking"]),
     ({"stop": {"decel_max_mps2": 0}}, "stop.decel_max_mps2", ["0", "(0, 50]", "m/s^2"]),

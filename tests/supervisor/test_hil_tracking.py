@@ -1,8 +1,8 @@
 """Tracking against the virtual robot (in process, python-can `virtual` bus):
 a line and a circle on each floor, driven in lockstep (one simulated clock:
 the same figures on any machine), the true pose (VirtualRobot.truth)
-compared with the loop's reference every 10 ms. Two wall-clock tests check
-the receive modes (threads, the loop's poll).
+compared with the loop's reference every 10 ms. A wall-clock test checks
+the one receive path (the loop's poll; no receive thread).
 
 Bounds (true position error against the reference), about 1.5-2x the
 lockstep figures (which are the same on every machine):
@@ -26,8 +26,7 @@ the bus), ODrive (CiA 402 within 0.1 mm unless given): line max / final error
 floor-a 5.4 / 2.3 mm, floor-b 5.5 / 2.3 mm, floor-c 3.8 / 1.5 mm, ice-patch
 134 / 3.2 mm (CiA 402 127 / 3.4; the wheels spin up on the strip at 1 m/s);
 circle floor-a, floor-b and ice-patch 3.5 / 2.0 mm, floor-c 57 / 1.2 mm
-(lateral slip on ice). The receive-thread run is on the wall
-clock and keeps the wall-clock bounds (0.05 / 0.03 m).
+(lateral slip on ice).
 """
 
 from __future__ import annotations
@@ -151,24 +150,6 @@ def test_circle(make_rig, floor, record_property, protocol):
     max_bound, final_bound = CIRCLE_BOUNDS.get(floor, (0.006, 0.004))
     assert m["max_error_m"] < max_bound, m
     assert m["final_error_m"] < final_bound, m
-
-
-def test_line_with_receive_threads(make_rig, wait_until):
-    """[can] and [imu] receive = "thread": a python-can Notifier and an IMU
-    reader thread receive instead of the loop's polls (the default, which
-    every other test here runs with)."""
-    spec = LINES["floor-a"][0]
-    rig = make_rig("floor-a", sections={"can": {"receive": "thread"},
-                                        "imu": {"receive": "thread"}}, realtime=True)
-    assert rig.sup.status()["can"] == {"receive": "thread"}
-    assert not rig.sup.imu.polled and rig.sup.imu._thread.name == "wit-imu-reader"
-    assert [n for n in can.Notifier.find_instances(rig.sup._bus) if not n.stopped] != []
-    m = rig.drive_and_measure(spec)
-    assert rig.sup.fault is None, rig.sup.fault
-    # Wall clock on a possibly loaded machine: the run completes and settles
-    # at the goal; the tracking figures are the lockstep tests' business.
-    assert m["max_error_m"] < 0.05, m
-    assert m["final_error_m"] < 0.03, m
 
 
 def test_default_receive_is_the_loops_poll(make_rig, wait_until):
