@@ -19,6 +19,11 @@ It is a drop-in for the ``notifier`` argument of :class:`ODriveAxis` and
 (the ODrive axis) names its CAN Simple node and a handler, and on a bus with
 ``recv_raw_nowait()`` (firmware_io.bus's udp_multicast) its node's classic
 frames reach that handler as ``(id, data, remote)`` without a can.Message.
+With a drive link attached (:meth:`BusPoller.attach_link`) a poll hands every
+frame to the link and dispatches only error frames (the bus's health is
+judged in the period): what else the link does not keep waits in its queue
+for :meth:`BusPoller.dispatch_queued`, the supervisor's call.
+
 Receive errors (a malformed datagram) go to ``on_error`` if given, else to
 the listeners' ``on_error``, and the poll goes on with the next frame; a
 second error in one poll ends it. They never raise into the loop.
@@ -83,6 +88,8 @@ class BusPoller:
         # frames it keeps are taken before any listener sees them; None: none.
         self._link: Any | None = None
         self._clock: Callable[[], float] | None = None
+        self._on_queued: Callable[[], None] | None = None
+        self.dispatched = 0      # queued frames handed to the listeners
         for listener in listeners or ():
             self.add_listener(listener)
 
@@ -91,15 +98,44 @@ class BusPoller:
         """Frames come through the core's batch receive (firmware_io.frame_batch)."""
         return self._batch is not None
 
-    def attach_link(self, link: Any, clock: Callable[[], float]) -> None:
-        """Hand every received frame to ``link`` (slipd._core.OdriveLink)
-        first, stamped with ``clock``: the cyclic frames of its drives stay in
-        C++ (on a batch bus with no Python per frame); the rest reach the
-        listeners as before."""
-        self._link, self._clock = link, clock
+    def attach_link(self, link: Any, clock: Callable[[], float],
+                    on_queued: Callable[[], None] | None = None) -> None:
+        """Hand every received frame to ``link`` (slipd._core.OdriveLink or
+        Cia402Link), stamped with ``clock``: the cyclic frames of its drives
+        stay in C++ (on a batch bus with no Python per frame); error frames
+        reach the listeners in the same poll; the rest wait in the link's
+        bounded queue (overflow counted) for :meth:`dispatch_queued`, which
+        the supervisor calls in its own thread, so that poll() touches
+        cyclic frames and error frames only. ``on_queued`` is
+        called (in the polling thread; it must only signal) after a poll
+        that left frames queued."""
+        self._link, self._clock, self._on_queued = link, clock, on_queued
 
     def detach_link(self) -> None:
+        """Frames reach the listeners in poll() again; what the link still
+        holds is handed to them first."""
+        self.dispatch_queued()
         self._link = None
+
+    def dispatch_queued(self, max_frames: int = 256) -> int:
+        """Hand the frames the link queued (SDO answers, health answers,
+        error frames, other nodes') to the listeners, oldest first, at most
+        ``max_frames``; returns how many (0 without a link). Called by one
+        thread, the supervisor's (lockstep: the rig's step)."""
+        link = self._link
+        if link is None or self.stopped or not link.queued:
+            return 0
+        items = link.take_frames(max_frames)
+        routes, unrouted = self._routes, self._unrouted
+        for item in items:
+            self._dispatch_raw(item[:5], routes, unrouted)
+        self.dispatched += len(items)
+        return len(items)
+
+    @property
+    def queue_dropped(self) -> int:
+        """Frames the link's queue had no room for (the supervisor was late)."""
+        return 0 if self._link is None else int(self._link.queue_dropped)
 
     # -- the Notifier interface ListenerAttachment uses ------------------------
     @property
@@ -191,8 +227,8 @@ class BusPoller:
             if link is not None:
                 f = (item.arbitration_id, bytes(item.data), item.is_extended_id,
                      item.is_remote_frame, item.is_error_frame) if not raw else item
-                if link.consume(*f, now):
-                    continue
+                link.feed(*f, now)  # kept, or queued for dispatch_queued
+                continue
             if not raw:  # a can.Message: every listener takes it as from a Notifier
                 for listener in self._listeners:
                     listener(item)
@@ -204,7 +240,19 @@ class BusPoller:
         else:
             self.backlog_polls += 1
         self.frames += n
+        if link is not None:
+            self._after_link_poll(link, routes, unrouted)
         return n
+
+    def _after_link_poll(self, link: Any, routes: dict[int, tuple[FrameHandler, ...]],
+                         unrouted: tuple[Any, ...]) -> None:
+        # Error frames now (the bus's health is a judgement of this period),
+        # and a signal to the supervisor's drain if frames wait for it.
+        if link.error_queued:
+            for item in link.take_error_frames():
+                self._dispatch_raw(item[:5], routes, unrouted)
+        if self._on_queued is not None and link.queued:
+            self._on_queued()
 
     def _dispatch_raw(self, item: tuple[int, bytes, bool, bool, bool],
                       routes: dict[int, tuple[FrameHandler, ...]],
@@ -235,7 +283,7 @@ class BusPoller:
     def _poll_batch(self, batch: Any) -> int:
         # As poll()'s raw path, with the frames taken by the core in batches;
         # with a drive link, drained into it (cyclic frames kept in C++, the
-        # rest queued there and dispatched here).
+        # rest queued there for dispatch_queued).
         routes, unrouted = self._routes, self._unrouted
         link = self._link
         now = self._clock() if link is not None and self._clock is not None else 0.0
@@ -245,7 +293,7 @@ class BusPoller:
             try:
                 if link is not None:
                     got = link.drain(batch, now, want)
-                    items = link.take_frames() if link.queued else ()
+                    items = ()
                 else:
                     items = batch.drain(want)
                     got = len(items)
@@ -266,6 +314,8 @@ class BusPoller:
         else:
             self.backlog_polls += 1
         self.frames += n
+        if link is not None:
+            self._after_link_poll(link, routes, unrouted)
         return n
 
 

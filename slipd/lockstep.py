@@ -160,6 +160,7 @@ class Lockstep:
             clock.advance_ns(self.period_ns + int(round(late_s * 1e9)))
             robot.step()
             loop.step_lockstep(on_time, late_s)
+            self.sup.dispatch_frames()
             self.steps += 1
             if self.steps % hk_every == 0:
                 self.sup.housekeeping_once()

@@ -201,6 +201,8 @@ class Supervisor:
         self._warnings: collections.deque[dict[str, Any]] = collections.deque(maxlen=20)
         self._hk_stop = threading.Event()
         self._hk_thread: threading.Thread | None = None
+        # the link's non-cyclic frames to their listeners (slipd.frame_drain)
+        self._frame_drain: Any | None = None
         self._opened = False
         self.controller: Controller | None = None
         self.loop: ControlLoop | None = None
@@ -291,8 +293,14 @@ class Supervisor:
         self.loop.recorder = self.recorder
         self.loop.bus_health = self.bus_health if self._poller is not None else None
         if self._poller is not None and self.loop.link is not None:
-            # the drives' cyclic frames into the core's link, no Python per frame
-            self._poller.attach_link(self.loop.link.core, self._clock)
+            # the drives' cyclic frames into the core's link, no Python per
+            # frame; the rest to their listeners from this side's drain
+            from slipd.frame_drain import FrameDrain
+
+            drain = self._frame_drain = FrameDrain(self._poller)
+            self._poller.attach_link(self.loop.link.core, self._clock, on_queued=drain.signal)
+            if not self.lockstep:
+                drain.start()
         # Before the loop starts: importing foxglove-sdk's native library and
         # binding the servers hold the GIL for tens of milliseconds.
         try:
@@ -412,6 +420,7 @@ class Supervisor:
             def deliver() -> None:
                 pump()
                 poller.poll()
+                poller.dispatch_queued()
 
         drives = self._cia402 = Cia402Drives(self.cfg, self._bus, clock=self._clock,
                                              deliver=deliver)
@@ -437,6 +446,7 @@ class Supervisor:
             return {}
         loop = self.loop
         return {"receive": "loop", "batch_io": p.batched, "frames": p.frames,
+                "dispatched": p.dispatched, "queue_dropped": p.queue_dropped,
                 "errors": p.errors, "last_error": p.last_error,
                 "backlog_polls": p.backlog_polls, "bus": self.bus_health.as_dict(),
                 "send_errors": loop.telemetry.send_errors if loop is not None else 0}
@@ -480,7 +490,16 @@ class Supervisor:
         self._close_devices()
         self._opened = False
 
+    def dispatch_frames(self) -> int:
+        """Hand the frames the loop queued to their listeners now (lockstep
+        calls it every period; a running daemon's drain thread does)."""
+        drain = self._frame_drain
+        return 0 if drain is None else drain.drain()
+
     def _close_devices(self) -> None:
+        if self._frame_drain is not None:
+            self._frame_drain.stop()
+            self._frame_drain = None
         if self._poller is not None:
             self._poller.detach_link()
         if self.loop is not None:

@@ -175,6 +175,21 @@ void bind_common(py::class_<L>& c) {
              return py::make_tuple(s.direction, s.gear_ratio, s.wheel_radius_m);
            },
            py::arg("wheel"))
+      .def("take_error_frames",
+           [](L& link) {
+             py::list out;
+             TimedFrame t;
+             while (link.error_queue().pop(t)) {
+               const CanFrame& f = t.frame;
+               out.append(py::make_tuple(
+                   f.id, py::bytes(reinterpret_cast<const char*>(f.data), f.remote ? 0 : f.dlc),
+                   f.extended, f.remote, f.error, t.at_s));
+             }
+             return out;
+           },
+           "The error frames received, oldest first, as take_frames gives frames (they are\n"
+           "kept apart: the bus's health is judged in the period that receives them).")
+      .def_property_readonly("error_queued", [](L& l) { return l.error_queue().size(); })
       .def_property_readonly("queued", [](L& l) { return l.queue().size(); })
       .def_property_readonly("queue_dropped", [](L& l) { return l.queue().dropped(); })
       .def_property_readonly("last_motor_torque_nm",

@@ -55,7 +55,8 @@ int FrameQueue::size() const {
 // -- DriveLink ----------------------------------------------------------------
 
 void DriveLink::feed(const CanFrame& f, double now_s) {
-  if (!consume(f, now_s)) queue_.push(f, now_s);
+  if (consume(f, now_s)) return;
+  (f.error ? errors_ : queue_).push(f, now_s);
 }
 
 int DriveLink::drain(FrameIo& io, double now_s, int max_frames) {

@@ -21,9 +21,13 @@ in one of its own every few SYNCs (:meth:`Cia402Node.plan_dc_link`); NMT
 operational. Every write is read back; an SDO abort is reported
 with its code (CiA 301 text).
 
-Cyclic (the loop's thread, no SDO): frames reach canopen through the loop's
-poller; the TPDOs, the heartbeat and EMCY are stamped with the loop's clock
-(lockstep: the SimClock). :meth:`set_wheel_torque` sends the RPDO: the
+Cyclic (the loop's thread, no SDO): on the daemon's drive link
+(firmware_io.cia402.link, :meth:`Cia402Axis.attach_link`) the TPDOs, the
+heartbeat and EMCY are decoded in C++ with the mapping configured here and
+read from the link; an axis on no link decodes them itself from canopen's
+callbacks. Both are stamped with the loop's clock (lockstep: the SimClock).
+The RPDO (:meth:`set_wheel_torque`, or the link's write with
+:meth:`link_command`'s controlword) carries the
 controlword that moves the 402 state machine one transition towards
 operation enabled (armed) or ready to switch on (disarmed), and the target
 torque in per mille of the rated torque 0x6076 (0 unless operation is

@@ -4,9 +4,11 @@ produces once per control cycle.
 
 * No ``Network.connect()``: canopen would start a python-can Notifier. The
   network's :class:`canopen.network.MessageListener` is handed to slipd's
-  :class:`~firmware_io.poller.BusPoller` instead, so received frames reach
-  canopen (``network.notify``) in the control loop's thread at the start of
-  a cycle, as the ODrive's frames do.
+  :class:`~firmware_io.poller.BusPoller` instead: the loop drains the bus at
+  the start of a cycle into the drive link (firmware_io.cia402.link), which
+  keeps the TPDOs, heartbeats and EMCYs; the rest (SDO answers) reach
+  canopen (``network.notify``) from the supervisor's drain of the link's
+  queue, as the ODrive's non-cyclic frames do.
 * SDO: canopen's client (framing, expedited and segmented transfers, abort
   codes) with its wait replaced by :class:`PumpedSdoClient`: when a
   ``deliver`` callable is given (lockstep), waiting for an answer means

@@ -351,3 +351,17 @@ def test_bad_mappings_are_refused_with_one_line_and_change_nothing() -> None:
     # no RPDO handed over: nothing can be encoded
     with pytest.raises(ValueError, match="not sendable"):
         link.torque_frames(0.0, 0.0)
+
+
+def test_the_queue_is_bounded_and_counts_what_it_drops() -> None:
+    link = Cia402Link(3, 4, 0, 0, (1, GEAR, RADIUS), (1, GEAR, RADIUS))
+    for k in range(300):
+        link.feed(0x583, struct.pack("<BHB4x", 0x43, k, 0), False, False, False, k * 1e-3)
+    assert (link.queued, link.queue_dropped) == (256, 44)
+    got = link.take_frames()
+    assert len(got) == 256 and struct.unpack_from("<H", got[0][1], 1)[0] == 0  # oldest first
+    assert link.queued == 0 and link.queue_dropped == 44
+    # error frames are kept apart (the poll hands them on in the period)
+    link.feed(0x040, b"\x00" * 8, False, False, True, 1.0)
+    assert (link.queued, link.error_queued) == (0, 1)
+    assert [f[:5] for f in link.take_error_frames()] == [(0x040, b"\x00" * 8, False, False, True)]

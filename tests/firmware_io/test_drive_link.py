@@ -201,6 +201,13 @@ def test_poller_routes_raw_frames_by_node(linked: bool) -> None:
         poller.attach_link(link, lambda: 4.0)
     poller.add_listener(got.append)  # an unrouted listener
     assert poller.poll() == 5
+    if linked:
+        # the poll touched the cyclic frames and the error frame only (the
+        # bus's health is the period's judgement): the rest wait in the
+        # link's queue for the supervisor's drain
+        assert [m.arbitration_id for m in got] == [error[0]] and a1.sdo_answer(7) is None
+        assert link is not None and link.queued == 2 and link.error_queued == 0
+        assert poller.dispatch_queued() == 2 and link.queued == 0 and poller.dispatched == 2
     assert a1.latest_feedback()[2] == EncoderEstimates(1, 2.0, 0.5)
     assert a2.latest_feedback()[2] == EncoderEstimates(2, 7.0, 1.5)
     assert a1.sdo_answer(7) is not None and a1.sdo_answer(7)[0] == 42
@@ -208,7 +215,7 @@ def test_poller_routes_raw_frames_by_node(linked: bool) -> None:
     ids = [m.arbitration_id for m in got]
     if linked:  # the link's cyclic frames reach no Python listener
         assert link is not None and link.cyclic_frames == 2
-        assert ids == [sdo1[0], other[0], error[0]]
+        assert ids == [error[0], sdo1[0], other[0]]
         assert a1.latest("encoder")[1] == 4.0
         assert a1.raw_snapshot().frames_received == 1  # the SDO answer only
     else:

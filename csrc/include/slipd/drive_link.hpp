@@ -121,6 +121,9 @@ class DriveLink {
   int write(FrameIo& io, double left_wheel_nm, double right_wheel_nm, double timestamp_s);
 
   FrameQueue& queue() { return queue_; }
+  // Error frames, apart from the rest: the bus's health is judged in the
+  // period that receives them, the rest of the queue waits for the supervisor.
+  FrameQueue& error_queue() { return errors_; }
   std::uint64_t cyclic_frames() const { return cyclic_; }
   std::uint64_t malformed_frames() const { return malformed_; }
   int last_malformed_cmd() const { return last_malformed_cmd_; }
@@ -129,6 +132,7 @@ class DriveLink {
  protected:
   double last_motor_nm_[2] = {0.0, 0.0};
   FrameQueue queue_;
+  FrameQueue errors_;
   std::uint64_t cyclic_ = 0, malformed_ = 0;
   int last_malformed_cmd_ = -1;
 };
