@@ -292,6 +292,13 @@ class Supervisor:
         self.recorder = FlightRecorder(RECORDED_FIELDS, cfg.loop.rate_hz, cfg.telemetry.recorder_s)
         self.loop.recorder = self.recorder
         self.loop.bus_health = self.bus_health if self._poller is not None else None
+        from firmware_io.cia402.link import Cia402WheelLink
+
+        if self._poller is None and isinstance(self.loop.link, Cia402WheelLink):
+            # CiA 402 drives handed in receive through their own listener:
+            # nothing would feed the core's link, so the axes decode their
+            # frames themselves
+            self.loop.release_io()
         if self._poller is not None and self.loop.link is not None:
             # the drives' cyclic frames into the core's link, no Python per
             # frame; the rest to their listeners from this side's drain

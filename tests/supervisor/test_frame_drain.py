@@ -37,3 +37,31 @@ def test_sdo_answers_wait_for_the_supervisors_drain_not_the_period() -> None:
         # the rig's own steps drain every period: the robot keeps going
         ls.run_for(0.1)
         assert link.queued == 0 and sup.fault is None
+
+
+def test_cia402_drives_handed_in_keep_their_own_decoding() -> None:
+    """Drives the caller builds receive through the caller's listener, not
+    the supervisor's poller: nothing would feed the core's link, so the loop
+    has none and the axes keep decoding their TPDOs themselves."""
+    import can
+
+    from slipd.cia402_drives import Cia402Drives
+
+    made: list[Cia402Drives] = []
+
+    def build(cfg, clock):
+        bus = can.Bus(interface="virtual", channel=f"{cfg.can.channel}-own")
+        d = Cia402Drives(cfg, bus, clock=clock)
+        made.append(d)
+        return d.left, d.right
+
+    with lockstep_rig("floor-a", seed=3, protocol="cia402", drivers=build) as ls:
+        assert ls.sup.loop.link is None
+        d = made[0]
+        subscribed = d.net.network.subscribers
+        for ax in (d.left, d.right):
+            assert ax._link is None and ax.tpdo_cobs[0] in subscribed
+            assert ax._on_sync_sent in d.net.sync_listeners
+    for d in made:
+        d.close()
+        d.net.bus.shutdown()
