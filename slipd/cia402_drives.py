@@ -165,8 +165,6 @@ class Cia402Drives:
     def close(self) -> None:
         self.left.close()
         self.right.close()
-        for node in self.nodes.values():
-            node.close()
         self.net.close()
 
 

@@ -296,8 +296,8 @@ class Supervisor:
 
         if self._poller is None and isinstance(self.loop.link, Cia402WheelLink):
             # CiA 402 drives handed in receive through their own listener:
-            # nothing would feed the core's link, so the axes decode their
-            # frames themselves
+            # no poller drains the core's link, so the loop drops it and the
+            # link is fed from the network's listener
             self.loop.release_io()
         if self._poller is not None and self.loop.link is not None:
             # the drives' cyclic frames into the core's link, no Python per

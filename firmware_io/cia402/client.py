@@ -21,11 +21,12 @@ in one of its own every few SYNCs (:meth:`Cia402Node.plan_dc_link`); NMT
 operational. Every write is read back; an SDO abort is reported
 with its code (CiA 301 text).
 
-Cyclic (the loop's thread, no SDO): on the daemon's drive link
-(firmware_io.cia402.link, :meth:`Cia402Axis.attach_link`) the TPDOs, the
-heartbeat and EMCY are decoded in C++ with the mapping configured here and
-read from the link; an axis on no link decodes them itself from canopen's
-callbacks. Both are stamped with the loop's clock (lockstep: the SimClock).
+Cyclic (the loop's thread, no SDO): the TPDOs, the heartbeat and EMCY are
+decoded in C++ by a drive link (firmware_io.cia402.link) with the mapping
+configured here, and read from it: the daemon's link of both wheels
+(:meth:`Cia402Axis.attach_link`), or until then the axis's own link, fed
+from canopen's listener (:class:`firmware_io.cia402.link.NetworkFeed`).
+Either is stamped with the loop's clock (lockstep: the SimClock).
 The RPDO (:meth:`set_wheel_torque`, or the link's write with
 :meth:`link_command`'s controlword) carries the
 controlword that moves the 402 state machine one transition towards
@@ -47,10 +48,8 @@ velocity units), where the drive has the object.
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import math
-import struct
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -74,11 +73,6 @@ from firmware_io.cia402.od import (
 from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
 
 _TWO_PI = 2.0 * math.pi
-_TPDO_A = struct.Struct("<Hih")   # statusword u16, velocity i32, torque i16
-_TPDO_B = struct.Struct("<ib")    # position i32, mode display i8
-_RPDO = struct.Struct("<Hh")      # controlword u16, target torque i16
-_RPDO_OFFSET = struct.Struct("<Hhh")  # ... and torque offset i16
-_DC_LINK = struct.Struct("<I")    # DC link circuit voltage 0x6079, u32 mV
 # a motor this slow has ended its quick-stop ramp [rev/s] (0.05 rev/s: 2.5 mm/s
 # at a 0.0625 m wheel through 20:1)
 _AT_REST_MOTOR_REV_S = 0.05
@@ -160,78 +154,48 @@ class Cia402Node:
         self.dc_link_rejected = 0       # absurd readings ignored
         self.dc_link_rejected_streak = 0  # ... since the last voltage
         self.dc_link_rejected_mv = 0
-        self.dc_link_malformed = 0
         self.dc_link_error = ""         # the last SDO read's failure ("" when it answers)
-        # Heartbeat and EMCY as received here (a node on no drive link); on a
-        # link (attach_link) they are the link's and read from it.
-        self._hb_at: float | None = None
-        self._nmt_state = -1
-        self._emcy: tuple[float, int, int] | None = None   # (at, code, register), latched
-        self._emcy_count = 0
-        self._emcy_times: collections.deque[float] = collections.deque(maxlen=256)
         self.emcy_storm_at: float | None = None
         self._configured = False
         self._reboots = 0
-        # the link's boot-up count this node has judged, the DC link reading taken
-        self._link: Any | None = None
-        self._link_wheels: tuple[int, ...] = ()
+        # Heartbeat, EMCY and the DC link TPDO are kept by each axis's drive
+        # link (attach_link): axis -> (link, its wheel). The lowest axis's is
+        # read; the boot-up count this node has judged, the DC reading taken.
+        self._links: dict[int, tuple[Any, int]] = {}
+        self._boot_link: Any | None = None
         self._boot_ups_seen = 0
         self._dc_taken_at: float | None = None
         # When slipd last commanded NMT operational: a heartbeat older than
         # that says nothing about the state now (NMT has no confirmation;
         # the next heartbeat is the confirmation).
         self.started_at: float | None = None
-        net.network.subscribe(codec.COB_HEARTBEAT + self.node_id, self._on_heartbeat)
-        self.node.emcy.add_callback(self._on_emcy)
 
     # -- the drive link ---------------------------------------------------------------
     def attach_link(self, link: Any, wheel: int) -> None:
-        """Take this node's heartbeat, EMCY and DC link TPDO from ``link``
-        (slipd._core.Cia402Link, whose wheel ``wheel`` is one of its axes):
-        the link keeps those frames, this object reads them when asked."""
+        """Read this node's heartbeat, EMCY and DC link TPDO from ``link``
+        (slipd._core.Cia402Link, whose wheel ``wheel`` is one of its axes)
+        for that axis from now on."""
         if link.nodes[wheel] != self.node_id:
             raise ValueError(f"link wheel {wheel} is node {link.nodes[wheel]}, not {self.node_id}")
-        if self._link is not link:
-            self._link, self._link_wheels = link, ()
+        self._links[int(link.axes[wheel])] = (link, int(wheel))
+        link, wheel = self._links[min(self._links)]
+        if link is not self._boot_link:
+            self._boot_link = link
             self._boot_ups_seen = link.raw(wheel)["boot_ups"]
-            net = self.net.network
-            with contextlib.suppress(KeyError, ValueError):
-                net.unsubscribe(codec.COB_HEARTBEAT + self.node_id, self._on_heartbeat)
-            with contextlib.suppress(ValueError):
-                self.node.emcy.callbacks.remove(self._on_emcy)
-            if self.dc_link_cob is not None:
-                with contextlib.suppress(KeyError, ValueError):
-                    net.unsubscribe(self.dc_link_cob, self._on_dc_link_tpdo)
-        self._link_wheels = tuple(sorted({*self._link_wheels, wheel}))
 
-    def detach_link(self) -> None:
-        """Back to receiving here (what the link held is kept)."""
-        link = self._link
-        if link is None:
-            return
-        raw = link.raw(self._link_wheels[0])
-        self._judge_boot_ups()
-        self._take_link_dc()
-        self._hb_at, self._nmt_state = raw["hb_at"], raw["nmt_state"]
-        self._emcy = None if raw["emcy_at"] is None else \
-            (raw["emcy_at"], raw["emcy_code"], raw["emcy_register"])
-        self._emcy_count = raw["emcy_count"]
-        self._link, self._link_wheels = None, ()
-        self.net.network.subscribe(codec.COB_HEARTBEAT + self.node_id, self._on_heartbeat)
-        self.node.emcy.add_callback(self._on_emcy)
-        if self.dc_link_cob is not None:
-            self.net.network.subscribe(self.dc_link_cob, self._on_dc_link_tpdo)
-
-    def _raw(self) -> dict[str, Any]:
-        assert self._link is not None
-        return self._link.raw(self._link_wheels[0])
+    def _raw(self) -> dict[str, Any] | None:
+        if not self._links:
+            return None
+        link, wheel = self._links[min(self._links)]
+        return link.raw(wheel)  # type: ignore[no-any-return]
 
     def _judge_boot_ups(self) -> None:
         # A boot-up heartbeat while configured: the node reset and lost what
         # slipd configured (unless it stored it).
-        if self._link is None:
+        raw = self._raw()
+        if raw is None:
             return
-        boots = self._raw()["boot_ups"]
+        boots = raw["boot_ups"]
         if boots != self._boot_ups_seen:
             self._boot_ups_seen = boots
             if self._configured:
@@ -239,42 +203,37 @@ class Cia402Node:
                 self._reboots += 1
 
     def _take_link_dc(self) -> None:
-        if self._link is None or self.dc_link_cob is None:
+        owner = self._links.get(self.dc_link_owner)
+        if owner is None or self.dc_link_cob is None:
             return
-        raw = self._link.raw(self.dc_link_owner_wheel)
+        raw = owner[0].raw(owner[1])
         at = raw["dc_at"]
         if at is not None and at != self._dc_taken_at:
             self._dc_taken_at = at
             self.take_dc_link_mv(raw["dc_link_mv"], at)
 
     @property
-    def dc_link_owner_wheel(self) -> int:
-        """The link's wheel of the axis that carries the DC link TPDO."""
-        link = self._link
-        for w in self._link_wheels:
-            if link is not None and link.axes[w] == self.dc_link_owner:
-                return w
-        return self._link_wheels[0]
-
-    @property
     def hb_at(self) -> float | None:
-        return self._hb_at if self._link is None else self._raw()["hb_at"]
+        raw = self._raw()
+        return None if raw is None else raw["hb_at"]
 
     @property
     def nmt_state(self) -> int:
-        return self._nmt_state if self._link is None else self._raw()["nmt_state"]
+        raw = self._raw()
+        return -1 if raw is None else int(raw["nmt_state"])
 
     @property
     def emcy(self) -> tuple[float, int, int] | None:
-        if self._link is None:
-            return self._emcy
+        """The latched EMCY (when, code, error register) or None."""
         raw = self._raw()
-        at = raw["emcy_at"]
-        return None if at is None else (at, raw["emcy_code"], raw["emcy_register"])
+        if raw is None or raw["emcy_at"] is None:
+            return None
+        return raw["emcy_at"], raw["emcy_code"], raw["emcy_register"]
 
     @property
     def emcy_count(self) -> int:
-        return self._emcy_count if self._link is None else self._raw()["emcy_count"]
+        raw = self._raw()
+        return 0 if raw is None else int(raw["emcy_count"])
 
     @property
     def configured(self) -> bool:
@@ -291,40 +250,17 @@ class Cia402Node:
         self._judge_boot_ups()
         return self._reboots
 
-    def _on_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
-        if len(data) >= 1:
-            self._hb_at = self._clock()
-            self._nmt_state = data[0] & 0x7F
-            if self._nmt_state == 0 and self._configured:
-                # boot-up: the node reset and lost what slipd configured
-                # (unless it stored it); configured again before the next start
-                self._configured = False
-                self._reboots += 1
-
-    def _on_emcy(self, err: Any) -> None:
-        now = self._clock()
-        self._emcy_count += 1
-        times = self._emcy_times
-        times.append(now)
-        while times and now - times[0] > 1.0:
-            times.popleft()
-        if err.code == 0:  # "error reset or no error": the drive cleared its errors
-            return
-        self._emcy = (now, int(err.code), int(err.register))
-
     def emcy_rate(self) -> int:
         """EMCY frames within the last second."""
-        if self._link is not None:
-            return int(self._link.emcy_rate(self._link_wheels[0], self._clock()))
-        return len(self._emcy_times)
+        if not self._links:
+            return 0
+        link, wheel = self._links[min(self._links)]
+        return int(link.emcy_rate(wheel, self._clock()))
 
     def clear(self) -> None:
-        self._emcy = None
         self.emcy_storm_at = None
-        self._emcy_times.clear()
-        if self._link is not None:
-            for w in self._link_wheels:
-                self._link.clear_emcy(w)
+        for link, wheel in self._links.values():
+            link.clear_emcy(wheel)
 
     # -- DC link circuit voltage 0x6079 ---------------------------------------------
     # CiA 402-2: UNSIGNED32 in mV, read only, TPDO-mappable; a device object
@@ -367,8 +303,6 @@ class Cia402Node:
         if free and getattr(od[self.dc_link_index], "pdo_mappable", False):
             self.dc_link_tpdo = free[0]
             self.dc_link_cob = codec.COB_TPDO[free[0] - 1] + self.node_id
-            if self._link is None:  # on a link, the link decodes it
-                self.net.network.subscribe(self.dc_link_cob, self._on_dc_link_tpdo)
 
     @property
     def dc_link(self) -> tuple[float, float] | None:
@@ -405,19 +339,6 @@ class Cia402Node:
         self.dc_link_rejected_streak = 0
         self._dc_link = (mv * 1e-3, self._clock() if at is None else at)
         return True
-
-    def close(self) -> None:
-        if self.dc_link_cob is not None:
-            try:
-                self.net.network.unsubscribe(self.dc_link_cob, self._on_dc_link_tpdo)
-            except (KeyError, ValueError):
-                pass
-
-    def _on_dc_link_tpdo(self, can_id: int, data: bytes, timestamp: float) -> None:
-        if len(data) != _DC_LINK.size:
-            self.dc_link_malformed += 1
-            return
-        self.take_dc_link_mv(_DC_LINK.unpack(data)[0])
 
 
 class Cia402Axis(WheelDriver):
@@ -456,7 +377,6 @@ class Cia402Axis(WheelDriver):
         self.rpdo_no, self.tpdo_nos = pdo_numbers(self.axis)
         self.rpdo_cob = codec.COB_RPDO[self.rpdo_no - 1] + self.node_id
         self.tpdo_cobs = tuple(codec.COB_TPDO[n - 1] + self.node_id for n in self.tpdo_nos)
-        self._pack = (_RPDO_OFFSET if s.torque_offset else _RPDO).pack
         # configured at start-up
         self.mode: OpMode | None = None
         self.torque_slope: int | None = None  # 0x6087 as written (profile torque only)
@@ -464,21 +384,10 @@ class Cia402Axis(WheelDriver):
         self.config_error = ""
         self.warnings: list[str] = []
         self.reboots_handled = 0  # node reboots the supervisor reconfigured after
-        # received here by an axis on no drive link (the loop's thread writes,
-        # others read plain attributes); on a link (attach_link) the link's
-        self._statusword = 0
-        self._sw_at: float | None = None
-        self._vel_raw = 0  # 0x606C as sent, in velocity_unit
-        self._pos_counts = 0
-        self._torque_permille = 0
-        self._mode_display = 0
-        self._fb_at: float | None = None
-        self._pos_at: float | None = None
-        self._malformed = 0
-        self._syncs_unanswered = 0
-        self._not_following_n = 0
-        self._link: Any | None = None
+        # what the node sent, decoded by the drive link this axis reads
+        self._link: Any = None
         self._wheel = 0
+        self._feed: Any | None = None  # the network listener feeding the link
         # commanded
         self._want_enabled = False
         self._estop = False
@@ -490,11 +399,15 @@ class Cia402Axis(WheelDriver):
         self.torque_command_nm = 0.0
         self.last_command_at: float | None = None
         net = node.net
-        net.network.subscribe(self.tpdo_cobs[0], self._on_tpdo_a)
-        net.network.subscribe(self.tpdo_cobs[1], self._on_tpdo_b)
-        net.sync_listeners.append(self._on_sync_sent)
         net.before_sync.append(self._before_sync)
         self._sent_this_cycle = False
+        # Until the daemon's link of both wheels takes it (attach_link), the
+        # axis's own: its node's frames decoded there, fed from canopen's
+        # listener. The link's other wheel is the node's other axis, unmapped.
+        from firmware_io.cia402.link import own_link
+
+        link, self._feed = own_link(self)
+        self.attach_link(link, 0)
 
     # -- start-up (SDO) ------------------------------------------------------------
     def _where(self) -> str:
@@ -625,10 +538,8 @@ class Cia402Axis(WheelDriver):
         n.started_at = self._clock()
         n.configured = True
         # SYNCs before operational were not missed answers
-        self._syncs_unanswered = 0
-        if self._link is not None:
-            self._link.clear_sync_count(self._wheel)
-            self.hand_over()
+        self._link.clear_sync_count(self._wheel)
+        self.hand_over()
 
     def _velocity_unit(self) -> str:
         """The unit of 0x606C: the configured one, checked against the drive's
@@ -766,83 +677,43 @@ class Cia402Axis(WheelDriver):
                 raise Cia402ConfigError(f"{self._where()}: {kind} {no} maps {count} objects "
                                         f"after writing {len(objects)} ({objs})")
             if kind == "TPDO":
-                # Our own callback decodes it (stamped with the loop's clock);
+                # The drive link decodes it (stamped with the loop's clock);
                 # canopen's map callback would only duplicate the work.
                 try:
                     self.node.net.network.unsubscribe(cob, m.on_message)
                 except (KeyError, ValueError):
                     pass
 
-    # -- receive (the loop's thread) ---------------------------------------------------
-    def _on_tpdo_a(self, can_id: int, data: bytes, timestamp: float) -> None:
-        if len(data) != _TPDO_A.size:
-            self._malformed += 1
-            return
-        sw, vel, tq = _TPDO_A.unpack(data)
-        self._statusword, self._vel_raw, self._torque_permille = sw, vel, tq
-        self._sw_at = self._fb_at = self._clock()
-        self._syncs_unanswered = 0
-        if self._follow_watch() and codec.drive_state(sw) is DriveState.OPERATION_ENABLED:
-            self._not_following_n = 0 if sw & codec.SW_FOLLOWING else self._not_following_n + 1
-        else:
-            self._not_following_n = 0
-
-    def _on_tpdo_b(self, can_id: int, data: bytes, timestamp: float) -> None:
-        if len(data) != _TPDO_B.size:
-            self._malformed += 1
-            return
-        self._pos_counts, self._mode_display = _TPDO_B.unpack(data)
-        self._pos_at = self._clock()
-
-    def _on_sync_sent(self) -> None:
-        self._syncs_unanswered += 1
-
     def _follow_watch(self) -> bool:
         # statuswords with bit 12 clear count only in CST while enabled
         return self.mode is OpMode.CYCLIC_SYNC_TORQUE and self._want_enabled
 
     def _update_follow_watch(self) -> None:
-        if self._link is not None:
-            self._link.set_follow_watch(self._wheel, self._follow_watch())
+        self._link.set_follow_watch(self._wheel, self._follow_watch())
 
     # -- the drive link ---------------------------------------------------------------
     def attach_link(self, link: Any, wheel: int) -> None:
         """Take the cyclic feedback from ``link`` (slipd._core.Cia402Link,
         wheel 0 left / 1 right) from now on: its TPDOs, the node's heartbeat
         and EMCY are kept by the link and read from it when asked; the
-        mapping and units are handed over now and after each configuration."""
+        mapping and units are handed over now and after each configuration.
+        The axis's own link and its feed are dropped (what they held with it)."""
         if link.nodes[wheel] != self.node_id or link.axes[wheel] != self.axis:
             raise ValueError(f"link wheel {wheel} is node {link.nodes[wheel]} axis "
                              f"{link.axes[wheel]}, not {self.node_id} axis {self.axis}")
-        net = self.node.net
-        for cob, cb in ((self.tpdo_cobs[0], self._on_tpdo_a), (self.tpdo_cobs[1], self._on_tpdo_b)):
-            with contextlib.suppress(KeyError, ValueError):
-                net.network.unsubscribe(cob, cb)
-        if self._on_sync_sent in net.sync_listeners:
-            net.sync_listeners.remove(self._on_sync_sent)
+        if self._link is not None and link is not self._link:
+            self.set_feed(None)
         self._link, self._wheel = link, int(wheel)
         self.node.attach_link(link, wheel)
         self.hand_over()
 
-    def detach_link(self) -> None:
-        """Back to decoding the TPDOs here (the link's last values kept)."""
-        link = self._link
-        if link is None:
-            return
-        r = link.raw(self._wheel)
-        self._statusword, self._sw_at = r["statusword"], r["sw_at"]
-        self._vel_raw, self._torque_permille, self._fb_at = r["velocity"], \
-            r["torque_permille"], r["vel_at"]
-        self._pos_counts, self._mode_display, self._pos_at = r["position_counts"], \
-            r["mode_display"], r["pos_at"]
-        self._malformed, self._syncs_unanswered = r["malformed"], r["syncs_unanswered"]
-        self._not_following_n = r["not_following"]
-        self._link = None
-        self.node.detach_link()
-        net = self.node.net
-        net.network.subscribe(self.tpdo_cobs[0], self._on_tpdo_a)
-        net.network.subscribe(self.tpdo_cobs[1], self._on_tpdo_b)
-        net.sync_listeners.append(self._on_sync_sent)
+    def set_feed(self, feed: Any | None) -> None:
+        """What feeds this axis's link from now on: a network listener
+        (:class:`firmware_io.cia402.link.NetworkFeed`, closed with the axis)
+        or None (the loop's poller does)."""
+        if self._feed is not None and self._feed is not feed:
+            self._feed.close()
+        self._feed = feed
 
     def hand_over(self) -> None:
         """Give the link this axis's units and PDO mapping: as canopen holds
@@ -851,8 +722,6 @@ class Cia402Axis(WheelDriver):
         from firmware_io.cia402.link import od_entries, pdo_entries
 
         link, w = self._link, self._wheel
-        if link is None:
-            return
         s = self.settings
         link.set_units(w, float(s.counts_per_rev), self._rev_s_per_vel, self.rated_torque_nm)
         remote = self.node.node
@@ -881,60 +750,57 @@ class Cia402Axis(WheelDriver):
     def note_link_sent(self) -> None:
         """The link sent this axis's RPDO: the torque it carries, at the wheel."""
         link = self._link
-        assert link is not None
         self.torque_command_nm = link.last_motor_torque_nm[self._wheel] * self.gear_ratio * \
             self.direction
 
-    # -- received (from the link, or from this axis's own TPDO callbacks) ----------------
+    # -- received (what the link decoded) ----------------------------------------------
     @property
     def statusword(self) -> int:
-        link = self._link
-        return self._statusword if link is None else int(link.statusword(self._wheel)[0])
+        return int(self._link.statusword(self._wheel)[0])
 
     @property
     def sw_at(self) -> float | None:
-        link = self._link
-        return self._sw_at if link is None else link.statusword(self._wheel)[1]
+        return self._link.statusword(self._wheel)[1]  # type: ignore[no-any-return]
 
-    def _rx(self, key: str, own: Any) -> Any:
-        link = self._link
-        return own if link is None else link.raw(self._wheel)[key]
+    def _rx(self, key: str) -> Any:
+        return self._link.raw(self._wheel)[key]
 
     @property
     def vel_raw(self) -> int:
-        return int(self._rx("velocity", self._vel_raw))
+        """0x606C as sent, in ``velocity_unit``."""
+        return int(self._rx("velocity"))
 
     @property
     def pos_counts(self) -> int:
-        return int(self._rx("position_counts", self._pos_counts))
+        return int(self._rx("position_counts"))
 
     @property
     def torque_permille(self) -> int:
-        return int(self._rx("torque_permille", self._torque_permille))
+        return int(self._rx("torque_permille"))
 
     @property
     def mode_display(self) -> int:
-        return int(self._rx("mode_display", self._mode_display))
+        return int(self._rx("mode_display"))
 
     @property
     def fb_at(self) -> float | None:
-        return self._rx("vel_at", self._fb_at)  # type: ignore[no-any-return]
+        return self._rx("vel_at")  # type: ignore[no-any-return]
 
     @property
     def pos_at(self) -> float | None:
-        return self._rx("pos_at", self._pos_at)  # type: ignore[no-any-return]
+        return self._rx("pos_at")  # type: ignore[no-any-return]
 
     @property
     def malformed(self) -> int:
-        return int(self._rx("malformed", self._malformed))
+        return int(self._rx("malformed"))
 
     @property
     def syncs_unanswered(self) -> int:
-        return int(self._rx("syncs_unanswered", self._syncs_unanswered))
+        return int(self._rx("syncs_unanswered"))
 
     @property
     def _not_following(self) -> int:
-        return int(self._rx("not_following", self._not_following_n))
+        return int(self._rx("not_following"))
 
     def _before_sync(self) -> None:
         # A synchronous RPDO acts at the SYNC: a fault reset needs bit 7 low
@@ -1028,22 +894,11 @@ class Cia402Axis(WheelDriver):
     def _send_command(self, wheel_nm: float) -> None:
         cw, enabled = self._next_command(wheel_nm)
         link = self._link
-        rated = self.rated_torque_nm
-        if link is not None:
-            # one RPDO encoder: the link's, with this axis's mapping
-            link.set_command(self._wheel, cw, enabled)
-            cob, data = link.rpdo_frame(self._wheel, wheel_nm if enabled else 0.0)
-            self.node.net.send(cob, data)
-            motor = link.last_motor_torque_nm[self._wheel]
-        else:
-            motor = self.direction * wheel_nm / self.gear_ratio if enabled else 0.0
-            permille = 0
-            if enabled and math.isfinite(motor) and rated > 0:
-                permille = max(-32768, min(32767, round(motor / rated * 1000.0)))
-            data = self._pack(cw, permille, 0) if self.settings.torque_offset \
-                else self._pack(cw, permille)
-            self.node.net.send(self.rpdo_cob, data)
-            motor = permille * 1e-3 * rated
+        # one RPDO encoder: the link's, with this axis's mapping
+        link.set_command(self._wheel, cw, enabled)
+        cob, data = link.rpdo_frame(self._wheel, wheel_nm if enabled else 0.0)
+        self.node.net.send(cob, data)
+        motor = link.last_motor_torque_nm[self._wheel]
         self._sent_this_cycle = True
         self.controlword = cw
         self.torque_command_nm = motor * self.gear_ratio * self.direction if enabled else 0.0
@@ -1170,13 +1025,7 @@ class Cia402Axis(WheelDriver):
 
     def close(self) -> None:
         net = self.node.net
-        for cob, cb in ((self.tpdo_cobs[0], self._on_tpdo_a), (self.tpdo_cobs[1], self._on_tpdo_b)):
-            try:
-                net.network.unsubscribe(cob, cb)
-            except (KeyError, ValueError):
-                pass
-        if self._on_sync_sent in net.sync_listeners:
-            net.sync_listeners.remove(self._on_sync_sent)
+        self.set_feed(None)
         if self._before_sync in net.before_sync:
             net.before_sync.remove(self._before_sync)
 

@@ -14,17 +14,27 @@ The controlword is the axis's 402 state machine
 (:class:`~firmware_io.cia402.client.Cia402Axis`), which reads its statusword
 from the link. Frames the link does not keep (SDO answers, NMT, other nodes)
 are queued in C++ for the network's Python listener.
+
+A link no poller drains (an axis before the daemon's link takes it, drives
+whose bus the caller listens to) is fed from canopen's listener by a
+:class:`NetworkFeed`: the frames still go to the same C++ decode, one
+``consume`` call each.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from canopen.objectdictionary import SIGNED_TYPES
 
-from firmware_io.cia402.client import Cia402Axis
+from firmware_io.cia402 import codec
 from firmware_io.frame_batch import batch_io
 from firmware_io.odrive.link import DriveSendFailed
+
+if TYPE_CHECKING:
+    from firmware_io.cia402.client import Cia402Axis
+    from firmware_io.cia402.network import Cia402Network
 
 # (index, subindex, bit length, signed) of one mapped object, as the core takes it
 Entry = tuple[int, int, int, bool]
@@ -36,6 +46,63 @@ def _core() -> Any | None:
     except ImportError:
         return None
     return core
+
+
+def _need_core() -> Any:
+    core = _core()
+    if core is None:
+        raise RuntimeError("slipd's compiled core is not installed: no CiA 402 drive link")
+    return core
+
+
+class NetworkFeed:
+    """Feeds ``link`` the frames its nodes send as canopen's listener
+    delivers them (each TPDO 1-4, heartbeat and EMCY COB-ID of those
+    nodes), stamped with ``clock`` [s]; with ``sync`` the SYNCs the network
+    sends are counted there too. The link decodes them; frames it does not
+    map are dropped by it."""
+
+    def __init__(self, net: Cia402Network, link: Any, clock: Callable[[], float], *,
+                 sync: bool) -> None:
+        self.net, self.link, self._clock = net, link, clock
+        cobs: set[int] = set()
+        for node in set(link.nodes):
+            cobs.update(cob + node for cob in (*codec.COB_TPDO, codec.COB_HEARTBEAT,
+                                               codec.COB_EMCY))
+        self.cobs = sorted(cobs)
+        for cob in self.cobs:
+            net.network.subscribe(cob, self._on_frame)
+        self._sync = link.note_sync if sync else None
+        if self._sync is not None:
+            net.sync_listeners.append(self._sync)
+        self.closed = False
+
+    def _on_frame(self, can_id: int, data: bytes, timestamp: float) -> None:
+        self.link.consume(can_id, bytes(data), False, False, False, self._clock())
+
+    def close(self) -> None:
+        """Stop feeding (idempotent)."""
+        if self.closed:
+            return
+        self.closed = True
+        for cob in self.cobs:
+            try:
+                self.net.network.unsubscribe(cob, self._on_frame)
+            except (KeyError, ValueError):
+                pass
+        if self._sync is not None and self._sync in self.net.sync_listeners:
+            self.net.sync_listeners.remove(self._sync)
+
+
+def own_link(axis: Cia402Axis) -> tuple[Any, NetworkFeed]:
+    """An axis's link before the daemon's link of both wheels takes it: the
+    axis is wheel 0; wheel 1 is its node's other axis with nothing mapped
+    (it only shares the node's heartbeat and EMCY). Fed from the network's
+    listener, SYNCs counted."""
+    core = _need_core()
+    scale = (axis.direction, axis.gear_ratio, axis.wheel_radius_m)
+    link = core.Cia402Link(axis.node_id, axis.node_id, axis.axis, 1 - axis.axis, scale, scale)
+    return link, NetworkFeed(axis.node.net, link, axis._clock, sync=True)
 
 
 def pdo_entries(pdo_map: Any) -> list[Entry]:
@@ -59,9 +126,7 @@ class Cia402WheelLink:
     with the bus's batch I/O where it has one."""
 
     def __init__(self, left: Cia402Axis, right: Cia402Axis) -> None:
-        core = _core()
-        if core is None:
-            raise RuntimeError("slipd's compiled core is not installed: no drive link")
+        core = _need_core()
         if left.node.net is not right.node.net:
             raise ValueError("both wheels' CiA 402 axes must be on one network")
         self.left, self.right = left, right
@@ -72,18 +137,22 @@ class Cia402WheelLink:
             (left.direction, left.gear_ratio, left.wheel_radius_m),
             (right.direction, right.gear_ratio, right.wheel_radius_m))
         self.io: Any | None = batch_io(self.bus)
+        self.feed: NetworkFeed | None = None
         left.attach_link(self.core, 0)
         right.attach_link(self.core, 1)
         self.net.sync_listeners.append(self.core.note_sync)
 
     def close(self) -> None:
-        """Detach the axes (they keep the last feedback) and drop the
-        duplicated descriptors before the bus closes."""
-        if self.core.note_sync in self.net.sync_listeners:
-            self.net.sync_listeners.remove(self.core.note_sync)
-        self.left.detach_link()
-        self.right.detach_link()
+        """Drop the duplicated descriptors before the bus closes; the axes
+        keep reading this link, fed from then on from the network's
+        listener (no poller drains it any more)."""
         self.io = None
+        if self.feed is None:
+            if self.core.note_sync in self.net.sync_listeners:
+                self.net.sync_listeners.remove(self.core.note_sync)
+            self.feed = NetworkFeed(self.net, self.core, self.left._clock, sync=True)
+            self.left.set_feed(self.feed)
+            self.right.set_feed(self.feed)
 
     def write(self, left_wheel_nm: float, right_wheel_nm: float) -> None:
         """Both RPDOs: each axis's next controlword, and its torque where
@@ -114,6 +183,8 @@ class Cia402WheelLink:
 def link_for(left: Any, right: Any) -> Cia402WheelLink | None:
     """The link of two CiA 402 axes on one network (None for other drives,
     one axis twice, or no core)."""
+    from firmware_io.cia402.client import Cia402Axis
+
     if _core() is None:
         return None
     if not (isinstance(left, Cia402Axis) and isinstance(right, Cia402Axis)):
@@ -124,4 +195,5 @@ def link_for(left: Any, right: Any) -> Cia402WheelLink | None:
     return Cia402WheelLink(left, right)
 
 
-__all__ = ["Cia402WheelLink", "link_for", "od_entries", "pdo_entries"]
+__all__ = ["Cia402WheelLink", "NetworkFeed", "link_for", "od_entries", "own_link",
+           "pdo_entries"]

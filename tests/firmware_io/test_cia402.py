@@ -224,6 +224,12 @@ def test_start_up_and_cyclic_frames_are_cia301s(pair):
     s = ax.snapshot()
     assert s.status.value == "armed" and abs(s.torque_estimate_nm - 4.0) < 1e-9
     assert abs(s.motor_vel_rev_s - 1.0) < 1e-9 and s.ages["heartbeat"] == 0.0
+    # one decode path: the axis on no pair reads its own core link, which the
+    # network's listener feeds; nothing in Python takes its TPDOs
+    link, feed = ax._link, ax._feed
+    assert type(link).__name__ == "Cia402Link" and link.cyclic_frames > 0
+    for cob in ax.tpdo_cobs:
+        assert p.net.network.subscribers[cob] == [feed._on_frame]
     # the host's heartbeat (0x700 + 127, operational 0x05) every 50 ms
     p.cycle(4.0, n=100)
     hbs = [bytes(m.data) for m in p.captured() if m.arbitration_id == 0x77F]

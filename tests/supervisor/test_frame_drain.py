@@ -39,12 +39,14 @@ def test_sdo_answers_wait_for_the_supervisors_drain_not_the_period() -> None:
         assert link.queued == 0 and sup.fault is None
 
 
-def test_cia402_drives_handed_in_keep_their_own_decoding() -> None:
+def test_cia402_drives_handed_in_are_fed_from_the_network_listener() -> None:
     """Drives the caller builds receive through the caller's listener, not
-    the supervisor's poller: nothing would feed the core's link, so the loop
-    has none and the axes keep decoding their TPDOs themselves."""
+    the supervisor's poller: the loop drops the core's link it would drain,
+    and the axes keep reading that link, now fed from the network's listener
+    (the one C++ decode, no Python decode of their frames)."""
     import can
 
+    from firmware_io.cia402.link import NetworkFeed
     from slipd.cia402_drives import Cia402Drives
 
     made: list[Cia402Drives] = []
@@ -59,9 +61,19 @@ def test_cia402_drives_handed_in_keep_their_own_decoding() -> None:
         assert ls.sup.loop.link is None
         d = made[0]
         subscribed = d.net.network.subscribers
+        link = d.left._link
+        assert d.right._link is link and (d.left._wheel, d.right._wheel) == (0, 1)
+        feed = d.left._feed
+        assert isinstance(feed, NetworkFeed) and d.right._feed is feed and feed.link is link
         for ax in (d.left, d.right):
-            assert ax._link is None and ax.tpdo_cobs[0] in subscribed
-            assert ax._on_sync_sent in d.net.sync_listeners
+            assert feed._on_frame in subscribed[ax.tpdo_cobs[0]]
+        assert link.note_sync in d.net.sync_listeners
+        # what the listener delivers is decoded by the link (this bus has no
+        # nodes on it: the frame is handed in as the listener would)
+        before = link.cyclic_frames
+        feed._on_frame(0x700 + d.left.node_id, b"\x05", 0.0)
+        assert link.cyclic_frames == before + 1
+        assert d.left.node.nmt_state == 5 and d.left.node.hb_at == ls.sup._clock()
     for d in made:
         d.close()
         d.net.bus.shutdown()
