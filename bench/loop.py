@@ -5,6 +5,7 @@ Usage::
     .venv/bin/python bench/loop.py [--seconds 60] [--rate 1000] [--json FILE]
                                    [--realtime-priority 0] [--cpu N]
                                    [--spin-us 50] [--no-governor]
+                                   [--drives odrive|cia402|both]
 
 What runs, in one run:
 
@@ -106,6 +107,21 @@ plain; the dump took 9.4 / 28.0 s) against ``miss_rate_dump_in_thread``
 27.1 / 5.9 % with ``p99_jitter_us_gil_hog`` at the timer histogram's ceiling
 (20 ms; max 54 / 52 ms): the Python loop cannot hold its period against its
 own process's GIL; ``cycle_us`` 117 / 131 us.
+
+``--drives cia402``: the virtual robot's drives are two virtual CiA 402
+nodes (1 and 2, one axis each; TPDOs on every SYNC) and the daemon speaks
+CANopen through the core's ``Cia402Link``; ``--drives both`` runs the whole
+benchmark with ODrives, then with CiA 402 nodes, and reports ``cycle_us``
+and ``cpu_share`` of each and their ratios (``--json``: ``{"odrive": ...,
+"cia402": ..., "cia402_over_odrive": {...}}``). Measured (``--drives both
+--seconds 10 --phase-s 0``, robot in its own process, 2-core host at load
+average 8-9 from other work), two runs: ``cycle_us`` CiA 402 343 / 327 us
+against ODrive 123 / 105 us (2.8x / 3.1x), loop thread CPU 38.2 / 37.5 %
+against 16.1 / 14.8 % (2.4x / 2.5x), misses 1.06 / 0.10 % against 0.24 /
+0.30 %; the first CiA 402 run faulted (TRACKING_ERROR, pose error 0.5 m),
+the second did not. The CiA 402 period still runs the 402 state machine,
+the drives' fault judgement (each value a ``raw()`` dict from the link)
+and the SYNC through python-can's send, in Python.
 
 Targets on a 2-core machine: miss rate < 0.1 %, p99 jitter at least 3x better
 than the sleep loop, CPU share < 25 % of one core. Read the figures against
@@ -583,7 +599,14 @@ def _process_cpu_s() -> float:
     return t.user + t.system
 
 
-def _config(channel: str, interface: str, imu: str, state: str, args: argparse.Namespace) -> Any:
+# CiA 402 on the wall clock of a loaded machine: room for the drives' answers
+# (SYNCs unanswered) and for slipd's heartbeat the drives consume
+CIA402_DRIVES = {"protocol": "cia402", "left_node_id": 1, "right_node_id": 2,
+                 "sync_miss_limit": 1000, "drive_consumer_timeout_s": 1.0}
+
+
+def _config(channel: str, interface: str, imu: str, state: str, args: argparse.Namespace,
+            drives: str) -> Any:
     from slipd import config
 
     return config.from_dict({
@@ -593,19 +616,21 @@ def _config(channel: str, interface: str, imu: str, state: str, args: argparse.N
                  "cpu_affinity": [args.cpu] if args.cpu >= 0 else [], "lock_memory": True,
                  "overrun_streak_limit": 100000, "stall_fault_s": 0.0,
                  "spin_us": args.spin_us},
-        "drives": {"heartbeat_timeout_s": 0.5, "encoder_timeout_s": 0.1},
+        "drives": {"heartbeat_timeout_s": 0.5, "encoder_timeout_s": 0.1,
+                   **(CIA402_DRIVES if drives == "cia402" else {})},
         "state": {"directory": state, "checkpoint_period_s": 30.0},
         "governor": {"enabled": not args.no_governor},
     })
 
 
 class _RobotProcess:
-    def __init__(self, encoder_period_s: float, imu_link: str) -> None:
+    def __init__(self, encoder_period_s: float, imu_link: str, drives: str) -> None:
         self.p = subprocess.Popen(
             [str(Path(sys.executable).with_name("slipd")), "virtual-robot", "--floor", "floor-a",
              "--can-interface", "udp_multicast", "--can-channel", GROUP,
              "--position-fix-udp", f"127.0.0.1:{FIX_PORT}",
-             "--encoder-period-s", repr(encoder_period_s), "--imu-link", imu_link],
+             "--encoder-period-s", repr(encoder_period_s), "--imu-link", imu_link,
+             "--drives", drives],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         self.imu_path = ""
         while True:
@@ -625,7 +650,8 @@ class _RobotProcess:
             self.p.kill()
 
 
-def bench(args: argparse.Namespace) -> dict[str, Any]:
+def bench(args: argparse.Namespace, drives: str = "odrive") -> dict[str, Any]:
+    """One whole run with ``drives`` (odrive, cia402) on the virtual robot."""
     from firmware_io.netns import loopback_only
     from slipd.safety import State
     from slipd.supervisor import Supervisor
@@ -635,14 +661,14 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
     robot: Any
     fixes = None
     if separate:
-        robot = _RobotProcess(args.encoder_period_s, os.path.join(state_dir, "imu0"))
-        cfg = _config(GROUP, "udp_multicast", robot.imu_path, state_dir, args)
+        robot = _RobotProcess(args.encoder_period_s, os.path.join(state_dir, "imu0"), drives)
+        cfg = _config(GROUP, "udp_multicast", robot.imu_path, state_dir, args, drives)
     else:
         from firmware_io.virtual.robot import VirtualRobot
 
         robot = VirtualRobot(floor="floor-a", can_channel="bench-loop", seed=3,
-                             encoder_period_s=args.encoder_period_s).start()
-        cfg = _config("bench-loop", "virtual", robot.imu_path, state_dir, args)
+                             encoder_period_s=args.encoder_period_s, drives=drives).start()
+        cfg = _config("bench-loop", "virtual", robot.imu_path, state_dir, args, drives)
     sup = Supervisor(cfg).open()
     try:
         if separate:
@@ -679,6 +705,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         cpu1, pcpu1, w1 = _thread_cpu_s(tids), _process_cpu_s(), time.monotonic()
         each1 = _thread_cpu_each(tids)
         names = _thread_names(tids)
+        link_name = type(sup.loop.link).__name__ if sup.loop.link is not None else None
         stats = sup.loop._timer.stats()
         cycles = sup.loop.telemetry.cycles - cyc0
         cycle_us = (sup.loop.telemetry.busy_sum_s - busy0) / max(1, cycles) * 1e6
@@ -760,6 +787,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         "ratios": ratios,
         "details": {
             "phases": phases,
+            "drives": drives, "drive_link": link_name,
             "seconds": wall, "rate_hz": args.rate, "cycles": cycles,
             "encoder_period_s": args.encoder_period_s,
             "governor": not args.no_governor, "spin_us": args.spin_us,
@@ -815,6 +843,9 @@ def main() -> int:
                         "(each measured until written), every live channel subscribed with "
                         "metrics scraped at 5 Hz for S seconds, a GIL hog for S seconds "
                         "(0 = skip; the keys are then null)")
+    p.add_argument("--drives", default="odrive", choices=("odrive", "cia402", "both"),
+                   help="the virtual robot's drives: ODrives, CiA 402 nodes 1 and 2, or both "
+                        "one after the other (cycle_us and cpu_share compared)")
     p.add_argument("--in-process", action="store_true",
                    help="robot in this process on the virtual bus (no netns)")
     p.add_argument("--no-netns", action="store_true", help=argparse.SUPPRESS)
@@ -829,8 +860,34 @@ def main() -> int:
         print(f"bench/loop.py: no private network namespace ({reason}); robot in process",
               file=sys.stderr)
         args.in_process = True
-    res = bench(args)
+    runs = ("odrive", "cia402") if args.drives == "both" else (args.drives,)
+    results = {drives: bench(args, drives) for drives in runs}
+    invalid = False
+    for drives, res in results.items():
+        invalid = _report(args, drives, res) or invalid
+    out: dict[str, Any] = results[runs[0]] if len(runs) == 1 else dict(results)
+    if len(runs) == 2:
+        o, c = results["odrive"], results["cia402"]
+        out["cia402_over_odrive"] = cmp = {
+            "cycle_us": _over(c["cycle_us"], o["cycle_us"]),
+            "cpu_share": _over(c["cpu_share"], o["cpu_share"]),
+            "miss_rate": _over(c["miss_rate"], o["miss_rate"]),
+        }
+        print(f"CiA 402 against ODrive, same run: cycle {c['cycle_us']:.0f} / "
+              f"{o['cycle_us']:.0f} us, loop CPU {c['cpu_share'] * 100:.1f} / "
+              f"{o['cpu_share'] * 100:.1f} % of a core, misses {c['miss_rate'] * 100:.3f} / "
+              f"{o['miss_rate'] * 100:.3f} %; ratios " + ", ".join(
+                  f"{k} {'n/a' if v is None else f'{v:.2f}x'}" for k, v in cmp.items()))
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2))
+        print(f"wrote {args.json}")
+    return 1 if invalid else 0
+
+
+def _report(args: argparse.Namespace, drives: str, res: dict[str, Any]) -> bool:
+    """Print one run; True if the daemon faulted during it (an invalid run)."""
     d = res["details"]
+    print(f"[{drives} drives, link {d['drive_link']}]")
     print(f"slipd loop at {args.rate:g} Hz for {d['seconds']:.1f} s ({d['cycles']} cycles); "
           f"robot: {d['robot']}")
     print(f"  daemon     : jitter p50 {d['p50_jitter_us']:.0f} us, p99 {res['p99_jitter_us']:.0f} "
@@ -909,16 +966,13 @@ def main() -> int:
                   f"{times(r['over_bare_timer'])} the bare timer's")
     if d["realtime_denied"]:
         print(f"  not granted: {'; '.join(d['realtime_denied'])}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=2))
-        print(f"wrote {args.json}")
     if d["fault"] is not None:
         # A faulted daemon idles through the rest of the run: its figures
         # measure an idle loop, not the controller.
         print(f"  INVALID RUN: the daemon faulted during the measurement: "
               f"{d['fault']['name']}: {d['fault']['reason']}", file=sys.stderr)
-        return 1
-    return 0
+        return True
+    return False
 
 
 if __name__ == "__main__":

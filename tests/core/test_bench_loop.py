@@ -53,3 +53,20 @@ def test_loop_bench_json_has_the_bare_timer_floor_and_ratios(tmp_path):
         assert phases[which]["rows"] > 500 and phases[which]["bytes"] > 0
     assert phases["gil_hog"]["gil_holds_50ms"] >= 1
     assert phases["telemetry"]["client"]["scrapes"] >= 1
+
+
+def test_loop_bench_runs_the_daemon_on_cia402_drives(tmp_path):
+    """--drives cia402: the same run with two virtual CiA 402 nodes, the loop
+    on the core's CiA 402 link (shape, not timing)."""
+    out = tmp_path / "loop.json"
+    p = subprocess.run([sys.executable, str(BENCH), "--seconds", "0.5", "--in-process",
+                        "--realtime-priority", "0", "--phase-s", "0", "--drives", "cia402",
+                        "--json", str(out)],
+                       capture_output=True, text=True, timeout=180, cwd=tmp_path)
+    assert p.returncode in (0, 1), p.stdout + p.stderr
+    doc = json.loads(out.read_text())
+    d = doc["details"]
+    assert d["drives"] == "cia402" and d["drive_link"] == "Cia402WheelLink"
+    assert d["cycles"] > 0 and isinstance(doc["cycle_us"], float) and doc["cycle_us"] > 0
+    assert isinstance(doc["cpu_share"], float) and doc["cpu_share"] > 0
+    assert "[cia402 drives, link Cia402WheelLink]" in p.stdout
