@@ -273,6 +273,8 @@ for arb, data in ((0x09, struct.pack("<ff", 2.0, 4.0)), (0x21, struct.pack("<IBB
     drive.send(can.Message(arbitration_id=arb, is_extended_id=False, data=data))
 time.sleep(0.2)
 out["link_polled"] = poller.poll()
+# the rest wait in the link's queue for the supervisor's drain, not the poll
+out["dispatched"] = poller.dispatch_queued()
 fb = np.zeros((2, len(COL)))
 link.core.read(time.monotonic(), fb)
 out["link_rim"] = [fb[0, COL["rim_mps"]], fb[1, COL["axis_state"]]]
@@ -308,4 +310,4 @@ def test_batch_poll_and_torque_pair_over_udp_multicast(tmp_path: Path) -> None:
     assert out["link_polled"] == 3 and out["link_cyclic"] == 2
     assert out["link_rim"][0] == pytest.approx(4.0 * 2 * math.pi / 20.0 * 0.0625, rel=1e-15)
     assert out["link_rim"][1] == 8.0  # right axis (node 1) in closed loop
-    assert out["sdo_to_axis"] and out["axis_sees_link"]
+    assert out["dispatched"] >= 1 and out["sdo_to_axis"] and out["axis_sees_link"]
