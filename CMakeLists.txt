@@ -54,6 +54,7 @@ set(SLIPD_CORE_SOURCES
   csrc/src/core/cycle.cpp
   csrc/src/core/frame_io.cpp
   csrc/src/core/drive_link.cpp
+  csrc/src/core/cia402_link.cpp
   csrc/src/core/wit.cpp
   csrc/src/core/rt_loop.cpp)
 set(SLIPD_SIM_SOURCES
@@ -85,6 +86,7 @@ set_source_files_properties(csrc/src/core/governor.cpp csrc/src/core/estimator.c
   csrc/src/core/traction.cpp
   csrc/src/core/compensation.cpp
   csrc/src/core/cycle.cpp
+  csrc/src/core/cia402_link.cpp
   PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 if(SKBUILD)
@@ -99,7 +101,8 @@ if(SKBUILD)
     csrc/bindings/timer.cpp
     csrc/bindings/cycle.cpp
     csrc/bindings/sim.cpp
-    csrc/bindings/io.cpp)
+    csrc/bindings/io.cpp
+    csrc/bindings/drive_link.cpp)
   set_target_properties(slipd_core_ext PROPERTIES OUTPUT_NAME slipd_core)
   target_link_libraries(slipd_core_ext PRIVATE slipd_sim)
   target_compile_definitions(slipd_core_ext PRIVATE SLIPD_VERSION="${PROJECT_VERSION}")

@@ -5,15 +5,14 @@ One thread, timed by the core's absolute-deadline :class:`slipd.RateTimer`
 then a busy-wait on the clock to it; GIL released throughout). Each
 cycle:
 
-1. drain the CAN bus and the IMU's port (``[can] receive`` and ``[imu]
-   receive = "loop"``: what arrived since the last cycle, non-blocking,
-   through firmware_io.poller.BusPoller and WitImuClient.poll; with
-   ``"thread"`` a Notifier and a reader thread have done it), then read the latest drive
-   feedback and IMU state (two ODrive axes: the core's drive link,
-   firmware_io.odrive.link, both wheels in SI units in one call; other
+1. drain the CAN bus and the IMU's port (what arrived since the last
+   cycle, non-blocking, through firmware_io.poller.BusPoller and
+   WitImuClient.poll: the one receiver of each), then read the latest drive
+   feedback and IMU state (two ODrive or two CiA 402 axes: the core's drive
+   link, firmware_io.link, both wheels in SI units in one call; other
    drives one by one; ``WitImuClient.latest_yaw``); never blocks on a device;
 2. check freshness, drive errors and finiteness (faults, see slipd.safety);
-3. one call into the C++ core, ``slipd._core.Cycle.step`` (GIL released):
+3. one call into the C++ core, ``slipd_core.Cycle.step`` (GIL released):
    estimate pose, velocity and slip (the supervisor's
    slipd.estimation.CoreEstimator) and, while the drives are powered, the
    floor's grip under each wheel (slipd.traction, at about 500 Hz, on the
@@ -68,11 +67,12 @@ from typing import Any
 
 import numpy as np
 
+from firmware_io.cia402.client import Cia402Axis
 from firmware_io.clock import Clock
 from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
+from firmware_io.link import WheelLink, link_for
 from firmware_io.odrive.client import ODriveAxis
 from firmware_io.odrive.codec import AxisState, ProcedureResult, error_names
-from firmware_io.odrive.link import OdriveWheelLink, link_for
 from slipd.config import Config
 from slipd.estimation import CoreEstimator
 from slipd.excitation import Excitation
@@ -122,7 +122,7 @@ _GRAVITY_MPS2 = 9.80665
 _DISARM_QUERY_S = 0.2
 # State as a number for the flight recorder (its columns are float64).
 _STATE_CODES = {st: float(i) for i, st in enumerate(State)}
-# The Cycle's telemetry row (slipd._core.CYCLE_COLUMNS) and status codes.
+# The Cycle's telemetry row (slipd_core.CYCLE_COLUMNS) and status codes.
 _COL = {name: off for name, off, _ in CYCLE_COLUMNS}
 _ST_OK = CYCLE_STATUS["OK"]
 _ST_REJECTED = CYCLE_STATUS["CONTROLLER_REJECTED_INPUT"]
@@ -131,13 +131,15 @@ _ST_HEADING = CYCLE_STATUS["HEADING_ERROR"]
 _ST_WEIGHT = CYCLE_STATUS["WEIGHT_NORM"]
 _ST_NAMES = {code: name for name, code in CYCLE_STATUS.items()}
 _FIXES_COL = _COL["fixes_used"]
-# The drive link's feedback row (slipd._core.FEEDBACK_COLUMNS).
+# The drive link's feedback row (slipd_core.FEEDBACK_COLUMNS).
 _FB = {name: i for i, name in enumerate(FEEDBACK_COLUMNS)}
 _FB_RIM, _FB_STATE, _FB_ERROR = _FB["rim_mps"], _FB["axis_state"], _FB["axis_error"]
 _FB_PROCEDURE, _FB_ACTIVE, _FB_DISARM = (_FB["procedure_result"], _FB["active_errors"],
                                          _FB["disarm_reason"])
 _FB_HB_AT, _FB_ENC_AT, _FB_ERR_AT = _FB["hb_at_s"], _FB["enc_at_s"], _FB["err_at_s"]
 _FB_HB_AGE, _FB_ENC_AGE = _FB["hb_age_s"], _FB["enc_age_s"]
+# CiA 402 statusword: bits 0-3, 5, 6 code the state; operation enabled
+_SW_STATE_MASK, _SW_OPERATION_ENABLED = 0x006F, 0x0027
 _BODY_SPEED_COL = _COL["body_speed_tr"]
 # The controller's StepStatus, as the bindings word it (Controller.step_scalars).
 _STEP_REASONS = {
@@ -221,13 +223,13 @@ class PathBrake:
 class DriveReader:
     """Latest feedback of one wheel drive, in the loop's terms.
 
-    Two ODrive axes are read through the core's drive link (LinkFeedback:
-    one call for both wheels, store_link); an ODrive axis on its own through
-    ``latest_feedback()``; other :class:`WheelDriver` implementations
-    (CiA 402) through ``snapshot()``.
+    Two ODrive or two CiA 402 axes are read through the core's drive link
+    (LinkFeedback: one call for both wheels, store_link); an ODrive axis on
+    its own through ``latest_feedback()``; other :class:`WheelDriver`
+    implementations through ``snapshot()``.
     """
 
-    __slots__ = ("driver", "name", "node", "_fast", "_scale", "rim_mps", "hb_age_s",
+    __slots__ = ("driver", "name", "node", "_fast", "_cia402", "_scale", "rim_mps", "hb_age_s",
                  "enc_age_s", "axis_state", "errors", "hb_at", "enc_at", "procedure_result",
                  "err_at", "active_errors", "disarm_reason", "fault")
 
@@ -236,6 +238,7 @@ class DriveReader:
         self.name = name
         self.node = getattr(driver, "node_id", -1)
         self._fast = isinstance(driver, ODriveAxis)
+        self._cia402 = isinstance(driver, Cia402Axis)
         if self._fast:
             d: ODriveAxis = driver  # type: ignore[assignment]
             self._scale = d.direction * _TWO_PI / d.gear_ratio * d.wheel_radius_m
@@ -288,7 +291,10 @@ class DriveReader:
                 self.errors = self.active_errors
 
     def store_link(self, r: list[float]) -> None:
-        """This wheel's row of the drive link's feedback (firmware_io.odrive.link.COL)."""
+        """This wheel's row of the drive link's feedback (slipd_core.FEEDBACK_COLUMNS)."""
+        if self._cia402:
+            self._store_cia402(r)
+            return
         hb_at, enc_at, err_at = r[_FB_HB_AT], r[_FB_ENC_AT], r[_FB_ERR_AT]
         self.hb_at = None if hb_at != hb_at else hb_at
         self.enc_at = None if enc_at != enc_at else enc_at
@@ -306,6 +312,22 @@ class DriveReader:
                 self.disarm_reason = int(r[_FB_DISARM])
             if hb_at != hb_at or err_at > hb_at:
                 self.errors = self.active_errors
+
+    def _store_cia402(self, r: list[float]) -> None:
+        # A CiA 402 row: the statusword's TPDO is the sign of life, the
+        # velocity's the encoder; armed (operation enabled and wanted) reads
+        # as an ODrive's closed loop; the latched EMCY code is the error.
+        hb_at, enc_at = r[_FB_HB_AT], r[_FB_ENC_AT]
+        self.hb_at = None if hb_at != hb_at else hb_at
+        self.enc_at = None if enc_at != enc_at else enc_at
+        self.hb_age_s = r[_FB_HB_AGE]
+        self.enc_age_s = r[_FB_ENC_AGE]
+        self.rim_mps = r[_FB_RIM]
+        sw = int(r[_FB_STATE])
+        armed = hb_at == hb_at and sw & _SW_STATE_MASK == _SW_OPERATION_ENABLED and \
+            self.driver._want_enabled  # type: ignore[attr-defined]
+        self.axis_state = _CLOSED_LOOP if armed else sw
+        self.errors = int(r[_FB_ERROR])
 
     def _read_generic(self) -> None:
         s: DriverState = self.driver.snapshot()
@@ -327,7 +349,7 @@ class LinkFeedback:
 
     __slots__ = ("_buf", "_read")
 
-    def __init__(self, link: OdriveWheelLink) -> None:
+    def __init__(self, link: WheelLink) -> None:
         self._buf = np.zeros((2, FEEDBACK_WIDTH))
         self._read = link.core.read
 
@@ -390,7 +412,7 @@ class Telemetry:
 # -- the Cycle's limiter and traction estimator, as the supervisor reads them ----
 
 class CycleLimiter:
-    """The torque limiter inside the loop's :class:`slipd._core.Cycle`, with
+    """The torque limiter inside the loop's :class:`slipd_core.Cycle`, with
     the attributes of :class:`slipd.safety.TorqueLimiter` the supervisor uses."""
 
     __slots__ = ("_cycle",)
@@ -416,7 +438,7 @@ class CycleLimiter:
 
 class CycleTraction:
     """The traction estimator inside the loop's Cycle: ``estimate`` is a copy
-    of its current slipd._core.TractionEstimate."""
+    of its current slipd_core.TractionEstimate."""
 
     __slots__ = ("_cycle",)
 
@@ -491,14 +513,13 @@ class ControlLoop:
         # Every instant the loop handles comes from this clock: the
         # supervisor's (time.monotonic, or a SimClock in lockstep runs).
         self._clock = clock
-        # Lockstep: no thread and no RateTimer; slipd.lockstep.Lockstep calls
+        # Lockstep: no thread and no RateTimer; hil.lockstep.Lockstep calls
         # step_lockstep() once per period, after the virtual robot stepped.
         self.lockstep = bool(lockstep)
         self._lockstep_running = False
         # Called at the start of each cycle: drain the CAN bus into the
         # drives' latest feedback (firmware_io.poller.BusPoller.poll), read
         # the IMU's port (WitImuClient.poll); each returns what it took.
-        # Without them a Notifier and a reader thread receive.
         self._polls = tuple(polls)
         # Called at the end of each cycle, after the torques went out: the
         # CiA 402 network's SYNC and heartbeat (firmware_io.cia402.network),
@@ -508,12 +529,12 @@ class ControlLoop:
         self.left = DriveReader(left, "left")
         self.right = DriveReader(right, "right")
         self.drivers = (left, right)
-        # Two ODrive axes: the core's drive link (firmware_io.odrive.link)
-        # holds their cyclic feedback, read for both wheels in one call per
-        # period, and encodes both torques, sent in one system call where
-        # the bus allows it ([can] batch_io). Other drives are read and
-        # commanded one by one.
-        self.link: OdriveWheelLink | None = link_for(left, right)
+        # Two ODrive or two CiA 402 axes: the core's drive link
+        # (firmware_io.link) holds their cyclic feedback, read for both
+        # wheels in one call per period, and encodes both torques, sent in
+        # one system call where the bus allows it ([can] batch_io). Other
+        # drives are read and commanded one by one.
+        self.link: WheelLink | None = link_for(left, right)
         if self.link is not None and not cfg.can.batch_io:
             self.link.io = None
         self._feedback = None if self.link is None else LinkFeedback(self.link)

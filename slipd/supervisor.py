@@ -170,7 +170,7 @@ class Supervisor:
     ) -> None:
         self.cfg = cfg
         # One clock for the loop, the drive and IMU clients and every stamp
-        # here; lockstep (slipd.lockstep) gives a SimClock and runs no thread
+        # here; lockstep (hil.lockstep) gives a SimClock and runs no thread
         # of its own: the lockstep driver calls loop.step_lockstep() and
         # housekeeping_once().
         self._clock = clock
@@ -181,12 +181,11 @@ class Supervisor:
         # start-up is answered without the loop or the wall clock.
         self._bus_pump = bus_pump
         self._cia402: Any | None = None  # slipd.cia402_drives.Cia402Drives
-        self._cia_notifier: Any | None = None  # can.Notifier ([can] receive = "thread")
         self._given_imu = imu
         self._bus = bus
         self._own_bus = False
-        self._poller: Any | None = None  # firmware_io.poller.BusPoller (can.receive = loop)
-        # Error frames and the controller's state (needs can.receive = loop).
+        self._poller: Any | None = None  # firmware_io.poller.BusPoller, the bus's one receiver
+        # Error frames and the controller's state.
         self.bus_health = BusHealth()
         self._bus_off_count_seen = 0
         self._bus_off_seen_at = -math.inf
@@ -202,6 +201,8 @@ class Supervisor:
         self._warnings: collections.deque[dict[str, Any]] = collections.deque(maxlen=20)
         self._hk_stop = threading.Event()
         self._hk_thread: threading.Thread | None = None
+        # the link's non-cyclic frames to their listeners (slipd.frame_drain)
+        self._frame_drain: Any | None = None
         self._opened = False
         self.controller: Controller | None = None
         self.loop: ControlLoop | None = None
@@ -291,9 +292,22 @@ class Supervisor:
         self.recorder = FlightRecorder(RECORDED_FIELDS, cfg.loop.rate_hz, cfg.telemetry.recorder_s)
         self.loop.recorder = self.recorder
         self.loop.bus_health = self.bus_health if self._poller is not None else None
+        from firmware_io.cia402.link import Cia402WheelLink
+
+        if self._poller is None and isinstance(self.loop.link, Cia402WheelLink):
+            # CiA 402 drives handed in receive through their own listener:
+            # no poller drains the core's link, so the loop drops it and the
+            # link is fed from the network's listener
+            self.loop.release_io()
         if self._poller is not None and self.loop.link is not None:
-            # the drives' cyclic frames into the core's link, no Python per frame
-            self._poller.attach_link(self.loop.link.core, self._clock)
+            # the drives' cyclic frames into the core's link, no Python per
+            # frame; the rest to their listeners from this side's drain
+            from slipd.frame_drain import FrameDrain
+
+            drain = self._frame_drain = FrameDrain(self._poller)
+            self._poller.attach_link(self.loop.link.core, self._clock, on_queued=drain.signal)
+            if not self.lockstep:
+                drain.start()
         # Before the loop starts: importing foxglove-sdk's native library and
         # binding the servers hold the GIL for tens of milliseconds.
         try:
@@ -385,15 +399,16 @@ class Supervisor:
                                  **can_cfg["options"])
             self._own_bus = True
         d, r = cfg.drives, cfg.robot
-        notifier = None
-        # Polled by the loop unless a Notifier already receives on this bus
-        # (two receivers would split its frames between them).
-        if cfg.can.receive == "loop" and not _has_active_notifier(self._bus):
-            from firmware_io.poller import BusPoller
+        # The loop is the bus's one receiver: a Notifier beside it would
+        # split the frames between the two.
+        if _has_active_notifier(self._bus):
+            raise RuntimeError("a python-can Notifier already receives on this CAN bus; the "
+                               "control loop must be its only receiver: stop the Notifier")
+        from firmware_io.poller import BusPoller
 
-            notifier = self._poller = BusPoller(self._bus, on_error=self._on_can_error,
-                                                use_batch=cfg.can.batch_io)
-            notifier.add_error_listener(self.bus_health.on_error_frame)
+        notifier = self._poller = BusPoller(self._bus, on_error=self._on_can_error,
+                                            use_batch=cfg.can.batch_io)
+        notifier.add_error_listener(self.bus_health.on_error_frame)
         if d.protocol == "cia402":
             return self._open_cia402(notifier)
         left = ODriveAxis(self._bus, d.left_node_id, r.gear_ratio, r.wheel_radius_m,
@@ -402,25 +417,21 @@ class Supervisor:
                            direction=d.right_direction, notifier=notifier, clock=self._clock)
         return left, right
 
-    def _open_cia402(self, poller: Any | None) -> tuple[WheelDriver, WheelDriver]:
-        import can
-
+    def _open_cia402(self, poller: Any) -> tuple[WheelDriver, WheelDriver]:
         from slipd.cia402_drives import Cia402Drives
 
         deliver = None
-        if poller is not None and self._bus_pump is not None:
+        if self._bus_pump is not None:
             pump = self._bus_pump
 
             def deliver() -> None:
                 pump()
                 poller.poll()
+                poller.dispatch_queued()
 
         drives = self._cia402 = Cia402Drives(self.cfg, self._bus, clock=self._clock,
                                              deliver=deliver)
-        if poller is not None:
-            poller.add_listener(drives.listener)
-        else:  # [can] receive = "thread": canopen's listener on a Notifier
-            self._cia_notifier = can.Notifier(self._bus, [drives.listener], 0.1)
+        poller.add_listener(drives.listener)
         return drives.left, drives.right
 
     def _odrives(self) -> list[Any]:
@@ -438,10 +449,11 @@ class Supervisor:
 
     def _can_status(self) -> dict[str, Any]:
         p = self._poller
-        if p is None:
-            return {"receive": "thread"}
+        if p is None:  # drivers given by the caller, which receive for them
+            return {}
         loop = self.loop
         return {"receive": "loop", "batch_io": p.batched, "frames": p.frames,
+                "dispatched": p.dispatched, "queue_dropped": p.queue_dropped,
                 "errors": p.errors, "last_error": p.last_error,
                 "backlog_polls": p.backlog_polls, "bus": self.bus_health.as_dict(),
                 "send_errors": loop.telemetry.send_errors if loop is not None else 0}
@@ -455,7 +467,7 @@ class Supervisor:
 
         i = self.cfg.imu
         client = WitImuClient(
-            i.port, i.baudrate, reconnect=True, polled=i.receive == "loop",
+            i.port, i.baudrate, reconnect=True, polled=True,
             on_disconnect=lambda why: self._events.append(("imu", f"IMU disconnected: {why}")),
             on_connect=lambda dev: self._events.append(("imu", f"IMU connected ({dev})")),
             clock=self._clock,
@@ -485,7 +497,16 @@ class Supervisor:
         self._close_devices()
         self._opened = False
 
+    def dispatch_frames(self) -> int:
+        """Hand the frames the loop queued to their listeners now (lockstep
+        calls it every period; a running daemon's drain thread does)."""
+        drain = self._frame_drain
+        return 0 if drain is None else drain.drain()
+
     def _close_devices(self) -> None:
+        if self._frame_drain is not None:
+            self._frame_drain.stop()
+            self._frame_drain = None
         if self._poller is not None:
             self._poller.detach_link()
         if self.loop is not None:
@@ -495,9 +516,6 @@ class Supervisor:
         if self._given_drivers is None and self.drivers is not None:
             for d in self.drivers:
                 d.close()
-        if self._cia_notifier is not None:
-            self._cia_notifier.stop(1.0)
-            self._cia_notifier = None
         if self._cia402 is not None:
             self._cia402.close()
             self._cia402 = None

@@ -21,9 +21,14 @@ in one of its own every few SYNCs (:meth:`Cia402Node.plan_dc_link`); NMT
 operational. Every write is read back; an SDO abort is reported
 with its code (CiA 301 text).
 
-Cyclic (the loop's thread, no SDO): frames reach canopen through the loop's
-poller; the TPDOs, the heartbeat and EMCY are stamped with the loop's clock
-(lockstep: the SimClock). :meth:`set_wheel_torque` sends the RPDO: the
+Cyclic (the loop's thread, no SDO): the TPDOs, the heartbeat and EMCY are
+decoded in C++ by a drive link (firmware_io.cia402.link) with the mapping
+configured here, and read from it: the daemon's link of both wheels
+(:meth:`Cia402Axis.attach_link`), or until then the axis's own link, fed
+from canopen's listener (:class:`firmware_io.cia402.link.NetworkFeed`).
+Either is stamped with the loop's clock (lockstep: the SimClock).
+The RPDO (:meth:`set_wheel_torque`, or the link's write with
+:meth:`link_command`'s controlword) carries the
 controlword that moves the 402 state machine one transition towards
 operation enabled (armed) or ready to switch on (disarmed), and the target
 torque in per mille of the rated torque 0x6076 (0 unless operation is
@@ -43,10 +48,8 @@ velocity units), where the drive has the object.
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import math
-import struct
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -70,11 +73,6 @@ from firmware_io.cia402.od import (
 from firmware_io.drivers import DriverState, DriveStatus, WheelDriver
 
 _TWO_PI = 2.0 * math.pi
-_TPDO_A = struct.Struct("<Hih")   # statusword u16, velocity i32, torque i16
-_TPDO_B = struct.Struct("<ib")    # position i32, mode display i8
-_RPDO = struct.Struct("<Hh")      # controlword u16, target torque i16
-_RPDO_OFFSET = struct.Struct("<Hhh")  # ... and torque offset i16
-_DC_LINK = struct.Struct("<I")    # DC link circuit voltage 0x6079, u32 mV
 # a motor this slow has ended its quick-stop ramp [rev/s] (0.05 rev/s: 2.5 mm/s
 # at a 0.0625 m wheel through 20:1)
 _AT_REST_MOTOR_REV_S = 0.05
@@ -144,7 +142,7 @@ class Cia402Node:
         self._clock = clock
         self.node = net.node(self.node_id, self.od)
         # DC link voltage (plan_dc_link; off until planned)
-        self.dc_link: tuple[float, float] | None = None  # (V, when) last taken
+        self._dc_link: tuple[float, float] | None = None  # (V, when) last taken
         self.dc_link_every = 0
         self.dc_link_poll_s = 0.0
         self.dc_link_required = False
@@ -156,52 +154,113 @@ class Cia402Node:
         self.dc_link_rejected = 0       # absurd readings ignored
         self.dc_link_rejected_streak = 0  # ... since the last voltage
         self.dc_link_rejected_mv = 0
-        self.dc_link_malformed = 0
         self.dc_link_error = ""         # the last SDO read's failure ("" when it answers)
-        self.hb_at: float | None = None
-        self.nmt_state = -1
-        self.emcy: tuple[float, int, int] | None = None   # (at, code, register), latched
-        self.emcy_count = 0
-        self._emcy_times: collections.deque[float] = collections.deque(maxlen=256)
         self.emcy_storm_at: float | None = None
-        self.configured = False
-        self.reboots = 0
+        self._configured = False
+        self._reboots = 0
+        # Heartbeat, EMCY and the DC link TPDO are kept by each axis's drive
+        # link (attach_link): axis -> (link, its wheel). The lowest axis's is
+        # read; the boot-up count this node has judged, the DC reading taken.
+        self._links: dict[int, tuple[Any, int]] = {}
+        self._boot_link: Any | None = None
+        self._boot_ups_seen = 0
+        self._dc_taken_at: float | None = None
         # When slipd last commanded NMT operational: a heartbeat older than
         # that says nothing about the state now (NMT has no confirmation;
         # the next heartbeat is the confirmation).
         self.started_at: float | None = None
-        net.network.subscribe(codec.COB_HEARTBEAT + self.node_id, self._on_heartbeat)
-        self.node.emcy.add_callback(self._on_emcy)
 
-    def _on_heartbeat(self, can_id: int, data: bytes, timestamp: float) -> None:
-        if len(data) >= 1:
-            self.hb_at = self._clock()
-            self.nmt_state = data[0] & 0x7F
-            if self.nmt_state == 0 and self.configured:
-                # boot-up: the node reset and lost what slipd configured
-                # (unless it stored it); configured again before the next start
-                self.configured = False
-                self.reboots += 1
+    # -- the drive link ---------------------------------------------------------------
+    def attach_link(self, link: Any, wheel: int) -> None:
+        """Read this node's heartbeat, EMCY and DC link TPDO from ``link``
+        (slipd_core.Cia402Link, whose wheel ``wheel`` is one of its axes)
+        for that axis from now on."""
+        if link.nodes[wheel] != self.node_id:
+            raise ValueError(f"link wheel {wheel} is node {link.nodes[wheel]}, not {self.node_id}")
+        self._links[int(link.axes[wheel])] = (link, int(wheel))
+        link, wheel = self._links[min(self._links)]
+        if link is not self._boot_link:
+            self._boot_link = link
+            self._boot_ups_seen = link.raw(wheel)["boot_ups"]
 
-    def _on_emcy(self, err: Any) -> None:
-        now = self._clock()
-        self.emcy_count += 1
-        times = self._emcy_times
-        times.append(now)
-        while times and now - times[0] > 1.0:
-            times.popleft()
-        if err.code == 0:  # "error reset or no error": the drive cleared its errors
+    def _raw(self) -> dict[str, Any] | None:
+        if not self._links:
+            return None
+        link, wheel = self._links[min(self._links)]
+        return link.raw(wheel)  # type: ignore[no-any-return]
+
+    def _judge_boot_ups(self) -> None:
+        # A boot-up heartbeat while configured: the node reset and lost what
+        # slipd configured (unless it stored it).
+        raw = self._raw()
+        if raw is None:
             return
-        self.emcy = (now, int(err.code), int(err.register))
+        boots = raw["boot_ups"]
+        if boots != self._boot_ups_seen:
+            self._boot_ups_seen = boots
+            if self._configured:
+                self._configured = False
+                self._reboots += 1
+
+    def _take_link_dc(self) -> None:
+        owner = self._links.get(self.dc_link_owner)
+        if owner is None or self.dc_link_cob is None:
+            return
+        raw = owner[0].raw(owner[1])
+        at = raw["dc_at"]
+        if at is not None and at != self._dc_taken_at:
+            self._dc_taken_at = at
+            self.take_dc_link_mv(raw["dc_link_mv"], at)
+
+    @property
+    def hb_at(self) -> float | None:
+        raw = self._raw()
+        return None if raw is None else raw["hb_at"]
+
+    @property
+    def nmt_state(self) -> int:
+        raw = self._raw()
+        return -1 if raw is None else int(raw["nmt_state"])
+
+    @property
+    def emcy(self) -> tuple[float, int, int] | None:
+        """The latched EMCY (when, code, error register) or None."""
+        raw = self._raw()
+        if raw is None or raw["emcy_at"] is None:
+            return None
+        return raw["emcy_at"], raw["emcy_code"], raw["emcy_register"]
+
+    @property
+    def emcy_count(self) -> int:
+        raw = self._raw()
+        return 0 if raw is None else int(raw["emcy_count"])
+
+    @property
+    def configured(self) -> bool:
+        self._judge_boot_ups()
+        return self._configured
+
+    @configured.setter
+    def configured(self, value: bool) -> None:
+        self._judge_boot_ups()
+        self._configured = bool(value)
+
+    @property
+    def reboots(self) -> int:
+        self._judge_boot_ups()
+        return self._reboots
 
     def emcy_rate(self) -> int:
         """EMCY frames within the last second."""
-        return len(self._emcy_times)
+        if not self._links:
+            return 0
+        link, wheel = self._links[min(self._links)]
+        return int(link.emcy_rate(wheel, self._clock()))
 
     def clear(self) -> None:
-        self.emcy = None
         self.emcy_storm_at = None
-        self._emcy_times.clear()
+        for link, wheel in self._links.values():
+            link.clear_emcy(wheel)
 
     # -- DC link circuit voltage 0x6079 ---------------------------------------------
     # CiA 402-2: UNSIGNED32 in mV, read only, TPDO-mappable; a device object
@@ -244,7 +303,12 @@ class Cia402Node:
         if free and getattr(od[self.dc_link_index], "pdo_mappable", False):
             self.dc_link_tpdo = free[0]
             self.dc_link_cob = codec.COB_TPDO[free[0] - 1] + self.node_id
-            self.net.network.subscribe(self.dc_link_cob, self._on_dc_link_tpdo)
+
+    @property
+    def dc_link(self) -> tuple[float, float] | None:
+        """The last DC link voltage taken: (V, when) or None."""
+        self._take_link_dc()
+        return self._dc_link
 
     @property
     def dc_link_by_sdo(self) -> bool:
@@ -264,29 +328,17 @@ class Cia402Node:
                     f"{self.dc_link_every} SYNCs")
         return f"SDO every {self.dc_link_poll_s:g} s (no free TPDO)"
 
-    def take_dc_link_mv(self, mv: int) -> bool:
-        """A 0x6079 reading: stored (volts, when) unless absurd (counted)."""
+    def take_dc_link_mv(self, mv: int, at: float | None = None) -> bool:
+        """A 0x6079 reading: stored (volts, when: ``at``, else now) unless
+        absurd (counted)."""
         if not 0 <= mv <= DC_LINK_MAX_MV:
             self.dc_link_rejected += 1
             self.dc_link_rejected_streak += 1
             self.dc_link_rejected_mv = int(mv)
             return False
         self.dc_link_rejected_streak = 0
-        self.dc_link = (mv * 1e-3, self._clock())
+        self._dc_link = (mv * 1e-3, self._clock() if at is None else at)
         return True
-
-    def close(self) -> None:
-        if self.dc_link_cob is not None:
-            try:
-                self.net.network.unsubscribe(self.dc_link_cob, self._on_dc_link_tpdo)
-            except (KeyError, ValueError):
-                pass
-
-    def _on_dc_link_tpdo(self, can_id: int, data: bytes, timestamp: float) -> None:
-        if len(data) != _DC_LINK.size:
-            self.dc_link_malformed += 1
-            return
-        self.take_dc_link_mv(_DC_LINK.unpack(data)[0])
 
 
 class Cia402Axis(WheelDriver):
@@ -325,7 +377,6 @@ class Cia402Axis(WheelDriver):
         self.rpdo_no, self.tpdo_nos = pdo_numbers(self.axis)
         self.rpdo_cob = codec.COB_RPDO[self.rpdo_no - 1] + self.node_id
         self.tpdo_cobs = tuple(codec.COB_TPDO[n - 1] + self.node_id for n in self.tpdo_nos)
-        self._pack = (_RPDO_OFFSET if s.torque_offset else _RPDO).pack
         # configured at start-up
         self.mode: OpMode | None = None
         self.torque_slope: int | None = None  # 0x6087 as written (profile torque only)
@@ -333,18 +384,10 @@ class Cia402Axis(WheelDriver):
         self.config_error = ""
         self.warnings: list[str] = []
         self.reboots_handled = 0  # node reboots the supervisor reconfigured after
-        # received (the loop's thread writes, others read plain attributes)
-        self.statusword = 0
-        self.sw_at: float | None = None
-        self.vel_raw = 0  # 0x606C as sent, in velocity_unit
-        self.pos_counts = 0
-        self.torque_permille = 0
-        self.mode_display = 0
-        self.fb_at: float | None = None
-        self.pos_at: float | None = None
-        self.malformed = 0
-        self.syncs_unanswered = 0
-        self._not_following = 0
+        # what the node sent, decoded by the drive link this axis reads
+        self._link: Any = None
+        self._wheel = 0
+        self._feed: Any | None = None  # the network listener feeding the link
         # commanded
         self._want_enabled = False
         self._estop = False
@@ -356,11 +399,15 @@ class Cia402Axis(WheelDriver):
         self.torque_command_nm = 0.0
         self.last_command_at: float | None = None
         net = node.net
-        net.network.subscribe(self.tpdo_cobs[0], self._on_tpdo_a)
-        net.network.subscribe(self.tpdo_cobs[1], self._on_tpdo_b)
-        net.sync_listeners.append(self._on_sync_sent)
         net.before_sync.append(self._before_sync)
         self._sent_this_cycle = False
+        # Until the daemon's link of both wheels takes it (attach_link), the
+        # axis's own: its node's frames decoded there, fed from canopen's
+        # listener. The link's other wheel is the node's other axis, unmapped.
+        from firmware_io.cia402.link import own_link
+
+        link, self._feed = own_link(self)
+        self.attach_link(link, 0)
 
     # -- start-up (SDO) ------------------------------------------------------------
     def _where(self) -> str:
@@ -490,7 +537,9 @@ class Cia402Axis(WheelDriver):
         n.net.nmt(self.node_id, "OPERATIONAL")
         n.started_at = self._clock()
         n.configured = True
-        self.syncs_unanswered = 0  # SYNCs before operational were not missed answers
+        # SYNCs before operational were not missed answers
+        self._link.clear_sync_count(self._wheel)
+        self.hand_over()
 
     def _velocity_unit(self) -> str:
         """The unit of 0x606C: the configured one, checked against the drive's
@@ -580,10 +629,11 @@ class Cia402Axis(WheelDriver):
             raise Cia402ConfigError(f"{self._where()}: {_absurd_dc_link(idx, mv)}")
         return mv * 1e-3
 
-    def _map_pdos(self) -> None:
+    def _pdo_plan(self) -> list[tuple[int, int, list[int], int, str]]:
+        """(number, COB-ID, objects, transmission type, "RPDO"/"TPDO") of
+        the PDOs this axis maps."""
         s = self.settings
         ax = self.axis
-        node = self.node.node
         rpdo = [axis_index(0x6040, ax), axis_index(0x6071, ax)]
         if s.torque_offset:
             rpdo.append(axis_index(0x60B2, ax))
@@ -599,7 +649,11 @@ class Cia402Axis(WheelDriver):
             # the node's DC link voltage, at a low rate (see Cia402Node.plan_dc_link)
             plan.append((n.dc_link_tpdo, n.dc_link_cob, [n.dc_link_index], n.dc_link_every,
                          "TPDO"))
-        for no, cob, objects, trans, kind in plan:
+        return plan
+
+    def _map_pdos(self) -> None:
+        node = self.node.node
+        for no, cob, objects, trans, kind in self._pdo_plan():
             m = node.rpdo[no] if kind == "RPDO" else node.tpdo[no]
             m.clear()
             for index in objects:
@@ -623,37 +677,130 @@ class Cia402Axis(WheelDriver):
                 raise Cia402ConfigError(f"{self._where()}: {kind} {no} maps {count} objects "
                                         f"after writing {len(objects)} ({objs})")
             if kind == "TPDO":
-                # Our own callback decodes it (stamped with the loop's clock);
+                # The drive link decodes it (stamped with the loop's clock);
                 # canopen's map callback would only duplicate the work.
                 try:
                     self.node.net.network.unsubscribe(cob, m.on_message)
                 except (KeyError, ValueError):
                     pass
 
-    # -- receive (the loop's thread) ---------------------------------------------------
-    def _on_tpdo_a(self, can_id: int, data: bytes, timestamp: float) -> None:
-        if len(data) != _TPDO_A.size:
-            self.malformed += 1
-            return
-        sw, vel, tq = _TPDO_A.unpack(data)
-        self.statusword, self.vel_raw, self.torque_permille = sw, vel, tq
-        self.sw_at = self.fb_at = self._clock()
-        self.syncs_unanswered = 0
-        if (self.mode is OpMode.CYCLIC_SYNC_TORQUE and self._want_enabled
-                and codec.drive_state(sw) is DriveState.OPERATION_ENABLED):
-            self._not_following = 0 if sw & codec.SW_FOLLOWING else self._not_following + 1
-        else:
-            self._not_following = 0
+    def _follow_watch(self) -> bool:
+        # statuswords with bit 12 clear count only in CST while enabled
+        return self.mode is OpMode.CYCLIC_SYNC_TORQUE and self._want_enabled
 
-    def _on_tpdo_b(self, can_id: int, data: bytes, timestamp: float) -> None:
-        if len(data) != _TPDO_B.size:
-            self.malformed += 1
-            return
-        self.pos_counts, self.mode_display = _TPDO_B.unpack(data)
-        self.pos_at = self._clock()
+    def _update_follow_watch(self) -> None:
+        self._link.set_follow_watch(self._wheel, self._follow_watch())
 
-    def _on_sync_sent(self) -> None:
-        self.syncs_unanswered += 1
+    # -- the drive link ---------------------------------------------------------------
+    def attach_link(self, link: Any, wheel: int) -> None:
+        """Take the cyclic feedback from ``link`` (slipd_core.Cia402Link,
+        wheel 0 left / 1 right) from now on: its TPDOs, the node's heartbeat
+        and EMCY are kept by the link and read from it when asked; the
+        mapping and units are handed over now and after each configuration.
+        The axis's own link and its feed are dropped (what they held with it)."""
+        if link.nodes[wheel] != self.node_id or link.axes[wheel] != self.axis:
+            raise ValueError(f"link wheel {wheel} is node {link.nodes[wheel]} axis "
+                             f"{link.axes[wheel]}, not {self.node_id} axis {self.axis}")
+        if self._link is not None and link is not self._link:
+            self.set_feed(None)
+        self._link, self._wheel = link, int(wheel)
+        self.node.attach_link(link, wheel)
+        self.hand_over()
+
+    def set_feed(self, feed: Any | None) -> None:
+        """What feeds this axis's link from now on: a network listener
+        (:class:`firmware_io.cia402.link.NetworkFeed`, closed with the axis)
+        or None (the loop's poller does)."""
+        if self._feed is not None and self._feed is not feed:
+            self._feed.close()
+        self._feed = feed
+
+    def hand_over(self) -> None:
+        """Give the link this axis's units and PDO mapping: as canopen holds
+        it once configured (what was written and read back), else the one
+        configuration will write."""
+        from firmware_io.cia402.link import od_entries, pdo_entries
+
+        link, w = self._link, self._wheel
+        s = self.settings
+        link.set_units(w, float(s.counts_per_rev), self._rev_s_per_vel, self.rated_torque_nm)
+        remote = self.node.node
+        configured = self.mode is not None
+        link.clear_tpdos(w)
+        for no, cob, objects, _trans, kind in self._pdo_plan():
+            if kind == "RPDO":
+                m = remote.rpdo[no]
+                link.set_rpdo(w, cob, pdo_entries(m) if configured and m.map else
+                              od_entries(self.node.od, objects))
+            else:
+                m = remote.tpdo[no]
+                link.add_tpdo(w, cob, pdo_entries(m) if configured and m.map else
+                              od_entries(self.node.od, objects))
+        self._update_follow_watch()
+
+    def link_command(self, wheel_nm: float) -> tuple[int, bool]:
+        """This period's controlword and whether the RPDO carries the torque
+        (the link encodes it); the state machine's bookkeeping as a send."""
+        cw, enabled = self._next_command(float(wheel_nm))
+        self._sent_this_cycle = True
+        self.controlword = cw
+        self.last_command_at = self._clock()
+        return cw, enabled
+
+    def note_link_sent(self) -> None:
+        """The link sent this axis's RPDO: the torque it carries, at the wheel."""
+        link = self._link
+        self.torque_command_nm = link.last_motor_torque_nm[self._wheel] * self.gear_ratio * \
+            self.direction
+
+    # -- received (what the link decoded) ----------------------------------------------
+    @property
+    def statusword(self) -> int:
+        return int(self._link.statusword(self._wheel)[0])
+
+    @property
+    def sw_at(self) -> float | None:
+        return self._link.statusword(self._wheel)[1]  # type: ignore[no-any-return]
+
+    def _rx(self, key: str) -> Any:
+        return self._link.raw(self._wheel)[key]
+
+    @property
+    def vel_raw(self) -> int:
+        """0x606C as sent, in ``velocity_unit``."""
+        return int(self._rx("velocity"))
+
+    @property
+    def pos_counts(self) -> int:
+        return int(self._rx("position_counts"))
+
+    @property
+    def torque_permille(self) -> int:
+        return int(self._rx("torque_permille"))
+
+    @property
+    def mode_display(self) -> int:
+        return int(self._rx("mode_display"))
+
+    @property
+    def fb_at(self) -> float | None:
+        return self._rx("vel_at")  # type: ignore[no-any-return]
+
+    @property
+    def pos_at(self) -> float | None:
+        return self._rx("pos_at")  # type: ignore[no-any-return]
+
+    @property
+    def malformed(self) -> int:
+        return int(self._rx("malformed"))
+
+    @property
+    def syncs_unanswered(self) -> int:
+        return int(self._rx("syncs_unanswered"))
+
+    @property
+    def _not_following(self) -> int:
+        return int(self._rx("not_following"))
 
     def _before_sync(self) -> None:
         # A synchronous RPDO acts at the SYNC: a fault reset needs bit 7 low
@@ -683,9 +830,11 @@ class Cia402Axis(WheelDriver):
         self._estop = False
         self._enabled_seen = False
         self._armed_at = self._clock()
+        self._update_follow_watch()
 
     def disarm(self) -> None:
         self._want_enabled = False
+        self._update_follow_watch()
         self._send_command(0.0)
 
     def estop(self) -> None:
@@ -695,6 +844,7 @@ class Cia402Axis(WheelDriver):
         voltage follows once the motor is at rest, or after
         ``quick_stop_max_s``: a stop never ends with torque on."""
         self._want_enabled = False
+        self._update_follow_watch()
         if not self._estop:
             self._estop_at = self._clock()
         self._estop = True
@@ -718,7 +868,10 @@ class Cia402Axis(WheelDriver):
     def set_wheel_torque(self, torque_nm: float) -> None:
         self._send_command(float(torque_nm))
 
-    def _send_command(self, wheel_nm: float) -> None:
+    def _next_command(self, wheel_nm: float) -> tuple[int, bool]:
+        """The controlword of the next RPDO and whether it carries the torque
+        (the 402 state machine one step; a quick stop and a fault reset as
+        latched). ValueError for a torque that is not finite while enabled."""
         state = self.state
         if self._estop:
             cw = codec.CW_DISABLE_VOLTAGE if self.controlword == codec.CW_DISABLE_VOLTAGE or \
@@ -734,20 +887,21 @@ class Cia402Axis(WheelDriver):
         enabled = self._want_enabled and state is DriveState.OPERATION_ENABLED and not self._estop
         if enabled:
             self._enabled_seen = True
-        motor = self.direction * wheel_nm / self.gear_ratio if enabled else 0.0
-        rated = self.rated_torque_nm
-        permille = 0
-        if enabled and math.isfinite(motor) and rated > 0:
-            permille = max(-32768, min(32767, round(motor / rated * 1000.0)))
-        elif enabled and not math.isfinite(motor):
-            raise ValueError(f"{self._where()}: torque {wheel_nm!r} N m is not finite")
-        data = self._pack(cw, permille, 0) if self.settings.torque_offset \
-            else self._pack(cw, permille)
-        self.node.net.send(self.rpdo_cob, data)
+            if not math.isfinite(wheel_nm):
+                raise ValueError(f"{self._where()}: torque {wheel_nm!r} N m is not finite")
+        return cw, enabled
+
+    def _send_command(self, wheel_nm: float) -> None:
+        cw, enabled = self._next_command(wheel_nm)
+        link = self._link
+        # one RPDO encoder: the link's, with this axis's mapping
+        link.set_command(self._wheel, cw, enabled)
+        cob, data = link.rpdo_frame(self._wheel, wheel_nm if enabled else 0.0)
+        self.node.net.send(cob, data)
+        motor = link.last_motor_torque_nm[self._wheel]
         self._sent_this_cycle = True
         self.controlword = cw
-        self.torque_command_nm = permille * 1e-3 * rated * self.gear_ratio * self.direction \
-            if enabled else 0.0
+        self.torque_command_nm = motor * self.gear_ratio * self.direction if enabled else 0.0
         self.last_command_at = self._clock()
 
     # -- judgement -----------------------------------------------------------------
@@ -871,13 +1025,7 @@ class Cia402Axis(WheelDriver):
 
     def close(self) -> None:
         net = self.node.net
-        for cob, cb in ((self.tpdo_cobs[0], self._on_tpdo_a), (self.tpdo_cobs[1], self._on_tpdo_b)):
-            try:
-                net.network.unsubscribe(cob, cb)
-            except (KeyError, ValueError):
-                pass
-        if self._on_sync_sent in net.sync_listeners:
-            net.sync_listeners.remove(self._on_sync_sent)
+        self.set_feed(None)
         if self._before_sync in net.before_sync:
             net.before_sync.remove(self._before_sync)
 
