@@ -63,17 +63,18 @@ target_link_libraries(slipd_core PUBLIC Eigen3::Eigen Threads::Threads)
 target_compile_options(slipd_core PRIVATE -Wall -Wextra -Wpedantic -fno-math-errno)
 target_compile_definitions(slipd_core PUBLIC EIGEN_MPL2_ONLY)
 # The governor, the estimators and the cycle are ports of slipd/governor.py,
-# slipd/estimation.py, slipd/traction.py and slipd/loop.py that must agree with them to
+# slipd/estimation.py, slipd/traction.py and slipd/loop.py (the cycle and the RtLoop) that must agree with them to
 # rounding: no fused multiply-adds, so each operation rounds as in CPython
 # (matters once someone builds with -march supporting FMA).
 set_source_files_properties(csrc/src/governor.cpp csrc/src/estimator.cpp csrc/src/traction.cpp
   csrc/src/compensation.cpp
   csrc/src/cycle.cpp
+  csrc/src/rt_loop.cpp
   PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 if(SKBUILD)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core MODULE csrc/bindings/module.cpp)
+  pybind11_add_module(_core MODULE csrc/bindings/module.cpp csrc/bindings/rt_loop.cpp)
   target_link_libraries(_core PRIVATE slipd_core)
   target_compile_definitions(_core PRIVATE SLIPD_VERSION="${PROJECT_VERSION}")
   install(TARGETS _core LIBRARY DESTINATION slipd)

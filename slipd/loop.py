@@ -83,12 +83,12 @@ from slipd._core import (
     Cycle,
     RateTimer,
 )
-from slipd._core import CycleParams as _CycleParams
 from slipd._core import Estimator as _CoreEstimatorBase
 from slipd.config import Config
 from slipd.estimation import CoreEstimator
 from slipd.excitation import Excitation
 from slipd.health import HealthMonitor
+from slipd.rt_loop import cycle_params
 from slipd.safety import (
     BRAKING,
     DRIVING,
@@ -536,17 +536,7 @@ class ControlLoop:
         # torque-rate limits; the tracking, heading and weight-norm checks
         # (a status the loop turns into a fault). It writes one telemetry row
         # into self._row.
-        lim = cfg.limits
-        p = _CycleParams()
-        p.tau_max_nm = controller.gains.tau_max
-        p.torque_rate_max_nm_per_s = lim.torque_rate_max_nm_per_s
-        p.nominal_dt_s = self.dt_s
-        p.traction_every = max(1, int(round(cfg.loop.rate_hz / 500.0)))
-        p.tracking_error_max_m = lim.tracking_error_max_m
-        p.heading_error_max_rad = lim.heading_error_max_rad
-        p.weight_norm_max = lim.weight_norm_max
-        p.dt_max_s = 20.0 * self.dt_s  # _run bounds the period to 10 nominal ones
-        p.compensation = cfg.compensation_params()  # [compensation] (off by default)
+        p = cycle_params(cfg, controller)  # shared with the core's RtLoop (slipd.rt_loop)
         self.cycle = Cycle(controller, estimator, cfg.traction_params(), p)
         self._cycle_step = self.cycle.step
         self._row = np.zeros(CYCLE_WIDTH)

@@ -353,18 +353,81 @@ int main() {
     static WitStream wit;
     RtLoopParams rp;
     rp.supervisor_timeout_s = 0.05;
+    rp.max_duration_s = 0.3;  // the wheels never stand here: each stop ends on its bound
+    rp.fix_timeout_s = 0.0;
     static Estimator rt_est{EstimatorConfig{}};
     static Cycle rt_cycle(cyc_ctrl, rt_est, TractionEstimatorParams{}, cp);
     static RtLoop rt(rt_cycle, link, nullptr, -1, rp, 1024);
+    // an ungoverned plan's grid along the arc, with its arc length per row
+    const std::size_t n_rows = arc.s.size();
+    std::vector<double> grid(n_rows * 7), grid_s(arc.s);
+    for (std::size_t r = 0; r < n_rows; ++r) {
+      const double g[7] = {arc.x[r], arc.y[r], arc.th[r], arc.v[r], arc.v[r] * arc.k[r],
+                           arc.a[r], arc.a[r] * arc.k[r]};
+      std::memcpy(&grid[r * 7], g, sizeof g);
+    }
     std::uint8_t pkt[11] = {0x55, 0x53, 1, 0, 2, 0, 3, 0, 0, 0, 0};
     for (int i = 0; i < 10; ++i) pkt[10] = static_cast<std::uint8_t>(pkt[10] + pkt[i]);
-    Guard g("OdriveLink/WitStream/RtLoop::step_once");
-    RtCommand run;
-    run.kind = RtCommandKind::kRun;
-    RtCommand vel;
-    vel.v_mps = 0.3;
-    for (int i = 0; i < 3000; ++i) {
+    unsigned refs_seen = 0, faults_seen = 0;
+    Guard g("OdriveLink/WitStream/RtLoop::step_once (every mode and stop)");
+    auto cmd = [](RtCommandKind k, double t) {
+      RtCommand c;
+      c.kind = k;
+      c.t_s = t;
+      return c;
+    };
+    for (int i = 0; i < 7000; ++i) {
       const double t = 1.0 + 1e-3 * i;
+      const int phase = i / 1000, k = i % 1000;
+      bool beat = true;
+      if (k == 0) {
+        rt.command(cmd(RtCommandKind::kReset, t));
+        rt.command(cmd(RtCommandKind::kArm, t));
+      }
+      if (k == 5) {
+        RtCommand c = cmd(RtCommandKind::kPlan, t);
+        c.seq = static_cast<std::uint64_t>(phase + 1);
+        if (phase == 0 || phase == 4) {
+          c = cmd(RtCommandKind::kVelocity, t);  // velocity mode, a timeout in phase 0
+          c.v_mps = 0.3;
+          c.w_radps = 0.2;
+          c.timeout_s = phase == 0 ? 0.3 : 0.0;
+        } else if (phase == 2 || phase == 6) {
+          gov.reset();
+          c.governor = &gov;
+          c.decel_mps2 = 1.0;
+        } else {
+          c.grid = grid.data();
+          c.s_m = grid_s.data();
+          c.rows = static_cast<int>(n_rows);
+        }
+        rt.command(c);
+      }
+      if (k == 600) {
+        if (phase == 1 || phase == 2) {  // category 1 faults: path brake, governor stop
+          RtCommand c = cmd(RtCommandKind::kFault, t);
+          c.fault_code = fault::kTrackingError;
+          rt.command(c);
+        } else if (phase == 3) {  // an operator stop with its stop grid
+          RtCommand c = cmd(RtCommandKind::kStopPlan, t);
+          c.grid = grid.data() + 7 * 700;
+          c.rows = static_cast<int>(n_rows) - 700;
+          c.start_index = 700;
+          rt.command(c);
+          rt.command(cmd(RtCommandKind::kStop, t));
+        } else if (phase == 5) {
+          rt.command(cmd(RtCommandKind::kEstop, t));
+        } else {
+          rt.command(cmd(RtCommandKind::kStop, t));
+        }
+      }
+      if (k == 300) {
+        RtCommand c = cmd(RtCommandKind::kTauScale, t);
+        c.value = 0.5;
+        rt.command(c);
+      }
+      if (phase == 4 && k > 500) beat = false;  // the supervisor goes silent
+      const bool on_time = !(phase == 6 && k > 800);  // an overrun streak
       for (int node = 1; node <= 2; ++node) {
         CanFrame f;
         f.id = static_cast<std::uint32_t>(node << 5 | 0x09);
@@ -384,12 +447,12 @@ int main() {
         link.feed(sdo, t);  // queued for the supervisor (full: counted)
       }
       wit.feed(pkt, i % 2 ? 11 : 5, t);
-      if (i % 500 == 0) rt.command(run);
-      if (i % 500 == 10) rt.command(vel);
-      if (i < 2000) rt.beat(t);
-      rt.step_once(t);
+      if (beat) rt.beat(t);
+      rt.step_once(t, on_time);
       RtEvent e;
       while (rt.pop_event(e)) {
+        if (e.code == RtEventCode::kStopBegun) refs_seen |= 1u << e.reference;
+        if (e.code == RtEventCode::kFault) faults_seen |= 1u << (e.fault % 32);
       }
       TimedFrame tf;
       if (i % 3 == 0)
@@ -400,6 +463,9 @@ int main() {
     std::uint64_t next = 0;
     rt.rows_since(0, rows, 4, next);
     rt.snapshot();
+    // every reference a stop brakes with, and the faults driven above
+    std::printf("RtLoop stop references seen 0x%x, faults seen 0x%x\n", refs_seen, faults_seen);
+    if (refs_seen != 0x1f) ++g_allocations;  // counted as a failure: a mode went unexercised
   }
 
   RateTimer timer(200000);  // 200 us

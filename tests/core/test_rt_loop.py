@@ -2,7 +2,8 @@
 own (it is not yet the daemon's loop): stepped in lockstep against a small
 wheel model it is deterministic to the bit, a failed input check is a
 category 0 stop in the cycle that sees it, a silent supervisor brings a
-category 1 stop that brakes to rest, and the thread runs and stops."""
+category 1 stop that brakes to rest, and the thread runs and stops. Its
+parity with the Python ControlLoop: test_rt_loop_parity.py."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import pytest
 from slipd import _core, scenarios
 from slipd.config import EstimationConfig
 from slipd.estimation import CoreEstimator
+from slipd.safety import FaultCode
 from slipd.simulation import make_controller
 from slipd.traction import TractionEstimatorParams, core_params
 
@@ -25,7 +27,7 @@ HB = struct.Struct("<IBBBx")
 EV = _core.RT_EVENTS
 STATE_COL = _core.CYCLE_WIDTH  # the ring row's first extra column
 TAU = dict((n, o) for n, o, _ in _core.CYCLE_COLUMNS)["tau"]
-IDLE, RUNNING, STOPPING, FAULT = range(4)
+IDLE, ARMING, RUNNING, STOPPING, FAULT, ESTOP, FAULT_STOP = range(7)
 
 
 def _params(**kw: float) -> _core.RtLoopParams:
@@ -34,7 +36,7 @@ def _params(**kw: float) -> _core.RtLoopParams:
     p.supervisor_timeout_s = 0.1
     p.encoder_timeout_s = 0.02
     p.heartbeat_timeout_s = 0.1
-    p.brake_decel_mps2 = 1.0
+    p.d_max_mps2 = 1.0
     for k, v in kw.items():
         setattr(p, k, v)
     return p
@@ -100,8 +102,8 @@ class Rig:
 
 def _drive(rig: Rig) -> None:
     rig.run(5)
-    assert rig.rt.command("run")
-    rig.run(5)
+    assert rig.rt.command("arm")
+    rig.run(80)  # armed: closed loop heard since the request, arm_settle_s passed
     assert rig.rt.command("velocity", 0.3, 0.0)
     rig.run(600)
 
@@ -113,9 +115,9 @@ def test_lockstep_runs_are_bit_identical() -> None:
         _drive(rig)
         runs.append(rig.rows())
     a, b = runs
-    assert a.shape == (610, _core.RT_ROW_WIDTH)
+    assert a.shape == (685, _core.RT_ROW_WIDTH)
     assert a.tobytes() == b.tobytes()
-    assert set(a[:, STATE_COL]) == {IDLE, RUNNING}
+    assert set(a[:, STATE_COL]) == {IDLE, ARMING, RUNNING}
     assert abs(a[-1, TAU]) > 0.0  # it drives
 
 
@@ -132,10 +134,12 @@ def test_a_stale_encoder_is_a_category_0_stop_in_that_cycle() -> None:
     # the cycle that sees the age past 20 ms sends zero torque itself
     assert rows[k, TAU] == 0.0 and rows[k, TAU + 1] == 0.0 and rows[k - 1, TAU] != 0.0
     assert 18 <= k <= 22
-    events = rig.rt.events()
-    assert events[-1][1] == EV["ENCODER_STALE"] and events[-1][2] == 0
-    assert events[-1][3] > 0.02
+    events = [e for e in rig.rt.events() if e["code"] == EV["FAULT"]]
+    assert len(events) == 1
+    assert events[0]["fault"] == int(FaultCode.DRIVE_ENCODER_STALE) and events[0]["wheel"] == 0
+    assert events[0]["category"] == 0 and events[0]["value"] > 0.02
     assert rig.rt.snapshot()["state"] == FAULT
+    assert rig.rt.snapshot()["fault_code"] == int(FaultCode.DRIVE_ENCODER_STALE)
     # FAULT holds until reset; reset idles, and run needs a new command
     assert rig.rt.command("reset")
     rig.run(1)
@@ -152,16 +156,23 @@ def test_a_silent_supervisor_brings_a_category_1_stop_to_rest() -> None:
     rig.run(1500)
     rows = rig.rows()
     states = rows[:, STATE_COL]
-    k = int(np.argmax(states == STOPPING))
+    k = int(np.argmax(states == FAULT_STOP))
     assert 99 <= k <= 101  # supervisor_timeout_s = 0.1 s
-    end = int(np.argmax(states[k:] == IDLE)) + k
-    assert end > k and (states[k:end] == STOPPING).all()
-    # braked through the controller along the ramp: about v0 / 1 m/s^2
-    assert 0.2 <= (end - k) * DT <= 0.5
+    end = int(np.argmax(states[k:] == FAULT)) + k
+    assert end > k and (states[k:end] == FAULT_STOP).all()
+    # braked through the controller at what the floor allows, then settled
+    # for stop_settle_s (0.2 s) at rest
+    assert 0.2 <= (end - k) * DT <= 1.0
     assert (rows[k:end, TAU] < 0).any()
     assert abs(rig.v[0]) < 0.02 and abs(rig.v[1]) < 0.02
-    codes = [e[1] for e in rig.rt.events()]
-    assert codes[-2:] == [EV["SUPERVISOR_LOST"], EV["STOPPED"]]
+    ev = rig.rt.events()
+    assert [e["code"] for e in ev[-3:]] == [EV["FAULT"], EV["STOP_BEGUN"], EV["STOP_ENDED"]]
+    assert ev[-3]["category"] == 1 and ev[-3]["fault"] == 0
+    assert _core.RT_STOP_KINDS[ev[-2]["detail"]] == "supervisor lost"
+    assert _core.RT_STOP_REFERENCES[ev[-2]["reference"]] == "velocity generator"
+    assert _core.RT_STOP_OUTCOMES[ev[-1]["detail"]] == "at rest"
+    assert ev[-1]["value"] == pytest.approx((end - k) * DT, abs=2 * DT)
+    assert 0.0 < ev[-1]["value2"] < 0.2  # distance braked [m]
 
 
 def test_the_thread_runs_its_own_period_and_faults_without_drives() -> None:
@@ -176,11 +187,12 @@ def test_the_thread_runs_its_own_period_and_faults_without_drives() -> None:
         assert rt.snapshot()["cycles"] >= 50
         with pytest.raises(ValueError, match="while the thread runs"):
             rt.step_once(0.0)
-        rt.command("run")  # no drive ever heard: category 0 at once
+        rt.command("arm")  # no drive ever heard: category 0 at once
         while rt.snapshot()["state"] != FAULT and time.monotonic() < deadline:
             time.sleep(0.01)
         assert rt.snapshot()["state"] == FAULT
-        assert EV["HEARTBEAT_STALE"] in [e[1] for e in rt.events()]
+        faults = [e["fault"] for e in rt.events() if e["code"] == EV["FAULT"]]
+        assert faults == [int(FaultCode.DRIVE_ENCODER_STALE)]
     finally:
         rt.stop()
     assert not rt.running
