@@ -133,8 +133,8 @@ void bind_rt_loop(py::module_& m) {
   {
     py::dict codes;
     const char* names[] = {"ARMING", "RUNNING", "FAULT", "STOP_BEGUN", "STOP_ENDED",
-                           "ESTOP", "RESET", "IDLE"};
-    for (int k = 0; k < 8; ++k) codes[names[k]] = k;
+                           "ESTOP", "RESET", "IDLE", "RELOCALISED"};
+    for (int k = 0; k < 9; ++k) codes[names[k]] = k;
     m.attr("RT_EVENTS") = codes;
     m.attr("RT_STATES") = py::make_tuple("idle", "arming", "running", "stopping", "fault",
                                          "estop", "fault_stop");

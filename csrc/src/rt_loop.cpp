@@ -93,6 +93,11 @@ RtLoop::RtLoop(Cycle& cycle, DriveLink& link, FrameIo* io, int imu_fd, const RtL
   }
   fix_at_ = -kInf;
   brake_decel_mps2_ = p_.d_max_mps2;
+  {
+    const Estimator& e = cycle_.estimator();
+    std::lock_guard<std::mutex> lock(e.mutex());
+    relocs_seen_ = e.relocalisations();
+  }
   publish(0.0);
 }
 
@@ -772,14 +777,16 @@ void RtLoop::idle_sample(double now_s, double nu_l, double nu_r, double body_mps
   }
 }
 
-void RtLoop::drive(double now_s, double tl, double tr, CycleStatus st, bool final) {
-  // slipd.loop ControlLoop._drive: send, judge the cycle's check, end a path or a stop.
+void RtLoop::drive(double now_s, RtState state, double tl, double tr, CycleStatus st,
+                   bool final) {
+  // slipd.loop ControlLoop._drive: send, judge the cycle's check, end a path
+  // or a stop. `state`: the period's state when the cycle stepped.
   if (st == CycleStatus::kControllerRejectedInput) {
     send(now_s, 0.0, 0.0);
     raise_fault(now_s, fault::kControllerRejected, -1, row_[53]);
     return;
   }
-  const RtState state = state_;
+  if (state_ != state) return;  // a fault after the step (a jump to the fixes): next period
   send(now_s, tl, tr);
   if (state_ != state) return;  // the send failed
   tel_ref_v_ = row_[11];
@@ -842,6 +849,35 @@ void RtLoop::drive(double now_s, double tl, double tr, CycleStatus st, bool fina
 }
 
 // -- the period ---------------------------------------------------------------------
+
+void RtLoop::relocalised(double now_s) {
+  // The pose jumped to the fixes: said, and while driving judged like a
+  // tracking error (a jump beyond tracking_error_max_m is that fault).
+  long n;
+  double jump, x, y;
+  int kind;
+  {
+    const Estimator& e = cycle_.estimator();
+    std::lock_guard<std::mutex> lock(e.mutex());
+    n = e.relocalisations();
+    jump = e.last_relocalise_jump_m();
+    kind = e.last_relocalise_kind();
+    x = e.x_m();
+    y = e.y_m();
+  }
+  if (n == relocs_seen_) return;
+  relocs_seen_ = n;
+  RtEvent ev;
+  ev.t_s = now_s;
+  ev.code = RtEventCode::kRelocalised;
+  ev.detail = static_cast<std::uint8_t>(kind);
+  ev.value = jump;
+  ev.x_m = x;
+  ev.y_m = y;
+  event(ev);
+  if (driving() && state_ != RtState::kArming && jump > cycle_.params().tracking_error_max_m)
+    raise_fault(now_s, fault::kTrackingError, -1, jump);
+}
 
 void RtLoop::period(double now_s, double dt_s, bool on_time, double interval_s) {
   ++cycles_;
@@ -943,6 +979,7 @@ void RtLoop::period(double now_s, double dt_s, bool on_time, double interval_s) 
   in.control = running;
   in.stopping = brake;
   CycleOutput out;
+  const RtState stepped_state = state_;
   const CycleStatus st = cycle_.step(in, out, row_);
   if (running && governed) {
     index_ = static_cast<long>(row_[43] * rate_hz_ + 0.5);
@@ -953,14 +990,17 @@ void RtLoop::period(double now_s, double dt_s, bool on_time, double interval_s) 
     // nothing may start from a pose like this (a reset re-initialises it)
     if (state_ != RtState::kFault && state_ != RtState::kEstop)
       raise_fault(now_s, fault::kNonFiniteEstimate, -1, row_[1]);
-  } else if (st != CycleStatus::kOk && st < CycleStatus::kControllerRejectedInput) {
-    raise_fault(now_s, fault::kNonFiniteMeasurement, -1, static_cast<double>(st));
   } else {
-    if (!running) idle_sample(now_s, row_[6], row_[7], row_[4]);
-    if (state_ == RtState::kArming)
-      arming(now_s);
-    else if (running)
-      drive(now_s, out.tau_l_nm, out.tau_r_nm, st, out.final);
+    relocalised(now_s);
+    if (st != CycleStatus::kOk && st < CycleStatus::kControllerRejectedInput) {
+      raise_fault(now_s, fault::kNonFiniteMeasurement, -1, static_cast<double>(st));
+    } else {
+      if (!running) idle_sample(now_s, row_[6], row_[7], row_[4]);
+      if (stepped_state == RtState::kArming)
+        arming(now_s);
+      else if (running)
+        drive(now_s, stepped_state, out.tau_l_nm, out.tau_r_nm, st, out.final);
+    }
   }
   const double busy_us = io_ != nullptr ? (mono_now_s() - t_start) * 1e6 : 0.0;
   write_ring(now_s, busy_us);

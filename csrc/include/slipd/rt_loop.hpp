@@ -113,6 +113,7 @@ enum class RtEventCode : std::uint8_t {
   kEstop = 5,
   kReset = 6,      // FAULT/ESTOP -> IDLE
   kIdle = 7,       // ARMING -> IDLE (an operator stop before the drives armed)
+  kRelocalised = 8,  // the pose jumped to the fixes: value the jump [m], detail its kind, x/y the pose
 };
 enum class RtStopKind : std::uint8_t {
   kOperator = 0, kFault = 1, kEndOfPath = 2, kSupervisorLost = 3, kCoast = 4
@@ -296,10 +297,11 @@ class RtLoop {
   bool reference(double now_s, double dt_s, bool braking);
   bool grid_brake_step(double dt_s);
   void arming(double now_s);
-  void drive(double now_s, double tl, double tr, CycleStatus st, bool final);
+  void drive(double now_s, RtState state, double tl, double tr, CycleStatus st, bool final);
   bool at_rest(double now_s, double nu_l, double nu_r, double body_mps);
   bool body_moving(double now_s) const;
   void idle_sample(double now_s, double nu_l, double nu_r, double body_mps);
+  void relocalised(double now_s);
   int category(int code) const;
   void send(double now_s, double tl, double tr);
   void event(const RtEvent& e) { events_.push(e); }
@@ -348,6 +350,7 @@ class RtLoop {
   double max_pose_error_m_ = 0.0;
   // judgements
   long fixes_seen_ = 0;
+  long relocs_seen_ = 0;
   double fix_at_ = 0.0;  // -inf: never
   int overrun_streak_ = 0;
   bool imu_degraded_ = false;

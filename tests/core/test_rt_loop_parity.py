@@ -1,0 +1,230 @@
+"""RtLoop against the Python ControlLoop (the reference) on one virtual
+robot: the same frames, IMU bytes, fixes and commands give the same torques
+(bit for bit: compared with ==), states and fault codes in every period
+(tests/core/rt_shadow.py). Where the two differ by design (a category 1
+stop of an ungoverned plan: RtLoop's path brake runs on the plan's grid,
+PathBrake on the analytic path) the bound is tested."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slipd import _core
+from slipd.lockstep import lockstep_rig
+from slipd.safety import FaultCode, State
+
+from .rt_shadow import Shadow, record_governor_args
+
+LINE = {"type": "line", "length_m": 1.0, "v_max_mps": 0.6, "a_max_mps2": 1.0,
+        "d_max_mps2": 1.0}
+UNGOVERNED = {"governor": {"enabled": False}}
+EV = _core.RT_EVENTS
+
+
+def _assert_same(sh: Shadow, *, at_least: int = 500) -> None:
+    diff = sh.first_difference()
+    assert diff is None, f"first difference at period {sh.periods.index(diff)}: {diff}"
+    driven = [p for p in sh.periods if p.py_sent is not None and p.py_sent != (0.0, 0.0)]
+    assert len(driven) >= at_least
+
+
+def _events(sh: Shadow, code: str) -> list[dict]:
+    return [e for e in sh.events if e["code"] == EV[code]]
+
+
+def _idle(ls) -> bool:
+    return ls.sup.state is State.IDLE and ls.t_s > 1.0
+
+
+def test_a_line_plan_gives_the_same_torques_bit_for_bit() -> None:
+    with lockstep_rig("floor-a", seed=2, sections=UNGOVERNED) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        ls.sup.start(LINE)
+        ls.run_until(lambda: _idle(ls), 15.0, "back to idle")
+        ls.step(50)
+        _assert_same(sh, at_least=1500)
+        assert {p.rt_state for p in sh.periods} >= {0, 1, 2, 3}
+        begun, ended = _events(sh, "STOP_BEGUN"), _events(sh, "STOP_ENDED")
+        assert _core.RT_STOP_KINDS[begun[-1]["detail"]] == "end of path"
+        assert _core.RT_STOP_OUTCOMES[ended[-1]["detail"]] == "at rest"
+        ls_stop = ls.sup.loop.last_stop
+        assert ls_stop["kind"] == "end of path" and ls_stop["outcome"] == "at rest"
+        assert ended[-1]["value"] == ls_stop["duration_s"]
+        assert ended[-1]["value2"] == ls_stop["distance_m"]
+
+
+def test_a_governed_plan_on_ice_gives_the_same_torques(monkeypatch: pytest.MonkeyPatch) -> None:
+    record_governor_args(monkeypatch)
+    with lockstep_rig("ice-patch", seed=3) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        ls.sup.start(dict(LINE, length_m=3.0, v_max_mps=1.0))
+        ls.run_until(lambda: _idle(ls), 20.0, "back to idle")
+        _assert_same(sh, at_least=2500)
+        rows = sh.rows()
+        col = {n: o for n, o, _ in _core.CYCLE_COLUMNS}
+        assert (rows[:, col["governed"]] == 1.0).sum() > 2500
+        assert rows[:, col["time_scale"]].min() < 0.9  # the ice slowed the reference
+
+
+def test_a_velocity_command_that_times_out_and_an_operator_stop() -> None:
+    with lockstep_rig("floor-a", seed=4) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        ls.sup.set_velocity(0.5, 0.3, timeout_s=1.0)
+        ls.run_for(2.5)  # the command timed out at 1 s: braked at the floor's grip, held
+        assert ls.sup.state is State.RUNNING
+        assert ls.sup.loop.telemetry.command_timed_out
+        ls.sup.set_velocity(0.4, -0.2, timeout_s=0.0)
+        ls.run_for(1.0)
+        ls.sup.stop()
+        ls.run_until(lambda: ls.sup.state is State.IDLE, 5.0, "stopped")
+        ls.step(20)
+        _assert_same(sh, at_least=2000)
+        rows = sh.rows()
+        x = {n: _core.CYCLE_WIDTH + i for i, n in enumerate(_core.RT_EXTRA_COLUMNS)}
+        assert rows[:, x["command_timed_out"]].any()
+        begun = _events(sh, "STOP_BEGUN")[-1]
+        assert _core.RT_STOP_KINDS[begun["detail"]] == "operator"
+        assert _core.RT_STOP_REFERENCES[begun["reference"]] == "velocity generator"
+        assert begun["value"] == ls.sup.loop.last_stop["decel_mps2"]
+
+
+def test_an_operator_stop_of_a_plan_follows_its_stop_grid() -> None:
+    with lockstep_rig("floor-a", seed=5, sections=UNGOVERNED) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        ls.sup.start(dict(LINE, length_m=3.0))
+        ls.run_for(1.5)
+        ls.sup.stop()
+        ls.run_until(lambda: ls.sup.state is State.IDLE, 5.0, "stopped")
+        _assert_same(sh, at_least=1400)
+        begun = _events(sh, "STOP_BEGUN")[-1]
+        assert _core.RT_STOP_REFERENCES[begun["reference"]] == "stop plan"
+        assert ls.sup.loop.last_stop["reference"] == "stop plan"
+
+
+def _push_off_the_path(ls) -> None:
+    # a burst of fixes 0.3 m to the side (no fix gate): the pose error
+    # passes limits.tracking_error_max_m, a category 1 fault
+    for _ in range(40):
+        ls.sup.position_fix(ls.sup.estimator.x_m, 0.3, ls.clock(), 0.001)
+        ls.run_for(0.005)
+        if ls.sup.state is not State.RUNNING:
+            break
+
+
+PUSHABLE = {"limits": {"tracking_error_max_m": 0.05}, "estimation": {"fix_gate_sigma": 0.0}}
+
+
+@pytest.mark.parametrize("mode", ["governed", "velocity"])
+def test_a_category_1_fault_stop_gives_the_same_torques(monkeypatch: pytest.MonkeyPatch,
+                                                        mode: str) -> None:
+    record_governor_args(monkeypatch)
+    with lockstep_rig("floor-a", seed=6, sections=PUSHABLE) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        if mode == "governed":
+            ls.sup.start(dict(LINE, length_m=10.0))
+        else:
+            ls.sup.set_velocity(0.6, 0.0, timeout_s=0.0)
+        ls.run_for(1.5)
+        _push_off_the_path(ls)
+        ls.run_until(lambda: ls.sup.state is State.FAULT, 6.0, "the stop's end")
+        ls.step(20)
+        _assert_same(sh, at_least=1000)
+        assert ls.sup.fault.code is FaultCode.TRACKING_ERROR
+        assert sh.rt.snapshot()["fault_code"] == int(FaultCode.TRACKING_ERROR)
+        fstop = [p for p in sh.periods if p.rt_state == 6]
+        assert len(fstop) > 20 and any(p.rt_sent != (0.0, 0.0) for p in fstop)
+        begun = _events(sh, "STOP_BEGUN")
+        assert _core.RT_STOP_KINDS[begun[0]["detail"]] == "fault"
+        assert _core.RT_STOP_REFERENCES[begun[0]["reference"]] == (
+            "governor" if mode == "governed" else "velocity generator")
+        assert ls.sup.loop.last_stop["reference"] == _core.RT_STOP_REFERENCES[
+            begun[0]["reference"]]
+
+
+@pytest.mark.parametrize("how", ["silent drive", "drive error"])
+def test_a_category_0_fault_stops_in_the_same_cycle(how: str) -> None:
+    with lockstep_rig("floor-a", seed=7, sections=UNGOVERNED) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        ls.sup.start(dict(LINE, length_m=3.0))
+        ls.run_for(1.5)
+        if how == "silent drive":
+            ls.robot.silence_drive(0)
+        else:
+            ls.robot.force_drive_error(0, "DRV_FAULT")
+        ls.run_until(lambda: ls.sup.state is State.FAULT, 1.0, "the fault")
+        ls.run_for(3.0)  # the robot coasts
+        _assert_same(sh, at_least=1400)
+        code = FaultCode.DRIVE_ENCODER_STALE if how == "silent drive" else FaultCode.DRIVE_ERROR
+        assert ls.sup.fault.code is code
+        k = next(i for i, p in enumerate(sh.periods) if p.rt_state == 4)
+        assert sh.periods[k].rt_sent == (0.0, 0.0) and sh.periods[k - 1].rt_state == 2
+        assert all(p.rt_sent is None for p in sh.periods[k + 1:])
+        faults = _events(sh, "FAULT")
+        assert [(f["fault"], f["category"], f["wheel"]) for f in faults] == [(int(code), 0, 0)]
+        coast = _events(sh, "STOP_BEGUN")[-1]
+        assert _core.RT_STOP_KINDS[coast["detail"]] == "coast" and coast["category"] == 0
+        ls_stop = ls.sup.loop.last_stop
+        assert coast["t_s"] == ls_stop["started_s"] and coast["x_m"] == ls_stop["x0_m"]
+        ended = _events(sh, "STOP_ENDED")
+        if ls_stop["outcome"] is None:  # still rolling in both loops' at-rest test
+            assert ended == []
+        else:
+            assert _core.RT_STOP_OUTCOMES[ended[-1]["detail"]] == ls_stop["outcome"]
+            assert ended[-1]["value"] == pytest.approx(ls_stop["duration_s"], abs=1e-9)
+            assert ended[-1]["value2"] == pytest.approx(ls_stop["distance_m"], abs=1e-12)
+
+
+def test_an_ungoverned_fault_stop_brakes_on_the_grid_within_the_path_brakes_bound() -> None:
+    """By design RtLoop's path brake interpolates the plan's grid by arc
+    length where PathBrake evaluates the analytic path: on a line the two
+    references differ by rounding only. Bit-identical up to the stop; over
+    the ~890 braking periods the torques differ by at most 1e-9 N m
+    (measured: 1.6e-14 N m of up to 9.5 N m), and the stop ends alike."""
+    with lockstep_rig("floor-a", seed=8, sections=dict(UNGOVERNED, **PUSHABLE)) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        ls.sup.start(dict(LINE, length_m=10.0))
+        ls.run_for(1.5)
+        _push_off_the_path(ls)
+        ls.run_until(lambda: ls.sup.state is State.FAULT, 6.0, "the stop's end")
+        k = next(i for i, p in enumerate(sh.periods) if p.py_state == 6)
+        before = Shadow.__new__(Shadow)
+        before.periods = sh.periods[:k]
+        assert before.first_difference() is None  # bit-identical up to the stop
+        tau = np.array([(p.py_sent or (0, 0)) + (p.rt_sent or (0, 0)) for p in sh.periods[k:]
+                        if p.py_state == 6 and p.rt_state == 6])
+        assert len(tau) > 20
+        err = np.abs(tau[:, :2] - tau[:, 2:]).max()
+        assert err < 1e-9, err
+        assert [(p.py_state, p.py_fault) for p in sh.periods] == \
+            [(p.rt_state, p.rt_fault) for p in sh.periods]
+        begun = _events(sh, "STOP_BEGUN")[0]
+        assert _core.RT_STOP_REFERENCES[begun["reference"]] == "path brake"
+        ls_stop = ls.sup.loop.last_stop
+        assert ls_stop["reference"] == "path brake" and ls_stop["outcome"] == "at rest"
+        end = _events(sh, "STOP_ENDED")[-1]
+        assert _core.RT_STOP_OUTCOMES[end["detail"]] == "at rest"
+        assert end["value"] == pytest.approx(ls_stop["duration_s"], abs=1e-9)
+        assert end["value2"] == pytest.approx(ls_stop["distance_m"], abs=1e-6)
+
+
+def _ring_of_a_run() -> bytes:
+    with lockstep_rig("floor-a", seed=2, sections=UNGOVERNED) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        ls.sup.start(LINE)
+        ls.run_until(lambda: _idle(ls), 15.0, "back to idle")
+        rows = sh.rows()
+        assert rows.shape[0] == len(sh.periods)
+        return rows.tobytes()
+
+
+def test_two_rtloop_lockstep_runs_on_the_virtual_robot_are_bit_identical() -> None:
+    assert _ring_of_a_run() == _ring_of_a_run()
