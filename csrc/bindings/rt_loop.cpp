@@ -357,7 +357,13 @@ void bind_rt_loop(py::module_& m) {
              char* p = nullptr;
              Py_ssize_t len = 0;
              PyBytes_AsStringAndSize(data.ptr(), &p, &len);
-             return r.loop->imu().feed(reinterpret_cast<const std::uint8_t*>(p), static_cast<std::size_t>(len), now_s);
+             return r.loop->feed_imu(reinterpret_cast<const std::uint8_t*>(p), static_cast<std::size_t>(len), now_s);
            },
-           py::arg("data"), py::arg("now_s"), "Lockstep: IMU bytes read at now_s.");
+           py::arg("data"), py::arg("now_s"), "Lockstep: IMU bytes read at now_s.")
+      .def("imu_disconnected",
+           [](PyRtLoop& r) {
+             if (r.loop->running()) throw py::value_error("imu_disconnected while the thread runs");
+             r.loop->imu_disconnected();
+           },
+           "Lockstep: the IMU disconnected (no IMU data until bytes come again).");
 }

@@ -850,6 +850,16 @@ void RtLoop::drive(double now_s, RtState state, double tl, double tr, CycleStatu
 
 // -- the period ---------------------------------------------------------------------
 
+int RtLoop::feed_imu(const std::uint8_t* data, std::size_t n, double now_s) {
+  imu_connected_ = true;
+  return imu_.feed(data, n, now_s);
+}
+
+void RtLoop::imu_disconnected() {
+  imu_.reset();
+  imu_connected_ = false;
+}
+
 void RtLoop::relocalised(double now_s) {
   // The pose jumped to the fixes: said, and while driving judged like a
   // tracking error (a jump beyond tracking_error_max_m is that fault).
@@ -886,7 +896,13 @@ void RtLoop::period(double now_s, double dt_s, bool on_time, double interval_s) 
   if (imu_fd_ >= 0) {
     std::uint8_t buf[512];
     const ssize_t n = ::read(imu_fd_, buf, sizeof buf);
-    if (n > 0) imu_.feed(buf, static_cast<std::size_t>(n), now_s);
+    if (n > 0) {
+      feed_imu(buf, static_cast<std::size_t>(n), now_s);
+    } else if (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR) {
+      // the device went away (EIO); the supervisor reopens it
+      imu_disconnected();
+      imu_fd_ = -1;
+    }
   }
   if (on_time) {
     overrun_streak_ = 0;
@@ -918,8 +934,8 @@ void RtLoop::period(double now_s, double dt_s, bool on_time, double interval_s) 
   link_.read(now_s, fb);
   rd_[0].store(fb[0]);
   rd_[1].store(fb[1]);
-  double yaw, rate, imu_age;
-  imu_.latest_yaw(now_s, yaw, rate, imu_age);
+  double yaw = kNaN, rate = kNaN, imu_age = kInf;
+  if (imu_connected_) imu_.latest_yaw(now_s, yaw, rate, imu_age);
   last_imu_age_ = imu_age;
   const bool was_driving = driving();
   const double t_start = io_ != nullptr ? mono_now_s() : 0.0;

@@ -90,6 +90,13 @@ class Shadow:
             ingest(data, now)
 
         imu._ingest = tee_ingest
+        disconnected = imu._disconnected
+
+        def tee_disconnected(reason: str) -> None:
+            self.rt.imu_disconnected()
+            disconnected(reason)
+
+        imu._disconnected = tee_disconnected
         fix = sup.position_fix
 
         def tee_fix(x_m: float, y_m: float, t_s: float | None = None,

@@ -228,3 +228,72 @@ def _ring_of_a_run() -> bytes:
 
 def test_two_rtloop_lockstep_runs_on_the_virtual_robot_are_bit_identical() -> None:
     assert _ring_of_a_run() == _ring_of_a_run()
+
+
+# (name, rig sections, what happens after 1.5 s of a 10 m line, fault expected)
+FAULT_CASES = [
+    ("imu lost, category 1", {}, lambda ls: ls.robot.unplug_imu(), FaultCode.IMU_STALE),
+    ("imu lost, category 0", {"stop": {"imu": 0}}, lambda ls: ls.robot.unplug_imu(),
+     FaultCode.IMU_STALE),
+    ("overrun streak", {}, lambda ls: ls.step(25, late=True), FaultCode.OVERRUN_STREAK),
+    ("stall", {}, lambda ls: ls.step(1, late=0.08), FaultCode.LOOP_STALL),
+    ("stop bounded by max_duration_s", {"stop": {"decel_max_mps2": 0.2, "max_duration_s": 1.0}},
+     lambda ls: ls.robot.unplug_imu(), FaultCode.IMU_STALE),
+    ("fixes lost", {"estimation": {"fix_timeout_s": 0.2}},
+     lambda ls: setattr(ls.robot, "on_position_fix", None), FaultCode.POSITION_FIXES_LOST),
+    ("drive error in a controlled stop", {},
+     lambda ls: (ls.robot.unplug_imu(), ls.run_for(0.3),
+                 ls.robot.force_drive_error(1, "DRV_FAULT")), FaultCode.IMU_STALE),
+]
+
+
+@pytest.mark.parametrize(("name", "sections", "act", "code"), FAULT_CASES,
+                         ids=[c[0] for c in FAULT_CASES])
+def test_more_faults_give_the_same_torques(monkeypatch: pytest.MonkeyPatch, name: str,
+                                           sections: dict, act, code: FaultCode) -> None:
+    record_governor_args(monkeypatch)
+    with lockstep_rig("floor-a", seed=9, sections=sections) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        ls.sup.start(dict(LINE, length_m=10.0))
+        ls.run_for(1.5)
+        act(ls)
+        ls.run_until(lambda: ls.sup.state is State.FAULT, 6.0, "the fault's end")
+        ls.step(20)
+        _assert_same(sh, at_least=1000)
+        assert ls.sup.fault.code is code
+        assert sh.rt.snapshot()["fault_code"] == int(code)
+
+
+def test_a_drive_that_refuses_closed_loop_faults_the_arming(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    record_governor_args(monkeypatch)
+    with lockstep_rig("floor-a", seed=10, sections={"drives": {"arm_timeout_s": 0.5}}) as ls:
+        sh = Shadow(ls)
+        ls.robot.drives[1]._calibrated = False  # the firmware stays IDLE: NOT_CALIBRATED
+        ls.wait_ready()
+        ls.sup.start(LINE)
+        ls.run_until(lambda: ls.sup.state is State.FAULT, 2.0, "the fault")
+        ls.step(10)
+        _assert_same(sh, at_least=0)
+        assert ls.sup.fault.code is FaultCode.DRIVE_REFUSED_CLOSED_LOOP
+        arming = [p for p in sh.periods if p.rt_state == 1]
+        assert len(arming) > 400 and all(p.rt_sent == (0.0, 0.0) for p in arming)
+        fault = _events(sh, "FAULT")[-1]
+        assert fault["fault"] == int(FaultCode.DRIVE_REFUSED_CLOSED_LOOP) and fault["wheel"] == 1
+
+
+def test_an_operator_stop_with_stop_operator_0_coasts() -> None:
+    with lockstep_rig("floor-a", seed=11, sections={"stop": {"operator": 0}}) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        ls.sup.set_velocity(0.5, 0.0, timeout_s=0.0)
+        ls.run_for(1.5)
+        ls.sup.stop()
+        ls.step(200)
+        _assert_same(sh)
+        assert ls.sup.state is State.IDLE
+        kinds = [_core.RT_STOP_KINDS[e["detail"]] for e in _events(sh, "STOP_BEGUN")]
+        assert kinds == ["operator", "coast"]
+        ended = _events(sh, "STOP_ENDED")[0]
+        assert _core.RT_STOP_OUTCOMES[ended["detail"]] == "stop.operator = 0: drives idled at once"

@@ -264,6 +264,11 @@ class RtLoop {
   double floor_decel_mps2() const;
 
   WitStream& imu() { return imu_; }
+  // Lockstep (or the loop's own read failing): IMU bytes read at now_s; the
+  // IMU disconnected (its data is not used until bytes come again, as the
+  // IMU client reports nothing while disconnected).
+  int feed_imu(const std::uint8_t* data, std::size_t n, double now_s);
+  void imu_disconnected();
 
  private:
   // One wheel's feedback as slipd.loop.DriveReader keeps it.
@@ -324,6 +329,7 @@ class RtLoop {
   double rate_hz_;
   double base_tau_max_nm_;
   WitStream imu_;
+  bool imu_connected_ = true;
 
   RtState state_ = RtState::kIdle;
   int fault_code_ = 0;
