@@ -19,7 +19,7 @@ from slipd._core import Controller, RtLoopParams
 from slipd._core import CycleParams as _CycleParams
 from slipd.config import Config
 
-__all__ = ["cycle_params", "rt_loop_params"]
+__all__ = ["NOT_IN_RING", "cycle_params", "recorder_columns", "rt_loop_params"]
 
 
 def cycle_params(cfg: Config, controller: Controller) -> _CycleParams:
@@ -92,3 +92,53 @@ def rt_loop_params(cfg: Config, supervisor_timeout_s: float = 0.5,
             raise ValueError(f"RtLoopParams has no field {name!r}")
         setattr(p, name, value)
     return p
+
+
+# The flight recorder's fields (slipd.supervisor.RECORDED_FIELDS) by the
+# ring column that carries them: a Cycle column (slipd._core.CYCLE_COLUMNS,
+# name and offset within it) or one of the loop's own (RT_EXTRA_COLUMNS).
+_FROM_CYCLE: dict[str, tuple[str, int]] = {
+    "t_s": ("t", 0), "x_m": ("pose_est", 0), "y_m": ("pose_est", 1),
+    "theta_rad": ("pose_est", 2), "v_mps": ("body_est", 0), "w_radps": ("body_est", 1),
+    "nu_l_mps": ("nu_meas", 0), "nu_r_mps": ("nu_meas", 1), "ref_x_m": ("ref", 0),
+    "ref_y_m": ("ref", 1), "ref_theta_rad": ("ref", 2), "ref_v_mps": ("ref", 3),
+    "ref_w_radps": ("ref", 4), "x_e_m": ("pose_error", 0), "y_e_m": ("pose_error", 1),
+    "th_e_rad": ("pose_error", 2), "tau_l_nm": ("tau", 0), "tau_r_nm": ("tau", 1),
+    "tau_law_l_nm": ("tau_law", 0), "tau_law_r_nm": ("tau_law", 1),
+    "g_hat_l_nm": ("g_hat", 0), "g_hat_r_nm": ("g_hat", 1), "weight_norm": ("weight_norm", 0),
+    "saturated": ("saturated", 0), "torque_limited": ("torque_limited", 0),
+    "slip_l": ("slip_est", 0), "slip_r": ("slip_est", 1), "slip_mean": ("slip_est", 2),
+    "nu_c_l_mps": ("nu_c", 0), "nu_c_r_mps": ("nu_c", 1), "mu_hat_l": ("mu_hat", 0),
+    "mu_hat_r": ("mu_hat", 1), "mu_conf_l": ("mu_confidence", 0),
+    "mu_conf_r": ("mu_confidence", 1), "time_scale": ("time_scale", 0), "lead_m": ("lead", 0),
+    "mu_obs_l": ("mu_obs", 0), "mu_obs_r": ("mu_obs", 1),
+}
+_FROM_LOOP = {
+    "cycles": "cycles", "index": "index", "imu_age_s": "imu_age_s",
+    "imu_degraded": "imu_degraded", "hb_age_l_s": "hb_age_l_s", "hb_age_r_s": "hb_age_r_s",
+    "enc_age_l_s": "enc_age_l_s", "enc_age_r_s": "enc_age_r_s",
+    "overrun_streak": "overrun_streak", "overruns": "overruns", "send_errors": "send_errors",
+    "command_timed_out": "command_timed_out", "max_pose_error_m": "max_pose_error_m",
+    "state_code": "state_code", "slide_cycles": "slide_cycles",
+    "fixes_gated_in_row": "fixes_gated_in_row", "relocalisations": "relocalisations",
+    "busy_max_us": "busy_us",
+}
+# Recorded fields the ring does not carry, and why: the Python loop's
+# garbage collector (the C++ period has none), the drives' health as the
+# supervisor polls it, and a running sum the reader forms from busy_us.
+NOT_IN_RING = frozenset({"gc_young_max_us", "gc_full_max_us", "gc_collections",
+                         "bus_voltage_l_v", "bus_voltage_r_v", "drive_temp_l_c",
+                         "drive_temp_r_c", "busy_sum_s"})
+
+
+def recorder_columns() -> dict[str, int]:
+    """The flight recorder's fields by their column in RtLoop's ring rows
+    (slipd._core.RT_ROW_WIDTH wide); busy_max_us is the period's own busy
+    time [us] (the recorder's maximum is taken over the rows)."""
+    from slipd._core import CYCLE_COLUMNS, CYCLE_WIDTH, RT_EXTRA_COLUMNS
+
+    offsets = {name: off for name, off, _ in CYCLE_COLUMNS}
+    cols = {f: offsets[name] + k for f, (name, k) in _FROM_CYCLE.items()}
+    extra = {name: CYCLE_WIDTH + i for i, name in enumerate(RT_EXTRA_COLUMNS)}
+    cols.update({f: extra[name] for f, name in _FROM_LOOP.items()})
+    return cols

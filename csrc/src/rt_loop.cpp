@@ -238,6 +238,7 @@ int RtLoop::category(int code) const {
 
 void RtLoop::zero_and_idle(double now_s) {
   cycle_.zero_torque();
+  law_zeroed_ = true;  // what status shows: the drives get 0 from now on
   send(now_s, 0.0, 0.0);
 }
 
@@ -788,6 +789,8 @@ void RtLoop::drive(double now_s, RtState state, double tl, double tr, CycleStatu
   }
   if (state_ != state) return;  // a fault after the step (a jump to the fixes): next period
   send(now_s, tl, tr);
+  law_zeroed_ = false;
+  limited_shown_ = row_[28];
   if (state_ != state) return;  // the send failed
   tel_ref_v_ = row_[11];
   tel_ref_w_ = row_[12];
@@ -1034,6 +1037,8 @@ void RtLoop::write_ring(double now_s, double busy_us) {
   // "tau": what went out this period (0 when nothing did)
   row[22] = out_count_ > 0 || io_ != nullptr ? tau_l_ : 0.0;
   row[23] = out_count_ > 0 || io_ != nullptr ? tau_r_ : 0.0;
+  if (law_zeroed_) row[20] = row[21] = 0.0;
+  row[28] = limited_shown_;  // as status shows it: the last driven period's
   double* x = row + kCycleWidth;
   int i = 0;
   x[i++] = static_cast<double>(state_);
@@ -1058,6 +1063,7 @@ void RtLoop::write_ring(double now_s, double busy_us) {
     std::lock_guard<std::mutex> lock(e.mutex());
     x[i++] = static_cast<double>(e.gated_in_row());
   }
+  x[i++] = static_cast<double>(relocs_seen_);
   x[i++] = cycle_.tau_max_nm();
   x[i++] = static_cast<double>(fault_code_);
   x[i++] = static_cast<double>(cycles_);

@@ -12,7 +12,9 @@ import pytest
 
 from slipd import _core
 from slipd.lockstep import lockstep_rig
+from slipd.rt_loop import NOT_IN_RING, recorder_columns
 from slipd.safety import FaultCode, State
+from slipd.supervisor import RECORDED_FIELDS
 
 from .rt_shadow import Shadow, record_governor_args
 
@@ -27,6 +29,25 @@ def _assert_same(sh: Shadow, *, at_least: int = 500) -> None:
     assert diff is None, f"first difference at period {sh.periods.index(diff)}: {diff}"
     driven = [p for p in sh.periods if p.py_sent is not None and p.py_sent != (0.0, 0.0)]
     assert len(driven) >= at_least
+
+
+def _assert_ring_is_the_record(ls, sh: Shadow) -> None:
+    """Every field the flight recorder keeps is a ring column, equal to
+    the ControlLoop's record in every period (NaN as NaN), but those the
+    C++ period has no part in (NOT_IN_RING). max_pose_error_m to 1e-15
+    relative: CPython's math.hypot and C's hypot differ in the last bit."""
+    cols = recorder_columns()
+    assert set(RECORDED_FIELDS) == set(cols) | NOT_IN_RING
+    rows, _ = sh.rt.rows_since(0, len(sh.periods) + 1)
+    rec = ls.sup.recorder.snapshot()
+    n = len(rows)
+    assert n == len(sh.periods) <= len(rec["t_s"])
+    for field, c in cols.items():
+        a, b = rec[field][-n:], rows[:, c]
+        same = (a == b) | (np.isnan(a) & np.isnan(b))
+        if field == "max_pose_error_m":
+            same = np.isclose(a, b, rtol=1e-15, atol=0.0)
+        assert same.all(), (field, int(np.argmax(~same)))
 
 
 def _events(sh: Shadow, code: str) -> list[dict]:
@@ -45,6 +66,7 @@ def test_a_line_plan_gives_the_same_torques_bit_for_bit() -> None:
         ls.run_until(lambda: _idle(ls), 15.0, "back to idle")
         ls.step(50)
         _assert_same(sh, at_least=1500)
+        _assert_ring_is_the_record(ls, sh)
         assert {p.rt_state for p in sh.periods} >= {0, 1, 2, 3}
         begun, ended = _events(sh, "STOP_BEGUN"), _events(sh, "STOP_ENDED")
         assert _core.RT_STOP_KINDS[begun[-1]["detail"]] == "end of path"
@@ -63,6 +85,7 @@ def test_a_governed_plan_on_ice_gives_the_same_torques(monkeypatch: pytest.Monke
         ls.sup.start(dict(LINE, length_m=3.0, v_max_mps=1.0))
         ls.run_until(lambda: _idle(ls), 20.0, "back to idle")
         _assert_same(sh, at_least=2500)
+        _assert_ring_is_the_record(ls, sh)
         rows = sh.rows()
         col = {n: o for n, o, _ in _core.CYCLE_COLUMNS}
         assert (rows[:, col["governed"]] == 1.0).sum() > 2500
@@ -135,6 +158,7 @@ def test_a_category_1_fault_stop_gives_the_same_torques(monkeypatch: pytest.Monk
         ls.run_until(lambda: ls.sup.state is State.FAULT, 6.0, "the stop's end")
         ls.step(20)
         _assert_same(sh, at_least=1000)
+        _assert_ring_is_the_record(ls, sh)
         assert ls.sup.fault.code is FaultCode.TRACKING_ERROR
         assert sh.rt.snapshot()["fault_code"] == int(FaultCode.TRACKING_ERROR)
         fstop = [p for p in sh.periods if p.rt_state == 6]
@@ -161,6 +185,7 @@ def test_a_category_0_fault_stops_in_the_same_cycle(how: str) -> None:
         ls.run_until(lambda: ls.sup.state is State.FAULT, 1.0, "the fault")
         ls.run_for(3.0)  # the robot coasts
         _assert_same(sh, at_least=1400)
+        _assert_ring_is_the_record(ls, sh)
         code = FaultCode.DRIVE_ENCODER_STALE if how == "silent drive" else FaultCode.DRIVE_ERROR
         assert ls.sup.fault.code is code
         k = next(i for i, p in enumerate(sh.periods) if p.rt_state == 4)

@@ -201,7 +201,8 @@ inline constexpr const char* kRtExtraColumns[] = {
     "state_code", "mode", "index", "v_cmd_mps", "w_cmd_radps", "imu_age_s", "imu_degraded",
     "hb_age_l_s", "hb_age_r_s", "enc_age_l_s", "enc_age_r_s", "overrun_streak", "overruns",
     "send_errors", "command_timed_out", "max_pose_error_m", "slide_cycles",
-    "fixes_gated_in_row", "tau_max_nm", "fault_code", "cycles", "busy_us", "sent"};
+    "fixes_gated_in_row", "relocalisations", "tau_max_nm", "fault_code", "cycles", "busy_us",
+    "sent"};
 inline constexpr int kRtExtraWidth = sizeof kRtExtraColumns / sizeof kRtExtraColumns[0];
 inline constexpr int kRtRowWidth = kCycleWidth + kRtExtraWidth;
 
@@ -380,6 +381,8 @@ class RtLoop {
   double coast_t0_ = 0.0, coast_x0_ = 0.0, coast_y0_ = 0.0;
 
   double tau_l_ = 0.0, tau_r_ = 0.0;
+  bool law_zeroed_ = false;  // the torque law's columns read 0 until the next driven period
+  double limited_shown_ = 0.0;
   std::uint64_t cycles_ = 0, overruns_ = 0, send_errors_ = 0, slide_cycles_ = 0;
   CanFrame out_frames_[2];
   int out_count_ = 0;
