@@ -209,3 +209,89 @@ def test_bad_settings_are_refused_in_one_line() -> None:
         rig.rt.command("fly")
     with pytest.raises(ValueError, match="finite"):
         rig.rt.command("velocity", math.nan, 0.0)
+
+
+def test_the_health_derate_scales_the_torque_limit() -> None:
+    rig = Rig()
+    _drive(rig)
+    assert rig.rt.snapshot()["tau_max_nm"] == 5.0
+    assert rig.rt.tau_scale(0.25)
+    rig.run(200)
+    rows = rig.rows()
+    assert rig.rt.snapshot()["tau_max_nm"] == 1.25
+    assert np.abs(rows[-150:, TAU:TAU + 2]).max() <= 1.25
+    x = {n: _core.CYCLE_WIDTH + i for i, n in enumerate(_core.RT_EXTRA_COLUMNS)}
+    assert rows[-1, x["tau_max_nm"]] == 1.25
+    assert rig.rt.tau_scale(0.0)  # never 0: at temperature_fault_c the supervisor faults
+    rig.run(1)
+    assert rig.rt.snapshot()["tau_max_nm"] == pytest.approx(5e-3)
+    with pytest.raises(ValueError, match=r"factor must be in \[0, 1\]"):
+        rig.rt.tau_scale(1.5)
+
+
+def test_a_fault_the_supervisor_judged_stops_by_its_category() -> None:
+    rig = Rig()
+    _drive(rig)
+    rig.rows()
+    assert rig.rt.fault(int(FaultCode.DRIVE_OVER_TEMPERATURE), 91.0)  # category 0
+    rig.run(1)
+    rows = rig.rows()
+    assert rows[-1, STATE_COL] == FAULT and rows[-1, TAU] == 0.0
+    assert rig.rt.snapshot()["fault_code"] == int(FaultCode.DRIVE_OVER_TEMPERATURE)
+    rig.rt.command("reset")
+    rig.run(100)  # at rest again before the next start
+    rig.rt.command("arm")
+    rig.run(80)
+    rig.rt.command("velocity", 0.3, 0.0)
+    rig.run(300)
+    assert rig.rt.fault(int(FaultCode.TRACKING_ERROR))  # [stop] tracking: category 1
+    rig.run(1)
+    assert rig.rt.snapshot()["state"] == FAULT_STOP
+    with pytest.raises(ValueError, match="FaultCode"):
+        rig.rt.fault(0)
+
+
+def test_bad_plans_are_refused_in_one_line_and_change_nothing() -> None:
+    rig = Rig()
+    _drive(rig)
+    before = rig.rt.snapshot()
+    grid = np.zeros((10, 7))
+    s = np.linspace(0.0, 1.0, 10)
+    for args, match in [((np.zeros((10, 6)), s), r"shape \(N, 7\)"),
+                        ((grid, s[:5]), "one arc length per grid row"),
+                        ((grid, s[::-1]), "must not decrease"),
+                        ((np.full((10, 7), np.nan), s), "finite"),
+                        ((grid[:1], s[:1]), "at least 2 rows")]:
+        with pytest.raises(ValueError, match=match) as exc:
+            rig.rt.set_plan(*args)
+        assert "\n" not in str(exc.value)
+    with pytest.raises(ValueError, match="start_index"):
+        rig.rt.stop_plan(grid, -1)
+    rig.run(1)
+    after = rig.rt.snapshot()
+    assert after["plan_seq"] == before["plan_seq"] == 0 and after["state"] == RUNNING
+
+
+def test_a_plan_handed_over_is_followed_and_its_arrays_held_until_replaced() -> None:
+    rig = Rig()
+    rig.run(5)
+    n = 1500
+    t = np.arange(n) * DT
+    v = np.minimum(t, 0.3)  # to 0.3 m/s at 1 m/s^2, then on
+    x = np.cumsum(v) * DT
+    grid = np.column_stack([x, np.zeros(n), np.zeros(n), v, np.zeros(n),
+                            np.where(t < 0.3, 1.0, 0.0), np.zeros(n)])
+    assert rig.rt.set_plan(grid, x.copy())
+    del grid  # the loop's binding holds the arrays
+    rig.rt.command("arm")
+    rig.run(1)
+    assert rig.rt.snapshot()["plan_seq"] == rig.rt.plan_seq_in_use == 1
+    rig.run(900)
+    rows = rig.rows()
+    ref = dict((nm, o) for nm, o, _ in _core.CYCLE_COLUMNS)["ref"]
+    x_col = {nm: _core.CYCLE_WIDTH + i for i, nm in enumerate(_core.RT_EXTRA_COLUMNS)}
+    run = rows[rows[:, STATE_COL] == RUNNING][1:]  # (the first: the arming period's end)
+    k = run[:, x_col["index"]].astype(int)
+    assert (np.diff(k) == 1).all() and k[0] == 0
+    assert np.array_equal(run[:, ref], x[k])  # the grid's row k, as handed over
+    assert abs(rig.v[0] - 0.3) < 0.05
