@@ -62,6 +62,7 @@ def rt_loop_params(cfg: Config, supervisor_timeout_s: float = 0.5,
     p.encoder_timeout_s = d.encoder_timeout_s
     p.arm_settle_s = d.arm_settle_s
     p.arm_timeout_s = d.arm_timeout_s
+    p.send_error_streak_limit = d.send_error_streak_limit
     p.imu_stale_timeout_s = imu.stale_timeout_s
     p.imu_fault_on_stale = imu.on_stale == "fault"
     p.fix_timeout_s = est.fix_timeout_s

@@ -104,6 +104,7 @@ void bind_rt_loop(py::module_& m) {
       .def_readwrite("closed_loop_state", &RtLoopParams::closed_loop_state)
       .def_readwrite("arm_settle_s", &RtLoopParams::arm_settle_s)
       .def_readwrite("arm_timeout_s", &RtLoopParams::arm_timeout_s)
+      .def_readwrite("send_error_streak_limit", &RtLoopParams::send_error_streak_limit)
       .def_readwrite("imu_stale_timeout_s", &RtLoopParams::imu_stale_timeout_s)
       .def_readwrite("imu_fault_on_stale", &RtLoopParams::imu_fault_on_stale)
       .def_readwrite("fix_timeout_s", &RtLoopParams::fix_timeout_s)

@@ -72,6 +72,8 @@ Check validate_rt_loop_params(const RtLoopParams& p) {
     return bad("decel_max_mps2", p.decel_max_mps2, "must be >= decel_min_mps2");
   if (p.overrun_streak_limit < 1)
     return bad("overrun_streak_limit", p.overrun_streak_limit, "must be >= 1");
+  if (p.send_error_streak_limit < 1)
+    return bad("send_error_streak_limit", p.send_error_streak_limit, "must be >= 1");
   const struct { const char* n; int v; } cats[] = {
       {"category_imu", p.category_imu}, {"category_fixes", p.category_fixes},
       {"category_tracking", p.category_tracking}, {"category_weights", p.category_weights},
@@ -205,13 +207,21 @@ void RtLoop::send(double now_s, double tl, double tr) {
     const int sent = link_.write(*io_, tl, tr, now_s);
     out_count_ = 0;
     if (sent < 2) {
-      // what went out is what the traction estimator was fed
+      // the traction estimator is fed what went out, not what was asked
       cycle_.set_torque_sent(tau_l_, tau_r_);
       ++send_errors_;
-      if (state_ != RtState::kFault && state_ != RtState::kEstop)
-        raise_fault(now_s, fault::kSendFailed, -1, sent);
+      ++send_streak_;
+      // ENETDOWN/ENODEV: the interface is down (bus-off), no later send can succeed
+      const int err = sent < -1 ? -(sent + 1) : 0;
+      if (state_ != RtState::kFault && state_ != RtState::kEstop) {
+        if (err == ENETDOWN || err == ENODEV)
+          raise_fault(now_s, fault::kCanBusOff, -1, err);
+        else if (send_streak_ >= p_.send_error_streak_limit)
+          raise_fault(now_s, fault::kSendFailed, -1, send_streak_);
+      }
       return;
     }
+    send_streak_ = 0;
   } else {
     out_count_ = link_.encode_torque(tl, tr, out_frames_, 2);
     if (out_count_ < 0) {

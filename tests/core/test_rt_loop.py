@@ -8,6 +8,7 @@ parity with the Python ControlLoop: test_rt_loop_parity.py."""
 from __future__ import annotations
 
 import math
+import socket
 import struct
 import time
 
@@ -295,3 +296,42 @@ def test_a_plan_handed_over_is_followed_and_its_arrays_held_until_replaced() -> 
     assert (np.diff(k) == 1).all() and k[0] == 0
     assert np.array_equal(run[:, ref], x[k])  # the grid's row k, as handed over
     assert abs(rig.v[0] - 0.3) < 0.05
+
+
+def test_failed_sends_fault_after_the_streak_limit() -> None:
+    a, b = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+    b.setblocking(False)
+    try:
+        rig = Rig()
+        io = _core.FrameIo("python-can-udp", a.fileno(), a.fileno(), None)
+        rt = _core.RtLoop(rig.cycle, rig.link, io=io,
+                          params=_params(send_error_streak_limit=3), ring_rows=4096)
+        rig.rt = rt
+
+        def step(n: int) -> None:
+            for _ in range(n):
+                rig.step()
+                while b.fileno() >= 0:
+                    try:
+                        b.recv(4096)
+                    except BlockingIOError:
+                        break
+
+        step(5)
+        rt.command("arm")
+        step(80)
+        rt.command("velocity", 0.2, 0.0)
+        step(100)
+        assert rt.snapshot()["state"] == RUNNING
+        b.close()  # nobody to send to: every send from here fails
+        step(2)
+        assert rt.snapshot()["state"] == RUNNING
+        step(1)
+        snap = rt.snapshot()
+        assert snap["state"] == FAULT and snap["fault_code"] == int(FaultCode.DRIVE_SEND_FAILED)
+        x = {n: _core.CYCLE_WIDTH + i for i, n in enumerate(_core.RT_EXTRA_COLUMNS)}
+        rows, _ = rt.rows_since(0, 4096)
+        assert rows[-1, x["send_errors"]] >= 3
+    finally:
+        a.close()
+        b.close()

@@ -56,6 +56,7 @@ struct RtLoopParams {
   std::uint32_t closed_loop_state = 8;  // ODrive AXIS_STATE_CLOSED_LOOP_CONTROL
   double arm_settle_s = 0.05;       // armed: both closed loop since the request, this long after it
   double arm_timeout_s = 2.0;       // not armed this long after the request: DRIVE_REFUSED_CLOSED_LOOP
+  int send_error_streak_limit = 5;  // this many failed sends in a row: DRIVE_SEND_FAILED
   // [imu]
   double imu_stale_timeout_s = 0.05;
   bool imu_fault_on_stale = false;  // on_stale = "fault" (else the heading degrades to odometry)
@@ -97,7 +98,7 @@ enum class RtState : std::uint8_t {
 // slipd.safety.FaultCode numbers the loop raises itself.
 namespace fault {
 inline constexpr int kHeartbeatStale = 20, kEncoderStale = 21, kDriveError = 22,
-                     kRefusedClosedLoop = 23, kLeftClosedLoop = 24, kSendFailed = 25,
+                     kRefusedClosedLoop = 23, kLeftClosedLoop = 24, kSendFailed = 25, kCanBusOff = 26,
                      kImuStale = 30, kNonFiniteMeasurement = 31, kFixesLost = 32,
                      kNonFiniteEstimate = 33, kTrackingError = 40, kHeadingError = 41,
                      kWeightNorm = 42, kControllerRejected = 43, kOverrunStreak = 50,
@@ -384,6 +385,7 @@ class RtLoop {
   bool law_zeroed_ = false;  // the torque law's columns read 0 until the next driven period
   double limited_shown_ = 0.0;
   std::uint64_t cycles_ = 0, overruns_ = 0, send_errors_ = 0, slide_cycles_ = 0;
+  int send_streak_ = 0;
   CanFrame out_frames_[2];
   int out_count_ = 0;
 
