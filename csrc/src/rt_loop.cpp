@@ -290,8 +290,17 @@ void RtLoop::escalate(double now_s, int code, double value) {
   state_ = RtState::kFault;
   simple_event(now_s, RtEventCode::kFault, code, 0, -1, value);
   zero_and_idle(now_s);
+  // the same stop goes on as category 0, measured from where it began
+  const bool braked = brake_on_;
+  const double t0 = brake_t0_, x0 = brake_x0_, y0 = brake_y0_;
   end_brake(now_s, RtStopOutcome::kEscalated);
-  begin_coast(now_s);  // the same stop goes on as category 0 from its start
+  if (braked) {
+    coast_on_ = true;
+    coast_t0_ = t0;
+    coast_x0_ = x0;
+    coast_y0_ = y0;
+  }
+  begin_coast(now_s);
 }
 
 void RtLoop::begin_coast(double now_s) {
@@ -317,10 +326,10 @@ void RtLoop::begin_coast(double now_s) {
   ev.detail = static_cast<std::uint8_t>(RtStopKind::kCoast);
   ev.reference = static_cast<std::uint8_t>(RtStopRef::kNone);
   ev.fault = static_cast<std::int16_t>(fault_code_);
-  ev.value = kNaN;
+  ev.value = coast_t0_;  // when the stop began (an escalated one: its controlled part)
   ev.value2 = v;
-  ev.x_m = x;
-  ev.y_m = y;
+  ev.x_m = coast_x0_;
+  ev.y_m = coast_y0_;
   event(ev);
 }
 

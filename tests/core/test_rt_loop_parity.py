@@ -288,6 +288,16 @@ def test_more_faults_give_the_same_torques(monkeypatch: pytest.MonkeyPatch, name
         _assert_same(sh, at_least=1000)
         assert ls.sup.fault.code is code
         assert sh.rt.snapshot()["fault_code"] == int(code)
+        ls_stop = ls.sup.loop.last_stop
+        begun = _events(sh, "STOP_BEGUN")[-1]
+        ended = [_core.RT_STOP_OUTCOMES[e["detail"]] for e in _events(sh, "STOP_ENDED")]
+        if ls_stop["category"] == 0:  # coasting: where the stop began, as last_stop says
+            assert _core.RT_STOP_KINDS[begun["detail"]] == "coast"
+            assert (begun["value"], begun["x_m"], begun["y_m"]) == (
+                ls_stop["started_s"], ls_stop["x0_m"], ls_stop["y0_m"])
+        if "escalated_from" in ls_stop:
+            assert ended[-1] == "escalated"
+            assert ls_stop["escalated_from"]["outcome"].startswith("escalated")
 
 
 def test_a_drive_that_refuses_closed_loop_faults_the_arming(

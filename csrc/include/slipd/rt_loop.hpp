@@ -109,7 +109,8 @@ enum class RtEventCode : std::uint8_t {
   kArming = 0,     // arm request taken
   kRunning = 1,    // armed: both drives in closed loop
   kFault = 2,      // fault: `fault` its code, `category` its stop category, value a figure
-  kStopBegun = 3,  // detail: RtStopKind, value: deceleration [m/s^2], value2: v0, x/y: where
+  kStopBegun = 3,  // detail: RtStopKind, value: deceleration [m/s^2] (a coast: when the
+                   // stop began), value2: speed [m/s], x/y: where
   kStopEnded = 4,  // detail: RtStopOutcome, value: duration [s], value2: distance [m]
   kEstop = 5,
   kReset = 6,      // FAULT/ESTOP -> IDLE
