@@ -47,6 +47,8 @@ def rt_loop_params(cfg: Config, supervisor_timeout_s: float = 0.5,
     velocity generator and at-rest test, the [governor] braking share and
     [stop]. ``supervisor_timeout_s`` [s]: no beat for this long brings a
     category 1 stop (0: off). ``overrides``: RtLoopParams fields set last."""
+    from slipd.loop import _LEAVE_PLACE_M, _LEAVE_PLACE_RAD  # slipd.loop imports this module
+
     if not (math.isfinite(supervisor_timeout_s) and supervisor_timeout_s >= 0):
         raise ValueError(f"supervisor_timeout_s={supervisor_timeout_s!r} must be finite and >= 0")
     lp, d, imu, est = cfg.loop, cfg.drives, cfg.imu, cfg.estimation
@@ -79,6 +81,9 @@ def rt_loop_params(cfg: Config, supervisor_timeout_s: float = 0.5,
     p.driven_load_share = gov.driven_load_share
     p.decel_min_mps2 = st.decel_min_mps2
     p.decel_max_mps2 = st.decel_max_mps2
+    p.leave_place_m = _LEAVE_PLACE_M
+    p.leave_place_rad = _LEAVE_PLACE_RAD
+    p.track_m = cfg.robot.track_m
     p.max_duration_s = st.max_duration_s
     p.divergence_m = st.divergence_m
     p.operator_coasts = st.operator == 0

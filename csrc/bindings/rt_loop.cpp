@@ -4,6 +4,8 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <fcntl.h>
+
 #include <cmath>
 #include <cstring>
 #include <memory>
@@ -118,6 +120,9 @@ void bind_rt_loop(py::module_& m) {
       .def_readwrite("stop_settle_s", &RtLoopParams::stop_settle_s)
       .def_readwrite("stop_body_speed_max_mps", &RtLoopParams::stop_body_speed_max_mps)
       .def_readwrite("max_settle_s", &RtLoopParams::max_settle_s)
+      .def_readwrite("leave_place_m", &RtLoopParams::leave_place_m)
+      .def_readwrite("leave_place_rad", &RtLoopParams::leave_place_rad)
+      .def_readwrite("track_m", &RtLoopParams::track_m)
       .def_readwrite("governor_enabled", &RtLoopParams::governor_enabled)
       .def_readwrite("brake_margin", &RtLoopParams::brake_margin)
       .def_readwrite("driven_load_share", &RtLoopParams::driven_load_share)
@@ -188,6 +193,15 @@ void bind_rt_loop(py::module_& m) {
       .def_property_readonly("running", [](const PyRtLoop& r) { return r.loop->running(); })
       .def_property_readonly("denied", [](const PyRtLoop& r) { return r.loop->denied(); },
                              "Real-time settings not granted: bit 0 SCHED_FIFO, 1 affinity, 2 mlockall.")
+      .def("timer_stats",
+           [](const PyRtLoop& r) {
+             TimerStats st;
+             if (!r.loop->timer_stats(st)) throw py::value_error("timer_stats before start()");
+             return st;
+           },
+           "The thread's deadline timer: TimerStats since start() or reset_timer_stats().")
+      .def("reset_timer_stats", [](PyRtLoop& r) { r.loop->reset_timer_stats(); },
+           "Restart the timer's statistics (a measurement window).")
       .def("step_once",
            [](PyRtLoop& r, double now_s, bool on_time, double late_s) {
              if (r.loop->running()) throw py::value_error("step_once while the thread runs");
@@ -293,6 +307,38 @@ void bind_rt_loop(py::module_& m) {
              return push(r, c);
            },
            py::arg("factor"), "The health derate: tau_max = configured * max(factor, 1e-3).")
+      .def("tau_max",
+           [](PyRtLoop& r, double tau_max_nm) {
+             if (!(std::isfinite(tau_max_nm) && tau_max_nm > 0.0))
+               throw py::value_error("tau_max_nm must be finite and > 0");
+             RtCommand c;
+             c.kind = RtCommandKind::kTauMax;
+             c.value = tau_max_nm;
+             return push(r, c);
+           },
+           py::arg("tau_max_nm"),
+           "The base torque limit [N m] (set_gains' tau_max), taken at the next period\n"
+           "boundary; the health derate applies to it.")
+      .def("imu_fd",
+           [](PyRtLoop& r, int fd) {
+             if (fd < -1) throw py::value_error("fd must be a descriptor or -1 (no IMU)");
+             if (fd >= 0) {
+               const int fl = ::fcntl(fd, F_GETFL);
+               if (fl < 0) throw py::value_error("fd " + std::to_string(fd) + " is not open");
+               if (!(fl & O_NONBLOCK))
+                 throw py::value_error("fd " + std::to_string(fd) +
+                                       " must be non-blocking (O_NONBLOCK): the period reads it");
+             }
+             RtCommand c;
+             c.kind = RtCommandKind::kImuFd;
+             c.fd = fd;
+             return push(r, c);
+           },
+           py::arg("fd"),
+           "The IMU's descriptor after the supervisor reconnected it (-1: none), taken at\n"
+           "the next period boundary: the old one is never read again once snapshot()'s\n"
+           "imu_fd is the new one (close it then). Nothing of the new stream is used until\n"
+           "its bytes come.")
       .def("beat", [](PyRtLoop& r, double now_s) { r.loop->beat(now_s); }, py::arg("now_s"),
            "The supervisor is alive at now_s (time.monotonic, or the lockstep clock).")
       .def("events",
@@ -321,6 +367,13 @@ void bind_rt_loop(py::module_& m) {
              d["tau_max_nm"] = s.tau_max_nm;
              d["index"] = s.index;
              d["plan_seq"] = s.plan_seq;
+             d["busy_sum_s"] = s.busy_sum_s;
+             d["busy_max_us"] = s.busy_max_us;
+             d["moving_since_s"] = std::isnan(s.moving_since_s) ? py::object(py::none())
+                                                                : py::object(py::float_(s.moving_since_s));
+             d["place_offset_m"] = s.place_offset_m;
+             d["place_turn_rad"] = s.place_turn_rad;
+             d["imu_fd"] = s.imu_fd;
              return d;
            })
       .def("rows_since",

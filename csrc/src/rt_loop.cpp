@@ -65,7 +65,9 @@ Check validate_rt_loop_params(const RtLoopParams& p) {
       {"d_max_mps2", p.d_max_mps2}, {"dw_max_radps2", p.dw_max_radps2},
       {"at_rest_mps", p.at_rest_mps}, {"brake_margin", p.brake_margin},
       {"driven_load_share", p.driven_load_share}, {"decel_min_mps2", p.decel_min_mps2},
-      {"decel_max_mps2", p.decel_max_mps2}, {"max_duration_s", p.max_duration_s}};
+      {"decel_max_mps2", p.decel_max_mps2}, {"max_duration_s", p.max_duration_s},
+      {"leave_place_m", p.leave_place_m}, {"leave_place_rad", p.leave_place_rad},
+      {"track_m", p.track_m}};
   for (const auto& q : pos)
     if (!positive(q.v)) return bad(q.n, q.v, "must be finite and > 0");
   if (p.decel_max_mps2 < p.decel_min_mps2)
@@ -169,6 +171,12 @@ void RtLoop::publish(double now_s) {
   snap_.tau_max_nm = cycle_.tau_max_nm();
   snap_.index = index_;
   snap_.plan_seq = plan_seq_.load(std::memory_order_relaxed);
+  snap_.busy_sum_s = busy_sum_s_;
+  snap_.busy_max_us = busy_max_us_;
+  snap_.moving_since_s = moving_since_s_;
+  snap_.place_offset_m = place_offset_m_;
+  snap_.place_turn_rad = place_turn_rad_;
+  snap_.imu_fd = imu_fd_;
   std::atomic_thread_fence(std::memory_order_release);
   snap_seq_.fetch_add(1, std::memory_order_acq_rel);  // even: whole
 }
@@ -319,6 +327,7 @@ void RtLoop::begin_coast(double now_s) {
   }
   coast_on_ = true;
   rest_on_ = false;
+  if (moving_since_s_ != moving_since_s_) moving_since_s_ = coast_t0_;
   RtEvent ev;
   ev.t_s = now_s;
   ev.code = RtEventCode::kStopBegun;
@@ -459,6 +468,9 @@ void RtLoop::finish_stop(double now_s, RtStopOutcome outcome) {
   rest_on_ = final_on_ = false;
   zero_and_idle(now_s);
   end_brake(now_s, outcome);
+  // idled before it stood: it may roll on
+  if (outcome != RtStopOutcome::kAtRest && moving_since_s_ != moving_since_s_)
+    moving_since_s_ = now_s;
   state_ = st == RtState::kFaultStop ? RtState::kFault : RtState::kIdle;
 }
 
@@ -491,6 +503,7 @@ void RtLoop::take_commands(double now_s) {
         if (state_ == RtState::kIdle) {
           state_ = RtState::kArming;
           t_arm_ = c.t_s;
+          place_offset_m_ = place_turn_rad_ = 0.0;
           cycle_.arm();
           simple_event(now_s, RtEventCode::kArming, 0, -1, -1, c.t_s);
         }
@@ -510,10 +523,16 @@ void RtLoop::take_commands(double now_s) {
           const RtState src = state_;
           state_ = RtState::kEstop;
           simple_event(now_s, RtEventCode::kEstop, 0, 0, -1, 0.0);
+          // Zero torque written in this period as well: the supervisor has
+          // sent the drives' Estop from its own thread when it gave this
+          // command, and a drive that missed that frame must not keep the
+          // last torque. ControlLoop leaves the torque to the Estop frames.
           zero_and_idle(now_s);
+          // the robot coasts from when the estop was given (the Estop frames)
+          const double t_cut = std::isfinite(c.t_s) && c.t_s <= now_s ? c.t_s : now_s;
           if (src == RtState::kRunning || src == RtState::kStopping ||
               src == RtState::kFaultStop)
-            begin_coast(now_s);
+            begin_coast(t_cut);
         }
         break;
       case RtCommandKind::kReset:
@@ -552,9 +571,26 @@ void RtLoop::take_commands(double now_s) {
         break;
       case RtCommandKind::kTauScale: {
         const double want = base_tau_max_nm_ * pymax(c.value, 1e-3);
-        if (std::isfinite(want) && cycle_.tau_max_nm() != want) cycle_.set_tau_max(want);
+        if (!std::isfinite(want)) break;
+        tau_scale_ = c.value;
+        if (cycle_.tau_max_nm() != want) cycle_.set_tau_max(want);
         break;
       }
+      case RtCommandKind::kTauMax: {
+        // the derate applies to the new base as to the old one
+        if (!(std::isfinite(c.value) && c.value > 0.0)) break;
+        base_tau_max_nm_ = c.value;
+        const double want = base_tau_max_nm_ * pymax(tau_scale_, 1e-3);
+        if (cycle_.tau_max_nm() != want) cycle_.set_tau_max(want);
+        break;
+      }
+      case RtCommandKind::kImuFd:
+        // a new connection: nothing of it is used until its bytes come, and
+        // no partial packet of the old stream joins them
+        imu_fd_ = c.fd;
+        imu_.reset();
+        imu_connected_ = false;
+        break;
     }
   }
 }
@@ -755,10 +791,14 @@ bool RtLoop::at_rest(double now_s, double nu_l, double nu_r, double body_mps) {
     rest_body_sum_ = 0.0;
     rest_n_ = 0;
   }
+  if (settled) {  // standing: from here on it moves again once it leaves its place
+    moving_since_s_ = kNaN;
+    place_offset_m_ = place_turn_rad_ = 0.0;
+  }
   return settled;
 }
 
-void RtLoop::idle_sample(double now_s, double nu_l, double nu_r, double body_mps) {
+void RtLoop::idle_sample(double now_s, double dt_s, double nu_l, double nu_r, double body_mps) {
   const long n = static_cast<long>(row_[47]);
   if (n != fixes_seen_) {
     fixes_seen_ = n;
@@ -770,10 +810,19 @@ void RtLoop::idle_sample(double now_s, double nu_l, double nu_r, double body_mps
   const bool stale_r = rd_[1].enc_age_s > p_.encoder_timeout_s;
   if (stale_l && stale_r) {
     rest_on_ = false;
+    moving_since_s_ = kNaN;
     return;
   }
   if (stale_l || stale_r) nu_l = nu_r = body_mps = stale_l ? nu_r : nu_l;
   const bool settled = at_rest(now_s, nu_l, nu_r, body_mps);
+  if (moving_since_s_ != moving_since_s_ && std::isfinite(nu_l) && std::isfinite(nu_r)) {
+    // odometry, which position fixes do not jump
+    place_offset_m_ += 0.5 * (nu_l + nu_r) * dt_s;
+    place_turn_rad_ += (nu_r - nu_l) / p_.track_m * dt_s;
+    if (std::fabs(place_offset_m_) > p_.leave_place_m ||
+        std::fabs(place_turn_rad_) > p_.leave_place_rad)
+      moving_since_s_ = now_s;
+  }
   if (coast_on_ && settled) {
     const Estimator& e = cycle_.estimator();
     double x, y;
@@ -914,6 +963,8 @@ void RtLoop::relocalised(double now_s) {
 void RtLoop::period(double now_s, double dt_s, bool on_time, double interval_s) {
   ++cycles_;
   out_count_ = 0;
+  // the whole period on a real bus, the drain to the torques sent
+  const double t_start = io_ != nullptr ? mono_now_s() : 0.0;
   if (io_ != nullptr) link_.drain(*io_, now_s, FrameIo::kMaxBatch);
   if (imu_fd_ >= 0) {
     std::uint8_t buf[512];
@@ -960,7 +1011,6 @@ void RtLoop::period(double now_s, double dt_s, bool on_time, double interval_s) 
   if (imu_connected_) imu_.latest_yaw(now_s, yaw, rate, imu_age);
   last_imu_age_ = imu_age;
   const bool was_driving = driving();
-  const double t_start = io_ != nullptr ? mono_now_s() : 0.0;
   if (was_driving && !check_inputs(now_s, imu_age, yaw, rate)) {
     write_ring(now_s, 0.0);
     publish(now_s);
@@ -1033,7 +1083,7 @@ void RtLoop::period(double now_s, double dt_s, bool on_time, double interval_s) 
     if (st != CycleStatus::kOk && st < CycleStatus::kControllerRejectedInput) {
       raise_fault(now_s, fault::kNonFiniteMeasurement, -1, static_cast<double>(st));
     } else {
-      if (!running) idle_sample(now_s, row_[6], row_[7], row_[4]);
+      if (!running) idle_sample(now_s, dt_s, row_[6], row_[7], row_[4]);
       if (stepped_state == RtState::kArming)
         arming(now_s);
       else if (running)
@@ -1041,6 +1091,8 @@ void RtLoop::period(double now_s, double dt_s, bool on_time, double interval_s) 
     }
   }
   const double busy_us = io_ != nullptr ? (mono_now_s() - t_start) * 1e6 : 0.0;
+  busy_sum_s_ += busy_us * 1e-6;
+  if (busy_us > busy_max_us_) busy_max_us_ = busy_us;
   write_ring(now_s, busy_us);
   publish(now_s);
 }
@@ -1106,6 +1158,16 @@ bool RtLoop::start() {
   thread_ = std::thread([this] { run(); });
   while (!thread_running_.load(std::memory_order_acquire)) sched_yield();
   return true;
+}
+
+bool RtLoop::timer_stats(TimerStats& out) const {
+  if (!timer_) return false;
+  out = timer_->stats();
+  return true;
+}
+
+void RtLoop::reset_timer_stats() {
+  if (timer_) timer_->reset_stats();
 }
 
 void RtLoop::stop() {

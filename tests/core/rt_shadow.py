@@ -7,7 +7,8 @@ byte the daemon's IMU client reads, every position fix the supervisor
 is given, each plan, velocity command, stop grid, arm request and operator
 stop. The plant is driven by the ControlLoop's torques; with the same
 inputs and the same rules RtLoop must compute the same torques. Each period
-records what each loop sent (None: nothing), its state and fault code.
+records what each loop sent (None: nothing), its state and fault code and
+how long each says the robot has been moving (None: it stands).
 """
 
 from __future__ import annotations
@@ -34,6 +35,12 @@ class Period:
     rt_state: int
     py_fault: int
     rt_fault: int
+    py_moving_s: float | None = None  # ControlLoop.moving_s() after the period
+    rt_moving_s: float | None = None  # the same from RtLoop's snapshot
+    # ControlLoop cut the torque in this period but begins the coast (and
+    # its moving verdict) in the next one, as a transition may come from
+    # another thread; RtLoop does both in the period: not compared then.
+    py_coast_pending: bool = False
 
 
 class _TeeLink:
@@ -153,6 +160,23 @@ class Shadow:
             return out
 
         sup.stop = tee_stop
+        estop = sup.estop
+
+        def tee_estop() -> Any:
+            out = estop()
+            assert self.rt.command("estop", t_s=self.clock())
+            return out
+
+        sup.estop = tee_estop
+        set_gains = sup.set_gains
+
+        def tee_set_gains(values: Any) -> Any:
+            out = set_gains(values)  # refused gains raise before the shadow sees them
+            self.controller.set_gains(sup.controller.gains)
+            assert self.rt.tau_max(sup.controller.gains.tau_max)
+            return out
+
+        sup.set_gains = tee_set_gains
         step = loop.step_lockstep
 
         def tee_step(on_time: bool = True, late_s: float = 0.0) -> None:
@@ -163,11 +187,14 @@ class Shadow:
             snap = self.rt.snapshot()
             self.events.extend(self.rt.events())
             f = loop.fault
+            since = snap["moving_since_s"]
             self.periods.append(Period(
                 now, self._py_sent, self.rt.sent_torques(), _STATE_CODES[loop.state.value],
                 snap["state"], 0 if f is None or loop.state.value in ("idle", "running",
                                                                      "stopping", "arming")
-                else int(f.code), snap["fault_code"]))
+                else int(f.code), snap["fault_code"], loop.moving_s(),
+                None if since is None else max(0.0, now - since),
+                loop._coast_pending is not None))
 
         loop.step_lockstep = tee_step
 
@@ -179,7 +206,8 @@ class Shadow:
         """The first period whose torques, state or fault code differ."""
         for p in self.periods:
             if (p.py_sent is None) != (p.rt_sent is None) or p.py_state != p.rt_state or \
-                    p.py_fault != p.rt_fault:
+                    p.py_fault != p.rt_fault or \
+                    (p.py_moving_s != p.rt_moving_s and not p.py_coast_pending):
                 return p
             if p.py_sent is not None and p.rt_sent is not None and \
                     any(abs(a - b) > tol or math.isnan(a) != math.isnan(b)

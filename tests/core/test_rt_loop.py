@@ -47,7 +47,7 @@ class Rig:
     """An RtLoop, its link and two wheels that answer the torque (rim speed
     v: m_eq dv/dt = tau / r - c v), stepped one period at a time."""
 
-    def __init__(self, **kw: float) -> None:
+    def __init__(self, imu_fd: int = -1, **kw: float) -> None:
         sc = scenarios.build("floor-a")
         r = sc.robot
         self.radius = r.wheel_radius_m
@@ -64,7 +64,8 @@ class Rig:
             yaw_inertia_kg_m2=r.yaw_inertia_kg_m2, wheel_inertia_kg_m2=r.wheel_inertia_kg_m2))
         self.cycle = _core.Cycle(make_controller("nn", sc), est, tp, cp)
         self.link = _core.OdriveLink(1, 2, (1, 1.0, self.radius), (1, 1.0, self.radius))
-        self.rt = _core.RtLoop(self.cycle, self.link, params=_params(**kw), ring_rows=8192)
+        self.rt = _core.RtLoop(self.cycle, self.link, imu_fd=imu_fd, params=_params(**kw),
+                               ring_rows=8192)
         self.v = [0.0, 0.0]
         self.t = 10.0
         self.k = 0
@@ -335,3 +336,70 @@ def test_failed_sends_fault_after_the_streak_limit() -> None:
     finally:
         a.close()
         b.close()
+
+
+def test_a_new_base_torque_limit_is_taken_at_a_period_boundary_under_the_derate() -> None:
+    rig = Rig()
+    _drive(rig)
+    assert rig.rt.tau_max(2.0)
+    assert rig.rt.snapshot()["tau_max_nm"] == 5.0  # queued: the next period takes it
+    rig.run(1)
+    assert rig.rt.snapshot()["tau_max_nm"] == 2.0
+    assert rig.rt.tau_scale(0.5)
+    assert rig.rt.tau_max(4.0)  # the derate applies to the new base as to the old
+    rig.run(1)
+    assert rig.rt.snapshot()["tau_max_nm"] == 2.0
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="tau_max_nm must be finite and > 0"):
+            rig.rt.tau_max(bad)
+    rig.run(1)
+    assert rig.rt.snapshot()["tau_max_nm"] == 2.0
+
+
+def _imu_burst(yaw_rad: float) -> bytes:
+    from firmware_io.imu.wit import WitAngle, WitGyro
+
+    return WitGyro.from_si((0.0, 0.0, 0.0)).encode() + WitAngle.from_si(0.0, 0.0, yaw_rad).encode()
+
+
+def test_the_imu_descriptor_handed_over_after_a_reconnect_and_the_old_never_read() -> None:
+    """The supervisor reopens the IMU and hands the new descriptor over (a
+    command): from the period that takes it the old one is never read
+    again, and nothing of the new stream is used until its bytes come."""
+    import fcntl
+    import os
+
+    old_r, old_w = os.pipe()
+    new_r, new_w = os.pipe()
+    blocking_r, blocking_w = os.pipe()
+    for fd in (old_r, new_r):
+        fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) | os.O_NONBLOCK)
+    try:
+        rig = Rig(imu_fd=old_r)
+        age = _core.CYCLE_WIDTH + _core.RT_EXTRA_COLUMNS.index("imu_age_s")
+        os.write(old_w, _imu_burst(0.1))
+        rig.run(2)
+        assert rig.rows()[-1, age] < 0.01 and rig.rt.snapshot()["imu_fd"] == old_r
+        for bad, match in ((-2, "descriptor or -1"), (blocking_r, "non-blocking"),
+                           (9999, "is not open")):
+            with pytest.raises(ValueError, match=match):
+                rig.rt.imu_fd(bad)
+        rig.run(1)
+        assert rig.rt.snapshot()["imu_fd"] == old_r  # refused: nothing changed
+        assert rig.rt.imu_fd(new_r)
+        rig.run(1)
+        assert rig.rt.snapshot()["imu_fd"] == new_r
+        stale = _imu_burst(0.2)
+        os.write(old_w, stale)
+        rig.run(20)
+        assert os.read(old_r, 4096) == stale  # the old descriptor was not read
+        assert not np.isfinite(rig.rows()[-1, age])  # a new connection: no data yet
+        os.write(new_w, _imu_burst(0.3))
+        rig.run(2)
+        assert rig.rows()[-1, age] < 0.01
+        assert rig.rt.imu_fd(-1)  # unplugged for good: no IMU
+        rig.run(1)
+        assert rig.rt.snapshot()["imu_fd"] == -1
+    finally:
+        for fd in (old_r, old_w, new_r, new_w, blocking_r, blocking_w):
+            os.close(fd)

@@ -332,3 +332,79 @@ def test_an_operator_stop_with_stop_operator_0_coasts() -> None:
         assert kinds == ["operator", "coast"]
         ended = _events(sh, "STOP_ENDED")[0]
         assert _core.RT_STOP_OUTCOMES[ended["detail"]] == "stop.operator = 0: drives idled at once"
+
+
+def test_a_lower_torque_limit_from_set_gains_is_taken_at_the_same_period() -> None:
+    """set_gains' tau_max while driving: ControlLoop sets its limiter from
+    the command's thread, RtLoop takes the tau_max command at the next
+    period boundary; in lockstep both act in the same period."""
+    with lockstep_rig("floor-a", seed=5) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        ls.sup.set_velocity(0.6, 0.0, timeout_s=0.0)
+        ls.run_for(0.3)
+        n0 = len(sh.periods)
+        ls.sup.set_gains({"tau_max": 0.4})  # below what the acceleration asks for
+        ls.run_for(0.5)
+        ls.sup.stop()
+        ls.run_until(lambda: ls.sup.state is State.IDLE, 5.0, "stopped")
+        _assert_same(sh)
+        assert sh.rt.snapshot()["tau_max_nm"] == 0.4 == ls.sup.loop.limiter.tau_max_nm
+        rows = sh.rows()
+        x = {n: _core.CYCLE_WIDTH + i for i, n in enumerate(_core.RT_EXTRA_COLUMNS)}
+        tau = dict((n, o) for n, o, _ in _core.CYCLE_COLUMNS)["tau"]
+        k = int(np.argmax(rows[:, x["tau_max_nm"]] == 0.4))
+        assert k == n0  # the first period after the command
+        assert rows[k - 1, x["tau_max_nm"]] == 20.0
+        # down to it at the torque-rate limit, then held to it
+        assert np.abs(rows[k + 15:, tau:tau + 2]).max() <= 0.4
+        assert np.abs(rows[k, tau:tau + 2]).max() < np.abs(rows[k - 1, tau:tau + 2]).max()
+        assert np.abs(rows[k - 100:k, tau:tau + 2]).max() > 0.4  # it did bite
+
+
+def test_a_robot_pushed_while_idle_moves_in_both_and_stands_again() -> None:
+    """The moving verdict outside driving (what reset and start wait for):
+    a standing robot shoved at 0.3 m/s leaves its place (_LEAVE_PLACE_M)
+    and moves until the at-rest test says it stands; RtLoop's snapshot
+    says the same as ControlLoop.moving_s() in every period."""
+    with lockstep_rig("floor-a", seed=6) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        ls.run_for(1.0)
+        assert ls.sup.loop.moving_s() is None
+        robot = ls.robot
+        with robot._lock:  # a shove: the plant's speed, the drives idle
+            robot._plant.reset(list(robot._plant.state.pose), 0.3)
+        ls.run_until(lambda: ls.sup.loop.moving_s() is not None, 1.0, "moving")
+        ls.run_until(lambda: ls.sup.loop.moving_s() is None, 10.0, "standing again")
+        ls.step(20)
+        _assert_same(sh, at_least=0)
+        moving = [p for p in sh.periods if p.rt_moving_s is not None]
+        assert len(moving) > 50 and sh.rt.snapshot()["moving_since_s"] is None
+        snap = sh.rt.snapshot()  # standing: how far it rocked from its place since
+        assert snap["place_offset_m"] == ls.sup.loop._place_offset_m
+        assert snap["place_turn_rad"] == ls.sup.loop._place_turn_rad
+
+
+def test_an_estop_while_driving() -> None:
+    """Both latch ESTOP in the same period and coast the same way. By
+    design RtLoop writes zero torque once in that period (the supervisor's
+    drives' Estop frames may be lost; ControlLoop leaves the torque to
+    them): the only difference."""
+    with lockstep_rig("floor-a", seed=8) as ls:
+        sh = Shadow(ls)
+        ls.wait_ready()
+        ls.sup.set_velocity(0.5, 0.2, timeout_s=0.0)
+        ls.run_for(1.5)
+        ls.sup.estop()
+        ls.run_for(3.0)
+        assert ls.sup.state is State.ESTOP
+        k = next(i for i, p in enumerate(sh.periods) if p.rt_state == 5)
+        assert sh.periods[k].py_state == 5 and sh.periods[k - 1].rt_state == 2
+        assert sh.periods[k].rt_sent == (0.0, 0.0) and sh.periods[k].py_sent is None
+        sh.periods[k].rt_sent = None  # the zero torque by design
+        _assert_same(sh, at_least=1000)
+        assert all(p.rt_sent is None and p.py_sent is None for p in sh.periods[k + 1:])
+        coast = _events(sh, "STOP_BEGUN")[-1]
+        assert _core.RT_STOP_KINDS[coast["detail"]] == "coast"
+        assert coast["t_s"] == ls.sup.loop.last_stop["started_s"]

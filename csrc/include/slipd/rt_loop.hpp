@@ -31,6 +31,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <thread>
 
@@ -74,6 +75,12 @@ struct RtLoopParams {
   double stop_settle_s = 0.2;       // ... for this long ...
   double stop_body_speed_max_mps = 0.0;  // ... and the body's mean speed magnitude below it; 0: off
   double max_settle_s = 3.0;        // reference at rest, robot not within stop_settle_s + this: idled
+  // A robot that stands moves again once its wheels (odometry) have taken
+  // it this far or turned it this much outside driving: rocked or nudged in
+  // place it still stands (slipd.loop _LEAVE_PLACE_M, _LEAVE_PLACE_RAD).
+  double leave_place_m = 0.05;
+  double leave_place_rad = 0.1;
+  double track_m = 0.3;             // wheel track [m] (the place's turn from the wheels)
   // [governor] (the floor's braking limit) and [stop]
   bool governor_enabled = false;    // the velocity generator never outruns the floor's grip
   double brake_margin = 0.8;
@@ -143,12 +150,15 @@ enum class RtCommandKind : std::uint8_t {
   kVelocity = 0,  // v, w, timeout_s (0: none), t_s: when it was given
   kArm = 1,       // IDLE -> ARMING at t_s (the supervisor has asked the drives to arm)
   kStop = 2,      // operator stop: ARMING -> IDLE, RUNNING -> STOPPING
-  kEstop = 3,
+  kEstop = 3,     // at t_s (the drives' Estop frames sent then): the coast is measured from it
   kReset = 4,     // FAULT/ESTOP -> IDLE
   kPlan = 5,      // a plan: grid (rows x 7) and s_m (rows), or governor (plus decel_mps2)
   kStopPlan = 6,  // an operator stop's deceleration grid from start_index on (ungoverned plan)
   kFault = 7,     // a fault the supervisor judged (health): fault_code, its category applies
   kTauScale = 8,  // the health derate: tau_max = base * max(value, 1e-3)
+  kTauMax = 9,    // the base torque limit (set_gains' tau_max) [N m]: value
+  kImuFd = 10,    // the IMU's descriptor after a reconnect: fd (-1: none); the old one
+                  // is never read again once this is taken (snapshot imu_fd)
 };
 // A command. The arrays and the governor are the caller's and must outlive
 // their use: a plan is in use from the period that takes it until one
@@ -165,6 +175,7 @@ struct RtCommand {
   double decel_mps2 = 0.0;
   int fault_code = 0;
   double value = 0.0;
+  int fd = -1;
   std::uint64_t seq = 0;
 };
 
@@ -219,6 +230,15 @@ struct RtSnapshot {
   double tau_max_nm = 0.0;
   long index = 0;
   std::uint64_t plan_seq = 0;
+  // With io (the thread, or a loop on a real bus): the periods' busy time,
+  // wake-up (the drain) to the torques sent, summed [s] and its maximum [us].
+  double busy_sum_s = 0.0, busy_max_us = 0.0;
+  // Since when the robot moves [s] (ControlLoop.moving_s is now minus it):
+  // torque cut while driven, a stop that idled it before it stood, or it
+  // left the place it stood on; NaN once the at-rest test says it stands.
+  double moving_since_s = std::numeric_limits<double>::quiet_NaN();
+  double place_offset_m = 0.0, place_turn_rad = 0.0;  // from where it stood
+  int imu_fd = -1;  // the descriptor the loop reads (-1: none, or dropped on a read error)
 };
 
 class RtLoop {
@@ -239,6 +259,10 @@ class RtLoop {
   void stop();
   bool running() const { return thread_running_.load(std::memory_order_acquire); }
   int denied() const { return denied_.load(std::memory_order_acquire); }
+  // The thread's deadline timer (jitter, latency, overruns since start() or
+  // the last reset); false before the first start().
+  bool timer_stats(TimerStats& out) const;
+  void reset_timer_stats();
 
   // One period at now_s with the nominal period as dt (lockstep; not while
   // the thread runs). on_time false: a missed deadline (towards
@@ -308,7 +332,7 @@ class RtLoop {
   void drive(double now_s, RtState state, double tl, double tr, CycleStatus st, bool final);
   bool at_rest(double now_s, double nu_l, double nu_r, double body_mps);
   bool body_moving(double now_s) const;
-  void idle_sample(double now_s, double nu_l, double nu_r, double body_mps);
+  void idle_sample(double now_s, double dt_s, double nu_l, double nu_r, double body_mps);
   void relocalised(double now_s);
   int category(int code) const;
   void send(double now_s, double tl, double tr);
@@ -331,6 +355,7 @@ class RtLoop {
   RtLoopParams p_;
   double rate_hz_;
   double base_tau_max_nm_;
+  double tau_scale_ = 1.0;  // the health derate last commanded
   WitStream imu_;
   bool imu_connected_ = true;
 
@@ -376,6 +401,8 @@ class RtLoop {
   GridBrake pb_;
   // the at-rest test
   bool rest_on_ = false, final_on_ = false;
+  double moving_since_s_ = std::numeric_limits<double>::quiet_NaN();
+  double place_offset_m_ = 0.0, place_turn_rad_ = 0.0;
   double rest_since_ = 0.0, final_since_ = 0.0, rest_body_sum_ = 0.0;
   long rest_n_ = 0;
   // a category 0 stop being measured while the robot coasts
@@ -386,6 +413,7 @@ class RtLoop {
   bool law_zeroed_ = false;  // the torque law's columns read 0 until the next driven period
   double limited_shown_ = 0.0;
   std::uint64_t cycles_ = 0, overruns_ = 0, send_errors_ = 0, slide_cycles_ = 0;
+  double busy_sum_s_ = 0.0, busy_max_us_ = 0.0;
   int send_streak_ = 0;
   CanFrame out_frames_[2];
   int out_count_ = 0;
