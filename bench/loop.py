@@ -97,6 +97,23 @@ hog <= 1.5x the bare timer's):
 * ``cycle_us``: the whole period, wake-up to the torques sent, mean over the
   main measurement.
 
+After the daemon closed, with the robot still running and the sleep loop
+beside it again, ``slipd._core.RtLoop`` in its own C++ thread on the same
+configuration, robot and bus (bench/rt_thread.py; robot in its own process
+only: the in-process virtual bus has no socket for the core's ``FrameIo``,
+the keys are then null): frames drained and torques sent by ``FrameIo`` on
+the udp_multicast sockets, the IMU's pty read by the loop thread, no Python
+in the period; a Python thread beats, reads the ring and the events every
+20 ms (its CPU reported apart: outside the period). ``rt_miss_rate``
+(``--seconds`` driving a 1 m circle by velocity command),
+``rt_miss_rate_gil_hog`` and ``rt_p99_jitter_us_gil_hog`` (``--phase-s``
+with the same GIL hog in this process, bench/gil_hog.py), ``rt_cpu_share``
+(the loop thread), ``rt_cycle_us`` (drain to torques sent, mean); ratios:
+each miss rate over RtLoop's plain one (target <= 1.2x) and the bare
+timer's (<= 1.5x), the hog's p99 jitter over the bare timer's (<= 1.5x),
+``rt_cpu_share`` above the bare timer's plus the transport floor (target
+<= +0.02). ``--no-rt-thread`` skips it.
+
 Measured (``--seconds 40 --phase-s 15``, robot in its own process, 2-core
 host shared with other work), two runs: plain misses 0.118 / 0.483 %, bare
 timer 0.057 / 0.040 %; ``miss_rate_dump`` 0.192 / 0.460 % (1.63x / 0.95x
@@ -368,7 +385,14 @@ def _keep_driving(sup: Any) -> str:
     if state is State.FAULT_STOP:
         sup.wait_for_state(State.FAULT, 10.0)
     if sup.state is State.FAULT:
-        sup.reset()
+        # a reset is refused while the robot rolls on after a category 0 stop
+        end = time.monotonic() + 10.0
+        while sup.loop.moving_s() is not None and time.monotonic() < end:
+            time.sleep(0.05)
+        try:
+            sup.reset()
+        except Exception:  # noqa: BLE001 - still rolling: the phase is measured as it is
+            return state.value
         end = time.monotonic() + 10.0
         while not heard_from(sup) and time.monotonic() < end:
             time.sleep(0.05)
@@ -465,35 +489,15 @@ def _telemetry_phase(sup: Any, phase_s: float) -> dict[str, Any]:
 
 
 def _gil_hog_phase(sup: Any, phase_s: float) -> dict[str, Any]:
-    """A thread of the daemon's process that, every 100 ms, holds the GIL
-    for 50 ms in one C call (libc usleep through ctypes.PyDLL, which keeps
-    the GIL) and spends the rest in a pure-Python busy loop."""
-    import ctypes
-    import threading
+    """The GIL hog (bench/gil_hog.py) in the daemon's process for ``phase_s``."""
+    from gil_hog import GilHog
 
-    usleep = ctypes.PyDLL(None).usleep
-    usleep.argtypes = [ctypes.c_uint]
-    stop = threading.Event()
-    holds = [0]
-
-    def hog() -> None:
-        x = 0
-        while not stop.is_set():
-            t0 = time.perf_counter()
-            usleep(50_000)
-            holds[0] += 1
-            while time.perf_counter() < t0 + 0.1:
-                x += 1
-
-    t = threading.Thread(target=hog, name="bench-gil-hog", daemon=True)
     state_before = _keep_driving(sup)
     start = _window(sup)
-    t.start()
-    time.sleep(phase_s)
-    stop.set()
-    t.join()
+    with GilHog() as hog:
+        time.sleep(phase_s)
     row = _window_end(sup, start)
-    row["gil_holds_50ms"] = holds[0]
+    row["gil_holds_50ms"] = hog.holds
     row["state_before"] = state_before
     return row
 
@@ -515,6 +519,59 @@ def _phases(sup: Any, phase_s: float) -> dict[str, Any]:
     out["gil_hog"] = _gil_hog_phase(sup, phase_s)
     out["dump_in_thread"] = _dump_phase(sup, in_child=False)
     return out
+
+
+def _rt_thread(args: argparse.Namespace, cfg: Any, separate: bool) -> dict[str, Any]:
+    """RtLoop's own thread on the daemon's configuration, robot and bus
+    (bench/rt_thread.py), after the daemon closed and with the sleep loop
+    beside it as beside the daemon: --seconds driving, then --phase-s under
+    the GIL hog. Only where FrameIo has a socket (the robot in its own
+    process): the in-process virtual bus has none."""
+    if args.no_rt_thread:
+        return {"skipped": "--no-rt-thread"}
+    if not separate:
+        return {"skipped": "robot in process: the virtual bus has no socket for FrameIo"}
+    import rt_thread
+
+    sleeper = subprocess.Popen([sys.executable, "-c", _SLEEP_LOOP, str(args.rate),
+                                str(args.seconds + args.phase_s + 1.0)],
+                               stdout=subprocess.PIPE, text=True)
+    try:
+        return rt_thread.measure(cfg, args.seconds, args.phase_s)
+    except (RuntimeError, OSError) as exc:
+        return {"skipped": f"RtLoop did not run: {exc}"}
+    finally:
+        sleeper.communicate(timeout=args.seconds + args.phase_s + 60)
+
+
+def _rt_keys(rt: dict[str, Any], bare: dict[str, Any],
+             transport: dict[str, Any] | None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The rt_* keys and their ratios: each miss rate over RtLoop's plain
+    one (target <= 1.2x) and the bare timer's (<= 1.5x), the GIL hog's p99
+    jitter over the bare timer's (<= 1.5x), the loop thread's CPU share
+    above the bare timer's plus the transport floor (target <= 0.02)."""
+    plain, hog = rt.get("plain"), rt.get("gil_hog")
+    keys: dict[str, Any] = {
+        "rt_miss_rate": None if plain is None else plain["miss_rate"],
+        "rt_miss_rate_gil_hog": None if hog is None else hog["miss_rate"],
+        "rt_p99_jitter_us_gil_hog": None if hog is None else hog["p99_jitter_us"],
+        "rt_cpu_share": None if plain is None else plain["cpu_share"],
+        "rt_cycle_us": None if plain is None else plain["cycle_us"],
+    }
+    ratios: dict[str, Any] = {}
+    if plain is not None:
+        ratios["rt_miss_rate"] = {"over_rt_plain": 1.0,
+                                  "over_bare_timer": _over(plain["miss_rate"], bare["miss_rate"])}
+        floor = bare["cpu_share"] + (0.0 if transport is None else transport["cpu_share"])
+        ratios["rt_cpu_share"] = {"above_floor": plain["cpu_share"] - floor, "floor": floor}
+    if plain is not None and hog is not None:
+        ratios["rt_miss_rate_gil_hog"] = {
+            "over_rt_plain": _over(hog["miss_rate"], plain["miss_rate"]),
+            "over_bare_timer": _over(hog["miss_rate"], bare["miss_rate"])}
+        ratios["rt_p99_jitter_us_gil_hog"] = {
+            "over_rt_plain": _over(hog["p99_jitter_us"], plain["p99_jitter_us"]),
+            "over_bare_timer": _over(hog["p99_jitter_us"], bare["p99"])}
+    return keys, ratios
 
 
 def _transport_floor(args: argparse.Namespace) -> dict[str, Any]:
@@ -697,6 +754,7 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
             fixes.close()
         sup.close()
         try:
+            rt = _rt_thread(args, cfg, separate)
             # The machine's floor under the background the daemon had: the
             # robot still stepping its plant and the sleep loop beside it.
             sleeper = subprocess.Popen([sys.executable, "-c", _SLEEP_LOOP, str(args.rate),
@@ -738,6 +796,8 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         return {"over_daemon": _over(v, plain), "over_bare_timer": _over(v, floor)}
 
     ratios = {k: None if v is None else against(k, v) for k, v in issue_keys.items()}
+    rt_keys, rt_ratios = _rt_keys(rt, bare, transport)
+    ratios.update(rt_ratios)
     return {
         "p99_jitter_us": stats.period_jitter_p99_us,
         "miss_rate": miss_rate,
@@ -757,8 +817,10 @@ def bench(args: argparse.Namespace) -> dict[str, Any]:
         # the whole period, wake-up to the torques sent, mean [us]
         "cycle_us": cycle_us,
         **issue_keys,
+        **rt_keys,
         "ratios": ratios,
         "details": {
+            "rt_thread": rt,
             "phases": phases,
             "seconds": wall, "rate_hz": args.rate, "cycles": cycles,
             "encoder_period_s": args.encoder_period_s,
@@ -815,6 +877,9 @@ def main() -> int:
                         "(each measured until written), every live channel subscribed with "
                         "metrics scraped at 5 Hz for S seconds, a GIL hog for S seconds "
                         "(0 = skip; the keys are then null)")
+    p.add_argument("--no-rt-thread", action="store_true",
+                   help="skip RtLoop's own thread (bench/rt_thread.py), measured after the "
+                        "daemon for --seconds and under the GIL hog for --phase-s")
     p.add_argument("--in-process", action="store_true",
                    help="robot in this process on the virtual bus (no netns)")
     p.add_argument("--no-netns", action="store_true", help=argparse.SUPPRESS)
@@ -904,9 +969,35 @@ def main() -> int:
               f"max {ph['max_jitter_us']:.0f} us; {ph['state_before']} -> {ph['state']}{extra}"
               + (f"; FAULTED: {ph['fault']}" if ph["fault"] else ""))
     for k, r in res["ratios"].items():
-        if r is not None:
+        if r is not None and "over_daemon" in r:
             print(f"    {k}: {times(r['over_daemon'])} the daemon's plain figure, "
                   f"{times(r['over_bare_timer'])} the bare timer's")
+    rt = d["rt_thread"]
+    if "skipped" in rt:
+        print(f"  RtLoop thread  : skipped ({rt['skipped']})")
+    else:
+        for name in ("plain", "gil_hog"):
+            w = rt[name]
+            if w is None:
+                continue
+            print(f"  RtLoop {name:8s}: {w['seconds']:.1f} s, misses {w['miss_rate'] * 100:.3f} % "
+                  f"({w['overruns']} of {w['cycles']}), jitter p99 {w['p99_jitter_us']:.0f} us, "
+                  f"max {w['max_jitter_us']:.0f} us; loop thread CPU {w['cpu_share'] * 100:.2f} "
+                  f"%, cycle (drain to sent) {w['cycle_us']:.1f} us mean, "
+                  f"{w['busy_max_us']:.0f} us max; supervisor thread (beat, ring, events; "
+                  f"outside the period) {w['supervisor_cpu_share'] * 100:.2f} %; {w['state']}")
+        print(f"    ({rt['transport']}; faults {len(rt['faults'])}; ring rows read "
+              f"{rt['ring_rows_read']}; state at end {rt['state_at_end']})")
+        for k in ("rt_miss_rate", "rt_miss_rate_gil_hog", "rt_p99_jitter_us_gil_hog"):
+            r = res["ratios"].get(k)
+            if r is not None:
+                print(f"    {k}: {times(r['over_rt_plain'])} RtLoop's plain figure (target "
+                      f"<= 1.2x), {times(r['over_bare_timer'])} the bare timer's (<= 1.5x)")
+        c = res["ratios"].get("rt_cpu_share")
+        if c is not None:
+            print(f"    rt_cpu_share: {res['rt_cpu_share'] * 100:.2f} % against the floor "
+                  f"(bare timer + transport) {c['floor'] * 100:.2f} %: "
+                  f"{c['above_floor'] * 100:+.2f} % of a core (target <= +2 %)")
     if d["realtime_denied"]:
         print(f"  not granted: {'; '.join(d['realtime_denied'])}")
     if args.json:

@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 BENCH = Path(__file__).resolve().parents[2] / "bench" / "loop.py"
 
 
@@ -53,3 +55,34 @@ def test_loop_bench_json_has_the_bare_timer_floor_and_ratios(tmp_path):
         assert phases[which]["rows"] > 500 and phases[which]["bytes"] > 0
     assert phases["gil_hog"]["gil_holds_50ms"] >= 1
     assert phases["telemetry"]["client"]["scrapes"] >= 1
+    # RtLoop's thread needs FrameIo on a socket: the in-process bus has none
+    assert "socket" in doc["details"]["rt_thread"]["skipped"]
+    for key in ("rt_miss_rate", "rt_miss_rate_gil_hog", "rt_p99_jitter_us_gil_hog",
+                "rt_cpu_share", "rt_cycle_us"):
+        assert doc[key] is None, key
+
+
+def test_rt_thread_bench_measures_rtloops_own_thread(tmp_path):
+    """bench/rt_thread.py on its own: RtLoop's thread on the udp_multicast
+    bus to a virtual robot process in a private network namespace, plain
+    and under the GIL hog (shape, not timing)."""
+    from firmware_io.netns import unshare_available
+
+    ok, reason = unshare_available()
+    if not ok:
+        pytest.skip(f"no private network namespace: {reason}")
+    out = tmp_path / "rt.json"
+    p = subprocess.run([sys.executable, str(BENCH.with_name("rt_thread.py")), "--seconds", "1",
+                        "--hog-s", "0.5", "--realtime-priority", "0", "--json", str(out)],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert p.returncode == 0, p.stdout + p.stderr
+    doc = json.loads(out.read_text())
+    plain, hog = doc["plain"], doc["gil_hog"]
+    # periods of 1 ms for 1 s and 0.5 s; a loaded machine without SCHED_FIFO
+    # skips some (counted apart), so only their order of magnitude
+    assert plain["cycles"] >= 300 and hog["cycles"] >= 150
+    assert hog["gil_holds_50ms"] >= 1
+    for w in (plain, hog):
+        assert 0 < w["cpu_share"] < 1 and w["cycle_us"] > 0 and 0 <= w["miss_rate"] <= 1
+    assert doc["ring_rows_read"] > 500  # the supervisor's thread read the ring
+    assert "FrameIo" in doc["transport"] and "rt plain" in p.stdout
