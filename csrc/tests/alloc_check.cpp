@@ -425,6 +425,12 @@ int main() {
         RtCommand c = cmd(RtCommandKind::kTauScale, t);
         c.value = 0.5;
         rt.command(c);
+        c = cmd(RtCommandKind::kTauMax, t);  // set_gains' tau_max under the derate
+        c.value = phase % 2 ? 4.0 : 5.0;
+        rt.command(c);
+        c = cmd(RtCommandKind::kImuFd, t);  // the IMU handed over again (none here)
+        c.fd = -1;
+        rt.command(c);
       }
       if (phase == 4 && k > 500) beat = false;  // the supervisor goes silent
       const bool on_time = !(phase == 6 && k > 800);  // an overrun streak
