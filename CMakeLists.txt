@@ -87,6 +87,7 @@ set_source_files_properties(csrc/src/core/governor.cpp csrc/src/core/estimator.c
   csrc/src/core/compensation.cpp
   csrc/src/core/cycle.cpp
   csrc/src/core/cia402_link.cpp
+  csrc/src/core/rt_loop.cpp
   PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 if(SKBUILD)
@@ -102,7 +103,8 @@ if(SKBUILD)
     csrc/bindings/cycle.cpp
     csrc/bindings/sim.cpp
     csrc/bindings/io.cpp
-    csrc/bindings/drive_link.cpp)
+    csrc/bindings/drive_link.cpp
+    csrc/bindings/rt_loop.cpp)
   set_target_properties(slipd_core_ext PROPERTIES OUTPUT_NAME slipd_core)
   target_link_libraries(slipd_core_ext PRIVATE slipd_sim)
   target_compile_definitions(slipd_core_ext PRIVATE SLIPD_VERSION="${PROJECT_VERSION}")

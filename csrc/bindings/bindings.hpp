@@ -11,3 +11,11 @@ void bind_timer(pybind11::module_& m);
 void bind_cycle(pybind11::module_& m);
 void bind_sim(pybind11::module_& m);
 void bind_io(pybind11::module_& m);
+void bind_drive_link(pybind11::module_& m);
+void bind_rt_loop(pybind11::module_& m);
+
+namespace slipd {
+class Cycle;
+}
+// The core Cycle of a slipd_core.Cycle object (TypeError for anything else).
+slipd::Cycle& cycle_of(const pybind11::handle& cycle);

@@ -13,6 +13,8 @@ namespace py = pybind11;
 using namespace slipd;
 using namespace slipd::bindings;
 
+slipd::Cycle& cycle_of(const py::handle& cycle) { return *cycle.cast<PyCycle&>().cycle; }
+
 void bind_cycle(py::module_& m) {
   // -- one control period in the core (cycle.hpp) --------------------------------
   params_class(m, "CompensationParams",

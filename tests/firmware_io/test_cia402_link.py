@@ -18,7 +18,6 @@ from collections.abc import Iterator
 import can
 import numpy as np
 import pytest
-from slipd_core import FEEDBACK_COLUMNS, Cia402Link
 
 from firmware_io.cia402 import codec
 from firmware_io.cia402.client import Cia402Axis, Cia402Node, Cia402Settings
@@ -27,6 +26,7 @@ from firmware_io.cia402.network import Cia402Network
 from firmware_io.clock import SimClock
 from firmware_io.poller import BusPoller
 from hil.cia402 import VirtualCia402Node
+from slipd_core import FEEDBACK_COLUMNS, Cia402Link
 
 GEAR, RADIUS, CPR = 20.0, 0.0625, 8192
 COL = {n: i for i, n in enumerate(FEEDBACK_COLUMNS)}
