@@ -663,7 +663,7 @@ CIA402_DRIVES = {"protocol": "cia402", "left_node_id": 1, "right_node_id": 2,
 
 
 def _config(channel: str, interface: str, imu: str, state: str, args: argparse.Namespace,
-            drives: str) -> Any:
+            drives: str = "odrive") -> Any:
     from slipd import config
 
     return config.from_dict({
@@ -681,7 +681,7 @@ def _config(channel: str, interface: str, imu: str, state: str, args: argparse.N
 
 
 class _RobotProcess:
-    def __init__(self, encoder_period_s: float, imu_link: str, drives: str) -> None:
+    def __init__(self, encoder_period_s: float, imu_link: str, drives: str = "odrive") -> None:
         self.p = subprocess.Popen(
             [str(Path(sys.executable).with_name("slipd")), "virtual-robot", "--floor", "floor-a",
              "--can-interface", "udp_multicast", "--can-channel", GROUP,

@@ -54,6 +54,10 @@ class _TeeLink:
         self._shadow.feed(arb, data, ext, rtr, err, now)
         return bool(self._real.consume(arb, data, ext, rtr, err, now))
 
+    def feed(self, arb: int, data: bytes, ext: bool, rtr: bool, err: bool, now: float) -> None:
+        self._shadow.feed(arb, data, ext, rtr, err, now)
+        self._real.feed(arb, data, ext, rtr, err, now)
+
     def __getattr__(self, name: str) -> Any:
         return getattr(self._real, name)
 
