@@ -54,10 +54,17 @@ class _Finder:
     in tests/ (functions, classes, modules, script paths) once each."""
 
     def __init__(self) -> None:
-        self.seen: dict[int, bool] = {}
+        self.seen: dict[Any, bool] = {}
+        # What an id() key names stays alive while it is a key: a freed
+        # object's id is reused, and a stale verdict under it would make the
+        # classification depend on memory layout (and so differ between
+        # xdist workers, which must all collect alike).
+        self._alive: list[Any] = []
 
     def obj(self, o: Any) -> bool:
-        key = id(o)
+        key: Any = ("path", str(o)) if isinstance(o, Path) else id(o)
+        if not isinstance(o, Path):
+            self._alive.append(o)
         if key in self.seen:
             return self.seen[key]
         self.seen[key] = False  # a cycle counts as "not (yet) found"
@@ -104,7 +111,10 @@ class _Finder:
                             if isinstance(k, str) and k.endswith(".py") and "/" not in k
                             for d in (ROOT / "bench", TESTS)):
                 return True
-            for n in names:
+            # In the code's own order, never a set's: a cycle is memoised as
+            # not found, so the walk's order must not depend on the hash seed
+            # (each xdist worker has its own, and all must collect alike).
+            for n in dict.fromkeys(c.co_names):
                 v = glb.get(n)
                 if v is None:
                     continue
