@@ -412,8 +412,9 @@ class Telemetry:
 # -- the Cycle's limiter and traction estimator, as the supervisor reads them ----
 
 class CycleLimiter:
-    """The torque limiter inside the loop's :class:`slipd_core.Cycle`, with
-    the attributes of :class:`slipd.safety.TorqueLimiter` the supervisor uses."""
+    """The torque limiter inside the loop's :class:`slipd_core.Cycle`: its
+    limit [N m] (set by the health derate and by gains) and whether the last
+    period was limited, as the supervisor reads them."""
 
     __slots__ = ("_cycle",)
 

@@ -214,7 +214,7 @@ class Supervisor:
         self._last_checkpoint_s: float | None = None
         self._next_checkpoint_s = math.inf
         self._checkpoints = 0
-        # The traction map (issue 13): measured grip by floor position; the
+        # The traction map: measured grip by floor position; the
         # housekeeping records it, plans brake on it, checkpoints keep it.
         gcfg = cfg.governor
         self.traction_map = (TractionMap(gcfg.map_cell_m, gcfg.map_memory_s)
@@ -245,7 +245,7 @@ class Supervisor:
         # When reset or clear-errors last told the drives to clear their errors.
         self._cleared_at: float | None = None
         # Recordings are encoded and written on a worker thread (inline in
-        # lockstep); the live view and the metrics endpoint (issue 15) read
+        # lockstep); the live view and the metrics endpoint read
         # the recorder's ring buffer from their own threads.
         self._rec_worker = RecordingWorker(inline=self.lockstep)
         # Off the loop's process (slipd.telemetry.dump_writer) when running;
@@ -1022,7 +1022,7 @@ class Supervisor:
         self._check_followable(kind, grid, s_m, traj.path.length_m, limits)
         self._check_start_pose(kind, grid[0], pose)
         governor = None
-        if self.cfg.governor.enabled:  # issue 6: time-scaled to the grip, online
+        if self.cfg.governor.enabled:  # time-scaled to the grip, online
             # The governor's law (slipd.governor), run in the C++ core.
             from slipd.governor import CoreGovernor
 
@@ -1834,7 +1834,7 @@ class Supervisor:
                 "accel_limit_mps2": _finite_or_none(o.accel_limit_mps2),
                 "decel_limit_mps2": _finite_or_none(o.decel_limit_mps2),
                 "stopping": bool(gov.stopping), "done": bool(o.done),
-                # grip before slip (issue 13): the bound braking is planned
+                # grip before slip: the bound braking is planned
                 # from, the grip the floor has shown, the probes
                 "mu_lcb": _finite_or_none(o.mu_lcb), "mu_shown": float(o.mu_shown),
                 "probing": bool(o.probing), "probes": int(o.probes),

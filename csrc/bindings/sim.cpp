@@ -124,7 +124,7 @@ void bind_sim(py::module_& m) {
                SLIPD_FIELD(TractionPlantParams, substep_s),
                SLIPD_FIELD(TractionPlantParams, floor));
   py::class_<TractionPlant, Plant>(m, "TractionPlant",
-                                   "Wheel inertia + Burckhardt contact + rigid body (BRIEF s.3)")
+                                   "Wheel inertia + Burckhardt contact + rigid body")
       .def(py::init([](const TractionPlantParams& p) {
         if (Check c = validate_robot(p.robot); !c.ok) raise_check("robot parameter", c);
         if (!(p.robot.wheel_inertia_kg_m2 > 0))
