@@ -35,7 +35,9 @@ on dry-trapezoid, worst case, configured model), ``worst_dry_mu_hat_ratio``
 should finish), ``identify_worst_rel_error`` (worst relative error of an
 identified wheel inertia, friction, mass or yaw inertia over the cases;
 ``identify_rel_errors`` has it per group: ``inertia_mass`` and
-``friction``), ``identified_hil_bounds_hold`` (every governed row with the
+``friction``), ``identify_targets_hold`` (each group within its own bound,
+``IDENTIFY_BOUNDS``: 0.10 for inertia and mass, 0.25 for friction; None
+without identifications), ``identified_hil_bounds_hold`` (every governed row with the
 identified model within its scenario's HIL bound, ``HIL_BOUNDS``: overshoot
 and final error, no fault; None without identified rows) with the rows that
 miss it in ``identified_hil_failures``.
@@ -104,6 +106,8 @@ HIL_BOUNDS: dict[str, tuple[float, float]] = {
     "dry-trapezoid": (0.03, 0.03),
 }
 _END_MARGIN_S = 10.0
+# What identification must reach, per parameter group (worst relative error).
+IDENTIFY_BOUNDS: dict[str, float] = {"inertia_mass": 0.10, "friction": 0.25}
 
 
 def _limits_section(lim: Any) -> dict[str, float]:
@@ -261,14 +265,17 @@ def summarise(rows: list[dict[str, Any]], idents: list[dict[str, Any]]) -> dict[
                 for r in rows if r["model"] == "identified" and r["governed"]
                 for why in hil_bound_misses(r)]
     identified = any(r["model"] == "identified" for r in rows)
+    groups = {"inertia_mass": worst(inertia_mass), "friction": worst(friction)}
+    targets = (all(v is not None and v <= IDENTIFY_BOUNDS[k] for k, v in groups.items())
+               if idents else None)
 
     return {
         "worst_dry_probe_cost": worst(probe),
         "worst_dry_mu_hat_ratio": worst(dry, min),
         "false_faults": sum(1 for r in rows if r["fault"] is not None),
         "identify_worst_rel_error": worst(inertia_mass + friction),
-        "identify_rel_errors": {"inertia_mass": worst(inertia_mass),
-                                "friction": worst(friction)},
+        "identify_rel_errors": groups,
+        "identify_targets_hold": targets,
         "identify_refused": [i["case"] for i in idents if i["refused"]],
         "identified_hil_bounds_hold": (not failures) if identified else None,
         "identified_hil_failures": failures,
@@ -364,7 +371,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         json.dump(_finite(doc), f, indent=2)
         f.write("\n")
     for k in ("worst_dry_probe_cost", "worst_dry_mu_hat_ratio", "false_faults",
-              "identify_worst_rel_error", "identify_rel_errors", "identified_hil_bounds_hold",
+              "identify_worst_rel_error", "identify_rel_errors", "identify_targets_hold",
+              "identified_hil_bounds_hold",
               "identified_hil_failures"):
         print(f"{k}: {summary[k]}")
     print(f"{len(rows)} runs, {len(idents)} identifications in {doc['wall_s']} s")

@@ -351,7 +351,12 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
       // nothing raises the bound above brake_margin of it (the observed force
       // reads high right after a slide).
       const double peak = finite(mu_used) ? mu_used : mu_b;
-      cap_ = p.brake_margin * peak;
+      // A slide lowers the ceiling, never raises it while it holds: the
+      // force a sliding wheel reads grows as the wheel spins up or down apart
+      // from the body (wheel inertia off the model), and the slide's first
+      // reading is the floor's.
+      const double cap = p.brake_margin * peak;
+      if (cap < cap_) cap_ = cap;
       cap_dist_ = 0.0;
       shown_dist_ = 0.0;
     } else if (finite(mu_used)) {

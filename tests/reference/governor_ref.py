@@ -291,7 +291,13 @@ class ReferenceGovernor:
                 # grip_hold_m nothing raises the bound above brake_margin of it
                 # (the observed force reads high right after a slide).
                 peak = mu_used if math.isfinite(mu_used) else mu_b
-                self._cap = p.brake_margin * peak
+                # A slide lowers the ceiling, never raises it while it holds:
+                # the force a sliding wheel reads grows as the wheel spins up
+                # or down apart from the body (wheel inertia off the model),
+                # and the slide's first reading is the floor's.
+                cap = p.brake_margin * peak
+                if cap < self._cap:
+                    self._cap = cap
                 self._cap_dist = 0.0
                 self._shown_dist = 0.0
             elif math.isfinite(mu_used):
