@@ -489,3 +489,46 @@ def test_a_slide_during_a_probe_does_not_hold_the_speed(worst):
     assert rows[-1][0] <= rows_clean[-1][0] + 0.05, (rows[-1][0], rows_clean[-1][0])
     assert pair.py.output.done
     worst[0] = max(worst[0], pair.worst)
+
+
+def _cruise(pair, steps, mu_used, sliding):
+    o = pair.py.output
+    for _ in range(steps):
+        o = pair.update(DT, o.ref[0], o.ref[1], o.ref[3], 1.2, 0.0, mu_used, sliding)
+    return o
+
+
+def test_a_second_slide_below_the_grip_shown_counts(worst):
+    """One slide at less force than the grip just shown is a release's and
+    changes nothing; a second within grip_hold_m says the grip shown was not
+    the floor's: the bound drops to what the slide allows (at least
+    mu_assured). A wheel inertia 2.5x the configured one read 0.077 of grip
+    on a 0.05 floor while the wheels spun down, and its slides at 0.02-0.03
+    were all taken for releases: 0.48 m past the goal."""
+    traj = trajectory.line(6.0, trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0))
+    params = GovernorParams()
+    pair = Pair(traj, params=params)
+    _cruise(pair, 1500, 0.1, False)  # up to speed, the floor showing 0.1
+    assert pair.py.output.mu_lcb == pytest.approx(0.1)
+    assert _cruise(pair, 50, 0.02, True).mu_lcb == pytest.approx(0.1)  # a release
+    assert _cruise(pair, 50, 0.02, False).mu_lcb == pytest.approx(0.1)
+    o = _cruise(pair, 50, 0.02, True)  # the second, 0.1 m later
+    assert o.mu_lcb == pytest.approx(params.mu_assured)
+    worst[0] = max(worst[0], pair.worst)
+
+
+def test_a_slide_lowers_the_ceiling_and_never_raises_it(worst):
+    """The ceiling a slide puts on the grip shown is its lowest reading while
+    it holds: with the wheel inertia 0.4x the configured one the force a
+    sliding wheel read grew from 0.052 to 0.077 through the slide, and the
+    last reading set the ceiling (0.061 on a 0.05 floor, 29 mm past the
+    goal on ice-tail)."""
+    traj = trajectory.line(6.0, trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0))
+    params = GovernorParams(mu_assured=0.01)
+    pair = Pair(traj, params=params)
+    _cruise(pair, 1500, 0.04, False)
+    _cruise(pair, 30, 0.05, True)  # the slide reads 0.05, then 0.08
+    _cruise(pair, 30, 0.08, True)
+    o = _cruise(pair, 100, 0.08, False)  # the force reads high after it
+    assert o.mu_lcb == pytest.approx(params.brake_margin * 0.05)
+    worst[0] = max(worst[0], pair.worst)

@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 BENCH = Path(__file__).resolve().parents[2] / "bench" / "robustness.py"
 ROW_KEYS = {"case", "scenario", "controller", "model", "governed", "rms_error_m",
             "final_error_m", "overshoot_m", "time_to_goal_s", "time_vs_ungoverned",
@@ -48,13 +50,18 @@ def test_quick_matrix_json_shape(tmp_path: Path) -> None:
     assert doc["identified_hil_bounds_hold"] == (not doc["identified_hil_failures"])
 
 
-def test_hil_bound_verdict_names_each_miss() -> None:
+def _bench():
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("robustness_bench", BENCH)
     assert spec is not None and spec.loader is not None
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
+    return bench
+
+
+def test_hil_bound_verdict_names_each_miss() -> None:
+    bench = _bench()
     row = {"case": "mass x1.3", "scenario": "ice-tail", "controller": "nn",
            "model": "identified", "governed": True, "fault": None, "overshoot_m": 0.01,
            "final_error_m": 0.002, "time_to_goal_s": 7.0, "mu_hat_final": 0.05,
@@ -80,3 +87,28 @@ def test_unknown_case_one_line(tmp_path: Path) -> None:
                           timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "unknown case 'nope'" in proc.stderr
+
+
+def test_identify_targets_judged_per_group() -> None:
+    """Inertia and mass against 0.10, friction against 0.25: 0.15 of viscous
+    friction holds, 0.11 of the mass does not."""
+    bench = _bench()
+    ident = {"case": "c", "refused": None, "robot": {},
+             "errors": {"wheel_inertia_left": 0.05, "mass": 0.067, "wheel_viscous_left": 0.15}}
+    s = bench.summarise([], [ident])
+    assert s["identify_rel_errors"] == {"inertia_mass": 0.067, "friction": 0.15}
+    assert s["identify_targets_hold"] is True
+    worse = {**ident, "errors": {**ident["errors"], "mass": 0.11}}
+    assert bench.summarise([], [worse])["identify_targets_hold"] is False
+    assert bench.summarise([], [])["identify_targets_hold"] is None
+
+
+@pytest.mark.parametrize("case", ["wheel_inertia x2.5", "wheel_inertia x0.4"])
+def test_ice_tail_with_the_wheel_inertia_off_stops_at_the_goal(case: str) -> None:
+    """The matrix's ice-tail row, configured (wrong) wheel inertia, governed:
+    no fault and within the HIL bound (20 mm overshoot, 30 mm final). Were:
+    x2.5 TRACKING_ERROR 0.669 m past the goal (the probe read 0.096 of grip
+    on the 0.05 ice), x0.4 29 mm past it."""
+    row = _bench().run_one(case, "ice-tail", "nn", "configured", True, None)
+    assert row["fault"] is None
+    assert row["overshoot_m"] <= 0.02 and row["final_error_m"] <= 0.03, row
