@@ -96,14 +96,18 @@ SAMPLE_PERIOD_S = 0.01
 # Each scenario's HIL bound (overshoot past the goal, final true error from
 # it, both [m]; and no fault), as the lockstep tests hold the matched robot
 # to: ice-tail tests/supervisor/test_hil_ice_tail.py, floor-c rush
-# test_hil_governor.py, ice-patch's final error test_hil_tracking.py; the
-# dry lines the governed-goal bound of test_hil_governor.py.
-HIL_BOUNDS: dict[str, tuple[float, float]] = {
+# test_hil_governor.py, ice-patch's final error test_hil_tracking.py; floor-a
+# the governed-goal bound of test_hil_governor.py. dry-trapezoid's HIL test
+# (test_hil_model_error_slides.py) holds the final position within 0.03 m
+# and bounds no overshoot (None): the controller overshoots a 3 m/s^2
+# trapezoid without a jerk limit by 22 mm on the matched plant, governed or
+# not.
+HIL_BOUNDS: dict[str, tuple[float | None, float]] = {
     "floor-a": (0.03, 0.03),
     "ice-patch": (0.03, 0.010),
     "ice-tail": (0.02, 0.03),
     "floor-c-rush": (0.03, 0.03),
-    "dry-trapezoid": (0.03, 0.03),
+    "dry-trapezoid": (None, 0.03),
 }
 _END_MARGIN_S = 10.0
 # What identification must reach, per parameter group (worst relative error).
@@ -288,7 +292,7 @@ def hil_bound_misses(row: dict[str, Any]) -> list[str]:
     out = []
     if row["fault"] is not None:
         out.append(f"fault {row['fault']}")
-    if row["overshoot_m"] > overshoot_max:
+    if overshoot_max is not None and row["overshoot_m"] > overshoot_max:
         out.append(f"overshoot {row['overshoot_m']:.3f} m > {overshoot_max} m")
     if row["final_error_m"] > final_max:
         out.append(f"final error {row['final_error_m']:.3f} m > {final_max} m")
