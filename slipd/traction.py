@@ -60,13 +60,8 @@ that response stays under ``grip_gain_noise_m``, bounded by
 for 0.5 s. ``mu_shown`` is the torque balance's force (measured wheel
 acceleration: no observer lag) plus bias plus ``k`` times the part of the
 force the bias has not absorbed yet, over N, filtered with
-``grip_filter_tau_s``; or, when smaller, the same force corrected by ``k_I``
-times the wheel-inertia term alone, ``k_I`` the same fit on the inertia
-sensitivity's distance, bounded to ``-e/(1 - e) .. e`` with ``e =
-slide_inertia_error`` (a wheel spinning down apart from the body on ice
-moves only that term, which ``k`` on the whole force misreads); a wheel
-meeting the slide condition shows its force as read when that is smaller
-still, and a wheel slipping on ice shows the small force its torque
+``grip_filter_tau_s``; a wheel meeting the slide condition shows its force
+as read, and a wheel slipping on ice shows the small force its torque
 balance leaves (the torque goes into the wheel's own deceleration), never
 its rim's deceleration as grip. ``mu_obs``, ``mu_hat`` and the slide test
 do not use ``k``.

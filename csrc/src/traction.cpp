@@ -115,7 +115,6 @@ void TractionEstimator::reset(std::optional<double> x_m, std::optional<double> y
   sens_b_ = {{0.0, 0.0}};
   model_err_ = 0.0;
   gain_p_ = gain_q_ = gain_ = 0.0;
-  igain_p_ = igain_q_ = igain_ = 0.0;
   gsens_s_ = gsens_v_ = gsens_b_ = 0.0;
   quiet_s_ = kGainQuietS;  // no slide yet: learning may start with the first motion
   k_dt_ = -1.0;
@@ -259,19 +258,6 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
       const double g = gain_q_ / (gain_p_ + noise * noise);
       const double lim = p.grip_gain_max;
       gain_ = g > lim ? lim : (g < -lim ? -lim : g);
-      // ... and as the wheel inertia alone (r_s = k_I sens_s[0]): on a line
-      // in grip the two fits are the same model, but a wheel spinning down
-      // or up apart from the body (slip building on ice) moves its inertia
-      // term alone, which the gain on the whole force misreads. Bounded by
-      // the inertia the slide test tolerates, (1 - e_I)..1/(1 - e_I) of the
-      // configured one.
-      const double s_i = sens_s_[0];
-      igain_p_ += s_i * s_i - k_gain * igain_p_;
-      igain_q_ += s_i * r_s - k_gain * igain_q_;
-      const double gi = igain_q_ / (igain_p_ + noise * noise);
-      const double e_i = p.slide_inertia_error;
-      const double lo = e_i < 1.0 ? -e_i / (1.0 - e_i) : -HUGE_VAL;  // e_I = 1: no bound
-      igain_ = gi > e_i ? e_i : (gi < lo ? lo : gi);
     }
     sig += 3.0 * wp * gap * r_s;
     v += 3.0 * wp * wp * gap * r_s;
@@ -330,10 +316,6 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
   // body's acceleration (a locked wheel on ice decelerates its rim, not the
   // body, so ice stays ice).
   const double shown_corr = 0.5 * gain_ * (g_in + gsens_b_);
-  // The grip shown is a lower bound (braking is planned from it): of the two
-  // readings of the fixes' innovations, the gain on the whole force and the
-  // wheel inertia alone, the smaller force counts.
-  const double shown_corr_i = 0.5 * igain_ * sens_b_[0];
   bool quiet = true;
   for (int i = 0; i < 2; ++i) {
     const double f = f_wheel[i] + bias[i];
@@ -359,10 +341,7 @@ bool TractionEstimator::update(double dt_s, double tau_l_nm, double tau_r_nm,
     slide_t_[i] = held;
     // A wheel whose slip the model does not explain shows its force as it
     // reads it.
-    const double f_g = f_body[i] + bias[i] + shown_corr;
-    const double f_i = f_body[i] + bias[i] + igain_ * inertia * alpha_[i] / r + shown_corr_i;
-    double f_shown = std::abs(f_i) < std::abs(f_g) ? f_i : f_g;
-    if (slide_now && std::abs(f) < std::abs(f_shown)) f_shown = f;
+    const double f_shown = slide_now ? f : f_body[i] + bias[i] + shown_corr;
     e.mu_shown[i] += k_g * (std::abs(f_shown) / normal_n_ - e.mu_shown[i]);
     if (slide_now) quiet = false;
     const bool sliding = slide_now && held >= p.slide_confirm_s;

@@ -73,10 +73,6 @@ class TractionEstimator:
         # ... whose regressor is the observer's error per unit gain error of
         # the torque balance's force (distance, speed, force bias).
         self._gsens_s = self._gsens_v = self._gsens_b = 0.0
-        # The same innovations read as a wheel-inertia error alone (regressor
-        # sens_s[0]): its sums and the estimate, bounded by the inertia the
-        # slide test tolerates.
-        self._igain_p = self._igain_q = self._igain = 0.0
         # Time since either wheel last met the slide condition [s] (none yet:
         # learning may start with the first motion).
         self._quiet_s = _GAIN_QUIET_S
@@ -234,19 +230,6 @@ class TractionEstimator:
                 g = self._gain_q / (self._gain_p + noise * noise)
                 lim = p.grip_gain_max
                 self._gain = lim if g > lim else (-lim if g < -lim else g)
-                # ... and as the wheel inertia alone (r_s = k_I sens_s[0]): on
-                # a line in grip the two fits are the same model, but a wheel
-                # spinning down or up apart from the body (slip building on
-                # ice) moves its inertia term alone, which the gain on the
-                # whole force misreads. Bounded by the inertia the slide test
-                # tolerates, (1 - e_I)..1/(1 - e_I) of the configured one.
-                s_i = sens_s[0]
-                self._igain_p += s_i * s_i - k_gain * self._igain_p
-                self._igain_q += s_i * r_s - k_gain * self._igain_q
-                gi = self._igain_q / (self._igain_p + noise * noise)
-                e_i = p.slide_inertia_error
-                lo = -e_i / (1.0 - e_i) if e_i < 1.0 else -math.inf
-                self._igain = e_i if gi > e_i else (lo if gi < lo else gi)
             sig += 3.0 * wp * gap * r_s
             v += 3.0 * wp * wp * gap * r_s
             self._bias_sum += wb * m * wp * wp * wp * gap * r_s
@@ -311,13 +294,6 @@ class TractionEstimator:
         # from the body's acceleration (a locked wheel on ice decelerates its
         # rim, not the body, so ice stays ice).
         shown_corr = 0.5 * self._gain * (g_in + self._gsens_b)
-        # The grip shown is a lower bound (braking is planned from it): of the
-        # two readings of the fixes' innovations, the gain on the whole force
-        # and the wheel inertia alone, the smaller force counts; a wheel
-        # meeting the slide condition shows its force as it reads it when
-        # that is smaller still.
-        igain = self._igain
-        shown_corr_i = 0.5 * igain * sens_b[0]
         quiet = True
         for i in (0, 1):
             f = f_wheel[i] + bias[i]
@@ -345,11 +321,9 @@ class TractionEstimator:
                          and slip_speed * f > 0.0 and mu_obs >= p.slide_min_mu)
             held = self._slide_t[i] + dt if slide_now else 0.0
             self._slide_t[i] = held
-            f_g = f_body[i] + bias[i] + shown_corr
-            f_i = f_body[i] + bias[i] + igain * inertia * self._alpha[i] / r + shown_corr_i
-            f_shown = f_i if abs(f_i) < abs(f_g) else f_g
-            if slide_now and abs(f) < abs(f_shown):
-                f_shown = f
+            # A wheel whose slip the model does not explain shows its force
+            # as it reads it.
+            f_shown = f if slide_now else f_body[i] + bias[i] + shown_corr
             e.mu_shown[i] += k_g * (abs(f_shown) / n_force - e.mu_shown[i])
             if slide_now:
                 quiet = False

@@ -156,9 +156,6 @@ class TractionEstimator {
   double model_err_ = 0.0;   // body speed error the model's tolerance allows [m/s]
   double gain_p_ = 0.0, gain_q_ = 0.0, gain_ = 0.0;  // learnt gain: its sums, the estimate
   double gsens_s_ = 0.0, gsens_v_ = 0.0, gsens_b_ = 0.0;  // its regressor (per unit gain)
-  // The same innovations read as a wheel-inertia error alone (regressor
-  // sens_s_[0]): its sums and the estimate, bounded by the tolerated inertia.
-  double igain_p_ = 0.0, igain_q_ = 0.0, igain_ = 0.0;
   double quiet_s_ = 0.0;     // time since either wheel last met the slide condition [s]
   // Filter coefficients cached for the period k_dt_ (usually constant).
   double k_dt_ = -1.0;
