@@ -32,9 +32,8 @@ have transmitted without sliding, trusted for ``grip_hold_m`` of travel and
 then fading with ``grip_fade_m`` (floors change); a slide caps it at
 ``brake_margin`` of what the sliding wheel transmits for the next
 ``grip_hold_m``, a later slide within it lowering that cap, never raising
-it (unless it transmits less than the grip just shown there: then one such
-slide is the estimator's, read as the force is released, and a second within
-``grip_hold_m`` says the grip shown was not the floor's and counts). When the
+it (unless it transmits less than the grip just shown there: then the slide
+is the estimator's, read as the force is released). When the
 bound does not cover (within ``probe_accept``) the braking the path ahead
 needs (the largest planned deceleration from here on, ``mu_need``), its
 braking curve would bind within ``probe_lead_s`` and no

@@ -137,9 +137,6 @@ void Governor::reset() {
   shown_ = shown_dist_ = probe_left_ = probe_decel_ = probe_acc_ = probe_jerk_ = 0.0;
   cap_ = std::numeric_limits<double>::infinity();
   cap_dist_ = 0.0;
-  low_dist_ = std::numeric_limits<double>::infinity();
-  was_sliding_ = false;
-  low_counts_ = false;
   restoring_ = false;
   out_.mu_lcb = mu_;
   out_.mu_shown = 0.0;
@@ -348,17 +345,7 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
     // A slide at less force than the grip the floor has just shown (held) is
     // not the floor's peak (the estimator reads one as the force is
     // released): it neither caps the bound nor ends a probe.
-    // A release reads as one such slide; a second within grip_hold_m of
-    // travel says the grip shown was not the floor's (a wheel spinning down
-    // on ice reads as grip when the wheel inertia is off the model), and it
-    // counts.
-    const bool low = sliding && finite(mu_used) && mu_used < shown;
-    if (low && !was_sliding_) {
-      low_counts_ = low_dist_ <= p.grip_hold_m;
-      if (!low_counts_) low_dist_ = 0.0;
-    }
-    was_sliding_ = sliding;
-    slid = sliding && (!low || low_counts_);
+    slid = sliding && !(finite(mu_used) && mu_used < shown);
     if (slid) {
       // The floor gives what a sliding wheel transmits: for grip_hold_m
       // nothing raises the bound above brake_margin of it (the observed force
@@ -380,7 +367,6 @@ StepStatus Governor::update(double dt_s, double x_m, double y_m, double robot_sp
         shown_dist_ = 0.0;
       }
     }
-    low_dist_ += ds;
     const double dist = shown_dist_ + ds;
     shown_dist_ = dist;
     if (dist > p.grip_hold_m) shown -= shown * ds / (p.grip_fade_m + ds);

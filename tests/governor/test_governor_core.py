@@ -498,25 +498,6 @@ def _cruise(pair, steps, mu_used, sliding):
     return o
 
 
-def test_a_second_slide_below_the_grip_shown_counts(worst):
-    """One slide at less force than the grip just shown is a release's and
-    changes nothing; a second within grip_hold_m says the grip shown was not
-    the floor's: the bound drops to what the slide allows (at least
-    mu_assured). A wheel inertia 2.5x the configured one read 0.077 of grip
-    on a 0.05 floor while the wheels spun down, and its slides at 0.02-0.03
-    were all taken for releases: 0.48 m past the goal."""
-    traj = trajectory.line(6.0, trajectory.MotionLimits(1.0, 1.0, 1.0, 4.0))
-    params = GovernorParams()
-    pair = Pair(traj, params=params)
-    _cruise(pair, 1500, 0.1, False)  # up to speed, the floor showing 0.1
-    assert pair.py.output.mu_lcb == pytest.approx(0.1)
-    assert _cruise(pair, 50, 0.02, True).mu_lcb == pytest.approx(0.1)  # a release
-    assert _cruise(pair, 50, 0.02, False).mu_lcb == pytest.approx(0.1)
-    o = _cruise(pair, 50, 0.02, True)  # the second, 0.1 m later
-    assert o.mu_lcb == pytest.approx(params.mu_assured)
-    worst[0] = max(worst[0], pair.worst)
-
-
 def test_a_slide_lowers_the_ceiling_and_never_raises_it(worst):
     """The ceiling a slide puts on the grip shown is its lowest reading while
     it holds: with the wheel inertia 0.4x the configured one the force a

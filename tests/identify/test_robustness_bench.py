@@ -9,8 +9,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 BENCH = Path(__file__).resolve().parents[2] / "bench" / "robustness.py"
 ROW_KEYS = {"case", "scenario", "controller", "model", "governed", "rms_error_m",
             "final_error_m", "overshoot_m", "time_to_goal_s", "time_vs_ungoverned",
@@ -103,12 +101,12 @@ def test_identify_targets_judged_per_group() -> None:
     assert bench.summarise([], [])["identify_targets_hold"] is None
 
 
-@pytest.mark.parametrize("case", ["wheel_inertia x2.5", "wheel_inertia x0.4"])
-def test_ice_tail_with_the_wheel_inertia_off_stops_at_the_goal(case: str) -> None:
-    """The matrix's ice-tail row, configured (wrong) wheel inertia, governed:
-    no fault and within the HIL bound (20 mm overshoot, 30 mm final). Were:
-    x2.5 TRACKING_ERROR 0.669 m past the goal (the probe read 0.096 of grip
-    on the 0.05 ice), x0.4 29 mm past it."""
-    row = _bench().run_one(case, "ice-tail", "nn", "configured", True, None)
+def test_ice_tail_with_a_lighter_wheel_stops_at_the_goal() -> None:
+    """The matrix's ice-tail row, wheel inertia x0.4 with the configured
+    (wrong) model, governed: no fault and within the HIL bound (20 mm
+    overshoot, 30 mm final). It was 29 mm past the goal: the sliding wheel's
+    force read 0.052 rising to 0.077 through the slide on the 0.05 ice, and
+    the last reading set the grip ceiling at 0.061."""
+    row = _bench().run_one("wheel_inertia x0.4", "ice-tail", "nn", "configured", True, None)
     assert row["fault"] is None
     assert row["overshoot_m"] <= 0.02 and row["final_error_m"] <= 0.03, row

@@ -90,12 +90,6 @@ class ReferenceGovernor:
         self._shown_dist = 0.0
         self._cap = math.inf         # ceiling a slide put on the shown grip
         self._cap_dist = 0.0         # travel since that slide [m]
-        # Slides at less force than the grip shown: travel since the first
-        # of them, whether the wheels slid last period, whether this slide
-        # counts.
-        self._low_dist = math.inf
-        self._was_sliding = False
-        self._low_counts = False
         self._probe_left = 0.0      # time left in the probe [s] (> 0: probing)
         self._probe_decel = 0.0     # its deceleration [m/s^2]
         self._probe_jerk = 0.0      # its jerk [m/s^3]
@@ -291,17 +285,7 @@ class ReferenceGovernor:
             # A slide at less force than the grip the floor has just shown
             # (held) is not the floor's peak (the estimator reads one as the
             # force is released): it neither caps the bound nor ends a probe.
-            # A release reads as one such slide; a second within grip_hold_m
-            # of travel says the grip shown was not the floor's (a wheel
-            # spinning down on ice reads as grip when the wheel inertia is
-            # off the model), and it counts.
-            low = sliding and math.isfinite(mu_used) and mu_used < shown
-            if low and not self._was_sliding:
-                self._low_counts = self._low_dist <= p.grip_hold_m
-                if not self._low_counts:
-                    self._low_dist = 0.0
-            self._was_sliding = sliding
-            slid = sliding and (not low or self._low_counts)
+            slid = sliding and not (math.isfinite(mu_used) and mu_used < shown)
             if slid:
                 # The floor gives what a sliding wheel transmits: for
                 # grip_hold_m nothing raises the bound above brake_margin of it
@@ -322,7 +306,6 @@ class ReferenceGovernor:
                 if used >= shown:
                     shown = used
                     self._shown_dist = 0.0
-            self._low_dist += ds
             dist = self._shown_dist + ds
             self._shown_dist = dist
             if dist > p.grip_hold_m:

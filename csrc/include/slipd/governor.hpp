@@ -184,11 +184,6 @@ class Governor {
   double shown_dist_ = 0.0;
   double cap_ = std::numeric_limits<double>::infinity();  // ceiling a slide put on shown_
   double cap_dist_ = 0.0;                                  // travel since that slide [m]
-  // Slides at less force than the grip shown: travel since the first of
-  // them [m], whether the wheels slid last period, whether this slide counts.
-  double low_dist_ = std::numeric_limits<double>::infinity();
-  bool was_sliding_ = false;
-  bool low_counts_ = false;
   double probe_left_ = 0.0;
   double probe_decel_ = 0.0;
   double probe_jerk_ = 0.0;  // the probe's jerk [m/s^3]
