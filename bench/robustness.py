@@ -35,7 +35,9 @@ on dry-trapezoid, worst case, configured model), ``worst_dry_mu_hat_ratio``
 should finish), ``identify_worst_rel_error`` (worst relative error of an
 identified wheel inertia, friction, mass or yaw inertia over the cases;
 ``identify_rel_errors`` has it per group: ``inertia_mass`` and
-``friction``), ``identified_hil_bounds_hold`` (every governed row with the
+``friction``), ``identify_targets_hold`` (each group within its own bound,
+``IDENTIFY_BOUNDS``: 0.10 for inertia and mass, 0.25 for friction; None
+without identifications), ``identified_hil_bounds_hold`` (every governed row with the
 identified model within its scenario's HIL bound, ``HIL_BOUNDS``: overshoot
 and final error, no fault; None without identified rows) with the rows that
 miss it in ``identified_hil_failures``.
@@ -94,16 +96,22 @@ SAMPLE_PERIOD_S = 0.01
 # Each scenario's HIL bound (overshoot past the goal, final true error from
 # it, both [m]; and no fault), as the lockstep tests hold the matched robot
 # to: ice-tail tests/supervisor/test_hil_ice_tail.py, floor-c rush
-# test_hil_governor.py, ice-patch's final error test_hil_tracking.py; the
-# dry lines the governed-goal bound of test_hil_governor.py.
-HIL_BOUNDS: dict[str, tuple[float, float]] = {
+# test_hil_governor.py, ice-patch's final error test_hil_tracking.py; floor-a
+# the governed-goal bound of test_hil_governor.py. dry-trapezoid's HIL test
+# (test_hil_model_error_slides.py) holds the final position within 0.03 m
+# and bounds no overshoot (None): the controller overshoots a 3 m/s^2
+# trapezoid without a jerk limit by 22 mm on the matched plant, governed or
+# not.
+HIL_BOUNDS: dict[str, tuple[float | None, float]] = {
     "floor-a": (0.03, 0.03),
     "ice-patch": (0.03, 0.010),
     "ice-tail": (0.02, 0.03),
     "floor-c-rush": (0.03, 0.03),
-    "dry-trapezoid": (0.03, 0.03),
+    "dry-trapezoid": (None, 0.03),
 }
 _END_MARGIN_S = 10.0
+# What identification must reach, per parameter group (worst relative error).
+IDENTIFY_BOUNDS: dict[str, float] = {"inertia_mass": 0.10, "friction": 0.25}
 
 
 def _limits_section(lim: Any) -> dict[str, float]:
@@ -261,14 +269,17 @@ def summarise(rows: list[dict[str, Any]], idents: list[dict[str, Any]]) -> dict[
                 for r in rows if r["model"] == "identified" and r["governed"]
                 for why in hil_bound_misses(r)]
     identified = any(r["model"] == "identified" for r in rows)
+    groups = {"inertia_mass": worst(inertia_mass), "friction": worst(friction)}
+    targets = (all(v is not None and v <= IDENTIFY_BOUNDS[k] for k, v in groups.items())
+               if idents else None)
 
     return {
         "worst_dry_probe_cost": worst(probe),
         "worst_dry_mu_hat_ratio": worst(dry, min),
         "false_faults": sum(1 for r in rows if r["fault"] is not None),
         "identify_worst_rel_error": worst(inertia_mass + friction),
-        "identify_rel_errors": {"inertia_mass": worst(inertia_mass),
-                                "friction": worst(friction)},
+        "identify_rel_errors": groups,
+        "identify_targets_hold": targets,
         "identify_refused": [i["case"] for i in idents if i["refused"]],
         "identified_hil_bounds_hold": (not failures) if identified else None,
         "identified_hil_failures": failures,
@@ -281,7 +292,7 @@ def hil_bound_misses(row: dict[str, Any]) -> list[str]:
     out = []
     if row["fault"] is not None:
         out.append(f"fault {row['fault']}")
-    if row["overshoot_m"] > overshoot_max:
+    if overshoot_max is not None and row["overshoot_m"] > overshoot_max:
         out.append(f"overshoot {row['overshoot_m']:.3f} m > {overshoot_max} m")
     if row["final_error_m"] > final_max:
         out.append(f"final error {row['final_error_m']:.3f} m > {final_max} m")
@@ -364,7 +375,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         json.dump(_finite(doc), f, indent=2)
         f.write("\n")
     for k in ("worst_dry_probe_cost", "worst_dry_mu_hat_ratio", "false_faults",
-              "identify_worst_rel_error", "identify_rel_errors", "identified_hil_bounds_hold",
+              "identify_worst_rel_error", "identify_rel_errors", "identify_targets_hold",
+              "identified_hil_bounds_hold",
               "identified_hil_failures"):
         print(f"{k}: {summary[k]}")
     print(f"{len(rows)} runs, {len(idents)} identifications in {doc['wall_s']} s")
